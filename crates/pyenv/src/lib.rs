@@ -1,0 +1,1 @@
+//! Python bindings of `uav-env` (filled by the Python-package issue).

@@ -1,0 +1,455 @@
+//! The UAV network environment ([`Env`]): SPEC §1 dynamics, step for step.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{EnvConfig, Fading};
+use crate::error::{Error, Result};
+use crate::rng::EnvRng;
+use crate::task::Task;
+
+/// Move directions of the action encoding: `w = a mod 5`.
+pub const DIRECTIONS: [&str; 5] = ["hover", "+x", "-x", "+y", "-y"];
+
+/// Decodes an action into (scheduled device, direction). Device `D` means "schedule none".
+#[inline]
+pub fn decode_action(a: u32) -> (u32, u32) {
+    (a / 5, a % 5)
+}
+
+/// Encodes (device, direction) into an action; `device = D` schedules none.
+#[inline]
+pub fn encode_action(device: u32, direction: u32) -> u32 {
+    device * 5 + direction
+}
+
+/// What one step returns besides the observations (read them with [`Env::observe_all`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// The shared reward r = −P − Σ_d δ_d A_d.
+    pub reward: f64,
+    /// True after the T-th step (a time limit: PettingZoo's `truncated`).
+    pub done: bool,
+}
+
+/// Per-step diagnostics of every UAV (SPEC §1), overwritten by each step.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepInfo {
+    /// Transmit power of the device each UAV served, W, without λ (0 when none).
+    pub power_w: Vec<f64>,
+    /// The UAV's cell after moving is inside the risk region (one violation).
+    pub in_risk: Vec<bool>,
+    /// The risk penalty fired for this UAV.
+    pub penalty: Vec<bool>,
+    /// The device each UAV served, if any.
+    pub served: Vec<Option<u32>>,
+    /// With Rayleigh fading: the scheduled packet was lost (required power above `p_max_w`).
+    pub lost: Vec<bool>,
+    /// Mean AoI over devices after serving (unweighted).
+    pub aoi_mean: f64,
+}
+
+impl StepInfo {
+    fn new(uavs: usize) -> Self {
+        StepInfo {
+            power_w: vec![0.0; uavs],
+            in_risk: vec![false; uavs],
+            penalty: vec![false; uavs],
+            served: vec![None; uavs],
+            lost: vec![false; uavs],
+            aoi_mean: 0.0,
+        }
+    }
+
+    fn clear(&mut self) {
+        self.power_w.fill(0.0);
+        self.in_risk.fill(false);
+        self.penalty.fill(false);
+        self.served.fill(None);
+        self.lost.fill(false);
+        self.aoi_mean = 0.0;
+    }
+}
+
+/// Everything that changes during an episode: a plain, serializable snapshot.
+/// [`Env::restore`] of a snapshot followed by steps equals never having saved.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EnvState {
+    /// Steps taken in this episode.
+    pub t: u32,
+    /// Cell (x, y) of every UAV.
+    pub uav_cells: Vec<[u32; 2]>,
+    /// AoI of every device.
+    pub aoi: Vec<u32>,
+    /// The environment's generator.
+    pub rng: EnvRng,
+}
+
+/// The UAV-assisted IoT network of Eldeeb & Alves (SPEC §1).
+///
+/// | | |
+/// |---|---|
+/// | agents | I UAVs, `uav_0` … `uav_{I−1}` (paper: 2) |
+/// | action | one integer in [0, 5(D+1)) per UAV: device d = a div 5 (d = D: none), move w = a mod 5 ∈ {hover, +x, −x, +y, −y} |
+/// | observation | (x_i, y_i, A_1, …, A_D) as f32, per UAV |
+/// | global state | (x_1, y_1, …, x_I, y_I, A_1, …, A_D) |
+/// | reward | shared: r = −P − Σ_d δ_d A_d |
+/// | episode | T steps (paper: 100), then `done` |
+///
+/// **Reward, worked example** (first step of the authors' reference episode 0, λ = 300):
+/// UAV 1 hovers at (5, 0) and serves device 5 at (3, 5): squared distance 29 cells =
+/// 290 000 m², plus h² = 10 000 m², times (2⁵ − 1)·10⁻¹²/10⁻³ gives p = 9.3 mW. UAV 2 at
+/// (3, 3) serves device 9 at (0, 7): p = 8.06 mW. The AoIs are 2 except the two just
+/// served (1): mean 1.8. So r = −300·(0.0093 + 0.00806) − 1.8 = −7.008.
+#[derive(Debug, Clone)]
+pub struct Env {
+    cfg: EnvConfig,
+    task: Task,
+    // Derived constants, so that `step` does no conversions.
+    grid: i64,
+    mv: i64,
+    devices: Vec<[i64; 2]>,
+    cell_m2: f64,
+    h2: f64,
+    power_factor: f64,
+    risk: [i64; 4],
+    num_actions: u32,
+    state: EnvState,
+    info: StepInfo,
+}
+
+impl Env {
+    /// A new environment for `task` under `cfg` (both validated), reset with seed 0.
+    pub fn new(cfg: EnvConfig, task: Task) -> Result<Self> {
+        cfg.validate()?;
+        task.validate(&cfg)?;
+        let uavs = cfg.uavs as usize;
+        let mut env = Env {
+            grid: cfg.grid as i64,
+            mv: cfg.move_cells as i64,
+            devices: task
+                .devices
+                .iter()
+                .map(|c| [c[0] as i64, c[1] as i64])
+                .collect(),
+            cell_m2: cfg.cell_m * cfg.cell_m,
+            h2: cfg.altitude_m * cfg.altitude_m,
+            power_factor: cfg.power_factor(),
+            risk: [
+                task.risk_origin[0] as i64,
+                (task.risk_origin[0] + cfg.risk_w) as i64,
+                task.risk_origin[1] as i64,
+                (task.risk_origin[1] + cfg.risk_h) as i64,
+            ],
+            num_actions: cfg.num_actions() as u32,
+            state: EnvState {
+                t: 0,
+                uav_cells: vec![[0, 0]; uavs],
+                aoi: vec![1; cfg.devices as usize],
+                rng: EnvRng::seed_from(0),
+            },
+            info: StepInfo::new(uavs),
+            cfg,
+            task,
+        };
+        env.reset(0);
+        Ok(env)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+
+    /// The task.
+    pub fn task(&self) -> &Task {
+        &self.task
+    }
+
+    /// Number of UAVs (agents).
+    pub fn num_agents(&self) -> usize {
+        self.cfg.uavs as usize
+    }
+
+    /// Steps taken in this episode.
+    pub fn t(&self) -> u32 {
+        self.state.t
+    }
+
+    /// Cells of the UAVs.
+    pub fn uav_cells(&self) -> &[[u32; 2]] {
+        &self.state.uav_cells
+    }
+
+    /// AoI of the devices.
+    pub fn aoi(&self) -> &[u32] {
+        &self.state.aoi
+    }
+
+    /// Diagnostics of the last step.
+    pub fn info(&self) -> &StepInfo {
+        &self.info
+    }
+
+    /// True when the episode has reached T steps.
+    pub fn is_done(&self) -> bool {
+        self.state.t >= self.cfg.episode_len
+    }
+
+    /// True when cell (x, y) is inside the risk region.
+    #[inline]
+    fn in_risk(&self, x: i64, y: i64) -> bool {
+        x >= self.risk[0] && x < self.risk[1] && y >= self.risk[2] && y < self.risk[3]
+    }
+
+    /// Starts a new episode, seeding the environment's generator with `seed`.
+    pub fn reset(&mut self, seed: u64) {
+        self.state.rng = EnvRng::seed_from(seed);
+        self.reset_continue();
+    }
+
+    /// Starts a new episode drawing from the generator's current stream (no reseed): what
+    /// batched environments do on auto-reset.
+    pub fn reset_continue(&mut self) {
+        let l = self.grid as u64;
+        for i in 0..self.state.uav_cells.len() {
+            // Uniform over the cells outside the risk region, by rejection (the config
+            // guarantees such cells exist).
+            let cell = loop {
+                let c = self.state.rng.below(l * l);
+                let (x, y) = ((c % l) as i64, (c / l) as i64);
+                if !self.in_risk(x, y) {
+                    break [x as u32, y as u32];
+                }
+            };
+            self.state.uav_cells[i] = cell;
+        }
+        self.start_episode();
+    }
+
+    /// Starts a new episode with the UAVs at given cells (e.g. to replay a recorded
+    /// trajectory); the cells must be in the grid and outside the risk region.
+    pub fn reset_to(&mut self, seed: u64, cells: &[[u32; 2]]) -> Result<()> {
+        if cells.len() != self.num_agents() {
+            return Err(Error::Shape(format!(
+                "{} start cells given, expected one per UAV ({})",
+                cells.len(),
+                self.num_agents()
+            )));
+        }
+        for (i, c) in cells.iter().enumerate() {
+            if c[0] >= self.cfg.grid || c[1] >= self.cfg.grid {
+                return Err(Error::Shape(format!(
+                    "start cell of uav {i} ({}, {}) is outside the {g}×{g} grid",
+                    c[0],
+                    c[1],
+                    g = self.cfg.grid
+                )));
+            }
+            if self.in_risk(c[0] as i64, c[1] as i64) {
+                return Err(Error::Shape(format!(
+                    "start cell of uav {i} ({}, {}) is inside the risk region; UAVs start outside it",
+                    c[0], c[1]
+                )));
+            }
+        }
+        self.state.rng = EnvRng::seed_from(seed);
+        self.state.uav_cells.copy_from_slice(cells);
+        self.start_episode();
+        Ok(())
+    }
+
+    fn start_episode(&mut self) {
+        self.state.t = 0;
+        self.state.aoi.fill(1);
+        self.info.clear();
+    }
+
+    /// Checks an action vector: one action per UAV, each in [0, 5(D+1)).
+    pub fn check_actions(&self, actions: &[u32]) -> Result<()> {
+        if actions.len() != self.num_agents() {
+            return Err(Error::Action(format!(
+                "{} actions given, expected one per UAV ({})",
+                actions.len(),
+                self.num_agents()
+            )));
+        }
+        if let Some((i, a)) = actions
+            .iter()
+            .enumerate()
+            .find(|(_, a)| **a >= self.num_actions)
+        {
+            return Err(Error::Action(format!(
+                "action {a} of uav {i} is out of range: allowed 0..{} (5 × (devices + 1))",
+                self.num_actions
+            )));
+        }
+        Ok(())
+    }
+
+    /// One step with the UAVs' actions (SPEC §1 order: AoI increment; per UAV move, risk,
+    /// power and serve; reward after serving; done at T).
+    pub fn step(&mut self, actions: &[u32]) -> Result<Step> {
+        self.check_actions(actions)?;
+        if self.is_done() {
+            return Err(Error::EpisodeOver { t: self.state.t });
+        }
+        Ok(self.step_unchecked(actions))
+    }
+
+    /// [`Env::step`] without the checks; the caller guarantees valid actions and an
+    /// unfinished episode (batched stepping checks all environments first).
+    #[inline]
+    pub(crate) fn step_unchecked(&mut self, actions: &[u32]) -> Step {
+        let aoi_max = self.cfg.aoi_max;
+        // 1. Every device ages by one slot, up to the cap.
+        for a in self.state.aoi.iter_mut() {
+            *a = (*a + 1).min(aoi_max);
+        }
+        // 2. UAVs in order: move (clamped), risk, then power and serving.
+        let n_dev = self.devices.len() as u32;
+        let last = self.grid - 1;
+        let mut cost = 0.0;
+        for (i, &action) in actions.iter().enumerate() {
+            let (device, direction) = decode_action(action);
+            let [x0, y0] = self.state.uav_cells[i];
+            let (mut x, mut y) = (x0 as i64, y0 as i64);
+            match direction {
+                1 => x = (x + self.mv).min(last),
+                2 => x = (x - self.mv).max(0),
+                3 => y = (y + self.mv).min(last),
+                4 => y = (y - self.mv).max(0),
+                _ => {}
+            }
+            self.state.uav_cells[i] = [x as u32, y as u32];
+            let in_risk = self.in_risk(x, y);
+            // The risk draw happens only inside the region, so p_risk ∈ {0, 1} leaves no
+            // randomness after reset (the reference trajectories rely on it).
+            let penalty = in_risk && self.state.rng.bernoulli(self.cfg.p_risk);
+            if penalty {
+                cost += self.cfg.penalty;
+            }
+            self.info.in_risk[i] = in_risk;
+            self.info.penalty[i] = penalty;
+            self.info.power_w[i] = 0.0;
+            self.info.served[i] = None;
+            self.info.lost[i] = false;
+            if device < n_dev {
+                let [dx, dy] = self.devices[device as usize];
+                let (ex, ey) = (x - dx, y - dy);
+                let mut power =
+                    (self.cell_m2 * (ex * ex + ey * ey) as f64 + self.h2) * self.power_factor;
+                let delivered = match self.cfg.fading {
+                    Fading::None => true,
+                    Fading::Rayleigh => {
+                        power /= self.state.rng.exp1();
+                        power <= self.cfg.p_max_w
+                    }
+                };
+                if delivered {
+                    cost += self.task.lambda * power;
+                    self.state.aoi[device as usize] = 1;
+                    self.info.power_w[i] = power;
+                    self.info.served[i] = Some(device);
+                } else {
+                    self.info.lost[i] = true;
+                }
+            }
+        }
+        // 3. Shared reward, on the AoI after serving.
+        let aoi_sum: u64 = self.state.aoi.iter().map(|&a| a as u64).sum();
+        let aoi_mean = aoi_sum as f64 / n_dev as f64;
+        let aoi_term = match &self.task.weights {
+            None => aoi_mean,
+            Some(w) => w
+                .iter()
+                .zip(&self.state.aoi)
+                .map(|(w, &a)| w * a as f64)
+                .sum(),
+        };
+        self.info.aoi_mean = aoi_mean;
+        // 4. Time.
+        self.state.t += 1;
+        Step {
+            reward: -cost - aoi_term,
+            done: self.state.t == self.cfg.episode_len,
+        }
+    }
+
+    /// Writes the observation of UAV `agent`, (x, y, A_1..A_D), into `out` (length obs_dim).
+    #[inline]
+    pub fn observe(&self, agent: usize, out: &mut [f32]) {
+        let [x, y] = self.state.uav_cells[agent];
+        out[0] = x as f32;
+        out[1] = y as f32;
+        for (o, &a) in out[2..].iter_mut().zip(&self.state.aoi) {
+            *o = a as f32;
+        }
+    }
+
+    /// Writes every UAV's observation into `out` (length uavs × obs_dim, agent-major).
+    #[inline]
+    pub fn observe_all(&self, out: &mut [f32]) {
+        let od = self.cfg.obs_dim();
+        for (agent, chunk) in out.chunks_exact_mut(od).enumerate().take(self.num_agents()) {
+            self.observe(agent, chunk);
+        }
+    }
+
+    /// Observations of every UAV as a new vector.
+    pub fn observations(&self) -> Vec<f32> {
+        let mut v = vec![0.0; self.num_agents() * self.cfg.obs_dim()];
+        self.observe_all(&mut v);
+        v
+    }
+
+    /// Writes the global state (x_1, y_1, …, x_I, y_I, A_1..A_D) into `out` (length state_dim).
+    pub fn state_into(&self, out: &mut [f32]) {
+        let n = self.num_agents();
+        for (i, c) in self.state.uav_cells.iter().enumerate() {
+            out[2 * i] = c[0] as f32;
+            out[2 * i + 1] = c[1] as f32;
+        }
+        for (o, &a) in out[2 * n..].iter_mut().zip(&self.state.aoi) {
+            *o = a as f32;
+        }
+    }
+
+    /// The global state as a new vector.
+    pub fn state(&self) -> Vec<f32> {
+        let mut v = vec![0.0; self.cfg.state_dim()];
+        self.state_into(&mut v);
+        v
+    }
+
+    /// A snapshot of everything that changes during an episode.
+    pub fn snapshot(&self) -> EnvState {
+        self.state.clone()
+    }
+
+    /// Restores a snapshot taken from an environment of the same config and task.
+    pub fn restore(&mut self, state: &EnvState) -> Result<()> {
+        if state.uav_cells.len() != self.num_agents() || state.aoi.len() != self.devices.len() {
+            return Err(Error::Shape(format!(
+                "snapshot has {} UAVs and {} devices, this environment {} and {}",
+                state.uav_cells.len(),
+                state.aoi.len(),
+                self.num_agents(),
+                self.devices.len()
+            )));
+        }
+        if state.t > self.cfg.episode_len
+            || state
+                .uav_cells
+                .iter()
+                .any(|c| c[0] >= self.cfg.grid || c[1] >= self.cfg.grid)
+            || state.aoi.iter().any(|&a| a == 0 || a > self.cfg.aoi_max)
+        {
+            return Err(Error::Shape(
+                "snapshot does not fit this config (t, cells or AoI out of range)".into(),
+            ));
+        }
+        self.state = state.clone();
+        self.info.clear();
+        Ok(())
+    }
+}

@@ -1,0 +1,49 @@
+//! `uav-env`: the UAV-assisted IoT network of Eldeeb & Alves ("Meta-Offline and
+//! Distributional Multi-Agent RL for Risk-Aware Decision-Making"), exact to the authors'
+//! published environment, seeded, and fast.
+//!
+//! I UAVs fly over an L×L grid of cells and each step schedules one of D ground devices,
+//! trading the devices' Age of Information (AoI) against their transmit power, while a
+//! risky no-fly region fines UAVs that enter it with probability `p_risk`.
+//!
+//! ```
+//! use uav_env::{Env, EnvConfig, TaskDistribution};
+//!
+//! let cfg = EnvConfig::paper();
+//! let task = TaskDistribution::new(&cfg).sample(7);
+//! let mut env = Env::new(cfg.clone(), task).unwrap();
+//! env.reset(42);
+//! let mut ret = 0.0;
+//! loop {
+//!     // Both UAVs hover and schedule device 0.
+//!     let step = env.step(&[0, 0]).unwrap();
+//!     ret += step.reward;
+//!     if step.done { break; }
+//! }
+//! assert!(ret < 0.0);
+//! let obs = env.observations(); // 2 UAVs × (x, y, A_1..A_10)
+//! assert_eq!(obs.len(), 2 * cfg.obs_dim());
+//! ```
+//!
+//! No ML or Python dependency: the learner (`cqr-learn`) and the Python module
+//! (`mcqr_env`) build on this crate.
+
+mod batch;
+mod config;
+mod env;
+mod error;
+mod metrics;
+mod policy;
+mod rng;
+mod task;
+mod transitions;
+
+pub use batch::BatchEnv;
+pub use config::{EnvConfig, Fading};
+pub use env::{DIRECTIONS, Env, EnvState, Step, StepInfo, decode_action, encode_action};
+pub use error::{Error, Result};
+pub use metrics::{EvalMetrics, RETURN_SCALE, UavMetrics, cvar, dbm, evaluate, mean};
+pub use policy::{Baseline, DetPolicy, Policy, RandomPolicy};
+pub use rng::{EnvRng, splitmix64};
+pub use task::{Task, TaskDistribution, TaskList};
+pub use transitions::Transitions;
