@@ -1,0 +1,67 @@
+"""M-CQR's UAV-assisted IoT network (Eldeeb & Alves) for Python.
+
+The environment is the Rust crate ``uav-env``, compiled into the private module
+``mcqr_env._native``; this package re-exports it with type stubs and adds a PettingZoo
+``ParallelEnv`` wrapper.
+
+>>> import mcqr_env
+>>> task = mcqr_env.sample_tasks(1, seed=7)[0]
+>>> env = mcqr_env.UavEnv(task, seed=42)
+>>> obs, info = env.reset(seed=42)
+>>> obs.shape
+(2, 12)
+>>> obs, reward, terminated, truncated, info = env.step([0, 0])
+>>> bool(reward < 0)
+True
+"""
+
+from mcqr_env._native import (
+    ActionError,
+    BatchEnv,
+    ConfigError,
+    DatasetError,
+    EnvConfig,
+    EpisodeOverError,
+    FileError,
+    McqrError,
+    ParseError,
+    ShapeError,
+    StepInfo,
+    Task,
+    TaskError,
+    UavEnv,
+    __version__,
+    evaluate,
+    load_tasks,
+    sample_tasks,
+    save_tasks,
+)
+from mcqr_env.parallel import UavParallelEnv, parallel_env
+
+#: The paper's configuration (Eldeeb & Alves §IV); ``EnvConfig`` is immutable.
+PAPER: EnvConfig = EnvConfig.paper()
+
+__all__ = [
+    "PAPER",
+    "ActionError",
+    "BatchEnv",
+    "ConfigError",
+    "DatasetError",
+    "EnvConfig",
+    "EpisodeOverError",
+    "FileError",
+    "McqrError",
+    "ParseError",
+    "ShapeError",
+    "StepInfo",
+    "Task",
+    "TaskError",
+    "UavEnv",
+    "UavParallelEnv",
+    "__version__",
+    "evaluate",
+    "load_tasks",
+    "parallel_env",
+    "sample_tasks",
+    "save_tasks",
+]
