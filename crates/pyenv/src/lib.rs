@@ -12,6 +12,7 @@ mod args;
 mod batch;
 mod config;
 mod convert;
+mod dataset;
 mod env;
 mod errors;
 mod evaluate;
@@ -33,6 +34,8 @@ fn native_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(task::load_tasks, m)?)?;
     m.add_function(wrap_pyfunction!(task::save_tasks, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate::evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(dataset::load_dataset, m)?)?;
+    m.add_function(wrap_pyfunction!(dataset::collect_dataset, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

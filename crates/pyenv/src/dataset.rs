@@ -1,0 +1,130 @@
+//! `load_dataset` (a dataset MCAP file as numpy arrays plus its metadata) and
+//! `collect_dataset` (write one with a cheap behaviour), over `uav_env::Dataset`.
+
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use uav_env::{Behaviour, Dataset, DatasetError as RsDatasetError, SplitSizes, Transitions};
+
+use crate::args::{Count, Seed, path_of};
+use crate::config::PyEnvConfig;
+use crate::convert;
+use crate::errors::{DatasetError, FileError, IntoPyResult, config_err, new_err};
+use crate::task::PyTask;
+
+fn dataset_err(e: RsDatasetError) -> PyErr {
+    let path = e.path().to_string();
+    match e {
+        RsDatasetError::Io { .. } => new_err::<FileError>(e.to_string(), Some("path"), Some(&path)),
+        _ => new_err::<DatasetError>(e.to_string(), None, Some(&path)),
+    }
+}
+
+/// A flat Rust vector as a numpy array of `shape`, without copying the data.
+fn shaped<'py, T: numpy::Element>(
+    py: Python<'py>,
+    v: Vec<T>,
+    shape: &[usize],
+) -> PyResult<Bound<'py, PyAny>> {
+    let flat = PyArray1::from_vec(py, v);
+    if shape.len() == 1 {
+        Ok(flat.into_any())
+    } else {
+        Ok(flat.reshape(shape)?.into_any())
+    }
+}
+
+/// A `u8` 0/1 column as a numpy bool array (a view: no copy).
+fn bools<'py>(py: Python<'py>, v: Vec<u8>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
+    shaped(py, v, shape)?.call_method1("view", ("bool",))
+}
+
+/// One split as a dict of numpy arrays.
+fn split<'py>(py: Python<'py>, t: Transitions) -> PyResult<Bound<'py, PyDict>> {
+    let (n, a, od) = (t.len(), t.agents, t.obs_dim);
+    let d = PyDict::new(py);
+    d.set_item("obs", shaped(py, t.obs, &[n, a, od])?)?;
+    // int64: what torch/numpy indexing wants (the file stores uint32).
+    let actions: Vec<i64> = t.actions.iter().map(|&x| x as i64).collect();
+    d.set_item("actions", shaped(py, actions, &[n, a])?)?;
+    d.set_item("reward", shaped(py, t.reward, &[n])?)?;
+    d.set_item("next_obs", shaped(py, t.next_obs, &[n, a, od])?)?;
+    d.set_item("done", bools(py, t.done, &[n])?)?;
+    d.set_item("power_w", shaped(py, t.power_w, &[n, a])?)?;
+    d.set_item("in_risk", bools(py, t.in_risk, &[n, a])?)?;
+    d.set_item("penalty", bools(py, t.penalty, &[n, a])?)?;
+    d.set_item("served", shaped(py, t.served, &[n, a])?)?;
+    Ok(d)
+}
+
+/// Reads a dataset MCAP file (SPEC §3) with the Rust reader.
+///
+/// Returns `{"support": split, "query": split, "meta": dict, "config": EnvConfig,
+/// "task": Task}` where each split holds numpy arrays: `obs`, `next_obs` (n, uavs,
+/// obs_dim) float32; `actions` (n, uavs) int64; `reward` (n,) float32; `done` (n,) bool;
+/// `power_w` (n, uavs) float32; `in_risk`, `penalty` (n, uavs) bool; `served` (n, uavs)
+/// int32 (−1 for none). `meta` holds name, config, task, behaviour, seed, support_start,
+/// query_start, format_version and crate_version. Bad files raise `DatasetError`
+/// (truncated, corrupted, foreign MCAP, other format version); missing ones `FileError`.
+#[pyfunction]
+pub(crate) fn load_dataset<'py>(
+    py: Python<'py>,
+    path: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let path = path_of(path)?;
+    let ds = py.detach(|| Dataset::read(&path)).map_err(dataset_err)?;
+    let Dataset {
+        meta,
+        support,
+        query,
+    } = ds;
+    let out = PyDict::new(py);
+    let meta_v = serde_json::to_value(&meta).map_err(|e| config_err("meta", e.to_string()))?;
+    out.set_item("config", PyEnvConfig { inner: meta.config })?;
+    out.set_item("task", PyTask { inner: meta.task })?;
+    out.set_item("meta", convert::to_py(py, &meta_v)?)?;
+    out.set_item("support", split(py, support)?)?;
+    out.set_item("query", split(py, query)?)?;
+    Ok(out)
+}
+
+/// Collects a task's dataset with a cheap behaviour (`"random"`, `"det"`,
+/// `"eps-det:ε"`) and writes it to `path` (SPEC §3): `support` then `query` transitions
+/// of experience, deterministic in (config, task, behaviour, seed).
+#[pyfunction]
+#[pyo3(signature = (path, task, behaviour="det", seed=Seed(0), support=Count(3000), query=Count(3000), config=None, name=None))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn collect_dataset(
+    py: Python<'_>,
+    path: &Bound<'_, PyAny>,
+    task: PyTask,
+    behaviour: &str,
+    seed: Seed,
+    support: Count,
+    query: Count,
+    config: Option<PyEnvConfig>,
+    name: Option<String>,
+) -> PyResult<()> {
+    let path = path_of(path)?;
+    let cfg = PyEnvConfig::or_paper(config);
+    let behaviour: Behaviour = behaviour.parse().py()?;
+    if matches!(behaviour, Behaviour::Dqn { .. }) {
+        return Err(config_err(
+            "behaviour",
+            "the dqn behaviour is trained by the learner (mcqr-cli collect); allowed here: random, det, eps-det:ε",
+        ));
+    }
+    let sizes = SplitSizes {
+        support: support.0,
+        query: query.0,
+    };
+    let name = name.unwrap_or_else(|| {
+        path.file_stem()
+            .map_or_else(|| "dataset".into(), |s| s.to_string_lossy().into_owned())
+    });
+    let task = task.inner;
+    py.detach(|| -> PyResult<()> {
+        let ds = Dataset::collect(name, &cfg, &task, &behaviour, seed.0, sizes).py()?;
+        ds.write(&path).map_err(dataset_err)
+    })
+}
