@@ -30,6 +30,7 @@
 
 mod batch;
 mod config;
+pub mod dataset;
 mod env;
 mod error;
 mod metrics;
@@ -40,6 +41,7 @@ mod transitions;
 
 pub use batch::BatchEnv;
 pub use config::{EnvConfig, Fading};
+pub use dataset::{Behaviour, Dataset, DatasetError, DatasetMeta, SplitSizes, SplitStats};
 pub use env::{DIRECTIONS, Env, EnvState, Step, StepInfo, decode_action, encode_action};
 pub use error::{Error, Result};
 pub use metrics::{EvalMetrics, RETURN_SCALE, UavMetrics, cvar, dbm, evaluate, mean};

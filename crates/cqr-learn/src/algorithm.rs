@@ -1,0 +1,205 @@
+//! The ten algorithms of the paper, by name.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::Error;
+use crate::loss::{LossKind, Mixer};
+
+/// One of the paper's ten algorithms: {independent, CTDE} × {DQN, CQL, CQR} plus the four
+/// MAML versions. Parses from and prints to the paper's names (`m-ctde-cqr`, …).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum Algorithm {
+    /// Independent DQN (eq. 1).
+    IDqn,
+    /// CTDE (VDN) DQN (eq. 4).
+    CtdeDqn,
+    /// Independent CQL (eq. 2).
+    ICql,
+    /// CTDE CQL (eq. 5).
+    CtdeCql,
+    /// Independent CQR (QR-DQN + conservative term).
+    ICqr,
+    /// CTDE CQR.
+    CtdeCqr,
+    /// MAML over I-CQL.
+    MICql,
+    /// MAML over CTDE-CQL.
+    MCtdeCql,
+    /// MAML over I-CQR.
+    MICqr,
+    /// MAML over CTDE-CQR (the paper's M-CTDE-CQR).
+    MCtdeCqr,
+}
+
+impl Algorithm {
+    /// All ten, in the paper's order.
+    pub const ALL: [Algorithm; 10] = [
+        Algorithm::IDqn,
+        Algorithm::CtdeDqn,
+        Algorithm::ICql,
+        Algorithm::CtdeCql,
+        Algorithm::ICqr,
+        Algorithm::CtdeCqr,
+        Algorithm::MICql,
+        Algorithm::MCtdeCql,
+        Algorithm::MICqr,
+        Algorithm::MCtdeCqr,
+    ];
+
+    /// The paper's name, lower case: `i-dqn`, …, `m-ctde-cqr`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algorithm::IDqn => "i-dqn",
+            Algorithm::CtdeDqn => "ctde-dqn",
+            Algorithm::ICql => "i-cql",
+            Algorithm::CtdeCql => "ctde-cql",
+            Algorithm::ICqr => "i-cqr",
+            Algorithm::CtdeCqr => "ctde-cqr",
+            Algorithm::MICql => "m-i-cql",
+            Algorithm::MCtdeCql => "m-ctde-cql",
+            Algorithm::MICqr => "m-i-cqr",
+            Algorithm::MCtdeCqr => "m-ctde-cqr",
+        }
+    }
+
+    /// The offline loss it minimises (the meta versions minimise the same loss through MAML).
+    pub fn loss_kind(self) -> LossKind {
+        match self {
+            Algorithm::IDqn | Algorithm::CtdeDqn => LossKind::Dqn,
+            Algorithm::ICql | Algorithm::CtdeCql | Algorithm::MICql | Algorithm::MCtdeCql => {
+                LossKind::Cql
+            }
+            Algorithm::ICqr | Algorithm::CtdeCqr | Algorithm::MICqr | Algorithm::MCtdeCqr => {
+                LossKind::Cqr
+            }
+        }
+    }
+
+    /// How per-agent values are combined: independent learners or the VDN sum.
+    pub fn mixer(self) -> Mixer {
+        match self {
+            Algorithm::IDqn
+            | Algorithm::ICql
+            | Algorithm::ICqr
+            | Algorithm::MICql
+            | Algorithm::MICqr => Mixer::Independent,
+            _ => Mixer::Vdn,
+        }
+    }
+
+    /// True for the four MAML algorithms.
+    pub fn is_meta(self) -> bool {
+        matches!(
+            self,
+            Algorithm::MICql | Algorithm::MCtdeCql | Algorithm::MICqr | Algorithm::MCtdeCqr
+        )
+    }
+
+    /// The plain algorithm a meta algorithm fine-tunes with at meta-test (itself if not meta).
+    pub fn base(self) -> Algorithm {
+        match self {
+            Algorithm::MICql => Algorithm::ICql,
+            Algorithm::MCtdeCql => Algorithm::CtdeCql,
+            Algorithm::MICqr => Algorithm::ICqr,
+            Algorithm::MCtdeCqr => Algorithm::CtdeCqr,
+            other => other,
+        }
+    }
+
+    /// Number of quantiles of its network: 8 for the CQR family, 1 otherwise (SPEC §4).
+    pub fn default_quantiles(self) -> usize {
+        if self.loss_kind().is_distributional() {
+            8
+        } else {
+            1
+        }
+    }
+
+    fn allowed() -> String {
+        Algorithm::ALL
+            .iter()
+            .map(|a| a.name())
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+impl fmt::Display for Algorithm {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Algorithm {
+    type Err = Error;
+
+    /// Case-insensitive; `_` is accepted for `-`.
+    fn from_str(s: &str) -> Result<Self, Error> {
+        let norm = s.trim().to_ascii_lowercase().replace('_', "-");
+        Algorithm::ALL
+            .into_iter()
+            .find(|a| a.name() == norm)
+            .ok_or_else(|| Error::UnknownName {
+                what: "algorithm",
+                got: s.to_string(),
+                allowed: Algorithm::allowed(),
+            })
+    }
+}
+
+impl TryFrom<String> for Algorithm {
+    type Error = Error;
+    fn try_from(s: String) -> Result<Self, Error> {
+        s.parse()
+    }
+}
+
+impl From<Algorithm> for String {
+    fn from(a: Algorithm) -> String {
+        a.name().to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for a in Algorithm::ALL {
+            assert_eq!(a.to_string().parse::<Algorithm>().unwrap(), a);
+            let json = serde_json::to_string(&a).unwrap();
+            assert_eq!(json, format!("\"{}\"", a.name()));
+            assert_eq!(serde_json::from_str::<Algorithm>(&json).unwrap(), a);
+        }
+        assert_eq!(
+            "M_CTDE_CQR".parse::<Algorithm>().unwrap(),
+            Algorithm::MCtdeCqr
+        );
+        let names: std::collections::HashSet<_> = Algorithm::ALL.iter().map(|a| a.name()).collect();
+        assert_eq!(names.len(), 10);
+    }
+
+    #[test]
+    fn unknown_name_lists_the_allowed_ones() {
+        let err = "ctde-qr".parse::<Algorithm>().unwrap_err().to_string();
+        assert!(
+            err.contains("ctde-qr") && err.contains("m-ctde-cqr") && err.contains("i-dqn"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn properties() {
+        assert_eq!(Algorithm::MCtdeCqr.base(), Algorithm::CtdeCqr);
+        assert!(Algorithm::MICql.is_meta() && !Algorithm::ICql.is_meta());
+        assert_eq!(Algorithm::CtdeDqn.mixer(), Mixer::Vdn);
+        assert_eq!(Algorithm::MICqr.mixer(), Mixer::Independent);
+        assert_eq!(Algorithm::ICqr.default_quantiles(), 8);
+        assert_eq!(Algorithm::CtdeCql.default_quantiles(), 1);
+    }
+}

@@ -1,0 +1,341 @@
+//! Checkpoints: a set of agent networks (optionally their targets) with their config, in one
+//! self-describing file.
+//!
+//! Layout (all integers little-endian):
+//!
+//! ```text
+//! b"MCQRCKPT"  8 bytes magic
+//! u32          format version (1)
+//! u64          header length H
+//! H bytes      JSON header: CheckpointHeader (net config, agents, algorithm, extra, tensor list)
+//! u64          FNV-1a 64 checksum of the payload
+//! payload      every tensor as f32, in header order
+//! ```
+//!
+//! Values are stored bit for bit, so a round trip is exact. The file is written to a
+//! temporary name and renamed, so a crash never leaves a partial file under the real name.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::algorithm::Algorithm;
+use crate::error::{Error, Result};
+use crate::qnet::{AgentNets, QNetConfig};
+
+const MAGIC: &[u8; 8] = b"MCQRCKPT";
+const VERSION: u32 = 1;
+
+/// Per layer `(weight [fan_in × fan_out] row-major, bias)` of one network.
+pub type NetParams = Vec<(Vec<f32>, Vec<f32>)>;
+
+/// The JSON header of a checkpoint file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointHeader {
+    /// Shape of every network.
+    pub net: QNetConfig,
+    /// Number of agents.
+    pub agents: usize,
+    /// Whether target networks follow the online ones.
+    pub has_target: bool,
+    /// The algorithm that produced them, if known.
+    pub algorithm: Option<Algorithm>,
+    /// Free-form metadata (e.g. the resolved learner config, epoch).
+    pub extra: serde_json::Value,
+    /// Number of f32 values in the payload (a consistency check).
+    pub payload_len: u64,
+}
+
+/// The contents of a checkpoint, on the host.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Checkpoint {
+    /// The header.
+    pub header: CheckpointHeader,
+    /// Online networks, one per agent.
+    pub online: Vec<NetParams>,
+    /// Target networks, if saved.
+    pub target: Option<Vec<NetParams>>,
+}
+
+impl Checkpoint {
+    /// Snapshot of `online` (and `target`) networks.
+    pub fn from_nets(
+        online: &AgentNets,
+        target: Option<&AgentNets>,
+        algorithm: Option<Algorithm>,
+        extra: serde_json::Value,
+    ) -> Result<Self> {
+        let net = online.config();
+        if let Some(t) = target
+            && (t.config() != net || t.agents() != online.agents())
+        {
+            return Err(Error::shape(
+                "target networks",
+                format!("{:?}", t.config()),
+                format!("{net:?}"),
+            ));
+        }
+        let grab = |n: &AgentNets| n.nets.iter().map(|q| q.parameters()).collect::<Vec<_>>();
+        let online_p = grab(online);
+        let target_p = target.map(grab);
+        let per_net = net.num_params() as u64;
+        let sets = 1 + u64::from(target_p.is_some());
+        Ok(Self {
+            header: CheckpointHeader {
+                net,
+                agents: online.agents(),
+                has_target: target_p.is_some(),
+                algorithm,
+                extra,
+                payload_len: per_net * online.agents() as u64 * sets,
+            },
+            online: online_p,
+            target: target_p,
+        })
+    }
+
+    /// Writes the file (atomically: temporary file, then rename).
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        let path = path.as_ref();
+        let io = |source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let header = serde_json::to_vec(&self.header).map_err(|source| Error::Json {
+            what: "checkpoint header".into(),
+            source,
+        })?;
+        let mut payload = Vec::with_capacity(self.header.payload_len as usize * 4);
+        for set in std::iter::once(&self.online).chain(self.target.as_ref()) {
+            for net in set {
+                for (w, b) in net {
+                    for x in w.iter().chain(b) {
+                        payload.extend_from_slice(&x.to_le_bytes());
+                    }
+                }
+            }
+        }
+        let mut buf = Vec::with_capacity(8 + 4 + 8 + header.len() + 8 + payload.len());
+        buf.extend_from_slice(MAGIC);
+        buf.extend_from_slice(&VERSION.to_le_bytes());
+        buf.extend_from_slice(&(header.len() as u64).to_le_bytes());
+        buf.extend_from_slice(&header);
+        buf.extend_from_slice(&fnv1a(&payload).to_le_bytes());
+        buf.extend_from_slice(&payload);
+        let tmp = tmp_path(path);
+        let write = || -> std::io::Result<()> {
+            let mut f = std::fs::File::create(&tmp)?;
+            f.write_all(&buf)?;
+            f.sync_all()?;
+            std::fs::rename(&tmp, path)
+        };
+        write().map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            io(e)
+        })
+    }
+
+    /// Reads a file written by [`save`](Self::save); errors clearly on a foreign, truncated,
+    /// corrupt or newer file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_bytes(&bytes, path)
+    }
+
+    fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
+        let bad = |reason: String| Error::Checkpoint {
+            path: path.to_path_buf(),
+            reason,
+        };
+        if bytes.len() < 20 || &bytes[..8] != MAGIC {
+            return Err(bad(
+                "not an M-CQR checkpoint (magic bytes `MCQRCKPT` missing)".into(),
+            ));
+        }
+        let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
+        if version != VERSION {
+            return Err(bad(format!(
+                "format version {version}, this build reads version {VERSION}"
+            )));
+        }
+        let hlen = u64::from_le_bytes(bytes[12..20].try_into().expect("8 bytes")) as usize;
+        let body = &bytes[20..];
+        if body.len() < hlen.saturating_add(8) {
+            return Err(bad(format!(
+                "truncated: header of {hlen} bytes announced, {} bytes left",
+                body.len()
+            )));
+        }
+        let header: CheckpointHeader =
+            serde_json::from_slice(&body[..hlen]).map_err(|source| Error::Json {
+                what: format!("checkpoint header of {}", path.display()),
+                source,
+            })?;
+        header.net.validate()?;
+        if header.agents == 0 {
+            return Err(bad("header says 0 agents".into()));
+        }
+        let sum = u64::from_le_bytes(body[hlen..hlen + 8].try_into().expect("8 bytes"));
+        let payload = &body[hlen + 8..];
+        let per_net = header.net.num_params();
+        let sets = 1 + usize::from(header.has_target);
+        let want = per_net * header.agents * sets;
+        if header.payload_len != want as u64 {
+            return Err(bad(format!(
+                "header payload_len {} disagrees with its network shape ({want})",
+                header.payload_len
+            )));
+        }
+        if payload.len() != want * 4 {
+            return Err(bad(format!(
+                "truncated or padded: payload has {} bytes, expected {}",
+                payload.len(),
+                want * 4
+            )));
+        }
+        if fnv1a(payload) != sum {
+            return Err(bad("payload checksum mismatch (corrupt file)".into()));
+        }
+        let mut vals = payload
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")));
+        let widths = header.net.layer_widths();
+        let mut read_set = || -> Vec<NetParams> {
+            (0..header.agents)
+                .map(|_| {
+                    widths
+                        .windows(2)
+                        .map(|w| {
+                            let wt: Vec<f32> = vals.by_ref().take(w[0] * w[1]).collect();
+                            let b: Vec<f32> = vals.by_ref().take(w[1]).collect();
+                            (wt, b)
+                        })
+                        .collect()
+                })
+                .collect()
+        };
+        let online = read_set();
+        let target = header.has_target.then(&mut read_set);
+        Ok(Self {
+            header,
+            online,
+            target,
+        })
+    }
+
+    /// Checks the file holds `agents` networks of shape `expected`, naming the first field
+    /// that differs.
+    pub fn check_shape(&self, expected: &QNetConfig, agents: usize, path: &Path) -> Result<()> {
+        let h = &self.header;
+        let mismatch =
+            |field: &'static str, found: String, expected: String| Error::CheckpointMismatch {
+                path: path.to_path_buf(),
+                field,
+                found,
+                expected,
+            };
+        if h.agents != agents {
+            return Err(mismatch("agents", h.agents.to_string(), agents.to_string()));
+        }
+        if h.net.obs_dim != expected.obs_dim {
+            return Err(mismatch(
+                "obs_dim",
+                h.net.obs_dim.to_string(),
+                expected.obs_dim.to_string(),
+            ));
+        }
+        if h.net.num_actions != expected.num_actions {
+            return Err(mismatch(
+                "num_actions",
+                h.net.num_actions.to_string(),
+                expected.num_actions.to_string(),
+            ));
+        }
+        if h.net.quantiles != expected.quantiles {
+            return Err(mismatch(
+                "quantiles",
+                h.net.quantiles.to_string(),
+                expected.quantiles.to_string(),
+            ));
+        }
+        if h.net.hidden != expected.hidden {
+            return Err(mismatch(
+                "hidden",
+                format!("{:?}", h.net.hidden),
+                format!("{:?}", expected.hidden),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The online networks on `device`.
+    pub fn online_nets(&self, device: &Device) -> Result<AgentNets> {
+        build(&self.header.net, &self.online, device)
+    }
+
+    /// The target networks on `device`, if saved.
+    pub fn target_nets(&self, device: &Device) -> Result<Option<AgentNets>> {
+        self.target
+            .as_ref()
+            .map(|t| build(&self.header.net, t, device))
+            .transpose()
+    }
+}
+
+fn build(cfg: &QNetConfig, sets: &[NetParams], device: &Device) -> Result<AgentNets> {
+    let nets = sets
+        .iter()
+        .enumerate()
+        .map(|(i, p)| cfg.from_parameters(i, p, device))
+        .collect::<Result<_>>()?;
+    Ok(AgentNets { nets })
+}
+
+/// Saves `online` (and `target`) networks to `path`.
+pub fn save_nets(
+    path: impl AsRef<Path>,
+    online: &AgentNets,
+    target: Option<&AgentNets>,
+    algorithm: Option<Algorithm>,
+    extra: serde_json::Value,
+) -> Result<()> {
+    Checkpoint::from_nets(online, target, algorithm, extra)?.save(path)
+}
+
+/// Loads the online networks from `path`, requiring `agents` networks of shape `expected`.
+pub fn load_nets(
+    path: impl AsRef<Path>,
+    expected: &QNetConfig,
+    agents: usize,
+    device: &Device,
+) -> Result<AgentNets> {
+    let path = path.as_ref();
+    let ck = Checkpoint::load(path)?;
+    ck.check_shape(expected, agents, path)?;
+    ck.online_nets(device)
+}
+
+fn tmp_path(path: &Path) -> PathBuf {
+    let mut name = path
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
+    name.push(format!(".tmp-{}", std::process::id()));
+    path.with_file_name(name)
+}
+
+/// FNV-1a, 64 bit: a cheap corruption check (not a cryptographic one).
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}

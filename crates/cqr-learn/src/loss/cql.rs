@@ -1,0 +1,40 @@
+//! The CQL loss: DQN plus the conservative term.
+
+use burn::prelude::*;
+
+use super::TdObjective;
+use super::dqn::DqnLoss;
+
+/// Conservative Q-learning, paper eq. (2) `Ind_CQL_MARL` (eq. (5) `Ind_CQL_CTDE` with the
+/// [VDN mixer](super::Mixer)), SPEC §4:
+///
+/// ```text
+/// L = ½ · mean_b (y_b − Q(o_b, a_b))² + α · mean_b [ log Σ_ã exp Q(o_b, ã) − Q(o_b, a_b) ]
+/// ```
+///
+/// The first term is [`DqnLoss`] (which already carries the ½), the second the
+/// [conservative term](super::conservative::conservative_term) with N = 1. The composition
+/// itself happens in [`OfflineLoss`](super::OfflineLoss): this type only says "TD part of DQN
+/// at weight 1, conservative term at weight α".
+///
+/// # Shapes
+/// As [`DqnLoss`]: `pred`, `target` `(B, 1)`; the conservative term takes `(B, 1, A)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CqlLoss {
+    /// The TD part.
+    pub dqn: DqnLoss,
+    /// α, weight of the conservative term (1 in the paper).
+    pub alpha: f64,
+}
+
+impl TdObjective for CqlLoss {
+    fn td(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
+        self.dqn.forward(pred, target)
+    }
+    fn td_weight(&self) -> f64 {
+        1.0
+    }
+    fn alpha(&self) -> f64 {
+        self.alpha
+    }
+}

@@ -1,0 +1,278 @@
+//! Offline losses: DQN, CQL, QR-DQN and CQR, each independent or CTDE through the VDN mixer.
+//!
+//! The pieces compose (as d3rlpy builds CQL as DQN plus one term):
+//! - a TD part on the value of the data action and its Bellman target —
+//!   [`DqnLoss`] (squared error, N = 1) or [`QuantileHuberLoss`] (N quantiles);
+//! - the [conservative term](conservative::conservative_term), weighted by α;
+//! - a [`Mixer`] deciding whether the TD part runs per agent or on VDN sums.
+//!
+//! [`OfflineLoss::forward`] is the single entry point: given every agent's network outputs on
+//! one batch it returns the [`LossParts`] (total, TD part, conservative part).
+
+pub mod conservative;
+pub mod cql;
+pub mod cqr;
+pub mod dqn;
+pub mod qr;
+pub mod vdn;
+
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+pub use conservative::conservative_term;
+pub use cql::CqlLoss;
+pub use cqr::CqrLoss;
+pub use dqn::DqnLoss;
+pub use qr::{QuantileHuberLoss, TauWeighting};
+pub use vdn::Mixer;
+
+use crate::error::{Error, Result};
+
+/// The TD part of a loss and how it is weighted against the conservative term:
+/// `L = td_weight · Σ_groups td(pred, y) + alpha · Σ_i C^i`.
+pub trait TdObjective {
+    /// TD loss of one group.
+    ///
+    /// # Shapes
+    /// - `pred`: `(B, N)`; `target`: `(B, N)` (detached); output `(1)`
+    fn td(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1>;
+    /// Weight of the TD part (½ for CQR, 1 otherwise).
+    fn td_weight(&self) -> f64;
+    /// Weight α of the conservative term (0 for DQN and QR-DQN).
+    fn alpha(&self) -> f64;
+}
+
+/// Which offline loss.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LossKind {
+    /// [`DqnLoss`].
+    Dqn,
+    /// [`CqlLoss`].
+    Cql,
+    /// QR-DQN: [`QuantileHuberLoss`] alone (not one of the paper's ten algorithms, but
+    /// the building block of CQR).
+    QrDqn,
+    /// [`CqrLoss`].
+    Cqr,
+}
+
+impl LossKind {
+    /// True for the quantile losses (QR-DQN, CQR).
+    pub fn is_distributional(self) -> bool {
+        matches!(self, LossKind::QrDqn | LossKind::Cqr)
+    }
+}
+
+/// Settings of an offline loss. Defaults are SPEC §4's: γ = 0.99, α = 1, κ = 1, τ of the
+/// predicted quantile.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LossConfig {
+    /// Which loss.
+    pub kind: LossKind,
+    /// Independent or VDN.
+    pub mixer: Mixer,
+    /// Discount γ ∈ [0, 1].
+    pub gamma: f64,
+    /// Conservative weight α ≥ 0 (ignored by DQN and QR-DQN).
+    pub alpha: f64,
+    /// Huber threshold κ > 0 (quantile losses only).
+    pub kappa: f64,
+    /// τ weighting of the quantile loss.
+    pub tau_weighting: TauWeighting,
+}
+
+impl LossConfig {
+    /// SPEC §4 defaults for `kind` under `mixer`.
+    pub fn new(kind: LossKind, mixer: Mixer) -> Self {
+        Self {
+            kind,
+            mixer,
+            gamma: 0.99,
+            alpha: 1.0,
+            kappa: 1.0,
+            tau_weighting: TauWeighting::Predicted,
+        }
+    }
+
+    /// Checks the ranges, and that the network's quantile count fits the loss.
+    pub fn validate(&self, quantiles: usize) -> Result<()> {
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return Err(Error::config("gamma", self.gamma, "a number in [0, 1]"));
+        }
+        if !(self.alpha.is_finite() && self.alpha >= 0.0) {
+            return Err(Error::config("alpha", self.alpha, "a finite number ≥ 0"));
+        }
+        if !(self.kappa.is_finite() && self.kappa > 0.0) {
+            return Err(Error::config("kappa", self.kappa, "a finite number > 0"));
+        }
+        match (self.kind.is_distributional(), quantiles) {
+            (false, 1) | (true, 1..) => Ok(()),
+            (false, q) => Err(Error::config(
+                "quantiles",
+                q,
+                format!("1 for the {:?} loss (it is not distributional)", self.kind),
+            )),
+            (true, q) => Err(Error::config("quantiles", q, "an integer ≥ 1")),
+        }
+    }
+
+    /// The loss for networks with `quantiles` quantiles.
+    pub fn init(&self, quantiles: usize) -> Result<OfflineLoss> {
+        self.validate(quantiles)?;
+        let qr = || QuantileHuberLoss::new(quantiles, self.kappa, self.tau_weighting);
+        let objective = match self.kind {
+            LossKind::Dqn => Objective::Dqn(DqnLoss),
+            LossKind::Cql => Objective::Cql(CqlLoss {
+                dqn: DqnLoss,
+                alpha: self.alpha,
+            }),
+            LossKind::QrDqn => Objective::Qr(qr()?),
+            LossKind::Cqr => Objective::Cqr(CqrLoss {
+                qr: qr()?,
+                alpha: self.alpha,
+            }),
+        };
+        Ok(OfflineLoss {
+            config: self.clone(),
+            objective,
+        })
+    }
+}
+
+#[derive(Debug, Clone)]
+enum Objective {
+    Dqn(DqnLoss),
+    Cql(CqlLoss),
+    Qr(QuantileHuberLoss),
+    Cqr(CqrLoss),
+}
+
+impl Objective {
+    fn as_dyn(&self) -> &dyn TdObjective {
+        match self {
+            Objective::Dqn(l) => l,
+            Objective::Cql(l) => l,
+            Objective::Qr(l) => l,
+            Objective::Cqr(l) => l,
+        }
+    }
+}
+
+/// One agent's share of a batch, as every loss consumes it.
+#[derive(Debug, Clone)]
+pub struct AgentQuantiles {
+    /// Online network at o, tracked for gradients. `(B, N, A)`.
+    pub z: Tensor<3>,
+    /// Target network at o′ (no gradient needed; it is detached). `(B, N, A)`.
+    pub z_next: Tensor<3>,
+    /// Data actions. `(B, 1)`.
+    pub actions: Tensor<2, Int>,
+}
+
+/// The parts of a loss, as tensors (the total is what gets differentiated).
+#[derive(Debug, Clone)]
+pub struct LossParts {
+    /// `td_weight · td + α · conservative`. `(1)`.
+    pub total: Tensor<1>,
+    /// TD part, unweighted, summed over groups (one per agent when independent). `(1)`.
+    pub td: Tensor<1>,
+    /// Conservative term, unweighted, summed over agents (0 for DQN and QR-DQN). `(1)`.
+    pub conservative: Tensor<1>,
+}
+
+impl LossParts {
+    /// Reads the parts back as numbers (what training logs).
+    pub fn values(&self) -> LossValues {
+        let read = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
+        LossValues {
+            total: read(&self.total),
+            td: read(&self.td),
+            conservative: read(&self.conservative),
+        }
+    }
+}
+
+/// The parts of a loss as numbers; see [`LossParts`].
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct LossValues {
+    /// Total loss.
+    pub total: f32,
+    /// TD / quantile part (unweighted).
+    pub td: f32,
+    /// Conservative part (unweighted).
+    pub conservative: f32,
+}
+
+/// A configured offline loss. Built by [`LossConfig::init`].
+#[derive(Debug, Clone)]
+pub struct OfflineLoss {
+    config: LossConfig,
+    objective: Objective,
+}
+
+impl OfflineLoss {
+    /// Its config.
+    pub fn config(&self) -> &LossConfig {
+        &self.config
+    }
+
+    /// The loss on one batch:
+    ///
+    /// ```text
+    /// pred^i = Z^i(o^i, a^i),  next^i = Ẑ^i(o′^i, a*^i)         per agent, (B, N)
+    /// groups = mixer(pred, next)                                 I groups, or 1 VDN sum
+    /// y_g    = r + γ (1 − d) next_g                              detached
+    /// L      = td_weight · Σ_g td(pred_g, y_g) + α · Σ_i C^i
+    /// ```
+    ///
+    /// # Shapes
+    /// - `agents[i]`: see [`AgentQuantiles`]; all with the same B and N
+    /// - `reward`, `done`: `(B)`, done as 0./1.
+    pub fn forward(
+        &self,
+        agents: Vec<AgentQuantiles>,
+        reward: Tensor<1>,
+        done: Tensor<1>,
+    ) -> LossParts {
+        let obj = self.objective.as_dyn();
+        let device = reward.device();
+        let mut preds = Vec::with_capacity(agents.len());
+        let mut nexts = Vec::with_capacity(agents.len());
+        let mut conservative: Option<Tensor<1>> = None;
+        for a in agents {
+            if obj.alpha() > 0.0 {
+                let c = conservative_term(a.z.clone(), a.actions.clone());
+                conservative = Some(match conservative {
+                    Some(acc) => acc.add(c),
+                    None => c,
+                });
+            }
+            preds.push(dqn::chosen(a.z, a.actions));
+            nexts.push(dqn::greedy_next(a.z_next));
+        }
+        let mut td: Option<Tensor<1>> = None;
+        for (pred, next) in self.config.mixer.mix(preds, nexts) {
+            let y = dqn::bellman_target(reward.clone(), done.clone(), next, self.config.gamma);
+            let l = obj.td(pred, y);
+            td = Some(match td {
+                Some(acc) => acc.add(l),
+                None => l,
+            });
+        }
+        let td = td.expect("at least one agent");
+        let mut total = td.clone().mul_scalar(obj.td_weight());
+        let conservative = match conservative {
+            Some(c) => {
+                total = total.add(c.clone().mul_scalar(obj.alpha()));
+                c
+            }
+            None => Tensor::zeros([1], &device),
+        };
+        LossParts {
+            total,
+            td,
+            conservative,
+        }
+    }
+}

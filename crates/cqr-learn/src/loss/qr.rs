@@ -1,0 +1,130 @@
+//! The QR-DQN quantile Huber loss.
+
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::TdObjective;
+use crate::error::{Error, Result};
+
+/// Which quantile's τ weights the asymmetric term.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TauWeighting {
+    /// `|τ_j − 1{u < 0}|` with τ of the *predicted* quantile j (Dabney et al. 2018, the
+    /// paper's eq. (6)–(7), SPEC §4). Default.
+    #[default]
+    Predicted,
+    /// τ of the *target* quantile j′: what the authors' code computes, because its τ vector
+    /// broadcasts over the last (target) axis of the `(B, N, N)` TD-error tensor. Offered to
+    /// reproduce their numbers; it does not estimate quantiles.
+    Target,
+}
+
+/// Quantile regression loss with the Huber kernel, paper eq. (6) `QRDQN_eq` and eq. (7)
+/// `quantile_loss`, normalised as in SPEC §4 (and Dabney et al.):
+///
+/// ```text
+/// u_b,j,j′ = y_b,j′ − Z_j(o_b, a_b)
+/// Huber_κ(u) = ½u²            if |u| ≤ κ
+///            = κ(|u| − ½κ)    otherwise
+/// ρ_b,j,j′ = |τ_j − 1{u_b,j,j′ < 0}| · Huber_κ(u_b,j,j′),   τ_j = (2j + 1) / (2N)
+/// L = mean_b Σ_j mean_j′ ρ_b,j,j′
+/// ```
+///
+/// The paper's eq. (6) writes 1/N² Σ_j Σ_j′, i.e. `L / N`; we follow the SPEC (and the
+/// authors' code, `sum(dim=1).mean(dim=1)`). The paper's eq. (7) also has a stray minus
+/// sign in front of ½u²; the loss above is the standard (non-negative) one. Dabney et al.
+/// divide the Huber term by κ; with the default κ = 1 that is the same.
+/// With [`TauWeighting::Target`], τ_j′ replaces τ_j (the authors' code).
+///
+/// # Shapes
+/// - `pred`: `(B, N)`, Z_j(o, a) of the data action
+/// - `target`: `(B, N′)`, y_j′ (detached); N′ = N here
+/// - output: `(1)`
+#[derive(Debug, Clone)]
+pub struct QuantileHuberLoss {
+    kappa: f64,
+    weighting: TauWeighting,
+    taus: Vec<f32>,
+}
+
+impl QuantileHuberLoss {
+    /// A loss for `quantiles` quantiles at the midpoints τ_j = (2j + 1)/(2N).
+    pub fn new(quantiles: usize, kappa: f64, weighting: TauWeighting) -> Result<Self> {
+        if quantiles == 0 {
+            return Err(Error::config("quantiles", 0, "an integer ≥ 1"));
+        }
+        if !(kappa.is_finite() && kappa > 0.0) {
+            return Err(Error::config("kappa", kappa, "a finite number > 0"));
+        }
+        let taus = quantile_midpoints(quantiles);
+        Ok(Self {
+            kappa,
+            weighting,
+            taus,
+        })
+    }
+
+    /// κ of the Huber kernel.
+    pub fn kappa(&self) -> f64 {
+        self.kappa
+    }
+
+    /// The τ weighting.
+    pub fn weighting(&self) -> TauWeighting {
+        self.weighting
+    }
+
+    /// The loss; see the type's documentation.
+    pub fn forward(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
+        let [b, n] = pred.dims();
+        let [_, n_t] = target.dims();
+        let device = pred.device();
+        // u[b, j, j′] = y[b, j′] − Z[b, j]
+        let u = target.unsqueeze_dim::<3>(1).sub(pred.unsqueeze_dim::<3>(2)); // (B, N, N′)
+        let abs = u.clone().abs();
+        // Huber as ½c² + κ(|u| − c) with c = min(|u|, κ): equal to the two-branch form and
+        // its gradient (u inside, ±κ outside) with three element-wise kernels and no select.
+        let c = abs.clone().clamp_max(self.kappa);
+        let huber = c
+            .clone()
+            .square()
+            .mul_scalar(0.5)
+            .add(abs.sub(c).mul_scalar(self.kappa));
+        let tau_shape = match self.weighting {
+            TauWeighting::Predicted => [1, n, 1],
+            TauWeighting::Target => [1, 1, n_t],
+        };
+        let tau_len = tau_shape[1] * tau_shape[2];
+        let taus = if tau_len == self.taus.len() {
+            self.taus.clone()
+        } else {
+            quantile_midpoints(tau_len)
+        };
+        let tau = Tensor::<3>::from_data(TensorData::new(taus, tau_shape), &device);
+        // The indicator is a constant (comparison results carry no gradient).
+        let below = u.lower_elem(0.0).float();
+        let weight = tau.sub(below).abs();
+        // mean_b Σ_j mean_j′ = Σ over everything / (B · N′)
+        weight.mul(huber).sum().div_scalar((b * n_t) as f64)
+    }
+}
+
+impl TdObjective for QuantileHuberLoss {
+    fn td(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
+        self.forward(pred, target)
+    }
+    fn td_weight(&self) -> f64 {
+        1.0
+    }
+    fn alpha(&self) -> f64 {
+        0.0
+    }
+}
+
+/// τ_j = (2j + 1)/(2N), j = 0..N.
+pub fn quantile_midpoints(n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|j| ((2 * j + 1) as f64 / (2 * n) as f64) as f32)
+        .collect()
+}

@@ -1,0 +1,54 @@
+//! Value decomposition (VDN): how per-agent values enter the TD loss.
+
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// How the per-agent values of the data actions and the per-agent bootstrap values are
+/// combined before the TD loss. Composes with every [`TdObjective`](super::TdObjective): the
+/// losses never know which mixer they run under.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mixer {
+    /// Independent learners: one TD loss per agent on its own values, L = Σ_i L^i (the agents'
+    /// parameters are disjoint, so each agent's gradient is that of its own loss).
+    #[default]
+    Independent,
+    /// VDN, paper eq. (3) `value_dec_eq`: one TD loss on the sums over agents,
+    ///
+    /// ```text
+    /// Z_tot,j(s, a)  = Σ_i Z^i_j(o^i, a^i)
+    /// Ẑ_tot,j′(s′)  = Σ_i Ẑ^i_j′(o′^i, a*^i),   a*^i greedy for agent i alone
+    /// ```
+    ///
+    /// (eqs. (4), (5), (11)); the conservative term stays per agent and is summed.
+    Vdn,
+}
+
+impl Mixer {
+    /// Groups of `(pred, next)` the TD loss runs on: one per agent (independent) or a single
+    /// summed one (VDN).
+    ///
+    /// # Shapes
+    /// - `pred[i]`, `next[i]`: `(B, N)` for agent i
+    /// - output: `Vec` of `(B, N)` pairs, length I (independent) or 1 (VDN)
+    pub fn mix(self, pred: Vec<Tensor<2>>, next: Vec<Tensor<2>>) -> Vec<(Tensor<2>, Tensor<2>)> {
+        match self {
+            Mixer::Independent => pred.into_iter().zip(next).collect(),
+            Mixer::Vdn => vec![(sum(pred), sum(next))],
+        }
+    }
+
+    /// The paper's name prefix: `i` or `ctde`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mixer::Independent => "i",
+            Mixer::Vdn => "ctde",
+        }
+    }
+}
+
+fn sum(xs: Vec<Tensor<2>>) -> Tensor<2> {
+    xs.into_iter()
+        .reduce(|a, b| a.add(b))
+        .expect("at least one agent")
+}

@@ -1,0 +1,173 @@
+//! Acting: greedy on the mean of the quantiles, or risk-averse greedy on their CVaR_β.
+
+use std::fmt;
+use std::str::FromStr;
+
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::qnet::AgentNets;
+
+/// What the greedy policy maximises over actions.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Risk {
+    /// The mean of the N quantiles, i.e. the expected return (the paper's and its code's
+    /// policy).
+    Mean,
+    /// CVaR_β, the mean of the worst β-fraction of the return distribution (the risk measure
+    /// the paper motivates). β ∈ (0, 1]; β = 1 is the mean.
+    Cvar {
+        /// β.
+        beta: f64,
+    },
+}
+
+impl Risk {
+    /// Checks β.
+    pub fn validate(&self) -> Result<()> {
+        match *self {
+            Risk::Cvar { beta } if !(beta > 0.0 && beta <= 1.0) => {
+                Err(Error::config("beta", beta, "a number in (0, 1]"))
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Weights over the *sorted* quantiles j = 0..N (ascending) such that Σ_j w_j θ_(j) is the
+    /// risk measure. Quantile j stands for the probability interval [j/N, (j+1)/N), so
+    /// CVaR_β = (1/β) ∫₀^β F⁻¹ = Σ_j θ_(j) · clamp(β − j/N, 0, 1/N) / β.
+    pub fn quantile_weights(&self, n: usize) -> Vec<f32> {
+        match *self {
+            Risk::Mean => vec![1.0 / n as f32; n],
+            Risk::Cvar { beta } => (0..n)
+                .map(|j| {
+                    let lo = j as f64 / n as f64;
+                    ((beta - lo).clamp(0.0, 1.0 / n as f64) / beta) as f32
+                })
+                .collect(),
+        }
+    }
+}
+
+impl fmt::Display for Risk {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Risk::Mean => f.write_str("mean"),
+            Risk::Cvar { beta } => write!(f, "cvar:{beta}"),
+        }
+    }
+}
+
+impl FromStr for Risk {
+    type Err = Error;
+    /// `mean` or `cvar:β` (e.g. `cvar:0.15`).
+    fn from_str(s: &str) -> Result<Self> {
+        let s = s.trim().to_ascii_lowercase();
+        let risk = if s == "mean" {
+            Risk::Mean
+        } else if let Some(b) = s.strip_prefix("cvar:") {
+            let beta = b
+                .parse::<f64>()
+                .map_err(|_| Error::config("beta", b, "a number in (0, 1]"))?;
+            Risk::Cvar { beta }
+        } else {
+            return Err(Error::UnknownName {
+                what: "risk measure",
+                got: s,
+                allowed: "mean, cvar:β with β in (0, 1]".into(),
+            });
+        };
+        risk.validate()?;
+        Ok(risk)
+    }
+}
+
+/// A greedy policy over one network per agent, acting on many observations at once.
+#[derive(Debug, Clone)]
+pub struct Policy {
+    nets: AgentNets,
+    risk: Risk,
+    weights: Tensor<3>,
+    device: Device,
+}
+
+impl Policy {
+    /// A policy acting with `nets` (moved to the plain Flex device, no autodiff).
+    pub fn new(nets: &AgentNets, risk: Risk) -> Result<Self> {
+        risk.validate()?;
+        let device = Device::flex();
+        let nets = nets.valid().to_device(&device);
+        let n = nets.config().quantiles;
+        let weights = Tensor::<3>::from_data(
+            TensorData::new(risk.quantile_weights(n), [1, n, 1]),
+            &device,
+        );
+        Ok(Self {
+            nets,
+            risk,
+            weights,
+            device,
+        })
+    }
+
+    /// The risk measure.
+    pub fn risk(&self) -> Risk {
+        self.risk
+    }
+
+    /// Number of agents.
+    pub fn agents(&self) -> usize {
+        self.nets.agents()
+    }
+
+    /// The value the policy ranks actions by, for agent `agent` on `obs` `(B, obs_dim)`:
+    /// `(B, A)`.
+    pub fn action_values(&self, agent: usize, obs: Tensor<2>) -> Tensor<2> {
+        let z = self.nets.nets[agent].forward(obs); // (B, N, A)
+        let [b, n, a] = z.dims();
+        let z = if n > 1 && matches!(self.risk, Risk::Cvar { .. }) {
+            // Quantile estimates need not be monotone in j; CVaR is over the sorted ones.
+            z.sort(1)
+        } else {
+            z
+        };
+        z.mul(self.weights.clone()).sum_dim(1).reshape([b, a])
+    }
+
+    /// Greedy actions for `n` joint observations laid out `[row][agent][obs_dim]` (as
+    /// [`Transitions::obs`](uav_env::Transitions)). Returns `n × agents` actions, row-major.
+    /// Ties go to the lowest action index.
+    pub fn act(&self, obs: &[f32], n: usize) -> Result<Vec<u32>> {
+        let agents = self.agents();
+        let od = self.nets.config().obs_dim;
+        if obs.len() != n * agents * od {
+            return Err(Error::shape(
+                "observations",
+                format!("{} values", obs.len()),
+                format!(
+                    "{} = {n} rows × {agents} agents × obs_dim {od}",
+                    n * agents * od
+                ),
+            ));
+        }
+        let mut out = vec![0u32; n * agents];
+        if n == 0 {
+            return Ok(out);
+        }
+        for i in 0..agents {
+            let mut o = Vec::with_capacity(n * od);
+            for r in 0..n {
+                let s = (r * agents + i) * od;
+                o.extend_from_slice(&obs[s..s + od]);
+            }
+            let t = Tensor::<2>::from_data(TensorData::new(o, [n, od]), &self.device);
+            let best = self.action_values(i, t).argmax(1).into_data();
+            for (r, a) in best.iter::<i64>().enumerate() {
+                out[r * agents + i] = a as u32;
+            }
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,333 @@
+//! Offline training: the loss at given parameters, one optimiser step, epochs over a dataset.
+//!
+//! The two functions MAML (and anything else) builds on are [`loss_at`] — the loss of a batch
+//! at *any* parameters θ (θ, θ′ = θ − η∇L, θ ± εv, …) with any bootstrap networks — and
+//! [`Learner::apply_gradients`], the single optimiser step (global clip + Adam + Polyak).
+//! [`Learner::train_step`] is just the two in a row.
+
+use burn::optim::GradientsParams;
+use burn::prelude::*;
+use rand::SeedableRng;
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+use uav_env::Transitions;
+
+use crate::algorithm::Algorithm;
+use crate::batch::{Batch, check_dataset, shuffled_batches};
+use crate::error::{Error, Result};
+use crate::loss::{AgentQuantiles, LossConfig, LossParts, LossValues, OfflineLoss};
+use crate::optim::{OptimConfig, Optimiser, detached, polyak_update};
+use crate::qnet::{AgentNets, QNetConfig};
+
+/// Everything an offline learner needs. [`LearnerConfig::paper`] gives SPEC §4's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearnerConfig {
+    /// The algorithm (fixes loss kind and mixer; a meta algorithm trains its base loss here).
+    pub algorithm: Algorithm,
+    /// Number of agents I.
+    pub agents: usize,
+    /// Shape of each agent's network.
+    pub net: QNetConfig,
+    /// Loss settings (kind and mixer must match `algorithm`).
+    pub loss: LossConfig,
+    /// Adam and clipping.
+    pub optim: OptimConfig,
+    /// Polyak rate τ of the target networks, in (0, 1].
+    pub target_tau: f64,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Drop the last, short minibatch of an epoch (PyTorch's `drop_last`; off as theirs).
+    pub drop_last: bool,
+    /// Seed of the initial weights and of the minibatch shuffles.
+    pub seed: u64,
+}
+
+impl LearnerConfig {
+    /// SPEC §4: paper network (256-256, N = 8 for CQR, 1 otherwise), γ = 0.99, α = 1,
+    /// κ = 1, Adam 1e-4, global clip 1.0, τ = 1e-3, batch 64.
+    pub fn paper(algorithm: Algorithm, agents: usize, obs_dim: usize, num_actions: usize) -> Self {
+        let base = algorithm.base();
+        Self {
+            algorithm,
+            agents,
+            net: QNetConfig::paper(obs_dim, num_actions, algorithm.default_quantiles()),
+            loss: LossConfig::new(base.loss_kind(), base.mixer()),
+            optim: OptimConfig::default(),
+            target_tau: 1e-3,
+            batch_size: 64,
+            drop_last: false,
+            seed: 0,
+        }
+    }
+
+    /// Checks every field and their consistency.
+    pub fn validate(&self) -> Result<()> {
+        if self.agents == 0 {
+            return Err(Error::config("agents", 0, "an integer ≥ 1"));
+        }
+        self.net.validate()?;
+        self.loss.validate(self.net.quantiles)?;
+        self.optim.validate()?;
+        if self.loss.kind != self.algorithm.loss_kind() {
+            return Err(Error::config(
+                "loss.kind",
+                format!("{:?}", self.loss.kind),
+                format!(
+                    "{:?} (what `{}` uses)",
+                    self.algorithm.loss_kind(),
+                    self.algorithm
+                ),
+            ));
+        }
+        if self.loss.mixer != self.algorithm.mixer() {
+            return Err(Error::config(
+                "loss.mixer",
+                format!("{:?}", self.loss.mixer),
+                format!(
+                    "{:?} (what `{}` uses)",
+                    self.algorithm.mixer(),
+                    self.algorithm
+                ),
+            ));
+        }
+        if !(self.target_tau > 0.0 && self.target_tau <= 1.0) {
+            return Err(Error::config(
+                "target_tau",
+                self.target_tau,
+                "a number in (0, 1]",
+            ));
+        }
+        if self.batch_size == 0 {
+            return Err(Error::config("batch_size", 0, "an integer ≥ 1"));
+        }
+        Ok(())
+    }
+}
+
+/// The device training runs on: Flex with autodiff.
+pub fn train_device() -> Device {
+    Device::flex().autodiff()
+}
+
+/// The loss of `batch` at parameters `params`, bootstrapping from `target`.
+///
+/// `params` are the networks being differentiated (on an autodiff device); `target` gives
+/// Ẑ(o′, ·) and is treated as a constant — pass the Polyak target networks for ordinary
+/// training, or `detached(&params)` for MAML's "targets from stop-gradient θ". Both must
+/// have the agent count and shape of `batch` and `loss`.
+pub fn loss_at(
+    loss: &OfflineLoss,
+    params: &AgentNets,
+    target: &AgentNets,
+    batch: &Batch,
+) -> LossParts {
+    let agents = params
+        .nets
+        .iter()
+        .zip(&target.nets)
+        .enumerate()
+        .map(|(i, (net, tgt))| {
+            let z = net.forward(batch.obs[i].clone());
+            // The bootstrap runs without autodiff: no graph is recorded for it.
+            let z_next = tgt.forward(batch.next_obs[i].clone().inner());
+            AgentQuantiles {
+                z,
+                z_next: z_next.autodiff(),
+                actions: batch.actions[i].clone(),
+            }
+        })
+        .collect();
+    loss.forward(agents, batch.reward.clone(), batch.done.clone())
+}
+
+/// Gradients of [`loss_at`] with respect to `params`, and the loss values.
+pub fn gradients_at(
+    loss: &OfflineLoss,
+    params: &AgentNets,
+    target: &AgentNets,
+    batch: &Batch,
+) -> (GradientsParams, LossValues) {
+    let parts = loss_at(loss, params, target, batch);
+    let values = parts.values();
+    let grads = GradientsParams::from_grads(parts.total.backward(), params);
+    (grads, values)
+}
+
+/// Statistics of one step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepStats {
+    /// Loss parts before the step.
+    pub loss: LossValues,
+    /// Global gradient norm before clipping, per clipping group (per agent or joint).
+    pub grad_norm: Vec<f32>,
+}
+
+/// Mean statistics of one epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct EpochStats {
+    /// Mean loss parts over the epoch's minibatches.
+    pub loss: LossValues,
+    /// Number of gradient steps taken.
+    pub steps: usize,
+}
+
+/// An offline learner: online networks θ, Polyak targets θ̂, the loss and the optimiser.
+#[derive(Debug)]
+pub struct Learner {
+    config: LearnerConfig,
+    device: Device,
+    loss: OfflineLoss,
+    online: AgentNets,
+    target: AgentNets,
+    optim: Optimiser,
+    rng: Pcg64,
+    steps: u64,
+}
+
+impl Learner {
+    /// A learner with fresh networks drawn from `config.seed`.
+    pub fn new(config: LearnerConfig) -> Result<Self> {
+        config.validate()?;
+        let device = train_device();
+        let online = AgentNets::init(&config.net, config.agents, config.seed, &device)?;
+        Self::with_nets(config, online)
+    }
+
+    /// A learner starting from given networks (e.g. meta-learned θ at meta-test), targets
+    /// equal to them, fresh Adam state.
+    pub fn with_nets(config: LearnerConfig, online: AgentNets) -> Result<Self> {
+        config.validate()?;
+        if online.agents() != config.agents {
+            return Err(Error::shape("networks", online.agents(), config.agents));
+        }
+        if online.config() != config.net {
+            return Err(Error::shape(
+                "network config",
+                format!("{:?}", online.config()),
+                format!("{:?}", config.net),
+            ));
+        }
+        let device = train_device();
+        let online = online.to_device(&device).train();
+        let target = detached(&online);
+        let loss = config.loss.init(config.net.quantiles)?;
+        let optim = Optimiser::new(config.optim.clone(), config.loss.mixer)?;
+        // A separate stream from the weight initialisation's.
+        let rng = Pcg64::seed_from_u64(config.seed ^ 0x5348_5546_464c_4553);
+        Ok(Self {
+            config,
+            device,
+            loss,
+            online,
+            target,
+            optim,
+            rng,
+            steps: 0,
+        })
+    }
+
+    /// Its config.
+    pub fn config(&self) -> &LearnerConfig {
+        &self.config
+    }
+
+    /// The training device (Flex + autodiff).
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// The loss.
+    pub fn loss(&self) -> &OfflineLoss {
+        &self.loss
+    }
+
+    /// The online networks θ.
+    pub fn online(&self) -> &AgentNets {
+        &self.online
+    }
+
+    /// The target networks θ̂ (plain device).
+    pub fn target(&self) -> &AgentNets {
+        &self.target
+    }
+
+    /// Replaces θ (e.g. after an outer MAML update computed elsewhere). Targets are left.
+    pub fn set_online(&mut self, online: AgentNets) {
+        self.online = online.to_device(&self.device);
+    }
+
+    /// Replaces θ̂.
+    pub fn set_target(&mut self, target: AgentNets) {
+        self.target = detached(&target);
+    }
+
+    /// Gradient steps taken so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// The optimiser (e.g. to save its state).
+    pub fn optimiser(&mut self) -> &mut Optimiser {
+        &mut self.optim
+    }
+
+    /// The loss of `batch` at the current θ with the current targets (no step).
+    pub fn evaluate(&self, batch: &Batch) -> LossValues {
+        loss_at(&self.loss, &self.online, &self.target, batch).values()
+    }
+
+    /// The one optimiser step: global clip, Adam on θ with `grads` (w.r.t. θ's parameter
+    /// ids), then the Polyak update of θ̂. Returns the pre-clip gradient norms.
+    pub fn apply_gradients(&mut self, grads: GradientsParams) -> Vec<f32> {
+        let online = std::mem::replace(&mut self.online, AgentNets { nets: Vec::new() });
+        let (online, norms) = self.optim.step(online, grads);
+        self.online = online;
+        let target = std::mem::replace(&mut self.target, AgentNets { nets: Vec::new() });
+        self.target = polyak_update(target, &self.online, self.config.target_tau)
+            .expect("online and target networks share one shape");
+        self.steps += 1;
+        norms
+    }
+
+    /// One gradient step on `batch`: [`gradients_at`] at θ with θ̂, then
+    /// [`apply_gradients`](Self::apply_gradients).
+    pub fn train_step(&mut self, batch: &Batch) -> StepStats {
+        let (grads, loss) = gradients_at(&self.loss, &self.online, &self.target, batch);
+        let grad_norm = self.apply_gradients(grads);
+        StepStats { loss, grad_norm }
+    }
+
+    /// One epoch over `data` in shuffled minibatches (shuffled with the learner's seeded
+    /// RNG, so the same seed gives the same epoch).
+    pub fn train_epoch(&mut self, data: &Transitions) -> Result<EpochStats> {
+        check_dataset(data, self.config.agents, &self.config.net)?;
+        let batches = shuffled_batches(
+            data.len(),
+            self.config.batch_size,
+            self.config.drop_last,
+            &mut self.rng,
+        );
+        let mut sum = LossValues::default();
+        for rows in &batches {
+            let batch = Batch::from_rows(data, rows, &self.device);
+            let s = self.train_step(&batch);
+            sum.total += s.loss.total;
+            sum.td += s.loss.td;
+            sum.conservative += s.loss.conservative;
+        }
+        let k = batches.len().max(1) as f32;
+        Ok(EpochStats {
+            loss: LossValues {
+                total: sum.total / k,
+                td: sum.td / k,
+                conservative: sum.conservative / k,
+            },
+            steps: batches.len(),
+        })
+    }
+
+    /// `epochs` epochs; returns each epoch's statistics.
+    pub fn fit(&mut self, data: &Transitions, epochs: usize) -> Result<Vec<EpochStats>> {
+        (0..epochs).map(|_| self.train_epoch(data)).collect()
+    }
+}

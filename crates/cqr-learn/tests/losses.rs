@@ -1,0 +1,436 @@
+//! Every loss against a slow, loop-based f64 version written here: values and gradients
+//! (by central differences of the reference), random inputs, several shapes, done = 1 rows
+//! and ties in the greedy argmax.
+
+use burn::prelude::*;
+use cqr_learn::loss::{DqnLoss, QuantileHuberLoss, conservative_term, dqn};
+use cqr_learn::{AgentQuantiles, LossConfig, LossKind, Mixer, TauWeighting, train_device};
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+
+/// One random problem: per agent z (B,N,A), z_next (B,N,A), actions (B); shared r, d.
+#[derive(Clone)]
+struct Case {
+    b: usize,
+    n: usize,
+    a: usize,
+    z: Vec<Vec<f64>>,
+    z_next: Vec<Vec<f64>>,
+    actions: Vec<Vec<usize>>,
+    reward: Vec<f64>,
+    done: Vec<f64>,
+}
+
+impl Case {
+    fn random(b: usize, n: usize, a: usize, agents: usize, seed: u64) -> Self {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let mut vals = |len: usize, scale: f64| -> Vec<f64> {
+            // f32-representable values so f32 and f64 see the same inputs
+            (0..len)
+                .map(|_| (rng.random_range(-scale..scale) as f32) as f64)
+                .collect()
+        };
+        let z = (0..agents).map(|_| vals(b * n * a, 2.0)).collect();
+        let mut z_next: Vec<Vec<f64>> = (0..agents).map(|_| vals(b * n * a, 2.0)).collect();
+        let reward = vals(b, 3.0);
+        let mut rng = Pcg64::seed_from_u64(seed ^ 77);
+        let actions = (0..agents)
+            .map(|_| (0..b).map(|_| rng.random_range(0..a)).collect())
+            .collect();
+        let mut done: Vec<f64> = (0..b).map(|_| f64::from(rng.random_bool(0.3))).collect();
+        done[0] = 1.0; // always at least one terminal row
+        // A tie in the greedy argmax at row b−1 of every agent: actions 0 and a−1 get the same
+        // (largest) mean but different quantiles (for N > 1), so picking the wrong one
+        // changes the target.
+        if a >= 2 {
+            for zn in &mut z_next {
+                let r = b - 1;
+                for j in 0..n {
+                    let v = if n == 1 {
+                        5.0
+                    } else {
+                        5.0 + (j as f64 - (n - 1) as f64 / 2.0)
+                    };
+                    zn[(r * n + j) * a] = v;
+                    zn[(r * n + j) * a + a - 1] = if n == 1 {
+                        5.0
+                    } else {
+                        5.0 - (j as f64 - (n - 1) as f64 / 2.0) * 0.5
+                    };
+                }
+            }
+        }
+        Self {
+            b,
+            n,
+            a,
+            z,
+            z_next,
+            actions,
+            reward,
+            done,
+        }
+    }
+
+    fn at(v: &[f64], n: usize, a: usize, b: usize, j: usize, k: usize) -> f64 {
+        v[(b * n + j) * a + k]
+    }
+}
+
+/// The slow reference: returns (total, td, conservative).
+fn reference(c: &Case, cfg: &LossConfig) -> (f64, f64, f64) {
+    let (b, n, a) = (c.b, c.n, c.a);
+    let agents = c.z.len();
+    let mut preds = vec![vec![vec![0.0; n]; b]; agents];
+    let mut nexts = vec![vec![vec![0.0; n]; b]; agents];
+    let mut cons = 0.0;
+    for i in 0..agents {
+        for r in 0..b {
+            let act = c.actions[i][r];
+            for j in 0..n {
+                preds[i][r][j] = Case::at(&c.z[i], n, a, r, j, act);
+            }
+            // greedy on the mean; first index wins ties
+            let mut best = 0;
+            let mut best_v = f64::NEG_INFINITY;
+            for k in 0..a {
+                let m: f64 = (0..n)
+                    .map(|j| Case::at(&c.z_next[i], n, a, r, j, k))
+                    .sum::<f64>()
+                    / n as f64;
+                if m > best_v {
+                    best_v = m;
+                    best = k;
+                }
+            }
+            for j in 0..n {
+                nexts[i][r][j] = Case::at(&c.z_next[i], n, a, r, j, best);
+            }
+            for j in 0..n {
+                let lse = (0..a)
+                    .map(|k| Case::at(&c.z[i], n, a, r, j, k).exp())
+                    .sum::<f64>()
+                    .ln();
+                cons += (lse - Case::at(&c.z[i], n, a, r, j, act)) / (b * n) as f64;
+            }
+        }
+    }
+    let groups: Vec<(Vec<Vec<f64>>, Vec<Vec<f64>>)> = match cfg.mixer {
+        Mixer::Independent => preds.into_iter().zip(nexts).collect(),
+        Mixer::Vdn => {
+            let mut p = vec![vec![0.0; n]; b];
+            let mut q = vec![vec![0.0; n]; b];
+            for i in 0..agents {
+                for r in 0..b {
+                    for j in 0..n {
+                        p[r][j] += preds[i][r][j];
+                        q[r][j] += nexts[i][r][j];
+                    }
+                }
+            }
+            vec![(p, q)]
+        }
+    };
+    let taus: Vec<f64> = (0..n)
+        .map(|j| (2 * j + 1) as f64 / (2 * n) as f64)
+        .collect();
+    let huber = |u: f64| {
+        if u.abs() <= cfg.kappa {
+            0.5 * u * u
+        } else {
+            cfg.kappa * (u.abs() - 0.5 * cfg.kappa)
+        }
+    };
+    let mut td = 0.0;
+    for (p, q) in &groups {
+        for r in 0..b {
+            let y: Vec<f64> = (0..n)
+                .map(|j| c.reward[r] + cfg.gamma * (1.0 - c.done[r]) * q[r][j])
+                .collect();
+            match cfg.kind {
+                LossKind::Dqn | LossKind::Cql => td += 0.5 * (y[0] - p[r][0]).powi(2) / b as f64,
+                LossKind::QrDqn | LossKind::Cqr => {
+                    for j in 0..n {
+                        for jp in 0..n {
+                            let u = y[jp] - p[r][j];
+                            let tau = match cfg.tau_weighting {
+                                TauWeighting::Predicted => taus[j],
+                                TauWeighting::Target => taus[jp],
+                            };
+                            let w = (tau - if u < 0.0 { 1.0 } else { 0.0 }).abs();
+                            td += w * huber(u) / (n * b) as f64;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let (w, alpha) = match cfg.kind {
+        LossKind::Dqn | LossKind::QrDqn => (1.0, 0.0),
+        LossKind::Cql => (1.0, cfg.alpha),
+        LossKind::Cqr => (0.5, cfg.alpha),
+    };
+    let cons = if alpha > 0.0 { cons } else { 0.0 };
+    (w * td + alpha * cons, td, cons)
+}
+
+fn tensor3(v: &[f64], b: usize, n: usize, a: usize, device: &Device) -> Tensor<3> {
+    let v: Vec<f32> = v.iter().map(|&x| x as f32).collect();
+    Tensor::from_data(TensorData::new(v, [b, n, a]), device)
+}
+
+/// burn's loss and the gradient w.r.t. every agent's z.
+fn burn_loss(c: &Case, cfg: &LossConfig) -> ((f32, f32, f32), Vec<Vec<f32>>) {
+    let device = train_device();
+    let loss = cfg.init(c.n).unwrap();
+    let zs: Vec<Tensor<3>> =
+        c.z.iter()
+            .map(|z| tensor3(z, c.b, c.n, c.a, &device).require_grad())
+            .collect();
+    let agents = zs
+        .iter()
+        .enumerate()
+        .map(|(i, z)| AgentQuantiles {
+            z: z.clone(),
+            z_next: tensor3(&c.z_next[i], c.b, c.n, c.a, &device),
+            actions: Tensor::from_data(
+                TensorData::new(c.actions[i].iter().map(|&x| x as i64).collect(), [c.b, 1]),
+                &device,
+            ),
+        })
+        .collect();
+    let f = |v: &[f64]| {
+        Tensor::<1>::from_data(
+            TensorData::new(v.iter().map(|&x| x as f32).collect(), [v.len()]),
+            &device,
+        )
+    };
+    let parts = loss.forward(agents, f(&c.reward), f(&c.done));
+    let v = parts.values();
+    let grads = parts.total.backward();
+    let g = zs
+        .iter()
+        .map(|z| {
+            z.grad(&grads)
+                .map(|g| g.into_data().try_to_vec::<f32>().unwrap())
+                .unwrap_or_else(|| vec![0.0; c.b * c.n * c.a])
+        })
+        .collect();
+    ((v.total, v.td, v.conservative), g)
+}
+
+fn check(c: &Case, cfg: &LossConfig) {
+    let (rt, rtd, rc) = reference(c, cfg);
+    let ((t, td, cons), grads) = burn_loss(c, cfg);
+    let close = |x: f32, y: f64, what: &str| {
+        assert!(
+            ((x as f64) - y).abs() <= 1e-4 * (1.0 + y.abs()),
+            "{what}: burn {x} vs reference {y} ({cfg:?}, B={} N={} A={})",
+            c.b,
+            c.n,
+            c.a
+        );
+    };
+    close(t, rt, "total");
+    close(td, rtd, "td");
+    close(cons, rc, "conservative");
+    // gradients: central differences of the f64 reference
+    let h = 1e-6;
+    for (i, g) in grads.iter().enumerate() {
+        for k in 0..g.len() {
+            let mut cp = c.clone();
+            cp.z[i][k] += h;
+            let mut cm = c.clone();
+            cm.z[i][k] -= h;
+            let fd = (reference(&cp, cfg).0 - reference(&cm, cfg).0) / (2.0 * h);
+            assert!(
+                ((g[k] as f64) - fd).abs() <= 1e-4 * (1.0 + fd.abs()),
+                "grad agent {i} elem {k}: burn {} vs fd {fd} ({cfg:?}, B={} N={} A={})",
+                g[k],
+                c.b,
+                c.n,
+                c.a
+            );
+        }
+    }
+}
+
+const SHAPES_1: [(usize, usize, usize); 3] = [(1, 1, 2), (5, 1, 4), (9, 1, 7)];
+const SHAPES_N: [(usize, usize, usize); 4] = [(1, 2, 2), (4, 8, 5), (6, 3, 3), (3, 5, 6)];
+
+#[test]
+fn dqn_and_cql_match_reference() {
+    for kind in [LossKind::Dqn, LossKind::Cql] {
+        for mixer in [Mixer::Independent, Mixer::Vdn] {
+            for (s, &(b, n, a)) in SHAPES_1.iter().enumerate() {
+                for agents in [1, 2, 3] {
+                    let c = Case::random(b, n, a, agents, 100 + s as u64 * 10 + agents as u64);
+                    let mut cfg = LossConfig::new(kind, mixer);
+                    cfg.alpha = 0.7;
+                    check(&c, &cfg);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn qr_and_cqr_match_reference() {
+    for kind in [LossKind::QrDqn, LossKind::Cqr] {
+        for mixer in [Mixer::Independent, Mixer::Vdn] {
+            for weighting in [TauWeighting::Predicted, TauWeighting::Target] {
+                for (s, &(b, n, a)) in SHAPES_N.iter().enumerate() {
+                    for agents in [1, 2] {
+                        let c = Case::random(b, n, a, agents, 500 + s as u64 * 10 + agents as u64);
+                        let mut cfg = LossConfig::new(kind, mixer);
+                        cfg.tau_weighting = weighting;
+                        cfg.kappa = if s % 2 == 0 { 1.0 } else { 0.5 };
+                        cfg.gamma = 0.9;
+                        check(&c, &cfg);
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn greedy_next_breaks_ties_to_the_lowest_action() {
+    let device = Device::flex();
+    // row 0: actions 0 and 2 share the best mean (2.0); their quantiles differ
+    let z = Tensor::<3>::from_data(
+        TensorData::new(vec![1.0f32, 0.0, 3.0, 3.0, 1.0, 1.0], [1, 2, 3]),
+        &device,
+    );
+    let next = dqn::greedy_next(z).into_data().try_to_vec::<f32>().unwrap();
+    assert_eq!(next, vec![1.0, 3.0]);
+}
+
+fn qr_on(pred: &[f32], target: &[f32], n: usize, w: TauWeighting) -> (f32, Vec<f32>) {
+    let device = train_device();
+    let b = pred.len() / n;
+    let p = Tensor::<2>::from_data(TensorData::new(pred.to_vec(), [b, n]), &device).require_grad();
+    let t = Tensor::<2>::from_data(TensorData::new(target.to_vec(), [b, n]), &device);
+    let l = QuantileHuberLoss::new(n, 1.0, w)
+        .unwrap()
+        .forward(p.clone(), t);
+    let v = l.clone().into_scalar::<f32>();
+    let g = p
+        .grad(&l.backward())
+        .unwrap()
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    (v, g)
+}
+
+#[test]
+fn quantile_loss_hand_computed_two_quantiles() {
+    // τ = (0.25, 0.75); pred (0, 1); target (0.5, 3).
+    // u = [[0.5, 3], [−0.5, 2]] (rows j = predicted, columns j′ = target)
+    // predicted-τ weights [[.25, .25], [.25, .75]], Huber [[.125, 2.5], [.125, 1.5]]
+    // L = (.03125 + .625)/2 + (.03125 + 1.125)/2 = 0.90625
+    let (v, g) = qr_on(&[0.0, 1.0], &[0.5, 3.0], 2, TauWeighting::Predicted);
+    assert!((v - 0.90625).abs() < 1e-6, "{v}");
+    // dL/dpred_0 = −½(.25·.5 + .25·1) = −0.1875; dL/dpred_1 = −½(.25·(−.5) + .75·1) = −0.3125
+    assert!(
+        (g[0] + 0.1875).abs() < 1e-6 && (g[1] + 0.3125).abs() < 1e-6,
+        "{g:?}"
+    );
+    // authors' (target-τ) weights [[.25, .75], [.75, .75]] → (.03125 + 1.875)/2 + (.09375 + 1.125)/2
+    let (v, _) = qr_on(&[0.0, 1.0], &[0.5, 3.0], 2, TauWeighting::Target);
+    assert!((v - 1.5625).abs() < 1e-6, "{v}");
+}
+
+#[test]
+fn quantile_loss_is_zero_when_prediction_equals_target() {
+    // A point mass predicted exactly: every u is 0, so loss and gradient vanish.
+    let pred = [1.5f32, 1.5, 1.5, 1.5, -2.0, -2.0, -2.0, -2.0];
+    for w in [TauWeighting::Predicted, TauWeighting::Target] {
+        let (v, g) = qr_on(&pred, &pred, 4, w);
+        assert_eq!(v, 0.0);
+        assert!(g.iter().all(|&x| x == 0.0), "{g:?}");
+    }
+    // …and it is positive as soon as they differ
+    let (v, _) = qr_on(
+        &pred,
+        &[1.5, 1.5, 1.5, 1.6, -2.0, -2.0, -2.0, -2.0],
+        4,
+        TauWeighting::Predicted,
+    );
+    assert!(v > 0.0);
+    // the DQN loss likewise
+    let device = Device::flex();
+    let t = Tensor::<2>::from_data(TensorData::new(vec![0.3f32, -1.0], [2, 1]), &device);
+    assert_eq!(DqnLoss.forward(t.clone(), t).into_scalar::<f32>(), 0.0);
+}
+
+#[test]
+fn vdn_equals_the_explicit_sum() {
+    let c = Case::random(6, 4, 5, 3, 9);
+    let device = train_device();
+    let cfg = LossConfig::new(LossKind::Cqr, Mixer::Vdn);
+    let loss = cfg.init(c.n).unwrap();
+    let agents: Vec<AgentQuantiles> = (0..3)
+        .map(|i| AgentQuantiles {
+            z: tensor3(&c.z[i], c.b, c.n, c.a, &device),
+            z_next: tensor3(&c.z_next[i], c.b, c.n, c.a, &device),
+            actions: Tensor::from_data(
+                TensorData::new(c.actions[i].iter().map(|&x| x as i64).collect(), [c.b, 1]),
+                &device,
+            ),
+        })
+        .collect();
+    let f = |v: &[f64]| {
+        Tensor::<1>::from_data(
+            TensorData::new(v.iter().map(|&x| x as f32).collect(), [v.len()]),
+            &device,
+        )
+    };
+    let parts = loss
+        .forward(agents.clone(), f(&c.reward), f(&c.done))
+        .values();
+    // explicit: Σ_i Z^i(o, a^i) against r + γ(1−d) Σ_i Ẑ^i(o′, a*^i)
+    let mut pred = dqn::chosen(agents[0].z.clone(), agents[0].actions.clone());
+    let mut next = dqn::greedy_next(agents[0].z_next.clone());
+    let mut cons = conservative_term(agents[0].z.clone(), agents[0].actions.clone());
+    for a in &agents[1..] {
+        pred = pred.add(dqn::chosen(a.z.clone(), a.actions.clone()));
+        next = next.add(dqn::greedy_next(a.z_next.clone()));
+        cons = cons.add(conservative_term(a.z.clone(), a.actions.clone()));
+    }
+    let y = dqn::bellman_target(f(&c.reward), f(&c.done), next, cfg.gamma);
+    let td = QuantileHuberLoss::new(c.n, 1.0, TauWeighting::Predicted)
+        .unwrap()
+        .forward(pred, y)
+        .into_scalar::<f32>();
+    let cons = cons.into_scalar::<f32>();
+    assert!(
+        (parts.td - td).abs() < 1e-5 * (1.0 + td.abs()),
+        "{} vs {td}",
+        parts.td
+    );
+    assert!((parts.conservative - cons).abs() < 1e-5 * (1.0 + cons.abs()));
+    assert!((parts.total - (0.5 * td + cons)).abs() < 1e-5 * (1.0 + parts.total.abs()));
+    // and VDN differs from independent learners on the same data
+    let ind = LossConfig::new(LossKind::Cqr, Mixer::Independent)
+        .init(c.n)
+        .unwrap();
+    let ind = ind.forward(agents, f(&c.reward), f(&c.done)).values();
+    assert!((ind.td - parts.td).abs() > 1e-3);
+}
+
+#[test]
+fn config_rejects_bad_values_naming_the_field() {
+    let mut cfg = LossConfig::new(LossKind::Cql, Mixer::Vdn);
+    assert!(cfg.init(8).unwrap_err().to_string().contains("quantiles"));
+    cfg.gamma = 1.5;
+    let e = cfg.init(1).unwrap_err().to_string();
+    assert!(e.contains("gamma") && e.contains("[0, 1]"), "{e}");
+    let mut cfg = LossConfig::new(LossKind::Cqr, Mixer::Vdn);
+    cfg.kappa = 0.0;
+    assert!(cfg.init(8).unwrap_err().to_string().contains("kappa"));
+    cfg.kappa = 1.0;
+    cfg.alpha = -1.0;
+    assert!(cfg.init(8).unwrap_err().to_string().contains("alpha"));
+}
