@@ -1,0 +1,310 @@
+//! What a dataset file says about itself: task, env config, behaviour policy, seed and
+//! the split sizes ([`DatasetMeta`]), stored as MCAP `Metadata` records.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use super::error::{DatasetError, DatasetResult};
+use crate::config::EnvConfig;
+use crate::error::{Error, Result};
+use crate::task::Task;
+
+/// The policy that produced a dataset, with its settings.
+///
+/// Text form (CLI `--behaviour`, [`std::str::FromStr`]): `random`, `det`, `eps-det:ε`
+/// (ε in [0, 1]) or `dqn`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Behaviour {
+    /// Uniformly random actions (the weakest tier).
+    Random,
+    /// The paper's deterministic shortest-path scheduler (ignores risk).
+    Det,
+    /// ε-mixture: each UAV, each step, acts uniformly at random with probability
+    /// `epsilon` and like `det` otherwise (`eps-det:0` is `det`, `eps-det:1` is `random`).
+    EpsDet {
+        /// Probability of a random action, in [0, 1].
+        epsilon: f64,
+    },
+    /// The paper's online DQN behaviour (SPEC §3), trained by `cqr-learn`; `settings`
+    /// holds the trainer's resolved config as written by its producer.
+    Dqn {
+        /// The DQN trainer's settings (free-form JSON; `null` until resolved).
+        #[serde(default)]
+        settings: serde_json::Value,
+    },
+}
+
+impl Behaviour {
+    /// Short name: `random`, `det`, `eps-det:0.3`, `dqn`.
+    pub fn label(&self) -> String {
+        match self {
+            Behaviour::Random => "random".into(),
+            Behaviour::Det => "det".into(),
+            Behaviour::EpsDet { epsilon } => format!("eps-det:{epsilon}"),
+            Behaviour::Dqn { .. } => "dqn".into(),
+        }
+    }
+
+    /// Checks the settings' ranges.
+    pub fn validate(&self) -> Result<()> {
+        if let Behaviour::EpsDet { epsilon } = self
+            && !(0.0..=1.0).contains(epsilon)
+        {
+            return Err(Error::config(
+                "behaviour",
+                format!("eps-det:{epsilon}"),
+                "ε must be a number in [0, 1], e.g. eps-det:0.3",
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl std::fmt::Display for Behaviour {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.label())
+    }
+}
+
+impl std::str::FromStr for Behaviour {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        const ALLOWED: &str = "one of: random, det, eps-det:ε (ε in [0, 1], e.g. eps-det:0.3), dqn";
+        let b = match s {
+            "random" => Behaviour::Random,
+            "det" => Behaviour::Det,
+            "dqn" => Behaviour::Dqn {
+                settings: serde_json::Value::Null,
+            },
+            _ => match s.strip_prefix("eps-det:") {
+                Some(eps) => {
+                    let epsilon: f64 = eps
+                        .trim()
+                        .parse()
+                        .map_err(|_| Error::config("behaviour", s, ALLOWED))?;
+                    Behaviour::EpsDet { epsilon }
+                }
+                None => return Err(Error::config("behaviour", s, ALLOWED)),
+            },
+        };
+        b.validate()?;
+        Ok(b)
+    }
+}
+
+/// Everything a dataset file records about where its transitions come from: enough to
+/// rebuild its environment and to repeat its collection.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DatasetMeta {
+    /// Name of the task's dataset, e.g. `train-003`.
+    pub name: String,
+    /// The full environment configuration.
+    pub config: EnvConfig,
+    /// The task (device cells, risk region, λ).
+    pub task: Task,
+    /// The behaviour policy and its settings.
+    pub behaviour: Behaviour,
+    /// Seed of the collection (env resets, risk draws, random actions).
+    pub seed: u64,
+    /// Index in the behaviour's experience stream of the first support row (0 for the
+    /// cheap behaviours; the DQN behaviour keeps late experience, e.g. 22 000).
+    pub support_start: u64,
+    /// Index in the behaviour's experience stream of the first query row.
+    pub query_start: u64,
+    /// Dataset format version (set by the writer: [`super::FORMAT_VERSION`]).
+    pub format_version: u32,
+    /// Version of `uav-env` that wrote the file (set by the writer).
+    pub crate_version: String,
+}
+
+impl DatasetMeta {
+    /// Metadata for a new dataset, stamped with this build's format and crate versions;
+    /// support starts at experience row 0 and query right after it unless changed.
+    pub fn new(
+        name: impl Into<String>,
+        config: EnvConfig,
+        task: Task,
+        behaviour: Behaviour,
+        seed: u64,
+    ) -> Self {
+        DatasetMeta {
+            name: name.into(),
+            config,
+            task,
+            behaviour,
+            seed,
+            support_start: 0,
+            query_start: 0,
+            format_version: super::FORMAT_VERSION,
+            crate_version: super::CRATE_VERSION.to_string(),
+        }
+    }
+}
+
+/// Name of the metadata record that marks an M-CQR dataset and holds its versions,
+/// counts and seed.
+pub const META_DATASET: &str = "mcqr.dataset";
+/// Metadata record holding the task (key `json`, plus readable keys).
+pub const META_TASK: &str = "mcqr.task";
+/// Metadata record holding the env config (key `json`).
+pub const META_CONFIG: &str = "mcqr.env_config";
+/// Metadata record holding the behaviour policy (keys `kind`, `json`).
+pub const META_BEHAVIOUR: &str = "mcqr.behaviour";
+
+/// Counts written next to the metadata, checked against the loaded rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Counts {
+    pub support: usize,
+    pub query: usize,
+    pub agents: usize,
+    pub obs_dim: usize,
+    pub rows_per_message: usize,
+}
+
+fn json<T: Serialize>(v: &T) -> String {
+    serde_json::to_string(v).expect("dataset metadata always serializes to JSON")
+}
+
+/// The metadata records of a file, in write order.
+pub(crate) fn to_records(meta: &DatasetMeta, counts: Counts) -> Vec<mcap::records::Metadata> {
+    let rec = |name: &str, pairs: Vec<(&str, String)>| mcap::records::Metadata {
+        name: name.to_string(),
+        metadata: pairs
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect::<BTreeMap<_, _>>(),
+    };
+    vec![
+        rec(
+            META_DATASET,
+            vec![
+                ("format", "mcqr-dataset".into()),
+                ("format_version", super::FORMAT_VERSION.to_string()),
+                ("crate", "uav-env".into()),
+                ("crate_version", super::CRATE_VERSION.into()),
+                ("schema", super::SCHEMA_NAME.into()),
+                ("topic", super::TOPIC.into()),
+                ("name", meta.name.clone()),
+                ("seed", meta.seed.to_string()),
+                ("support_size", counts.support.to_string()),
+                ("query_size", counts.query.to_string()),
+                ("support_start", meta.support_start.to_string()),
+                ("query_start", meta.query_start.to_string()),
+                ("agents", counts.agents.to_string()),
+                ("obs_dim", counts.obs_dim.to_string()),
+                ("rows_per_message", counts.rows_per_message.to_string()),
+            ],
+        ),
+        rec(
+            META_TASK,
+            vec![
+                ("json", json(&meta.task)),
+                ("lambda", meta.task.lambda.to_string()),
+                (
+                    "risk_origin",
+                    format!("{},{}", meta.task.risk_origin[0], meta.task.risk_origin[1]),
+                ),
+            ],
+        ),
+        rec(META_CONFIG, vec![("json", json(&meta.config))]),
+        rec(
+            META_BEHAVIOUR,
+            vec![
+                ("kind", meta.behaviour.label()),
+                ("json", json(&meta.behaviour)),
+            ],
+        ),
+    ]
+}
+
+/// The dataset record's format version, if the records mark an M-CQR dataset.
+pub(crate) fn format_version(records: &BTreeMap<String, BTreeMap<String, String>>) -> Option<&str> {
+    records
+        .get(META_DATASET)
+        .filter(|r| r.get("format").map(String::as_str) == Some("mcqr-dataset"))
+        .and_then(|r| r.get("format_version"))
+        .map(String::as_str)
+}
+
+/// Parses the metadata records back (the version has been checked already).
+pub(crate) fn from_records(
+    path: &str,
+    records: &BTreeMap<String, BTreeMap<String, String>>,
+) -> DatasetResult<(DatasetMeta, Counts)> {
+    let get = |rec: &str, key: &str| -> DatasetResult<&str> {
+        records
+            .get(rec)
+            .and_then(|r| r.get(key))
+            .map(String::as_str)
+            .ok_or_else(|| {
+                DatasetError::invalid(path, format!("metadata record `{rec}` lacks key `{key}`"))
+            })
+    };
+    fn parse_json<T: for<'de> Deserialize<'de>>(
+        path: &str,
+        rec: &str,
+        text: &str,
+    ) -> DatasetResult<T> {
+        serde_json::from_str(text).map_err(|e| {
+            DatasetError::invalid(path, format!("metadata record `{rec}` key `json`: {e}"))
+        })
+    }
+    let num = |key: &str| -> DatasetResult<u64> {
+        let v = get(META_DATASET, key)?;
+        v.parse().map_err(|_| {
+            DatasetError::invalid(
+                path,
+                format!(
+                    "metadata `{META_DATASET}` key `{key}` = {v:?} is not a non-negative integer"
+                ),
+            )
+        })
+    };
+    let format_version = num("format_version")? as u32;
+    let meta = DatasetMeta {
+        name: get(META_DATASET, "name")?.to_string(),
+        config: parse_json(path, META_CONFIG, get(META_CONFIG, "json")?)?,
+        task: parse_json(path, META_TASK, get(META_TASK, "json")?)?,
+        behaviour: parse_json(path, META_BEHAVIOUR, get(META_BEHAVIOUR, "json")?)?,
+        seed: num("seed")?,
+        support_start: num("support_start")?,
+        query_start: num("query_start")?,
+        format_version,
+        crate_version: get(META_DATASET, "crate_version")?.to_string(),
+    };
+    let counts = Counts {
+        support: num("support_size")? as usize,
+        query: num("query_size")? as usize,
+        agents: num("agents")? as usize,
+        obs_dim: num("obs_dim")? as usize,
+        rows_per_message: num("rows_per_message")? as usize,
+    };
+    Ok((meta, counts))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn behaviour_parses_and_names_the_flag_on_error() {
+        assert_eq!("random".parse::<Behaviour>().unwrap(), Behaviour::Random);
+        assert_eq!("det".parse::<Behaviour>().unwrap(), Behaviour::Det);
+        assert_eq!(
+            "eps-det:0.3".parse::<Behaviour>().unwrap(),
+            Behaviour::EpsDet { epsilon: 0.3 }
+        );
+        assert!(matches!(
+            "dqn".parse::<Behaviour>().unwrap(),
+            Behaviour::Dqn { .. }
+        ));
+        for bad in ["eps-det:1.5", "eps-det:x", "eps-det:-0.1", "greedy", ""] {
+            let e = bad.parse::<Behaviour>().unwrap_err().to_string();
+            assert!(e.contains("behaviour") && e.contains("eps-det"), "{e}");
+        }
+        let b = Behaviour::EpsDet { epsilon: 0.25 };
+        assert_eq!(b.label().parse::<Behaviour>().unwrap(), b);
+    }
+}
