@@ -9,7 +9,6 @@ use uav_env::{Env, EnvState, StepInfo, TaskDistribution};
 use crate::actions;
 use crate::args::{Seed, u32_of, u64_of};
 use crate::config::PyEnvConfig;
-use crate::convert;
 use crate::errors::{IntoPyResult, config_err, new_err};
 use crate::task::PyTask;
 
@@ -291,18 +290,16 @@ impl PyUavEnv {
         self.env.aoi().to_vec()
     }
 
-    /// Everything that changes during an episode, as a dict; `restore` of it followed by
-    /// steps equals never having saved.
-    fn snapshot<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let v = serde_json::to_value(self.env.snapshot())
-            .map_err(|e| config_err("snapshot", e.to_string()))?;
-        convert::to_py(py, &v)
+    /// Everything that changes during an episode (cells, AoIs, step count, generator) as
+    /// JSON text; `restore` of it followed by steps equals never having saved.
+    fn snapshot(&self) -> PyResult<String> {
+        serde_json::to_string(&self.env.snapshot())
+            .map_err(|e| config_err("snapshot", e.to_string()))
     }
 
     /// Restores a `snapshot` of an environment with the same config and task.
-    fn restore(&mut self, snapshot: &Bound<'_, PyAny>) -> PyResult<()> {
-        let v = convert::from_py("snapshot", snapshot)?;
-        let state: EnvState = serde_json::from_value(v)
+    fn restore(&mut self, snapshot: &str) -> PyResult<()> {
+        let state: EnvState = serde_json::from_str(snapshot)
             .map_err(|e| config_err("snapshot", format!("invalid snapshot: {e}")))?;
         self.env
             .restore(&state)
