@@ -1,15 +1,19 @@
 //! [`BatchEnv`]: many environments stepped in one call into flat, contiguous arrays.
 
 use crate::config::EnvConfig;
-use crate::env::Env;
+use crate::env::{Env, check_actions};
 use crate::error::{Error, Result};
+use crate::kernel::{Dynamics, InfoSink, StateMut, TaskView, write_obs};
 use crate::rng::EnvRng;
 use crate::task::Task;
 
 /// `n` environments, each with its own task and generator, stepped together.
 ///
-/// Outputs live in flat arrays owned by the batch and overwritten by each
-/// [`BatchEnv::step`]: no allocation per step. Environment `k`'s rows are:
+/// All state lives in flat arrays (cells, AoIs, generators, task constants of every
+/// environment side by side), and the step rule is the one [`Env`] runs, so a batch of n
+/// equals n single environments bit for bit while touching memory contiguously.
+/// Outputs are owned by the batch and overwritten by each [`BatchEnv::step`] (no
+/// allocation per step). Environment `k`'s rows are:
 ///
 /// | array | shape | meaning |
 /// |---|---|---|
@@ -26,9 +30,25 @@ use crate::task::Task;
 /// deterministic for its seed whatever the step count.
 #[derive(Debug, Clone)]
 pub struct BatchEnv {
-    envs: Vec<Env>,
+    cfg: EnvConfig,
+    tasks: Vec<Task>,
+    dynamics: Dynamics,
+    n: usize,
     agents: usize,
+    n_dev: usize,
     obs_dim: usize,
+    // Task constants, env-major.
+    devices: Vec<[i64; 2]>,
+    risk: Vec<[i64; 4]>,
+    lambda: Vec<f64>,
+    weights: Option<Vec<f64>>,
+    weighted: Vec<bool>,
+    // State, env-major.
+    t: Vec<u32>,
+    cells: Vec<[u32; 2]>,
+    aoi: Vec<u32>,
+    rngs: Vec<EnvRng>,
+    // Outputs.
     obs: Vec<f32>,
     final_obs: Vec<f32>,
     rewards: Vec<f64>,
@@ -40,6 +60,37 @@ pub struct BatchEnv {
     aoi_mean: Vec<f64>,
 }
 
+/// Writes one environment's step diagnostics straight into the batch's output rows.
+struct RowSink<'a> {
+    power_w: &'a mut [f64],
+    in_risk: &'a mut [u8],
+    penalty: &'a mut [u8],
+    served: &'a mut [i32],
+    aoi_mean: &'a mut f64,
+}
+
+impl InfoSink for RowSink<'_> {
+    #[inline]
+    fn record(
+        &mut self,
+        uav: usize,
+        power_w: f64,
+        in_risk: bool,
+        penalty: bool,
+        served: Option<u32>,
+        _lost: bool,
+    ) {
+        self.power_w[uav] = power_w;
+        self.in_risk[uav] = in_risk as u8;
+        self.penalty[uav] = penalty as u8;
+        self.served[uav] = served.map_or(-1, |d| d as i32);
+    }
+    #[inline]
+    fn aoi_mean(&mut self, mean: f64) {
+        *self.aoi_mean = mean;
+    }
+}
+
 impl BatchEnv {
     /// One environment per task, all under `cfg`, reset with `seed`.
     pub fn new(cfg: &EnvConfig, tasks: &[Task], seed: u64) -> Result<Self> {
@@ -48,17 +99,41 @@ impl BatchEnv {
                 "a batch needs at least one task (n ≥ 1)".into(),
             ));
         }
-        let envs = tasks
-            .iter()
-            .map(|t| Env::new(cfg.clone(), t.clone()))
-            .collect::<Result<Vec<_>>>()?;
-        let agents = cfg.uavs as usize;
-        let obs_dim = cfg.obs_dim();
-        let n = envs.len();
+        cfg.validate()?;
+        for (k, t) in tasks.iter().enumerate() {
+            t.validate(cfg)
+                .map_err(|e| Error::Shape(format!("task of env {k}: {e}")))?;
+        }
+        let dynamics = Dynamics::new(cfg);
+        let (n, agents, n_dev, obs_dim) = (
+            tasks.len(),
+            cfg.uavs as usize,
+            cfg.devices as usize,
+            cfg.obs_dim(),
+        );
+        let weights = tasks.iter().any(|t| t.weights.is_some()).then(|| {
+            tasks
+                .iter()
+                .flat_map(|t| {
+                    t.weights
+                        .clone()
+                        .unwrap_or_else(|| vec![1.0 / n_dev as f64; n_dev])
+                })
+                .collect()
+        });
         let mut batch = BatchEnv {
-            envs,
-            agents,
-            obs_dim,
+            devices: tasks
+                .iter()
+                .flat_map(|t| t.devices.iter().map(|c| [c[0] as i64, c[1] as i64]))
+                .collect(),
+            risk: tasks.iter().map(|t| dynamics.risk_rect(t)).collect(),
+            lambda: tasks.iter().map(|t| t.lambda).collect(),
+            weights,
+            weighted: tasks.iter().map(|t| t.weights.is_some()).collect(),
+            t: vec![0; n],
+            cells: vec![[0, 0]; n * agents],
+            aoi: vec![1; n * n_dev],
+            rngs: vec![EnvRng::seed_from(0); n],
             obs: vec![0.0; n * agents * obs_dim],
             final_obs: vec![0.0; n * agents * obs_dim],
             rewards: vec![0.0; n],
@@ -68,6 +143,13 @@ impl BatchEnv {
             penalty: vec![0; n * agents],
             served: vec![-1; n * agents],
             aoi_mean: vec![0.0; n],
+            cfg: cfg.clone(),
+            tasks: tasks.to_vec(),
+            dynamics,
+            n,
+            agents,
+            n_dev,
+            obs_dim,
         };
         batch.reset(seed);
         Ok(batch)
@@ -78,12 +160,18 @@ impl BatchEnv {
         Self::new(cfg, &vec![task.clone(); n], seed)
     }
 
-    /// Resets every environment; environment k uses stream k of `seed`.
+    /// The seed environment `k` of a batch reset with `seed` is reset with (so that
+    /// `Env::reset(BatchEnv::env_seed(seed, k))` reproduces it).
+    pub fn env_seed(seed: u64, k: usize) -> u64 {
+        EnvRng::stream(seed, k as u64).next_u64()
+    }
+
+    /// Resets every environment; environment k is seeded with [`BatchEnv::env_seed`].
     pub fn reset(&mut self, seed: u64) {
-        let per_env = self.agents * self.obs_dim;
-        for (k, env) in self.envs.iter_mut().enumerate() {
-            env.reset(EnvRng::stream(seed, k as u64).next_u64());
-            env.observe_all(&mut self.obs[k * per_env..(k + 1) * per_env]);
+        for k in 0..self.n {
+            self.rngs[k] = EnvRng::seed_from(Self::env_seed(seed, k));
+            self.reset_env(k);
+            self.write_obs_of(k);
         }
         self.final_obs.fill(0.0);
         self.rewards.fill(0.0);
@@ -95,14 +183,34 @@ impl BatchEnv {
         self.aoi_mean.fill(0.0);
     }
 
+    fn reset_env(&mut self, k: usize) {
+        let (a, d) = (self.agents, self.n_dev);
+        let st = StateMut {
+            t: &mut self.t[k],
+            cells: &mut self.cells[k * a..(k + 1) * a],
+            aoi: &mut self.aoi[k * d..(k + 1) * d],
+            rng: &mut self.rngs[k],
+        };
+        self.dynamics.reset(&self.risk[k], st);
+    }
+
+    fn write_obs_of(&mut self, k: usize) {
+        let (a, d, per_env) = (self.agents, self.n_dev, self.agents * self.obs_dim);
+        write_obs(
+            &self.cells[k * a..(k + 1) * a],
+            &self.aoi[k * d..(k + 1) * d],
+            &mut self.obs[k * per_env..(k + 1) * per_env],
+        );
+    }
+
     /// Number of environments.
     pub fn len(&self) -> usize {
-        self.envs.len()
+        self.n
     }
 
     /// Always false: a batch has at least one environment.
     pub fn is_empty(&self) -> bool {
-        self.envs.is_empty()
+        self.n == 0
     }
 
     /// Agents per environment.
@@ -115,15 +223,44 @@ impl BatchEnv {
         self.obs_dim
     }
 
-    /// The environments.
-    pub fn envs(&self) -> &[Env] {
-        &self.envs
+    /// The configuration.
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+
+    /// The task of every environment.
+    pub fn tasks(&self) -> &[Task] {
+        &self.tasks
+    }
+
+    /// Steps taken in the current episode of every environment.
+    pub fn t(&self) -> &[u32] {
+        &self.t
+    }
+
+    /// A standalone [`Env`] in the current state of environment `k` (for inspection).
+    pub fn env(&self, k: usize) -> Result<Env> {
+        if k >= self.n {
+            return Err(Error::Shape(format!(
+                "env index {k} out of range 0..{}",
+                self.n
+            )));
+        }
+        let mut env = Env::new(self.cfg.clone(), self.tasks[k].clone())?;
+        let (a, d) = (self.agents, self.n_dev);
+        env.restore(&crate::EnvState {
+            t: self.t[k],
+            uav_cells: self.cells[k * a..(k + 1) * a].to_vec(),
+            aoi: self.aoi[k * d..(k + 1) * d].to_vec(),
+            rng: self.rngs[k].clone(),
+        })?;
+        Ok(env)
     }
 
     /// Steps every environment with `actions` (n × I, env-major). All actions are checked
     /// before any environment moves, so a bad action leaves the batch untouched.
     pub fn step(&mut self, actions: &[u32]) -> Result<()> {
-        let (n, a) = (self.envs.len(), self.agents);
+        let (n, a, d) = (self.n, self.agents, self.n_dev);
         if actions.len() != n * a {
             return Err(Error::Action(format!(
                 "{} actions given, expected n × uavs = {n} × {a} = {}",
@@ -131,44 +268,69 @@ impl BatchEnv {
                 n * a
             )));
         }
-        for (k, (env, acts)) in self.envs.iter().zip(actions.chunks_exact(a)).enumerate() {
-            env.check_actions(acts)
-                .map_err(|e| Error::Action(format!("env {k}: {e}")))?;
+        let limit = self.dynamics.num_actions;
+        if actions.iter().any(|&x| x >= limit) {
+            for (k, acts) in actions.chunks_exact(a).enumerate() {
+                check_actions(acts, a, limit)
+                    .map_err(|e| Error::Action(format!("env {k}: {e}")))?;
+            }
         }
         let per_env = a * self.obs_dim;
-        for (k, (env, acts)) in self
-            .envs
-            .iter_mut()
-            .zip(actions.chunks_exact(a))
-            .enumerate()
-        {
-            let step = env.step_unchecked(acts);
+        for k in 0..n {
+            let task = TaskView {
+                devices: &self.devices[k * d..(k + 1) * d],
+                risk: self.risk[k],
+                lambda: self.lambda[k],
+                // Unweighted tasks take the plain mean, exactly as `Env` does.
+                weights: self
+                    .weights
+                    .as_deref()
+                    .filter(|_| self.weighted[k])
+                    .map(|w| &w[k * d..(k + 1) * d]),
+            };
+            let st = StateMut {
+                t: &mut self.t[k],
+                cells: &mut self.cells[k * a..(k + 1) * a],
+                aoi: &mut self.aoi[k * d..(k + 1) * d],
+                rng: &mut self.rngs[k],
+            };
+            let mut sink = RowSink {
+                power_w: &mut self.power_w[k * a..(k + 1) * a],
+                in_risk: &mut self.in_risk[k * a..(k + 1) * a],
+                penalty: &mut self.penalty[k * a..(k + 1) * a],
+                served: &mut self.served[k * a..(k + 1) * a],
+                aoi_mean: &mut self.aoi_mean[k],
+            };
+            let step = self
+                .dynamics
+                .step(task, st, &actions[k * a..(k + 1) * a], &mut sink);
             self.rewards[k] = step.reward;
             self.dones[k] = step.done as u8;
-            let info = env.info();
-            self.aoi_mean[k] = info.aoi_mean;
-            for i in 0..a {
-                let j = k * a + i;
-                self.power_w[j] = info.power_w[i];
-                self.in_risk[j] = info.in_risk[i] as u8;
-                self.penalty[j] = info.penalty[i] as u8;
-                self.served[j] = info.served[i].map_or(-1, |d| d as i32);
-            }
-            let rows = k * per_env..(k + 1) * per_env;
             if step.done {
-                env.observe_all(&mut self.final_obs[rows.clone()]);
-                env.reset_continue();
+                let rows = k * per_env..(k + 1) * per_env;
+                write_obs(
+                    &self.cells[k * a..(k + 1) * a],
+                    &self.aoi[k * d..(k + 1) * d],
+                    &mut self.final_obs[rows],
+                );
+                self.reset_env(k);
             }
-            env.observe_all(&mut self.obs[rows]);
+            self.write_obs_of(k);
         }
         Ok(())
     }
 
     /// Writes every environment's global state into `out` (n × state_dim).
     pub fn states_into(&self, out: &mut [f32]) {
-        let sd = 2 * self.agents + self.obs_dim - 2;
-        for (env, chunk) in self.envs.iter().zip(out.chunks_exact_mut(sd)) {
-            env.state_into(chunk);
+        let (a, d) = (self.agents, self.n_dev);
+        for (k, chunk) in out.chunks_exact_mut(2 * a + d).enumerate().take(self.n) {
+            for (i, c) in self.cells[k * a..(k + 1) * a].iter().enumerate() {
+                chunk[2 * i] = c[0] as f32;
+                chunk[2 * i + 1] = c[1] as f32;
+            }
+            for (o, &v) in chunk[2 * a..].iter_mut().zip(&self.aoi[k * d..(k + 1) * d]) {
+                *o = v as f32;
+            }
         }
     }
 

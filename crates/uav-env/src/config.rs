@@ -198,8 +198,12 @@ impl EnvConfig {
         if self.episode_len == 0 {
             return Err(Error::config("episode_len", 0, "must be ≥ 1"));
         }
-        if self.aoi_max == 0 {
-            return Err(Error::config("aoi_max", 0, "must be ≥ 1"));
+        if !(1..=1_000_000).contains(&self.aoi_max) {
+            return Err(Error::config(
+                "aoi_max",
+                self.aoi_max,
+                "must be in 1..=1000000",
+            ));
         }
         positive("cell_m", self.cell_m)?;
         non_negative("altitude_m", self.altitude_m)?;

@@ -2,8 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{EnvConfig, Fading};
+use crate::config::EnvConfig;
 use crate::error::{Error, Result};
+use crate::kernel::{Dynamics, InfoSink, StateMut, TaskView, in_risk, write_obs};
 use crate::rng::EnvRng;
 use crate::task::Task;
 
@@ -104,17 +105,34 @@ pub struct EnvState {
 pub struct Env {
     cfg: EnvConfig,
     task: Task,
-    // Derived constants, so that `step` does no conversions.
-    grid: i64,
-    mv: i64,
+    dynamics: Dynamics,
     devices: Vec<[i64; 2]>,
-    cell_m2: f64,
-    h2: f64,
-    power_factor: f64,
     risk: [i64; 4],
-    num_actions: u32,
     state: EnvState,
     info: StepInfo,
+}
+
+impl InfoSink for StepInfo {
+    #[inline]
+    fn record(
+        &mut self,
+        uav: usize,
+        power_w: f64,
+        in_risk: bool,
+        penalty: bool,
+        served: Option<u32>,
+        lost: bool,
+    ) {
+        self.power_w[uav] = power_w;
+        self.in_risk[uav] = in_risk;
+        self.penalty[uav] = penalty;
+        self.served[uav] = served;
+        self.lost[uav] = lost;
+    }
+    #[inline]
+    fn aoi_mean(&mut self, mean: f64) {
+        self.aoi_mean = mean;
+    }
 }
 
 impl Env {
@@ -123,24 +141,15 @@ impl Env {
         cfg.validate()?;
         task.validate(&cfg)?;
         let uavs = cfg.uavs as usize;
+        let dynamics = Dynamics::new(&cfg);
         let mut env = Env {
-            grid: cfg.grid as i64,
-            mv: cfg.move_cells as i64,
             devices: task
                 .devices
                 .iter()
                 .map(|c| [c[0] as i64, c[1] as i64])
                 .collect(),
-            cell_m2: cfg.cell_m * cfg.cell_m,
-            h2: cfg.altitude_m * cfg.altitude_m,
-            power_factor: cfg.power_factor(),
-            risk: [
-                task.risk_origin[0] as i64,
-                (task.risk_origin[0] + cfg.risk_w) as i64,
-                task.risk_origin[1] as i64,
-                (task.risk_origin[1] + cfg.risk_h) as i64,
-            ],
-            num_actions: cfg.num_actions() as u32,
+            risk: dynamics.risk_rect(&task),
+            dynamics,
             state: EnvState {
                 t: 0,
                 uav_cells: vec![[0, 0]; uavs],
@@ -195,12 +204,6 @@ impl Env {
         self.state.t >= self.cfg.episode_len
     }
 
-    /// True when cell (x, y) is inside the risk region.
-    #[inline]
-    fn in_risk(&self, x: i64, y: i64) -> bool {
-        x >= self.risk[0] && x < self.risk[1] && y >= self.risk[2] && y < self.risk[3]
-    }
-
     /// Starts a new episode, seeding the environment's generator with `seed`.
     pub fn reset(&mut self, seed: u64) {
         self.state.rng = EnvRng::seed_from(seed);
@@ -210,20 +213,14 @@ impl Env {
     /// Starts a new episode drawing from the generator's current stream (no reseed): what
     /// batched environments do on auto-reset.
     pub fn reset_continue(&mut self) {
-        let l = self.grid as u64;
-        for i in 0..self.state.uav_cells.len() {
-            // Uniform over the cells outside the risk region, by rejection (the config
-            // guarantees such cells exist).
-            let cell = loop {
-                let c = self.state.rng.below(l * l);
-                let (x, y) = ((c % l) as i64, (c / l) as i64);
-                if !self.in_risk(x, y) {
-                    break [x as u32, y as u32];
-                }
-            };
-            self.state.uav_cells[i] = cell;
-        }
-        self.start_episode();
+        let st = StateMut {
+            t: &mut self.state.t,
+            cells: &mut self.state.uav_cells,
+            aoi: &mut self.state.aoi,
+            rng: &mut self.state.rng,
+        };
+        self.dynamics.reset(&self.risk, st);
+        self.info.clear();
     }
 
     /// Starts a new episode with the UAVs at given cells (e.g. to replay a recorded
@@ -245,7 +242,7 @@ impl Env {
                     g = self.cfg.grid
                 )));
             }
-            if self.in_risk(c[0] as i64, c[1] as i64) {
+            if in_risk(&self.risk, c[0] as i64, c[1] as i64) {
                 return Err(Error::Shape(format!(
                     "start cell of uav {i} ({}, {}) is inside the risk region; UAVs start outside it",
                     c[0], c[1]
@@ -254,36 +251,15 @@ impl Env {
         }
         self.state.rng = EnvRng::seed_from(seed);
         self.state.uav_cells.copy_from_slice(cells);
-        self.start_episode();
-        Ok(())
-    }
-
-    fn start_episode(&mut self) {
         self.state.t = 0;
         self.state.aoi.fill(1);
         self.info.clear();
+        Ok(())
     }
 
     /// Checks an action vector: one action per UAV, each in [0, 5(D+1)).
     pub fn check_actions(&self, actions: &[u32]) -> Result<()> {
-        if actions.len() != self.num_agents() {
-            return Err(Error::Action(format!(
-                "{} actions given, expected one per UAV ({})",
-                actions.len(),
-                self.num_agents()
-            )));
-        }
-        if let Some((i, a)) = actions
-            .iter()
-            .enumerate()
-            .find(|(_, a)| **a >= self.num_actions)
-        {
-            return Err(Error::Action(format!(
-                "action {a} of uav {i} is out of range: allowed 0..{} (5 × (devices + 1))",
-                self.num_actions
-            )));
-        }
-        Ok(())
+        check_actions(actions, self.num_agents(), self.dynamics.num_actions)
     }
 
     /// One step with the UAVs' actions (SPEC §1 order: AoI increment; per UAV move, risk,
@@ -293,106 +269,35 @@ impl Env {
         if self.is_done() {
             return Err(Error::EpisodeOver { t: self.state.t });
         }
-        Ok(self.step_unchecked(actions))
-    }
-
-    /// [`Env::step`] without the checks; the caller guarantees valid actions and an
-    /// unfinished episode (batched stepping checks all environments first).
-    #[inline]
-    pub(crate) fn step_unchecked(&mut self, actions: &[u32]) -> Step {
-        let aoi_max = self.cfg.aoi_max;
-        // 1. Every device ages by one slot, up to the cap.
-        for a in self.state.aoi.iter_mut() {
-            *a = (*a + 1).min(aoi_max);
-        }
-        // 2. UAVs in order: move (clamped), risk, then power and serving.
-        let n_dev = self.devices.len() as u32;
-        let last = self.grid - 1;
-        let mut cost = 0.0;
-        for (i, &action) in actions.iter().enumerate() {
-            let (device, direction) = decode_action(action);
-            let [x0, y0] = self.state.uav_cells[i];
-            let (mut x, mut y) = (x0 as i64, y0 as i64);
-            match direction {
-                1 => x = (x + self.mv).min(last),
-                2 => x = (x - self.mv).max(0),
-                3 => y = (y + self.mv).min(last),
-                4 => y = (y - self.mv).max(0),
-                _ => {}
-            }
-            self.state.uav_cells[i] = [x as u32, y as u32];
-            let in_risk = self.in_risk(x, y);
-            // The risk draw happens only inside the region, so p_risk ∈ {0, 1} leaves no
-            // randomness after reset (the reference trajectories rely on it).
-            let penalty = in_risk && self.state.rng.bernoulli(self.cfg.p_risk);
-            if penalty {
-                cost += self.cfg.penalty;
-            }
-            self.info.in_risk[i] = in_risk;
-            self.info.penalty[i] = penalty;
-            self.info.power_w[i] = 0.0;
-            self.info.served[i] = None;
-            self.info.lost[i] = false;
-            if device < n_dev {
-                let [dx, dy] = self.devices[device as usize];
-                let (ex, ey) = (x - dx, y - dy);
-                let mut power =
-                    (self.cell_m2 * (ex * ex + ey * ey) as f64 + self.h2) * self.power_factor;
-                let delivered = match self.cfg.fading {
-                    Fading::None => true,
-                    Fading::Rayleigh => {
-                        power /= self.state.rng.exp1();
-                        power <= self.cfg.p_max_w
-                    }
-                };
-                if delivered {
-                    cost += self.task.lambda * power;
-                    self.state.aoi[device as usize] = 1;
-                    self.info.power_w[i] = power;
-                    self.info.served[i] = Some(device);
-                } else {
-                    self.info.lost[i] = true;
-                }
-            }
-        }
-        // 3. Shared reward, on the AoI after serving.
-        let aoi_sum: u64 = self.state.aoi.iter().map(|&a| a as u64).sum();
-        let aoi_mean = aoi_sum as f64 / n_dev as f64;
-        let aoi_term = match &self.task.weights {
-            None => aoi_mean,
-            Some(w) => w
-                .iter()
-                .zip(&self.state.aoi)
-                .map(|(w, &a)| w * a as f64)
-                .sum(),
+        let task = TaskView {
+            devices: &self.devices,
+            risk: self.risk,
+            lambda: self.task.lambda,
+            weights: self.task.weights.as_deref(),
         };
-        self.info.aoi_mean = aoi_mean;
-        // 4. Time.
-        self.state.t += 1;
-        Step {
-            reward: -cost - aoi_term,
-            done: self.state.t == self.cfg.episode_len,
-        }
+        let st = StateMut {
+            t: &mut self.state.t,
+            cells: &mut self.state.uav_cells,
+            aoi: &mut self.state.aoi,
+            rng: &mut self.state.rng,
+        };
+        Ok(self.dynamics.step(task, st, actions, &mut self.info))
     }
 
     /// Writes the observation of UAV `agent`, (x, y, A_1..A_D), into `out` (length obs_dim).
     #[inline]
     pub fn observe(&self, agent: usize, out: &mut [f32]) {
-        let [x, y] = self.state.uav_cells[agent];
-        out[0] = x as f32;
-        out[1] = y as f32;
-        for (o, &a) in out[2..].iter_mut().zip(&self.state.aoi) {
-            *o = a as f32;
-        }
+        write_obs(
+            &self.state.uav_cells[agent..agent + 1],
+            &self.state.aoi,
+            out,
+        );
     }
 
     /// Writes every UAV's observation into `out` (length uavs × obs_dim, agent-major).
     #[inline]
     pub fn observe_all(&self, out: &mut [f32]) {
-        let od = self.cfg.obs_dim();
-        for (agent, chunk) in out.chunks_exact_mut(od).enumerate().take(self.num_agents()) {
-            self.observe(agent, chunk);
-        }
+        write_obs(&self.state.uav_cells, &self.state.aoi, out);
     }
 
     /// Observations of every UAV as a new vector.
@@ -452,4 +357,20 @@ impl Env {
         self.info.clear();
         Ok(())
     }
+}
+
+/// Checks one environment's action vector: `agents` actions, each below `num_actions`.
+pub(crate) fn check_actions(actions: &[u32], agents: usize, num_actions: u32) -> Result<()> {
+    if actions.len() != agents {
+        return Err(Error::Action(format!(
+            "{} actions given, expected one per UAV ({agents})",
+            actions.len()
+        )));
+    }
+    if let Some((i, a)) = actions.iter().enumerate().find(|(_, a)| **a >= num_actions) {
+        return Err(Error::Action(format!(
+            "action {a} of uav {i} is out of range: allowed 0..{num_actions} (5 × (devices + 1))"
+        )));
+    }
+    Ok(())
 }

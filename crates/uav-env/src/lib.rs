@@ -33,6 +33,7 @@ mod config;
 pub mod dataset;
 mod env;
 mod error;
+mod kernel;
 mod metrics;
 mod policy;
 mod rng;
