@@ -16,6 +16,7 @@ venv="${MCQR_TEST_VENV:-$(mktemp -d)/venv}"
 python3 -m venv "$venv"
 "$venv/bin/python" -m pip install --quiet --upgrade pip
 "$venv/bin/python" -m pip install --quiet './crates/pyenv[test]' mcap mcap-protobuf-support
-# Each suite from its own directory so its pytest config (filterwarnings = error) applies.
-(cd crates/pyenv && "$venv/bin/python" -m pytest -q)
+# One pytest run per suite: pytest takes its config (filterwarnings = error) from the
+# suite's own pyproject.toml; the MCAP decode suite has none, so -W error is explicit.
+"$venv/bin/python" -m pytest -q crates/pyenv/tests
 "$venv/bin/python" -m pytest -q -W error crates/uav-env/tests/python
