@@ -23,6 +23,7 @@ pub mod checkpoint;
 pub mod error;
 pub mod loss;
 pub mod optim;
+pub mod params;
 pub mod policy;
 pub mod qnet;
 pub mod trainer;
@@ -35,6 +36,7 @@ pub use loss::{
     AgentQuantiles, LossConfig, LossKind, LossParts, LossValues, Mixer, OfflineLoss, TauWeighting,
 };
 pub use optim::{OptimConfig, Optimiser, clip_global_norm, detached, polyak_update};
+pub use params::axpy;
 pub use policy::{Policy, Risk};
 pub use qnet::{AgentNets, QNet, QNetConfig};
 pub use trainer::{

@@ -15,11 +15,11 @@ pub struct OptimConfig {
     /// Adam learning rate.
     pub lr: f64,
     /// Adam β₁.
-    pub beta_1: f32,
+    pub beta_1: f64,
     /// Adam β₂.
-    pub beta_2: f32,
+    pub beta_2: f64,
     /// Adam ε: 1e-8 as `torch.optim.Adam` (burn's default is 1e-5).
-    pub epsilon: f32,
+    pub epsilon: f64,
     /// Maximum global gradient norm, `None` for no clipping.
     pub grad_clip: Option<f64>,
 }
@@ -96,9 +96,9 @@ impl Optimiser {
     pub fn new(config: OptimConfig, mixer: Mixer) -> Result<Self> {
         config.validate()?;
         let adam = AdamConfig::new()
-            .with_beta_1(config.beta_1)
-            .with_beta_2(config.beta_2)
-            .with_epsilon(config.epsilon)
+            .with_beta_1(config.beta_1 as f32)
+            .with_beta_2(config.beta_2 as f32)
+            .with_epsilon(config.epsilon as f32)
             .init();
         Ok(Self {
             config,

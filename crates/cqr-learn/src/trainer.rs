@@ -153,6 +153,18 @@ pub fn gradients_at(
     (grads, values)
 }
 
+/// The same networks as fresh leaf parameters on `device` (same ids).
+fn rebuild(nets: &AgentNets, device: &Device) -> Result<AgentNets> {
+    let cfg = nets.config();
+    let nets = nets
+        .nets
+        .iter()
+        .enumerate()
+        .map(|(i, n)| cfg.from_parameters(i, &n.parameters(), device))
+        .collect::<Result<_>>()?;
+    Ok(AgentNets { nets })
+}
+
 /// Statistics of one step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StepStats {
@@ -208,7 +220,10 @@ impl Learner {
             ));
         }
         let device = train_device();
-        let online = online.to_device(&device).train();
+        // Rebuild from the values: fresh leaf parameters on the training device whatever
+        // `online` was (plain, autodiff, or non-leaf fast weights of a MAML step), with the
+        // same deterministic parameter ids.
+        let online = rebuild(&online, &device)?;
         let target = detached(&online);
         let loss = config.loss.init(config.net.quantiles)?;
         let optim = Optimiser::new(config.optim.clone(), config.loss.mixer)?;
@@ -251,9 +266,18 @@ impl Learner {
         &self.target
     }
 
-    /// Replaces θ (e.g. after an outer MAML update computed elsewhere). Targets are left.
-    pub fn set_online(&mut self, online: AgentNets) {
-        self.online = online.to_device(&self.device);
+    /// Replaces θ by (a copy of the values of) `online`, e.g. after an outer MAML update
+    /// computed elsewhere. Targets and Adam state are left as they are.
+    pub fn set_online(&mut self, online: &AgentNets) -> Result<()> {
+        if online.agents() != self.config.agents || online.config() != self.config.net {
+            return Err(Error::shape(
+                "networks",
+                format!("{} × {:?}", online.agents(), online.config()),
+                format!("{} × {:?}", self.config.agents, self.config.net),
+            ));
+        }
+        self.online = rebuild(online, &self.device)?;
+        Ok(())
     }
 
     /// Replaces θ̂.

@@ -1,0 +1,645 @@
+//! Trainer, optimiser, policy and checkpoint behaviour.
+
+use burn::optim::GradientsParams;
+use burn::prelude::*;
+use cqr_learn::{
+    AgentNets, Algorithm, Batch, Checkpoint, Error, Learner, LearnerConfig, Policy, QNetConfig,
+    Risk, axpy, clip_global_norm, gradients_at, load_nets, polyak_update, save_nets, train_device,
+};
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+use uav_env::Transitions;
+
+/// Two states, three actions, one or more identical agents; shared reward = sum of the
+/// agents' rewards. s0: a0 → r 1, go to s1; a1 → r −1, stay. s1: a0 → r 0, end; a1 → r 2,
+/// end. a2 is never in the data. With γ = 0.9: Q(s1) = (0, 2, ·), Q(s0) = (2.8, 1.52, ·), so
+/// the optimal actions are a0 in s0 and a1 in s1.
+fn chain(rows: usize, agents: usize, seed: u64) -> Transitions {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let mut t = Transitions::with_capacity(agents, 2, rows);
+    let one_hot = |s: usize| if s == 0 { [1.0f32, 0.0] } else { [0.0, 1.0] };
+    for _ in 0..rows {
+        let s = rng.random_range(0..2usize);
+        let mut r = 0.0;
+        let mut done = 0;
+        let mut next = s;
+        for _ in 0..agents {
+            let a = rng.random_range(0..2u32);
+            let (ri, ni, di) = match (s, a) {
+                (0, 0) => (1.0, 1, 0),
+                (0, _) => (-1.0, 0, 0),
+                (_, 0) => (0.0, 1, 1),
+                _ => (2.0, 1, 1),
+            };
+            // all agents see the same state; the transition follows agent 0
+            if t.actions.len() % agents == 0 {
+                next = ni;
+                done = di;
+            }
+            r += ri;
+            t.actions.push(a);
+            t.obs.extend_from_slice(&one_hot(s));
+        }
+        for _ in 0..agents {
+            t.next_obs.extend_from_slice(&one_hot(next));
+            t.power_w.push(0.0);
+            t.in_risk.push(0);
+            t.penalty.push(0);
+            t.served.push(-1);
+        }
+        t.reward.push(r);
+        t.done.push(done);
+    }
+    t.validate().unwrap();
+    t
+}
+
+fn small_config(
+    alg: Algorithm,
+    agents: usize,
+    obs_dim: usize,
+    num_actions: usize,
+) -> LearnerConfig {
+    let mut cfg = LearnerConfig::paper(alg, agents, obs_dim, num_actions);
+    cfg.net.hidden = vec![32, 32];
+    cfg
+}
+
+fn learn_chain(alg: Algorithm, agents: usize) {
+    // Same-state agents with the chain's transitions taken from agent 0 only make sense for
+    // one agent unless the agents act alike, so multi-agent data uses agent 0's action for
+    // all (the VDN sum then sees a consistent reward).
+    let mut data = chain(256, 1, 3);
+    if agents > 1 {
+        let mut multi = Transitions::with_capacity(agents, 2, data.len());
+        for r in 0..data.len() {
+            for _ in 0..agents {
+                multi.obs.extend_from_slice(data.obs_of(r, 0));
+                multi.next_obs.extend_from_slice(data.next_obs_of(r, 0));
+                multi.actions.push(data.actions[r]);
+                multi.power_w.push(0.0);
+                multi.in_risk.push(0);
+                multi.penalty.push(0);
+                multi.served.push(-1);
+            }
+            multi.reward.push(data.reward[r] * agents as f32);
+            multi.done.push(data.done[r]);
+        }
+        data = multi;
+    }
+    let mut cfg = small_config(alg, agents, 2, 3);
+    cfg.loss.gamma = 0.9;
+    cfg.optim.lr = 3e-3;
+    cfg.target_tau = 0.05;
+    cfg.batch_size = 32;
+    cfg.seed = 11;
+    let mut learner = Learner::new(cfg).unwrap();
+    let stats = learner.fit(&data, 40).unwrap();
+    assert!(
+        stats.last().unwrap().loss.total < stats[0].loss.total,
+        "{alg}: loss did not fall: {stats:?}"
+    );
+    let policy = Policy::new(learner.online(), Risk::Mean).unwrap();
+    let obs: Vec<f32> = [[1.0f32, 0.0], [0.0, 1.0]]
+        .iter()
+        .flat_map(|o| std::iter::repeat_n(o.to_vec(), agents).flatten())
+        .collect();
+    let acts = policy.act(&obs, 2).unwrap();
+    for i in 0..agents {
+        assert_eq!(
+            acts[i], 0,
+            "{alg}: agent {i} in s0 should take a0 (to s1), took {}",
+            acts[i]
+        );
+        assert_eq!(
+            acts[agents + i],
+            1,
+            "{alg}: agent {i} in s1 should take a1 (r 2), took {}",
+            acts[agents + i]
+        );
+    }
+    // the out-of-data action a2 is held below the data actions by the conservative term
+    let q = policy
+        .action_values(
+            0,
+            Tensor::<2>::from_data(
+                TensorData::new(vec![1.0f32, 0.0, 0.0, 1.0], [2, 2]),
+                &Device::flex(),
+            ),
+        )
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    assert!(
+        q[2] < q[0] && q[5] < q[4],
+        "{alg}: OOD action not conservative: {q:?}"
+    );
+}
+
+#[test]
+fn cql_learns_the_two_state_chain() {
+    learn_chain(Algorithm::ICql, 1);
+}
+
+#[test]
+fn cqr_learns_the_two_state_chain() {
+    learn_chain(Algorithm::ICqr, 1);
+}
+
+#[test]
+fn ctde_cqr_learns_the_two_state_chain_with_two_agents() {
+    learn_chain(Algorithm::CtdeCqr, 2);
+}
+
+/// Random transitions in the real environment's shape (2 UAVs, obs 12, 55 actions).
+fn env_like(rows: usize, seed: u64) -> Transitions {
+    let cfg = uav_env::EnvConfig::paper();
+    let task = uav_env::TaskDistribution::new(&cfg).sample(seed);
+    let mut env = uav_env::Env::new(cfg.clone(), task).unwrap();
+    env.reset(seed);
+    let (agents, od) = (cfg.uavs as usize, cfg.obs_dim());
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let mut t = Transitions::with_capacity(agents, od, rows);
+    let mut obs = vec![0f32; agents * od];
+    for _ in 0..rows {
+        env.observe_all(&mut obs);
+        let acts: Vec<u32> = (0..agents)
+            .map(|_| rng.random_range(0..cfg.num_actions() as u32))
+            .collect();
+        let step = env.step(&acts).unwrap();
+        t.obs.extend_from_slice(&obs);
+        t.actions.extend_from_slice(&acts);
+        t.reward.push(step.reward as f32);
+        env.observe_all(&mut obs);
+        t.next_obs.extend_from_slice(&obs);
+        t.done.push(u8::from(step.done));
+        for _ in 0..agents {
+            t.power_w.push(0.0);
+            t.in_risk.push(0);
+            t.penalty.push(0);
+            t.served.push(-1);
+        }
+        if step.done {
+            env.reset_continue();
+        }
+    }
+    t
+}
+
+#[test]
+fn every_algorithm_trains_on_a_dataset() {
+    let data = env_like(192, 5);
+    // rewards are in the hundreds; scale them so a few steps at lr 1e-3 visibly fit
+    let mut data_scaled = data.clone();
+    data_scaled.reward.iter_mut().for_each(|r| *r /= 100.0);
+    let all = Batch::all(&data_scaled, &train_device());
+    for alg in Algorithm::ALL {
+        let mut cfg = small_config(alg, 2, 12, 55);
+        cfg.optim.lr = 1e-3;
+        let mut learner = Learner::new(cfg).unwrap();
+        let before = learner.evaluate(&all);
+        let stats = learner.fit(&data_scaled, 3).unwrap();
+        let after = learner.evaluate(&all);
+        assert_eq!(stats[0].steps, 3, "{alg}");
+        assert!(
+            after.total.is_finite() && after.total < before.total,
+            "{alg}: {before:?} → {after:?}"
+        );
+        if alg.loss_kind() == cqr_learn::LossKind::Dqn {
+            assert_eq!(after.conservative, 0.0);
+        } else {
+            assert!(after.conservative > 0.0, "{alg}");
+        }
+    }
+}
+
+#[test]
+fn same_seed_gives_same_weights_and_different_seed_does_not() {
+    let data = env_like(150, 1);
+    let run = |seed| {
+        let mut cfg = small_config(Algorithm::CtdeCqr, 2, 12, 55);
+        cfg.seed = seed;
+        let mut l = Learner::new(cfg).unwrap();
+        l.fit(&data, 2).unwrap();
+        (
+            l.online()
+                .nets
+                .iter()
+                .map(|n| n.parameters())
+                .collect::<Vec<_>>(),
+            l.target().nets[1].parameters(),
+        )
+    };
+    let bits = |p: &[(Vec<f32>, Vec<f32>)]| -> Vec<u32> {
+        p.iter()
+            .flat_map(|(w, b)| w.iter().chain(b))
+            .map(|x| x.to_bits())
+            .collect()
+    };
+    let (a, at) = run(4);
+    let (b, bt) = run(4);
+    let (c, _) = run(5);
+    for i in 0..2 {
+        assert_eq!(
+            bits(&a[i]),
+            bits(&b[i]),
+            "agent {i} differs for the same seed"
+        );
+    }
+    assert_eq!(bits(&at), bits(&bt));
+    assert_ne!(bits(&a[0]), bits(&c[0]));
+}
+
+#[test]
+fn global_clipping_matches_clip_grad_norm() {
+    let device = train_device();
+    let cfg = QNetConfig {
+        obs_dim: 3,
+        num_actions: 4,
+        quantiles: 2,
+        hidden: vec![5],
+    };
+    let nets = AgentNets::init(&cfg, 2, 0, &device).unwrap();
+    let x = Tensor::<2>::from_data(
+        TensorData::new(vec![1.0f32, -2.0, 3.0, 0.5, 0.1, -4.0], [2, 3]),
+        &device,
+    );
+    let loss = nets.nets[0]
+        .forward(x.clone())
+        .powi_scalar(2)
+        .sum()
+        .add(nets.nets[1].forward(x).sum().mul_scalar(30.0));
+    let grads = GradientsParams::from_grads(loss.backward(), &nets);
+    let flat = |g: &GradientsParams, nets: &[cqr_learn::QNet]| -> Vec<f32> {
+        let mut out = Vec::new();
+        for n in nets {
+            for l in &n.layers {
+                out.extend(
+                    g.get::<2>(l.weight.id)
+                        .unwrap()
+                        .into_data()
+                        .try_to_vec::<f32>()
+                        .unwrap(),
+                );
+                out.extend(
+                    g.get::<1>(l.bias.as_ref().unwrap().id)
+                        .unwrap()
+                        .into_data()
+                        .try_to_vec::<f32>()
+                        .unwrap(),
+                );
+            }
+        }
+        out
+    };
+    let raw = flat(&grads, &nets.nets);
+    let norm = raw.iter().map(|&v| (v as f64).powi(2)).sum::<f64>().sqrt();
+    assert!(norm > 1.0);
+    let mut g = grads;
+    let reported = clip_global_norm(&nets.nets, &mut g, 1.0);
+    assert!((reported as f64 - norm).abs() < 1e-4 * norm);
+    let clipped = flat(&g, &nets.nets);
+    let coef = 1.0 / (norm + 1e-6);
+    for (c, r) in clipped.iter().zip(&raw) {
+        assert!(((*c as f64) - (*r as f64) * coef).abs() < 1e-6 * (1.0 + r.abs() as f64));
+    }
+    let new_norm = clipped
+        .iter()
+        .map(|&v| (v as f64).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!((new_norm - 1.0).abs() < 1e-4, "{new_norm}");
+    // below the threshold nothing changes
+    let reported2 = clip_global_norm(&nets.nets, &mut g, 10.0);
+    assert!((reported2 - 1.0).abs() < 1e-4);
+    assert_eq!(flat(&g, &nets.nets), clipped);
+}
+
+#[test]
+fn polyak_update_is_the_convex_combination() {
+    let device = train_device();
+    let cfg = QNetConfig {
+        obs_dim: 2,
+        num_actions: 3,
+        quantiles: 1,
+        hidden: vec![4],
+    };
+    let online = AgentNets::init(&cfg, 2, 1, &device).unwrap();
+    let target = AgentNets::init(&cfg, 2, 2, &Device::flex()).unwrap();
+    let (o, t) = (online.nets[1].parameters(), target.nets[1].parameters());
+    let updated = polyak_update(target, &online, 0.25).unwrap();
+    let u = updated.nets[1].parameters();
+    for l in 0..2 {
+        for k in 0..o[l].0.len() {
+            let want = 0.75 * t[l].0[k] + 0.25 * o[l].0[k];
+            assert!((u[l].0[k] - want).abs() < 1e-6);
+        }
+    }
+    let other = AgentNets::init(
+        &QNetConfig {
+            hidden: vec![5],
+            ..cfg
+        },
+        2,
+        1,
+        &device,
+    )
+    .unwrap();
+    assert!(polyak_update(other, &online, 0.1).is_err());
+}
+
+/// A network whose output ignores the input (x = 1 → hidden 1) and returns `z` (flat j·A + a).
+fn constant_net(z: &[f32], n: usize, a: usize) -> AgentNets {
+    let cfg = QNetConfig {
+        obs_dim: 1,
+        num_actions: a,
+        quantiles: n,
+        hidden: vec![1],
+    };
+    let params = vec![(vec![1.0], vec![0.0]), (vec![0.0; n * a], z.to_vec())];
+    AgentNets {
+        nets: vec![cfg.from_parameters(0, &params, &Device::flex()).unwrap()],
+    }
+}
+
+#[test]
+fn cvar_policy_avoids_the_risky_action_the_mean_policy_takes() {
+    // action 0: quantiles {−10, 5, 5, 5} (mean 1.25, CVaR_.25 −10), listed unsorted;
+    // action 1: quantiles {0.5, 0.5, 1, 1} (mean 0.75, CVaR_.25 0.5).
+    let (n, a) = (4, 2);
+    let q0 = [5.0, 5.0, -10.0, 5.0];
+    let q1 = [1.0, 0.5, 1.0, 0.5];
+    let z: Vec<f32> = (0..n).flat_map(|j| [q0[j], q1[j]]).collect();
+    let nets = constant_net(&z, n, a);
+    let mean = Policy::new(&nets, Risk::Mean).unwrap();
+    let cvar = Policy::new(&nets, Risk::Cvar { beta: 0.25 }).unwrap();
+    assert_eq!(mean.act(&[1.0], 1).unwrap(), vec![0]);
+    assert_eq!(cvar.act(&[1.0], 1).unwrap(), vec![1]);
+    // CVaR_β at β = 1 is the mean; at β = 0.5 action 0 is (−10 + 5)/2
+    let v = |p: &Policy| {
+        p.action_values(0, Tensor::<2>::ones([1, 1], &Device::flex()))
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()
+    };
+    assert_eq!(
+        v(&Policy::new(&nets, Risk::Cvar { beta: 1.0 }).unwrap()),
+        v(&mean)
+    );
+    let half = v(&Policy::new(&nets, Risk::Cvar { beta: 0.5 }).unwrap());
+    assert!(
+        (half[0] + 2.5).abs() < 1e-6 && (half[1] - 0.5).abs() < 1e-6,
+        "{half:?}"
+    );
+    assert!("cvar:0".parse::<Risk>().is_err() && "cvar:1.5".parse::<Risk>().is_err());
+    assert_eq!(
+        "cvar:0.15".parse::<Risk>().unwrap(),
+        Risk::Cvar { beta: 0.15 }
+    );
+}
+
+#[test]
+fn batched_actions_equal_one_at_a_time_and_bad_shapes_are_errors() {
+    let cfg = QNetConfig::paper(12, 55, 8);
+    let nets = AgentNets::init(&cfg, 2, 9, &Device::flex()).unwrap();
+    let data = env_like(40, 2);
+    for risk in [Risk::Mean, Risk::Cvar { beta: 0.3 }] {
+        let p = Policy::new(&nets, risk).unwrap();
+        let all = p.act(&data.obs, 40).unwrap();
+        for r in 0..40 {
+            let one = p.act(&data.obs[r * 24..(r + 1) * 24], 1).unwrap();
+            assert_eq!(&all[r * 2..r * 2 + 2], &one[..], "row {r}");
+        }
+        let e = p.act(&data.obs[..23], 1).unwrap_err();
+        assert!(matches!(e, Error::Shape { .. }), "{e}");
+    }
+}
+
+#[test]
+fn checkpoint_round_trip_is_bit_identical_and_bad_files_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("nets.ckpt");
+    let mut cfg = small_config(Algorithm::MCtdeCqr, 2, 12, 55);
+    cfg.seed = 3;
+    let mut learner = Learner::new(cfg.clone()).unwrap();
+    learner.fit(&env_like(64, 3), 1).unwrap();
+    let extra = serde_json::to_value(&cfg).unwrap();
+    save_nets(
+        &path,
+        learner.online(),
+        Some(learner.target()),
+        Some(Algorithm::MCtdeCqr),
+        extra.clone(),
+    )
+    .unwrap();
+    let ck = Checkpoint::load(&path).unwrap();
+    assert_eq!(ck.header.algorithm, Some(Algorithm::MCtdeCqr));
+    assert_eq!(ck.header.extra, extra);
+    let back = ck.online_nets(&Device::flex()).unwrap();
+    let bits = |n: &cqr_learn::QNet| -> Vec<u32> {
+        n.parameters()
+            .iter()
+            .flat_map(|(w, b)| w.iter().chain(b).map(|x| x.to_bits()).collect::<Vec<_>>())
+            .collect()
+    };
+    for i in 0..2 {
+        assert_eq!(bits(&back.nets[i]), bits(&learner.online().nets[i]));
+        assert_eq!(
+            bits(&ck.target_nets(&Device::flex()).unwrap().unwrap().nets[i]),
+            bits(&learner.target().nets[i])
+        );
+    }
+    // same outputs after the round trip
+    let obs = Tensor::<2>::from_data(TensorData::new(vec![0.5f32; 24], [2, 12]), &Device::flex());
+    let a = learner.online().valid().nets[0]
+        .forward(obs.clone())
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    let b = back.nets[0]
+        .forward(obs)
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    assert_eq!(a, b);
+    // resaving gives the same bytes
+    let path2 = dir.path().join("again.ckpt");
+    ck.save(&path2).unwrap();
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        std::fs::read(&path2).unwrap()
+    );
+    // no temporary file left behind
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+
+    // another shape: the error names the field
+    let mut other = cfg.net.clone();
+    other.hidden = vec![64, 64];
+    let e = load_nets(&path, &other, 2, &Device::flex()).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::CheckpointMismatch {
+                field: "hidden",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(
+        e.to_string().contains("[32, 32]") && e.to_string().contains("[64, 64]"),
+        "{e}"
+    );
+    let e = load_nets(&path, &cfg.net, 3, &Device::flex()).unwrap_err();
+    assert!(e.to_string().contains("agents"), "{e}");
+    let mut q = cfg.net.clone();
+    q.quantiles = 1;
+    assert!(matches!(
+        load_nets(&path, &q, 2, &Device::flex()).unwrap_err(),
+        Error::CheckpointMismatch {
+            field: "quantiles",
+            ..
+        }
+    ));
+
+    // a foreign file
+    let foreign = dir.path().join("foreign.bin");
+    std::fs::write(&foreign, b"{\"not\": \"a checkpoint\"}").unwrap();
+    let e = Checkpoint::load(&foreign).unwrap_err().to_string();
+    assert!(e.contains("not an M-CQR checkpoint"), "{e}");
+    // truncated
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.path().join("cut.ckpt");
+    std::fs::write(&cut, &bytes[..bytes.len() - 10]).unwrap();
+    let e = Checkpoint::load(&cut).unwrap_err().to_string();
+    assert!(e.contains("truncated"), "{e}");
+    std::fs::write(&cut, &bytes[..30]).unwrap();
+    assert!(Checkpoint::load(&cut).is_err());
+    // corrupt payload
+    let mut bad = bytes.clone();
+    let last = bad.len() - 1;
+    bad[last] ^= 0x40;
+    std::fs::write(&cut, &bad).unwrap();
+    let e = Checkpoint::load(&cut).unwrap_err().to_string();
+    assert!(e.contains("checksum"), "{e}");
+    // missing file
+    assert!(matches!(
+        Checkpoint::load(dir.path().join("nope")).unwrap_err(),
+        Error::Io { .. }
+    ));
+}
+
+#[test]
+fn learner_rejects_inconsistent_configs() {
+    let mut cfg = small_config(Algorithm::ICql, 2, 12, 55);
+    cfg.net.quantiles = 8;
+    let e = Learner::new(cfg).unwrap_err().to_string();
+    assert!(e.contains("quantiles"), "{e}");
+    let mut cfg = small_config(Algorithm::ICqr, 2, 12, 55);
+    cfg.loss.mixer = cqr_learn::Mixer::Vdn;
+    assert!(
+        Learner::new(cfg)
+            .unwrap_err()
+            .to_string()
+            .contains("loss.mixer")
+    );
+    let mut cfg = small_config(Algorithm::CtdeCql, 2, 12, 55);
+    cfg.batch_size = 0;
+    assert!(
+        Learner::new(cfg)
+            .unwrap_err()
+            .to_string()
+            .contains("batch_size")
+    );
+    let mut cfg = small_config(Algorithm::CtdeCql, 2, 12, 55);
+    cfg.target_tau = 0.0;
+    assert!(
+        Learner::new(cfg)
+            .unwrap_err()
+            .to_string()
+            .contains("target_tau")
+    );
+    // a dataset of the wrong shape
+    let cfg = small_config(Algorithm::CtdeCql, 2, 12, 55);
+    let mut l = Learner::new(cfg).unwrap();
+    let mut data = env_like(10, 1);
+    data.actions[3] = 55;
+    let e = l.train_epoch(&data).unwrap_err().to_string();
+    assert!(e.contains("action 55") && e.contains("0..55"), "{e}");
+    let e = l.train_epoch(&chain(10, 2, 1)).unwrap_err().to_string();
+    assert!(e.contains("obs_dim"), "{e}");
+}
+
+#[test]
+fn gradients_at_other_parameters_line_up_with_theta() {
+    // MAML's pattern: θ′ = θ − η g built by `axpy` keeps θ's ids, so the gradient at θ′ is
+    // keyed like θ's, and feeds the one optimiser step.
+    let cfg = small_config(Algorithm::CtdeCql, 2, 12, 55);
+    let mut learner = Learner::new(cfg).unwrap();
+    let batch = Batch::all(&env_like(32, 8), learner.device());
+    let theta = learner.online().clone();
+    let (g, v0) = gradients_at(learner.loss(), &theta, learner.target(), &batch);
+    let theta_prime = axpy(&theta, -1e-2, &g);
+    let (g2, v1) = gradients_at(learner.loss(), &theta_prime, learner.target(), &batch);
+    assert!(
+        v1.total < v0.total,
+        "an SGD step along −g lowers the loss: {v0:?} → {v1:?}"
+    );
+    for (a, b) in theta.nets.iter().zip(&theta_prime.nets) {
+        for (la, lb) in a.layers.iter().zip(&b.layers) {
+            assert_eq!(la.weight.id, lb.weight.id);
+            assert!(g2.get::<2>(la.weight.id).is_some());
+        }
+    }
+    // θ′ = θ − η g exactly
+    let (p, pp) = (theta.nets[1].parameters(), theta_prime.nets[1].parameters());
+    let gw = g
+        .get::<2>(theta.nets[1].layers[0].weight.id)
+        .unwrap()
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    for k in 0..gw.len() {
+        assert!((pp[0].0[k] - (p[0].0[k] - 1e-2 * gw[k])).abs() < 1e-6);
+    }
+    // a central difference along g agrees with the directional derivative ‖g‖²
+    let eps = 1e-3;
+    let lp = cqr_learn::loss_at(
+        learner.loss(),
+        &axpy(&theta, eps, &g),
+        learner.target(),
+        &batch,
+    )
+    .values()
+    .total as f64;
+    let lm = cqr_learn::loss_at(
+        learner.loss(),
+        &axpy(&theta, -eps, &g),
+        learner.target(),
+        &batch,
+    )
+    .values()
+    .total as f64;
+    let mut g_sq = 0.0f64;
+    for n in &theta.nets {
+        for l in &n.layers {
+            g_sq += g
+                .get::<2>(l.weight.id)
+                .unwrap()
+                .square()
+                .sum()
+                .into_scalar::<f32>() as f64;
+            g_sq += g
+                .get::<1>(l.bias.as_ref().unwrap().id)
+                .unwrap()
+                .square()
+                .sum()
+                .into_scalar::<f32>() as f64;
+        }
+    }
+    let fd = (lp - lm) / (2.0 * eps);
+    assert!((fd - g_sq).abs() < 0.05 * g_sq, "fd {fd} vs ‖g‖² {g_sq}");
+    let before = learner.online().nets[0].parameters();
+    learner.apply_gradients(g2);
+    assert_ne!(before, learner.online().nets[0].parameters());
+}
