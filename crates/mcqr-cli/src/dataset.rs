@@ -1,0 +1,157 @@
+//! `mcqr-cli dataset info FILE`: metadata, counts and return statistics of a dataset.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use uav_env::{Dataset, SplitStats};
+
+/// Flags of `mcqr-cli dataset`.
+#[derive(Debug, Args)]
+pub struct DatasetArgs {
+    #[command(subcommand)]
+    command: DatasetCommand,
+}
+
+/// `mcqr-cli dataset` subcommands.
+#[derive(Debug, Subcommand)]
+enum DatasetCommand {
+    /// Print a dataset's metadata, split sizes and return statistics (checks the whole file).
+    Info(InfoArgs),
+}
+
+/// Flags of `mcqr-cli dataset info`.
+#[derive(Debug, Args)]
+struct InfoArgs {
+    /// The dataset file (.mcap, as written by `mcqr-cli collect`).
+    file: PathBuf,
+    /// Print JSON (metadata and statistics) instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `mcqr-cli dataset …`.
+pub fn run(args: DatasetArgs) -> Result<()> {
+    match args.command {
+        DatasetCommand::Info(a) => info(a),
+    }
+}
+
+fn info(args: InfoArgs) -> Result<()> {
+    let ds =
+        Dataset::read(&args.file).with_context(|| format!("reading {}", args.file.display()))?;
+    let (support, query) = ds.stats();
+    if args.json {
+        let v = serde_json::json!({
+            "file": args.file.display().to_string(),
+            "meta": ds.meta,
+            "support": summary_json(&support),
+            "query": summary_json(&query),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    let m = &ds.meta;
+    let bytes = std::fs::metadata(&args.file)
+        .map(|md| md.len())
+        .unwrap_or(0);
+    println!(
+        "{}  ({:.1} KiB)",
+        args.file.display(),
+        bytes as f64 / 1024.0
+    );
+    println!("  name            {}", m.name);
+    println!(
+        "  format          mcqr-dataset v{} (written by uav-env {})",
+        m.format_version, m.crate_version
+    );
+    println!("  behaviour       {}", m.behaviour);
+    if let uav_env::Behaviour::Dqn { settings } = &m.behaviour
+        && !settings.is_null()
+    {
+        println!("  dqn settings    {settings}");
+    }
+    println!("  seed            {}", m.seed);
+    println!(
+        "  experience rows support {}.., query {}..",
+        m.support_start, m.query_start
+    );
+    let t = &m.task;
+    println!(
+        "  task            λ = {}, risk origin ({}, {}), devices {:?}{}",
+        t.lambda,
+        t.risk_origin[0],
+        t.risk_origin[1],
+        t.devices,
+        if t.weights.is_some() {
+            ", weighted"
+        } else {
+            ""
+        }
+    );
+    let c = &m.config;
+    println!(
+        "  env             {}×{} grid, {} devices, {} UAVs, T = {}, p_risk {}, penalty {}, fading {}",
+        c.grid, c.grid, c.devices, c.uavs, c.episode_len, c.p_risk, c.penalty, c.fading
+    );
+    println!(
+        "  shapes          {} agents × obs_dim {}, {} actions per agent",
+        ds.support.agents,
+        ds.support.obs_dim,
+        c.num_actions()
+    );
+    for (name, s) in [("support", &support), ("query", &query)] {
+        print_split(name, s);
+    }
+    Ok(())
+}
+
+fn print_split(name: &str, s: &SplitStats) {
+    println!(
+        "  {name:<8} {} transitions, {} complete episodes (+{} rows of partial ones)",
+        s.rows, s.episodes, s.partial_rows
+    );
+    if s.episodes > 0 {
+        println!(
+            "           return mean {:.1} ± {:.1} (normalized {:.3}), min {:.1}, max {:.1}, CVaR15% {:.1}",
+            s.mean_return,
+            s.std_return,
+            s.normalized_mean_return(),
+            s.min_return,
+            s.max_return,
+            s.cvar15_return
+        );
+    }
+    println!(
+        "           reward/step {:.3}, violations {:.2}% of UAV-steps, {} penalties, power {}",
+        s.mean_reward,
+        s.violation_pct,
+        s.penalties,
+        s.power_dbm
+            .map_or("n/a".to_string(), |p| format!("{p:.2} dBm"))
+    );
+}
+
+fn summary_json(s: &SplitStats) -> serde_json::Value {
+    let num = |x: f64| {
+        if x.is_finite() {
+            serde_json::json!(x)
+        } else {
+            serde_json::Value::Null
+        }
+    };
+    serde_json::json!({
+        "rows": s.rows,
+        "episodes": s.episodes,
+        "partial_rows": s.partial_rows,
+        "mean_return": num(s.mean_return),
+        "std_return": num(s.std_return),
+        "min_return": num(s.min_return),
+        "max_return": num(s.max_return),
+        "cvar15_return": num(s.cvar15_return),
+        "mean_reward": num(s.mean_reward),
+        "violation_pct": num(s.violation_pct),
+        "penalties": s.penalties,
+        "power_dbm": s.power_dbm,
+    })
+}

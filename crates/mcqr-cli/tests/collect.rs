@@ -1,0 +1,257 @@
+//! Issue 4: `mcqr-cli collect` and `mcqr-cli dataset info` end to end, from the binary.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use uav_env::{Behaviour, Dataset};
+
+fn cli(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .args(args)
+        .output()
+        .expect("the mcqr-cli binary runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = cli(args);
+    assert!(
+        out.status.success(),
+        "mcqr-cli {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn err(args: &[&str]) -> String {
+    let out = cli(args);
+    assert!(!out.status.success(), "mcqr-cli {args:?} should fail");
+    String::from_utf8(out.stderr).unwrap()
+}
+
+fn tiny_config(dir: &Path) -> String {
+    let p = dir.join("tiny.toml");
+    std::fs::write(&p, "episode_len = 10\n").unwrap();
+    p.display().to_string()
+}
+
+fn collect_args<'a>(out: &'a str, cfg: &'a str, jobs: &'a str) -> Vec<&'a str> {
+    vec![
+        "collect",
+        "--train-tasks",
+        "3",
+        "--test-tasks",
+        "2",
+        "--seed",
+        "9",
+        "--support",
+        "60",
+        "--query",
+        "40",
+        "--behaviour",
+        "eps-det:0.3",
+        "--config",
+        cfg,
+        "--jobs",
+        jobs,
+        "--out",
+        out,
+    ]
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v = Vec::new();
+    for split in ["train", "test"] {
+        let mut names: Vec<_> = std::fs::read_dir(dir.join(split))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        names.sort();
+        for p in names {
+            v.push((
+                format!("{split}/{}", p.file_name().unwrap().to_string_lossy()),
+                std::fs::read(&p).unwrap(),
+            ));
+        }
+    }
+    v
+}
+
+#[test]
+fn collect_writes_datasets_and_manifest_identically_for_any_thread_count() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tiny_config(tmp.path());
+    let a = tmp.path().join("a");
+    let b = tmp.path().join("b");
+    let (a_s, b_s) = (a.display().to_string(), b.display().to_string());
+    let stdout = ok(&collect_args(&a_s, &cfg, "2"));
+    assert!(
+        stdout.contains("collected 3 train + 2 test datasets"),
+        "{stdout}"
+    );
+    ok(&collect_args(&b_s, &cfg, "1"));
+
+    let fa = files(&a);
+    let names: Vec<&str> = fa.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "train/train-000.mcap",
+            "train/train-001.mcap",
+            "train/train-002.mcap",
+            "test/test-000.mcap",
+            "test/test-001.mcap"
+        ]
+    );
+    // Same seed, 2 threads vs 1: identical bytes, and an identical manifest.
+    assert_eq!(fa, files(&b));
+    let ma = std::fs::read_to_string(a.join("tasks.json")).unwrap();
+    assert_eq!(ma, std::fs::read_to_string(b.join("tasks.json")).unwrap());
+
+    // Each file is a complete, self-describing dataset.
+    let manifest: serde_json::Value = serde_json::from_str(&ma).unwrap();
+    let ds = Dataset::read(a.join("train/train-002.mcap")).unwrap();
+    assert_eq!((ds.support.len(), ds.query.len()), (60, 40));
+    assert_eq!(ds.meta.behaviour, Behaviour::EpsDet { epsilon: 0.3 });
+    assert_eq!(ds.meta.config.episode_len, 10);
+    assert_eq!(ds.meta.name, "train-002");
+    assert_eq!(
+        serde_json::to_value(&ds.meta.task).unwrap(),
+        manifest["train"][2]["task"]
+    );
+    assert_eq!(manifest["train"][2]["seed"].as_u64().unwrap(), ds.meta.seed);
+    // Train and test tasks differ.
+    assert_ne!(manifest["train"][0]["task"], manifest["test"][0]["task"]);
+
+    // `dataset info` prints metadata, counts and returns.
+    let info = ok(&[
+        "dataset",
+        "info",
+        &a.join("test/test-001.mcap").display().to_string(),
+    ]);
+    for want in [
+        "test-001",
+        "eps-det:0.3",
+        "support  60 transitions",
+        "query    40 transitions",
+        "return mean",
+        "λ =",
+    ] {
+        assert!(info.contains(want), "missing {want:?} in:\n{info}");
+    }
+
+    // Re-collecting from the manifest with the same seed gives the same files.
+    let c = tmp.path().join("c");
+    let c_s = c.display().to_string();
+    let manifest_path = a.join("tasks.json").display().to_string();
+    ok(&[
+        "collect",
+        "--tasks-file",
+        &manifest_path,
+        "--seed",
+        "9",
+        "--support",
+        "60",
+        "--query",
+        "40",
+        "--behaviour",
+        "eps-det:0.3",
+        "--out",
+        &c_s,
+    ]);
+    assert_eq!(files(&c), fa);
+}
+
+#[test]
+fn existing_outputs_need_force_and_dry_run_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tiny_config(tmp.path());
+    let out = tmp.path().join("o");
+    let out_s = out.display().to_string();
+
+    let mut dry = collect_args(&out_s, &cfg, "1");
+    dry.push("--dry-run");
+    let plan = ok(&dry);
+    assert!(
+        plan.contains("train-000") && plan.contains("test/test-001.mcap"),
+        "{plan}"
+    );
+    assert!(!out.exists(), "--dry-run created {}", out.display());
+
+    ok(&collect_args(&out_s, &cfg, "1"));
+    let before = files(&out);
+    let e = err(&collect_args(&out_s, &cfg, "1"));
+    assert!(e.contains("--force") && e.contains("already holds"), "{e}");
+    assert_eq!(files(&out), before);
+
+    // --force with a smaller collection replaces the old one entirely.
+    let mut args = collect_args(&out_s, &cfg, "1");
+    args[2] = "1";
+    args.push("--force");
+    ok(&args);
+    assert_eq!(files(&out).len(), 1 + 2);
+}
+
+#[test]
+fn bad_flags_name_the_flag_and_the_allowed_values() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("x").display().to_string();
+    let cases: [(&[&str], &[&str]); 6] = [
+        (
+            &["--behaviour", "greedy"],
+            &["--behaviour", "random, det, eps-det"],
+        ),
+        (&["--behaviour", "eps-det:2"], &["--behaviour", "[0, 1]"]),
+        (&["--support", "0"], &["--support", "0"]),
+        (&["--query", "-5"], &["--query"]),
+        (&["--train-tasks", "ten"], &["--train-tasks"]),
+        (
+            &["--config", "/no/such/config.toml"],
+            &["--config", "/no/such/config.toml"],
+        ),
+    ];
+    for (extra, wants) in cases {
+        let mut args = vec!["collect", "--out", &out];
+        args.extend_from_slice(extra);
+        let e = err(&args);
+        for w in wants {
+            assert!(e.contains(w), "{extra:?}: missing {w:?} in: {e}");
+        }
+    }
+    // Zero tasks in total, and more tasks than a tasks file holds.
+    let e = err(&[
+        "collect",
+        "--out",
+        &out,
+        "--train-tasks",
+        "0",
+        "--test-tasks",
+        "0",
+    ]);
+    assert!(e.contains("--train-tasks"), "{e}");
+    let list = tmp.path().join("tasks.json");
+    std::fs::write(
+        &list,
+        r#"{"tasks": [{"devices": [[0,0],[1,1],[2,2],[3,3],[4,4],[5,5],[6,6],[7,7],[8,8],[9,9]], "risk_origin": [1, 1], "lambda": 100.0}]}"#,
+    )
+    .unwrap();
+    let e = err(&[
+        "collect",
+        "--out",
+        &out,
+        "--tasks-file",
+        &list.display().to_string(),
+        "--train-tasks",
+        "2",
+    ]);
+    assert!(
+        e.contains("--train-tasks 2") && e.contains("holds 1"),
+        "{e}"
+    );
+    assert!(!Path::new(&out).exists());
+
+    // `dataset info` on a file that is not a dataset: a clear error and a failing exit.
+    let junk = tmp.path().join("junk.mcap");
+    std::fs::write(&junk, b"hello").unwrap();
+    let e = err(&["dataset", "info", &junk.display().to_string()]);
+    assert!(e.contains("not an MCAP file"), "{e}");
+}
