@@ -8,6 +8,8 @@
 
 mod collect;
 mod dataset;
+mod eval;
+mod stats;
 
 use std::process::ExitCode;
 
@@ -28,12 +30,15 @@ enum Command {
     Collect(collect::CollectArgs),
     /// Inspect dataset files.
     Dataset(dataset::DatasetArgs),
+    /// Meta-test evaluation: fine-tune on every test task, run greedy episodes, print the table.
+    Eval(eval::EvalArgs),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Collect(args) => collect::run(args),
         Command::Dataset(args) => dataset::run(args),
+        Command::Eval(args) => eval::run(args),
     }
 }
 
