@@ -42,7 +42,7 @@ fn dataset_io(c: &mut Criterion) {
     let mut g = c.benchmark_group("dataset_io");
     g.sample_size(10);
     g.warm_up_time(Duration::from_millis(500));
-    g.measurement_time(Duration::from_secs(10));
+    g.measurement_time(Duration::from_secs(12));
     g.throughput(Throughput::Elements(ROWS as u64));
     g.bench_function("write_1M_transitions", |b| {
         b.iter(|| ds.write(black_box(&path)).unwrap())

@@ -54,8 +54,8 @@ fn synthetic(
             let ki = kk * 31 + i as u32;
             t.actions.push(ki % na);
             t.power_w.push(ki as f32 * 1e-4);
-            t.in_risk.push((ki % 3 == 0) as u8);
-            t.penalty.push((ki % 5 == 0) as u8);
+            t.in_risk.push(ki.is_multiple_of(3) as u8);
+            t.penalty.push(ki.is_multiple_of(5) as u8);
             t.served.push((ki % (cfg.devices + 1)) as i32 - 1);
             for j in 0..obs_dim {
                 t.obs.push((ki * 17 + j as u32) as f32 * 0.5);

@@ -91,8 +91,8 @@ impl Dataset {
         // The support split starts an episode when its first experience row does
         // (episodes are `episode_len` rows, back to back from row 0).
         let t = self.meta.config.episode_len as u64;
-        let support = SplitStats::of(&self.support, self.meta.support_start % t == 0);
-        let query = SplitStats::of(&self.query, self.meta.query_start % t == 0);
+        let support = SplitStats::of(&self.support, self.meta.support_start.is_multiple_of(t));
+        let query = SplitStats::of(&self.query, self.meta.query_start.is_multiple_of(t));
         (support, query)
     }
 }

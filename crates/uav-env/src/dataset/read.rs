@@ -10,7 +10,7 @@ use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOp
 use prost::Message as _;
 
 use super::error::{DatasetError, DatasetResult};
-use super::metadata::{self, Counts};
+use super::metadata::{self, Counts, DatasetMeta};
 use super::schema::{SCHEMA_NAME, Split, TransitionChunk};
 use super::{Dataset, FORMAT_VERSION};
 use crate::transitions::Transitions;
@@ -141,8 +141,6 @@ impl Dataset {
     }
 }
 
-use super::metadata::DatasetMeta;
-
 /// Decoding state while the records stream by.
 #[derive(Default)]
 struct ReadState {
@@ -190,10 +188,10 @@ impl ReadState {
                 }
             }
             op::MESSAGE => {
-                if let Record::Message { header, data } = parse(path, opcode, data)? {
-                    if self.our_channels.get(&header.channel_id).copied() == Some(true) {
-                        self.message(path, &data)?;
-                    }
+                if let Record::Message { header, data } = parse(path, opcode, data)?
+                    && self.our_channels.get(&header.channel_id).copied() == Some(true)
+                {
+                    self.message(path, &data)?;
                 }
             }
             _ => {}
