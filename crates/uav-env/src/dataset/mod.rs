@@ -44,7 +44,7 @@
 //! with open("train-000.mcap", "rb") as f:
 //!     reader = make_reader(f, decoder_factories=[DecoderFactory()])
 //!     meta = {m.name: m.metadata for m in reader.iter_metadata()}
-//!     for schema, channel, message, chunk in reader.iter_decoded_messages("/dataset/transitions"):
+//!     for schema, channel, message, chunk in reader.iter_decoded_messages(topics=["/dataset/transitions"]):
 //!         print(chunk.split, chunk.rows, list(chunk.reward)[:3])
 //! ```
 

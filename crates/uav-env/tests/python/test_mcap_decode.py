@@ -52,7 +52,7 @@ def test_the_readme_lines_decode_a_dataset(collection):
     with open(collection / "train" / "train-000.mcap", "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
-        chunks = [msg for _, _, _, msg in reader.iter_decoded_messages("/dataset/transitions")]
+        chunks = [msg for _, _, _, msg in reader.iter_decoded_messages(topics=["/dataset/transitions"])]
     assert meta["mcqr.dataset"]["format_version"] == "1"
     assert sum(c.rows for c in chunks if c.split == 1) == 130
     assert sum(c.rows for c in chunks if c.split == 2) == 70
