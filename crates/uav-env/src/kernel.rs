@@ -121,10 +121,7 @@ impl Dynamics {
         sink: &mut S,
     ) -> Step {
         // 1. Every device ages by one slot, up to the cap.
-        let aoi_max = self.aoi_max;
-        for a in st.aoi.iter_mut() {
-            *a = (*a + 1).min(aoi_max);
-        }
+        age(st.aoi, self.aoi_max);
         // 2. UAVs in order: move (clamped), risk, then power and serving.
         let n_dev = task.devices.len() as u32;
         let last = self.grid - 1;
@@ -173,7 +170,7 @@ impl Dynamics {
         }
         // 3. Shared reward, on the AoI after serving.
         // AoI ≤ aoi_max (u32), summed in u64 so no device count can overflow.
-        let aoi_sum: u64 = st.aoi.iter().fold(0u64, |s, &a| s + a as u64);
+        let aoi_sum = sum(st.aoi);
         let aoi_mean = aoi_sum as f64 / n_dev as f64;
         let aoi_term = match task.weights {
             None => aoi_mean,
@@ -193,18 +190,58 @@ impl Dynamics {
     }
 }
 
+// The per-device loops below work in fixed blocks of 8 lanes plus a remainder: with the
+// device count only known at run time, this is the shape LLVM reliably vectorises.
+const LANES: usize = 8;
+
+/// A ← min(A + 1, cap) for every device.
+#[inline(always)]
+fn age(aoi: &mut [u32], cap: u32) {
+    let (blocks, rest) = aoi.as_chunks_mut::<LANES>();
+    for b in blocks {
+        for a in b.iter_mut() {
+            *a = (*a + 1).min(cap);
+        }
+    }
+    for a in rest {
+        *a = (*a + 1).min(cap);
+    }
+}
+
+/// Σ_d A_d, exact (AoI ≤ 10⁶ and at most 10⁴ devices fit in u64 many times over).
+#[inline(always)]
+fn sum(aoi: &[u32]) -> u64 {
+    let (blocks, rest) = aoi.as_chunks::<LANES>();
+    let mut acc = [0u64; LANES];
+    for b in blocks {
+        for j in 0..LANES {
+            acc[j] += b[j] as u64;
+        }
+    }
+    acc.iter().sum::<u64>() + rest.iter().map(|&a| a as u64).sum::<u64>()
+}
+
+/// AoIs as f32 (through i32: exact for AoI ≤ 10⁶, and the signed conversion vectorises on
+/// every x86-64 while u32 → f32 does not). `out` has the length of `aoi`.
+#[inline(always)]
+fn aoi_to_f32(aoi: &[u32], out: &mut [f32]) {
+    let (o_blocks, o_rest) = out.as_chunks_mut::<LANES>();
+    let (a_blocks, a_rest) = aoi.as_chunks::<LANES>();
+    for (o, a) in o_blocks.iter_mut().zip(a_blocks) {
+        *o = a.map(|v| v as i32 as f32);
+    }
+    for (o, &a) in o_rest.iter_mut().zip(a_rest) {
+        *o = a as i32 as f32;
+    }
+}
+
 /// Writes the per-UAV observations (x_i, y_i, A_1..A_D) of one environment.
-///
-/// Values go through i32 (cells < grid ≤ 10 000 and AoI ≤ aoi_max ≤ 10⁶ are exact), since
-/// the signed conversion vectorises on every x86-64 while u32 → f32 does not.
 #[inline(always)]
 pub(crate) fn write_obs(cells: &[[u32; 2]], aoi: &[u32], out: &mut [f32]) {
     let od = 2 + aoi.len();
     for (cell, o) in cells.iter().zip(out.chunks_exact_mut(od)) {
         o[0] = cell[0] as i32 as f32;
         o[1] = cell[1] as i32 as f32;
-        for (v, &a) in o[2..].iter_mut().zip(aoi) {
-            *v = a as i32 as f32;
-        }
+        aoi_to_f32(aoi, &mut o[2..]);
     }
 }
