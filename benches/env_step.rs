@@ -11,7 +11,9 @@ use uav_env::{BatchEnv, Env, EnvConfig, EnvRng, Task, TaskDistribution};
 /// Actions drawn once up front, so the bench measures the env and not the policy.
 fn action_table(cfg: &EnvConfig, rows: usize, seed: u64) -> Vec<u32> {
     let mut rng = EnvRng::seed_from(seed);
-    (0..rows).map(|_| rng.below(cfg.num_actions() as u64) as u32).collect()
+    (0..rows)
+        .map(|_| rng.below(cfg.num_actions() as u64) as u32)
+        .collect()
 }
 
 /// A task whose risk region covers the middle of the grid, so that UAVs wander in and out
@@ -49,7 +51,10 @@ fn single_step(c: &mut Criterion) {
 fn batched(c: &mut Criterion) {
     let mut g = c.benchmark_group("batch_step");
     for uavs in [2u32, 4, 8] {
-        let cfg = EnvConfig { uavs, ..EnvConfig::paper() };
+        let cfg = EnvConfig {
+            uavs,
+            ..EnvConfig::paper()
+        };
         for n in [1usize, 64, 1024] {
             if uavs != 2 && n != 1024 {
                 continue;
