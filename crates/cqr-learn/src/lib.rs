@@ -22,6 +22,7 @@ pub mod batch;
 pub mod checkpoint;
 pub mod error;
 pub mod loss;
+pub mod maml;
 pub mod optim;
 pub mod params;
 pub mod policy;
@@ -34,6 +35,10 @@ pub use checkpoint::{Checkpoint, CheckpointHeader, load_nets, save_nets};
 pub use error::{Error, Result};
 pub use loss::{
     AgentQuantiles, LossConfig, LossKind, LossParts, LossValues, Mixer, OfflineLoss, TauWeighting,
+};
+pub use maml::{
+    MetaConfig, MetaGradMode, MetaLearner, MultiTaskLearner, RunOptions, TaskData, TrainConfig,
+    meta_train, train,
 };
 pub use optim::{OptimConfig, Optimiser, clip_global_norm, detached, polyak_update};
 pub use params::axpy;

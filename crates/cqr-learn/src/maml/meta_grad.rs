@@ -1,0 +1,181 @@
+//! The MAML meta-gradient of one task (SPEC §4.1, the paper's eqs. 6–8).
+//!
+//! With support minibatches b_0 … b_{k−1}, a query minibatch q and Bellman targets from a
+//! fixed stop-gradient copy T of the meta-parameters:
+//!
+//! ```text
+//! θ_0     = θ
+//! θ_{t+1} = θ_t − η₁ ∇L_s(θ_t; b_t, T)                 t = 0 … k−1      (inner SGD)
+//! J(θ)    = L_q(θ_k; q, T)                                               (query loss at θ′ = θ_k)
+//! ∇J(θ)   = (I − η₁H_0) ⋯ (I − η₁H_{k−1}) ∇L_q(θ_k),   H_t = ∇²L_s(θ_t; b_t, T)
+//! ```
+//!
+//! - `first-order` (FOMAML) drops the Hessians: g = ∇L_q(θ′).
+//! - `fd-hvp` applies them backwards, v ← v − η₁ H_t v for t = k−1 … 0, with the central
+//!   finite difference H v ≈ [∇L_s(θ_t + εv) − ∇L_s(θ_t − εv)] / 2ε, ε = ε₀/‖v‖.
+//!
+//! The query loss is taken at the *adapted* θ′, as the paper and Finn et al. state; the
+//! authors' code takes it at θ, which is multi-task pre-training (SPEC §4.1).
+//!
+//! Independent learners (M-I-*) are one meta-learner per agent: their loss is a sum of
+//! per-agent losses, so the Hessian is block diagonal and one joint pass computes every
+//! agent's meta-gradient; ε is chosen per agent from that agent's ‖vᵢ‖ exactly as separate
+//! learners would. Under CTDE the agents share one loss, one ‖v‖ and one ε.
+
+use crate::batch::Batch;
+use crate::loss::{LossValues, Mixer, OfflineLoss};
+use crate::maml::param_vec::{ParamVec, shifted};
+use crate::qnet::AgentNets;
+use crate::trainer::{gradients_at, loss_at};
+
+use super::MetaGradMode;
+
+/// How one task's meta-gradient is computed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MetaGradSpec {
+    /// Inner SGD step η₁ (≥ 0).
+    pub inner_lr: f64,
+    /// First order or finite-difference second order.
+    pub mode: MetaGradMode,
+    /// ε₀ of the finite difference: the probe is ε₀ long whatever ‖v‖ is.
+    pub fd_eps: f64,
+}
+
+/// One task's meta-gradient and the losses seen on the way.
+#[derive(Debug, Clone)]
+pub struct TaskGradient {
+    /// ∇_θ L_q(θ′) (exact for one inner step up to the finite difference, or FOMAML's
+    /// approximation).
+    pub grad: ParamVec,
+    /// Support loss at θ (before adaptation), on b_0.
+    pub support: LossValues,
+    /// Query loss at the adapted θ′.
+    pub query: LossValues,
+}
+
+/// ∇L(params; batch, target) as a vector, and the loss values.
+pub fn grad_vec(
+    loss: &OfflineLoss,
+    params: &AgentNets,
+    target: &AgentNets,
+    batch: &Batch,
+) -> (ParamVec, LossValues) {
+    let (g, values) = gradients_at(loss, params, target, batch);
+    (ParamVec::from_grads(params, &g), values)
+}
+
+/// The inner loop: θ_0 = θ, θ_{t+1} = θ_t − η₁∇L_s(θ_t; b_t). Returns θ_0 … θ_k (the fast
+/// weights of every step, which the second-order pass revisits) and the support losses.
+pub fn adapt(
+    loss: &OfflineLoss,
+    theta: &AgentNets,
+    target: &AgentNets,
+    support: &[Batch],
+    inner_lr: f64,
+) -> (Vec<AgentNets>, Vec<LossValues>) {
+    let step = vec![-inner_lr; theta.agents()];
+    let mut path = Vec::with_capacity(support.len() + 1);
+    let mut losses = Vec::with_capacity(support.len());
+    path.push(theta.clone());
+    for b in support {
+        let current = path.last().expect("θ_0 is there");
+        let (g, values) = grad_vec(loss, current, target, b);
+        let next = shifted(current, &g, &step);
+        path.push(next);
+        losses.push(values);
+    }
+    (path, losses)
+}
+
+/// J(θ) = L_q(θ′): the MAML objective of one task, as a number (what the finite-difference
+/// check of the meta-gradient differentiates).
+pub fn maml_objective(
+    loss: &OfflineLoss,
+    theta: &AgentNets,
+    target: &AgentNets,
+    support: &[Batch],
+    query: &Batch,
+    inner_lr: f64,
+) -> LossValues {
+    let (path, _) = adapt(loss, theta, target, support, inner_lr);
+    let adapted = path.last().expect("θ′ is there");
+    loss_at(loss, adapted, target, query).values()
+}
+
+/// H v at `params` by a central difference of gradients, ε = ε₀/‖v‖ per clipping group
+/// (all agents under CTDE, each agent when independent). A zero block gives a zero product.
+pub fn hessian_vector_product(
+    loss: &OfflineLoss,
+    params: &AgentNets,
+    target: &AgentNets,
+    batch: &Batch,
+    v: &ParamVec,
+    fd_eps: f64,
+) -> ParamVec {
+    let sq = v.sq_norm_per_agent();
+    let norms: Vec<f64> = match loss.config().mixer {
+        Mixer::Vdn => vec![sq.iter().sum::<f64>().sqrt(); sq.len()],
+        Mixer::Independent => sq.iter().map(|s| s.sqrt()).collect(),
+    };
+    let eps: Vec<f64> = norms
+        .iter()
+        .map(|&n| if n > 0.0 { fd_eps / n } else { 0.0 })
+        .collect();
+    let neg: Vec<f64> = eps.iter().map(|e| -e).collect();
+    let (g_plus, _) = grad_vec(loss, &shifted(params, v, &eps), target, batch);
+    let (g_minus, _) = grad_vec(loss, &shifted(params, v, &neg), target, batch);
+    let mut hv = g_plus;
+    hv.add_scaled(-1.0, &g_minus);
+    let inv: Vec<f64> = eps
+        .iter()
+        .map(|&e| if e > 0.0 { 0.5 / e } else { 0.0 })
+        .collect();
+    hv.scale_per_agent(&inv);
+    hv
+}
+
+/// One task's meta-gradient (see the module docs): adapt on `support` (k = its length),
+/// differentiate the query loss at θ′, and for `fd-hvp` chain (I − η₁H_t) backwards.
+pub fn task_meta_gradient(
+    loss: &OfflineLoss,
+    theta: &AgentNets,
+    target: &AgentNets,
+    support: &[Batch],
+    query: &Batch,
+    spec: &MetaGradSpec,
+) -> TaskGradient {
+    // Inner loop: θ → θ′ by k SGD steps on the support batches.
+    let (path, support_losses) = adapt(loss, theta, target, support, spec.inner_lr);
+    let adapted = path.last().expect("θ′ is there");
+    // Outer gradient at the adapted parameters.
+    let (mut v, query_loss) = grad_vec(loss, adapted, target, query);
+    // Second order: v ← (I − η₁ H_s(θ_t)) v for t = k−1 … 0.
+    if spec.mode == MetaGradMode::FdHvp {
+        for (t, b) in support.iter().enumerate().rev() {
+            let hv = hessian_vector_product(loss, &path[t], target, b, &v, spec.fd_eps);
+            v.add_scaled(-spec.inner_lr, &hv);
+        }
+    }
+    // k ≥ 1 (validated), so there is a first support loss: the one at θ itself.
+    let support = support_losses[0];
+    TaskGradient {
+        grad: v,
+        support,
+        query: query_loss,
+    }
+}
+
+/// Mean of a set of loss values.
+pub(crate) fn mean_values(xs: &[LossValues]) -> LossValues {
+    let k = xs.len().max(1) as f32;
+    let mut m = LossValues::default();
+    for x in xs {
+        m.total += x.total;
+        m.td += x.td;
+        m.conservative += x.conservative;
+    }
+    m.total /= k;
+    m.td /= k;
+    m.conservative /= k;
+    m
+}

@@ -1,0 +1,231 @@
+//! MAML over the offline losses (SPEC §4.1, the paper's Algorithm 1) and the plain
+//! multi-task trainer of the non-meta algorithms, with the run plumbing both share.
+//!
+//! One meta-epoch (Algorithm 1, one outer step):
+//!
+//! ```text
+//! T ← stop-gradient(θ)                                  Bellman targets of this epoch
+//! sample U of the train tasks (seeded, without replacement)
+//! for each sampled task u:
+//!     θ′_u ← θ − η₁∇L_support(θ)       k inner SGD steps on support minibatches
+//!     g_u  ← ∇_θ L_query(θ′_u)          first-order, or second-order via FD Hessian-vector products
+//! g ← mean_u g_u
+//! θ ← Adam(θ, clip_global(g), η₂)
+//! ```
+//!
+//! The pieces: [`param_vec`] (vectors in parameter space and fast weights that keep the
+//! parameter ids), [`meta_grad`] (one task's meta-gradient), [`MetaLearner`] (the epoch
+//! above), [`MultiTaskLearner`] (the non-meta algorithms over all train tasks) and
+//! [`run`] (config, checkpoints, `metrics.jsonl`, resume): [`meta_train`] and [`train`] are
+//! the library entry points of `mcqr-cli meta-train` and `mcqr-cli train`.
+//!
+//! ```no_run
+//! use cqr_learn::maml::{MetaConfig, RunOptions, TaskData, meta_train};
+//! use cqr_learn::Algorithm;
+//! # fn tasks() -> Vec<TaskData> { unimplemented!() }
+//! let tasks: Vec<TaskData> = tasks(); // support + query split of every train task
+//! let cfg = MetaConfig::paper(Algorithm::MCtdeCqr, 2, 12, 55);
+//! let summary = meta_train(&cfg, &tasks, &RunOptions::new("runs/m-ctde-cqr"), &mut ())?;
+//! println!("best query loss {} at epoch {}", summary.best_query_loss, summary.best_epoch);
+//! # Ok::<(), cqr_learn::Error>(())
+//! ```
+
+pub mod meta_grad;
+mod meta_learner;
+mod multitask;
+pub mod param_vec;
+pub mod run;
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+use uav_env::Transitions;
+
+use crate::algorithm::Algorithm;
+use crate::batch::check_dataset;
+use crate::error::{Error, Result};
+use crate::loss::LossValues;
+use crate::trainer::LearnerConfig;
+
+pub use meta_grad::{
+    MetaGradSpec, TaskGradient, adapt, hessian_vector_product, maml_objective, task_meta_gradient,
+};
+pub use meta_learner::{MetaEpochStats, MetaLearner, TaskDraw};
+pub use multitask::{MultiTaskLearner, TrainConfig};
+pub use param_vec::{ParamVec, shifted};
+pub use run::{EpochMetrics, RunHooks, RunOptions, RunSummary, meta_train, train};
+
+/// How the meta-gradient is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MetaGradMode {
+    /// FOMAML: g ≈ ∇L_q(θ′), the Hessian terms dropped.
+    FirstOrder,
+    /// Second-order MAML with finite-difference Hessian-vector products, chained backwards
+    /// through the inner steps. Costs 2 extra gradients per inner step.
+    #[default]
+    FdHvp,
+}
+
+impl MetaGradMode {
+    /// The CLI / config name: `first-order` or `fd-hvp`.
+    pub fn name(self) -> &'static str {
+        match self {
+            MetaGradMode::FirstOrder => "first-order",
+            MetaGradMode::FdHvp => "fd-hvp",
+        }
+    }
+}
+
+impl fmt::Display for MetaGradMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for MetaGradMode {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().replace('_', "-").as_str() {
+            "first-order" | "fomaml" => Ok(MetaGradMode::FirstOrder),
+            "fd-hvp" => Ok(MetaGradMode::FdHvp),
+            _ => Err(Error::UnknownName {
+                what: "meta-gradient mode",
+                got: s.to_string(),
+                allowed: "first-order, fd-hvp".into(),
+            }),
+        }
+    }
+}
+
+/// Settings of a meta-training run. [`MetaConfig::paper`] gives SPEC §4.1's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetaConfig {
+    /// The networks, the loss, and the outer optimiser: `learner.optim.lr` is η₂ and
+    /// `learner.optim.grad_clip` the global clip of the outer step; `learner.batch_size` is
+    /// the support minibatch; `learner.seed` seeds the initial θ and the task / minibatch
+    /// sampling. `learner.algorithm` must be one of the four meta algorithms.
+    /// (`target_tau` and `drop_last` are not used: MAML bootstraps from stop-gradient θ.)
+    pub learner: LearnerConfig,
+    /// Inner SGD step η₁ ≥ 0 (paper 1e-3). 0 turns MAML into multi-task training.
+    pub inner_lr: f64,
+    /// Inner SGD steps k per task, ≥ 1 (paper 1).
+    pub inner_steps: usize,
+    /// Tasks U sampled per meta-epoch, 1 ≤ U ≤ number of train tasks (paper 5 of 10).
+    pub tasks_per_epoch: usize,
+    /// Meta-epochs, one outer Adam step each (paper 100).
+    pub epochs: usize,
+    /// First-order or finite-difference second-order meta-gradient.
+    pub mode: MetaGradMode,
+    /// ε₀ of the finite-difference HVP (the probe length; ε = ε₀/‖v‖). 1e-3 suits f32.
+    pub fd_eps: f64,
+    /// Rows of the query minibatch of each task (paper: the support batch size, 64).
+    pub query_batch_size: usize,
+}
+
+impl MetaConfig {
+    /// SPEC §4.1: paper networks and loss, η₁ = 1e-3, k = 1, U = 5, 100 epochs, Adam
+    /// η₂ = 1e-4 with global clip 1.0, batch 64, fd-hvp with ε₀ = 1e-3.
+    pub fn paper(algorithm: Algorithm, agents: usize, obs_dim: usize, num_actions: usize) -> Self {
+        Self {
+            learner: LearnerConfig::paper(algorithm, agents, obs_dim, num_actions),
+            inner_lr: 1e-3,
+            inner_steps: 1,
+            tasks_per_epoch: 5,
+            epochs: 100,
+            mode: MetaGradMode::FdHvp,
+            fd_eps: 1e-3,
+            query_batch_size: 64,
+        }
+    }
+
+    /// Checks every field, naming the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        self.learner.validate()?;
+        if !self.learner.algorithm.is_meta() {
+            return Err(Error::config(
+                "algorithm",
+                self.learner.algorithm,
+                "a meta algorithm: m-i-cql, m-ctde-cql, m-i-cqr, m-ctde-cqr (use `train` for the others)",
+            ));
+        }
+        if !(self.inner_lr.is_finite() && self.inner_lr >= 0.0) {
+            return Err(Error::config(
+                "inner_lr",
+                self.inner_lr,
+                "a finite number ≥ 0",
+            ));
+        }
+        if self.inner_steps == 0 {
+            return Err(Error::config("inner_steps", 0, "an integer ≥ 1"));
+        }
+        if self.tasks_per_epoch == 0 {
+            return Err(Error::config("tasks_per_epoch", 0, "an integer ≥ 1"));
+        }
+        if !(self.fd_eps.is_finite() && self.fd_eps > 0.0) {
+            return Err(Error::config("fd_eps", self.fd_eps, "a finite number > 0"));
+        }
+        if self.query_batch_size == 0 {
+            return Err(Error::config("query_batch_size", 0, "an integer ≥ 1"));
+        }
+        Ok(())
+    }
+
+    /// The per-task meta-gradient settings.
+    pub fn spec(&self) -> MetaGradSpec {
+        MetaGradSpec {
+            inner_lr: self.inner_lr,
+            mode: self.mode,
+            fd_eps: self.fd_eps,
+        }
+    }
+}
+
+/// One train task's offline data: the support split (inner loop) and the query split
+/// (meta-loss), as read from its MCAP file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskData {
+    /// The dataset's name, e.g. `train-003` (recorded in the run's config).
+    pub name: String,
+    /// Support split.
+    pub support: Transitions,
+    /// Query split.
+    pub query: Transitions,
+}
+
+impl From<uav_env::Dataset> for TaskData {
+    fn from(d: uav_env::Dataset) -> Self {
+        Self {
+            name: d.meta.name,
+            support: d.support,
+            query: d.query,
+        }
+    }
+}
+
+/// Checks every task's splits fit the networks of `learner`, naming the task and split.
+pub(crate) fn check_tasks(tasks: &[TaskData], learner: &LearnerConfig) -> Result<()> {
+    if tasks.is_empty() {
+        return Err(Error::config("tasks", 0, "at least one train task"));
+    }
+    for t in tasks {
+        for (split, data) in [("support", &t.support), ("query", &t.query)] {
+            check_dataset(data, learner.agents, &learner.net).map_err(|e| {
+                Error::shape(
+                    format!("task `{}`, {split} split", t.name),
+                    e,
+                    "data that fits the networks",
+                )
+            })?;
+        }
+    }
+    Ok(())
+}
+
+/// Sum of loss values, for averaging.
+pub(crate) fn add_values(acc: &mut LossValues, x: &LossValues) {
+    acc.total += x.total;
+    acc.td += x.td;
+    acc.conservative += x.conservative;
+}

@@ -1,0 +1,503 @@
+//! Run plumbing shared by meta-training and multi-task training: the run directory, its
+//! checkpoints, `metrics.jsonl`, and resuming. Nothing here is part of the algorithm.
+//!
+//! A run directory holds:
+//!
+//! | file | content |
+//! |---|---|
+//! | `config.json` | the resolved config and the train task names (written first) |
+//! | `metrics.jsonl` | one [`EpochMetrics`] per line, epoch 1 first |
+//! | `last.ckpt` | θ after the latest epoch ([`crate::Checkpoint`]) |
+//! | `best.ckpt` | θ of the epoch with the lowest query loss so far |
+//! | `state/LATEST` | name of the newest complete state directory |
+//! | `state/epoch-NNNNNN/` | `nets.ckpt` (θ, and θ̂ for `train`), `optim.bin` (Adam), `state.json` (epoch, RNG, best) |
+//!
+//! Every file is written to a temporary name and renamed; a state directory only counts
+//! once `LATEST` names it, so an interrupted run resumes from its last complete epoch, and
+//! because every random draw comes from the saved RNG, the resumed run is bit for bit the
+//! uninterrupted one (metrics lines of epochs after the state are dropped and recomputed).
+
+use std::io::Write;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use burn::prelude::*;
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+
+use crate::algorithm::Algorithm;
+use crate::checkpoint::{Checkpoint, save_nets};
+use crate::error::{Error, Result};
+use crate::loss::LossValues;
+use crate::maml::meta_learner::MetaLearner;
+use crate::maml::multitask::{MultiTaskLearner, TrainConfig};
+use crate::maml::{MetaConfig, TaskData};
+use crate::qnet::AgentNets;
+use crate::trainer::train_device;
+
+/// One line of `metrics.jsonl`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochMetrics {
+    /// Epoch number, from 1.
+    pub epoch: usize,
+    /// Meta-training: the sampled task indices; multi-task training: empty.
+    pub tasks: Vec<usize>,
+    /// Support loss parts: mean over sampled tasks at θ (meta), or mean training loss of
+    /// the epoch (train).
+    pub support: LossValues,
+    /// Query loss parts: mean over sampled tasks at the adapted θ′ (meta), or the loss of
+    /// the pooled query splits after the epoch (train). Picks `best.ckpt`.
+    pub query: LossValues,
+    /// Pre-clip global gradient norm per clipping group (mean over the epoch's steps).
+    pub grad_norm: Vec<f32>,
+    /// Optimiser steps taken so far.
+    pub steps: u64,
+}
+
+/// Callbacks of a run (progress bars, early stop). Every method has a default, and `()`
+/// is the no-op.
+pub trait RunHooks {
+    /// Called once before the first epoch runs: epochs already done (resume), and total.
+    fn on_start(&mut self, _done: usize, _total: usize) {}
+    /// Called after every epoch, once its files are written. `Break` stops the run there
+    /// (as an interruption would; it can be resumed).
+    fn on_epoch(&mut self, _metrics: &EpochMetrics) -> ControlFlow<()> {
+        ControlFlow::Continue(())
+    }
+}
+
+impl RunHooks for () {}
+
+/// Where a run writes, and whether it continues an earlier one.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunOptions {
+    /// The run directory (created if missing).
+    pub out: PathBuf,
+    /// Continue the run in `out` from its last complete epoch. Without it, `out` must be
+    /// new or empty.
+    pub resume: bool,
+}
+
+impl RunOptions {
+    /// A fresh run into `out`.
+    pub fn new(out: impl Into<PathBuf>) -> Self {
+        Self {
+            out: out.into(),
+            resume: false,
+        }
+    }
+
+    /// The same, resuming.
+    pub fn resuming(mut self, resume: bool) -> Self {
+        self.resume = resume;
+        self
+    }
+}
+
+/// What a run ended with.
+#[derive(Debug)]
+pub struct RunSummary {
+    /// Epochs done (including those of earlier, resumed parts).
+    pub epochs: usize,
+    /// Epoch of `best.ckpt` (0 if no epoch ran).
+    pub best_epoch: usize,
+    /// Its query loss (NaN if no epoch ran).
+    pub best_query_loss: f32,
+    /// θ after the last epoch (plain device).
+    pub nets: AgentNets,
+    /// True when a hook stopped the run before `epochs` of the config.
+    pub stopped: bool,
+    /// The run directory.
+    pub out: PathBuf,
+}
+
+/// Everything a learner needs to continue exactly.
+#[derive(Debug)]
+pub(crate) struct TrainState {
+    pub epoch: usize,
+    pub steps: u64,
+    pub rng: Pcg64,
+    pub online: AgentNets,
+    pub target: Option<AgentNets>,
+    pub optim: Vec<u8>,
+}
+
+/// What the run loop drives: a meta-learner or a multi-task learner.
+trait Trainee {
+    fn algorithm(&self) -> Algorithm;
+    fn epoch(&self) -> usize;
+    fn run_epoch(&mut self) -> EpochMetrics;
+    fn online(&self) -> &AgentNets;
+    fn snapshot(&self) -> Result<TrainState>;
+    fn restore(&mut self, s: TrainState) -> Result<()>;
+}
+
+impl Trainee for MetaLearner<'_> {
+    fn algorithm(&self) -> Algorithm {
+        self.config().learner.algorithm
+    }
+    fn epoch(&self) -> usize {
+        MetaLearner::epoch(self)
+    }
+    fn run_epoch(&mut self) -> EpochMetrics {
+        let s = self.meta_epoch();
+        EpochMetrics {
+            epoch: MetaLearner::epoch(self),
+            tasks: s.tasks,
+            support: s.support,
+            query: s.query,
+            grad_norm: s.grad_norm,
+            steps: MetaLearner::epoch(self) as u64,
+        }
+    }
+    fn online(&self) -> &AgentNets {
+        self.params()
+    }
+    fn snapshot(&self) -> Result<TrainState> {
+        MetaLearner::snapshot(self)
+    }
+    fn restore(&mut self, s: TrainState) -> Result<()> {
+        MetaLearner::restore(self, s)
+    }
+}
+
+impl Trainee for MultiTaskLearner {
+    fn algorithm(&self) -> Algorithm {
+        self.config().learner.algorithm
+    }
+    fn epoch(&self) -> usize {
+        MultiTaskLearner::epoch(self)
+    }
+    fn run_epoch(&mut self) -> EpochMetrics {
+        self.train_epoch()
+    }
+    fn online(&self) -> &AgentNets {
+        MultiTaskLearner::online(self)
+    }
+    fn snapshot(&self) -> Result<TrainState> {
+        MultiTaskLearner::snapshot(self)
+    }
+    fn restore(&mut self, s: TrainState) -> Result<()> {
+        MultiTaskLearner::restore(self, s)
+    }
+}
+
+/// Meta-trains θ with MAML (Algorithm 1) on `tasks`, writing the run into `opts.out`
+/// (see the module docs). The entry point of `mcqr-cli meta-train` and of `reproduce`.
+pub fn meta_train(
+    cfg: &MetaConfig,
+    tasks: &[TaskData],
+    opts: &RunOptions,
+    hooks: &mut dyn RunHooks,
+) -> Result<RunSummary> {
+    let mut learner = MetaLearner::new(cfg.clone(), tasks)?;
+    let resolved = resolved_config("meta-train", cfg, tasks)?;
+    drive(&mut learner, resolved, cfg.epochs, opts, hooks)
+}
+
+/// Trains a plain algorithm on the pooled train tasks (see [`MultiTaskLearner`]), writing
+/// the run into `opts.out`. The entry point of `mcqr-cli train`.
+pub fn train(
+    cfg: &TrainConfig,
+    tasks: &[TaskData],
+    opts: &RunOptions,
+    hooks: &mut dyn RunHooks,
+) -> Result<RunSummary> {
+    let mut learner = MultiTaskLearner::new(cfg.clone(), tasks)?;
+    let resolved = resolved_config("train", cfg, tasks)?;
+    drive(&mut learner, resolved, cfg.epochs, opts, hooks)
+}
+
+fn json_err(what: &str) -> impl FnOnce(serde_json::Error) -> Error + '_ {
+    move |source| Error::Json {
+        what: what.to_string(),
+        source,
+    }
+}
+
+fn resolved_config<C: Serialize>(
+    command: &str,
+    cfg: &C,
+    tasks: &[TaskData],
+) -> Result<serde_json::Value> {
+    Ok(serde_json::json!({
+        "command": command,
+        "config": serde_json::to_value(cfg).map_err(json_err("run config"))?,
+        "tasks": tasks.iter().map(|t| t.name.clone()).collect::<Vec<_>>(),
+    }))
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".tmp-{}", std::process::id()));
+    let tmp = path.with_file_name(name);
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    };
+    write().map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::Io {
+            path: path.to_path_buf(),
+            source: e,
+        }
+    })
+}
+
+/// The first place where two JSON values differ, as a path (`config.inner_lr`).
+fn first_difference(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> Option<String> {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            for (k, va) in x {
+                let p = if at.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{at}.{k}")
+                };
+                match y.get(k) {
+                    Some(vb) => {
+                        if let Some(d) = first_difference(va, vb, &p) {
+                            return Some(d);
+                        }
+                    }
+                    None => return Some(p),
+                }
+            }
+            y.keys()
+                .find(|k| !x.contains_key(*k))
+                .map(|k| format!("{at}.{k}"))
+        }
+        _ if a == b => None,
+        _ => Some(at.to_string()),
+    }
+}
+
+/// The resolved config with `epochs` blanked: resuming may extend a run, nothing else.
+fn comparable(v: &serde_json::Value) -> serde_json::Value {
+    let mut v = v.clone();
+    if let Some(c) = v.get_mut("config").and_then(|c| c.as_object_mut()) {
+        c.remove("epochs");
+    }
+    v
+}
+
+/// `state.json` of a state directory.
+#[derive(Debug, Serialize, Deserialize)]
+struct StateFile {
+    epoch: usize,
+    steps: u64,
+    rng: Pcg64,
+    best: Option<(usize, f32)>,
+}
+
+const STATE_DIR: &str = "state";
+const LATEST: &str = "LATEST";
+
+fn save_state(
+    out: &Path,
+    s: &TrainState,
+    algorithm: Algorithm,
+    best: Option<(usize, f32)>,
+) -> Result<()> {
+    let root = out.join(STATE_DIR);
+    let name = format!("epoch-{:06}", s.epoch);
+    let dir = root.join(&name);
+    std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+    save_nets(
+        dir.join("nets.ckpt"),
+        &s.online,
+        s.target.as_ref(),
+        Some(algorithm),
+        serde_json::json!({ "epoch": s.epoch }),
+    )?;
+    write_atomic(&dir.join("optim.bin"), &s.optim)?;
+    let file = StateFile {
+        epoch: s.epoch,
+        steps: s.steps,
+        rng: s.rng.clone(),
+        best,
+    };
+    let json = serde_json::to_vec_pretty(&file).map_err(json_err("run state"))?;
+    write_atomic(&dir.join("state.json"), &json)?;
+    // The state counts from here on.
+    write_atomic(&root.join(LATEST), name.as_bytes())?;
+    // Older states are no longer needed.
+    if let Ok(entries) = std::fs::read_dir(&root) {
+        for e in entries.flatten() {
+            let n = e.file_name();
+            let n = n.to_string_lossy();
+            if n.starts_with("epoch-") && n != name {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
+    Ok(())
+}
+
+fn load_state(out: &Path) -> Result<Option<(TrainState, Option<(usize, f32)>)>> {
+    let root = out.join(STATE_DIR);
+    let latest = root.join(LATEST);
+    if !latest.exists() {
+        return Ok(None);
+    }
+    let name = std::fs::read_to_string(&latest).map_err(io_err(&latest))?;
+    let dir = root.join(name.trim());
+    let sf = dir.join("state.json");
+    let bytes = std::fs::read(&sf).map_err(io_err(&sf))?;
+    let file: StateFile = serde_json::from_slice(&bytes).map_err(json_err("run state"))?;
+    let ck = Checkpoint::load(dir.join("nets.ckpt"))?;
+    let online = ck.online_nets(&train_device())?;
+    let target = ck.target_nets(&Device::flex())?;
+    let op = dir.join("optim.bin");
+    let optim = std::fs::read(&op).map_err(io_err(&op))?;
+    Ok(Some((
+        TrainState {
+            epoch: file.epoch,
+            steps: file.steps,
+            rng: file.rng,
+            online,
+            target,
+            optim,
+        },
+        file.best,
+    )))
+}
+
+/// Keeps the metrics lines of epochs 1 … `done` (dropping those of an epoch whose state
+/// was never completed, and any torn last line).
+fn truncate_metrics(path: &Path, done: usize) -> Result<()> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let mut kept = String::new();
+    for line in text.lines() {
+        match serde_json::from_str::<EpochMetrics>(line) {
+            Ok(m) if m.epoch <= done => {
+                kept.push_str(line);
+                kept.push('\n');
+            }
+            _ => {}
+        }
+    }
+    write_atomic(path, kept.as_bytes())
+}
+
+fn drive(
+    trainee: &mut dyn Trainee,
+    resolved: serde_json::Value,
+    total: usize,
+    opts: &RunOptions,
+    hooks: &mut dyn RunHooks,
+) -> Result<RunSummary> {
+    let out = opts.out.as_path();
+    std::fs::create_dir_all(out).map_err(io_err(out))?;
+    let config_path = out.join("config.json");
+    let metrics_path = out.join("metrics.jsonl");
+    let mut best: Option<(usize, f32)> = None;
+
+    // The run's config: written first; a resumed run must have the same one (epochs aside).
+    if config_path.exists() {
+        if !opts.resume {
+            return Err(Error::config(
+                "out",
+                out.display(),
+                "a new or empty directory (it holds a run; resume it or pick another)",
+            ));
+        }
+        let bytes = std::fs::read(&config_path).map_err(io_err(&config_path))?;
+        let saved: serde_json::Value =
+            serde_json::from_slice(&bytes).map_err(json_err("config.json of the run"))?;
+        if let Some(field) = first_difference(&comparable(&saved), &comparable(&resolved), "") {
+            return Err(Error::config(
+                "resume",
+                format!("`{field}` differs from {}", config_path.display()),
+                "the run's own settings (only the number of epochs may change)",
+            ));
+        }
+    } else if !opts.resume
+        && std::fs::read_dir(out)
+            .map_err(io_err(out))?
+            .next()
+            .is_some()
+    {
+        return Err(Error::config(
+            "out",
+            out.display(),
+            "a new or empty directory",
+        ));
+    }
+    let json = serde_json::to_vec_pretty(&resolved).map_err(json_err("run config"))?;
+    write_atomic(&config_path, &json)?;
+
+    // Resume from the last complete epoch, if there is one.
+    if opts.resume {
+        if let Some((state, saved_best)) = load_state(out)? {
+            trainee.restore(state)?;
+            best = saved_best;
+        }
+        truncate_metrics(&metrics_path, trainee.epoch())?;
+    }
+
+    hooks.on_start(trainee.epoch(), total);
+    let mut stopped = false;
+    while trainee.epoch() < total {
+        let m = trainee.run_epoch();
+        let extra = serde_json::json!({
+            "epoch": m.epoch,
+            "support": m.support,
+            "query": m.query,
+        });
+        save_nets(
+            out.join("last.ckpt"),
+            trainee.online(),
+            None,
+            Some(trainee.algorithm()),
+            extra.clone(),
+        )?;
+        if best.is_none_or(|(_, b)| m.query.total < b) {
+            save_nets(
+                out.join("best.ckpt"),
+                trainee.online(),
+                None,
+                Some(trainee.algorithm()),
+                extra,
+            )?;
+            best = Some((m.epoch, m.query.total));
+        }
+        let mut line = serde_json::to_string(&m).map_err(json_err("metrics"))?;
+        line.push('\n');
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&metrics_path)
+            .map_err(io_err(&metrics_path))?;
+        f.write_all(line.as_bytes())
+            .and_then(|()| f.flush())
+            .map_err(io_err(&metrics_path))?;
+        save_state(out, &trainee.snapshot()?, trainee.algorithm(), best)?;
+        if hooks.on_epoch(&m).is_break() {
+            stopped = trainee.epoch() < total;
+            break;
+        }
+    }
+    let (best_epoch, best_query_loss) = best.unwrap_or((0, f32::NAN));
+    Ok(RunSummary {
+        epochs: trainee.epoch(),
+        best_epoch,
+        best_query_loss,
+        nets: trainee.online().valid(),
+        stopped,
+        out: out.to_path_buf(),
+    })
+}
