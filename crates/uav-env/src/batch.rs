@@ -276,46 +276,104 @@ impl BatchEnv {
             }
         }
         let per_env = a * self.obs_dim;
-        for k in 0..n {
+        let dynamics = &self.dynamics;
+        let weights = self.weights.as_deref();
+        // One pass over all environments, walking every array in lock-step with chunk
+        // iterators (no per-row index arithmetic or bounds checks on the hot path).
+        let rows = self
+            .cells
+            .chunks_exact_mut(a)
+            .zip(self.aoi.chunks_exact_mut(d))
+            .zip(self.devices.chunks_exact(d))
+            .zip(self.t.iter_mut().zip(self.rngs.iter_mut()))
+            .zip(
+                self.risk
+                    .iter()
+                    .zip(self.lambda.iter())
+                    .zip(self.weighted.iter()),
+            )
+            .zip(
+                self.power_w
+                    .chunks_exact_mut(a)
+                    .zip(self.in_risk.chunks_exact_mut(a)),
+            )
+            .zip(
+                self.penalty
+                    .chunks_exact_mut(a)
+                    .zip(self.served.chunks_exact_mut(a)),
+            )
+            .zip(
+                self.rewards
+                    .iter_mut()
+                    .zip(self.dones.iter_mut())
+                    .zip(self.aoi_mean.iter_mut()),
+            )
+            .zip(
+                self.obs
+                    .chunks_exact_mut(per_env)
+                    .zip(self.final_obs.chunks_exact_mut(per_env)),
+            )
+            .zip(actions.chunks_exact(a))
+            .enumerate();
+        for (k, row) in rows {
+            let (
+                (
+                    (
+                        (
+                            (
+                                ((((cells, aoi), devices), (t, rng)), ((risk, lambda), weighted)),
+                                (power_w, in_risk),
+                            ),
+                            (penalty, served),
+                        ),
+                        ((reward, done), aoi_mean),
+                    ),
+                    (obs, final_obs),
+                ),
+                acts,
+            ) = row;
             let task = TaskView {
-                devices: &self.devices[k * d..(k + 1) * d],
-                risk: self.risk[k],
-                lambda: self.lambda[k],
+                devices,
+                risk: *risk,
+                lambda: *lambda,
                 // Unweighted tasks take the plain mean, exactly as `Env` does.
-                weights: self
-                    .weights
-                    .as_deref()
-                    .filter(|_| self.weighted[k])
+                weights: weights
+                    .filter(|_| *weighted)
                     .map(|w| &w[k * d..(k + 1) * d]),
             };
-            let st = StateMut {
-                t: &mut self.t[k],
-                cells: &mut self.cells[k * a..(k + 1) * a],
-                aoi: &mut self.aoi[k * d..(k + 1) * d],
-                rng: &mut self.rngs[k],
-            };
             let mut sink = RowSink {
-                power_w: &mut self.power_w[k * a..(k + 1) * a],
-                in_risk: &mut self.in_risk[k * a..(k + 1) * a],
-                penalty: &mut self.penalty[k * a..(k + 1) * a],
-                served: &mut self.served[k * a..(k + 1) * a],
-                aoi_mean: &mut self.aoi_mean[k],
+                power_w,
+                in_risk,
+                penalty,
+                served,
+                aoi_mean,
             };
-            let step = self
-                .dynamics
-                .step(task, st, &actions[k * a..(k + 1) * a], &mut sink);
-            self.rewards[k] = step.reward;
-            self.dones[k] = step.done as u8;
+            let step = dynamics.step(
+                task,
+                StateMut {
+                    t: &mut *t,
+                    cells: &mut *cells,
+                    aoi: &mut *aoi,
+                    rng: &mut *rng,
+                },
+                acts,
+                &mut sink,
+            );
+            *reward = step.reward;
+            *done = step.done as u8;
             if step.done {
-                let rows = k * per_env..(k + 1) * per_env;
-                write_obs(
-                    &self.cells[k * a..(k + 1) * a],
-                    &self.aoi[k * d..(k + 1) * d],
-                    &mut self.final_obs[rows],
+                write_obs(cells, aoi, final_obs);
+                dynamics.reset(
+                    risk,
+                    StateMut {
+                        t,
+                        cells: &mut *cells,
+                        aoi: &mut *aoi,
+                        rng,
+                    },
                 );
-                self.reset_env(k);
             }
-            self.write_obs_of(k);
+            write_obs(cells, aoi, obs);
         }
         Ok(())
     }
