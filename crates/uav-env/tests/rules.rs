@@ -338,7 +338,9 @@ fn batch_matches_single_envs_and_auto_resets() {
         episode_len: 10,
         ..EnvConfig::paper()
     };
-    let tasks = TaskDistribution::new(&cfg).sample_n(4, 8);
+    let mut tasks = TaskDistribution::new(&cfg).sample_n(4, 8);
+    // Mixed weighted and unweighted tasks in one batch.
+    tasks[1].weights = Some((0..10).map(|d| d as f64 / 45.0).collect());
     let mut batch = BatchEnv::new(&cfg, &tasks, 77).unwrap();
     let mut singles: Vec<Env> = tasks
         .iter()
