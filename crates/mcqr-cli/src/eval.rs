@@ -357,7 +357,7 @@ pub fn load_test_tasks(
 }
 
 /// The checkpoint file of a run directory for seed `seed`: `DIR/seed-K/` if it exists,
-/// then the first of `meta.ckpt`, `final.ckpt`, `model.ckpt`, `checkpoint.ckpt`, or the only
+/// then the first of `meta.ckpt`, `last.ckpt` (a meta-train run's final θ), `final.ckpt`, `model.ckpt`, `checkpoint.ckpt`, or the only
 /// `*.ckpt` in it. A file path is used as is.
 pub fn resolve_checkpoint(run: &Path, seed: usize) -> Result<PathBuf> {
     if run.is_file() {
@@ -375,7 +375,13 @@ pub fn resolve_checkpoint(run: &Path, seed: usize) -> Result<PathBuf> {
     } else {
         run.to_path_buf()
     };
-    for name in ["meta.ckpt", "final.ckpt", "model.ckpt", "checkpoint.ckpt"] {
+    for name in [
+        "meta.ckpt",
+        "last.ckpt",
+        "final.ckpt",
+        "model.ckpt",
+        "checkpoint.ckpt",
+    ] {
         let p = dir.join(name);
         if p.is_file() {
             return Ok(p);

@@ -9,6 +9,10 @@
 mod collect;
 mod dataset;
 mod eval;
+mod plots;
+mod presets;
+mod report;
+mod reproduce;
 mod stats;
 
 use std::process::ExitCode;
@@ -32,6 +36,8 @@ enum Command {
     Dataset(dataset::DatasetArgs),
     /// Meta-test evaluation: fine-tune on every test task, run greedy episodes, print the table.
     Eval(eval::EvalArgs),
+    /// The paper's Table I, figures and report in one command: collect → meta-train → eval.
+    Reproduce(reproduce::ReproduceArgs),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -39,6 +45,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Collect(args) => collect::run(args),
         Command::Dataset(args) => dataset::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Reproduce(args) => reproduce::run(args),
     }
 }
 

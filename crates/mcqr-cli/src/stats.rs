@@ -102,9 +102,10 @@ impl Summary {
     }
 }
 
-/// CVaR_α of a sample: the mean of its worst ⌈α·n⌉ values (ties by value only). Same
+/// CVaR_α of a sample (pooled returns; tested against `uav_env::cvar`'s definition): the mean of its worst ⌈α·n⌉ values (ties by value only). Same
 /// definition as `uav_env::cvar`; here for pooled returns. `None` for an empty sample or α
 /// outside (0, 1].
+#[allow(dead_code)] // used by the tests; the CLI takes per-task CVaR from uav_env
 pub fn cvar(values: &[f64], alpha: f64) -> Option<f64> {
     if values.is_empty() || !(alpha > 0.0 && alpha <= 1.0) {
         return None;
@@ -121,6 +122,7 @@ pub fn dbm(watts: f64) -> f64 {
 }
 
 /// Share of flagged steps, %.
+#[allow(dead_code)] // used by the tests
 pub fn violation_pct(in_risk: &[bool]) -> f64 {
     if in_risk.is_empty() {
         return 0.0;

@@ -1,0 +1,170 @@
+//! The scales `mcqr-cli reproduce` runs at: `tiny` (CI smoke test, seconds), `quick` (the
+//! default: the shape of the results in ≤ 15 min on 2 cores) and `paper` (SPEC §5).
+
+use anyhow::{Result, bail};
+use cqr_learn::maml::MetaGradMode;
+use serde::{Deserialize, Serialize};
+
+/// Everything that sets the size of a reproduction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Preset {
+    /// `tiny`, `quick` or `paper`.
+    pub name: String,
+    /// Train tasks (paper 10).
+    pub train_tasks: usize,
+    /// Unseen test tasks (paper 100).
+    pub test_tasks: usize,
+    /// Support transitions per task (paper 3,000).
+    pub support: usize,
+    /// Query transitions per task (paper 3,000).
+    pub query: usize,
+    /// Behaviour policy of the datasets (`mcqr-cli collect --behaviour`).
+    pub behaviour: String,
+    /// Hidden widths of the Q-networks (paper 256, 256).
+    pub hidden: Vec<usize>,
+    /// Meta-epochs (paper 100).
+    pub meta_epochs: usize,
+    /// Tasks sampled per meta-epoch (paper 5).
+    pub tasks_per_epoch: usize,
+    /// Meta-gradient mode.
+    pub meta_mode: MetaGradMode,
+    /// Fine-tune epochs of the curves (Fig. 1; paper 50).
+    pub curve_epochs: usize,
+    /// The epoch Table I reports (paper 20).
+    pub table_epoch: usize,
+    /// Greedy episodes per evaluation (paper 100).
+    pub episodes: usize,
+    /// Seeds (independent meta-trainings, inits, fine-tunes and episode draws).
+    pub seeds: usize,
+    /// Fig. 2a: fine-tune dataset sizes (support + query rows of each test task).
+    pub sizes: Vec<usize>,
+    /// Fig. 2b: numbers of train tasks for meta-training (0 = random init).
+    pub task_counts: Vec<usize>,
+    /// Fine-tune epochs of the Fig. 2 points (paper 50).
+    pub fig2_epochs: usize,
+    /// Base seed.
+    pub seed: u64,
+}
+
+impl Preset {
+    /// The named preset.
+    pub fn named(name: &str) -> Result<Preset> {
+        Ok(match name {
+            // A few seconds: every stage and output exists, numbers mean nothing.
+            "tiny" => Preset {
+                name: name.into(),
+                train_tasks: 2,
+                test_tasks: 2,
+                support: 100,
+                query: 100,
+                behaviour: "eps-det:0.3".into(),
+                hidden: vec![16, 16],
+                meta_epochs: 2,
+                tasks_per_epoch: 2,
+                meta_mode: MetaGradMode::FdHvp,
+                curve_epochs: 2,
+                table_epoch: 2,
+                episodes: 3,
+                seeds: 2,
+                sizes: vec![100, 200],
+                task_counts: vec![0, 1, 2],
+                fig2_epochs: 2,
+                seed: 0,
+            },
+            // ≤ 15 min on 2 cores: paper networks and meta-training, fewer and smaller
+            // test tasks, fewer episodes, curves to 30 epochs, reduced Fig. 2 sweeps.
+            "quick" => Preset {
+                name: name.into(),
+                train_tasks: 10,
+                test_tasks: 6,
+                support: 1000,
+                query: 1000,
+                behaviour: "eps-det:0.3".into(),
+                hidden: vec![256, 256],
+                meta_epochs: 100,
+                tasks_per_epoch: 5,
+                meta_mode: MetaGradMode::FdHvp,
+                curve_epochs: 30,
+                table_epoch: 20,
+                episodes: 50,
+                seeds: 2,
+                sizes: vec![500, 1000, 2000],
+                task_counts: vec![0, 2, 5, 10],
+                fig2_epochs: 20,
+                seed: 0,
+            },
+            // SPEC §5.
+            "paper" => Preset {
+                name: name.into(),
+                train_tasks: 10,
+                test_tasks: 100,
+                support: 3000,
+                query: 3000,
+                behaviour: "eps-det:0.3".into(),
+                hidden: vec![256, 256],
+                meta_epochs: 100,
+                tasks_per_epoch: 5,
+                meta_mode: MetaGradMode::FdHvp,
+                curve_epochs: 50,
+                table_epoch: 20,
+                episodes: 100,
+                seeds: 3,
+                sizes: vec![1000, 2500, 5000, 6000],
+                task_counts: vec![0, 2, 5, 10],
+                fig2_epochs: 50,
+                seed: 0,
+            },
+            other => bail!("--preset {other}: one of tiny, quick, paper"),
+        })
+    }
+
+    /// Checks the sizes are consistent.
+    pub fn validate(&self) -> Result<()> {
+        if self.train_tasks == 0 || self.test_tasks == 0 {
+            bail!(
+                "preset {}: train_tasks and test_tasks must be ≥ 1",
+                self.name
+            );
+        }
+        if self.seeds == 0 {
+            bail!("--seeds 0: must be ≥ 1");
+        }
+        if self.table_epoch > self.curve_epochs {
+            bail!(
+                "preset {}: table_epoch {} > curve_epochs {}",
+                self.name,
+                self.table_epoch,
+                self.curve_epochs
+            );
+        }
+        if self.fig2_epochs > self.curve_epochs {
+            bail!(
+                "preset {}: fig2_epochs {} > curve_epochs {}",
+                self.name,
+                self.fig2_epochs,
+                self.curve_epochs
+            );
+        }
+        if self.tasks_per_epoch > self.train_tasks {
+            bail!(
+                "preset {}: tasks_per_epoch {} > train_tasks {}",
+                self.name,
+                self.tasks_per_epoch,
+                self.train_tasks
+            );
+        }
+        if let Some(&n) = self.task_counts.iter().find(|&&n| n > self.train_tasks) {
+            bail!(
+                "preset {}: task count {n} > train_tasks {}",
+                self.name,
+                self.train_tasks
+            );
+        }
+        Ok(())
+    }
+
+    /// Rows of each test task's fine-tune data (support + query).
+    pub fn full_rows(&self) -> usize {
+        self.support + self.query
+    }
+}
