@@ -643,3 +643,76 @@ fn gradients_at_other_parameters_line_up_with_theta() {
     learner.apply_gradients(g2);
     assert_ne!(before, learner.online().nets[0].parameters());
 }
+
+#[test]
+fn adam_is_torch_adam_and_its_state_round_trips() {
+    use cqr_learn::{Mixer, OptimConfig, Optimiser};
+    let device = train_device();
+    let cfg = QNetConfig {
+        obs_dim: 3,
+        num_actions: 2,
+        quantiles: 1,
+        hidden: vec![4],
+    };
+    let grads_of = |nets: &AgentNets| {
+        let x = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, -2.0, 0.5], [1, 3]), &device);
+        GradientsParams::from_grads(
+            nets.nets[0].forward(x).powi_scalar(2).sum().backward(),
+            nets,
+        )
+    };
+    let oc = OptimConfig {
+        lr: 0.01,
+        grad_clip: None,
+        ..OptimConfig::default()
+    };
+    let mut opt = Optimiser::new(oc.clone(), Mixer::Independent).unwrap();
+    let mut nets = AgentNets::init(&cfg, 1, 0, &device).unwrap();
+    // reference: torch.optim.Adam on the first-layer weight
+    let mut p: Vec<f64> = nets.nets[0].parameters()[0]
+        .0
+        .iter()
+        .map(|&x| x as f64)
+        .collect();
+    let (mut m, mut v) = (vec![0.0f64; p.len()], vec![0.0f64; p.len()]);
+    for t in 1..=3 {
+        let g = grads_of(&nets);
+        let gw: Vec<f32> = g
+            .get::<2>(nets.nets[0].layers[0].weight.id)
+            .unwrap()
+            .into_data()
+            .try_to_vec()
+            .unwrap();
+        for k in 0..p.len() {
+            let gk = gw[k] as f64;
+            m[k] = 0.9 * m[k] + 0.1 * gk;
+            v[k] = 0.999 * v[k] + 0.001 * gk * gk;
+            let denom = v[k].sqrt() / (1.0 - 0.999f64.powi(t)).sqrt() + 1e-8;
+            p[k] -= 0.01 / (1.0 - 0.9f64.powi(t)) * m[k] / denom;
+        }
+        nets = opt.step(nets, g).0;
+        let got = &nets.nets[0].parameters()[0].0;
+        for k in 0..p.len() {
+            assert!(
+                (got[k] as f64 - p[k]).abs() < 1e-6,
+                "step {t} elem {k}: {} vs {}",
+                got[k],
+                p[k]
+            );
+        }
+    }
+    // resuming from saved state equals never having stopped
+    let bytes = opt.state_bytes().unwrap();
+    let mut resumed = Optimiser::new(oc.clone(), Mixer::Independent).unwrap();
+    resumed.load_state_bytes(&bytes).unwrap();
+    let a = opt.step(nets.clone(), grads_of(&nets)).0;
+    let b = resumed.step(nets.clone(), grads_of(&nets)).0;
+    assert_eq!(a.nets[0].parameters(), b.nets[0].parameters());
+    let fresh = Optimiser::new(oc.clone(), Mixer::Independent)
+        .unwrap()
+        .step(nets.clone(), grads_of(&nets))
+        .0;
+    assert_ne!(a.nets[0].parameters(), fresh.nets[0].parameters());
+    assert!(resumed.load_state_bytes(&bytes[..bytes.len() - 3]).is_err());
+    assert!(resumed.load_state_bytes(b"something else").is_err());
+}
