@@ -1,0 +1,472 @@
+//! Issue 5: MAML over the offline losses — the meta-gradient against finite differences of
+//! the MAML objective, its dependence on η₁, determinism, resume, and a task family whose
+//! best initialisation is known.
+
+use std::ops::ControlFlow;
+
+use cqr_learn::maml::{
+    EpochMetrics, MetaConfig, MetaGradMode, MetaGradSpec, MetaLearner, ParamVec, RunHooks,
+    RunOptions, TaskData, TrainConfig, maml_objective, meta_train, shifted, task_meta_gradient,
+    train,
+};
+use cqr_learn::{
+    AgentNets, Algorithm, Batch, Checkpoint, Error, detached, gradients_at, train_device,
+};
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+use uav_env::Transitions;
+
+/// Random multi-agent transitions whose rewards depend on the task through `shift`:
+/// r = shift + Σ_i w·o^i (a linear reward of the observations) + a per-action bonus.
+fn random_split(
+    rows: usize,
+    agents: usize,
+    obs_dim: usize,
+    actions: u32,
+    shift: f32,
+    seed: u64,
+) -> Transitions {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let mut t = Transitions::with_capacity(agents, obs_dim, rows);
+    for _ in 0..rows {
+        let mut r = shift;
+        for _ in 0..agents {
+            let a = rng.random_range(0..actions);
+            for k in 0..obs_dim {
+                let o: f32 = rng.random_range(-1.0..1.0);
+                t.obs.push(o);
+                r += 0.3 * o * (k as f32 - 1.0);
+                t.next_obs.push(rng.random_range(-1.0..1.0));
+            }
+            r += 0.5 * a as f32 * shift.signum();
+            t.actions.push(a);
+            t.power_w.push(0.0);
+            t.in_risk.push(0);
+            t.penalty.push(0);
+            t.served.push(-1);
+        }
+        t.reward.push(r);
+        t.done.push(u8::from(rng.random_range(0..4) == 0));
+    }
+    t.validate().unwrap();
+    t
+}
+
+fn tasks(n: usize, rows: usize, agents: usize, obs_dim: usize, actions: u32) -> Vec<TaskData> {
+    (0..n)
+        .map(|k| {
+            let shift = [-1.0f32, 0.5, 1.5, -0.5, 1.0][k % 5];
+            TaskData {
+                name: format!("task-{k}"),
+                support: random_split(rows, agents, obs_dim, actions, shift, 100 + k as u64),
+                query: random_split(rows, agents, obs_dim, actions, shift, 200 + k as u64),
+            }
+        })
+        .collect()
+}
+
+fn small_meta(alg: Algorithm, agents: usize, obs_dim: usize, actions: usize) -> MetaConfig {
+    let mut cfg = MetaConfig::paper(alg, agents, obs_dim, actions);
+    cfg.learner.net.hidden = vec![16];
+    cfg.learner.batch_size = 16;
+    cfg.query_batch_size = 16;
+    cfg.tasks_per_epoch = 2;
+    cfg.epochs = 4;
+    cfg.learner.seed = 7;
+    cfg
+}
+
+fn unit_direction(nets: &AgentNets, seed: u64) -> ParamVec {
+    let mut u = ParamVec::random_like(nets, seed);
+    let n = u.sq_norm_per_agent().iter().sum::<f64>().sqrt();
+    u.scale(1.0 / n);
+    u
+}
+
+/// Directional derivative of J along `u` by a central difference with step `h`.
+fn fd_directional(
+    loss: &cqr_learn::OfflineLoss,
+    theta: &AgentNets,
+    target: &AgentNets,
+    support: &[Batch],
+    query: &Batch,
+    inner_lr: f64,
+    u: &ParamVec,
+    h: f64,
+) -> f64 {
+    let agents = theta.agents();
+    let j = |s: f64| {
+        let p = shifted(theta, u, &vec![s; agents]);
+        f64::from(maml_objective(loss, &p, target, support, query, inner_lr).total)
+    };
+    (j(h) - j(-h)) / (2.0 * h)
+}
+
+/// The fd-hvp meta-gradient is the gradient of J(θ) = L_q(θ − η₁∇L_s(θ)); FOMAML is not.
+fn check_meta_gradient_against_fd(alg: Algorithm, inner_steps: usize) -> (f64, f64) {
+    let (agents, obs_dim, actions) = (2, 3, 4);
+    let mut cfg = small_meta(alg, agents, obs_dim, actions);
+    cfg.learner.batch_size = 32;
+    let data = tasks(1, 64, agents, obs_dim, actions as u32);
+    let device = train_device();
+    let theta = AgentNets::init(&cfg.learner.net, agents, 3, &device).unwrap();
+    let target = detached(&theta);
+    let loss = cfg.learner.loss.init(cfg.learner.net.quantiles).unwrap();
+    let rows: Vec<usize> = (0..32).collect();
+    let rows2: Vec<usize> = (32..64).collect();
+    let support: Vec<Batch> = [&rows, &rows2][..inner_steps]
+        .iter()
+        .map(|r| Batch::from_rows(&data[0].support, r, &device))
+        .collect();
+    let query = Batch::from_rows(&data[0].query, &rows, &device);
+    // A large η₁ so that the second-order term is well above the finite-difference noise.
+    let inner_lr = 0.3;
+    let grad = |mode| {
+        let spec = MetaGradSpec {
+            inner_lr,
+            mode,
+            fd_eps: 1e-3,
+        };
+        task_meta_gradient(&loss, &theta, &target, &support, &query, &spec).grad
+    };
+    let (g_so, g_fo) = (grad(MetaGradMode::FdHvp), grad(MetaGradMode::FirstOrder));
+    let (mut err_so, mut err_fo) = (0.0f64, 0.0f64);
+    let mut diff = g_so.clone();
+    diff.add_scaled(-1.0, &g_fo);
+    let n = diff.sq_norm_per_agent().iter().sum::<f64>().sqrt();
+    diff.scale(1.0 / n);
+    let dirs = (0..3)
+        .map(|k| unit_direction(&theta, 50 + k))
+        .chain(std::iter::once(diff));
+    for (k, u) in dirs.enumerate() {
+        // f32: h ≈ 1e-2 balances truncation and rounding; the median of three step sizes
+        // discards an estimate whose probe happens to straddle a ReLU kink.
+        let mut est: Vec<f64> = [1e-2, 5e-3, 2.5e-3]
+            .iter()
+            .map(|&h| fd_directional(&loss, &theta, &target, &support, &query, inner_lr, &u, h))
+            .collect();
+        est.sort_by(f64::total_cmp);
+        let fd = est[1];
+        let (so, fo) = (g_so.dot(&u), g_fo.dot(&u));
+        let rel = |x: f64| (x - fd).abs() / fd.abs().max(1e-12);
+        eprintln!(
+            "{alg} k={inner_steps} dir {k}: fd {fd:.6e}  fd-hvp {so:.6e} (rel {:.2e})  first-order {fo:.6e} (rel {:.2e})",
+            rel(so),
+            rel(fo)
+        );
+        err_so = err_so.max(rel(so));
+        err_fo = err_fo.max(rel(fo));
+    }
+    (err_so, err_fo)
+}
+
+#[test]
+fn fd_hvp_meta_gradient_matches_finite_difference_of_the_maml_objective() {
+    for (alg, k) in [
+        (Algorithm::MCtdeCqr, 1),
+        (Algorithm::MICql, 1),
+        (Algorithm::MCtdeCql, 2),
+    ] {
+        let (so, fo) = check_meta_gradient_against_fd(alg, k);
+        assert!(so < 1e-2, "{alg}, k = {k}: fd-hvp relative error {so:.3e}");
+        assert!(
+            so * 3.0 < fo,
+            "{alg}, k = {k}: fd-hvp ({so:.3e}) should beat first-order ({fo:.3e}) clearly"
+        );
+    }
+}
+
+fn learner_gradient(
+    cfg: &MetaConfig,
+    data: &[TaskData],
+) -> (Vec<f32>, Vec<cqr_learn::maml::TaskDraw>) {
+    let mut m = MetaLearner::new(cfg.clone(), data).unwrap();
+    let draws = m.draw();
+    let (g, _, _) = m.meta_gradient(&draws);
+    (g.to_host(), draws)
+}
+
+#[test]
+fn meta_gradient_depends_on_the_inner_learning_rate() {
+    let data = tasks(3, 48, 2, 3, 4);
+    for mode in [MetaGradMode::FirstOrder, MetaGradMode::FdHvp] {
+        let mut cfg = small_meta(Algorithm::MCtdeCqr, 2, 3, 4);
+        cfg.mode = mode;
+        let grads: Vec<Vec<f32>> = [0.0, 0.05, 0.2]
+            .iter()
+            .map(|&lr| {
+                cfg.inner_lr = lr;
+                learner_gradient(&cfg, &data).0
+            })
+            .collect();
+        let dist = |a: &[f32], b: &[f32]| {
+            let d: f64 = a.iter().zip(b).map(|(x, y)| f64::from(x - y).powi(2)).sum();
+            let n: f64 = a.iter().map(|x| f64::from(*x).powi(2)).sum();
+            (d / n).sqrt()
+        };
+        let (d1, d2) = (dist(&grads[1], &grads[0]), dist(&grads[2], &grads[0]));
+        eprintln!(
+            "{mode}: relative change of the meta-gradient: η₁ = 0.05 → {d1:.3e}, η₁ = 0.2 → {d2:.3e}"
+        );
+        assert!(d1 > 1e-3 && d2 > d1, "{mode}: {d1} {d2}");
+    }
+}
+
+#[test]
+fn zero_inner_learning_rate_gives_the_multi_task_gradient() {
+    let data = tasks(3, 48, 2, 3, 4);
+    for alg in [Algorithm::MCtdeCqr, Algorithm::MICql] {
+        for mode in [MetaGradMode::FirstOrder, MetaGradMode::FdHvp] {
+            let mut cfg = small_meta(alg, 2, 3, 4);
+            cfg.mode = mode;
+            cfg.inner_lr = 0.0;
+            let m = MetaLearner::new(cfg.clone(), &data).unwrap();
+            let mut m2 = MetaLearner::new(cfg.clone(), &data).unwrap();
+            let draws = m2.draw();
+            let (g, _, _) = m.meta_gradient(&draws);
+            // The plain multi-task gradient: mean over the tasks of ∇L_query(θ).
+            let theta = m.params();
+            let target = detached(theta);
+            let mut expected: Option<ParamVec> = None;
+            for d in &draws {
+                let (gq, _) = gradients_at(m.loss(), theta, &target, &d.query);
+                let v = ParamVec::from_grads(theta, &gq);
+                match expected.as_mut() {
+                    Some(e) => e.add_scaled(1.0, &v),
+                    None => expected = Some(v),
+                }
+            }
+            let mut expected = expected.unwrap();
+            expected.scale(1.0 / draws.len() as f64);
+            assert_eq!(g.to_host(), expected.to_host(), "{alg} {mode}");
+        }
+    }
+}
+
+#[test]
+fn a_meta_epoch_is_deterministic_for_a_seed() {
+    let data = tasks(3, 48, 2, 3, 4);
+    let cfg = small_meta(Algorithm::MCtdeCqr, 2, 3, 4);
+    let run = || {
+        let mut m = MetaLearner::new(cfg.clone(), &data).unwrap();
+        let stats: Vec<_> = (0..2).map(|_| m.meta_epoch()).collect();
+        (ParamVec::of_params(m.params()).to_host(), stats)
+    };
+    let (a, sa) = run();
+    let (b, sb) = run();
+    assert_eq!(a, b);
+    assert_eq!(sa, sb);
+    let mut other = cfg.clone();
+    other.learner.seed = 8;
+    let mut m = MetaLearner::new(other, &data).unwrap();
+    m.meta_epoch();
+    assert_ne!(ParamVec::of_params(m.params()).to_host(), a);
+}
+
+/// Stops a run after `n` epochs, as an interruption would.
+struct StopAfter(usize);
+
+impl RunHooks for StopAfter {
+    fn on_epoch(&mut self, m: &EpochMetrics) -> ControlFlow<()> {
+        if m.epoch >= self.0 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
+}
+
+fn online_values(path: &std::path::Path) -> Vec<Vec<(Vec<f32>, Vec<f32>)>> {
+    Checkpoint::load(path).unwrap().online
+}
+
+#[test]
+fn resume_equals_uninterrupted_bit_for_bit() {
+    let data = tasks(3, 40, 2, 3, 4);
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let cfg = small_meta(Algorithm::MICqr, 2, 3, 4);
+    let full = meta_train(&cfg, &data, &RunOptions::new(&a), &mut ()).unwrap();
+    assert_eq!(full.epochs, 4);
+    assert!(!full.stopped);
+
+    let part = meta_train(&cfg, &data, &RunOptions::new(&b), &mut StopAfter(2)).unwrap();
+    assert!(part.stopped && part.epochs == 2);
+    // A torn write of a later epoch must not survive the resume.
+    let m = b.join("metrics.jsonl");
+    let mut text = std::fs::read_to_string(&m).unwrap();
+    text.push_str("{\"epoch\": 3, \"tas");
+    std::fs::write(&m, text).unwrap();
+    // Without --resume the directory is refused.
+    let err = meta_train(&cfg, &data, &RunOptions::new(&b), &mut ()).unwrap_err();
+    assert!(err.to_string().contains("out"), "{err}");
+    // Resuming with other settings is refused, naming the field.
+    let mut other = cfg.clone();
+    other.inner_lr = 0.5;
+    let err = meta_train(&other, &data, &RunOptions::new(&b).resuming(true), &mut ()).unwrap_err();
+    assert!(err.to_string().contains("inner_lr"), "{err}");
+
+    let resumed = meta_train(&cfg, &data, &RunOptions::new(&b).resuming(true), &mut ()).unwrap();
+    assert_eq!(resumed.epochs, 4);
+    for f in ["last.ckpt", "best.ckpt"] {
+        assert_eq!(online_values(&a.join(f)), online_values(&b.join(f)), "{f}");
+    }
+    assert_eq!(
+        std::fs::read_to_string(a.join("metrics.jsonl")).unwrap(),
+        std::fs::read_to_string(b.join("metrics.jsonl")).unwrap()
+    );
+    assert_eq!(full.best_epoch, resumed.best_epoch);
+    assert_eq!(
+        std::fs::read(a.join("config.json")).unwrap(),
+        std::fs::read(b.join("config.json")).unwrap()
+    );
+}
+
+#[test]
+fn multi_task_train_resumes_bit_for_bit() {
+    let data = tasks(2, 40, 2, 3, 4);
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let mut cfg = TrainConfig::paper(Algorithm::CtdeCqr, 2, 3, 4, 3);
+    cfg.learner.net.hidden = vec![16];
+    cfg.learner.batch_size = 16;
+    cfg.eval_batch_size = 25;
+    train(&cfg, &data, &RunOptions::new(&a), &mut ()).unwrap();
+    train(&cfg, &data, &RunOptions::new(&b), &mut StopAfter(1)).unwrap();
+    let s = train(&cfg, &data, &RunOptions::new(&b).resuming(true), &mut ()).unwrap();
+    assert_eq!(s.epochs, 3);
+    assert_eq!(
+        online_values(&a.join("last.ckpt")),
+        online_values(&b.join("last.ckpt"))
+    );
+    let lines = std::fs::read_to_string(a.join("metrics.jsonl")).unwrap();
+    assert_eq!(
+        lines,
+        std::fs::read_to_string(b.join("metrics.jsonl")).unwrap()
+    );
+    assert_eq!(lines.lines().count(), 3);
+    // Meta algorithms belong to meta-train, and the reverse.
+    let mut bad = cfg.clone();
+    bad.learner = MetaConfig::paper(Algorithm::MCtdeCqr, 2, 3, 4).learner;
+    let err = train(&bad, &data, &RunOptions::new(dir.path().join("c")), &mut ()).unwrap_err();
+    assert!(err.to_string().contains("algorithm"), "{err}");
+}
+
+/// One state, two actions, episodes of one step: task c pays μ_c for either action, so after
+/// training Q ≡ μ_c. μ ∈ {1, 2, 4, 5}: the best initialisation for one small inner step is
+/// Q ≡ 3, the mean (the MAML objective is a quadratic, symmetric about it).
+fn bandit_tasks() -> Vec<TaskData> {
+    [1.0f32, 2.0, 4.0, 5.0]
+        .iter()
+        .enumerate()
+        .map(|(k, &mu)| {
+            let split = |seed: u64| {
+                let mut rng = Pcg64::seed_from_u64(seed);
+                let mut t = Transitions::with_capacity(1, 1, 64);
+                for _ in 0..64 {
+                    t.obs.push(1.0);
+                    t.next_obs.push(1.0);
+                    t.actions.push(rng.random_range(0..2));
+                    t.reward.push(mu);
+                    t.done.push(1);
+                    t.power_w.push(0.0);
+                    t.in_risk.push(0);
+                    t.penalty.push(0);
+                    t.served.push(-1);
+                }
+                t
+            };
+            TaskData {
+                name: format!("bandit-{k}"),
+                support: split(10 + k as u64),
+                query: split(20 + k as u64),
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn meta_learns_the_known_best_initialisation() {
+    let data = bandit_tasks();
+    let mut cfg = MetaConfig::paper(Algorithm::MICql, 1, 1, 2);
+    cfg.learner.net.hidden = vec![16];
+    cfg.learner.loss.alpha = 0.0; // plain regression on r: the known optimum is exact
+    cfg.learner.optim.lr = 1e-2;
+    // All tasks and all rows every epoch: the objective is deterministic, so Adam settles.
+    cfg.learner.batch_size = 64;
+    cfg.query_batch_size = 64;
+    cfg.tasks_per_epoch = 4;
+    cfg.inner_lr = 0.05;
+    cfg.learner.seed = 1;
+    let mut m = MetaLearner::new(cfg.clone(), &data).unwrap();
+    // θ is replaced, never mutated, by a step: a clone keeps the initial values.
+    let random_init = m.params().clone();
+    for _ in 0..300 {
+        m.meta_epoch();
+    }
+    let loss = m.loss().clone();
+    let device = train_device();
+    // Query loss after one inner step, mean over all tasks, from an initialisation.
+    let adapted_query = |init: &AgentNets| {
+        let theta = init;
+        let target = detached(theta);
+        let rows: Vec<usize> = (0..64).collect();
+        data.iter()
+            .map(|t| {
+                let s = Batch::from_rows(&t.support, &rows, &device);
+                let q = Batch::from_rows(&t.query, &rows, &device);
+                maml_objective(&loss, theta, &target, &[s], &q, cfg.inner_lr).total
+            })
+            .sum::<f32>()
+            / data.len() as f32
+    };
+    let (learned, random) = (adapted_query(m.params()), adapted_query(&random_init));
+    let q = m.params().nets[0]
+        .forward(burn::Tensor::<2>::ones([1, 1], &device))
+        .into_data()
+        .try_into_vec::<f32>()
+        .unwrap();
+    eprintln!(
+        "query loss after one inner step: meta-learned {learned:.4}, random init {random:.4}; Q = {q:?}"
+    );
+    assert!(learned < 0.25 * random, "{learned} vs {random}");
+    // (Q ≡ 3, the mean reward, is the best initialisation among those with a fixed
+    // tangent kernel K; MAML may also grow K so that one step of η₁ nearly fits any task,
+    // which is why Q itself is not asserted.)
+}
+
+#[test]
+fn config_errors_name_the_field() {
+    let data = tasks(2, 20, 2, 3, 4);
+    let base = small_meta(Algorithm::MCtdeCqr, 2, 3, 4);
+    let check = |f: &dyn Fn(&mut MetaConfig), field: &str| {
+        let mut c = base.clone();
+        f(&mut c);
+        let err = MetaLearner::new(c, &data).unwrap_err();
+        assert!(matches!(err, Error::Config { .. }), "{err}");
+        assert!(err.to_string().contains(field), "{field}: {err}");
+    };
+    check(&|c| c.inner_steps = 0, "inner_steps");
+    check(&|c| c.tasks_per_epoch = 3, "tasks_per_epoch");
+    check(&|c| c.inner_lr = -1.0, "inner_lr");
+    check(&|c| c.fd_eps = 0.0, "fd_eps");
+    check(&|c| c.query_batch_size = 0, "query_batch_size");
+    check(&|c| c.learner.algorithm = Algorithm::CtdeCqr, "algorithm");
+    assert_eq!(
+        "fd-hvp".parse::<MetaGradMode>().unwrap(),
+        MetaGradMode::FdHvp
+    );
+    assert!(
+        "second"
+            .parse::<MetaGradMode>()
+            .unwrap_err()
+            .to_string()
+            .contains("first-order")
+    );
+    // Data that does not fit the networks names the task.
+    let wrong = tasks(2, 20, 2, 5, 4);
+    let err = MetaLearner::new(base.clone(), &wrong)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("task-0") && err.contains("obs_dim"), "{err}");
+}
