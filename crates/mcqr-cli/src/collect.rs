@@ -328,9 +328,18 @@ fn collect_one(plan: &CollectPlan, e: &TaskEntry, progress: &ProgressBar) -> Res
 
 /// The paper's online DQN behaviour (SPEC §3).
 fn dqn_dataset(_plan: &CollectPlan, _e: &TaskEntry, _progress: &ProgressBar) -> Result<Dataset> {
-    bail!(
-        "--behaviour dqn: the online DQN behaviour trainer is not in this build of cqr-learn yet; use one of: random, det, eps-det:ε"
-    )
+    bail!(DQN_UNAVAILABLE)
+}
+
+/// Until `cqr-learn` has its online DQN trainer (issue 3), `--behaviour dqn` stops here.
+const DQN_UNAVAILABLE: &str = "--behaviour dqn: the online DQN behaviour trainer is not in this build of cqr-learn yet; use one of: random, det, eps-det:ε";
+
+/// Fails before anything is written when the behaviour cannot run in this build.
+fn check_behaviour_available(b: &Behaviour) -> Result<()> {
+    if matches!(b, Behaviour::Dqn { .. }) {
+        bail!(DQN_UNAVAILABLE);
+    }
+    Ok(())
 }
 
 /// Runs `mcqr-cli collect`.
@@ -353,6 +362,7 @@ pub fn run(args: CollectArgs) -> Result<()> {
         }
         return Ok(());
     }
+    check_behaviour_available(&plan.behaviour)?;
     let existing = existing_outputs(out);
     if !existing.is_empty() {
         if !args.force {
@@ -393,6 +403,7 @@ pub fn run(args: CollectArgs) -> Result<()> {
         for _ in 0..jobs.min(work.len()) {
             s.spawn(|| {
                 let task_bar = bars.add(ProgressBar::new_spinner());
+                task_bar.enable_steady_tick(std::time::Duration::from_millis(250));
                 loop {
                     if failed.load(Ordering::Relaxed) {
                         break;

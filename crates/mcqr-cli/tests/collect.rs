@@ -217,6 +217,23 @@ fn bad_flags_name_the_flag_and_the_allowed_values() {
             assert!(e.contains(w), "{extra:?}: missing {w:?} in: {e}");
         }
     }
+    // The DQN behaviour names itself and the alternatives, and writes nothing.
+    let e = err(&[
+        "collect",
+        "--out",
+        &out,
+        "--behaviour",
+        "dqn",
+        "--train-tasks",
+        "1",
+        "--test-tasks",
+        "0",
+    ]);
+    assert!(
+        e.contains("--behaviour dqn") && e.contains("eps-det"),
+        "{e}"
+    );
+    assert!(!Path::new(&out).exists());
     // Zero tasks in total, and more tasks than a tasks file holds.
     let e = err(&[
         "collect",
