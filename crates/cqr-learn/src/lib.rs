@@ -23,6 +23,7 @@ pub mod checkpoint;
 pub mod error;
 pub mod loss;
 pub mod maml;
+pub mod online;
 pub mod optim;
 pub mod params;
 pub mod policy;
@@ -40,6 +41,7 @@ pub use maml::{
     MetaConfig, MetaGradMode, MetaLearner, MultiTaskLearner, RunOptions, TaskData, TrainConfig,
     meta_train, train,
 };
+pub use online::{BehaviourRun, EpisodeReport, OnlineDqnConfig, train_behaviour};
 pub use optim::{OptimConfig, Optimiser, clip_global_norm, detached, polyak_update};
 pub use params::axpy;
 pub use policy::{Policy, Risk};
