@@ -9,11 +9,13 @@
 mod collect;
 mod dataset;
 mod eval;
+mod meta_train;
 mod plots;
 mod presets;
 mod report;
 mod reproduce;
 mod stats;
+mod train;
 
 use std::process::ExitCode;
 
@@ -34,6 +36,10 @@ enum Command {
     Collect(collect::CollectArgs),
     /// Inspect dataset files.
     Dataset(dataset::DatasetArgs),
+    /// Offline training of a plain algorithm on all train tasks (multi-task).
+    Train(train::TrainArgs),
+    /// MAML meta-training of a meta algorithm on the train tasks (Algorithm 1).
+    MetaTrain(meta_train::MetaTrainArgs),
     /// Meta-test evaluation: fine-tune on every test task, run greedy episodes, print the table.
     Eval(eval::EvalArgs),
     /// The paper's Table I, figures and report in one command: collect → meta-train → eval.
@@ -44,6 +50,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Collect(args) => collect::run(args),
         Command::Dataset(args) => dataset::run(args),
+        Command::Train(args) => train::run(args),
+        Command::MetaTrain(args) => meta_train::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Reproduce(args) => reproduce::run(args),
     }

@@ -1,0 +1,229 @@
+//! `mcqr-cli meta-train`: MAML over the offline loss of a meta algorithm (SPEC §4.1) on the
+//! train tasks of a collection, into a run directory (resolved config, `last.ckpt`,
+//! `best.ckpt`, `metrics.jsonl`, resumable state; see `cqr_learn::maml::run`).
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use cqr_learn::maml::{EpochMetrics, MetaConfig, MetaGradMode, RunHooks, RunOptions, TaskData};
+use cqr_learn::{Algorithm, meta_train};
+use indicatif::{ProgressBar, ProgressStyle};
+use uav_env::{Dataset, EnvConfig};
+
+/// Flags of `mcqr-cli meta-train`.
+#[derive(Debug, Args)]
+pub struct MetaTrainArgs {
+    /// Collection directory (as written by `mcqr-cli collect`): its train/*.mcap are the
+    /// train tasks.
+    #[arg(long, value_name = "DIR")]
+    pub data: PathBuf,
+    /// Meta algorithm: m-i-cql, m-ctde-cql, m-i-cqr or m-ctde-cqr.
+    #[arg(long, value_name = "ALGO", default_value = "m-ctde-cqr", value_parser = parse_algorithm)]
+    pub algo: Algorithm,
+    /// Meta-gradient: first-order (FOMAML) or fd-hvp (second order, finite-difference
+    /// Hessian-vector products).
+    #[arg(long, value_name = "MODE", default_value = "fd-hvp", value_parser = parse_mode)]
+    pub mode: MetaGradMode,
+    /// Meta-epochs (one outer Adam step each; paper 100).
+    #[arg(long, value_name = "N", default_value_t = 100)]
+    pub epochs: usize,
+    /// Tasks sampled per meta-epoch, U (paper 5 of 10).
+    #[arg(long, value_name = "U", default_value_t = 5)]
+    pub tasks_per_epoch: usize,
+    /// Inner SGD steps k per task (paper 1).
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    pub inner_steps: usize,
+    /// Inner learning rate η₁ (paper 1e-3).
+    #[arg(long, value_name = "LR", default_value_t = 1e-3)]
+    pub inner_lr: f64,
+    /// Outer (Adam) learning rate η₂ (paper 1e-4).
+    #[arg(long, value_name = "LR", default_value_t = 1e-4)]
+    pub meta_lr: f64,
+    /// Support and query minibatch size (paper 64).
+    #[arg(long, value_name = "B", default_value_t = 64)]
+    pub batch_size: usize,
+    /// ε₀ of the finite-difference HVP: the probe length, ε = ε₀/‖v‖.
+    #[arg(long, value_name = "EPS", default_value_t = 1e-3)]
+    pub fd_eps: f64,
+    /// Hidden layer widths, comma separated (paper 256,256).
+    #[arg(
+        long,
+        value_name = "W,W",
+        default_value = "256,256",
+        value_delimiter = ','
+    )]
+    pub hidden: Vec<usize>,
+    /// Use only the first N train tasks (by file name); default all.
+    #[arg(long, value_name = "N")]
+    pub tasks: Option<usize>,
+    /// Seed of the initial θ and of task and minibatch sampling.
+    #[arg(long, value_name = "S", default_value_t = 0)]
+    pub seed: u64,
+    /// Run directory: config.json, last.ckpt, best.ckpt, metrics.jsonl, state/.
+    #[arg(long, value_name = "RUN_DIR")]
+    pub out: PathBuf,
+    /// Continue the interrupted run in --out (same flags; --epochs may grow).
+    #[arg(long)]
+    pub resume: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub(crate) fn parse_algorithm(s: &str) -> Result<Algorithm, String> {
+    s.parse::<Algorithm>().map_err(|e| e.to_string())
+}
+
+fn parse_mode(s: &str) -> Result<MetaGradMode, String> {
+    s.parse::<MetaGradMode>().map_err(|e| e.to_string())
+}
+
+/// The train tasks of a collection: `DIR/train/*.mcap` sorted by file name (the first
+/// `limit`), and their shared environment config.
+pub fn load_train_tasks(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskData>, EnvConfig)> {
+    let train = dir.join("train");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&train)
+        .with_context(|| format!("--data {}: reading {}", dir.display(), train.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!(
+            "--data {}: no train/*.mcap files (run `mcqr-cli collect` first)",
+            dir.display()
+        );
+    }
+    if let Some(n) = limit {
+        if n == 0 || n > files.len() {
+            bail!(
+                "--tasks {n}: allowed 1..={} (train tasks in {})",
+                files.len(),
+                train.display()
+            );
+        }
+        files.truncate(n);
+    }
+    let mut config: Option<EnvConfig> = None;
+    let mut tasks = Vec::with_capacity(files.len());
+    for f in &files {
+        let ds = Dataset::read(f).with_context(|| format!("reading {}", f.display()))?;
+        match &config {
+            None => config = Some(ds.meta.config.clone()),
+            Some(c) if c.obs_dim() != ds.meta.config.obs_dim() || c.uavs != ds.meta.config.uavs => {
+                bail!(
+                    "{}: its env config (obs_dim {}, uavs {}) differs from the other train tasks' (obs_dim {}, uavs {})",
+                    f.display(),
+                    ds.meta.config.obs_dim(),
+                    ds.meta.config.uavs,
+                    c.obs_dim(),
+                    c.uavs
+                )
+            }
+            Some(_) => {}
+        }
+        tasks.push(TaskData::from(ds));
+    }
+    Ok((tasks, config.expect("at least one file")))
+}
+
+/// A progress bar over epochs, showing the latest query loss.
+pub struct ProgressHooks {
+    bar: Option<ProgressBar>,
+    label: &'static str,
+}
+
+impl ProgressHooks {
+    /// A bar (hidden when `quiet`).
+    pub fn new(quiet: bool, label: &'static str) -> Self {
+        Self {
+            bar: (!quiet).then(ProgressBar::hidden),
+            label,
+        }
+    }
+}
+
+impl RunHooks for ProgressHooks {
+    fn on_start(&mut self, done: usize, total: usize) {
+        if let Some(bar) = &mut self.bar {
+            *bar = ProgressBar::new(total as u64);
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} epochs  eta {eta}  {msg}",
+                )
+                .expect("a valid template"),
+            );
+            bar.set_prefix(self.label);
+            bar.set_position(done as u64);
+        }
+    }
+
+    fn on_epoch(&mut self, m: &EpochMetrics) -> ControlFlow<()> {
+        if let Some(bar) = &self.bar {
+            bar.set_position(m.epoch as u64);
+            bar.set_message(format!(
+                "support {:.4}  query {:.4}",
+                m.support.total, m.query.total
+            ));
+        }
+        ControlFlow::Continue(())
+    }
+}
+
+impl Drop for ProgressHooks {
+    fn drop(&mut self) {
+        if let Some(bar) = &self.bar {
+            bar.finish();
+        }
+    }
+}
+
+/// The library config the flags describe.
+fn config(args: &MetaTrainArgs, env: &EnvConfig) -> Result<MetaConfig> {
+    if !args.algo.is_meta() {
+        bail!(
+            "--algo {}: not a meta algorithm; allowed m-i-cql, m-ctde-cql, m-i-cqr, m-ctde-cqr (use `mcqr-cli train` for the others)",
+            args.algo
+        );
+    }
+    let mut cfg = MetaConfig::paper(
+        args.algo,
+        env.uavs as usize,
+        env.obs_dim(),
+        env.num_actions(),
+    );
+    cfg.mode = args.mode;
+    cfg.epochs = args.epochs;
+    cfg.tasks_per_epoch = args.tasks_per_epoch;
+    cfg.inner_steps = args.inner_steps;
+    cfg.inner_lr = args.inner_lr;
+    cfg.learner.optim.lr = args.meta_lr;
+    cfg.learner.batch_size = args.batch_size;
+    cfg.query_batch_size = args.batch_size;
+    cfg.fd_eps = args.fd_eps;
+    cfg.learner.net.hidden = args.hidden.clone();
+    cfg.learner.seed = args.seed;
+    cfg.validate().context("invalid meta-train settings")?;
+    Ok(cfg)
+}
+
+/// Runs `mcqr-cli meta-train`.
+pub fn run(args: MetaTrainArgs) -> Result<()> {
+    let (tasks, env) = load_train_tasks(&args.data, args.tasks)?;
+    let cfg = config(&args, &env)?;
+    let opts = RunOptions::new(&args.out).resuming(args.resume);
+    let mut hooks = ProgressHooks::new(args.quiet, "meta-train");
+    let s = meta_train(&cfg, &tasks, &opts, &mut hooks)
+        .with_context(|| format!("meta-training into {}", args.out.display()))?;
+    drop(hooks);
+    println!(
+        "{} epochs; best query loss {:.5} at epoch {}; wrote {}",
+        s.epochs,
+        s.best_query_loss,
+        s.best_epoch,
+        s.out.display()
+    );
+    Ok(())
+}

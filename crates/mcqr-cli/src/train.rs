@@ -1,0 +1,91 @@
+//! `mcqr-cli train`: one of the six plain algorithms on all train tasks of a collection
+//! (multi-task offline training; `cqr_learn::MultiTaskLearner`), into a run directory laid
+//! out as `meta-train`'s.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use cqr_learn::maml::{RunOptions, TrainConfig};
+use cqr_learn::{Algorithm, train};
+
+use crate::meta_train::{ProgressHooks, load_train_tasks, parse_algorithm};
+
+/// Flags of `mcqr-cli train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Collection directory (as written by `mcqr-cli collect`): its train/*.mcap are pooled.
+    #[arg(long, value_name = "DIR")]
+    pub data: PathBuf,
+    /// Algorithm: i-dqn, ctde-dqn, i-cql, ctde-cql, i-cqr or ctde-cqr.
+    #[arg(long, value_name = "ALGO", default_value = "ctde-cqr", value_parser = parse_algorithm)]
+    pub algo: Algorithm,
+    /// Epochs over the pooled support splits.
+    #[arg(long, value_name = "N", default_value_t = 100)]
+    pub epochs: usize,
+    /// Adam learning rate (paper 1e-4).
+    #[arg(long, value_name = "LR", default_value_t = 1e-4)]
+    pub lr: f64,
+    /// Minibatch size (paper 64).
+    #[arg(long, value_name = "B", default_value_t = 64)]
+    pub batch_size: usize,
+    /// Hidden layer widths, comma separated (paper 256,256).
+    #[arg(
+        long,
+        value_name = "W,W",
+        default_value = "256,256",
+        value_delimiter = ','
+    )]
+    pub hidden: Vec<usize>,
+    /// Use only the first N train tasks (by file name); default all.
+    #[arg(long, value_name = "N")]
+    pub tasks: Option<usize>,
+    /// Seed of the initial weights and the minibatch shuffles.
+    #[arg(long, value_name = "S", default_value_t = 0)]
+    pub seed: u64,
+    /// Run directory: config.json, last.ckpt, best.ckpt, metrics.jsonl, state/.
+    #[arg(long, value_name = "RUN_DIR")]
+    pub out: PathBuf,
+    /// Continue the interrupted run in --out (same flags; --epochs may grow).
+    #[arg(long)]
+    pub resume: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs `mcqr-cli train`.
+pub fn run(args: TrainArgs) -> Result<()> {
+    if args.algo.is_meta() {
+        bail!(
+            "--algo {}: a meta algorithm; allowed i-dqn, ctde-dqn, i-cql, ctde-cql, i-cqr, ctde-cqr (use `mcqr-cli meta-train` for the m-* ones)",
+            args.algo
+        );
+    }
+    let (tasks, env) = load_train_tasks(&args.data, args.tasks)?;
+    let mut cfg = TrainConfig::paper(
+        args.algo,
+        env.uavs as usize,
+        env.obs_dim(),
+        env.num_actions(),
+        args.epochs,
+    );
+    cfg.learner.optim.lr = args.lr;
+    cfg.learner.batch_size = args.batch_size;
+    cfg.learner.net.hidden = args.hidden.clone();
+    cfg.learner.seed = args.seed;
+    cfg.validate().context("invalid train settings")?;
+    let opts = RunOptions::new(&args.out).resuming(args.resume);
+    let mut hooks = ProgressHooks::new(args.quiet, "train");
+    let s = train(&cfg, &tasks, &opts, &mut hooks)
+        .with_context(|| format!("training into {}", args.out.display()))?;
+    drop(hooks);
+    println!(
+        "{} epochs; best query loss {:.5} at epoch {}; wrote {}",
+        s.epochs,
+        s.best_query_loss,
+        s.best_epoch,
+        s.out.display()
+    );
+    Ok(())
+}
