@@ -72,7 +72,8 @@ impl Preset {
                 seed: 0,
             },
             // ≤ 15 min on 2 cores: paper networks and meta-training, fewer and smaller
-            // test tasks, fewer episodes, curves to 30 epochs, reduced Fig. 2 sweeps.
+            // test tasks, fewer episodes, curves to 25 epochs, reduced Fig. 2 sweeps
+            // (measured: 30 epochs and one more point in each sweep took 15.4 min).
             "quick" => Preset {
                 name: name.into(),
                 train_tasks: 10,
@@ -84,12 +85,12 @@ impl Preset {
                 meta_epochs: 100,
                 tasks_per_epoch: 5,
                 meta_mode: MetaGradMode::FdHvp,
-                curve_epochs: 30,
+                curve_epochs: 25,
                 table_epoch: 20,
                 episodes: 50,
                 seeds: 2,
-                sizes: vec![500, 1000, 2000],
-                task_counts: vec![0, 2, 5, 10],
+                sizes: vec![500, 2000],
+                task_counts: vec![0, 2, 10],
                 fig2_epochs: 20,
                 seed: 0,
             },
