@@ -12,10 +12,12 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use cqr_learn::{OnlineDqnConfig, train_behaviour};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use uav_env::{
-    Behaviour, Dataset, EnvConfig, EnvRng, SplitSizes, Task, TaskDistribution, TaskList, splitmix64,
+    Behaviour, Dataset, DatasetMeta, EnvConfig, EnvRng, SplitSizes, Task, TaskDistribution,
+    TaskList, splitmix64,
 };
 
 /// Flags of `mcqr-cli collect`.
@@ -47,6 +49,16 @@ pub struct CollectArgs {
     #[arg(long, value_name = "N", default_value_t = 3000, allow_negative_numbers = true,
           value_parser = clap::value_parser!(i64).range(1..=100_000_000))]
     query: i64,
+    /// With --behaviour dqn: episodes of online DQN training per task (paper: 300).
+    #[arg(long, value_name = "N", default_value_t = 300, allow_negative_numbers = true,
+          value_parser = clap::value_parser!(i64).range(1..=1_000_000))]
+    dqn_episodes: i64,
+    /// With --behaviour dqn: experience row where the kept support window starts (the
+    /// query window follows it). Default: the window ends 1/15 of the run before its end,
+    /// as the authors' 22,000–28,000 of 30,000 steps.
+    #[arg(long, value_name = "ROW", allow_negative_numbers = true,
+          value_parser = clap::value_parser!(i64).range(0..))]
+    dqn_keep_from: Option<i64>,
     /// Read the tasks from a file instead of sampling them: a tasks list
     /// (`{"tasks": [...]}`, .json or .toml) or the tasks.json of an earlier collect.
     #[arg(long, value_name = "F")]
@@ -139,6 +151,13 @@ fn plan(args: &CollectArgs) -> Result<CollectPlan> {
         support: args.support as usize,
         query: args.query as usize,
     };
+    let behaviour = match &args.behaviour {
+        Behaviour::Dqn { .. } => Behaviour::Dqn {
+            settings: serde_json::to_value(dqn_settings(args, &config, sizes)?)
+                .context("serializing the DQN settings")?,
+        },
+        b => b.clone(),
+    };
     let (train, test, source) = match &args.tasks_file {
         None => {
             let n = args.train_tasks.unwrap_or(10);
@@ -183,7 +202,7 @@ fn plan(args: &CollectArgs) -> Result<CollectPlan> {
         format: MANIFEST_FORMAT.into(),
         version: MANIFEST_VERSION,
         seed: args.seed,
-        behaviour: args.behaviour.clone(),
+        behaviour,
         sizes,
         tasks_source: source,
         train: entries(train, "train", SEED_TRAIN_DATA),
@@ -326,20 +345,77 @@ fn collect_one(plan: &CollectPlan, e: &TaskEntry, progress: &ProgressBar) -> Res
     }
 }
 
-/// The paper's online DQN behaviour (SPEC §3).
-fn dqn_dataset(_plan: &CollectPlan, _e: &TaskEntry, _progress: &ProgressBar) -> Result<Dataset> {
-    bail!(DQN_UNAVAILABLE)
+/// The online DQN settings of the flags: SPEC §3 defaults, `--dqn-episodes`, and kept
+/// windows of `--support` + `--query` rows from `--dqn-keep-from`. The per-task seed is
+/// filled in per task.
+fn dqn_settings(
+    args: &CollectArgs,
+    config: &EnvConfig,
+    sizes: SplitSizes,
+) -> Result<OnlineDqnConfig> {
+    let episodes = args.dqn_episodes as usize;
+    let total = episodes * config.episode_len as usize;
+    let keep = sizes.total();
+    let from = match args.dqn_keep_from {
+        Some(r) => r as usize,
+        None => total.saturating_sub(keep + total / 15),
+    };
+    if from + keep > total {
+        bail!(
+            "--dqn-keep-from {from} + --support {} + --query {} = {} rows, but --dqn-episodes {episodes} × episode_len {} records only {total}",
+            sizes.support,
+            sizes.query,
+            from + keep,
+            config.episode_len
+        );
+    }
+    let cfg = OnlineDqnConfig {
+        episodes,
+        support: from..from + sizes.support,
+        query: from + sizes.support..from + keep,
+        ..OnlineDqnConfig::default()
+    };
+    cfg.validate(config.episode_len as usize)
+        .context("--behaviour dqn settings")?;
+    Ok(cfg)
 }
 
-/// Until `cqr-learn` has its online DQN trainer (issue 3), `--behaviour dqn` stops here.
-const DQN_UNAVAILABLE: &str = "--behaviour dqn: the online DQN behaviour trainer is not in this build of cqr-learn yet; use one of: random, det, eps-det:ε";
-
-/// Fails before anything is written when the behaviour cannot run in this build.
-fn check_behaviour_available(b: &Behaviour) -> Result<()> {
-    if matches!(b, Behaviour::Dqn { .. }) {
-        bail!(DQN_UNAVAILABLE);
-    }
-    Ok(())
+/// The paper's online DQN behaviour (SPEC §3): trains per-UAV DQNs online on the task and
+/// keeps the configured windows of their experience.
+fn dqn_dataset(plan: &CollectPlan, e: &TaskEntry, progress: &ProgressBar) -> Result<Dataset> {
+    let Behaviour::Dqn { settings } = &plan.behaviour else {
+        unreachable!("dqn_dataset is only called for the dqn behaviour")
+    };
+    let mut cfg: OnlineDqnConfig =
+        serde_json::from_value(settings.clone()).context("the plan's DQN settings")?;
+    cfg.seed = e.seed;
+    progress.set_style(
+        ProgressStyle::with_template("  {spinner} dqn [{bar:20}] {pos}/{len} episodes {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    progress.set_length(cfg.episodes as u64);
+    progress.set_position(0);
+    let run = train_behaviour(&plan.config, &e.task, &cfg, |r| {
+        progress.set_position(r.episode as u64 + 1);
+        progress.set_message(format!("{} return {:.0} ε {:.2}", e.name, r.ret, r.epsilon));
+    })?;
+    let mut meta = DatasetMeta::new(
+        &e.name,
+        plan.config.clone(),
+        e.task.clone(),
+        Behaviour::Dqn {
+            settings: serde_json::to_value(&cfg).context("serializing the DQN settings")?,
+        },
+        e.seed,
+    );
+    meta.support_start = cfg.support.start as u64;
+    meta.query_start = cfg.query.start as u64;
+    Ok(Dataset {
+        meta,
+        support: run.support,
+        query: run.query,
+    })
 }
 
 /// Runs `mcqr-cli collect`.
@@ -362,7 +438,6 @@ pub fn run(args: CollectArgs) -> Result<()> {
         }
         return Ok(());
     }
-    check_behaviour_available(&plan.behaviour)?;
     let existing = existing_outputs(out);
     if !existing.is_empty() {
         if !args.force {

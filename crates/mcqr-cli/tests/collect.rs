@@ -217,20 +217,20 @@ fn bad_flags_name_the_flag_and_the_allowed_values() {
             assert!(e.contains(w), "{extra:?}: missing {w:?} in: {e}");
         }
     }
-    // The DQN behaviour names itself and the alternatives, and writes nothing.
+    // DQN windows that do not fit the run name the flags.
     let e = err(&[
         "collect",
         "--out",
         &out,
         "--behaviour",
         "dqn",
-        "--train-tasks",
-        "1",
-        "--test-tasks",
-        "0",
+        "--dqn-episodes",
+        "200",
+        "--dqn-keep-from",
+        "15000",
     ]);
     assert!(
-        e.contains("--behaviour dqn") && e.contains("eps-det"),
+        e.contains("--dqn-keep-from 15000") && e.contains("--dqn-episodes 200"),
         "{e}"
     );
     assert!(!Path::new(&out).exists());

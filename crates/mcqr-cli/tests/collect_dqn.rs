@@ -1,0 +1,119 @@
+//! Issue 4: the `dqn` behaviour of `mcqr-cli collect` (cqr-learn's online DQN, SPEC §3).
+
+use std::process::Command;
+use std::time::Instant;
+
+use uav_env::{Behaviour, Dataset};
+
+fn collect(args: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .arg("collect")
+        .args(args)
+        .output()
+        .expect("the mcqr-cli binary runs");
+    assert!(
+        out.status.success(),
+        "mcqr-cli collect {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Mean return over the complete episodes of both splits.
+fn mean_return(ds: &Dataset) -> f64 {
+    let (s, q) = ds.stats();
+    let all: Vec<f64> = s.returns.iter().chain(&q.returns).copied().collect();
+    assert!(!all.is_empty());
+    all.iter().sum::<f64>() / all.len() as f64
+}
+
+#[test]
+fn dqn_behaviour_writes_its_kept_windows_and_settings() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("tiny.toml");
+    std::fs::write(&cfg, "episode_len = 10\n").unwrap();
+    let out = tmp.path().join("d");
+    let (cfg_s, out_s) = (cfg.display().to_string(), out.display().to_string());
+    let args = [
+        "--behaviour",
+        "dqn",
+        "--dqn-episodes",
+        "6",
+        "--train-tasks",
+        "1",
+        "--test-tasks",
+        "1",
+        "--support",
+        "20",
+        "--query",
+        "15",
+        "--seed",
+        "4",
+        "--config",
+        &cfg_s,
+        "--out",
+        &out_s,
+    ];
+    collect(&args);
+    let ds = Dataset::read(out.join("test/test-000.mcap")).unwrap();
+    assert_eq!((ds.support.len(), ds.query.len()), (20, 15));
+    // 60 recorded steps; the window ends 60/15 = 4 steps before the end: rows 21..56.
+    assert_eq!((ds.meta.support_start, ds.meta.query_start), (21, 41));
+    let Behaviour::Dqn { settings } = &ds.meta.behaviour else {
+        panic!("{:?}", ds.meta.behaviour)
+    };
+    assert_eq!(settings["episodes"], 6);
+    assert_eq!(settings["support"]["start"], 21);
+    assert_eq!(settings["seed"].as_u64().unwrap(), ds.meta.seed);
+    // Deterministic: the same command gives the same bytes.
+    let again = tmp.path().join("e");
+    let again_s = again.display().to_string();
+    let mut args2 = args.to_vec();
+    *args2.last_mut().unwrap() = &again_s;
+    collect(&args2);
+    for f in ["train/train-000.mcap", "test/test-000.mcap"] {
+        assert_eq!(
+            std::fs::read(out.join(f)).unwrap(),
+            std::fs::read(again.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+}
+
+/// The paper's behaviour on one paper task (300 episodes, ≈ 1–2 min on one core): the kept
+/// late experience (rows 22,000–28,000) scores better than the random behaviour.
+/// Run: `cargo test --release -p mcqr-cli --test collect_dqn -- --ignored --nocapture`.
+#[test]
+#[ignore = "trains the paper's DQN behaviour for 300 episodes (about a minute or two)"]
+fn dqn_final_experience_beats_random_on_a_paper_task() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |behaviour: &str, dir: &str| {
+        let out = tmp.path().join(dir);
+        let out_s = out.display().to_string();
+        let t = Instant::now();
+        collect(&[
+            "--behaviour",
+            behaviour,
+            "--train-tasks",
+            "1",
+            "--test-tasks",
+            "0",
+            "--seed",
+            "3",
+            "--jobs",
+            "1",
+            "--out",
+            &out_s,
+        ]);
+        let secs = t.elapsed().as_secs_f64();
+        (
+            Dataset::read(out.join("train/train-000.mcap")).unwrap(),
+            secs,
+        )
+    };
+    let (dqn, secs) = run("dqn", "dqn");
+    let (random, _) = run("random", "random");
+    assert_eq!(dqn.meta.task, random.meta.task);
+    let (d, r) = (mean_return(&dqn), mean_return(&random));
+    eprintln!("dqn final-experience return {d:.1} vs random {r:.1}; dqn collection {secs:.1} s");
+    assert!(d > r, "dqn {d} should beat random {r}");
+}
