@@ -434,3 +434,37 @@ fn config_rejects_bad_values_naming_the_field() {
     cfg.alpha = -1.0;
     assert!(cfg.init(8).unwrap_err().to_string().contains("alpha"));
 }
+
+#[test]
+fn log_sum_exp_is_exact_for_moderate_spreads_and_finite_for_huge_ones() {
+    use cqr_learn::loss::conservative::log_sum_exp;
+    let device = train_device();
+    let x = Tensor::<2>::from_data(
+        TensorData::new(vec![0.0f32, -5.0, -30.0, 900.0, -100.0, 890.0], [2, 3]),
+        &device,
+    )
+    .require_grad();
+    let l = log_sum_exp(x.clone(), 1);
+    let v = l.clone().into_data().try_to_vec::<f32>().unwrap();
+    let want0 = (1.0f64 + (-5.0f64).exp() + (-30.0f64).exp()).ln();
+    let want1 = 900.0 + (1.0f64 + (-1000.0f64).exp() + (-10.0f64).exp()).ln();
+    assert!(
+        (v[0] as f64 - want0).abs() < 1e-6 && (v[1] as f64 - want1).abs() < 1e-3,
+        "{v:?}"
+    );
+    // gradient = softmax; the entry 1000 below the max gets (exactly) 0, not a subnormal
+    let g = x
+        .grad(&l.sum().backward())
+        .unwrap()
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    let s = 1.0 + (-10.0f64).exp();
+    assert!(
+        (g[3] as f64 - 1.0 / s).abs() < 1e-6
+            && g[4] == 0.0
+            && (g[5] as f64 - (-10.0f64).exp() / s).abs() < 1e-7,
+        "{g:?}"
+    );
+    assert!(g.iter().all(|x| x.is_normal() || *x == 0.0), "{g:?}");
+}

@@ -6,9 +6,22 @@ use burn::prelude::*;
 ///
 /// The maximum is a constant shift, so detaching it changes no gradient; it only keeps
 /// `exp` from overflowing when Q-values are large (returns here are in the hundreds).
+///
+/// The shifted values are also floored at −60 before `exp`. Once Q-values spread over more
+/// than ~87 across actions (they do: the UAV returns reach −10⁴), `exp` of the low ones lands
+/// in f32's subnormal range, and subnormal arithmetic is ~100× slower on x86 — it made a
+/// training step 10× slower after a few hundred steps. −60 rather than −87 keeps the
+/// backward products (e⁻⁶⁰ ≈ 9·10⁻²⁷ times gradients ~10⁻³) normal too. The floor changes the
+/// sum by less than A·10⁻²⁶ relative and the clamped entries' gradients (which would be
+/// below that) become 0.
 pub fn log_sum_exp<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
     let m = x.clone().detach().max_dim(dim);
-    x.sub(m.clone()).exp().sum_dim(dim).log().add(m)
+    x.sub(m.clone())
+        .clamp_min(-60.0)
+        .exp()
+        .sum_dim(dim)
+        .log()
+        .add(m)
 }
 
 /// The conservative term of one agent:
