@@ -89,7 +89,7 @@ impl FromStr for Risk {
 pub struct Policy {
     nets: AgentNets,
     risk: Risk,
-    weights: Tensor<3>,
+    weights: Vec<f32>,
     device: Device,
 }
 
@@ -100,10 +100,7 @@ impl Policy {
         let device = Device::flex();
         let nets = nets.valid().to_device(&device);
         let n = nets.config().quantiles;
-        let weights = Tensor::<3>::from_data(
-            TensorData::new(risk.quantile_weights(n), [1, n, 1]),
-            &device,
-        );
+        let weights = risk.quantile_weights(n);
         Ok(Self {
             nets,
             risk,
@@ -126,14 +123,37 @@ impl Policy {
     /// `(B, A)`.
     pub fn action_values(&self, agent: usize, obs: Tensor<2>) -> Tensor<2> {
         let z = self.nets.nets[agent].forward(obs); // (B, N, A)
-        let [b, n, a] = z.dims();
-        let z = if n > 1 && matches!(self.risk, Risk::Cvar { .. }) {
-            // Quantile estimates need not be monotone in j; CVaR is over the sorted ones.
-            z.sort(1)
-        } else {
-            z
-        };
-        z.mul(self.weights.clone()).sum_dim(1).reshape([b, a])
+        let [b, _, a] = z.dims();
+        let v = self.rank_values(
+            &z.into_data().try_to_vec::<f32>().expect("f32 outputs"),
+            b,
+            a,
+        );
+        Tensor::from_data(TensorData::new(v, [b, a]), &self.device)
+    }
+
+    /// Risk values `(B·A)` from quantiles laid out `(B, N, A)`, on the host: the per-(row,
+    /// action) sort CVaR needs is of N = 8 values, far cheaper here than as a
+    /// tensor sort over a strided axis (which cost more than the network's forward pass).
+    fn rank_values(&self, z: &[f32], b: usize, a: usize) -> Vec<f32> {
+        let n = z.len() / (b * a);
+        let w = &self.weights;
+        let sort = n > 1 && matches!(self.risk, Risk::Cvar { .. });
+        let mut out = vec![0f32; b * a];
+        let mut q = vec![0f32; n];
+        for r in 0..b {
+            for k in 0..a {
+                for (j, qj) in q.iter_mut().enumerate() {
+                    *qj = z[(r * n + j) * a + k];
+                }
+                if sort {
+                    // quantile estimates need not be monotone in j; CVaR is over the sorted ones
+                    q.sort_unstable_by(f32::total_cmp);
+                }
+                out[r * a + k] = q.iter().zip(w).map(|(x, wj)| x * wj).sum();
+            }
+        }
+        out
     }
 
     /// Greedy actions for `n` joint observations laid out `[row][agent][obs_dim]` (as
@@ -163,9 +183,23 @@ impl Policy {
                 o.extend_from_slice(&obs[s..s + od]);
             }
             let t = Tensor::<2>::from_data(TensorData::new(o, [n, od]), &self.device);
-            let best = self.action_values(i, t).argmax(1).into_data();
-            for (r, a) in best.iter::<i64>().enumerate() {
-                out[r * agents + i] = a as u32;
+            let z = self.nets.nets[i].forward(t); // (n, N, A)
+            let a = z.dims()[2];
+            let v = self.rank_values(
+                &z.into_data().try_to_vec::<f32>().expect("f32 outputs"),
+                n,
+                a,
+            );
+            for r in 0..n {
+                // first maximum wins ties, as torch.argmax / numpy.argmax
+                let row = &v[r * a..(r + 1) * a];
+                let mut best = 0;
+                for k in 1..a {
+                    if row[k] > row[best] {
+                        best = k;
+                    }
+                }
+                out[r * agents + i] = best as u32;
             }
         }
         Ok(out)

@@ -391,6 +391,15 @@ fn cvar_policy_avoids_the_risky_action_the_mean_policy_takes() {
         (half[0] + 2.5).abs() < 1e-6 && (half[1] - 0.5).abs() < 1e-6,
         "{half:?}"
     );
+    // ties go to the lowest action index (actions 1 and 3 share the best value)
+    let tied = constant_net(&[0.0, 2.0, 1.0, 2.0], 1, 4);
+    assert_eq!(
+        Policy::new(&tied, Risk::Mean)
+            .unwrap()
+            .act(&[1.0, 1.0], 2)
+            .unwrap(),
+        vec![1, 1]
+    );
     assert!("cvar:0".parse::<Risk>().is_err() && "cvar:1.5".parse::<Risk>().is_err());
     assert_eq!(
         "cvar:0.15".parse::<Risk>().unwrap(),
