@@ -1,11 +1,15 @@
 //! Environment throughput: a single step of the paper preset (with the risk draw), and
 //! batched steps for 1, 64 and 1024 environments and for 2, 4 and 8 UAVs.
 //!
-//! Run: `cargo bench --bench env_step`.
+//! Run: `cargo bench --bench env_step` (wall time), or `MCQR_BENCH_CLOCK=cpu cargo bench
+//! --bench env_step` to time the bench thread's own CPU time — the number to quote on a
+//! shared machine, where wall time also counts waiting for a core.
 
 use std::hint::black_box;
+use std::time::Duration;
 
-use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use criterion::measurement::Measurement;
+use criterion::{BenchmarkId, Criterion, Throughput};
 use uav_env::{BatchEnv, Env, EnvConfig, EnvRng, Task, TaskDistribution};
 
 /// Actions drawn once up front, so the bench measures the env and not the policy.
@@ -24,7 +28,7 @@ fn paper_task(cfg: &EnvConfig) -> Task {
     t
 }
 
-fn single_step(c: &mut Criterion) {
+fn single_step<M: Measurement>(c: &mut Criterion<M>) {
     let cfg = EnvConfig::paper();
     let mut env = Env::new(cfg.clone(), paper_task(&cfg)).unwrap();
     env.reset(1);
@@ -48,7 +52,7 @@ fn single_step(c: &mut Criterion) {
     g.finish();
 }
 
-fn batched(c: &mut Criterion) {
+fn batched<M: Measurement>(c: &mut Criterion<M>) {
     let mut g = c.benchmark_group("batch_step");
     for uavs in [2u32, 4, 8] {
         let cfg = EnvConfig {
@@ -78,9 +82,26 @@ fn batched(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group! {
-    name = benches;
-    config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(2)).warm_up_time(std::time::Duration::from_millis(500));
-    targets = single_step, batched
+#[path = "support/thread_cpu.rs"]
+mod thread_cpu;
+
+fn configure<M: Measurement>(c: Criterion<M>) -> Criterion<M> {
+    c.sample_size(30)
+        .measurement_time(Duration::from_secs(2))
+        .warm_up_time(Duration::from_millis(500))
+        .configure_from_args()
 }
-criterion_main!(benches);
+
+fn main() {
+    if std::env::var("MCQR_BENCH_CLOCK").as_deref() == Ok("cpu") {
+        let mut c = configure(Criterion::default().with_measurement(thread_cpu::ThreadCpu));
+        single_step(&mut c);
+        batched(&mut c);
+        c.final_summary();
+    } else {
+        let mut c = configure(Criterion::default());
+        single_step(&mut c);
+        batched(&mut c);
+        c.final_summary();
+    }
+}
