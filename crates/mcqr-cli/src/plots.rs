@@ -29,6 +29,8 @@ pub struct Series {
     pub hi: Vec<f64>,
     /// Dashed line without a band (baselines, "without MAML").
     pub dashed: bool,
+    /// Join the points with a line (false: a scatter of points).
+    pub line: bool,
 }
 
 impl Series {
@@ -41,6 +43,7 @@ impl Series {
             lo: Vec::new(),
             hi: Vec::new(),
             dashed: false,
+            line: true,
         }
     }
 
@@ -180,7 +183,11 @@ where
         }
         let pts: Vec<(f64, f64)> = s.xs.iter().copied().zip(s.mean.iter().copied()).collect();
         let style = c.stroke_width(2);
-        let anno = if s.dashed {
+        let anno = if !s.line {
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 5, c.filled())))
+                .map_err(e)?
+        } else if s.dashed {
             chart
                 .draw_series(DashedLineSeries::new(pts.clone(), 6, 4, style))
                 .map_err(e)?

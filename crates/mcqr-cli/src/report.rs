@@ -338,7 +338,9 @@ pub fn write_all(out: &Path, res: &Results, wall_s: f64) -> Result<()> {
                 );
             }
         }
-        ser.dashed = !label.starts_with("M-");
+        // One point per λ: a scatter (the test tasks differ in more than λ, so joining
+        // the points in λ order draws no trade-off curve).
+        ser.line = false;
         lambdas_seen = ls;
         fig2c.push(ser);
     }
