@@ -330,7 +330,8 @@ mod tests {
 
     #[test]
     fn every_validation_error_names_its_field() {
-        let cases: Vec<(&str, Box<dyn Fn(&mut EnvConfig)>)> = vec![
+        type Mutation = Box<dyn Fn(&mut EnvConfig)>;
+        let cases: Vec<(&str, Mutation)> = vec![
             ("grid", Box::new(|c| c.grid = 0)),
             ("devices", Box::new(|c| c.devices = 0)),
             ("uavs", Box::new(|c| c.uavs = 0)),
