@@ -137,19 +137,52 @@ impl Optimiser {
     /// unchanged. Returns the updated networks (fresh leaf parameters with the same ids, on
     /// the same device) and the pre-clipping global gradient norm of every clipping group.
     pub fn step(&mut self, nets: AgentNets, grads: GradientsParams) -> (AgentNets, Vec<f32>) {
-        // Gradients to host, per agent and layer.
-        let mut g: Vec<Vec<(Option<Vec<f32>>, Option<Vec<f32>>)>> = nets
+        let (nets, _, norms) = self.step_inner(nets, grads, None);
+        (nets, norms)
+    }
+
+    /// [`step`](Self::step) followed by the Polyak update `θ̂ ← (1 − τ) θ̂ + τ θ` of `target`
+    /// towards the updated networks (as [`polyak_update`], same bits), fused into the Adam
+    /// pass so each parameter is read and written once. Returns (θ, θ̂, norms). `target`
+    /// must have the shape of `nets`.
+    pub fn step_polyak(
+        &mut self,
+        nets: AgentNets,
+        grads: GradientsParams,
+        target: AgentNets,
+        tau: f64,
+    ) -> Result<(AgentNets, AgentNets, Vec<f32>)> {
+        if target.config() != nets.config() || target.agents() != nets.agents() {
+            return Err(Error::shape(
+                "polyak target",
+                format!("{} agents of {:?}", target.agents(), target.config()),
+                format!("{} agents of {:?}", nets.agents(), nets.config()),
+            ));
+        }
+        let (nets, target, norms) = self.step_inner(nets, grads, Some((target, tau)));
+        Ok((nets, target.expect("target given"), norms))
+    }
+
+    fn step_inner(
+        &mut self,
+        nets: AgentNets,
+        mut grads: GradientsParams,
+        target: Option<(AgentNets, f64)>,
+    ) -> (AgentNets, Option<AgentNets>, Vec<f32>) {
+        // Gradients to host, per agent and layer. `remove` hands over the only reference,
+        // so reading them back is zero-copy.
+        let g: Vec<Vec<(Option<Vec<f32>>, Option<Vec<f32>>)>> = nets
             .nets
             .iter()
             .map(|n| {
                 n.layers
                     .iter()
                     .map(|l| {
-                        let gw = grads.get::<2>(l.weight.id).map(to_vec);
+                        let gw = grads.remove::<2>(l.weight.id).map(to_vec);
                         let gb = l
                             .bias
                             .as_ref()
-                            .and_then(|b| grads.get::<1>(b.id))
+                            .and_then(|b| grads.remove::<1>(b.id))
                             .map(to_vec);
                         (gw, gb)
                     })
@@ -160,10 +193,12 @@ impl Optimiser {
             agent
                 .iter()
                 .flat_map(|(w, b)| w.iter().chain(b.iter()))
-                .map(|v| v.iter().map(|&x| f64::from(x) * f64::from(x)).sum::<f64>())
+                .map(|v| sum_squares(v))
                 .sum()
         };
         let mut norms = Vec::new();
+        // Per agent, the clipping coefficient (1 = none), applied inside the Adam pass.
+        let mut coefs = vec![1.0f32; g.len()];
         if let Some(max) = self.config.grad_clip {
             let groups: Vec<Vec<usize>> = if self.clip_per_agent {
                 (0..g.len()).map(|i| vec![i]).collect()
@@ -176,50 +211,82 @@ impl Optimiser {
                 // PyTorch: clip_coef = max_norm / (total_norm + 1e-6), applied when < 1
                 let coef = max / (norm + 1e-6);
                 if coef < 1.0 {
-                    let coef = coef as f32;
                     for &i in &group {
-                        for (w, b) in &mut g[i] {
-                            for v in w.iter_mut().chain(b.iter_mut()) {
-                                v.iter_mut().for_each(|x| *x *= coef);
-                            }
-                        }
+                        coefs[i] = coef as f32;
                     }
                 }
             }
         }
+        let (mut targets, tau) = match target {
+            Some((t, tau)) => (Some(t.nets.into_iter()), tau),
+            None => (None, 0.0),
+        };
+        let mut new_targets = Vec::new();
         let nets = nets
             .nets
             .into_iter()
             .zip(g)
-            .map(|(net, grads)| {
+            .zip(coefs)
+            .map(|((net, grads), coef)| {
+                let mut tnet = targets.as_mut().map(|t| t.next().expect("same agent count"));
+                let mut tlayers = tnet
+                    .as_mut()
+                    .map(|t| std::mem::take(&mut t.layers).into_iter());
+                let mut new_tlayers = Vec::new();
                 let layers = net
                     .layers
                     .into_iter()
                     .zip(grads)
                     .map(|(layer, (gw, gb))| {
-                        let weight = self.update(layer.weight, gw);
-                        let bias = match (layer.bias, gb) {
-                            (Some(b), gb) => Some(self.update(b, gb)),
-                            (None, _) => None,
+                        let tl = tlayers.as_mut().map(|t| t.next().expect("same layers"));
+                        let (tw, tb) = match tl {
+                            Some(tl) => (Some(tl.weight), tl.bias),
+                            None => (None, None),
                         };
+                        let (weight, tw) = self.update(layer.weight, gw, coef, tw, tau);
+                        let (bias, tb) = match (layer.bias, gb) {
+                            (Some(b), gb) => {
+                                let (b, tb) = self.update(b, gb, coef, tb, tau);
+                                (Some(b), tb)
+                            }
+                            (None, _) => (None, tb),
+                        };
+                        if let Some(tw) = tw {
+                            new_tlayers.push(Linear {
+                                weight: tw,
+                                bias: tb,
+                            });
+                        }
                         Linear { weight, bias }
                     })
                     .collect();
+                if let Some(mut t) = tnet {
+                    t.layers = new_tlayers;
+                    new_targets.push(t);
+                }
                 QNet { layers, ..net }
             })
             .collect();
-        (AgentNets { nets }, norms)
+        let targets = targets.map(|_| AgentNets { nets: new_targets });
+        (AgentNets { nets }, targets, norms)
     }
 
-    /// Adam on one parameter, fused.
+    /// Adam on one parameter, fused with the clipping scale `coef` and, when `target` is
+    /// given, the Polyak update of the target's matching parameter.
     fn update<const D: usize>(
         &mut self,
         param: Param<Tensor<D>>,
         grad: Option<Vec<f32>>,
-    ) -> Param<Tensor<D>> {
-        let Some(grad) = grad else { return param };
-        let id = param.id;
-        let tensor = param.val();
+        coef: f32,
+        target: Option<Param<Tensor<D>>>,
+        tau: f64,
+    ) -> (Param<Tensor<D>>, Option<Param<Tensor<D>>>) {
+        let Some(grad) = grad else {
+            let target = target.map(|t| polyak_param(t, &param, tau));
+            return (param, target);
+        };
+        // `consume` leaves the tensor as the only reference, so reading it is zero-copy.
+        let (id, tensor, _) = param.consume();
         let (shape, device) = (tensor.shape(), tensor.device());
         let mut theta = to_vec(tensor);
         let st = self.state.entry(id).or_insert_with(|| Moments {
@@ -233,18 +300,46 @@ impl Optimiser {
         let bc2_sqrt = (1.0 - self.config.beta_2.powi(st.t as i32)).sqrt();
         let step_size = (self.config.lr / bc1) as f32;
         let (inv_bc2_sqrt, eps) = ((1.0 / bc2_sqrt) as f32, self.config.epsilon as f32);
-        for (((p, &g), m), v) in theta
-            .iter_mut()
-            .zip(&grad)
-            .zip(st.m.iter_mut())
-            .zip(st.v.iter_mut())
-        {
+        let n = theta.len();
+        let (m, v) = (&mut st.m[..n], &mut st.v[..n]);
+        let grad = &grad[..n];
+        let adam = |p: &mut f32, g: f32, m: &mut f32, v: &mut f32| {
             *m = b1 * *m + (1.0 - b1) * g;
             *v = b2 * *v + (1.0 - b2) * g * g;
             *p -= step_size * *m / (v.sqrt() * inv_bc2_sqrt + eps);
-        }
+        };
+        let target = match target {
+            None => {
+                if coef == 1.0 {
+                    for i in 0..n {
+                        adam(&mut theta[i], grad[i], &mut m[i], &mut v[i]);
+                    }
+                } else {
+                    for i in 0..n {
+                        adam(&mut theta[i], grad[i] * coef, &mut m[i], &mut v[i]);
+                    }
+                }
+                None
+            }
+            Some(tp) => {
+                let (tid, t, mapper) = tp.consume();
+                let (tshape, tdevice) = (t.shape(), t.device());
+                let mut tv = to_vec(t);
+                assert_eq!(tv.len(), n, "target and online parameters have one shape");
+                // As `polyak_update`: (1 − τ)·θ̂ + τ·θ with both factors rounded to f32.
+                let (keep, take) = ((1.0 - tau) as f32, tau as f32);
+                let tv_s = &mut tv[..n];
+                for i in 0..n {
+                    let g = if coef == 1.0 { grad[i] } else { grad[i] * coef };
+                    adam(&mut theta[i], g, &mut m[i], &mut v[i]);
+                    tv_s[i] = tv_s[i] * keep + theta[i] * take;
+                }
+                let t = Tensor::<D>::from_data(TensorData::new(tv, tshape), &tdevice);
+                Some(Param::from_mapped_value(tid, t, mapper))
+            }
+        };
         let t = Tensor::<D>::from_data(TensorData::new(theta, shape), &device);
-        Param::initialized(id, t).set_require_grad(true)
+        (Param::initialized(id, t).set_require_grad(true), target)
     }
 
     /// Adam's state (step counts and moments of every parameter) as bytes, to resume
@@ -441,4 +536,35 @@ pub fn polyak_update(target: AgentNets, online: &AgentNets, tau: f64) -> Result<
 /// A copy of `nets` without autodiff (e.g. a target network, or parameters for acting).
 pub fn detached(nets: &AgentNets) -> AgentNets {
     nets.valid()
+}
+
+/// Σ x² in f64, over eight independent accumulators (a single running sum is one long
+/// dependency chain, ~4 cycles per element; this vectorises).
+fn sum_squares(v: &[f32]) -> f64 {
+    let mut acc = [0f64; 8];
+    let chunks = v.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for k in 0..8 {
+            acc[k] += f64::from(c[k]) * f64::from(c[k]);
+        }
+    }
+    for (k, &x) in rest.iter().enumerate() {
+        acc[k] += f64::from(x) * f64::from(x);
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+}
+
+/// The Polyak update of one target parameter from an online one, with tensor ops (the
+/// fallback for a parameter that got no gradient).
+fn polyak_param<const D: usize>(
+    target: Param<Tensor<D>>,
+    online: &Param<Tensor<D>>,
+    tau: f64,
+) -> Param<Tensor<D>> {
+    let (id, t, mapper) = target.consume();
+    let src = online.val().inner();
+    let src = Tensor::<D>::from_data(src.into_data(), &t.device());
+    let updated = t.mul_scalar(1.0 - tau).add(src.mul_scalar(tau));
+    Param::from_mapped_value(id, updated, mapper)
 }

@@ -16,7 +16,7 @@ use crate::algorithm::Algorithm;
 use crate::batch::{Batch, check_dataset, shuffled_batches};
 use crate::error::{Error, Result};
 use crate::loss::{AgentQuantiles, LossConfig, LossParts, LossValues, OfflineLoss};
-use crate::optim::{OptimConfig, Optimiser, detached, polyak_update};
+use crate::optim::{OptimConfig, Optimiser, detached};
 use crate::qnet::{AgentNets, QNetConfig};
 
 /// Everything an offline learner needs. [`LearnerConfig::paper`] gives SPEC §4's settings.
@@ -304,11 +304,14 @@ impl Learner {
     /// ids), then the Polyak update of θ̂. Returns the pre-clip gradient norms.
     pub fn apply_gradients(&mut self, grads: GradientsParams) -> Vec<f32> {
         let online = std::mem::replace(&mut self.online, AgentNets { nets: Vec::new() });
-        let (online, norms) = self.optim.step(online, grads);
-        self.online = online;
         let target = std::mem::replace(&mut self.target, AgentNets { nets: Vec::new() });
-        self.target = polyak_update(target, &self.online, self.config.target_tau)
+        // Adam and the Polyak update in one pass (same bits as `step` then `polyak_update`).
+        let (online, target, norms) = self
+            .optim
+            .step_polyak(online, grads, target, self.config.target_tau)
             .expect("online and target networks share one shape");
+        self.online = online;
+        self.target = target;
         self.steps += 1;
         norms
     }
