@@ -171,29 +171,29 @@ impl Optimiser {
     ) -> (AgentNets, Option<AgentNets>, Vec<f32>) {
         // Gradients to host, per agent and layer. `remove` hands over the only reference,
         // so reading them back is zero-copy.
-        let g: Vec<Vec<(Option<Vec<f32>>, Option<Vec<f32>>)>> = nets
+        let g: Vec<Vec<LayerGrads>> = nets
             .nets
             .iter()
             .map(|n| {
                 n.layers
                     .iter()
                     .map(|l| {
-                        let gw = grads.remove::<2>(l.weight.id).map(to_vec);
+                        let gw = grads.remove::<2>(l.weight.id).map(to_data);
                         let gb = l
                             .bias
                             .as_ref()
                             .and_then(|b| grads.remove::<1>(b.id))
-                            .map(to_vec);
+                            .map(to_data);
                         (gw, gb)
                     })
                     .collect()
             })
             .collect();
-        let sq = |agent: &Vec<(Option<Vec<f32>>, Option<Vec<f32>>)>| -> f64 {
+        let sq = |agent: &Vec<LayerGrads>| -> f64 {
             agent
                 .iter()
                 .flat_map(|(w, b)| w.iter().chain(b.iter()))
-                .map(|v| sum_squares(v))
+                .map(|v| sum_squares(f32s(v)))
                 .sum()
         };
         let mut norms = Vec::new();
@@ -276,7 +276,7 @@ impl Optimiser {
     fn update<const D: usize>(
         &mut self,
         param: Param<Tensor<D>>,
-        grad: Option<Vec<f32>>,
+        grad: Option<TensorData>,
         coef: f32,
         target: Option<Param<Tensor<D>>>,
         tau: f64,
@@ -287,8 +287,11 @@ impl Optimiser {
         };
         // `consume` leaves the tensor as the only reference, so reading it is zero-copy.
         let (id, tensor, _) = param.consume();
-        let (shape, device) = (tensor.shape(), tensor.device());
-        let mut theta = to_vec(tensor);
+        let device = tensor.device();
+        // Updated in place in the tensor's own (aligned) buffer, handed back without a copy.
+        let mut theta_data = to_data(tensor);
+        let theta = f32s_mut(&mut theta_data);
+        let grad = f32s(&grad);
         let st = self.state.entry(id).or_insert_with(|| Moments {
             t: 0,
             m: vec![0.0; grad.len()],
@@ -323,22 +326,22 @@ impl Optimiser {
             }
             Some(tp) => {
                 let (tid, t, mapper) = tp.consume();
-                let (tshape, tdevice) = (t.shape(), t.device());
-                let mut tv = to_vec(t);
-                assert_eq!(tv.len(), n, "target and online parameters have one shape");
+                let tdevice = t.device();
+                let mut tv = to_data(t);
+                assert_eq!(tv.num_elements(), n, "target and online parameters have one shape");
                 // As `polyak_update`: (1 − τ)·θ̂ + τ·θ with both factors rounded to f32.
                 let (keep, take) = ((1.0 - tau) as f32, tau as f32);
-                let tv_s = &mut tv[..n];
+                let tv_s = &mut f32s_mut(&mut tv)[..n];
                 for i in 0..n {
                     let g = if coef == 1.0 { grad[i] } else { grad[i] * coef };
                     adam(&mut theta[i], g, &mut m[i], &mut v[i]);
                     tv_s[i] = tv_s[i] * keep + theta[i] * take;
                 }
-                let t = Tensor::<D>::from_data(TensorData::new(tv, tshape), &tdevice);
+                let t = Tensor::<D>::from_data(tv, &tdevice);
                 Some(Param::from_mapped_value(tid, t, mapper))
             }
         };
-        let t = Tensor::<D>::from_data(TensorData::new(theta, shape), &device);
+        let t = Tensor::<D>::from_data(theta_data, &device);
         (Param::initialized(id, t).set_require_grad(true), target)
     }
 
@@ -418,11 +421,20 @@ impl<'a> Reader<'a> {
     }
 }
 
-fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.inner()
-        .into_data()
-        .try_into_vec::<f32>()
-        .expect("f32 parameters")
+/// Gradients of one layer on the host: (weight, bias).
+type LayerGrads = (Option<TensorData>, Option<TensorData>);
+
+/// The tensor's data; zero-copy when the tensor holds the only reference to its buffer.
+fn to_data<const D: usize>(t: Tensor<D>) -> TensorData {
+    t.inner().into_data()
+}
+
+fn f32s(d: &TensorData) -> &[f32] {
+    d.as_slice::<f32>().expect("f32 parameters")
+}
+
+fn f32s_mut(d: &mut TensorData) -> &mut [f32] {
+    d.as_mut_slice::<f32>().expect("f32 parameters")
 }
 
 /// Scales the gradients of `nets`' parameters in place so their joint L2 norm is at most
