@@ -306,9 +306,19 @@ impl Optimiser {
         let n = theta.len();
         let (m, v) = (&mut st.m[..n], &mut st.v[..n]);
         let grad = &grad[..n];
+        // Moments that have decayed to (almost) nothing are flushed to 0 before they become
+        // subnormal: a dead ReLU unit's weights get exactly-zero gradients, their m shrinks
+        // by β₁ every step into f32's subnormal range, and subnormal arithmetic is ~100×
+        // slower on x86 (thousands of such weights made the Adam pass a sixth of a DQN step).
+        // The thresholds are far below anything that moves θ: with |m| < 1e-30 the step is
+        // < lr·1e-30/ε = 1e-26, with v < 1e-36 (and g² terms < 1e-37) √v·(bias correction) is
+        // < 1e-16, under half an ulp of ε = 1e-8; so θ keeps its bits.
         let adam = |p: &mut f32, g: f32, m: &mut f32, v: &mut f32| {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
+            let mn = b1 * *m + (1.0 - b1) * g;
+            let g2 = if g.abs() < 1e-17 { 0.0 } else { g };
+            let vn = b2 * *v + (1.0 - b2) * g2 * g2;
+            *m = if mn.abs() < 1e-30 { 0.0 } else { mn };
+            *v = if vn < 1e-36 { 0.0 } else { vn };
             *p -= step_size * *m / (v.sqrt() * inv_bc2_sqrt + eps);
         };
         let target = match target {
