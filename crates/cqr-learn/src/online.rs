@@ -373,10 +373,12 @@ pub fn train_behaviour(
 
 /// Greedy action of one UAV network on the global state.
 fn greedy(nets: &AgentNets, state: &[f32], device: &burn::tensor::Device) -> Result<u32> {
-    // A one-row forward; `Policy` would copy the networks, so act on them directly.
+    // A one-row forward; `Policy` would copy the networks, so act on them directly. The
+    // network is taken off autodiff first (`valid` shares the parameter buffers, no copy):
+    // a tracked forward would record a graph holding references to the parameters.
     use burn::prelude::*;
     let x = Tensor::<2>::from_data(TensorData::new(state.to_vec(), [1, state.len()]), device);
-    let q = nets.nets[0].forward(x.autodiff()).inner();
+    let q = nets.nets[0].valid().forward(x);
     let a = q
         .reshape([1, nets.nets[0].num_actions])
         .argmax(1)
