@@ -38,8 +38,8 @@ pub struct BatchEnv {
     n_dev: usize,
     obs_dim: usize,
     // Task constants, env-major.
-    devices: Vec<[i64; 2]>,
-    risk: Vec<[i64; 4]>,
+    devices: Vec<[i32; 2]>,
+    risk: Vec<[i32; 4]>,
     lambda: Vec<f64>,
     weights: Option<Vec<f64>>,
     weighted: Vec<bool>,
@@ -124,7 +124,7 @@ impl BatchEnv {
         let mut batch = BatchEnv {
             devices: tasks
                 .iter()
-                .flat_map(|t| t.devices.iter().map(|c| [c[0] as i64, c[1] as i64]))
+                .flat_map(|t| t.devices.iter().map(|c| [c[0] as i32, c[1] as i32]))
                 .collect(),
             risk: tasks.iter().map(|t| dynamics.risk_rect(t)).collect(),
             lambda: tasks.iter().map(|t| t.lambda).collect(),

@@ -106,8 +106,8 @@ pub struct Env {
     cfg: EnvConfig,
     task: Task,
     dynamics: Dynamics,
-    devices: Vec<[i64; 2]>,
-    risk: [i64; 4],
+    devices: Vec<[i32; 2]>,
+    risk: [i32; 4],
     state: EnvState,
     info: StepInfo,
 }
@@ -146,7 +146,7 @@ impl Env {
             devices: task
                 .devices
                 .iter()
-                .map(|c| [c[0] as i64, c[1] as i64])
+                .map(|c| [c[0] as i32, c[1] as i32])
                 .collect(),
             risk: dynamics.risk_rect(&task),
             dynamics,
@@ -242,7 +242,7 @@ impl Env {
                     g = self.cfg.grid
                 )));
             }
-            if in_risk(&self.risk, c[0] as i64, c[1] as i64) {
+            if in_risk(&self.risk, c[0] as i32, c[1] as i32) {
                 return Err(Error::Shape(format!(
                     "start cell of uav {i} ({}, {}) is inside the risk region; UAVs start outside it",
                     c[0], c[1]

@@ -10,8 +10,8 @@ use crate::task::Task;
 /// Config-derived constants, converted once.
 #[derive(Debug, Clone)]
 pub(crate) struct Dynamics {
-    pub grid: i64,
-    pub mv: i64,
+    pub grid: i32,
+    pub mv: i32,
     pub cell_m2: f64,
     pub h2: f64,
     pub power_factor: f64,
@@ -22,16 +22,16 @@ pub(crate) struct Dynamics {
     pub fading: Fading,
     pub p_max_w: f64,
     pub num_actions: u32,
-    pub risk_w: i64,
-    pub risk_h: i64,
+    pub risk_w: i32,
+    pub risk_h: i32,
 }
 
 /// Task-derived constants of one environment.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct TaskView<'a> {
-    pub devices: &'a [[i64; 2]],
+    pub devices: &'a [[i32; 2]],
     /// x0, x1 (exclusive), y0, y1 (exclusive) of the risk region.
-    pub risk: [i64; 4],
+    pub risk: [i32; 4],
     pub lambda: f64,
     pub weights: Option<&'a [f64]>,
 }
@@ -59,15 +59,15 @@ pub(crate) trait InfoSink {
 }
 
 #[inline]
-pub(crate) fn in_risk(risk: &[i64; 4], x: i64, y: i64) -> bool {
+pub(crate) fn in_risk(risk: &[i32; 4], x: i32, y: i32) -> bool {
     x >= risk[0] && x < risk[1] && y >= risk[2] && y < risk[3]
 }
 
 impl Dynamics {
     pub fn new(cfg: &EnvConfig) -> Self {
         Dynamics {
-            grid: cfg.grid as i64,
-            mv: cfg.move_cells as i64,
+            grid: cfg.grid as i32,
+            mv: cfg.move_cells as i32,
             cell_m2: cfg.cell_m * cfg.cell_m,
             h2: cfg.altitude_m * cfg.altitude_m,
             power_factor: cfg.power_factor(),
@@ -78,30 +78,30 @@ impl Dynamics {
             fading: cfg.fading,
             p_max_w: cfg.p_max_w,
             num_actions: cfg.num_actions() as u32,
-            risk_w: cfg.risk_w as i64,
-            risk_h: cfg.risk_h as i64,
+            risk_w: cfg.risk_w as i32,
+            risk_h: cfg.risk_h as i32,
         }
     }
 
     /// The risk rectangle of a task.
-    pub fn risk_rect(&self, task: &Task) -> [i64; 4] {
+    pub fn risk_rect(&self, task: &Task) -> [i32; 4] {
         let [i, j] = task.risk_origin;
         [
-            i as i64,
-            i as i64 + self.risk_w,
-            j as i64,
-            j as i64 + self.risk_h,
+            i as i32,
+            i as i32 + self.risk_w,
+            j as i32,
+            j as i32 + self.risk_h,
         ]
     }
 
     /// New episode: UAVs uniform over the cells outside the risk region (by rejection; the
     /// config guarantees such cells exist), AoI 1, t = 0.
-    pub fn reset(&self, risk: &[i64; 4], st: StateMut<'_>) {
+    pub fn reset(&self, risk: &[i32; 4], st: StateMut<'_>) {
         let l = self.grid as u64;
         for cell in st.cells.iter_mut() {
             *cell = loop {
                 let c = st.rng.below(l * l);
-                let (x, y) = ((c % l) as i64, (c / l) as i64);
+                let (x, y) = ((c % l) as i32, (c / l) as i32);
                 if !in_risk(risk, x, y) {
                     break [x as u32, y as u32];
                 }
@@ -128,7 +128,7 @@ impl Dynamics {
         let mut cost = 0.0;
         for (i, (&action, cell)) in actions.iter().zip(st.cells.iter_mut()).enumerate() {
             let (device, direction) = decode_action(action);
-            let (mut x, mut y) = (cell[0] as i64, cell[1] as i64);
+            let (mut x, mut y) = (cell[0] as i32, cell[1] as i32);
             match direction {
                 1 => x = (x + self.mv).min(last),
                 2 => x = (x - self.mv).max(0),
