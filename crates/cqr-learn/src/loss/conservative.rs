@@ -14,14 +14,22 @@ use burn::prelude::*;
 /// backward products (e⁻⁶⁰ ≈ 9·10⁻²⁷ times gradients ~10⁻³) normal too. The floor changes the
 /// sum by less than A·10⁻²⁶ relative and the clamped entries' gradients (which would be
 /// below that) become 0.
+///
+/// The value is computed off the graph and the gradient is attached through its closed form,
+/// ∂ lse/∂x = softmax(x): `lse + Σ (x − x̄)·p` with x̄ = x detached and p the (detached)
+/// softmax. `x − x̄` is exactly 0, so the value keeps its bits; the graph holds one product
+/// instead of the chain sub → clamp → exp → sum → log, whose backward recomputed `exp`.
 pub fn log_sum_exp<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
-    let m = x.clone().detach().max_dim(dim);
-    x.sub(m.clone())
-        .clamp_min(-60.0)
-        .exp()
-        .sum_dim(dim)
-        .log()
-        .add(m)
+    let xd = x.clone().detach();
+    let m = xd.clone().max_dim(dim);
+    let shifted = xd.clone().sub(m.clone());
+    let floored = shifted.clone().lower_elem(-60.0);
+    let e = shifted.clamp_min(-60.0).exp();
+    let s = e.clone().sum_dim(dim);
+    let value = s.clone().log().add(m);
+    // the floored entries' gradients are exactly 0, as `clamp_min`'s would be
+    let p = e.div(s).mask_fill(floored, 0.0);
+    value.add(x.sub(xd).mul(p).sum_dim(dim))
 }
 
 /// The conservative term of one agent:
@@ -45,8 +53,14 @@ pub fn log_sum_exp<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
 /// - output: `(1)`
 pub fn conservative_term(z: Tensor<3>, actions: Tensor<2, Int>) -> Tensor<1> {
     let [b, n, _] = z.dims();
-    let lse = log_sum_exp(z.clone(), 2); // (B, N, 1)
-    let z_a = z.gather(2, action_index(actions, b, n)); // (B, N, 1)
+    let z_a = z.clone().gather(2, action_index(actions, b, n)); // (B, N, 1)
+    conservative_from(z, z_a)
+}
+
+/// [`conservative_term`] given the already gathered `z_a = Z_j(o_b, a_b)` `(B, N, 1)` (the
+/// loss shares one gather between this term and the TD part).
+pub(crate) fn conservative_from(z: Tensor<3>, z_a: Tensor<3>) -> Tensor<1> {
+    let lse = log_sum_exp(z, 2); // (B, N, 1)
     lse.sub(z_a).mean()
 }
 

@@ -241,14 +241,20 @@ impl OfflineLoss {
         let mut nexts = Vec::with_capacity(agents.len());
         let mut conservative: Option<Tensor<1>> = None;
         for a in agents {
+            // One gather of the data action's quantiles, shared by both terms.
+            let [b, n, _] = a.z.dims();
+            let z_a = a
+                .z
+                .clone()
+                .gather(2, conservative::action_index(a.actions, b, n)); // (B, N, 1)
             if obj.alpha() > 0.0 {
-                let c = conservative_term(a.z.clone(), a.actions.clone());
+                let c = conservative::conservative_from(a.z, z_a.clone());
                 conservative = Some(match conservative {
                     Some(acc) => acc.add(c),
                     None => c,
                 });
             }
-            preds.push(dqn::chosen(a.z, a.actions));
+            preds.push(z_a.reshape([b, n]));
             nexts.push(dqn::greedy_next(a.z_next));
         }
         let mut td: Option<Tensor<1>> = None;
