@@ -18,7 +18,7 @@ use crate::loss::{LossValues, OfflineLoss};
 use crate::maml::meta_learner::rebuild;
 use crate::maml::run::{EpochMetrics, TrainState};
 use crate::maml::{TaskData, add_values, check_tasks};
-use crate::optim::{Optimiser, detached, polyak_update};
+use crate::optim::{Optimiser, detached};
 use crate::qnet::AgentNets;
 use crate::trainer::{LearnerConfig, gradients_at, loss_at, train_device};
 
@@ -185,11 +185,14 @@ impl MultiTaskLearner {
             let batch = Batch::from_rows(&self.support, rows, &self.device);
             let (grads, values) = gradients_at(&self.loss, &self.online, &self.target, &batch);
             let online = std::mem::replace(&mut self.online, AgentNets { nets: Vec::new() });
-            let (online, norms) = self.optim.step(online, grads);
-            self.online = online;
             let target = std::mem::replace(&mut self.target, AgentNets { nets: Vec::new() });
-            self.target = polyak_update(target, &self.online, lc.target_tau)
+            // Adam and the Polyak update in one pass (same bits as `step` + `polyak_update`).
+            let (online, target, norms) = self
+                .optim
+                .step_polyak(online, grads, target, lc.target_tau)
                 .expect("online and target networks share one shape");
+            self.online = online;
+            self.target = target;
             self.steps += 1;
             add_values(&mut sum, &values);
             norm_sum.resize(norms.len(), 0.0);
