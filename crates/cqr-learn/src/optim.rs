@@ -228,7 +228,9 @@ impl Optimiser {
             .zip(g)
             .zip(coefs)
             .map(|((net, grads), coef)| {
-                let mut tnet = targets.as_mut().map(|t| t.next().expect("same agent count"));
+                let mut tnet = targets
+                    .as_mut()
+                    .map(|t| t.next().expect("same agent count"));
                 let mut tlayers = tnet
                     .as_mut()
                     .map(|t| std::mem::take(&mut t.layers).into_iter());
@@ -338,7 +340,11 @@ impl Optimiser {
                 let (tid, t, mapper) = tp.consume();
                 let tdevice = t.device();
                 let mut tv = to_data(t);
-                assert_eq!(tv.num_elements(), n, "target and online parameters have one shape");
+                assert_eq!(
+                    tv.num_elements(),
+                    n,
+                    "target and online parameters have one shape"
+                );
                 // As `polyak_update`: (1 − τ)·θ̂ + τ·θ with both factors rounded to f32.
                 let (keep, take) = ((1.0 - tau) as f32, tau as f32);
                 let tv_s = &mut f32s_mut(&mut tv)[..n];

@@ -243,10 +243,9 @@ impl OfflineLoss {
         for a in agents {
             // One gather of the data action's quantiles, shared by both terms.
             let [b, n, _] = a.z.dims();
-            let z_a = a
-                .z
-                .clone()
-                .gather(2, conservative::action_index(a.actions, b, n)); // (B, N, 1)
+            let z_a =
+                a.z.clone()
+                    .gather(2, conservative::action_index(a.actions, b, n)); // (B, N, 1)
             if obj.alpha() > 0.0 {
                 let c = conservative::conservative_from(a.z, z_a.clone());
                 conservative = Some(match conservative {
