@@ -22,7 +22,7 @@ const ACTIONS: usize = 55;
 fn data(rows: usize, seed: u64) -> Transitions {
     let mut rng = Pcg64::seed_from_u64(seed);
     let mut t = Transitions::with_capacity(AGENTS, OBS, rows);
-    let mut obs = |rng: &mut Pcg64| -> Vec<f32> {
+    let obs = |rng: &mut Pcg64| -> Vec<f32> {
         let mut o = vec![
             rng.random_range(0..10) as f32,
             rng.random_range(0..10) as f32,
