@@ -189,7 +189,7 @@ fn cmp_line(
     b: &Summary,
     higher_better: bool,
     d: usize,
-) -> (bool, String) {
+) -> ((bool, bool), String) {
     let ok = if higher_better {
         a.mean >= b.mean
     } else {
@@ -200,15 +200,23 @@ fn cmp_line(
     } else {
         ""
     };
-    (ok, format!("{an} {} vs {bn} {}{note}", a.fmt(d), b.fmt(d)))
+    (
+        (ok, !overlap(a, b)),
+        format!("{an} {} vs {bn} {}{note}", a.fmt(d), b.fmt(d)),
+    )
 }
 
-fn verdict(oks: &[bool]) -> &'static str {
+/// The verdict on a claim from its comparisons, each (agrees with the claim, decisive:
+/// the 95% CIs do not overlap). A claim whose every comparison agrees only in the point
+/// estimates is not called supported.
+fn verdict(oks: &[(bool, bool)]) -> &'static str {
     if oks.is_empty() {
         "not evaluated"
-    } else if oks.iter().all(|&x| x) {
+    } else if oks.iter().all(|&(ok, decisive)| ok && decisive) {
         "**supported**"
-    } else if oks.iter().any(|&x| x) {
+    } else if oks.iter().all(|&(ok, _)| ok) {
+        "**supported by the point estimates only** (not every 95% CI is separated)"
+    } else if oks.iter().any(|&(ok, _)| ok) {
         "**partly supported**"
     } else {
         "**not supported**"
@@ -457,7 +465,7 @@ pub fn write_all(out: &Path, res: &Results, wall_s: f64) -> Result<()> {
             let (ce_m, ce_b) = (convergence_epoch(&mc.mean), convergence_epoch(&bc.mean));
             let (sm, sb) = (get(m, "return", te).unwrap(), get(b, "return", te).unwrap());
             let ok = ce_m <= ce_b && sm.mean >= sb.mean;
-            oks.push(ok);
+            oks.push((ok, !overlap(&sm, &sb)));
             lines.push(format!(
                 "{m} reaches 90% of its curve's range at epoch {ce_m}, {b} at epoch {ce_b}; at epoch {te}: {m} {} vs {b} {}{}; at epoch 0 (the initialisation): {m} {:.2} vs {b} {:.2}.",
                 sm.fmt(2), sb.fmt(2), if overlap(&sm, &sb) { " (95% CIs overlap)" } else { "" },
@@ -567,7 +575,7 @@ pub fn write_all(out: &Path, res: &Results, wall_s: f64) -> Result<()> {
             ("power_dbm", "power", false),
         ] {
             if let Some((l, s)) = best(m, higher) {
-                oks.push(l == "M-CTDE-CQR");
+                oks.push((l == "M-CTDE-CQR", true));
                 lines.push(format!("best {name}: {l} {}", s.fmt(2)));
             }
         }
