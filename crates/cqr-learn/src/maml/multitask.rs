@@ -68,21 +68,13 @@ impl TrainConfig {
 }
 
 /// Rows of several datasets as one (same agents and observation length, checked before).
-fn pool<'t>(sets: impl Iterator<Item = &'t Transitions>) -> Transitions {
+fn pool<'t>(sets: impl Iterator<Item = &'t Transitions>) -> Result<Transitions> {
     let mut out: Option<Transitions> = None;
     for t in sets {
         let o = out.get_or_insert_with(|| Transitions::new(t.agents, t.obs_dim));
-        o.obs.extend_from_slice(&t.obs);
-        o.actions.extend_from_slice(&t.actions);
-        o.reward.extend_from_slice(&t.reward);
-        o.next_obs.extend_from_slice(&t.next_obs);
-        o.done.extend_from_slice(&t.done);
-        o.power_w.extend_from_slice(&t.power_w);
-        o.in_risk.extend_from_slice(&t.in_risk);
-        o.penalty.extend_from_slice(&t.penalty);
-        o.served.extend_from_slice(&t.served);
+        o.extend_from(t).map_err(|e| Error::config("tasks", "mixed shapes", e.to_string()))?;
     }
-    out.expect("at least one task (checked)")
+    Ok(out.expect("at least one task (checked)"))
 }
 
 /// A plain offline learner over the pooled train tasks.
@@ -115,8 +107,8 @@ impl MultiTaskLearner {
         // The same shuffle stream as `Learner` uses for one task.
         let rng = Pcg64::seed_from_u64(lc.seed ^ 0x5348_5546_464c_4553);
         Ok(Self {
-            support: pool(tasks.iter().map(|t| &t.support)),
-            query: pool(tasks.iter().map(|t| &t.query)),
+            support: pool(tasks.iter().map(|t| &t.support))?,
+            query: pool(tasks.iter().map(|t| &t.query))?,
             config,
             device,
             loss,
