@@ -82,13 +82,19 @@ pub fn splitmix64(mut z: u64) -> u64 {
 mod tests {
     use super::*;
 
+    /// First three outputs of `EnvRng::seed_from(42)`.
+    const PINNED: [u64; 3] = [
+        0x92d6_e5d9_42f4_ad9b,
+        0x2220_622a_f23e_6e6f,
+        0x5b1e_9c79_7ef9_e726,
+    ];
+
     #[test]
     fn stream_is_pinned() {
         // Pins the generator so a dependency change that alters the stream fails loudly.
         let mut r = EnvRng::seed_from(42);
         let v: Vec<u64> = (0..3).map(|_| r.next_u64()).collect();
-        let mut r2 = EnvRng::seed_from(42);
-        assert_eq!(v, (0..3).map(|_| r2.next_u64()).collect::<Vec<_>>());
+        assert_eq!(v, PINNED, "EnvRng stream changed: {v:#x?}");
         assert_ne!(
             EnvRng::stream(1, 0).next_u64(),
             EnvRng::stream(1, 1).next_u64()
