@@ -1,32 +1,11 @@
 //! Issue 4: `mcqr-cli collect` and `mcqr-cli dataset info` end to end, from the binary.
 
 use std::path::Path;
-use std::process::{Command, Output};
+mod common;
+
+use common::{err, ok};
 
 use uav_env::{Behaviour, Dataset};
-
-fn cli(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
-        .args(args)
-        .output()
-        .expect("the mcqr-cli binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = cli(args);
-    assert!(
-        out.status.success(),
-        "mcqr-cli {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-fn err(args: &[&str]) -> String {
-    let out = cli(args);
-    assert!(!out.status.success(), "mcqr-cli {args:?} should fail");
-    String::from_utf8(out.stderr).unwrap()
-}
 
 fn tiny_config(dir: &Path) -> String {
     let p = dir.join("tiny.toml");

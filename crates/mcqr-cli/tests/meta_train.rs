@@ -2,30 +2,9 @@
 //! tiny collection.
 
 use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn cli(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
-        .args(args)
-        .output()
-        .expect("the mcqr-cli binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = cli(args);
-    assert!(
-        out.status.success(),
-        "mcqr-cli {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-fn err(args: &[&str]) -> String {
-    let out = cli(args);
-    assert!(!out.status.success(), "mcqr-cli {args:?} should fail");
-    String::from_utf8(out.stderr).unwrap()
-}
+use common::{err, ok};
 
 fn collect(dir: &Path) -> String {
     let cfg = dir.join("tiny.toml");
