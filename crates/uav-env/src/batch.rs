@@ -3,7 +3,7 @@
 use crate::config::EnvConfig;
 use crate::env::{Env, check_actions};
 use crate::error::{Error, Result};
-use crate::kernel::{Dynamics, InfoSink, StateMut, TaskView, write_obs};
+use crate::kernel::{Dynamics, InfoSink, StateMut, TaskView, write_obs, write_state};
 use crate::rng::EnvRng;
 use crate::task::Task;
 
@@ -381,14 +381,9 @@ impl BatchEnv {
     /// Writes every environment's global state into `out` (n × state_dim).
     pub fn states_into(&self, out: &mut [f32]) {
         let (a, d) = (self.agents, self.n_dev);
-        for (k, chunk) in out.chunks_exact_mut(2 * a + d).enumerate().take(self.n) {
-            for (i, c) in self.cells[k * a..(k + 1) * a].iter().enumerate() {
-                chunk[2 * i] = c[0] as f32;
-                chunk[2 * i + 1] = c[1] as f32;
-            }
-            for (o, &v) in chunk[2 * a..].iter_mut().zip(&self.aoi[k * d..(k + 1) * d]) {
-                *o = v as f32;
-            }
+        let rows = self.cells.chunks_exact(a).zip(self.aoi.chunks_exact(d));
+        for ((cells, aoi), chunk) in rows.zip(out.chunks_exact_mut(2 * a + d)) {
+            write_state(cells, aoi, chunk);
         }
     }
 

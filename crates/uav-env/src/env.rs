@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::EnvConfig;
 use crate::error::{Error, Result};
-use crate::kernel::{Dynamics, InfoSink, StateMut, TaskView, in_risk, write_obs};
+use crate::kernel::{Dynamics, InfoSink, StateMut, TaskView, in_risk, write_obs, write_state};
 use crate::rng::EnvRng;
 use crate::task::Task;
 
@@ -309,14 +309,7 @@ impl Env {
 
     /// Writes the global state (x_1, y_1, …, x_I, y_I, A_1..A_D) into `out` (length state_dim).
     pub fn state_into(&self, out: &mut [f32]) {
-        let n = self.num_agents();
-        for (i, c) in self.state.uav_cells.iter().enumerate() {
-            out[2 * i] = c[0] as f32;
-            out[2 * i + 1] = c[1] as f32;
-        }
-        for (o, &a) in out[2 * n..].iter_mut().zip(&self.state.aoi) {
-            *o = a as f32;
-        }
+        write_state(&self.state.uav_cells, &self.state.aoi, out);
     }
 
     /// The global state as a new vector.

@@ -245,3 +245,14 @@ pub(crate) fn write_obs(cells: &[[u32; 2]], aoi: &[u32], out: &mut [f32]) {
         aoi_to_f32(aoi, &mut o[2..]);
     }
 }
+
+/// Writes the global state (x_1, y_1, …, x_I, y_I, A_1..A_D) of one environment.
+#[inline]
+pub(crate) fn write_state(cells: &[[u32; 2]], aoi: &[u32], out: &mut [f32]) {
+    let (xy, rest) = out.split_at_mut(2 * cells.len());
+    for (c, o) in cells.iter().zip(xy.chunks_exact_mut(2)) {
+        o[0] = c[0] as i32 as f32;
+        o[1] = c[1] as i32 as f32;
+    }
+    aoi_to_f32(aoi, &mut rest[..aoi.len()]);
+}

@@ -359,6 +359,15 @@ fn batch_matches_single_envs_and_auto_resets() {
             assert_eq!(batch.rewards()[k], s.reward);
             assert_eq!(batch.dones()[k], s.done as u8);
             let obs = env.observations();
+            let mut states = vec![0f32; 4 * 14];
+            batch.states_into(&mut states);
+            if !s.done {
+                assert_eq!(
+                    &states[k * 14..(k + 1) * 14],
+                    &env.state()[..],
+                    "t {t} env {k}: state"
+                );
+            }
             if s.done {
                 assert_eq!(&batch.final_obs()[k * 24..(k + 1) * 24], &obs[..]);
                 env.reset_continue();
