@@ -72,7 +72,8 @@ fn pool<'t>(sets: impl Iterator<Item = &'t Transitions>) -> Result<Transitions> 
     let mut out: Option<Transitions> = None;
     for t in sets {
         let o = out.get_or_insert_with(|| Transitions::new(t.agents, t.obs_dim));
-        o.extend_from(t).map_err(|e| Error::config("tasks", "mixed shapes", e.to_string()))?;
+        o.extend_from(t)
+            .map_err(|e| Error::config("tasks", "mixed shapes", e.to_string()))?;
     }
     Ok(out.expect("at least one task (checked)"))
 }
