@@ -1,4 +1,5 @@
-//! Line charts with 95% CI bands, as PNG and SVG (plotters).
+//! Line charts with 95% CI bands, and x–y charts of points with 95% CI error bars in both
+//! coordinates, as PNG and SVG (plotters).
 //!
 //! Text needs a TrueType font: plotters' `ab_glyph` renderer gets one at run time from
 //! `$MCQR_FONT` or a few standard paths (DejaVu, Liberation, FreeFont; on Debian/Ubuntu
@@ -10,6 +11,8 @@ use std::sync::OnceLock;
 
 use anyhow::{Context, Result};
 use plotters::coord::Shift;
+use plotters::coord::cartesian::Cartesian2d;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::stats::Summary;
@@ -57,6 +60,60 @@ impl Series {
         self.lo.push(s.lo());
         self.hi.push(s.hi());
     }
+}
+
+/// One point of an x–y chart: both coordinates with their spread, and a text label.
+#[derive(Debug, Clone)]
+pub struct XyPoint {
+    /// x mean and CI.
+    pub x: Summary,
+    /// y mean and CI.
+    pub y: Summary,
+    /// Drawn next to the point (e.g. `λ=100`).
+    pub label: String,
+}
+
+/// A line through labelled points in their given order (e.g. increasing λ), with error
+/// bars for the 95% CI of each coordinate.
+#[derive(Debug, Clone)]
+pub struct XySeries {
+    /// Legend name.
+    pub name: String,
+    /// Points, joined in this order.
+    pub points: Vec<XyPoint>,
+    /// Dashed line ("without MAML").
+    pub dashed: bool,
+}
+
+impl XySeries {
+    /// An empty series.
+    pub fn new(name: &str) -> Self {
+        Self {
+            name: name.into(),
+            points: Vec::new(),
+            dashed: false,
+        }
+    }
+
+    /// Appends a point (skipped when either mean is not finite, e.g. the power of a
+    /// policy that never transmitted).
+    pub fn push(&mut self, x: Summary, y: Summary, label: &str) {
+        if x.mean.is_finite() && y.mean.is_finite() {
+            self.points.push(XyPoint {
+                x,
+                y,
+                label: label.into(),
+            });
+        }
+    }
+}
+
+/// What a figure shows.
+enum Plot<'a> {
+    /// Curves with CI bands over a shared x axis.
+    Lines { series: &'a [Series], points: bool },
+    /// Labelled points with error bars in x and y.
+    Xy { series: &'a [XySeries] },
 }
 
 const FONT_PATHS: [&str; 6] = [
@@ -107,12 +164,8 @@ const COLORS: [RGBColor; 12] = [
     RGBColor(90, 90, 200),
 ];
 
-fn range(series: &[Series], f: impl Fn(&Series) -> Vec<f64>) -> (f64, f64) {
-    let v: Vec<f64> = series
-        .iter()
-        .flat_map(f)
-        .filter(|x| x.is_finite())
-        .collect();
+fn range(values: impl IntoIterator<Item = f64>) -> (f64, f64) {
+    let v: Vec<f64> = values.into_iter().filter(|x| x.is_finite()).collect();
     let (mut a, mut b) = (
         v.iter().copied().fold(f64::INFINITY, f64::min),
         v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
@@ -128,13 +181,14 @@ fn range(series: &[Series], f: impl Fn(&Series) -> Vec<f64>) -> (f64, f64) {
     (a - pad, b + pad)
 }
 
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
 fn draw<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     title: &str,
     xlabel: &str,
     ylabel: &str,
-    series: &[Series],
-    points: bool,
+    plot: &Plot,
     text: bool,
 ) -> Result<(), String>
 where
@@ -142,8 +196,23 @@ where
 {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
     root.fill(&WHITE).map_err(e)?;
-    let (x0, x1) = range(series, |s| s.xs.clone());
-    let (y0, y1) = range(series, |s| s.lo.iter().chain(&s.hi).copied().collect());
+    let ((x0, x1), (y0, y1)) = match plot {
+        Plot::Lines { series, .. } => (
+            range(series.iter().flat_map(|s| s.xs.iter().copied())),
+            range(
+                series
+                    .iter()
+                    .flat_map(|s| s.lo.iter().chain(&s.hi).copied()),
+            ),
+        ),
+        Plot::Xy { series } => {
+            let pts = || series.iter().flat_map(|s| s.points.iter());
+            (
+                range(pts().flat_map(|p| [p.x.lo(), p.x.hi()])),
+                range(pts().flat_map(|p| [p.y.lo(), p.y.hi()])),
+            )
+        }
+    };
     let mut b = ChartBuilder::on(&root);
     b.margin(15);
     if text {
@@ -167,45 +236,11 @@ where
             .draw_series(std::iter::once(PathElement::new(frame, BLACK)))
             .map_err(e)?;
     }
-    for (k, s) in series.iter().enumerate() {
-        let c = COLORS[k % COLORS.len()];
-        if s.xs.is_empty() {
-            continue;
+    match plot {
+        Plot::Lines { series, points } => {
+            draw_lines(&mut chart, series, *points, text).map_err(e)?
         }
-        let has_band = !s.dashed && s.lo.iter().zip(&s.hi).any(|(l, h)| h > l);
-        if has_band {
-            let mut poly: Vec<(f64, f64)> =
-                s.xs.iter().copied().zip(s.hi.iter().copied()).collect();
-            poly.extend(s.xs.iter().copied().zip(s.lo.iter().copied()).rev());
-            chart
-                .draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15))))
-                .map_err(e)?;
-        }
-        let pts: Vec<(f64, f64)> = s.xs.iter().copied().zip(s.mean.iter().copied()).collect();
-        let style = c.stroke_width(2);
-        let anno = if !s.line {
-            chart
-                .draw_series(pts.iter().map(|&p| Circle::new(p, 5, c.filled())))
-                .map_err(e)?
-        } else if s.dashed {
-            chart
-                .draw_series(DashedLineSeries::new(pts.clone(), 6, 4, style))
-                .map_err(e)?
-        } else {
-            chart
-                .draw_series(LineSeries::new(pts.clone(), style))
-                .map_err(e)?
-        };
-        if text {
-            anno.label(s.name.clone()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-            });
-        }
-        if points || s.xs.len() == 1 {
-            chart
-                .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
-                .map_err(e)?;
-        }
+        Plot::Xy { series } => draw_xy(&mut chart, series, text).map_err(e)?,
     }
     if text {
         chart
@@ -221,13 +256,124 @@ where
     Ok(())
 }
 
+fn draw_lines<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    series: &[Series],
+    points: bool,
+    text: bool,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    for (k, s) in series.iter().enumerate() {
+        let c = COLORS[k % COLORS.len()];
+        if s.xs.is_empty() {
+            continue;
+        }
+        let has_band = !s.dashed && s.lo.iter().zip(&s.hi).any(|(l, h)| h > l);
+        if has_band {
+            let mut poly: Vec<(f64, f64)> =
+                s.xs.iter().copied().zip(s.hi.iter().copied()).collect();
+            poly.extend(s.xs.iter().copied().zip(s.lo.iter().copied()).rev());
+            chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15))))?;
+        }
+        let pts: Vec<(f64, f64)> = s.xs.iter().copied().zip(s.mean.iter().copied()).collect();
+        let style = c.stroke_width(2);
+        let anno = if !s.line {
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 5, c.filled())))?
+        } else if s.dashed {
+            chart.draw_series(DashedLineSeries::new(pts.clone(), 6, 4, style))?
+        } else {
+            chart.draw_series(LineSeries::new(pts.clone(), style))?
+        };
+        if text {
+            anno.label(s.name.clone()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+            });
+        }
+        if points || s.xs.len() == 1 {
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
+        }
+    }
+    Ok(())
+}
+
+fn draw_xy<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    series: &[XySeries],
+    text: bool,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    for (k, s) in series.iter().enumerate() {
+        let c = COLORS[k % COLORS.len()];
+        if s.points.is_empty() {
+            continue;
+        }
+        let pts: Vec<(f64, f64)> = s.points.iter().map(|p| (p.x.mean, p.y.mean)).collect();
+        let style = c.stroke_width(2);
+        let anno = if s.dashed {
+            chart.draw_series(DashedLineSeries::new(pts.clone(), 6, 4, style))?
+        } else {
+            chart.draw_series(LineSeries::new(pts.clone(), style))?
+        };
+        if text {
+            anno.label(s.name.clone()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+            });
+        }
+        // Error bars: the CI of each coordinate, with 4-pixel caps (none without a CI).
+        let thin = c.mix(0.8).stroke_width(1);
+        for p in &s.points {
+            let (x, y) = (p.x.mean, p.y.mean);
+            if p.x.hi() > p.x.lo() {
+                let (l, h) = (p.x.lo(), p.x.hi());
+                chart.draw_series([PathElement::new(vec![(l, y), (h, y)], thin)])?;
+                for end in [l, h] {
+                    chart
+                        .draw_series([EmptyElement::at((end, y))
+                            + PathElement::new(vec![(0, -4), (0, 4)], thin)])?;
+                }
+            }
+            if p.y.hi() > p.y.lo() {
+                let (l, h) = (p.y.lo(), p.y.hi());
+                chart.draw_series([PathElement::new(vec![(x, l), (x, h)], thin)])?;
+                for end in [l, h] {
+                    chart
+                        .draw_series([EmptyElement::at((x, end))
+                            + PathElement::new(vec![(-4, 0), (4, 0)], thin)])?;
+                }
+            }
+        }
+        chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
+        if text {
+            // Points at the same place share one label ("λ=100, λ=1000"), so none hides
+            // another.
+            for (k, p) in s.points.iter().enumerate() {
+                let at = |q: &XyPoint| q.x.mean == p.x.mean && q.y.mean == p.y.mean;
+                if s.points[..k].iter().any(at) {
+                    continue;
+                }
+                let label: Vec<&str> = s.points[k..]
+                    .iter()
+                    .filter(|q| at(q))
+                    .map(|q| q.label.as_str())
+                    .collect();
+                chart.draw_series([EmptyElement::at((p.x.mean, p.y.mean))
+                    + Text::new(
+                        label.join(", "),
+                        (7, -18),
+                        ("sans-serif", 13).into_font().color(&c),
+                    )])?;
+            }
+        }
+    }
+    Ok(())
+}
+
 fn tmp_of(path: &Path, ext: &str) -> PathBuf {
     let stem = path.file_stem().unwrap_or_default().to_string_lossy();
     path.with_file_name(format!(".{stem}.tmp-{}.{ext}", std::process::id()))
 }
 
-/// Writes `stem.png` (1000×650) and `stem.svg`, each through a temporary file and a
-/// rename. Returns the two paths.
+/// Writes `stem.png` (1000×650) and `stem.svg` of a line chart (curves with CI bands;
+/// `points` marks every point), each through a temporary file and a rename. Returns the
+/// two paths.
 pub fn line_chart(
     stem: &Path,
     title: &str,
@@ -235,6 +381,28 @@ pub fn line_chart(
     ylabel: &str,
     series: &[Series],
     points: bool,
+) -> Result<Vec<PathBuf>> {
+    write_figure(stem, title, xlabel, ylabel, &Plot::Lines { series, points })
+}
+
+/// Writes `stem.png` and `stem.svg` of an x–y chart: per series a line through its
+/// labelled points in order, with 95% CI error bars in both coordinates.
+pub fn xy_chart(
+    stem: &Path,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    series: &[XySeries],
+) -> Result<Vec<PathBuf>> {
+    write_figure(stem, title, xlabel, ylabel, &Plot::Xy { series })
+}
+
+fn write_figure(
+    stem: &Path,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    plot: &Plot,
 ) -> Result<Vec<PathBuf>> {
     let text = font_available();
     let size = (1000, 650);
@@ -248,8 +416,7 @@ pub fn line_chart(
                 title,
                 xlabel,
                 ylabel,
-                series,
-                points,
+                plot,
                 text,
             )
         } else {
@@ -258,8 +425,7 @@ pub fn line_chart(
                 title,
                 xlabel,
                 ylabel,
-                series,
-                points,
+                plot,
                 text,
             )
         };
@@ -271,4 +437,45 @@ pub fn line_chart(
         written.push(path);
     }
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary(mean: f64, ci95: f64) -> Summary {
+        Summary {
+            n: 2,
+            mean,
+            std: 0.0,
+            ci95,
+        }
+    }
+
+    #[test]
+    fn xy_chart_writes_png_and_svg() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut a = XySeries::new("with MAML");
+        a.push(summary(3.0, 0.2), summary(7.0, 0.5), "λ=100");
+        a.push(summary(3.4, f64::NAN), summary(5.0, 0.3), "λ=1000");
+        // A point whose power is undefined is left out, not drawn at NaN.
+        a.push(summary(3.5, 0.1), summary(f64::NAN, f64::NAN), "λ=2000");
+        assert_eq!(a.points.len(), 2);
+        let mut b = XySeries::new("without MAML");
+        b.dashed = true;
+        b.push(summary(3.1, 0.1), summary(6.5, 0.2), "λ=100");
+        let files = xy_chart(
+            &dir.path().join("xy"),
+            "t",
+            "x",
+            "y",
+            &[a, b, XySeries::new("empty")],
+        )
+        .unwrap();
+        assert_eq!(files.len(), 2);
+        let png = std::fs::read(&files[0]).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+        let svg = std::fs::read_to_string(&files[1]).unwrap();
+        assert!(svg.contains("<svg"));
+    }
 }

@@ -42,6 +42,11 @@ pub struct Preset {
     pub task_counts: Vec<usize>,
     /// Fine-tune epochs of the Fig. 2 points (paper 50).
     pub fig2_epochs: usize,
+    /// Fig. 2c: the λ values of the sweep. Each is applied to the same test layouts
+    /// (device cells, risk region), so the points differ in λ only.
+    pub lambdas: Vec<f64>,
+    /// Fig. 2c: test layouts per λ (the first `lambda_tasks` test tasks).
+    pub lambda_tasks: usize,
     /// Base seed.
     pub seed: u64,
 }
@@ -69,6 +74,8 @@ impl Preset {
                 sizes: vec![100, 200],
                 task_counts: vec![0, 1, 2],
                 fig2_epochs: 2,
+                lambdas: vec![100.0, 1000.0],
+                lambda_tasks: 1,
                 seed: 0,
             },
             // ≤ 15 min on 2 cores: paper networks and meta-training, fewer and smaller
@@ -92,6 +99,10 @@ impl Preset {
                 sizes: vec![500, 2000],
                 task_counts: vec![0, 2, 10],
                 fig2_epochs: 20,
+                // 3 λ × 3 layouts × 2 methods × 2 seeds: about a fifth of the main
+                // meta-test's fine-tune work.
+                lambdas: vec![100.0, 400.0, 1000.0],
+                lambda_tasks: 3,
                 seed: 0,
             },
             // SPEC §5.
@@ -113,6 +124,8 @@ impl Preset {
                 sizes: vec![1000, 2500, 5000, 6000],
                 task_counts: vec![0, 2, 5, 10],
                 fig2_epochs: 50,
+                lambdas: vec![100.0, 250.0, 500.0, 750.0, 1000.0],
+                lambda_tasks: 10,
                 seed: 0,
             },
             other => bail!("--preset {other}: one of tiny, quick, paper"),
@@ -161,11 +174,103 @@ impl Preset {
                 self.train_tasks
             );
         }
+        self.validate_lambda_sweep()
+    }
+
+    /// Checks the Fig. 2c sweep: at least one λ, each finite and ≥ 0 (what a task accepts,
+    /// `uav_env::Task::validate`; the paper's tasks draw λ from {100, 200, …, 1000}), no
+    /// value twice, and 1 ≤ `lambda_tasks` ≤ `test_tasks` (the sweep reuses test layouts).
+    pub fn validate_lambda_sweep(&self) -> Result<()> {
+        if self.lambdas.is_empty() {
+            bail!(
+                "preset {}: lambdas is empty; give at least one λ (finite, ≥ 0; the paper's tasks use 100, 200, …, 1000)",
+                self.name
+            );
+        }
+        if let Some(l) = self.lambdas.iter().find(|l| !(l.is_finite() && **l >= 0.0)) {
+            bail!(
+                "preset {}: lambdas holds {l}; each λ must be a finite number ≥ 0 (the paper's tasks use 100, 200, …, 1000)",
+                self.name
+            );
+        }
+        for (k, l) in self.lambdas.iter().enumerate() {
+            if self.lambdas[..k].contains(l) {
+                bail!(
+                    "preset {}: lambdas holds {l} twice; each λ of the sweep must be distinct",
+                    self.name
+                );
+            }
+        }
+        if self.lambda_tasks == 0 || self.lambda_tasks > self.test_tasks {
+            bail!(
+                "preset {}: lambda_tasks {} must be in 1..={} (test_tasks: the sweep reuses the test layouts)",
+                self.name,
+                self.lambda_tasks,
+                self.test_tasks
+            );
+        }
         Ok(())
     }
 
     /// Rows of each test task's fine-tune data (support + query).
     pub fn full_rows(&self) -> usize {
         self.support + self.query
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_validate() {
+        for name in ["tiny", "quick", "paper"] {
+            Preset::named(name).unwrap().validate().unwrap();
+        }
+        assert!(Preset::named("huge").is_err());
+    }
+
+    fn err_of(p: &Preset) -> String {
+        format!("{:#}", p.validate().unwrap_err())
+    }
+
+    #[test]
+    fn lambda_sweep_errors_name_the_field() {
+        let base = Preset::named("tiny").unwrap();
+
+        let mut p = base.clone();
+        p.lambdas.clear();
+        let e = err_of(&p);
+        assert!(e.contains("lambdas is empty"), "{e}");
+
+        for bad in [-1.0, f64::NAN, f64::INFINITY] {
+            let mut p = base.clone();
+            p.lambdas = vec![100.0, bad];
+            let e = err_of(&p);
+            assert!(
+                e.contains("lambdas holds") && e.contains("finite number ≥ 0"),
+                "{e}"
+            );
+        }
+
+        let mut p = base.clone();
+        p.lambdas = vec![100.0, 500.0, 100.0];
+        let e = err_of(&p);
+        assert!(e.contains("lambdas holds 100 twice"), "{e}");
+
+        let mut p = base.clone();
+        p.lambda_tasks = 0;
+        let e = err_of(&p);
+        assert!(e.contains("lambda_tasks 0 must be in 1..=2"), "{e}");
+
+        let mut p = base.clone();
+        p.lambda_tasks = p.test_tasks + 1;
+        let e = err_of(&p);
+        assert!(e.contains("lambda_tasks 3 must be in 1..=2"), "{e}");
+
+        // λ = 0 is a valid task (no power cost), so it is a valid sweep point.
+        let mut p = base;
+        p.lambdas = vec![0.0, 1000.0];
+        p.validate().unwrap();
     }
 }

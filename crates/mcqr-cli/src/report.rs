@@ -1,8 +1,10 @@
-//! The outputs of `reproduce`: Table I (`table1.md`, `table1.csv`), the figures and
-//! `report.md`, which checks every claim of the paper against our numbers.
+//! The outputs of `reproduce`: Table I (`table1.md`, `table1.csv`), the figures, the λ
+//! sweep of Fig. 2c (`fig2c_lambda.csv`) and `report.md`, which checks every claim of the
+//! paper against our numbers.
 //!
 //! Spread: with ≥ 2 seeds, each seed's mean over the test tasks is one value and the 95% CI
-//! is over seeds; with one seed, over the test tasks.
+//! is over seeds; with one seed, over the test tasks. The λ sweep pools its few layouts
+//! and seeds instead: its 95% CI is over the task × seed evaluations.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -10,7 +12,7 @@ use std::path::Path;
 use anyhow::Result;
 
 use crate::eval::{EpochRow, EvalAlgo, EvalOutput, write_atomic};
-use crate::plots::{Series, line_chart};
+use crate::plots::{Series, XySeries, line_chart, xy_chart};
 use crate::reproduce::Results;
 use crate::stats::{Summary, group_means};
 
@@ -223,6 +225,235 @@ fn verdict(oks: &[(bool, bool)]) -> &'static str {
     }
 }
 
+/// One point of the Fig. 2c λ sweep: one method at one λ, at its last fine-tune epoch.
+#[derive(Debug, Clone)]
+pub struct SweepPoint {
+    /// Algorithm label (`M-CTDE-CQR`).
+    pub algo: String,
+    /// Meta-learned initialisation (with MAML).
+    pub maml: bool,
+    /// λ.
+    pub lambda: f64,
+    /// The fine-tune epoch summarised.
+    pub epoch: usize,
+    /// Distinct test layouts.
+    pub tasks: usize,
+    /// Distinct seeds.
+    pub seeds: usize,
+    /// AoI over task × seed evaluations.
+    pub aoi: Summary,
+    /// Power dBm over the evaluations that transmitted.
+    pub power_dbm: Summary,
+    /// Normalized return.
+    pub normalized_return: Summary,
+}
+
+/// The sweep's points, by method (M-CTDE-CQR first) then increasing λ. Spread: pooled
+/// over the task × seed evaluations at the last fine-tune epoch.
+pub fn sweep_points(res: &Results) -> Vec<SweepPoint> {
+    let mut pts = Vec::new();
+    for label in ["M-CTDE-CQR", "CTDE-CQR"] {
+        let mut by_lambda: Vec<SweepPoint> = res
+            .lambdas
+            .iter()
+            .filter_map(|(l, outs)| {
+                let o = outs.iter().find(|o| o.config.algo.label() == label)?;
+                let epoch = o.config.finetune_epochs;
+                let rows: Vec<&EpochRow> = o.rows.iter().filter(|r| r.epoch == epoch).collect();
+                let pooled =
+                    |m: &str| Summary::of(&rows.iter().map(|r| metric(r, m)).collect::<Vec<_>>());
+                let distinct = |f: &dyn Fn(&EpochRow) -> usize| {
+                    let mut v: Vec<usize> = rows.iter().map(|r| f(r)).collect();
+                    v.sort_unstable();
+                    v.dedup();
+                    v.len()
+                };
+                Some(SweepPoint {
+                    algo: label.into(),
+                    maml: label.starts_with("M-"),
+                    lambda: *l,
+                    epoch,
+                    tasks: distinct(&|r| r.task_index),
+                    seeds: distinct(&|r| r.seed),
+                    aoi: pooled("aoi"),
+                    power_dbm: pooled("power_dbm"),
+                    normalized_return: pooled("return"),
+                })
+            })
+            .collect();
+        by_lambda.sort_by(|a, b| a.lambda.total_cmp(&b.lambda));
+        pts.extend(by_lambda);
+    }
+    pts
+}
+
+fn csv_num(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v}")
+    } else {
+        String::new()
+    }
+}
+
+/// `fig2c_lambda.csv`: one line per method and λ.
+fn sweep_csv(pts: &[SweepPoint]) -> String {
+    let mut s = String::from(
+        "algorithm,maml,lambda,epoch,tasks,seeds,n,aoi_mean,aoi_ci95,power_dbm_n,power_dbm_mean,power_dbm_ci95,return_mean,return_ci95\n",
+    );
+    for q in pts {
+        writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            q.algo,
+            q.maml,
+            q.lambda,
+            q.epoch,
+            q.tasks,
+            q.seeds,
+            q.aoi.n,
+            csv_num(q.aoi.mean),
+            csv_num(q.aoi.ci95),
+            q.power_dbm.n,
+            csv_num(q.power_dbm.mean),
+            csv_num(q.power_dbm.ci95),
+            csv_num(q.normalized_return.mean),
+            csv_num(q.normalized_return.ci95)
+        )
+        .unwrap();
+    }
+    s
+}
+
+/// The sweep as a markdown table.
+fn sweep_md(pts: &[SweepPoint]) -> String {
+    let mut s = String::from(
+        "| Alg. | λ | AoI | Pwr (dBm) | Avg. return (÷1000) | n |\n|---|---:|---:|---:|---:|---:|\n",
+    );
+    for q in pts {
+        writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} |",
+            q.algo,
+            q.lambda,
+            q.aoi.fmt(2),
+            q.power_dbm.fmt(2),
+            q.normalized_return.fmt(2),
+            q.aoi.n
+        )
+        .unwrap();
+    }
+    s
+}
+
+/// Direction of a change from `a` to `b` in words.
+fn direction(a: f64, b: f64) -> &'static str {
+    if b < a {
+        "falls"
+    } else if b > a {
+        "rises"
+    } else {
+        "does not change"
+    }
+}
+
+/// Whether the means move the same way at every step (strictly).
+fn monotone(means: &[f64]) -> bool {
+    means.windows(2).all(|w| w[1] < w[0]) || means.windows(2).all(|w| w[1] > w[0])
+}
+
+/// The report's sentences on the observed λ trend of each method and on MAML vs no
+/// MAML, from the measured numbers. `pts` as [`sweep_points`] orders them.
+fn sweep_trend(pts: &[SweepPoint]) -> String {
+    let mut out = Vec::new();
+    let mut seen = 0;
+    let mut methods = 0;
+    for label in ["M-CTDE-CQR", "CTDE-CQR"] {
+        let m: Vec<&SweepPoint> = pts.iter().filter(|q| q.algo == label).collect();
+        let with = if label.starts_with("M-") {
+            "with MAML"
+        } else {
+            "without MAML"
+        };
+        if m.len() < 2 {
+            out.push(format!(
+                "{label} ({with}): only {} λ value(s), so no trend.",
+                m.len()
+            ));
+            continue;
+        }
+        // Ends with a defined power (a policy that never transmits has none).
+        let ends: Vec<&&SweepPoint> = m.iter().filter(|q| q.power_dbm.mean.is_finite()).collect();
+        let (a, b) = (m[0], m[m.len() - 1]);
+        let part =
+            |name: &str, unit: &str, f: &dyn Fn(&SweepPoint) -> Summary, qs: &[&SweepPoint]| {
+                let (x, y) = (f(qs[0]), f(qs[qs.len() - 1]));
+                let means: Vec<f64> = qs.iter().map(|q| f(q).mean).collect();
+                format!(
+                    "{name} {} → {}{unit} ({}{}{})",
+                    x.fmt(2),
+                    y.fmt(2),
+                    direction(x.mean, y.mean),
+                    if qs.len() > 2 {
+                        if monotone(&means) {
+                            ", monotonically"
+                        } else {
+                            ", not monotonically"
+                        }
+                    } else {
+                        ""
+                    },
+                    if overlap(&x, &y) {
+                        "; the two ends' 95% CIs overlap"
+                    } else if x.ci95.is_finite() && y.ci95.is_finite() {
+                        "; the two ends' 95% CIs are separated"
+                    } else {
+                        ""
+                    }
+                )
+            };
+        methods += 1;
+        let aoi = part("AoI", "", &|q| q.aoi, &m);
+        let power = if ends.len() >= 2 {
+            let e: Vec<&SweepPoint> = ends.iter().map(|q| **q).collect();
+            let pw = part("power", " dBm", &|q| q.power_dbm, &e);
+            if e[e.len() - 1].power_dbm.mean < e[0].power_dbm.mean && b.aoi.mean > a.aoi.mean {
+                seen += 1;
+            }
+            pw
+        } else {
+            "power undefined at all but at most one λ (no transmissions)".to_string()
+        };
+        out.push(format!(
+            "{label} ({with}), λ {} → {}: {power}, {aoi}.",
+            a.lambda, b.lambda
+        ));
+    }
+    let verdict = match (seen, methods) {
+        (_, 0) => "The sweep has too few λ values to show a trend.".to_string(),
+        (0, _) => "So the expected trade-off (power falls and AoI rises as λ grows) is **not seen** in this run's point estimates.".to_string(),
+        (s, m) if s == m => "So the expected trade-off (power falls and AoI rises as λ grows) is **seen in the point estimates** of every method (see the CIs above for how clearly).".to_string(),
+        (s, m) => format!("So the expected trade-off (power falls and AoI rises as λ grows) is **seen in the point estimates of {s} of {m} methods**."),
+    };
+    out.push(verdict);
+    // MAML vs no MAML at each λ (paper: with MAML, lower AoI and power).
+    let mut lower_aoi = 0;
+    let mut lower_pw = 0;
+    let mut both = 0;
+    for q in pts.iter().filter(|q| q.maml) {
+        if let Some(r) = pts.iter().find(|r| !r.maml && r.lambda == q.lambda) {
+            both += 1;
+            lower_aoi += usize::from(q.aoi.mean < r.aoi.mean);
+            lower_pw += usize::from(q.power_dbm.mean < r.power_dbm.mean);
+        }
+    }
+    if both > 0 {
+        out.push(format!(
+            "With MAML vs without (paper: M-CTDE-CQR has lower AoI and power): lower AoI at {lower_aoi} of {both} λ values, lower power at {lower_pw} of {both}."
+        ));
+    }
+    out.join(" ")
+}
+
 /// Writes table1.md/csv, the figures and report.md into `out`.
 pub fn write_all(out: &Path, res: &Results, wall_s: f64) -> Result<()> {
     let p = &res.preset;
@@ -313,52 +544,28 @@ pub fn write_all(out: &Path, res: &Results, wall_s: f64) -> Result<()> {
         true,
     )?;
 
-    // ---- Fig. 2c: AoI vs power as λ changes ----
+    // ---- Fig. 2c: AoI vs power as λ changes (the λ sweep) ----
+    let sweep = sweep_points(res);
+    write_atomic(&out.join("fig2c_lambda.csv"), sweep_csv(&sweep).as_bytes())?;
     let mut fig2c = Vec::new();
-    let mut lambdas_seen = Vec::new();
-    for label in ["M-CTDE-CQR", "CTDE-CQR", "M-I-CQR", "I-CQR"] {
-        let Some(o) = find(&res.main, label) else {
-            continue;
-        };
-        let rows = rows_at(o, p.table_epoch);
-        let mut ls: Vec<f64> = rows.iter().map(|r| r.lambda).collect();
-        ls.sort_by(f64::total_cmp);
-        ls.dedup();
-        let mut ser = Series::new(&format!(
+    for label in ["M-CTDE-CQR", "CTDE-CQR"] {
+        let maml = label.starts_with("M-");
+        let mut ser = XySeries::new(&format!(
             "{label} ({})",
-            if label.starts_with("M-") {
-                "MAML"
-            } else {
-                "no MAML"
-            }
+            if maml { "with MAML" } else { "without MAML" }
         ));
-        for &l in &ls {
-            let at: Vec<&EpochRow> = rows.iter().copied().filter(|r| r.lambda == l).collect();
-            let pw = agg(&at, "power_dbm");
-            let aoi = agg(&at, "aoi");
-            if pw.mean.is_finite() {
-                ser.push(
-                    pw.mean,
-                    Summary {
-                        ci95: f64::NAN,
-                        ..aoi
-                    },
-                );
-            }
+        ser.dashed = !maml;
+        for q in sweep.iter().filter(|q| q.algo == label) {
+            ser.push(q.aoi, q.power_dbm, &format!("λ={}", q.lambda));
         }
-        // One point per λ: a scatter (the test tasks differ in more than λ, so joining
-        // the points in λ order draws no trade-off curve).
-        ser.line = false;
-        lambdas_seen = ls;
         fig2c.push(ser);
     }
-    line_chart(
+    xy_chart(
         &figs.join("fig2c_aoi_power"),
         "Fig. 2c: AoI vs power as λ changes",
+        &format!("AoI (mean ± 95% CI over test layouts × seeds, epoch {e2})"),
         "transmit power (dBm)",
-        "AoI",
         &fig2c,
-        true,
     )?;
 
     // ---- report.md ----
@@ -398,10 +605,12 @@ pub fn write_all(out: &Path, res: &Results, wall_s: f64) -> Result<()> {
     if p.name != "paper" {
         writeln!(
             r,
-            "- Reduced scale: this is not the paper's scale (SPEC §5: 100 test tasks × 100 episodes, 3,000 + 3,000 transitions, curves to 50 epochs). Fig. 2 sweeps are reduced: dataset sizes {:?} (+ the full {}), train-task counts {:?}.",
+            "- Reduced scale: this is not the paper's scale (SPEC §5: 100 test tasks × 100 episodes, 3,000 + 3,000 transitions, curves to 50 epochs). Fig. 2 sweeps are reduced: dataset sizes {:?} (+ the full {}), train-task counts {:?}, λ values {:?} on {} test layout(s) each.",
             p.sizes,
             p.full_rows(),
-            p.task_counts
+            p.task_counts,
+            p.lambdas,
+            p.lambda_tasks
         )?;
     }
     writeln!(
@@ -434,7 +643,7 @@ pub fn write_all(out: &Path, res: &Results, wall_s: f64) -> Result<()> {
         ),
         (
             "fig2c_aoi_power",
-            "Fig. 2c: AoI vs transmit power, one point per test-task λ",
+            "Fig. 2c: AoI vs transmit power as λ changes, one point per λ of the sweep",
         ),
     ] {
         writeln!(
@@ -444,9 +653,24 @@ pub fn write_all(out: &Path, res: &Results, wall_s: f64) -> Result<()> {
     }
     writeln!(
         r,
-        "Fig. 2c uses the λ of the test tasks themselves (λ ∈ {:?} here), not a separate λ sweep: each point is the mean over the test tasks with that λ.\n",
-        lambdas_seen
+        "### Fig. 2c: the λ sweep\n\nNumbers: [fig2c_lambda.csv](fig2c_lambda.csv). The first {} test layout(s) (device cells, risk region) with λ set to each of {:?}; datasets collected as for the test tasks (`{}`, {} + {} transitions, the same per-layout seeds), then M-CTDE-CQR (meta-learned θ) and CTDE-CQR (random init) fine-tuned {} epochs, {} episodes, {} seed(s). Values at epoch {}; mean ± 95% CI over the layout × seed evaluations (n per point below).{}\n",
+        p.lambda_tasks,
+        p.lambdas,
+        p.behaviour,
+        p.support,
+        p.query,
+        e2,
+        p.episodes,
+        p.seeds,
+        e2,
+        if p.behaviour.starts_with("dqn") {
+            ""
+        } else {
+            " This behaviour does not look at λ, so at every λ the datasets hold the same states and actions and differ in their rewards only; the evaluation episodes and the random inits use the same seeds at every λ, so the points are paired."
+        }
     )?;
+    r.push_str(&sweep_md(&sweep));
+    writeln!(r, "\n{}\n", sweep_trend(&sweep))?;
 
     // ---- claims ----
     r.push_str("## The paper's claims against this run\n\n");
@@ -588,7 +812,7 @@ pub fn write_all(out: &Path, res: &Results, wall_s: f64) -> Result<()> {
     }
     writeln!(
         r,
-        "## Files\n\n- [table1.md](table1.md), [table1.csv](table1.csv)\n- `figures/`: PNG and SVG of every figure\n- `eval/<variant>/<algo>/metrics.csv|json`: every task × seed × epoch evaluation; `summary.json` its last-epoch table\n- `runs/`: meta-training runs (checkpoints, `metrics.jsonl`)\n- `data/`: the MCAP datasets and `tasks.json`"
+        "## Files\n\n- [table1.md](table1.md), [table1.csv](table1.csv), [fig2c_lambda.csv](fig2c_lambda.csv)\n- `figures/`: PNG and SVG of every figure\n- `eval/<variant>/<algo>/metrics.csv|json`: every task × seed × epoch evaluation (`eval/lambda-L/`: the λ sweep); `summary.json` its last-epoch table\n- `runs/`: meta-training runs (checkpoints, `metrics.jsonl`)\n- `data/`: the MCAP datasets and `tasks.json`; `data-lambda/lambda-L/`: the λ sweep's"
     )?;
     write_atomic(&out.join("report.md"), r.as_bytes())?;
     Ok(())

@@ -12,7 +12,17 @@
 //!    every test task from the meta-learned θ (meta algorithms) or a random init (the six
 //!    others, SPEC §5) for `curve_epochs` epochs, evaluating after each; `eval/size-R/…`
 //!    (Fig. 2a) and `eval/tasks-N/…` (Fig. 2b) likewise.
-//! 4. `table1.md`, `table1.csv`, `figures/*.png|svg`, `report.md` (always rewritten, cheap).
+//! 4. The λ sweep of Fig. 2c: for each λ of the preset, `data-lambda/lambda-L/` holds the
+//!    datasets of the first `lambda_tasks` test layouts (device cells, risk region) with λ
+//!    set to L, collected like the test tasks (same behaviour, sizes and per-task seeds,
+//!    through `collect --tasks-file`); `eval/lambda-L/<algo>/` holds the meta-test of
+//!    M-CTDE-CQR (meta-learned θ) and CTDE-CQR (random init) on them, `fig2_epochs`
+//!    epochs. Layouts and seeds are shared across λ, so the points differ in λ only.
+//! 5. `table1.md`, `table1.csv`, `fig2c_lambda.csv`, `figures/*.png|svg`, `report.md`
+//!    (always rewritten, cheap).
+//!
+//! An evaluation's marker also holds the marker of its collection and of the runs it
+//! starts from, so re-collected data or a re-run meta-training invalidate it.
 
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
@@ -26,7 +36,7 @@ use cqr_learn::Algorithm;
 use cqr_learn::maml::{EpochMetrics, MetaConfig, RunHooks, RunOptions, TaskData, meta_train};
 use indicatif::{MultiProgress, ProgressBar};
 use serde::{Deserialize, Serialize};
-use uav_env::{Dataset, EnvConfig};
+use uav_env::{Dataset, EnvConfig, Task, TaskList};
 
 use crate::collect::CollectPlan;
 use crate::eval::{
@@ -70,11 +80,16 @@ struct StageMarker {
     seconds: f64,
 }
 
-fn marker_matches(dir: &Path, key: &serde_json::Value) -> bool {
+/// The key of the finished stage in `dir`, if any.
+fn marker_key(dir: &Path) -> Option<serde_json::Value> {
     std::fs::read_to_string(dir.join("stage.json"))
         .ok()
         .and_then(|t| serde_json::from_str::<StageMarker>(&t).ok())
-        .is_some_and(|m| &m.key == key)
+        .map(|m| m.key)
+}
+
+fn marker_matches(dir: &Path, key: &serde_json::Value) -> bool {
+    marker_key(dir).is_some_and(|k| &k == key)
 }
 
 fn write_marker(dir: &Path, key: &serde_json::Value, seconds: f64) -> Result<()> {
@@ -145,12 +160,28 @@ fn stage_collect(p: &Preset, out: &Path, jobs: usize, log: &Log) -> Result<()> {
         return Ok(());
     }
     let t = Instant::now();
-    let argv: Vec<String> = [
+    run_collect(p, &dir, p.train_tasks, p.test_tasks, &[], jobs).context("stage collect")?;
+    write_marker(&dir, &key, t.elapsed().as_secs_f64())?;
+    log.stage_done("collect", false, t.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// Runs `mcqr-cli collect` into `dir` with the preset's sizes, behaviour and seed, as
+/// the command line would (`extra`: further flags).
+fn run_collect(
+    p: &Preset,
+    dir: &Path,
+    train: usize,
+    test: usize,
+    extra: &[String],
+    jobs: usize,
+) -> Result<()> {
+    let mut argv: Vec<String> = [
         "collect",
         "--train-tasks",
-        &p.train_tasks.to_string(),
+        &train.to_string(),
         "--test-tasks",
-        &p.test_tasks.to_string(),
+        &test.to_string(),
         "--support",
         &p.support.to_string(),
         "--query",
@@ -169,20 +200,82 @@ fn stage_collect(p: &Preset, out: &Path, jobs: usize, log: &Log) -> Result<()> {
     .iter()
     .map(|s| s.to_string())
     .collect();
+    argv.extend(extra.iter().cloned());
     let cli = CollectCli::try_parse_from(&argv).context("building collect's flags")?;
-    crate::collect::run(cli.args).context("stage collect")?;
-    write_marker(&dir, &key, t.elapsed().as_secs_f64())?;
-    log.stage_done("collect", false, t.elapsed().as_secs_f64());
+    crate::collect::run(cli.args)
+}
+
+/// Directory of the λ sweep's datasets for `lambda`.
+fn lambda_data_dir(out: &Path, lambda: f64) -> PathBuf {
+    out.join("data-lambda").join(format!("lambda-{lambda}"))
+}
+
+/// Stage 4a: the datasets of one λ of the sweep: the first `lambda_tasks` test tasks of
+/// the main collection with λ replaced. `collect --tasks-file` derives each task's data
+/// seed from `--seed` and the task's index exactly as the main collection does, so with a
+/// behaviour that ignores λ the datasets differ from the test tasks' in their rewards only.
+fn stage_collect_lambda(
+    p: &Preset,
+    plan: &CollectPlan,
+    lambda: f64,
+    dir: &Path,
+    jobs: usize,
+    log: &Log,
+) -> Result<()> {
+    let what = format!("collect λ = {lambda}");
+    let Some(layouts) = plan.test.get(..p.lambda_tasks) else {
+        bail!(
+            "preset {}: lambda_tasks {} > the {} test tasks of the collection",
+            p.name,
+            p.lambda_tasks,
+            plan.test.len()
+        );
+    };
+    let tasks: Vec<Task> = layouts
+        .iter()
+        .map(|e| Task {
+            lambda,
+            ..e.task.clone()
+        })
+        .collect();
+    let key = serde_json::json!({"lambda": lambda, "tasks": tasks, "config": plan.config,
+        "support": p.support, "query": p.query, "behaviour": p.behaviour, "seed": p.seed});
+    if dir.join("tasks.json").is_file() && marker_matches(dir, &key) {
+        log.stage_done(&what, true, 0.0);
+        return Ok(());
+    }
+    let t = Instant::now();
+    // The tasks and the collection's env config, as the files `collect` reads.
+    let tasks_file = dir.join("sweep-tasks.json");
+    let config_file = dir.join("sweep-env.json");
+    write_atomic(
+        &tasks_file,
+        serde_json::to_string_pretty(&TaskList { tasks })?.as_bytes(),
+    )?;
+    write_atomic(&config_file, plan.config.to_json_string().as_bytes())?;
+    let extra = [
+        "--tasks-file".to_string(),
+        tasks_file.display().to_string(),
+        "--config".to_string(),
+        config_file.display().to_string(),
+    ];
+    run_collect(p, dir, 0, p.lambda_tasks, &extra, jobs).with_context(|| what.clone())?;
+    write_marker(dir, &key, t.elapsed().as_secs_f64())?;
+    log.stage_done(&what, false, t.elapsed().as_secs_f64());
     Ok(())
 }
 
-fn load_train_tasks(data: &Path) -> Result<(EnvConfig, Vec<TaskData>)> {
+fn read_plan(data: &Path) -> Result<CollectPlan> {
     let manifest = data.join("tasks.json");
-    let plan: CollectPlan = serde_json::from_str(
+    serde_json::from_str(
         &std::fs::read_to_string(&manifest)
             .with_context(|| format!("reading {}", manifest.display()))?,
     )
-    .with_context(|| format!("parsing {}", manifest.display()))?;
+    .with_context(|| format!("parsing {}", manifest.display()))
+}
+
+fn load_train_tasks(data: &Path) -> Result<(EnvConfig, Vec<TaskData>)> {
+    let plan = read_plan(data)?;
     let tasks = plan
         .train
         .iter()
@@ -333,7 +426,8 @@ fn stage_eval(job: &EvalJob, env: &EnvConfig, tasks: &[TestTask], log: &Log) -> 
             .map(|s| std::fs::read_to_string(dir.join(format!("seed-{s}")).join("stage.json")).ok())
             .collect(),
     };
-    let key = serde_json::json!({"eval": serde_json::to_value(&job.cfg)?, "inits": inits});
+    let key = serde_json::json!({"eval": serde_json::to_value(&job.cfg)?, "inits": inits,
+        "data": marker_key(&job.cfg.data)});
     if marker_matches(&job.dir, &key)
         && let Ok(text) = std::fs::read_to_string(job.dir.join("metrics.json"))
         && let Ok(o) = serde_json::from_str::<EvalOutput>(&text)
@@ -361,6 +455,8 @@ pub struct Results {
     pub sizes: Vec<(usize, Vec<EvalOutput>)>,
     /// Fig. 2b: (train tasks, output; 0 = random init CTDE-CQR).
     pub task_counts: Vec<(usize, EvalOutput)>,
+    /// Fig. 2c: (λ, outputs of M-CTDE-CQR and CTDE-CQR), in the preset's λ order.
+    pub lambdas: Vec<(f64, Vec<EvalOutput>)>,
 }
 
 fn eval_cfg(
@@ -510,7 +606,34 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
             },
         ));
     }
-    let total = 1 + runs.len() + main_jobs.len() + size_jobs.len() + count_jobs.len() + 1;
+    // Fig. 2c: per λ one collection and the two methods of Fig. 2a on it.
+    let mut lambda_jobs = Vec::new();
+    for &l in &p.lambdas {
+        let ldata = lambda_data_dir(&out, l);
+        for &a in &fig2a_algos {
+            let init = if a.is_meta() {
+                Init::Run(run_dir(a))
+            } else {
+                Init::Random
+            };
+            lambda_jobs.push((
+                l,
+                EvalJob {
+                    name: format!("eval {} at λ = {l}", a.name().to_uppercase()),
+                    dir: out.join("eval").join(format!("lambda-{l}")).join(a.name()),
+                    cfg: eval_cfg(&p, &ldata, EvalAlgo::Learned(a), init, p.fig2_epochs, jobs),
+                },
+            ));
+        }
+    }
+    let total = 1
+        + runs.len()
+        + main_jobs.len()
+        + size_jobs.len()
+        + count_jobs.len()
+        + p.lambdas.len()
+        + lambda_jobs.len()
+        + 1;
     let bars = MultiProgress::new();
     let overall = bars.add(progress_bar(total as u64, &format!("reproduce {}", p.name)));
     let log = Log {
@@ -520,12 +643,17 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         ran: AtomicUsize::new(0),
     };
     log.line(format!(
-        "reproduce --preset {} ({} train / {} test tasks, {}+{} transitions, {} meta-epochs, {} fine-tune epochs, {} episodes, {} seed(s)) into {}",
-        p.name, p.train_tasks, p.test_tasks, p.support, p.query, p.meta_epochs, p.curve_epochs, p.episodes, p.seeds, out.display()
+        "reproduce --preset {} ({} train / {} test tasks, {}+{} transitions, {} meta-epochs, {} fine-tune epochs, {} episodes, {} seed(s), λ sweep {:?} × {} layout(s)) into {}",
+        p.name, p.train_tasks, p.test_tasks, p.support, p.query, p.meta_epochs, p.curve_epochs, p.episodes, p.seeds, p.lambdas, p.lambda_tasks, out.display()
     ));
 
-    // ---- 1. collect ----
+    // ---- 1. collect (and the λ sweep's datasets, cheap next to the rest) ----
     stage_collect(&p, &out, jobs, &log)?;
+    let plan = read_plan(&data)?;
+    for &l in &p.lambdas {
+        stage_collect_lambda(&p, &plan, l, &lambda_data_dir(&out, l), jobs, &log)?;
+    }
+    drop(plan);
     let (env, train) = load_train_tasks(&data)?;
 
     // ---- 2. meta-train ----
@@ -552,14 +680,26 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
     for (n, j) in &count_jobs {
         task_counts.push((*n, stage_eval(j, &env, &tasks, &log)?));
     }
+    drop(tasks);
+    let mut by_lambda: Vec<(f64, Vec<EvalOutput>)> = Vec::new();
+    for &l in &p.lambdas {
+        let (lenv, t) = load_test_tasks(&lambda_data_dir(&out, l), None, None)?;
+        let outs = lambda_jobs
+            .iter()
+            .filter(|(ll, _)| *ll == l)
+            .map(|(_, j)| stage_eval(j, &lenv, &t, &log))
+            .collect::<Result<Vec<_>>>()?;
+        by_lambda.push((l, outs));
+    }
 
-    // ---- 4. table, figures, report ----
+    // ---- 5. table, figures, report ----
     let t = Instant::now();
     let results = Results {
         preset: p.clone(),
         main,
         sizes: by_size,
         task_counts,
+        lambdas: by_lambda,
     };
     crate::report::write_all(&out, &results, started.elapsed().as_secs_f64())?;
     log.stage_done("table1, figures, report", false, t.elapsed().as_secs_f64());

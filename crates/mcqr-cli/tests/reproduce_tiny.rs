@@ -1,5 +1,7 @@
 //! Issue 6: `mcqr-cli reproduce --preset tiny` end to end from the binary: every output
 //! exists and parses, figures are valid PNG / SVG, and a re-run reuses finished stages.
+//! Also the Fig. 2c λ sweep: its datasets are the test layouts with λ replaced, its
+//! numbers parse, and its stages are reused like the others.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -161,6 +163,73 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
         check_csv(&d.join("metrics.csv"));
     }
 
+    // The λ sweep (tiny: λ ∈ {100, 1000} on the first test layout).
+    let main_manifest = json(&out.join("data/tasks.json"));
+    let test0 = &main_manifest["test"][0];
+    let mut datasets = Vec::new();
+    for l in [100.0, 1000.0] {
+        let d = out.join(format!("data-lambda/lambda-{l}"));
+        let m = json(&d.join("tasks.json"));
+        let test = m["test"].as_array().unwrap();
+        assert_eq!(test.len(), 1, "lambda {l}");
+        assert!(m["train"].as_array().unwrap().is_empty(), "lambda {l}");
+        // Same layout and data seed as test task 0; only λ differs.
+        assert_eq!(test[0]["task"]["devices"], test0["task"]["devices"]);
+        assert_eq!(test[0]["task"]["risk_origin"], test0["task"]["risk_origin"]);
+        assert_eq!(test[0]["task"]["lambda"].as_f64(), Some(l));
+        assert_eq!(test[0]["seed"], test0["seed"]);
+        assert_eq!(m["config"], main_manifest["config"]);
+        datasets.push(uav_env::Dataset::read(d.join(test[0]["file"].as_str().unwrap())).unwrap());
+        for a in ["m-ctde-cqr", "ctde-cqr"] {
+            let e = out.join(format!("eval/lambda-{l}")).join(a);
+            let rows = json(&e.join("metrics.json"))["rows"]
+                .as_array()
+                .unwrap()
+                .clone();
+            assert!(!rows.is_empty(), "{}", e.display());
+            assert!(rows.iter().all(|r| r["lambda"].as_f64() == Some(l)));
+            check_csv(&e.join("metrics.csv"));
+        }
+    }
+    // The behaviour ignores λ: same states and actions, rewards that differ by the power term.
+    let (a, b) = (&datasets[0].support, &datasets[1].support);
+    assert_eq!(a.obs, b.obs);
+    assert_eq!(a.actions, b.actions);
+    assert_eq!(a.power_w, b.power_w);
+    assert_ne!(a.reward, b.reward);
+    let sweep = check_csv(&out.join("fig2c_lambda.csv"));
+    let scol = |name: &str| sweep[0].iter().position(|h| h == name).unwrap();
+    let keys: Vec<(&str, &str)> = sweep[1..]
+        .iter()
+        .map(|r| (r[scol("algorithm")].as_str(), r[scol("lambda")].as_str()))
+        .collect();
+    assert_eq!(
+        keys,
+        [
+            ("M-CTDE-CQR", "100"),
+            ("M-CTDE-CQR", "1000"),
+            ("CTDE-CQR", "100"),
+            ("CTDE-CQR", "1000")
+        ]
+    );
+    for r in &sweep[1..] {
+        assert_eq!(r[scol("maml")], (r[0] == "M-CTDE-CQR").to_string());
+        assert_eq!(r[scol("epoch")], "2", "fig2_epochs of tiny");
+        assert_eq!(r[scol("n")], "2", "1 layout × 2 seeds");
+        for c in ["aoi_mean", "aoi_ci95", "return_mean"] {
+            r[scol(c)]
+                .parse::<f64>()
+                .unwrap_or_else(|_| panic!("{c} of {r:?}"));
+        }
+        // Power is empty only when no evaluation transmitted.
+        let pn: usize = r[scol("power_dbm_n")].parse().unwrap();
+        assert_eq!(
+            r[scol("power_dbm_mean")].parse::<f64>().is_ok(),
+            pn > 0,
+            "{r:?}"
+        );
+    }
+
     // Figures.
     for f in FIGURES {
         check_png(&out.join("figures").join(format!("{f}.png")));
@@ -177,6 +246,13 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
     ] {
         assert!(report.contains(claim), "report lacks the claim {claim:?}");
     }
+    assert!(report.contains("### Fig. 2c: the λ sweep"), "{report}");
+    assert!(report.contains("expected trade-off"), "{report}");
+    assert!(report.contains("| M-CTDE-CQR | 1000 |"), "{report}");
+    assert!(
+        !report.contains("λ of the test tasks themselves"),
+        "the old caveat is gone"
+    );
     let mut links = 0;
     for part in report.split("](").skip(1) {
         let target = &part[..part.find(')').unwrap()];
@@ -186,11 +262,16 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
         );
         links += 1;
     }
-    assert!(links >= 12, "{links} links");
+    assert!(links >= 13, "{links} links");
 
     // A re-run reuses every stage: markers untouched, only the cheap outputs rewritten.
     let before = stage_markers(&out);
-    assert!(before.len() >= 20, "{} markers", before.len());
+    assert!(before.len() >= 26, "{} markers", before.len());
+    assert!(
+        before
+            .iter()
+            .any(|(p, _)| p.ends_with("eval/lambda-1000/m-ctde-cqr/stage.json"))
+    );
     let second = reproduce(&out);
     assert!(second.contains(": 1 stage(s) ran"), "{second}");
     assert_eq!(stage_markers(&out), before);
@@ -202,5 +283,29 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
     assert!(
         third.contains("eval M-CTDE-CQR:") && !third.contains("eval M-CTDE-CQR: reused"),
         "{third}"
+    );
+
+    // A λ collection whose marker is gone is collected again; its data come out the
+    // same, so the evaluations on it are reused.
+    std::fs::remove_file(out.join("data-lambda/lambda-100/stage.json")).unwrap();
+    let fourth = reproduce(&out);
+    assert!(fourth.contains(": 2 stage(s) ran"), "{fourth}");
+    assert!(
+        fourth.contains("collect λ = 100:") && !fourth.contains("collect λ = 100: reused"),
+        "{fourth}"
+    );
+    assert!(
+        fourth.contains("eval M-CTDE-CQR at λ = 100: reused"),
+        "{fourth}"
+    );
+
+    // An interrupted λ evaluation runs again, alone.
+    std::fs::remove_file(out.join("eval/lambda-1000/ctde-cqr/stage.json")).unwrap();
+    let fifth = reproduce(&out);
+    assert!(fifth.contains(": 2 stage(s) ran"), "{fifth}");
+    assert!(
+        fifth.contains("eval CTDE-CQR at λ = 1000:")
+            && !fifth.contains("eval CTDE-CQR at λ = 1000: reused"),
+        "{fifth}"
     );
 }
