@@ -21,6 +21,7 @@ pub mod algorithm;
 pub mod batch;
 pub mod checkpoint;
 pub mod error;
+mod host_step;
 pub mod loss;
 pub mod maml;
 pub mod online;

@@ -196,27 +196,8 @@ impl Optimiser {
                 .map(|v| sum_squares(f32s(v)))
                 .sum()
         };
-        let mut norms = Vec::new();
-        // Per agent, the clipping coefficient (1 = none), applied inside the Adam pass.
-        let mut coefs = vec![1.0f32; g.len()];
-        if let Some(max) = self.config.grad_clip {
-            let groups: Vec<Vec<usize>> = if self.clip_per_agent {
-                (0..g.len()).map(|i| vec![i]).collect()
-            } else {
-                vec![(0..g.len()).collect()]
-            };
-            for group in groups {
-                let norm = group.iter().map(|&i| sq(&g[i])).sum::<f64>().sqrt();
-                norms.push(norm as f32);
-                // PyTorch: clip_coef = max_norm / (total_norm + 1e-6), applied when < 1
-                let coef = max / (norm + 1e-6);
-                if coef < 1.0 {
-                    for &i in &group {
-                        coefs[i] = coef as f32;
-                    }
-                }
-            }
-        }
+        let sq: Vec<f64> = g.iter().map(sq).collect();
+        let (coefs, norms) = self.clip_coefficients(&sq);
         let (mut targets, tau) = match target {
             Some((t, tau)) => (Some(t.nets.into_iter()), tau),
             None => (None, 0.0),
@@ -273,6 +254,96 @@ impl Optimiser {
         (AgentNets { nets }, targets, norms)
     }
 
+    /// Per agent, the clipping scale of its gradient (1 = none), and the pre-clipping global
+    /// norm of every clipping group, from each agent's squared gradient norm `sq[i]`.
+    pub(crate) fn clip_coefficients(&self, sq: &[f64]) -> (Vec<f32>, Vec<f32>) {
+        let mut norms = Vec::new();
+        let mut coefs = vec![1.0f32; sq.len()];
+        if let Some(max) = self.config.grad_clip {
+            let groups: Vec<Vec<usize>> = if self.clip_per_agent {
+                (0..sq.len()).map(|i| vec![i]).collect()
+            } else {
+                vec![(0..sq.len()).collect()]
+            };
+            for group in groups {
+                let norm = group.iter().map(|&i| sq[i]).sum::<f64>().sqrt();
+                norms.push(norm as f32);
+                // PyTorch: clip_coef = max_norm / (total_norm + 1e-6), applied when < 1
+                let coef = max / (norm + 1e-6);
+                if coef < 1.0 {
+                    for &i in &group {
+                        coefs[i] = coef as f32;
+                    }
+                }
+            }
+        }
+        (coefs, norms)
+    }
+
+    /// Adam on the parameter `id` held as a host slice: `theta` moves by the gradient
+    /// `grad · coef`; when `target` is given, the target's matching parameter then takes the
+    /// Polyak step `θ̂ ← (1 − τ) θ̂ + τ θ` in the same pass (both factors rounded to f32, as
+    /// [`polyak_update`]).
+    pub(crate) fn adam_slice(
+        &mut self,
+        id: ParamId,
+        theta: &mut [f32],
+        grad: &[f32],
+        coef: f32,
+        target: Option<(&mut [f32], f64)>,
+    ) {
+        let n = theta.len();
+        assert_eq!(grad.len(), n, "a gradient has its parameter's shape");
+        let st = self.state.entry(id).or_insert_with(|| Moments {
+            t: 0,
+            m: vec![0.0; n],
+            v: vec![0.0; n],
+        });
+        st.t += 1;
+        let (b1, b2) = (self.config.beta_1 as f32, self.config.beta_2 as f32);
+        let bc1 = 1.0 - self.config.beta_1.powi(st.t as i32);
+        let bc2_sqrt = (1.0 - self.config.beta_2.powi(st.t as i32)).sqrt();
+        let step_size = (self.config.lr / bc1) as f32;
+        let (inv_bc2_sqrt, eps) = ((1.0 / bc2_sqrt) as f32, self.config.epsilon as f32);
+        let (m, v) = (&mut st.m[..n], &mut st.v[..n]);
+        // Moments that have decayed to (almost) nothing are flushed to 0 before they become
+        // subnormal: a dead ReLU unit's weights get exactly-zero gradients, their m shrinks
+        // by β₁ every step into f32's subnormal range, and subnormal arithmetic is ~100×
+        // slower on x86 (thousands of such weights made the Adam pass a sixth of a DQN step).
+        // The thresholds are far below anything that moves θ: with |m| < 1e-30 the step is
+        // < lr·1e-30/ε = 1e-26, with v < 1e-36 (and g² terms < 1e-37) √v·(bias correction) is
+        // < 1e-16, under half an ulp of ε = 1e-8; so θ keeps its bits.
+        let adam = |p: &mut f32, g: f32, m: &mut f32, v: &mut f32| {
+            let mn = b1 * *m + (1.0 - b1) * g;
+            let g2 = if g.abs() < 1e-17 { 0.0 } else { g };
+            let vn = b2 * *v + (1.0 - b2) * g2 * g2;
+            *m = if mn.abs() < 1e-30 { 0.0 } else { mn };
+            *v = if vn < 1e-36 { 0.0 } else { vn };
+            *p -= step_size * *m / (v.sqrt() * inv_bc2_sqrt + eps);
+        };
+        match target {
+            None if coef == 1.0 => {
+                for i in 0..n {
+                    adam(&mut theta[i], grad[i], &mut m[i], &mut v[i]);
+                }
+            }
+            None => {
+                for i in 0..n {
+                    adam(&mut theta[i], grad[i] * coef, &mut m[i], &mut v[i]);
+                }
+            }
+            Some((tv, tau)) => {
+                assert_eq!(tv.len(), n, "target and online parameters have one shape");
+                let (keep, take) = ((1.0 - tau) as f32, tau as f32);
+                for i in 0..n {
+                    let g = if coef == 1.0 { grad[i] } else { grad[i] * coef };
+                    adam(&mut theta[i], g, &mut m[i], &mut v[i]);
+                    tv[i] = tv[i] * keep + theta[i] * take;
+                }
+            }
+        }
+    }
+
     /// Adam on one parameter, fused with the clipping scale `coef` and, when `target` is
     /// given, the Polyak update of the target's matching parameter.
     fn update<const D: usize>(
@@ -292,67 +363,23 @@ impl Optimiser {
         let device = tensor.device();
         // Updated in place in the tensor's own (aligned) buffer, handed back without a copy.
         let mut theta_data = to_data(tensor);
-        let theta = f32s_mut(&mut theta_data);
         let grad = f32s(&grad);
-        let st = self.state.entry(id).or_insert_with(|| Moments {
-            t: 0,
-            m: vec![0.0; grad.len()],
-            v: vec![0.0; grad.len()],
-        });
-        st.t += 1;
-        let (b1, b2) = (self.config.beta_1 as f32, self.config.beta_2 as f32);
-        let bc1 = 1.0 - self.config.beta_1.powi(st.t as i32);
-        let bc2_sqrt = (1.0 - self.config.beta_2.powi(st.t as i32)).sqrt();
-        let step_size = (self.config.lr / bc1) as f32;
-        let (inv_bc2_sqrt, eps) = ((1.0 / bc2_sqrt) as f32, self.config.epsilon as f32);
-        let n = theta.len();
-        let (m, v) = (&mut st.m[..n], &mut st.v[..n]);
-        let grad = &grad[..n];
-        // Moments that have decayed to (almost) nothing are flushed to 0 before they become
-        // subnormal: a dead ReLU unit's weights get exactly-zero gradients, their m shrinks
-        // by β₁ every step into f32's subnormal range, and subnormal arithmetic is ~100×
-        // slower on x86 (thousands of such weights made the Adam pass a sixth of a DQN step).
-        // The thresholds are far below anything that moves θ: with |m| < 1e-30 the step is
-        // < lr·1e-30/ε = 1e-26, with v < 1e-36 (and g² terms < 1e-37) √v·(bias correction) is
-        // < 1e-16, under half an ulp of ε = 1e-8; so θ keeps its bits.
-        let adam = |p: &mut f32, g: f32, m: &mut f32, v: &mut f32| {
-            let mn = b1 * *m + (1.0 - b1) * g;
-            let g2 = if g.abs() < 1e-17 { 0.0 } else { g };
-            let vn = b2 * *v + (1.0 - b2) * g2 * g2;
-            *m = if mn.abs() < 1e-30 { 0.0 } else { mn };
-            *v = if vn < 1e-36 { 0.0 } else { vn };
-            *p -= step_size * *m / (v.sqrt() * inv_bc2_sqrt + eps);
-        };
         let target = match target {
             None => {
-                if coef == 1.0 {
-                    for i in 0..n {
-                        adam(&mut theta[i], grad[i], &mut m[i], &mut v[i]);
-                    }
-                } else {
-                    for i in 0..n {
-                        adam(&mut theta[i], grad[i] * coef, &mut m[i], &mut v[i]);
-                    }
-                }
+                self.adam_slice(id, f32s_mut(&mut theta_data), grad, coef, None);
                 None
             }
             Some(tp) => {
                 let (tid, t, mapper) = tp.consume();
                 let tdevice = t.device();
                 let mut tv = to_data(t);
-                assert_eq!(
-                    tv.num_elements(),
-                    n,
-                    "target and online parameters have one shape"
+                self.adam_slice(
+                    id,
+                    f32s_mut(&mut theta_data),
+                    grad,
+                    coef,
+                    Some((f32s_mut(&mut tv), tau)),
                 );
-                // As `polyak_update`: (1 − τ)·θ̂ + τ·θ with both factors rounded to f32.
-                let (keep, take) = ((1.0 - tau) as f32, tau as f32);
-                let tv_s = &mut f32s_mut(&mut tv)[..n];
-                for i in 0..n {
-                    let g = if coef == 1.0 { grad[i] } else { grad[i] * coef };
-                    adam(&mut theta[i], g, &mut m[i], &mut v[i]);
-                    tv_s[i] = tv_s[i] * keep + theta[i] * take;
-                }
                 let t = Tensor::<D>::from_data(tv, &tdevice);
                 Some(Param::from_mapped_value(tid, t, mapper))
             }
@@ -441,15 +468,15 @@ impl<'a> Reader<'a> {
 type LayerGrads = (Option<TensorData>, Option<TensorData>);
 
 /// The tensor's data; zero-copy when the tensor holds the only reference to its buffer.
-fn to_data<const D: usize>(t: Tensor<D>) -> TensorData {
+pub(crate) fn to_data<const D: usize>(t: Tensor<D>) -> TensorData {
     t.inner().into_data()
 }
 
-fn f32s(d: &TensorData) -> &[f32] {
+pub(crate) fn f32s(d: &TensorData) -> &[f32] {
     d.as_slice::<f32>().expect("f32 parameters")
 }
 
-fn f32s_mut(d: &mut TensorData) -> &mut [f32] {
+pub(crate) fn f32s_mut(d: &mut TensorData) -> &mut [f32] {
     d.as_mut_slice::<f32>().expect("f32 parameters")
 }
 
@@ -568,7 +595,7 @@ pub fn detached(nets: &AgentNets) -> AgentNets {
 
 /// Σ x² in f64, over eight independent accumulators (a single running sum is one long
 /// dependency chain, ~4 cycles per element; this vectorises).
-fn sum_squares(v: &[f32]) -> f64 {
+pub(crate) fn sum_squares(v: &[f32]) -> f64 {
     let mut acc = [0f64; 8];
     let chunks = v.chunks_exact(8);
     let rest = chunks.remainder();

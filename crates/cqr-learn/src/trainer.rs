@@ -15,6 +15,7 @@ use uav_env::Transitions;
 use crate::algorithm::Algorithm;
 use crate::batch::{Batch, check_dataset, shuffled_batches};
 use crate::error::{Error, Result};
+use crate::host_step;
 use crate::loss::{AgentQuantiles, LossConfig, LossParts, LossValues, OfflineLoss};
 use crate::optim::{OptimConfig, Optimiser, detached};
 use crate::qnet::{AgentNets, QNetConfig};
@@ -194,6 +195,8 @@ pub struct Learner {
     optim: Optimiser,
     rng: Pcg64,
     steps: u64,
+    /// Buffers of the host-side step, reused between steps.
+    scratch: host_step::Scratch,
 }
 
 impl Learner {
@@ -238,6 +241,7 @@ impl Learner {
             optim,
             rng,
             steps: 0,
+            scratch: host_step::Scratch::default(),
         })
     }
 
@@ -317,8 +321,45 @@ impl Learner {
     }
 
     /// One gradient step on `batch`: [`gradients_at`] at θ with θ̂, then
-    /// [`apply_gradients`](Self::apply_gradients).
+    /// [`apply_gradients`](Self::apply_gradients) — computed with the networks' forward and
+    /// backward passes written out on the host (see `host_step.rs`), which gives the same
+    /// step up to float rounding in about two thirds of the time.
     pub fn train_step(&mut self, batch: &Batch) -> StepStats {
+        let online = std::mem::replace(&mut self.online, AgentNets { nets: Vec::new() });
+        let target = std::mem::replace(&mut self.target, AgentNets { nets: Vec::new() });
+        let nets = (online, target);
+        let tau = self.config.target_tau;
+        match host_step::step(
+            &self.loss,
+            &mut self.optim,
+            &mut self.scratch,
+            nets,
+            batch,
+            tau,
+        ) {
+            Ok(s) => {
+                self.online = s.online;
+                self.target = s.target;
+                self.steps += 1;
+                StepStats {
+                    loss: s.loss,
+                    grad_norm: s.grad_norm,
+                }
+            }
+            // Networks the host step does not cover (a layer without bias) take the
+            // autodiff path.
+            Err((online, target)) => {
+                self.online = online;
+                self.target = target;
+                self.autodiff_step(batch)
+            }
+        }
+    }
+
+    /// [`train_step`](Self::train_step) through burn's autodiff end to end: [`gradients_at`]
+    /// then [`apply_gradients`](Self::apply_gradients). The reference the host step is tested
+    /// against.
+    pub fn autodiff_step(&mut self, batch: &Batch) -> StepStats {
         let (grads, loss) = gradients_at(&self.loss, &self.online, &self.target, batch);
         let grad_norm = self.apply_gradients(grads);
         StepStats { loss, grad_norm }

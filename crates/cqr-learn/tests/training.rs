@@ -725,3 +725,62 @@ fn adam_is_torch_adam_and_its_state_round_trips() {
     assert!(resumed.load_state_bytes(&bytes[..bytes.len() - 3]).is_err());
     assert!(resumed.load_state_bytes(b"something else").is_err());
 }
+
+/// `train_step` (the MLPs' forward and backward written out on the host) takes the same
+/// steps as `autodiff_step` (burn autodiff end to end), for all ten algorithms: same losses
+/// and gradient norms up to float rounding, and weights that stay together over the steps.
+#[test]
+fn host_train_step_matches_the_autodiff_step() {
+    let mut data = env_like(96, 21);
+    data.reward.iter_mut().for_each(|r| *r /= 100.0);
+    for alg in Algorithm::ALL {
+        let cfg = small_config(alg, 2, 12, 55);
+        let lr = cfg.optim.lr as f32;
+        let (mut host, mut reference) = (
+            Learner::new(cfg.clone()).unwrap(),
+            Learner::new(cfg).unwrap(),
+        );
+        let batch = Batch::all(&data, host.device());
+        let steps = 6;
+        for step in 0..steps {
+            let (h, r) = (host.train_step(&batch), reference.autodiff_step(&batch));
+            let close = |a: f32, b: f32| (a - b).abs() <= 1e-4 * (1.0 + b.abs());
+            assert!(
+                close(h.loss.total, r.loss.total),
+                "{alg} step {step}: {h:?} vs {r:?}"
+            );
+            assert!(close(h.loss.td, r.loss.td), "{alg} step {step}");
+            assert!(
+                close(h.loss.conservative, r.loss.conservative),
+                "{alg} step {step}"
+            );
+            assert_eq!(h.grad_norm.len(), r.grad_norm.len(), "{alg}");
+            for (a, b) in h.grad_norm.iter().zip(&r.grad_norm) {
+                assert!(close(*a, *b), "{alg} step {step}: grad norms {a} vs {b}");
+            }
+        }
+        assert_eq!(host.steps(), reference.steps());
+        let (mut worst, mut moved, mut far) = (0f32, 0usize, 0usize);
+        for (hn, rn) in host.online().nets.iter().zip(&reference.online().nets) {
+            for ((hw, hb), (rw, rb)) in hn.parameters().iter().zip(&rn.parameters()) {
+                for (a, b) in hw.iter().chain(hb).zip(rw.iter().chain(rb)) {
+                    let d = (a - b).abs();
+                    worst = worst.max(d);
+                    moved += 1;
+                    far += usize::from(d > 0.01 * lr);
+                }
+            }
+        }
+        // Adam divides by √v, so a gradient entry that is ~0 up to rounding may step either
+        // way (≤ 2·lr per step); everything else must agree to a small part of one step.
+        eprintln!("{alg}: worst |Δθ| {worst:e} (lr {lr:e}), {far} of {moved} beyond lr/100");
+        assert!(
+            worst <= 2.0 * lr * steps as f32,
+            "{alg}: worst |Δθ| {worst}"
+        );
+        assert!(
+            far * 1000 <= moved,
+            "{alg}: {far} of {moved} weights apart by > lr/100"
+        );
+    }
+}

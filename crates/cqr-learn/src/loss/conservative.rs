@@ -19,17 +19,63 @@ use burn::prelude::*;
 /// ∂ lse/∂x = softmax(x): `lse + Σ (x − x̄)·p` with x̄ = x detached and p the (detached)
 /// softmax. `x − x̄` is exactly 0, so the value keeps its bits; the graph holds one product
 /// instead of the chain sub → clamp → exp → sum → log, whose backward recomputed `exp`.
+/// The detached maximum, sum, logarithm and softmax are one pass over the values on the host
+/// ([`lse_and_softmax`]) rather than ten tensor kernels, each allocating its output.
 pub fn log_sum_exp<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
     let xd = x.clone().detach();
-    let m = xd.clone().max_dim(dim);
-    let shifted = xd.clone().sub(m.clone());
-    let floored = shifted.clone().lower_elem(-60.0);
-    let e = shifted.clamp_min(-60.0).exp();
-    let s = e.clone().sum_dim(dim);
-    let value = s.clone().log().add(m);
-    // the floored entries' gradients are exactly 0, as `clamp_min`'s would be
-    let p = e.div(s).mask_fill(floored, 0.0);
+    let (value, p) = lse_and_softmax(&xd, dim);
     value.add(x.sub(xd).mul(p).sum_dim(dim))
+}
+
+/// Below this shift from the maximum, `exp` is floored (see [`log_sum_exp`]).
+const FLOOR: f32 = -60.0;
+
+/// Log-sum-exp along `dim` (that axis kept with length 1) and the softmax along `dim`, of
+/// a tensor without gradient: per line, m = max, s = Σ exp(max(x − m, −60)),
+/// lse = ln s + m, p = exp(x − m)/s, and p = 0 where x − m < −60.
+fn lse_and_softmax<const D: usize>(x: &Tensor<D>, dim: usize) -> (Tensor<D>, Tensor<D>) {
+    let dims = x.dims();
+    let device = x.device();
+    let values = x
+        .clone()
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32 after convert");
+    let len = dims[dim];
+    let inner: usize = dims[dim + 1..].iter().product();
+    let outer: usize = dims[..dim].iter().product();
+    let mut lse = vec![0f32; outer * inner];
+    let mut p = vec![0f32; values.len()];
+    let mut e = vec![0f32; len];
+    for o in 0..outer {
+        for i in 0..inner {
+            let at = |k: usize| (o * len + k) * inner + i;
+            // (a NaN is kept, not skipped as `f32::max` would: a diverged loss stays visible)
+            let m = (0..len)
+                .map(|k| values[at(k)])
+                .fold(
+                    f32::NEG_INFINITY,
+                    |m, v| if v > m || v.is_nan() { v } else { m },
+                );
+            let mut s = 0f32;
+            for (k, ek) in e.iter_mut().enumerate() {
+                *ek = (values[at(k)] - m).max(FLOOR).exp();
+                s += *ek;
+            }
+            lse[o * inner + i] = s.ln() + m;
+            for (k, &ek) in e.iter().enumerate() {
+                let floored = values[at(k)] - m < FLOOR;
+                p[at(k)] = if floored { 0.0 } else { ek / s };
+            }
+        }
+    }
+    let mut lse_dims = dims;
+    lse_dims[dim] = 1;
+    (
+        Tensor::from_data(TensorData::new(lse, lse_dims), &device),
+        Tensor::from_data(TensorData::new(p, dims), &device),
+    )
 }
 
 /// The conservative term of one agent:

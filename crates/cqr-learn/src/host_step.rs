@@ -1,0 +1,585 @@
+//! The offline training step with the networks' forward and backward passes written out on
+//! the host.
+//!
+//! [`Learner::train_step`](crate::Learner::train_step) is [`gradients_at`](crate::gradients_at)
+//! followed by the optimiser step, but computed in a different order for speed:
+//!
+//! 1. every parameter is taken out of its module (zero-copy: the module held the only
+//!    reference to the buffer), so the step reads and writes the weights in place;
+//! 2. the MLPs run forward on `gemm` directly — the bias is the initial value of each output,
+//!    the product is accumulated onto it, ReLU is applied in place — once for Ẑ(o′) with the
+//!    target weights and once for Z(o) with the online weights, keeping each layer's output;
+//! 3. only the loss itself goes through burn's autodiff, on leaf tensors holding Z(o): so any
+//!    [`OfflineLoss`] (DQN, CQL, QR-DQN, CQR; independent or VDN) is differentiated exactly as
+//!    in [`loss_at`](crate::loss_at), and `∂L/∂Z` comes back;
+//! 4. the backward pass runs by hand: `∂W = Xᵀ·∂Y`, `∂b = Σ_rows ∂Y`, `∂X = ∂Y·Wᵀ` masked by
+//!    the ReLU (an output > 0), with transposes expressed as strides, not copies;
+//! 5. clipping, Adam and the Polyak update run on the same host slices
+//!    ([`Optimiser::clip_coefficients`], [`Optimiser::adam_slice`]), and the parameters are
+//!    handed back to the modules, again without a copy.
+//!
+//! The result equals the autodiff path up to float rounding (the sums run in another order);
+//! `tests/training.rs` checks the gradients and the step against it. Every buffer lives in a
+//! [`Scratch`] kept between steps, so a step allocates only the loss's small tensors.
+
+#![allow(unsafe_code)]
+
+use burn::module::{Param, ParamId, ParamMapper};
+use burn::nn::Linear;
+use burn::prelude::*;
+
+use crate::batch::Batch;
+use crate::loss::{AgentQuantiles, LossValues, OfflineLoss};
+use crate::optim::{Optimiser, f32s, f32s_mut, sum_squares, to_data};
+use crate::qnet::{AgentNets, QNet};
+
+/// One parameter tensor taken out of its module: its id, its data on the host and what is
+/// needed to put it back.
+struct HostParam<const D: usize> {
+    id: ParamId,
+    data: TensorData,
+    mapper: ParamMapper<Tensor<D>>,
+    device: Device,
+}
+
+impl<const D: usize> HostParam<D> {
+    fn take(p: Param<Tensor<D>>) -> Self {
+        let (id, tensor, mapper) = p.consume();
+        let device = tensor.device();
+        Self {
+            id,
+            data: to_data(tensor),
+            mapper,
+            device,
+        }
+    }
+
+    fn values(&self) -> &[f32] {
+        f32s(&self.data)
+    }
+
+    fn values_mut(&mut self) -> &mut [f32] {
+        f32s_mut(&mut self.data)
+    }
+
+    /// Back into a parameter (zero-copy), trainable when it lives on an autodiff device.
+    fn into_param(self, trainable: bool) -> Param<Tensor<D>> {
+        let t = Tensor::<D>::from_data(self.data, &self.device);
+        if trainable {
+            Param::initialized(self.id, t).set_require_grad(true)
+        } else {
+            Param::from_mapped_value(self.id, t, self.mapper)
+        }
+    }
+}
+
+/// One affine layer on the host.
+struct HostLayer {
+    weight: HostParam<2>,
+    bias: HostParam<1>,
+    fan_in: usize,
+    fan_out: usize,
+}
+
+/// One agent's network on the host.
+struct HostNet {
+    layers: Vec<HostLayer>,
+    num_actions: usize,
+    quantiles: usize,
+}
+
+impl HostNet {
+    /// Takes the parameters out of `net`, whose layers all have a bias (the caller checks).
+    fn take(net: QNet) -> Self {
+        let layers = net
+            .layers
+            .into_iter()
+            .filter_map(|l| {
+                let [fan_in, fan_out] = l.weight.dims();
+                Some(HostLayer {
+                    weight: HostParam::take(l.weight),
+                    bias: HostParam::take(l.bias?),
+                    fan_in,
+                    fan_out,
+                })
+            })
+            .collect();
+        Self {
+            layers,
+            num_actions: net.num_actions,
+            quantiles: net.quantiles,
+        }
+    }
+
+    fn into_net(self, trainable: bool) -> QNet {
+        QNet {
+            layers: self
+                .layers
+                .into_iter()
+                .map(|l| Linear {
+                    weight: l.weight.into_param(trainable),
+                    bias: Some(l.bias.into_param(trainable)),
+                })
+                .collect(),
+            num_actions: self.num_actions,
+            quantiles: self.quantiles,
+        }
+    }
+
+    fn out_width(&self) -> usize {
+        self.layers.last().expect("at least one layer").fan_out
+    }
+
+    /// Forward pass on `rows` inputs `x` (`rows × fan_in₀`, row-major). `outs[l]` receives
+    /// layer `l`'s output (after ReLU for the hidden layers); the last is the network output.
+    fn forward(&self, x: &[f32], rows: usize, outs: &mut Vec<Vec<f32>>) {
+        outs.resize_with(self.layers.len(), Vec::new);
+        let last = self.layers.len() - 1;
+        for (l, layer) in self.layers.iter().enumerate() {
+            let (before, after) = outs.split_at_mut(l);
+            let input: &[f32] = if l == 0 { x } else { &before[l - 1] };
+            let out = &mut after[0];
+            out.clear();
+            for _ in 0..rows {
+                out.extend_from_slice(layer.bias.values());
+            }
+            // out (rows × fan_out) += input (rows × fan_in) · W (fan_in × fan_out)
+            matmul(
+                out,
+                Mat::rows(input, rows, layer.fan_in),
+                Mat::rows(layer.weight.values(), layer.fan_in, layer.fan_out),
+                true,
+            );
+            if l < last {
+                for v in out.iter_mut() {
+                    *v = v.max(0.0);
+                }
+            }
+        }
+    }
+
+    /// Backward pass of [`forward`](Self::forward) on input `x` with its saved `outs`, from
+    /// `dy` = ∂L/∂output (overwritten: it is the running ∂L/∂(layer output)). Writes every
+    /// layer's (∂W, ∂b) into `grads`.
+    fn backward(
+        &self,
+        x: &[f32],
+        rows: usize,
+        outs: &[Vec<f32>],
+        dy: &mut Vec<f32>,
+        dx: &mut Vec<f32>,
+        grads: &mut Vec<(Vec<f32>, Vec<f32>)>,
+    ) {
+        grads.resize_with(self.layers.len(), Default::default);
+        for (l, layer) in self.layers.iter().enumerate().rev() {
+            let (fi, fo) = (layer.fan_in, layer.fan_out);
+            let input: &[f32] = if l == 0 { x } else { &outs[l - 1] };
+            let (gw, gb) = &mut grads[l];
+            // ∂W (fan_in × fan_out) = inputᵀ (fan_in × rows) · ∂Y (rows × fan_out)
+            gw.resize(fi * fo, 0.0);
+            matmul(
+                gw,
+                Mat::rows(input, rows, fi).t(),
+                Mat::rows(dy, rows, fo),
+                false,
+            );
+            // ∂b = Σ_rows ∂Y
+            gb.clear();
+            gb.resize(fo, 0.0);
+            for row in dy.chunks_exact(fo) {
+                for (g, &d) in gb.iter_mut().zip(row) {
+                    *g += d;
+                }
+            }
+            if l > 0 {
+                // ∂X (rows × fan_in) = ∂Y (rows × fan_out) · Wᵀ (fan_out × fan_in), then the
+                // ReLU's mask: its output (the input here) is > 0 where the gradient passes.
+                dx.clear();
+                dx.resize(rows * fi, 0.0);
+                matmul(
+                    dx,
+                    Mat::rows(dy, rows, fo),
+                    Mat::rows(layer.weight.values(), fi, fo).t(),
+                    false,
+                );
+                for (d, &h) in dx.iter_mut().zip(input) {
+                    if h <= 0.0 {
+                        *d = 0.0;
+                    }
+                }
+                std::mem::swap(dy, dx);
+            }
+        }
+    }
+}
+
+/// A read-only matrix view: `rows × cols`, element (i, j) at `i·row_stride + j·col_stride`.
+#[derive(Clone, Copy)]
+struct Mat<'a> {
+    data: &'a [f32],
+    rows: usize,
+    cols: usize,
+    row_stride: usize,
+    col_stride: usize,
+}
+
+impl<'a> Mat<'a> {
+    /// A row-major `rows × cols` matrix.
+    fn rows(data: &'a [f32], rows: usize, cols: usize) -> Self {
+        assert!(data.len() >= rows * cols, "matrix buffer too short");
+        Self {
+            data,
+            rows,
+            cols,
+            row_stride: cols,
+            col_stride: 1,
+        }
+    }
+
+    /// The transpose (a view, no copy).
+    fn t(self) -> Self {
+        Self {
+            rows: self.cols,
+            cols: self.rows,
+            row_stride: self.col_stride,
+            col_stride: self.row_stride,
+            ..self
+        }
+    }
+}
+
+/// `dst = a·b`, or `dst += a·b` when `accumulate`; `dst` is row-major `a.rows × b.cols`.
+fn matmul(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    assert_eq!(b.rows, k, "inner dimensions agree");
+    assert_eq!(dst.len(), m * n, "destination is m × n");
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            dst.fill(0.0);
+        }
+        return;
+    }
+    // The largest offsets read, so the views are in bounds.
+    let end = |x: &Mat| (x.rows - 1) * x.row_stride + (x.cols - 1) * x.col_stride;
+    assert!(
+        end(&a) < a.data.len() && end(&b) < b.data.len(),
+        "views in bounds"
+    );
+    // SAFETY: `dst` is exactly m × n row-major (checked), and every element of `a` (m × k) and
+    // `b` (k × n) read through the strides lies inside its slice (the largest offsets are
+    // checked above); the three do not alias (`dst` is the only mutable borrow). gemm reads
+    // `dst` only when `read_dst`, and computes dst := alpha·dst + beta·a·b.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.data.as_ptr(),
+            a.col_stride as isize,
+            a.row_stride as isize,
+            b.data.as_ptr(),
+            b.col_stride as isize,
+            b.row_stride as isize,
+            1.0f32,
+            1.0f32,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+/// Per-agent buffers kept between steps.
+#[derive(Debug, Default)]
+struct AgentScratch {
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    outs: Vec<Vec<f32>>,
+    target_outs: Vec<Vec<f32>>,
+    dy: Vec<f32>,
+    dx: Vec<f32>,
+    grads: Vec<(Vec<f32>, Vec<f32>)>,
+}
+
+/// The buffers of [`step`], reused between steps.
+#[derive(Debug, Default)]
+pub(crate) struct Scratch {
+    agents: Vec<AgentScratch>,
+}
+
+/// A tensor's values into `buf` (reusing its allocation).
+fn read_into<const D: usize>(t: &Tensor<D>, buf: &mut Vec<f32>) {
+    let data = t.clone().inner().into_data();
+    buf.clear();
+    buf.extend_from_slice(f32s(&data));
+}
+
+/// What one host step returns.
+pub(crate) struct HostStep {
+    pub online: AgentNets,
+    pub target: AgentNets,
+    pub loss: LossValues,
+    pub grad_norm: Vec<f32>,
+}
+
+/// One training step on `batch`: loss and gradients at `online` bootstrapping from `target`,
+/// global clip, Adam, Polyak update with rate `tau`. Gives the networks back unchanged (as
+/// `Err`) if they are not all plain MLPs with biases.
+pub(crate) fn step(
+    loss: &OfflineLoss,
+    optim: &mut Optimiser,
+    scratch: &mut Scratch,
+    (online, target): (AgentNets, AgentNets),
+    batch: &Batch,
+    tau: f64,
+) -> std::result::Result<HostStep, (AgentNets, AgentNets)> {
+    let (mut online, mut target) = take_all(online, target)?;
+    let loss = gradients(loss, &online, &target, scratch, batch);
+    let sq: Vec<f64> = scratch.agents[..online.len()]
+        .iter()
+        .map(|s| {
+            s.grads
+                .iter()
+                .map(|(w, b)| sum_squares(w) + sum_squares(b))
+                .sum::<f64>()
+        })
+        .collect();
+
+    // ---- clip, Adam and Polyak on the host slices ----
+    let (coefs, grad_norm) = optim.clip_coefficients(&sq);
+    for (i, (net, tnet)) in online.iter_mut().zip(&mut target).enumerate() {
+        let grads = &scratch.agents[i].grads;
+        for ((layer, tlayer), (gw, gb)) in net.layers.iter_mut().zip(&mut tnet.layers).zip(grads) {
+            let (w, tw) = (&mut layer.weight, &mut tlayer.weight);
+            optim.adam_slice(
+                w.id,
+                w.values_mut(),
+                gw,
+                coefs[i],
+                Some((tw.values_mut(), tau)),
+            );
+            let (b, tb) = (&mut layer.bias, &mut tlayer.bias);
+            optim.adam_slice(
+                b.id,
+                b.values_mut(),
+                gb,
+                coefs[i],
+                Some((tb.values_mut(), tau)),
+            );
+        }
+    }
+    Ok(HostStep {
+        online: AgentNets {
+            nets: online.into_iter().map(|n| n.into_net(true)).collect(),
+        },
+        target: AgentNets {
+            nets: target.into_iter().map(|n| n.into_net(false)).collect(),
+        },
+        loss,
+        grad_norm,
+    })
+}
+
+/// The loss of `batch` at `online` bootstrapping from `target`, with each agent's
+/// per-layer gradients (∂W, ∂b) left in `scratch.agents[i].grads`.
+fn gradients(
+    loss: &OfflineLoss,
+    online: &[HostNet],
+    target: &[HostNet],
+    scratch: &mut Scratch,
+    batch: &Batch,
+) -> LossValues {
+    let rows = batch.len();
+    let device = batch.reward.device();
+    scratch.agents.resize_with(online.len(), Default::default);
+
+    // ---- forward: Ẑ(o′) with θ̂, Z(o) with θ; the loss on leaf tensors of Z(o) ----
+    let mut z_leaves = Vec::with_capacity(online.len());
+    let mut quantiles = Vec::with_capacity(online.len());
+    for (i, (net, tnet)) in online.iter().zip(target).enumerate() {
+        let s = &mut scratch.agents[i];
+        read_into(&batch.obs[i], &mut s.obs);
+        read_into(&batch.next_obs[i], &mut s.next_obs);
+        tnet.forward(&s.next_obs, rows, &mut s.target_outs);
+        net.forward(&s.obs, rows, &mut s.outs);
+        let shape = [rows, net.quantiles, net.num_actions];
+        let z_next = s.target_outs.last().expect("layers").clone();
+        let z_next = Tensor::<3>::from_data(TensorData::new(z_next, shape), &device);
+        let z = s.outs.last().expect("layers").clone();
+        let z = Tensor::<3>::from_data(TensorData::new(z, shape), &device).require_grad();
+        z_leaves.push(z.clone());
+        quantiles.push(AgentQuantiles {
+            z,
+            z_next,
+            actions: batch.actions[i].clone(),
+        });
+    }
+    let parts = loss.forward(quantiles, batch.reward.clone(), batch.done.clone());
+    let values = parts.values();
+    let grads = parts.total.backward();
+
+    // ---- backward through each MLP, by hand ----
+    for (i, (net, z)) in online.iter().zip(&z_leaves).enumerate() {
+        let s = &mut scratch.agents[i];
+        match z.grad(&grads) {
+            Some(g) => read_into(&g, &mut s.dy),
+            None => {
+                s.dy.clear();
+                s.dy.resize(rows * net.out_width(), 0.0);
+            }
+        }
+        net.backward(&s.obs, rows, &s.outs, &mut s.dy, &mut s.dx, &mut s.grads);
+    }
+    values
+}
+
+/// Both sets of networks on the host, or both back untouched.
+#[allow(clippy::type_complexity)]
+fn take_all(
+    online: AgentNets,
+    target: AgentNets,
+) -> std::result::Result<(Vec<HostNet>, Vec<HostNet>), (AgentNets, AgentNets)> {
+    let plain = |n: &AgentNets| {
+        n.nets
+            .iter()
+            .all(|q| q.layers.iter().all(|l| l.bias.is_some()))
+    };
+    let same = online.config() == target.config() && online.agents() == target.agents();
+    if !(plain(&online) && plain(&target) && same) {
+        return Err((online, target));
+    }
+    let take = |n: AgentNets| -> Vec<HostNet> { n.nets.into_iter().map(HostNet::take).collect() };
+    Ok((take(online), take(target)))
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::optim::GradientsParams;
+    use rand::{RngExt, SeedableRng};
+    use rand_pcg::Pcg64;
+    use uav_env::Transitions;
+
+    use super::*;
+    use crate::loss::{LossConfig, LossKind, Mixer};
+    use crate::optim::detached;
+    use crate::qnet::QNetConfig;
+    use crate::trainer::{gradients_at, train_device};
+
+    /// Random transitions with observations of both signs (so ReLUs switch both ways),
+    /// some episodes ending (done = 1) and few actions (so argmax ties and repeats occur).
+    fn data(agents: usize, obs: usize, actions: u32, rows: usize, seed: u64) -> Transitions {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let mut t = Transitions::with_capacity(agents, obs, rows);
+        for _ in 0..rows {
+            for _ in 0..agents {
+                t.obs
+                    .extend((0..obs).map(|_| rng.random_range(-2.0f32..2.0)));
+                t.next_obs
+                    .extend((0..obs).map(|_| rng.random_range(-2.0f32..2.0)));
+                t.actions.push(rng.random_range(0..actions));
+                t.power_w.push(0.0);
+                t.in_risk.push(0);
+                t.penalty.push(0);
+                t.served.push(-1);
+            }
+            t.reward.push(rng.random_range(-3.0f32..1.0));
+            t.done.push(u8::from(rng.random_bool(0.2)));
+        }
+        t
+    }
+
+    /// The host gradients equal burn autodiff's through the whole network, for every loss,
+    /// both mixers, 1–3 agents and several shapes.
+    #[test]
+    fn host_gradients_match_autodiff() {
+        let device = train_device();
+        let shapes: [(usize, usize, Vec<usize>, usize); 4] = [
+            (5, 4, vec![16], 7),
+            (3, 6, vec![24, 8], 1),
+            (7, 3, vec![12, 12, 5], 13),
+            (12, 55, vec![32, 32], 64),
+        ];
+        let mut case = 0u64;
+        for kind in [LossKind::Dqn, LossKind::Cql, LossKind::QrDqn, LossKind::Cqr] {
+            for mixer in [Mixer::Independent, Mixer::Vdn] {
+                for (agents, (obs, actions, hidden, rows)) in [1usize, 2, 3]
+                    .into_iter()
+                    .zip(shapes.iter().cycle().skip(case as usize % 4))
+                {
+                    case += 1;
+                    let quantiles = if kind.is_distributional() { 4 } else { 1 };
+                    let cfg = QNetConfig {
+                        obs_dim: *obs,
+                        num_actions: *actions,
+                        quantiles,
+                        hidden: hidden.clone(),
+                    };
+                    let online = AgentNets::init(&cfg, agents, case, &device).unwrap();
+                    let target =
+                        detached(&AgentNets::init(&cfg, agents, case + 99, &device).unwrap());
+                    let d = data(agents, *obs, *actions as u32, *rows, case);
+                    let batch = Batch::all(&d, &device);
+                    let loss = LossConfig::new(kind, mixer).init(quantiles).unwrap();
+
+                    let (mut reference, ref_values) = gradients_at(&loss, &online, &target, &batch);
+                    let take = |n: &AgentNets| -> Vec<HostNet> {
+                        n.nets.iter().cloned().map(HostNet::take).collect()
+                    };
+                    let mut scratch = Scratch::default();
+                    let values =
+                        gradients(&loss, &take(&online), &take(&target), &mut scratch, &batch);
+                    let what = format!("{kind:?}/{mixer:?}, {agents} agents, {cfg:?}, B = {rows}");
+                    let close = |a: f32, b: f32| (a - b).abs() <= 1e-5 * (1.0 + b.abs());
+                    assert!(
+                        close(values.total, ref_values.total),
+                        "{what}: {values:?} vs {ref_values:?}"
+                    );
+                    assert!(close(values.td, ref_values.td), "{what}");
+                    assert!(
+                        close(values.conservative, ref_values.conservative),
+                        "{what}"
+                    );
+                    for (i, net) in online.nets.iter().enumerate() {
+                        for (l, layer) in net.layers.iter().enumerate() {
+                            let (gw, gb) = &scratch.agents[i].grads[l];
+                            let rw = grad_of::<2>(&mut reference, layer.weight.id);
+                            let rb = grad_of::<1>(&mut reference, layer.bias.as_ref().unwrap().id);
+                            for (name, host, reference) in [("W", gw, rw), ("b", gb, rb)] {
+                                assert_eq!(host.len(), reference.len(), "{what}");
+                                let scale = reference.iter().map(|x| x * x).sum::<f32>().sqrt();
+                                let err = host
+                                    .iter()
+                                    .zip(&reference)
+                                    .map(|(h, r)| (h - r) * (h - r))
+                                    .sum::<f32>()
+                                    .sqrt();
+                                assert!(
+                                    err <= 1e-5 * scale + 1e-7,
+                                    "{what}: agent {i} layer {l} ∂{name}: ‖Δ‖ {err:e} vs ‖g‖ {scale:e}"
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn grad_of<const D: usize>(grads: &mut GradientsParams, id: ParamId) -> Vec<f32> {
+        grads
+            .remove::<D>(id)
+            .expect("every parameter has a gradient")
+            .inner()
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap()
+    }
+}
