@@ -19,7 +19,10 @@ first. Prints both times and the ratio torch / rust (> 1 means Rust is faster).
 
 torch is optional and not needed by the project: without it the script says so and exits 2.
 
-Usage:  python3 bench/compare_torch.py [--run-rust] [--rust-ms 4.2] [--steps 300]
+Usage:  python3 bench/compare_torch.py [--run-rust] [--clock wall|cpu] [--rust-ms 4.2] [--steps 300]
+
+With --clock cpu both sides time their thread's CPU time (MCQR_BENCH_CLOCK=cpu for the Rust
+bench, time.thread_time for PyTorch), so a busy machine slows neither measurement much.
 """
 
 import argparse
@@ -43,14 +46,17 @@ def rust_ms(args):
         return args.rust_ms, "--rust-ms"
     if args.run_rust or not ESTIMATES.exists():
         cmd = ["cargo", "bench", "-p", "cqr-learn", "--bench", "train_step", "--", "train_step/ctde-cqr"]
-        print("running:", " ".join(cmd), flush=True)
-        subprocess.run(cmd, cwd=ROOT, check=True)
+        env = dict(os.environ)
+        if args.clock == "cpu":
+            env["MCQR_BENCH_CLOCK"] = "cpu"
+        print("running:", "MCQR_BENCH_CLOCK=cpu" if args.clock == "cpu" else "", " ".join(cmd), flush=True)
+        subprocess.run(cmd, cwd=ROOT, check=True, env=env)
     est = json.loads(ESTIMATES.read_text())
     # criterion stores nanoseconds; the median is robust to the other load on a shared box
     return est["median"]["point_estimate"] / 1e6, str(ESTIMATES.relative_to(ROOT))
 
 
-def torch_ms(steps):
+def torch_ms(steps, clock):
     import torch
     import torch.nn as nn
 
@@ -105,11 +111,13 @@ def torch_ms(steps):
 
     for _ in range(20):
         step()
+    # thread CPU time (as the Rust bench's MCQR_BENCH_CLOCK=cpu) or wall time
+    now = time.thread_time if clock == "cpu" else time.perf_counter
     times = []
     for _ in range(steps):
-        t0 = time.perf_counter()
+        t0 = now()
         step()
-        times.append(time.perf_counter() - t0)
+        times.append(now() - t0)
     return statistics.median(times) * 1e3, torch.__version__
 
 
@@ -118,6 +126,8 @@ def main():
     ap.add_argument("--run-rust", action="store_true", help="run the criterion bench first")
     ap.add_argument("--rust-ms", type=float, help="use this Rust step time (ms) instead")
     ap.add_argument("--steps", type=int, default=300, help="timed PyTorch steps (median reported)")
+    ap.add_argument("--clock", choices=["wall", "cpu"], default="wall",
+                    help="wall time, or each side's thread CPU time (fairer on a loaded machine)")
     args = ap.parse_args()
     try:
         import torch  # noqa: F401
@@ -128,8 +138,8 @@ def main():
         return 2
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     r_ms, r_src = rust_ms(args)
-    t_ms, version = torch_ms(args.steps)
-    print(f"CTDE-CQR step, 2 agents, batch 64, paper network, 1 thread")
+    t_ms, version = torch_ms(args.steps, args.clock)
+    print(f"CTDE-CQR step, 2 agents, batch 64, paper network, 1 thread, {args.clock} clock")
     print(f"  rust/burn (Flex): {r_ms:8.3f} ms   ({r_src})")
     print(f"  pytorch {version}: {t_ms:8.3f} ms   (median of {args.steps})")
     print(f"  ratio torch/rust: {t_ms / r_ms:6.2f}x")

@@ -5,11 +5,14 @@
 //!   Polyak update, on one thread (Flex is built without `rayon`). Also I-CQR and CTDE-CQL
 //!   for comparison. `bench/compare_torch.py` times the identical step in PyTorch.
 //! - `act/…`: batched greedy action selection for 1,024 observations.
+//!
+//! `MCQR_BENCH_CLOCK=cpu` measures the bench thread's CPU time instead of wall time.
 
 use std::hint::black_box;
 
 use cqr_learn::{AgentNets, Algorithm, Batch, Learner, LearnerConfig, Policy, QNetConfig, Risk};
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use criterion::measurement::Measurement;
+use criterion::{Criterion, Throughput};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 use uav_env::Transitions;
@@ -46,7 +49,7 @@ fn data(rows: usize, seed: u64) -> Transitions {
     t
 }
 
-fn train_step(c: &mut Criterion) {
+fn train_step<M: Measurement>(c: &mut Criterion<M>) {
     let d = data(64, 1);
     let mut g = c.benchmark_group("train_step");
     g.throughput(Throughput::Elements(64));
@@ -61,7 +64,7 @@ fn train_step(c: &mut Criterion) {
     g.finish();
 }
 
-fn act(c: &mut Criterion) {
+fn act<M: Measurement>(c: &mut Criterion<M>) {
     let n = 1024;
     let d = data(n, 2);
     let mut g = c.benchmark_group("act");
@@ -89,9 +92,27 @@ fn act(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group! {
-    name = benches;
-    config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(4));
-    targets = train_step, act
+#[path = "../../../benches/support/thread_cpu.rs"]
+mod thread_cpu;
+
+fn configure<M: Measurement>(c: Criterion<M>) -> Criterion<M> {
+    c.sample_size(30)
+        .measurement_time(std::time::Duration::from_secs(4))
+        .configure_from_args()
 }
-criterion_main!(benches);
+
+/// Wall time by default; `MCQR_BENCH_CLOCK=cpu` times the bench thread's CPU time instead
+/// (fairer on a shared machine: time spent waiting for a core is not counted).
+fn main() {
+    if std::env::var("MCQR_BENCH_CLOCK").as_deref() == Ok("cpu") {
+        let mut c = configure(Criterion::default().with_measurement(thread_cpu::ThreadCpu));
+        train_step(&mut c);
+        act(&mut c);
+        c.final_summary();
+    } else {
+        let mut c = configure(Criterion::default());
+        train_step(&mut c);
+        act(&mut c);
+        c.final_summary();
+    }
+}

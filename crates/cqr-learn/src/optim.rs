@@ -306,42 +306,19 @@ impl Optimiser {
         let step_size = (self.config.lr / bc1) as f32;
         let (inv_bc2_sqrt, eps) = ((1.0 / bc2_sqrt) as f32, self.config.epsilon as f32);
         let (m, v) = (&mut st.m[..n], &mut st.v[..n]);
-        // Moments that have decayed to (almost) nothing are flushed to 0 before they become
-        // subnormal: a dead ReLU unit's weights get exactly-zero gradients, their m shrinks
-        // by β₁ every step into f32's subnormal range, and subnormal arithmetic is ~100×
-        // slower on x86 (thousands of such weights made the Adam pass a sixth of a DQN step).
-        // The thresholds are far below anything that moves θ: with |m| < 1e-30 the step is
-        // < lr·1e-30/ε = 1e-26, with v < 1e-36 (and g² terms < 1e-37) √v·(bias correction) is
-        // < 1e-16, under half an ulp of ε = 1e-8; so θ keeps its bits.
-        let adam = |p: &mut f32, g: f32, m: &mut f32, v: &mut f32| {
-            let mn = b1 * *m + (1.0 - b1) * g;
-            let g2 = if g.abs() < 1e-17 { 0.0 } else { g };
-            let vn = b2 * *v + (1.0 - b2) * g2 * g2;
-            *m = if mn.abs() < 1e-30 { 0.0 } else { mn };
-            *v = if vn < 1e-36 { 0.0 } else { vn };
-            *p -= step_size * *m / (v.sqrt() * inv_bc2_sqrt + eps);
+        let k = AdamStep {
+            b1,
+            b2,
+            step_size,
+            inv_bc2_sqrt,
+            eps,
+            coef,
         };
-        match target {
-            None if coef == 1.0 => {
-                for i in 0..n {
-                    adam(&mut theta[i], grad[i], &mut m[i], &mut v[i]);
-                }
-            }
-            None => {
-                for i in 0..n {
-                    adam(&mut theta[i], grad[i] * coef, &mut m[i], &mut v[i]);
-                }
-            }
-            Some((tv, tau)) => {
-                assert_eq!(tv.len(), n, "target and online parameters have one shape");
-                let (keep, take) = ((1.0 - tau) as f32, tau as f32);
-                for i in 0..n {
-                    let g = if coef == 1.0 { grad[i] } else { grad[i] * coef };
-                    adam(&mut theta[i], g, &mut m[i], &mut v[i]);
-                    tv[i] = tv[i] * keep + theta[i] * take;
-                }
-            }
-        }
+        let target = target.map(|(tv, tau)| {
+            assert_eq!(tv.len(), n, "target and online parameters have one shape");
+            (tv, (1.0 - tau) as f32, tau as f32)
+        });
+        k.run(theta, grad, m, v, target);
     }
 
     /// Adam on one parameter, fused with the clipping scale `coef` and, when `target` is
@@ -461,6 +438,128 @@ impl<'a> Reader<'a> {
     fn u64(&mut self) -> Option<u64> {
         self.take(8)
             .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+    }
+}
+
+/// The constants of one Adam step of one parameter.
+struct AdamStep {
+    b1: f32,
+    b2: f32,
+    step_size: f32,
+    inv_bc2_sqrt: f32,
+    eps: f32,
+    coef: f32,
+}
+
+impl AdamStep {
+    /// The Adam pass over one parameter, with the SIMD width the CPU offers. The loop is
+    /// element-wise IEEE arithmetic (no fused multiply-add), so every width gives the same
+    /// bits; the wider ones only make the divisions and square roots cheaper.
+    fn run(
+        &self,
+        theta: &mut [f32],
+        grad: &[f32],
+        m: &mut [f32],
+        v: &mut [f32],
+        target: Option<(&mut [f32], f32, f32)>,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F (checked on the line above).
+                #[allow(unsafe_code)]
+                return unsafe { self.run_avx512(theta, grad, m, v, target) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked on the line above).
+                #[allow(unsafe_code)]
+                return unsafe { self.run_avx2(theta, grad, m, v, target) };
+            }
+        }
+        self.run_any(theta, grad, m, v, target)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn run_avx512(
+        &self,
+        theta: &mut [f32],
+        grad: &[f32],
+        m: &mut [f32],
+        v: &mut [f32],
+        target: Option<(&mut [f32], f32, f32)>,
+    ) {
+        self.run_any(theta, grad, m, v, target)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn run_avx2(
+        &self,
+        theta: &mut [f32],
+        grad: &[f32],
+        m: &mut [f32],
+        v: &mut [f32],
+        target: Option<(&mut [f32], f32, f32)>,
+    ) {
+        self.run_any(theta, grad, m, v, target)
+    }
+
+    #[inline(always)]
+    fn run_any(
+        &self,
+        theta: &mut [f32],
+        grad: &[f32],
+        m: &mut [f32],
+        v: &mut [f32],
+        target: Option<(&mut [f32], f32, f32)>,
+    ) {
+        let n = theta.len();
+        let (grad, m, v) = (&grad[..n], &mut m[..n], &mut v[..n]);
+        let Self {
+            b1,
+            b2,
+            step_size,
+            inv_bc2_sqrt,
+            eps,
+            coef,
+        } = *self;
+        // Moments that have decayed to (almost) nothing are flushed to 0 before they become
+        // subnormal: a dead ReLU unit's weights get exactly-zero gradients, their m shrinks
+        // by β₁ every step into f32's subnormal range, and subnormal arithmetic is ~100×
+        // slower on x86 (thousands of such weights made the Adam pass a sixth of a DQN step).
+        // The thresholds are far below anything that moves θ: with |m| < 1e-30 the step is
+        // < lr·1e-30/ε = 1e-26, with v < 1e-36 (and g² terms < 1e-37) √v·(bias correction) is
+        // < 1e-16, under half an ulp of ε = 1e-8; so θ keeps its bits.
+        let adam = |p: &mut f32, g: f32, m: &mut f32, v: &mut f32| {
+            let mn = b1 * *m + (1.0 - b1) * g;
+            let g2 = if g.abs() < 1e-17 { 0.0 } else { g };
+            let vn = b2 * *v + (1.0 - b2) * g2 * g2;
+            *m = if mn.abs() < 1e-30 { 0.0 } else { mn };
+            *v = if vn < 1e-36 { 0.0 } else { vn };
+            *p -= step_size * *m / (v.sqrt() * inv_bc2_sqrt + eps);
+        };
+        match target {
+            None if coef == 1.0 => {
+                for i in 0..n {
+                    adam(&mut theta[i], grad[i], &mut m[i], &mut v[i]);
+                }
+            }
+            None => {
+                for i in 0..n {
+                    adam(&mut theta[i], grad[i] * coef, &mut m[i], &mut v[i]);
+                }
+            }
+            // Polyak: (1 − τ)·θ̂ + τ·θ with both factors rounded to f32.
+            Some((tv, keep, take)) => {
+                let tv = &mut tv[..n];
+                for i in 0..n {
+                    let g = if coef == 1.0 { grad[i] } else { grad[i] * coef };
+                    adam(&mut theta[i], g, &mut m[i], &mut v[i]);
+                    tv[i] = tv[i] * keep + theta[i] * take;
+                }
+            }
+        }
     }
 }
 
@@ -622,4 +721,58 @@ fn polyak_param<const D: usize>(
     let src = Tensor::<D>::from_data(src.into_data(), &t.device());
     let updated = t.mul_scalar(1.0 - tau).add(src.mul_scalar(tau));
     Param::from_mapped_value(id, updated, mapper)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::AdamStep;
+
+    /// The SIMD versions of the Adam pass give the bits of the plain loop, with and without
+    /// clipping and Polyak target, on values around the flush thresholds too.
+    #[test]
+    fn every_simd_width_gives_the_same_bits() {
+        let n = 1003; // not a multiple of any vector width
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut next = |scale: f32| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            ((x >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * scale
+        };
+        let scales = [1.0, 1e-3, 1e-16, 1e-18, 1e-29, 1e-31];
+        let grad: Vec<f32> = (0..n).map(|i| next(scales[i % scales.len()])).collect();
+        let theta: Vec<f32> = (0..n).map(|_| next(2.0)).collect();
+        let m: Vec<f32> = (0..n)
+            .map(|i| next(scales[(i + 1) % scales.len()]))
+            .collect();
+        let v: Vec<f32> = (0..n)
+            .map(|i| next(scales[(i + 2) % scales.len()]).abs())
+            .collect();
+        let target: Vec<f32> = (0..n).map(|_| next(2.0)).collect();
+        for coef in [1.0, 0.37] {
+            for polyak in [false, true] {
+                let k = AdamStep {
+                    b1: 0.9,
+                    b2: 0.999,
+                    step_size: 1e-3,
+                    inv_bc2_sqrt: 31.6,
+                    eps: 1e-8,
+                    coef,
+                };
+                let run = |dispatch: bool| {
+                    let (mut t, mut m, mut v, mut tg) =
+                        (theta.clone(), m.clone(), v.clone(), target.clone());
+                    let tgt = polyak.then_some((&mut tg[..], 0.995f32, 0.005f32));
+                    if dispatch {
+                        k.run(&mut t, &grad, &mut m, &mut v, tgt);
+                    } else {
+                        k.run_any(&mut t, &grad, &mut m, &mut v, tgt);
+                    }
+                    let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                    (bits(&t), bits(&m), bits(&v), bits(&tg))
+                };
+                assert_eq!(run(true), run(false), "coef {coef}, polyak {polyak}");
+            }
+        }
+    }
 }

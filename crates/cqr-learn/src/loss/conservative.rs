@@ -47,26 +47,25 @@ fn lse_and_softmax<const D: usize>(x: &Tensor<D>, dim: usize) -> (Tensor<D>, Ten
     let outer: usize = dims[..dim].iter().product();
     let mut lse = vec![0f32; outer * inner];
     let mut p = vec![0f32; values.len()];
-    let mut e = vec![0f32; len];
-    for o in 0..outer {
-        for i in 0..inner {
-            let at = |k: usize| (o * len + k) * inner + i;
-            // (a NaN is kept, not skipped as `f32::max` would: a diverged loss stays visible)
-            let m = (0..len)
-                .map(|k| values[at(k)])
-                .fold(
-                    f32::NEG_INFINITY,
-                    |m, v| if v > m || v.is_nan() { v } else { m },
-                );
-            let mut s = 0f32;
-            for (k, ek) in e.iter_mut().enumerate() {
-                *ek = (values[at(k)] - m).max(FLOOR).exp();
-                s += *ek;
-            }
-            lse[o * inner + i] = s.ln() + m;
-            for (k, &ek) in e.iter().enumerate() {
-                let floored = values[at(k)] - m < FLOOR;
-                p[at(k)] = if floored { 0.0 } else { ek / s };
+    if inner == 1 {
+        // The usual case (the last axis): each line is contiguous.
+        for ((x, p), lse) in values
+            .chunks_exact(len)
+            .zip(p.chunks_exact_mut(len))
+            .zip(&mut lse)
+        {
+            *lse = lse_line(x, p);
+        }
+    } else {
+        let (mut x, mut q) = (vec![0f32; len], vec![0f32; len]);
+        for o in 0..outer {
+            for i in 0..inner {
+                let at = |k: usize| (o * len + k) * inner + i;
+                x.iter_mut()
+                    .enumerate()
+                    .for_each(|(k, v)| *v = values[at(k)]);
+                lse[o * inner + i] = lse_line(&x, &mut q);
+                q.iter().enumerate().for_each(|(k, &v)| p[at(k)] = v);
             }
         }
     }
@@ -76,6 +75,24 @@ fn lse_and_softmax<const D: usize>(x: &Tensor<D>, dim: usize) -> (Tensor<D>, Ten
         Tensor::from_data(TensorData::new(lse, lse_dims), &device),
         Tensor::from_data(TensorData::new(p, dims), &device),
     )
+}
+
+/// Log-sum-exp of one line `x`, its softmax written to `p`.
+fn lse_line(x: &[f32], p: &mut [f32]) -> f32 {
+    // (a NaN is kept, not skipped as `f32::max` would: a diverged loss stays visible)
+    let m = x.iter().fold(
+        f32::NEG_INFINITY,
+        |m, &v| if v > m || v.is_nan() { v } else { m },
+    );
+    let mut s = 0f32;
+    for (e, &v) in p.iter_mut().zip(x) {
+        *e = (v - m).max(FLOOR).exp();
+        s += *e;
+    }
+    for (e, &v) in p.iter_mut().zip(x) {
+        *e = if v - m < FLOOR { 0.0 } else { *e / s };
+    }
+    s.ln() + m
 }
 
 /// The conservative term of one agent:
