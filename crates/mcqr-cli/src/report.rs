@@ -246,6 +246,21 @@ pub struct SweepPoint {
     pub power_dbm: Summary,
     /// Normalized return.
     pub normalized_return: Summary,
+    /// The evaluations behind the point, for paired comparisons across λ.
+    pub evals: Vec<Eval>,
+}
+
+/// One (layout, seed) evaluation of a sweep point.
+#[derive(Debug, Clone, Copy)]
+pub struct Eval {
+    /// Test layout index.
+    pub task: usize,
+    /// Seed index.
+    pub seed: usize,
+    /// AoI.
+    pub aoi: f64,
+    /// Power dBm (NaN when it never transmitted).
+    pub power_dbm: f64,
 }
 
 /// The sweep's points, by method (M-CTDE-CQR first) then increasing λ. Spread: pooled
@@ -278,6 +293,15 @@ pub fn sweep_points(res: &Results) -> Vec<SweepPoint> {
                     aoi: pooled("aoi"),
                     power_dbm: pooled("power_dbm"),
                     normalized_return: pooled("return"),
+                    evals: rows
+                        .iter()
+                        .map(|r| Eval {
+                            task: r.task_index,
+                            seed: r.seed,
+                            aoi: r.aoi,
+                            power_dbm: r.power_dbm.unwrap_or(f64::NAN),
+                        })
+                        .collect(),
                 })
             })
             .collect();
@@ -361,12 +385,47 @@ fn monotone(means: &[f64]) -> bool {
     means.windows(2).all(|w| w[1] < w[0]) || means.windows(2).all(|w| w[1] > w[0])
 }
 
-/// The report's sentences on the observed λ trend of each method and on MAML vs no
-/// MAML, from the measured numbers. `pts` as [`sweep_points`] orders them.
+/// Paired change from `a` to `b` of one metric: the difference at each (layout, seed)
+/// evaluated at both, summarised. The layouts and seeds are the same at every λ, so this
+/// removes the spread between layouts that dominates the CIs of the points themselves.
+fn paired_change(a: &SweepPoint, b: &SweepPoint, f: fn(&Eval) -> f64) -> Summary {
+    let d: Vec<f64> = b
+        .evals
+        .iter()
+        .filter_map(|eb| {
+            let ea = a
+                .evals
+                .iter()
+                .find(|ea| (ea.task, ea.seed) == (eb.task, eb.seed))?;
+            Some(f(eb) - f(ea))
+        })
+        .collect();
+    Summary::of(&d)
+}
+
+/// `+0.72 ± 0.30 (95% CI excludes 0)`.
+fn change_text(c: &Summary, unit: &str) -> String {
+    let sign = if c.mean > 0.0 { "+" } else { "" };
+    let ci = if !c.ci95.is_finite() {
+        String::new()
+    } else if c.lo() > 0.0 || c.hi() < 0.0 {
+        " (95% CI excludes 0)".into()
+    } else {
+        " (95% CI includes 0)".into()
+    };
+    if c.mean.is_finite() {
+        format!("{sign}{}{unit}{ci}", c.fmt(2))
+    } else {
+        "n/a".into()
+    }
+}
+
+/// The report's sentences on the observed λ trend of each method (point estimates at
+/// the smallest and largest λ, monotonicity over all, and the paired change between the
+/// two ends) and on MAML vs no MAML, from the measured numbers. `pts` as
+/// [`sweep_points`] orders them.
 fn sweep_trend(pts: &[SweepPoint]) -> String {
     let mut out = Vec::new();
-    let mut seen = 0;
-    let mut methods = 0;
     for label in ["M-CTDE-CQR", "CTDE-CQR"] {
         let m: Vec<&SweepPoint> = pts.iter().filter(|q| q.algo == label).collect();
         let with = if label.starts_with("M-") {
@@ -376,65 +435,76 @@ fn sweep_trend(pts: &[SweepPoint]) -> String {
         };
         if m.len() < 2 {
             out.push(format!(
-                "{label} ({with}): only {} λ value(s), so no trend.",
+                "{label} ({with}): {} λ value(s), so no trend.",
                 m.len()
             ));
             continue;
         }
-        // Ends with a defined power (a policy that never transmits has none).
-        let ends: Vec<&&SweepPoint> = m.iter().filter(|q| q.power_dbm.mean.is_finite()).collect();
         let (a, b) = (m[0], m[m.len() - 1]);
-        let part =
-            |name: &str, unit: &str, f: &dyn Fn(&SweepPoint) -> Summary, qs: &[&SweepPoint]| {
-                let (x, y) = (f(qs[0]), f(qs[qs.len() - 1]));
-                let means: Vec<f64> = qs.iter().map(|q| f(q).mean).collect();
-                format!(
-                    "{name} {} → {}{unit} ({}{}{})",
-                    x.fmt(2),
-                    y.fmt(2),
-                    direction(x.mean, y.mean),
-                    if qs.len() > 2 {
-                        if monotone(&means) {
-                            ", monotonically"
-                        } else {
-                            ", not monotonically"
-                        }
-                    } else {
-                        ""
-                    },
-                    if overlap(&x, &y) {
-                        "; the two ends' 95% CIs overlap"
-                    } else if x.ci95.is_finite() && y.ci95.is_finite() {
-                        "; the two ends' 95% CIs are separated"
-                    } else {
-                        ""
-                    }
-                )
+        let ends = |f: fn(&SweepPoint) -> Summary, unit: &str| {
+            let means: Vec<f64> = m.iter().map(|q| f(q).mean).collect();
+            let mono = if m.len() > 2 {
+                if monotone(&means) {
+                    ", monotonically"
+                } else {
+                    ", not monotonically"
+                }
+            } else {
+                ""
             };
-        methods += 1;
-        let aoi = part("AoI", "", &|q| q.aoi, &m);
-        let power = if ends.len() >= 2 {
-            let e: Vec<&SweepPoint> = ends.iter().map(|q| **q).collect();
-            let pw = part("power", " dBm", &|q| q.power_dbm, &e);
-            if e[e.len() - 1].power_dbm.mean < e[0].power_dbm.mean && b.aoi.mean > a.aoi.mean {
-                seen += 1;
-            }
-            pw
+            format!(
+                "{} → {}{unit} ({}{mono})",
+                f(a).fmt(2),
+                f(b).fmt(2),
+                direction(f(a).mean, f(b).mean)
+            )
+        };
+        let dp = paired_change(a, b, |e| e.power_dbm);
+        let da = paired_change(a, b, |e| e.aoi);
+        let excl = |c: &Summary| c.ci95.is_finite() && (c.lo() > 0.0 || c.hi() < 0.0);
+        // Each direction: agrees with the expectation in the point estimate, and whether
+        // its paired 95% CI excludes 0 (decisive either way).
+        let (pw_ok, pw_dec) = (dp.mean < 0.0, excl(&dp));
+        let (aoi_ok, aoi_dec) = (da.mean > 0.0, excl(&da));
+        let mut against = Vec::new();
+        if !pw_ok && pw_dec {
+            against.push("power rises");
+        }
+        if !aoi_ok && aoi_dec {
+            against.push("AoI falls");
+        }
+        let verdict = if !against.is_empty() {
+            format!(
+                "**not seen**: {} (paired 95% CI excludes 0)",
+                against.join(" and ")
+            )
+        } else if pw_ok && aoi_ok && pw_dec && aoi_dec {
+            "**seen** (both paired 95% CIs exclude 0)".to_string()
+        } else if pw_ok && aoi_ok {
+            "**seen in the point estimates only** (a paired 95% CI includes 0)".to_string()
+        } else if pw_ok || aoi_ok {
+            format!(
+                "**partly seen**, in the point estimates only ({})",
+                if pw_ok {
+                    "power falls, AoI does not rise"
+                } else {
+                    "AoI rises, power does not fall"
+                }
+            )
         } else {
-            "power undefined at all but at most one λ (no transmissions)".to_string()
+            "**not seen** (power does not fall and AoI does not rise)".to_string()
         };
         out.push(format!(
-            "{label} ({with}), λ {} → {}: {power}, {aoi}.",
-            a.lambda, b.lambda
+            "{label} ({with}), λ {} → {}: power {}, AoI {}; paired over the {} layout × seed evaluations, power changes by {} and AoI by {}. Expected trade-off (power falls and AoI rises as λ grows): {verdict}.",
+            a.lambda,
+            b.lambda,
+            ends(|q| q.power_dbm, " dBm"),
+            ends(|q| q.aoi, ""),
+            da.n,
+            change_text(&dp, " dBm"),
+            change_text(&da, ""),
         ));
     }
-    let verdict = match (seen, methods) {
-        (_, 0) => "The sweep has too few λ values to show a trend.".to_string(),
-        (0, _) => "So the expected trade-off (power falls and AoI rises as λ grows) is **not seen** in this run's point estimates.".to_string(),
-        (s, m) if s == m => "So the expected trade-off (power falls and AoI rises as λ grows) is **seen in the point estimates** of every method (see the CIs above for how clearly).".to_string(),
-        (s, m) => format!("So the expected trade-off (power falls and AoI rises as λ grows) is **seen in the point estimates of {s} of {m} methods**."),
-    };
-    out.push(verdict);
     // MAML vs no MAML at each λ (paper: with MAML, lower AoI and power).
     let mut lower_aoi = 0;
     let mut lower_pw = 0;
@@ -448,10 +518,10 @@ fn sweep_trend(pts: &[SweepPoint]) -> String {
     }
     if both > 0 {
         out.push(format!(
-            "With MAML vs without (paper: M-CTDE-CQR has lower AoI and power): lower AoI at {lower_aoi} of {both} λ values, lower power at {lower_pw} of {both}."
+            "With MAML vs without (paper: M-CTDE-CQR has lower AoI and power): lower mean AoI at {lower_aoi} of {both} λ values, lower mean power at {lower_pw} of {both}."
         ));
     }
-    out.join(" ")
+    out.join("\n\n")
 }
 
 /// Writes table1.md/csv, the figures and report.md into `out`.
@@ -816,4 +886,136 @@ pub fn write_all(out: &Path, res: &Results, wall_s: f64) -> Result<()> {
     )?;
     write_atomic(&out.join("report.md"), r.as_bytes())?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A sweep point of `algo` at `lambda` from (aoi, power) per (layout, seed).
+    fn point(algo: &str, lambda: f64, evals: &[(f64, f64)]) -> SweepPoint {
+        let evals: Vec<Eval> = evals
+            .iter()
+            .enumerate()
+            .map(|(k, &(aoi, power_dbm))| Eval {
+                task: k / 2,
+                seed: k % 2,
+                aoi,
+                power_dbm,
+            })
+            .collect();
+        let of = |f: fn(&Eval) -> f64| Summary::of(&evals.iter().map(f).collect::<Vec<_>>());
+        SweepPoint {
+            algo: algo.into(),
+            maml: algo.starts_with("M-"),
+            lambda,
+            epoch: 20,
+            tasks: evals.len().div_ceil(2),
+            seeds: 2,
+            aoi: of(|e| e.aoi),
+            power_dbm: of(|e| e.power_dbm),
+            normalized_return: Summary::of(&[]),
+            evals,
+        }
+    }
+
+    #[test]
+    fn sweep_trend_reports_the_measured_direction() {
+        // Layouts differ a lot (wide pooled CIs), but every pair moves the same way:
+        // with MAML power falls and AoI rises by about the same amount everywhere.
+        let pts = vec![
+            point(
+                "M-CTDE-CQR",
+                100.0,
+                &[(3.0, 9.0), (5.0, 5.0), (4.0, 7.0), (6.0, 3.0)],
+            ),
+            point(
+                "M-CTDE-CQR",
+                500.0,
+                &[(3.1, 8.5), (5.2, 4.4), (4.1, 6.4), (6.2, 2.5)],
+            ),
+            point(
+                "M-CTDE-CQR",
+                1000.0,
+                &[(3.3, 8.0), (5.3, 4.1), (4.2, 6.1), (6.4, 2.0)],
+            ),
+            // Without MAML power rises; AoI is unchanged at one λ in between.
+            point(
+                "CTDE-CQR",
+                100.0,
+                &[(3.0, 6.0), (5.0, 6.0), (4.0, 6.0), (6.0, 6.0)],
+            ),
+            point(
+                "CTDE-CQR",
+                500.0,
+                &[(3.5, 6.5), (5.0, 6.0), (4.0, 6.0), (6.0, 6.0)],
+            ),
+            point(
+                "CTDE-CQR",
+                1000.0,
+                &[(3.0, 7.0), (5.0, 7.0), (4.0, 7.1), (6.0, 7.3)],
+            ),
+        ];
+        let t = sweep_trend(&pts);
+        let (maml, rest) = t.split_once("\n\n").unwrap();
+        assert!(
+            maml.starts_with("M-CTDE-CQR (with MAML), λ 100 → 1000"),
+            "{t}"
+        );
+        assert!(maml.contains("(falls, monotonically)"), "{t}");
+        assert!(maml.contains("(rises, monotonically)"), "{t}");
+        assert!(
+            maml.contains("paired over the 4 layout × seed evaluations"),
+            "{t}"
+        );
+        assert!(
+            maml.contains("power changes by -0.95 ± 0.09 dBm (95% CI excludes 0)"),
+            "{t}"
+        );
+        assert!(
+            maml.contains("**seen** (both paired 95% CIs exclude 0)"),
+            "{t}"
+        );
+        let (plain, maml_vs) = rest.split_once("\n\n").unwrap();
+        assert!(plain.contains("power 6.00 ± 0.00 → 7.10 ± "), "{t}");
+        assert!(plain.contains("dBm (rises, monotonically)"), "{t}");
+        assert!(plain.contains("AoI 4.50 ± "), "{t}");
+        assert!(
+            plain.contains("(does not change, not monotonically)"),
+            "{t}"
+        );
+        assert!(plain.contains("AoI by 0.00"), "{t}");
+        assert!(
+            plain.contains("**not seen**: power rises (paired 95% CI excludes 0)"),
+            "{t}"
+        );
+        // λ 100: MAML AoI 4.5 vs 4.5 (not lower), power 6 vs 6 (not lower); 500 and
+        // 1000: MAML AoI higher, power lower.
+        assert!(
+            maml_vs.contains("lower mean AoI at 0 of 3 λ values, lower mean power at 2 of 3"),
+            "{t}"
+        );
+    }
+
+    #[test]
+    fn sweep_trend_with_one_lambda_claims_nothing() {
+        let pts = vec![
+            point("M-CTDE-CQR", 100.0, &[(3.0, 9.0), (5.0, 5.0)]),
+            point("CTDE-CQR", 100.0, &[(3.0, 9.0), (5.0, 5.0)]),
+        ];
+        let t = sweep_trend(&pts);
+        assert!(
+            t.contains("M-CTDE-CQR (with MAML): 1 λ value(s), so no trend."),
+            "{t}"
+        );
+        assert!(!t.contains("seen"), "{t}");
+    }
+
+    #[test]
+    fn sweep_csv_leaves_undefined_numbers_empty() {
+        let q = point("CTDE-CQR", 100.0, &[(3.0, f64::NAN)]);
+        let csv = sweep_csv(&[q]);
+        let line = csv.lines().nth(1).unwrap();
+        assert_eq!(line, "CTDE-CQR,false,100,20,1,2,1,3,,0,,,,");
+    }
 }

@@ -247,7 +247,7 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
         assert!(report.contains(claim), "report lacks the claim {claim:?}");
     }
     assert!(report.contains("### Fig. 2c: the λ sweep"), "{report}");
-    assert!(report.contains("expected trade-off"), "{report}");
+    assert!(report.contains("Expected trade-off"), "{report}");
     assert!(report.contains("| M-CTDE-CQR | 1000 |"), "{report}");
     assert!(
         !report.contains("λ of the test tasks themselves"),
