@@ -130,32 +130,19 @@ impl HostNet {
         self.layers.last().expect("at least one layer").fan_out
     }
 
-    /// Forward pass on `rows` inputs `x` (`rows × fan_in₀`, row-major). `outs[l]` receives
-    /// layer `l`'s output (after ReLU for the hidden layers); the last is the network output.
+    /// Forward pass on `rows` inputs `x`; see [`mlp_forward`].
     fn forward(&self, x: &[f32], rows: usize, outs: &mut Vec<Vec<f32>>) {
-        outs.resize_with(self.layers.len(), Vec::new);
-        let last = self.layers.len() - 1;
-        for (l, layer) in self.layers.iter().enumerate() {
-            let (before, after) = outs.split_at_mut(l);
-            let input: &[f32] = if l == 0 { x } else { &before[l - 1] };
-            let out = &mut after[0];
-            out.clear();
-            for _ in 0..rows {
-                out.extend_from_slice(layer.bias.values());
-            }
-            // out (rows × fan_out) += input (rows × fan_in) · W (fan_in × fan_out)
-            matmul(
-                out,
-                Mat::rows(input, rows, layer.fan_in),
-                Mat::rows(layer.weight.values(), layer.fan_in, layer.fan_out),
-                true,
-            );
-            if l < last {
-                for v in out.iter_mut() {
-                    *v = v.max(0.0);
-                }
-            }
-        }
+        let layers: Vec<Layer> = self
+            .layers
+            .iter()
+            .map(|l| Layer {
+                weight: l.weight.values(),
+                bias: l.bias.values(),
+                fan_in: l.fan_in,
+                fan_out: l.fan_out,
+            })
+            .collect();
+        mlp_forward(&layers, x, rows, outs);
     }
 
     /// Backward pass of [`forward`](Self::forward) on input `x` with its saved `outs`, from
@@ -208,6 +195,49 @@ impl HostNet {
                     }
                 }
                 std::mem::swap(dy, dx);
+            }
+        }
+    }
+}
+
+/// One affine layer's parameters as slices: `weight` row-major `fan_in × fan_out`, `bias`
+/// of length `fan_out`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Layer<'a> {
+    pub weight: &'a [f32],
+    pub bias: &'a [f32],
+    pub fan_in: usize,
+    pub fan_out: usize,
+}
+
+/// Forward pass of an MLP (ReLU between layers) on `rows` inputs `x` (`rows × fan_in₀`,
+/// row-major). `outs[l]` receives layer `l`'s output (after ReLU for the hidden layers); the
+/// last is the network output, `rows × fan_out` of the last layer. Each output starts as the
+/// bias and the product is accumulated onto it (the sums of burn's matmul-then-add).
+pub(crate) fn mlp_forward(layers: &[Layer], x: &[f32], rows: usize, outs: &mut Vec<Vec<f32>>) {
+    outs.resize_with(layers.len(), Vec::new);
+    let last = layers.len() - 1;
+    for (l, layer) in layers.iter().enumerate() {
+        let (before, after) = outs.split_at_mut(l);
+        let input: &[f32] = if l == 0 { x } else { &before[l - 1] };
+        let out = &mut after[0];
+        out.clear();
+        for _ in 0..rows {
+            out.extend_from_slice(layer.bias);
+        }
+        // out (rows × fan_out) += input (rows × fan_in) · W (fan_in × fan_out)
+        matmul(
+            out,
+            Mat::rows(input, rows, layer.fan_in),
+            Mat::rows(layer.weight, layer.fan_in, layer.fan_out),
+            true,
+        );
+        if l < last {
+            // ReLU as burn's: x ≤ 0 → 0 (a NaN stays NaN)
+            for v in out.iter_mut() {
+                if *v <= 0.0 {
+                    *v = 0.0;
+                }
             }
         }
     }

@@ -7,6 +7,7 @@ use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::host_step::{Layer, mlp_forward};
 use crate::qnet::AgentNets;
 
 /// What the greedy policy maximises over actions.
@@ -88,6 +89,8 @@ impl FromStr for Risk {
 #[derive(Debug, Clone)]
 pub struct Policy {
     nets: AgentNets,
+    /// Per agent, per layer (weight, bias) on the host: the forward pass runs on these.
+    params: Vec<Vec<(Vec<f32>, Vec<f32>)>>,
     risk: Risk,
     weights: Vec<f32>,
     device: Device,
@@ -101,8 +104,22 @@ impl Policy {
         let nets = nets.valid().to_device(&device);
         let n = nets.config().quantiles;
         let weights = risk.quantile_weights(n);
+        let widths = nets.config().layer_widths();
+        // (a layer without bias — never built by this crate — acts as one with zero bias)
+        let params = nets
+            .nets
+            .iter()
+            .map(|q| {
+                q.parameters()
+                    .into_iter()
+                    .zip(&widths[1..])
+                    .map(|((w, b), &out)| (w, if b.is_empty() { vec![0.0; out] } else { b }))
+                    .collect()
+            })
+            .collect();
         Ok(Self {
             nets,
+            params,
             risk,
             weights,
             device,
@@ -122,13 +139,11 @@ impl Policy {
     /// The value the policy ranks actions by, for agent `agent` on `obs` `(B, obs_dim)`:
     /// `(B, A)`.
     pub fn action_values(&self, agent: usize, obs: Tensor<2>) -> Tensor<2> {
-        let z = self.nets.nets[agent].forward(obs); // (B, N, A)
-        let [b, _, a] = z.dims();
-        let v = self.rank_values(
-            &z.into_data().try_to_vec::<f32>().expect("f32 outputs"),
-            b,
-            a,
-        );
+        let [b, _] = obs.dims();
+        let obs = obs.into_data().convert::<f32>();
+        let z = self.forward(agent, obs.as_slice::<f32>().expect("f32 after convert"), b);
+        let a = self.nets.config().num_actions;
+        let v = self.rank_values(&z, b, a);
         Tensor::from_data(TensorData::new(v, [b, a]), &self.device)
     }
 
@@ -182,14 +197,9 @@ impl Policy {
                 let s = (r * agents + i) * od;
                 o.extend_from_slice(&obs[s..s + od]);
             }
-            let t = Tensor::<2>::from_data(TensorData::new(o, [n, od]), &self.device);
-            let z = self.nets.nets[i].forward(t); // (n, N, A)
-            let a = z.dims()[2];
-            let v = self.rank_values(
-                &z.into_data().try_to_vec::<f32>().expect("f32 outputs"),
-                n,
-                a,
-            );
+            let z = self.forward(i, &o, n); // (n, N, A)
+            let a = self.nets.config().num_actions;
+            let v = self.rank_values(&z, n, a);
             for r in 0..n {
                 // first maximum wins ties, as torch.argmax / numpy.argmax
                 let row = &v[r * a..(r + 1) * a];
@@ -203,5 +213,22 @@ impl Policy {
             }
         }
         Ok(out)
+    }
+
+    /// Agent `agent`'s network on `rows` observations (row-major), on the host: the
+    /// `(rows, N, A)` outputs, flattened. The same sums as [`QNet::forward`](crate::QNet::forward).
+    fn forward(&self, agent: usize, obs: &[f32], rows: usize) -> Vec<f32> {
+        let layers: Vec<Layer> = self.params[agent]
+            .iter()
+            .map(|(w, b)| Layer {
+                weight: w,
+                bias: b,
+                fan_in: w.len() / b.len(),
+                fan_out: b.len(),
+            })
+            .collect();
+        let mut outs = Vec::new();
+        mlp_forward(&layers, obs, rows, &mut outs);
+        outs.pop().expect("at least one layer")
     }
 }
