@@ -1,5 +1,6 @@
 //! The scales `mcqr-cli reproduce` runs at: `tiny` (CI smoke test, seconds), `quick` (the
-//! default: the shape of the results in ≤ 15 min on 2 cores) and `paper` (SPEC §5).
+//! default: the shape of the results in ≤ 15 min on 2 cores), `medium` (the paper's data,
+//! episodes and seeds on 10 test tasks, about an hour) and `paper` (SPEC §5).
 
 use anyhow::{Result, bail};
 use cqr_learn::maml::MetaGradMode;
@@ -105,6 +106,31 @@ impl Preset {
                 lambda_tasks: 3,
                 seed: 0,
             },
+            // The paper's data sizes, networks, meta-training, episodes and seeds on 10 test
+            // tasks, curves to 30 epochs, reduced Fig. 2 sweeps: the largest run that fits
+            // in about an hour on 2 cores (the paper preset needs most of a day there).
+            "medium" => Preset {
+                name: name.into(),
+                train_tasks: 10,
+                test_tasks: 10,
+                support: 3000,
+                query: 3000,
+                behaviour: "eps-det:0.3".into(),
+                hidden: vec![256, 256],
+                meta_epochs: 100,
+                tasks_per_epoch: 5,
+                meta_mode: MetaGradMode::FdHvp,
+                curve_epochs: 30,
+                table_epoch: 20,
+                episodes: 100,
+                seeds: 3,
+                sizes: vec![1500, 6000],
+                task_counts: vec![0, 2, 10],
+                fig2_epochs: 20,
+                lambdas: vec![100.0, 400.0, 1000.0],
+                lambda_tasks: 3,
+                seed: 0,
+            },
             // SPEC §5.
             "paper" => Preset {
                 name: name.into(),
@@ -128,7 +154,7 @@ impl Preset {
                 lambda_tasks: 10,
                 seed: 0,
             },
-            other => bail!("--preset {other}: one of tiny, quick, paper"),
+            other => bail!("--preset {other}: one of tiny, quick, medium, paper"),
         })
     }
 
@@ -224,7 +250,7 @@ mod tests {
 
     #[test]
     fn presets_validate() {
-        for name in ["tiny", "quick", "paper"] {
+        for name in ["tiny", "quick", "medium", "paper"] {
             Preset::named(name).unwrap().validate().unwrap();
         }
         assert!(Preset::named("huge").is_err());

@@ -345,7 +345,10 @@ fn save_state(
     Ok(())
 }
 
-fn load_state(out: &Path) -> Result<Option<(TrainState, Option<(usize, f32)>)>> {
+/// A saved run state and its best epoch so far (epoch, score), if any.
+type Saved = (TrainState, Option<(usize, f32)>);
+
+fn load_state(out: &Path) -> Result<Option<Saved>> {
     let root = out.join(STATE_DIR);
     let latest = root.join(LATEST);
     if !latest.exists() {
