@@ -1,6 +1,6 @@
 //! The scales `mcqr-cli reproduce` runs at: `tiny` (CI smoke test, seconds), `quick` (the
 //! default: the shape of the results in ≤ 15 min on 2 cores), `medium` (the paper's data,
-//! episodes and seeds on 10 test tasks, about an hour) and `paper` (SPEC §5).
+//! episodes and seeds on 10 test tasks, ≈ 34 min) and `paper` (SPEC §5).
 
 use anyhow::{Result, bail};
 use cqr_learn::maml::MetaGradMode;
@@ -108,7 +108,7 @@ impl Preset {
             },
             // The paper's data sizes, networks, meta-training, episodes and seeds on 10 test
             // tasks, curves to 30 epochs, reduced Fig. 2 sweeps: the largest run that fits
-            // in about an hour on 2 cores (the paper preset needs most of a day there).
+            // in about 34 min on 2 cores (the paper preset needs ≈ 13 h there).
             "medium" => Preset {
                 name: name.into(),
                 train_tasks: 10,

@@ -49,7 +49,7 @@ use crate::presets::Preset;
 #[derive(Debug, Args)]
 pub struct ReproduceArgs {
     /// Scale: `tiny` (seconds; a smoke test), `quick` (≤ 15 min on 2 cores), `medium` (the
-    /// paper's data, episodes and seeds on 10 test tasks; about an hour) or `paper`
+    /// paper's data, episodes and seeds on 10 test tasks; ≈ 34 min) or `paper`
     /// (SPEC §5: 10 train tasks, 100 test tasks × 100 episodes, 100 meta-epochs).
     #[arg(long, value_name = "NAME", default_value = "quick")]
     preset: String,
