@@ -182,5 +182,5 @@ fn bad_flags_are_named() {
         "--out",
         dir.path().join("r").to_str().unwrap(),
     ]);
-    assert!(e.contains("tiny, quick, paper"), "{e}");
+    assert!(e.contains("tiny, quick, medium, paper"), "{e}");
 }
