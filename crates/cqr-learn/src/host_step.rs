@@ -190,9 +190,7 @@ impl HostNet {
                     false,
                 );
                 for (d, &h) in dx.iter_mut().zip(input) {
-                    if h <= 0.0 {
-                        *d = 0.0;
-                    }
+                    *d = if h <= 0.0 { 0.0 } else { *d };
                 }
                 std::mem::swap(dy, dx);
             }
@@ -233,11 +231,10 @@ pub(crate) fn mlp_forward(layers: &[Layer], x: &[f32], rows: usize, outs: &mut V
             true,
         );
         if l < last {
-            // ReLU as burn's: x ≤ 0 → 0 (a NaN stays NaN)
+            // ReLU as burn's: x ≤ 0 → 0 (a NaN stays NaN); a select, not a branch, so the
+            // loop vectorises
             for v in out.iter_mut() {
-                if *v <= 0.0 {
-                    *v = 0.0;
-                }
+                *v = if *v <= 0.0 { 0.0 } else { *v };
             }
         }
     }

@@ -468,3 +468,56 @@ fn log_sum_exp_is_exact_for_moderate_spreads_and_finite_for_huge_ones() {
     );
     assert!(g.iter().all(|x| x.is_normal() || *x == 0.0), "{g:?}");
 }
+
+/// Log-sum-exp along any axis (lines of 11 > 8 values, so both the vectorised maximum and
+/// its remainder are used) equals the f64 formula, and a NaN anywhere in a line makes that
+/// line's value NaN (a diverged loss stays visible) without touching the other lines.
+#[test]
+fn log_sum_exp_on_every_axis_and_nan_lines() {
+    use cqr_learn::loss::conservative::log_sum_exp;
+    let device = train_device();
+    let (a, b, c) = (3usize, 11usize, 2usize);
+    let vals: Vec<f32> = (0..a * b * c)
+        .map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.7)
+        .collect();
+    let at = |i: usize, j: usize, k: usize| vals[(i * b + j) * c + k] as f64;
+    let x = Tensor::<3>::from_data(TensorData::new(vals.clone(), [a, b, c]), &device);
+    for dim in 0..3 {
+        let got = log_sum_exp(x.clone(), dim)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let mut want = Vec::new();
+        let dims = [a, b, c];
+        let mut out = dims;
+        out[dim] = 1;
+        for i in 0..out[0] {
+            for j in 0..out[1] {
+                for k in 0..out[2] {
+                    let line: Vec<f64> = (0..dims[dim])
+                        .map(|t| match dim {
+                            0 => at(t, j, k),
+                            1 => at(i, t, k),
+                            _ => at(i, j, t),
+                        })
+                        .collect();
+                    let m = line.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                    want.push(m + line.iter().map(|v| (v - m).exp()).sum::<f64>().ln());
+                }
+            }
+        }
+        for (g, w) in got.iter().zip(&want) {
+            assert!(
+                (*g as f64 - w).abs() < 1e-5,
+                "dim {dim}: {got:?} vs {want:?}"
+            );
+        }
+    }
+    let mut with_nan = vals;
+    with_nan[(b + 9) * c] = f32::NAN; // line (i = 1, k = 0) along dim 1, in the remainder
+    let x = Tensor::<3>::from_data(TensorData::new(with_nan, [a, b, c]), &device);
+    let got = log_sum_exp(x, 1).into_data().try_to_vec::<f32>().unwrap();
+    for (n, v) in got.iter().enumerate() {
+        assert_eq!(v.is_nan(), n == c, "line {n}: {got:?}");
+    }
+}

@@ -79,11 +79,21 @@ fn lse_and_softmax<const D: usize>(x: &Tensor<D>, dim: usize) -> (Tensor<D>, Ten
 
 /// Log-sum-exp of one line `x`, its softmax written to `p`.
 fn lse_line(x: &[f32], p: &mut [f32]) -> f32 {
-    // (a NaN is kept, not skipped as `f32::max` would: a diverged loss stays visible)
-    let m = x.iter().fold(
-        f32::NEG_INFINITY,
-        |m, &v| if v > m || v.is_nan() { v } else { m },
-    );
+    // The maximum over eight running maxima (one long chain of `max` does not vectorise).
+    // `f32::max` skips a NaN, but a NaN in x still makes its exp, s and the result NaN, so a
+    // diverged loss stays visible.
+    let mut acc = [f32::NEG_INFINITY; 8];
+    let chunks = x.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for k in 0..8 {
+            acc[k] = acc[k].max(c[k]);
+        }
+    }
+    let m = rest
+        .iter()
+        .chain(&acc)
+        .fold(f32::NEG_INFINITY, |m, &v| m.max(v));
     let mut s = 0f32;
     for (e, &v) in p.iter_mut().zip(x) {
         *e = (v - m).max(FLOOR).exp();
