@@ -18,11 +18,11 @@
 //!    ([`Optimiser::clip_coefficients`], [`Optimiser::adam_slice`]), and the parameters are
 //!    handed back to the modules, again without a copy.
 //!
-//! The result equals the autodiff path up to float rounding (the sums run in another order);
-//! `tests/training.rs` checks the gradients and the step against it. Every buffer lives in a
-//! [`Scratch`] kept between steps, so a step allocates only the loss's small tensors.
-
-#![allow(unsafe_code)]
+//! The result equals the autodiff path up to float rounding (here the sums even run in the
+//! same order, and the bits agree); the unit test below checks the gradients and
+//! `tests/training.rs` the whole step against it. Every buffer lives in a [`Scratch`] kept
+//! between steps, so a step allocates only the loss's small tensors. [`mlp_forward`] also
+//! serves batched action selection ([`Policy`](crate::Policy)).
 
 use burn::module::{Param, ParamId, ParamMapper};
 use burn::nn::Linear;
@@ -276,6 +276,7 @@ impl<'a> Mat<'a> {
 }
 
 /// `dst = a·b`, or `dst += a·b` when `accumulate`; `dst` is row-major `a.rows × b.cols`.
+#[allow(unsafe_code)]
 fn matmul(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     assert_eq!(b.rows, k, "inner dimensions agree");

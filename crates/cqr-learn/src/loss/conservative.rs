@@ -20,7 +20,7 @@ use burn::prelude::*;
 /// softmax. `x − x̄` is exactly 0, so the value keeps its bits; the graph holds one product
 /// instead of the chain sub → clamp → exp → sum → log, whose backward recomputed `exp`.
 /// The detached maximum, sum, logarithm and softmax are one pass over the values on the host
-/// ([`lse_and_softmax`]) rather than ten tensor kernels, each allocating its output.
+/// (`lse_and_softmax`) rather than ten tensor kernels, each allocating its output.
 pub fn log_sum_exp<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
     let xd = x.clone().detach();
     let (value, p) = lse_and_softmax(&xd, dim);
