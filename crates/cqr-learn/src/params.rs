@@ -7,7 +7,7 @@ use burn::prelude::*;
 
 use crate::qnet::AgentNets;
 
-/// `θ + alpha · v` as fresh, trainable leaf parameters that keep θ's [`ParamId`](burn::module::ParamId)s
+/// `θ + alpha · v` as fresh, trainable leaf parameters that keep θ's [`ParamId`](burn::module::ParamId)s,
 /// so that the gradients of a loss evaluated at the result (via
 /// [`gradients_at`](crate::gradients_at)) are keyed like θ's and can be combined with them or
 /// passed to [`Learner::apply_gradients`](crate::Learner::apply_gradients).

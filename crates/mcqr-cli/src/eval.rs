@@ -497,18 +497,19 @@ fn run_job(
             let m =
                 uav_env::evaluate(env, &t.task, p.as_mut(), cfg.episodes, eval_seed, cfg.alpha)?;
             rows.push(row_of(cfg, t, k, s, 0, None, &m));
-            if k == 0 && s == 0 {
-                if let Some(path) = &cfg.record {
-                    let mut p = b.build(env, &t.task, train_seed)?;
-                    record_rollouts(
-                        env,
-                        &t.task,
-                        p.as_mut(),
-                        cfg.record_episodes,
-                        eval_seed,
-                        path,
-                    )?;
-                }
+            if k == 0
+                && s == 0
+                && let Some(path) = &cfg.record
+            {
+                let mut p = b.build(env, &t.task, train_seed)?;
+                record_rollouts(
+                    env,
+                    &t.task,
+                    p.as_mut(),
+                    cfg.record_episodes,
+                    eval_seed,
+                    path,
+                )?;
             }
             bar.inc(1);
             return Ok(rows);
@@ -558,11 +559,12 @@ fn run_job(
         ));
         bar.inc(1);
     }
-    if k == 0 && s == 0 {
-        if let Some(path) = &cfg.record {
-            let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), cfg.risk)?);
-            record_rollouts(env, &t.task, &mut p, cfg.record_episodes, eval_seed, path)?;
-        }
+    if k == 0
+        && s == 0
+        && let Some(path) = &cfg.record
+    {
+        let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), cfg.risk)?);
+        record_rollouts(env, &t.task, &mut p, cfg.record_episodes, eval_seed, path)?;
     }
     Ok(rows)
 }
