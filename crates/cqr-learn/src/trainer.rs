@@ -322,8 +322,9 @@ impl Learner {
 
     /// One gradient step on `batch`: [`gradients_at`] at θ with θ̂, then
     /// [`apply_gradients`](Self::apply_gradients) — computed with the networks' forward and
-    /// backward passes written out on the host (see `host_step.rs`), which gives the same
-    /// step up to float rounding in about two thirds of the time.
+    /// backward passes written out on the host (see `host_step.rs`): the same step up to
+    /// float rounding, without burn's autodiff graph of the networks (the `train_step` bench
+    /// times it).
     pub fn train_step(&mut self, batch: &Batch) -> StepStats {
         let online = std::mem::replace(&mut self.online, AgentNets { nets: Vec::new() });
         let target = std::mem::replace(&mut self.target, AgentNets { nets: Vec::new() });
