@@ -94,14 +94,15 @@ impl HostNet {
         let layers = net
             .layers
             .into_iter()
-            .filter_map(|l| {
+            .map(|l| {
                 let [fan_in, fan_out] = l.weight.dims();
-                Some(HostLayer {
+                let bias = l.bias.expect("take_all admits only layers with a bias");
+                HostLayer {
                     weight: HostParam::take(l.weight),
-                    bias: HostParam::take(l.bias?),
+                    bias: HostParam::take(bias),
                     fan_in,
                     fan_out,
-                })
+                }
             })
             .collect();
         Self {
@@ -439,9 +440,11 @@ fn gradients(
         tnet.forward(&s.next_obs, rows, &mut s.target_outs);
         net.forward(&s.obs, rows, &mut s.outs);
         let shape = [rows, net.quantiles, net.num_actions];
-        let z_next = s.target_outs.last().expect("layers").clone();
+        // The outputs move into the loss's tensors (the backward pass needs only the hidden
+        // layers' outputs; the buffers are refilled next step).
+        let z_next = std::mem::take(s.target_outs.last_mut().expect("layers"));
         let z_next = Tensor::<3>::from_data(TensorData::new(z_next, shape), &device);
-        let z = s.outs.last().expect("layers").clone();
+        let z = std::mem::take(s.outs.last_mut().expect("layers"));
         let z = Tensor::<3>::from_data(TensorData::new(z, shape), &device).require_grad();
         z_leaves.push(z.clone());
         quantiles.push(AgentQuantiles {

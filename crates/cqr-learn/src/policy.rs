@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::host_step::{Layer, mlp_forward};
-use crate::qnet::AgentNets;
+use crate::qnet::{AgentNets, QNetConfig};
 
 /// What the greedy policy maximises over actions.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -88,7 +88,8 @@ impl FromStr for Risk {
 /// A greedy policy over one network per agent, acting on many observations at once.
 #[derive(Debug, Clone)]
 pub struct Policy {
-    nets: AgentNets,
+    /// The networks' shape.
+    config: QNetConfig,
     /// Per agent, per layer (weight, bias) on the host: the forward pass runs on these.
     params: Vec<Vec<(Vec<f32>, Vec<f32>)>>,
     risk: Risk,
@@ -97,14 +98,13 @@ pub struct Policy {
 }
 
 impl Policy {
-    /// A policy acting with `nets` (moved to the plain Flex device, no autodiff).
+    /// A policy acting with (a host copy of the parameters of) `nets`.
     pub fn new(nets: &AgentNets, risk: Risk) -> Result<Self> {
         risk.validate()?;
         let device = Device::flex();
-        let nets = nets.valid().to_device(&device);
-        let n = nets.config().quantiles;
-        let weights = risk.quantile_weights(n);
-        let widths = nets.config().layer_widths();
+        let config = nets.config();
+        let weights = risk.quantile_weights(config.quantiles);
+        let widths = config.layer_widths();
         // (a layer without bias — never built by this crate — acts as one with zero bias)
         let params = nets
             .nets
@@ -118,7 +118,7 @@ impl Policy {
             })
             .collect();
         Ok(Self {
-            nets,
+            config,
             params,
             risk,
             weights,
@@ -133,7 +133,7 @@ impl Policy {
 
     /// Number of agents.
     pub fn agents(&self) -> usize {
-        self.nets.agents()
+        self.params.len()
     }
 
     /// The value the policy ranks actions by, for agent `agent` on `obs` `(B, obs_dim)`:
@@ -142,7 +142,7 @@ impl Policy {
         let [b, _] = obs.dims();
         let obs = obs.into_data().convert::<f32>();
         let z = self.forward(agent, obs.as_slice::<f32>().expect("f32 after convert"), b);
-        let a = self.nets.config().num_actions;
+        let a = self.config.num_actions;
         let v = self.rank_values(&z, b, a);
         Tensor::from_data(TensorData::new(v, [b, a]), &self.device)
     }
@@ -176,7 +176,7 @@ impl Policy {
     /// Ties go to the lowest action index.
     pub fn act(&self, obs: &[f32], n: usize) -> Result<Vec<u32>> {
         let agents = self.agents();
-        let od = self.nets.config().obs_dim;
+        let od = self.config.obs_dim;
         if obs.len() != n * agents * od {
             return Err(Error::shape(
                 "observations",
@@ -198,7 +198,7 @@ impl Policy {
                 o.extend_from_slice(&obs[s..s + od]);
             }
             let z = self.forward(i, &o, n); // (n, N, A)
-            let a = self.nets.config().num_actions;
+            let a = self.config.num_actions;
             let v = self.rank_values(&z, n, a);
             for r in 0..n {
                 // first maximum wins ties, as torch.argmax / numpy.argmax
