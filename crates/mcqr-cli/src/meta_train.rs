@@ -47,6 +47,17 @@ pub struct MetaTrainArgs {
     /// ε₀ of the finite-difference HVP: the probe length, ε = ε₀/‖v‖.
     #[arg(long, value_name = "EPS", default_value_t = 1e-3)]
     pub fd_eps: f64,
+    /// Seed of the initial θ and of task and minibatch sampling.
+    #[arg(long, value_name = "S", default_value_t = 0)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+/// The flags `train` and `meta-train` share: network shape, which train tasks, and the run
+/// directory.
+#[derive(Debug, Args)]
+pub struct RunArgs {
     /// Hidden layer widths, comma separated (paper 256,256).
     #[arg(
         long,
@@ -58,9 +69,6 @@ pub struct MetaTrainArgs {
     /// Use only the first N train tasks (by file name); default all.
     #[arg(long, value_name = "N")]
     pub tasks: Option<usize>,
-    /// Seed of the initial θ and of task and minibatch sampling.
-    #[arg(long, value_name = "S", default_value_t = 0)]
-    pub seed: u64,
     /// Run directory: config.json, last.ckpt, best.ckpt, metrics.jsonl, state/.
     #[arg(long, value_name = "RUN_DIR")]
     pub out: PathBuf,
@@ -203,7 +211,7 @@ fn config(args: &MetaTrainArgs, env: &EnvConfig) -> Result<MetaConfig> {
     cfg.learner.batch_size = args.batch_size;
     cfg.query_batch_size = args.batch_size;
     cfg.fd_eps = args.fd_eps;
-    cfg.learner.net.hidden = args.hidden.clone();
+    cfg.learner.net.hidden = args.run.hidden.clone();
     cfg.learner.seed = args.seed;
     cfg.validate().context("invalid meta-train settings")?;
     Ok(cfg)
@@ -211,12 +219,12 @@ fn config(args: &MetaTrainArgs, env: &EnvConfig) -> Result<MetaConfig> {
 
 /// Runs `mcqr-cli meta-train`.
 pub fn run(args: MetaTrainArgs) -> Result<()> {
-    let (tasks, env) = load_train_tasks(&args.data, args.tasks)?;
+    let (tasks, env) = load_train_tasks(&args.data, args.run.tasks)?;
     let cfg = config(&args, &env)?;
-    let opts = RunOptions::new(&args.out).resuming(args.resume);
-    let mut hooks = ProgressHooks::new(args.quiet, "meta-train");
+    let opts = RunOptions::new(&args.run.out).resuming(args.run.resume);
+    let mut hooks = ProgressHooks::new(args.run.quiet, "meta-train");
     let s = meta_train(&cfg, &tasks, &opts, &mut hooks)
-        .with_context(|| format!("meta-training into {}", args.out.display()))?;
+        .with_context(|| format!("meta-training into {}", args.run.out.display()))?;
     drop(hooks);
     println!(
         "{} epochs; best query loss {:.5} at epoch {}; wrote {}",

@@ -9,7 +9,7 @@ use clap::Args;
 use cqr_learn::maml::{RunOptions, TrainConfig};
 use cqr_learn::{Algorithm, train};
 
-use crate::meta_train::{ProgressHooks, load_train_tasks, parse_algorithm};
+use crate::meta_train::{ProgressHooks, RunArgs, load_train_tasks, parse_algorithm};
 
 /// Flags of `mcqr-cli train`.
 #[derive(Debug, Args)]
@@ -29,29 +29,11 @@ pub struct TrainArgs {
     /// Minibatch size (paper 64).
     #[arg(long, value_name = "B", default_value_t = 64)]
     pub batch_size: usize,
-    /// Hidden layer widths, comma separated (paper 256,256).
-    #[arg(
-        long,
-        value_name = "W,W",
-        default_value = "256,256",
-        value_delimiter = ','
-    )]
-    pub hidden: Vec<usize>,
-    /// Use only the first N train tasks (by file name); default all.
-    #[arg(long, value_name = "N")]
-    pub tasks: Option<usize>,
     /// Seed of the initial weights and the minibatch shuffles.
     #[arg(long, value_name = "S", default_value_t = 0)]
     pub seed: u64,
-    /// Run directory: config.json, last.ckpt, best.ckpt, metrics.jsonl, state/.
-    #[arg(long, value_name = "RUN_DIR")]
-    pub out: PathBuf,
-    /// Continue the interrupted run in --out (same flags; --epochs may grow).
-    #[arg(long)]
-    pub resume: bool,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub run: RunArgs,
 }
 
 /// Runs `mcqr-cli train`.
@@ -62,7 +44,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             args.algo
         );
     }
-    let (tasks, env) = load_train_tasks(&args.data, args.tasks)?;
+    let (tasks, env) = load_train_tasks(&args.data, args.run.tasks)?;
     let mut cfg = TrainConfig::paper(
         args.algo,
         env.uavs as usize,
@@ -72,13 +54,13 @@ pub fn run(args: TrainArgs) -> Result<()> {
     );
     cfg.learner.optim.lr = args.lr;
     cfg.learner.batch_size = args.batch_size;
-    cfg.learner.net.hidden = args.hidden.clone();
+    cfg.learner.net.hidden = args.run.hidden.clone();
     cfg.learner.seed = args.seed;
     cfg.validate().context("invalid train settings")?;
-    let opts = RunOptions::new(&args.out).resuming(args.resume);
-    let mut hooks = ProgressHooks::new(args.quiet, "train");
+    let opts = RunOptions::new(&args.run.out).resuming(args.run.resume);
+    let mut hooks = ProgressHooks::new(args.run.quiet, "train");
     let s = train(&cfg, &tasks, &opts, &mut hooks)
-        .with_context(|| format!("training into {}", args.out.display()))?;
+        .with_context(|| format!("training into {}", args.run.out.display()))?;
     drop(hooks);
     println!(
         "{} epochs; best query loss {:.5} at epoch {}; wrote {}",
