@@ -256,6 +256,27 @@ where
     Ok(())
 }
 
+/// A solid or dashed line through `pts`, with a legend entry when `label` is given.
+fn draw_path<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    pts: &[(f64, f64)],
+    c: RGBColor,
+    dashed: bool,
+    label: Option<&str>,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let style = c.stroke_width(2);
+    let anno = if dashed {
+        chart.draw_series(DashedLineSeries::new(pts.to_vec(), 6, 4, style))?
+    } else {
+        chart.draw_series(LineSeries::new(pts.to_vec(), style))?
+    };
+    if let Some(name) = label {
+        anno.label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    Ok(())
+}
+
 fn draw_lines<DB: DrawingBackend>(
     chart: &mut Chart<'_, DB>,
     series: &[Series],
@@ -275,18 +296,16 @@ fn draw_lines<DB: DrawingBackend>(
             chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15))))?;
         }
         let pts: Vec<(f64, f64)> = s.xs.iter().copied().zip(s.mean.iter().copied()).collect();
-        let style = c.stroke_width(2);
-        let anno = if !s.line {
-            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 5, c.filled())))?
-        } else if s.dashed {
-            chart.draw_series(DashedLineSeries::new(pts.clone(), 6, 4, style))?
+        let label = text.then_some(s.name.as_str());
+        if s.line {
+            draw_path(chart, &pts, c, s.dashed, label)?;
         } else {
-            chart.draw_series(LineSeries::new(pts.clone(), style))?
-        };
-        if text {
-            anno.label(s.name.clone()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-            });
+            let anno = chart.draw_series(pts.iter().map(|&p| Circle::new(p, 5, c.filled())))?;
+            if let Some(name) = label {
+                anno.label(name).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+            }
         }
         if points || s.xs.len() == 1 {
             chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
@@ -306,17 +325,7 @@ fn draw_xy<DB: DrawingBackend>(
             continue;
         }
         let pts: Vec<(f64, f64)> = s.points.iter().map(|p| (p.x.mean, p.y.mean)).collect();
-        let style = c.stroke_width(2);
-        let anno = if s.dashed {
-            chart.draw_series(DashedLineSeries::new(pts.clone(), 6, 4, style))?
-        } else {
-            chart.draw_series(LineSeries::new(pts.clone(), style))?
-        };
-        if text {
-            anno.label(s.name.clone()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-            });
-        }
+        draw_path(chart, &pts, c, s.dashed, text.then_some(s.name.as_str()))?;
         // Error bars: the CI of each coordinate, with 4-pixel caps (none without a CI).
         let thin = c.mix(0.8).stroke_width(1);
         for p in &s.points {
