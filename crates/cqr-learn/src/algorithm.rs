@@ -13,17 +13,17 @@ use crate::loss::{LossKind, Mixer};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(try_from = "String", into = "String")]
 pub enum Algorithm {
-    /// Independent DQN (eq. 1).
+    /// Independent DQN (eq. `bellman_error`).
     IDqn,
-    /// CTDE (VDN) DQN (eq. 4).
+    /// CTDE (VDN) DQN (eq. `Ind_DQN_CTDE`).
     CtdeDqn,
-    /// Independent CQL (eq. 2).
+    /// Independent CQL (eq. `Ind_CQL_MARL`).
     ICql,
-    /// CTDE CQL (eq. 5).
+    /// CTDE CQL (eq. `Ind_CQL_CTDE`).
     CtdeCql,
-    /// Independent CQR (QR-DQN + conservative term).
+    /// Independent CQR (eq. `Ind_CQR_revised`).
     ICqr,
-    /// CTDE CQR.
+    /// CTDE CQR (eq. `CTDE_CQR`).
     CtdeCqr,
     /// MAML over I-CQL.
     MICql,

@@ -499,7 +499,7 @@ mod tests {
     use uav_env::Transitions;
 
     use super::*;
-    use crate::loss::{LossConfig, LossKind, Mixer};
+    use crate::loss::{LossConfig, LossConvention, LossKind, Mixer, TdLoss};
     use crate::optim::detached;
     use crate::qnet::QNetConfig;
     use crate::trainer::{gradients_at, train_device};
@@ -558,7 +558,11 @@ mod tests {
                         detached(&AgentNets::init(&cfg, agents, case + 99, &device).unwrap());
                     let d = data(agents, *obs, *actions as u32, *rows, case);
                     let batch = Batch::all(&d, &device);
-                    let loss = LossConfig::new(kind, mixer).init(quantiles).unwrap();
+                    // Every convention and TD kernel comes round (case cycles through them).
+                    let mut lc = LossConfig::new(kind, mixer);
+                    lc.convention = LossConvention::ALL[case as usize % 3];
+                    lc.td_loss = TdLoss::ALL[case as usize % 2];
+                    let loss = lc.init(quantiles).unwrap();
 
                     let (mut reference, ref_values) = gradients_at(&loss, &online, &target, &batch);
                     let take = |n: &AgentNets| -> Vec<HostNet> {
@@ -567,7 +571,10 @@ mod tests {
                     let mut scratch = Scratch::default();
                     let values =
                         gradients(&loss, &take(&online), &take(&target), &mut scratch, &batch);
-                    let what = format!("{kind:?}/{mixer:?}, {agents} agents, {cfg:?}, B = {rows}");
+                    let what = format!(
+                        "{kind:?}/{mixer:?}, {} / {}, {agents} agents, {cfg:?}, B = {rows}",
+                        lc.convention, lc.td_loss
+                    );
                     let close = |a: f32, b: f32| (a - b).abs() <= 1e-5 * (1.0 + b.abs());
                     assert!(
                         close(values.total, ref_values.total),

@@ -36,7 +36,8 @@ pub use batch::{Batch, check_dataset, shuffled_batches};
 pub use checkpoint::{Checkpoint, CheckpointHeader, load_nets, save_nets};
 pub use error::{Error, Result};
 pub use loss::{
-    AgentQuantiles, LossConfig, LossKind, LossParts, LossValues, Mixer, OfflineLoss, TauWeighting,
+    AgentQuantiles, LossConfig, LossConvention, LossKind, LossParts, LossValues, Mixer,
+    OfflineLoss, TauWeighting, TdLoss,
 };
 pub use maml::{
     MetaConfig, MetaGradMode, MetaLearner, MultiTaskLearner, RunOptions, TaskData, TrainConfig,

@@ -3,8 +3,10 @@
 //! and ties in the greedy argmax.
 
 use burn::prelude::*;
-use cqr_learn::loss::{DqnLoss, QuantileHuberLoss, conservative_term, dqn};
-use cqr_learn::{AgentQuantiles, LossConfig, LossKind, Mixer, TauWeighting, train_device};
+use cqr_learn::loss::{DqnLoss, QuantileHuberLoss, QuantileReduction, conservative_term, dqn};
+use cqr_learn::{
+    AgentQuantiles, LossConfig, LossConvention, LossKind, Mixer, TauWeighting, TdLoss, train_device,
+};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 
@@ -148,29 +150,47 @@ fn reference(c: &Case, cfg: &LossConfig) -> (f64, f64, f64) {
                 .map(|j| c.reward[r] + cfg.gamma * (1.0 - c.done[r]) * q[r][j])
                 .collect();
             match cfg.kind {
-                LossKind::Dqn | LossKind::Cql => td += 0.5 * (y[0] - p[r][0]).powi(2) / b as f64,
+                LossKind::Dqn | LossKind::Cql => {
+                    let u = y[0] - p[r][0];
+                    td += match cfg.td_loss {
+                        TdLoss::Squared => 0.5 * u * u,
+                        TdLoss::Huber if u.abs() <= 1.0 => 0.5 * u * u,
+                        TdLoss::Huber => u.abs() - 0.5,
+                    } / b as f64;
+                }
                 LossKind::QrDqn | LossKind::Cqr => {
                     for j in 0..n {
                         for jp in 0..n {
                             let u = y[jp] - p[r][j];
-                            let tau = match cfg.tau_weighting {
-                                TauWeighting::Predicted => taus[j],
-                                TauWeighting::Target => taus[jp],
+                            let tau = match cfg.convention {
+                                LossConvention::Paper | LossConvention::Dabney => taus[j],
+                                LossConvention::Authors => taus[jp],
                             };
                             let w = (tau - if u < 0.0 { 1.0 } else { 0.0 }).abs();
-                            td += w * huber(u) / (n * b) as f64;
+                            // paper: (1/N²) Σ_j Σ_j′; dabney, authors: Σ_j mean_j′
+                            let norm = match cfg.convention {
+                                LossConvention::Paper => (n * n * b) as f64,
+                                _ => (n * b) as f64,
+                            };
+                            td += w * huber(u) / norm;
                         }
                     }
                 }
             }
         }
     }
-    let (w, alpha) = match cfg.kind {
-        LossKind::Dqn | LossKind::QrDqn => (1.0, 0.0),
-        LossKind::Cql => (1.0, cfg.alpha),
-        LossKind::Cqr => (0.5, cfg.alpha),
+    let (w, alpha) = match (cfg.kind, cfg.convention) {
+        (LossKind::Dqn | LossKind::QrDqn, _) => (1.0, 0.0),
+        (LossKind::Cql, _) => (1.0, cfg.alpha),
+        (LossKind::Cqr, LossConvention::Paper) => (1.0, cfg.alpha),
+        (LossKind::Cqr, _) => (0.5, cfg.alpha),
     };
-    let cons = if alpha > 0.0 { cons } else { 0.0 };
+    let cons = match (alpha > 0.0, cfg.kind, cfg.convention) {
+        (false, _, _) => 0.0,
+        // the authors sum the conservative term over quantiles
+        (true, LossKind::Cqr, LossConvention::Authors) => cons * n as f64,
+        (true, _, _) => cons,
+    };
     (w * td + alpha * cons, td, cons)
 }
 
@@ -264,10 +284,13 @@ fn dqn_and_cql_match_reference() {
         for mixer in [Mixer::Independent, Mixer::Vdn] {
             for (s, &(b, n, a)) in SHAPES_1.iter().enumerate() {
                 for agents in [1, 2, 3] {
-                    let c = Case::random(b, n, a, agents, 100 + s as u64 * 10 + agents as u64);
-                    let mut cfg = LossConfig::new(kind, mixer);
-                    cfg.alpha = 0.7;
-                    check(&c, &cfg);
+                    for td_loss in [TdLoss::Squared, TdLoss::Huber] {
+                        let c = Case::random(b, n, a, agents, 100 + s as u64 * 10 + agents as u64);
+                        let mut cfg = LossConfig::new(kind, mixer);
+                        cfg.alpha = 0.7;
+                        cfg.td_loss = td_loss;
+                        check(&c, &cfg);
+                    }
                 }
             }
         }
@@ -278,12 +301,12 @@ fn dqn_and_cql_match_reference() {
 fn qr_and_cqr_match_reference() {
     for kind in [LossKind::QrDqn, LossKind::Cqr] {
         for mixer in [Mixer::Independent, Mixer::Vdn] {
-            for weighting in [TauWeighting::Predicted, TauWeighting::Target] {
+            for convention in LossConvention::ALL {
                 for (s, &(b, n, a)) in SHAPES_N.iter().enumerate() {
                     for agents in [1, 2] {
                         let c = Case::random(b, n, a, agents, 500 + s as u64 * 10 + agents as u64);
                         let mut cfg = LossConfig::new(kind, mixer);
-                        cfg.tau_weighting = weighting;
+                        cfg.convention = convention;
                         cfg.kappa = if s % 2 == 0 { 1.0 } else { 0.5 };
                         cfg.gamma = 0.9;
                         check(&c, &cfg);
@@ -311,7 +334,7 @@ fn qr_on(pred: &[f32], target: &[f32], n: usize, w: TauWeighting) -> (f32, Vec<f
     let b = pred.len() / n;
     let p = Tensor::<2>::from_data(TensorData::new(pred.to_vec(), [b, n]), &device).require_grad();
     let t = Tensor::<2>::from_data(TensorData::new(target.to_vec(), [b, n]), &device);
-    let l = QuantileHuberLoss::new(n, 1.0, w)
+    let l = QuantileHuberLoss::new(n, 1.0, w, QuantileReduction::SumMean)
         .unwrap()
         .forward(p.clone(), t);
     let v = l.clone().into_scalar::<f32>();
@@ -362,14 +385,20 @@ fn quantile_loss_is_zero_when_prediction_equals_target() {
     // the DQN loss likewise
     let device = Device::flex();
     let t = Tensor::<2>::from_data(TensorData::new(vec![0.3f32, -1.0], [2, 1]), &device);
-    assert_eq!(DqnLoss.forward(t.clone(), t).into_scalar::<f32>(), 0.0);
+    assert_eq!(
+        DqnLoss::default()
+            .forward(t.clone(), t)
+            .into_scalar::<f32>(),
+        0.0
+    );
 }
 
 #[test]
 fn vdn_equals_the_explicit_sum() {
     let c = Case::random(6, 4, 5, 3, 9);
     let device = train_device();
-    let cfg = LossConfig::new(LossKind::Cqr, Mixer::Vdn);
+    let mut cfg = LossConfig::new(LossKind::Cqr, Mixer::Vdn);
+    cfg.convention = LossConvention::Dabney;
     let loss = cfg.init(c.n).unwrap();
     let agents: Vec<AgentQuantiles> = (0..3)
         .map(|i| AgentQuantiles {
@@ -400,10 +429,15 @@ fn vdn_equals_the_explicit_sum() {
         cons = cons.add(conservative_term(a.z.clone(), a.actions.clone()));
     }
     let y = dqn::bellman_target(f(&c.reward), f(&c.done), next, cfg.gamma);
-    let td = QuantileHuberLoss::new(c.n, 1.0, TauWeighting::Predicted)
-        .unwrap()
-        .forward(pred, y)
-        .into_scalar::<f32>();
+    let td = QuantileHuberLoss::new(
+        c.n,
+        1.0,
+        TauWeighting::Predicted,
+        QuantileReduction::SumMean,
+    )
+    .unwrap()
+    .forward(pred, y)
+    .into_scalar::<f32>();
     let cons = cons.into_scalar::<f32>();
     assert!(
         (parts.td - td).abs() < 1e-5 * (1.0 + td.abs()),
@@ -413,9 +447,9 @@ fn vdn_equals_the_explicit_sum() {
     assert!((parts.conservative - cons).abs() < 1e-5 * (1.0 + cons.abs()));
     assert!((parts.total - (0.5 * td + cons)).abs() < 1e-5 * (1.0 + parts.total.abs()));
     // and VDN differs from independent learners on the same data
-    let ind = LossConfig::new(LossKind::Cqr, Mixer::Independent)
-        .init(c.n)
-        .unwrap();
+    let mut ind = LossConfig::new(LossKind::Cqr, Mixer::Independent);
+    ind.convention = LossConvention::Dabney;
+    let ind = ind.init(c.n).unwrap();
     let ind = ind.forward(agents, f(&c.reward), f(&c.done)).values();
     assert!((ind.td - parts.td).abs() > 1e-3);
 }
@@ -520,4 +554,159 @@ fn log_sum_exp_on_every_axis_and_nan_lines() {
     for (n, v) in got.iter().enumerate() {
         assert_eq!(v.is_nan(), n == c, "line {n}: {got:?}");
     }
+}
+
+/// The loss of one hand-made problem: B = 1, N = 2, A = 2, one agent, done = 1 (y = r).
+fn hand_case(kind: LossKind, convention: LossConvention, td_loss: TdLoss, alpha: f64) -> [f32; 3] {
+    let device = train_device();
+    let mut cfg = LossConfig::new(kind, Mixer::Independent);
+    cfg.convention = convention;
+    cfg.td_loss = td_loss;
+    cfg.alpha = alpha;
+    let n = if kind.is_distributional() { 2 } else { 1 };
+    let loss = cfg.init(n).unwrap();
+    // Z(o, ·): quantile 0 = (0, ln 3), quantile 1 = (1, 1 + ln 3) for N = 2; (0, ln 3) for N = 1.
+    let l3 = 3f32.ln();
+    let z = if n == 2 {
+        vec![0.0, l3, 1.0, 1.0 + l3]
+    } else {
+        vec![0.0, l3]
+    };
+    let z = Tensor::<3>::from_data(TensorData::new(z, [1, n, 2]), &device);
+    let parts = loss.forward(
+        vec![AgentQuantiles {
+            z,
+            z_next: Tensor::zeros([1, n, 2], &device),
+            actions: Tensor::from_data(TensorData::new(vec![0i64], [1, 1]), &device),
+        }],
+        // reward: y = 0.5 (N = 1: u = 0.5) or y_j′ = 3 (N = 2) with done = 1
+        Tensor::from_data(
+            TensorData::new(vec![if n == 2 { 3.0f32 } else { 0.5 }], [1]),
+            &device,
+        ),
+        Tensor::ones([1], &device),
+    );
+    let v = parts.values();
+    [v.total, v.td, v.conservative]
+}
+
+#[test]
+fn each_convention_has_its_hand_computed_value() {
+    // N = 2, τ = (¼, ¾); pred Z_j(o, a=0) = (0, 1); y_j′ = 3 for both j′.
+    // u_jj′ = (3, 3) for j = 0 and (2, 2) for j = 1, all positive: weight τ.
+    // Huber_1: 2.5 (u = 3), 1.5 (u = 2).
+    //   predicted τ: ρ = [[¼·2.5, ¼·2.5], [¾·1.5, ¾·1.5]] → Σ_j Σ_j′ ρ = 1.25 + 2.25 = 3.5
+    //   target τ:    ρ = [[¼·2.5, ¾·2.5], [¼·1.5, ¾·1.5]] → Σ_j Σ_j′ ρ = 2.5 + 1.5 = 4
+    // paper:   (1/N²)·3.5 = 0.875;   dabney: Σ_j mean_j′ = 1.75;   authors: 4/2 = 2.
+    // Conservative, per quantile: lse(0, ln 3) − 0 = ln 4; lse(1, 1 + ln 3) − 1 = ln 4.
+    //   mean over j: ln 4 (paper, dabney); sum over j: 2 ln 4 (authors).
+    let ln4 = 4f32.ln();
+    let close = |x: f32, y: f32, what: &str| assert!((x - y).abs() < 1e-5, "{what}: {x} vs {y}");
+    let alpha = 0.5;
+    let cases = [
+        (LossConvention::Paper, 0.875, 1.0, ln4),
+        (LossConvention::Dabney, 1.75, 0.5, ln4),
+        (LossConvention::Authors, 2.0, 0.5, 2.0 * ln4),
+    ];
+    for (conv, td, w, cons) in cases {
+        let [t, qtd, qc] = hand_case(LossKind::Cqr, conv, TdLoss::Squared, alpha as f64);
+        close(qtd, td, &format!("{conv} quantile term"));
+        close(qc, cons, &format!("{conv} conservative term"));
+        close(t, w * td + alpha * cons, &format!("{conv} total"));
+        // QR-DQN: the same quantile term at weight 1, no conservative term
+        let [t, qtd, qc] = hand_case(LossKind::QrDqn, conv, TdLoss::Squared, alpha as f64);
+        close(qtd, td, &format!("{conv} QR-DQN"));
+        close(t, td, &format!("{conv} QR-DQN total"));
+        assert_eq!(qc, 0.0);
+        // the TD kernel is the DQN / CQL one: no effect here
+        assert_eq!(
+            hand_case(LossKind::Cqr, conv, TdLoss::Huber, alpha as f64),
+            hand_case(LossKind::Cqr, conv, TdLoss::Squared, alpha as f64)
+        );
+    }
+    // dabney's CQR quantile part (½·1.75) is N/2 = 1 times paper's (0.875) at N = 2; the
+    // ratio of the terms themselves is N.
+    // authors' conservative part is α·N times the mean.
+    for conv in LossConvention::ALL {
+        assert_eq!(conv.to_string().parse::<LossConvention>().unwrap(), conv);
+    }
+    let e = "dabny".parse::<LossConvention>().unwrap_err().to_string();
+    assert!(e.contains("paper, dabney, authors"), "{e}");
+    let json = serde_json::to_string(&LossConvention::Dabney).unwrap();
+    assert_eq!(json, "\"dabney\"");
+}
+
+#[test]
+fn paper_and_dabney_quantile_terms_differ_by_n_over_2_for_cqr() {
+    // Random problems with N = 3 and N = 8: dabney's weighted quantile part ½·Σ_j mean_j′ is
+    // N/2 times paper's (1/N²)·Σ_j Σ_j′, and the conservative parts agree.
+    for (n, seed) in [(3usize, 31u64), (8, 32)] {
+        let c = Case::random(2, n, 3, 1, seed);
+        let mut paper = LossConfig::new(LossKind::Cqr, Mixer::Independent);
+        paper.alpha = 0.0;
+        let mut dabney = paper.clone();
+        dabney.convention = LossConvention::Dabney;
+        let (p, _, _) = reference(&c, &paper);
+        let (d, _, _) = reference(&c, &dabney);
+        assert!((d / p - n as f64 / 2.0).abs() < 1e-9, "N = {n}: {d} / {p}");
+        let ((bp, _, _), _) = burn_loss(&c, &paper);
+        let ((bd, _, _), _) = burn_loss(&c, &dabney);
+        assert!(((bd / bp) as f64 - n as f64 / 2.0).abs() < 1e-5, "N = {n}");
+    }
+}
+
+#[test]
+fn huber_td_loss_hand_computed() {
+    // N = 1, A = 2: Q(o, 0) = 0, Q(o, 1) = ln 3; y = r = 0.5 (done).
+    // u = 0.5 ≤ 1: squared ½u² = 0.125, Huber the same.
+    let [_, sq, _] = hand_case(LossKind::Cql, LossConvention::Paper, TdLoss::Squared, 1.0);
+    let [t, hu, cons] = hand_case(LossKind::Cql, LossConvention::Paper, TdLoss::Huber, 1.0);
+    assert!(
+        (sq - 0.125).abs() < 1e-7 && (hu - 0.125).abs() < 1e-7,
+        "{sq} {hu}"
+    );
+    assert!((cons - 4f32.ln()).abs() < 1e-6 && (t - 0.125 - cons).abs() < 1e-6);
+    // Far out, u = 3 − (−1) = 4: squared ½·16 = 8, Huber 4 − ½ = 3.5; gradient −4 vs −1.
+    let device = train_device();
+    for (td_loss, value, grad) in [
+        (TdLoss::Squared, 8.0f32, -4.0f32),
+        (TdLoss::Huber, 3.5, -1.0),
+    ] {
+        let pred =
+            Tensor::<2>::from_data(TensorData::new(vec![-1.0f32], [1, 1]), &device).require_grad();
+        let y = Tensor::<2>::from_data(TensorData::new(vec![3.0f32], [1, 1]), &device);
+        let l = DqnLoss::new(td_loss).forward(pred.clone(), y);
+        assert_eq!(l.clone().into_scalar::<f32>(), value, "{td_loss}");
+        let g = pred.grad(&l.backward()).unwrap().into_scalar::<f32>();
+        assert_eq!(g, grad, "{td_loss}");
+    }
+    assert_eq!("huber".parse::<TdLoss>().unwrap(), TdLoss::Huber);
+    let e = "l1".parse::<TdLoss>().unwrap_err().to_string();
+    assert!(e.contains("squared, huber"), "{e}");
+    // DQN (no conservative term) too, and the default is squared
+    assert_eq!(
+        LossConfig::new(LossKind::Dqn, Mixer::Vdn).td_loss,
+        TdLoss::Squared
+    );
+    let [t, td, _] = hand_case(LossKind::Dqn, LossConvention::Authors, TdLoss::Huber, 1.0);
+    assert!((t - 0.125).abs() < 1e-7 && t == td);
+}
+
+#[test]
+fn loss_config_defaults_and_old_configs() {
+    let cfg = LossConfig::new(LossKind::Cqr, Mixer::Vdn);
+    assert_eq!(cfg.convention, LossConvention::Paper);
+    assert_eq!(cfg.td_loss, TdLoss::Squared);
+    assert_eq!(cfg.alpha, 1.0);
+    assert_eq!(cfg.tau_weighting(), TauWeighting::Predicted);
+    // A config written before the conventions existed reads as paper / squared.
+    let mut v = serde_json::to_value(&cfg).unwrap();
+    let o = v.as_object_mut().unwrap();
+    o.remove("convention");
+    o.remove("td_loss");
+    let back: LossConfig = serde_json::from_value(v).unwrap();
+    assert_eq!(back, cfg);
+    let v = serde_json::to_value(&cfg).unwrap();
+    assert_eq!(v["convention"], "paper");
+    assert_eq!(v["td_loss"], "squared");
 }

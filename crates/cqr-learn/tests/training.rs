@@ -3,8 +3,9 @@
 use burn::optim::GradientsParams;
 use burn::prelude::*;
 use cqr_learn::{
-    AgentNets, Algorithm, Batch, Checkpoint, Error, Learner, LearnerConfig, Policy, QNetConfig,
-    Risk, axpy, clip_global_norm, gradients_at, load_nets, polyak_update, save_nets, train_device,
+    AgentNets, Algorithm, Batch, Checkpoint, Error, Learner, LearnerConfig, LossConvention, Policy,
+    QNetConfig, Risk, TdLoss, axpy, clip_global_norm, gradients_at, load_nets, polyak_update,
+    save_nets, train_device,
 };
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
@@ -733,8 +734,25 @@ fn adam_is_torch_adam_and_its_state_round_trips() {
 fn host_train_step_matches_the_autodiff_step() {
     let mut data = env_like(96, 21);
     data.reward.iter_mut().for_each(|r| *r /= 100.0);
-    for alg in Algorithm::ALL {
-        let cfg = small_config(alg, 2, 12, 55);
+    // Every loss convention (quantile losses) and TD kernel (DQN / CQL) as well.
+    let variants = Algorithm::ALL.into_iter().flat_map(|alg| {
+        let quantile = alg.loss_kind().is_distributional();
+        let n = if quantile { 3 } else { 2 };
+        (0..n).map(move |k| {
+            let mut cfg = small_config(alg, 2, 12, 55);
+            if quantile {
+                cfg.loss.convention = LossConvention::ALL[k];
+            } else {
+                cfg.loss.td_loss = TdLoss::ALL[k];
+            }
+            cfg
+        })
+    });
+    for cfg in variants {
+        let alg = format!(
+            "{} ({} / {})",
+            cfg.algorithm, cfg.loss.convention, cfg.loss.td_loss
+        );
         let lr = cfg.optim.lr as f32;
         let (mut host, mut reference) = (
             Learner::new(cfg.clone()).unwrap(),

@@ -111,14 +111,15 @@ fn lse_line(x: &[f32], p: &mut [f32]) -> f32 {
 /// C = mean_b (1/N) Σ_j [ log Σ_ã exp Z_j(o_b, ã) − Z_j(o_b, a_b) ]
 /// ```
 ///
-/// With N = 1 this is CQL's α-term, paper eq. (2) `Ind_CQL_MARL` (and, summed over agents,
-/// eq. (5) `Ind_CQL_CTDE`); with N quantiles it is CQR's, eq. (10) `Ind_CQR_revised` (the
-/// SPEC cites it as eq. 9) and eq. (11) `CTDE_CQR`. It pushes down the soft-max of Q over all
+/// With N = 1 this is CQL's α-term, paper eq. `Ind_CQL_MARL` (and, summed over agents,
+/// eq. `Ind_CQL_CTDE`); with N quantiles it is CQR's, eqs. `Ind_CQR_revised` and
+/// `CTDE_CQR`. It pushes down the soft-max of Q over all
 /// actions while pushing up the Q of the action in the data, so actions the data never took
 /// are not over-estimated.
 ///
 /// The average over j (the 1/N) follows the paper and the SPEC; the authors' code sums over
-/// j, which is the same as α·N.
+/// j, which is the same as α·N (the `authors` [`LossConvention`](super::LossConvention)
+/// multiplies this term by N).
 ///
 /// # Shapes
 /// - `z`: `(B, N, A)`, the online network's quantiles at o

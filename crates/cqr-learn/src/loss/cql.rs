@@ -5,12 +5,16 @@ use burn::prelude::*;
 use super::TdObjective;
 use super::dqn::DqnLoss;
 
-/// Conservative Q-learning, paper eq. (2) `Ind_CQL_MARL` (eq. (5) `Ind_CQL_CTDE` with the
+/// Conservative Q-learning, paper eq. `Ind_CQL_MARL` (eq. `Ind_CQL_CTDE` with the
 /// [VDN mixer](super::Mixer)), SPEC §4:
 ///
 /// ```text
 /// L = ½ · mean_b (y_b − Q(o_b, a_b))² + α · mean_b [ log Σ_ã exp Q(o_b, ã) − Q(o_b, a_b) ]
 /// ```
+///
+/// with, under [`TdLoss::Huber`](super::TdLoss), mean_b Huber_1(y_b − Q(o_b, a_b)) as the
+/// first term (½u² near 0, so the two agree there). The
+/// [`LossConvention`](super::LossConvention) does not apply (N = 1).
 ///
 /// The first term is [`DqnLoss`] (which already carries the ½), the second the
 /// [conservative term](super::conservative::conservative_term) with N = 1. The composition

@@ -1,20 +1,26 @@
-//! The CQR loss: half the QR-DQN loss plus the quantile-wise conservative term.
+//! The CQR loss: the QR-DQN loss plus the quantile-wise conservative term.
 
 use burn::prelude::*;
 
 use super::TdObjective;
+use super::convention::LossConvention;
 use super::qr::QuantileHuberLoss;
 
-/// Conservative quantile regression, paper eq. (10) `Ind_CQR_revised` (the SPEC cites it as
-/// eq. 9) and, with the [VDN mixer](super::Mixer), eq. (11) `CTDE_CQR`; exactly SPEC §4:
+/// Conservative quantile regression, paper eq. `Ind_CQR_revised` and, with the
+/// [VDN mixer](super::Mixer), eq. `CTDE_CQR`; SPEC §4. With ρ and C_j as in
+/// [`LossConvention`]:
 ///
 /// ```text
-/// L = ½ · L_QR + α · mean_b (1/N) Σ_j [ log Σ_ã exp Z_j(o_b, ã) − Z_j(o_b, a_b) ]
+/// paper:    L = (1/N²)·mean_b Σ_j Σ_j′ ρ_τj   + α · mean_b (1/N) Σ_j C_j      (default)
+/// dabney:   L = ½·mean_b Σ_j mean_j′ ρ_τj     + α · mean_b (1/N) Σ_j C_j
+/// authors:  L = ½·mean_b Σ_j mean_j′ ρ_τj′    + α · mean_b Σ_j C_j
+/// C_j = log Σ_ã exp Z_j(o_b, ã) − Z_j(o_b, a_b)
 /// ```
 ///
-/// with `L_QR` the [quantile Huber loss](QuantileHuberLoss). The ½ is the authors'
-/// (`0.5 * loss`) and the SPEC's; the paper's eq. (10) has none. The conservative term
-/// averages over quantiles (paper, SPEC); the authors' code sums over them (α·N).
+/// The quantile term is the [quantile Huber loss](QuantileHuberLoss) with the convention's
+/// reduction and τ; the ½ (dabney, authors) is the authors' `0.5 * loss`, which the paper
+/// does not print. `dabney`'s quantile part is N/2 times `paper`'s; `authors`' conservative
+/// part α·N times the quantile mean.
 ///
 /// # Shapes
 /// As [`QuantileHuberLoss`]: `pred`, `target` `(B, N)`; the conservative term takes
@@ -25,6 +31,8 @@ pub struct CqrLoss {
     pub qr: QuantileHuberLoss,
     /// α, weight of the conservative term (1 in the paper).
     pub alpha: f64,
+    /// The normalisation (its ½ and its sum or mean over j of the conservative term).
+    pub convention: LossConvention,
 }
 
 impl TdObjective for CqrLoss {
@@ -32,7 +40,10 @@ impl TdObjective for CqrLoss {
         self.qr.forward(pred, target)
     }
     fn td_weight(&self) -> f64 {
-        0.5
+        self.convention.cqr_td_weight()
+    }
+    fn conservative_scale(&self) -> f64 {
+        self.convention.conservative_scale(self.qr.quantiles())
     }
     fn alpha(&self) -> f64 {
         self.alpha

@@ -10,6 +10,7 @@
 //! one batch it returns the [`LossParts`] (total, TD part, conservative part).
 
 pub mod conservative;
+pub mod convention;
 pub mod cql;
 pub mod cqr;
 pub mod dqn;
@@ -20,26 +21,32 @@ use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
 pub use conservative::conservative_term;
+pub use convention::LossConvention;
 pub use cql::CqlLoss;
 pub use cqr::CqrLoss;
-pub use dqn::DqnLoss;
-pub use qr::{QuantileHuberLoss, TauWeighting};
+pub use dqn::{DqnLoss, TdLoss};
+pub use qr::{QuantileHuberLoss, QuantileReduction, TauWeighting};
 pub use vdn::Mixer;
 
 use crate::error::{Error, Result};
 
 /// The TD part of a loss and how it is weighted against the conservative term:
-/// `L = td_weight · Σ_groups td(pred, y) + alpha · Σ_i C^i`.
+/// `L = td_weight · Σ_groups td(pred, y) + alpha · Σ_i conservative_scale · C^i`.
 pub trait TdObjective {
     /// TD loss of one group.
     ///
     /// # Shapes
     /// - `pred`: `(B, N)`; `target`: `(B, N)` (detached); output `(1)`
     fn td(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1>;
-    /// Weight of the TD part (½ for CQR, 1 otherwise).
+    /// Weight of the TD part (CQR: ½ or 1 by [`LossConvention`]; 1 otherwise).
     fn td_weight(&self) -> f64;
     /// Weight α of the conservative term (0 for DQN and QR-DQN).
     fn alpha(&self) -> f64;
+    /// Factor turning the quantile-averaged conservative term C^i into the one the loss
+    /// uses (N for the `authors` convention's sum over quantiles, 1 otherwise).
+    fn conservative_scale(&self) -> f64 {
+        1.0
+    }
 }
 
 /// Which offline loss.
@@ -64,8 +71,8 @@ impl LossKind {
     }
 }
 
-/// Settings of an offline loss. Defaults are SPEC §4's: γ = 0.99, α = 1, κ = 1, τ of the
-/// predicted quantile.
+/// Settings of an offline loss. Defaults are SPEC §4's: γ = 0.99, α = 1, κ = 1, the
+/// `paper` convention (τ of the predicted quantile), squared TD error.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LossConfig {
     /// Which loss.
@@ -78,8 +85,14 @@ pub struct LossConfig {
     pub alpha: f64,
     /// Huber threshold κ > 0 (quantile losses only).
     pub kappa: f64,
-    /// τ weighting of the quantile loss.
-    pub tau_weighting: TauWeighting,
+    /// Normalisation of the quantile losses (QR-DQN, CQR), and with it their τ weighting;
+    /// DQN and CQL ignore it. Absent from older configs: `paper`.
+    #[serde(default)]
+    pub convention: LossConvention,
+    /// Kernel of the DQN / CQL TD error; the quantile losses ignore it. Absent from older
+    /// configs: `squared`.
+    #[serde(default)]
+    pub td_loss: TdLoss,
 }
 
 impl LossConfig {
@@ -91,8 +104,14 @@ impl LossConfig {
             gamma: 0.99,
             alpha: 1.0,
             kappa: 1.0,
-            tau_weighting: TauWeighting::Predicted,
+            convention: LossConvention::Paper,
+            td_loss: TdLoss::Squared,
         }
+    }
+
+    /// The τ weighting of the quantile loss, as the convention fixes it.
+    pub fn tau_weighting(&self) -> TauWeighting {
+        self.convention.tau_weighting()
     }
 
     /// Checks the ranges, and that the network's quantile count fits the loss.
@@ -120,17 +139,26 @@ impl LossConfig {
     /// The loss for networks with `quantiles` quantiles.
     pub fn init(&self, quantiles: usize) -> Result<OfflineLoss> {
         self.validate(quantiles)?;
-        let qr = || QuantileHuberLoss::new(quantiles, self.kappa, self.tau_weighting);
+        let qr = || {
+            QuantileHuberLoss::new(
+                quantiles,
+                self.kappa,
+                self.convention.tau_weighting(),
+                self.convention.reduction(),
+            )
+        };
+        let dqn = DqnLoss::new(self.td_loss);
         let objective = match self.kind {
-            LossKind::Dqn => Objective::Dqn(DqnLoss),
+            LossKind::Dqn => Objective::Dqn(dqn),
             LossKind::Cql => Objective::Cql(CqlLoss {
-                dqn: DqnLoss,
+                dqn,
                 alpha: self.alpha,
             }),
             LossKind::QrDqn => Objective::Qr(qr()?),
             LossKind::Cqr => Objective::Cqr(CqrLoss {
                 qr: qr()?,
                 alpha: self.alpha,
+                convention: self.convention,
             }),
         };
         Ok(OfflineLoss {
@@ -177,7 +205,8 @@ pub struct LossParts {
     pub total: Tensor<1>,
     /// TD part, unweighted, summed over groups (one per agent when independent). `(1)`.
     pub td: Tensor<1>,
-    /// Conservative term, unweighted, summed over agents (0 for DQN and QR-DQN). `(1)`.
+    /// Conservative term, unweighted, summed over agents (0 for DQN and QR-DQN); for the
+    /// `authors` convention summed over quantiles too. `(1)`.
     pub conservative: Tensor<1>,
 }
 
@@ -223,8 +252,11 @@ impl OfflineLoss {
     /// pred^i = Z^i(o^i, a^i),  next^i = Ẑ^i(o′^i, a*^i)         per agent, (B, N)
     /// groups = mixer(pred, next)                                 I groups, or 1 VDN sum
     /// y_g    = r + γ (1 − d) next_g                              detached
-    /// L      = td_weight · Σ_g td(pred_g, y_g) + α · Σ_i C^i
+    /// L      = td_weight · Σ_g td(pred_g, y_g) + α · s · Σ_i C^i
     /// ```
+    ///
+    /// with td, td_weight and s (1, or N for `authors`) from the loss kind and its
+    /// [`LossConvention`], see [`CqrLoss`].
     ///
     /// # Shapes
     /// - `agents[i]`: see [`AgentQuantiles`]; all with the same B and N
@@ -247,7 +279,11 @@ impl OfflineLoss {
                 a.z.clone()
                     .gather(2, conservative::action_index(a.actions, b, n)); // (B, N, 1)
             if obj.alpha() > 0.0 {
-                let c = conservative::conservative_from(a.z, z_a.clone());
+                let mut c = conservative::conservative_from(a.z, z_a.clone());
+                let scale = obj.conservative_scale();
+                if scale != 1.0 {
+                    c = c.mul_scalar(scale);
+                }
                 conservative = Some(match conservative {
                     Some(acc) => acc.add(c),
                     None => c,

@@ -11,7 +11,7 @@ use crate::error::{Error, Result};
 #[serde(rename_all = "kebab-case")]
 pub enum TauWeighting {
     /// `|τ_j − 1{u < 0}|` with τ of the *predicted* quantile j (Dabney et al. 2018, the
-    /// paper's eq. (6)–(7), SPEC §4). Default.
+    /// paper's eqs. `QRDQN_eq` and `quantile_loss`, SPEC §4). Default.
     #[default]
     Predicted,
     /// τ of the *target* quantile j′: what the authors' code computes, because its τ vector
@@ -20,21 +20,33 @@ pub enum TauWeighting {
     Target,
 }
 
-/// Quantile regression loss with the Huber kernel, paper eq. (6) `QRDQN_eq` and eq. (7)
-/// `quantile_loss`, normalised as in SPEC §4 (and Dabney et al.):
+/// How the quantile term reduces ρ_b,j,j′ over its three axes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QuantileReduction {
+    /// `mean_b (1/N²) Σ_j Σ_j′ ρ`: the paper's eq. `QRDQN_eq` as printed. Default.
+    #[default]
+    MeanBoth,
+    /// `mean_b Σ_j mean_j′ ρ`: Dabney et al. and the authors' code, N times `MeanBoth`.
+    SumMean,
+}
+
+/// Quantile regression loss with the Huber kernel, paper eqs. `QRDQN_eq` and
+/// `quantile_loss`, SPEC §4:
 ///
 /// ```text
 /// u_b,j,j′ = y_b,j′ − Z_j(o_b, a_b)
 /// Huber_κ(u) = ½u²            if |u| ≤ κ
 ///            = κ(|u| − ½κ)    otherwise
 /// ρ_b,j,j′ = |τ_j − 1{u_b,j,j′ < 0}| · Huber_κ(u_b,j,j′),   τ_j = (2j + 1) / (2N)
-/// L = mean_b Σ_j mean_j′ ρ_b,j,j′
+/// L = mean_b (1/N²) Σ_j Σ_j′ ρ_b,j,j′          QuantileReduction::MeanBoth (paper)
+/// L = mean_b Σ_j mean_j′ ρ_b,j,j′              QuantileReduction::SumMean (Dabney, authors)
 /// ```
 ///
-/// The paper's eq. (6) writes 1/N² Σ_j Σ_j′, i.e. `L / N`; we follow the SPEC (and the
-/// authors' code, `sum(dim=1).mean(dim=1)`). The paper's eq. (7) also has a stray minus
-/// sign in front of ½u²; the loss above is the standard (non-negative) one. Dabney et al.
-/// divide the Huber term by κ; with the default κ = 1 that is the same.
+/// Which one, and which τ, follows from the run's
+/// [`LossConvention`](super::LossConvention). The paper's eq. `quantile_loss` has a stray
+/// minus sign in front of ½u²; the loss above is the standard (non-negative) one. Dabney et
+/// al. divide the Huber term by κ; with the default κ = 1 that is the same.
 /// With [`TauWeighting::Target`], τ_j′ replaces τ_j (the authors' code).
 ///
 /// # Shapes
@@ -45,12 +57,18 @@ pub enum TauWeighting {
 pub struct QuantileHuberLoss {
     kappa: f64,
     weighting: TauWeighting,
+    reduction: QuantileReduction,
     taus: Vec<f32>,
 }
 
 impl QuantileHuberLoss {
     /// A loss for `quantiles` quantiles at the midpoints τ_j = (2j + 1)/(2N).
-    pub fn new(quantiles: usize, kappa: f64, weighting: TauWeighting) -> Result<Self> {
+    pub fn new(
+        quantiles: usize,
+        kappa: f64,
+        weighting: TauWeighting,
+        reduction: QuantileReduction,
+    ) -> Result<Self> {
         if quantiles == 0 {
             return Err(Error::config("quantiles", 0, "an integer ≥ 1"));
         }
@@ -61,6 +79,7 @@ impl QuantileHuberLoss {
         Ok(Self {
             kappa,
             weighting,
+            reduction,
             taus,
         })
     }
@@ -73,6 +92,16 @@ impl QuantileHuberLoss {
     /// The τ weighting.
     pub fn weighting(&self) -> TauWeighting {
         self.weighting
+    }
+
+    /// Number of quantiles N.
+    pub fn quantiles(&self) -> usize {
+        self.taus.len()
+    }
+
+    /// The reduction over quantiles.
+    pub fn reduction(&self) -> QuantileReduction {
+        self.reduction
     }
 
     /// The loss; see the type's documentation.
@@ -105,8 +134,13 @@ impl QuantileHuberLoss {
         // The indicator is a constant (comparison results carry no gradient).
         let below = u.lower_elem(0.0).float();
         let weight = tau.sub(below).abs();
-        // mean_b Σ_j mean_j′ = Σ over everything / (B · N′)
-        weight.mul(huber).sum().div_scalar((b * n_t) as f64)
+        let divisor = match self.reduction {
+            // mean_b Σ_j mean_j′ = Σ over everything / (B · N′)
+            QuantileReduction::SumMean => b * n_t,
+            // mean_b (1/N²) Σ_j Σ_j′ = Σ over everything / (B · N · N′)
+            QuantileReduction::MeanBoth => b * n * n_t,
+        };
+        weight.mul(huber).sum().div_scalar(divisor as f64)
     }
 }
 

@@ -13,14 +13,14 @@ pub enum Mixer {
     /// parameters are disjoint, so each agent's gradient is that of its own loss).
     #[default]
     Independent,
-    /// VDN, paper eq. (3) `value_dec_eq`: one TD loss on the sums over agents,
+    /// VDN, paper eq. `value_dec_eq`: one TD loss on the sums over agents,
     ///
     /// ```text
     /// Z_tot,j(s, a)  = Σ_i Z^i_j(o^i, a^i)
     /// Ẑ_tot,j′(s′)  = Σ_i Ẑ^i_j′(o′^i, a*^i),   a*^i greedy for agent i alone
     /// ```
     ///
-    /// (eqs. (4), (5), (11)); the conservative term stays per agent and is summed.
+    /// (eqs. `Ind_DQN_CTDE`, `Ind_CQL_CTDE`, `CTDE_CQR`); the conservative term stays per agent and is summed.
     Vdn,
 }
 

@@ -1,4 +1,5 @@
-//! The MAML meta-gradient of one task (SPEC §4.1, the paper's eqs. 6–8).
+//! The MAML meta-gradient of one task (SPEC §4.1; the paper's eqs. `maml_1`, `maml_2`,
+//! `task_update`, `meta_optimization`).
 //!
 //! With support minibatches b_0 … b_{k−1}, a query minibatch q and Bellman targets from a
 //! fixed stop-gradient copy T of the meta-parameters:
