@@ -55,6 +55,15 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+    /// A collection's manifest is missing, incomplete or of another format, or a file
+    /// does not match what the manifest records.
+    #[error("collection `{path}`: {message}")]
+    Manifest {
+        /// The manifest or dataset file involved.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
     /// A dataset file is malformed.
     #[error("dataset `{path}`: {message}")]
     Dataset {

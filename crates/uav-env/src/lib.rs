@@ -28,25 +28,31 @@
 //! No ML or Python dependency: the learner (`cqr-learn`) and the Python module
 //! (`mcqr_env`) build on this crate.
 
+mod atomic;
 mod batch;
 mod config;
 pub mod dataset;
 mod env;
 mod error;
 mod kernel;
+pub mod manifest;
 mod metrics;
 mod policy;
+pub mod protocol;
 mod rng;
 mod task;
 mod transitions;
 
+pub use atomic::{remove_stale_temps, temp_path, write_atomic, write_atomic_with};
 pub use batch::BatchEnv;
 pub use config::{EnvConfig, Fading};
 pub use dataset::{Behaviour, Dataset, DatasetError, DatasetMeta, SplitSizes, SplitStats};
 pub use env::{DIRECTIONS, Env, EnvState, Step, StepInfo, decode_action, encode_action};
 pub use error::{Error, Result};
-pub use metrics::{EvalMetrics, RETURN_SCALE, UavMetrics, cvar, dbm, evaluate, mean};
+pub use manifest::{Manifest, ManifestEntry};
+pub use metrics::{EvalMetrics, Metric, RETURN_SCALE, UavMetrics, cvar, dbm, evaluate, mean};
 pub use policy::{Baseline, DetPolicy, Policy, RandomPolicy};
+pub use protocol::{JobSeeds, RowsFile, ScoreRow, job_seeds, score_policy};
 pub use rng::{EnvRng, splitmix64};
 pub use task::{Task, TaskDistribution, TaskList};
 pub use transitions::Transitions;

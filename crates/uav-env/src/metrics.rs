@@ -1,5 +1,20 @@
 //! SPEC §2 metrics: return, normalized return, CVaR_α, AoI, power in dBm, violation rate,
 //! and [`evaluate`], which runs a policy for n episodes of a task side by side.
+//!
+//! This is the project's one definition of CVaR and of power in dBm; [`Metric`] names
+//! every statistic a report may select, so none is picked by string.
+//!
+//! # Power, three ways (issue "power defined both ways")
+//!
+//! SPEC §2 defines **power (dBm)** as the dBm of the *mean watts per transmission*
+//! ([`EvalMetrics::power_dbm`]). Two other readings are reported beside it, never instead:
+//! - [`EvalMetrics::power_dbm_mean_of_tx`]: the mean over transmissions of each
+//!   transmission's dBm (a geometric mean in watts, so never above `power_dbm`);
+//! - [`EvalMetrics::power_dbm_all_steps`]: the dBm of the mean power over *all* UAV-steps,
+//!   0 W for a step without transmission (`power_dbm` + 10·log10 `tx_per_step`), which
+//!   rewards transmitting less.
+
+use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
@@ -49,10 +64,21 @@ pub fn mean(v: &[f64]) -> f64 {
 /// Per-UAV part of an evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct UavMetrics {
-    /// Mean transmit power per transmission of this UAV, dBm (`None` if it never transmitted).
+    /// dBm of this UAV's mean transmit power per transmission (`None` if it never
+    /// transmitted).
     pub power_dbm: Option<f64>,
+    /// Mean over this UAV's transmissions of each one's dBm (`None` if it never transmitted).
+    #[serde(default)]
+    pub power_dbm_mean_of_tx: Option<f64>,
+    /// dBm of this UAV's mean power over all its steps, 0 W where it did not transmit
+    /// (`None` if that mean is 0 W).
+    #[serde(default)]
+    pub power_dbm_all_steps: Option<f64>,
     /// Transmissions made.
     pub transmissions: u64,
+    /// Transmissions per step of this UAV.
+    #[serde(default)]
+    pub tx_per_step: f64,
     /// Share of this UAV's steps inside the risk region, %.
     pub violation_pct: f64,
     /// Penalties this UAV triggered.
@@ -78,8 +104,19 @@ pub struct EvalMetrics {
     pub normalized_cvar: f64,
     /// Mean AoI over devices, steps and episodes.
     pub aoi: f64,
-    /// Mean transmit power per transmission over all UAVs, dBm (`None` if none).
+    /// SPEC §2 power: dBm of the mean transmit power per transmission over all UAVs, in
+    /// W without λ (`None` if nothing was transmitted).
     pub power_dbm: Option<f64>,
+    /// Mean over all transmissions of each transmission's dBm (`None` if none).
+    #[serde(default)]
+    pub power_dbm_mean_of_tx: Option<f64>,
+    /// dBm of the mean power over all UAV-steps, 0 W for steps without a transmission
+    /// (`None` if that mean is 0 W).
+    #[serde(default)]
+    pub power_dbm_all_steps: Option<f64>,
+    /// Transmissions per UAV-step, in [0, 1].
+    #[serde(default)]
+    pub tx_per_step: f64,
     /// Share of UAV-steps inside the risk region, %.
     pub violation_pct: f64,
     /// Per-UAV breakdown.
@@ -105,6 +142,7 @@ pub fn evaluate(
     let mut returns = vec![0.0; episodes];
     let mut aoi_sum = 0.0;
     let mut power_sum = vec![0.0; agents];
+    let mut dbm_sum = vec![0.0; agents];
     let mut tx = vec![0u64; agents];
     let mut viol = vec![0u64; agents];
     let mut pens = vec![0u64; agents];
@@ -119,6 +157,7 @@ pub fn evaluate(
             let i = j % agents;
             if s >= 0 {
                 power_sum[i] += batch.power_w()[j];
+                dbm_sum[i] += dbm(batch.power_w()[j]);
                 tx[i] += 1;
             }
             viol[i] += batch.in_risk()[j] as u64;
@@ -129,14 +168,25 @@ pub fn evaluate(
     let mean_return = mean(&returns);
     let c = cvar(&returns, alpha)?;
     let per_uav = (0..agents)
-        .map(|i| UavMetrics {
-            power_dbm: (tx[i] > 0).then(|| dbm(power_sum[i] / tx[i] as f64)),
-            transmissions: tx[i],
-            violation_pct: 100.0 * viol[i] as f64 / steps as f64,
-            penalties: pens[i],
+        .map(|i| {
+            let p = PowerStats::of(power_sum[i], dbm_sum[i], tx[i], steps);
+            UavMetrics {
+                power_dbm: p.power_dbm,
+                power_dbm_mean_of_tx: p.power_dbm_mean_of_tx,
+                power_dbm_all_steps: p.power_dbm_all_steps,
+                transmissions: tx[i],
+                tx_per_step: p.tx_per_step,
+                violation_pct: 100.0 * viol[i] as f64 / steps as f64,
+                penalties: pens[i],
+            }
         })
         .collect();
-    let tx_all: u64 = tx.iter().sum();
+    let all = PowerStats::of(
+        power_sum.iter().sum(),
+        dbm_sum.iter().sum(),
+        tx.iter().sum(),
+        steps * agents as u64,
+    );
     Ok(EvalMetrics {
         episodes,
         mean_return,
@@ -145,11 +195,155 @@ pub fn evaluate(
         cvar: c,
         normalized_cvar: c / RETURN_SCALE,
         aoi: aoi_sum / steps as f64,
-        power_dbm: (tx_all > 0).then(|| dbm(power_sum.iter().sum::<f64>() / tx_all as f64)),
+        power_dbm: all.power_dbm,
+        power_dbm_mean_of_tx: all.power_dbm_mean_of_tx,
+        power_dbm_all_steps: all.power_dbm_all_steps,
+        tx_per_step: all.tx_per_step,
         violation_pct: 100.0 * viol.iter().sum::<u64>() as f64 / (steps * agents as u64) as f64,
         per_uav,
         returns,
     })
+}
+
+/// The three power readings and the transmission rate of `tx` transmissions over `steps`
+/// UAV-steps, from the sums of their watts and of their dBm.
+struct PowerStats {
+    power_dbm: Option<f64>,
+    power_dbm_mean_of_tx: Option<f64>,
+    power_dbm_all_steps: Option<f64>,
+    tx_per_step: f64,
+}
+
+impl PowerStats {
+    fn of(watts_sum: f64, dbm_sum: f64, tx: u64, steps: u64) -> Self {
+        PowerStats {
+            power_dbm: (tx > 0).then(|| dbm(watts_sum / tx as f64)),
+            power_dbm_mean_of_tx: (tx > 0).then(|| dbm_sum / tx as f64),
+            power_dbm_all_steps: (steps > 0 && watts_sum > 0.0)
+                .then(|| dbm(watts_sum / steps as f64)),
+            tx_per_step: if steps == 0 {
+                0.0
+            } else {
+                tx as f64 / steps as f64
+            },
+        }
+    }
+}
+
+/// A statistic of one evaluation, by name: what reports, tables and verdicts select.
+///
+/// Text form (serde and [`FromStr`]): the kebab-case names of [`Metric::ALL`], e.g.
+/// `normalized-cvar`, `power-dbm-all-steps`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Metric {
+    /// Mean episode return.
+    Return,
+    /// Mean episode return / 1000.
+    NormalizedReturn,
+    /// CVaR_α of the episode returns.
+    Cvar,
+    /// CVaR_α / 1000.
+    NormalizedCvar,
+    /// Mean AoI over devices, steps and episodes.
+    Aoi,
+    /// SPEC §2 power: dBm of the mean watts per transmission.
+    PowerDbm,
+    /// Mean over transmissions of each transmission's dBm.
+    PowerDbmMeanOfTx,
+    /// dBm of the mean power over all UAV-steps (0 W without a transmission).
+    PowerDbmAllSteps,
+    /// Transmissions per UAV-step.
+    TxPerStep,
+    /// Share of UAV-steps inside the risk region, %.
+    ViolationPct,
+}
+
+impl Metric {
+    /// Every metric, in table order.
+    pub const ALL: [Metric; 10] = [
+        Metric::Return,
+        Metric::NormalizedReturn,
+        Metric::Cvar,
+        Metric::NormalizedCvar,
+        Metric::Aoi,
+        Metric::PowerDbm,
+        Metric::PowerDbmMeanOfTx,
+        Metric::PowerDbmAllSteps,
+        Metric::TxPerStep,
+        Metric::ViolationPct,
+    ];
+
+    /// The text name (`normalized-cvar`), as serde writes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Metric::Return => "return",
+            Metric::NormalizedReturn => "normalized-return",
+            Metric::Cvar => "cvar",
+            Metric::NormalizedCvar => "normalized-cvar",
+            Metric::Aoi => "aoi",
+            Metric::PowerDbm => "power-dbm",
+            Metric::PowerDbmMeanOfTx => "power-dbm-mean-of-tx",
+            Metric::PowerDbmAllSteps => "power-dbm-all-steps",
+            Metric::TxPerStep => "tx-per-step",
+            Metric::ViolationPct => "violation-pct",
+        }
+    }
+
+    /// A human label for tables and axes.
+    pub fn label(self) -> &'static str {
+        match self {
+            Metric::Return => "average return",
+            Metric::NormalizedReturn => "normalized return (÷1000)",
+            Metric::Cvar => "CVaR of returns",
+            Metric::NormalizedCvar => "normalized CVaR (÷1000)",
+            Metric::Aoi => "AoI",
+            Metric::PowerDbm => "power per transmission (dBm)",
+            Metric::PowerDbmMeanOfTx => "mean of transmissions' dBm",
+            Metric::PowerDbmAllSteps => "power over all UAV-steps (dBm)",
+            Metric::TxPerStep => "transmissions per UAV-step",
+            Metric::ViolationPct => "violation rate (%)",
+        }
+    }
+
+    /// This metric of an evaluation (`None` for a power reading without transmissions).
+    pub fn of(&self, m: &EvalMetrics) -> Option<f64> {
+        match self {
+            Metric::Return => Some(m.mean_return),
+            Metric::NormalizedReturn => Some(m.normalized_return),
+            Metric::Cvar => Some(m.cvar),
+            Metric::NormalizedCvar => Some(m.normalized_cvar),
+            Metric::Aoi => Some(m.aoi),
+            Metric::PowerDbm => m.power_dbm,
+            Metric::PowerDbmMeanOfTx => m.power_dbm_mean_of_tx,
+            Metric::PowerDbmAllSteps => m.power_dbm_all_steps,
+            Metric::TxPerStep => Some(m.tx_per_step),
+            Metric::ViolationPct => Some(m.violation_pct),
+        }
+    }
+}
+
+impl std::fmt::Display for Metric {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Metric {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Metric::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Metric::ALL.iter().map(|m| m.name()).collect();
+                Error::config(
+                    "metric",
+                    format!("{s:?}"),
+                    format!("one of: {}", names.join(", ")),
+                )
+            })
+    }
 }
 
 #[cfg(test)]
@@ -181,5 +375,109 @@ mod tests {
         assert!((dbm(1e-3) - 0.0).abs() < 1e-12);
         assert!((dbm(1.0) - 30.0).abs() < 1e-12);
         assert!((dbm(9.3e-3) - 9.684_829_485_539_35).abs() < 1e-9);
+    }
+
+    /// A hand case: one UAV, 4 steps, transmissions of 1 mW and 100 mW in two of them.
+    fn hand_metrics() -> EvalMetrics {
+        let p = PowerStats::of(1e-3 + 1e-1, dbm(1e-3) + dbm(1e-1), 2, 4);
+        EvalMetrics {
+            episodes: 2,
+            returns: vec![-1000.0, -3000.0],
+            mean_return: -2000.0,
+            normalized_return: -2.0,
+            cvar_alpha: 0.5,
+            cvar: -3000.0,
+            normalized_cvar: -3.0,
+            aoi: 4.5,
+            power_dbm: p.power_dbm,
+            power_dbm_mean_of_tx: p.power_dbm_mean_of_tx,
+            power_dbm_all_steps: p.power_dbm_all_steps,
+            tx_per_step: p.tx_per_step,
+            violation_pct: 25.0,
+            per_uav: vec![],
+        }
+    }
+
+    #[test]
+    fn power_three_ways_hand_case() {
+        let m = hand_metrics();
+        // Mean watts per transmission 50.5 mW → 17.03 dBm.
+        assert!((m.power_dbm.unwrap() - 10.0 * 50.5f64.log10()).abs() < 1e-12);
+        // Mean of 0 dBm and 20 dBm.
+        assert!((m.power_dbm_mean_of_tx.unwrap() - 10.0).abs() < 1e-12);
+        // 101 mW over 4 steps = 25.25 mW.
+        assert!((m.power_dbm_all_steps.unwrap() - 10.0 * 25.25f64.log10()).abs() < 1e-12);
+        assert_eq!(m.tx_per_step, 0.5);
+        // No transmission: no power reading, rate 0.
+        let none = PowerStats::of(0.0, 0.0, 0, 4);
+        assert_eq!(
+            (
+                none.power_dbm,
+                none.power_dbm_mean_of_tx,
+                none.power_dbm_all_steps
+            ),
+            (None, None, None)
+        );
+        assert_eq!(none.tx_per_step, 0.0);
+    }
+
+    #[test]
+    fn metric_of_each_variant_on_a_hand_case() {
+        let m = hand_metrics();
+        let want = [
+            (Metric::Return, Some(-2000.0)),
+            (Metric::NormalizedReturn, Some(-2.0)),
+            (Metric::Cvar, Some(-3000.0)),
+            (Metric::NormalizedCvar, Some(-3.0)),
+            (Metric::Aoi, Some(4.5)),
+            (Metric::PowerDbm, m.power_dbm),
+            (Metric::PowerDbmMeanOfTx, Some(10.0)),
+            (Metric::PowerDbmAllSteps, m.power_dbm_all_steps),
+            (Metric::TxPerStep, Some(0.5)),
+            (Metric::ViolationPct, Some(25.0)),
+        ];
+        assert_eq!(want.len(), Metric::ALL.len());
+        for ((metric, value), listed) in want.into_iter().zip(Metric::ALL) {
+            assert_eq!(metric, listed, "Metric::ALL order");
+            let got = metric.of(&m);
+            match (got, value) {
+                (Some(g), Some(v)) => assert!((g - v).abs() < 1e-12, "{metric}: {g} vs {v}"),
+                _ => assert_eq!(got, value, "{metric}"),
+            }
+            // Name, serde and FromStr agree; the label is for people.
+            assert_eq!(metric.name().parse::<Metric>().unwrap(), metric);
+            assert_eq!(
+                serde_json::to_string(&metric).unwrap(),
+                format!("\"{}\"", metric.name())
+            );
+            assert!(!metric.label().is_empty());
+        }
+        let e = "power".parse::<Metric>().unwrap_err().to_string();
+        assert!(
+            e.contains("metric") && e.contains("power-dbm-all-steps") && e.contains("\"power\""),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn evaluate_reports_the_three_power_readings_consistently() {
+        use crate::{DetPolicy, TaskDistribution};
+        let cfg = EnvConfig::paper();
+        let task = TaskDistribution::new(&cfg).sample(3);
+        let mut p = DetPolicy::new(&cfg, &task).unwrap();
+        let m = evaluate(&cfg, &task, &mut p, 4, 1, 0.15).unwrap();
+        let (p, g, all) = (
+            m.power_dbm.unwrap(),
+            m.power_dbm_mean_of_tx.unwrap(),
+            m.power_dbm_all_steps.unwrap(),
+        );
+        // det schedules every step: one transmission per UAV-step.
+        assert_eq!(m.tx_per_step, 1.0);
+        assert!(g <= p + 1e-9, "mean of dBm {g} ≤ dBm of mean {p}");
+        assert!((all - (p + 10.0 * m.tx_per_step.log10())).abs() < 1e-9);
+        for u in &m.per_uav {
+            assert_eq!(u.tx_per_step, 1.0);
+            assert!(u.power_dbm_mean_of_tx.unwrap() <= u.power_dbm.unwrap() + 1e-9);
+        }
     }
 }

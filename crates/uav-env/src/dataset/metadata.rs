@@ -113,6 +113,13 @@ pub struct DatasetMeta {
     pub support_start: u64,
     /// Index in the behaviour's experience stream of the first query row.
     pub query_start: u64,
+    /// The risk penalty under which the stored rewards were computed, when it differs
+    /// from `config.penalty` (SPEC §3: the authors collected under 1100 and evaluate
+    /// under 300); `None` = the env's own. Stored as key `collection_penalty` of the
+    /// `mcqr.dataset` record, only when set, so files without it keep their bytes; older
+    /// files, which lack it, read as `None`.
+    #[serde(default)]
+    pub collection_penalty: Option<f64>,
     /// Dataset format version (set by the writer: [`super::FORMAT_VERSION`]).
     pub format_version: u32,
     /// Version of `uav-env` that wrote the file (set by the writer).
@@ -137,8 +144,29 @@ impl DatasetMeta {
             seed,
             support_start: 0,
             query_start: 0,
+            collection_penalty: None,
             format_version: super::FORMAT_VERSION,
             crate_version: super::CRATE_VERSION.to_string(),
+        }
+    }
+}
+
+impl DatasetMeta {
+    /// The penalty the stored rewards were computed under: `collection_penalty`, else the
+    /// config's.
+    pub fn reward_penalty(&self) -> f64 {
+        self.collection_penalty.unwrap_or(self.config.penalty)
+    }
+
+    /// Checks `collection_penalty` (finite, ≥ 0; naming the key).
+    pub(crate) fn validate_penalty(&self) -> Result<()> {
+        match self.collection_penalty {
+            Some(p) if !(p.is_finite() && p >= 0.0) => Err(Error::config(
+                "collection_penalty",
+                p,
+                "must be a finite number ≥ 0 (or absent: the env's own penalty)",
+            )),
+            _ => Ok(()),
         }
     }
 }
@@ -195,7 +223,13 @@ pub(crate) fn to_records(meta: &DatasetMeta, counts: Counts) -> Vec<mcap::record
                 ("agents", counts.agents.to_string()),
                 ("obs_dim", counts.obs_dim.to_string()),
                 ("rows_per_message", counts.rows_per_message.to_string()),
-            ],
+            ]
+            .into_iter()
+            .chain(
+                meta.collection_penalty
+                    .map(|p| ("collection_penalty", p.to_string())),
+            )
+            .collect(),
         ),
         rec(
             META_TASK,
@@ -263,6 +297,20 @@ pub(crate) fn from_records(
         })
     };
     let format_version = num("format_version")? as u32;
+    let collection_penalty = match records
+        .get(META_DATASET)
+        .and_then(|r| r.get("collection_penalty"))
+    {
+        None => None,
+        Some(v) => Some(v.parse::<f64>().map_err(|_| {
+            DatasetError::invalid(
+                path,
+                format!(
+                    "metadata `{META_DATASET}` key `collection_penalty` = {v:?} is not a number"
+                ),
+            )
+        })?),
+    };
     let meta = DatasetMeta {
         name: get(META_DATASET, "name")?.to_string(),
         config: parse_json(path, META_CONFIG, get(META_CONFIG, "json")?)?,
@@ -271,6 +319,7 @@ pub(crate) fn from_records(
         seed: num("seed")?,
         support_start: num("support_start")?,
         query_start: num("query_start")?,
+        collection_penalty,
         format_version,
         crate_version: get(META_DATASET, "crate_version")?.to_string(),
     };
@@ -306,5 +355,44 @@ mod tests {
         }
         let b = Behaviour::EpsDet { epsilon: 0.25 };
         assert_eq!(b.label().parse::<Behaviour>().unwrap(), b);
+    }
+
+    #[test]
+    fn collection_penalty_round_trips_and_old_files_read_as_none() {
+        use crate::{Dataset, SplitSizes, TaskDistribution};
+        let cfg = EnvConfig::paper();
+        let task = TaskDistribution::new(&cfg).sample(2);
+        let sizes = SplitSizes {
+            support: 20,
+            query: 10,
+        };
+        let plain = Dataset::collect("t", &cfg, &task, &Behaviour::Det, 3, sizes).unwrap();
+        assert_eq!(plain.meta.collection_penalty, None);
+        assert_eq!(plain.meta.reward_penalty(), 300.0);
+        let bytes = plain.to_bytes().unwrap();
+        // Old files (no key) read as None; files without the penalty keep their layout.
+        assert_eq!(
+            Dataset::from_bytes(&bytes).unwrap().meta.collection_penalty,
+            None
+        );
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(!text.contains("collection_penalty"));
+
+        let mut ds = plain.clone();
+        ds.meta.collection_penalty = Some(1100.0);
+        assert_eq!(ds.meta.reward_penalty(), 1100.0);
+        let back = Dataset::from_bytes(&ds.to_bytes().unwrap()).unwrap();
+        assert_eq!(back.meta.collection_penalty, Some(1100.0));
+        assert_eq!(back, ds);
+        // Through the serde form too (Python's `meta` dict), with old JSON lacking the key.
+        let mut v = serde_json::to_value(&ds.meta).unwrap();
+        assert_eq!(v["collection_penalty"], 1100.0);
+        v.as_object_mut().unwrap().remove("collection_penalty");
+        let old: DatasetMeta = serde_json::from_value(v).unwrap();
+        assert_eq!(old.collection_penalty, None);
+
+        ds.meta.collection_penalty = Some(-1.0);
+        let e = ds.to_bytes().unwrap_err().to_string();
+        assert!(e.contains("collection_penalty"), "{e}");
     }
 }

@@ -44,21 +44,28 @@ impl Dataset {
     pub fn read_meta(path: impl AsRef<Path>) -> DatasetResult<(DatasetMeta, usize, usize)> {
         let path = path.as_ref();
         let bytes = std::fs::read(path).map_err(|e| DatasetError::io(path, e))?;
-        let p = path.display().to_string();
-        check_magic(&bytes, &p)?;
+        Self::read_meta_at(&bytes, &path.display().to_string())
+    }
+
+    /// [`Dataset::read_meta`] of a file's bytes; errors name `path`.
+    pub(crate) fn read_meta_at(
+        bytes: &[u8],
+        p: &str,
+    ) -> DatasetResult<(DatasetMeta, usize, usize)> {
+        check_magic(bytes, p)?;
         let mut records = BTreeMap::new();
         let opts = LinearReaderOptions::default()
             .with_emit_chunks(true)
             .with_record_length_limit(RECORD_LIMIT);
-        scan(&bytes, &p, opts, |opcode, data| {
+        scan(bytes, p, opts, |opcode, data| {
             if opcode == op::METADATA
-                && let Record::Metadata(m) = parse(&p, opcode, data)?
+                && let Record::Metadata(m) = parse(p, opcode, data)?
             {
                 records.insert(m.name, m.metadata);
             }
             Ok(())
         })?;
-        let (meta, counts) = parse_meta(&p, &records)?;
+        let (meta, counts) = parse_meta(p, &records)?;
         Ok((meta, counts.support, counts.query))
     }
 

@@ -3,8 +3,8 @@
 //! only on the data.
 
 use std::collections::BTreeMap;
-use std::io::{BufWriter, Cursor, Seek, Write};
-use std::path::{Path, PathBuf};
+use std::io::{Cursor, Seek, Write};
+use std::path::Path;
 
 use prost::Message as _;
 
@@ -47,6 +47,9 @@ impl Dataset {
             .behaviour
             .validate()
             .map_err(|e| inv(e.to_string()))?;
+        self.meta
+            .validate_penalty()
+            .map_err(|e| inv(e.to_string()))?;
         let agents = cfg.uavs as usize;
         let obs_dim = cfg.obs_dim();
         let actions = cfg.num_actions() as u32;
@@ -74,29 +77,23 @@ impl Dataset {
         Ok(())
     }
 
-    /// Writes the dataset to `path` atomically: into a temporary file in the same
-    /// directory, synced, then renamed over `path`. An interrupted write leaves at most
-    /// a `.tmp` file, never a file that looks complete.
+    /// Writes the dataset to `path` atomically ([`crate::write_atomic_with`]): into a
+    /// temporary file in the same directory, synced, then renamed over `path`. An
+    /// interrupted write leaves at most a `.NAME.tmp-PID` file, never a file that looks
+    /// complete.
     pub fn write(&self, path: impl AsRef<Path>) -> DatasetResult<()> {
         let path = path.as_ref();
         self.validate_at(&path.display().to_string())?;
-        let tmp = temp_path(path);
-        let result = (|| {
-            let file = std::fs::File::create(&tmp).map_err(|e| DatasetError::io(&tmp, e))?;
-            let mut out = BufWriter::with_capacity(1 << 20, file);
-            self.write_to(&mut out)
-                .map_err(|e| rename_error_path(e, path))?;
-            let file = out
-                .into_inner()
-                .map_err(|e| DatasetError::io(&tmp, e.into_error()))?;
-            file.sync_all().map_err(|e| DatasetError::io(&tmp, e))?;
-            drop(file);
-            std::fs::rename(&tmp, path).map_err(|e| DatasetError::io(path, e))
-        })();
-        if result.is_err() {
-            let _ = std::fs::remove_file(&tmp);
-        }
-        result
+        crate::atomic::write_atomic_with(path, |out| {
+            self.write_to(out).map_err(|e| match e {
+                DatasetError::Io { source, .. } => source,
+                other => std::io::Error::other(other.to_string()),
+            })
+        })
+        .map_err(|e| match e {
+            crate::Error::Io { source, .. } => DatasetError::io(path, source),
+            other => DatasetError::invalid(&path.display().to_string(), other.to_string()),
+        })
     }
 
     /// The file's bytes, in memory (what [`Dataset::write`] puts on disk).
@@ -191,21 +188,5 @@ fn chunk_of(split: Split, t: &Transitions, start: usize, end: usize) -> Transiti
         in_risk: flags(&t.in_risk[start * a..end * a]),
         penalty: flags(&t.penalty[start * a..end * a]),
         served: t.served[start * a..end * a].to_vec(),
-    }
-}
-
-/// `dir/.name.tmp-PID`: same directory (so the rename is atomic), hidden, per process.
-fn temp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "dataset.mcap".into());
-    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
-}
-
-fn rename_error_path(e: DatasetError, path: &Path) -> DatasetError {
-    match e {
-        DatasetError::Io { source, .. } => DatasetError::io(path, source),
-        other => other,
     }
 }
