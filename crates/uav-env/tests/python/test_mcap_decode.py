@@ -3,7 +3,9 @@ packages `mcap` and `mcap-protobuf-support`.
 
 Run (after `cargo build --release -p mcqr-cli`):
     python -m pytest -W error crates/uav-env/tests/python
-The CLI is taken from $MCQR_CLI, else target/release/mcqr-cli of this checkout.
+The CLI is taken from $MCQR_CLI, else release/mcqr-cli of the checkout's cargo target
+directory: $CARGO_TARGET_DIR if set (relative to the checkout root if relative), else the
+`target_directory` that `cargo metadata` reports, else target/.
 """
 
 from __future__ import annotations
@@ -23,8 +25,24 @@ from mcqr_mcap import read_dataset  # noqa: E402
 ROOT = Path(__file__).resolve().parents[4]
 
 
+def target_dir() -> Path:
+    env = os.environ.get("CARGO_TARGET_DIR")
+    if env:
+        return ROOT / env  # an absolute $CARGO_TARGET_DIR replaces ROOT
+    try:
+        r = subprocess.run(
+            ["cargo", "metadata", "--format-version", "1", "--no-deps"],
+            cwd=ROOT, capture_output=True, text=True, timeout=60,
+        )
+        if r.returncode == 0:
+            return Path(json.loads(r.stdout)["target_directory"])
+    except (OSError, subprocess.TimeoutExpired, ValueError, KeyError):
+        pass
+    return ROOT / "target"
+
+
 def cli() -> str:
-    exe = os.environ.get("MCQR_CLI") or str(ROOT / "target" / "release" / "mcqr-cli")
+    exe = os.environ.get("MCQR_CLI") or str(target_dir() / "release" / "mcqr-cli")
     if not Path(exe).is_file():
         pytest.fail(f"mcqr-cli not found at {exe}: run `cargo build --release -p mcqr-cli` or set MCQR_CLI")
     return exe
