@@ -5,7 +5,7 @@ use std::fmt::Display;
 
 use numpy::{PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyList, PyTuple};
+use pyo3::types::{PyBool, PyInt, PyList, PyTuple};
 
 use crate::errors::action_err;
 
@@ -109,6 +109,11 @@ pub(crate) fn extract(
                 )));
             }
             let v: i64 = item.extract().map_err(|_| {
+                if item.is_instance_of::<PyInt>() {
+                    // An int beyond i64 (e.g. 2**63): out of range, named with its value.
+                    let shown = item.str().map(|s| s.to_string()).unwrap_or_default();
+                    return range_err(shown, k, agents, false, num_actions);
+                }
                 let t = item
                     .get_type()
                     .name()

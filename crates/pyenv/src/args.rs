@@ -145,3 +145,35 @@ arg_type!(
     /// `alpha`: a number (the CVaR level; range checked by the metric).
     Alpha(f64), |v| real("alpha", v)
 );
+arg_type!(
+    /// `seeds`: a count ≥ 1.
+    Seeds(usize), |v| count("seeds", v, 1_000_000)
+);
+arg_type!(
+    /// `support` (dataset split size): a count ≥ 1.
+    Support(usize), |v| count("support", v, 100_000_000)
+);
+arg_type!(
+    /// `query` (dataset split size): a count ≥ 1.
+    Query(usize), |v| count("query", v, 100_000_000)
+);
+
+/// An optional count ≥ 1 named `field` (`None` passes).
+pub(crate) fn opt_count(
+    field: &str,
+    v: Option<&Bound<'_, PyAny>>,
+    max: u64,
+) -> PyResult<Option<usize>> {
+    match v {
+        Some(v) if !v.is_none() => Ok(Some(count(field, v, max)?)),
+        _ => Ok(None),
+    }
+}
+arg_type!(
+    /// `train_tasks`: a count ≥ 1.
+    TrainTasks(usize), |v| count("train_tasks", v, 1_000_000)
+);
+arg_type!(
+    /// `test_tasks`: a count ≥ 1.
+    TestTasks(usize), |v| count("test_tasks", v, 1_000_000)
+);

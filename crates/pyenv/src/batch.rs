@@ -1,14 +1,44 @@
 //! `BatchEnv`: n environments stepped per call into preallocated numpy arrays, with the
 //! GIL released while stepping and auto-reset of finished environments.
 
-use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyUntypedArrayMethods};
+use std::sync::{Mutex, MutexGuard, TryLockError};
+
+use numpy::{
+    Element, PyArray1, PyArray2, PyArray3, PyArrayDescrMethods, PyArrayMethods, PyUntypedArray,
+    PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use uav_env::{BatchEnv, Task, TaskDistribution};
 
 use crate::actions;
 use crate::args::{Count, Seed, u64_of};
 use crate::config::PyEnvConfig;
-use crate::errors::{IntoPyResult, ShapeError, new_err, task_err};
+use crate::errors::{ConcurrencyError, IntoPyResult, ShapeError, new_err, task_err};
+
+/// Checks that output array `name` still has `shape`, dtype `T` and C-contiguous memory
+/// (numpy lets a user `resize` it or reassign its `dtype` in place).
+fn check_output<T: Element>(
+    py: Python<'_>,
+    arr: &Bound<'_, PyUntypedArray>,
+    name: &str,
+    shape: &[usize],
+) -> PyResult<()> {
+    let want = numpy::dtype::<T>(py);
+    let dtype = arr.dtype();
+    if arr.shape() != shape || !dtype.is_equiv_to(&want) || !arr.is_c_contiguous() {
+        return Err(new_err::<ShapeError>(
+            format!(
+                "BatchEnv output `{name}` was changed in place: it has shape {:?} and dtype {}, it must keep shape {shape:?}, dtype {} and C order (do not resize it or reassign its dtype; copy it instead)",
+                arr.shape(),
+                dtype.str().map(|s| s.to_string()).unwrap_or_default(),
+                want.str().map(|s| s.to_string()).unwrap_or_default(),
+            ),
+            Some(name),
+            None,
+        ));
+    }
+    Ok(())
+}
 use crate::task::PyTask;
 
 /// `n` environments stepped together. Outputs are numpy arrays allocated once and
@@ -25,12 +55,16 @@ use crate::task::PyTask;
 /// | `served` | (n, uavs) | int32, −1 for none |
 /// | `aoi_mean` | (n,) | float64 |
 ///
-/// The GIL is released while the environments step.
-#[pyclass(name = "BatchEnv", module = "mcqr_env")]
+/// The GIL is released while the environments step. A `BatchEnv` is not shared across
+/// threads: a call while another thread is inside one raises `ConcurrencyError`. An
+/// output array that was resized or had its dtype changed raises `ShapeError` at the
+/// next call that writes it.
+#[pyclass(name = "BatchEnv", module = "mcqr_env", frozen)]
 pub struct PyBatchEnv {
-    batch: BatchEnv,
-    seed: u64,
-    actions: Vec<u32>,
+    inner: Mutex<Inner>,
+    n: usize,
+    agents: usize,
+    obs_dim: usize,
     num_actions: u32,
     state_dim: usize,
     obs: Py<PyArray3<f32>>,
@@ -44,6 +78,13 @@ pub struct PyBatchEnv {
     aoi_mean: Py<PyArray1<f64>>,
 }
 
+/// What a call changes, behind the lock.
+struct Inner {
+    batch: BatchEnv,
+    seed: u64,
+    actions: Vec<u32>,
+}
+
 fn u8_to_bool(dst: &mut [bool], src: &[u8]) {
     for (d, s) in dst.iter_mut().zip(src) {
         *d = *s != 0;
@@ -51,8 +92,43 @@ fn u8_to_bool(dst: &mut [bool], src: &[u8]) {
 }
 
 impl PyBatchEnv {
+    /// The state, or `ConcurrencyError` if another thread is inside this env.
+    fn lock(&self) -> PyResult<MutexGuard<'_, Inner>> {
+        match self.inner.try_lock() {
+            Ok(g) => Ok(g),
+            // A panic cannot happen inside (every failure is a PyErr), but if it did the
+            // state is still consistent enough to read.
+            Err(TryLockError::Poisoned(p)) => Ok(p.into_inner()),
+            Err(TryLockError::WouldBlock) => Err(new_err::<ConcurrencyError>(
+                "this BatchEnv is in use by another thread: envs are not shared across threads; give each thread its own BatchEnv",
+                None,
+                None,
+            )),
+        }
+    }
+
+    /// Checks every output array's shape and dtype.
+    fn check_outputs(&self, py: Python<'_>) -> PyResult<()> {
+        let (n, a, od) = (self.n, self.agents, self.obs_dim);
+        check_output::<f32>(py, self.obs.bind(py).as_untyped(), "obs", &[n, a, od])?;
+        check_output::<f32>(
+            py,
+            self.final_obs.bind(py).as_untyped(),
+            "final_obs",
+            &[n, a, od],
+        )?;
+        check_output::<f64>(py, self.rewards.bind(py).as_untyped(), "rewards", &[n])?;
+        check_output::<bool>(py, self.dones.bind(py).as_untyped(), "dones", &[n])?;
+        check_output::<f64>(py, self.power_w.bind(py).as_untyped(), "power_w", &[n, a])?;
+        check_output::<bool>(py, self.in_risk.bind(py).as_untyped(), "in_risk", &[n, a])?;
+        check_output::<bool>(py, self.penalty.bind(py).as_untyped(), "penalty", &[n, a])?;
+        check_output::<i32>(py, self.served.bind(py).as_untyped(), "served", &[n, a])?;
+        check_output::<f64>(py, self.aoi_mean.bind(py).as_untyped(), "aoi_mean", &[n])
+    }
+
     /// Copies every output of the Rust batch into the numpy arrays (GIL released).
-    fn publish(&mut self, py: Python<'_>, all_final: bool) -> PyResult<()> {
+    fn publish(&self, py: Python<'_>, b: &BatchEnv, all_final: bool) -> PyResult<()> {
+        self.check_outputs(py)?;
         let mut obs = self.obs.bind(py).try_readwrite()?;
         let mut final_obs = self.final_obs.bind(py).try_readwrite()?;
         let mut rewards = self.rewards.bind(py).try_readwrite()?;
@@ -75,7 +151,6 @@ impl PyBatchEnv {
             served.as_slice_mut()?,
             aoi_mean.as_slice_mut()?,
         );
-        let b = &self.batch;
         py.detach(|| {
             copy_out(
                 b, all_final, obs, final_obs, rewards, dones, power_w, in_risk, penalty, served,
@@ -174,8 +249,10 @@ impl PyBatchEnv {
         };
         let batch = py.detach(|| BatchEnv::new(&cfg, &tasks, seed)).py()?;
         let (a, od) = (batch.num_agents(), batch.obs_dim());
-        let mut this = PyBatchEnv {
-            actions: Vec::with_capacity(n * a),
+        let this = PyBatchEnv {
+            n,
+            agents: a,
+            obs_dim: od,
             num_actions: cfg.num_actions() as u32,
             state_dim: cfg.state_dim(),
             obs: PyArray3::zeros(py, [n, a, od], false).unbind(),
@@ -187,10 +264,16 @@ impl PyBatchEnv {
             penalty: PyArray2::zeros(py, [n, a], false).unbind(),
             served: PyArray2::zeros(py, [n, a], false).unbind(),
             aoi_mean: PyArray1::zeros(py, n, false).unbind(),
-            batch,
-            seed,
+            inner: Mutex::new(Inner {
+                actions: Vec::with_capacity(n * a),
+                batch,
+                seed,
+            }),
         };
-        this.publish(py, true)?;
+        {
+            let inner = this.lock()?;
+            this.publish(py, &inner.batch, true)?;
+        }
         Ok(this)
     }
 
@@ -198,17 +281,19 @@ impl PyBatchEnv {
     /// at construction) and returns `obs`.
     #[pyo3(signature = (seed=None))]
     fn reset<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         seed: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray3<f32>>> {
+        let mut inner = self.lock()?;
         let seed = match seed {
             Some(s) if !s.is_none() => u64_of("seed", s)?,
-            _ => self.seed,
+            _ => inner.seed,
         };
-        let batch = &mut self.batch;
+        self.check_outputs(py)?;
+        let batch = &mut inner.batch;
         py.detach(|| batch.reset(seed));
-        self.publish(py, true)?;
+        self.publish(py, &inner.batch, true)?;
         Ok(self.obs.bind(py).clone())
     }
 
@@ -218,7 +303,7 @@ impl PyBatchEnv {
     /// the attributes, overwritten in place.
     #[allow(clippy::type_complexity)]
     fn step<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         actions: &Bound<'py, PyAny>,
     ) -> PyResult<(
@@ -226,11 +311,14 @@ impl PyBatchEnv {
         Bound<'py, PyArray1<f64>>,
         Bound<'py, PyArray1<bool>>,
     )> {
-        let shape = [self.batch.len(), self.batch.num_agents()];
-        actions::extract(actions, &shape, self.num_actions, &mut self.actions)?;
-        let (batch, acts) = (&mut self.batch, &self.actions);
-        py.detach(|| batch.step(acts)).py()?;
-        self.publish(py, false)?;
+        let mut inner = self.lock()?;
+        let shape = [self.n, self.agents];
+        actions::extract(actions, &shape, self.num_actions, &mut inner.actions)?;
+        // Outputs checked before the step, so a changed array leaves the batch untouched.
+        self.check_outputs(py)?;
+        let Inner { batch, actions, .. } = &mut *inner;
+        py.detach(|| batch.step(actions)).py()?;
+        self.publish(py, &inner.batch, false)?;
         Ok((
             self.obs.bind(py).clone(),
             self.rewards.bind(py).clone(),
@@ -238,34 +326,51 @@ impl PyBatchEnv {
         ))
     }
 
-    /// Global states `(n, state_dim)` float32; written into `out` when given.
+    /// Global states `(n, state_dim)` float32; written into `out` when given (a
+    /// C-contiguous float32 array of that shape).
     #[pyo3(signature = (out=None))]
     fn states<'py>(
         &self,
         py: Python<'py>,
-        out: Option<Bound<'py, PyArray2<f32>>>,
+        out: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let shape = [self.batch.len(), self.state_dim];
+        let shape = [self.n, self.state_dim];
+        let out_err = |msg: String| new_err::<ShapeError>(msg, Some("out"), None);
         let out = match out {
-            Some(o) => {
-                if o.shape() != shape {
-                    return Err(new_err::<ShapeError>(
-                        format!(
-                            "`out` has shape {:?}, expected (n, state_dim) = {shape:?}",
-                            o.shape()
-                        ),
-                        Some("out"),
-                        None,
+            Some(o) if !o.is_none() => {
+                let arr = o.cast::<PyUntypedArray>().map_err(|_| {
+                    out_err(format!(
+                        "`out` must be a numpy float32 array of shape (n, state_dim) = {shape:?}, got {}",
+                        o.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+                    ))
+                })?;
+                let dtype = arr.dtype().str().map(|s| s.to_string()).unwrap_or_default();
+                let typed = o.cast::<PyArray2<f32>>().map_err(|_| {
+                    out_err(format!(
+                        "`out` has dtype {dtype} and {} dimension(s), expected dtype float32 ('<f4') and shape (n, state_dim) = {shape:?}",
+                        arr.ndim()
+                    ))
+                })?;
+                if typed.shape() != shape {
+                    return Err(out_err(format!(
+                        "`out` has shape {:?}, expected (n, state_dim) = {shape:?}",
+                        typed.shape()
+                    )));
+                }
+                if !typed.is_c_contiguous() {
+                    return Err(out_err(
+                        "`out` is not C-contiguous; pass np.empty((n, state_dim), np.float32) or np.ascontiguousarray(...)".into(),
                     ));
                 }
-                o
+                typed.clone()
             }
-            None => PyArray2::zeros(py, shape, false),
+            _ => PyArray2::zeros(py, shape, false),
         };
+        let inner = self.lock()?;
         {
             let mut rw = out.try_readwrite()?;
             let slice = rw.as_slice_mut()?;
-            let batch = &self.batch;
+            let batch = &inner.batch;
             py.detach(|| batch.states_into(slice));
         }
         Ok(out)
@@ -274,20 +379,20 @@ impl PyBatchEnv {
     /// Number of environments.
     #[getter]
     fn num_envs(&self) -> usize {
-        self.batch.len()
+        self.n
     }
     fn __len__(&self) -> usize {
-        self.batch.len()
+        self.n
     }
     /// Agents per environment.
     #[getter]
     fn num_agents(&self) -> usize {
-        self.batch.num_agents()
+        self.agents
     }
     /// Observation length per agent.
     #[getter]
     fn obs_dim(&self) -> usize {
-        self.batch.obs_dim()
+        self.obs_dim
     }
     /// Global state length.
     #[getter]
@@ -301,24 +406,26 @@ impl PyBatchEnv {
     }
     /// The configuration.
     #[getter]
-    fn config(&self) -> PyEnvConfig {
-        PyEnvConfig {
-            inner: self.batch.config().clone(),
-        }
+    fn config(&self) -> PyResult<PyEnvConfig> {
+        Ok(PyEnvConfig {
+            inner: self.lock()?.batch.config().clone(),
+        })
     }
     /// Each environment's task.
     #[getter]
-    fn tasks(&self) -> Vec<PyTask> {
-        self.batch
+    fn tasks(&self) -> PyResult<Vec<PyTask>> {
+        Ok(self
+            .lock()?
+            .batch
             .tasks()
             .iter()
             .map(|t| PyTask { inner: t.clone() })
-            .collect()
+            .collect())
     }
     /// Steps taken in the current episode of each environment.
     #[getter]
-    fn t<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u32>> {
-        PyArray1::from_slice(py, self.batch.t())
+    fn t<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<u32>>> {
+        Ok(PyArray1::from_slice(py, self.lock()?.batch.t()))
     }
 
     #[getter]
@@ -361,9 +468,7 @@ impl PyBatchEnv {
     fn __repr__(&self) -> String {
         format!(
             "BatchEnv(n={}, uavs={}, obs_dim={})",
-            self.batch.len(),
-            self.batch.num_agents(),
-            self.batch.obs_dim()
+            self.n, self.agents, self.obs_dim
         )
     }
 }

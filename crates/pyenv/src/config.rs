@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyTuple, PyType};
+use pyo3::types::{PyBool, PyDict, PyInt, PyTuple, PyType};
 use uav_env::{EnvConfig, Fading};
 
 use crate::args::{path_of, real, u32_of};
@@ -33,23 +33,59 @@ pub(crate) const FIELDS: [&str; 18] = [
     "p_max_w",
 ];
 
+/// The allowed range of integer field `name` in words, as `EnvConfig::validate` states
+/// it: found by probing the field's extremes on a copy of `cfg`.
+fn real_range(cfg: &EnvConfig, name: &str, set: impl Fn(&mut EnvConfig, u32)) -> Option<String> {
+    [0, u32::MAX].into_iter().find_map(|x| {
+        let mut probe = cfg.clone();
+        set(&mut probe, x);
+        match probe.validate() {
+            Err(uav_env::Error::Config { field, allowed, .. }) if field == name => Some(allowed),
+            _ => None,
+        }
+    })
+}
+
+/// A `u32` config field; an integer outside `u32` (e.g. `uavs=-1`) is reported with the
+/// field's real range, not `u32`'s.
+fn u32_field(
+    cfg: &EnvConfig,
+    name: &str,
+    v: &Bound<'_, PyAny>,
+    set: impl Fn(&mut EnvConfig, u32),
+) -> PyResult<u32> {
+    u32_of(name, v).map_err(|e| {
+        let is_int = v.is_instance_of::<PyInt>() && !v.is_instance_of::<PyBool>();
+        match (is_int, real_range(cfg, name, set)) {
+            (true, Some(allowed)) => {
+                let shown = v.str().map(|s| s.to_string()).unwrap_or_default();
+                config_err(
+                    name,
+                    format!("invalid config field `{name}` = {shown}: {allowed}"),
+                )
+            }
+            _ => e,
+        }
+    })
+}
+
 /// Sets one field from a Python value; the error names the field.
 fn set_field(cfg: &mut EnvConfig, name: &str, v: &Bound<'_, PyAny>) -> PyResult<()> {
     match name {
-        "grid" => cfg.grid = u32_of(name, v)?,
+        "grid" => cfg.grid = u32_field(cfg, name, v, |c, x| c.grid = x)?,
         "cell_m" => cfg.cell_m = real(name, v)?,
-        "devices" => cfg.devices = u32_of(name, v)?,
-        "uavs" => cfg.uavs = u32_of(name, v)?,
+        "devices" => cfg.devices = u32_field(cfg, name, v, |c, x| c.devices = x)?,
+        "uavs" => cfg.uavs = u32_field(cfg, name, v, |c, x| c.uavs = x)?,
         "altitude_m" => cfg.altitude_m = real(name, v)?,
-        "move_cells" => cfg.move_cells = u32_of(name, v)?,
-        "episode_len" => cfg.episode_len = u32_of(name, v)?,
-        "aoi_max" => cfg.aoi_max = u32_of(name, v)?,
+        "move_cells" => cfg.move_cells = u32_field(cfg, name, v, |c, x| c.move_cells = x)?,
+        "episode_len" => cfg.episode_len = u32_field(cfg, name, v, |c, x| c.episode_len = x)?,
+        "aoi_max" => cfg.aoi_max = u32_field(cfg, name, v, |c, x| c.aoi_max = x)?,
         "bandwidth_hz" => cfg.bandwidth_hz = real(name, v)?,
         "packet_bits" => cfg.packet_bits = real(name, v)?,
         "noise_w" => cfg.noise_w = real(name, v)?,
         "gain_ref" => cfg.gain_ref = real(name, v)?,
-        "risk_w" => cfg.risk_w = u32_of(name, v)?,
-        "risk_h" => cfg.risk_h = u32_of(name, v)?,
+        "risk_w" => cfg.risk_w = u32_field(cfg, name, v, |c, x| c.risk_w = x)?,
+        "risk_h" => cfg.risk_h = u32_field(cfg, name, v, |c, x| c.risk_h = x)?,
         "p_risk" => cfg.p_risk = real(name, v)?,
         "penalty" => cfg.penalty = real(name, v)?,
         "p_max_w" => cfg.p_max_w = real(name, v)?,

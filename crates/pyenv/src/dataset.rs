@@ -4,15 +4,17 @@
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use uav_env::{Behaviour, Dataset, DatasetError as RsDatasetError, SplitSizes, Transitions};
+use uav_env::{
+    Behaviour, Dataset, DatasetError as RsDatasetError, Manifest, SplitSizes, Transitions,
+};
 
-use crate::args::{Count, Seed, path_of};
+use crate::args::{Query, Seed, Support, TestTasks, TrainTasks, path_of};
 use crate::config::PyEnvConfig;
 use crate::convert;
 use crate::errors::{DatasetError, FileError, IntoPyResult, config_err, new_err};
 use crate::task::PyTask;
 
-fn dataset_err(e: RsDatasetError) -> PyErr {
+pub(crate) fn dataset_err(e: RsDatasetError) -> PyErr {
     let path = e.path().to_string();
     match e {
         RsDatasetError::Io { .. } => new_err::<FileError>(e.to_string(), Some("path"), Some(&path)),
@@ -92,7 +94,7 @@ pub(crate) fn load_dataset<'py>(
 /// `"eps-det:ε"`) and writes it to `path` (SPEC §3): `support` then `query` transitions
 /// of experience, deterministic in (config, task, behaviour, seed).
 #[pyfunction]
-#[pyo3(signature = (path, task, behaviour="det", seed=Seed(0), support=Count(3000), query=Count(3000), config=None, name=None))]
+#[pyo3(signature = (path, task, behaviour="det", seed=Seed(0), support=Support(3000), query=Query(3000), config=None, name=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn collect_dataset(
     py: Python<'_>,
@@ -100,8 +102,8 @@ pub(crate) fn collect_dataset(
     task: PyTask,
     behaviour: &str,
     seed: Seed,
-    support: Count,
-    query: Count,
+    support: Support,
+    query: Query,
     config: Option<PyEnvConfig>,
     name: Option<String>,
 ) -> PyResult<()> {
@@ -127,4 +129,85 @@ pub(crate) fn collect_dataset(
         let ds = Dataset::collect(name, &cfg, &task, &behaviour, seed.0, sizes).py()?;
         ds.write(&path).map_err(dataset_err)
     })
+}
+
+/// Collects a whole collection with a cheap behaviour (`"random"`, `"det"`,
+/// `"eps-det:ε"`) into `out`, as `mcqr-cli collect` lays it out: `train/train-NNN.mcap`,
+/// `test/test-NNN.mcap` and, last, the manifest `tasks.json` (format `mcqr-tasks` v2, with
+/// every file's SHA-256). Tasks are sampled from `seed` as the CLI samples them. With
+/// `collection_penalty`, rewards are computed under that penalty and recorded as such
+/// (SPEC §3). Refuses an `out` that already holds a manifest unless `force`. Returns the
+/// manifest as a dict.
+#[pyfunction]
+#[pyo3(signature = (out, *, train_tasks=TrainTasks(10), test_tasks=TestTasks(100), behaviour="eps-det:0.3", seed=Seed(0), support=Support(3000), query=Query(3000), config=None, collection_penalty=None, force=false))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn collect_collection<'py>(
+    py: Python<'py>,
+    out: &Bound<'py, PyAny>,
+    train_tasks: TrainTasks,
+    test_tasks: TestTasks,
+    behaviour: &str,
+    seed: Seed,
+    support: Support,
+    query: Query,
+    config: Option<PyEnvConfig>,
+    collection_penalty: Option<&Bound<'py, PyAny>>,
+    force: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let dir = path_of(out)?;
+    let cfg = PyEnvConfig::or_paper(config);
+    let behaviour: Behaviour = behaviour.parse().py()?;
+    if matches!(behaviour, Behaviour::Dqn { .. }) {
+        return Err(config_err(
+            "behaviour",
+            "the dqn behaviour is trained by the learner (mcqr-cli collect); allowed here: random, det, eps-det:ε",
+        ));
+    }
+    let penalty = match collection_penalty {
+        Some(p) if !p.is_none() => {
+            let v = crate::args::real("collection_penalty", p)?;
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(config_err(
+                    "collection_penalty",
+                    format!(
+                        "invalid value for `collection_penalty` = {v}: must be a finite number ≥ 0"
+                    ),
+                ));
+            }
+            Some(v)
+        }
+        _ => None,
+    };
+    let manifest_path = Manifest::path(&dir);
+    if manifest_path.exists() && !force {
+        let s = manifest_path.display().to_string();
+        return Err(new_err::<FileError>(
+            format!("`out` already holds a collection ({s}); pass force=True to overwrite it"),
+            Some("out"),
+            Some(&s),
+        ));
+    }
+    let sizes = SplitSizes {
+        support: support.0,
+        query: query.0,
+    };
+    let m = py
+        .detach(|| -> uav_env::Result<Manifest> {
+            if manifest_path.exists() {
+                // Overwriting: the old manifest goes first, so a failure cannot leave it
+                // describing new files.
+                std::fs::remove_file(&manifest_path).map_err(|e| uav_env::Error::Io {
+                    path: manifest_path.display().to_string(),
+                    source: e,
+                })?;
+            }
+            let (train, test) = Manifest::sample_tasks(&cfg, train_tasks.0, test_tasks.0, seed.0);
+            let mut m = Manifest::plan(seed.0, behaviour, sizes, "sampled", cfg, train, test);
+            m.collection_penalty = penalty;
+            m.collect_cheap(&dir)?;
+            Ok(m)
+        })
+        .py()?;
+    let v = serde_json::to_value(&m).map_err(|e| config_err("manifest", e.to_string()))?;
+    convert::to_py(py, &v)
 }

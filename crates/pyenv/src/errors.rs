@@ -63,6 +63,13 @@ create_exception!(
     "A dataset file is malformed: truncated, foreign, or inconsistent."
 );
 
+create_exception!(
+    mcqr_env,
+    ConcurrencyError,
+    McqrError,
+    "An environment was used from two threads at once: envs are not shared across threads; give each thread its own."
+);
+
 /// Adds the exception classes to the module, with class-level `field = path = None`
 /// defaults so that the attributes exist on every instance.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -79,6 +86,7 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ParseError", py.get_type::<ParseError>())?;
     m.add("FileError", py.get_type::<FileError>())?;
     m.add("DatasetError", py.get_type::<DatasetError>())?;
+    m.add("ConcurrencyError", py.get_type::<ConcurrencyError>())?;
     Ok(())
 }
 
@@ -127,7 +135,9 @@ pub(crate) fn to_py(e: uav_env::Error) -> PyErr {
         E::EpisodeOver { .. } => new_err::<EpisodeOverError>(msg, None, None),
         E::Parse { path, .. } => new_err::<ParseError>(msg, None, Some(path)),
         E::Io { path, .. } => new_err::<FileError>(msg, Some("path"), Some(path)),
-        E::Dataset { path, .. } => new_err::<DatasetError>(msg, None, Some(path)),
+        E::Dataset { path, .. } | E::Manifest { path, .. } => {
+            new_err::<DatasetError>(msg, None, Some(path))
+        }
         #[allow(unreachable_patterns)]
         _ => new_err::<McqrError>(msg, None, None),
     }

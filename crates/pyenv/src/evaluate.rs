@@ -15,15 +15,26 @@ use crate::task::PyTask;
 /// A Python callable as a [`Policy`]: called with the observation batch
 /// `(episodes, uavs, obs_dim)` float32, it returns actions `(episodes, uavs)`. The first
 /// error is kept (and the remaining steps act with zeros) and raised after the run.
-struct CallablePolicy<'py> {
+pub(crate) struct CallablePolicy<'py> {
     f: Bound<'py, PyAny>,
     shape: [usize; 3],
     num_actions: u32,
     scratch: Vec<u32>,
-    error: Option<PyErr>,
+    pub(crate) error: Option<PyErr>,
 }
 
-impl CallablePolicy<'_> {
+impl<'py> CallablePolicy<'py> {
+    /// `f` acting on batches of `episodes` environments under `cfg`.
+    pub(crate) fn new(f: Bound<'py, PyAny>, cfg: &EnvConfig, episodes: usize) -> Self {
+        CallablePolicy {
+            f,
+            shape: [episodes, cfg.uavs as usize, cfg.obs_dim()],
+            num_actions: cfg.num_actions() as u32,
+            scratch: Vec::new(),
+            error: None,
+        }
+    }
+
     fn call(&mut self, obs: &[f32], actions: &mut [u32]) -> PyResult<()> {
         let py = self.f.py();
         let arr = PyArray3::<f32>::zeros(py, self.shape, false);
@@ -81,13 +92,7 @@ pub(crate) fn evaluate<'py>(
         py.detach(|| uav_env::evaluate(&cfg, &task, p.as_mut(), episodes, seed, alpha))
             .py()?
     } else if policy.is_callable() {
-        let mut p = CallablePolicy {
-            f: policy.clone(),
-            shape: [episodes, cfg.uavs as usize, cfg.obs_dim()],
-            num_actions: cfg.num_actions() as u32,
-            scratch: Vec::new(),
-            error: None,
-        };
+        let mut p = CallablePolicy::new(policy.clone(), &cfg, episodes);
         let m = uav_env::evaluate(&cfg, &task, &mut p, episodes, seed, alpha).py()?;
         if let Some(e) = p.error {
             return Err(e);

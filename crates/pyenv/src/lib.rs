@@ -16,6 +16,7 @@ mod dataset;
 mod env;
 mod errors;
 mod evaluate;
+mod score;
 mod task;
 
 use pyo3::prelude::*;
@@ -36,6 +37,10 @@ fn native_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(evaluate::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(dataset::load_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(dataset::collect_dataset, m)?)?;
+    m.add_function(wrap_pyfunction!(dataset::collect_collection, m)?)?;
+    m.add_function(wrap_pyfunction!(score::score_policy, m)?)?;
+    m.add_function(wrap_pyfunction!(score::score_baseline, m)?)?;
+    m.add_function(wrap_pyfunction!(score::read_rows, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

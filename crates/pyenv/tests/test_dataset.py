@@ -69,4 +69,4 @@ def test_bad_files(tmp_path: Path, dataset_path: Path) -> None:
     assert ce.value.field == "behaviour"
     with pytest.raises(mcqr_env.ConfigError) as ce:
         mcqr_env.collect_dataset(tmp_path / "x.mcap", mcqr_env.sample_tasks(1)[0], support=0)
-    assert ce.value.field == "n"
+    assert ce.value.field == "support" and "support" in str(ce.value)

@@ -10,7 +10,8 @@ from mcqr_env import BatchEnv, EnvConfig, Task
 
 KEYS = {
     "episodes", "returns", "mean_return", "normalized_return", "cvar_alpha", "cvar",
-    "normalized_cvar", "aoi", "power_dbm", "violation_pct", "per_uav",
+    "normalized_cvar", "aoi", "power_dbm", "power_dbm_mean_of_tx", "power_dbm_all_steps",
+    "tx_per_step", "violation_pct", "per_uav",
 }
 
 

@@ -18,6 +18,7 @@ True
 from mcqr_env._native import (
     ActionError,
     BatchEnv,
+    ConcurrencyError,
     ConfigError,
     DatasetError,
     EnvConfig,
@@ -31,12 +32,16 @@ from mcqr_env._native import (
     TaskError,
     UavEnv,
     __version__,
+    collect_collection,
     collect_dataset,
     evaluate,
     load_dataset,
     load_tasks,
+    read_rows,
     sample_tasks,
     save_tasks,
+    score_baseline,
+    score_policy,
 )
 from mcqr_env.parallel import UavParallelEnv, parallel_env
 
@@ -47,6 +52,7 @@ __all__ = [
     "PAPER",
     "ActionError",
     "BatchEnv",
+    "ConcurrencyError",
     "ConfigError",
     "DatasetError",
     "EnvConfig",
@@ -61,11 +67,15 @@ __all__ = [
     "UavEnv",
     "UavParallelEnv",
     "__version__",
+    "collect_collection",
     "collect_dataset",
     "evaluate",
     "load_dataset",
     "load_tasks",
     "parallel_env",
+    "read_rows",
     "sample_tasks",
     "save_tasks",
+    "score_baseline",
+    "score_policy",
 ]

@@ -18,6 +18,7 @@ __all__ = [
     "ParseError",
     "FileError",
     "DatasetError",
+    "ConcurrencyError",
     "EnvConfig",
     "Task",
     "UavEnv",
@@ -29,6 +30,10 @@ __all__ = [
     "evaluate",
     "load_dataset",
     "collect_dataset",
+    "collect_collection",
+    "score_policy",
+    "score_baseline",
+    "read_rows",
     "__version__",
 ]
 
@@ -56,6 +61,7 @@ class EpisodeOverError(McqrError): ...
 class ParseError(McqrError): ...
 class FileError(McqrError): ...
 class DatasetError(McqrError): ...
+class ConcurrencyError(McqrError): ...
 
 @final
 class EnvConfig:
@@ -272,7 +278,10 @@ class BatchEnv:
 
 class _UavMetrics(TypedDict):
     power_dbm: Optional[float]
+    power_dbm_mean_of_tx: Optional[float]
+    power_dbm_all_steps: Optional[float]
     transmissions: int
+    tx_per_step: float
     violation_pct: float
     penalties: int
 
@@ -286,8 +295,42 @@ class _Metrics(TypedDict):
     normalized_cvar: float
     aoi: float
     power_dbm: Optional[float]
+    power_dbm_mean_of_tx: Optional[float]
+    power_dbm_all_steps: Optional[float]
+    tx_per_step: float
     violation_pct: float
     per_uav: List[_UavMetrics]
+
+# Functional form: `lambda` is a keyword.
+_ScoreRow = TypedDict(
+    "_ScoreRow",
+    {
+        "algo": str,
+        "task": str,
+        "task_index": int,
+        "lambda": float,
+        "seed": int,
+        "epoch": int,
+        "loss": Optional[float],
+        "mean_return": float,
+        "normalized_return": float,
+        "cvar": float,
+        "normalized_cvar": float,
+        "aoi": float,
+        "power_dbm": Optional[float],
+        "violation_pct": float,
+        "power_dbm_mean_of_tx": Optional[float],
+        "power_dbm_all_steps": Optional[float],
+        "tx_per_step": float,
+    },
+)
+
+class _RowsFile(TypedDict):
+    format: str
+    version: int
+    algo: str
+    data_manifest_sha256: str
+    rows: List[_ScoreRow]
 
 class _Split(TypedDict):
     obs: _F32
@@ -331,3 +374,43 @@ def collect_dataset(
     config: Optional[EnvConfig] = None,
     name: Optional[str] = None,
 ) -> None: ...
+def collect_collection(
+    out: _Path,
+    *,
+    train_tasks: int = ...,
+    test_tasks: int = ...,
+    behaviour: str = "eps-det:0.3",
+    seed: int = ...,
+    support: int = ...,
+    query: int = ...,
+    config: Optional[EnvConfig] = None,
+    collection_penalty: Optional[float] = None,
+    force: bool = False,
+) -> Dict[str, Any]: ...
+def score_policy(
+    policy: Callable[[_F32], _Actions],
+    data_dir: _Path,
+    *,
+    algo: str,
+    episodes: int = ...,
+    seeds: int = ...,
+    seed: int = ...,
+    alpha: float = ...,
+    out: Optional[_Path] = None,
+    max_tasks: Optional[int] = None,
+    force: bool = False,
+) -> List[_ScoreRow]: ...
+def score_baseline(
+    baseline: str,
+    data_dir: _Path,
+    *,
+    episodes: int = ...,
+    seeds: int = ...,
+    seed: int = ...,
+    alpha: float = ...,
+    out: Optional[_Path] = None,
+    max_tasks: Optional[int] = None,
+    force: bool = False,
+    algo: Optional[str] = None,
+) -> List[_ScoreRow]: ...
+def read_rows(path: _Path) -> _RowsFile: ...
