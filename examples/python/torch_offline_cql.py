@@ -1,28 +1,35 @@
 #!/usr/bin/env python3
-"""Offline CQL baseline in PyTorch, trained on an M-CQR dataset file, evaluated with
-`mcqr_env.evaluate` (independent learners, I-CQL in the paper's naming).
+"""Offline discrete CQL in PyTorch, trained on each test task's data of an M-CQR collection
+and scored on Table I's episodes with `mcqr_env.score_policy` (independent learners: I-CQL
+in the paper's naming).
 
     pip install torch
-    python examples/python/torch_offline_cql.py [--dataset train-000.mcap] [--steps 3000]
+    python examples/python/torch_offline_cql.py [--data DIR] [--steps 1500] [--out rows.json]
 
-Without `--dataset`, a dataset is collected first with the eps-det:0.3 behaviour
-(3,000 + 3,000 transitions, SPEC §3). Per UAV, a Q-network obs → 256 → 256 → A (ReLU)
-is trained on the union of both splits with the CQL loss (SPEC §4):
+`--data` is a collection (`mcqr-cli collect` or `mcqr_env.collect_collection`); without it
+a small eps-det:0.3 collection is made in a temporary directory. For every scored
+(test task, seed) job — the jobs `mcqr-cli eval` runs, with the same train seed — a
+Q-network per UAV, obs → 256 → 256 → A (ReLU), is trained from scratch on that task's
+support + query transitions (`mcqr_env.load_dataset`) with the CQL loss (SPEC §4):
 
     ½·mean (r + γ(1−d)·max_a′ Q̂(o′, a′) − Q(o, a))² + α·mean[logsumexp_ã Q(o, ã) − Q(o, a)]
 
-γ = 0.99, α = 1, Adam 1e-4, global grad-norm clip 1.0, soft target update τ = 1e-3 (here
-5e-3 to converge in a short demo run), batch 64. The greedy policy is then evaluated on
-the dataset's own task and compared with det. Exits 0 with a message when torch is
+γ = 0.99, α = 1, Adam 1e-4, global grad-norm clip 1.0, soft target update τ (1e-3 in the
+paper; 5e-3 here to converge in a short run), batch 64. The greedy policy is then scored on
+the job's episodes; the rows (the fields of `mcqr-cli eval`'s rows) go to `--out` as an
+`mcqr-score-rows` file, which the report reads as extra Table I rows (`--extra-rows`).
+det is scored on the same episodes for comparison. Exits 0 with a message when torch is
 not installed.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any, Callable, Dict, List
 
 import numpy as np
 
@@ -36,38 +43,20 @@ except ImportError:  # pragma: no cover - depends on the environment
     sys.exit(0)
 
 
-def q_network(obs_dim: int, num_actions: int) -> nn.Module:
+def q_network(obs_dim: int, num_actions: int, hidden: int) -> nn.Module:
     return nn.Sequential(
-        nn.Linear(obs_dim, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, num_actions)
+        nn.Linear(obs_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+        nn.Linear(hidden, num_actions),
     )
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--dataset", type=Path, help="dataset MCAP file (default: collect one)")
-    ap.add_argument("--steps", type=int, default=3000, help="gradient steps")
-    ap.add_argument("--episodes", type=int, default=100, help="evaluation episodes")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--alpha", type=float, default=1.0, help="CQL weight")
-    args = ap.parse_args()
-    torch.manual_seed(args.seed)
-    torch.set_num_threads(1)
-
-    with tempfile.TemporaryDirectory() as tmp:
-        path = args.dataset
-        if path is None:
-            path = Path(tmp) / "train-000.mcap"
-            task0 = mcqr_env.sample_tasks(1, seed=args.seed)[0]
-            mcqr_env.collect_dataset(path, task0, "eps-det:0.3", seed=args.seed)
-        data = mcqr_env.load_dataset(path)
-
-    cfg, task = data["config"], data["task"]
+def train_cql(data: Dict[str, Any], args: argparse.Namespace, seed: int) -> Callable[[np.ndarray], np.ndarray]:
+    """Trains per-UAV CQL Q-networks on one task's dataset; returns the greedy policy."""
+    torch.manual_seed(seed)
+    cfg = data["config"]
     split = {k: np.concatenate([data["support"][k], data["query"][k]]) for k in data["support"]}
     n, agents, obs_dim = split["obs"].shape
-    num_actions = cfg.num_actions
-    print(f"dataset {data['meta']['name']}: {n} transitions, behaviour {data['meta']['behaviour']}")
-
-    # Observations are scaled to about [0, 1] (cells by the grid, AoI by its cap).
+    # Observations scaled to about [0, 1] (cells by the grid, AoI by its cap).
     scale = torch.tensor([cfg.grid] * 2 + [cfg.aoi_max] * cfg.devices, dtype=torch.float32)
     obs = torch.from_numpy(split["obs"]) / scale
     next_obs = torch.from_numpy(split["next_obs"]) / scale
@@ -76,16 +65,15 @@ def main() -> None:
     reward = torch.from_numpy(split["reward"]) / 1000.0
     done = torch.from_numpy(split["done"].astype(np.float32))
 
-    nets = [q_network(obs_dim, num_actions) for _ in range(agents)]
-    targets = [q_network(obs_dim, num_actions) for _ in range(agents)]
+    nets = [q_network(obs_dim, cfg.num_actions, args.hidden) for _ in range(agents)]
+    targets = [q_network(obs_dim, cfg.num_actions, args.hidden) for _ in range(agents)]
     for t, q in zip(targets, nets):
         t.load_state_dict(q.state_dict())
     params = [p for q in nets for p in q.parameters()]
     opt = torch.optim.Adam(params, lr=1e-4)
     gamma, tau, batch = 0.99, 5e-3, 64
-    gen = torch.Generator().manual_seed(args.seed)
-
-    for step in range(1, args.steps + 1):
+    gen = torch.Generator().manual_seed(seed)
+    for _ in range(args.steps):
         idx = torch.randint(0, n, (batch,), generator=gen)
         loss = torch.zeros(())
         for i, (q, qt) in enumerate(zip(nets, targets)):
@@ -104,20 +92,67 @@ def main() -> None:
             for q, qt in zip(nets, targets):
                 for p, pt in zip(q.parameters(), qt.parameters()):
                     pt.mul_(1 - tau).add_(tau * p)
-        if step % 500 == 0 or step == args.steps:
-            print(f"step {step:5d}  loss {loss.item():.4f}")
 
     @torch.no_grad()
     def policy(o: np.ndarray) -> np.ndarray:
         x = torch.from_numpy(o) / scale
         return np.stack([nets[i](x[:, i]).argmax(1).numpy() for i in range(agents)], axis=1)
 
-    for name, pol in [("I-CQL (torch)", policy), ("det", "det"), ("RW", "random")]:
-        m = mcqr_env.evaluate(pol, task, episodes=args.episodes, seed=args.seed, config=cfg)
-        print(
-            f"{name:>14}: normalized return {m['normalized_return']:8.3f}  "
-            f"CVaR15 {m['normalized_cvar']:8.3f}  violations {m['violation_pct']:5.1f}%"
+    return policy
+
+
+def summary(name: str, rows: List[Dict[str, Any]]) -> str:
+    col = lambda k: np.array([r[k] for r in rows], dtype=float)  # noqa: E731
+    return (
+        f"{name:>14}: normalized return {col('normalized_return').mean():8.3f}  "
+        f"CVaR15 {col('normalized_cvar').mean():8.3f}  violations {col('violation_pct').mean():5.1f}%"
+        f"  ({len(rows)} task × seed jobs)"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", type=Path, help="collection directory (default: collect a small one)")
+    ap.add_argument("--out", type=Path, help="write the rows file here (mcqr-score-rows)")
+    ap.add_argument("--force", action="store_true", help="overwrite --out")
+    ap.add_argument("--steps", type=int, default=1500, help="gradient steps per job")
+    ap.add_argument("--hidden", type=int, default=256, help="hidden width")
+    ap.add_argument("--episodes", type=int, default=100, help="evaluation episodes per job")
+    ap.add_argument("--seeds", type=int, default=2, help="seeds per test task")
+    ap.add_argument("--max-tasks", type=int, default=3, help="score the first N test tasks")
+    ap.add_argument("--seed", type=int, default=0, help="base seed of the protocol")
+    ap.add_argument("--alpha", type=float, default=1.0, help="CQL weight")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        data_dir = args.data
+        if data_dir is None:
+            data_dir = Path(tmp) / "data"
+            mcqr_env.collect_collection(
+                data_dir, train_tasks=1, test_tasks=args.max_tasks, behaviour="eps-det:0.3",
+                seed=args.seed, support=3000, query=3000,
+            )
+        manifest = json.loads((data_dir / "tasks.json").read_text())
+        files = [data_dir / e["file"] for e in manifest["test"]]
+
+        def make_policy(task_index: int, seed: int, train_seed: int) -> Callable[[np.ndarray], np.ndarray]:
+            data = mcqr_env.load_dataset(files[task_index])
+            print(f"  training on {data['meta']['name']} (seed {seed}): "
+                  f"{len(data['support']['reward']) + len(data['query']['reward'])} transitions",
+                  flush=True)
+            return train_cql(data, args, train_seed % 2**63)
+
+        common = dict(episodes=args.episodes, seeds=args.seeds, seed=args.seed, max_tasks=args.max_tasks)
+        rows = mcqr_env.score_policy(
+            make_policy, data_dir, algo="I-CQL (torch)", per_job=True, out=args.out,
+            force=args.force, **common,
         )
+        det = mcqr_env.score_baseline("det", data_dir, **common)
+    print(summary("I-CQL (torch)", rows))
+    print(summary("det", det))
+    if args.out:
+        print(f"wrote {len(rows)} rows to {args.out}")
 
 
 if __name__ == "__main__":

@@ -99,6 +99,29 @@ impl Policy for SlotPolicy<'_, '_> {
     }
 }
 
+/// `factory(task_index, seed, train_seed)`: the acting callable of one job.
+fn job_policy<'py>(
+    factory: &Bound<'py, PyAny>,
+    k: usize,
+    s: usize,
+    train_seed: u64,
+) -> PyResult<Bound<'py, PyAny>> {
+    let f = factory.call1((k, s, train_seed))?;
+    if !f.is_callable() {
+        return Err(config_err(
+            "policy",
+            format!(
+                "with per_job=True, policy(task_index, seed, train_seed) must return a callable (obs -> actions); it returned {} for task {k}, seed {s}",
+                f.get_type()
+                    .name()
+                    .map(|n| n.to_string())
+                    .unwrap_or_default()
+            ),
+        ));
+    }
+    Ok(f)
+}
+
 /// Scores `policy` on the test tasks of the collection in `data_dir` as Table I does:
 /// for each test task k and seed s < `seeds`, `episodes` greedy episodes side by side,
 /// seeded as `mcqr-cli eval` seeds job (k, s) from base seed `seed`. The manifest and
@@ -106,11 +129,14 @@ impl Policy for SlotPolicy<'_, '_> {
 ///
 /// `policy` is called once per env step with the observations of all episodes of one
 /// (task, seed) job, `(episodes, uavs, obs_dim)` float32, and returns integer actions
-/// `(episodes, uavs)`. Returns one row (dict) per job, ordered by task then seed, with the
+/// `(episodes, uavs)`. With `per_job=True`, `policy(task_index, seed, train_seed)` is
+/// called instead at the start of every job (task-major, then seed) and returns that
+/// job's acting callable — for policies trained per test task; `train_seed` is the seed
+/// `mcqr-cli eval` gives the job's fine-tuning. Returns one row (dict) per job, ordered by task then seed, with the
 /// fields of `mcqr-cli eval`'s rows; with `out`, also writes them as a rows file
 /// (`mcqr-score-rows`, refused over an existing file unless `force`).
 #[pyfunction]
-#[pyo3(signature = (policy, data_dir, *, algo, episodes=Episodes(100), seeds=Seeds(3), seed=Seed(0), alpha=Alpha(0.15), out=None, max_tasks=None, force=false))]
+#[pyo3(signature = (policy, data_dir, *, algo, episodes=Episodes(100), seeds=Seeds(3), seed=Seed(0), alpha=Alpha(0.15), out=None, max_tasks=None, force=false, per_job=false))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn score_policy<'py>(
     py: Python<'py>,
@@ -124,6 +150,7 @@ pub(crate) fn score_policy<'py>(
     out: Option<&Bound<'py, PyAny>>,
     max_tasks: Option<&Bound<'py, PyAny>>,
     force: bool,
+    per_job: bool,
 ) -> PyResult<Bound<'py, PyList>> {
     if !policy.is_callable() {
         return Err(config_err(
@@ -140,13 +167,25 @@ pub(crate) fn score_policy<'py>(
     let result = protocol::score_policy(
         &cfg,
         &tasks,
-        |_, _, _| {
+        |k, s, train_seed| {
+            // Stop at the first Python error; it is raised below.
+            let failed = || uav_env::Error::Shape("the Python policy failed".into());
             if slot.borrow().is_some() {
-                // Stop: the error is raised below.
-                return Err(uav_env::Error::Shape("the Python policy failed".into()));
+                return Err(failed());
             }
+            let act = if per_job {
+                match job_policy(policy, k, s, train_seed) {
+                    Ok(f) => f,
+                    Err(e) => {
+                        *slot.borrow_mut() = Some(e);
+                        return Err(failed());
+                    }
+                }
+            } else {
+                policy.clone()
+            };
             Ok(Box::new(SlotPolicy {
-                inner: CallablePolicy::new(policy.clone(), &cfg, episodes.0),
+                inner: CallablePolicy::new(act, &cfg, episodes.0),
                 slot: &slot,
             }))
         },

@@ -26,9 +26,17 @@ def test_numpy_baselines() -> None:
     assert "RW mean" in out and "det mean" in out
 
 
-def test_torch_cql() -> None:
-    out = run("torch_offline_cql.py", "--steps", "50", "--episodes", "5")
+def test_torch_cql(tmp_path: Path) -> None:
+    rows = tmp_path / "rows.json"
+    out = run(
+        "torch_offline_cql.py", "--steps", "20", "--hidden", "16", "--episodes", "3",
+        "--seeds", "1", "--max-tasks", "1", "--out", str(rows),
+    )
     if importlib.util.find_spec("torch") is None:
-        assert "torch is not installed" in out
+        assert "torch is not installed" in out and not rows.exists()
     else:
-        assert "I-CQL (torch)" in out
+        import mcqr_env
+
+        assert "I-CQL (torch)" in out and "det" in out
+        f = mcqr_env.read_rows(rows)
+        assert f["algo"] == "I-CQL (torch)" and len(f["rows"]) == 1

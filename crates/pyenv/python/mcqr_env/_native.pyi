@@ -388,7 +388,7 @@ def collect_collection(
     force: bool = False,
 ) -> Dict[str, Any]: ...
 def score_policy(
-    policy: Callable[[_F32], _Actions],
+    policy: Union[Callable[[_F32], _Actions], Callable[[int, int, int], Callable[[_F32], _Actions]]],
     data_dir: _Path,
     *,
     algo: str,
@@ -399,6 +399,7 @@ def score_policy(
     out: Optional[_Path] = None,
     max_tasks: Optional[int] = None,
     force: bool = False,
+    per_job: bool = False,
 ) -> List[_ScoreRow]: ...
 def score_baseline(
     baseline: str,
