@@ -4,12 +4,14 @@
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use uav_env::{Env, EnvState, StepInfo, TaskDistribution};
+use std::sync::{Mutex, MutexGuard, TryLockError};
+
+use uav_env::{Env, EnvConfig, EnvState, StepInfo, Task, TaskDistribution};
 
 use crate::actions;
 use crate::args::{Seed, u32_of, u64_of};
 use crate::config::PyEnvConfig;
-use crate::errors::{IntoPyResult, config_err, new_err};
+use crate::errors::{ConcurrencyError, IntoPyResult, config_err, new_err};
 use crate::task::PyTask;
 
 /// A fresh `(rows, cols)` float32 array holding `data`.
@@ -104,15 +106,38 @@ impl PyStepInfo {
 /// `(obs, reward, terminated, truncated, info)`: observations `(uavs, obs_dim)` float32,
 /// the shared reward, `terminated` (always False: the env has no terminal states),
 /// `truncated` (True after `episode_len` steps) and a `StepInfo`. `state()` is the global
-/// state for centralised training.
-#[pyclass(name = "UavEnv", module = "mcqr_env")]
+/// state for centralised training. A `UavEnv` is not shared across threads: a call while
+/// another thread is inside one raises `ConcurrencyError`.
+#[pyclass(name = "UavEnv", module = "mcqr_env", frozen)]
 pub struct PyUavEnv {
+    inner: Mutex<Inner>,
+    config: EnvConfig,
+    task: Task,
+}
+
+/// What a call changes, behind the lock.
+struct Inner {
     env: Env,
     obs: Vec<f32>,
     actions: Vec<u32>,
 }
 
 impl PyUavEnv {
+    /// The state, or `ConcurrencyError` if another thread is inside this env.
+    fn lock(&self) -> PyResult<MutexGuard<'_, Inner>> {
+        match self.inner.try_lock() {
+            Ok(g) => Ok(g),
+            Err(TryLockError::Poisoned(p)) => Ok(p.into_inner()),
+            Err(TryLockError::WouldBlock) => Err(new_err::<ConcurrencyError>(
+                "this UavEnv is in use by another thread: envs are not shared across threads; give each thread its own UavEnv",
+                None,
+                None,
+            )),
+        }
+    }
+}
+
+impl Inner {
     fn obs_array<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
         self.env.observe_all(&mut self.obs);
         let (rows, cols) = (self.env.num_agents(), self.env.config().obs_dim());
@@ -140,14 +165,18 @@ impl PyUavEnv {
             Some(t) => t.inner,
             None => TaskDistribution::new(&cfg).sample(seed),
         };
-        let mut env = Env::new(cfg, task).py()?;
+        let mut env = Env::new(cfg.clone(), task.clone()).py()?;
         env.reset(seed);
         let n = env.num_agents() * env.config().obs_dim();
         let agents = env.num_agents();
         Ok(PyUavEnv {
-            env,
-            obs: vec![0.0; n],
-            actions: Vec::with_capacity(agents),
+            inner: Mutex::new(Inner {
+                env,
+                obs: vec![0.0; n],
+                actions: Vec::with_capacity(agents),
+            }),
+            config: cfg,
+            task,
         })
     }
 
@@ -155,73 +184,78 @@ impl PyUavEnv {
     #[getter]
     fn config(&self) -> PyEnvConfig {
         PyEnvConfig {
-            inner: self.env.config().clone(),
+            inner: self.config.clone(),
         }
     }
     /// The task.
     #[getter]
     fn task(&self) -> PyTask {
         PyTask {
-            inner: self.env.task().clone(),
+            inner: self.task.clone(),
         }
     }
     /// Number of UAVs (agents).
     #[getter]
     fn num_agents(&self) -> usize {
-        self.env.num_agents()
+        self.config.uavs as usize
     }
     /// Agent names `uav_0`, `uav_1`, ….
     #[getter]
     fn agents(&self) -> Vec<String> {
-        (0..self.env.num_agents())
+        (0..self.config.uavs as usize)
             .map(|i| format!("uav_{i}"))
             .collect()
     }
     /// Actions per UAV: 5·(devices + 1).
     #[getter]
     fn num_actions(&self) -> usize {
-        self.env.config().num_actions()
+        self.config.num_actions()
     }
     /// Length of one UAV's observation.
     #[getter]
     fn obs_dim(&self) -> usize {
-        self.env.config().obs_dim()
+        self.config.obs_dim()
     }
     /// Length of the global state.
     #[getter]
     fn state_dim(&self) -> usize {
-        self.env.config().state_dim()
+        self.config.state_dim()
     }
     /// Steps per episode.
     #[getter]
     fn episode_len(&self) -> u32 {
-        self.env.config().episode_len
+        self.config.episode_len
     }
     /// Steps taken in this episode.
     #[getter]
-    fn t(&self) -> u32 {
-        self.env.t()
+    fn t(&self) -> PyResult<u32> {
+        Ok(self.lock()?.env.t())
     }
 
     /// Starts an episode: with `seed`, the generator is reseeded (same seed, same
     /// episode); without, it continues its own stream. Returns `(obs, info)`.
     #[pyo3(signature = (seed=None))]
     fn reset<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         seed: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<(Bound<'py, PyArray2<f32>>, PyStepInfo)> {
+        let seed = match seed {
+            Some(s) if !s.is_none() => Some(u64_of("seed", s)?),
+            _ => None,
+        };
+        let mut this = self.lock()?;
         match seed {
-            Some(s) if !s.is_none() => self.env.reset(u64_of("seed", s)?),
-            _ => self.env.reset_continue(),
+            Some(s) => this.env.reset(s),
+            None => this.env.reset_continue(),
         }
-        Ok((self.obs_array(py)?, self.info()))
+        Ok((this.obs_array(py)?, this.info()))
     }
 
     /// Starts an episode with the UAVs at the given cells (outside the risk region).
     #[pyo3(signature = (cells, seed=Seed(0)))]
     fn reset_to<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         cells: Vec<(Bound<'py, PyAny>, Bound<'py, PyAny>)>,
         seed: Seed,
@@ -231,88 +265,98 @@ impl PyUavEnv {
             .iter()
             .map(|(x, y)| Ok([u32_of("cells", x)?, u32_of("cells", y)?]))
             .collect::<PyResult<Vec<_>>>()?;
-        self.env
+        let mut this = self.lock()?;
+        this.env
             .reset_to(seed, &cells)
             .map_err(|e| config_err("cells", e.to_string()))?;
-        Ok((self.obs_array(py)?, self.info()))
+        Ok((this.obs_array(py)?, this.info()))
     }
 
     /// One step: `actions` holds one integer per UAV (list, tuple or integer numpy array).
     /// Returns `(obs, reward, terminated, truncated, info)`.
     #[allow(clippy::type_complexity)]
     fn step<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         actions: &Bound<'py, PyAny>,
     ) -> PyResult<(Bound<'py, PyArray2<f32>>, f64, bool, bool, PyStepInfo)> {
-        let shape = [self.env.num_agents()];
-        let num_actions = self.env.config().num_actions() as u32;
-        actions::extract(actions, &shape, num_actions, &mut self.actions)?;
-        if self.env.is_done() {
+        let mut guard = self.lock()?;
+        let this = &mut *guard;
+        let shape = [this.env.num_agents()];
+        let num_actions = self.config.num_actions() as u32;
+        actions::extract(actions, &shape, num_actions, &mut this.actions)?;
+        if this.env.is_done() {
             return Err(new_err::<crate::errors::EpisodeOverError>(
                 format!(
                     "episode is over (t = {} = episode_len); call reset() before step()",
-                    self.env.t()
+                    this.env.t()
                 ),
                 None,
                 None,
             ));
         }
-        let step = self.env.step(&self.actions).py()?;
+        let step = this.env.step(&this.actions).py()?;
         Ok((
-            self.obs_array(py)?,
+            this.obs_array(py)?,
             step.reward,
             false,
             step.done,
-            self.info(),
+            this.info(),
         ))
     }
 
     /// Current observations `(uavs, obs_dim)` float32.
-    fn observe<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        self.obs_array(py)
+    fn observe<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        self.lock()?.obs_array(py)
     }
 
     /// Global state `(x_1, y_1, …, x_I, y_I, A_1, …, A_D)` as float32.
-    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        PyArray1::from_vec(py, self.env.state())
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        Ok(PyArray1::from_vec(py, self.lock()?.env.state()))
     }
 
     /// Cells `(x, y)` of the UAVs.
     #[getter]
-    fn uav_cells(&self) -> Vec<(u32, u32)> {
-        self.env.uav_cells().iter().map(|c| (c[0], c[1])).collect()
+    fn uav_cells(&self) -> PyResult<Vec<(u32, u32)>> {
+        Ok(self
+            .lock()?
+            .env
+            .uav_cells()
+            .iter()
+            .map(|c| (c[0], c[1]))
+            .collect())
     }
 
     /// AoI of the devices.
     #[getter]
-    fn aoi(&self) -> Vec<u32> {
-        self.env.aoi().to_vec()
+    fn aoi(&self) -> PyResult<Vec<u32>> {
+        Ok(self.lock()?.env.aoi().to_vec())
     }
 
     /// Everything that changes during an episode (cells, AoIs, step count, generator) as
     /// JSON text; `restore` of it followed by steps equals never having saved.
     fn snapshot(&self) -> PyResult<String> {
-        serde_json::to_string(&self.env.snapshot())
+        serde_json::to_string(&self.lock()?.env.snapshot())
             .map_err(|e| config_err("snapshot", e.to_string()))
     }
 
     /// Restores a `snapshot` of an environment with the same config and task.
-    fn restore(&mut self, snapshot: &str) -> PyResult<()> {
+    fn restore(&self, snapshot: &str) -> PyResult<()> {
         let state: EnvState = serde_json::from_str(snapshot)
             .map_err(|e| config_err("snapshot", format!("invalid snapshot: {e}")))?;
-        self.env
+        self.lock()?
+            .env
             .restore(&state)
             .map_err(|e| config_err("snapshot", e.to_string()))
     }
 
     fn __repr__(&self) -> String {
+        let t = self
+            .lock()
+            .map_or_else(|_| "busy".to_string(), |g| g.env.t().to_string());
         format!(
-            "UavEnv(uavs={}, devices={}, t={}/{})",
-            self.env.num_agents(),
-            self.env.config().devices,
-            self.env.t(),
-            self.env.config().episode_len
+            "UavEnv(uavs={}, devices={}, t={t}/{})",
+            self.config.uavs, self.config.devices, self.config.episode_len
         )
     }
 }

@@ -106,3 +106,24 @@ def test_collect_dataset_support_zero_names_support(tmp_path) -> None:  # type: 
             mcqr_env.collect_dataset(tmp_path / "x.mcap", task, **{field: 0})
         assert e.value.field == field and field in str(e.value)
     assert not (tmp_path / "x.mcap").exists()
+
+
+@pytest.mark.parametrize("kind", ["UavEnv", "BatchEnv"])
+def test_a_call_into_a_busy_env_is_a_concurrency_error(kind: str) -> None:
+    # Deterministic form of two threads meeting inside one env: the actions object calls
+    # back into the env while the env is converting it (the env's lock is held).
+    env = mcqr_env.UavEnv(seed=0) if kind == "UavEnv" else BatchEnv(1, seed=0)
+    seen: List[BaseException] = []
+
+    class Sneaky:
+        def __array__(self, dtype=None, copy=None):  # type: ignore[no-untyped-def]
+            try:
+                env.t
+            except BaseException as e:  # noqa: BLE001 - recorded for the assertion
+                seen.append(e)
+            return np.zeros((2,) if kind == "UavEnv" else (1, 2), dtype=np.int64)
+
+    env.step(Sneaky())  # type: ignore[arg-type]
+    assert len(seen) == 1 and isinstance(seen[0], mcqr_env.ConcurrencyError), seen
+    assert "not shared across threads" in str(seen[0])
+    assert int(np.max(env.t)) == 1  # the step itself went through
