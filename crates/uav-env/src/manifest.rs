@@ -381,6 +381,20 @@ impl Manifest {
         m.config
             .validate()
             .map_err(|e| manifest_err(&path, format!("`config`: {e}")))?;
+        let mut files = std::collections::BTreeSet::new();
+        for (split, entries) in [("train", &m.train), ("test", &m.test)] {
+            for (k, e) in entries.iter().enumerate() {
+                e.task.validate(&m.config).map_err(|err| {
+                    manifest_err(&path, format!("`{split}[{k}].task` ({}): {err}", e.name))
+                })?;
+                if !files.insert(e.file.as_str()) {
+                    return Err(manifest_err(
+                        &path,
+                        format!("`{split}[{k}].file` = {:?} is listed twice", e.file),
+                    ));
+                }
+            }
+        }
         Ok((m, sha256_hex(&bytes)))
     }
 
@@ -783,6 +797,17 @@ mod tests {
             let e = err_of(Manifest::read(d));
             assert!(e.contains(want) && e.contains("tasks.json"), "{want}: {e}");
         }
+        // A task that does not fit the config, a file listed twice.
+        let mut v = good.clone();
+        v["test"][0]["task"]["lambda"] = (-1.0).into();
+        std::fs::write(&path, v.to_string()).unwrap();
+        let e = err_of(Manifest::read(d));
+        assert!(e.contains("`test[0].task`") && e.contains("lambda"), "{e}");
+        let mut v = good.clone();
+        v["test"][1]["file"] = v["test"][0]["file"].clone();
+        std::fs::write(&path, v.to_string()).unwrap();
+        let e = err_of(Manifest::read(d));
+        assert!(e.contains("`test[1].file`") && e.contains("twice"), "{e}");
         // Writing needs every file recorded.
         let mut m: Manifest = serde_json::from_value(good).unwrap();
         m.test[0].sha256.clear();
