@@ -72,6 +72,16 @@ pub enum Error {
         /// Value the caller expects.
         expected: String,
     },
+    /// Training diverged: a loss, gradient or parameter became NaN or infinite.
+    #[error(
+        "training diverged in epoch {epoch}: {what} is not finite; lower the learning rate (`lr`, `--lr`)"
+    )]
+    Diverged {
+        /// The epoch (from 1) in which it happened.
+        epoch: usize,
+        /// What was found non-finite, e.g. `the loss` or `the parameters`.
+        what: String,
+    },
     /// An environment error (online training only).
     #[error(transparent)]
     Env(#[from] uav_env::Error),
@@ -107,6 +117,14 @@ impl Error {
             field,
             value: value.to_string(),
             allowed: allowed.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Diverged`].
+    pub fn diverged(epoch: usize, what: impl Into<String>) -> Self {
+        Error::Diverged {
+            epoch,
+            what: what.into(),
         }
     }
 

@@ -472,6 +472,53 @@ fn gradients(
     values
 }
 
+/// The mean over `batches` of the gradient of the loss at `params` bootstrapping from
+/// `target` — forward and backward on the host as in [`step`], no optimiser step — and the
+/// mean loss values. The gradient comes back per agent and parameter tensor in the networks'
+/// visiting order (agent, layer, weight then bias; a weight `fan_in × fan_out` row-major),
+/// summed over the batches in their order in f32 and scaled by 1/len. `None` when the
+/// networks are not all plain MLPs with biases (the caller takes the autodiff path).
+pub(crate) fn mean_gradient(
+    loss: &OfflineLoss,
+    params: &AgentNets,
+    target: &AgentNets,
+    batches: &[Batch],
+    scratch: &mut Scratch,
+) -> Option<(Vec<Vec<f32>>, LossValues)> {
+    // Clones share the buffers, so taking them copies the values once (not per batch).
+    let (online, target) = take_all(params.clone(), target.clone()).ok()?;
+    let mut sum: Vec<Vec<f32>> = Vec::new();
+    let mut values = LossValues::default();
+    for batch in batches {
+        let v = gradients(loss, &online, &target, scratch, batch);
+        values.total += v.total;
+        values.td += v.td;
+        values.conservative += v.conservative;
+        let grads = scratch.agents[..online.len()]
+            .iter()
+            .flat_map(|s| s.grads.iter().flat_map(|(w, b)| [w, b]));
+        if sum.is_empty() {
+            sum = grads.cloned().collect();
+        } else {
+            for (acc, g) in sum.iter_mut().zip(grads) {
+                for (a, &x) in acc.iter_mut().zip(g) {
+                    *a += x;
+                }
+            }
+        }
+    }
+    let k = batches.len().max(1) as f32;
+    if batches.len() > 1 {
+        for acc in &mut sum {
+            acc.iter_mut().for_each(|a| *a /= k);
+        }
+    }
+    values.total /= k;
+    values.td /= k;
+    values.conservative /= k;
+    Some((sum, values))
+}
+
 /// Both sets of networks on the host, or both back untouched.
 #[allow(clippy::type_complexity)]
 fn take_all(
@@ -607,6 +654,72 @@ mod tests {
                         }
                     }
                 }
+            }
+        }
+    }
+
+    /// The gradient-only host path (what MAML's whole-set gradients use) equals the mean of
+    /// `gradients_at` over the batches, to 1e-5 relative, for every loss and both mixers.
+    #[test]
+    fn mean_gradient_matches_the_mean_of_autodiff_gradients() {
+        use crate::maml::ParamVec;
+        let device = train_device();
+        for (case, kind) in [LossKind::Dqn, LossKind::Cql, LossKind::QrDqn, LossKind::Cqr]
+            .into_iter()
+            .enumerate()
+        {
+            for mixer in [Mixer::Independent, Mixer::Vdn] {
+                let quantiles = if kind.is_distributional() { 3 } else { 1 };
+                let cfg = QNetConfig {
+                    obs_dim: 4,
+                    num_actions: 5,
+                    quantiles,
+                    hidden: vec![16, 8],
+                };
+                let agents = 2;
+                let theta = AgentNets::init(&cfg, agents, 5 + case as u64, &device).unwrap();
+                let target = detached(&theta);
+                let d = data(agents, 4, 5, 50, 40 + case as u64);
+                // Three minibatches, the last one short.
+                let batches: Vec<Batch> = [0..20usize, 20..40, 40..50]
+                    .into_iter()
+                    .map(|r| Batch::from_rows(&d, &r.collect::<Vec<_>>(), &device))
+                    .collect();
+                let mut lc = LossConfig::new(kind, mixer);
+                lc.convention = LossConvention::ALL[case % 3];
+                let loss = lc.init(quantiles).unwrap();
+                let mut expected: Option<ParamVec> = None;
+                let mut total = 0f32;
+                for b in &batches {
+                    let (g, v) = gradients_at(&loss, &theta, &target, b);
+                    let g = ParamVec::from_grads(&theta, &g);
+                    total += v.total;
+                    match expected.as_mut() {
+                        Some(e) => e.add_scaled(1.0, &g),
+                        None => expected = Some(g),
+                    }
+                }
+                let mut expected = expected.unwrap();
+                expected.scale(1.0 / 3.0);
+                let (host, values) =
+                    mean_gradient(&loss, &theta, &target, &batches, &mut Scratch::default())
+                        .unwrap();
+                let host = ParamVec::from_host(&theta, host).to_host();
+                let expected = expected.to_host();
+                let scale = expected.iter().map(|x| x * x).sum::<f32>().sqrt();
+                let err = host
+                    .iter()
+                    .zip(&expected)
+                    .map(|(h, r)| (h - r) * (h - r))
+                    .sum::<f32>()
+                    .sqrt();
+                assert_eq!(host.len(), expected.len());
+                assert!(
+                    err <= 1e-5 * scale,
+                    "{kind:?}/{mixer:?}: {err:e} vs {scale:e}"
+                );
+                let t = total / 3.0;
+                assert!((values.total - t).abs() <= 1e-5 * (1.0 + t.abs()));
             }
         }
     }

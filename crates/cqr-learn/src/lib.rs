@@ -40,8 +40,8 @@ pub use loss::{
     OfflineLoss, TauWeighting, TdLoss,
 };
 pub use maml::{
-    MetaConfig, MetaGradMode, MetaLearner, MultiTaskLearner, RunOptions, TaskData, TrainConfig,
-    meta_train, train,
+    MetaBudget, MetaConfig, MetaGradMode, MetaLearner, MultiTaskLearner, RunOptions, TaskData,
+    TrainConfig, meta_train, train,
 };
 pub use online::{BehaviourRun, EpisodeReport, OnlineDqnConfig, train_behaviour};
 pub use optim::{OptimConfig, Optimiser, clip_global_norm, detached, polyak_update};

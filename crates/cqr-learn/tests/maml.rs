@@ -5,9 +5,9 @@
 use std::ops::ControlFlow;
 
 use cqr_learn::maml::{
-    EpochMetrics, MetaConfig, MetaGradMode, MetaGradSpec, MetaLearner, ParamVec, RunHooks,
-    RunOptions, TaskData, TrainConfig, maml_objective, meta_train, shifted, task_meta_gradient,
-    train,
+    EpochMetrics, MetaBudget, MetaConfig, MetaGradMode, MetaGradSpec, MetaLearner, ParamVec,
+    RunHooks, RunOptions, TaskData, TrainConfig, maml_objective, meta_train, shifted,
+    task_meta_gradient, train,
 };
 use cqr_learn::{
     AgentNets, Algorithm, Batch, Checkpoint, Error, detached, gradients_at, train_device,
@@ -249,7 +249,7 @@ fn a_meta_epoch_is_deterministic_for_a_seed() {
     let cfg = small_meta(Algorithm::MCtdeCqr, 2, 3, 4);
     let run = || {
         let mut m = MetaLearner::new(cfg.clone(), &data).unwrap();
-        let stats: Vec<_> = (0..2).map(|_| m.meta_epoch()).collect();
+        let stats: Vec<_> = (0..2).map(|_| m.meta_epoch().unwrap()).collect();
         (ParamVec::of_params(m.params()).to_host(), stats)
     };
     let (a, sa) = run();
@@ -259,7 +259,7 @@ fn a_meta_epoch_is_deterministic_for_a_seed() {
     let mut other = cfg.clone();
     other.learner.seed = 8;
     let mut m = MetaLearner::new(other, &data).unwrap();
-    m.meta_epoch();
+    m.meta_epoch().unwrap();
     assert_ne!(ParamVec::of_params(m.params()).to_host(), a);
 }
 
@@ -282,10 +282,18 @@ fn online_values(path: &std::path::Path) -> Vec<Vec<(Vec<f32>, Vec<f32>)>> {
 
 #[test]
 fn resume_equals_uninterrupted_bit_for_bit() {
+    for budget in MetaBudget::ALL {
+        let mut cfg = small_meta(Algorithm::MICqr, 2, 3, 4);
+        cfg.budget = budget;
+        resume_case(&cfg);
+    }
+}
+
+fn resume_case(cfg: &MetaConfig) {
+    let cfg = cfg.clone();
     let data = tasks(3, 40, 2, 3, 4);
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-    let cfg = small_meta(Algorithm::MICqr, 2, 3, 4);
     let full = meta_train(&cfg, &data, &RunOptions::new(&a), &mut ()).unwrap();
     assert_eq!(full.epochs, 4);
     assert!(!full.stopped);
@@ -402,7 +410,7 @@ fn meta_learns_the_known_best_initialisation() {
     // θ is replaced, never mutated, by a step: a clone keeps the initial values.
     let random_init = m.params().clone();
     for _ in 0..300 {
-        m.meta_epoch();
+        m.meta_epoch().unwrap();
     }
     let loss = m.loss().clone();
     let device = train_device();
@@ -469,4 +477,164 @@ fn config_errors_name_the_field() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("task-0") && err.contains("obs_dim"), "{err}");
+}
+
+/// The `whole-set` meta-gradient (first order) is, per task, the mean over the query
+/// minibatches of ∇L_q at θ′ = θ − η₁·(mean over the support minibatches of ∇L_s(θ)), all in
+/// row order, averaged over the tasks — computed here by hand with burn's autodiff.
+#[test]
+fn whole_set_meta_gradient_is_the_mean_of_minibatch_gradients() {
+    // 40 rows in minibatches of 16: 16 + 16 + 8 (a short last one).
+    let data = tasks(3, 40, 2, 3, 4);
+    for alg in [Algorithm::MCtdeCqr, Algorithm::MICql] {
+        let mut cfg = small_meta(alg, 2, 3, 4);
+        cfg.mode = MetaGradMode::FirstOrder;
+        cfg.inner_lr = 0.1;
+        let mut m = MetaLearner::new(cfg.clone(), &data).unwrap();
+        let picks = [2usize, 0];
+        let (g, _, _) = m.whole_set_meta_gradient(&picks);
+        let device = train_device();
+        let theta = m.params().clone();
+        let target = detached(&theta);
+        let loss = m.loss().clone();
+        let minibatches = |t: &Transitions| -> Vec<Batch> {
+            let rows: Vec<usize> = (0..t.len()).collect();
+            rows.chunks(16)
+                .map(|r| Batch::from_rows(t, r, &device))
+                .collect()
+        };
+        let mean_grad = |p: &AgentNets, batches: &[Batch]| {
+            let mut sum: Option<ParamVec> = None;
+            for b in batches {
+                let (g, _) = gradients_at(&loss, p, &target, b);
+                let v = ParamVec::from_grads(p, &g);
+                match sum.as_mut() {
+                    Some(s) => s.add_scaled(1.0, &v),
+                    None => sum = Some(v),
+                }
+            }
+            let mut s = sum.unwrap();
+            s.scale(1.0 / batches.len() as f64);
+            s
+        };
+        let mut expected: Option<ParamVec> = None;
+        for &u in &picks {
+            let support = minibatches(&data[u].support);
+            assert_eq!(support.len(), 3);
+            let gs = mean_grad(&theta, &support);
+            let adapted = shifted(&theta, &gs, &[-cfg.inner_lr; 2]);
+            let gq = mean_grad(&adapted, &minibatches(&data[u].query));
+            match expected.as_mut() {
+                Some(e) => e.add_scaled(1.0, &gq),
+                None => expected = Some(gq),
+            }
+        }
+        let mut expected = expected.unwrap();
+        expected.scale(0.5);
+        let (g, e) = (g.to_host(), expected.to_host());
+        let err: f64 = g
+            .iter()
+            .zip(&e)
+            .map(|(a, b)| f64::from(a - b).powi(2))
+            .sum();
+        let norm: f64 = e.iter().map(|x| f64::from(*x).powi(2)).sum();
+        let rel = (err / norm).sqrt();
+        assert!(rel < 1e-5, "{alg}: relative error {rel:e}");
+    }
+}
+
+/// The `minibatch` budget with the `dabney` convention is the meta-training of before the
+/// budgets and conventions existed: θ after two meta-epochs hashes to the values recorded
+/// with that code (commit 9693d84) on this project's x86-64 machines.
+#[test]
+fn minibatch_budget_reproduces_the_recorded_behaviour() {
+    let split = |rows: usize, seed: u64| {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let mut t = Transitions::with_capacity(2, 3, rows);
+        for _ in 0..rows {
+            for _ in 0..2 {
+                for _ in 0..3 {
+                    t.obs.push(rng.random_range(-1.0..1.0));
+                    t.next_obs.push(rng.random_range(-1.0..1.0));
+                }
+                t.actions.push(rng.random_range(0..4));
+                t.power_w.push(0.0);
+                t.in_risk.push(0);
+                t.penalty.push(0);
+                t.served.push(-1);
+            }
+            t.reward.push(rng.random_range(-2.0..1.0));
+            t.done.push(u8::from(rng.random_range(0..4) == 0));
+        }
+        t
+    };
+    let data: Vec<TaskData> = (0..3)
+        .map(|k| TaskData {
+            name: format!("t{k}"),
+            support: split(40, 10 + k),
+            query: split(40, 20 + k),
+        })
+        .collect();
+    for (alg, sum, hash) in [
+        (
+            Algorithm::MCtdeCqr,
+            -2.5680664671526756,
+            0x6589_b3c5_fdce_94dau64,
+        ),
+        (Algorithm::MICql, 4.098465983639471, 0xbc1c_8a99_6f22_ec7c),
+    ] {
+        let mut cfg = MetaConfig::paper(alg, 2, 3, 4);
+        cfg.learner.net.hidden = vec![8];
+        cfg.learner.batch_size = 16;
+        cfg.query_batch_size = 16;
+        cfg.tasks_per_epoch = 2;
+        cfg.learner.seed = 11;
+        cfg.learner.loss.convention = cqr_learn::LossConvention::Dabney;
+        cfg.budget = MetaBudget::Minibatch;
+        let mut m = MetaLearner::new(cfg, &data).unwrap();
+        for _ in 0..2 {
+            assert_eq!(m.meta_epoch().unwrap().steps, 1);
+        }
+        let v = ParamVec::of_params(m.params()).to_host();
+        let h = v.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, x| {
+            (h ^ u64::from(x.to_bits())).wrapping_mul(0x0100_0000_01b3)
+        });
+        let s: f64 = v.iter().map(|&x| f64::from(x)).sum();
+        assert_eq!(s, sum, "{alg}");
+        assert_eq!(h, hash, "{alg}: θ differs from the recorded run");
+    }
+}
+
+#[test]
+fn per_query_minibatch_takes_one_outer_step_per_query_minibatch() {
+    // 40 query rows in minibatches of 16: three outer steps per epoch.
+    let data = tasks(3, 40, 2, 3, 4);
+    let mut cfg = small_meta(Algorithm::MCtdeCql, 2, 3, 4);
+    cfg.budget = MetaBudget::PerQueryMinibatch;
+    let mut m = MetaLearner::new(cfg.clone(), &data).unwrap();
+    let s = m.meta_epoch().unwrap();
+    assert_eq!(s.steps, 3);
+    assert_eq!(m.steps(), 3);
+    assert_eq!(m.meta_epoch().unwrap().steps, 3);
+    assert_eq!((m.epoch(), m.steps()), (2, 6));
+    // the other budgets take one
+    for budget in [MetaBudget::WholeSet, MetaBudget::Minibatch] {
+        cfg.budget = budget;
+        let mut m = MetaLearner::new(cfg.clone(), &data).unwrap();
+        assert_eq!(m.meta_epoch().unwrap().steps, 1, "{budget}");
+    }
+    // names
+    for b in MetaBudget::ALL {
+        assert_eq!(b.to_string().parse::<MetaBudget>().unwrap(), b);
+        assert_eq!(serde_json::to_value(b).unwrap(), b.name());
+    }
+    let e = "epoch".parse::<MetaBudget>().unwrap_err().to_string();
+    assert!(
+        e.contains("whole-set, minibatch, per-query-minibatch"),
+        "{e}"
+    );
+    assert_eq!(
+        MetaConfig::paper(Algorithm::MCtdeCqr, 2, 3, 4).budget,
+        MetaBudget::WholeSet
+    );
 }

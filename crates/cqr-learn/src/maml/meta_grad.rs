@@ -15,6 +15,20 @@
 //! - `fd-hvp` applies them backwards, v ← v − η₁ H_t v for t = k−1 … 0, with the central
 //!   finite difference H v ≈ [∇L_s(θ_t + εv) − ∇L_s(θ_t − εv)] / 2ε, ε = ε₀/‖v‖.
 //!
+//! With the `whole-set` and `per-query-minibatch` [budgets](super::MetaBudget) every inner
+//! step uses the task's whole support set S = {b_1 … b_m} (its minibatches in row order) and
+//! the query loss a set Q of query minibatches; each set's loss is the mean of its
+//! minibatches' losses, so its gradient is the mean of theirs ([`task_meta_gradient_on_sets`]):
+//!
+//! ```text
+//! L_S(θ) = (1/m) Σ_b L(θ; b, T)          L_Q(θ) = (1/|Q|) Σ_q L(θ; q, T)
+//! θ_{t+1} = θ_t − η₁ ∇L_S(θ_t),   J(θ) = L_Q(θ_k),   H_t = ∇²L_S(θ_t)
+//! ```
+//!
+//! Those set gradients run on the host ([`set_grad_vec`]); the one-minibatch functions keep
+//! burn's autodiff, so the `minibatch` budget computes exactly what it did before the
+//! budgets existed.
+//!
 //! The query loss is taken at the *adapted* θ′, as the paper and Finn et al. state; the
 //! authors' code takes it at θ, which is multi-task pre-training (SPEC §4.1).
 //!
@@ -24,6 +38,7 @@
 //! learners would. Under CTDE the agents share one loss, one ‖v‖ and one ε.
 
 use crate::batch::Batch;
+use crate::host_step;
 use crate::loss::{LossValues, Mixer, OfflineLoss};
 use crate::maml::param_vec::{ParamVec, shifted};
 use crate::qnet::AgentNets;
@@ -48,7 +63,7 @@ pub struct TaskGradient {
     /// ∇_θ L_q(θ′) (exact for one inner step up to the finite difference, or FOMAML's
     /// approximation).
     pub grad: ParamVec,
-    /// Support loss at θ (before adaptation), on b_0.
+    /// Support loss at θ (before adaptation), on b_0 (or the whole support set).
     pub support: LossValues,
     /// Query loss at the adapted θ′.
     pub query: LossValues,
@@ -63,6 +78,37 @@ pub fn grad_vec(
 ) -> (ParamVec, LossValues) {
     let (g, values) = gradients_at(loss, params, target, batch);
     (ParamVec::from_grads(params, &g), values)
+}
+
+/// ∇L_B(params) of a set of minibatches B, L_B the mean of their losses, as a vector, and the
+/// mean loss values. Forward and backward run on the host (the fast path of
+/// [`Learner::train_step`](crate::Learner::train_step)); networks it does not cover take
+/// burn's autodiff, batch by batch.
+pub fn set_grad_vec(
+    loss: &OfflineLoss,
+    params: &AgentNets,
+    target: &AgentNets,
+    batches: &[Batch],
+) -> (ParamVec, LossValues) {
+    assert!(!batches.is_empty(), "a set of at least one minibatch");
+    let mut scratch = host_step::Scratch::default();
+    if let Some((g, values)) = host_step::mean_gradient(loss, params, target, batches, &mut scratch)
+    {
+        return (ParamVec::from_host(params, g), values);
+    }
+    let mut sum: Option<ParamVec> = None;
+    let mut values = Vec::with_capacity(batches.len());
+    for b in batches {
+        let (g, v) = grad_vec(loss, params, target, b);
+        values.push(v);
+        match sum.as_mut() {
+            Some(s) => s.add_scaled(1.0, &g),
+            None => sum = Some(g),
+        }
+    }
+    let mut g = sum.expect("at least one minibatch");
+    g.scale(1.0 / batches.len() as f64);
+    (g, mean_values(&values))
 }
 
 /// The inner loop: θ_0 = θ, θ_{t+1} = θ_t − η₁∇L_s(θ_t; b_t). Returns θ_0 … θ_k (the fast
@@ -113,8 +159,20 @@ pub fn hessian_vector_product(
     v: &ParamVec,
     fd_eps: f64,
 ) -> ParamVec {
+    let grad = |p: &AgentNets| grad_vec(loss, p, target, batch).0;
+    hvp_with(loss.config().mixer, &grad, params, v, fd_eps)
+}
+
+/// [`hessian_vector_product`] of a gradient function `grad` (one minibatch's, or a set's).
+fn hvp_with(
+    mixer: Mixer,
+    grad: &dyn Fn(&AgentNets) -> ParamVec,
+    params: &AgentNets,
+    v: &ParamVec,
+    fd_eps: f64,
+) -> ParamVec {
     let sq = v.sq_norm_per_agent();
-    let norms: Vec<f64> = match loss.config().mixer {
+    let norms: Vec<f64> = match mixer {
         Mixer::Vdn => vec![sq.iter().sum::<f64>().sqrt(); sq.len()],
         Mixer::Independent => sq.iter().map(|s| s.sqrt()).collect(),
     };
@@ -123,8 +181,8 @@ pub fn hessian_vector_product(
         .map(|&n| if n > 0.0 { fd_eps / n } else { 0.0 })
         .collect();
     let neg: Vec<f64> = eps.iter().map(|e| -e).collect();
-    let (g_plus, _) = grad_vec(loss, &shifted(params, v, &eps), target, batch);
-    let (g_minus, _) = grad_vec(loss, &shifted(params, v, &neg), target, batch);
+    let g_plus = grad(&shifted(params, v, &eps));
+    let g_minus = grad(&shifted(params, v, &neg));
     let mut hv = g_plus;
     hv.add_scaled(-1.0, &g_minus);
     let inv: Vec<f64> = eps
@@ -145,15 +203,72 @@ pub fn task_meta_gradient(
     query: &Batch,
     spec: &MetaGradSpec,
 ) -> TaskGradient {
-    // Inner loop: θ → θ′ by k SGD steps on the support batches.
-    let (path, support_losses) = adapt(loss, theta, target, support, spec.inner_lr);
+    let support_grad = |p: &AgentNets, t: usize| grad_vec(loss, p, target, &support[t]);
+    let query_grad = |p: &AgentNets| grad_vec(loss, p, target, query);
+    meta_gradient_with(
+        loss.config().mixer,
+        theta,
+        support.len(),
+        &support_grad,
+        &query_grad,
+        spec,
+    )
+}
+
+/// One task's meta-gradient on sets (the `whole-set` budget, see the module docs): k inner
+/// steps each on the whole `support` set, the query loss the mean over the `query`
+/// minibatches, gradients on the host ([`set_grad_vec`]).
+pub fn task_meta_gradient_on_sets(
+    loss: &OfflineLoss,
+    theta: &AgentNets,
+    target: &AgentNets,
+    support: &[Batch],
+    inner_steps: usize,
+    query: &[Batch],
+    spec: &MetaGradSpec,
+) -> TaskGradient {
+    let support_grad = |p: &AgentNets, _t: usize| set_grad_vec(loss, p, target, support);
+    let query_grad = |p: &AgentNets| set_grad_vec(loss, p, target, query);
+    meta_gradient_with(
+        loss.config().mixer,
+        theta,
+        inner_steps,
+        &support_grad,
+        &query_grad,
+        spec,
+    )
+}
+
+/// The algorithm of the module docs, on any support loss of step t (`support_grad(θ_t, t)`)
+/// and query loss (`query_grad(θ′)`).
+fn meta_gradient_with(
+    mixer: Mixer,
+    theta: &AgentNets,
+    inner_steps: usize,
+    support_grad: &dyn Fn(&AgentNets, usize) -> (ParamVec, LossValues),
+    query_grad: &dyn Fn(&AgentNets) -> (ParamVec, LossValues),
+    spec: &MetaGradSpec,
+) -> TaskGradient {
+    // Inner loop: θ → θ′ by k SGD steps on the support loss, keeping θ_0 … θ_k.
+    let step = vec![-spec.inner_lr; theta.agents()];
+    let mut path = Vec::with_capacity(inner_steps + 1);
+    let mut support_losses = Vec::with_capacity(inner_steps);
+    path.push(theta.clone());
+    for t in 0..inner_steps {
+        let current = path.last().expect("θ_0 is there");
+        let (g, values) = support_grad(current, t);
+        let next = shifted(current, &g, &step);
+        path.push(next);
+        support_losses.push(values);
+    }
     let adapted = path.last().expect("θ′ is there");
     // Outer gradient at the adapted parameters.
-    let (mut v, query_loss) = grad_vec(loss, adapted, target, query);
+    let (mut v, query_loss) = query_grad(adapted);
     // Second order: v ← (I − η₁ H_s(θ_t)) v for t = k−1 … 0.
     if spec.mode == MetaGradMode::FdHvp {
-        for (t, b) in support.iter().enumerate().rev() {
-            let hv = hessian_vector_product(loss, &path[t], target, b, &v, spec.fd_eps);
+        for t in (0..inner_steps).rev() {
+            let grad = |p: &AgentNets| support_grad(p, t).0;
+            let hv = hvp_with(mixer, &grad, &path[t], &v, spec.fd_eps);
             v.add_scaled(-spec.inner_lr, &hv);
         }
     }

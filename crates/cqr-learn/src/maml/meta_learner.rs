@@ -6,12 +6,12 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use crate::batch::Batch;
+use crate::batch::{Batch, shuffled_batches};
 use crate::error::{Error, Result};
 use crate::loss::{LossValues, OfflineLoss};
-use crate::maml::meta_grad::{mean_values, task_meta_gradient};
+use crate::maml::meta_grad::{mean_values, task_meta_gradient, task_meta_gradient_on_sets};
 use crate::maml::param_vec::ParamVec;
-use crate::maml::{MetaConfig, TaskData, check_tasks};
+use crate::maml::{MetaBudget, MetaConfig, TaskData, check_tasks};
 use crate::optim::{Optimiser, detached};
 use crate::qnet::AgentNets;
 use crate::trainer::train_device;
@@ -25,8 +25,11 @@ pub struct MetaEpochStats {
     pub support: LossValues,
     /// Mean over the sampled tasks of the query loss at the adapted θ′.
     pub query: LossValues,
-    /// Global norm of the averaged meta-gradient before clipping, per clipping group.
+    /// Global norm of the averaged meta-gradient before clipping, per clipping group (mean
+    /// over the epoch's outer steps).
     pub grad_norm: Vec<f32>,
+    /// Outer Adam steps the epoch took (1, or the number of query minibatches).
+    pub steps: usize,
 }
 
 /// The minibatches one task contributes to a meta-epoch.
@@ -53,6 +56,52 @@ pub struct MetaLearner<'a> {
     optim: Optimiser,
     rng: Pcg64,
     epoch: usize,
+    /// Outer steps taken so far.
+    steps: u64,
+    /// Every task's support and query sets as minibatches in row order, built on first use
+    /// (`whole-set` and `per-query-minibatch` budgets).
+    sets: Vec<Option<TaskSets>>,
+}
+
+/// A task's splits cut into minibatches in row order.
+#[derive(Debug)]
+struct TaskSets {
+    support: Vec<Batch>,
+    query: Vec<Batch>,
+}
+
+/// `data` in minibatches of `size` rows in row order, the last one possibly short.
+fn in_row_order(data: &uav_env::Transitions, size: usize, device: &Device) -> Vec<Batch> {
+    let rows: Vec<usize> = (0..data.len()).collect();
+    rows.chunks(size)
+        .map(|r| Batch::from_rows(data, r, device))
+        .collect()
+}
+
+/// Checks that the losses, the gradient norms and θ are finite.
+fn check_finite(
+    epoch: usize,
+    losses: &[&LossValues],
+    grad_norm: &[f32],
+    theta: &AgentNets,
+) -> Result<()> {
+    if losses
+        .iter()
+        .any(|l| !(l.total.is_finite() && l.td.is_finite() && l.conservative.is_finite()))
+    {
+        return Err(Error::diverged(epoch, "the loss"));
+    }
+    if grad_norm.iter().any(|g| !g.is_finite()) {
+        return Err(Error::diverged(epoch, "the meta-gradient"));
+    }
+    if ParamVec::of_params(theta)
+        .to_host()
+        .iter()
+        .any(|x| !x.is_finite())
+    {
+        return Err(Error::diverged(epoch, "the meta-parameters θ"));
+    }
+    Ok(())
 }
 
 /// `m` distinct indices of `0..n` (all of them, shuffled, when m ≥ n): a partial
@@ -118,6 +167,8 @@ impl<'a> MetaLearner<'a> {
             optim,
             rng,
             epoch: 0,
+            steps: 0,
+            sets: (0..tasks.len()).map(|_| None).collect(),
         })
     }
 
@@ -141,8 +192,14 @@ impl<'a> MetaLearner<'a> {
         self.epoch
     }
 
-    /// Step 1 of a meta-epoch: sample U tasks, and per task k support minibatches and one
-    /// query minibatch (rows without replacement within a minibatch). Advances the RNG.
+    /// Outer steps taken so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Step 1 of a `minibatch` meta-epoch: sample U tasks, and per task k support minibatches
+    /// and one query minibatch (rows without replacement within a minibatch). Advances the
+    /// RNG.
     pub fn draw(&mut self) -> Vec<TaskDraw> {
         let cfg = &self.config;
         let picks = sample_distinct(self.tasks.len(), cfg.tasks_per_epoch, &mut self.rng);
@@ -168,8 +225,9 @@ impl<'a> MetaLearner<'a> {
             .collect()
     }
 
-    /// Steps 2–3: the meta-gradient of every drawn task at the current θ, averaged, with the
-    /// mean support and query losses. Bellman targets come from stop-gradient θ.
+    /// Steps 2–3 of a `minibatch` meta-epoch: the meta-gradient of every drawn task at the
+    /// current θ, averaged, with the mean support and query losses. Bellman targets come from
+    /// stop-gradient θ.
     pub fn meta_gradient(&self, draws: &[TaskDraw]) -> (ParamVec, LossValues, LossValues) {
         let target = detached(&self.theta);
         let spec = self.config.spec();
@@ -206,18 +264,148 @@ impl<'a> MetaLearner<'a> {
         norms
     }
 
-    /// One meta-epoch of Algorithm 1: draw, meta-gradient, outer step.
-    pub fn meta_epoch(&mut self) -> MetaEpochStats {
-        let draws = self.draw();
-        let (g, support, query) = self.meta_gradient(&draws);
-        let grad_norm = self.apply(&g);
-        self.epoch += 1;
-        MetaEpochStats {
-            tasks: draws.iter().map(|d| d.task).collect(),
-            support,
-            query,
-            grad_norm,
+    /// Task `u`'s support and query sets in row-order minibatches (built once).
+    fn sets_of(&mut self, u: usize) -> &TaskSets {
+        let (b, q) = (self.config.learner.batch_size, self.config.query_batch_size);
+        let (task, device) = (&self.tasks[u], &self.device);
+        self.sets[u].get_or_insert_with(|| TaskSets {
+            support: in_row_order(&task.support, b, device),
+            query: in_row_order(&task.query, q, device),
+        })
+    }
+
+    /// The averaged meta-gradient over `tasks` at the current θ, each task's inner steps on
+    /// its whole support set and its query loss on `query(u)` (whole set, or one minibatch).
+    fn set_meta_gradient(
+        &mut self,
+        tasks: &[usize],
+        query: &dyn Fn(&TaskSets, usize) -> Vec<Batch>,
+    ) -> (ParamVec, LossValues, LossValues) {
+        for &u in tasks {
+            self.sets_of(u);
         }
+        let target = detached(&self.theta);
+        let spec = self.config.spec();
+        let mut sum: Option<ParamVec> = None;
+        let (mut support, mut query_losses) = (Vec::new(), Vec::new());
+        for (k, &u) in tasks.iter().enumerate() {
+            let sets = self.sets[u].as_ref().expect("built above");
+            let q = query(sets, k);
+            let g = task_meta_gradient_on_sets(
+                &self.loss,
+                &self.theta,
+                &target,
+                &sets.support,
+                self.config.inner_steps,
+                &q,
+                &spec,
+            );
+            support.push(g.support);
+            query_losses.push(g.query);
+            match sum.as_mut() {
+                Some(s) => s.add_scaled(1.0, &g.grad),
+                None => sum = Some(g.grad),
+            }
+        }
+        let mut g = sum.expect("at least one task per epoch (validated)");
+        g.scale(1.0 / tasks.len() as f64);
+        (g, mean_values(&support), mean_values(&query_losses))
+    }
+
+    /// Steps 2–3 of a `whole-set` meta-epoch for the given task indices: each task's
+    /// meta-gradient at the current θ on its whole support and query sets (minibatches in row
+    /// order), averaged, with the mean support and query losses. Does not touch the RNG.
+    pub fn whole_set_meta_gradient(
+        &mut self,
+        tasks: &[usize],
+    ) -> (ParamVec, LossValues, LossValues) {
+        self.set_meta_gradient(tasks, &|s: &TaskSets, _| s.query.clone())
+    }
+
+    /// One meta-epoch of Algorithm 1 under the config's [`MetaBudget`]: sample tasks,
+    /// meta-gradient(s), outer step(s). A non-finite loss, meta-gradient or θ stops it with
+    /// [`Error::Diverged`].
+    pub fn meta_epoch(&mut self) -> Result<MetaEpochStats> {
+        let epoch = self.epoch + 1;
+        let stats = match self.config.budget {
+            MetaBudget::Minibatch => {
+                let draws = self.draw();
+                let (g, support, query) = self.meta_gradient(&draws);
+                let grad_norm = self.apply(&g);
+                check_finite(epoch, &[&support, &query], &grad_norm, &self.theta)?;
+                MetaEpochStats {
+                    tasks: draws.iter().map(|d| d.task).collect(),
+                    support,
+                    query,
+                    grad_norm,
+                    steps: 1,
+                }
+            }
+            MetaBudget::WholeSet => {
+                let tasks =
+                    sample_distinct(self.tasks.len(), self.config.tasks_per_epoch, &mut self.rng);
+                let (g, support, query) = self.whole_set_meta_gradient(&tasks);
+                let grad_norm = self.apply(&g);
+                check_finite(epoch, &[&support, &query], &grad_norm, &self.theta)?;
+                MetaEpochStats {
+                    tasks,
+                    support,
+                    query,
+                    grad_norm,
+                    steps: 1,
+                }
+            }
+            MetaBudget::PerQueryMinibatch => self.per_query_minibatch_epoch(epoch)?,
+        };
+        self.epoch = epoch;
+        self.steps += stats.steps as u64;
+        Ok(stats)
+    }
+
+    /// A `per-query-minibatch` meta-epoch (see [`MetaBudget`]): one outer step per query
+    /// minibatch index m.
+    fn per_query_minibatch_epoch(&mut self, epoch: usize) -> Result<MetaEpochStats> {
+        let cfg = &self.config;
+        let tasks = sample_distinct(self.tasks.len(), cfg.tasks_per_epoch, &mut self.rng);
+        // Each sampled task's query set, shuffled into minibatches (in sampling order).
+        let shuffles: Vec<Vec<Vec<usize>>> = tasks
+            .iter()
+            .map(|&u| {
+                shuffled_batches(
+                    self.tasks[u].query.len(),
+                    cfg.query_batch_size,
+                    false,
+                    &mut self.rng,
+                )
+            })
+            .collect();
+        let steps = shuffles.iter().map(Vec::len).max().unwrap_or(0).max(1);
+        let (mut support, mut query) = (Vec::new(), Vec::new());
+        let mut norm_sum: Vec<f32> = Vec::new();
+        for m in 0..steps {
+            let (data, device) = (self.tasks, self.device.clone());
+            let batch_of = |_: &TaskSets, k: usize| {
+                let rows = &shuffles[k][m % shuffles[k].len()];
+                vec![Batch::from_rows(&data[tasks[k]].query, rows, &device)]
+            };
+            let (g, s, q) = self.set_meta_gradient(&tasks, &batch_of);
+            let norms = self.apply(&g);
+            check_finite(epoch, &[&s, &q], &norms, &self.theta)?;
+            support.push(s);
+            query.push(q);
+            norm_sum.resize(norms.len(), 0.0);
+            for (a, n) in norm_sum.iter_mut().zip(norms) {
+                *a += n;
+            }
+        }
+        let k = steps as f32;
+        Ok(MetaEpochStats {
+            tasks,
+            support: mean_values(&support),
+            query: mean_values(&query),
+            grad_norm: norm_sum.into_iter().map(|n| n / k).collect(),
+            steps,
+        })
     }
 
     /// The optimiser (its state is part of a resumable run).
@@ -229,7 +417,7 @@ impl<'a> MetaLearner<'a> {
     pub(crate) fn snapshot(&self) -> Result<super::run::TrainState> {
         Ok(super::run::TrainState {
             epoch: self.epoch,
-            steps: self.epoch as u64,
+            steps: self.steps,
             rng: self.rng.clone(),
             online: detached(&self.theta),
             target: None,
@@ -243,6 +431,7 @@ impl<'a> MetaLearner<'a> {
         self.optim.load_state_bytes(&s.optim)?;
         self.rng = s.rng;
         self.epoch = s.epoch;
+        self.steps = s.steps;
         Ok(())
     }
 }

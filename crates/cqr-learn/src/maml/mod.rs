@@ -1,17 +1,22 @@
 //! MAML over the offline losses (SPEC §4.1, the paper's Algorithm 1) and the plain
 //! multi-task trainer of the non-meta algorithms, with the run plumbing both share.
 //!
-//! One meta-epoch (Algorithm 1, one outer step):
+//! One meta-epoch (Algorithm 1, paper `Meta_off_Alg`; the default `whole-set`
+//! [`MetaBudget`], one outer step):
 //!
 //! ```text
 //! T ← stop-gradient(θ)                                  Bellman targets of this epoch
 //! sample U of the train tasks (seeded, without replacement)
 //! for each sampled task u:
-//!     θ′_u ← θ − η₁∇L_support(θ)       k inner SGD steps on support minibatches
-//!     g_u  ← ∇_θ L_query(θ′_u)          first-order, or second-order via FD Hessian-vector products
+//!     θ′_u ← θ − η₁∇L_support(θ)       k inner SGD steps, each on the whole support set
+//!     g_u  ← ∇_θ L_query(θ′_u)          on the whole query set; first-order, or
+//!                                       second-order via FD Hessian-vector products
 //! g ← mean_u g_u
 //! θ ← Adam(θ, clip_global(g), η₂)
 //! ```
+//!
+//! The other budgets change only which data each L is on and how many outer steps an epoch
+//! takes; see [`MetaBudget`].
 //!
 //! The pieces: [`param_vec`] (vectors in parameter space and fast weights that keep the
 //! parameter ids), [`meta_grad`] (one task's meta-gradient), [`MetaLearner`] (the epoch
@@ -49,7 +54,8 @@ use crate::loss::LossValues;
 use crate::trainer::LearnerConfig;
 
 pub use meta_grad::{
-    MetaGradSpec, TaskGradient, adapt, hessian_vector_product, maml_objective, task_meta_gradient,
+    MetaGradSpec, TaskGradient, adapt, hessian_vector_product, maml_objective, set_grad_vec,
+    task_meta_gradient, task_meta_gradient_on_sets,
 };
 pub use meta_learner::{MetaEpochStats, MetaLearner, TaskDraw};
 pub use multitask::{MultiTaskLearner, TrainConfig};
@@ -99,6 +105,80 @@ impl FromStr for MetaGradMode {
     }
 }
 
+/// How much data one meta-epoch reads and how many outer steps it takes (SPEC §4.1). With a
+/// task's support set S (its rows in order, cut into minibatches of `learner.batch_size`) and
+/// query set Q (minibatches of `query_batch_size`), L_S and L_Q the mean of the minibatch
+/// losses:
+///
+/// | budget | inner steps on | query loss on | outer steps per epoch |
+/// |---|---|---|---|
+/// | `whole-set` | all of S (row order) | all of Q (row order) | 1 |
+/// | `minibatch` | one random minibatch of S per step | one random minibatch of Q | 1 |
+/// | `per-query-minibatch` | all of S (row order) | minibatch m of a shuffle of Q | one per m |
+///
+/// The minibatches of S and Q under `whole-set` follow the row order, so they draw nothing
+/// from the run's RNG (which only samples the tasks); the partition only matters through the
+/// last, short minibatch, which weighs as much as a full one (as the authors' dataloader loop
+/// averages its batches).
+///
+/// `per-query-minibatch`: the epoch samples its U tasks, then shuffles each sampled task's
+/// query set into minibatches with the run's RNG (task by task, in sampling order). With M the
+/// largest number of query minibatches among them, it takes M outer steps; step m recomputes
+/// every task's whole-support-set inner step at the current θ (Bellman targets from the
+/// current θ, stop-gradient), takes task u's query minibatch m mod M_u, averages the task
+/// meta-gradients and steps Adam. At 3,000 rows and B = 64 that is 47 steps per epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MetaBudget {
+    /// Algorithm 1 with "the support set" and "the query set" read as sets (default).
+    #[default]
+    WholeSet,
+    /// One support minibatch per inner step and one query minibatch per task, sampled
+    /// without replacement within a minibatch: the reading before the budgets existed.
+    Minibatch,
+    /// One outer step per query minibatch (a MAML practitioner's budget).
+    PerQueryMinibatch,
+}
+
+impl MetaBudget {
+    /// All three, as in the table.
+    pub const ALL: [MetaBudget; 3] = [
+        MetaBudget::WholeSet,
+        MetaBudget::Minibatch,
+        MetaBudget::PerQueryMinibatch,
+    ];
+
+    /// The CLI / config name: `whole-set`, `minibatch` or `per-query-minibatch`.
+    pub fn name(self) -> &'static str {
+        match self {
+            MetaBudget::WholeSet => "whole-set",
+            MetaBudget::Minibatch => "minibatch",
+            MetaBudget::PerQueryMinibatch => "per-query-minibatch",
+        }
+    }
+}
+
+impl fmt::Display for MetaBudget {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for MetaBudget {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        let key = s.trim().to_ascii_lowercase().replace('_', "-");
+        MetaBudget::ALL
+            .into_iter()
+            .find(|b| b.name() == key)
+            .ok_or_else(|| Error::UnknownName {
+                what: "meta budget",
+                got: s.to_string(),
+                allowed: "whole-set, minibatch, per-query-minibatch".into(),
+            })
+    }
+}
+
 /// Settings of a meta-training run. [`MetaConfig::paper`] gives SPEC §4.1's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MetaConfig {
@@ -114,19 +194,24 @@ pub struct MetaConfig {
     pub inner_steps: usize,
     /// Tasks U sampled per meta-epoch, 1 ≤ U ≤ number of train tasks (paper 5 of 10).
     pub tasks_per_epoch: usize,
-    /// Meta-epochs, one outer Adam step each (paper 100).
+    /// Meta-epochs (paper 100): one outer Adam step each, or one per query minibatch (see
+    /// `budget`).
     pub epochs: usize,
+    /// What data an epoch reads and how many outer steps it takes (default `whole-set`).
+    #[serde(default)]
+    pub budget: MetaBudget,
     /// First-order or finite-difference second-order meta-gradient.
     pub mode: MetaGradMode,
     /// ε₀ of the finite-difference HVP (the probe length; ε = ε₀/‖v‖). 1e-3 suits f32.
     pub fd_eps: f64,
-    /// Rows of the query minibatch of each task (paper: the support batch size, 64).
+    /// Rows of a query minibatch (paper: the support batch size, 64).
     pub query_batch_size: usize,
 }
 
 impl MetaConfig {
-    /// SPEC §4.1: paper networks and loss, η₁ = 1e-3, k = 1, U = 5, 100 epochs, Adam
-    /// η₂ = 1e-4 with global clip 1.0, batch 64, fd-hvp with ε₀ = 1e-3.
+    /// SPEC §4.1: paper networks and loss, η₁ = 1e-3, k = 1, U = 5, 100 epochs of the
+    /// whole-set budget, Adam η₂ = 1e-4 with global clip 1.0, batch 64, fd-hvp with
+    /// ε₀ = 1e-3.
     pub fn paper(algorithm: Algorithm, agents: usize, obs_dim: usize, num_actions: usize) -> Self {
         Self {
             learner: LearnerConfig::paper(algorithm, agents, obs_dim, num_actions),
@@ -134,6 +219,7 @@ impl MetaConfig {
             inner_steps: 1,
             tasks_per_epoch: 5,
             epochs: 100,
+            budget: MetaBudget::WholeSet,
             mode: MetaGradMode::FdHvp,
             fd_eps: 1e-3,
             query_batch_size: 64,

@@ -164,7 +164,7 @@ impl MultiTaskLearner {
     }
 
     /// One epoch over the pooled support splits, then the query loss.
-    pub fn train_epoch(&mut self) -> EpochMetrics {
+    pub fn train_epoch(&mut self) -> Result<EpochMetrics> {
         let lc = &self.config.learner;
         let batches = shuffled_batches(
             self.support.len(),
@@ -195,7 +195,7 @@ impl MultiTaskLearner {
         }
         let k = batches.len().max(1) as f32;
         self.epoch += 1;
-        EpochMetrics {
+        Ok(EpochMetrics {
             epoch: self.epoch,
             tasks: Vec::new(),
             support: LossValues {
@@ -206,7 +206,7 @@ impl MultiTaskLearner {
             query: self.query_loss(),
             grad_norm: norm_sum.into_iter().map(|n| n / k).collect(),
             steps: self.steps,
-        }
+        })
     }
 
     pub(crate) fn snapshot(&self) -> Result<TrainState> {

@@ -85,6 +85,35 @@ impl ParamVec {
         }
     }
 
+    /// A vector shaped like `nets` from host values, one `Vec` per parameter tensor in the
+    /// visiting order (agent, layer, weight then bias), as the host step's gradients come.
+    pub(crate) fn from_host(nets: &AgentNets, values: Vec<Vec<f32>>) -> Self {
+        let params = params_of(nets);
+        assert_eq!(
+            params.len(),
+            values.len(),
+            "one vector per parameter tensor"
+        );
+        let slots = params
+            .into_iter()
+            .zip(values)
+            .map(|((agent, id, dims, p), v)| {
+                let n = v.len();
+                assert_eq!(n, dims.iter().product::<usize>(), "parameter length");
+                Slot {
+                    id,
+                    agent,
+                    dims,
+                    value: Tensor::from_data(TensorData::new(v, [n]), &p.device()),
+                }
+            })
+            .collect();
+        Self {
+            slots,
+            agents: nets.agents(),
+        }
+    }
+
     /// The parameters θ of `nets` themselves, as a vector.
     pub fn of_params(nets: &AgentNets) -> Self {
         let slots = params_of(nets)

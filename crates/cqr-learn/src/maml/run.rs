@@ -126,7 +126,7 @@ pub(crate) struct TrainState {
 trait Trainee {
     fn algorithm(&self) -> Algorithm;
     fn epoch(&self) -> usize;
-    fn run_epoch(&mut self) -> EpochMetrics;
+    fn run_epoch(&mut self) -> Result<EpochMetrics>;
     fn online(&self) -> &AgentNets;
     fn snapshot(&self) -> Result<TrainState>;
     fn restore(&mut self, s: TrainState) -> Result<()>;
@@ -139,16 +139,16 @@ impl Trainee for MetaLearner<'_> {
     fn epoch(&self) -> usize {
         MetaLearner::epoch(self)
     }
-    fn run_epoch(&mut self) -> EpochMetrics {
-        let s = self.meta_epoch();
-        EpochMetrics {
+    fn run_epoch(&mut self) -> Result<EpochMetrics> {
+        let s = self.meta_epoch()?;
+        Ok(EpochMetrics {
             epoch: MetaLearner::epoch(self),
             tasks: s.tasks,
             support: s.support,
             query: s.query,
             grad_norm: s.grad_norm,
-            steps: MetaLearner::epoch(self) as u64,
-        }
+            steps: MetaLearner::steps(self),
+        })
     }
     fn online(&self) -> &AgentNets {
         self.params()
@@ -168,7 +168,7 @@ impl Trainee for MultiTaskLearner {
     fn epoch(&self) -> usize {
         MultiTaskLearner::epoch(self)
     }
-    fn run_epoch(&mut self) -> EpochMetrics {
+    fn run_epoch(&mut self) -> Result<EpochMetrics> {
         self.train_epoch()
     }
     fn online(&self) -> &AgentNets {
@@ -455,7 +455,7 @@ fn drive(
     hooks.on_start(trainee.epoch(), total);
     let mut stopped = false;
     while trainee.epoch() < total {
-        let m = trainee.run_epoch();
+        let m = trainee.run_epoch()?;
         let extra = serde_json::json!({
             "epoch": m.epoch,
             "support": m.support,
