@@ -16,6 +16,28 @@
 //! let actions = policy.act(&data.obs[..data.agents * data.obs_dim], 1)?;
 //! # Ok::<(), cqr_learn::Error>(())
 //! ```
+//!
+//! # Paper equations → items
+//!
+//! Doc comments cite the paper's equations by their LaTeX label (its printed numbers shift
+//! between versions). Where the SPEC fixes a reading, the item says which.
+//!
+//! | label | what | implemented by |
+//! |---|---|---|
+//! | `bellman_error` | DQN TD loss | [`loss::DqnLoss`], [`loss::dqn::bellman_target`], [`loss::dqn::greedy_next`] |
+//! | `Ind_CQL_MARL` | independent CQL | [`loss::CqlLoss`] + [`loss::conservative_term`] under [`Mixer::Independent`] |
+//! | `value_dec_eq` | VDN value decomposition | [`Mixer::Vdn`] ([`Mixer::mix`]) |
+//! | `Ind_DQN_CTDE` | CTDE DQN | [`loss::DqnLoss`] under [`Mixer::Vdn`] |
+//! | `Ind_CQL_CTDE` | CTDE CQL | [`loss::CqlLoss`] under [`Mixer::Vdn`] |
+//! | `QRDQN_eq` | QR-DQN loss | [`loss::QuantileHuberLoss`] ([`loss::QuantileReduction`], [`LossConvention`]) |
+//! | `quantile_loss` | quantile Huber ζ_τ | [`loss::QuantileHuberLoss::forward`] (sign typo fixed) |
+//! | `maml_1` | MAML inner update | [`maml::adapt`], [`maml::task_meta_gradient`] |
+//! | `maml_2` | MAML outer update | [`MetaLearner::meta_epoch`] |
+//! | `Ind_CQR_revised` | independent CQR | [`loss::CqrLoss`] under [`Mixer::Independent`] |
+//! | `CTDE_CQR` | CTDE CQR | [`loss::CqrLoss`] under [`Mixer::Vdn`] |
+//! | `task_update` | per-task inner step on the support set | [`maml::task_meta_gradient_on_sets`] ([`MetaBudget::WholeSet`]) |
+//! | `meta_optimization` | outer step on the query sets | [`MetaLearner::meta_epoch`], [`maml::hessian_vector_product`] (second order) |
+//! | `Meta_off_Alg` | Algorithm 1 (M-I-CQR, M-CTDE-CQR) | [`MetaLearner`], [`meta_train`] ([`MetaConfig`], [`MetaBudget`]) |
 
 pub mod algorithm;
 pub mod batch;

@@ -154,6 +154,27 @@ pub fn gradients_at(
     (grads, values)
 }
 
+/// A step's loss and gradient norms are finite, or training diverged in `epoch`.
+pub(crate) fn check_step(epoch: usize, s: &StepStats) -> Result<()> {
+    let l = &s.loss;
+    if !(l.total.is_finite() && l.td.is_finite() && l.conservative.is_finite()) {
+        return Err(Error::diverged(epoch, "the loss"));
+    }
+    if s.grad_norm.iter().any(|g| !g.is_finite()) {
+        return Err(Error::diverged(epoch, "the gradient"));
+    }
+    Ok(())
+}
+
+/// Every weight of `nets` is finite.
+pub(crate) fn params_finite(nets: &AgentNets) -> bool {
+    nets.nets.iter().all(|n| {
+        n.parameters()
+            .iter()
+            .all(|(w, b)| w.iter().chain(b).all(|x| x.is_finite()))
+    })
+}
+
 /// The same networks as fresh leaf parameters on `device` (same ids).
 fn rebuild(nets: &AgentNets, device: &Device) -> Result<AgentNets> {
     let cfg = nets.config();
@@ -195,6 +216,10 @@ pub struct Learner {
     optim: Optimiser,
     rng: Pcg64,
     steps: u64,
+    /// Epochs done by [`train_epoch`](Self::train_epoch).
+    epochs: usize,
+    /// Mean pre-clip gradient norm per clipping group over the last epoch's steps.
+    last_grad_norm: Vec<f32>,
     /// Buffers of the host-side step, reused between steps.
     scratch: host_step::Scratch,
 }
@@ -241,6 +266,8 @@ impl Learner {
             optim,
             rng,
             steps: 0,
+            epochs: 0,
+            last_grad_norm: Vec::new(),
             scratch: host_step::Scratch::default(),
         })
     }
@@ -366,8 +393,49 @@ impl Learner {
         StepStats { loss, grad_norm }
     }
 
+    /// Mean pre-clip gradient norm per clipping group over the last epoch's steps (empty
+    /// before the first epoch).
+    pub fn last_epoch_grad_norm(&self) -> &[f32] {
+        &self.last_grad_norm
+    }
+
+    /// The minibatch RNG (part of a resumable run's state).
+    pub(crate) fn rng(&self) -> &Pcg64 {
+        &self.rng
+    }
+
+    /// Its optimiser's state as bytes.
+    pub(crate) fn optim_state(&self) -> Result<Vec<u8>> {
+        self.optim.state_bytes()
+    }
+
+    /// Puts back a saved state: θ, θ̂, Adam, the RNG and the counters.
+    pub(crate) fn restore(
+        &mut self,
+        online: &AgentNets,
+        target: AgentNets,
+        optim: &[u8],
+        rng: Pcg64,
+        (epochs, steps): (usize, u64),
+    ) -> Result<()> {
+        self.set_online(online)?;
+        self.set_target(target);
+        self.optim.load_state_bytes(optim)?;
+        self.rng = rng;
+        self.epochs = epochs;
+        self.steps = steps;
+        Ok(())
+    }
+
+    /// Epochs done by [`train_epoch`](Self::train_epoch) (and [`fit`](Self::fit)).
+    pub fn epochs(&self) -> usize {
+        self.epochs
+    }
+
     /// One epoch over `data` in shuffled minibatches (shuffled with the learner's seeded
-    /// RNG, so the same seed gives the same epoch).
+    /// RNG, so the same seed gives the same epoch). A non-finite loss or gradient norm of a
+    /// step, or non-finite weights after the epoch, stop it with [`Error::Diverged`] (θ is
+    /// then left as the failing step made it).
     pub fn train_epoch(&mut self, data: &Transitions) -> Result<EpochStats> {
         check_dataset(data, self.config.agents, &self.config.net)?;
         let batches = shuffled_batches(
@@ -377,14 +445,25 @@ impl Learner {
             &mut self.rng,
         );
         let mut sum = LossValues::default();
+        let mut norm_sum: Vec<f32> = Vec::new();
         for rows in &batches {
             let batch = Batch::from_rows(data, rows, &self.device);
             let s = self.train_step(&batch);
+            check_step(self.epochs + 1, &s)?;
             sum.total += s.loss.total;
             sum.td += s.loss.td;
             sum.conservative += s.loss.conservative;
+            norm_sum.resize(s.grad_norm.len(), 0.0);
+            for (a, n) in norm_sum.iter_mut().zip(&s.grad_norm) {
+                *a += n;
+            }
         }
+        if !params_finite(&self.online) {
+            return Err(Error::diverged(self.epochs + 1, "the network weights"));
+        }
+        self.epochs += 1;
         let k = batches.len().max(1) as f32;
+        self.last_grad_norm = norm_sum.into_iter().map(|n| n / k).collect();
         Ok(EpochStats {
             loss: LossValues {
                 total: sum.total / k,

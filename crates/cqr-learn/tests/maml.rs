@@ -638,3 +638,49 @@ fn per_query_minibatch_takes_one_outer_step_per_query_minibatch() {
         MetaBudget::WholeSet
     );
 }
+
+/// An absurd learning rate makes the run fail with `Error::Diverged` naming the epoch and
+/// `lr`, and leaves `status.json` saying so; a normal run ends `finished`.
+#[test]
+fn divergence_stops_the_run_with_an_error_and_a_status() {
+    use cqr_learn::maml::{RunState, RunStatus};
+    let data = tasks(3, 40, 2, 3, 4);
+    let dir = tempfile::tempdir().unwrap();
+    for budget in [MetaBudget::WholeSet, MetaBudget::Minibatch] {
+        let mut cfg = small_meta(Algorithm::MCtdeCqr, 2, 3, 4);
+        cfg.budget = budget;
+        cfg.learner.optim.lr = 1e30;
+        let out = dir.path().join(format!("meta-{budget}"));
+        let err = meta_train(&cfg, &data, &RunOptions::new(&out), &mut ()).unwrap_err();
+        let Error::Diverged { epoch, .. } = &err else {
+            panic!("{budget}: not a divergence: {err}");
+        };
+        let msg = err.to_string();
+        assert!(
+            msg.contains("lr") && msg.contains(&format!("epoch {epoch}")),
+            "{msg}"
+        );
+        let s = RunStatus::read(&out).unwrap();
+        assert_eq!(
+            (s.state, s.epoch, s.epochs),
+            (RunState::Diverged, *epoch, 4)
+        );
+        let raw: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("status.json")).unwrap()).unwrap();
+        assert_eq!(raw["state"], "diverged");
+    }
+    let mut cfg = TrainConfig::paper(Algorithm::CtdeCql, 2, 3, 4, 3);
+    cfg.learner.net.hidden = vec![16];
+    cfg.learner.batch_size = 16;
+    cfg.learner.optim.lr = 1e30;
+    let out = dir.path().join("train");
+    let err = train(&cfg, &data, &RunOptions::new(&out), &mut ()).unwrap_err();
+    assert!(matches!(err, Error::Diverged { .. }), "{err}");
+    assert_eq!(RunStatus::read(&out).unwrap().state, RunState::Diverged);
+    // and a sane run finishes
+    let cfg = small_meta(Algorithm::MICql, 2, 3, 4);
+    let out = dir.path().join("fine");
+    meta_train(&cfg, &data, &RunOptions::new(&out), &mut ()).unwrap();
+    let s = RunStatus::read(&out).unwrap();
+    assert_eq!((s.state, s.epoch, s.epochs), (RunState::Finished, 4, 4));
+}

@@ -802,3 +802,22 @@ fn host_train_step_matches_the_autodiff_step() {
         );
     }
 }
+
+/// A learning rate of 1e30 blows the weights up: `fit` stops with `Error::Diverged` naming
+/// the epoch and `lr` instead of training on NaNs.
+#[test]
+fn absurd_learning_rate_is_a_divergence_error() {
+    for alg in [Algorithm::CtdeCqr, Algorithm::ICql] {
+        let mut cfg = small_config(alg, 2, 12, 55);
+        cfg.optim.lr = 1e30;
+        let mut l = Learner::new(cfg).unwrap();
+        let err = l.fit(&env_like(64, 3), 5).unwrap_err();
+        let Error::Diverged { epoch, what } = &err else {
+            panic!("{alg}: {err}");
+        };
+        assert!(*epoch >= 1 && *epoch <= 5, "{alg}: {epoch}");
+        assert_eq!(l.epochs(), epoch - 1, "{alg}: {what}");
+        let msg = err.to_string();
+        assert!(msg.contains("lr") && msg.contains("diverged"), "{msg}");
+    }
+}

@@ -94,11 +94,7 @@ fn check_finite(
     if grad_norm.iter().any(|g| !g.is_finite()) {
         return Err(Error::diverged(epoch, "the meta-gradient"));
     }
-    if ParamVec::of_params(theta)
-        .to_host()
-        .iter()
-        .any(|x| !x.is_finite())
-    {
+    if !crate::trainer::params_finite(theta) {
         return Err(Error::diverged(epoch, "the meta-parameters θ"));
     }
     Ok(())

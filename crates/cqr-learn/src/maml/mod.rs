@@ -60,7 +60,9 @@ pub use meta_grad::{
 pub use meta_learner::{MetaEpochStats, MetaLearner, TaskDraw};
 pub use multitask::{MultiTaskLearner, TrainConfig};
 pub use param_vec::{ParamVec, shifted};
-pub use run::{EpochMetrics, RunHooks, RunOptions, RunSummary, meta_train, train};
+pub use run::{
+    EpochMetrics, RunHooks, RunOptions, RunState, RunStatus, RunSummary, meta_train, train,
+};
 
 /// How the meta-gradient is computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

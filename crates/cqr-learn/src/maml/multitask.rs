@@ -2,25 +2,22 @@
 //! baseline that meta-training is compared with.
 //!
 //! One epoch is one pass, in shuffled minibatches, over the pooled *support* splits of all
-//! train tasks, each step the ordinary offline step (global clip, Adam, Polyak target). The
+//! train tasks, each step the ordinary offline step (global clip, Adam, Polyak target): it is
+//! a [`Learner`] over the pooled data, so it takes the fast host step. The
 //! pooled *query* splits are held out: their loss at θ (with θ̂) after every epoch is the
 //! "query loss" that picks the best checkpoint, as the meta-learner's query loss does.
 
-use burn::prelude::*;
-use rand::SeedableRng;
-use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use uav_env::Transitions;
 
-use crate::batch::{Batch, shuffled_batches};
+use crate::batch::Batch;
 use crate::error::{Error, Result};
-use crate::loss::{LossValues, OfflineLoss};
-use crate::maml::meta_learner::rebuild;
+use crate::loss::LossValues;
 use crate::maml::run::{EpochMetrics, TrainState};
 use crate::maml::{TaskData, add_values, check_tasks};
-use crate::optim::{Optimiser, detached};
+use crate::optim::detached;
 use crate::qnet::AgentNets;
-use crate::trainer::{LearnerConfig, gradients_at, loss_at, train_device};
+use crate::trainer::{Learner, LearnerConfig, loss_at};
 
 /// Settings of a multi-task training run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -78,18 +75,12 @@ fn pool<'t>(sets: impl Iterator<Item = &'t Transitions>) -> Result<Transitions> 
     Ok(out.expect("at least one task (checked)"))
 }
 
-/// A plain offline learner over the pooled train tasks.
+/// A plain offline learner over the pooled train tasks: a [`Learner`] on the pooled support
+/// splits, with the pooled query splits held out.
 #[derive(Debug)]
 pub struct MultiTaskLearner {
     config: TrainConfig,
-    device: Device,
-    loss: OfflineLoss,
-    online: AgentNets,
-    target: AgentNets,
-    optim: Optimiser,
-    rng: Pcg64,
-    epoch: usize,
-    steps: u64,
+    learner: Learner,
     support: Transitions,
     query: Transitions,
 }
@@ -99,26 +90,13 @@ impl MultiTaskLearner {
     pub fn new(config: TrainConfig, tasks: &[TaskData]) -> Result<Self> {
         config.validate()?;
         check_tasks(tasks, &config.learner)?;
-        let device = train_device();
-        let lc = &config.learner;
-        let online = AgentNets::init(&lc.net, lc.agents, lc.seed, &device)?;
-        let target = detached(&online);
-        let loss = lc.loss.init(lc.net.quantiles)?;
-        let optim = Optimiser::new(lc.optim.clone(), lc.loss.mixer)?;
-        // The same shuffle stream as `Learner` uses for one task.
-        let rng = Pcg64::seed_from_u64(lc.seed ^ 0x5348_5546_464c_4553);
+        // The learner's weights and shuffle stream come from the seed as for one task.
+        let learner = Learner::new(config.learner.clone())?;
         Ok(Self {
             support: pool(tasks.iter().map(|t| &t.support))?,
             query: pool(tasks.iter().map(|t| &t.query))?,
             config,
-            device,
-            loss,
-            online,
-            target,
-            optim,
-            rng,
-            epoch: 0,
-            steps: 0,
+            learner,
         })
     }
 
@@ -129,17 +107,17 @@ impl MultiTaskLearner {
 
     /// θ.
     pub fn online(&self) -> &AgentNets {
-        &self.online
+        self.learner.online()
     }
 
     /// θ̂.
     pub fn target(&self) -> &AgentNets {
-        &self.target
+        self.learner.target()
     }
 
     /// Epochs done.
     pub fn epoch(&self) -> usize {
-        self.epoch
+        self.learner.epochs()
     }
 
     /// The loss of the pooled query splits at θ with θ̂.
@@ -147,9 +125,10 @@ impl MultiTaskLearner {
         let n = self.query.len();
         let rows: Vec<usize> = (0..n).collect();
         let mut sum = LossValues::default();
+        let l = &self.learner;
         for chunk in rows.chunks(self.config.eval_batch_size) {
-            let b = Batch::from_rows(&self.query, chunk, &self.device);
-            let v = loss_at(&self.loss, &self.online, &self.target, &b).values();
+            let b = Batch::from_rows(&self.query, chunk, l.device());
+            let v = loss_at(l.loss(), l.online(), l.target(), &b).values();
             let w = chunk.len() as f32 / n as f32;
             add_values(
                 &mut sum,
@@ -163,74 +142,42 @@ impl MultiTaskLearner {
         sum
     }
 
-    /// One epoch over the pooled support splits, then the query loss.
+    /// One epoch over the pooled support splits, then the query loss. Stops with
+    /// [`Error::Diverged`] at a non-finite loss, gradient norm, weight or query loss.
     pub fn train_epoch(&mut self) -> Result<EpochMetrics> {
-        let lc = &self.config.learner;
-        let batches = shuffled_batches(
-            self.support.len(),
-            lc.batch_size,
-            lc.drop_last,
-            &mut self.rng,
-        );
-        let mut sum = LossValues::default();
-        let mut norm_sum: Vec<f32> = Vec::new();
-        for rows in &batches {
-            let batch = Batch::from_rows(&self.support, rows, &self.device);
-            let (grads, values) = gradients_at(&self.loss, &self.online, &self.target, &batch);
-            let online = std::mem::replace(&mut self.online, AgentNets { nets: Vec::new() });
-            let target = std::mem::replace(&mut self.target, AgentNets { nets: Vec::new() });
-            // Adam and the Polyak update in one pass (same bits as `step` + `polyak_update`).
-            let (online, target, norms) = self
-                .optim
-                .step_polyak(online, grads, target, lc.target_tau)
-                .expect("online and target networks share one shape");
-            self.online = online;
-            self.target = target;
-            self.steps += 1;
-            add_values(&mut sum, &values);
-            norm_sum.resize(norms.len(), 0.0);
-            for (a, n) in norm_sum.iter_mut().zip(norms) {
-                *a += n;
-            }
+        let stats = self.learner.train_epoch(&self.support)?;
+        let query = self.query_loss();
+        if !query.total.is_finite() {
+            return Err(Error::diverged(self.learner.epochs(), "the query loss"));
         }
-        let k = batches.len().max(1) as f32;
-        self.epoch += 1;
         Ok(EpochMetrics {
-            epoch: self.epoch,
+            epoch: self.learner.epochs(),
             tasks: Vec::new(),
-            support: LossValues {
-                total: sum.total / k,
-                td: sum.td / k,
-                conservative: sum.conservative / k,
-            },
-            query: self.query_loss(),
-            grad_norm: norm_sum.into_iter().map(|n| n / k).collect(),
-            steps: self.steps,
+            support: stats.loss,
+            query,
+            grad_norm: self.learner.last_epoch_grad_norm().to_vec(),
+            steps: self.learner.steps(),
         })
     }
 
     pub(crate) fn snapshot(&self) -> Result<TrainState> {
+        let l = &self.learner;
         Ok(TrainState {
-            epoch: self.epoch,
-            steps: self.steps,
-            rng: self.rng.clone(),
-            online: detached(&self.online),
-            target: Some(detached(&self.target)),
-            optim: self.optim.state_bytes()?,
+            epoch: l.epochs(),
+            steps: l.steps(),
+            rng: l.rng().clone(),
+            online: detached(l.online()),
+            target: Some(detached(l.target())),
+            optim: l.optim_state()?,
         })
     }
 
     pub(crate) fn restore(&mut self, s: TrainState) -> Result<()> {
-        self.online = rebuild(&s.online, &self.device)?;
         let target = s.target.ok_or_else(|| Error::Checkpoint {
             path: "<run state>".into(),
             reason: "the saved state of a `train` run has no target networks".into(),
         })?;
-        self.target = detached(&target);
-        self.optim.load_state_bytes(&s.optim)?;
-        self.rng = s.rng;
-        self.epoch = s.epoch;
-        self.steps = s.steps;
-        Ok(())
+        self.learner
+            .restore(&s.online, target, &s.optim, s.rng, (s.epoch, s.steps))
     }
 }

@@ -6,11 +6,17 @@
 //! | file | content |
 //! |---|---|
 //! | `config.json` | the resolved config and the train task names (written first) |
+//! | `status.json` | `{"state": "running" \| "finished" \| "diverged", "epoch": N, "epochs": M}` |
 //! | `metrics.jsonl` | one [`EpochMetrics`] per line, epoch 1 first |
 //! | `last.ckpt` | θ after the latest epoch ([`crate::Checkpoint`]) |
 //! | `best.ckpt` | θ of the epoch with the lowest query loss so far |
 //! | `state/LATEST` | name of the newest complete state directory |
 //! | `state/epoch-NNNNNN/` | `nets.ckpt` (θ, and θ̂ for `train`), `optim.bin` (Adam), `state.json` (epoch, RNG, best) |
+//!
+//! `status.json` is rewritten at the start, after every epoch and at the end: `epoch` is the
+//! number of epochs done (for `diverged`, the epoch that diverged, whose files are not
+//! written), `epochs` the run's total. A run stopped by a hook or killed stays `running`
+//! (it can be resumed). A diverged run returns [`Error::Diverged`].
 //!
 //! Every file is written to a temporary name and renamed; a state directory only counts
 //! once `LATEST` names it, so an interrupted run resumes from its last complete epoch, and
@@ -254,6 +260,45 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
+/// `status.json` of a run directory (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunState {
+    /// Started, not finished (or stopped, or killed).
+    Running,
+    /// Every epoch done.
+    Finished,
+    /// Stopped by a non-finite loss, gradient or parameter.
+    Diverged,
+}
+
+/// The content of `status.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RunStatus {
+    /// Where the run is.
+    pub state: RunState,
+    /// Epochs done (for `diverged`: the epoch that diverged).
+    pub epoch: usize,
+    /// The run's total epochs.
+    pub epochs: usize,
+}
+
+impl RunStatus {
+    /// Reads `status.json` of the run directory `out`.
+    pub fn read(out: &Path) -> Result<Self> {
+        let path = out.join(STATUS);
+        let bytes = std::fs::read(&path).map_err(io_err(&path))?;
+        serde_json::from_slice(&bytes).map_err(json_err("status.json"))
+    }
+
+    fn write(&self, out: &Path) -> Result<()> {
+        let json = serde_json::to_vec(self).map_err(json_err("run status"))?;
+        write_atomic(&out.join(STATUS), &json)
+    }
+}
+
+const STATUS: &str = "status.json";
+
 /// The first place where two JSON values differ, as a path (`config.inner_lr`).
 fn first_difference(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> Option<String> {
     use serde_json::Value;
@@ -453,9 +498,23 @@ fn drive(
     }
 
     hooks.on_start(trainee.epoch(), total);
+    let status = |state, epoch| RunStatus {
+        state,
+        epoch,
+        epochs: total,
+    };
+    status(RunState::Running, trainee.epoch()).write(out)?;
     let mut stopped = false;
     while trainee.epoch() < total {
-        let m = trainee.run_epoch()?;
+        let m = match trainee.run_epoch() {
+            Ok(m) => m,
+            Err(e) => {
+                if let Error::Diverged { epoch, .. } = &e {
+                    status(RunState::Diverged, *epoch).write(out)?;
+                }
+                return Err(e);
+            }
+        };
         let extra = serde_json::json!({
             "epoch": m.epoch,
             "support": m.support,
@@ -489,10 +548,14 @@ fn drive(
             .and_then(|()| f.flush())
             .map_err(io_err(&metrics_path))?;
         save_state(out, &trainee.snapshot()?, trainee.algorithm(), best)?;
+        status(RunState::Running, trainee.epoch()).write(out)?;
         if hooks.on_epoch(&m).is_break() {
             stopped = trainee.epoch() < total;
             break;
         }
+    }
+    if trainee.epoch() >= total {
+        status(RunState::Finished, trainee.epoch()).write(out)?;
     }
     let (best_epoch, best_query_loss) = best.unwrap_or((0, f32::NAN));
     Ok(RunSummary {
