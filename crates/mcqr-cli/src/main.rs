@@ -1,20 +1,16 @@
 //! `mcqr-cli`: the command-line front of M-CQR.
 //!
-//! One subcommand per file: `collect` (offline datasets, [`collect`]) and `dataset`
-//! (inspect them, [`dataset`]). Each command's clap arguments are turned into a plain
-//! library config before anything runs, so no clap type reaches the libraries.
-//! Later commands (`train`, `meta-train`, `eval`, `reproduce`) are added the same way: a
-//! file with `Args` + `run`, and one variant in [`Command`].
+//! A thin front over the libraries: one subcommand per file, each turning its clap
+//! arguments into the plain settings of `mcqr_exp` / `cqr_learn` (no clap type reaches a
+//! library), calling the library and printing. The experiment itself lives in `mcqr-exp`.
 
+mod ablation;
 mod collect;
 mod dataset;
 mod eval;
 mod meta_train;
-mod plots;
-mod presets;
-mod report;
+mod progress;
 mod reproduce;
-mod stats;
 mod train;
 
 use std::process::ExitCode;
@@ -44,6 +40,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// The paper's Table I, figures and report in one command: collect → meta-train → eval.
     Reproduce(reproduce::ReproduceArgs),
+    /// Single-factor ablation of the claims at quick scale (SPEC §5.2).
+    Ablation(ablation::AblationArgs),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -54,6 +52,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::MetaTrain(args) => meta_train::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Reproduce(args) => reproduce::run(args),
+        Command::Ablation(args) => ablation::run(args),
     }
 }
 

@@ -7,10 +7,13 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use cqr_learn::maml::{EpochMetrics, MetaConfig, MetaGradMode, RunHooks, RunOptions, TaskData};
+use cqr_learn::loss::{LossConvention, TdLoss};
+use cqr_learn::maml::{
+    EpochMetrics, MetaBudget, MetaConfig, MetaGradMode, RunHooks, RunOptions, TaskData,
+};
 use cqr_learn::{Algorithm, meta_train};
 use indicatif::{ProgressBar, ProgressStyle};
-use uav_env::{Dataset, EnvConfig};
+use uav_env::EnvConfig;
 
 /// Flags of `mcqr-cli meta-train`.
 #[derive(Debug, Args)]
@@ -26,7 +29,14 @@ pub struct MetaTrainArgs {
     /// Hessian-vector products).
     #[arg(long, value_name = "MODE", default_value = "fd-hvp", value_parser = parse_mode)]
     pub mode: MetaGradMode,
-    /// Meta-epochs (one outer Adam step each; paper 100).
+    /// Data of a meta-epoch: whole-set (Algorithm 1: inner step and meta-gradient over the
+    /// whole support and query sets, one outer step), minibatch (one 64-row minibatch per
+    /// task) or per-query-minibatch (one outer step per query minibatch).
+    #[arg(long, value_name = "NAME", default_value = "whole-set")]
+    pub budget: MetaBudget,
+    #[command(flatten)]
+    pub loss: LossArgs,
+    /// Meta-epochs (paper 100).
     #[arg(long, value_name = "N", default_value_t = 100)]
     pub epochs: usize,
     /// Tasks sampled per meta-epoch, U (paper 5 of 10).
@@ -52,6 +62,29 @@ pub struct MetaTrainArgs {
     pub seed: u64,
     #[command(flatten)]
     pub run: RunArgs,
+}
+
+/// The loss settings `train` and `meta-train` share (SPEC §4).
+#[derive(Debug, Args)]
+pub struct LossArgs {
+    /// Quantile-loss convention: paper (the paper's equations), dabney or authors.
+    #[arg(long, value_name = "NAME", default_value = "paper")]
+    pub convention: LossConvention,
+    /// Conservative weight α (paper 1).
+    #[arg(long, value_name = "α", default_value_t = 1.0)]
+    pub alpha: f64,
+    /// TD loss of DQN / CQL: squared (paper, authors) or huber (κ = 1).
+    #[arg(long, value_name = "NAME", default_value = "squared")]
+    pub td_loss: TdLoss,
+}
+
+impl LossArgs {
+    /// Sets the loss fields of `cfg`.
+    pub fn apply(&self, cfg: &mut cqr_learn::LossConfig) {
+        cfg.convention = self.convention;
+        cfg.alpha = self.alpha;
+        cfg.td_loss = self.td_loss;
+    }
 }
 
 /// The flags `train` and `meta-train` share: network shape, which train tasks, and the run
@@ -88,53 +121,22 @@ fn parse_mode(s: &str) -> Result<MetaGradMode, String> {
     s.parse::<MetaGradMode>().map_err(|e| e.to_string())
 }
 
-/// The train tasks of a collection: `DIR/train/*.mcap` sorted by file name (the first
-/// `limit`), and their shared environment config.
+/// The train tasks of a collection (the first `limit`), through its verified manifest
+/// (every file's size, SHA-256 and metadata checked), and their environment config.
 pub fn load_train_tasks(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskData>, EnvConfig)> {
-    let train = dir.join("train");
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&train)
-        .with_context(|| format!("--data {}: reading {}", dir.display(), train.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        bail!(
-            "--data {}: no train/*.mcap files (run `mcqr-cli collect` first)",
-            dir.display()
-        );
-    }
+    let (m, mut sets) = uav_env::Manifest::load_train(dir)
+        .map_err(|e| anyhow::anyhow!("--data {}: {e}", dir.display()))?;
     if let Some(n) = limit {
-        if n == 0 || n > files.len() {
+        if n == 0 || n > sets.len() {
             bail!(
-                "--tasks {n}: allowed 1..={} (train tasks in {})",
-                files.len(),
-                train.display()
+                "--tasks {n}: allowed 1..={} (train tasks of {})",
+                sets.len(),
+                dir.display()
             );
         }
-        files.truncate(n);
+        sets.truncate(n);
     }
-    let mut config: Option<EnvConfig> = None;
-    let mut tasks = Vec::with_capacity(files.len());
-    for f in &files {
-        let ds = Dataset::read(f).with_context(|| format!("reading {}", f.display()))?;
-        match &config {
-            None => config = Some(ds.meta.config.clone()),
-            Some(c) if c.obs_dim() != ds.meta.config.obs_dim() || c.uavs != ds.meta.config.uavs => {
-                bail!(
-                    "{}: its env config (obs_dim {}, uavs {}) differs from the other train tasks' (obs_dim {}, uavs {})",
-                    f.display(),
-                    ds.meta.config.obs_dim(),
-                    ds.meta.config.uavs,
-                    c.obs_dim(),
-                    c.uavs
-                )
-            }
-            Some(_) => {}
-        }
-        tasks.push(TaskData::from(ds));
-    }
-    Ok((tasks, config.expect("at least one file")))
+    Ok((sets.into_iter().map(TaskData::from).collect(), m.config))
 }
 
 /// A progress bar over epochs, showing the latest query loss.
@@ -203,6 +205,8 @@ fn config(args: &MetaTrainArgs, env: &EnvConfig) -> Result<MetaConfig> {
         env.num_actions(),
     );
     cfg.mode = args.mode;
+    cfg.budget = args.budget;
+    args.loss.apply(&mut cfg.learner.loss);
     cfg.epochs = args.epochs;
     cfg.tasks_per_epoch = args.tasks_per_epoch;
     cfg.inner_steps = args.inner_steps;

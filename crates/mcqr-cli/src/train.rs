@@ -9,7 +9,7 @@ use clap::Args;
 use cqr_learn::maml::{RunOptions, TrainConfig};
 use cqr_learn::{Algorithm, train};
 
-use crate::meta_train::{ProgressHooks, RunArgs, load_train_tasks, parse_algorithm};
+use crate::meta_train::{LossArgs, ProgressHooks, RunArgs, load_train_tasks, parse_algorithm};
 
 /// Flags of `mcqr-cli train`.
 #[derive(Debug, Args)]
@@ -32,6 +32,8 @@ pub struct TrainArgs {
     /// Seed of the initial weights and the minibatch shuffles.
     #[arg(long, value_name = "S", default_value_t = 0)]
     pub seed: u64,
+    #[command(flatten)]
+    pub loss: LossArgs,
     #[command(flatten)]
     pub run: RunArgs,
 }
@@ -56,6 +58,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     cfg.learner.batch_size = args.batch_size;
     cfg.learner.net.hidden = args.run.hidden.clone();
     cfg.learner.seed = args.seed;
+    args.loss.apply(&mut cfg.learner.loss);
     cfg.validate().context("invalid train settings")?;
     let opts = RunOptions::new(&args.run.out).resuming(args.run.resume);
     let mut hooks = ProgressHooks::new(args.run.quiet, "train");

@@ -251,3 +251,60 @@ fn bad_flags_name_the_flag_and_the_allowed_values() {
     let e = err(&["dataset", "info", &junk.display().to_string()]);
     assert!(e.contains("not an MCAP file"), "{e}");
 }
+
+/// Issue 15: a collection killed midway (some task files written, no manifest) is
+/// completed by `--resume`, byte-identical to an uninterrupted run; a task file of other
+/// settings is collected again.
+#[test]
+fn resume_completes_an_interrupted_collection_byte_for_byte() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = tiny_config(dir.path());
+    let full = dir.path().join("full");
+    ok(&collect_args(full.to_str().unwrap(), &cfg, "2"));
+    let want = files(&full);
+
+    let part = dir.path().join("part");
+    let p = part.to_str().unwrap();
+    ok(&collect_args(p, &cfg, "1"));
+    // The kill: the manifest and two task files gone, a stale temporary file left.
+    std::fs::remove_file(part.join("tasks.json")).unwrap();
+    std::fs::remove_file(part.join("train/train-001.mcap")).unwrap();
+    std::fs::remove_file(part.join("test/test-001.mcap")).unwrap();
+    std::fs::write(part.join("test/.test-000.mcap.tmp-99999"), b"half").unwrap();
+    // A task file of another collection in its place is not kept.
+    std::fs::copy(
+        full.join("train/train-002.mcap"),
+        part.join("train/train-000.mcap"),
+    )
+    .unwrap();
+    // Without --resume or --force it is refused.
+    let e = err(&collect_args(p, &cfg, "1"));
+    assert!(e.contains("--resume"), "{e}");
+    let mut args = collect_args(p, &cfg, "2");
+    args.push("--resume");
+    let s = ok(&args);
+    assert!(s.contains("3 of them now"), "{s}");
+    assert_eq!(files(&part), want);
+}
+
+/// Issue 15: two collects into one --out cannot both write: the second one is refused
+/// while the first holds the directory's lock.
+#[test]
+fn a_second_collect_into_a_locked_directory_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = tiny_config(dir.path());
+    let out = dir.path().join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let lock = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(out.join(".collect.lock"))
+        .unwrap();
+    lock.try_lock().unwrap();
+    let e = err(&collect_args(out.to_str().unwrap(), &cfg, "1"));
+    assert!(e.contains("another collect is writing into it"), "{e}");
+    assert!(!out.join("tasks.json").exists());
+    drop(lock);
+    ok(&collect_args(out.to_str().unwrap(), &cfg, "1"));
+}

@@ -184,3 +184,75 @@ fn bad_flags_are_named() {
     ]);
     assert!(e.contains("tiny, quick, medium, paper"), "{e}");
 }
+
+/// Issue 15: `eval --out` and `--record` never overwrite silently, and `--record` never
+/// writes over something that is not a regular file.
+#[test]
+fn eval_refuses_to_overwrite_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    collect(&data);
+    let d = data.to_str().unwrap();
+    let out = dir.path().join("e");
+    let o = out.to_str().unwrap();
+    let base = [
+        "eval",
+        "--data",
+        d,
+        "--algo",
+        "det",
+        "--episodes",
+        "2",
+        "--out",
+        o,
+    ];
+    ok(cli(&base));
+    let before = std::fs::read(out.join("metrics.json")).unwrap();
+    let again = cli(&base);
+    assert!(!again.status.success());
+    let e = String::from_utf8_lossy(&again.stderr);
+    assert!(e.contains("--out") && e.contains("--force"), "{e}");
+    assert_eq!(std::fs::read(out.join("metrics.json")).unwrap(), before);
+    let mut forced = base.to_vec();
+    forced.push("--force");
+    ok(cli(&forced));
+
+    // --record over an existing file (here: a training dataset) needs --force.
+    let victim = data.join("test/test-000.mcap");
+    let bytes = std::fs::read(&victim).unwrap();
+    let r = cli(&[
+        "eval",
+        "--data",
+        d,
+        "--algo",
+        "det",
+        "--episodes",
+        "2",
+        "--record",
+        victim.to_str().unwrap(),
+    ]);
+    assert!(!r.status.success());
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert!(e.contains("--record") && e.contains("exists"), "{e}");
+    assert_eq!(
+        std::fs::read(&victim).unwrap(),
+        bytes,
+        "the dataset was overwritten"
+    );
+    // … and never over something that is not a regular file, even with --force.
+    let r = cli(&[
+        "eval",
+        "--data",
+        d,
+        "--algo",
+        "det",
+        "--episodes",
+        "2",
+        "--force",
+        "--record",
+        "/dev/null",
+    ]);
+    assert!(!r.status.success());
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert!(e.contains("not a regular file"), "{e}");
+}

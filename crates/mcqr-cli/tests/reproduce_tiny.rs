@@ -123,7 +123,8 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
     assert!(first.contains("0 reused"), "{first}");
 
     // Resolved settings and datasets.
-    assert_eq!(json(&out.join("config.json"))["name"], "tiny");
+    let cfg = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(cfg.contains("name = \"tiny\""), "{cfg}");
     assert!(
         json(&out.join("data/tasks.json"))["test"]
             .as_array()
@@ -135,7 +136,17 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
     // Table I: every algorithm, numbers that parse, the paper's four rows.
     let t = check_csv(&out.join("table1.csv"));
     let labels: Vec<&str> = t[1..].iter().map(|r| r[0].as_str()).collect();
-    assert_eq!(labels, ALGOS);
+    assert_eq!(&labels[..ALGOS.len()], ALGOS);
+    // The risk-averse rows of the CQR learners (SPEC §5.1).
+    assert_eq!(
+        &labels[ALGOS.len()..],
+        [
+            "I-CQR (CVaR 0.15)",
+            "CTDE-CQR (CVaR 0.15)",
+            "M-I-CQR (CVaR 0.15)",
+            "M-CTDE-CQR (CVaR 0.15)"
+        ]
+    );
     let col = |name: &str| t[0].iter().position(|h| h == name).unwrap();
     for r in &t[1..] {
         for c in ["return_mean", "cvar_mean", "aoi_mean", "violation_pct_mean"] {
@@ -239,13 +250,28 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
     // report.md: a verdict per claim, and every link resolves.
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     for claim in [
-        "converges",
-        "CTDE ≥ independent",
+        "Meta-learning adapts faster",
+        "CTDE beats independent",
         "violations",
-        "DQN fails offline",
+        "Offline DQN fails",
+        "Acting on CVaR",
     ] {
         assert!(report.contains(claim), "report lacks the claim {claim:?}");
     }
+    // Only the three verdict words of SPEC §5.1.
+    for word in ["partly", "point estimates only", "not supported", "**seen"] {
+        assert!(!report.contains(word), "report uses {word:?}");
+    }
+    let verdicts = report.matches("— **supported**").count()
+        + report.matches("— **contradicted**").count()
+        + report.matches("— **inconclusive**").count();
+    assert!(verdicts >= 9, "{verdicts} verdicts in {report}");
+    assert!(report.contains("### Zero-shot"), "{report}");
+    assert!(
+        report.contains("| M-CTDE-CQR | meta-learned θ |"),
+        "{report}"
+    );
+    assert!(report.contains("### Power, read three ways"), "{report}");
     assert!(report.contains("### Fig. 2c: the λ sweep"), "{report}");
     assert!(report.contains("Expected trade-off"), "{report}");
     assert!(report.contains("| M-CTDE-CQR | 1000 |"), "{report}");

@@ -1,0 +1,62 @@
+//! `mcqr-cli ablation`: the quick-scale protocol under single-factor changes of the
+//! default, and each claim's verdict per configuration ([`mcqr_exp::ablation`]).
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+use mcqr_exp::ablation::{base_of, run_ablation, variants};
+
+use crate::progress::Bars;
+use crate::reproduce::{config_of, jobs_of};
+
+/// Flags of `mcqr-cli ablation`.
+#[derive(Debug, Args)]
+pub struct AblationArgs {
+    /// Base preset (Table I only is run: no Fig. 2 sweeps). Default `quick`.
+    #[arg(long, value_name = "NAME", conflicts_with = "config")]
+    preset: Option<String>,
+    /// Base TOML config instead of a preset.
+    #[arg(long, value_name = "FILE.toml")]
+    config: Option<PathBuf>,
+    /// Seeds (overrides the base's `meta_test.seeds`).
+    #[arg(long, value_name = "N")]
+    seeds: Option<usize>,
+    /// List the configurations and exit.
+    #[arg(long)]
+    list: bool,
+    /// Output directory (finished stages in it are reused; data and meta-trainings are
+    /// shared between configurations that differ only later).
+    #[arg(long, value_name = "DIR", default_value = "ablation-out")]
+    out: PathBuf,
+    /// Worker threads (results do not depend on it). Default: the number of cores.
+    #[arg(long, value_name = "N")]
+    jobs: Option<usize>,
+}
+
+/// Runs `mcqr-cli ablation`.
+pub fn run(args: AblationArgs) -> Result<()> {
+    let base = base_of(config_of(
+        args.preset.as_deref(),
+        args.config.as_ref(),
+        args.seeds,
+    )?);
+    if args.list {
+        for v in variants(&base) {
+            println!("{:<36} {} = {}", v.id, v.factor, v.value);
+        }
+        return Ok(());
+    }
+    let jobs = jobs_of(args.jobs)?;
+    let bars = Bars::new("ablation");
+    let cells = run_ablation(&base, &args.out, jobs, &bars)?;
+    bars.finish();
+    println!(
+        "ablation of `{}`: {} configurations × claims = {} verdicts; see {}/ablation.md",
+        base.name,
+        variants(&base).len(),
+        cells.len(),
+        args.out.display()
+    );
+    Ok(())
+}

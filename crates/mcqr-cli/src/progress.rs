@@ -1,0 +1,96 @@
+//! The CLI's [`Progress`]: indicatif bars, stage lines printed above them.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use mcqr_exp::hooks::{Bar, Progress};
+
+/// A progress bar with elapsed time and ETA.
+pub fn progress_bar(len: u64, prefix: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix:<24} [{bar:30}] {pos}/{len} {elapsed_precise} (eta {eta}) {msg}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(prefix.to_string());
+    bar
+}
+
+/// Bars on the terminal (hidden when stderr is not one), and an overall bar over stages.
+pub struct Bars {
+    bars: MultiProgress,
+    overall: ProgressBar,
+    /// Stages that ran.
+    pub ran: AtomicUsize,
+    /// Stages reused.
+    pub reused: AtomicUsize,
+}
+
+impl Bars {
+    /// An overall bar labelled `label` (its length is set by [`Progress::stages`]).
+    pub fn new(label: &str) -> Self {
+        let bars = MultiProgress::new();
+        let overall = bars.add(progress_bar(0, label));
+        Self {
+            bars,
+            overall,
+            ran: AtomicUsize::new(0),
+            reused: AtomicUsize::new(0),
+        }
+    }
+
+    /// Removes the bars.
+    pub fn finish(&self) {
+        self.overall.finish_and_clear();
+    }
+}
+
+struct CliBar(ProgressBar);
+
+impl Bar for CliBar {
+    fn inc(&self, n: u64) {
+        self.0.inc(n);
+    }
+    fn finish(&self) {
+        self.0.finish_and_clear();
+    }
+}
+
+impl Progress for Bars {
+    fn line(&self, text: &str) {
+        // Printed through the bars so they are not torn; to stdout when they are hidden.
+        if self.bars.is_hidden() {
+            println!("{text}");
+        } else {
+            let _ = self.bars.println(text);
+        }
+    }
+    fn bar(&self, len: u64, label: &str) -> Box<dyn Bar + '_> {
+        Box::new(CliBar(self.bars.add(progress_bar(len, label))))
+    }
+    fn stage_done(&self, what: &str, reused: bool, seconds: f64) {
+        if reused {
+            self.reused.fetch_add(1, Ordering::Relaxed);
+        } else {
+            self.ran.fetch_add(1, Ordering::Relaxed);
+        }
+        self.overall.inc(1);
+        self.line(&format!(
+            "[{}/{}] {what}: {}",
+            self.overall.position(),
+            self.overall.length().unwrap_or(0),
+            if reused {
+                "reused".to_string()
+            } else {
+                format!("{seconds:.1} s")
+            }
+        ));
+    }
+    fn stages(&self, total: usize) {
+        self.overall
+            .set_length(self.overall.length().unwrap_or(0) + total as u64);
+    }
+}

@@ -1,0 +1,82 @@
+//! Issue 14: every run from a config file. `reproduce --print-config` shows the paper's
+//! experiment as the default, `--config` drives the stages, and a bad file is one clear
+//! error naming the key, before anything is written.
+
+mod common;
+
+use common::{err, ok};
+
+#[test]
+fn quick_prints_the_papers_experiment() {
+    let t = ok(&["reproduce", "--preset", "quick", "--print-config"]);
+    assert!(t.contains("behaviour = \"dqn\""), "{t}");
+    assert!(t.contains("convention = \"paper\""), "{t}");
+    assert!(t.contains("alpha = 1.0"), "{t}");
+    assert!(t.contains("budget = \"whole-set\""), "{t}");
+    assert!(t.contains("td_loss = \"squared\""), "{t}");
+    // The default preset is quick.
+    assert_eq!(ok(&["reproduce", "--print-config"]), t);
+    // Every preset prints and reads back.
+    for p in ["tiny", "medium", "paper"] {
+        let t = ok(&["reproduce", "--preset", p, "--print-config"]);
+        assert!(t.contains(&format!("name = \"{p}\"")), "{t}");
+    }
+}
+
+#[test]
+fn bad_config_files_name_the_key_and_write_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let tiny = ok(&["reproduce", "--preset", "tiny", "--print-config"]);
+    let out = dir.path().join("out");
+    let cases: [(&str, String, &[&str]); 6] = [
+        ("malformed", "name = [".to_string(), &["TOML", "parse"]),
+        (
+            "unknown key",
+            tiny.replace("[meta]\n", "[meta]\nepoch = 3\n"),
+            &["unknown field `epoch`", "epochs"],
+        ),
+        (
+            "wrong type",
+            tiny.replace("episodes = 3", "episodes = \"three\""),
+            &["episodes"],
+        ),
+        (
+            "out of range",
+            tiny.replace("train_tasks = 2", "train_tasks = 0"),
+            &["data.train_tasks", "1..="],
+        ),
+        (
+            "unknown convention",
+            tiny.replace("convention = \"paper\"", "convention = \"mine\""),
+            &["mine", "paper", "dabney", "authors"],
+        ),
+        (
+            "unknown behaviour",
+            tiny.replace("behaviour = \"eps-det:0.3\"", "behaviour = \"greedy\""),
+            &["data.behaviour", "dqn"],
+        ),
+    ];
+    for (what, text, needles) in cases {
+        let f = dir.path().join("bad.toml");
+        std::fs::write(&f, &text).unwrap();
+        let e = err(&[
+            "reproduce",
+            "--config",
+            f.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(
+            needles.iter().any(|n| e.contains(n)) && e.contains("bad.toml"),
+            "{what}: {e}"
+        );
+        assert!(!e.contains("panicked"), "{what}: {e}");
+        assert!(
+            !out.exists(),
+            "{what}: a bad config wrote {}",
+            out.display()
+        );
+    }
+    let e = err(&["reproduce", "--preset", "tiny", "--config", "x.toml"]);
+    assert!(e.contains("cannot be used with"), "{e}");
+}

@@ -1,0 +1,354 @@
+//! The ablation of SPEC §5.2: what each claim needs.
+//!
+//! The base configuration (by default `quick` with Table I only: no Fig. 2 sweeps, the
+//! curves evaluated at epoch 0 and the table epoch) is run once as it is and once per
+//! single-factor change: data behaviour, loss convention, α, meta budget, collection-time
+//! penalty, acting rule and the TD loss of DQN/CQL. Every claim of [`crate::report::claims`]
+//! is judged in every configuration; `ablation.md` / `ablation.csv` tabulate claim ×
+//! configuration → verdict, with the paired effect and its 95% CI.
+//!
+//! Configurations that differ only in later stages share the earlier ones: the datasets
+//! live under `shared/data-<key>/` keyed by the data settings, the meta-trainings under
+//! `shared/runs-<key>/` keyed by everything meta-training reads; each stage's marker keeps
+//! a stage of other settings from being reused.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use cqr_learn::loss::{LossConvention, TdLoss};
+use cqr_learn::maml::MetaBudget;
+use serde::{Deserialize, Serialize};
+
+use crate::config::ExperimentConfig;
+use crate::hooks::Progress;
+use crate::io::write_atomic;
+use crate::pipeline::{Layout, reproduce_in};
+use crate::report::claims::{Claim, judge};
+use crate::stats::Verdict;
+
+/// One configuration of the ablation.
+#[derive(Debug, Clone)]
+pub struct Variant {
+    /// Directory name and column id (`default`, `convention-dabney`, …).
+    pub id: String,
+    /// The factor changed (`default` for the base).
+    pub factor: String,
+    /// Its value in this configuration.
+    pub value: String,
+    /// The configuration.
+    pub config: ExperimentConfig,
+}
+
+/// The base of the ablation from `quick` (or any config): Table I only, curves
+/// evaluated at epoch 0 and the table epoch, which is the last.
+pub fn base_of(mut c: ExperimentConfig) -> ExperimentConfig {
+    c.figures.enabled = false;
+    c.meta_test.curve_epochs = c.meta_test.table_epoch.max(1);
+    c.meta_test.curve_points = Some(Vec::new());
+    c.name = format!("{}-ablation", c.name);
+    c
+}
+
+/// The single-factor changes of `base` (the base first).
+pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
+    let mut v = vec![Variant {
+        id: "default".into(),
+        factor: "default".into(),
+        value: "—".into(),
+        config: base.clone(),
+    }];
+    let mut push = |factor: &str, value: &str, edit: &dyn Fn(&mut ExperimentConfig)| {
+        let mut c = base.clone();
+        edit(&mut c);
+        if c != *base {
+            v.push(Variant {
+                id: format!("{factor}-{value}").replace([':', ' '], "_"),
+                factor: factor.into(),
+                value: value.into(),
+                config: c,
+            });
+        }
+    };
+    let other_behaviour = if base.data.behaviour == "dqn" {
+        "eps-det:0.3"
+    } else {
+        "dqn"
+    };
+    push("behaviour", other_behaviour, &|c| {
+        c.data.behaviour = other_behaviour.into()
+    });
+    for conv in [
+        LossConvention::Paper,
+        LossConvention::Dabney,
+        LossConvention::Authors,
+    ] {
+        push("convention", &conv.to_string(), &|c| {
+            c.learner.convention = conv
+        });
+    }
+    for a in [0.25, 4.0] {
+        push("alpha", &format!("{a}"), &|c| c.learner.alpha = a);
+    }
+    for b in [
+        MetaBudget::WholeSet,
+        MetaBudget::Minibatch,
+        MetaBudget::PerQueryMinibatch,
+    ] {
+        push("meta-budget", &b.to_string(), &|c| c.meta.budget = b);
+    }
+    let pen = if base.data.collection_penalty == Some(1100.0) {
+        None
+    } else {
+        Some(1100.0)
+    };
+    push(
+        "collection-penalty",
+        &pen.map_or("300".to_string(), |p| format!("{p}")),
+        &|c| c.data.collection_penalty = pen,
+    );
+    let acting = if base.meta_test.acting == "mean" {
+        "cvar:0.15"
+    } else {
+        "mean"
+    };
+    push("acting", acting, &|c| c.meta_test.acting = acting.into());
+    for td in [TdLoss::Squared, TdLoss::Huber] {
+        push("td-loss", &td.to_string(), &|c| c.learner.td_loss = td);
+    }
+    v
+}
+
+/// A short stable key of a value's JSON (FNV-1a, hex).
+fn key_of<T: Serialize>(v: &T) -> String {
+    let text = serde_json::to_string(v).expect("serializable");
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// The layout of one variant under `out`: its own `eval/` and report, the shared data and
+/// meta-training directories of its settings.
+pub fn layout_of(out: &Path, v: &Variant) -> Layout {
+    let c = &v.config;
+    let data_key = key_of(&(&c.data, c.seed));
+    let runs_key = key_of(&(&c.data, c.seed, &c.learner, &c.meta));
+    Layout {
+        out: out.join(&v.id),
+        data: out.join("shared").join(format!("data-{data_key}")),
+        lambda_data: out.join("shared").join(format!("data-lambda-{data_key}")),
+        runs: out.join("shared").join(format!("runs-{runs_key}")),
+    }
+}
+
+/// One row of the ablation table: one claim in one configuration.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Cell {
+    /// Claim id.
+    pub claim: String,
+    /// Variant id.
+    pub variant: String,
+    /// Factor and value.
+    pub factor: String,
+    /// Value of the factor.
+    pub value: String,
+    /// The claim's verdict.
+    pub verdict: Verdict,
+    /// Its first comparison's paired effect (mean, 95% CI half-width, units), the headline.
+    pub effect: Option<(String, f64, f64, usize)>,
+}
+
+/// Runs every variant and writes `ablation.md`, `ablation.csv` and `ablation.json` into
+/// `out`. Returns the cells.
+pub fn run_ablation(
+    base: &ExperimentConfig,
+    out: &Path,
+    jobs: usize,
+    progress: &dyn Progress,
+) -> Result<Vec<Cell>> {
+    let vars = variants(base);
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    write_atomic(&out.join("base.toml"), base.to_toml().as_bytes())?;
+    let mut cells = Vec::new();
+    let mut claims_by: Vec<(Variant, Vec<Claim>)> = Vec::new();
+    for v in &vars {
+        progress.line(&format!("ablation: {} = {} ({})", v.factor, v.value, v.id));
+        let res = reproduce_in(&v.config, &layout_of(out, v), jobs, &[], progress)
+            .with_context(|| format!("ablation variant {}", v.id))?;
+        let claims = judge(&res);
+        for c in &claims {
+            cells.push(Cell {
+                claim: c.id.clone(),
+                variant: v.id.clone(),
+                factor: v.factor.clone(),
+                value: v.value.clone(),
+                verdict: c.verdict,
+                effect: c.parts.first().map(|p| {
+                    (
+                        format!("{} − {}", p.a, p.b),
+                        p.diff.mean,
+                        p.diff.ci95,
+                        p.diff.n,
+                    )
+                }),
+            });
+        }
+        claims_by.push((v.clone(), claims));
+    }
+    write_atomic(
+        &out.join("ablation.json"),
+        serde_json::to_string_pretty(&cells)?.as_bytes(),
+    )?;
+    write_atomic(&out.join("ablation.csv"), csv(&cells).as_bytes())?;
+    write_atomic(
+        &out.join("ablation.md"),
+        markdown(base, &claims_by).as_bytes(),
+    )?;
+    Ok(cells)
+}
+
+fn num(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v}")
+    } else {
+        String::new()
+    }
+}
+
+/// `ablation.csv`: claim, variant, factor, value, verdict, headline comparison, effect, CI, n.
+pub fn csv(cells: &[Cell]) -> String {
+    let mut s =
+        String::from("claim,variant,factor,value,verdict,comparison,effect_mean,effect_ci95,n\n");
+    for c in cells {
+        let (cmp, m, ci, n) = c.effect.clone().unwrap_or_default();
+        writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{}",
+            c.claim,
+            c.variant,
+            c.factor,
+            c.value,
+            c.verdict,
+            cmp,
+            num(m),
+            num(ci),
+            n
+        )
+        .unwrap();
+    }
+    s
+}
+
+/// `ablation.md`: one table per claim, configurations as rows, every comparison's paired
+/// effect with its 95% CI.
+pub fn markdown(base: &ExperimentConfig, by: &[(Variant, Vec<Claim>)]) -> String {
+    let mut s = format!(
+        "# Ablation: what each claim needs (SPEC §5.2)\n\nBase: `{}` ({} train / {} test tasks, {} + {} transitions of `{}`, {} episodes, {} seed(s), Table I at epoch {}). Each row changes one factor of the base. Cells: the verdict (SPEC §5.1) and each comparison's paired difference ± 95% CI over the (test task, seed) units.\n\n",
+        base.name,
+        base.data.train_tasks,
+        base.data.test_tasks,
+        base.data.support,
+        base.data.query,
+        base.data.behaviour,
+        base.meta_test.episodes,
+        base.meta_test.seeds,
+        base.meta_test.table_epoch
+    );
+    let Some((_, first)) = by.first() else {
+        return s;
+    };
+    // Summary grid: claims × configurations.
+    s.push_str("| configuration |");
+    for c in first {
+        write!(s, " {} |", c.id).unwrap();
+    }
+    s.push_str("\n|---|");
+    for _ in first {
+        s.push_str("---|");
+    }
+    s.push('\n');
+    for (v, claims) in by {
+        write!(s, "| {} = {} |", v.factor, v.value).unwrap();
+        for c in first {
+            let verdict = claims
+                .iter()
+                .find(|x| x.id == c.id)
+                .map_or("—".to_string(), |x| x.verdict.to_string());
+            write!(s, " {verdict} |").unwrap();
+        }
+        s.push('\n');
+    }
+    for c in first {
+        writeln!(s, "\n## `{}`: {}\n", c.id, c.text).unwrap();
+        s.push_str("| configuration | verdict |");
+        for p in &c.parts {
+            write!(s, " {} − {} ({}) |", p.a, p.b, p.metric.label()).unwrap();
+        }
+        s.push_str("\n|---|---|");
+        for _ in &c.parts {
+            s.push_str("---:|");
+        }
+        s.push('\n');
+        for (v, claims) in by {
+            let Some(x) = claims.iter().find(|x| x.id == c.id) else {
+                continue;
+            };
+            write!(s, "| {} = {} | {} |", v.factor, v.value, x.verdict).unwrap();
+            for p in &c.parts {
+                let cell = x
+                    .parts
+                    .iter()
+                    .find(|q| q.a == p.a && q.b == p.b && q.metric == p.metric)
+                    .map_or("—".to_string(), |q| q.diff.fmt(3));
+                write!(s, " {cell} |").unwrap();
+            }
+            s.push('\n');
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn variants_change_one_factor_each() {
+        let base = base_of(ExperimentConfig::preset("quick").unwrap());
+        let vs = variants(&base);
+        assert_eq!(vs[0].id, "default");
+        let ids: Vec<&str> = vs.iter().map(|v| v.id.as_str()).collect();
+        for want in [
+            "behaviour-eps-det_0.3",
+            "convention-dabney",
+            "convention-authors",
+            "alpha-0.25",
+            "alpha-4",
+            "meta-budget-minibatch",
+            "meta-budget-per-query-minibatch",
+            "collection-penalty-1100",
+            "acting-cvar_0.15",
+            "td-loss-huber",
+        ] {
+            assert!(ids.contains(&want), "{want} missing from {ids:?}");
+        }
+        // No variant equals the base, and each is valid.
+        for v in &vs[1..] {
+            assert_ne!(v.config, base);
+            v.config.validate().unwrap();
+        }
+        // Shared stages: a change of the acting rule keeps data and runs; a new loss
+        // keeps the data only; a new behaviour shares nothing.
+        let out = Path::new("/x");
+        let l0 = layout_of(out, &vs[0]);
+        let by = |id: &str| layout_of(out, vs.iter().find(|v| v.id == id).unwrap());
+        assert_eq!(by("acting-cvar_0.15").runs, l0.runs);
+        assert_eq!(by("convention-dabney").data, l0.data);
+        assert_ne!(by("convention-dabney").runs, l0.runs);
+        assert_ne!(by("behaviour-eps-det_0.3").data, l0.data);
+        assert_ne!(by("acting-cvar_0.15").out, l0.out);
+    }
+}

@@ -1,0 +1,581 @@
+//! `mcqr-cli collect`: offline datasets for a set of train and test tasks.
+//!
+//! Writes `OUT/train/train-NNN.mcap`, `OUT/test/test-NNN.mcap` (one self-describing MCAP
+//! file per task, SPEC §3) and, last, `OUT/tasks.json`: the manifest with the resolved
+//! settings, every task and its file, so a collection can be repeated (`--tasks-file
+//! OUT/tasks.json`) and a missing manifest means an incomplete collection.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use cqr_learn::{OnlineDqnConfig, train_behaviour};
+use serde::Deserialize;
+use uav_env::{
+    Behaviour, Dataset, DatasetMeta, EnvConfig, Manifest, ManifestEntry, SplitSizes, Task, TaskList,
+};
+
+use crate::hooks::Progress;
+use crate::parallel::parallel_try_map;
+
+/// Where the tasks of a collection come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TaskSource {
+    /// Sampled from the task distribution with the collection's seed.
+    Sampled,
+    /// A tasks list (`{"tasks": [...]}`, .json or .toml) or the tasks.json of an earlier
+    /// collection.
+    File(PathBuf),
+    /// Given in memory (e.g. the λ sweep's layouts), with a label for the manifest.
+    Given {
+        /// Train tasks.
+        train: Vec<Task>,
+        /// Test tasks.
+        test: Vec<Task>,
+        /// What the manifest records as their source.
+        label: String,
+    },
+}
+
+/// The settings of a collection (what `mcqr-cli collect`'s flags become).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CollectSettings {
+    /// Number of train tasks (default: the file's, or 10).
+    pub train_tasks: Option<usize>,
+    /// Number of test tasks (default: the file's, or 100).
+    pub test_tasks: Option<usize>,
+    /// Seed of everything random.
+    pub seed: u64,
+    /// Behaviour policy.
+    pub behaviour: Behaviour,
+    /// Transitions per split.
+    pub sizes: SplitSizes,
+    /// With `dqn`: online episodes per task.
+    pub dqn_episodes: usize,
+    /// With `dqn`: experience row where the kept support window starts (default: the
+    /// window ends 1/15 of the run before its end, as the authors' 22,000–28,000 of 30,000).
+    pub dqn_keep_from: Option<usize>,
+    /// Where the tasks come from.
+    pub tasks: TaskSource,
+    /// Environment config (default: the paper's, or the tasks file's).
+    pub config: Option<EnvConfig>,
+    /// Risk penalty of the collection's rewards when not the env's (authors: 1100).
+    pub collection_penalty: Option<f64>,
+    /// Worker threads (the data do not depend on it).
+    pub jobs: usize,
+}
+
+impl CollectSettings {
+    /// SPEC §3 defaults with `behaviour`: 3,000 + 3,000 transitions, 300 DQN episodes,
+    /// sampled tasks, seed 0, all cores.
+    pub fn new(behaviour: Behaviour) -> Self {
+        Self {
+            train_tasks: None,
+            test_tasks: None,
+            seed: 0,
+            behaviour,
+            sizes: SplitSizes {
+                support: 3000,
+                query: 3000,
+            },
+            dqn_episodes: 300,
+            dqn_keep_from: None,
+            tasks: TaskSource::Sampled,
+            config: None,
+            collection_penalty: None,
+            jobs: crate::parallel::default_jobs(),
+        }
+    }
+}
+
+/// The plan of a collection is its manifest before any file is written ([`Manifest::plan`]:
+/// names, files and per-task seeds); [`collect`] records each file's SHA-256 and size in
+/// it and writes it last.
+pub type CollectPlan = Manifest;
+
+/// One task of a collection.
+pub type TaskEntry = ManifestEntry;
+
+/// Manifest as read back by `--tasks-file`: the parts it needs (any version).
+#[derive(Debug, Deserialize)]
+struct ManifestTasks {
+    config: EnvConfig,
+    train: Vec<TaskOnly>,
+    test: Vec<TaskOnly>,
+}
+
+#[derive(Debug, Deserialize)]
+struct TaskOnly {
+    name: String,
+    task: Task,
+}
+
+/// Turns the flags into a plan: config, tasks, seeds, file names.
+pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
+    let mut config = args.config.clone().unwrap_or_else(EnvConfig::paper);
+    args.behaviour.validate().context("--behaviour")?;
+    if let Some(p) = args.collection_penalty
+        && !(p.is_finite() && p >= 0.0)
+    {
+        bail!(
+            "--collection-penalty {p}: must be a finite number ≥ 0 (the env's is {})",
+            config.penalty
+        );
+    }
+    let sizes = args.sizes;
+    let behaviour = match &args.behaviour {
+        Behaviour::Dqn { .. } => Behaviour::Dqn {
+            settings: serde_json::to_value(dqn_settings(args, &config, sizes)?)
+                .context("serializing the DQN settings")?,
+        },
+        b => b.clone(),
+    };
+    let (train, test, source) = match &args.tasks {
+        TaskSource::Sampled => {
+            let n = args.train_tasks.unwrap_or(10);
+            let m = args.test_tasks.unwrap_or(100);
+            check_task_count("--train-tasks", n)?;
+            check_task_count("--test-tasks", m)?;
+            let (train, test) = Manifest::sample_tasks(&config, n, m, args.seed);
+            (train, test, "sampled".to_string())
+        }
+        TaskSource::File(path) => {
+            let (train, test, cfg) = tasks_from_file(path, &config, args)?;
+            if args.config.is_none() {
+                config = cfg;
+            }
+            (train, test, path.display().to_string())
+        }
+        TaskSource::Given { train, test, label } => {
+            for (k, t) in train.iter().chain(test).enumerate() {
+                t.validate(&config)
+                    .with_context(|| format!("task {k} of {label}"))?;
+            }
+            (train.clone(), test.clone(), label.clone())
+        }
+    };
+    if train.is_empty() && test.is_empty() {
+        bail!(
+            "nothing to collect: --train-tasks and --test-tasks are both 0 (each must be ≥ 0, together ≥ 1)"
+        );
+    }
+    let mut m = Manifest::plan(args.seed, behaviour, sizes, source, config, train, test);
+    m.collection_penalty = args.collection_penalty;
+    Ok(m)
+}
+
+/// Largest number of tasks of one split a collection may have (checked before anything
+/// is allocated).
+pub const MAX_TASKS: usize = 100_000;
+
+fn check_task_count(flag: &str, n: usize) -> Result<()> {
+    if n > MAX_TASKS {
+        bail!("{flag} {n}: must be in 0..={MAX_TASKS}");
+    }
+    Ok(())
+}
+
+/// Train and test tasks from `--tasks-file`, and the config they come with (a manifest's
+/// config, or `config` for a plain list).
+fn tasks_from_file(
+    path: &Path,
+    config: &EnvConfig,
+    args: &CollectSettings,
+) -> Result<(Vec<Task>, Vec<Task>, EnvConfig)> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("--tasks-file {}: cannot read", path.display()))?;
+    let is_manifest = serde_json::from_str::<serde_json::Value>(&text)
+        .ok()
+        .and_then(|v| v.get("format").and_then(|f| f.as_str().map(str::to_owned)))
+        .is_some_and(|f| f == uav_env::manifest::MANIFEST_FORMAT);
+    let take = |mut v: Vec<Task>, n: Option<usize>, what: &str, flag: &str| -> Result<Vec<Task>> {
+        if let Some(n) = n {
+            if n > v.len() {
+                bail!(
+                    "{flag} {n}: --tasks-file {} holds only {} {what} tasks",
+                    path.display(),
+                    v.len()
+                );
+            }
+            v.truncate(n);
+        }
+        Ok(v)
+    };
+    if is_manifest {
+        let m: ManifestTasks = serde_json::from_str(&text)
+            .with_context(|| format!("--tasks-file {}: bad tasks.json manifest", path.display()))?;
+        let cfg = if args.config.is_some() {
+            config.clone()
+        } else {
+            m.config
+        };
+        for (k, e) in m.train.iter().chain(&m.test).enumerate() {
+            e.task.validate(&cfg).with_context(|| {
+                format!("--tasks-file {}: task {k} ({})", path.display(), e.name)
+            })?;
+        }
+        let train = take(
+            m.train.into_iter().map(|e| e.task).collect(),
+            args.train_tasks,
+            "train",
+            "--train-tasks",
+        )?;
+        let test = take(
+            m.test.into_iter().map(|e| e.task).collect(),
+            args.test_tasks,
+            "test",
+            "--test-tasks",
+        )?;
+        return Ok((train, test, cfg));
+    }
+    let all = TaskList::from_file(path, config)
+        .with_context(|| format!("--tasks-file {}", path.display()))?;
+    let n = args.train_tasks.unwrap_or(all.len().min(10));
+    let m = args.test_tasks.unwrap_or(all.len().saturating_sub(n));
+    if n + m > all.len() {
+        bail!(
+            "--train-tasks {n} + --test-tasks {m} = {} tasks, but --tasks-file {} holds {}",
+            n + m,
+            path.display(),
+            all.len()
+        );
+    }
+    Ok((all[..n].to_vec(), all[n..n + m].to_vec(), config.clone()))
+}
+
+/// Existing outputs of a collection in `out`.
+fn existing_outputs(out: &Path) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    let manifest = out.join("tasks.json");
+    if manifest.exists() {
+        found.push(manifest);
+    }
+    for split in ["train", "test"] {
+        if let Ok(dir) = std::fs::read_dir(out.join(split)) {
+            for e in dir.flatten() {
+                let p = e.path();
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name.ends_with(".mcap") || (name.starts_with('.') && name.contains(".mcap.tmp-"))
+                {
+                    found.push(p);
+                }
+            }
+        }
+    }
+    found.sort();
+    found
+}
+
+/// What a collection will do, as lines of text (`collect --dry-run`).
+pub fn plan_text(plan: &CollectPlan, out: &Path, jobs: usize) -> String {
+    let mut t = String::new();
+    macro_rules! println {
+        ($($a:tt)*) => {{ t.push_str(&format!($($a)*)); t.push('\n'); }};
+    }
+    let s = plan.sizes;
+    println!(
+        "collect {} train + {} test tasks into {}",
+        plan.train.len(),
+        plan.test.len(),
+        out.display()
+    );
+    println!(
+        "  behaviour {} | support {} + query {} transitions per task | seed {} | tasks {} | {} worker thread(s)",
+        plan.behaviour, s.support, s.query, plan.seed, plan.tasks_source, jobs
+    );
+    let c = &plan.config;
+    println!(
+        "  env: {}×{} grid, {} devices, {} UAVs, episode {} steps, p_risk {}, fading {}",
+        c.grid, c.grid, c.devices, c.uavs, c.episode_len, c.p_risk, c.fading
+    );
+    for e in plan.train.iter().chain(&plan.test) {
+        println!(
+            "  {:<12} λ = {:<6} risk origin ({}, {})  seed {:>20}  -> {}",
+            e.name, e.task.lambda, e.task.risk_origin[0], e.task.risk_origin[1], e.seed, e.file
+        );
+    }
+    println!("  then tasks.json");
+    t
+}
+
+/// The env config the rewards of a collection are computed under: the plan's, with the
+/// collection-time penalty when one is set.
+fn collection_config(plan: &CollectPlan) -> EnvConfig {
+    let mut c = plan.config.clone();
+    if let Some(p) = plan.collection_penalty {
+        c.penalty = p;
+    }
+    c
+}
+
+/// Makes one task's dataset with the plan's behaviour. Its metadata holds the evaluation
+/// env config and, when set, the collection-time penalty its rewards were computed with.
+fn collect_one(plan: &CollectPlan, e: &TaskEntry, on_episode: &dyn Fn(usize)) -> Result<Dataset> {
+    let cfg = collection_config(plan);
+    let mut ds = match &plan.behaviour {
+        Behaviour::Dqn { .. } => dqn_dataset(plan, &cfg, e, on_episode)?,
+        b => Dataset::collect(&e.name, &cfg, &e.task, b, e.seed, plan.sizes)?,
+    };
+    ds.meta.config = plan.config.clone();
+    ds.meta.collection_penalty = plan.collection_penalty;
+    Ok(ds)
+}
+
+/// The online DQN settings of the flags: SPEC §3 defaults, `--dqn-episodes`, and kept
+/// windows of `--support` + `--query` rows from `--dqn-keep-from`. The per-task seed is
+/// filled in per task.
+fn dqn_settings(
+    args: &CollectSettings,
+    config: &EnvConfig,
+    sizes: SplitSizes,
+) -> Result<OnlineDqnConfig> {
+    let episodes = args.dqn_episodes;
+    let total = episodes * config.episode_len as usize;
+    let keep = sizes.total();
+    let from = match args.dqn_keep_from {
+        Some(r) => r,
+        None => total.saturating_sub(keep + total / 15),
+    };
+    if from + keep > total {
+        bail!(
+            "--dqn-keep-from {from} + --support {} + --query {} = {} rows, but --dqn-episodes {episodes} × episode_len {} records only {total}",
+            sizes.support,
+            sizes.query,
+            from + keep,
+            config.episode_len
+        );
+    }
+    let cfg = OnlineDqnConfig {
+        episodes,
+        support: from..from + sizes.support,
+        query: from + sizes.support..from + keep,
+        ..OnlineDqnConfig::default()
+    };
+    cfg.validate(config.episode_len as usize)
+        .context("--behaviour dqn settings")?;
+    Ok(cfg)
+}
+
+/// The paper's online DQN behaviour (SPEC §3): trains per-UAV DQNs online on the task and
+/// keeps the configured windows of their experience.
+fn dqn_dataset(
+    plan: &CollectPlan,
+    env: &EnvConfig,
+    e: &TaskEntry,
+    on_episode: &dyn Fn(usize),
+) -> Result<Dataset> {
+    let Behaviour::Dqn { settings } = &plan.behaviour else {
+        bail!("dqn_dataset called for the {} behaviour", plan.behaviour)
+    };
+    let mut cfg: OnlineDqnConfig =
+        serde_json::from_value(settings.clone()).context("the plan's DQN settings")?;
+    cfg.seed = e.seed;
+    let run = train_behaviour(env, &e.task, &cfg, |r| on_episode(r.episode + 1))?;
+    let mut meta = DatasetMeta::new(
+        &e.name,
+        env.clone(),
+        e.task.clone(),
+        Behaviour::Dqn {
+            settings: serde_json::to_value(&cfg).context("serializing the DQN settings")?,
+        },
+        e.seed,
+    );
+    meta.support_start = cfg.support.start as u64;
+    meta.query_start = cfg.query.start as u64;
+    Ok(Dataset {
+        meta,
+        support: run.support,
+        query: run.query,
+    })
+}
+
+/// What a finished collection did.
+#[derive(Debug, Clone)]
+pub struct CollectSummary {
+    /// The manifest, as `tasks.json` records it (with every file's SHA-256).
+    pub plan: CollectPlan,
+    /// Task files written (the others were kept by a resume).
+    pub collected: usize,
+    /// Transitions written.
+    pub rows: usize,
+    /// Wall seconds.
+    pub seconds: f64,
+}
+
+/// Existing collection files in `out` (for messages and `--force`).
+pub fn existing_collection(out: &Path) -> Vec<PathBuf> {
+    existing_outputs(out)
+}
+
+/// What [`collect`] does with a collection already in its output directory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Existing {
+    /// Refuse to touch it (the default of `mcqr-cli collect`).
+    Refuse,
+    /// Remove it and collect everything again (`--force`).
+    Replace,
+    /// Keep every finished task file that matches the plan, collect only the rest
+    /// (`--resume`): the result is byte-identical to an uninterrupted run, since each
+    /// task's data depend on its own seed only.
+    Resume,
+}
+
+/// Whether the dataset file of `e` is finished and belongs to this plan: it reads back,
+/// and its name, task, seed, env config, behaviour, split sizes and collection penalty are
+/// the plan's. (Task files are written atomically, so a file that exists is complete.)
+fn finished_file(plan: &CollectPlan, out: &Path, e: &TaskEntry) -> bool {
+    let Ok(ds) = Dataset::read(out.join(&e.file)) else {
+        return false;
+    };
+    let m = &ds.meta;
+    m.name == e.name
+        && m.task == e.task
+        && m.seed == e.seed
+        && m.config == plan.config
+        && same_behaviour(&m.behaviour, &plan.behaviour)
+        && m.collection_penalty == plan.collection_penalty
+        && ds.support.len() == plan.sizes.support
+        && ds.query.len() == plan.sizes.query
+}
+
+/// Whether a file's behaviour is the plan's: equal, or for `dqn` equal settings apart from
+/// the per-task seed (filled in per task).
+fn same_behaviour(file: &Behaviour, plan: &Behaviour) -> bool {
+    match (file, plan) {
+        (Behaviour::Dqn { settings: a }, Behaviour::Dqn { settings: b }) => {
+            let strip = |v: &serde_json::Value| {
+                let mut v = v.clone();
+                if let Some(o) = v.as_object_mut() {
+                    o.remove("seed");
+                }
+                v
+            };
+            strip(a) == strip(b)
+        }
+        (a, b) => a == b,
+    }
+}
+
+/// An exclusive lock on a collection directory, held while a collection writes into it
+/// (released when the process ends, even by a kill).
+struct DirLock {
+    _file: std::fs::File,
+}
+
+fn lock_dir(out: &Path) -> Result<DirLock> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let path = out.join(".collect.lock");
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(DirLock { _file: file }),
+        Err(std::fs::TryLockError::WouldBlock) => bail!(
+            "--out {}: another collect is writing into it (it holds {}); wait for it or choose another --out",
+            out.display(),
+            path.display()
+        ),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(anyhow::Error::new(e).context(format!("locking {}", path.display())))
+        }
+    }
+}
+
+/// Collects every task of `plan` into `out` on `jobs` threads and writes `tasks.json` last,
+/// holding an exclusive lock on `out`. What happens to a collection already there is
+/// `existing`'s choice.
+pub fn collect(
+    plan: &CollectPlan,
+    out: &Path,
+    jobs: usize,
+    existing: Existing,
+    progress: &dyn Progress,
+) -> Result<CollectSummary> {
+    let _lock = lock_dir(out)?;
+    let found = existing_outputs(out);
+    let manifest = out.join("tasks.json");
+    match existing {
+        Existing::Refuse if !found.is_empty() => bail!(
+            "--out {} already holds a collection ({} file(s), e.g. {}); pass --force to overwrite it or --resume to complete it",
+            out.display(),
+            found.len(),
+            found[0].display()
+        ),
+        Existing::Replace => {
+            for p in &found {
+                std::fs::remove_file(p)
+                    .with_context(|| format!("--force: removing {}", p.display()))?;
+            }
+        }
+        _ => {
+            // The manifest goes first: a collection being completed is not finished.
+            if manifest.exists() {
+                std::fs::remove_file(&manifest)
+                    .with_context(|| format!("removing {}", manifest.display()))?;
+            }
+            // Temporary files of a killed run.
+            for p in found.iter().filter(|p| {
+                p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().contains(".tmp-"))
+            }) {
+                let _ = std::fs::remove_file(p);
+            }
+        }
+    }
+    for split in ["train", "test"] {
+        let dir = out.join(split);
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let started = Instant::now();
+    let work: Vec<&TaskEntry> = plan
+        .train
+        .iter()
+        .chain(&plan.test)
+        .filter(|e| existing != Existing::Resume || !finished_file(plan, out, e))
+        .collect();
+    let per_task = match &plan.behaviour {
+        Behaviour::Dqn { settings } => settings
+            .get("episodes")
+            .and_then(|v| v.as_u64())
+            .unwrap_or(1),
+        _ => 1,
+    };
+    let bar = progress.bar(work.len() as u64 * per_task, "collect");
+    let rows = AtomicUsize::new(0);
+    parallel_try_map(&work, jobs, |_, e| {
+        let done = AtomicUsize::new(0);
+        let on_episode = |n: usize| {
+            let before = done.swap(n, Ordering::Relaxed);
+            bar.inc(n.saturating_sub(before) as u64);
+        };
+        let ds =
+            collect_one(plan, e, &on_episode).with_context(|| format!("collecting {}", e.name))?;
+        if per_task == 1 {
+            bar.inc(1);
+        }
+        let path = out.join(&e.file);
+        ds.write(&path)
+            .with_context(|| format!("writing {}", path.display()))?;
+        rows.fetch_add(ds.support.len() + ds.query.len(), Ordering::Relaxed);
+        Ok(())
+    })
+    .context("collect failed; tasks.json was not written, so this collection is incomplete")?;
+    bar.finish();
+    // Every file's SHA-256 and size, then the manifest last: its presence marks a
+    // complete collection.
+    let mut done = plan.clone();
+    for e in done.train.iter_mut().chain(done.test.iter_mut()) {
+        e.record(out)?;
+    }
+    done.write(out)?;
+    Ok(CollectSummary {
+        plan: done,
+        collected: work.len(),
+        rows: rows.into_inner(),
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}

@@ -1,0 +1,499 @@
+//! The settings of a reproduction, as a TOML file ([`ExperimentConfig`]).
+//!
+//! The named presets are such files, embedded in the binary (`presets/*.toml`): `tiny` (CI
+//! smoke test, seconds; cheap `eps-det` data), `quick` (the default: the paper's experiment
+//! at reduced scale), `medium` (the paper's data sizes, episodes and seeds on 10 test tasks)
+//! and `paper` (SPEC §5). `reproduce --config FILE.toml` reads any of their fields; a key
+//! that does not exist, a value of the wrong type or out of range is an error naming the key
+//! and what is allowed. Every deviation from the paper is one of these named settings, and
+//! the run directory keeps the resolved file (`config.toml`).
+
+use anyhow::{Context, Result, bail};
+use cqr_learn::Risk;
+use cqr_learn::loss::{LossConvention, TdLoss};
+use cqr_learn::maml::{MetaBudget, MetaGradMode};
+use serde::{Deserialize, Serialize};
+use uav_env::Behaviour;
+
+/// The embedded presets: (name, TOML text).
+pub const PRESETS: [(&str, &str); 4] = [
+    ("tiny", include_str!("../presets/tiny.toml")),
+    ("quick", include_str!("../presets/quick.toml")),
+    ("medium", include_str!("../presets/medium.toml")),
+    ("paper", include_str!("../presets/paper.toml")),
+];
+
+/// The names of the presets, for messages.
+pub fn preset_names() -> String {
+    PRESETS.map(|(n, _)| n).join(", ")
+}
+
+/// Largest task count, episode count, epoch count… a config may ask for (checked before
+/// anything is allocated).
+const MAX_TASKS: usize = 10_000;
+const MAX_ROWS: usize = 10_000_000;
+const MAX_EPOCHS: usize = 100_000;
+const MAX_EPISODES: usize = 100_000;
+const MAX_SEEDS: usize = 1_000;
+const MAX_WIDTH: usize = 65_536;
+
+/// Everything that sets a reproduction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentConfig {
+    /// Name of the configuration (a preset's name, or the user's).
+    pub name: String,
+    /// Base seed of everything random.
+    #[serde(default)]
+    pub seed: u64,
+    /// The offline datasets.
+    pub data: DataConfig,
+    /// Q-networks and the offline loss.
+    pub learner: LearnerSettings,
+    /// Meta-training (Algorithm 1).
+    pub meta: MetaSettings,
+    /// The meta-test protocol and Table I.
+    pub meta_test: MetaTestSettings,
+    /// The Fig. 2 sweeps.
+    pub figures: FigureSettings,
+}
+
+/// The datasets (SPEC §3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataConfig {
+    /// Train tasks (paper 10).
+    pub train_tasks: usize,
+    /// Unseen test tasks (paper 100).
+    pub test_tasks: usize,
+    /// Support transitions per task (paper 3,000).
+    pub support: usize,
+    /// Query transitions per task (paper 3,000).
+    pub query: usize,
+    /// Behaviour policy: `dqn` (the paper's online DQN experience), `random`, `det` or
+    /// `eps-det:ε`.
+    pub behaviour: String,
+    /// With `dqn`: online episodes per task (paper 300).
+    #[serde(default = "default_dqn_episodes")]
+    pub dqn_episodes: usize,
+    /// Risk penalty under which the datasets' rewards are computed, if not the env's 300
+    /// (the authors collected at 1100 and evaluate at 300). Recorded in every dataset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub collection_penalty: Option<f64>,
+}
+
+fn default_dqn_episodes() -> usize {
+    300
+}
+
+/// The learner: networks and loss (SPEC §4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnerSettings {
+    /// Hidden widths of the Q-networks (paper 256, 256).
+    pub hidden: Vec<usize>,
+    /// Quantile-loss convention: `paper` (the paper's equations), `dabney` or `authors`.
+    #[serde(default)]
+    pub convention: LossConvention,
+    /// Conservative weight α (paper 1).
+    #[serde(default = "one")]
+    pub alpha: f64,
+    /// TD loss of DQN and CQL: `squared` (paper, authors) or `huber` (d3rlpy, usual DQN).
+    #[serde(default)]
+    pub td_loss: TdLoss,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// Meta-training (SPEC §4.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MetaSettings {
+    /// Meta-epochs (paper 100).
+    pub epochs: usize,
+    /// Tasks sampled per meta-epoch (paper 5).
+    pub tasks_per_epoch: usize,
+    /// Meta-gradient: `fd-hvp` (second order) or `first-order`.
+    #[serde(default)]
+    pub mode: MetaGradMode,
+    /// Data of one meta-epoch: `whole-set` (Algorithm 1: inner step and meta-gradient over
+    /// the whole support and query sets, one outer step), `minibatch` (one 64-row minibatch
+    /// per task) or `per-query-minibatch` (one outer step per query minibatch).
+    #[serde(default)]
+    pub budget: MetaBudget,
+}
+
+/// The meta-test protocol (SPEC §5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MetaTestSettings {
+    /// Fine-tune epochs of the curves (Fig. 1; paper 50).
+    pub curve_epochs: usize,
+    /// The epoch Table I reports (paper 20).
+    pub table_epoch: usize,
+    /// Greedy episodes per evaluation (paper 100).
+    pub episodes: usize,
+    /// Seeds (independent meta-trainings, inits, fine-tunes and episode draws).
+    pub seeds: usize,
+    /// Acting rule of the main rows: `mean` (the paper's) or `cvar:β`.
+    #[serde(default = "default_acting")]
+    pub acting: String,
+    /// β of the extra risk-averse rows of the CQR learners (SPEC §5.1); absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cvar_rows_beta: Option<f64>,
+    /// Evaluate the curves only at these fine-tune epochs (besides 0 and the table epoch);
+    /// absent: every epoch.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub curve_points: Option<Vec<usize>>,
+}
+
+fn default_acting() -> String {
+    "mean".into()
+}
+
+/// The Fig. 2 sweeps.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FigureSettings {
+    /// Run the Fig. 2 sweeps at all.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Fig. 2a: fine-tune dataset sizes (support + query rows of each test task).
+    pub sizes: Vec<usize>,
+    /// Fig. 2b: numbers of train tasks for meta-training (0 = random init).
+    pub task_counts: Vec<usize>,
+    /// Fine-tune epochs of the Fig. 2 points (paper 50).
+    pub fig2_epochs: usize,
+    /// Fig. 2c: the λ values of the sweep, applied to the same test layouts.
+    pub lambdas: Vec<f64>,
+    /// Fig. 2c: test layouts per λ (the first `lambda_tasks` test tasks).
+    pub lambda_tasks: usize,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn range_err<T: std::fmt::Display>(key: &str, got: T, allowed: &str) -> anyhow::Error {
+    anyhow::anyhow!("config key `{key}` = {got}: must be {allowed}")
+}
+
+fn check_count(key: &str, v: usize, lo: usize, hi: usize) -> Result<()> {
+    if v < lo || v > hi {
+        return Err(range_err(key, v, &format!("an integer in {lo}..={hi}")));
+    }
+    Ok(())
+}
+
+impl ExperimentConfig {
+    /// The named preset.
+    pub fn preset(name: &str) -> Result<Self> {
+        let Some((_, text)) = PRESETS.iter().find(|(n, _)| *n == name) else {
+            bail!("--preset {name}: one of {}", preset_names());
+        };
+        Self::from_toml(text).with_context(|| format!("embedded preset `{name}`"))
+    }
+
+    /// Parses and validates a TOML config.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let c: ExperimentConfig = toml::from_str(text).map_err(|e| {
+            // Rust type names mean nothing to a user: say what a value must be.
+            let msg = e
+                .to_string()
+                .replace("expected usize", "expected a non-negative integer")
+                .replace("expected u64", "expected a non-negative integer")
+                .replace("expected f64", "expected a number")
+                .replace("expected a boolean", "expected true or false");
+            anyhow::anyhow!("{msg}")
+        })?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Reads and validates a TOML config file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("--config {}: cannot read", path.display()))?;
+        Self::from_toml(&text).with_context(|| format!("--config {}", path.display()))
+    }
+
+    /// The resolved TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("the config serializes")
+    }
+
+    /// The behaviour policy.
+    pub fn behaviour(&self) -> Result<Behaviour> {
+        let b: Behaviour = self.data.behaviour.parse().map_err(|e| {
+            anyhow::anyhow!(
+                "config key `data.behaviour` = {:?}: {e} (allowed: dqn, random, det, eps-det:ε with ε in [0, 1])",
+                self.data.behaviour
+            )
+        })?;
+        b.validate()
+            .map_err(|e| anyhow::anyhow!("config key `data.behaviour`: {e}"))?;
+        Ok(b)
+    }
+
+    /// The acting rule of the main rows.
+    pub fn acting(&self) -> Result<Risk> {
+        self.meta_test.acting.parse().map_err(|e| {
+            anyhow::anyhow!(
+                "config key `meta_test.acting` = {:?}: {e}",
+                self.meta_test.acting
+            )
+        })
+    }
+
+    /// Rows of each test task's fine-tune data (support + query).
+    pub fn full_rows(&self) -> usize {
+        self.data.support + self.data.query
+    }
+
+    /// Checks every field, naming the first bad key and its allowed values.
+    pub fn validate(&self) -> Result<()> {
+        let d = &self.data;
+        if self.name.trim().is_empty()
+            || !self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        {
+            return Err(range_err(
+                "name",
+                format!("{:?}", self.name),
+                "a non-empty name of letters, digits, '-', '_' or '.'",
+            ));
+        }
+        check_count("data.train_tasks", d.train_tasks, 1, MAX_TASKS)?;
+        check_count("data.test_tasks", d.test_tasks, 1, MAX_TASKS)?;
+        check_count("data.support", d.support, 1, MAX_ROWS)?;
+        check_count("data.query", d.query, 1, MAX_ROWS)?;
+        check_count("data.dqn_episodes", d.dqn_episodes, 1, 1_000_000)?;
+        self.behaviour()?;
+        if let Some(p) = d.collection_penalty
+            && !(p.is_finite() && p >= 0.0)
+        {
+            return Err(range_err(
+                "data.collection_penalty",
+                p,
+                "a finite number ≥ 0 (the env's penalty is 300; the authors collected at 1100)",
+            ));
+        }
+        let l = &self.learner;
+        if l.hidden.is_empty() || l.hidden.len() > 16 {
+            return Err(range_err(
+                "learner.hidden",
+                format!("{:?}", l.hidden),
+                "1 to 16 widths",
+            ));
+        }
+        for &w in &l.hidden {
+            check_count("learner.hidden", w, 1, MAX_WIDTH)?;
+        }
+        if !(l.alpha.is_finite() && l.alpha >= 0.0) {
+            return Err(range_err("learner.alpha", l.alpha, "a finite number ≥ 0"));
+        }
+        let m = &self.meta;
+        check_count("meta.epochs", m.epochs, 1, MAX_EPOCHS)?;
+        check_count("meta.tasks_per_epoch", m.tasks_per_epoch, 1, d.train_tasks)?;
+        let t = &self.meta_test;
+        check_count("meta_test.curve_epochs", t.curve_epochs, 1, MAX_EPOCHS)?;
+        check_count("meta_test.table_epoch", t.table_epoch, 0, t.curve_epochs)?;
+        check_count("meta_test.episodes", t.episodes, 1, MAX_EPISODES)?;
+        check_count("meta_test.seeds", t.seeds, 1, MAX_SEEDS)?;
+        self.acting()?;
+        if let Some(b) = t.cvar_rows_beta
+            && !(b > 0.0 && b <= 1.0)
+        {
+            return Err(range_err(
+                "meta_test.cvar_rows_beta",
+                b,
+                "a number in (0, 1]",
+            ));
+        }
+        if let Some(pts) = &t.curve_points
+            && let Some(&e) = pts.iter().find(|&&e| e > t.curve_epochs)
+        {
+            return Err(range_err(
+                "meta_test.curve_points",
+                e,
+                &format!("epochs in 0..={} (meta_test.curve_epochs)", t.curve_epochs),
+            ));
+        }
+        let f = &self.figures;
+        if f.enabled {
+            check_count("figures.fig2_epochs", f.fig2_epochs, 1, t.curve_epochs)?;
+            for &r in &f.sizes {
+                check_count("figures.sizes", r, 1, MAX_ROWS)?;
+            }
+            for &n in &f.task_counts {
+                check_count("figures.task_counts", n, 0, d.train_tasks)?;
+            }
+            self.validate_lambda_sweep()?;
+        }
+        Ok(())
+    }
+
+    /// Checks the Fig. 2c sweep: at least one λ, each finite and ≥ 0 (what a task accepts;
+    /// the paper's tasks draw λ from {100, 200, …, 1000}), no value twice, and
+    /// 1 ≤ `lambda_tasks` ≤ `test_tasks` (the sweep reuses test layouts).
+    fn validate_lambda_sweep(&self) -> Result<()> {
+        let f = &self.figures;
+        if f.lambdas.is_empty() {
+            return Err(range_err(
+                "figures.lambdas",
+                "[]",
+                "at least one λ (finite, ≥ 0; the paper's tasks use 100, 200, …, 1000)",
+            ));
+        }
+        if let Some(l) = f.lambdas.iter().find(|l| !(l.is_finite() && **l >= 0.0)) {
+            return Err(range_err(
+                "figures.lambdas",
+                l,
+                "finite numbers ≥ 0 (the paper's tasks use 100, 200, …, 1000)",
+            ));
+        }
+        for (k, l) in f.lambdas.iter().enumerate() {
+            if f.lambdas[..k].contains(l) {
+                return Err(range_err(
+                    "figures.lambdas",
+                    format!("{l} twice"),
+                    "distinct values",
+                ));
+            }
+        }
+        check_count(
+            "figures.lambda_tasks",
+            f.lambda_tasks,
+            1,
+            self.data.test_tasks,
+        )
+    }
+
+    /// The fine-tune epochs at which the curves are evaluated: every epoch, or 0, the
+    /// configured points, the table epoch, the Fig. 2 epoch and the last.
+    pub fn eval_epochs(&self) -> Vec<usize> {
+        let t = &self.meta_test;
+        match &t.curve_points {
+            None => (0..=t.curve_epochs).collect(),
+            Some(pts) => {
+                let mut v = pts.clone();
+                v.extend([0, t.table_epoch, t.curve_epochs]);
+                if self.figures.enabled {
+                    v.push(self.figures.fig2_epochs);
+                }
+                v.sort_unstable();
+                v.dedup();
+                v
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_validate_and_round_trip() {
+        for (name, _) in PRESETS {
+            let c = ExperimentConfig::preset(name).unwrap();
+            assert_eq!(c.name, name);
+            let back = ExperimentConfig::from_toml(&c.to_toml()).unwrap();
+            assert_eq!(back, c, "{name}");
+        }
+        let e = ExperimentConfig::preset("huge").unwrap_err().to_string();
+        assert!(e.contains("tiny, quick, medium, paper"), "{e}");
+    }
+
+    #[test]
+    fn quick_is_the_papers_experiment() {
+        let c = ExperimentConfig::preset("quick").unwrap();
+        assert_eq!(c.data.behaviour, "dqn");
+        assert_eq!(c.learner.convention, LossConvention::Paper);
+        assert_eq!(c.learner.alpha, 1.0);
+        assert_eq!(c.learner.td_loss, TdLoss::Squared);
+        assert_eq!(c.meta.budget, MetaBudget::WholeSet);
+        assert_eq!(c.meta_test.acting, "mean");
+        assert_eq!(c.meta_test.cvar_rows_beta, Some(0.15));
+    }
+
+    fn err(edit: impl Fn(&mut toml::Table)) -> String {
+        let c = ExperimentConfig::preset("tiny").unwrap();
+        let mut t: toml::Table = toml::from_str(&c.to_toml()).unwrap();
+        edit(&mut t);
+        format!(
+            "{:#}",
+            ExperimentConfig::from_toml(&toml::to_string(&t).unwrap()).unwrap_err()
+        )
+    }
+
+    fn section<'a>(t: &'a mut toml::Table, s: &str) -> &'a mut toml::Table {
+        t.get_mut(s).unwrap().as_table_mut().unwrap()
+    }
+
+    #[test]
+    fn bad_configs_name_the_key() {
+        let e = err(|t| {
+            section(t, "meta").insert("epoch".into(), 3.into());
+        });
+        assert!(
+            e.contains("unknown field `epoch`") && e.contains("epochs"),
+            "{e}"
+        );
+        let e = err(|t| {
+            section(t, "learner").insert("convention".into(), "mine".into());
+        });
+        assert!(e.contains("mine") && e.contains("paper"), "{e}");
+        let e = err(|t| {
+            section(t, "data").insert("behaviour".into(), "greedy".into());
+        });
+        assert!(e.contains("data.behaviour") && e.contains("dqn"), "{e}");
+        let e = err(|t| {
+            section(t, "data").insert("train_tasks".into(), 0.into());
+        });
+        assert!(
+            e.contains("data.train_tasks") && e.contains("1..=10000"),
+            "{e}"
+        );
+        let e = err(|t| {
+            section(t, "learner").insert("alpha".into(), (-1.0).into());
+        });
+        assert!(e.contains("learner.alpha"), "{e}");
+        let e = err(|t| {
+            section(t, "meta_test").insert("episodes".into(), "many".into());
+        });
+        assert!(e.contains("episodes") && e.contains("integer"), "{e}");
+        let e = err(|t| {
+            section(t, "learner")
+                .insert("hidden".into(), toml::Value::Array(vec![1_000_000.into()]));
+        });
+        assert!(e.contains("learner.hidden") && e.contains("65536"), "{e}");
+        let e = err(|t| {
+            section(t, "meta_test").insert("acting".into(), "cvar:2".into());
+        });
+        assert!(e.contains("meta_test.acting"), "{e}");
+        let e = err(|t| {
+            section(t, "figures").insert(
+                "lambdas".into(),
+                toml::Value::Array(vec![100.0.into(), 100.0.into()]),
+            );
+        });
+        assert!(e.contains("figures.lambdas") && e.contains("twice"), "{e}");
+        let e = ExperimentConfig::from_toml("name = [")
+            .unwrap_err()
+            .to_string();
+        assert!(!e.is_empty());
+    }
+
+    #[test]
+    fn curve_points_keep_the_epochs_the_outputs_need() {
+        let mut c = ExperimentConfig::preset("quick").unwrap();
+        assert_eq!(c.eval_epochs().len(), c.meta_test.curve_epochs + 1);
+        c.meta_test.curve_points = Some(vec![5, 10]);
+        assert_eq!(c.eval_epochs(), vec![0, 5, 10, 20, 25]);
+    }
+}

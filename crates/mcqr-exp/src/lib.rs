@@ -1,0 +1,36 @@
+//! `mcqr-exp`: the M-CQR experiment as a library, laid out like the paper's §IV.
+//!
+//! | step | module |
+//! |---|---|
+//! | settings of a run (TOML; the presets) | [`config`] |
+//! | collect the offline datasets | [`collect`] |
+//! | meta-train (MAML over the offline loss) | [`pipeline`] (stage 2, on [`cqr_learn::meta_train`]) |
+//! | meta-test: fine-tune on unseen tasks, greedy episodes | [`meta_test`] |
+//! | statistics and verdicts (SPEC §5.1) | [`stats`] |
+//! | Table I, claims, figures, report | [`report`] |
+//! | the staged, resumable reproduction | [`pipeline`] |
+//! | single-factor ablation of the claims (SPEC §5.2) | [`ablation`] |
+//!
+//! The library never prints: progress goes through [`hooks::Progress`], which the CLI
+//! implements with progress bars. Every file goes through one atomic write
+//! ([`io::write_atomic`]) and every pool of threads is [`parallel::parallel_try_map`],
+//! whose results do not depend on the thread count.
+//!
+//! ```no_run
+//! use mcqr_exp::{config::ExperimentConfig, hooks::Quiet, pipeline::reproduce};
+//! let cfg = ExperimentConfig::preset("tiny")?;
+//! let res = reproduce(&cfg, std::path::Path::new("out"), 2, &[], &Quiet)?;
+//! println!("{} rows of Table I", res.main.len());
+//! # Ok::<(), anyhow::Error>(())
+//! ```
+
+pub mod ablation;
+pub mod collect;
+pub mod config;
+pub mod hooks;
+pub mod io;
+pub mod meta_test;
+pub mod parallel;
+pub mod pipeline;
+pub mod report;
+pub mod stats;

@@ -1,0 +1,753 @@
+//! Meta-test (SPEC §5): fine-tune on unseen test tasks, then greedy episodes.
+//!
+//! For every test task of a collection (`DIR/tasks.json`, `DIR/test/*.mcap`) and every
+//! seed: start from the meta-learned networks of a run directory or from a random
+//! initialisation, fine-tune offline on the task's dataset (support + query) with the
+//! algorithm's loss, and after every fine-tune epoch (and once before the first) run
+//! greedy episodes of the task side by side ([`uav_env::evaluate`]). The RW and det
+//! baselines go through the same path without fine-tuning. Writes per-task, per-epoch
+//! metrics (`metrics.csv`, `metrics.json`) and the SPEC §2 table (`summary.json`, printed).
+//!
+//! (task, seed) jobs run on a pool of worker threads; every job's seeds derive from its
+//! indices only, so the numbers do not depend on the thread count.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use cqr_learn::loss::{LossConvention, TdLoss};
+use cqr_learn::{Algorithm, Checkpoint, Learner, LearnerConfig, Risk};
+use serde::{Deserialize, Serialize};
+use uav_env::{Baseline, BatchEnv, EnvConfig, Task};
+
+use crate::hooks::Bar;
+use crate::io::write_atomic;
+use crate::parallel::parallel_try_map;
+use crate::stats::Summary;
+
+/// What is evaluated: a learner or a baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EvalAlgo {
+    /// One of the ten algorithms.
+    Learned(Algorithm),
+    /// RW or det.
+    Baseline(BaselineName),
+    /// Rows scored elsewhere on the same episodes (a Python baseline's rows file); their
+    /// rows carry their own label.
+    External,
+}
+
+/// The baselines by name (serializable mirror of [`Baseline`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BaselineName {
+    /// Random walk.
+    Rw,
+    /// Deterministic shortest path.
+    Det,
+}
+
+impl EvalAlgo {
+    /// Parses `random`/`rw`/`det` or an algorithm name.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "random" | "rw" => Ok(EvalAlgo::Baseline(BaselineName::Rw)),
+            "det" => Ok(EvalAlgo::Baseline(BaselineName::Det)),
+            other => Ok(EvalAlgo::Learned(other.parse::<Algorithm>().map_err(
+                |e| anyhow::anyhow!("--algo {s}: {e}; or a baseline: random (RW), det"),
+            )?)),
+        }
+    }
+
+    /// Display name as in the paper: `M-CTDE-CQR`, `RW`, `det`.
+    pub fn label(self) -> String {
+        match self {
+            EvalAlgo::Learned(a) => a.name().to_ascii_uppercase(),
+            EvalAlgo::Baseline(BaselineName::Rw) => "RW".into(),
+            EvalAlgo::Baseline(BaselineName::Det) => "det".into(),
+            EvalAlgo::External => "external".into(),
+        }
+    }
+
+    /// File-system name: `m-ctde-cqr`, `rw`, `det`.
+    pub fn slug(self) -> String {
+        match self {
+            EvalAlgo::Learned(a) => a.name().into(),
+            EvalAlgo::Baseline(BaselineName::Rw) => "rw".into(),
+            EvalAlgo::Baseline(BaselineName::Det) => "det".into(),
+            EvalAlgo::External => "external".into(),
+        }
+    }
+}
+
+/// Where the networks start.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Init {
+    /// Fresh random weights (seeded per task and seed).
+    Random,
+    /// A meta-train run directory or a checkpoint file.
+    Run(PathBuf),
+}
+
+/// The resolved settings of an evaluation (written to `metrics.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalConfig {
+    /// Collection directory.
+    pub data: PathBuf,
+    /// Initialisation.
+    pub init: Init,
+    /// Algorithm or baseline.
+    pub algo: EvalAlgo,
+    /// Fine-tune epochs (0 for the baselines).
+    pub finetune_epochs: usize,
+    /// Episodes per evaluation.
+    pub episodes: usize,
+    /// Acting rule.
+    pub risk: Risk,
+    /// Seeds 0..seeds.
+    pub seeds: usize,
+    /// Base seed.
+    pub seed: u64,
+    /// First N test tasks only.
+    pub max_tasks: Option<usize>,
+    /// First N rows of each fine-tune dataset only.
+    pub max_rows: Option<usize>,
+    /// CVaR level of returns.
+    pub alpha: f64,
+    /// Hidden widths for random init.
+    pub hidden: Vec<usize>,
+    /// Quantile-loss convention of the fine-tune (SPEC §4).
+    #[serde(default)]
+    pub convention: LossConvention,
+    /// Conservative weight α of the fine-tune loss.
+    #[serde(default = "one")]
+    pub cql_alpha: f64,
+    /// TD loss of DQN / CQL fine-tunes.
+    #[serde(default)]
+    pub td_loss: TdLoss,
+    /// Further acting rules evaluated on the same fine-tuned networks at
+    /// `extra_risks_epoch` (e.g. the CVaR rows of Table I); their rows carry the label
+    /// [`risk_label`] of the algorithm and the rule.
+    #[serde(default)]
+    pub extra_risks: Vec<Risk>,
+    /// The epoch at which `extra_risks` are evaluated.
+    #[serde(default)]
+    pub extra_risks_epoch: usize,
+    /// Evaluate only after these fine-tune epochs (always also 0 and the last); `None`:
+    /// after every epoch.
+    #[serde(default)]
+    pub eval_epochs: Option<Vec<usize>>,
+    /// Worker threads (does not change results).
+    #[serde(skip)]
+    pub jobs: usize,
+    /// Rollout recording.
+    pub record: Option<PathBuf>,
+    /// Episodes to record.
+    pub record_episodes: usize,
+}
+
+impl EvalConfig {
+    /// Defaults for `algo` on `data`: random init, 20 epochs, 100 episodes, mean policy.
+    pub fn new(data: PathBuf, algo: EvalAlgo) -> Self {
+        Self {
+            data,
+            init: Init::Random,
+            algo,
+            finetune_epochs: 20,
+            episodes: 100,
+            risk: Risk::Mean,
+            seeds: 1,
+            seed: 0,
+            max_tasks: None,
+            max_rows: None,
+            alpha: 0.15,
+            hidden: vec![256, 256],
+            convention: LossConvention::default(),
+            cql_alpha: 1.0,
+            td_loss: TdLoss::default(),
+            eval_epochs: None,
+            extra_risks: Vec::new(),
+            extra_risks_epoch: 20,
+            jobs: default_jobs(),
+            record: None,
+            record_episodes: 3,
+        }
+    }
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+pub use crate::parallel::default_jobs;
+
+pub use uav_env::ScoreRow;
+
+/// The SPEC §2 table of one evaluation at one epoch: spread over tasks × seeds.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TableRow {
+    /// Algorithm label.
+    pub algo: String,
+    /// The epoch summarised.
+    pub epoch: usize,
+    /// Mean return.
+    pub mean_return: Summary,
+    /// Normalized return.
+    pub normalized_return: Summary,
+    /// CVaR_α.
+    pub cvar: Summary,
+    /// Normalized CVaR.
+    pub normalized_cvar: Summary,
+    /// AoI.
+    pub aoi: Summary,
+    /// Power dBm.
+    pub power_dbm: Summary,
+    /// Violation %.
+    pub violation_pct: Summary,
+}
+
+/// Summary of the rows at `epoch`.
+pub fn table_row(algo: &str, rows: &[ScoreRow], epoch: usize) -> TableRow {
+    let at: Vec<&ScoreRow> = rows.iter().filter(|r| r.epoch == epoch).collect();
+    let col =
+        |f: &dyn Fn(&ScoreRow) -> f64| Summary::of(&at.iter().map(|r| f(r)).collect::<Vec<_>>());
+    TableRow {
+        algo: algo.into(),
+        epoch,
+        mean_return: col(&|r| r.mean_return),
+        normalized_return: col(&|r| r.normalized_return),
+        cvar: col(&|r| r.cvar),
+        normalized_cvar: col(&|r| r.normalized_cvar),
+        aoi: col(&|r| r.aoi),
+        power_dbm: col(&|r| r.power_dbm.unwrap_or(f64::NAN)),
+        violation_pct: col(&|r| r.violation_pct),
+    }
+}
+
+/// Everything an evaluation produces.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalOutput {
+    /// Resolved settings.
+    pub config: EvalConfig,
+    /// One row per task × seed × epoch, ordered by task, seed, epoch.
+    pub rows: Vec<ScoreRow>,
+    /// The table at the last epoch.
+    pub table: TableRow,
+}
+
+pub use uav_env::manifest::TestTask;
+
+/// Reads a collection's env config and its test tasks with their datasets, through the
+/// verified manifest (every file's size, SHA-256 and metadata checked).
+pub fn load_test_tasks(
+    dir: &Path,
+    max_tasks: Option<usize>,
+    max_rows: Option<usize>,
+) -> Result<(EnvConfig, Vec<TestTask>)> {
+    let (m, tasks) = uav_env::Manifest::load_test(dir, max_tasks, max_rows)
+        .map_err(|e| anyhow::anyhow!("--data {}: {e}", dir.display()))?;
+    Ok((m.config, tasks))
+}
+
+/// Refuses a run directory whose `status.json` says it is not finished (still running,
+/// killed mid-way, or diverged), naming what it found. A directory without the file
+/// (a checkpoint directory made by hand) passes.
+pub fn check_run_health(dir: &Path) -> Result<()> {
+    let path = dir.join("status.json");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(());
+    };
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("--init: {} is not valid JSON", path.display()))?;
+    let state = v.get("state").and_then(|s| s.as_str()).unwrap_or("unknown");
+    if state != "finished" {
+        bail!(
+            "--init {}: the run is {state} (epoch {} of {}, {}); only a finished run initialises an evaluation",
+            dir.display(),
+            v.get("epoch").map_or("?".into(), |e| e.to_string()),
+            v.get("epochs").map_or("?".into(), |e| e.to_string()),
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// The checkpoint file of a run directory for seed `seed`: `DIR/seed-K/` if it exists,
+/// then the first of `meta.ckpt`, `last.ckpt` (a meta-train run's final θ), `final.ckpt`, `model.ckpt`, `checkpoint.ckpt`, or the only
+/// `*.ckpt` in it. A file path is used as is.
+pub fn resolve_checkpoint(run: &Path, seed: usize) -> Result<PathBuf> {
+    if run.is_file() {
+        return Ok(run.to_path_buf());
+    }
+    if !run.is_dir() {
+        bail!(
+            "--init {}: neither a run directory, a checkpoint file, nor `random`",
+            run.display()
+        );
+    }
+    let per_seed = run.join(format!("seed-{seed}"));
+    let dir = if per_seed.is_dir() {
+        per_seed
+    } else {
+        run.to_path_buf()
+    };
+    check_run_health(&dir)?;
+    for name in [
+        "meta.ckpt",
+        "last.ckpt",
+        "final.ckpt",
+        "model.ckpt",
+        "checkpoint.ckpt",
+    ] {
+        let p = dir.join(name);
+        if p.is_file() {
+            return Ok(p);
+        }
+    }
+    let mut found: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "ckpt"))
+        .collect();
+    found.sort();
+    match found.len() {
+        1 => Ok(found.remove(0)),
+        0 => bail!(
+            "--init {}: no *.ckpt checkpoint in {}",
+            run.display(),
+            dir.display()
+        ),
+        _ => bail!(
+            "--init {}: several checkpoints in {} and none named meta.ckpt/final.ckpt: {:?}",
+            run.display(),
+            dir.display(),
+            found
+        ),
+    }
+}
+
+/// Greedy acting of a `cqr_learn::Policy` through the env's batched `Policy` trait.
+pub struct NetPolicy(pub cqr_learn::Policy);
+
+impl uav_env::Policy for NetPolicy {
+    fn act(&mut self, obs: &[f32], actions: &mut [u32]) {
+        let n = actions.len() / self.0.agents();
+        // The env hands n × I × obs_dim observations, the shape the networks were built for.
+        let a = self
+            .0
+            .act(obs, n)
+            .expect("observation shape matches the networks");
+        actions.copy_from_slice(&a);
+    }
+}
+
+fn row_of(
+    cfg: &EvalConfig,
+    t: &TestTask,
+    k: usize,
+    s: usize,
+    epoch: usize,
+    loss: Option<f64>,
+    m: &uav_env::EvalMetrics,
+) -> ScoreRow {
+    ScoreRow::from_metrics(
+        &cfg.algo.label(),
+        &t.name,
+        k,
+        t.task.lambda,
+        s,
+        epoch,
+        loss,
+        m,
+    )
+}
+
+/// Initial networks per seed (host copies, shared by the worker threads).
+fn load_inits(cfg: &EvalConfig) -> Result<Vec<Option<Checkpoint>>> {
+    match (&cfg.init, cfg.algo) {
+        (Init::Random, _) | (_, EvalAlgo::Baseline(_) | EvalAlgo::External) => {
+            Ok(vec![None; cfg.seeds])
+        }
+        (Init::Run(run), EvalAlgo::Learned(_)) => (0..cfg.seeds)
+            .map(|s| {
+                let p = resolve_checkpoint(run, s)?;
+                Checkpoint::load(&p)
+                    .with_context(|| format!("--init: loading {}", p.display()))
+                    .map(Some)
+            })
+            .collect(),
+    }
+}
+
+/// One (task, seed) job: fine-tune and evaluate after every epoch.
+fn run_job(
+    cfg: &EvalConfig,
+    env: &EnvConfig,
+    t: &TestTask,
+    k: usize,
+    s: usize,
+    init: Option<&Checkpoint>,
+    bar: &dyn Bar,
+) -> Result<Vec<ScoreRow>> {
+    let seeds = uav_env::job_seeds(cfg.seed, k, s);
+    let (train_seed, eval_seed) = (seeds.train, seeds.episodes);
+    let agents = env.uavs as usize;
+    let mut rows = Vec::new();
+    let algo = match cfg.algo {
+        EvalAlgo::Baseline(b) => {
+            let b = match b {
+                BaselineName::Rw => Baseline::Random,
+                BaselineName::Det => Baseline::Det,
+            };
+            let mut p = b.build(env, &t.task, train_seed)?;
+            let m =
+                uav_env::evaluate(env, &t.task, p.as_mut(), cfg.episodes, eval_seed, cfg.alpha)?;
+            rows.push(row_of(cfg, t, k, s, 0, None, &m));
+            if k == 0
+                && s == 0
+                && let Some(path) = &cfg.record
+            {
+                let mut p = b.build(env, &t.task, train_seed)?;
+                record_rollouts(
+                    env,
+                    &t.task,
+                    p.as_mut(),
+                    cfg.record_episodes,
+                    eval_seed,
+                    path,
+                )?;
+            }
+            bar.inc(1);
+            return Ok(rows);
+        }
+        EvalAlgo::Learned(a) => a,
+        EvalAlgo::External => bail!("external rows are scored outside; nothing to evaluate"),
+    };
+    let mut lcfg = LearnerConfig::paper(algo, agents, env.obs_dim(), env.num_actions());
+    lcfg.seed = train_seed;
+    lcfg.loss.convention = cfg.convention;
+    lcfg.loss.alpha = cfg.cql_alpha;
+    lcfg.loss.td_loss = cfg.td_loss;
+    let mut learner = match init {
+        None => {
+            lcfg.net.hidden = cfg.hidden.clone();
+            Learner::new(lcfg)?
+        }
+        Some(ck) => {
+            // Hidden widths come from the checkpoint; everything else must match the env.
+            let mut expected = lcfg.net.clone();
+            expected.hidden = ck.header.net.hidden.clone();
+            ck.check_shape(&expected, agents, Path::new("--init"))?;
+            lcfg.net = ck.header.net.clone();
+            let nets = ck.online_nets(&cqr_learn::train_device())?;
+            Learner::with_nets(lcfg, nets)?
+        }
+    };
+    let eval = |learner: &Learner| -> Result<uav_env::EvalMetrics> {
+        let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), cfg.risk)?);
+        Ok(uav_env::evaluate(
+            env,
+            &t.task,
+            &mut p,
+            cfg.episodes,
+            eval_seed,
+            cfg.alpha,
+        )?)
+    };
+    let extra = |learner: &Learner,
+                 epoch: usize,
+                 loss: Option<f64>,
+                 rows: &mut Vec<ScoreRow>|
+     -> Result<()> {
+        if epoch != cfg.extra_risks_epoch {
+            return Ok(());
+        }
+        for &risk in &cfg.extra_risks {
+            let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), risk)?);
+            let m = uav_env::evaluate(env, &t.task, &mut p, cfg.episodes, eval_seed, cfg.alpha)?;
+            let mut row = row_of(cfg, t, k, s, epoch, loss, &m);
+            row.algo = risk_label(&cfg.algo.label(), risk);
+            rows.push(row);
+        }
+        Ok(())
+    };
+    rows.push(row_of(cfg, t, k, s, 0, None, &eval(&learner)?));
+    extra(&learner, 0, None, &mut rows)?;
+    bar.inc(1);
+    for epoch in 1..=cfg.finetune_epochs {
+        let st = learner.train_epoch(&t.data)?;
+        let loss = Some(st.loss.total as f64);
+        extra(&learner, epoch, loss, &mut rows)?;
+        if !cfg.evaluates_at(epoch) {
+            continue;
+        }
+        rows.push(row_of(cfg, t, k, s, epoch, loss, &eval(&learner)?));
+        bar.inc(1);
+    }
+    if k == 0
+        && s == 0
+        && let Some(path) = &cfg.record
+    {
+        let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), cfg.risk)?);
+        record_rollouts(env, &t.task, &mut p, cfg.record_episodes, eval_seed, path)?;
+    }
+    Ok(rows)
+}
+
+/// The row label of `algo` acting by `risk`: `M-CTDE-CQR` for the mean, `M-CTDE-CQR
+/// (CVaR 0.15)` for CVaR_β.
+pub fn risk_label(algo: &str, risk: Risk) -> String {
+    match risk {
+        Risk::Mean => algo.to_string(),
+        Risk::Cvar { beta } => format!("{algo} (CVaR {beta})"),
+    }
+}
+
+impl EvalConfig {
+    /// Whether the policy is evaluated after `epoch` fine-tune epochs.
+    pub fn evaluates_at(&self, epoch: usize) -> bool {
+        epoch == 0
+            || epoch == self.finetune_epochs
+            || self.eval_epochs.as_ref().is_none_or(|v| v.contains(&epoch))
+    }
+
+    /// The evaluated epochs, in order.
+    pub fn evaluated_epochs(&self) -> Vec<usize> {
+        (0..=self.finetune_epochs)
+            .filter(|&e| self.evaluates_at(e))
+            .collect()
+    }
+}
+
+/// Progress units of an evaluation (one per evaluated epoch).
+pub fn units(cfg: &EvalConfig, tasks: usize) -> u64 {
+    let per = match cfg.algo {
+        EvalAlgo::Baseline(_) | EvalAlgo::External => 1,
+        EvalAlgo::Learned(_) => cfg.evaluated_epochs().len(),
+    };
+    (tasks * cfg.seeds * per) as u64
+}
+
+/// Runs an evaluation on already loaded tasks; `bar` advances once per evaluated epoch.
+pub fn evaluate_tasks(
+    cfg: &EvalConfig,
+    env: &EnvConfig,
+    tasks: &[TestTask],
+    bar: &dyn Bar,
+) -> Result<EvalOutput> {
+    if cfg.seeds == 0 {
+        bail!("--seeds 0: must be ≥ 1");
+    }
+    if !(cfg.alpha > 0.0 && cfg.alpha <= 1.0) {
+        bail!("--alpha {}: must be in (0, 1]", cfg.alpha);
+    }
+    let inits = load_inits(cfg)?;
+    let jobs: Vec<(usize, usize)> = (0..tasks.len())
+        .flat_map(|k| (0..cfg.seeds).map(move |s| (k, s)))
+        .collect();
+    let rows: Vec<ScoreRow> = parallel_try_map(&jobs, cfg.jobs, |_, &(k, s)| {
+        run_job(cfg, env, &tasks[k], k, s, inits[s].as_ref(), bar)
+            .with_context(|| format!("{} on {} seed {s}", cfg.algo.label(), tasks[k].name))
+    })?
+    .into_iter()
+    .flatten()
+    .collect();
+    let label = cfg.algo.label();
+    let last = rows
+        .iter()
+        .filter(|r| r.algo == label)
+        .map(|r| r.epoch)
+        .max()
+        .unwrap_or(0);
+    let main: Vec<ScoreRow> = rows.iter().filter(|r| r.algo == label).cloned().collect();
+    let table = table_row(&label, &main, last);
+    Ok(EvalOutput {
+        config: cfg.clone(),
+        rows,
+        table,
+    })
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map_or(String::new(), |v| format!("{v}"))
+}
+
+/// `metrics.csv`: one line per task × seed × epoch.
+pub fn rows_csv(rows: &[ScoreRow]) -> String {
+    let mut s = String::from(
+        "algo,task,task_index,lambda,seed,epoch,loss,mean_return,normalized_return,cvar,normalized_cvar,aoi,power_dbm,violation_pct,power_dbm_mean_of_tx,power_dbm_all_steps,tx_per_step\n",
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            r.algo,
+            r.task,
+            r.task_index,
+            r.lambda,
+            r.seed,
+            r.epoch,
+            opt(r.loss),
+            r.mean_return,
+            r.normalized_return,
+            r.cvar,
+            r.normalized_cvar,
+            r.aoi,
+            opt(r.power_dbm),
+            r.violation_pct,
+            opt(r.power_dbm_mean_of_tx),
+            opt(r.power_dbm_all_steps),
+            r.tx_per_step
+        ));
+    }
+    s
+}
+
+/// Writes metrics.csv, metrics.json and summary.json into `out`.
+pub fn write_output(out: &Path, o: &EvalOutput) -> Result<()> {
+    write_atomic(&out.join("metrics.csv"), rows_csv(&o.rows).as_bytes())?;
+    write_atomic(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(&o.table)?.as_bytes(),
+    )?;
+    // metrics.json last: it holds everything and marks a finished evaluation.
+    write_atomic(
+        &out.join("metrics.json"),
+        serde_json::to_string(o)?.as_bytes(),
+    )?;
+    Ok(())
+}
+
+/// The SPEC §2 table as text.
+pub fn format_table(rows: &[TableRow]) -> String {
+    let mut s = format!(
+        "{:<12} {:>5} {:>18} {:>14} {:>14} {:>16} {:>14} {:>14}\n",
+        "algorithm",
+        "epoch",
+        "avg return",
+        "norm. return",
+        "CVaR (norm.)",
+        "AoI",
+        "power dBm",
+        "violation %"
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "{:<12} {:>5} {:>18} {:>14} {:>14} {:>16} {:>14} {:>14}\n",
+            r.algo,
+            r.epoch,
+            r.mean_return.fmt(1),
+            r.normalized_return.fmt(2),
+            r.normalized_cvar.fmt(2),
+            r.aoi.fmt(2),
+            r.power_dbm.fmt(2),
+            r.violation_pct.fmt(2)
+        ));
+    }
+    s
+}
+
+/// Records `episodes` episodes of `policy` on `task` step by step into an MCAP file:
+/// topic `/uav/task` (one message: devices, risk region, λ) and `/uav/rollout` (one
+/// message per step: UAV cells, AoI, served devices, power, penalty, reward), JSON with a
+/// JSON schema, log time 0.1 s per step. Episode k uses the seed `evaluate` gives episode k.
+pub fn record_rollouts(
+    env_cfg: &EnvConfig,
+    task: &Task,
+    policy: &mut dyn uav_env::Policy,
+    episodes: usize,
+    seed: u64,
+    path: &Path,
+) -> Result<()> {
+    use std::collections::BTreeMap;
+    let mut env = uav_env::Env::new(env_cfg.clone(), task.clone())?;
+    let agents = env.num_agents();
+    let mut buf = std::io::Cursor::new(Vec::new());
+    {
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .profile("")
+            .create(&mut buf)?;
+        let task_schema =
+            w.add_schema("mcqr.rollout.Task", "jsonschema", TASK_SCHEMA.as_bytes())?;
+        let step_schema =
+            w.add_schema("mcqr.rollout.Step", "jsonschema", STEP_SCHEMA.as_bytes())?;
+        let task_ch = w.add_channel(task_schema, "/uav/task", "json", &BTreeMap::new())?;
+        let step_ch = w.add_channel(step_schema, "/uav/rollout", "json", &BTreeMap::new())?;
+        let [i, j] = task.risk_origin;
+        let task_msg = serde_json::json!({
+            "grid": env_cfg.grid,
+            "devices": task.devices.iter().map(|c| serde_json::json!({"x": c[0], "y": c[1]})).collect::<Vec<_>>(),
+            "risk_region": {"x0": i, "y0": j, "x1": i + env_cfg.risk_w - 1, "y1": j + env_cfg.risk_h - 1},
+            "lambda": task.lambda,
+            "episodes": episodes,
+            "episode_len": env_cfg.episode_len,
+        });
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: task_ch,
+                sequence: 0,
+                log_time: 0,
+                publish_time: 0,
+            },
+            serde_json::to_string(&task_msg)?.as_bytes(),
+        )?;
+        let mut obs = vec![0f32; agents * env_cfg.obs_dim()];
+        let mut actions = vec![0u32; agents];
+        let mut seq = 0u32;
+        for ep in 0..episodes {
+            env.reset(BatchEnv::env_seed(seed, ep));
+            let mut ret = 0.0;
+            let mut t = 0u64;
+            loop {
+                env.observe_all(&mut obs);
+                policy.act(&obs, &mut actions);
+                let step = env.step(&actions)?;
+                ret += step.reward;
+                t += 1;
+                let info = env.info();
+                let uavs: Vec<serde_json::Value> = (0..agents)
+                    .map(|u| {
+                        let c = env.uav_cells()[u];
+                        serde_json::json!({
+                            "x": c[0], "y": c[1],
+                            "action": actions[u],
+                            "served": info.served[u].map_or(-1, |d| d as i64),
+                            "power_w": info.power_w[u],
+                            "power_dbm": if info.power_w[u] > 0.0 { Some(uav_env::dbm(info.power_w[u])) } else { None },
+                            "in_risk": info.in_risk[u],
+                            "penalty": info.penalty[u],
+                        })
+                    })
+                    .collect();
+                let msg = serde_json::json!({
+                    "episode": ep, "t": t, "reward": step.reward, "return": ret,
+                    "aoi": env.aoi(), "aoi_mean": info.aoi_mean, "uavs": uavs,
+                });
+                let time = ((ep as u64) * (env_cfg.episode_len as u64 + 1) + t)
+                    * uav_env::dataset::STEP_NS;
+                w.write_to_known_channel(
+                    &mcap::records::MessageHeader {
+                        channel_id: step_ch,
+                        sequence: seq,
+                        log_time: time,
+                        publish_time: time,
+                    },
+                    serde_json::to_string(&msg)?.as_bytes(),
+                )?;
+                seq += 1;
+                if step.done {
+                    break;
+                }
+            }
+        }
+        w.finish()?;
+    }
+    write_atomic(path, &buf.into_inner())
+}
+
+const TASK_SCHEMA: &str = r#"{"type":"object","title":"mcqr.rollout.Task","properties":{"grid":{"type":"integer"},"devices":{"type":"array","items":{"type":"object","properties":{"x":{"type":"integer"},"y":{"type":"integer"}}}},"risk_region":{"type":"object","properties":{"x0":{"type":"integer"},"y0":{"type":"integer"},"x1":{"type":"integer"},"y1":{"type":"integer"}}},"lambda":{"type":"number"},"episodes":{"type":"integer"},"episode_len":{"type":"integer"}}}"#;
+
+const STEP_SCHEMA: &str = r#"{"type":"object","title":"mcqr.rollout.Step","properties":{"episode":{"type":"integer"},"t":{"type":"integer"},"reward":{"type":"number"},"return":{"type":"number"},"aoi":{"type":"array","items":{"type":"integer"}},"aoi_mean":{"type":"number"},"uavs":{"type":"array","items":{"type":"object","properties":{"x":{"type":"integer"},"y":{"type":"integer"},"action":{"type":"integer"},"served":{"type":"integer","description":"device served, -1 for none"},"power_w":{"type":"number"},"power_dbm":{"type":["number","null"]},"in_risk":{"type":"boolean"},"penalty":{"type":"boolean"}}}}}}"#;

@@ -1,0 +1,726 @@
+//! The staged reproduction (paper §IV): collect → meta-train → meta-test → table/figures.
+//!
+//! Stages, each in its own directory of the output and each reused when already finished
+//! there (a `stage.json` marker holding the stage's resolved settings is written last; a
+//! stage whose marker is missing or differs runs again — meta-training continues from its
+//! last complete epoch):
+//!
+//! 1. `data/`: the train and test tasks' datasets ([`crate::collect`]).
+//! 2. `runs/<algo>/seed-K/`: MAML meta-training of the four meta algorithms on the train
+//!    tasks; `runs/tasks-N/m-ctde-cqr/seed-K/` for Fig. 2b (first N train tasks).
+//! 3. `eval/main/<algo>/`: meta-test of all ten algorithms plus RW and det, with the extra
+//!    CVaR rows of the CQR learners; `eval/size-R/…` (Fig. 2a), `eval/tasks-N/…` (Fig. 2b).
+//! 4. The λ sweep of Fig. 2c: `data-lambda/lambda-L/` holds the datasets of the first
+//!    `lambda_tasks` test layouts with λ set to L (same behaviour, sizes and per-task
+//!    seeds); `eval/lambda-L/<algo>/` the meta-test of M-CTDE-CQR and CTDE-CQR on them.
+//! 5. `table1.md`, `table1.csv`, `fig2c_lambda.csv`, `figures/*`, `report.md`.
+//!
+//! Stages call typed functions and hand tasks over in memory. An evaluation's marker also
+//! holds the marker of its collection and of the runs it starts from, so re-collected data
+//! or a re-run meta-training invalidate it.
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use cqr_learn::maml::{EpochMetrics, MetaConfig, RunHooks, RunOptions, TaskData, meta_train};
+use cqr_learn::{Algorithm, Risk};
+use serde::{Deserialize, Serialize};
+use uav_env::{EnvConfig, SplitSizes, Task};
+
+use crate::collect::{
+    CollectPlan, CollectSettings, Existing, TaskSource, collect, plan as collect_plan,
+};
+use crate::config::ExperimentConfig;
+use crate::hooks::{Bar, Progress};
+use crate::io::write_atomic;
+use crate::meta_test::{
+    BaselineName, EvalAlgo, EvalConfig, EvalOutput, Init, TestTask, evaluate_tasks,
+    load_test_tasks, units,
+};
+use crate::parallel::parallel_try_map;
+
+/// Salt of the meta-training seeds (`seed ^ SALT ^ (seed index << 16) ^ train tasks`),
+/// named with the protocol's other salts.
+const SEED_META_TRAIN: u64 = uav_env::protocol::salt::META_TRAIN;
+
+/// The algorithms of the main evaluation, in Table I order.
+pub fn main_algos() -> Vec<EvalAlgo> {
+    let mut v = vec![
+        EvalAlgo::Baseline(BaselineName::Rw),
+        EvalAlgo::Baseline(BaselineName::Det),
+    ];
+    v.extend(Algorithm::ALL.iter().map(|&a| EvalAlgo::Learned(a)));
+    v
+}
+
+/// The algorithms that get the extra risk-averse (CVaR) rows: the CQR learners.
+pub fn cvar_algos() -> [Algorithm; 4] {
+    [
+        Algorithm::ICqr,
+        Algorithm::MICqr,
+        Algorithm::CtdeCqr,
+        Algorithm::MCtdeCqr,
+    ]
+}
+
+/// Marker of a finished stage: its settings, written last.
+#[derive(Debug, Serialize, Deserialize)]
+struct StageMarker {
+    key: serde_json::Value,
+    seconds: f64,
+}
+
+/// The key of the finished stage in `dir`, if any.
+fn marker_key(dir: &Path) -> Option<serde_json::Value> {
+    std::fs::read_to_string(dir.join("stage.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<StageMarker>(&t).ok())
+        .map(|m| m.key)
+}
+
+fn marker_matches(dir: &Path, key: &serde_json::Value) -> bool {
+    marker_key(dir).is_some_and(|k| &k == key)
+}
+
+fn write_marker(dir: &Path, key: &serde_json::Value, seconds: f64) -> Result<()> {
+    let m = StageMarker {
+        key: key.clone(),
+        seconds,
+    };
+    write_atomic(
+        &dir.join("stage.json"),
+        serde_json::to_string_pretty(&m)?.as_bytes(),
+    )
+}
+
+/// The collection settings of a config (train and test tasks sampled from its seed).
+pub fn collect_settings(c: &ExperimentConfig, jobs: usize) -> Result<CollectSettings> {
+    let mut s = CollectSettings::new(c.behaviour()?);
+    s.train_tasks = Some(c.data.train_tasks);
+    s.test_tasks = Some(c.data.test_tasks);
+    s.seed = c.seed;
+    s.sizes = SplitSizes {
+        support: c.data.support,
+        query: c.data.query,
+    };
+    s.dqn_episodes = c.data.dqn_episodes;
+    s.collection_penalty = c.data.collection_penalty;
+    s.jobs = jobs;
+    Ok(s)
+}
+
+/// Stage 1 (and 4a): one collection into `dir`, or its finished output.
+fn stage_collect(
+    what: &str,
+    settings: &CollectSettings,
+    dir: &Path,
+    progress: &dyn Progress,
+) -> Result<CollectPlan> {
+    let plan = collect_plan(settings).with_context(|| format!("stage {what}"))?;
+    let key = serde_json::to_value(&plan)?;
+    if dir.join("tasks.json").is_file() && marker_matches(dir, &key) {
+        progress.stage_done(what, true, 0.0);
+        return Ok(plan);
+    }
+    let t = Instant::now();
+    // Finished task files of an interrupted collection of the same plan are kept.
+    collect(&plan, dir, settings.jobs, Existing::Resume, progress)
+        .with_context(|| format!("stage {what}"))?;
+    write_marker(dir, &key, t.elapsed().as_secs_f64())?;
+    progress.stage_done(what, false, t.elapsed().as_secs_f64());
+    Ok(plan)
+}
+
+/// The train tasks of a finished collection, through its verified manifest.
+pub fn load_train_tasks(data: &Path) -> Result<Vec<TaskData>> {
+    let (_, sets) = uav_env::Manifest::load_train(data)
+        .map_err(|e| anyhow::anyhow!("--data {}: {e}", data.display()))?;
+    Ok(sets.into_iter().map(TaskData::from).collect())
+}
+
+/// One meta-training run to do.
+#[derive(Debug, Clone)]
+pub struct MetaRun {
+    /// The meta algorithm.
+    pub algo: Algorithm,
+    /// Seed index.
+    pub seed: usize,
+    /// The first `tasks` train tasks.
+    pub tasks: usize,
+    /// Run directory.
+    pub dir: PathBuf,
+}
+
+struct BarHooks<'a>(&'a dyn Bar);
+
+impl RunHooks for BarHooks<'_> {
+    fn on_start(&mut self, done: usize, _total: usize) {
+        self.0.inc(done as u64);
+    }
+    fn on_epoch(&mut self, _m: &EpochMetrics) -> ControlFlow<()> {
+        self.0.inc(1);
+        ControlFlow::Continue(())
+    }
+}
+
+/// The meta-training settings of a run under a config.
+pub fn meta_config(c: &ExperimentConfig, env: &EnvConfig, r: &MetaRun) -> MetaConfig {
+    let mut cfg = MetaConfig::paper(r.algo, env.uavs as usize, env.obs_dim(), env.num_actions());
+    cfg.learner.net.hidden = c.learner.hidden.clone();
+    cfg.learner.loss.convention = c.learner.convention;
+    cfg.learner.loss.alpha = c.learner.alpha;
+    cfg.learner.loss.td_loss = c.learner.td_loss;
+    cfg.learner.seed =
+        uav_env::splitmix64(c.seed ^ SEED_META_TRAIN ^ ((r.seed as u64) << 16) ^ r.tasks as u64);
+    cfg.epochs = c.meta.epochs;
+    cfg.tasks_per_epoch = c.meta.tasks_per_epoch.min(r.tasks);
+    cfg.mode = c.meta.mode;
+    cfg.budget = c.meta.budget;
+    cfg
+}
+
+/// Stage 2: every meta-training run, on worker threads (each run is single-threaded).
+fn stage_meta(
+    c: &ExperimentConfig,
+    env: &EnvConfig,
+    train: &[TaskData],
+    runs: &[MetaRun],
+    jobs: usize,
+    progress: &dyn Progress,
+) -> Result<()> {
+    let what = |r: &MetaRun| format!("meta-train {} seed {} ({} tasks)", r.algo, r.seed, r.tasks);
+    let todo: Vec<&MetaRun> = runs
+        .iter()
+        .filter(|r| {
+            let key = serde_json::to_value(meta_config(c, env, r)).expect("serializable");
+            let done = marker_matches(&r.dir, &key);
+            if done {
+                progress.stage_done(&what(r), true, 0.0);
+            }
+            !done
+        })
+        .collect();
+    if todo.is_empty() {
+        return Ok(());
+    }
+    let bar = progress.bar((todo.len() * c.meta.epochs) as u64, "meta-train");
+    parallel_try_map(&todo, jobs, |_, r| {
+        let t = Instant::now();
+        let cfg = meta_config(c, env, r);
+        let tasks = &train[..r.tasks];
+        let resume = r.dir.join("config.json").is_file();
+        let mut hooks = BarHooks(bar.as_ref());
+        let first = meta_train(
+            &cfg,
+            tasks,
+            &RunOptions::new(&r.dir).resuming(resume),
+            &mut hooks,
+        );
+        if first.is_err() && resume {
+            // A run of other settings: start it over.
+            std::fs::remove_dir_all(&r.dir)
+                .with_context(|| format!("clearing {}", r.dir.display()))?;
+            meta_train(&cfg, tasks, &RunOptions::new(&r.dir), &mut hooks)
+                .with_context(|| what(r))?;
+        } else {
+            first.with_context(|| what(r))?;
+        }
+        write_marker(
+            &r.dir,
+            &serde_json::to_value(&cfg)?,
+            t.elapsed().as_secs_f64(),
+        )?;
+        progress.stage_done(&what(r), false, t.elapsed().as_secs_f64());
+        Ok(())
+    })?;
+    bar.finish();
+    Ok(())
+}
+
+/// One evaluation to do.
+#[derive(Debug, Clone)]
+pub struct EvalJob {
+    /// Its name in the log.
+    pub name: String,
+    /// Its output directory.
+    pub dir: PathBuf,
+    /// Its settings.
+    pub cfg: EvalConfig,
+}
+
+/// Stage 3: one evaluation (all cores across its tasks × seeds), or its finished output.
+fn stage_eval(
+    job: &EvalJob,
+    env: &EnvConfig,
+    tasks: &[TestTask],
+    progress: &dyn Progress,
+) -> Result<EvalOutput> {
+    let inits: Vec<Option<String>> = match &job.cfg.init {
+        Init::Random => Vec::new(),
+        Init::Run(dir) => (0..job.cfg.seeds)
+            .map(|s| std::fs::read_to_string(dir.join(format!("seed-{s}")).join("stage.json")).ok())
+            .collect(),
+    };
+    let key = serde_json::json!({"eval": serde_json::to_value(&job.cfg)?, "inits": inits,
+        "data": marker_key(&job.cfg.data)});
+    if marker_matches(&job.dir, &key)
+        && let Ok(text) = std::fs::read_to_string(job.dir.join("metrics.json"))
+        && let Ok(o) = serde_json::from_str::<EvalOutput>(&text)
+    {
+        progress.stage_done(&job.name, true, 0.0);
+        return Ok(o);
+    }
+    let t = Instant::now();
+    let bar = progress.bar(units(&job.cfg, tasks.len()), &job.name);
+    let o = evaluate_tasks(&job.cfg, env, tasks, bar.as_ref()).with_context(|| job.name.clone())?;
+    bar.finish();
+    crate::meta_test::write_output(&job.dir, &o)?;
+    write_marker(&job.dir, &key, t.elapsed().as_secs_f64())?;
+    progress.stage_done(&job.name, false, t.elapsed().as_secs_f64());
+    Ok(o)
+}
+
+/// All outputs of the evaluations, by purpose.
+#[derive(Debug, Clone)]
+pub struct Results {
+    /// The configuration.
+    pub config: ExperimentConfig,
+    /// Main meta-test of every algorithm and baseline, Table I order; then the CVaR
+    /// rows of the CQR learners (their rows split out of the same evaluations), then any
+    /// extra rows (Python baselines).
+    pub main: Vec<EvalOutput>,
+    /// Fig. 2a: (rows, outputs of M-CTDE-CQR and CTDE-CQR).
+    pub sizes: Vec<(usize, Vec<EvalOutput>)>,
+    /// Fig. 2b: (train tasks, output; 0 = random init CTDE-CQR).
+    pub task_counts: Vec<(usize, EvalOutput)>,
+    /// Fig. 2c: (λ, outputs of M-CTDE-CQR and CTDE-CQR), in the config's λ order.
+    pub lambdas: Vec<(f64, Vec<EvalOutput>)>,
+    /// Wall seconds of this invocation.
+    pub wall_s: f64,
+}
+
+/// An evaluation's settings under a config.
+fn eval_cfg(
+    c: &ExperimentConfig,
+    data: &Path,
+    algo: EvalAlgo,
+    init: Init,
+    epochs: usize,
+    jobs: usize,
+) -> Result<EvalConfig> {
+    let mut e = EvalConfig::new(data.to_path_buf(), algo);
+    e.init = init;
+    e.finetune_epochs = if !matches!(algo, EvalAlgo::Learned(_)) {
+        0
+    } else {
+        epochs
+    };
+    e.episodes = c.meta_test.episodes;
+    e.seeds = c.meta_test.seeds;
+    e.seed = c.seed;
+    e.hidden = c.learner.hidden.clone();
+    e.risk = c.acting()?;
+    e.convention = c.learner.convention;
+    e.cql_alpha = c.learner.alpha;
+    e.td_loss = c.learner.td_loss;
+    if c.meta_test.curve_points.is_some() {
+        e.eval_epochs = Some(c.eval_epochs());
+    }
+    e.jobs = jobs;
+    Ok(e)
+}
+
+/// Directory of the λ sweep's datasets for `lambda`.
+fn lambda_data_dir(root: &Path, lambda: f64) -> PathBuf {
+    root.join(format!("lambda-{lambda}"))
+}
+
+/// Where a reproduction keeps its stages. One directory holds all of them by default;
+/// an ablation points several configurations at shared data and run directories (the
+/// stage markers keep a stage that belongs to other settings from being reused).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Layout {
+    /// Table, figures, report, `config.toml` and `eval/`.
+    pub out: PathBuf,
+    /// The main collection.
+    pub data: PathBuf,
+    /// The λ sweep's collections (`lambda-L/` under it).
+    pub lambda_data: PathBuf,
+    /// Meta-training runs.
+    pub runs: PathBuf,
+}
+
+impl Layout {
+    /// Everything under `out`: `data/`, `data-lambda/`, `runs/`, `eval/`.
+    pub fn single(out: &Path) -> Self {
+        Self {
+            out: out.to_path_buf(),
+            data: out.join("data"),
+            lambda_data: out.join("data-lambda"),
+            runs: out.join("runs"),
+        }
+    }
+}
+
+/// The whole plan of a reproduction: its runs and evaluations.
+struct Plan {
+    runs: Vec<MetaRun>,
+    main: Vec<EvalJob>,
+    sizes: Vec<(usize, EvalJob)>,
+    counts: Vec<(usize, EvalJob)>,
+    lambdas: Vec<(f64, EvalJob)>,
+}
+
+fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> {
+    let out = &layout.out;
+    let data = layout.data.clone();
+    let seeds = c.meta_test.seeds;
+    let mut runs = Vec::new();
+    for &a in Algorithm::ALL.iter().filter(|a| a.is_meta()) {
+        for s in 0..seeds {
+            runs.push(MetaRun {
+                algo: a,
+                seed: s,
+                tasks: c.data.train_tasks,
+                dir: layout.runs.join(a.name()).join(format!("seed-{s}")),
+            });
+        }
+    }
+    let f = &c.figures;
+    let fig2b_counts: Vec<usize> = if f.enabled {
+        f.task_counts
+            .iter()
+            .copied()
+            .filter(|&n| n > 0 && n != c.data.train_tasks)
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let tasks_dir = |n: usize| {
+        layout
+            .runs
+            .join(format!("tasks-{n}"))
+            .join(Algorithm::MCtdeCqr.name())
+    };
+    for &n in &fig2b_counts {
+        for s in 0..seeds {
+            runs.push(MetaRun {
+                algo: Algorithm::MCtdeCqr,
+                seed: s,
+                tasks: n,
+                dir: tasks_dir(n).join(format!("seed-{s}")),
+            });
+        }
+    }
+    let run_dir = |a: Algorithm| layout.runs.join(a.name());
+    let init_of = |a: Algorithm| {
+        if a.is_meta() {
+            Init::Run(run_dir(a))
+        } else {
+            Init::Random
+        }
+    };
+    let cvar: Vec<Risk> = c
+        .meta_test
+        .cvar_rows_beta
+        .map(|beta| Risk::Cvar { beta })
+        .into_iter()
+        .collect();
+    let mut main = Vec::new();
+    for algo in main_algos() {
+        let init = match algo {
+            EvalAlgo::Learned(a) => init_of(a),
+            _ => Init::Random,
+        };
+        let mut cfg = eval_cfg(c, &data, algo, init, c.meta_test.curve_epochs, jobs)?;
+        if let EvalAlgo::Learned(a) = algo
+            && cvar_algos().contains(&a)
+        {
+            cfg.extra_risks = cvar.clone();
+            cfg.extra_risks_epoch = c.meta_test.table_epoch;
+        }
+        main.push(EvalJob {
+            name: format!("eval {}", algo.label()),
+            dir: out.join("eval").join("main").join(algo.slug()),
+            cfg,
+        });
+    }
+    let fig2a_algos = [Algorithm::MCtdeCqr, Algorithm::CtdeCqr];
+    let mut sizes = Vec::new();
+    let mut counts = Vec::new();
+    let mut lambdas = Vec::new();
+    if f.enabled {
+        for &r in f.sizes.iter().filter(|&&r| r < c.full_rows()) {
+            for &a in &fig2a_algos {
+                let mut cfg = eval_cfg(
+                    c,
+                    &data,
+                    EvalAlgo::Learned(a),
+                    init_of(a),
+                    f.fig2_epochs,
+                    jobs,
+                )?;
+                cfg.max_rows = Some(r);
+                cfg.eval_epochs = Some(vec![f.fig2_epochs]);
+                sizes.push((
+                    r,
+                    EvalJob {
+                        name: format!("eval {} on {r} rows", a.name().to_uppercase()),
+                        dir: out.join("eval").join(format!("size-{r}")).join(a.name()),
+                        cfg,
+                    },
+                ));
+            }
+        }
+        for &n in &fig2b_counts {
+            let mut cfg = eval_cfg(
+                c,
+                &data,
+                EvalAlgo::Learned(Algorithm::MCtdeCqr),
+                Init::Run(tasks_dir(n)),
+                f.fig2_epochs,
+                jobs,
+            )?;
+            cfg.eval_epochs = Some(vec![f.fig2_epochs]);
+            counts.push((
+                n,
+                EvalJob {
+                    name: format!("eval M-CTDE-CQR from {n} train tasks"),
+                    dir: out
+                        .join("eval")
+                        .join(format!("tasks-{n}"))
+                        .join(Algorithm::MCtdeCqr.name()),
+                    cfg,
+                },
+            ));
+        }
+        for &l in &f.lambdas {
+            let ldata = lambda_data_dir(&layout.lambda_data, l);
+            for &a in &fig2a_algos {
+                let mut cfg = eval_cfg(
+                    c,
+                    &ldata,
+                    EvalAlgo::Learned(a),
+                    init_of(a),
+                    f.fig2_epochs,
+                    jobs,
+                )?;
+                cfg.eval_epochs = Some(vec![f.fig2_epochs]);
+                lambdas.push((
+                    l,
+                    EvalJob {
+                        name: format!("eval {} at λ = {l}", a.name().to_uppercase()),
+                        dir: out.join("eval").join(format!("lambda-{l}")).join(a.name()),
+                        cfg,
+                    },
+                ));
+            }
+        }
+    }
+    Ok(Plan {
+        runs,
+        main,
+        sizes,
+        counts,
+        lambdas,
+    })
+}
+
+/// Splits an evaluation with extra acting rules into one output per label (the main one
+/// first), each with its own table at its own last epoch.
+fn split_by_label(o: EvalOutput) -> Vec<EvalOutput> {
+    let mut labels: Vec<String> = Vec::new();
+    for r in &o.rows {
+        if !labels.contains(&r.algo) {
+            labels.push(r.algo.clone());
+        }
+    }
+    if labels.len() <= 1 {
+        return vec![o];
+    }
+    labels
+        .iter()
+        .map(|l| {
+            let rows: Vec<_> = o.rows.iter().filter(|r| &r.algo == l).cloned().collect();
+            let last = rows.iter().map(|r| r.epoch).max().unwrap_or(0);
+            EvalOutput {
+                config: o.config.clone(),
+                table: crate::meta_test::table_row(l, &rows, last),
+                rows,
+            }
+        })
+        .collect()
+}
+
+/// Runs the reproduction of `c` into `out` on `jobs` threads and writes its table,
+/// figures and report. `extra` are further Table I rows (e.g. Python baselines scored on
+/// the same episodes), shown after ours.
+pub fn reproduce(
+    c: &ExperimentConfig,
+    out: &Path,
+    jobs: usize,
+    extra: &[PathBuf],
+    progress: &dyn Progress,
+) -> Result<Results> {
+    reproduce_in(c, &Layout::single(out), jobs, extra, progress)
+}
+
+/// Table I rows from a rows file (`mcqr-score-rows`, e.g. a Python baseline scored with
+/// `mcqr_env.score_policy`): refused unless it was scored on the collection in `data`
+/// (the SHA-256 of its `tasks.json`), so its rows pair with ours unit by unit.
+pub fn extra_rows(path: &Path, data: &Path, c: &ExperimentConfig) -> Result<EvalOutput> {
+    let f = uav_env::RowsFile::read(path)
+        .map_err(|e| anyhow::anyhow!("--extra-rows {}: {e}", path.display()))?;
+    let (_, sha) = uav_env::Manifest::read_with_sha256(data).map_err(|e| anyhow::anyhow!("{e}"))?;
+    if f.data_manifest_sha256 != sha {
+        anyhow::bail!(
+            "--extra-rows {}: scored on the collection whose tasks.json has SHA-256 {}, but this run's {} has {sha}; score it on this run's data (mcqr_env.score_policy(…, \"{}\"))",
+            path.display(),
+            f.data_manifest_sha256,
+            data.join("tasks.json").display(),
+            data.display()
+        );
+    }
+    if let Some(r) = f.rows.iter().find(|r| r.epoch != 0) {
+        anyhow::bail!(
+            "--extra-rows {}: row of task {} seed {} has epoch {}; extra rows are scored without fine-tuning (epoch 0)",
+            path.display(),
+            r.task,
+            r.seed,
+            r.epoch
+        );
+    }
+    let mut cfg = EvalConfig::new(data.to_path_buf(), EvalAlgo::External);
+    cfg.finetune_epochs = 0;
+    cfg.seeds = c.meta_test.seeds;
+    cfg.episodes = c.meta_test.episodes;
+    Ok(EvalOutput {
+        config: cfg,
+        table: crate::meta_test::table_row(&f.algo, &f.rows, 0),
+        rows: f.rows,
+    })
+}
+
+/// [`reproduce`] with the stages where `layout` says.
+pub fn reproduce_in(
+    c: &ExperimentConfig,
+    layout: &Layout,
+    jobs: usize,
+    extra: &[PathBuf],
+    progress: &dyn Progress,
+) -> Result<Results> {
+    c.validate()?;
+    let out = &layout.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    write_atomic(&out.join("config.toml"), c.to_toml().as_bytes())?;
+    let started = Instant::now();
+    let data = layout.data.clone();
+    let plan = plan_all(c, layout, jobs)?;
+    let lambdas = if c.figures.enabled {
+        c.figures.lambdas.clone()
+    } else {
+        Vec::new()
+    };
+    progress.stages(
+        1 + lambdas.len()
+            + plan.runs.len()
+            + plan.main.len()
+            + plan.sizes.len()
+            + plan.counts.len()
+            + plan.lambdas.len()
+            + 1,
+    );
+    progress.line(&format!(
+        "reproduce `{}` ({} train / {} test tasks, {}+{} transitions of `{}`, {} meta-epochs ({}, {}), loss convention {}, α {}, {} fine-tune epochs, {} episodes, {} seed(s)) into {}",
+        c.name, c.data.train_tasks, c.data.test_tasks, c.data.support, c.data.query, c.data.behaviour,
+        c.meta.epochs, c.meta.mode, c.meta.budget, c.learner.convention, c.learner.alpha,
+        c.meta_test.curve_epochs, c.meta_test.episodes, c.meta_test.seeds, out.display()
+    ));
+
+    // ---- 1. collect (and the λ sweep's datasets) ----
+    let settings = collect_settings(c, jobs)?;
+    let cplan = stage_collect("collect", &settings, &data, progress)?;
+    let k = c.figures.lambda_tasks.min(cplan.test.len());
+    for &l in &lambdas {
+        let tasks: Vec<Task> = cplan.test[..k]
+            .iter()
+            .map(|e| Task {
+                lambda: l,
+                ..e.task.clone()
+            })
+            .collect();
+        let mut s = settings.clone();
+        s.train_tasks = Some(0);
+        s.test_tasks = Some(k);
+        s.config = Some(cplan.config.clone());
+        s.tasks = TaskSource::Given {
+            train: Vec::new(),
+            test: tasks,
+            label: format!("the first {k} test layouts with λ = {l}"),
+        };
+        stage_collect(
+            &format!("collect λ = {l}"),
+            &s,
+            &lambda_data_dir(&layout.lambda_data, l),
+            progress,
+        )?;
+    }
+
+    // ---- 2. meta-train ----
+    let train = load_train_tasks(&data)?;
+    stage_meta(c, &cplan.config, &train, &plan.runs, jobs, progress)?;
+    drop(train);
+
+    // ---- 3. meta-test ----
+    let (env, tasks) = load_test_tasks(&data, None, None)?;
+    let mut main = Vec::new();
+    let mut risk_rows = Vec::new();
+    for j in &plan.main {
+        let mut outs = split_by_label(stage_eval(j, &env, &tasks, progress)?).into_iter();
+        main.extend(outs.next());
+        risk_rows.extend(outs);
+    }
+    main.extend(risk_rows);
+    for p in extra {
+        main.push(extra_rows(p, &data, c)?);
+    }
+    let mut by_size: Vec<(usize, Vec<EvalOutput>)> = Vec::new();
+    for (r, j) in &plan.sizes {
+        let (_, t) = load_test_tasks(&data, None, Some(*r))?;
+        let o = stage_eval(j, &env, &t, progress)?;
+        match by_size.iter_mut().find(|(rr, _)| rr == r) {
+            Some((_, v)) => v.push(o),
+            None => by_size.push((*r, vec![o])),
+        }
+    }
+    let mut task_counts = Vec::new();
+    for (n, j) in &plan.counts {
+        task_counts.push((*n, stage_eval(j, &env, &tasks, progress)?));
+    }
+    drop(tasks);
+    let mut by_lambda: Vec<(f64, Vec<EvalOutput>)> = Vec::new();
+    for &l in &lambdas {
+        let (lenv, t) = load_test_tasks(&lambda_data_dir(&layout.lambda_data, l), None, None)?;
+        let mut outs = Vec::new();
+        for (_, j) in plan.lambdas.iter().filter(|(ll, _)| *ll == l) {
+            outs.push(stage_eval(j, &lenv, &t, progress)?);
+        }
+        by_lambda.push((l, outs));
+    }
+
+    // ---- 4. table, figures, report ----
+    let t = Instant::now();
+    let results = Results {
+        config: c.clone(),
+        main,
+        sizes: by_size,
+        task_counts,
+        lambdas: by_lambda,
+        wall_s: started.elapsed().as_secs_f64(),
+    };
+    crate::report::write_all(out, &results)?;
+    progress.stage_done("table1, figures, report", false, t.elapsed().as_secs_f64());
+    Ok(results)
+}

@@ -1,0 +1,164 @@
+//! The outputs of a reproduction: Table I ([`table`]), the figures ([`figures`]) and
+//! `report.md`, which judges every claim of the paper on our numbers ([`claims`]).
+//!
+//! One aggregation rule (SPEC §5.1, [`crate::stats`]): a unit is one (test task, seed)
+//! evaluation; an algorithm's mean and 95% CI are over its units; two algorithms are
+//! compared on their paired differences over the units they share.
+
+pub mod claims;
+pub mod figures;
+pub mod plot;
+pub mod table;
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::Result;
+use uav_env::Metric;
+
+use crate::io::write_atomic;
+use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};
+use crate::pipeline::Results;
+use crate::stats::{Summary, Unit};
+
+/// The value of `m` in a row (NaN where it is undefined, e.g. the power of a policy that
+/// never transmitted).
+pub fn value(r: &ScoreRow, m: Metric) -> f64 {
+    r.metric(m).unwrap_or(f64::NAN)
+}
+
+/// Rows of `o` at `epoch` (the baselines have only epoch 0; an epoch past the last
+/// fine-tune epoch means the last).
+pub fn rows_at(o: &EvalOutput, epoch: usize) -> Vec<&ScoreRow> {
+    let e = if matches!(o.config.algo, EvalAlgo::Baseline(_)) {
+        0
+    } else {
+        epoch.min(o.config.finetune_epochs)
+    };
+    o.rows.iter().filter(|r| r.epoch == e).collect()
+}
+
+/// Mean and 95% CI of `m` over the (task, seed) units of `rows`.
+pub fn agg(rows: &[&ScoreRow], m: Metric) -> Summary {
+    Summary::of(&rows.iter().map(|r| value(r, m)).collect::<Vec<_>>())
+}
+
+/// The (unit, value) pairs of `m` in `rows`, for paired comparisons.
+pub fn units_of(rows: &[&ScoreRow], m: Metric) -> Vec<(Unit, f64)> {
+    rows.iter()
+        .map(|r| ((r.task_index, r.seed), value(r, m)))
+        .collect()
+}
+
+/// The evaluation whose rows carry `label`.
+pub fn find<'a>(main: &'a [EvalOutput], label: &str) -> Option<&'a EvalOutput> {
+    main.iter().find(|o| o.table.algo == label)
+}
+
+/// Writes table1.md/csv, the figures and report.md into `out`.
+pub fn write_all(out: &Path, res: &Results) -> Result<()> {
+    let p = &res.config;
+    write_atomic(&out.join("table1.csv"), table::csv(res).as_bytes())?;
+    write_atomic(&out.join("table1.md"), table::markdown(res).as_bytes())?;
+    let sweep = if p.figures.enabled {
+        Some(figures::write_figures(out, res)?)
+    } else {
+        let _ = figures::write_curves(out, res)?;
+        None
+    };
+    let claims = claims::judge(res);
+    write_atomic(
+        &out.join("claims.json"),
+        serde_json::to_string_pretty(&claims)?.as_bytes(),
+    )?;
+
+    let mut r = String::new();
+    writeln!(r, "# M-CQR reproduction report (`{}`)\n", p.name)?;
+    writeln!(
+        r,
+        "Produced by `mcqr-cli reproduce` in {:.0} s of wall time (this invocation; reused stages cost nothing). Settings: [`config.toml`](config.toml) (rerun with `mcqr-cli reproduce --config config.toml`).\n",
+        res.wall_s
+    )?;
+    writeln!(r, "## Settings\n")?;
+    writeln!(
+        r,
+        "- Data: {} train tasks, {} unseen test tasks, {} + {} transitions per task from the `{}` behaviour{}{}.",
+        p.data.train_tasks,
+        p.data.test_tasks,
+        p.data.support,
+        p.data.query,
+        p.data.behaviour,
+        if p.data.behaviour == "dqn" {
+            format!(
+                " ({} online episodes per task: the paper's data, SPEC §3)",
+                p.data.dqn_episodes
+            )
+        } else {
+            " — **not** the paper's online-DQN experience, so absolute numbers are not comparable with the paper's".into()
+        },
+        match p.data.collection_penalty {
+            Some(pen) => format!("; rewards collected under penalty {pen} (evaluation: the env's)"),
+            None => String::new(),
+        }
+    )?;
+    writeln!(
+        r,
+        "- Learner: Q-networks {:?}; loss convention `{}` (SPEC §4), α = {}, TD loss of DQN/CQL `{}`.",
+        p.learner.hidden, p.learner.convention, p.learner.alpha, p.learner.td_loss
+    )?;
+    writeln!(
+        r,
+        "- Meta-training: {} meta-epochs, {} tasks per epoch, meta-gradient `{}`, budget `{}` (SPEC §4.1).",
+        p.meta.epochs, p.meta.tasks_per_epoch, p.meta.mode, p.meta.budget
+    )?;
+    writeln!(
+        r,
+        "- Meta-test: fine-tune {} epochs (Table I at epoch {}), {} greedy episodes per evaluation acting on `{}`, {} seed(s); non-meta algorithms start from a random initialisation, meta algorithms from their meta-learned θ (SPEC §5).{}",
+        p.meta_test.curve_epochs,
+        p.meta_test.table_epoch,
+        p.meta_test.episodes,
+        p.meta_test.acting,
+        p.meta_test.seeds,
+        match p.meta_test.cvar_rows_beta {
+            Some(b) => format!(
+                " The CQR learners also act on CVaR_{b} of their quantiles, on the same fine-tuned networks (rows marked *(CVaR {b})*)."
+            ),
+            None => String::new(),
+        }
+    )?;
+    writeln!(
+        r,
+        "- Statistics (SPEC §5.1): a unit is one (test task, seed) evaluation; means ± 95% CI (Student t) over the units, so the spread over test tasks is inside the interval. Claims compare algorithms on their **paired** differences over the shared units; a claim is *supported* only when the 95% CI of its difference excludes 0 the claimed way, *contradicted* when it excludes 0 the other way, and *inconclusive* otherwise.\n"
+    )?;
+    if p.name != "paper" {
+        writeln!(
+            r,
+            "Reduced scale: this is not the paper's (SPEC §5: 100 test tasks × 100 episodes, 3,000 + 3,000 transitions, curves to 50 epochs).\n"
+        )?;
+    }
+    writeln!(
+        r,
+        "## Table I\n\nSee [table1.md](table1.md) ([csv](table1.csv)).\n"
+    )?;
+    r.push_str(&table::body(res));
+    writeln!(
+        r,
+        "\n### Zero-shot: the initialisation before any fine-tune (epoch 0)\n"
+    )?;
+    r.push_str(&table::zero_shot(res));
+    writeln!(r, "\n### Power, read three ways\n")?;
+    r.push_str(&table::power_readings(res));
+    if let Some(sweep) = &sweep {
+        r.push_str("\n## Figures\n\n");
+        r.push_str(&figures::captions());
+        r.push_str(&figures::sweep_section(res, sweep));
+    }
+    r.push_str("\n## The paper's claims against this run\n\n");
+    r.push_str(&claims::markdown(&claims));
+    writeln!(
+        r,
+        "\n## Files\n\n- [table1.md](table1.md), [table1.csv](table1.csv), [claims.json](claims.json), [fig2c_lambda.csv](fig2c_lambda.csv)\n- `figures/`: PNG and SVG of every figure\n- `eval/<variant>/<algo>/metrics.csv|json`: every task × seed × epoch evaluation\n- `runs/`: meta-training runs (checkpoints, `metrics.jsonl`)\n- `data/`: the MCAP datasets and `tasks.json`; `data-lambda/lambda-L/`: the λ sweep's"
+    )?;
+    write_atomic(&out.join("report.md"), r.as_bytes())?;
+    Ok(())
+}
