@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
-use mcqr_exp::ablation::{base_of, run_ablation, variants};
+use mcqr_exp::ablation::{base_of, run_ablation, variants, without};
 
 use crate::progress::Bars;
 use crate::reproduce::{config_of, jobs_of};
@@ -22,6 +22,10 @@ pub struct AblationArgs {
     /// Seeds (overrides the base's `meta_test.seeds`).
     #[arg(long, value_name = "N")]
     seeds: Option<usize>,
+    /// Leave out these factors (comma separated, e.g. `meta-budget`): their variants are
+    /// not run and the table says so.
+    #[arg(long, value_name = "FACTOR,…", value_delimiter = ',')]
+    skip: Vec<String>,
     /// List the configurations and exit.
     #[arg(long)]
     list: bool,
@@ -49,12 +53,12 @@ pub fn run(args: AblationArgs) -> Result<()> {
     }
     let jobs = jobs_of(args.jobs)?;
     let bars = Bars::new("ablation");
-    let cells = run_ablation(&base, &args.out, jobs, &bars)?;
+    let cells = run_ablation(&base, &vars, &args.out, jobs, &bars)?;
     bars.finish();
     println!(
         "ablation of `{}`: {} configurations × claims = {} verdicts; see {}/ablation.md",
         base.name,
-        variants(&base).len(),
+        vars.len(),
         cells.len(),
         args.out.display()
     );

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::ExperimentConfig;
 use crate::hooks::Progress;
 use crate::io::write_atomic;
-use crate::pipeline::{Layout, reproduce_in};
+use crate::pipeline::{Layout, reproduce_in, short_key};
 use crate::report::claims::{Claim, judge};
 use crate::stats::Verdict;
 
@@ -119,28 +119,18 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
     v
 }
 
-/// A short stable key of a value's JSON (FNV-1a, hex).
-fn key_of<T: Serialize>(v: &T) -> String {
-    let text = serde_json::to_string(v).expect("serializable");
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in text.bytes() {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    format!("{h:016x}")
-}
-
 /// The layout of one variant under `out`: its own `eval/` and report, the shared data and
 /// meta-training directories of its settings.
 pub fn layout_of(out: &Path, v: &Variant) -> Layout {
     let c = &v.config;
-    let data_key = key_of(&(&c.data, c.seed));
-    let runs_key = key_of(&(&c.data, c.seed, &c.learner, &c.meta));
+    let data_key = short_key(&(&c.data, c.seed));
+    let runs_key = short_key(&(&c.data, c.seed, &c.learner, &c.meta));
     Layout {
         out: out.join(&v.id),
         data: out.join("shared").join(format!("data-{data_key}")),
         lambda_data: out.join("shared").join(format!("data-lambda-{data_key}")),
         runs: out.join("shared").join(format!("runs-{runs_key}")),
+        shared_eval: Some(out.join("shared").join("eval")),
     }
 }
 
@@ -161,20 +151,47 @@ pub struct Cell {
     pub effect: Option<(String, f64, f64, usize)>,
 }
 
+/// Keeps the variants whose factor is not in `skip` (the base always stays). Errors on
+/// a factor name that does not exist.
+pub fn without(vars: Vec<Variant>, skip: &[String]) -> Result<Vec<Variant>> {
+    let known: Vec<String> = vars.iter().map(|v| v.factor.clone()).collect();
+    for s in skip {
+        if s == "default" || !known.contains(s) {
+            anyhow::bail!(
+                "--skip {s}: not a factor of the ablation; allowed: {}",
+                known
+                    .iter()
+                    .filter(|k| *k != "default")
+                    .fold(Vec::<&String>::new(), |mut acc, k| {
+                        if !acc.contains(&k) {
+                            acc.push(k);
+                        }
+                        acc
+                    })
+                    .iter()
+                    .map(|k| k.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+    }
+    Ok(vars.into_iter().filter(|v| !skip.contains(&v.factor)).collect())
+}
+
 /// Runs every variant and writes `ablation.md`, `ablation.csv` and `ablation.json` into
 /// `out`. Returns the cells.
 pub fn run_ablation(
     base: &ExperimentConfig,
+    vars: &[Variant],
     out: &Path,
     jobs: usize,
     progress: &dyn Progress,
 ) -> Result<Vec<Cell>> {
-    let vars = variants(base);
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     write_atomic(&out.join("base.toml"), base.to_toml().as_bytes())?;
     let mut cells = Vec::new();
     let mut claims_by: Vec<(Variant, Vec<Claim>)> = Vec::new();
-    for v in &vars {
+    for v in vars {
         progress.line(&format!("ablation: {} = {} ({})", v.factor, v.value, v.id));
         let res = reproduce_in(&v.config, &layout_of(out, v), jobs, &[], progress)
             .with_context(|| format!("ablation variant {}", v.id))?;
@@ -244,7 +261,11 @@ pub fn csv(cells: &[Cell]) -> String {
 
 /// `ablation.md`: one table per claim, configurations as rows, every comparison's paired
 /// effect with its 95% CI.
-pub fn markdown(base: &ExperimentConfig, by: &[(Variant, Vec<Claim>)]) -> String {
+pub fn markdown(
+    base: &ExperimentConfig,
+    by: &[(Variant, Vec<Claim>)],
+    skipped: &[String],
+) -> String {
     let mut s = format!(
         "# Ablation: what each claim needs (SPEC §5.2)\n\nBase: `{}` ({} train / {} test tasks, {} + {} transitions of `{}`, {} episodes, {} seed(s), Table I at epoch {}). Each row changes one factor of the base. Cells: the verdict (SPEC §5.1) and each comparison's paired difference ± 95% CI over the (test task, seed) units.\n\n",
         base.name,
@@ -350,5 +371,12 @@ mod tests {
         assert_ne!(by("convention-dabney").runs, l0.runs);
         assert_ne!(by("behaviour-eps-det_0.3").data, l0.data);
         assert_ne!(by("acting-cvar_0.15").out, l0.out);
+        // Skipping a factor drops its variants; an unknown one is an error naming the
+        // allowed factors.
+        let kept = without(vs.clone(), &["meta-budget".into()]).unwrap();
+        assert!(kept.iter().all(|v| v.factor != "meta-budget"));
+        assert_eq!(kept.len(), vs.len() - 2);
+        let e = without(vs, &["budget".into()]).unwrap_err().to_string();
+        assert!(e.contains("meta-budget") && e.contains("td-loss"), "{e}");
     }
 }

@@ -350,6 +350,11 @@ pub struct Layout {
     pub lambda_data: PathBuf,
     /// Meta-training runs.
     pub runs: PathBuf,
+    /// Where evaluations live: `None` — `out/eval/<variant>/<algo>/`; `Some(root)` —
+    /// `root/<variant>-<algo>-<key>/`, keyed by the evaluation's whole settings (which
+    /// name its data and init directories), so configurations that share an evaluation
+    /// share its directory.
+    pub shared_eval: Option<PathBuf>,
 }
 
 impl Layout {
@@ -360,8 +365,29 @@ impl Layout {
             data: out.join("data"),
             lambda_data: out.join("data-lambda"),
             runs: out.join("runs"),
+            shared_eval: None,
         }
     }
+
+    /// The directory of evaluation `variant`/`slug` with settings `cfg`.
+    fn eval_dir(&self, variant: &str, slug: &str, cfg: &EvalConfig) -> PathBuf {
+        match &self.shared_eval {
+            None => self.out.join("eval").join(variant).join(slug),
+            Some(root) => root.join(format!("{variant}-{slug}-{}", short_key(cfg))),
+        }
+    }
+}
+
+/// A short stable key of a value's JSON (64-bit FNV-1a, hex): names directories of
+/// shared stages.
+pub fn short_key<T: Serialize>(v: &T) -> String {
+    let text = serde_json::to_string(v).expect("serializable");
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
 }
 
 /// The whole plan of a reproduction: its runs and evaluations.
@@ -443,7 +469,7 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
         }
         main.push(EvalJob {
             name: format!("eval {}", algo.label()),
-            dir: out.join("eval").join("main").join(algo.slug()),
+            dir: layout.eval_dir("main", &algo.slug(), &cfg),
             cfg,
         });
     }
@@ -468,7 +494,7 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
                     r,
                     EvalJob {
                         name: format!("eval {} on {r} rows", a.name().to_uppercase()),
-                        dir: out.join("eval").join(format!("size-{r}")).join(a.name()),
+                        dir: layout.eval_dir(&format!("size-{r}"), a.name(), &cfg),
                         cfg,
                     },
                 ));
@@ -488,10 +514,7 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
                 n,
                 EvalJob {
                     name: format!("eval M-CTDE-CQR from {n} train tasks"),
-                    dir: out
-                        .join("eval")
-                        .join(format!("tasks-{n}"))
-                        .join(Algorithm::MCtdeCqr.name()),
+                    dir: layout.eval_dir(&format!("tasks-{n}"), Algorithm::MCtdeCqr.name(), &cfg),
                     cfg,
                 },
             ));
@@ -512,7 +535,7 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
                     l,
                     EvalJob {
                         name: format!("eval {} at λ = {l}", a.name().to_uppercase()),
-                        dir: out.join("eval").join(format!("lambda-{l}")).join(a.name()),
+                        dir: layout.eval_dir(&format!("lambda-{l}"), a.name(), &cfg),
                         cfg,
                     },
                 ));
