@@ -15,8 +15,7 @@
 //! Values are stored bit for bit, so a round trip is exact. The file is written to a
 //! temporary name and renamed, so a crash never leaves a partial file under the real name.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -99,10 +98,6 @@ impl Checkpoint {
     /// Writes the file (atomically: temporary file, then rename).
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
-        let io = |source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        };
         let header = serde_json::to_vec(&self.header).map_err(|source| Error::Json {
             what: "checkpoint header".into(),
             source,
@@ -124,17 +119,8 @@ impl Checkpoint {
         buf.extend_from_slice(&header);
         buf.extend_from_slice(&fnv1a(&payload).to_le_bytes());
         buf.extend_from_slice(&payload);
-        let tmp = tmp_path(path);
-        let write = || -> std::io::Result<()> {
-            let mut f = std::fs::File::create(&tmp)?;
-            f.write_all(&buf)?;
-            f.sync_all()?;
-            std::fs::rename(&tmp, path)
-        };
-        write().map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            io(e)
-        })
+        // The project's one atomic write: temporary file, fsync, rename.
+        uav_env::write_atomic(path, &buf).map_err(Error::from)
     }
 
     /// Reads a file written by [`save`](Self::save); errors clearly on a foreign, truncated,
@@ -319,15 +305,6 @@ pub fn load_nets(
     let ck = Checkpoint::load(path)?;
     ck.check_shape(expected, agents, path)?;
     ck.online_nets(device)
-}
-
-fn tmp_path(path: &Path) -> PathBuf {
-    let mut name = path
-        .file_name()
-        .map(|n| n.to_os_string())
-        .unwrap_or_default();
-    name.push(format!(".tmp-{}", std::process::id()));
-    path.with_file_name(name)
 }
 
 /// FNV-1a, 64 bit: a cheap corruption check (not a cryptographic one).

@@ -5,7 +5,8 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
-use mcqr_exp::ablation::{base_of, run_ablation, variants, without};
+use mcqr_exp::ablation::{base_of, layout_of, run_ablation, variants, without};
+use mcqr_exp::pipeline::stage_dirs;
 
 use crate::progress::Bars;
 use crate::reproduce::{config_of, jobs_of};
@@ -29,6 +30,9 @@ pub struct AblationArgs {
     /// List the configurations and exit.
     #[arg(long)]
     list: bool,
+    /// With --list: also every stage's directory (shared stages have the same one).
+    #[arg(long, requires = "list")]
+    stages: bool,
     /// Output directory (finished stages in it are reused; data and meta-trainings are
     /// shared between configurations that differ only later).
     #[arg(long, value_name = "DIR", default_value = "ablation-out")]
@@ -45,9 +49,15 @@ pub fn run(args: AblationArgs) -> Result<()> {
         args.config.as_ref(),
         args.seeds,
     )?);
+    let vars = without(variants(&base), &args.skip)?;
     if args.list {
-        for v in variants(&base) {
+        for v in &vars {
             println!("{:<36} {} = {}", v.id, v.factor, v.value);
+            if args.stages {
+                for (what, dir) in stage_dirs(&v.config, &layout_of(&args.out, v))? {
+                    println!("    {what:<44} {}", dir.display());
+                }
+            }
         }
         return Ok(());
     }

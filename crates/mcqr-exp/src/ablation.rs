@@ -70,14 +70,24 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
             });
         }
     };
-    let other_behaviour = if base.data.behaviour == "dqn" {
-        "eps-det:0.3"
+    // Cheapest first (by what they share with the base), so that an interrupted
+    // ablation has the most configurations.
+    let acting = if base.meta_test.acting == "mean" {
+        "cvar:0.15"
     } else {
-        "dqn"
+        "mean"
     };
-    push("behaviour", other_behaviour, &|c| {
-        c.data.behaviour = other_behaviour.into()
-    });
+    push("acting", acting, &|c| c.meta_test.acting = acting.into());
+    for b in [
+        MetaBudget::WholeSet,
+        MetaBudget::Minibatch,
+        MetaBudget::PerQueryMinibatch,
+    ] {
+        push("meta-budget", &b.to_string(), &|c| c.meta.budget = b);
+    }
+    for td in [TdLoss::Squared, TdLoss::Huber] {
+        push("td-loss", &td.to_string(), &|c| c.learner.td_loss = td);
+    }
     for conv in [
         LossConvention::Paper,
         LossConvention::Dabney,
@@ -87,15 +97,16 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
             c.learner.convention = conv
         });
     }
+    let other_behaviour = if base.data.behaviour == "dqn" {
+        "eps-det:0.3"
+    } else {
+        "dqn"
+    };
+    push("behaviour", other_behaviour, &|c| {
+        c.data.behaviour = other_behaviour.into()
+    });
     for a in [0.25, 4.0] {
         push("alpha", &format!("{a}"), &|c| c.learner.alpha = a);
-    }
-    for b in [
-        MetaBudget::WholeSet,
-        MetaBudget::Minibatch,
-        MetaBudget::PerQueryMinibatch,
-    ] {
-        push("meta-budget", &b.to_string(), &|c| c.meta.budget = b);
     }
     let pen = if base.data.collection_penalty == Some(1100.0) {
         None
@@ -107,15 +118,6 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
         &pen.map_or("300".to_string(), |p| format!("{p}")),
         &|c| c.data.collection_penalty = pen,
     );
-    let acting = if base.meta_test.acting == "mean" {
-        "cvar:0.15"
-    } else {
-        "mean"
-    };
-    push("acting", acting, &|c| c.meta_test.acting = acting.into());
-    for td in [TdLoss::Squared, TdLoss::Huber] {
-        push("td-loss", &td.to_string(), &|c| c.learner.td_loss = td);
-    }
     v
 }
 
@@ -124,12 +126,12 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
 pub fn layout_of(out: &Path, v: &Variant) -> Layout {
     let c = &v.config;
     let data_key = short_key(&(&c.data, c.seed));
-    let runs_key = short_key(&(&c.data, c.seed, &c.learner, &c.meta));
     Layout {
         out: out.join(&v.id),
         data: out.join("shared").join(format!("data-{data_key}")),
         lambda_data: out.join("shared").join(format!("data-lambda-{data_key}")),
-        runs: out.join("shared").join(format!("runs-{runs_key}")),
+        runs: out.join("shared").join("runs"),
+        keyed_runs: true,
         shared_eval: Some(out.join("shared").join("eval")),
     }
 }
@@ -155,10 +157,11 @@ pub struct Cell {
 /// a factor name that does not exist.
 pub fn without(vars: Vec<Variant>, skip: &[String]) -> Result<Vec<Variant>> {
     let known: Vec<String> = vars.iter().map(|v| v.factor.clone()).collect();
+    let ids: Vec<String> = vars.iter().map(|v| v.id.clone()).collect();
     for s in skip {
-        if s == "default" || !known.contains(s) {
+        if s == "default" || !(known.contains(s) || ids.contains(s)) {
             anyhow::bail!(
-                "--skip {s}: not a factor of the ablation; allowed: {}",
+                "--skip {s}: not a factor or configuration of the ablation; factors: {} (or a configuration id of --list)",
                 known
                     .iter()
                     .filter(|k| *k != "default")
@@ -175,7 +178,10 @@ pub fn without(vars: Vec<Variant>, skip: &[String]) -> Result<Vec<Variant>> {
             );
         }
     }
-    Ok(vars.into_iter().filter(|v| !skip.contains(&v.factor)).collect())
+    Ok(vars
+        .into_iter()
+        .filter(|v| !skip.contains(&v.factor) && !skip.contains(&v.id))
+        .collect())
 }
 
 /// Runs every variant and writes `ablation.md`, `ablation.csv` and `ablation.json` into
@@ -214,16 +220,10 @@ pub fn run_ablation(
             });
         }
         claims_by.push((v.clone(), claims));
+        // The tables so far, after every configuration: an interrupted ablation leaves
+        // the verdicts of what finished, and says what did not run.
+        write_tables(base, vars, &claims_by, &cells, out)?;
     }
-    write_atomic(
-        &out.join("ablation.json"),
-        serde_json::to_string_pretty(&cells)?.as_bytes(),
-    )?;
-    write_atomic(&out.join("ablation.csv"), csv(&cells).as_bytes())?;
-    write_atomic(
-        &out.join("ablation.md"),
-        markdown(base, &claims_by).as_bytes(),
-    )?;
     Ok(cells)
 }
 
@@ -233,6 +233,36 @@ fn num(v: f64) -> String {
     } else {
         String::new()
     }
+}
+
+fn write_tables(
+    base: &ExperimentConfig,
+    vars: &[Variant],
+    claims_by: &[(Variant, Vec<Claim>)],
+    cells: &[Cell],
+    out: &Path,
+) -> Result<()> {
+    write_atomic(
+        &out.join("ablation.json"),
+        serde_json::to_string_pretty(cells)?.as_bytes(),
+    )?;
+    write_atomic(&out.join("ablation.csv"), csv(cells).as_bytes())?;
+    let not_run: Vec<String> = variants(base)
+        .into_iter()
+        .filter(|v| !claims_by.iter().any(|(w, _)| w.id == v.id))
+        .map(|v| {
+            let why = if vars.iter().any(|w| w.id == v.id) {
+                "not finished yet"
+            } else {
+                "skipped"
+            };
+            format!("{} = {} ({why})", v.factor, v.value)
+        })
+        .collect();
+    write_atomic(
+        &out.join("ablation.md"),
+        markdown(base, claims_by, &not_run).as_bytes(),
+    )
 }
 
 /// `ablation.csv`: claim, variant, factor, value, verdict, headline comparison, effect, CI, n.
@@ -278,6 +308,9 @@ pub fn markdown(
         base.meta_test.seeds,
         base.meta_test.table_epoch
     );
+    if !skipped.is_empty() {
+        writeln!(s, "Not in this table: {}.\n", skipped.join("; ")).unwrap();
+    }
     let Some((_, first)) = by.first() else {
         return s;
     };
@@ -361,16 +394,15 @@ mod tests {
             assert_ne!(v.config, base);
             v.config.validate().unwrap();
         }
-        // Shared stages: a change of the acting rule keeps data and runs; a new loss
-        // keeps the data only; a new behaviour shares nothing.
+        // Shared stages: a new loss convention keeps the data; a new behaviour shares
+        // nothing; every variant writes its own report.
         let out = Path::new("/x");
         let l0 = layout_of(out, &vs[0]);
         let by = |id: &str| layout_of(out, vs.iter().find(|v| v.id == id).unwrap());
-        assert_eq!(by("acting-cvar_0.15").runs, l0.runs);
         assert_eq!(by("convention-dabney").data, l0.data);
-        assert_ne!(by("convention-dabney").runs, l0.runs);
         assert_ne!(by("behaviour-eps-det_0.3").data, l0.data);
         assert_ne!(by("acting-cvar_0.15").out, l0.out);
+        assert!(l0.keyed_runs && l0.shared_eval.is_some());
         // Skipping a factor drops its variants; an unknown one is an error naming the
         // allowed factors.
         let kept = without(vs.clone(), &["meta-budget".into()]).unwrap();

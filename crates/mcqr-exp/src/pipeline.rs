@@ -24,6 +24,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use cqr_learn::loss::{LossConvention, LossKind, TdLoss};
 use cqr_learn::maml::{EpochMetrics, MetaConfig, RunHooks, RunOptions, TaskData, meta_train};
 use cqr_learn::{Algorithm, Risk};
 use serde::{Deserialize, Serialize};
@@ -165,13 +166,28 @@ impl RunHooks for BarHooks<'_> {
     }
 }
 
+/// The loss settings of `algo` under `c`, with those its loss does not read at their
+/// defaults (DQN reads neither α nor the quantile convention, CQL not the convention, CQR
+/// not the TD loss of DQN/CQL), so that configurations differing only in a setting an
+/// algorithm ignores share its stages, and a run's recorded config says what it used.
+pub fn loss_settings(c: &ExperimentConfig, algo: Algorithm) -> (LossConvention, f64, TdLoss) {
+    let l = &c.learner;
+    match algo.loss_kind() {
+        LossKind::Dqn => (LossConvention::default(), 1.0, l.td_loss),
+        LossKind::Cql => (LossConvention::default(), l.alpha, l.td_loss),
+        LossKind::QrDqn => (l.convention, 1.0, TdLoss::default()),
+        LossKind::Cqr => (l.convention, l.alpha, TdLoss::default()),
+    }
+}
+
 /// The meta-training settings of a run under a config.
 pub fn meta_config(c: &ExperimentConfig, env: &EnvConfig, r: &MetaRun) -> MetaConfig {
     let mut cfg = MetaConfig::paper(r.algo, env.uavs as usize, env.obs_dim(), env.num_actions());
     cfg.learner.net.hidden = c.learner.hidden.clone();
-    cfg.learner.loss.convention = c.learner.convention;
-    cfg.learner.loss.alpha = c.learner.alpha;
-    cfg.learner.loss.td_loss = c.learner.td_loss;
+    let (convention, alpha, td_loss) = loss_settings(c, r.algo);
+    cfg.learner.loss.convention = convention;
+    cfg.learner.loss.alpha = alpha;
+    cfg.learner.loss.td_loss = td_loss;
     cfg.learner.seed =
         uav_env::splitmix64(c.seed ^ SEED_META_TRAIN ^ ((r.seed as u64) << 16) ^ r.tasks as u64);
     cfg.epochs = c.meta.epochs;
@@ -321,10 +337,14 @@ fn eval_cfg(
     e.seeds = c.meta_test.seeds;
     e.seed = c.seed;
     e.hidden = c.learner.hidden.clone();
-    e.risk = c.acting()?;
-    e.convention = c.learner.convention;
-    e.cql_alpha = c.learner.alpha;
-    e.td_loss = c.learner.td_loss;
+    match algo {
+        EvalAlgo::Learned(a) => {
+            e.risk = c.acting()?;
+            (e.convention, e.cql_alpha, e.td_loss) = loss_settings(c, a);
+        }
+        // The baselines neither learn nor read an acting rule.
+        _ => e.hidden = vec![256, 256],
+    }
     if c.meta_test.curve_points.is_some() {
         e.eval_epochs = Some(c.eval_epochs());
     }
@@ -350,6 +370,9 @@ pub struct Layout {
     pub lambda_data: PathBuf,
     /// Meta-training runs.
     pub runs: PathBuf,
+    /// Meta-training runs keyed by their settings (`runs/<algo>-<key>/seed-K/`) instead
+    /// of `runs/<algo>/seed-K/`: configurations that share a run share its directory.
+    pub keyed_runs: bool,
     /// Where evaluations live: `None` — `out/eval/<variant>/<algo>/`; `Some(root)` —
     /// `root/<variant>-<algo>-<key>/`, keyed by the evaluation's whole settings (which
     /// name its data and init directories), so configurations that share an evaluation
@@ -365,6 +388,7 @@ impl Layout {
             data: out.join("data"),
             lambda_data: out.join("data-lambda"),
             runs: out.join("runs"),
+            keyed_runs: false,
             shared_eval: None,
         }
     }
@@ -400,17 +424,40 @@ struct Plan {
 }
 
 fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> {
-    let out = &layout.out;
     let data = layout.data.clone();
     let seeds = c.meta_test.seeds;
     let mut runs = Vec::new();
+    // The directory of algorithm `a`'s runs on the first `n` train tasks (its seed-K/
+    // below it).
+    let run_root = |a: Algorithm, n: usize| -> PathBuf {
+        let name = if n == c.data.train_tasks {
+            a.name().to_string()
+        } else {
+            format!("tasks-{n}/{}", a.name())
+        };
+        if layout.keyed_runs {
+            let key = short_key(&(
+                &c.data,
+                c.seed,
+                &c.learner.hidden,
+                loss_settings(c, a),
+                &c.meta,
+                n,
+            ));
+            layout
+                .runs
+                .join(format!("{}-{key}", name.replace('/', "-")))
+        } else {
+            layout.runs.join(name)
+        }
+    };
     for &a in Algorithm::ALL.iter().filter(|a| a.is_meta()) {
         for s in 0..seeds {
             runs.push(MetaRun {
                 algo: a,
                 seed: s,
                 tasks: c.data.train_tasks,
-                dir: layout.runs.join(a.name()).join(format!("seed-{s}")),
+                dir: run_root(a, c.data.train_tasks).join(format!("seed-{s}")),
             });
         }
     }
@@ -424,12 +471,7 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
     } else {
         Vec::new()
     };
-    let tasks_dir = |n: usize| {
-        layout
-            .runs
-            .join(format!("tasks-{n}"))
-            .join(Algorithm::MCtdeCqr.name())
-    };
+    let tasks_dir = |n: usize| run_root(Algorithm::MCtdeCqr, n);
     for &n in &fig2b_counts {
         for s in 0..seeds {
             runs.push(MetaRun {
@@ -440,7 +482,7 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
             });
         }
     }
-    let run_dir = |a: Algorithm| layout.runs.join(a.name());
+    let run_dir = |a: Algorithm| run_root(a, c.data.train_tasks);
     let init_of = |a: Algorithm| {
         if a.is_meta() {
             Init::Run(run_dir(a))
@@ -549,6 +591,38 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
         counts,
         lambdas,
     })
+}
+
+/// Every stage of a reproduction of `c` laid out by `layout`: (what, directory), in run
+/// order (collections, meta-trainings, evaluations). Shows where a configuration's
+/// stages live and which it shares (`ablation --list`).
+pub fn stage_dirs(c: &ExperimentConfig, layout: &Layout) -> Result<Vec<(String, PathBuf)>> {
+    let plan = plan_all(c, layout, 1)?;
+    let mut v = vec![("collect".to_string(), layout.data.clone())];
+    if c.figures.enabled {
+        for &l in &c.figures.lambdas {
+            v.push((
+                format!("collect λ = {l}"),
+                lambda_data_dir(&layout.lambda_data, l),
+            ));
+        }
+    }
+    for r in &plan.runs {
+        v.push((
+            format!("meta-train {} seed {} ({} tasks)", r.algo, r.seed, r.tasks),
+            r.dir.clone(),
+        ));
+    }
+    let evals = plan
+        .main
+        .iter()
+        .chain(plan.sizes.iter().map(|(_, j)| j))
+        .chain(plan.counts.iter().map(|(_, j)| j))
+        .chain(plan.lambdas.iter().map(|(_, j)| j));
+    for j in evals {
+        v.push((j.name.clone(), j.dir.clone()));
+    }
+    Ok(v)
 }
 
 /// Splits an evaluation with extra acting rules into one output per label (the main one
