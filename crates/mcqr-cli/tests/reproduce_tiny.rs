@@ -298,9 +298,18 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
             .iter()
             .any(|(p, _)| p.ends_with("eval/lambda-1000/m-ctde-cqr/stage.json"))
     );
+    let tables: Vec<Vec<u8>> = ["table1.csv", "fig2c_lambda.csv", "claims.json"]
+        .iter()
+        .map(|f| std::fs::read(out.join(f)).unwrap())
+        .collect();
     let second = reproduce(&out);
     assert!(second.contains(": 1 stage(s) ran"), "{second}");
     assert_eq!(stage_markers(&out), before);
+    // Issue 15: reuse gives byte-identical outputs (the first run went on from the
+    // stored rows too).
+    for (f, t) in ["table1.csv", "fig2c_lambda.csv", "claims.json"].iter().zip(&tables) {
+        assert_eq!(&std::fs::read(out.join(f)).unwrap(), t, "{f} changed on a no-op rerun");
+    }
 
     // An interrupted stage (marker missing) runs again, alone.
     std::fs::remove_file(out.join("eval/main/m-ctde-cqr/stage.json")).unwrap();

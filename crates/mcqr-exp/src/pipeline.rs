@@ -295,7 +295,12 @@ fn stage_eval(
     crate::meta_test::write_output(&job.dir, &o)?;
     write_marker(&job.dir, &key, t.elapsed().as_secs_f64())?;
     progress.stage_done(&job.name, false, t.elapsed().as_secs_f64());
-    Ok(o)
+    // Go on from the stored rows, as a rerun that reuses this stage does: JSON need not
+    // give back the last bit of every float, and the tables must not depend on whether
+    // a stage ran or was reused (byte-identical outputs on reuse).
+    let text = std::fs::read_to_string(job.dir.join("metrics.json"))
+        .with_context(|| format!("reading back {}", job.dir.join("metrics.json").display()))?;
+    Ok(serde_json::from_str(&text)?)
 }
 
 /// All outputs of the evaluations, by purpose.
