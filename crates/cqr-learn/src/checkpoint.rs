@@ -321,13 +321,10 @@ pub fn load_nets(
     ck.online_nets(device)
 }
 
+/// The project's temporary name, `.NAME.tmp-PID`, which `uav_env::remove_stale_temps`
+/// recognises once its writer is gone.
 fn tmp_path(path: &Path) -> PathBuf {
-    let mut name = path
-        .file_name()
-        .map(|n| n.to_os_string())
-        .unwrap_or_default();
-    name.push(format!(".tmp-{}", std::process::id()));
-    path.with_file_name(name)
+    uav_env::temp_path(path)
 }
 
 /// FNV-1a, 64 bit: a cheap corruption check (not a cryptographic one).

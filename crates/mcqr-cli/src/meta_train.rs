@@ -37,8 +37,9 @@ pub struct MetaTrainArgs {
     #[command(flatten)]
     pub loss: LossArgs,
     /// Meta-epochs (paper 100).
-    #[arg(long, value_name = "N", default_value_t = 100)]
-    pub epochs: usize,
+    #[arg(long, value_name = "N", default_value_t = 100, allow_negative_numbers = true,
+          value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    pub epochs: u64,
     /// Tasks sampled per meta-epoch, U (paper 5 of 10).
     #[arg(long, value_name = "U", default_value_t = 5)]
     pub tasks_per_epoch: usize,
@@ -126,6 +127,7 @@ fn parse_mode(s: &str) -> Result<MetaGradMode, String> {
 pub fn load_train_tasks(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskData>, EnvConfig)> {
     let (m, mut sets) = uav_env::Manifest::load_train(dir)
         .map_err(|e| anyhow::anyhow!("--data {}: {e}", dir.display()))?;
+
     if let Some(n) = limit {
         if n == 0 || n > sets.len() {
             bail!(
@@ -137,6 +139,29 @@ pub fn load_train_tasks(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskDat
         sets.truncate(n);
     }
     Ok((sets.into_iter().map(TaskData::from).collect(), m.config))
+}
+
+/// The run options of `--out`/`--resume`, recording the collection the run trains on (the
+/// SHA-256 of its `tasks.json`) so that a resume on re-collected data is refused.
+pub fn run_options(run: &RunArgs, data: &Path) -> Result<RunOptions> {
+    let (_, sha) = uav_env::Manifest::read_with_sha256(data)
+        .map_err(|e| anyhow::anyhow!("--data {}: {e}", data.display()))?;
+    Ok(RunOptions::new(&run.out)
+        .resuming(run.resume)
+        .with_data(format!("tasks.json sha256 {sha}")))
+}
+
+/// The CLI's message for a failed run: a divergence names the flag to lower and its value.
+pub fn run_error(e: cqr_learn::Error, what: &str, out: &Path, lr: (&str, f64)) -> anyhow::Error {
+    match e {
+        cqr_learn::Error::Diverged { epoch, what: found } => anyhow::anyhow!(
+            "{what} into {}: diverged in epoch {epoch} ({found} is not finite; status.json says `diverged`); lower {} (now {})",
+            out.display(),
+            lr.0,
+            lr.1
+        ),
+        e => anyhow::Error::new(e).context(format!("{what} into {}", out.display())),
+    }
 }
 
 /// A progress bar over epochs, showing the latest query loss.
@@ -207,7 +232,7 @@ fn config(args: &MetaTrainArgs, env: &EnvConfig) -> Result<MetaConfig> {
     cfg.mode = args.mode;
     cfg.budget = args.budget;
     args.loss.apply(&mut cfg.learner.loss);
-    cfg.epochs = args.epochs;
+    cfg.epochs = args.epochs as usize;
     cfg.tasks_per_epoch = args.tasks_per_epoch;
     cfg.inner_steps = args.inner_steps;
     cfg.inner_lr = args.inner_lr;
@@ -225,10 +250,16 @@ fn config(args: &MetaTrainArgs, env: &EnvConfig) -> Result<MetaConfig> {
 pub fn run(args: MetaTrainArgs) -> Result<()> {
     let (tasks, env) = load_train_tasks(&args.data, args.run.tasks)?;
     let cfg = config(&args, &env)?;
-    let opts = RunOptions::new(&args.run.out).resuming(args.run.resume);
+    let opts = run_options(&args.run, &args.data)?;
     let mut hooks = ProgressHooks::new(args.run.quiet, "meta-train");
-    let s = meta_train(&cfg, &tasks, &opts, &mut hooks)
-        .with_context(|| format!("meta-training into {}", args.run.out.display()))?;
+    let s = meta_train(&cfg, &tasks, &opts, &mut hooks).map_err(|e| {
+        run_error(
+            e,
+            "meta-training",
+            &args.run.out,
+            ("the outer learning rate --meta-lr", args.meta_lr),
+        )
+    })?;
     drop(hooks);
     println!(
         "{} epochs; best query loss {:.5} at epoch {}; wrote {}",

@@ -6,10 +6,12 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use cqr_learn::maml::{RunOptions, TrainConfig};
+use cqr_learn::maml::TrainConfig;
 use cqr_learn::{Algorithm, train};
 
-use crate::meta_train::{LossArgs, ProgressHooks, RunArgs, load_train_tasks, parse_algorithm};
+use crate::meta_train::{
+    LossArgs, ProgressHooks, RunArgs, load_train_tasks, parse_algorithm, run_error, run_options,
+};
 
 /// Flags of `mcqr-cli train`.
 #[derive(Debug, Args)]
@@ -21,8 +23,9 @@ pub struct TrainArgs {
     #[arg(long, value_name = "ALGO", default_value = "ctde-cqr", value_parser = parse_algorithm)]
     pub algo: Algorithm,
     /// Epochs over the pooled support splits.
-    #[arg(long, value_name = "N", default_value_t = 100)]
-    pub epochs: usize,
+    #[arg(long, value_name = "N", default_value_t = 100, allow_negative_numbers = true,
+          value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    pub epochs: u64,
     /// Adam learning rate (paper 1e-4).
     #[arg(long, value_name = "LR", default_value_t = 1e-4)]
     pub lr: f64,
@@ -52,7 +55,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         env.uavs as usize,
         env.obs_dim(),
         env.num_actions(),
-        args.epochs,
+        args.epochs as usize,
     );
     cfg.learner.optim.lr = args.lr;
     cfg.learner.batch_size = args.batch_size;
@@ -60,10 +63,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
     cfg.learner.seed = args.seed;
     args.loss.apply(&mut cfg.learner.loss);
     cfg.validate().context("invalid train settings")?;
-    let opts = RunOptions::new(&args.run.out).resuming(args.run.resume);
+    let opts = run_options(&args.run, &args.data)?;
     let mut hooks = ProgressHooks::new(args.run.quiet, "train");
-    let s = train(&cfg, &tasks, &opts, &mut hooks)
-        .with_context(|| format!("training into {}", args.run.out.display()))?;
+    let s = train(&cfg, &tasks, &opts, &mut hooks).map_err(|e| {
+        run_error(
+            e,
+            "training",
+            &args.run.out,
+            ("the learning rate --lr", args.lr),
+        )
+    })?;
     drop(hooks);
     println!(
         "{} epochs; best query loss {:.5} at epoch {}; wrote {}",

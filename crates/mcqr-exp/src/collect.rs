@@ -496,6 +496,11 @@ pub fn collect(
     progress: &dyn Progress,
 ) -> Result<CollectSummary> {
     let _lock = lock_dir(out)?;
+    // Temporary files of killed writers (a collection's files are written atomically, so
+    // nothing else can be half-written): a directory holding only those is empty.
+    for dir in [out.to_path_buf(), out.join("train"), out.join("test")] {
+        crate::io::remove_stale_temps(&dir)?;
+    }
     let found = existing_outputs(out);
     let manifest = out.join("tasks.json");
     match existing {

@@ -14,3 +14,22 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     }
     Ok(uav_env::write_atomic(path, bytes)?)
 }
+
+/// [`remove_stale_temps`] in `root` and every directory below it: what killed writers
+/// left anywhere in an output tree (temporary files of live processes stay). A missing
+/// `root` has none.
+pub fn remove_stale_temps_under(root: &Path) -> anyhow::Result<()> {
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        remove_stale_temps(&dir)?;
+        if let Ok(entries) = std::fs::read_dir(&dir) {
+            stack.extend(
+                entries
+                    .flatten()
+                    .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
+                    .map(|e| e.path()),
+            );
+        }
+    }
+    Ok(())
+}

@@ -15,9 +15,11 @@
 //!    seeds); `eval/lambda-L/<algo>/` the meta-test of M-CTDE-CQR and CTDE-CQR on them.
 //! 5. `table1.md`, `table1.csv`, `fig2c_lambda.csv`, `figures/*`, `report.md`.
 //!
-//! Stages call typed functions and hand tasks over in memory. An evaluation's marker also
-//! holds the marker of its collection and of the runs it starts from, so re-collected data
-//! or a re-run meta-training invalidate it.
+//! Stages call typed functions and hand tasks over in memory. A meta-training run's marker
+//! also holds the SHA-256 of its collection's `tasks.json`, and an evaluation's marker the
+//! marker of its collection and of the runs it starts from, so re-collected data or a
+//! re-run meta-training invalidate them. A reproduction first removes the temporary files
+//! killed writers left in its directories.
 
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
@@ -34,7 +36,7 @@ use crate::collect::{
 };
 use crate::config::ExperimentConfig;
 use crate::hooks::{Bar, Progress};
-use crate::io::write_atomic;
+use crate::io::{remove_stale_temps_under, write_atomic};
 use crate::meta_test::{
     BaselineName, EvalAlgo, EvalConfig, EvalOutput, Init, TestTask, evaluate_tasks,
     load_test_tasks, units,
@@ -181,11 +183,18 @@ pub fn meta_config(c: &ExperimentConfig, env: &EnvConfig, r: &MetaRun) -> MetaCo
     cfg
 }
 
+/// The marker key of a meta-training run: its settings and its data (the SHA-256 of the
+/// collection's `tasks.json`).
+fn meta_key(cfg: &MetaConfig, data_sha256: &str) -> serde_json::Value {
+    serde_json::json!({"meta": cfg, "data": data_sha256})
+}
+
 /// Stage 2: every meta-training run, on worker threads (each run is single-threaded).
+/// `data_sha256` identifies the collection `train` comes from.
 fn stage_meta(
     c: &ExperimentConfig,
     env: &EnvConfig,
-    train: &[TaskData],
+    (train, data_sha256): (&[TaskData], &str),
     runs: &[MetaRun],
     jobs: usize,
     progress: &dyn Progress,
@@ -194,7 +203,7 @@ fn stage_meta(
     let todo: Vec<&MetaRun> = runs
         .iter()
         .filter(|r| {
-            let key = serde_json::to_value(meta_config(c, env, r)).expect("serializable");
+            let key = meta_key(&meta_config(c, env, r), data_sha256);
             let done = marker_matches(&r.dir, &key);
             if done {
                 progress.stage_done(&what(r), true, 0.0);
@@ -212,24 +221,19 @@ fn stage_meta(
         let tasks = &train[..r.tasks];
         let resume = r.dir.join("config.json").is_file();
         let mut hooks = BarHooks(bar.as_ref());
-        let first = meta_train(
-            &cfg,
-            tasks,
-            &RunOptions::new(&r.dir).resuming(resume),
-            &mut hooks,
-        );
+        let opts = RunOptions::new(&r.dir).with_data(data_sha256);
+        let first = meta_train(&cfg, tasks, &opts.clone().resuming(resume), &mut hooks);
         if first.is_err() && resume {
-            // A run of other settings: start it over.
+            // A run of other settings or other data: start it over.
             std::fs::remove_dir_all(&r.dir)
                 .with_context(|| format!("clearing {}", r.dir.display()))?;
-            meta_train(&cfg, tasks, &RunOptions::new(&r.dir), &mut hooks)
-                .with_context(|| what(r))?;
+            meta_train(&cfg, tasks, &opts, &mut hooks).with_context(|| what(r))?;
         } else {
             first.with_context(|| what(r))?;
         }
         write_marker(
             &r.dir,
-            &serde_json::to_value(&cfg)?,
+            &meta_key(&cfg, data_sha256),
             t.elapsed().as_secs_f64(),
         )?;
         progress.stage_done(&what(r), false, t.elapsed().as_secs_f64());
@@ -614,6 +618,11 @@ pub fn reproduce_in(
     c.validate()?;
     let out = &layout.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // What a killed reproduction left half-written (the stages' own files are written
+    // atomically, so only temporary files can be left over).
+    for dir in [out, &layout.data, &layout.lambda_data, &layout.runs] {
+        remove_stale_temps_under(dir)?;
+    }
     write_atomic(&out.join("config.toml"), c.to_toml().as_bytes())?;
     let started = Instant::now();
     let data = layout.data.clone();
@@ -670,7 +679,16 @@ pub fn reproduce_in(
 
     // ---- 2. meta-train ----
     let train = load_train_tasks(&data)?;
-    stage_meta(c, &cplan.config, &train, &plan.runs, jobs, progress)?;
+    let (_, data_sha256) =
+        uav_env::Manifest::read_with_sha256(&data).map_err(|e| anyhow::anyhow!("{e}"))?;
+    stage_meta(
+        c,
+        &cplan.config,
+        (&train, &data_sha256),
+        &plan.runs,
+        jobs,
+        progress,
+    )?;
     drop(train);
 
     // ---- 3. meta-test ----

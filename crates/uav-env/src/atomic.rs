@@ -23,10 +23,13 @@ pub fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
 }
 
-/// The PID in a temporary name `.NAME.tmp-PID`, if `name` is one.
+/// The PID in a temporary name `.NAME.tmp-PID`, if `name` is one. A temporary name may
+/// keep an extension after the PID (`.fig.tmp-PID.png`: the plotting backends pick the
+/// format from it).
 fn temp_pid(name: &str) -> Option<u32> {
     let rest = name.strip_prefix('.')?;
     let (_, pid) = rest.rsplit_once(".tmp-")?;
+    let pid = pid.split_once('.').map_or(pid, |(pid, _)| pid);
     pid.parse().ok()
 }
 
@@ -161,5 +164,7 @@ mod tests {
         assert_eq!(temp_pid(".a.tmp-12"), Some(12));
         assert_eq!(temp_pid(".a.tmp-x"), None);
         assert_eq!(temp_pid("a.tmp-1"), None);
+        // A figure's temporary name keeps its extension last.
+        assert_eq!(temp_pid(".fig1.tmp-34.png"), Some(34));
     }
 }

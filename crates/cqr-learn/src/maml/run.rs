@@ -5,7 +5,7 @@
 //!
 //! | file | content |
 //! |---|---|
-//! | `config.json` | the resolved config and the train task names (written first) |
+//! | `config.json` | the resolved config, the train task names and the data's identity, [`RunOptions::data`] (written first) |
 //! | `status.json` | `{"state": "running" \| "finished" \| "diverged", "epoch": N, "epochs": M}` |
 //! | `metrics.jsonl` | one [`EpochMetrics`] per line, epoch 1 first |
 //! | `last.ckpt` | θ after the latest epoch ([`crate::Checkpoint`]) |
@@ -22,6 +22,8 @@
 //! once `LATEST` names it, so an interrupted run resumes from its last complete epoch, and
 //! because every random draw comes from the saved RNG, the resumed run is bit for bit the
 //! uninterrupted one (metrics lines of epochs after the state are dropped and recomputed).
+//! Temporary files are named `.NAME.tmp-PID` ([`uav_env::temp_path`]); those of a killed
+//! run are removed when the next one starts.
 
 use std::io::Write;
 use std::ops::ControlFlow;
@@ -82,6 +84,9 @@ pub struct RunOptions {
     /// Continue the run in `out` from its last complete epoch. Without it, `out` must be
     /// new or empty.
     pub resume: bool,
+    /// The identity of the train data (e.g. the SHA-256 of the collection's `tasks.json`),
+    /// recorded in `config.json`: a resume on other data is refused. `None` records none.
+    pub data: Option<String>,
 }
 
 impl RunOptions {
@@ -90,12 +95,19 @@ impl RunOptions {
         Self {
             out: out.into(),
             resume: false,
+            data: None,
         }
     }
 
     /// The same, resuming.
     pub fn resuming(mut self, resume: bool) -> Self {
         self.resume = resume;
+        self
+    }
+
+    /// The same, recording the train data's identity ([`RunOptions::data`]).
+    pub fn with_data(mut self, id: impl Into<String>) -> Self {
+        self.data = Some(id.into());
         self
     }
 }
@@ -242,9 +254,7 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
 
 /// Writes `bytes` to `path` through a temporary file and a rename.
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(format!(".tmp-{}", std::process::id()));
-    let tmp = path.with_file_name(name);
+    let tmp = uav_env::temp_path(path);
     let write = || -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -319,9 +329,13 @@ fn first_difference(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> O
                     None => return Some(p),
                 }
             }
-            y.keys()
-                .find(|k| !x.contains_key(*k))
-                .map(|k| format!("{at}.{k}"))
+            y.keys().find(|k| !x.contains_key(*k)).map(|k| {
+                if at.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{at}.{k}")
+                }
+            })
         }
         _ if a == b => None,
         _ => Some(at.to_string()),
@@ -441,15 +455,33 @@ fn truncate_metrics(path: &Path, done: usize) -> Result<()> {
     write_atomic(path, kept.as_bytes())
 }
 
+/// Removes the temporary files a killed run left in the run directory and its state
+/// directories (those of live processes stay).
+fn remove_stale_temps(out: &Path) -> Result<()> {
+    let state = out.join(STATE_DIR);
+    let mut dirs = vec![out.to_path_buf(), state.clone()];
+    if let Ok(entries) = std::fs::read_dir(&state) {
+        dirs.extend(entries.flatten().map(|e| e.path()).filter(|p| p.is_dir()));
+    }
+    for d in dirs {
+        uav_env::remove_stale_temps(&d)?;
+    }
+    Ok(())
+}
+
 fn drive(
     trainee: &mut dyn Trainee,
-    resolved: serde_json::Value,
+    mut resolved: serde_json::Value,
     total: usize,
     opts: &RunOptions,
     hooks: &mut dyn RunHooks,
 ) -> Result<RunSummary> {
     let out = opts.out.as_path();
     std::fs::create_dir_all(out).map_err(io_err(out))?;
+    remove_stale_temps(out)?;
+    if let Some(id) = &opts.data {
+        resolved["data"] = serde_json::Value::String(id.clone());
+    }
     let config_path = out.join("config.json");
     let metrics_path = out.join("metrics.jsonl");
     let mut best: Option<(usize, f32)> = None;
@@ -467,6 +499,18 @@ fn drive(
         let saved: serde_json::Value =
             serde_json::from_slice(&bytes).map_err(json_err("config.json of the run"))?;
         if let Some(field) = first_difference(&comparable(&saved), &comparable(&resolved), "") {
+            if field == "data" {
+                return Err(Error::config(
+                    "resume",
+                    format!(
+                        "train data {} (recorded in {}: {})",
+                        resolved.get("data").unwrap_or(&serde_json::Value::Null),
+                        config_path.display(),
+                        saved.get("data").unwrap_or(&serde_json::Value::Null)
+                    ),
+                    "the data the run was trained on (re-collected or other data: start a new run)",
+                ));
+            }
             return Err(Error::config(
                 "resume",
                 format!("`{field}` differs from {}", config_path.display()),
@@ -485,12 +529,27 @@ fn drive(
             "a new or empty directory",
         ));
     }
+    // Resume from the last complete epoch, if there is one. A run is extended, never
+    // shortened: its checkpoints hold `epoch` epochs, and config.json must say as many.
+    let saved = if opts.resume { load_state(out)? } else { None };
+    if let Some((state, _)) = &saved
+        && state.epoch > total
+    {
+        return Err(Error::config(
+            "epochs",
+            total,
+            format!(
+                "at least {} (the run in {} has done {} epochs; resuming may extend a run, not shorten it)",
+                state.epoch,
+                out.display(),
+                state.epoch
+            ),
+        ));
+    }
     let json = serde_json::to_vec_pretty(&resolved).map_err(json_err("run config"))?;
     write_atomic(&config_path, &json)?;
-
-    // Resume from the last complete epoch, if there is one.
     if opts.resume {
-        if let Some((state, saved_best)) = load_state(out)? {
+        if let Some((state, saved_best)) = saved {
             trainee.restore(state)?;
             best = saved_best;
         }

@@ -1,0 +1,128 @@
+//! Issue 15 item 2: the health of a run directory from the CLI. A diverging run stops with
+//! an error naming the epoch and the setting to lower, and says `diverged` in
+//! `status.json`; `--epochs 0` is refused before anything is written; a resume can extend
+//! a run but not shorten it, and not continue it on other data.
+
+mod common;
+
+use std::path::Path;
+
+use common::{err, ok};
+
+fn collection(out: &Path, seed: &str) {
+    ok(&[
+        "collect",
+        "--behaviour",
+        "eps-det:0.3",
+        "--support",
+        "200",
+        "--query",
+        "200",
+        "--train-tasks",
+        "2",
+        "--test-tasks",
+        "1",
+        "--seed",
+        seed,
+        "--jobs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+}
+
+fn status(run: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(run.join("status.json")).unwrap()).unwrap()
+}
+
+/// `train` or `meta-train` on `data` into `out`, with `extra` flags.
+fn args<'a>(cmd: &'a str, data: &'a Path, out: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut a = vec![
+        cmd,
+        "--data",
+        data.to_str().unwrap(),
+        "--hidden",
+        "8,8",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    if cmd == "meta-train" {
+        a.extend(["--tasks-per-epoch", "2"]);
+    }
+    a.extend(extra);
+    a
+}
+
+#[test]
+fn divergence_names_the_epoch_and_the_setting() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    collection(&data, "0");
+    for (cmd, flag) in [("train", "--lr"), ("meta-train", "--meta-lr")] {
+        let out = dir.path().join(cmd);
+        let e = err(&args(cmd, &data, &out, &["--epochs", "5", flag, "1e30"]));
+        let st = status(&out);
+        assert_eq!(st["state"], "diverged", "{cmd}: {st}");
+        let epoch = st["epoch"].as_u64().unwrap();
+        assert!(
+            e.contains(&format!("diverged in epoch {epoch}")) && e.contains(flag),
+            "{cmd}: {e}"
+        );
+        assert!(e.contains("1000000000000000000000000000000"), "{cmd}: {e}");
+    }
+}
+
+#[test]
+fn zero_epochs_are_refused_writing_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    collection(&data, "0");
+    for cmd in ["train", "meta-train"] {
+        let out = dir.path().join(cmd);
+        let e = err(&args(cmd, &data, &out, &["--epochs", "0"]));
+        assert!(e.contains("--epochs") && e.contains("1.."), "{cmd}: {e}");
+        assert!(!out.exists(), "{cmd} --epochs 0 wrote {}", out.display());
+    }
+}
+
+#[test]
+fn a_resume_cannot_shorten_a_run_or_change_its_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    collection(&data, "0");
+    let other = dir.path().join("other");
+    collection(&other, "7");
+    for cmd in ["train", "meta-train"] {
+        let out = dir.path().join(cmd);
+        ok(&args(cmd, &data, &out, &["--epochs", "4"]));
+        let config = std::fs::read(out.join("config.json")).unwrap();
+        let ckpt = std::fs::read(out.join("last.ckpt")).unwrap();
+
+        // Fewer epochs than done: refused, the run untouched.
+        let e = err(&args(cmd, &data, &out, &["--epochs", "2", "--resume"]));
+        assert!(
+            e.contains("`epochs` = 2") && e.contains("has done 4 epochs"),
+            "{cmd}: {e}"
+        );
+        assert_eq!(std::fs::read(out.join("config.json")).unwrap(), config);
+        assert_eq!(status(&out)["state"], "finished");
+        assert_eq!(status(&out)["epochs"], 4);
+
+        // Other data (a re-collection with another seed, same task names): refused.
+        let e = err(&args(cmd, &other, &out, &["--epochs", "6", "--resume"]));
+        assert!(
+            e.contains("train data") && e.contains("tasks.json sha256"),
+            "{cmd}: {e}"
+        );
+        assert_eq!(std::fs::read(out.join("config.json")).unwrap(), config);
+        assert_eq!(std::fs::read(out.join("last.ckpt")).unwrap(), ckpt);
+
+        // The same data re-collected byte for byte is the same data: extending works.
+        let again = dir.path().join(format!("again-{cmd}"));
+        collection(&again, "0");
+        ok(&args(cmd, &again, &out, &["--epochs", "5", "--resume"]));
+        assert_eq!(status(&out)["epoch"], 5);
+        assert_eq!(status(&out)["state"], "finished");
+    }
+}
