@@ -194,5 +194,9 @@ fn train_and_bad_flags() {
         "--out",
         x,
     ]);
-    assert!(e.contains("train"), "{e}");
+    // Not a collection: the verified manifest says which file is missing.
+    assert!(
+        e.contains("not a finished collection") && e.contains("tasks.json"),
+        "{e}"
+    );
 }
