@@ -261,6 +261,12 @@ pub fn run(args: MetaTrainArgs) -> Result<()> {
         )
     })?;
     drop(hooks);
+    print_summary(&s);
+    Ok(())
+}
+
+/// The last line of `train` and `meta-train`.
+pub fn print_summary(s: &cqr_learn::maml::RunSummary) {
     println!(
         "{} epochs; best query loss {:.5} at epoch {}; wrote {}",
         s.epochs,
@@ -268,5 +274,4 @@ pub fn run(args: MetaTrainArgs) -> Result<()> {
         s.best_epoch,
         s.out.display()
     );
-    Ok(())
 }

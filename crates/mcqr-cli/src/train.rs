@@ -10,7 +10,8 @@ use cqr_learn::maml::TrainConfig;
 use cqr_learn::{Algorithm, train};
 
 use crate::meta_train::{
-    LossArgs, ProgressHooks, RunArgs, load_train_tasks, parse_algorithm, run_error, run_options,
+    LossArgs, ProgressHooks, RunArgs, load_train_tasks, parse_algorithm, print_summary, run_error,
+    run_options,
 };
 
 /// Flags of `mcqr-cli train`.
@@ -74,12 +75,6 @@ pub fn run(args: TrainArgs) -> Result<()> {
         )
     })?;
     drop(hooks);
-    println!(
-        "{} epochs; best query loss {:.5} at epoch {}; wrote {}",
-        s.epochs,
-        s.best_query_loss,
-        s.best_epoch,
-        s.out.display()
-    );
+    print_summary(&s);
     Ok(())
 }

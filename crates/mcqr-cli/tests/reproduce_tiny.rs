@@ -307,8 +307,15 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
     assert_eq!(stage_markers(&out), before);
     // Issue 15: reuse gives byte-identical outputs (the first run went on from the
     // stored rows too).
-    for (f, t) in ["table1.csv", "fig2c_lambda.csv", "claims.json"].iter().zip(&tables) {
-        assert_eq!(&std::fs::read(out.join(f)).unwrap(), t, "{f} changed on a no-op rerun");
+    for (f, t) in ["table1.csv", "fig2c_lambda.csv", "claims.json"]
+        .iter()
+        .zip(&tables)
+    {
+        assert_eq!(
+            &std::fs::read(out.join(f)).unwrap(),
+            t,
+            "{f} changed on a no-op rerun"
+        );
     }
 
     // An interrupted stage (marker missing) runs again, alone.
