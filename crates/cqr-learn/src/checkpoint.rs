@@ -308,7 +308,7 @@ pub fn load_nets(
 }
 
 /// FNV-1a, 64 bit: a cheap corruption check (not a cryptographic one).
-fn fnv1a(bytes: &[u8]) -> u64 {
+pub(crate) fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for &b in bytes {
         h ^= u64::from(b);

@@ -684,3 +684,45 @@ fn divergence_stops_the_run_with_an_error_and_a_status() {
     let s = RunStatus::read(&out).unwrap();
     assert_eq!((s.state, s.epoch, s.epochs), (RunState::Finished, 4, 4));
 }
+
+/// Issue 15: the optimiser state and the metrics history carry checksums in the saved
+/// state, so a flipped byte in `optim.bin` or a truncated `metrics.jsonl` is refused on
+/// resume instead of resuming silently.
+#[test]
+fn damaged_state_or_history_is_refused_on_resume() {
+    let cfg = small_meta(Algorithm::MICqr, 2, 3, 4);
+    let data = tasks(3, 40, 2, 3, 4);
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str| {
+        let out = dir.path().join(name);
+        meta_train(&cfg, &data, &RunOptions::new(&out), &mut StopAfter(3)).unwrap();
+        out
+    };
+    let resume = |out: &std::path::Path| {
+        meta_train(&cfg, &data, &RunOptions::new(out).resuming(true), &mut ())
+    };
+    // A flipped byte in the optimiser state.
+    let a = run("a");
+    let latest = std::fs::read_to_string(a.join("state/LATEST")).unwrap();
+    let optim = a.join("state").join(latest.trim()).join("optim.bin");
+    let mut bytes = std::fs::read(&optim).unwrap();
+    let k = bytes.len() / 2;
+    bytes[k] ^= 0x10;
+    std::fs::write(&optim, bytes).unwrap();
+    let e = resume(&a).unwrap_err().to_string();
+    assert!(e.contains("optim.bin") && e.contains("checksum"), "{e}");
+    // A metrics history that lost its first line.
+    let b = run("b");
+    let m = b.join("metrics.jsonl");
+    let text = std::fs::read_to_string(&m).unwrap();
+    let rest: String = text.lines().skip(1).map(|l| format!("{l}\n")).collect();
+    std::fs::write(&m, rest).unwrap();
+    let e = resume(&b).unwrap_err().to_string();
+    assert!(
+        e.contains("metrics.jsonl") && e.contains("truncated"),
+        "{e}"
+    );
+    // Intact, it resumes.
+    let c = run("c");
+    assert_eq!(resume(&c).unwrap().epochs, cfg.epochs);
+}

@@ -144,9 +144,7 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
     if args.record_episodes == 0 {
         bail!("--record-episodes 0: must be ≥ 1");
     }
-    if args.hidden.is_empty() || args.hidden.contains(&0) {
-        bail!("--hidden {:?}: widths must be ≥ 1", args.hidden);
-    }
+    crate::meta_train::check_hidden(&args.hidden)?;
     if args.jobs == Some(0) {
         bail!("--jobs 0: must be ≥ 1");
     }

@@ -65,6 +65,41 @@ pub struct MetaTrainArgs {
     pub run: RunArgs,
 }
 
+/// Largest hidden layer width and count a network may have (checked before anything is
+/// allocated: a 10⁶-wide layer would need terabytes).
+pub const MAX_WIDTH: usize = 65_536;
+/// Largest number of hidden layers.
+pub const MAX_LAYERS: usize = 16;
+
+/// Checks `--hidden`: 1 to 16 widths, each in 1..=65536.
+pub fn check_hidden(hidden: &[usize]) -> Result<()> {
+    if hidden.is_empty() || hidden.len() > MAX_LAYERS {
+        bail!(
+            "--hidden {hidden:?}: give 1 to {MAX_LAYERS} comma-separated widths (paper: 256,256)"
+        );
+    }
+    if let Some(w) = hidden.iter().find(|&&w| w == 0 || w > MAX_WIDTH) {
+        bail!("--hidden {hidden:?}: width {w} must be in 1..={MAX_WIDTH} (paper: 256,256)");
+    }
+    Ok(())
+}
+
+/// Checks `--batch-size` against the rows of the smallest split it draws from: a batch
+/// larger than the data is refused, not silently cut.
+pub fn check_batch(batch: usize, tasks: &[TaskData]) -> Result<()> {
+    let rows = tasks
+        .iter()
+        .map(|t| t.support.len().min(t.query.len()))
+        .min()
+        .unwrap_or(0);
+    if batch == 0 || batch > rows {
+        bail!(
+            "--batch-size {batch}: must be in 1..={rows} (the smallest support or query split of the train tasks)"
+        );
+    }
+    Ok(())
+}
+
 /// The loss settings `train` and `meta-train` share (SPEC §4).
 #[derive(Debug, Args)]
 pub struct LossArgs {
@@ -248,8 +283,10 @@ fn config(args: &MetaTrainArgs, env: &EnvConfig) -> Result<MetaConfig> {
 
 /// Runs `mcqr-cli meta-train`.
 pub fn run(args: MetaTrainArgs) -> Result<()> {
+    check_hidden(&args.run.hidden)?;
     let (tasks, env) = load_train_tasks(&args.data, args.run.tasks)?;
     let cfg = config(&args, &env)?;
+    check_batch(args.batch_size, &tasks)?;
     let opts = run_options(&args.run, &args.data)?;
     let mut hooks = ProgressHooks::new(args.run.quiet, "meta-train");
     let s = meta_train(&cfg, &tasks, &opts, &mut hooks).map_err(|e| {

@@ -10,8 +10,8 @@ use cqr_learn::maml::TrainConfig;
 use cqr_learn::{Algorithm, train};
 
 use crate::meta_train::{
-    LossArgs, ProgressHooks, RunArgs, load_train_tasks, parse_algorithm, print_summary, run_error,
-    run_options,
+    LossArgs, ProgressHooks, RunArgs, check_batch, check_hidden, load_train_tasks, parse_algorithm,
+    print_summary, run_error, run_options,
 };
 
 /// Flags of `mcqr-cli train`.
@@ -50,7 +50,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
             args.algo
         );
     }
+    check_hidden(&args.run.hidden)?;
     let (tasks, env) = load_train_tasks(&args.data, args.run.tasks)?;
+    check_batch(args.batch_size, &tasks)?;
     let mut cfg = TrainConfig::paper(
         args.algo,
         env.uavs as usize,

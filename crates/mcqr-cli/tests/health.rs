@@ -126,3 +126,43 @@ fn a_resume_cannot_shorten_a_run_or_change_its_data() {
         assert_eq!(status(&out)["state"], "finished");
     }
 }
+
+/// Issue 15 item 4: sizes are bounded before anything is allocated, and a batch larger
+/// than the data is refused instead of silently cut.
+#[test]
+fn sizes_are_bounded_and_never_clamped() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    collection(&data, "3");
+    for cmd in ["train", "meta-train"] {
+        let out = dir.path().join(format!("{cmd}-huge"));
+        let mut a = args(cmd, &data, &out, &["--epochs", "1"]);
+        let k = a.iter().position(|x| *x == "8,8").unwrap();
+        a[k] = "1000000,1000000";
+        let e = err(&a);
+        assert!(e.contains("--hidden") && e.contains("65536"), "{cmd}: {e}");
+        assert!(!out.exists(), "{cmd}: wrote {}", out.display());
+        let out = dir.path().join(format!("{cmd}-batch"));
+        let e = err(&args(
+            cmd,
+            &data,
+            &out,
+            &["--epochs", "1", "--batch-size", "5000"],
+        ));
+        assert!(
+            e.contains("--batch-size 5000") && e.contains("1..=200"),
+            "{cmd}: {e}"
+        );
+        assert!(!out.exists(), "{cmd}: wrote {}", out.display());
+    }
+    let e = err(&[
+        "eval",
+        "--data",
+        data.to_str().unwrap(),
+        "--algo",
+        "i-cqr",
+        "--hidden",
+        "1000000,1000000",
+    ]);
+    assert!(e.contains("--hidden") && e.contains("65536"), "{e}");
+}

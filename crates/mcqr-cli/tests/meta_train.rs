@@ -173,6 +173,9 @@ fn train_and_bad_flags() {
         "5",
         "--hidden",
         "8",
+        // The collection's splits hold 40 rows: the default batch of 64 is refused.
+        "--batch-size",
+        "16",
         "--out",
         x,
     ]);

@@ -34,7 +34,7 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use crate::algorithm::Algorithm;
-use crate::checkpoint::{Checkpoint, save_nets};
+use crate::checkpoint::{Checkpoint, fnv1a, save_nets};
 use crate::error::{Error, Result};
 use crate::loss::LossValues;
 use crate::maml::meta_learner::MetaLearner;
@@ -346,6 +346,13 @@ struct StateFile {
     steps: u64,
     rng: Pcg64,
     best: Option<(usize, f32)>,
+    /// FNV-1a of `optim.bin` (absent in states written before it existed).
+    #[serde(default)]
+    optim_fnv: Option<u64>,
+    /// FNV-1a of `metrics.jsonl` as it was when this state was saved (its epochs 1 …
+    /// `epoch`).
+    #[serde(default)]
+    metrics_fnv: Option<u64>,
 }
 
 const STATE_DIR: &str = "state";
@@ -356,6 +363,7 @@ fn save_state(
     s: &TrainState,
     algorithm: Algorithm,
     best: Option<(usize, f32)>,
+    metrics: &Path,
 ) -> Result<()> {
     let root = out.join(STATE_DIR);
     let name = format!("epoch-{:06}", s.epoch);
@@ -369,11 +377,14 @@ fn save_state(
         serde_json::json!({ "epoch": s.epoch }),
     )?;
     write_atomic(&dir.join("optim.bin"), &s.optim)?;
+    let metrics_bytes = std::fs::read(metrics).map_err(io_err(metrics))?;
     let file = StateFile {
         epoch: s.epoch,
         steps: s.steps,
         rng: s.rng.clone(),
         best,
+        optim_fnv: Some(fnv1a(&s.optim)),
+        metrics_fnv: Some(fnv1a(&metrics_bytes)),
     };
     let json = serde_json::to_vec_pretty(&file).map_err(json_err("run state"))?;
     write_atomic(&dir.join("state.json"), &json)?;
@@ -392,8 +403,9 @@ fn save_state(
     Ok(())
 }
 
-/// A saved run state and its best epoch so far (epoch, score), if any.
-type Saved = (TrainState, Option<(usize, f32)>);
+/// A saved run state, its best epoch so far (epoch, score) if any, and the checksum of
+/// `metrics.jsonl` at that state.
+type Saved = (TrainState, Option<(usize, f32)>, Option<u64>);
 
 fn load_state(out: &Path) -> Result<Option<Saved>> {
     let root = out.join(STATE_DIR);
@@ -411,6 +423,15 @@ fn load_state(out: &Path) -> Result<Option<Saved>> {
     let target = ck.target_nets(&Device::flex())?;
     let op = dir.join("optim.bin");
     let optim = std::fs::read(&op).map_err(io_err(&op))?;
+    if let Some(want) = file.optim_fnv
+        && fnv1a(&optim) != want
+    {
+        return Err(Error::config(
+            "resume",
+            format!("{}: checksum mismatch (changed or damaged)", op.display()),
+            "an intact optimiser state: this run cannot resume exactly; start a new run",
+        ));
+    }
     Ok(Some((
         TrainState {
             epoch: file.epoch,
@@ -421,6 +442,7 @@ fn load_state(out: &Path) -> Result<Option<Saved>> {
             optim,
         },
         file.best,
+        file.metrics_fnv,
     )))
 }
 
@@ -520,7 +542,7 @@ fn drive(
     // Resume from the last complete epoch, if there is one. A run is extended, never
     // shortened: its checkpoints hold `epoch` epochs, and config.json must say as many.
     let saved = if opts.resume { load_state(out)? } else { None };
-    if let Some((state, _)) = &saved
+    if let Some((state, _, _)) = &saved
         && state.epoch > total
     {
         return Err(Error::config(
@@ -537,11 +559,28 @@ fn drive(
     let json = serde_json::to_vec_pretty(&resolved).map_err(json_err("run config"))?;
     write_atomic(&config_path, &json)?;
     if opts.resume {
-        if let Some((state, saved_best)) = saved {
+        let mut metrics_fnv = None;
+        if let Some((state, saved_best, fnv)) = saved {
             trainee.restore(state)?;
             best = saved_best;
+            metrics_fnv = fnv;
         }
         truncate_metrics(&metrics_path, trainee.epoch())?;
+        // The history the state was saved with must still be there, whole.
+        if let Some(want) = metrics_fnv {
+            let kept = std::fs::read(&metrics_path).unwrap_or_default();
+            if fnv1a(&kept) != want {
+                return Err(Error::config(
+                    "resume",
+                    format!(
+                        "{}: its epochs 1…{} differ from those saved with the state (truncated or edited)",
+                        metrics_path.display(),
+                        trainee.epoch()
+                    ),
+                    "the run's intact metrics history; start a new run",
+                ));
+            }
+        }
     }
 
     hooks.on_start(trainee.epoch(), total);
@@ -594,7 +633,13 @@ fn drive(
         f.write_all(line.as_bytes())
             .and_then(|()| f.flush())
             .map_err(io_err(&metrics_path))?;
-        save_state(out, &trainee.snapshot()?, trainee.algorithm(), best)?;
+        save_state(
+            out,
+            &trainee.snapshot()?,
+            trainee.algorithm(),
+            best,
+            &metrics_path,
+        )?;
         status(RunState::Running, trainee.epoch()).write(out)?;
         if hooks.on_epoch(&m).is_break() {
             stopped = trainee.epoch() < total;
