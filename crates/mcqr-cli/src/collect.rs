@@ -28,7 +28,7 @@ pub struct CollectArgs {
     #[arg(long, value_name = "M", allow_negative_numbers = true)]
     test_tasks: Option<usize>,
     /// Seed of everything random: task sampling, env resets, risk draws, behaviour actions.
-    #[arg(long, value_name = "S", default_value_t = 0)]
+    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::progress::parse_seed)]
     seed: u64,
     /// Output directory; gets train/*.mcap, test/*.mcap and tasks.json.
     #[arg(long, value_name = "DIR")]

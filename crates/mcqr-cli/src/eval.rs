@@ -43,7 +43,7 @@ pub struct EvalArgs {
           value_parser = clap::value_parser!(u64).range(1..=1000))]
     seeds: u64,
     /// Base seed.
-    #[arg(long, value_name = "S", default_value_t = 0)]
+    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::progress::parse_seed)]
     seed: u64,
     /// Evaluate only the first N test tasks.
     #[arg(long, value_name = "N")]

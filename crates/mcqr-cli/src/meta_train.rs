@@ -59,7 +59,7 @@ pub struct MetaTrainArgs {
     #[arg(long, value_name = "EPS", default_value_t = 1e-3)]
     pub fd_eps: f64,
     /// Seed of the initial θ and of task and minibatch sampling.
-    #[arg(long, value_name = "S", default_value_t = 0)]
+    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::progress::parse_seed)]
     pub seed: u64,
     #[command(flatten)]
     pub run: RunArgs,

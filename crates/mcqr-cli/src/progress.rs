@@ -94,3 +94,14 @@ impl Progress for Bars {
             .set_length(self.overall.length().unwrap_or(0) + total as u64);
     }
 }
+
+/// Parses a `--seed`: an integer in 0..=2⁶⁴−1, with a message that says so (clap's own
+/// says "invalid digit found in string" for `-1`).
+pub fn parse_seed(s: &str) -> Result<u64, String> {
+    s.trim().parse::<u64>().map_err(|_| {
+        format!(
+            "{s:?} is not a seed: give an integer in 0..={} (seeds are unsigned 64-bit)",
+            u64::MAX
+        )
+    })
+}

@@ -34,7 +34,7 @@ pub struct TrainArgs {
     #[arg(long, value_name = "B", default_value_t = 64)]
     pub batch_size: usize,
     /// Seed of the initial weights and the minibatch shuffles.
-    #[arg(long, value_name = "S", default_value_t = 0)]
+    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::progress::parse_seed)]
     pub seed: u64,
     #[command(flatten)]
     pub loss: LossArgs,

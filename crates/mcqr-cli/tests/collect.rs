@@ -308,3 +308,84 @@ fn a_second_collect_into_a_locked_directory_is_refused() {
     drop(lock);
     ok(&collect_args(out.to_str().unwrap(), &cfg, "1"));
 }
+
+/// Issue 15: clear messages and bounded sizes. A seed out of u64's range names the range;
+/// a task count past the bound is refused before anything is allocated (even with
+/// --dry-run); --dry-run shows the memory estimate; a closed pipe ends the listing quietly.
+#[test]
+fn seeds_sizes_and_dry_runs_are_clear() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap();
+    for bad in ["-1", "18446744073709551616"] {
+        for cmd in [
+            vec!["collect", "--out", o, "--seed", bad],
+            vec!["eval", "--data", o, "--algo", "det", "--seed", bad],
+            vec!["train", "--data", o, "--out", o, "--seed", bad],
+            vec!["meta-train", "--data", o, "--out", o, "--seed", bad],
+        ] {
+            let e = err(&cmd);
+            assert!(
+                e.contains("is not a seed") && e.contains("18446744073709551615"),
+                "{cmd:?}: {e}"
+            );
+        }
+    }
+    let e = err(&[
+        "collect",
+        "--out",
+        o,
+        "--train-tasks",
+        "1000000000",
+        "--dry-run",
+    ]);
+    assert!(
+        e.contains("--train-tasks 1000000000") && e.contains("0..=100000"),
+        "{e}"
+    );
+    let s = ok(&[
+        "collect",
+        "--out",
+        o,
+        "--train-tasks",
+        "2",
+        "--test-tasks",
+        "1",
+        "--dry-run",
+    ]);
+    assert!(s.contains("memory: ≈") && s.contains("MB per task"), "{s}");
+    let s = ok(&[
+        "collect",
+        "--out",
+        o,
+        "--train-tasks",
+        "2",
+        "--test-tasks",
+        "1",
+        "--behaviour",
+        "dqn",
+        "--dry-run",
+    ]);
+    assert!(s.contains("replay"), "{s}");
+    assert!(!out.exists(), "--dry-run wrote {}", out.display());
+    // `collect --dry-run | head -1`: the reader goes away; no panic, a quiet end.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .args([
+            "collect",
+            "--out",
+            o,
+            "--train-tasks",
+            "3000",
+            "--test-tasks",
+            "3000",
+            "--dry-run",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let res = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -295,8 +295,53 @@ pub fn plan_text(plan: &CollectPlan, out: &Path, jobs: usize) -> String {
             e.name, e.task.lambda, e.task.risk_origin[0], e.task.risk_origin[1], e.seed, e.file
         );
     }
+    let (per_task, total) = memory_estimate(plan, jobs);
+    println!(
+        "  memory: ≈ {:.1} MB per task being collected, ≈ {:.1} MB at once with {} worker thread(s) (estimate: the task's transitions{})",
+        per_task / 1e6,
+        total / 1e6,
+        jobs.min(plan.train.len() + plan.test.len()).max(1),
+        if matches!(plan.behaviour, Behaviour::Dqn { .. }) {
+            ", the online DQN's whole recorded experience and its replay"
+        } else {
+            ""
+        }
+    );
     println!("  then tasks.json");
     t
+}
+
+/// Bytes of one stored transition of `plan`'s env: observations and next observations
+/// (f32), actions (u32), and the reward, done and per-UAV step info (f64 / bytes).
+fn transition_bytes(c: &EnvConfig) -> f64 {
+    let agents = c.uavs as f64;
+    let obs = c.obs_dim() as f64;
+    2.0 * agents * obs * 4.0 + agents * 4.0 + 8.0 + 1.0 + agents * (8.0 + 8.0 + 2.0)
+}
+
+/// Estimated memory of a collection: (bytes per task being collected, bytes with `jobs`
+/// tasks at once). A `dqn` task holds its whole online run (episodes × steps transitions)
+/// and its replay of global states.
+pub fn memory_estimate(plan: &CollectPlan, jobs: usize) -> (f64, f64) {
+    let c = &plan.config;
+    let per = transition_bytes(c);
+    let rows = match &plan.behaviour {
+        Behaviour::Dqn { settings } => {
+            let episodes = settings
+                .get("episodes")
+                .and_then(|v| v.as_u64())
+                .unwrap_or(300);
+            let replay = settings
+                .get("replay_capacity")
+                .and_then(|v| v.as_u64())
+                .unwrap_or(100_000);
+            (episodes * c.episode_len as u64 + replay) as f64
+        }
+        _ => plan.sizes.total() as f64,
+    };
+    let per_task = rows * per;
+    let at_once = jobs.min(plan.train.len() + plan.test.len()).max(1) as f64;
+    (per_task, per_task * at_once)
 }
 
 /// The env config the rewards of a collection are computed under: the plan's, with the
