@@ -225,25 +225,7 @@ fn racing_collects_one_writes_the_other_is_refused() {
 // ---------------------------------------------------------------- meta-train
 
 fn tiny_collection(out: &Path, seed: &str) {
-    ok(&[
-        "collect",
-        "--behaviour",
-        "eps-det:0.3",
-        "--support",
-        "200",
-        "--query",
-        "200",
-        "--train-tasks",
-        "2",
-        "--test-tasks",
-        "2",
-        "--seed",
-        seed,
-        "--jobs",
-        "1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    common::small_collection(out, seed, "2");
 }
 
 fn meta_args(data: &Path, out: &Path, epochs: usize) -> Vec<String> {

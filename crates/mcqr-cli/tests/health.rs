@@ -10,25 +10,7 @@ use std::path::Path;
 use common::{err, ok};
 
 fn collection(out: &Path, seed: &str) {
-    ok(&[
-        "collect",
-        "--behaviour",
-        "eps-det:0.3",
-        "--support",
-        "200",
-        "--query",
-        "200",
-        "--train-tasks",
-        "2",
-        "--test-tasks",
-        "1",
-        "--seed",
-        seed,
-        "--jobs",
-        "1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    common::small_collection(out, seed, "1");
 }
 
 fn status(run: &Path) -> serde_json::Value {

@@ -245,7 +245,7 @@ fn tasks_from_file(
 }
 
 /// Existing outputs of a collection in `out`.
-fn existing_outputs(out: &Path) -> Vec<PathBuf> {
+pub fn existing_collection(out: &Path) -> Vec<PathBuf> {
     let mut found = Vec::new();
     let manifest = out.join("tasks.json");
     if manifest.exists() {
@@ -448,11 +448,6 @@ pub struct CollectSummary {
     pub seconds: f64,
 }
 
-/// Existing collection files in `out` (for messages and `--force`).
-pub fn existing_collection(out: &Path) -> Vec<PathBuf> {
-    existing_outputs(out)
-}
-
 /// What [`collect`] does with a collection already in its output directory.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Existing {
@@ -546,7 +541,7 @@ pub fn collect(
     for dir in [out.to_path_buf(), out.join("train"), out.join("test")] {
         crate::io::remove_stale_temps(&dir)?;
     }
-    let found = existing_outputs(out);
+    let found = existing_collection(out);
     let manifest = out.join("tasks.json");
     match existing {
         Existing::Refuse if !found.is_empty() => bail!(

@@ -29,3 +29,27 @@ pub fn err(args: &[&str]) -> String {
     assert!(!out.status.success(), "mcqr-cli {args:?} should fail");
     String::from_utf8(out.stderr).unwrap()
 }
+
+/// A small `eps-det:0.3` collection (200 + 200 rows per task, 2 train tasks, `test`
+/// test tasks, one thread) into `out`.
+pub fn small_collection(out: &std::path::Path, seed: &str, test: &str) {
+    ok(&[
+        "collect",
+        "--behaviour",
+        "eps-det:0.3",
+        "--support",
+        "200",
+        "--query",
+        "200",
+        "--train-tasks",
+        "2",
+        "--test-tasks",
+        test,
+        "--seed",
+        seed,
+        "--jobs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+}
