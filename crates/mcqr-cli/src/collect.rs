@@ -122,6 +122,8 @@ fn settings_of(args: &CollectArgs) -> Result<CollectSettings> {
 pub fn run(args: CollectArgs) -> Result<()> {
     let settings = settings_of(&args)?;
     let plan = plan(&settings)?;
+    // A bad MCQR_MEMORY_LIMIT is an error, in a dry run too.
+    mcqr_exp::collect::memory_limit()?;
     let out = &args.out;
     if args.dry_run {
         let mut text = plan_text(&plan, out, settings.jobs);

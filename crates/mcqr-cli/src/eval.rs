@@ -8,8 +8,8 @@ use cqr_learn::Risk;
 use cqr_learn::loss::{LossConvention, TdLoss};
 use mcqr_exp::hooks::Progress;
 use mcqr_exp::meta_test::{
-    EvalAlgo, EvalConfig, Init, default_jobs, evaluate_tasks, format_table, load_test_tasks, units,
-    write_output,
+    EvalAlgo, EvalConfig, Init, default_jobs, evaluate_tasks, format_table, load_test_tasks,
+    unfinished_inits, units, write_output,
 };
 
 use crate::progress::Bars;
@@ -29,8 +29,9 @@ pub struct EvalArgs {
     #[arg(long, value_name = "ALGO")]
     algo: String,
     /// Offline fine-tune epochs on each test task's dataset (paper: 20 for Table I).
-    #[arg(long, value_name = "N", default_value_t = 20)]
-    finetune_epochs: usize,
+    #[arg(long, value_name = "N", default_value_t = 20,
+          value_parser = clap::value_parser!(u64).range(0..=100_000))]
+    finetune_epochs: u64,
     /// Greedy online episodes per evaluation (paper: 100).
     #[arg(long, value_name = "N", default_value_t = 100,
           value_parser = clap::value_parser!(u64).range(1..=100_000))]
@@ -86,6 +87,10 @@ pub struct EvalArgs {
     /// Overwrite an existing --out evaluation or --record file.
     #[arg(long)]
     force: bool,
+    /// Use the --init run's checkpoint even if its status.json says the run is still
+    /// running, was killed mid-way or diverged (a warning names what was found).
+    #[arg(long)]
+    allow_unfinished: bool,
     /// Episodes to record with --record.
     #[arg(long, value_name = "N", default_value_t = 3)]
     record_episodes: usize,
@@ -141,6 +146,9 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
             args.init
         );
     }
+    if args.allow_unfinished && init == Init::Random {
+        bail!("--allow-unfinished: applies to an --init run directory; --init is `random`");
+    }
     if args.record_episodes == 0 {
         bail!("--record-episodes 0: must be ≥ 1");
     }
@@ -155,7 +163,7 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
         finetune_epochs: if matches!(algo, EvalAlgo::Baseline(_)) {
             0
         } else {
-            args.finetune_epochs
+            args.finetune_epochs as usize
         },
         episodes: args.episodes as usize,
         risk: args.policy,
@@ -169,6 +177,7 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
         cql_alpha: args.cql_alpha,
         td_loss: args.td_loss,
         eval_epochs: None,
+        allow_unfinished: args.allow_unfinished,
         extra_risks: Vec::new(),
         extra_risks_epoch: 0,
         jobs: args.jobs.unwrap_or_else(default_jobs),
@@ -182,6 +191,11 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let out = args.out.clone();
     check_outputs(&args)?;
     let cfg = config_of(args)?;
+    if cfg.allow_unfinished {
+        for found in unfinished_inits(&cfg)? {
+            eprintln!("warning: {found}; used anyway (--allow-unfinished)");
+        }
+    }
     let (env, tasks) = load_test_tasks(&cfg.data, cfg.max_tasks, cfg.max_rows)?;
     let bars = Bars::new(&format!("eval {}", cfg.algo.label()));
     let bar = bars.bar(

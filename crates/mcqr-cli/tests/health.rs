@@ -1,7 +1,8 @@
 //! Issue 15 item 2: the health of a run directory from the CLI. A diverging run stops with
 //! an error naming the epoch and the setting to lower, and says `diverged` in
 //! `status.json`; `--epochs 0` is refused before anything is written; a resume can extend
-//! a run but not shorten it, and not continue it on other data.
+//! a run but not shorten it, and not continue it on other data; `eval --init` of an
+//! unfinished run is refused unless `--allow-unfinished`.
 
 mod common;
 
@@ -53,6 +54,78 @@ fn divergence_names_the_epoch_and_the_setting() {
         );
         assert!(e.contains("1000000000000000000000000000000"), "{cmd}: {e}");
     }
+}
+
+/// `eval --init` of an unfinished or diverged run is refused with what its status.json
+/// says; `--allow-unfinished` uses the checkpoint anyway, with a warning naming the state.
+#[test]
+fn eval_init_refuses_an_unfinished_run_unless_told() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    collection(&data, "0");
+    let eval = |init: &Path, extra: &[&str]| {
+        let mut a = vec![
+            "eval",
+            "--data",
+            data.to_str().unwrap(),
+            "--algo",
+            "m-ctde-cqr",
+            "--init",
+            init.to_str().unwrap(),
+            "--episodes",
+            "1",
+            "--finetune-epochs",
+            "0",
+        ];
+        a.extend_from_slice(extra);
+        common::cli(&a)
+    };
+    let diverged = dir.path().join("diverged");
+    err(&args(
+        "meta-train",
+        &data,
+        &diverged,
+        &["--epochs", "3", "--meta-lr", "1e30"],
+    ));
+    let o = eval(&diverged, &[]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "eval of a diverged run ran");
+    assert!(
+        e.contains("the run is diverged") && e.contains("--allow-unfinished"),
+        "{e}"
+    );
+    // A finished run whose status says it was killed after epoch 1 of 2.
+    let run = dir.path().join("run");
+    ok(&args("meta-train", &data, &run, &["--epochs", "2"]));
+    let mut st = status(&run);
+    assert_eq!(st["state"], "finished");
+    st["state"] = "running".into();
+    st["epoch"] = 1.into();
+    std::fs::write(run.join("status.json"), st.to_string()).unwrap();
+    let o = eval(&run, &[]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "eval of a running run ran");
+    assert!(e.contains("the run is running (epoch 1 of 2"), "{e}");
+    let o = eval(&run, &["--allow-unfinished"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "--allow-unfinished refused: {e}");
+    assert!(
+        e.contains("warning:") && e.contains("the run is running") && e.contains("used anyway"),
+        "{e}"
+    );
+    // The flag means nothing without a run to read.
+    let e = err(&[
+        "eval",
+        "--data",
+        data.to_str().unwrap(),
+        "--algo",
+        "i-cqr",
+        "--allow-unfinished",
+    ]);
+    assert!(
+        e.contains("--allow-unfinished") && e.contains("random"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -147,4 +220,73 @@ fn sizes_are_bounded_and_never_clamped() {
         "1000000,1000000",
     ]);
     assert!(e.contains("--hidden") && e.contains("65536"), "{e}");
+    let e = err(&[
+        "eval",
+        "--data",
+        data.to_str().unwrap(),
+        "--algo",
+        "i-cqr",
+        "--finetune-epochs",
+        "100001",
+    ]);
+    assert!(
+        e.contains("--finetune-epochs") && e.contains("100000"),
+        "{e}"
+    );
+}
+
+/// A collection larger than the machine's memory (here a 1 GB limit) is refused before
+/// anything is allocated or written; `--dry-run` shows the estimate and the refusal.
+#[test]
+fn a_collection_beyond_memory_is_refused_before_writing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("huge");
+    let a = [
+        "collect",
+        "--support",
+        "10000000",
+        "--query",
+        "10000000",
+        "--train-tasks",
+        "1",
+        "--test-tasks",
+        "1",
+        "--jobs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let run = |extra: &[&str], limit: &str| {
+        let mut v = a.to_vec();
+        v.extend_from_slice(extra);
+        std::process::Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+            .args(&v)
+            .env("MCQR_MEMORY_LIMIT", limit)
+            .output()
+            .unwrap()
+    };
+    let o = run(&[], "1000000000");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success(),
+        "a 20M-row collection ran under a 1 GB limit"
+    );
+    assert!(
+        e.contains("--support 10000000") && e.contains("1000.0 MB") && e.contains("MB per task"),
+        "{e}"
+    );
+    assert!(!out.exists(), "wrote {}", out.display());
+    let o = run(&["--dry-run"], "1000000000");
+    let t = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        t.contains("memory: ≈") && t.contains("refused: --support"),
+        "{t}"
+    );
+    let o = run(&["--dry-run"], "lots");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && e.contains("MCQR_MEMORY_LIMIT=lots") && e.contains("bytes"),
+        "{e}"
+    );
 }

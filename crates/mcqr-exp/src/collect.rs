@@ -307,6 +307,9 @@ pub fn plan_text(plan: &CollectPlan, out: &Path, jobs: usize) -> String {
             ""
         }
     );
+    if let Err(e) = check_memory(plan, jobs) {
+        println!("  refused: {e}");
+    }
     println!("  then tasks.json");
     t
 }
@@ -342,6 +345,60 @@ pub fn memory_estimate(plan: &CollectPlan, jobs: usize) -> (f64, f64) {
     let per_task = rows * per;
     let at_once = jobs.min(plan.train.len() + plan.test.len()).max(1) as f64;
     (per_task, per_task * at_once)
+}
+
+/// The memory a run may use, in bytes: `MCQR_MEMORY_LIMIT` (bytes) when set, else the
+/// smaller of this machine's memory (`MemTotal` in /proc/meminfo) and the cgroup's
+/// `memory.max`; `None` where neither can be read (no bound is then applied).
+pub fn memory_limit() -> Result<Option<f64>> {
+    if let Ok(v) = std::env::var("MCQR_MEMORY_LIMIT") {
+        let b: u64 = v.trim().parse().map_err(|_| {
+            anyhow::anyhow!(
+                "MCQR_MEMORY_LIMIT={v}: must be a number of bytes in 1..={}",
+                u64::MAX
+            )
+        })?;
+        if b == 0 {
+            bail!(
+                "MCQR_MEMORY_LIMIT=0: must be a number of bytes in 1..={}",
+                u64::MAX
+            );
+        }
+        return Ok(Some(b as f64));
+    }
+    let total = std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| {
+        t.lines()
+            .find_map(|l| l.strip_prefix("MemTotal:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+            .map(|kb| kb * 1024.0)
+    });
+    let cgroup = std::fs::read_to_string("/sys/fs/cgroup/memory.max")
+        .ok()
+        .and_then(|t| t.trim().parse::<f64>().ok());
+    Ok(match (total, cgroup) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    })
+}
+
+/// Refuses a collection whose memory estimate ([`memory_estimate`]) exceeds
+/// [`memory_limit`], naming the sizes to lower, before anything is allocated or written.
+pub fn check_memory(plan: &CollectPlan, jobs: usize) -> Result<()> {
+    let (per_task, total) = memory_estimate(plan, jobs);
+    if let Some(limit) = memory_limit()?
+        && total > limit
+    {
+        bail!(
+            "--support {} / --query {}: a collection needs ≈ {:.1} MB per task ({:.1} MB with {} worker thread(s)), more than the {:.1} MB this machine has (MemTotal, cgroup memory.max or MCQR_MEMORY_LIMIT); lower --support/--query (or --dqn-episodes) or --jobs",
+            plan.sizes.support,
+            plan.sizes.query,
+            per_task / 1e6,
+            total / 1e6,
+            jobs.min(plan.train.len() + plan.test.len()).max(1),
+            limit / 1e6
+        );
+    }
+    Ok(())
 }
 
 /// The env config the rewards of a collection are computed under: the plan's, with the
@@ -535,6 +592,7 @@ pub fn collect(
     existing: Existing,
     progress: &dyn Progress,
 ) -> Result<CollectSummary> {
+    check_memory(plan, jobs)?;
     let _lock = lock_dir(out)?;
     // Temporary files of killed writers (a collection's files are written atomically, so
     // nothing else can be half-written): a directory holding only those is empty.

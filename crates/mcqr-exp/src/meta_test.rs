@@ -138,6 +138,11 @@ pub struct EvalConfig {
     /// after every epoch.
     #[serde(default)]
     pub eval_epochs: Option<Vec<usize>>,
+    /// Use an `--init` run's checkpoint even when its `status.json` says it is running,
+    /// killed mid-way or diverged (`eval --allow-unfinished`; recorded in metrics.json
+    /// when set).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub allow_unfinished: bool,
     /// Worker threads (does not change results).
     #[serde(skip)]
     pub jobs: usize,
@@ -167,6 +172,7 @@ impl EvalConfig {
             cql_alpha: 1.0,
             td_loss: TdLoss::default(),
             eval_epochs: None,
+            allow_unfinished: false,
             extra_risks: Vec::new(),
             extra_risks_epoch: 20,
             jobs: default_jobs(),
@@ -250,33 +256,68 @@ pub fn load_test_tasks(
     Ok((m.config, tasks))
 }
 
-/// Refuses a run directory whose `status.json` says it is not finished (still running,
-/// killed mid-way, or diverged), naming what it found. A directory without the file
-/// (a checkpoint directory made by hand) passes.
-pub fn check_run_health(dir: &Path) -> Result<()> {
+/// What a run directory's `status.json` says when the run is not finished (still running,
+/// killed mid-way, or diverged): `Some(description)`, naming the state, the epoch and the
+/// file; `None` for a finished run, or a directory without the file (a checkpoint
+/// directory made by hand).
+pub fn run_health(dir: &Path) -> Result<Option<String>> {
     let path = dir.join("status.json");
     let Ok(text) = std::fs::read_to_string(&path) else {
-        return Ok(());
+        return Ok(None);
     };
     let v: serde_json::Value = serde_json::from_str(&text)
         .with_context(|| format!("--init: {} is not valid JSON", path.display()))?;
     let state = v.get("state").and_then(|s| s.as_str()).unwrap_or("unknown");
-    if state != "finished" {
-        bail!(
-            "--init {}: the run is {state} (epoch {} of {}, {}); only a finished run initialises an evaluation",
-            dir.display(),
-            v.get("epoch").map_or("?".into(), |e| e.to_string()),
-            v.get("epochs").map_or("?".into(), |e| e.to_string()),
-            path.display()
-        );
+    if state == "finished" {
+        return Ok(None);
     }
-    Ok(())
+    Ok(Some(format!(
+        "--init {}: the run is {state} (epoch {} of {}, {})",
+        dir.display(),
+        v.get("epoch").map_or("?".into(), |e| e.to_string()),
+        v.get("epochs").map_or("?".into(), |e| e.to_string()),
+        path.display()
+    )))
+}
+
+/// Refuses a run directory that [`run_health`] finds unfinished, unless
+/// `allow_unfinished` (`eval --allow-unfinished`), naming what it found.
+pub fn check_run_health(dir: &Path, allow_unfinished: bool) -> Result<()> {
+    match run_health(dir)? {
+        Some(found) if !allow_unfinished => bail!(
+            "{found}; only a finished run initialises an evaluation (pass --allow-unfinished to use its checkpoint anyway)"
+        ),
+        _ => Ok(()),
+    }
+}
+
+/// The run directories (`DIR/seed-K/`, or `DIR` itself) an evaluation's `--init` reads,
+/// one per seed, with what [`run_health`] finds in each unfinished one.
+pub fn unfinished_inits(cfg: &EvalConfig) -> Result<Vec<String>> {
+    let Init::Run(run) = &cfg.init else {
+        return Ok(Vec::new());
+    };
+    let mut found = Vec::new();
+    for s in 0..cfg.seeds {
+        let per_seed = run.join(format!("seed-{s}"));
+        let dir = if per_seed.is_dir() {
+            per_seed
+        } else {
+            run.clone()
+        };
+        if let Some(f) = run_health(&dir)?
+            && !found.contains(&f)
+        {
+            found.push(f);
+        }
+    }
+    Ok(found)
 }
 
 /// The checkpoint file of a run directory for seed `seed`: `DIR/seed-K/` if it exists,
 /// then the first of `meta.ckpt`, `last.ckpt` (a meta-train run's final θ), `final.ckpt`, `model.ckpt`, `checkpoint.ckpt`, or the only
 /// `*.ckpt` in it. A file path is used as is.
-pub fn resolve_checkpoint(run: &Path, seed: usize) -> Result<PathBuf> {
+pub fn resolve_checkpoint(run: &Path, seed: usize, allow_unfinished: bool) -> Result<PathBuf> {
     if run.is_file() {
         return Ok(run.to_path_buf());
     }
@@ -292,7 +333,7 @@ pub fn resolve_checkpoint(run: &Path, seed: usize) -> Result<PathBuf> {
     } else {
         run.to_path_buf()
     };
-    check_run_health(&dir)?;
+    check_run_health(&dir, allow_unfinished)?;
     for name in [
         "meta.ckpt",
         "last.ckpt",
@@ -372,7 +413,7 @@ fn load_inits(cfg: &EvalConfig) -> Result<Vec<Option<Checkpoint>>> {
         }
         (Init::Run(run), EvalAlgo::Learned(_)) => (0..cfg.seeds)
             .map(|s| {
-                let p = resolve_checkpoint(run, s)?;
+                let p = resolve_checkpoint(run, s, cfg.allow_unfinished)?;
                 Checkpoint::load(&p)
                     .with_context(|| format!("--init: loading {}", p.display()))
                     .map(Some)
