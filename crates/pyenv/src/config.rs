@@ -133,9 +133,10 @@ fn apply(cfg: &mut EnvConfig, d: &Bound<'_, PyDict>) -> PyResult<()> {
     Ok(())
 }
 
-/// Writes `text` to `path`, mapping failures to `FileError`.
+/// Writes `text` to `path` atomically (the project's one atomic write), mapping failures
+/// to `FileError`.
 pub(crate) fn write_text(path: &Path, text: &str) -> PyResult<()> {
-    std::fs::write(path, text).map_err(|e| {
+    uav_env::write_atomic(path, text.as_bytes()).map_err(|e| {
         let p = path.display().to_string();
         new_err::<crate::errors::FileError>(format!("{p}: {e}"), Some("path"), Some(&p))
     })

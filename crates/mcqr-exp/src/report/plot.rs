@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use plotters::coord::Shift;
 use plotters::coord::cartesian::Cartesian2d;
 use plotters::coord::types::RangedCoordf64;
@@ -375,13 +375,20 @@ fn draw_xy<DB: DrawingBackend>(
     Ok(())
 }
 
-fn tmp_of(path: &Path, ext: &str) -> PathBuf {
-    let stem = path.file_stem().unwrap_or_default().to_string_lossy();
-    path.with_file_name(format!(".{stem}.tmp-{}.{ext}", std::process::id()))
+/// `rgb` (8-bit RGB, row by row) encoded as a PNG file.
+fn png_bytes(rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut writer = enc.write_header()?;
+    writer.write_image_data(rgb)?;
+    writer.finish()?;
+    Ok(out)
 }
 
 /// Writes `stem.png` (1000×650) and `stem.svg` of a line chart (curves with CI bands;
-/// `points` marks every point), each through a temporary file and a rename. Returns the
+/// `points` marks every point), each drawn in memory and written atomically. Returns the
 /// two paths.
 pub fn line_chart(
     stem: &Path,
@@ -418,31 +425,19 @@ fn write_figure(
     let mut written = Vec::new();
     for ext in ["png", "svg"] {
         let path = stem.with_extension(ext);
-        let tmp = tmp_of(&path, ext);
-        let res = if ext == "png" {
-            draw(
-                BitMapBackend::new(&tmp, size).into_drawing_area(),
-                title,
-                xlabel,
-                ylabel,
-                plot,
-                text,
-            )
+        let failed = |err: String| anyhow::anyhow!("drawing {}: {err}", path.display());
+        let bytes = if ext == "png" {
+            let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
+            let area = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+            draw(area, title, xlabel, ylabel, plot, text).map_err(|e| failed(e.to_string()))?;
+            png_bytes(&rgb, size).map_err(|e| failed(e.to_string()))?
         } else {
-            draw(
-                SVGBackend::new(&tmp, size).into_drawing_area(),
-                title,
-                xlabel,
-                ylabel,
-                plot,
-                text,
-            )
+            let mut svg = String::new();
+            let area = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+            draw(area, title, xlabel, ylabel, plot, text).map_err(|e| failed(e.to_string()))?;
+            svg.into_bytes()
         };
-        if let Err(err) = res {
-            let _ = std::fs::remove_file(&tmp);
-            anyhow::bail!("drawing {}: {err}", path.display());
-        }
-        std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))?;
+        crate::io::write_atomic(&path, &bytes)?;
         written.push(path);
     }
     Ok(written)
