@@ -82,11 +82,6 @@ impl DetPolicy {
         })
     }
 
-    /// The devices each UAV owns.
-    pub fn assignment(&self) -> &[Vec<u32>] {
-        &self.owned
-    }
-
     fn act_one(&self, agent: usize, obs: &[f32]) -> u32 {
         let (x, y) = (obs[0] as i64, obs[1] as i64);
         let aoi = &obs[2..];
