@@ -276,6 +276,17 @@ impl<'a> Mat<'a> {
     }
 }
 
+thread_local! {
+    static FLOPS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// Floating-point operations of the matrix products this thread has run so far (2·m·n·k per
+/// product: every forward and backward pass of the networks, in training, meta-gradients and
+/// acting). Take the difference around a piece of work to count its FLOPs (the stage profile).
+pub fn thread_flops() -> u64 {
+    FLOPS.with(std::cell::Cell::get)
+}
+
 /// `dst = a·b`, or `dst += a·b` when `accumulate`; `dst` is row-major `a.rows × b.cols`.
 #[allow(unsafe_code)]
 fn matmul(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
@@ -291,6 +302,7 @@ fn matmul(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
         }
         return;
     }
+    FLOPS.with(|f| f.set(f.get() + 2 * (m * n * k) as u64));
     // The largest offsets read, so the views are in bounds.
     let end = |x: &Mat| (x.rows - 1) * x.row_stride + (x.cols - 1) * x.col_stride;
     assert!(

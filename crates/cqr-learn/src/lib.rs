@@ -57,6 +57,7 @@ pub use algorithm::Algorithm;
 pub use batch::{Batch, check_dataset, shuffled_batches};
 pub use checkpoint::{Checkpoint, CheckpointHeader, load_nets, save_nets};
 pub use error::{Error, Result};
+pub use host_step::thread_flops;
 pub use loss::{
     AgentQuantiles, LossConfig, LossConvention, LossKind, LossParts, LossValues, Mixer,
     OfflineLoss, TauWeighting, TdLoss,

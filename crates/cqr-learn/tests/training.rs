@@ -821,3 +821,33 @@ fn absurd_learning_rate_is_a_divergence_error() {
         assert!(msg.contains("lr") && msg.contains("diverged"), "{msg}");
     }
 }
+
+/// The FLOP counter of the host kernels (the stage profile's count) sees exactly the matrix
+/// products of a step: per agent, the forward pass of the online and the target network
+/// (2·B·Σ in·out each), ∂W of every layer (2·B·Σ in·out) and ∂X of every layer but the first
+/// (2·B·Σ_{l>1} in·out). For CTDE-CQR on the paper network at B = 64 that is ≈ 185 MFLOP.
+#[test]
+fn the_flop_counter_counts_a_train_step() {
+    let mut data = env_like(64, 3);
+    data.reward.iter_mut().for_each(|r| *r /= 100.0);
+    for alg in [Algorithm::CtdeCqr, Algorithm::ICql] {
+        let cfg = LearnerConfig::paper(alg, 2, 12, 55);
+        let dims: Vec<usize> = std::iter::once(12)
+            .chain(cfg.net.hidden.iter().copied())
+            .chain(std::iter::once(55 * cfg.net.quantiles))
+            .collect();
+        let mac: Vec<u64> = dims.windows(2).map(|w| (w[0] * w[1]) as u64).collect();
+        let (b, agents) = (64u64, 2u64);
+        let all: u64 = mac.iter().sum();
+        let want = agents * 2 * b * (2 * all + all + (all - mac[0]));
+        let mut learner = Learner::new(cfg).unwrap();
+        let batch = Batch::all(&data, learner.device());
+        let before = cqr_learn::thread_flops();
+        learner.train_step(&batch);
+        let got = cqr_learn::thread_flops() - before;
+        assert_eq!(got, want, "{alg}");
+        if alg == Algorithm::CtdeCqr {
+            assert!((184e6..186e6).contains(&(got as f64)), "{got}");
+        }
+    }
+}

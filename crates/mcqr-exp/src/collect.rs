@@ -16,6 +16,7 @@ use uav_env::{
     Behaviour, Dataset, DatasetMeta, EnvConfig, Manifest, ManifestEntry, SplitSizes, Task, TaskList,
 };
 
+use crate::cost::{Cost, write_profile};
 use crate::hooks::Progress;
 use crate::parallel::parallel_try_map;
 
@@ -649,14 +650,14 @@ pub fn collect(
     };
     let bar = progress.bar(work.len() as u64 * per_task, "collect");
     let rows = AtomicUsize::new(0);
-    parallel_try_map(&work, jobs, |_, e| {
+    let costs = parallel_try_map(&work, jobs, |_, e| {
         let done = AtomicUsize::new(0);
         let on_episode = |n: usize| {
             let before = done.swap(n, Ordering::Relaxed);
             bar.inc(n.saturating_sub(before) as u64);
         };
-        let ds =
-            collect_one(plan, e, &on_episode).with_context(|| format!("collecting {}", e.name))?;
+        let (ds, cost) = Cost::measure(|| collect_one(plan, e, &on_episode));
+        let ds = ds.with_context(|| format!("collecting {}", e.name))?;
         if per_task == 1 {
             bar.inc(1);
         }
@@ -664,10 +665,18 @@ pub fn collect(
         ds.write(&path)
             .with_context(|| format!("writing {}", path.display()))?;
         rows.fetch_add(ds.support.len() + ds.query.len(), Ordering::Relaxed);
-        Ok(())
+        Ok(cost)
     })
     .context("collect failed; tasks.json was not written, so this collection is incomplete")?;
     bar.finish();
+    if !work.is_empty() {
+        let cost: Cost = costs.into_iter().sum();
+        write_profile(
+            out,
+            &serde_json::json!({"stage": "collect", "behaviour": plan.behaviour.to_string(),
+                "tasks": work.len(), "cost": cost, "wall_s": started.elapsed().as_secs_f64()}),
+        )?;
+    }
     // Every file's SHA-256 and size, then the manifest last: its presence marks a
     // complete collection.
     let mut done = plan.clone();

@@ -16,11 +16,12 @@ use serde::{Deserialize, Serialize};
 use uav_env::Behaviour;
 
 /// The embedded presets: (name, TOML text).
-pub const PRESETS: [(&str, &str); 4] = [
+pub const PRESETS: [(&str, &str); 5] = [
     ("tiny", include_str!("../presets/tiny.toml")),
     ("quick", include_str!("../presets/quick.toml")),
     ("medium", include_str!("../presets/medium.toml")),
     ("paper", include_str!("../presets/paper.toml")),
+    ("paper-table1", include_str!("../presets/paper-table1.toml")),
 ];
 
 /// The names of the presets, for messages.

@@ -27,6 +27,7 @@
 pub mod ablation;
 pub mod collect;
 pub mod config;
+pub mod cost;
 pub mod hooks;
 pub mod io;
 pub mod meta_test;

@@ -19,6 +19,7 @@ use cqr_learn::{Algorithm, Checkpoint, Learner, LearnerConfig, Risk};
 use serde::{Deserialize, Serialize};
 use uav_env::{Baseline, BatchEnv, EnvConfig, Task};
 
+use crate::cost::{Cost, write_profile};
 use crate::hooks::Bar;
 use crate::io::write_atomic;
 use crate::parallel::parallel_try_map;
@@ -240,6 +241,34 @@ pub struct EvalOutput {
     pub rows: Vec<ScoreRow>,
     /// The table at the last epoch.
     pub table: TableRow,
+    /// What the evaluation cost (not stored in metrics.json; `profile.json` holds it).
+    #[serde(skip)]
+    pub cost: EvalCost,
+}
+
+/// What an evaluation cost: its fine-tune epochs and its episodes (acting and env steps).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct EvalCost {
+    /// (task, seed) jobs run.
+    pub jobs: usize,
+    /// Fine-tune epochs run, over all jobs.
+    pub epochs: usize,
+    /// The fine-tune epochs.
+    pub finetune: Cost,
+    /// Evaluation episodes run, over all jobs and evaluated epochs.
+    pub episodes: usize,
+    /// The episodes.
+    pub act: Cost,
+}
+
+impl std::ops::AddAssign for EvalCost {
+    fn add_assign(&mut self, o: EvalCost) {
+        self.jobs += o.jobs;
+        self.epochs += o.epochs;
+        self.finetune += o.finetune;
+        self.episodes += o.episodes;
+        self.act += o.act;
+    }
 }
 
 pub use uav_env::manifest::TestTask;
@@ -431,7 +460,11 @@ fn run_job(
     s: usize,
     init: Option<&Checkpoint>,
     bar: &dyn Bar,
-) -> Result<Vec<ScoreRow>> {
+) -> Result<(Vec<ScoreRow>, EvalCost)> {
+    let mut cost = EvalCost {
+        jobs: 1,
+        ..EvalCost::default()
+    };
     let seeds = uav_env::job_seeds(cfg.seed, k, s);
     let (train_seed, eval_seed) = (seeds.train, seeds.episodes);
     let agents = env.uavs as usize;
@@ -443,9 +476,11 @@ fn run_job(
                 BaselineName::Det => Baseline::Det,
             };
             let mut p = b.build(env, &t.task, train_seed)?;
-            let m =
-                uav_env::evaluate(env, &t.task, p.as_mut(), cfg.episodes, eval_seed, cfg.alpha)?;
-            rows.push(row_of(cfg, t, k, s, 0, None, &m));
+            let (m, c) = Cost::measure(|| {
+                uav_env::evaluate(env, &t.task, p.as_mut(), cfg.episodes, eval_seed, cfg.alpha)
+            });
+            (cost.act, cost.episodes) = (c, cfg.episodes);
+            rows.push(row_of(cfg, t, k, s, 0, None, &m?));
             if k == 0
                 && s == 0
                 && let Some(path) = &cfg.record
@@ -461,7 +496,7 @@ fn run_job(
                 )?;
             }
             bar.inc(1);
-            return Ok(rows);
+            return Ok((rows, cost));
         }
         EvalAlgo::Learned(a) => a,
         EvalAlgo::External => bail!("external rows are scored outside; nothing to evaluate"),
@@ -486,45 +521,73 @@ fn run_job(
             Learner::with_nets(lcfg, nets)?
         }
     };
-    let eval = |learner: &Learner| -> Result<uav_env::EvalMetrics> {
-        let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), cfg.risk)?);
-        Ok(uav_env::evaluate(
-            env,
-            &t.task,
-            &mut p,
-            cfg.episodes,
-            eval_seed,
-            cfg.alpha,
-        )?)
+    let eval = |learner: &Learner, cost: &mut EvalCost| -> Result<uav_env::EvalMetrics> {
+        let (m, c) = Cost::measure(|| -> Result<uav_env::EvalMetrics> {
+            let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), cfg.risk)?);
+            Ok(uav_env::evaluate(
+                env,
+                &t.task,
+                &mut p,
+                cfg.episodes,
+                eval_seed,
+                cfg.alpha,
+            )?)
+        });
+        cost.act += c;
+        cost.episodes += cfg.episodes;
+        m
     };
     let extra = |learner: &Learner,
                  epoch: usize,
                  loss: Option<f64>,
-                 rows: &mut Vec<ScoreRow>|
+                 rows: &mut Vec<ScoreRow>,
+                 cost: &mut EvalCost|
      -> Result<()> {
         if epoch != cfg.extra_risks_epoch {
             return Ok(());
         }
         for &risk in &cfg.extra_risks {
-            let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), risk)?);
-            let m = uav_env::evaluate(env, &t.task, &mut p, cfg.episodes, eval_seed, cfg.alpha)?;
+            let (m, c) = Cost::measure(|| -> Result<uav_env::EvalMetrics> {
+                let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), risk)?);
+                Ok(uav_env::evaluate(
+                    env,
+                    &t.task,
+                    &mut p,
+                    cfg.episodes,
+                    eval_seed,
+                    cfg.alpha,
+                )?)
+            });
+            cost.act += c;
+            cost.episodes += cfg.episodes;
+            let m = m?;
             let mut row = row_of(cfg, t, k, s, epoch, loss, &m);
             row.algo = risk_label(&cfg.algo.label(), risk);
             rows.push(row);
         }
         Ok(())
     };
-    rows.push(row_of(cfg, t, k, s, 0, None, &eval(&learner)?));
-    extra(&learner, 0, None, &mut rows)?;
+    rows.push(row_of(cfg, t, k, s, 0, None, &eval(&learner, &mut cost)?));
+    extra(&learner, 0, None, &mut rows, &mut cost)?;
     bar.inc(1);
     for epoch in 1..=cfg.finetune_epochs {
-        let st = learner.train_epoch(&t.data)?;
-        let loss = Some(st.loss.total as f64);
-        extra(&learner, epoch, loss, &mut rows)?;
+        let (st, c) = Cost::measure(|| learner.train_epoch(&t.data));
+        cost.finetune += c;
+        cost.epochs += 1;
+        let loss = Some(st?.loss.total as f64);
+        extra(&learner, epoch, loss, &mut rows, &mut cost)?;
         if !cfg.evaluates_at(epoch) {
             continue;
         }
-        rows.push(row_of(cfg, t, k, s, epoch, loss, &eval(&learner)?));
+        rows.push(row_of(
+            cfg,
+            t,
+            k,
+            s,
+            epoch,
+            loss,
+            &eval(&learner, &mut cost)?,
+        ));
         bar.inc(1);
     }
     if k == 0
@@ -534,7 +597,7 @@ fn run_job(
         let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), cfg.risk)?);
         record_rollouts(env, &t.task, &mut p, cfg.record_episodes, eval_seed, path)?;
     }
-    Ok(rows)
+    Ok((rows, cost))
 }
 
 /// The row label of `algo` acting by `risk`: `M-CTDE-CQR` for the mean, `M-CTDE-CQR
@@ -588,13 +651,15 @@ pub fn evaluate_tasks(
     let jobs: Vec<(usize, usize)> = (0..tasks.len())
         .flat_map(|k| (0..cfg.seeds).map(move |s| (k, s)))
         .collect();
-    let rows: Vec<ScoreRow> = parallel_try_map(&jobs, cfg.jobs, |_, &(k, s)| {
+    let mut cost = EvalCost::default();
+    let mut rows: Vec<ScoreRow> = Vec::new();
+    for (r, c) in parallel_try_map(&jobs, cfg.jobs, |_, &(k, s)| {
         run_job(cfg, env, &tasks[k], k, s, inits[s].as_ref(), bar)
             .with_context(|| format!("{} on {} seed {s}", cfg.algo.label(), tasks[k].name))
-    })?
-    .into_iter()
-    .flatten()
-    .collect();
+    })? {
+        rows.extend(r);
+        cost += c;
+    }
     let label = cfg.algo.label();
     let last = rows
         .iter()
@@ -608,6 +673,7 @@ pub fn evaluate_tasks(
         config: cfg.clone(),
         rows,
         table,
+        cost,
     })
 }
 
@@ -652,6 +718,12 @@ pub fn write_output(out: &Path, o: &EvalOutput) -> Result<()> {
         &out.join("summary.json"),
         serde_json::to_string_pretty(&o.table)?.as_bytes(),
     )?;
+    if o.cost.jobs > 0 {
+        write_profile(
+            out,
+            &serde_json::json!({"stage": "eval", "algo": o.config.algo.label(), "cost": o.cost}),
+        )?;
+    }
     // metrics.json last: it holds everything and marks a finished evaluation.
     write_atomic(
         &out.join("metrics.json"),

@@ -655,6 +655,7 @@ fn split_by_label(o: EvalOutput) -> Vec<EvalOutput> {
                 config: o.config.clone(),
                 table: crate::meta_test::table_row(l, &rows, last),
                 rows,
+                cost: Default::default(),
             }
         })
         .collect()
@@ -706,6 +707,7 @@ pub fn extra_rows(path: &Path, data: &Path, c: &ExperimentConfig) -> Result<Eval
         config: cfg,
         table: crate::meta_test::table_row(&f.algo, &f.rows, 0),
         rows: f.rows,
+        cost: Default::default(),
     })
 }
 

@@ -7,6 +7,7 @@
 //! |---|---|
 //! | `config.json` | the resolved config, the train task names and the data's identity, [`RunOptions::data`] (written first) |
 //! | `status.json` | `{"state": "running" \| "finished" \| "diverged", "epoch": N, "epochs": M}` |
+//! | `profile.json` | this invocation's epochs, their FLOPs ([`crate::thread_flops`]) and thread CPU seconds (the stage profile; written when it ends) |
 //! | `metrics.jsonl` | one [`EpochMetrics`] per line, epoch 1 first |
 //! | `last.ckpt` | θ after the latest epoch ([`crate::Checkpoint`]) |
 //! | `best.ckpt` | θ of the epoch with the lowest query loss so far |
@@ -591,6 +592,8 @@ fn drive(
     };
     status(RunState::Running, trainee.epoch()).write(out)?;
     let mut stopped = false;
+    let (flops, cpu) = (crate::thread_flops(), cpu_time::ThreadTime::now());
+    let first_epoch = trainee.epoch();
     while trainee.epoch() < total {
         let m = match trainee.run_epoch() {
             Ok(m) => m,
@@ -646,6 +649,14 @@ fn drive(
             break;
         }
     }
+    let profile = serde_json::json!({
+        "stage": if trainee.algorithm().is_meta() { "meta-train" } else { "train" },
+        "algorithm": trainee.algorithm(),
+        "epochs_run": trainee.epoch() - first_epoch,
+        "cost": {"flops": crate::thread_flops() - flops, "cpu_s": cpu.elapsed().as_secs_f64()},
+    });
+    let json = serde_json::to_vec_pretty(&profile).map_err(json_err("run profile"))?;
+    write_atomic(&out.join("profile.json"), &json)?;
     if trainee.epoch() >= total {
         status(RunState::Finished, trainee.epoch()).write(out)?;
     }
