@@ -8,7 +8,9 @@ mod ablation;
 mod collect;
 mod dataset;
 mod eval;
+mod job;
 mod meta_train;
+mod plan;
 mod progress;
 mod reproduce;
 mod train;
@@ -42,6 +44,10 @@ enum Command {
     Reproduce(reproduce::ReproduceArgs),
     /// Single-factor ablation of the claims at quick scale (SPEC §5.2).
     Ablation(ablation::AblationArgs),
+    /// The reproduction as a graph of deterministic jobs: writes `DIR/plan.json`.
+    Plan(plan::PlanArgs),
+    /// Runs one job of a plan (skipped when its outputs are finished and verified).
+    Job(job::JobArgs),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -53,6 +59,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Reproduce(args) => reproduce::run(args),
         Command::Ablation(args) => ablation::run(args),
+        Command::Plan(args) => plan::run(args),
+        Command::Job(args) => job::run(args),
     }
 }
 

@@ -332,8 +332,8 @@ fn reproduce_args(out: &Path) -> Vec<String> {
 }
 
 /// What a rerun must reproduce exactly: the table, the λ sweep, the claims, every
-/// evaluation's rows, every dataset and every run's checkpoints and metrics. (`report.md`
-/// holds a wall time; `stage.json` its seconds; `metrics.json` its absolute data path.)
+/// evaluation's rows, every dataset and every run's checkpoints and metrics. (`stage.json`
+/// holds its seconds.)
 fn reproduce_files(rel: &str) -> bool {
     rel == "table1.csv"
         || rel == "table1.md"
@@ -355,9 +355,10 @@ fn killed_reproduce_reruns_byte_identical_and_reuse_changes_nothing() {
     let want = tree(&full, &reproduce_files);
     assert!(want.len() > 40, "{} files", want.len());
 
-    // Issue 15 item 5: a rerun that reuses every stage rewrites the same table and figures.
+    // Issue 15 item 5: a rerun reuses every job (the report's too: its inputs are the
+    // same bytes) and changes nothing.
     let o = ok(&strs(&reproduce_args(&full)));
-    assert!(o.contains("1 stage(s) ran, 32 reused"), "{o}");
+    assert!(o.contains("0 stage(s) ran, 58 reused"), "{o}");
     assert_same(&want, &tree(&full, &reproduce_files), "no-op rerun");
 
     let mut rng = Rng(150);

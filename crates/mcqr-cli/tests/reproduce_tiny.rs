@@ -290,20 +290,21 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
     }
     assert!(links >= 13, "{links} links");
 
-    // A re-run reuses every stage: markers untouched, only the cheap outputs rewritten.
+    // A re-run reuses every job (issue 13: the report's too, its inputs being the same
+    // bytes): markers untouched.
     let before = stage_markers(&out);
-    assert!(before.len() >= 26, "{} markers", before.len());
+    assert!(before.len() >= 50, "{} markers", before.len());
     assert!(
         before
             .iter()
-            .any(|(p, _)| p.ends_with("eval/lambda-1000/m-ctde-cqr/stage.json"))
+            .any(|(p, _)| p.ends_with("eval/lambda-1000/m-ctde-cqr/seed-1/stage.json"))
     );
     let tables: Vec<Vec<u8>> = ["table1.csv", "fig2c_lambda.csv", "claims.json"]
         .iter()
         .map(|f| std::fs::read(out.join(f)).unwrap())
         .collect();
     let second = reproduce(&out);
-    assert!(second.contains(": 1 stage(s) ran"), "{second}");
+    assert!(second.contains(": 0 stage(s) ran"), "{second}");
     assert_eq!(stage_markers(&out), before);
     // Issue 15: reuse gives byte-identical outputs (the first run went on from the
     // stored rows too).
@@ -318,36 +319,43 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
         );
     }
 
-    // An interrupted stage (marker missing) runs again, alone.
-    std::fs::remove_file(out.join("eval/main/m-ctde-cqr/stage.json")).unwrap();
+    // An interrupted job (marker missing) runs again, alone: it gives the same rows, so
+    // the report is reused.
+    std::fs::remove_file(out.join("eval/main/m-ctde-cqr/seed-0/stage.json")).unwrap();
     let third = reproduce(&out);
-    assert!(third.contains(": 2 stage(s) ran"), "{third}");
+    assert!(third.contains(": 1 stage(s) ran"), "{third}");
     assert!(
-        third.contains("eval M-CTDE-CQR:") && !third.contains("eval M-CTDE-CQR: reused"),
+        third.contains("eval M-CTDE-CQR seed 0:")
+            && !third.contains("eval M-CTDE-CQR seed 0: reused"),
         "{third}"
     );
+    // A changed output is not reused: its marker's SHA-256 no longer matches.
+    std::fs::write(out.join("table1.csv"), "edited").unwrap();
+    let edited = reproduce(&out);
+    assert!(edited.contains(": 1 stage(s) ran"), "{edited}");
+    assert_eq!(std::fs::read(out.join("table1.csv")).unwrap(), tables[0]);
 
     // A λ collection whose marker is gone is collected again; its data come out the
     // same, so the evaluations on it are reused.
     std::fs::remove_file(out.join("data-lambda/lambda-100/stage.json")).unwrap();
     let fourth = reproduce(&out);
-    assert!(fourth.contains(": 2 stage(s) ran"), "{fourth}");
+    assert!(fourth.contains(": 1 stage(s) ran"), "{fourth}");
     assert!(
         fourth.contains("collect λ = 100:") && !fourth.contains("collect λ = 100: reused"),
         "{fourth}"
     );
     assert!(
-        fourth.contains("eval M-CTDE-CQR at λ = 100: reused"),
+        fourth.contains("eval M-CTDE-CQR at λ = 100 seed 0: reused"),
         "{fourth}"
     );
 
     // An interrupted λ evaluation runs again, alone.
-    std::fs::remove_file(out.join("eval/lambda-1000/ctde-cqr/stage.json")).unwrap();
+    std::fs::remove_file(out.join("eval/lambda-1000/ctde-cqr/seed-1/stage.json")).unwrap();
     let fifth = reproduce(&out);
-    assert!(fifth.contains(": 2 stage(s) ran"), "{fifth}");
+    assert!(fifth.contains(": 1 stage(s) ran"), "{fifth}");
     assert!(
-        fifth.contains("eval CTDE-CQR at λ = 1000:")
-            && !fifth.contains("eval CTDE-CQR at λ = 1000: reused"),
+        fifth.contains("eval CTDE-CQR at λ = 1000 seed 1:")
+            && !fifth.contains("eval CTDE-CQR at λ = 1000 seed 1: reused"),
         "{fifth}"
     );
 }

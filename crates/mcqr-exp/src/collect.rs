@@ -435,6 +435,43 @@ fn dqn_dataset(
     })
 }
 
+/// Collects task `e` of `plan` into its file under `out` (written atomically), reporting
+/// finished online episodes to `on_episode`; returns the transitions written. The file
+/// depends on the plan's settings and the entry's task and seed only, so one task
+/// collected alone is byte-identical to the same task in a whole collection.
+pub fn collect_task(
+    plan: &CollectPlan,
+    out: &Path,
+    e: &TaskEntry,
+    on_episode: &dyn Fn(usize),
+) -> Result<usize> {
+    let ds = collect_one(plan, e, on_episode).with_context(|| format!("collecting {}", e.name))?;
+    let path = out.join(&e.file);
+    crate::io::create_parent(&path)?;
+    ds.write(&path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(ds.support.len() + ds.query.len())
+}
+
+/// Records the SHA-256 and size of every task file of `plan` in `out` and writes
+/// `tasks.json` last: its presence marks a complete collection. A task whose file is
+/// missing or belongs to other settings is an error naming it (nothing is written then).
+pub fn finish_manifest(plan: &CollectPlan, out: &Path) -> Result<CollectPlan> {
+    if let Some(e) = plan.entries().find(|e| !finished_file(plan, out, e)) {
+        bail!(
+            "{}: the dataset of task {} is missing or of other settings; collect it first (tasks.json not written)",
+            out.join(&e.file).display(),
+            e.name
+        );
+    }
+    let mut done = plan.clone();
+    for e in done.train.iter_mut().chain(done.test.iter_mut()) {
+        e.record(out)?;
+    }
+    done.write(out)?;
+    Ok(done)
+}
+
 /// What a finished collection did.
 #[derive(Debug, Clone)]
 pub struct CollectSummary {
@@ -464,7 +501,7 @@ pub enum Existing {
 /// Whether the dataset file of `e` is finished and belongs to this plan: it reads back,
 /// and its name, task, seed, env config, behaviour, split sizes and collection penalty are
 /// the plan's. (Task files are written atomically, so a file that exists is complete.)
-fn finished_file(plan: &CollectPlan, out: &Path, e: &TaskEntry) -> bool {
+pub fn finished_file(plan: &CollectPlan, out: &Path, e: &TaskEntry) -> bool {
     let Ok(ds) = Dataset::read(out.join(&e.file)) else {
         return false;
     };
@@ -597,26 +634,16 @@ pub fn collect(
             let before = done.swap(n, Ordering::Relaxed);
             bar.inc(n.saturating_sub(before) as u64);
         };
-        let ds =
-            collect_one(plan, e, &on_episode).with_context(|| format!("collecting {}", e.name))?;
+        let n = collect_task(plan, out, e, &on_episode)?;
         if per_task == 1 {
             bar.inc(1);
         }
-        let path = out.join(&e.file);
-        ds.write(&path)
-            .with_context(|| format!("writing {}", path.display()))?;
-        rows.fetch_add(ds.support.len() + ds.query.len(), Ordering::Relaxed);
+        rows.fetch_add(n, Ordering::Relaxed);
         Ok(())
     })
     .context("collect failed; tasks.json was not written, so this collection is incomplete")?;
     bar.finish();
-    // Every file's SHA-256 and size, then the manifest last: its presence marks a
-    // complete collection.
-    let mut done = plan.clone();
-    for e in done.train.iter_mut().chain(done.test.iter_mut()) {
-        e.record(out)?;
-    }
-    done.write(out)?;
+    let done = finish_manifest(plan, out)?;
     Ok(CollectSummary {
         plan: done,
         collected: work.len(),

@@ -8,11 +8,17 @@ pub use uav_env::remove_stale_temps;
 /// [`uav_env::write_atomic`] into `path`, creating its directory first, with an
 /// `anyhow` error (the experiment's error type).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    create_parent(path)?;
+    Ok(uav_env::write_atomic(path, bytes)?)
+}
+
+/// Creates the directory `path` goes in, if it has one.
+pub fn create_parent(path: &Path) -> anyhow::Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .map_err(|e| anyhow::anyhow!("creating {}: {e}", dir.display()))?;
     }
-    Ok(uav_env::write_atomic(path, bytes)?)
+    Ok(())
 }
 
 /// [`remove_stale_temps`] in `root` and every directory below it: what killed writers

@@ -9,12 +9,13 @@
 //! | statistics and verdicts (SPEC §5.1) | [`stats`] |
 //! | Table I, claims, figures, report | [`report`] |
 //! | the staged, resumable reproduction | [`pipeline`] |
+//! | the reproduction as a plan of deterministic jobs (`plan.json`) | [`plan`] |
 //! | single-factor ablation of the claims (SPEC §5.2) | [`ablation`] |
 //!
 //! The library never prints: progress goes through [`hooks::Progress`], which the CLI
 //! implements with progress bars. Every file goes through one atomic write
-//! ([`io::write_atomic`]) and every pool of threads is [`parallel::parallel_try_map`],
-//! whose results do not depend on the thread count.
+//! ([`io::write_atomic`]) and every pool of threads is [`parallel::parallel_try_map`] or
+//! [`parallel::parallel_dag`], whose results do not depend on the thread count.
 //!
 //! ```no_run
 //! use mcqr_exp::{config::ExperimentConfig, hooks::Quiet, pipeline::reproduce};
@@ -32,5 +33,6 @@ pub mod io;
 pub mod meta_test;
 pub mod parallel;
 pub mod pipeline;
+pub mod plan;
 pub mod report;
 pub mod stats;

@@ -364,14 +364,15 @@ fn row_of(
     )
 }
 
-/// Initial networks per seed (host copies, shared by the worker threads).
-fn load_inits(cfg: &EvalConfig) -> Result<Vec<Option<Checkpoint>>> {
+/// Initial networks of `seeds` (host copies, shared by the worker threads), in that order.
+fn load_inits(cfg: &EvalConfig, seeds: &[usize]) -> Result<Vec<Option<Checkpoint>>> {
     match (&cfg.init, cfg.algo) {
         (Init::Random, _) | (_, EvalAlgo::Baseline(_) | EvalAlgo::External) => {
-            Ok(vec![None; cfg.seeds])
+            Ok(vec![None; seeds.len()])
         }
-        (Init::Run(run), EvalAlgo::Learned(_)) => (0..cfg.seeds)
-            .map(|s| {
+        (Init::Run(run), EvalAlgo::Learned(_)) => seeds
+            .iter()
+            .map(|&s| {
                 let p = resolve_checkpoint(run, s)?;
                 Checkpoint::load(&p)
                     .with_context(|| format!("--init: loading {}", p.display()))
@@ -530,6 +531,41 @@ pub fn units(cfg: &EvalConfig, tasks: usize) -> u64 {
     (tasks * cfg.seeds * per) as u64
 }
 
+fn check_eval(cfg: &EvalConfig) -> Result<()> {
+    if cfg.seeds == 0 {
+        bail!("--seeds 0: must be ≥ 1");
+    }
+    if !(cfg.alpha > 0.0 && cfg.alpha <= 1.0) {
+        bail!("--alpha {}: must be in (0, 1]", cfg.alpha);
+    }
+    Ok(())
+}
+
+/// The rows of the (task, seed) jobs of `seeds` on every task, on `cfg.jobs` threads,
+/// ordered by task, then seed (in `seeds` order), then epoch. Every job's numbers depend
+/// on its task, its seed and the seed's init only.
+fn rows_of_seeds(
+    cfg: &EvalConfig,
+    env: &EnvConfig,
+    tasks: &[TestTask],
+    seeds: &[usize],
+    bar: &dyn Bar,
+) -> Result<Vec<ScoreRow>> {
+    check_eval(cfg)?;
+    let inits = load_inits(cfg, seeds)?;
+    let jobs: Vec<(usize, usize)> = (0..tasks.len())
+        .flat_map(|k| (0..seeds.len()).map(move |i| (k, i)))
+        .collect();
+    Ok(parallel_try_map(&jobs, cfg.jobs, |_, &(k, i)| {
+        let s = seeds[i];
+        run_job(cfg, env, &tasks[k], k, s, inits[i].as_ref(), bar)
+            .with_context(|| format!("{} on {} seed {s}", cfg.algo.label(), tasks[k].name))
+    })?
+    .into_iter()
+    .flatten()
+    .collect())
+}
+
 /// Runs an evaluation on already loaded tasks; `bar` advances once per evaluated epoch.
 pub fn evaluate_tasks(
     cfg: &EvalConfig,
@@ -537,37 +573,59 @@ pub fn evaluate_tasks(
     tasks: &[TestTask],
     bar: &dyn Bar,
 ) -> Result<EvalOutput> {
-    if cfg.seeds == 0 {
-        bail!("--seeds 0: must be ≥ 1");
+    let seeds: Vec<usize> = (0..cfg.seeds).collect();
+    let rows = rows_of_seeds(cfg, env, tasks, &seeds, bar)?;
+    Ok(EvalOutput::of_rows(cfg, rows))
+}
+
+/// The rows of one seed of an evaluation: every task fine-tuned and evaluated with seed
+/// `seed` (one job of a plan, [`crate::plan`]). [`merge_seeds`] of every seed's rows is
+/// [`evaluate_tasks`]'s output, bit for bit.
+pub fn evaluate_seed(
+    cfg: &EvalConfig,
+    env: &EnvConfig,
+    tasks: &[TestTask],
+    seed: usize,
+    bar: &dyn Bar,
+) -> Result<Vec<ScoreRow>> {
+    if seed >= cfg.seeds {
+        bail!("seed {seed}: must be in 0..{} (the evaluation's seeds)", cfg.seeds);
     }
-    if !(cfg.alpha > 0.0 && cfg.alpha <= 1.0) {
-        bail!("--alpha {}: must be in (0, 1]", cfg.alpha);
-    }
-    let inits = load_inits(cfg)?;
-    let jobs: Vec<(usize, usize)> = (0..tasks.len())
-        .flat_map(|k| (0..cfg.seeds).map(move |s| (k, s)))
-        .collect();
-    let rows: Vec<ScoreRow> = parallel_try_map(&jobs, cfg.jobs, |_, &(k, s)| {
-        run_job(cfg, env, &tasks[k], k, s, inits[s].as_ref(), bar)
-            .with_context(|| format!("{} on {} seed {s}", cfg.algo.label(), tasks[k].name))
-    })?
-    .into_iter()
-    .flatten()
-    .collect();
-    let label = cfg.algo.label();
-    let last = rows
+    rows_of_seeds(cfg, env, tasks, &[seed], bar)
+}
+
+/// The output of an evaluation from its per-seed rows (`per_seed[s]`: [`evaluate_seed`]
+/// of seed s): rows reordered by task, then seed, as [`evaluate_tasks`] orders them.
+pub fn merge_seeds(cfg: &EvalConfig, per_seed: Vec<Vec<ScoreRow>>) -> EvalOutput {
+    let tasks = per_seed
         .iter()
-        .filter(|r| r.algo == label)
-        .map(|r| r.epoch)
+        .flatten()
+        .map(|r| r.task_index + 1)
         .max()
         .unwrap_or(0);
-    let main: Vec<ScoreRow> = rows.iter().filter(|r| r.algo == label).cloned().collect();
-    let table = table_row(&label, &main, last);
-    Ok(EvalOutput {
-        config: cfg.clone(),
-        rows,
-        table,
-    })
+    let mut rows = Vec::with_capacity(per_seed.iter().map(Vec::len).sum());
+    for k in 0..tasks {
+        for seed_rows in &per_seed {
+            rows.extend(seed_rows.iter().filter(|r| r.task_index == k).cloned());
+        }
+    }
+    EvalOutput::of_rows(cfg, rows)
+}
+
+impl EvalOutput {
+    /// The output of `cfg` with `rows` (ordered by task, seed, epoch): the table of its
+    /// own label at the last evaluated epoch.
+    fn of_rows(cfg: &EvalConfig, rows: Vec<ScoreRow>) -> Self {
+        let label = cfg.algo.label();
+        let main: Vec<ScoreRow> = rows.iter().filter(|r| r.algo == label).cloned().collect();
+        let last = main.iter().map(|r| r.epoch).max().unwrap_or(0);
+        let table = table_row(&label, &main, last);
+        EvalOutput {
+            config: cfg.clone(),
+            rows,
+            table,
+        }
+    }
 }
 
 fn opt(x: Option<f64>) -> String {

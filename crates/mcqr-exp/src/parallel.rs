@@ -1,10 +1,13 @@
-//! The one worker pool of the experiment: [`parallel_try_map`].
+//! The worker pools of the experiment: [`parallel_try_map`] over independent items, and
+//! [`parallel_dag`] over the jobs of a plan.
 //!
 //! Items are handed out in order to `jobs` scoped threads (work stealing through one atomic
 //! counter), each result lands in its item's slot, so the output is in input order and does
 //! not depend on the thread count. The first error stops the hand-out and is returned.
+//! [`parallel_dag`] hands out a node once its dependencies are done; what each node
+//! computes must not depend on the order (the plan's jobs read only their inputs).
 
-use std::sync::Mutex;
+use std::sync::{Condvar, Mutex};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use anyhow::Result;
@@ -66,6 +69,107 @@ where
         .collect())
 }
 
+/// `f` over the nodes of a dependency graph on up to `jobs` threads: node i starts once
+/// every node of `deps[i]` is done; among ready nodes the one of highest `priority` first
+/// (ties: the lower index). On error, the first error (in time) is returned and no new
+/// node is started; a graph whose remaining nodes wait on each other is an error.
+pub fn parallel_dag<F>(deps: &[Vec<usize>], priority: &[f64], jobs: usize, f: F) -> Result<()>
+where
+    F: Fn(usize) -> Result<()> + Sync,
+{
+    struct State {
+        ready: Vec<usize>,
+        missing: Vec<usize>,
+        done: usize,
+        running: usize,
+        error: Option<anyhow::Error>,
+    }
+    let n = deps.len();
+    let mut dependents = vec![Vec::new(); n];
+    for (i, d) in deps.iter().enumerate() {
+        for &k in d {
+            dependents[k].push(i);
+        }
+    }
+    let missing: Vec<usize> = deps.iter().map(Vec::len).collect();
+    let state = Mutex::new(State {
+        ready: (0..n).filter(|&i| missing[i] == 0).collect(),
+        missing,
+        done: 0,
+        running: 0,
+        error: None,
+    });
+    let wake = Condvar::new();
+    let lock = || state.lock().unwrap_or_else(|p| p.into_inner());
+    let work = || {
+        loop {
+            let i = {
+                let mut s = lock();
+                loop {
+                    if s.error.is_some() || s.done == n {
+                        return;
+                    }
+                    if !s.ready.is_empty() {
+                        break;
+                    }
+                    if s.running == 0 {
+                        s.error = Some(anyhow::anyhow!(
+                            "{} job(s) wait on each other: the dependency graph has a cycle",
+                            n - s.done
+                        ));
+                        wake.notify_all();
+                        return;
+                    }
+                    s = wake.wait(s).unwrap_or_else(|p| p.into_inner());
+                }
+                let (pos, _) = s
+                    .ready
+                    .iter()
+                    .enumerate()
+                    .max_by(|(_, a), (_, b)| {
+                        priority[**a].total_cmp(&priority[**b]).then(b.cmp(a))
+                    })
+                    .expect("a ready node");
+                let i = s.ready.swap_remove(pos);
+                s.running += 1;
+                i
+            };
+            let r = f(i);
+            let mut s = lock();
+            s.running -= 1;
+            match r {
+                Ok(()) => {
+                    s.done += 1;
+                    for &k in &dependents[i] {
+                        s.missing[k] -= 1;
+                        if s.missing[k] == 0 {
+                            s.ready.push(k);
+                        }
+                    }
+                }
+                Err(e) => {
+                    s.error.get_or_insert(e);
+                }
+            }
+            wake.notify_all();
+        }
+    };
+    let workers = jobs.max(1).min(n.max(1));
+    if workers <= 1 {
+        work();
+    } else {
+        std::thread::scope(|s| {
+            for _ in 0..workers {
+                s.spawn(&work);
+            }
+        });
+    }
+    match state.into_inner().unwrap_or_else(|p| p.into_inner()).error {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -97,5 +201,45 @@ mod tests {
         })
         .unwrap_err();
         assert_eq!(e.to_string(), "item 3 failed");
+    }
+
+    #[test]
+    fn dag_runs_each_node_once_after_its_dependencies_highest_priority_first() {
+        // 0 → 2, 1 → 2, 2 → 3; 4 alone with the highest priority.
+        let deps = vec![vec![], vec![], vec![0, 1], vec![2], vec![]];
+        let priority = [1.0, 2.0, 0.5, 0.1, 9.0];
+        for jobs in [1, 2, 4] {
+            let order = Mutex::new(Vec::new());
+            parallel_dag(&deps, &priority, jobs, |i| {
+                order.lock().unwrap().push(i);
+                Ok(())
+            })
+            .unwrap();
+            let order = order.into_inner().unwrap();
+            let pos = |i: usize| order.iter().position(|&k| k == i).unwrap();
+            assert_eq!(order.len(), 5, "{order:?}");
+            assert!(pos(0) < pos(2) && pos(1) < pos(2) && pos(2) < pos(3), "{order:?}");
+            if jobs == 1 {
+                assert_eq!(order, [4, 1, 0, 2, 3]);
+            }
+        }
+    }
+
+    #[test]
+    fn dag_stops_at_the_first_error_and_refuses_cycles() {
+        let deps = vec![vec![], vec![0], vec![1]];
+        let ran = Mutex::new(Vec::new());
+        let e = parallel_dag(&deps, &[0.0; 3], 2, |i| {
+            ran.lock().unwrap().push(i);
+            if i == 1 {
+                anyhow::bail!("node 1 failed")
+            }
+            Ok(())
+        })
+        .unwrap_err();
+        assert_eq!(e.to_string(), "node 1 failed");
+        assert_eq!(ran.into_inner().unwrap(), [0, 1]);
+        let e = parallel_dag(&[vec![1], vec![0]], &[0.0; 2], 2, |_| Ok(())).unwrap_err();
+        assert!(e.to_string().contains("cycle"), "{e}");
     }
 }

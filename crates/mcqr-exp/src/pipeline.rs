@@ -1,48 +1,45 @@
 //! The staged reproduction (paper §IV): collect → meta-train → meta-test → table/figures.
 //!
 //! Stages, each in its own directory of the output and each reused when already finished
-//! there (a `stage.json` marker holding the stage's resolved settings is written last; a
-//! stage whose marker is missing or differs runs again — meta-training continues from its
-//! last complete epoch):
+//! there (a stage whose marker is missing or differs runs again — meta-training continues
+//! from its last complete epoch):
 //!
 //! 1. `data/`: the train and test tasks' datasets ([`crate::collect`]).
 //! 2. `runs/<algo>/seed-K/`: MAML meta-training of the four meta algorithms on the train
 //!    tasks; `runs/tasks-N/m-ctde-cqr/seed-K/` for Fig. 2b (first N train tasks).
 //! 3. `eval/main/<algo>/`: meta-test of all ten algorithms plus RW and det, with the extra
 //!    CVaR rows of the CQR learners; `eval/size-R/…` (Fig. 2a), `eval/tasks-N/…` (Fig. 2b).
+//!    Each seed's rows are in `seed-K/rows.json`; the report merges them into the
+//!    evaluation's `metrics.json`, `metrics.csv` and `summary.json`.
 //! 4. The λ sweep of Fig. 2c: `data-lambda/lambda-L/` holds the datasets of the first
 //!    `lambda_tasks` test layouts with λ set to L (same behaviour, sizes and per-task
 //!    seeds); `eval/lambda-L/<algo>/` the meta-test of M-CTDE-CQR and CTDE-CQR on them.
 //! 5. `table1.md`, `table1.csv`, `fig2c_lambda.csv`, `figures/*`, `report.md`.
 //!
-//! Stages call typed functions and hand tasks over in memory. A meta-training run's marker
-//! also holds the SHA-256 of its collection's `tasks.json`, and an evaluation's marker the
-//! marker of its collection and of the runs it starts from, so re-collected data or a
-//! re-run meta-training invalidate them. A reproduction first removes the temporary files
-//! killed writers left in its directories.
+//! Each stage is split into the jobs of a [`Plan`] (one dataset task, one meta-training
+//! seed, one evaluation seed, the report; [`crate::plan`]), and [`reproduce`] is the local
+//! executor of that plan: the same jobs that `mcqr-cli job` and the Ray executor run.
+//! A job is reused when its marker (`stage.json`: its settings and the SHA-256 of its
+//! outputs, written last) matches. A meta-training run's key also holds the SHA-256 of its
+//! collection's `tasks.json`, and an evaluation's the marker of its collection and of the
+//! run it starts from, so re-collected data or a re-run meta-training invalidate them.
 
-use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use cqr_learn::loss::{LossConvention, LossKind, TdLoss};
-use cqr_learn::maml::{EpochMetrics, MetaConfig, RunHooks, RunOptions, TaskData, meta_train};
+use cqr_learn::maml::{MetaConfig, TaskData};
 use cqr_learn::{Algorithm, Risk};
 use serde::{Deserialize, Serialize};
-use uav_env::{EnvConfig, SplitSizes, Task};
+use uav_env::{EnvConfig, SplitSizes};
 
-use crate::collect::{
-    CollectPlan, CollectSettings, Existing, TaskSource, collect, plan as collect_plan,
-};
+use crate::collect::CollectSettings;
 use crate::config::ExperimentConfig;
-use crate::hooks::{Bar, Progress};
-use crate::io::{remove_stale_temps_under, write_atomic};
-use crate::meta_test::{
-    BaselineName, EvalAlgo, EvalConfig, EvalOutput, Init, TestTask, evaluate_tasks,
-    load_test_tasks, units,
-};
-use crate::parallel::parallel_try_map;
+use crate::hooks::Progress;
+use crate::io::remove_stale_temps_under;
+use crate::meta_test::{BaselineName, EvalAlgo, EvalConfig, EvalOutput, Init};
+use crate::plan::{Executor, Plan};
 
 /// Salt of the meta-training seeds (`seed ^ SALT ^ (seed index << 16) ^ train tasks`),
 /// named with the protocol's other salts.
@@ -68,36 +65,6 @@ pub fn cvar_algos() -> [Algorithm; 4] {
     ]
 }
 
-/// Marker of a finished stage: its settings, written last.
-#[derive(Debug, Serialize, Deserialize)]
-struct StageMarker {
-    key: serde_json::Value,
-    seconds: f64,
-}
-
-/// The key of the finished stage in `dir`, if any.
-fn marker_key(dir: &Path) -> Option<serde_json::Value> {
-    std::fs::read_to_string(dir.join("stage.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<StageMarker>(&t).ok())
-        .map(|m| m.key)
-}
-
-fn marker_matches(dir: &Path, key: &serde_json::Value) -> bool {
-    marker_key(dir).is_some_and(|k| &k == key)
-}
-
-fn write_marker(dir: &Path, key: &serde_json::Value, seconds: f64) -> Result<()> {
-    let m = StageMarker {
-        key: key.clone(),
-        seconds,
-    };
-    write_atomic(
-        &dir.join("stage.json"),
-        serde_json::to_string_pretty(&m)?.as_bytes(),
-    )
-}
-
 /// The collection settings of a config (train and test tasks sampled from its seed).
 pub fn collect_settings(c: &ExperimentConfig, jobs: usize) -> Result<CollectSettings> {
     let mut s = CollectSettings::new(c.behaviour()?);
@@ -112,28 +79,6 @@ pub fn collect_settings(c: &ExperimentConfig, jobs: usize) -> Result<CollectSett
     s.collection_penalty = c.data.collection_penalty;
     s.jobs = jobs;
     Ok(s)
-}
-
-/// Stage 1 (and 4a): one collection into `dir`, or its finished output.
-fn stage_collect(
-    what: &str,
-    settings: &CollectSettings,
-    dir: &Path,
-    progress: &dyn Progress,
-) -> Result<CollectPlan> {
-    let plan = collect_plan(settings).with_context(|| format!("stage {what}"))?;
-    let key = serde_json::to_value(&plan)?;
-    if dir.join("tasks.json").is_file() && marker_matches(dir, &key) {
-        progress.stage_done(what, true, 0.0);
-        return Ok(plan);
-    }
-    let t = Instant::now();
-    // Finished task files of an interrupted collection of the same plan are kept.
-    collect(&plan, dir, settings.jobs, Existing::Resume, progress)
-        .with_context(|| format!("stage {what}"))?;
-    write_marker(dir, &key, t.elapsed().as_secs_f64())?;
-    progress.stage_done(what, false, t.elapsed().as_secs_f64());
-    Ok(plan)
 }
 
 /// The train tasks of a finished collection, through its verified manifest.
@@ -154,18 +99,6 @@ pub struct MetaRun {
     pub tasks: usize,
     /// Run directory.
     pub dir: PathBuf,
-}
-
-struct BarHooks<'a>(&'a dyn Bar);
-
-impl RunHooks for BarHooks<'_> {
-    fn on_start(&mut self, done: usize, _total: usize) {
-        self.0.inc(done as u64);
-    }
-    fn on_epoch(&mut self, _m: &EpochMetrics) -> ControlFlow<()> {
-        self.0.inc(1);
-        ControlFlow::Continue(())
-    }
 }
 
 /// The loss settings of `algo` under `c`, with those its loss does not read at their
@@ -201,62 +134,8 @@ pub fn meta_config(c: &ExperimentConfig, env: &EnvConfig, r: &MetaRun) -> MetaCo
 
 /// The marker key of a meta-training run: its settings and its data (the SHA-256 of the
 /// collection's `tasks.json`).
-fn meta_key(cfg: &MetaConfig, data_sha256: &str) -> serde_json::Value {
+pub(crate) fn meta_key(cfg: &MetaConfig, data_sha256: &str) -> serde_json::Value {
     serde_json::json!({"meta": cfg, "data": data_sha256})
-}
-
-/// Stage 2: every meta-training run, on worker threads (each run is single-threaded).
-/// `data_sha256` identifies the collection `train` comes from.
-fn stage_meta(
-    c: &ExperimentConfig,
-    env: &EnvConfig,
-    (train, data_sha256): (&[TaskData], &str),
-    runs: &[MetaRun],
-    jobs: usize,
-    progress: &dyn Progress,
-) -> Result<()> {
-    let what = |r: &MetaRun| format!("meta-train {} seed {} ({} tasks)", r.algo, r.seed, r.tasks);
-    let todo: Vec<&MetaRun> = runs
-        .iter()
-        .filter(|r| {
-            let key = meta_key(&meta_config(c, env, r), data_sha256);
-            let done = marker_matches(&r.dir, &key);
-            if done {
-                progress.stage_done(&what(r), true, 0.0);
-            }
-            !done
-        })
-        .collect();
-    if todo.is_empty() {
-        return Ok(());
-    }
-    let bar = progress.bar((todo.len() * c.meta.epochs) as u64, "meta-train");
-    parallel_try_map(&todo, jobs, |_, r| {
-        let t = Instant::now();
-        let cfg = meta_config(c, env, r);
-        let tasks = &train[..r.tasks];
-        let resume = r.dir.join("config.json").is_file();
-        let mut hooks = BarHooks(bar.as_ref());
-        let opts = RunOptions::new(&r.dir).with_data(data_sha256);
-        let first = meta_train(&cfg, tasks, &opts.clone().resuming(resume), &mut hooks);
-        if first.is_err() && resume {
-            // A run of other settings or other data: start it over.
-            std::fs::remove_dir_all(&r.dir)
-                .with_context(|| format!("clearing {}", r.dir.display()))?;
-            meta_train(&cfg, tasks, &opts, &mut hooks).with_context(|| what(r))?;
-        } else {
-            first.with_context(|| what(r))?;
-        }
-        write_marker(
-            &r.dir,
-            &meta_key(&cfg, data_sha256),
-            t.elapsed().as_secs_f64(),
-        )?;
-        progress.stage_done(&what(r), false, t.elapsed().as_secs_f64());
-        Ok(())
-    })?;
-    bar.finish();
-    Ok(())
 }
 
 /// One evaluation to do.
@@ -264,47 +143,14 @@ fn stage_meta(
 pub struct EvalJob {
     /// Its name in the log.
     pub name: String,
+    /// Which evaluation of the protocol: `main`, `size-R`, `tasks-N` or `lambda-L`.
+    pub variant: String,
+    /// File-system name of the algorithm (`m-ctde-cqr`, `rw`).
+    pub slug: String,
     /// Its output directory.
     pub dir: PathBuf,
     /// Its settings.
     pub cfg: EvalConfig,
-}
-
-/// Stage 3: one evaluation (all cores across its tasks × seeds), or its finished output.
-fn stage_eval(
-    job: &EvalJob,
-    env: &EnvConfig,
-    tasks: &[TestTask],
-    progress: &dyn Progress,
-) -> Result<EvalOutput> {
-    let inits: Vec<Option<String>> = match &job.cfg.init {
-        Init::Random => Vec::new(),
-        Init::Run(dir) => (0..job.cfg.seeds)
-            .map(|s| std::fs::read_to_string(dir.join(format!("seed-{s}")).join("stage.json")).ok())
-            .collect(),
-    };
-    let key = serde_json::json!({"eval": serde_json::to_value(&job.cfg)?, "inits": inits,
-        "data": marker_key(&job.cfg.data)});
-    if marker_matches(&job.dir, &key)
-        && let Ok(text) = std::fs::read_to_string(job.dir.join("metrics.json"))
-        && let Ok(o) = serde_json::from_str::<EvalOutput>(&text)
-    {
-        progress.stage_done(&job.name, true, 0.0);
-        return Ok(o);
-    }
-    let t = Instant::now();
-    let bar = progress.bar(units(&job.cfg, tasks.len()), &job.name);
-    let o = evaluate_tasks(&job.cfg, env, tasks, bar.as_ref()).with_context(|| job.name.clone())?;
-    bar.finish();
-    crate::meta_test::write_output(&job.dir, &o)?;
-    write_marker(&job.dir, &key, t.elapsed().as_secs_f64())?;
-    progress.stage_done(&job.name, false, t.elapsed().as_secs_f64());
-    // Go on from the stored rows, as a rerun that reuses this stage does: JSON need not
-    // give back the last bit of every float, and the tables must not depend on whether
-    // a stage ran or was reused (byte-identical outputs on reuse).
-    let text = std::fs::read_to_string(job.dir.join("metrics.json"))
-        .with_context(|| format!("reading back {}", job.dir.join("metrics.json").display()))?;
-    Ok(serde_json::from_str(&text)?)
 }
 
 /// All outputs of the evaluations, by purpose.
@@ -362,14 +208,14 @@ fn eval_cfg(
 }
 
 /// Directory of the λ sweep's datasets for `lambda`.
-fn lambda_data_dir(root: &Path, lambda: f64) -> PathBuf {
+pub(crate) fn lambda_data_dir(root: &Path, lambda: f64) -> PathBuf {
     root.join(format!("lambda-{lambda}"))
 }
 
 /// Where a reproduction keeps its stages. One directory holds all of them by default;
 /// an ablation points several configurations at shared data and run directories (the
 /// stage markers keep a stage that belongs to other settings from being reused).
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Layout {
     /// Table, figures, report, `config.toml` and `eval/`.
     pub out: PathBuf,
@@ -423,16 +269,35 @@ pub fn short_key<T: Serialize>(v: &T) -> String {
     format!("{h:016x}")
 }
 
-/// The whole plan of a reproduction: its runs and evaluations.
-struct Plan {
-    runs: Vec<MetaRun>,
-    main: Vec<EvalJob>,
-    sizes: Vec<(usize, EvalJob)>,
-    counts: Vec<(usize, EvalJob)>,
-    lambdas: Vec<(f64, EvalJob)>,
+/// The meta-training runs and evaluations of a reproduction, with their typed settings
+/// (what the jobs of its [`crate::plan::Plan`] run).
+pub(crate) struct Stages {
+    /// Meta-training runs: the four meta algorithms per seed, then Fig. 2b's.
+    pub(crate) runs: Vec<MetaRun>,
+    /// The main evaluations, Table I order.
+    pub(crate) main: Vec<EvalJob>,
+    /// Fig. 2a: (rows, evaluation).
+    pub(crate) sizes: Vec<(usize, EvalJob)>,
+    /// Fig. 2b: (train tasks, evaluation).
+    pub(crate) counts: Vec<(usize, EvalJob)>,
+    /// Fig. 2c: (λ, evaluation).
+    pub(crate) lambdas: Vec<(f64, EvalJob)>,
 }
 
-fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> {
+impl Stages {
+    /// Every evaluation, in report order.
+    pub(crate) fn evals(&self) -> impl Iterator<Item = &EvalJob> {
+        self.main
+            .iter()
+            .chain(self.sizes.iter().map(|(_, j)| j))
+            .chain(self.counts.iter().map(|(_, j)| j))
+            .chain(self.lambdas.iter().map(|(_, j)| j))
+    }
+}
+
+/// The runs and evaluations of `c` laid out by `layout`.
+pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
+    let jobs = 1;
     let data = layout.data.clone();
     let seeds = c.meta_test.seeds;
     let mut runs = Vec::new();
@@ -520,6 +385,8 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
         }
         main.push(EvalJob {
             name: format!("eval {}", algo.label()),
+            variant: "main".into(),
+            slug: algo.slug(),
             dir: layout.eval_dir("main", &algo.slug(), &cfg),
             cfg,
         });
@@ -545,6 +412,8 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
                     r,
                     EvalJob {
                         name: format!("eval {} on {r} rows", a.name().to_uppercase()),
+                        variant: format!("size-{r}"),
+                        slug: a.name().into(),
                         dir: layout.eval_dir(&format!("size-{r}"), a.name(), &cfg),
                         cfg,
                     },
@@ -565,6 +434,8 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
                 n,
                 EvalJob {
                     name: format!("eval M-CTDE-CQR from {n} train tasks"),
+                    variant: format!("tasks-{n}"),
+                    slug: Algorithm::MCtdeCqr.name().into(),
                     dir: layout.eval_dir(&format!("tasks-{n}"), Algorithm::MCtdeCqr.name(), &cfg),
                     cfg,
                 },
@@ -586,6 +457,8 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
                     l,
                     EvalJob {
                         name: format!("eval {} at λ = {l}", a.name().to_uppercase()),
+                        variant: format!("lambda-{l}"),
+                        slug: a.name().into(),
                         dir: layout.eval_dir(&format!("lambda-{l}"), a.name(), &cfg),
                         cfg,
                     },
@@ -593,7 +466,7 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
             }
         }
     }
-    Ok(Plan {
+    Ok(Stages {
         runs,
         main,
         sizes,
@@ -606,7 +479,7 @@ fn plan_all(c: &ExperimentConfig, layout: &Layout, jobs: usize) -> Result<Plan> 
 /// order (collections, meta-trainings, evaluations). Shows where a configuration's
 /// stages live and which it shares (`ablation --list`).
 pub fn stage_dirs(c: &ExperimentConfig, layout: &Layout) -> Result<Vec<(String, PathBuf)>> {
-    let plan = plan_all(c, layout, 1)?;
+    let plan = stages(c, layout)?;
     let mut v = vec![("collect".to_string(), layout.data.clone())];
     if c.figures.enabled {
         for &l in &c.figures.lambdas {
@@ -622,13 +495,7 @@ pub fn stage_dirs(c: &ExperimentConfig, layout: &Layout) -> Result<Vec<(String, 
             r.dir.clone(),
         ));
     }
-    let evals = plan
-        .main
-        .iter()
-        .chain(plan.sizes.iter().map(|(_, j)| j))
-        .chain(plan.counts.iter().map(|(_, j)| j))
-        .chain(plan.lambdas.iter().map(|(_, j)| j));
-    for j in evals {
+    for j in plan.evals() {
         v.push((j.name.clone(), j.dir.clone()));
     }
     Ok(v)
@@ -636,7 +503,7 @@ pub fn stage_dirs(c: &ExperimentConfig, layout: &Layout) -> Result<Vec<(String, 
 
 /// Splits an evaluation with extra acting rules into one output per label (the main one
 /// first), each with its own table at its own last epoch.
-fn split_by_label(o: EvalOutput) -> Vec<EvalOutput> {
+pub(crate) fn split_by_label(o: EvalOutput) -> Vec<EvalOutput> {
     let mut labels: Vec<String> = Vec::new();
     for r in &o.rows {
         if !labels.contains(&r.algo) {
@@ -661,7 +528,8 @@ fn split_by_label(o: EvalOutput) -> Vec<EvalOutput> {
 }
 
 /// Runs the reproduction of `c` into `out` on `jobs` threads and writes its table,
-/// figures and report. `extra` are further Table I rows (e.g. Python baselines scored on
+/// figures and report: the plan of `c` ([`Plan::build`], paths relative to `out`) run by
+/// the local executor [`run_locally`]. `extra` are further Table I rows (e.g. Python baselines scored on
 /// the same episodes), shown after ours.
 pub fn reproduce(
     c: &ExperimentConfig,
@@ -670,7 +538,8 @@ pub fn reproduce(
     extra: &[PathBuf],
     progress: &dyn Progress,
 ) -> Result<Results> {
-    reproduce_in(c, &Layout::single(out), jobs, extra, progress)
+    let plan = Plan::build(c, &Layout::single(Path::new("")), extra)?;
+    run_locally(&plan, out, jobs, progress)
 }
 
 /// Table I rows from a rows file (`mcqr-score-rows`, e.g. a Python baseline scored with
@@ -709,7 +578,8 @@ pub fn extra_rows(path: &Path, data: &Path, c: &ExperimentConfig) -> Result<Eval
     })
 }
 
-/// [`reproduce`] with the stages where `layout` says.
+/// [`reproduce`] with the stages where `layout` says (paths as given, relative to the
+/// working directory).
 pub fn reproduce_in(
     c: &ExperimentConfig,
     layout: &Layout,
@@ -717,130 +587,41 @@ pub fn reproduce_in(
     extra: &[PathBuf],
     progress: &dyn Progress,
 ) -> Result<Results> {
-    c.validate()?;
-    let out = &layout.out;
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let plan = Plan::build(c, layout, extra)?;
+    run_locally(&plan, Path::new(""), jobs, progress)
+}
+
+/// The local executor: every job of `plan` (paths under `root`) on `jobs` threads in
+/// dependency order, finished jobs skipped, then the results. It first removes the
+/// temporary files killed writers left in the plan's directories and writes `plan.json`
+/// into the output directory, so the same plan can be continued job by job.
+pub fn run_locally(
+    plan: &Plan,
+    root: &Path,
+    jobs: usize,
+    progress: &dyn Progress,
+) -> Result<Results> {
+    let started = Instant::now();
+    let c = &plan.config;
+    let l = &plan.layout;
+    let out = root.join(&l.out);
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     // What a killed reproduction left half-written (the stages' own files are written
     // atomically, so only temporary files can be left over).
-    for dir in [out, &layout.data, &layout.lambda_data, &layout.runs] {
-        remove_stale_temps_under(dir)?;
+    for dir in [&l.out, &l.data, &l.lambda_data, &l.runs] {
+        remove_stale_temps_under(&root.join(dir))?;
     }
-    write_atomic(&out.join("config.toml"), c.to_toml().as_bytes())?;
-    let started = Instant::now();
-    let data = layout.data.clone();
-    let plan = plan_all(c, layout, jobs)?;
-    let lambdas = if c.figures.enabled {
-        c.figures.lambdas.clone()
-    } else {
-        Vec::new()
-    };
-    progress.stages(
-        1 + lambdas.len()
-            + plan.runs.len()
-            + plan.main.len()
-            + plan.sizes.len()
-            + plan.counts.len()
-            + plan.lambdas.len()
-            + 1,
-    );
+    let exec = Executor::new(plan, root)?;
+    plan.write(&out)?;
+    progress.stages(plan.jobs.len());
     progress.line(&format!(
-        "reproduce `{}` ({} train / {} test tasks, {}+{} transitions of `{}`, {} meta-epochs ({}, {}), loss convention {}, α {}, {} fine-tune epochs, {} episodes, {} seed(s)) into {}",
+        "reproduce `{}` ({} train / {} test tasks, {}+{} transitions of `{}`, {} meta-epochs ({}, {}), loss convention {}, α {}, {} fine-tune epochs, {} episodes, {} seed(s)) into {}: {} jobs",
         c.name, c.data.train_tasks, c.data.test_tasks, c.data.support, c.data.query, c.data.behaviour,
         c.meta.epochs, c.meta.mode, c.meta.budget, c.learner.convention, c.learner.alpha,
-        c.meta_test.curve_epochs, c.meta_test.episodes, c.meta_test.seeds, out.display()
+        c.meta_test.curve_epochs, c.meta_test.episodes, c.meta_test.seeds, out.display(), plan.jobs.len()
     ));
-
-    // ---- 1. collect (and the λ sweep's datasets) ----
-    let settings = collect_settings(c, jobs)?;
-    let cplan = stage_collect("collect", &settings, &data, progress)?;
-    let k = c.figures.lambda_tasks.min(cplan.test.len());
-    for &l in &lambdas {
-        let tasks: Vec<Task> = cplan.test[..k]
-            .iter()
-            .map(|e| Task {
-                lambda: l,
-                ..e.task.clone()
-            })
-            .collect();
-        let mut s = settings.clone();
-        s.train_tasks = Some(0);
-        s.test_tasks = Some(k);
-        s.config = Some(cplan.config.clone());
-        s.tasks = TaskSource::Given {
-            train: Vec::new(),
-            test: tasks,
-            label: format!("the first {k} test layouts with λ = {l}"),
-        };
-        stage_collect(
-            &format!("collect λ = {l}"),
-            &s,
-            &lambda_data_dir(&layout.lambda_data, l),
-            progress,
-        )?;
-    }
-
-    // ---- 2. meta-train ----
-    let train = load_train_tasks(&data)?;
-    let (_, data_sha256) =
-        uav_env::Manifest::read_with_sha256(&data).map_err(|e| anyhow::anyhow!("{e}"))?;
-    stage_meta(
-        c,
-        &cplan.config,
-        (&train, &data_sha256),
-        &plan.runs,
-        jobs,
-        progress,
-    )?;
-    drop(train);
-
-    // ---- 3. meta-test ----
-    let (env, tasks) = load_test_tasks(&data, None, None)?;
-    let mut main = Vec::new();
-    let mut risk_rows = Vec::new();
-    for j in &plan.main {
-        let mut outs = split_by_label(stage_eval(j, &env, &tasks, progress)?).into_iter();
-        main.extend(outs.next());
-        risk_rows.extend(outs);
-    }
-    main.extend(risk_rows);
-    for p in extra {
-        main.push(extra_rows(p, &data, c)?);
-    }
-    let mut by_size: Vec<(usize, Vec<EvalOutput>)> = Vec::new();
-    for (r, j) in &plan.sizes {
-        let (_, t) = load_test_tasks(&data, None, Some(*r))?;
-        let o = stage_eval(j, &env, &t, progress)?;
-        match by_size.iter_mut().find(|(rr, _)| rr == r) {
-            Some((_, v)) => v.push(o),
-            None => by_size.push((*r, vec![o])),
-        }
-    }
-    let mut task_counts = Vec::new();
-    for (n, j) in &plan.counts {
-        task_counts.push((*n, stage_eval(j, &env, &tasks, progress)?));
-    }
-    drop(tasks);
-    let mut by_lambda: Vec<(f64, Vec<EvalOutput>)> = Vec::new();
-    for &l in &lambdas {
-        let (lenv, t) = load_test_tasks(&lambda_data_dir(&layout.lambda_data, l), None, None)?;
-        let mut outs = Vec::new();
-        for (_, j) in plan.lambdas.iter().filter(|(ll, _)| *ll == l) {
-            outs.push(stage_eval(j, &lenv, &t, progress)?);
-        }
-        by_lambda.push((l, outs));
-    }
-
-    // ---- 4. table, figures, report ----
-    let t = Instant::now();
-    let results = Results {
-        config: c.clone(),
-        main,
-        sizes: by_size,
-        task_counts,
-        lambdas: by_lambda,
-        wall_s: started.elapsed().as_secs_f64(),
-    };
-    crate::report::write_all(out, &results)?;
-    progress.stage_done("table1, figures, report", false, t.elapsed().as_secs_f64());
-    Ok(results)
+    exec.run_all(jobs, progress)?;
+    let mut res = exec.results()?;
+    res.wall_s = started.elapsed().as_secs_f64();
+    Ok(res)
 }

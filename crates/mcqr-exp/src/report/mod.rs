@@ -76,8 +76,7 @@ pub fn write_all(out: &Path, res: &Results) -> Result<()> {
     writeln!(r, "# M-CQR reproduction report (`{}`)\n", p.name)?;
     writeln!(
         r,
-        "Produced by `mcqr-cli reproduce` in {:.0} s of wall time (this invocation; reused stages cost nothing). Settings: [`config.toml`](config.toml) (rerun with `mcqr-cli reproduce --config config.toml`).\n",
-        res.wall_s
+        "Produced by the jobs of [`plan.json`](plan.json) (`mcqr-cli reproduce`, `mcqr-cli job` or the Ray executor: every executor gives the same bytes). Settings: [`config.toml`](config.toml) (rerun with `mcqr-cli reproduce --config config.toml`).\n"
     )?;
     writeln!(r, "## Settings\n")?;
     writeln!(

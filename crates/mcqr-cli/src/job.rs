@@ -1,0 +1,64 @@
+//! `mcqr-cli job`: runs one job of a plan (`mcqr-cli plan`), idempotently: a job whose
+//! outputs are finished and verified is skipped, and every file is written atomically.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use clap::Args;
+use mcqr_exp::plan::{Executor, Outcome, Plan};
+
+use crate::progress::Bars;
+
+/// Flags of `mcqr-cli job`.
+#[derive(Debug, Args)]
+pub struct JobArgs {
+    /// The plan, `DIR/plan.json` of `mcqr-cli plan`; its paths are relative to `DIR`.
+    #[arg(long, value_name = "FILE")]
+    plan: PathBuf,
+    /// Id of the job to run (`--list` shows them), e.g. `collect/train-003`.
+    #[arg(long, value_name = "ID", required_unless_present = "list")]
+    id: Option<String>,
+    /// List the plan's jobs (id, kind, estimated seconds, cores, dependencies) and exit.
+    #[arg(long, conflicts_with = "id")]
+    list: bool,
+}
+
+/// Runs `mcqr-cli job`.
+pub fn run(args: JobArgs) -> Result<()> {
+    let plan = Plan::load(&args.plan)?;
+    let root = args.plan.parent().unwrap_or(Path::new(""));
+    let Some(id) = args.id else {
+        for j in &plan.jobs {
+            println!(
+                "{:<40} {:<16} {:>9.1} s  {} cpu  <- {}",
+                j.id,
+                serde_json::to_value(j.kind)?.as_str().unwrap_or(""),
+                j.cost_s,
+                j.num_cpus,
+                j.deps.join(" ")
+            );
+        }
+        return Ok(());
+    };
+    let job = plan.job(&id)?;
+    // Temporary files that killed writers of this job left (those of live writers stay).
+    for o in &job.outputs {
+        let p = root.join(o);
+        for dir in [Some(p.as_path()), p.parent()].into_iter().flatten() {
+            if dir.is_dir() {
+                mcqr_exp::io::remove_stale_temps(dir)?;
+            }
+        }
+    }
+    let exec = Executor::new(&plan, root)?;
+    let bars = Bars::new(&id);
+    mcqr_exp::hooks::Progress::stages(&bars, 1);
+    let outcome = exec.run_job(&id, &bars)?;
+    bars.finish();
+    // The last line is for executors: they parse the job's own time from it.
+    match outcome {
+        Outcome::Ran(s) => println!("job {id}: ran {s:.3} s"),
+        Outcome::Reused => println!("job {id}: reused (outputs finished and verified)"),
+    }
+    Ok(())
+}

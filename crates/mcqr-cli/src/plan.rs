@@ -1,0 +1,96 @@
+//! `mcqr-cli plan`: the reproduction as a job graph, `DIR/plan.json` ([`mcqr_exp::plan`]),
+//! for `mcqr-cli job`, the Ray executor (`python -m mcqr_env.ray`) or a Slurm job array.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Result, bail};
+use clap::Args;
+use mcqr_exp::io::write_atomic;
+use mcqr_exp::pipeline::Layout;
+use mcqr_exp::plan::{JobKind, PLAN_FILE, Plan};
+
+use crate::reproduce::config_of;
+
+/// Flags of `mcqr-cli plan`.
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// Scale, as `reproduce --preset`: `tiny`, `quick` (the default), `medium` or `paper`.
+    #[arg(long, value_name = "NAME", conflicts_with = "config")]
+    preset: Option<String>,
+    /// A TOML config (any preset field; `reproduce --print-config` prints one).
+    #[arg(long, value_name = "FILE.toml")]
+    config: Option<PathBuf>,
+    /// Seeds (overrides the config's `meta_test.seeds`).
+    #[arg(long, value_name = "N")]
+    seeds: Option<usize>,
+    /// Further Table I rows files (as `reproduce --extra-rows`), read by the report job.
+    #[arg(long, value_name = "FILE")]
+    extra_rows: Vec<PathBuf>,
+    /// Output directory of the reproduction: `plan.json` and `config.toml` are written
+    /// into it, and every path of the plan is relative to it.
+    #[arg(long, value_name = "DIR", default_value = "reproduce-out")]
+    out: PathBuf,
+    /// Also print the dependency waves on stdout, one line per wave holding its job ids
+    /// separated by spaces: every job of a line can run once the lines above are done
+    /// (one Slurm job array per line).
+    #[arg(long)]
+    print_waves: bool,
+    /// Replace a plan of another config or version in `--out` (its finished jobs are
+    /// still reused where they match).
+    #[arg(long)]
+    force: bool,
+}
+
+/// Refuses to replace `dir`'s plan by one of another config, unless `force`.
+fn check_existing(dir: &Path, plan: &Plan, force: bool) -> Result<()> {
+    let path = dir.join(PLAN_FILE);
+    if force || !path.exists() {
+        return Ok(());
+    }
+    match Plan::load(&path) {
+        Ok(old) if old == *plan => Ok(()),
+        Ok(old) => bail!(
+            "--out {}: holds the plan of another config (config SHA-256 {}, `{}`; this one {}, `{}`); choose another --out, or pass --force to replace it",
+            dir.display(),
+            old.config_sha256,
+            old.config.name,
+            plan.config_sha256,
+            plan.config.name
+        ),
+        Err(e) => bail!(
+            "--out {}: holds a plan this binary does not accept ({e:#}); pass --force to replace it",
+            dir.display()
+        ),
+    }
+}
+
+/// Runs `mcqr-cli plan`.
+pub fn run(args: PlanArgs) -> Result<()> {
+    let c = config_of(args.preset.as_deref(), args.config.as_ref(), args.seeds)?;
+    let plan = Plan::build(&c, &Layout::single(Path::new("")), &args.extra_rows)?;
+    check_existing(&args.out, &plan, args.force)?;
+    write_atomic(&args.out.join("config.toml"), c.to_toml().as_bytes())?;
+    plan.write(&args.out)?;
+    let count = |k: JobKind| plan.jobs.iter().filter(|j| j.kind == k).count();
+    let waves = plan.waves();
+    let work: f64 = plan.jobs.iter().map(|j| j.cost_s).sum();
+    eprintln!(
+        "{}: {} jobs ({} collect tasks, {} manifests, {} meta-training seeds, {} evaluation seeds, 1 report) in {} waves; estimated {:.0} s of work on one core, critical path {:.0} s",
+        args.out.join(PLAN_FILE).display(),
+        plan.jobs.len(),
+        count(JobKind::CollectTask),
+        count(JobKind::CollectManifest),
+        count(JobKind::MetaTrain),
+        count(JobKind::Eval),
+        waves.len(),
+        work,
+        plan.critical_path_s()
+    );
+    if args.print_waves {
+        for w in &waves {
+            let ids: Vec<&str> = w.iter().map(|j| j.id.as_str()).collect();
+            println!("{}", ids.join(" "));
+        }
+    }
+    Ok(())
+}
