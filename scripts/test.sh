@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The project's test command (README): Rust tests and bench builds in the one release
 # profile (burn compiles once), then the Python package installed into a fresh virtual
-# environment as a user would, and its pytest suite (warnings are errors).
+# environment as a user would (with the `ray` extra), and its pytest suite (warnings are
+# errors), which runs the reproduction's plan on a local Ray with the mcqr-cli built here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -15,7 +16,10 @@ echo "== Python: fresh venv, pip install ./crates/pyenv, pytest"
 venv="${MCQR_TEST_VENV:-$(mktemp -d)/venv}"
 python3 -m venv "$venv"
 "$venv/bin/python" -m pip install --quiet --upgrade pip
-"$venv/bin/python" -m pip install --quiet './crates/pyenv[test]' mcap mcap-protobuf-support
+"$venv/bin/python" -m pip install --quiet './crates/pyenv[test,ray]' mcap mcap-protobuf-support
+# The Ray executor's tests run the mcqr-cli that `cargo test` built (CARGO_TARGET_DIR honoured).
+target_dir="$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')"
+export MCQR_CLI="$target_dir/release/mcqr-cli"
 # One pytest run per suite: pytest takes its config (filterwarnings = error) from the
 # suite's own pyproject.toml; the MCAP decode suite has none, so -W error is explicit.
 "$venv/bin/python" -m pytest -q crates/pyenv/tests
