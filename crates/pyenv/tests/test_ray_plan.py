@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import re
 import shutil
 import stat
 import subprocess
@@ -57,7 +58,7 @@ def outputs(root: Path) -> Dict[str, bytes]:
 
 def killing_cli(tmp: Path, cli: str, job: str) -> Path:
     """A stand-in for mcqr-cli that, the first time it runs ``job``, starts it, then
-    SIGKILLs the Ray worker that called it and the job mid-way."""
+    SIGKILLs the Ray worker that called it (its parent) and the job mid-way."""
     flag = tmp / "killed-once"
     wrapper = tmp / "mcqr-cli-killer"
     wrapper.write_text(
@@ -65,7 +66,7 @@ def killing_cli(tmp: Path, cli: str, job: str) -> Path:
 if [ "$1" = job ] && [ "$5" = "{job}" ] && [ ! -e "{flag}" ]; then
   touch "{flag}"
   "{cli}" "$@" &
-  sleep 0.2
+  sleep 0.05
   kill -9 $PPID $!
   exit 1
 fi
@@ -99,7 +100,8 @@ def test_two_workers_with_a_killed_worker_give_the_bytes_of_reproduce(
     )
     assert r.returncode == 0, r.stdout + r.stderr
     assert (tmp_path / "killed-once").exists(), "the worker was killed"
-    assert "ray reproduce: 58 jobs (0 reused)" in r.stdout, r.stdout
+    # The retried job ran again, or found the killed run's outputs finished and verified.
+    assert re.search(r"ray reproduce: 58 jobs \([01] reused\)", r.stdout), r.stdout
     got = outputs(out)
     assert sorted(got) == sorted(want)
     differ: List[str] = [k for k in want if want[k] != got[k]]

@@ -175,7 +175,10 @@ def run_plan(
     progress: bool = True,
 ) -> Dict[str, Any]:
     """Runs every job of ``plan`` (a ``plan.json``) on Ray; returns a summary: wall
-    seconds, the sum of the jobs' own seconds, per-job times and how many were reused.
+    seconds (``ray_init_s`` of them starting or joining Ray), the sum of the jobs' own
+    seconds (``job_s``, as ``mcqr-cli job`` measures them) and of their tasks' (``task_s``:
+    the ``mcqr-cli job`` process as the worker sees it), per-job times, how many were
+    reused.
 
     ``address``: a running cluster (``HOST:PORT``, ``auto``); ``None`` starts a local Ray
     with ``workers`` CPUs (default: all). A job failing for a reason other than a dead
@@ -195,10 +198,11 @@ def run_plan(
             ray.init(address=address, log_to_driver=False)
         except ConnectionError as e:
             raise PlanError(f"--address {address}: {e}") from None
+    init_s = time.perf_counter() - started
     try:
-        task = ray.remote(_run_job).options(
-            max_retries=retries, retry_exceptions=[JobKilled]
-        )
+        # Ray's typing says `retry_exceptions: bool`; it takes a list of types too (its docs).
+        remote: Any = ray.remote
+        task = remote(max_retries=retries, retry_exceptions=[JobKilled])(_run_job)
         refs: Dict[str, Any] = {}
         for j in _submission_order(jobs):
             refs[j["id"]] = task.options(num_cpus=j["num_cpus"], name=j["id"]).remote(
@@ -232,6 +236,7 @@ def run_plan(
         "jobs": len(jobs),
         "reused": len(jobs) - len(ran),
         "wall_s": wall,
+        "ray_init_s": init_s,
         "job_s_sum": sum(t["job_s"] for t in ran),
         "task_s_sum": sum(t["task_s"] for t in ran),
         "times": times,
