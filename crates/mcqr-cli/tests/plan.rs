@@ -44,7 +44,11 @@ fn outputs(root: &Path) -> BTreeMap<String, Vec<u8>> {
                 stack.push(path);
                 continue;
             }
-            let rel = path.strip_prefix(root).unwrap().to_string_lossy().into_owned();
+            let rel = path
+                .strip_prefix(root)
+                .unwrap()
+                .to_string_lossy()
+                .into_owned();
             if !rel.ends_with("stage.json") && !rel.ends_with(".lock") {
                 found.insert(rel, std::fs::read(&path).unwrap());
             }
@@ -105,7 +109,15 @@ fn job(plan: &Path, id: &str) -> String {
 fn jobs_in_random_order_give_the_bytes_of_reproduce() {
     let dir = tempfile::tempdir().unwrap();
     let a = dir.path().join("reproduce");
-    ok(&["reproduce", "--preset", "tiny", "--jobs", "2", "--out", p(&a)]);
+    ok(&[
+        "reproduce",
+        "--preset",
+        "tiny",
+        "--jobs",
+        "2",
+        "--out",
+        p(&a),
+    ]);
     let want = outputs(&a);
     assert!(want.keys().any(|k| k.ends_with("seed-1/rows.json")));
 
@@ -121,7 +133,10 @@ fn jobs_in_random_order_give_the_bytes_of_reproduce() {
         for id in line {
             let (_, deps) = all.iter().find(|(j, _)| j == id).unwrap();
             for d in deps {
-                assert!(lines[..w].iter().any(|l| l.contains(&d.as_str())), "{id} <- {d}");
+                assert!(
+                    lines[..w].iter().any(|l| l.contains(&d.as_str())),
+                    "{id} <- {d}"
+                );
             }
         }
     }
@@ -144,14 +159,24 @@ fn jobs_in_random_order_give_the_bytes_of_reproduce() {
     assert!(job(&plan, "eval/main/i-cqr/seed-1").contains("ran"));
     assert_same(&want, &outputs(&b), "after the damaged output was rerun");
     // And reproduce over the finished jobs runs nothing.
-    let o = ok(&["reproduce", "--preset", "tiny", "--jobs", "2", "--out", p(&b)]);
+    let o = ok(&[
+        "reproduce",
+        "--preset",
+        "tiny",
+        "--jobs",
+        "2",
+        "--out",
+        p(&b),
+    ]);
     assert!(o.contains(": 0 stage(s) ran"), "{o}");
 }
 
 /// The tiny preset with longer meta-training, so that a kill lands mid-job.
 fn slow_config(dir: &Path) -> PathBuf {
-    let toml = ok(&["reproduce", "--preset", "tiny", "--print-config"])
-        .replace("epochs = 2\ntasks_per_epoch", "epochs = 100\ntasks_per_epoch");
+    let toml = ok(&["reproduce", "--preset", "tiny", "--print-config"]).replace(
+        "epochs = 2\ntasks_per_epoch",
+        "epochs = 100\ntasks_per_epoch",
+    );
     assert!(toml.contains("epochs = 100"), "{toml}");
     let path = dir.join("slow.toml");
     std::fs::write(&path, toml).unwrap();
@@ -165,13 +190,21 @@ fn a_killed_job_reruns_to_the_bytes_of_an_uninterrupted_one() {
     let base = dir.path().join("base");
     ok(&["plan", "--config", p(&cfg), "--out", p(&base)]);
     let plan = base.join("plan.json");
-    for (id, _) in jobs(&plan).iter().filter(|(id, _)| id.starts_with("collect/")) {
+    for (id, _) in jobs(&plan)
+        .iter()
+        .filter(|(id, _)| id.starts_with("collect/"))
+    {
         job(&plan, id);
     }
     let id = "meta/m-ctde-cqr/seed-1";
     let copy = |name: &str| {
         let to = dir.path().join(name);
-        let status = Command::new("cp").arg("-a").arg(&base).arg(&to).status().unwrap();
+        let status = Command::new("cp")
+            .arg("-a")
+            .arg(&base)
+            .arg(&to)
+            .status()
+            .unwrap();
         assert!(status.success());
         to
     };
@@ -202,7 +235,10 @@ fn a_killed_job_reruns_to_the_bytes_of_an_uninterrupted_one() {
                 "--id",
                 "eval/main/m-ctde-cqr/seed-1",
             ]);
-            assert!(e.contains(&format!("needs job {id}, which is not finished")), "{e}");
+            assert!(
+                e.contains(&format!("needs job {id}, which is not finished")),
+                "{e}"
+            );
             assert!(!killed.join("eval/main/m-ctde-cqr/seed-1").exists());
         }
         job(&killed.join("plan.json"), id);
@@ -226,11 +262,17 @@ fn bad_plans_and_ids_are_clear_errors_that_write_nothing() {
     assert!(e.contains("--id collect/train-999: no such job"), "{e}");
     assert!(e.contains("mcqr-cli job --plan PLAN --list"), "{e}");
     let list = ok(&["job", "--plan", p(&plan), "--list"]);
-    assert!(list.contains("collect/train-001") && list.contains("report"), "{list}");
+    assert!(
+        list.contains("collect/train-001") && list.contains("report"),
+        "{list}"
+    );
 
     // A job whose dependencies are not finished.
     let e = err(&["job", "--plan", p(&plan), "--id", "meta/m-i-cqr/seed-0"]);
-    assert!(e.contains("needs job collect/manifest, which is not finished"), "{e}");
+    assert!(
+        e.contains("needs job collect/manifest, which is not finished"),
+        "{e}"
+    );
 
     // A plan of another version, or whose config was edited.
     let text = std::fs::read_to_string(&plan).unwrap();
@@ -262,5 +304,9 @@ fn bad_plans_and_ids_are_clear_errors_that_write_nothing() {
     // The same config again is fine, and --force replaces.
     ok(&["plan", "--preset", "tiny", "--out", p(&out)]);
     ok(&["plan", "--preset", "quick", "--out", p(&out), "--force"]);
-    assert!(std::fs::read_to_string(&plan).unwrap().contains("\"name\": \"quick\""));
+    assert!(
+        std::fs::read_to_string(&plan)
+            .unwrap()
+            .contains("\"name\": \"quick\"")
+    );
 }

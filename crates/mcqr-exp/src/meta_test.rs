@@ -589,7 +589,10 @@ pub fn evaluate_seed(
     bar: &dyn Bar,
 ) -> Result<Vec<ScoreRow>> {
     if seed >= cfg.seeds {
-        bail!("seed {seed}: must be in 0..{} (the evaluation's seeds)", cfg.seeds);
+        bail!(
+            "seed {seed}: must be in 0..{} (the evaluation's seeds)",
+            cfg.seeds
+        );
     }
     rows_of_seeds(cfg, env, tasks, &[seed], bar)
 }

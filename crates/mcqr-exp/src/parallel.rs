@@ -7,8 +7,8 @@
 //! [`parallel_dag`] hands out a node once its dependencies are done; what each node
 //! computes must not depend on the order (the plan's jobs read only their inputs).
 
-use std::sync::{Condvar, Mutex};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Condvar, Mutex};
 
 use anyhow::Result;
 
@@ -126,9 +126,7 @@ where
                     .ready
                     .iter()
                     .enumerate()
-                    .max_by(|(_, a), (_, b)| {
-                        priority[**a].total_cmp(&priority[**b]).then(b.cmp(a))
-                    })
+                    .max_by(|(_, a), (_, b)| priority[**a].total_cmp(&priority[**b]).then(b.cmp(a)))
                     .expect("a ready node");
                 let i = s.ready.swap_remove(pos);
                 s.running += 1;
@@ -218,7 +216,10 @@ mod tests {
             let order = order.into_inner().unwrap();
             let pos = |i: usize| order.iter().position(|&k| k == i).unwrap();
             assert_eq!(order.len(), 5, "{order:?}");
-            assert!(pos(0) < pos(2) && pos(1) < pos(2) && pos(2) < pos(3), "{order:?}");
+            assert!(
+                pos(0) < pos(2) && pos(1) < pos(2) && pos(2) < pos(3),
+                "{order:?}"
+            );
             if jobs == 1 {
                 assert_eq!(order, [4, 1, 0, 2, 3]);
             }

@@ -37,12 +37,14 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use cqr_learn::maml::{EpochMetrics, RunHooks, RunOptions, meta_train};
 use cqr_learn::Algorithm;
+use cqr_learn::maml::{EpochMetrics, RunHooks, RunOptions, meta_train};
 use serde::{Deserialize, Serialize};
 use uav_env::{Behaviour, EnvConfig, Manifest, ScoreRow, Task};
 
-use crate::collect::{CollectPlan, TaskSource, finish_manifest, finished_file, plan as collect_plan};
+use crate::collect::{
+    CollectPlan, TaskSource, finish_manifest, finished_file, plan as collect_plan,
+};
 use crate::config::ExperimentConfig;
 use crate::hooks::{Bar, Progress};
 use crate::io::write_atomic;
@@ -230,7 +232,9 @@ fn meta_cost(c: &ExperimentConfig, env: &EnvConfig, r: &MetaRun) -> f64 {
         _ => 2.0,
     };
     JOB_BASE_S
-        + cfg.epochs as f64 * cfg.tasks_per_epoch as f64 * (rows / 64.0)
+        + cfg.epochs as f64
+            * cfg.tasks_per_epoch as f64
+            * (rows / 64.0)
             * step_s(c, env, r.algo)
             * hvp
 }
@@ -347,7 +351,11 @@ fn build(c: &ExperimentConfig, layout: &Layout) -> Result<Built> {
             id: format!("{}/manifest", coll.prefix),
             kind: JobKind::CollectManifest,
             label: coll.label.clone(),
-            inputs: coll.plan.entries().map(|e| coll.dir.join(&e.file)).collect(),
+            inputs: coll
+                .plan
+                .entries()
+                .map(|e| coll.dir.join(&e.file))
+                .collect(),
             outputs: rel_files(&coll.dir, &["tasks.json", MARKER]),
             deps: ids,
             cost_s: JOB_BASE_S + 0.02 * coll.plan.entries().count() as f64,
@@ -384,11 +392,9 @@ fn build(c: &ExperimentConfig, layout: &Layout) -> Result<Built> {
             let mut inputs = vec![e.cfg.data.join("tasks.json")];
             if let (Init::Run(root), EvalAlgo::Learned(_)) = (&e.cfg.init, e.cfg.algo) {
                 let dir = root.join(format!("seed-{s}"));
-                let r = st
-                    .runs
-                    .iter()
-                    .find(|r| r.dir == dir)
-                    .with_context(|| format!("{id}: no meta-training run writes {}", dir.display()))?;
+                let r = st.runs.iter().find(|r| r.dir == dir).with_context(|| {
+                    format!("{id}: no meta-training run writes {}", dir.display())
+                })?;
                 deps.push(meta_id(c, r));
                 inputs.push(dir);
             }
@@ -410,7 +416,15 @@ fn build(c: &ExperimentConfig, layout: &Layout) -> Result<Built> {
     }
     let mut outputs = rel_files(
         &layout.out,
-        &["config.toml", "table1.csv", "table1.md", "claims.json", "report.md", "figures", MARKER],
+        &[
+            "config.toml",
+            "table1.csv",
+            "table1.md",
+            "claims.json",
+            "report.md",
+            "figures",
+            MARKER,
+        ],
     );
     if c.figures.enabled {
         outputs.push(layout.out.join("fig2c_lambda.csv"));
@@ -501,12 +515,14 @@ impl Plan {
             || v.get("crate_version").and_then(|f| f.as_str()) != Some(here)
         {
             bail!(
-                "--plan {}: written by mcqr-cli {} (plan version {}), but this is mcqr-cli {here} (plan version {PLAN_VERSION}); rebuild it with this binary: `mcqr-cli plan --config {}/config.toml --out {}` (finished jobs are kept when they still match)",
+                "--plan {}: written by mcqr-cli {} (plan version {}), but this is mcqr-cli {here} (plan version {PLAN_VERSION}); rebuild it with this binary: `mcqr-cli plan --config {}/config.toml --out {} --force` (finished jobs are still reused where they match)",
                 path.display(),
                 field("crate_version"),
                 field("version"),
-                path.parent().map_or(".".into(), |p| p.display().to_string()),
-                path.parent().map_or(".".into(), |p| p.display().to_string()),
+                path.parent()
+                    .map_or(".".into(), |p| p.display().to_string()),
+                path.parent()
+                    .map_or(".".into(), |p| p.display().to_string()),
             );
         }
         let plan: Plan = serde_json::from_value(v)
@@ -652,7 +668,12 @@ fn finished(dir: &Path, key: &serde_json::Value) -> bool {
 
 /// Writes the marker of a finished stage into `dir`: its key, its seconds and the
 /// SHA-256 of each of `outputs` (relative to `dir`).
-fn write_marker(dir: &Path, key: &serde_json::Value, seconds: f64, outputs: &[String]) -> Result<()> {
+fn write_marker(
+    dir: &Path,
+    key: &serde_json::Value,
+    seconds: f64,
+    outputs: &[String],
+) -> Result<()> {
     let mut o = BTreeMap::new();
     for rel in outputs {
         let (sha, _) = Manifest::file_sha256(&dir.join(rel))?;
@@ -663,7 +684,10 @@ fn write_marker(dir: &Path, key: &serde_json::Value, seconds: f64, outputs: &[St
         seconds,
         outputs: o,
     };
-    write_atomic(&dir.join(MARKER), serde_json::to_string_pretty(&m)?.as_bytes())
+    write_atomic(
+        &dir.join(MARKER),
+        serde_json::to_string_pretty(&m)?.as_bytes(),
+    )
 }
 
 /// The plain files directly in `dir` (not the marker, not temporary files), sorted.
@@ -708,7 +732,9 @@ impl<'a> Executor<'a> {
         if built.jobs.len() != plan.jobs.len()
             || built.jobs.iter().zip(&plan.jobs).any(|(a, b)| a.id != b.id)
         {
-            bail!("the plan's jobs are not the ones its config builds; rebuild it with `mcqr-cli plan`");
+            bail!(
+                "the plan's jobs are not the ones its config builds; rebuild it with `mcqr-cli plan`"
+            );
         }
         Ok(Self {
             plan,
@@ -752,11 +778,39 @@ impl<'a> Executor<'a> {
             progress.stage_done(&job.label, true, 0.0);
             return Ok(Outcome::Reused);
         }
+        let _lock = self.lock(job)?;
         let t = Instant::now();
-        self.work(i, progress).with_context(|| format!("job {}", job.id))?;
+        self.work(i, progress)
+            .with_context(|| format!("job {}", job.id))?;
         let secs = t.elapsed().as_secs_f64();
         progress.stage_done(&job.label, false, secs);
         Ok(Outcome::Ran(secs))
+    }
+
+    /// An exclusive lock on `job` while it runs (`OUT/.locks/<id>.lock`, released when the
+    /// process ends, even by a kill), so that two processes never run one job at once (a
+    /// resubmitted Slurm task, a retry beside a worker that is still alive).
+    fn lock(&self, job: &Job) -> Result<std::fs::File> {
+        let dir = self.at(&self.plan.layout.out).join(".locks");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let path = dir.join(format!("{}.lock", job.id.replace('/', "__")));
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        match file.try_lock() {
+            Ok(()) => Ok(file),
+            Err(std::fs::TryLockError::WouldBlock) => bail!(
+                "job {}: another process is running it (it holds {}); wait for it to end",
+                job.id,
+                path.display()
+            ),
+            Err(std::fs::TryLockError::Error(e)) => {
+                Err(anyhow::Error::new(e).context(format!("locking {}", path.display())))
+            }
+        }
     }
 
     /// Every job on `threads` threads, each job once its dependencies are done, the ready
@@ -786,13 +840,14 @@ impl<'a> Executor<'a> {
     fn eval_key(&self, e: &EvalJob, seed: usize) -> Result<serde_json::Value> {
         let init = match &e.cfg.init {
             Init::Random => None,
-            Init::Run(dir) => std::fs::read_to_string(
-                self.at(dir).join(format!("seed-{seed}")).join(MARKER),
-            )
-            .ok(),
+            Init::Run(dir) => {
+                std::fs::read_to_string(self.at(dir).join(format!("seed-{seed}")).join(MARKER)).ok()
+            }
         };
-        Ok(serde_json::json!({"eval": serde_json::to_value(&e.cfg)?, "seed": seed,
-            "init": init, "data": marker_key(&self.at(&e.cfg.data))}))
+        Ok(
+            serde_json::json!({"eval": serde_json::to_value(&e.cfg)?, "seed": seed,
+            "init": init, "data": marker_key(&self.at(&e.cfg.data))}),
+        )
     }
 
     fn meta_key_of(&self, r: &MetaRun) -> Result<serde_json::Value> {
@@ -861,16 +916,21 @@ impl<'a> Executor<'a> {
                 if !finished(&dir, &serde_json::to_value(&col.plan)?) {
                     for f in ["tasks.json", MARKER] {
                         let p = dir.join(f);
-                        if p.exists() {
-                            std::fs::remove_file(&p)
-                                .with_context(|| format!("removing {}", p.display()))?;
+                        // Another task job of the collection may have removed it first.
+                        match std::fs::remove_file(&p) {
+                            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                                return Err(anyhow::Error::new(e)
+                                    .context(format!("removing {}", p.display())));
+                            }
+                            _ => {}
                         }
                     }
                 }
                 let episodes = match &col.plan.behaviour {
-                    Behaviour::Dqn { settings } => {
-                        settings.get("episodes").and_then(|v| v.as_u64()).unwrap_or(1)
-                    }
+                    Behaviour::Dqn { settings } => settings
+                        .get("episodes")
+                        .and_then(|v| v.as_u64())
+                        .unwrap_or(1),
                     _ => 1,
                 };
                 let bar = progress.bar(episodes, &self.plan.jobs[i].label);
@@ -933,11 +993,17 @@ impl<'a> Executor<'a> {
                 }
                 cfg.jobs = self.plan.jobs[i].num_cpus;
                 let (env, tasks) = load_test_tasks(&cfg.data, cfg.max_tasks, cfg.max_rows)?;
-                let bar = progress.bar(units(&cfg, tasks.len()) / cfg.seeds as u64, &self.plan.jobs[i].label);
+                let bar = progress.bar(
+                    units(&cfg, tasks.len()) / cfg.seeds as u64,
+                    &self.plan.jobs[i].label,
+                );
                 let rows = evaluate_seed(&cfg, &env, &tasks, seed, bar.as_ref())?;
                 bar.finish();
                 let dir = self.at(&e.dir.join(format!("seed-{seed}")));
-                write_atomic(&dir.join("rows.json"), serde_json::to_string(&rows)?.as_bytes())?;
+                write_atomic(
+                    &dir.join("rows.json"),
+                    serde_json::to_string(&rows)?.as_bytes(),
+                )?;
                 write_marker(&dir, &key, t.elapsed().as_secs_f64(), &["rows.json".into()])?;
             }
             Work::Report => {
@@ -950,7 +1016,11 @@ impl<'a> Executor<'a> {
                 outputs.retain(|f| f != PLAN_FILE);
                 let figures = out.join("figures");
                 if figures.is_dir() {
-                    outputs.extend(files_in(&figures)?.into_iter().map(|f| format!("figures/{f}")));
+                    outputs.extend(
+                        files_in(&figures)?
+                            .into_iter()
+                            .map(|f| format!("figures/{f}")),
+                    );
                 }
                 for e in b.stages.evals() {
                     for f in ["metrics.json", "metrics.csv", "summary.json"] {
@@ -971,7 +1041,12 @@ impl<'a> Executor<'a> {
             .map(|s| {
                 let p = self.at(&e.dir.join(format!("seed-{s}")).join("rows.json"));
                 let text = std::fs::read_to_string(&p).with_context(|| {
-                    format!("reading {} (run the job eval/{}/{}/seed-{s} first)", p.display(), e.variant, e.slug)
+                    format!(
+                        "reading {} (run the job eval/{}/{}/seed-{s} first)",
+                        p.display(),
+                        e.variant,
+                        e.slug
+                    )
                 })?;
                 serde_json::from_str::<Vec<ScoreRow>>(&text)
                     .with_context(|| format!("{}: bad rows", p.display()))

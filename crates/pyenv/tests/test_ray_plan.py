@@ -48,11 +48,11 @@ def ray_reproduce(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def outputs(root: Path) -> Dict[str, bytes]:
-    """Every file under ``root`` but the markers (they hold seconds)."""
+    """Every file under ``root`` but the markers (they hold seconds) and job locks."""
     return {
         str(p.relative_to(root)): p.read_bytes()
         for p in sorted(root.rglob("*"))
-        if p.is_file() and p.name != "stage.json"
+        if p.is_file() and p.name != "stage.json" and p.suffix != ".lock"
     }
 
 

@@ -90,6 +90,14 @@ def _make_plan(cli: str, out: Path, preset: Optional[str], config: Optional[str]
     return out / "plan.json"
 
 
+def _die_with_parent() -> None:
+    """In the ``mcqr-cli job`` child: SIGKILL it when its worker dies (Linux
+    ``PR_SET_PDEATHSIG``), so a retried job never runs beside an orphan of itself."""
+    import ctypes
+
+    ctypes.CDLL(None).prctl(1, 9)  # PR_SET_PDEATHSIG, SIGKILL
+
+
 def _run_job(cli: str, plan: str, job_id: str, *_deps: Any) -> Tuple[str, float, float, bool]:
     """One job on a worker: (id, seconds of the job itself, seconds of the task, reused).
 
@@ -99,7 +107,10 @@ def _run_job(cli: str, plan: str, job_id: str, *_deps: Any) -> Tuple[str, float,
     t = time.perf_counter()
     try:
         r = subprocess.run(
-            [cli, "job", "--plan", plan, "--id", job_id], capture_output=True, text=True
+            [cli, "job", "--plan", plan, "--id", job_id],
+            capture_output=True,
+            text=True,
+            preexec_fn=_die_with_parent if sys.platform == "linux" else None,
         )
     except FileNotFoundError:
         raise PlanError(
