@@ -135,3 +135,24 @@ def test_bad_input_is_a_clear_error_that_writes_nothing(tmp_path: Path, cli: str
     assert r.returncode == 2
     assert "holds the plan of another config" in r.stderr, r.stderr
     assert outputs(out) == before
+
+
+def test_a_worker_without_the_binary_names_the_option(tmp_path: Path) -> None:
+    # What a task raises on a node that lacks the binary (the driver checks its own).
+    from mcqr_env.ray import PlanError, _run_job
+
+    with pytest.raises(PlanError, match=r"--cli /nonexistent/mcqr-cli: no such binary on node"):
+        _run_job("/nonexistent/mcqr-cli", str(tmp_path / "plan.json"), "report")
+
+
+def test_submission_order_puts_dependencies_first_and_long_chains_early() -> None:
+    from mcqr_env.ray import _submission_order
+
+    jobs = [
+        {"id": "a", "deps": [], "cost_s": 1.0},
+        {"id": "b", "deps": [], "cost_s": 5.0},
+        {"id": "c", "deps": ["a"], "cost_s": 10.0},
+        {"id": "d", "deps": ["b", "c"], "cost_s": 1.0},
+    ]
+    # a heads the longest chain (1 + 10 + 1), then b (5 + 1) is ready, c after a, d last.
+    assert [j["id"] for j in _submission_order(jobs)] == ["a", "c", "b", "d"]
