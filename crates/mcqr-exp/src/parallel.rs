@@ -158,7 +158,7 @@ where
     } else {
         std::thread::scope(|s| {
             for _ in 0..workers {
-                s.spawn(&work);
+                s.spawn(work);
             }
         });
     }
