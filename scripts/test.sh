@@ -16,7 +16,11 @@ echo "== Python: fresh venv, pip install ./crates/pyenv, pytest"
 venv="${MCQR_TEST_VENV:-$(mktemp -d)/venv}"
 python3 -m venv "$venv"
 "$venv/bin/python" -m pip install --quiet --upgrade pip
-"$venv/bin/python" -m pip install --quiet './crates/pyenv[test,ray]' mcap mcap-protobuf-support
+if ! "$venv/bin/python" -m pip install --quiet './crates/pyenv[test,ray]' mcap mcap-protobuf-support; then
+  # Only the Ray executor's test needs the extra; it skips itself, saying so, without ray.
+  echo "warning: the [ray] extra could not be installed; installing without it (test_ray_plan.py will be skipped)"
+  "$venv/bin/python" -m pip install --quiet './crates/pyenv[test]' mcap mcap-protobuf-support
+fi
 # The Ray executor's tests run the mcqr-cli that `cargo test` built (CARGO_TARGET_DIR honoured).
 target_dir="$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')"
 export MCQR_CLI="$target_dir/release/mcqr-cli"
