@@ -248,6 +248,27 @@ fn a_killed_job_reruns_to_the_bytes_of_an_uninterrupted_one() {
             &format!("round {round}: killed after {ms} ms ({status})"),
         );
     }
+
+    // Two processes on one job: the second waits for the first's lock, then finds the
+    // job finished; the outputs are those of one uninterrupted run.
+    let twice = copy("twice");
+    let first = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .args(["job", "--plan", p(&twice.join("plan.json")), "--id", id])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(took / 3));
+    let second = job(&twice.join("plan.json"), id);
+    let first = first.wait_with_output().unwrap();
+    assert!(first.status.success());
+    let outs = [String::from_utf8_lossy(&first.stdout).into_owned(), second];
+    assert_eq!(
+        outs.iter().filter(|o| o.contains("reused")).count(),
+        1,
+        "one ran, one found it done: {outs:?}"
+    );
+    assert_same(&want, &outputs(&twice.join("runs")), "two processes on one job");
 }
 
 #[test]

@@ -779,6 +779,11 @@ impl<'a> Executor<'a> {
             return Ok(Outcome::Reused);
         }
         let _lock = self.lock(job)?;
+        // Another process may have finished it while this one waited for the lock.
+        if self.is_done(i)? {
+            progress.stage_done(&job.label, true, 0.0);
+            return Ok(Outcome::Reused);
+        }
         let t = Instant::now();
         self.work(i, progress)
             .with_context(|| format!("job {}", job.id))?;
@@ -788,8 +793,9 @@ impl<'a> Executor<'a> {
     }
 
     /// An exclusive lock on `job` while it runs (`OUT/.locks/<id>.lock`, released when the
-    /// process ends, even by a kill), so that two processes never run one job at once (a
-    /// resubmitted Slurm task, a retry beside a worker that is still alive).
+    /// process ends, even by a kill). A second process started on the same job (a
+    /// resubmitted Slurm task, a Ray retry beside a dying worker's child) waits for it,
+    /// then finds the job finished instead of racing it.
     fn lock(&self, job: &Job) -> Result<std::fs::File> {
         let dir = self.at(&self.plan.layout.out).join(".locks");
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -800,17 +806,9 @@ impl<'a> Executor<'a> {
             .write(true)
             .open(&path)
             .with_context(|| format!("opening {}", path.display()))?;
-        match file.try_lock() {
-            Ok(()) => Ok(file),
-            Err(std::fs::TryLockError::WouldBlock) => bail!(
-                "job {}: another process is running it (it holds {}); wait for it to end",
-                job.id,
-                path.display()
-            ),
-            Err(std::fs::TryLockError::Error(e)) => {
-                Err(anyhow::Error::new(e).context(format!("locking {}", path.display())))
-            }
-        }
+        file.lock()
+            .with_context(|| format!("locking {}", path.display()))?;
+        Ok(file)
     }
 
     /// Every job on `threads` threads, each job once its dependencies are done, the ready
