@@ -268,7 +268,11 @@ fn a_killed_job_reruns_to_the_bytes_of_an_uninterrupted_one() {
         1,
         "one ran, one found it done: {outs:?}"
     );
-    assert_same(&want, &outputs(&twice.join("runs")), "two processes on one job");
+    assert_same(
+        &want,
+        &outputs(&twice.join("runs")),
+        "two processes on one job",
+    );
 }
 
 #[test]
