@@ -3,12 +3,14 @@
 
     python bench/stage_profile.py DIR [--peak-gflops 150] [--markdown]
 
-Every stage writes a `profile.json` beside its outputs: the collection (`data/`, and each
-λ collection), every training or meta-training run (`runs/**/seed-K/`), every evaluation
-(`eval/**/`, split into its fine-tune epochs and its episodes). Each holds the FLOPs of the
+Every job writes its profile beside its outputs: each collected task (`data/profile/TASK.json`,
+and the λ collections'), every training or meta-training run (`runs/**/seed-K/profile.json`),
+every evaluation job (`eval/**/seed-K/profile.json`, split into its fine-tune epochs and its
+episodes). Each holds the FLOPs of the
 matrix products the host kernels ran (counted by `cqr_learn::thread_flops`, 2·m·n·k per
-product) and the CPU seconds of the threads that ran them. The wall seconds come from the
-stages' `stage.json` markers (a stage's wall time, with the other stages running beside it).
+product) and the CPU seconds of the threads that ran them. The wall seconds are each job's
+own (its `stage.json` marker, or the task's profile), summed: jobs run side by side, so
+their sum exceeds the run's wall time.
 
 This prints one line per stage: stage → FLOPs → CPU seconds → GFLOP per CPU second → % of
 one core's FMA peak (`--peak-gflops`, default 150: AVX-512, two FMA units at ≈ 2.3–2.5 GHz;
@@ -60,24 +62,23 @@ def main() -> int:
         if wall_s == wall_s:  # not NaN
             r["wall_s"] += wall_s
 
-    data_dirs = [root / "data"] + sorted((root / "data-lambda").glob("*")) if (root / "data-lambda").is_dir() else [root / "data"]
+    data_dirs = [root / "data"] + (sorted((root / "data-lambda").glob("*")) if (root / "data-lambda").is_dir() else [])
     for d in data_dirs:
-        p = d / "profile.json"
-        if p.is_file():
+        for p in sorted((d / "profile").glob("*.json")):
             j = load(p)
             name = "collect" if d.name == "data" else "collect (λ sweep)"
-            add(f"{name}: {j['behaviour']}", j["tasks"], "tasks", j["cost"]["flops"], j["cost"]["cpu_s"], marker_seconds(d))
+            add(f"{name}: {j['behaviour']}", 1, "tasks", j["cost"]["flops"], j["cost"]["cpu_s"], j.get("wall_s", float("nan")))
     for p in sorted((root / "runs").rglob("profile.json")) if (root / "runs").is_dir() else []:
         j = load(p)
         add(f"{j['stage']}: {j['algorithm']}", j["epochs_run"], "epochs", j["cost"]["flops"], j["cost"]["cpu_s"], marker_seconds(p.parent))
     for p in sorted((root / "eval").rglob("profile.json")) if (root / "eval").is_dir() else []:
         j = load(p)
         c = j["cost"]
-        purpose = p.parent.parent.name  # main, size-R, tasks-N, lambda-L
+        purpose = p.relative_to(root / "eval").parts[0]  # main, size-R, tasks-N, lambda-L
         group = "Table I / Fig. 1" if purpose == "main" else "Fig. 2"
         add(f"fine-tune ({group})", c["epochs"], "epochs", c["finetune"]["flops"], c["finetune"]["cpu_s"], float("nan"))
         add(f"episodes ({group})", c["episodes"], "episodes", c["act"]["flops"], c["act"]["cpu_s"], float("nan"))
-        add(f"eval stages ({group}, wall)", 1, "stages", 0.0, 0.0, marker_seconds(p.parent))
+        add(f"evaluation jobs ({group}): wall", 1, "jobs", 0.0, 0.0, marker_seconds(p.parent))
     if not rows:
         print(f"{root}: no profile.json below it (made by a version before the stage profile?)", file=sys.stderr)
         return 2

@@ -1,7 +1,7 @@
 //! The work a stage did, for the stage profile (README, `bench/stage_profile.py`): the
 //! FLOPs of the host kernels ([`cqr_learn::thread_flops`], counted as the matrix products
 //! run) and the CPU seconds of the threads that did them. Each stage writes its own
-//! `profile.json` beside its outputs; nothing reads it back into a result.
+//! profile file beside its outputs; nothing reads it back into a result.
 
 use std::ops::{Add, AddAssign};
 
@@ -52,10 +52,14 @@ impl std::iter::Sum for Cost {
     }
 }
 
-/// Writes `profile` as `dir/profile.json` (atomically).
-pub fn write_profile(dir: &std::path::Path, profile: &serde_json::Value) -> anyhow::Result<()> {
+/// Writes `profile` as `dir/NAME.json` (atomically).
+pub fn write_profile(
+    dir: &std::path::Path,
+    name: &str,
+    profile: &serde_json::Value,
+) -> anyhow::Result<()> {
     crate::io::write_atomic(
-        &dir.join("profile.json"),
+        &dir.join(format!("{name}.json")),
         serde_json::to_string_pretty(profile)?.as_bytes(),
     )
 }
