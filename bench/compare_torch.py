@@ -6,9 +6,10 @@ The PyTorch step is the same computation as `cqr_learn::Learner::train_step` for
 
 - 2 agents, each an MLP 12 -> 256 -> 256 -> 55*8 (ReLU), output viewed as (B, N=8, A=55);
   a Polyak target copy per agent; batch B = 64;
-- loss = 1/2 * QR + alpha * sum_i conservative_i (SPEC 4): VDN sums of the data-action quantiles,
-  targets r + gamma (1 - d) sum_i Zhat^i(o', a*^i) with a*^i = argmax of the target mean,
-  quantile Huber (kappa = 1) weighted by tau of the *predicted* quantile, mean_b sum_j mean_j';
+- loss = QR + alpha * sum_i conservative_i (SPEC 4, loss convention `paper`, the Rust default):
+  VDN sums of the data-action quantiles, targets r + gamma (1 - d) sum_i Zhat^i(o', a*^i) with
+  a*^i = argmax of the target mean, quantile Huber (kappa = 1) weighted by tau of the *predicted*
+  quantile, (1/N^2) mean_b sum_j sum_j';
   conservative term mean_b (1/N) sum_j [logsumexp_a Z_j - Z_j(a)];
 - backward, clip_grad_norm_(all parameters, 1.0), Adam(lr 1e-4, eps 1e-8) step, Polyak tau = 1e-3.
 
@@ -97,8 +98,8 @@ def torch_ms(steps, clock):
         y = rew.unsqueeze(1) + GAMMA * (1 - done).unsqueeze(1) * next_sum      # (B, N')
         u = y.unsqueeze(1) - pred_sum.unsqueeze(2)                              # (B, N, N')
         huber = torch.where(u.abs() <= KAPPA, 0.5 * u.pow(2), KAPPA * (u.abs() - 0.5 * KAPPA))
-        qr = ((taus - (u.detach() < 0).float()).abs() * huber).sum(dim=1).mean(dim=1).mean()
-        loss = 0.5 * qr + ALPHA * cons
+        qr = ((taus - (u.detach() < 0).float()).abs() * huber).mean(dim=(1, 2)).mean()
+        loss = qr + ALPHA * cons
         opt.zero_grad()
         loss.backward()
         nn.utils.clip_grad_norm_(params, CLIP)
