@@ -643,7 +643,12 @@ pub fn collect(
     let _lock = lock_dir(out)?;
     // Temporary files of killed writers (a collection's files are written atomically, so
     // nothing else can be half-written): a directory holding only those is empty.
-    for dir in [out.to_path_buf(), out.join("train"), out.join("test")] {
+    for dir in [
+        out.to_path_buf(),
+        out.join("train"),
+        out.join("test"),
+        out.join("profile"),
+    ] {
         crate::io::remove_stale_temps(&dir)?;
     }
     let found = existing_collection(out);

@@ -784,6 +784,16 @@ impl<'a> Executor<'a> {
             progress.stage_done(&job.label, true, 0.0);
             return Ok(Outcome::Reused);
         }
+        // Temporary files an earlier, killed attempt at this job left beside its outputs
+        // (and in a collection's `profile/`); only those of dead processes are removed.
+        for o in &job.outputs {
+            if let Some(dir) = self.at(o).parent() {
+                crate::io::remove_stale_temps_under(dir)?;
+                if let Some(up) = dir.parent() {
+                    crate::io::remove_stale_temps(&up.join("profile"))?;
+                }
+            }
+        }
         let t = Instant::now();
         self.work(i, progress)
             .with_context(|| format!("job {}", job.id))?;
