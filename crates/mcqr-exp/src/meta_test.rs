@@ -522,9 +522,10 @@ fn run_job(
             Learner::with_nets(lcfg, nets)?
         }
     };
-    let eval = |learner: &Learner, cost: &mut EvalCost| -> Result<uav_env::EvalMetrics> {
+    // The episodes of the policy `risk` acts by, counted in `cost`.
+    let episodes = |learner: &Learner, risk: Risk, cost: &mut EvalCost| {
         let (m, c) = Cost::measure(|| -> Result<uav_env::EvalMetrics> {
-            let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), cfg.risk)?);
+            let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), risk)?);
             Ok(uav_env::evaluate(
                 env,
                 &t.task,
@@ -538,6 +539,7 @@ fn run_job(
         cost.episodes += cfg.episodes;
         m
     };
+    let eval = |learner: &Learner, cost: &mut EvalCost| episodes(learner, cfg.risk, cost);
     let extra = |learner: &Learner,
                  epoch: usize,
                  loss: Option<f64>,
@@ -548,20 +550,7 @@ fn run_job(
             return Ok(());
         }
         for &risk in &cfg.extra_risks {
-            let (m, c) = Cost::measure(|| -> Result<uav_env::EvalMetrics> {
-                let mut p = NetPolicy(cqr_learn::Policy::new(learner.online(), risk)?);
-                Ok(uav_env::evaluate(
-                    env,
-                    &t.task,
-                    &mut p,
-                    cfg.episodes,
-                    eval_seed,
-                    cfg.alpha,
-                )?)
-            });
-            cost.act += c;
-            cost.episodes += cfg.episodes;
-            let m = m?;
+            let m = episodes(learner, risk, cost)?;
             let mut row = row_of(cfg, t, k, s, epoch, loss, &m);
             row.algo = risk_label(&cfg.algo.label(), risk);
             rows.push(row);
