@@ -771,21 +771,10 @@ impl<'a> Executor<'a> {
         self.run_index(i, progress)
     }
 
-    /// Job `i` unless finished, reported to `progress`.
-    fn run_index(&self, i: usize, progress: &dyn Progress) -> Result<Outcome> {
-        let job = &self.plan.jobs[i];
-        if self.is_done(i)? {
-            progress.stage_done(&job.label, true, 0.0);
-            return Ok(Outcome::Reused);
-        }
-        let _lock = self.lock(job)?;
-        // Another process may have finished it while this one waited for the lock.
-        if self.is_done(i)? {
-            progress.stage_done(&job.label, true, 0.0);
-            return Ok(Outcome::Reused);
-        }
-        // Temporary files an earlier, killed attempt at this job left beside its outputs
-        // (and in a collection's `profile/`); only those of dead processes are removed.
+    /// Temporary files an earlier, killed attempt at `job` left beside its outputs (and in
+    /// a collection's `profile/`), whether or not that attempt finished the job's outputs;
+    /// only those of dead processes are removed.
+    fn remove_dead_temps(&self, job: &Job) -> Result<()> {
         for o in &job.outputs {
             if let Some(dir) = self.at(o).parent() {
                 crate::io::remove_stale_temps_under(dir)?;
@@ -794,6 +783,25 @@ impl<'a> Executor<'a> {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Job `i` unless finished, reported to `progress`.
+    fn run_index(&self, i: usize, progress: &dyn Progress) -> Result<Outcome> {
+        let job = &self.plan.jobs[i];
+        if self.is_done(i)? {
+            self.remove_dead_temps(job)?;
+            progress.stage_done(&job.label, true, 0.0);
+            return Ok(Outcome::Reused);
+        }
+        let _lock = self.lock(job)?;
+        // Another process may have finished it while this one waited for the lock.
+        if self.is_done(i)? {
+            self.remove_dead_temps(job)?;
+            progress.stage_done(&job.label, true, 0.0);
+            return Ok(Outcome::Reused);
+        }
+        self.remove_dead_temps(job)?;
         let t = Instant::now();
         self.work(i, progress)
             .with_context(|| format!("job {}", job.id))?;

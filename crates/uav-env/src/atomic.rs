@@ -69,13 +69,25 @@ pub fn write_atomic_with(
 }
 
 /// Whether process `pid` is alive. Where that cannot be told (no `/proc`), every process
-/// counts as alive, so nothing that may still be written is removed.
+/// counts as alive, so nothing that may still be written is removed. A zombie (killed, its
+/// exit not yet collected: `/proc/PID` stays until its parent or init reaps it, which a
+/// container's init may never do) writes nothing more, so it counts as dead.
 fn process_alive(pid: u32) -> bool {
     if pid == std::process::id() {
         return true;
     }
     let proc = Path::new("/proc");
-    !proc.is_dir() || proc.join(pid.to_string()).exists()
+    if !proc.is_dir() {
+        return true;
+    }
+    match std::fs::read_to_string(proc.join(pid.to_string()).join("stat")) {
+        // `PID (COMM) STATE ...`: COMM may hold spaces and parentheses, STATE follows the last `)`.
+        Ok(stat) => !stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .is_some_and(|state| state == "Z" || state == "X"),
+        Err(_) => proc.join(pid.to_string()).exists(),
+    }
 }
 
 /// Removes the temporary files `.NAME.tmp-PID` in `dir` (not below it) whose process is
@@ -141,6 +153,24 @@ mod tests {
         assert!(e.to_string().contains("a.bin") && e.to_string().contains("disk on fire"));
         assert_eq!(std::fs::read(&path).unwrap(), b"old");
         assert!(!temp_path(&path).exists());
+    }
+
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn a_zombie_counts_as_dead() {
+        // A child killed and not yet reaped stays in /proc as a zombie.
+        let mut child = std::process::Command::new("sleep").arg("30").spawn().unwrap();
+        let pid = child.id();
+        assert!(process_alive(pid));
+        child.kill().unwrap();
+        let zombie = (0..200).any(|_| {
+            std::thread::sleep(std::time::Duration::from_millis(10));
+            std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| s.contains(") Z"))
+        });
+        assert!(zombie, "the killed child became a zombie");
+        assert!(!process_alive(pid), "a zombie writes nothing more");
+        child.wait().unwrap();
+        assert!(!process_alive(pid));
     }
 
     #[test]
