@@ -64,6 +64,67 @@ fn train_step<M: Measurement>(c: &mut Criterion<M>) {
     g.finish();
 }
 
+/// The loss alone as the host step runs it: forward on leaf tensors of the networks'
+/// outputs Z(o), Ẑ(o′) (2 agents × 64 × 8 × 55), backward to ∂L/∂Z, values read back.
+fn loss_only<M: Measurement>(c: &mut Criterion<M>) {
+    use burn::prelude::*;
+    use cqr_learn::AgentQuantiles;
+    let d = data(64, 1);
+    let mut g = c.benchmark_group("loss");
+    g.throughput(Throughput::Elements(64));
+    for alg in [Algorithm::CtdeCqr, Algorithm::ICqr, Algorithm::CtdeCql] {
+        let cfg = LearnerConfig::paper(alg, AGENTS, OBS, ACTIONS);
+        let learner = Learner::new(cfg).unwrap();
+        let device = learner.device().clone();
+        let batch = Batch::all(&d, &device);
+        let n = learner.config().net.quantiles;
+        let mut rng = Pcg64::seed_from_u64(5);
+        let z: Vec<Vec<f32>> = (0..2 * AGENTS)
+            .map(|_| {
+                (0..64 * n * ACTIONS)
+                    .map(|_| rng.random_range(-300.0..0.0))
+                    .collect()
+            })
+            .collect();
+        g.bench_function(alg.name(), |b| {
+            b.iter(|| {
+                let mut leaves = Vec::new();
+                let agents: Vec<AgentQuantiles> = (0..AGENTS)
+                    .map(|i| {
+                        let shape = [64, n, ACTIONS];
+                        let zi = Tensor::<3>::from_data(
+                            TensorData::new(z[2 * i].clone(), shape),
+                            &device,
+                        )
+                        .require_grad();
+                        leaves.push(zi.clone());
+                        AgentQuantiles {
+                            z: zi,
+                            z_next: Tensor::<3>::from_data(
+                                TensorData::new(z[2 * i + 1].clone(), shape),
+                                &device,
+                            ),
+                            actions: batch.actions[i].clone(),
+                        }
+                    })
+                    .collect();
+                let parts =
+                    learner
+                        .loss()
+                        .forward(agents, batch.reward.clone(), batch.done.clone());
+                let v = parts.values();
+                let grads = parts.total.backward();
+                let dz: Vec<_> = leaves
+                    .iter()
+                    .map(|l| l.grad(&grads).map(|g| g.into_data()))
+                    .collect();
+                black_box((v, dz))
+            })
+        });
+    }
+    g.finish();
+}
+
 fn act<M: Measurement>(c: &mut Criterion<M>) {
     let n = 1024;
     let d = data(n, 2);
@@ -107,11 +168,13 @@ fn main() {
     if std::env::var("MCQR_BENCH_CLOCK").as_deref() == Ok("cpu") {
         let mut c = configure(Criterion::default().with_measurement(thread_cpu::ThreadCpu));
         train_step(&mut c);
+        loss_only(&mut c);
         act(&mut c);
         c.final_summary();
     } else {
         let mut c = configure(Criterion::default());
         train_step(&mut c);
+        loss_only(&mut c);
         act(&mut c);
         c.final_summary();
     }

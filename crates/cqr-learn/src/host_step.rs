@@ -9,17 +9,18 @@
 //! 2. the MLPs run forward on `gemm` directly — the bias is the initial value of each output,
 //!    the product is accumulated onto it, ReLU is applied in place — once for Ẑ(o′) with the
 //!    target weights and once for Z(o) with the online weights, keeping each layer's output;
-//! 3. only the loss itself goes through burn's autodiff, on leaf tensors holding Z(o): so any
-//!    [`OfflineLoss`] (DQN, CQL, QR-DQN, CQR; independent or VDN) is differentiated exactly as
-//!    in [`loss_at`](crate::loss_at), and `∂L/∂Z` comes back;
+//! 3. the loss and its gradient `∂L/∂Z` are computed on the host too
+//!    ([`OfflineLoss::host_forward_backward`], `loss/host.rs`): any [`OfflineLoss`] (DQN,
+//!    CQL, QR-DQN, CQR; independent or VDN; every convention), term by term the arithmetic of
+//!    [`loss_at`](crate::loss_at), whose burn autodiff it is tested against;
 //! 4. the backward pass runs by hand: `∂W = Xᵀ·∂Y`, `∂b = Σ_rows ∂Y`, `∂X = ∂Y·Wᵀ` masked by
 //!    the ReLU (an output > 0), with transposes expressed as strides, not copies;
 //! 5. clipping, Adam and the Polyak update run on the same host slices
 //!    ([`Optimiser::clip_coefficients`], [`Optimiser::adam_slice`]), and the parameters are
 //!    handed back to the modules, again without a copy.
 //!
-//! The result equals the autodiff path up to float rounding (here the sums even run in the
-//! same order, and the bits agree); the unit test below checks the gradients and
+//! The result equals the autodiff path up to float rounding (the matrix sums run in the
+//! same order; the loss's reductions do not); the unit test below checks the gradients and
 //! `tests/training.rs` the whole step against it. Every buffer lives in a [`Scratch`] kept
 //! between steps, so a step allocates only the loss's small tensors. [`mlp_forward`] also
 //! serves batched action selection ([`Policy`](crate::Policy)).
@@ -29,7 +30,8 @@ use burn::nn::Linear;
 use burn::prelude::*;
 
 use crate::batch::Batch;
-use crate::loss::{AgentQuantiles, LossValues, OfflineLoss};
+use crate::loss::host::{HostLossInput, HostLossScratch};
+use crate::loss::{LossValues, OfflineLoss};
 use crate::optim::{Optimiser, f32s, f32s_mut, sum_squares, to_data};
 use crate::qnet::{AgentNets, QNet};
 
@@ -125,10 +127,6 @@ impl HostNet {
             num_actions: self.num_actions,
             quantiles: self.quantiles,
         }
-    }
-
-    fn out_width(&self) -> usize {
-        self.layers.last().expect("at least one layer").fan_out
     }
 
     /// Forward pass on `rows` inputs `x`; see [`mlp_forward`].
@@ -345,6 +343,7 @@ struct AgentScratch {
     next_obs: Vec<f32>,
     outs: Vec<Vec<f32>>,
     target_outs: Vec<Vec<f32>>,
+    actions: Vec<i64>,
     dy: Vec<f32>,
     dx: Vec<f32>,
     grads: Vec<(Vec<f32>, Vec<f32>)>,
@@ -354,6 +353,9 @@ struct AgentScratch {
 #[derive(Debug, Default)]
 pub(crate) struct Scratch {
     agents: Vec<AgentScratch>,
+    reward: Vec<f32>,
+    done: Vec<f32>,
+    loss: HostLossScratch,
 }
 
 /// A tensor's values into `buf` (reusing its allocation).
@@ -439,49 +441,61 @@ fn gradients(
     batch: &Batch,
 ) -> LossValues {
     let rows = batch.len();
-    let device = batch.reward.device();
     scratch.agents.resize_with(online.len(), Default::default);
+    read_into(&batch.reward, &mut scratch.reward);
+    read_into(&batch.done, &mut scratch.done);
 
-    // ---- forward: Ẑ(o′) with θ̂, Z(o) with θ; the loss on leaf tensors of Z(o) ----
-    let mut z_leaves = Vec::with_capacity(online.len());
-    let mut quantiles = Vec::with_capacity(online.len());
+    // ---- forward: Ẑ(o′) with θ̂, Z(o) with θ ----
     for (i, (net, tnet)) in online.iter().zip(target).enumerate() {
         let s = &mut scratch.agents[i];
         read_into(&batch.obs[i], &mut s.obs);
         read_into(&batch.next_obs[i], &mut s.next_obs);
+        let actions = batch.actions[i].clone().into_data().convert::<i64>();
+        s.actions.clear();
+        s.actions.extend(actions.iter::<i64>());
         tnet.forward(&s.next_obs, rows, &mut s.target_outs);
         net.forward(&s.obs, rows, &mut s.outs);
-        let shape = [rows, net.quantiles, net.num_actions];
-        // The outputs move into the loss's tensors (the backward pass needs only the hidden
-        // layers' outputs; the buffers are refilled next step).
-        let z_next = std::mem::take(s.target_outs.last_mut().expect("layers"));
-        let z_next = Tensor::<3>::from_data(TensorData::new(z_next, shape), &device);
-        let z = std::mem::take(s.outs.last_mut().expect("layers"));
-        let z = Tensor::<3>::from_data(TensorData::new(z, shape), &device).require_grad();
-        z_leaves.push(z.clone());
-        quantiles.push(AgentQuantiles {
-            z,
-            z_next,
-            actions: batch.actions[i].clone(),
-        });
     }
-    let parts = loss.forward(quantiles, batch.reward.clone(), batch.done.clone());
-    let values = parts.values();
-    let grads = parts.total.backward();
+
+    // ---- the loss and ∂L/∂Z on the host ----
+    let net = &online[0];
+    let mut dz: Vec<Vec<f32>> = scratch
+        .agents
+        .iter_mut()
+        .map(|s| std::mem::take(&mut s.dy))
+        .collect();
+    let input = HostLossInput {
+        z: scratch.agents.iter().map(|s| last(&s.outs)).collect(),
+        z_next: scratch
+            .agents
+            .iter()
+            .map(|s| last(&s.target_outs))
+            .collect(),
+        actions: scratch
+            .agents
+            .iter()
+            .map(|s| s.actions.as_slice())
+            .collect(),
+        reward: &scratch.reward,
+        done: &scratch.done,
+        rows,
+        quantiles: net.quantiles,
+        num_actions: net.num_actions,
+    };
+    let values = loss.host_forward_backward(&input, &mut scratch.loss, &mut dz);
 
     // ---- backward through each MLP, by hand ----
-    for (i, (net, z)) in online.iter().zip(&z_leaves).enumerate() {
+    for (i, (net, dy)) in online.iter().zip(dz).enumerate() {
         let s = &mut scratch.agents[i];
-        match z.grad(&grads) {
-            Some(g) => read_into(&g, &mut s.dy),
-            None => {
-                s.dy.clear();
-                s.dy.resize(rows * net.out_width(), 0.0);
-            }
-        }
+        s.dy = dy;
         net.backward(&s.obs, rows, &s.outs, &mut s.dy, &mut s.dx, &mut s.grads);
     }
     values
+}
+
+/// A network's output: the last layer's.
+fn last(outs: &[Vec<f32>]) -> &[f32] {
+    outs.last().expect("at least one layer")
 }
 
 /// The mean over `batches` of the gradient of the loss at `params` bootstrapping from

@@ -159,7 +159,10 @@ mod tests {
     #[cfg(target_os = "linux")]
     fn a_zombie_counts_as_dead() {
         // A child killed and not yet reaped stays in /proc as a zombie.
-        let mut child = std::process::Command::new("sleep").arg("30").spawn().unwrap();
+        let mut child = std::process::Command::new("sleep")
+            .arg("30")
+            .spawn()
+            .unwrap();
         let pid = child.id();
         assert!(process_alive(pid));
         child.kill().unwrap();

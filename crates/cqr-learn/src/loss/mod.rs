@@ -14,6 +14,7 @@ pub mod convention;
 pub mod cql;
 pub mod cqr;
 pub mod dqn;
+pub(crate) mod host;
 pub mod qr;
 pub mod vdn;
 
