@@ -545,7 +545,10 @@ fn whole_set_meta_gradient_is_the_mean_of_minibatch_gradients() {
 
 /// The `minibatch` budget with the `dabney` convention is the meta-training of before the
 /// budgets and conventions existed: θ after two meta-epochs hashes to the values recorded
-/// with that code (commit 9693d84) on this project's x86-64 machines.
+/// on this project's x86-64 machines — M-I-CQL's with that code (commit 9693d84), still
+/// bit for bit; M-CTDE-CQR's re-recorded when the loss moved onto the host (`loss/host.rs`:
+/// the quantile Huber sums run in another order, which moved the sum of θ from
+/// −2.5680664671526756 by 6·10⁻⁹ relative).
 #[test]
 fn minibatch_budget_reproduces_the_recorded_behaviour() {
     let split = |rows: usize, seed: u64| {
@@ -578,8 +581,8 @@ fn minibatch_budget_reproduces_the_recorded_behaviour() {
     for (alg, sum, hash) in [
         (
             Algorithm::MCtdeCqr,
-            -2.5680664671526756,
-            0x6589_b3c5_fdce_94dau64,
+            -2.5680664522515144,
+            0x162d_0b7d_673e_0fcdu64,
         ),
         (Algorithm::MICql, 4.098465983639471, 0xbc1c_8a99_6f22_ec7c),
     ] {
