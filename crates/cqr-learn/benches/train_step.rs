@@ -4,6 +4,9 @@
 //!   64, obs 12 → 256 → 256 → 55·8 — including the loss, backward, global clip, Adam and the
 //!   Polyak update, on one thread (Flex is built without `rayon`). Also I-CQR and CTDE-CQL
 //!   for comparison. `bench/compare_torch.py` times the identical step in PyTorch.
+//! - `loss/…`: the loss alone as the host step runs it on burn tensors (forward on the
+//!   networks' outputs, autodiff backward to ∂L/∂Z) — the reference the host loss
+//!   (`loss/host.rs`) replaced in the step; what it cost is what the step saved.
 //! - `act/…`: batched greedy action selection for 1,024 observations.
 //!
 //! `MCQR_BENCH_CLOCK=cpu` measures the bench thread's CPU time instead of wall time.

@@ -695,6 +695,38 @@ pub fn detached(nets: &AgentNets) -> AgentNets {
 /// Σ x² in f64, over eight independent accumulators (a single running sum is one long
 /// dependency chain, ~4 cycles per element; this vectorises).
 pub(crate) fn sum_squares(v: &[f32]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked on the line above).
+            #[allow(unsafe_code)]
+            return unsafe { sum_squares_avx512(v) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            #[allow(unsafe_code)]
+            return unsafe { sum_squares_avx2(v) };
+        }
+    }
+    sum_squares_any(v)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn sum_squares_avx512(v: &[f32]) -> f64 {
+    sum_squares_any(v)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn sum_squares_avx2(v: &[f32]) -> f64 {
+    sum_squares_any(v)
+}
+
+/// [`sum_squares`]' body: eight running sums in a fixed order (no fused multiply-add), so
+/// every SIMD width gives the same bits.
+#[inline(always)]
+fn sum_squares_any(v: &[f32]) -> f64 {
     let mut acc = [0f64; 8];
     let chunks = v.chunks_exact(8);
     let rest = chunks.remainder();
