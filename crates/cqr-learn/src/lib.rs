@@ -51,6 +51,7 @@ pub mod optim;
 pub mod params;
 pub mod policy;
 pub mod qnet;
+mod simd;
 pub mod trainer;
 
 pub use algorithm::Algorithm;

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::loss::Mixer;
 use crate::qnet::{AgentNets, QNet};
+use crate::simd::simd_dispatch;
 
 /// Settings of [`Optimiser`]. Defaults are SPEC §4's (the authors' PyTorch settings).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -452,9 +453,9 @@ struct AdamStep {
 }
 
 impl AdamStep {
-    /// The Adam pass over one parameter, with the SIMD width the CPU offers. The loop is
-    /// element-wise IEEE arithmetic (no fused multiply-add), so every width gives the same
-    /// bits; the wider ones only make the divisions and square roots cheaper.
+    /// The Adam pass over one parameter, with the SIMD width the CPU offers
+    /// ([`simd_dispatch`]): element-wise IEEE arithmetic, so every width gives the same bits;
+    /// the wider ones only make the divisions and square roots cheaper.
     fn run(
         &self,
         theta: &mut [f32],
@@ -463,46 +464,7 @@ impl AdamStep {
         v: &mut [f32],
         target: Option<(&mut [f32], f32, f32)>,
     ) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F (checked on the line above).
-                #[allow(unsafe_code)]
-                return unsafe { self.run_avx512(theta, grad, m, v, target) };
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2 (checked on the line above).
-                #[allow(unsafe_code)]
-                return unsafe { self.run_avx2(theta, grad, m, v, target) };
-            }
-        }
-        self.run_any(theta, grad, m, v, target)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    fn run_avx512(
-        &self,
-        theta: &mut [f32],
-        grad: &[f32],
-        m: &mut [f32],
-        v: &mut [f32],
-        target: Option<(&mut [f32], f32, f32)>,
-    ) {
-        self.run_any(theta, grad, m, v, target)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn run_avx2(
-        &self,
-        theta: &mut [f32],
-        grad: &[f32],
-        m: &mut [f32],
-        v: &mut [f32],
-        target: Option<(&mut [f32], f32, f32)>,
-    ) {
-        self.run_any(theta, grad, m, v, target)
+        adam_pass(self, theta, grad, m, v, target)
     }
 
     #[inline(always)]
@@ -692,35 +654,21 @@ pub fn detached(nets: &AgentNets) -> AgentNets {
     nets.valid()
 }
 
-/// Σ x² in f64, over eight independent accumulators (a single running sum is one long
-/// dependency chain, ~4 cycles per element; this vectorises).
-pub(crate) fn sum_squares(v: &[f32]) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F (checked on the line above).
-            #[allow(unsafe_code)]
-            return unsafe { sum_squares_avx512(v) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2 (checked on the line above).
-            #[allow(unsafe_code)]
-            return unsafe { sum_squares_avx2(v) };
-        }
-    }
-    sum_squares_any(v)
+simd_dispatch! {
+    fn adam_pass(
+        step: &AdamStep,
+        theta: &mut [f32],
+        grad: &[f32],
+        m: &mut [f32],
+        v: &mut [f32],
+        target: Option<(&mut [f32], f32, f32)>,
+    ) = AdamStep::run_any;
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn sum_squares_avx512(v: &[f32]) -> f64 {
-    sum_squares_any(v)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn sum_squares_avx2(v: &[f32]) -> f64 {
-    sum_squares_any(v)
+simd_dispatch! {
+    /// Σ x² in f64, over eight independent accumulators (a single running sum is one long
+    /// dependency chain, ~4 cycles per element; this vectorises), with the CPU's SIMD width.
+    pub(crate) fn sum_squares(v: &[f32]) -> f64 = sum_squares_any;
 }
 
 /// [`sum_squares`]' body: eight running sums in a fixed order (no fused multiply-add), so

@@ -2,6 +2,8 @@
 
 use burn::prelude::*;
 
+use crate::simd::simd_dispatch;
+
 /// Log-sum-exp over `dim`, stabilised by subtracting the (detached) maximum.
 ///
 /// The maximum is a constant shift, so detaching it changes no gradient; it only keeps
@@ -77,37 +79,11 @@ fn lse_and_softmax<const D: usize>(x: &Tensor<D>, dim: usize) -> (Tensor<D>, Ten
     )
 }
 
-/// Log-sum-exp of one line `x`, its softmax written to `p`, with the SIMD width the CPU
-/// offers. The body is element-wise IEEE arithmetic in a fixed order (no fused
-/// multiply-add, sixteen running sums whatever the width), so every width gives the same
-/// bits.
-pub(crate) fn lse_line(x: &[f32], p: &mut [f32]) -> f32 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F (checked on the line above).
-            #[allow(unsafe_code)]
-            return unsafe { lse_line_avx512(x, p) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2 (checked on the line above).
-            #[allow(unsafe_code)]
-            return unsafe { lse_line_avx2(x, p) };
-        }
-    }
-    lse_line_any(x, p)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn lse_line_avx512(x: &[f32], p: &mut [f32]) -> f32 {
-    lse_line_any(x, p)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn lse_line_avx2(x: &[f32], p: &mut [f32]) -> f32 {
-    lse_line_any(x, p)
+simd_dispatch! {
+    /// Log-sum-exp of one line `x`, its softmax written to `p`, with the SIMD width the CPU
+    /// offers ([`simd_dispatch`]: a fixed order of operations, sixteen running sums whatever
+    /// the width, so every width gives the same bits).
+    pub(crate) fn lse_line(x: &[f32], p: &mut [f32]) -> f32 = lse_line_any;
 }
 
 /// Lanes of the running maxima and sums of [`lse_line`].
@@ -252,26 +228,15 @@ mod tests {
         for len in [1usize, 5, 16, 17, 55, 100] {
             let x: Vec<f32> = (0..len).map(|_| next()).collect();
             let (mut p, mut q) = (vec![0f32; len], vec![0f32; len]);
+            // The dispatched width (AVX-512 or AVX2 where the CPU has it) against the body
+            // compiled for the baseline target (SSE2 on x86-64).
             let v = lse_line_any(&x, &mut p);
-            #[cfg(target_arch = "x86_64")]
-            for (has, f) in [
-                (
-                    std::arch::is_x86_feature_detected!("avx512f"),
-                    lse_line_avx512 as unsafe fn(&[f32], &mut [f32]) -> f32,
-                ),
-                (std::arch::is_x86_feature_detected!("avx2"), lse_line_avx2),
-            ] {
-                if has {
-                    // SAFETY: the CPU has the feature (checked).
-                    #[allow(unsafe_code)]
-                    let w = unsafe { f(&x, &mut q) };
-                    assert_eq!(w.to_bits(), v.to_bits(), "len {len}");
-                    assert_eq!(
-                        p.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-                        q.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
-                    );
-                }
-            }
+            let w = lse_line(&x, &mut q);
+            assert_eq!(w.to_bits(), v.to_bits(), "len {len}");
+            assert_eq!(
+                p.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                q.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+            );
             let m = x.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
             let s: f64 = x.iter().map(|&v| (v as f64 - m).max(-60.0).exp()).sum();
             let exact = s.ln() + m;
