@@ -9,20 +9,14 @@ use mcqr_exp::ablation::{base_of, layout_of, run_ablation, variants, without};
 use mcqr_exp::pipeline::stage_dirs;
 
 use crate::progress::Bars;
-use crate::reproduce::{config_of, jobs_of};
+use crate::reproduce::{ConfigArgs, jobs_of};
 
 /// Flags of `mcqr-cli ablation`.
 #[derive(Debug, Args)]
 pub struct AblationArgs {
-    /// Base preset (Table I only is run: no Fig. 2 sweeps). Default `quick`.
-    #[arg(long, value_name = "NAME", conflicts_with = "config")]
-    preset: Option<String>,
-    /// Base TOML config instead of a preset.
-    #[arg(long, value_name = "FILE.toml")]
-    config: Option<PathBuf>,
-    /// Seeds (overrides the base's `meta_test.seeds`).
-    #[arg(long, value_name = "N")]
-    seeds: Option<usize>,
+    // The base configuration (of it only Table I is run: no Fig. 2 sweeps).
+    #[command(flatten)]
+    base: ConfigArgs,
     /// Leave out these factors (comma separated, e.g. `meta-budget`): their variants are
     /// not run and the table says so.
     #[arg(long, value_name = "FACTOR,…", value_delimiter = ',')]
@@ -44,11 +38,7 @@ pub struct AblationArgs {
 
 /// Runs `mcqr-cli ablation`.
 pub fn run(args: AblationArgs) -> Result<()> {
-    let base = base_of(config_of(
-        args.preset.as_deref(),
-        args.config.as_ref(),
-        args.seeds,
-    )?);
+    let base = base_of(args.base.resolve()?);
     let vars = without(variants(&base), &args.skip)?;
     if args.list {
         for v in &vars {

@@ -9,20 +9,13 @@ use mcqr_exp::io::write_atomic;
 use mcqr_exp::pipeline::Layout;
 use mcqr_exp::plan::{JobKind, PLAN_FILE, Plan};
 
-use crate::reproduce::config_of;
+use crate::reproduce::ConfigArgs;
 
 /// Flags of `mcqr-cli plan`.
 #[derive(Debug, Args)]
 pub struct PlanArgs {
-    /// Scale, as `reproduce --preset`: `tiny`, `quick` (the default), `medium` or `paper`.
-    #[arg(long, value_name = "NAME", conflicts_with = "config")]
-    preset: Option<String>,
-    /// A TOML config (any preset field; `reproduce --print-config` prints one).
-    #[arg(long, value_name = "FILE.toml")]
-    config: Option<PathBuf>,
-    /// Seeds (overrides the config's `meta_test.seeds`).
-    #[arg(long, value_name = "N")]
-    seeds: Option<usize>,
+    #[command(flatten)]
+    experiment: ConfigArgs,
     /// Further Table I rows files (as `reproduce --extra-rows`), read by the report job.
     #[arg(long, value_name = "FILE")]
     extra_rows: Vec<PathBuf>,
@@ -66,7 +59,7 @@ fn check_existing(dir: &Path, plan: &Plan, force: bool) -> Result<()> {
 
 /// Runs `mcqr-cli plan`.
 pub fn run(args: PlanArgs) -> Result<()> {
-    let c = config_of(args.preset.as_deref(), args.config.as_ref(), args.seeds)?;
+    let c = args.experiment.resolve()?;
     let plan = Plan::build(&c, &Layout::single(Path::new("")), &args.extra_rows)?;
     check_existing(&args.out, &plan, args.force)?;
     write_atomic(&args.out.join("config.toml"), c.to_toml().as_bytes())?;

@@ -11,23 +11,47 @@ use mcqr_exp::pipeline::reproduce;
 
 use crate::progress::Bars;
 
-/// Flags of `mcqr-cli reproduce`.
+/// Which experiment: a preset or a TOML config, and the seed count (shared by
+/// `reproduce`, `plan` and `ablation`).
 #[derive(Debug, Args)]
-pub struct ReproduceArgs {
+pub struct ConfigArgs {
     /// Scale: `tiny` (seconds; a smoke test on cheap data), `quick` (the paper's experiment
     /// at reduced scale; the default), `medium` (the paper's data sizes, episodes and seeds
-    /// on 10 test tasks) or `paper` (SPEC §5).
+    /// on 10 test tasks), `paper-table1` (Table I alone at the paper's scale: 100 test
+    /// tasks) or `paper` (SPEC §5).
     #[arg(long, value_name = "NAME", conflicts_with = "config")]
     preset: Option<String>,
-    /// A TOML config (any preset field; see `--print-config` for the keys).
+    /// A TOML config (any preset field; `reproduce --print-config` prints one).
     #[arg(long, value_name = "FILE.toml")]
     config: Option<PathBuf>,
-    /// Print the resolved config as TOML and exit.
-    #[arg(long)]
-    print_config: bool,
     /// Seeds (overrides the config's `meta_test.seeds`).
     #[arg(long, value_name = "N")]
     seeds: Option<usize>,
+}
+
+impl ConfigArgs {
+    /// The config the flags select.
+    pub fn resolve(&self) -> Result<ExperimentConfig> {
+        let mut c = match &self.config {
+            Some(p) => ExperimentConfig::from_file(p)?,
+            None => ExperimentConfig::preset(self.preset.as_deref().unwrap_or("quick"))?,
+        };
+        if let Some(s) = self.seeds {
+            c.meta_test.seeds = s;
+            c.validate().context("--seeds")?;
+        }
+        Ok(c)
+    }
+}
+
+/// Flags of `mcqr-cli reproduce`.
+#[derive(Debug, Args)]
+pub struct ReproduceArgs {
+    #[command(flatten)]
+    experiment: ConfigArgs,
+    /// Print the resolved config as TOML and exit.
+    #[arg(long)]
+    print_config: bool,
     /// Further Table I rows: a rows file (`mcqr-score-rows`) of a policy scored on this
     /// run's data with `mcqr_env.score_policy` (a Python baseline, on exactly the episodes
     /// of ours). May be repeated.
@@ -39,23 +63,6 @@ pub struct ReproduceArgs {
     /// Worker threads (results do not depend on it). Default: the number of cores.
     #[arg(long, value_name = "N")]
     jobs: Option<usize>,
-}
-
-/// The config the flags select.
-pub fn config_of(
-    preset: Option<&str>,
-    config: Option<&PathBuf>,
-    seeds: Option<usize>,
-) -> Result<ExperimentConfig> {
-    let mut c = match config {
-        Some(p) => ExperimentConfig::from_file(p)?,
-        None => ExperimentConfig::preset(preset.unwrap_or("quick"))?,
-    };
-    if let Some(s) = seeds {
-        c.meta_test.seeds = s;
-        c.validate().context("--seeds")?;
-    }
-    Ok(c)
 }
 
 /// The worker count of `--jobs`.
@@ -70,7 +77,7 @@ pub fn jobs_of(jobs: Option<usize>) -> Result<usize> {
 
 /// Runs `mcqr-cli reproduce`.
 pub fn run(args: ReproduceArgs) -> Result<()> {
-    let c = config_of(args.preset.as_deref(), args.config.as_ref(), args.seeds)?;
+    let c = args.experiment.resolve()?;
     if args.print_config {
         print!("{}", c.to_toml());
         return Ok(());

@@ -9,6 +9,8 @@
 
 mod common;
 
+use common::tree;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -65,30 +67,6 @@ fn s(v: &[&str]) -> Vec<String> {
 
 fn p(path: &Path) -> String {
     path.to_str().unwrap().to_string()
-}
-
-/// Every regular file under `root` (relative path → bytes) that `keep` accepts.
-fn tree(root: &Path, keep: &dyn Fn(&str) -> bool) -> BTreeMap<String, Vec<u8>> {
-    let mut found = BTreeMap::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap().flatten() {
-            let path = e.path();
-            if path.is_dir() {
-                stack.push(path);
-                continue;
-            }
-            let rel = path
-                .strip_prefix(root)
-                .unwrap()
-                .to_string_lossy()
-                .into_owned();
-            if keep(&rel) {
-                found.insert(rel, std::fs::read(&path).unwrap());
-            }
-        }
-    }
-    found
 }
 
 /// Temporary files (`.NAME.tmp-PID…` or any `.tmp-`) anywhere under `root`.

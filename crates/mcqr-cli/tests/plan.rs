@@ -36,27 +36,10 @@ fn p(path: &Path) -> &str {
 /// Every file under `root` but the markers (which hold seconds) and the stage profile's
 /// files (CPU seconds), relative path → bytes.
 fn outputs(root: &Path) -> BTreeMap<String, Vec<u8>> {
-    let mut found = BTreeMap::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap().flatten() {
-            let path = e.path();
-            if path.is_dir() {
-                stack.push(path);
-                continue;
-            }
-            let rel = path
-                .strip_prefix(root)
-                .unwrap()
-                .to_string_lossy()
-                .into_owned();
-            let profile = rel.ends_with("profile.json") || rel.split('/').any(|c| c == "profile");
-            if !rel.ends_with("stage.json") && !rel.ends_with(".lock") && !profile {
-                found.insert(rel, std::fs::read(&path).unwrap());
-            }
-        }
-    }
-    found
+    common::tree(root, &|rel| {
+        let profile = rel.ends_with("profile.json") || rel.split('/').any(|c| c == "profile");
+        !rel.ends_with("stage.json") && !rel.ends_with(".lock") && !profile
+    })
 }
 
 fn assert_same(want: &BTreeMap<String, Vec<u8>>, got: &BTreeMap<String, Vec<u8>>, what: &str) {

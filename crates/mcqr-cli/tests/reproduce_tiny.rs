@@ -6,6 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod common;
+
 const ALGOS: [&str; 12] = [
     "RW",
     "det",
@@ -99,18 +101,12 @@ fn check_csv(path: &Path) -> Vec<Vec<String>> {
 }
 
 fn stage_markers(dir: &Path) -> Vec<(PathBuf, String)> {
-    let mut found = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else if p.file_name().is_some_and(|n| n == "stage.json") {
-                found.push((p.clone(), std::fs::read_to_string(&p).unwrap()));
-            }
-        }
-    }
+    let mut found = common::tree(dir, &|rel| {
+        rel.ends_with("/stage.json") || rel == "stage.json"
+    })
+    .into_iter()
+    .map(|(rel, bytes)| (dir.join(rel), String::from_utf8(bytes).unwrap()))
+    .collect::<Vec<_>>();
     found.sort();
     found
 }

@@ -53,3 +53,31 @@ pub fn small_collection(out: &std::path::Path, seed: &str, test: &str) {
         out.to_str().unwrap(),
     ]);
 }
+
+/// Every file under `root` whose path relative to it passes `keep`, with its bytes, by
+/// relative path.
+pub fn tree(
+    root: &std::path::Path,
+    keep: &dyn Fn(&str) -> bool,
+) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let mut found = std::collections::BTreeMap::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                stack.push(path);
+                continue;
+            }
+            let rel = path
+                .strip_prefix(root)
+                .unwrap()
+                .to_string_lossy()
+                .into_owned();
+            if keep(&rel) {
+                found.insert(rel, std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    found
+}
