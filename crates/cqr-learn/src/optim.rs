@@ -666,27 +666,37 @@ simd_dispatch! {
 }
 
 simd_dispatch! {
-    /// Σ x² in f64, over eight independent accumulators (a single running sum is one long
-    /// dependency chain, ~4 cycles per element; this vectorises), with the CPU's SIMD width.
+    /// Σ x² in f64, over 32 running sums (a single running sum is one long dependency
+    /// chain, ~4 cycles per element; this vectorises), with the CPU's SIMD width.
     pub(crate) fn sum_squares(v: &[f32]) -> f64 = sum_squares_any;
 }
 
-/// [`sum_squares`]' body: eight running sums in a fixed order (no fused multiply-add), so
+/// [`sum_squares`]' body: 32 running sums (four vectors of eight f64 lanes, so four
+/// independent chains of additions), added up in a fixed order; no fused multiply-add, so
 /// every SIMD width gives the same bits.
 #[inline(always)]
 fn sum_squares_any(v: &[f32]) -> f64 {
-    let mut acc = [0f64; 8];
-    let chunks = v.chunks_exact(8);
+    const LANES: usize = 32;
+    let mut acc = [0f64; LANES];
+    let chunks = v.chunks_exact(LANES);
     let rest = chunks.remainder();
     for c in chunks {
-        for k in 0..8 {
+        for k in 0..LANES {
             acc[k] += f64::from(c[k]) * f64::from(c[k]);
         }
     }
     for (k, &x) in rest.iter().enumerate() {
         acc[k] += f64::from(x) * f64::from(x);
     }
-    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+    // Pairwise, in a fixed order.
+    let mut width = LANES;
+    while width > 1 {
+        width /= 2;
+        for k in 0..width {
+            acc[k] += acc[k + width];
+        }
+    }
+    acc[0]
 }
 
 /// The Polyak update of one target parameter from an online one, with tensor ops (the
