@@ -22,7 +22,7 @@
 //! The result equals the autodiff path up to float rounding (the matrix sums run in the
 //! same order; the loss's reductions do not); the unit test below checks the gradients and
 //! `tests/training.rs` the whole step against it. Every buffer lives in a [`Scratch`] kept
-//! between steps, so a step allocates only the loss's small tensors. [`mlp_forward`] also
+//! between steps, so a step allocates only a few short vectors. [`mlp_forward`] also
 //! serves batched action selection ([`Policy`](crate::Policy)).
 
 use burn::module::{Param, ParamId, ParamMapper};
