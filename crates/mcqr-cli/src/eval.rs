@@ -8,7 +8,7 @@ use cqr_learn::Risk;
 use cqr_learn::loss::{LossConvention, TdLoss};
 use mcqr_exp::hooks::Progress;
 use mcqr_exp::meta_test::{
-    EvalAlgo, EvalConfig, Init, default_jobs, evaluate_tasks, format_table, load_test_tasks,
+    EvalAlgo, EvalConfig, Init, default_jobs, evaluate_tasks, format_table, open_test_tasks,
     unfinished_inits, units, write_output,
 };
 
@@ -196,7 +196,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             eprintln!("warning: {found}; used anyway (--allow-unfinished)");
         }
     }
-    let (env, tasks) = load_test_tasks(&cfg.data, cfg.max_tasks, cfg.max_rows)?;
+    let (env, tasks) = open_test_tasks(&cfg.data, cfg.max_tasks, cfg.max_rows)?;
     let bars = Bars::new(&format!("eval {}", cfg.algo.label()));
     let bar = bars.bar(
         units(&cfg, tasks.len()),
@@ -227,7 +227,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         println!(
             "recorded {} episode(s) of {} into {}",
             cfg.record_episodes,
-            tasks[0].name,
+            tasks.name(0),
             r.display()
         );
     }

@@ -11,6 +11,7 @@
 //! (task, seed) jobs run on a pool of worker threads; every job's seeds derive from its
 //! indices only, so the numbers do not depend on the thread count.
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -272,18 +273,6 @@ impl std::ops::AddAssign for EvalCost {
 }
 
 pub use uav_env::manifest::TestTask;
-
-/// Reads a collection's env config and its test tasks with their datasets, through the
-/// verified manifest (every file's size, SHA-256 and metadata checked).
-pub fn load_test_tasks(
-    dir: &Path,
-    max_tasks: Option<usize>,
-    max_rows: Option<usize>,
-) -> Result<(EnvConfig, Vec<TestTask>)> {
-    let (m, tasks) = uav_env::Manifest::load_test(dir, max_tasks, max_rows)
-        .map_err(|e| anyhow::anyhow!("--data {}: {e}", dir.display()))?;
-    Ok((m.config, tasks))
-}
 
 /// What a run directory's `status.json` says when the run is not finished (still running,
 /// killed mid-way, or diverged): `Some(description)`, naming the state, the epoch and the
@@ -637,24 +626,74 @@ fn check_eval(cfg: &EvalConfig) -> Result<()> {
 /// The rows of the (task, seed) jobs of `seeds` on every task, on `cfg.jobs` threads,
 /// ordered by task, then seed (in `seeds` order), then epoch. Every job's numbers depend
 /// on its task, its seed and the seed's init only.
+/// The test tasks of an evaluation: loaded already (`[TestTask]`), or a verified collection
+/// read one task per (task, seed) unit when the unit starts ([`uav_env::TestTasks`]), so
+/// the memory of an evaluation does not grow with its number of tasks.
+pub trait TaskSet: Sync {
+    /// How many tasks.
+    fn count(&self) -> usize;
+    /// The name of task `k`.
+    fn name(&self, k: usize) -> &str;
+    /// Task `k` with its data.
+    fn task(&self, k: usize) -> Result<Cow<'_, TestTask>>;
+}
+
+impl TaskSet for [TestTask] {
+    fn count(&self) -> usize {
+        self.len()
+    }
+    fn name(&self, k: usize) -> &str {
+        &self[k].name
+    }
+    fn task(&self, k: usize) -> Result<Cow<'_, TestTask>> {
+        Ok(Cow::Borrowed(&self[k]))
+    }
+}
+
+impl TaskSet for uav_env::TestTasks {
+    fn count(&self) -> usize {
+        self.len()
+    }
+    fn name(&self, k: usize) -> &str {
+        uav_env::TestTasks::name(self, k)
+    }
+    fn task(&self, k: usize) -> Result<Cow<'_, TestTask>> {
+        Ok(Cow::Owned(self.load(k)?))
+    }
+}
+
+/// A collection's env config and its test tasks, opened and every file verified, but
+/// read one at a time by the evaluation ([`TaskSet`]).
+pub fn open_test_tasks(
+    dir: &Path,
+    max_tasks: Option<usize>,
+    max_rows: Option<usize>,
+) -> Result<(EnvConfig, uav_env::TestTasks)> {
+    let opened = uav_env::TestTasks::open(dir, max_tasks, max_rows)
+        .and_then(|t| t.verify().map(|()| t))
+        .map_err(|e| anyhow::anyhow!("--data {}: {e}", dir.display()))?;
+    Ok((opened.manifest().config.clone(), opened))
+}
+
 fn rows_of_seeds(
     cfg: &EvalConfig,
     env: &EnvConfig,
-    tasks: &[TestTask],
+    tasks: &dyn TaskSet,
     seeds: &[usize],
     bar: &dyn Bar,
 ) -> Result<(Vec<ScoreRow>, EvalCost)> {
     check_eval(cfg)?;
     let inits = load_inits(cfg, seeds)?;
-    let jobs: Vec<(usize, usize)> = (0..tasks.len())
+    let jobs: Vec<(usize, usize)> = (0..tasks.count())
         .flat_map(|k| (0..seeds.len()).map(move |i| (k, i)))
         .collect();
     let mut cost = EvalCost::default();
     let mut rows = Vec::new();
     for (r, c) in parallel_try_map(&jobs, cfg.jobs, |_, &(k, i)| {
         let s = seeds[i];
-        run_job(cfg, env, &tasks[k], k, s, inits[i].as_ref(), bar)
-            .with_context(|| format!("{} on {} seed {s}", cfg.algo.label(), tasks[k].name))
+        let what = || format!("{} on {} seed {s}", cfg.algo.label(), tasks.name(k));
+        let task = tasks.task(k).with_context(what)?;
+        run_job(cfg, env, &task, k, s, inits[i].as_ref(), bar).with_context(what)
     })? {
         rows.extend(r);
         cost += c;
@@ -666,7 +705,7 @@ fn rows_of_seeds(
 pub fn evaluate_tasks(
     cfg: &EvalConfig,
     env: &EnvConfig,
-    tasks: &[TestTask],
+    tasks: &dyn TaskSet,
     bar: &dyn Bar,
 ) -> Result<EvalOutput> {
     let seeds: Vec<usize> = (0..cfg.seeds).collect();
@@ -683,7 +722,7 @@ pub fn evaluate_tasks(
 pub fn evaluate_seed(
     cfg: &EvalConfig,
     env: &EnvConfig,
-    tasks: &[TestTask],
+    tasks: &dyn TaskSet,
     seed: usize,
     bar: &dyn Bar,
 ) -> Result<(Vec<ScoreRow>, EvalCost)> {

@@ -49,7 +49,7 @@ use crate::config::ExperimentConfig;
 use crate::hooks::{Bar, Progress};
 use crate::io::write_atomic;
 use crate::meta_test::{
-    EvalAlgo, EvalOutput, Init, evaluate_seed, load_test_tasks, merge_seeds, units,
+    EvalAlgo, EvalOutput, Init, evaluate_seed, merge_seeds, open_test_tasks, units,
 };
 use crate::pipeline::{
     EvalJob, Layout, MetaRun, Results, Stages, collect_settings, extra_rows, lambda_data_dir,
@@ -1008,7 +1008,7 @@ impl<'a> Executor<'a> {
                     cfg.init = Init::Run(self.at(d));
                 }
                 cfg.jobs = self.plan.jobs[i].num_cpus;
-                let (env, tasks) = load_test_tasks(&cfg.data, cfg.max_tasks, cfg.max_rows)?;
+                let (env, tasks) = open_test_tasks(&cfg.data, cfg.max_tasks, cfg.max_rows)?;
                 let bar = progress.bar(
                     units(&cfg, tasks.len()) / cfg.seeds as u64,
                     &self.plan.jobs[i].label,

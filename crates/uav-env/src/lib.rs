@@ -54,7 +54,7 @@ pub use config::{EnvConfig, Fading};
 pub use dataset::{Behaviour, Dataset, DatasetError, DatasetMeta, SplitSizes, SplitStats};
 pub use env::{DIRECTIONS, Env, EnvState, Step, StepInfo, decode_action, encode_action};
 pub use error::{Error, Result};
-pub use manifest::{Manifest, ManifestEntry};
+pub use manifest::{Manifest, ManifestEntry, TestTasks};
 pub use metrics::{EvalMetrics, Metric, RETURN_SCALE, UavMetrics, cvar, dbm, evaluate, mean};
 pub use policy::{Baseline, DetPolicy, Policy, RandomPolicy};
 pub use protocol::{JobSeeds, RowsFile, ScoreRow, job_seeds, score_policy};

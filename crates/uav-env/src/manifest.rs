@@ -568,14 +568,38 @@ impl Manifest {
         max_tasks: Option<usize>,
         max_rows: Option<usize>,
     ) -> Result<(Manifest, Vec<TestTask>)> {
-        let m = Self::read(dir)?;
+        let t = TestTasks::open(dir, max_tasks, max_rows)?;
+        let tasks = (0..t.len())
+            .map(|k| t.load(k))
+            .collect::<Result<Vec<_>>>()?;
+        Ok((t.manifest, tasks))
+    }
+}
+
+/// The first test tasks of a collection, read one at a time ([`TestTasks::load`]), so
+/// that what an evaluation of many tasks holds in memory is the task at hand, not all of
+/// them. [`Manifest::load_test`] is the same tasks loaded at once.
+#[derive(Debug, Clone)]
+pub struct TestTasks {
+    dir: PathBuf,
+    manifest: Manifest,
+    count: usize,
+    max_rows: Option<usize>,
+}
+
+impl TestTasks {
+    /// The test split of the collection in `dir`: its manifest read and the limits
+    /// checked as by [`Manifest::load_test`] (`max_tasks` in 1..=test tasks, `max_rows` in
+    /// 1..=support + query); no dataset is read yet (see [`TestTasks::verify`]).
+    pub fn open(dir: &Path, max_tasks: Option<usize>, max_rows: Option<usize>) -> Result<Self> {
+        let m = Manifest::read(dir)?;
         if m.test.is_empty() {
             return Err(manifest_err(
-                &Self::path(dir),
+                &Manifest::path(dir),
                 "the collection has no test tasks",
             ));
         }
-        let n = m.test_count(max_tasks)?;
+        let count = m.test_count(max_tasks)?;
         let total = m.sizes.total();
         if let Some(r) = max_rows
             && !(1..=total).contains(&r)
@@ -589,21 +613,62 @@ impl Manifest {
                 ),
             ));
         }
-        let mut tasks = Vec::with_capacity(n);
-        for e in &m.test[..n] {
-            let ds = m.load_entry(dir, e)?;
-            let mut data = ds.support;
-            data.extend_from(&ds.query)?;
-            if let Some(r) = max_rows {
-                data = data.slice(0..r);
-            }
-            tasks.push(TestTask {
-                name: e.name.clone(),
-                task: e.task.clone(),
-                data,
-            });
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            manifest: m,
+            count,
+            max_rows,
+        })
+    }
+
+    /// Checks every file of the tasks against the manifest ([`Manifest::verify_entry`]:
+    /// size, SHA-256, metadata) without keeping their data: a damaged file is found before
+    /// hours of work, not when its turn comes.
+    pub fn verify(&self) -> Result<()> {
+        self.entries()
+            .iter()
+            .try_for_each(|e| self.manifest.verify_entry(&self.dir, e))
+    }
+
+    fn entries(&self) -> &[ManifestEntry] {
+        &self.manifest.test[..self.count]
+    }
+
+    /// The collection's manifest.
+    pub fn manifest(&self) -> &Manifest {
+        &self.manifest
+    }
+
+    /// How many tasks.
+    pub fn len(&self) -> usize {
+        self.count
+    }
+
+    /// Whether there are none (never, once opened).
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+
+    /// The name of task `k` (`test-003`).
+    pub fn name(&self, k: usize) -> &str {
+        &self.entries()[k].name
+    }
+
+    /// Task `k` with its fine-tune data (support then query, the first `max_rows` rows if
+    /// limited), read and verified now.
+    pub fn load(&self, k: usize) -> Result<TestTask> {
+        let e = &self.entries()[k];
+        let ds = self.manifest.load_entry(&self.dir, e)?;
+        let mut data = ds.support;
+        data.extend_from(&ds.query)?;
+        if let Some(r) = self.max_rows {
+            data = data.slice(0..r);
         }
-        Ok((m, tasks))
+        Ok(TestTask {
+            name: e.name.clone(),
+            task: e.task.clone(),
+            data,
+        })
     }
 }
 
@@ -685,6 +750,35 @@ mod tests {
         );
         let (_, all) = Manifest::load_test(d, None, None).unwrap();
         assert_eq!(all[1].data.len(), 50);
+    }
+
+    /// `TestTasks` reads task by task what `load_test` reads at once, checks the same
+    /// limits, and its `verify` finds a damaged file before any task is read.
+    #[test]
+    fn test_tasks_load_one_at_a_time_what_load_test_loads() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        collection(d);
+        let (_, all) = Manifest::load_test(d, None, Some(45)).unwrap();
+        let lazy = TestTasks::open(d, None, Some(45)).unwrap();
+        lazy.verify().unwrap();
+        assert_eq!(lazy.len(), all.len());
+        for (k, t) in all.iter().enumerate() {
+            assert_eq!(lazy.name(k), t.name);
+            assert_eq!(&lazy.load(k).unwrap(), t);
+        }
+        assert!(err_of(TestTasks::open(d, Some(3), None)).contains("max_tasks"));
+        assert!(err_of(TestTasks::open(d, None, Some(51))).contains("max_rows"));
+        let m = Manifest::read(d).unwrap();
+        let path = m.test[1].path(d);
+        let mut bytes = std::fs::read(&path).unwrap();
+        let at = bytes.len() / 2;
+        bytes[at] ^= 0x40;
+        std::fs::write(&path, bytes).unwrap();
+        let lazy = TestTasks::open(d, None, None).unwrap();
+        let e = err_of(lazy.verify());
+        assert!(e.contains("test-001"), "{e}");
+        assert!(lazy.load(0).is_ok(), "the undamaged task still reads");
     }
 
     #[test]
