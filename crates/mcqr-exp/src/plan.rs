@@ -779,7 +779,7 @@ impl<'a> Executor<'a> {
             if let Some(dir) = self.at(o).parent() {
                 crate::io::remove_stale_temps_under(dir)?;
                 if let Some(up) = dir.parent() {
-                    crate::io::remove_stale_temps(&up.join("profile"))?;
+                    crate::io::remove_stale_temps(up.join("profile"))?;
                 }
             }
         }
