@@ -26,7 +26,6 @@
 use super::conservative::lse_line;
 use super::{LossValues, Objective, OfflineLoss, QuantileReduction, TauWeighting, TdLoss};
 use crate::loss::Mixer;
-use crate::loss::qr::quantile_midpoints;
 
 /// One batch's network outputs and data on the host.
 pub(crate) struct HostLossInput<'a> {
@@ -58,6 +57,8 @@ pub(crate) struct HostLossScratch {
     mixed_next: Vec<f32>,
     softmax: Vec<f32>,
     mean_next: Vec<f32>,
+    /// One row's Bellman targets, `quantiles` long.
+    targets: Vec<f32>,
 }
 
 impl OfflineLoss {
@@ -172,21 +173,20 @@ impl OfflineLoss {
                     dqn_td(l.td_loss, pred, next, input, gamma, grad)
                 }
                 Objective::Qr(q) | Objective::Cqr(super::CqrLoss { qr: q, .. }) => {
-                    let taus = quantile_midpoints(n);
+                    let taus = q.taus_for(n);
                     let tau_pred = q.weighting() == TauWeighting::Predicted;
                     let divisor = match q.reduction() {
                         QuantileReduction::SumMean => rows * n,
                         QuantileReduction::MeanBoth => rows * n * n,
                     };
                     quantile_td(
-                        pred,
-                        next,
+                        (pred, next),
                         input,
                         gamma,
                         q.kappa() as f32,
                         (&taus, tau_pred),
                         divisor,
-                        grad,
+                        (grad, &mut scratch.targets),
                     )
                 }
             };
@@ -254,18 +254,17 @@ fn dqn_td(
 /// The quantile Huber loss of one pair and ∂/∂ẑ into `grad`.
 #[allow(clippy::too_many_arguments)]
 fn quantile_td(
-    pred: &[f32],
-    next: &[f32],
+    (pred, next): (&[f32], &[f32]),
     input: &HostLossInput,
     gamma: f32,
     kappa: f32,
     (taus, tau_pred): (&[f32], bool),
     divisor: usize,
-    grad: &mut [f32],
+    (grad, y): (&mut [f32], &mut Vec<f32>),
 ) -> f64 {
     let (rows, n) = (input.rows, input.quantiles);
     let inv = 1.0 / divisor as f32;
-    let mut y = vec![0f32; n];
+    y.resize(n, 0.0);
     let mut sum = 0f64;
     for b in 0..rows {
         for (k, y) in y.iter_mut().enumerate() {

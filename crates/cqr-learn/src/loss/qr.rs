@@ -99,6 +99,16 @@ impl QuantileHuberLoss {
         self.taus.len()
     }
 
+    /// The quantile fractions τ_j for `n` quantiles: the ones set up at construction when
+    /// `n` is their number, else the midpoints for `n`.
+    pub(crate) fn taus_for(&self, n: usize) -> std::borrow::Cow<'_, [f32]> {
+        if n == self.taus.len() {
+            std::borrow::Cow::Borrowed(&self.taus)
+        } else {
+            std::borrow::Cow::Owned(quantile_midpoints(n))
+        }
+    }
+
     /// The reduction over quantiles.
     pub fn reduction(&self) -> QuantileReduction {
         self.reduction
@@ -125,11 +135,7 @@ impl QuantileHuberLoss {
             TauWeighting::Target => [1, 1, n_t],
         };
         let tau_len = tau_shape[1] * tau_shape[2];
-        let taus = if tau_len == self.taus.len() {
-            self.taus.clone()
-        } else {
-            quantile_midpoints(tau_len)
-        };
+        let taus = self.taus_for(tau_len).into_owned();
         let tau = Tensor::<3>::from_data(TensorData::new(taus, tau_shape), &device);
         // The indicator is a constant (comparison results carry no gradient).
         let below = u.lower_elem(0.0).float();
