@@ -9,14 +9,12 @@
 
 mod common;
 
-use common::tree;
-
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{err, ok};
+use common::{err, ok, tree};
 
 /// splitmix64: the tests' seeded kill points (no OS randomness: a failure replays).
 struct Rng(u64);
@@ -263,19 +261,11 @@ fn killed_meta_train_resumes_byte_identical_and_is_not_evaluated_meanwhile() {
         if !finished {
             assert_eq!(st["state"], "running", "killed after epoch {k}: {st}");
             // A killed run initialises no evaluation; the refusal names its state.
-            let e = err(&[
-                "eval",
-                "--data",
+            let e = err(&common::eval_of_run(
                 data.to_str().unwrap(),
-                "--algo",
-                "m-ctde-cqr",
-                "--init",
                 out.to_str().unwrap(),
-                "--episodes",
-                "1",
-                "--finetune-epochs",
-                "0",
-            ]);
+                &[],
+            ));
             assert!(
                 e.contains("the run is running") && e.contains("status.json"),
                 "eval of a killed run: {e}"

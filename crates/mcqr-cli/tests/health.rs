@@ -64,21 +64,11 @@ fn eval_init_refuses_an_unfinished_run_unless_told() {
     let data = dir.path().join("data");
     collection(&data, "0");
     let eval = |init: &Path, extra: &[&str]| {
-        let mut a = vec![
-            "eval",
-            "--data",
+        common::cli(&common::eval_of_run(
             data.to_str().unwrap(),
-            "--algo",
-            "m-ctde-cqr",
-            "--init",
             init.to_str().unwrap(),
-            "--episodes",
-            "1",
-            "--finetune-epochs",
-            "0",
-        ];
-        a.extend_from_slice(extra);
-        common::cli(&a)
+            extra,
+        ))
     };
     let diverged = dir.path().join("diverged");
     err(&args(

@@ -30,6 +30,26 @@ pub fn err(args: &[&str]) -> String {
     String::from_utf8(out.stderr).unwrap()
 }
 
+/// `eval` of M-CTDE-CQR on `data` initialised from the run in `init`, one episode and no
+/// fine-tuning (the cheapest evaluation that reads a run), then `extra`.
+pub fn eval_of_run<'a>(data: &'a str, init: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut a = vec![
+        "eval",
+        "--data",
+        data,
+        "--algo",
+        "m-ctde-cqr",
+        "--init",
+        init,
+        "--episodes",
+        "1",
+        "--finetune-epochs",
+        "0",
+    ];
+    a.extend_from_slice(extra);
+    a
+}
+
 /// A small `eps-det:0.3` collection (200 + 200 rows per task, 2 train tasks, `test`
 /// test tasks, one thread) into `out`.
 pub fn small_collection(out: &std::path::Path, seed: &str, test: &str) {
