@@ -419,7 +419,7 @@ pub(crate) fn step(
             );
         }
     }
-    Ok(HostStep {
+    let step = HostStep {
         online: AgentNets {
             nets: online.into_iter().map(|n| n.into_net(true)).collect(),
         },
@@ -428,7 +428,11 @@ pub(crate) fn step(
         },
         loss,
         grad_norm,
-    })
+    };
+    // The fresh trainable leaves are recorded by burn's autodiff, last step's are dead and
+    // only a backward would sweep them: sweep here (this step runs none).
+    crate::trainer::release_autodiff_records();
+    Ok(step)
 }
 
 /// The loss of `batch` at `online` bootstrapping from `target`, with each agent's

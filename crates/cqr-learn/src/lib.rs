@@ -73,5 +73,6 @@ pub use params::axpy;
 pub use policy::{Policy, Risk};
 pub use qnet::{AgentNets, QNet, QNetConfig};
 pub use trainer::{
-    EpochStats, Learner, LearnerConfig, StepStats, gradients_at, loss_at, train_device,
+    EpochStats, Learner, LearnerConfig, StepStats, gradients_at, loss_at, release_autodiff_records,
+    train_device,
 };

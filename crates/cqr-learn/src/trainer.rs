@@ -110,6 +110,30 @@ pub fn train_device() -> Device {
     Device::flex().autodiff()
 }
 
+/// `nets` with every parameter untracked (the buffers shared, nothing copied): a loss at
+/// them is a number only, and burn records no autodiff graph of it. A loss at tracked
+/// parameters that is never differentiated would leave its whole graph, saved activations
+/// included, in burn's records: they are swept only by a backward through that graph.
+pub(crate) fn untracked(nets: &AgentNets) -> AgentNets {
+    nets.clone().no_grad()
+}
+
+/// Frees what burn's autodiff still records of tensors that no longer exist.
+///
+/// burn registers every tracked tensor — each leaf made trainable, each result of an op on
+/// one — in a process-wide graph, and sweeps the records of dropped tensors only when some
+/// `backward` runs. The host step makes fresh trainable leaves every step and runs no
+/// backward; unswept, the dead leaves' records accumulate (≈ 20 KB per DQN step: a
+/// collection task's process grew by 0.5 GB, an evaluation job's would by tens of GB). A
+/// loss that is only a number is computed at [`untracked`] parameters instead, since this
+/// sweep does not reach a graph hanging off live leaves. This runs burn's own sweep — the backward of a one-element tensor; records of
+/// tensors still alive, in this thread or another, are kept. `tests/memory.rs` checks that
+/// training and evaluating leave the process's memory flat.
+pub fn release_autodiff_records() {
+    let x = Tensor::<1>::zeros([1], &train_device()).require_grad();
+    let _ = x.sum().backward();
+}
+
 /// The loss of `batch` at parameters `params`, bootstrapping from `target`.
 ///
 /// `params` are the networks being differentiated (on an autodiff device); `target` gives
@@ -328,7 +352,7 @@ impl Learner {
 
     /// The loss of `batch` at the current θ with the current targets (no step).
     pub fn evaluate(&self, batch: &Batch) -> LossValues {
-        loss_at(&self.loss, &self.online, &self.target, batch).values()
+        loss_at(&self.loss, &untracked(&self.online), &self.target, batch).values()
     }
 
     /// The one optimiser step: global clip, Adam on θ with `grads` (w.r.t. θ's parameter

@@ -146,7 +146,7 @@ pub fn maml_objective(
 ) -> LossValues {
     let (path, _) = adapt(loss, theta, target, support, inner_lr);
     let adapted = path.last().expect("θ′ is there");
-    loss_at(loss, adapted, target, query).values()
+    loss_at(loss, &crate::trainer::untracked(adapted), target, query).values()
 }
 
 /// H v at `params` by a central difference of gradients, ε = ε₀/‖v‖ per clipping group

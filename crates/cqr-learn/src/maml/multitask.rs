@@ -126,9 +126,10 @@ impl MultiTaskLearner {
         let rows: Vec<usize> = (0..n).collect();
         let mut sum = LossValues::default();
         let l = &self.learner;
+        let online = crate::trainer::untracked(l.online());
         for chunk in rows.chunks(self.config.eval_batch_size) {
             let b = Batch::from_rows(&self.query, chunk, l.device());
-            let v = loss_at(l.loss(), l.online(), l.target(), &b).values();
+            let v = loss_at(l.loss(), &online, l.target(), &b).values();
             let w = chunk.len() as f32 / n as f32;
             add_values(
                 &mut sum,
