@@ -110,12 +110,21 @@ pub fn train_device() -> Device {
     Device::flex().autodiff()
 }
 
-/// `nets` with every parameter untracked (the buffers shared, nothing copied): a loss at
-/// them is a number only, and burn records no autodiff graph of it. A loss at tracked
-/// parameters that is never differentiated would leave its whole graph, saved activations
-/// included, in burn's records: they are swept only by a backward through that graph.
-pub(crate) fn untracked(nets: &AgentNets) -> AgentNets {
-    nets.clone().no_grad()
+/// The loss of `batch` at `params` as numbers only (validation, a MAML objective): computed
+/// at untracked copies of the parameters (the buffers shared, nothing copied), so burn
+/// records no graph of it, and the records of those copies are swept once they are
+/// dropped. A loss at tracked parameters that is never differentiated would leave its whole
+/// graph, saved activations included, in burn's records (≈ 8 MB per 1,024-row evaluation);
+/// untracked but unswept, the copies' own records would still grow ≈ 65–440 KB per call.
+pub(crate) fn loss_values_at(
+    loss: &OfflineLoss,
+    params: &AgentNets,
+    target: &AgentNets,
+    batch: &Batch,
+) -> LossValues {
+    let values = loss_at(loss, &params.clone().no_grad(), target, batch).values();
+    release_autodiff_records();
+    values
 }
 
 /// Frees what burn's autodiff still records of tensors that no longer exist.
@@ -125,10 +134,11 @@ pub(crate) fn untracked(nets: &AgentNets) -> AgentNets {
 /// `backward` runs. The host step makes fresh trainable leaves every step and runs no
 /// backward; unswept, the dead leaves' records accumulate (≈ 20 KB per DQN step: a
 /// collection task's process grew by 0.5 GB, an evaluation job's would by tens of GB). A
-/// loss that is only a number is computed at [`untracked`] parameters instead, since this
-/// sweep does not reach a graph hanging off live leaves. This runs burn's own sweep — the backward of a one-element tensor; records of
-/// tensors still alive, in this thread or another, are kept. `tests/memory.rs` checks that
-/// training and evaluating leave the process's memory flat.
+/// loss that is only a number is computed by [`loss_values_at`] instead, since this sweep
+/// does not reach a graph hanging off live leaves. This runs burn's own sweep, the backward
+/// of a one-element tensor; records of tensors still alive, in this thread or another, are
+/// kept. `tests/memory.rs` checks that training and evaluating leave the process's memory
+/// flat.
 pub fn release_autodiff_records() {
     let x = Tensor::<1>::zeros([1], &train_device()).require_grad();
     let _ = x.sum().backward();
@@ -352,7 +362,7 @@ impl Learner {
 
     /// The loss of `batch` at the current θ with the current targets (no step).
     pub fn evaluate(&self, batch: &Batch) -> LossValues {
-        loss_at(&self.loss, &untracked(&self.online), &self.target, batch).values()
+        loss_values_at(&self.loss, &self.online, &self.target, batch)
     }
 
     /// The one optimiser step: global clip, Adam on θ with `grads` (w.r.t. θ's parameter

@@ -130,6 +130,7 @@ fn check_meta_gradient_against_fd(alg: Algorithm, inner_steps: usize) -> (f64, f
         task_meta_gradient(&loss, &theta, &target, &support, &query, &spec).grad
     };
     let (g_so, g_fo) = (grad(MetaGradMode::FdHvp), grad(MetaGradMode::FirstOrder));
+    let g_norm = g_so.sq_norm_per_agent().iter().sum::<f64>().sqrt();
     let (mut err_so, mut err_fo) = (0.0f64, 0.0f64);
     let mut diff = g_so.clone();
     diff.add_scaled(-1.0, &g_fo);
@@ -148,9 +149,13 @@ fn check_meta_gradient_against_fd(alg: Algorithm, inner_steps: usize) -> (f64, f
         est.sort_by(f64::total_cmp);
         let fd = est[1];
         let (so, fo) = (g_so.dot(&u), g_fo.dot(&u));
-        let rel = |x: f64| (x - fd).abs() / fd.abs().max(1e-12);
+        // Relative to the derivative itself, but never to less than a tenth of ‖g‖: along a
+        // direction nearly orthogonal to the gradient the f32 finite difference has no
+        // relative precision left (its absolute noise, ≈ 1e-5 here, is the same along every
+        // direction, and the rounding differs between CPU kinds).
+        let rel = |x: f64| (x - fd).abs() / fd.abs().max(0.1 * g_norm).max(1e-12);
         eprintln!(
-            "{alg} k={inner_steps} dir {k}: fd {fd:.6e}  fd-hvp {so:.6e} (rel {:.2e})  first-order {fo:.6e} (rel {:.2e})",
+            "{alg} k={inner_steps} dir {k}: fd {fd:.6e}  fd-hvp {so:.6e} (rel {:.2e})  first-order {fo:.6e} (rel {:.2e})  ‖g‖ {g_norm:.3e}",
             rel(so),
             rel(fo)
         );
@@ -578,34 +583,77 @@ fn minibatch_budget_reproduces_the_recorded_behaviour() {
             query: split(40, 20 + k),
         })
         .collect();
-    for (alg, sum, hash) in [
-        (
-            Algorithm::MCtdeCqr,
-            -2.5680664522515144,
-            0x162d_0b7d_673e_0fcdu64,
-        ),
-        (Algorithm::MICql, 4.098465983639471, 0xbc1c_8a99_6f22_ec7c),
-    ] {
-        let mut cfg = MetaConfig::paper(alg, 2, 3, 4);
-        cfg.learner.net.hidden = vec![8];
-        cfg.learner.batch_size = 16;
-        cfg.query_batch_size = 16;
-        cfg.tasks_per_epoch = 2;
-        cfg.learner.seed = 11;
-        cfg.learner.loss.convention = cqr_learn::LossConvention::Dabney;
-        cfg.budget = MetaBudget::Minibatch;
-        let mut m = MetaLearner::new(cfg, &data).unwrap();
-        for _ in 0..2 {
-            assert_eq!(m.meta_epoch().unwrap().steps, 1);
+    // The gemm crate picks its f32 kernels by CPU at run time, and an AVX-512F kernel rounds
+    // differently from the AVX2 + FMA one: a run is recorded per kernel kind (same CPU kind,
+    // same bits; README "Determinism").
+    let recorded = match gemm_kernel_kind() {
+        "avx512f" => [
+            (-2.5680664522515144, 0x162d_0b7d_673e_0fcdu64),
+            (4.098465983639471, 0xbc1c_8a99_6f22_ec7c),
+        ],
+        "avx2+fma" => [
+            (-2.5680664671526756, 0x6589_b3c5_fdce_94dau64),
+            (4.098465983639471, 0xbc1c_8a99_6f22_ec7c),
+        ],
+        other => {
+            eprintln!(
+                "no run recorded for gemm's {other} kernels: only the determinism is checked"
+            );
+            let run = || minibatch_run(&data, Algorithm::MCtdeCqr);
+            assert_eq!(run(), run());
+            return;
         }
-        let v = ParamVec::of_params(m.params()).to_host();
-        let h = v.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, x| {
-            (h ^ u64::from(x.to_bits())).wrapping_mul(0x0100_0000_01b3)
-        });
-        let s: f64 = v.iter().map(|&x| f64::from(x)).sum();
+    };
+    for (alg, (sum, hash)) in [Algorithm::MCtdeCqr, Algorithm::MICql]
+        .into_iter()
+        .zip(recorded)
+    {
+        let (s, h) = minibatch_run(&data, alg);
+        eprintln!(
+            "{alg} on {}: θ sum {s:?}, hash {h:#018x}",
+            gemm_kernel_kind()
+        );
         assert_eq!(s, sum, "{alg}");
         assert_eq!(h, hash, "{alg}: θ differs from the recorded run");
     }
+}
+
+/// Which f32 kernels the gemm crate runs on this CPU (its run-time dispatch: AVX-512F when
+/// the CPU has it, else AVX2 + FMA).
+fn gemm_kernel_kind() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return "avx512f";
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return "avx2+fma";
+        }
+    }
+    "other"
+}
+
+/// θ after two minibatch-budget meta-epochs: (sum, FNV hash of the bits).
+fn minibatch_run(data: &[TaskData], alg: Algorithm) -> (f64, u64) {
+    let mut cfg = MetaConfig::paper(alg, 2, 3, 4);
+    cfg.learner.net.hidden = vec![8];
+    cfg.learner.batch_size = 16;
+    cfg.query_batch_size = 16;
+    cfg.tasks_per_epoch = 2;
+    cfg.learner.seed = 11;
+    cfg.learner.loss.convention = cqr_learn::LossConvention::Dabney;
+    cfg.budget = MetaBudget::Minibatch;
+    let mut m = MetaLearner::new(cfg, data).unwrap();
+    for _ in 0..2 {
+        assert_eq!(m.meta_epoch().unwrap().steps, 1);
+    }
+    let v = ParamVec::of_params(m.params()).to_host();
+    let h = v.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, x| {
+        (h ^ u64::from(x.to_bits())).wrapping_mul(0x0100_0000_01b3)
+    });
+    let s: f64 = v.iter().map(|&x| f64::from(x)).sum();
+    (s, h)
 }
 
 #[test]

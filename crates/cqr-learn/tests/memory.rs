@@ -27,7 +27,8 @@ fn data(rows: usize) -> Transitions {
     let mut t = Transitions::with_capacity(agents, od, rows);
     for _ in 0..rows {
         for _ in 0..agents {
-            t.obs.extend((0..od).map(|_| rng.random_range(0.0..100.0f32)));
+            t.obs
+                .extend((0..od).map(|_| rng.random_range(0.0..100.0f32)));
             t.next_obs
                 .extend((0..od).map(|_| rng.random_range(0.0..100.0f32)));
             t.actions.push(rng.random_range(0..55));
@@ -68,17 +69,19 @@ fn training_steps_leave_nothing_behind() {
             "{alg}: the resident set grew by {} KB over {steps} training steps",
             grown >> 10
         );
-        // a loss evaluated without its gradient (validation) leaves nothing either
+        // a loss evaluated without its gradient (validation) leaves nothing either: its graph
+        // (≈ 8 MB an evaluation), or unswept, its untracked parameters' records (65–440 KB)
         let all = Batch::all(&data(1024), learner.device());
         learner.evaluate(&all);
         let before = rss_bytes().unwrap();
-        for _ in 0..30 {
+        let evaluations = 150;
+        for _ in 0..evaluations {
             learner.evaluate(&all);
         }
         let grown = rss_bytes().unwrap().saturating_sub(before);
         assert!(
             grown < 8 << 20,
-            "{alg}: the resident set grew by {} KB over 30 evaluations",
+            "{alg}: the resident set grew by {} KB over {evaluations} evaluations",
             grown >> 10
         );
     }

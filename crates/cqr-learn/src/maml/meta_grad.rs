@@ -42,7 +42,7 @@ use crate::host_step;
 use crate::loss::{LossValues, Mixer, OfflineLoss};
 use crate::maml::param_vec::{ParamVec, shifted};
 use crate::qnet::AgentNets;
-use crate::trainer::{gradients_at, loss_at};
+use crate::trainer::gradients_at;
 
 use super::MetaGradMode;
 
@@ -94,6 +94,9 @@ pub fn set_grad_vec(
     let mut scratch = host_step::Scratch::default();
     if let Some((g, values)) = host_step::mean_gradient(loss, params, target, batches, &mut scratch)
     {
+        // no backward ran: sweep the records of the dead trainable leaves of earlier θ_t
+        // (see `release_autodiff_records`)
+        crate::trainer::release_autodiff_records();
         return (ParamVec::from_host(params, g), values);
     }
     let mut sum: Option<ParamVec> = None;
@@ -146,7 +149,7 @@ pub fn maml_objective(
 ) -> LossValues {
     let (path, _) = adapt(loss, theta, target, support, inner_lr);
     let adapted = path.last().expect("θ′ is there");
-    loss_at(loss, &crate::trainer::untracked(adapted), target, query).values()
+    crate::trainer::loss_values_at(loss, adapted, target, query)
 }
 
 /// H v at `params` by a central difference of gradients, ε = ε₀/‖v‖ per clipping group

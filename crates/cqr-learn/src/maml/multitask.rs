@@ -17,7 +17,7 @@ use crate::maml::run::{EpochMetrics, TrainState};
 use crate::maml::{TaskData, add_values, check_tasks};
 use crate::optim::detached;
 use crate::qnet::AgentNets;
-use crate::trainer::{Learner, LearnerConfig, loss_at};
+use crate::trainer::{Learner, LearnerConfig, loss_values_at};
 
 /// Settings of a multi-task training run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -126,10 +126,9 @@ impl MultiTaskLearner {
         let rows: Vec<usize> = (0..n).collect();
         let mut sum = LossValues::default();
         let l = &self.learner;
-        let online = crate::trainer::untracked(l.online());
         for chunk in rows.chunks(self.config.eval_batch_size) {
             let b = Batch::from_rows(&self.query, chunk, l.device());
-            let v = loss_at(l.loss(), &online, l.target(), &b).values();
+            let v = loss_values_at(l.loss(), l.online(), l.target(), &b);
             let w = chunk.len() as f32 / n as f32;
             add_values(
                 &mut sum,
