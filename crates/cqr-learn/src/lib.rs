@@ -67,7 +67,7 @@ pub use maml::{
     MetaBudget, MetaConfig, MetaGradMode, MetaLearner, MultiTaskLearner, RunOptions, TaskData,
     TrainConfig, meta_train, train,
 };
-pub use online::{BehaviourRun, EpisodeReport, OnlineDqnConfig, train_behaviour};
+pub use online::{BehaviourRun, EpisodeReport, OnlineDqnConfig, record_behaviour, train_behaviour};
 pub use optim::{OptimConfig, Optimiser, clip_global_norm, detached, polyak_update};
 pub use params::axpy;
 pub use policy::{Policy, Risk};

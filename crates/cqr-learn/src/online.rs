@@ -233,12 +233,45 @@ impl Replay {
     }
 }
 
-/// Trains the behaviour policy on `task` and returns the kept support/query windows of its
-/// experience. `progress` is called after every episode.
+/// Trains the behaviour policy on `task` for all `config.episodes` and returns the kept
+/// support/query windows of its experience, every episode's return and the final networks.
+/// `progress` is called after every episode.
 pub fn train_behaviour(
     env_cfg: &EnvConfig,
     task: &Task,
     cfg: &OnlineDqnConfig,
+    progress: impl FnMut(&EpisodeReport),
+) -> Result<BehaviourRun> {
+    run_behaviour(env_cfg, task, cfg, Until::AllEpisodes, progress)
+}
+
+/// The support/query windows of [`train_behaviour`]'s experience, the same rows bit for bit,
+/// without the training that follows the last kept row: nothing after it reaches either
+/// window (by default the windows end `episodes / 15` episodes before the end, so a
+/// collection task saves that share of its steps). `progress` is called after every
+/// finished episode; the episode cut short at the last kept row is not reported.
+pub fn record_behaviour(
+    env_cfg: &EnvConfig,
+    task: &Task,
+    cfg: &OnlineDqnConfig,
+    progress: impl FnMut(&EpisodeReport),
+) -> Result<(Transitions, Transitions)> {
+    let run = run_behaviour(env_cfg, task, cfg, Until::WindowsRecorded, progress)?;
+    Ok((run.support, run.query))
+}
+
+/// How long [`run_behaviour`] trains.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Until {
+    AllEpisodes,
+    WindowsRecorded,
+}
+
+fn run_behaviour(
+    env_cfg: &EnvConfig,
+    task: &Task,
+    cfg: &OnlineDqnConfig,
+    until: Until,
     mut progress: impl FnMut(&EpisodeReport),
 ) -> Result<BehaviourRun> {
     let episode_len = env_cfg.episode_len as usize;
@@ -306,7 +339,7 @@ pub fn train_behaviour(
     let mut steps: u64 = 0;
     let mut returns = Vec::with_capacity(cfg.episodes);
     let device = burn::tensor::Device::flex();
-    for episode in 0..cfg.episodes {
+    'episodes: for episode in 0..cfg.episodes {
         reset(&mut env);
         let mut ret = 0.0;
         loop {
@@ -336,6 +369,9 @@ pub fn train_behaviour(
                     step.done,
                     env.info(),
                 );
+                if until == Until::WindowsRecorded && recorded.len() == keep_end {
+                    break 'episodes;
+                }
             }
             // One gradient step per UAV per environment step.
             if replay.len >= cfg.batch_size {

@@ -1,6 +1,6 @@
 //! The online DQN behaviour trainer (SPEC §3) on a shortened environment.
 
-use cqr_learn::{OnlineDqnConfig, train_behaviour};
+use cqr_learn::{OnlineDqnConfig, record_behaviour, train_behaviour};
 use uav_env::{EnvConfig, TaskDistribution};
 
 fn tiny() -> (EnvConfig, OnlineDqnConfig) {
@@ -60,6 +60,34 @@ fn behaviour_run_keeps_the_configured_windows_of_its_experience() {
     )
     .unwrap();
     assert_ne!(other.support.actions, run.support.actions);
+}
+
+#[test]
+fn recording_only_the_windows_gives_the_same_rows_with_less_training() {
+    // windows end at row 45 of 60: the last episode and a half are not needed
+    let (env, cfg) = tiny();
+    let task = TaskDistribution::new(&env).sample(3);
+    let full = train_behaviour(&env, &task, &cfg, |_| {}).unwrap();
+    let mut reports = Vec::new();
+    let (support, query) = record_behaviour(&env, &task, &cfg, |r| reports.push(*r)).unwrap();
+    assert_eq!(support, full.support);
+    assert_eq!(query, full.query);
+    // it stopped inside episode 4 (rows 40..50), at row 45: four episodes finished
+    assert_eq!(reports.len(), 4);
+    assert_eq!(reports.last().unwrap().steps, 40);
+    // windows that reach the last row need the whole run
+    let to_end = OnlineDqnConfig {
+        query: 30..60,
+        ..cfg.clone()
+    };
+    let full = train_behaviour(&env, &task, &to_end, |_| {}).unwrap();
+    let mut n = 0;
+    let (s, q) = record_behaviour(&env, &task, &to_end, |_| n += 1).unwrap();
+    assert_eq!((s, q), (full.support, full.query));
+    assert_eq!(
+        n, 5,
+        "the run stops at the last row, before reporting the last episode"
+    );
 }
 
 #[test]

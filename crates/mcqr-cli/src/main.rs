@@ -64,7 +64,26 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+/// Fixes glibc malloc's mmap and trim thresholds, which it otherwise adapts to the order of
+/// the first frees. A learner step frees and re-allocates buffers of ≈ 0.3 MB (fresh
+/// parameter tensors): under the adaptive thresholds whether those go back to the kernel each
+/// step depended on chance — one binary of a DQN collection task spent 3.2 s of 34 s in the
+/// kernel on 1.17 M page faults (36,000 `brk` calls), its predecessor 0.05 s. Under 32 MB the
+/// heap serves every allocation, and up to 64 MB of free heap stays mapped.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn fixed_malloc_thresholds() {
+    // SAFETY: mallopt only sets two allocator parameters; it runs first in main, before any
+    // other thread exists.
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 64 << 20);
+    }
+}
+
 fn main() -> ExitCode {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    fixed_malloc_thresholds();
     // clap exits with status 2 on bad flags and prints which flag and why.
     let cli = Cli::parse();
     match run(cli) {

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use cqr_learn::{OnlineDqnConfig, train_behaviour};
+use cqr_learn::{OnlineDqnConfig, record_behaviour};
 use serde::Deserialize;
 use uav_env::{
     Behaviour, Dataset, DatasetMeta, EnvConfig, Manifest, ManifestEntry, SplitSizes, Task, TaskList,
@@ -474,7 +474,9 @@ fn dqn_dataset(
     let mut cfg: OnlineDqnConfig =
         serde_json::from_value(settings.clone()).context("the plan's DQN settings")?;
     cfg.seed = e.seed;
-    let run = train_behaviour(env, &e.task, &cfg, |r| on_episode(r.episode + 1))?;
+    // Only the windows are kept: the training stops at their last row (the same rows).
+    let (support, query) = record_behaviour(env, &e.task, &cfg, |r| on_episode(r.episode + 1))?;
+    on_episode(cfg.episodes);
     let mut meta = DatasetMeta::new(
         &e.name,
         env.clone(),
@@ -488,8 +490,8 @@ fn dqn_dataset(
     meta.query_start = cfg.query.start as u64;
     Ok(Dataset {
         meta,
-        support: run.support,
-        query: run.query,
+        support,
+        query,
     })
 }
 
