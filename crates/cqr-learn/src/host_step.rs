@@ -6,7 +6,8 @@
 //!
 //! 1. every parameter is taken out of its module (zero-copy: the module held the only
 //!    reference to the buffer), so the step reads and writes the weights in place;
-//! 2. the MLPs run forward on `gemm` directly — the bias is the initial value of each output,
+//! 2. the MLPs run forward on [`crate::matmul`] (one fixed FMA chain per output element,
+//!    the same bits on every CPU) — the bias is the initial value of each output,
 //!    the product is accumulated onto it, ReLU is applied in place — once for Ẑ(o′) with the
 //!    target weights and once for Z(o) with the online weights, keeping each layer's output;
 //! 3. the loss and its gradient `∂L/∂Z` are computed on the host too
@@ -19,8 +20,7 @@
 //!    ([`Optimiser::clip_coefficients`], [`Optimiser::adam_slice`]), and the parameters are
 //!    handed back to the modules, again without a copy.
 //!
-//! The result equals the autodiff path up to float rounding (the matrix sums run in the
-//! same order; the loss's reductions do not); the unit test below checks the gradients and
+//! The result equals the autodiff path up to float rounding; the unit test below checks the gradients and
 //! `tests/training.rs` the whole step against it. Every buffer lives in a [`Scratch`] kept
 //! between steps, so a step allocates only a few short vectors. [`mlp_forward`] also
 //! serves batched action selection ([`Policy`](crate::Policy)).
@@ -32,6 +32,7 @@ use burn::prelude::*;
 use crate::batch::Batch;
 use crate::loss::host::{HostLossInput, HostLossScratch};
 use crate::loss::{LossValues, OfflineLoss};
+use crate::matmul::{Mat, matmul};
 use crate::optim::{Optimiser, f32s, f32s_mut, sum_squares, to_data};
 use crate::qnet::{AgentNets, QNet};
 
@@ -239,103 +240,6 @@ pub(crate) fn mlp_forward(layers: &[Layer], x: &[f32], rows: usize, outs: &mut V
     }
 }
 
-/// A read-only matrix view: `rows × cols`, element (i, j) at `i·row_stride + j·col_stride`.
-#[derive(Clone, Copy)]
-struct Mat<'a> {
-    data: &'a [f32],
-    rows: usize,
-    cols: usize,
-    row_stride: usize,
-    col_stride: usize,
-}
-
-impl<'a> Mat<'a> {
-    /// A row-major `rows × cols` matrix.
-    fn rows(data: &'a [f32], rows: usize, cols: usize) -> Self {
-        assert!(data.len() >= rows * cols, "matrix buffer too short");
-        Self {
-            data,
-            rows,
-            cols,
-            row_stride: cols,
-            col_stride: 1,
-        }
-    }
-
-    /// The transpose (a view, no copy).
-    fn t(self) -> Self {
-        Self {
-            rows: self.cols,
-            cols: self.rows,
-            row_stride: self.col_stride,
-            col_stride: self.row_stride,
-            ..self
-        }
-    }
-}
-
-thread_local! {
-    static FLOPS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
-}
-
-/// Floating-point operations of the matrix products this thread has run so far (2·m·n·k per
-/// product: every forward and backward pass of the networks, in training, meta-gradients and
-/// acting). Take the difference around a piece of work to count its FLOPs (the stage profile).
-pub fn thread_flops() -> u64 {
-    FLOPS.with(std::cell::Cell::get)
-}
-
-/// `dst = a·b`, or `dst += a·b` when `accumulate`; `dst` is row-major `a.rows × b.cols`.
-#[allow(unsafe_code)]
-fn matmul(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
-    let (m, k, n) = (a.rows, a.cols, b.cols);
-    assert_eq!(b.rows, k, "inner dimensions agree");
-    assert_eq!(dst.len(), m * n, "destination is m × n");
-    if m == 0 || n == 0 {
-        return;
-    }
-    if k == 0 {
-        if !accumulate {
-            dst.fill(0.0);
-        }
-        return;
-    }
-    FLOPS.with(|f| f.set(f.get() + 2 * (m * n * k) as u64));
-    // The largest offsets read, so the views are in bounds.
-    let end = |x: &Mat| (x.rows - 1) * x.row_stride + (x.cols - 1) * x.col_stride;
-    assert!(
-        end(&a) < a.data.len() && end(&b) < b.data.len(),
-        "views in bounds"
-    );
-    // SAFETY: `dst` is exactly m × n row-major (checked), and every element of `a` (m × k) and
-    // `b` (k × n) read through the strides lies inside its slice (the largest offsets are
-    // checked above); the three do not alias (`dst` is the only mutable borrow). gemm reads
-    // `dst` only when `read_dst`, and computes dst := alpha·dst + beta·a·b.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            n as isize,
-            accumulate,
-            a.data.as_ptr(),
-            a.col_stride as isize,
-            a.row_stride as isize,
-            b.data.as_ptr(),
-            b.col_stride as isize,
-            b.row_stride as isize,
-            1.0f32,
-            1.0f32,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
-    }
-}
-
 /// Per-agent buffers kept between steps.
 #[derive(Debug, Default)]
 struct AgentScratch {
@@ -444,6 +348,40 @@ fn gradients(
     scratch: &mut Scratch,
     batch: &Batch,
 ) -> LossValues {
+    forward_loss(loss, online, target, scratch, batch, true)
+}
+
+/// The loss of `batch` at `params` bootstrapping from `target` as numbers only (a
+/// validation loss, a MAML objective): the forward passes and the loss on the host, as in
+/// [`step`], no backward. `None` when the networks are not all plain MLPs with biases.
+pub(crate) fn loss_values(
+    loss: &OfflineLoss,
+    params: &AgentNets,
+    target: &AgentNets,
+    batch: &Batch,
+) -> Option<LossValues> {
+    let (online, target) = take_all(params.clone(), target.clone()).ok()?;
+    let mut scratch = Scratch::default();
+    Some(forward_loss(
+        loss,
+        &online,
+        &target,
+        &mut scratch,
+        batch,
+        false,
+    ))
+}
+
+/// The forward passes and the loss of [`gradients`]; the backward through the MLPs only
+/// when `backward`.
+fn forward_loss(
+    loss: &OfflineLoss,
+    online: &[HostNet],
+    target: &[HostNet],
+    scratch: &mut Scratch,
+    batch: &Batch,
+    backward: bool,
+) -> LossValues {
     let rows = batch.len();
     scratch.agents.resize_with(online.len(), Default::default);
     read_into(&batch.reward, &mut scratch.reward);
@@ -492,7 +430,9 @@ fn gradients(
     for (i, (net, dy)) in online.iter().zip(dz).enumerate() {
         let s = &mut scratch.agents[i];
         s.dy = dy;
-        net.backward(&s.obs, rows, &s.outs, &mut s.dy, &mut s.dx, &mut s.grads);
+        if backward {
+            net.backward(&s.obs, rows, &s.outs, &mut s.dy, &mut s.dx, &mut s.grads);
+        }
     }
     values
 }

@@ -46,6 +46,7 @@ pub mod error;
 mod host_step;
 pub mod loss;
 pub mod maml;
+pub mod matmul;
 pub mod online;
 pub mod optim;
 pub mod params;
@@ -58,7 +59,6 @@ pub use algorithm::Algorithm;
 pub use batch::{Batch, check_dataset, shuffled_batches};
 pub use checkpoint::{Checkpoint, CheckpointHeader, load_nets, save_nets};
 pub use error::{Error, Result};
-pub use host_step::thread_flops;
 pub use loss::{
     AgentQuantiles, LossConfig, LossConvention, LossKind, LossParts, LossValues, Mixer,
     OfflineLoss, TauWeighting, TdLoss,
@@ -67,6 +67,7 @@ pub use maml::{
     MetaBudget, MetaConfig, MetaGradMode, MetaLearner, MultiTaskLearner, RunOptions, TaskData,
     TrainConfig, meta_train, train,
 };
+pub use matmul::thread_flops;
 pub use online::{BehaviourRun, EpisodeReport, OnlineDqnConfig, record_behaviour, train_behaviour};
 pub use optim::{OptimConfig, Optimiser, clip_global_norm, detached, polyak_update};
 pub use params::axpy;

@@ -338,7 +338,6 @@ fn run_behaviour(
 
     let mut steps: u64 = 0;
     let mut returns = Vec::with_capacity(cfg.episodes);
-    let device = burn::tensor::Device::flex();
     'episodes: for episode in 0..cfg.episodes {
         reset(&mut env);
         let mut ret = 0.0;
@@ -348,7 +347,7 @@ fn run_behaviour(
             let eps = cfg.epsilon(steps);
             for (i, l) in learners.iter().enumerate() {
                 actions[i] = if rng.random::<f64>() > eps {
-                    greedy(l.online(), &state, &device)?
+                    greedy(l.online(), &state)?
                 } else {
                     rng.random_range(0..na as u32)
                 };
@@ -407,19 +406,41 @@ fn run_behaviour(
     })
 }
 
-/// Greedy action of one UAV network on the global state.
-fn greedy(nets: &AgentNets, state: &[f32], device: &burn::tensor::Device) -> Result<u32> {
-    // A one-row forward; `Policy` would copy the networks, so act on them directly. The
-    // network is taken off autodiff first (`valid` shares the parameter buffers, no copy):
-    // a tracked forward would record a graph holding references to the parameters.
-    use burn::prelude::*;
-    let x = Tensor::<2>::from_data(TensorData::new(state.to_vec(), [1, state.len()]), device);
-    let q = nets.nets[0].valid().forward(x);
-    let a = q
-        .reshape([1, nets.nets[0].num_actions])
-        .argmax(1)
-        .into_scalar::<i64>();
-    Ok(a as u32)
+/// Greedy action of one UAV network on the global state (first maximum wins ties, as
+/// numpy's argmax). A one-row forward on the host kernels of training (the same bits on
+/// every machine), over a copy of the parameters: the learner trains them in place between
+/// two actions, so there is nothing to keep.
+fn greedy(nets: &AgentNets, state: &[f32]) -> Result<u32> {
+    use crate::host_step::{Layer, mlp_forward};
+    let net = &nets.nets[0];
+    let widths = net.config().layer_widths();
+    // (a layer without bias — never built by this crate — acts as one with zero bias)
+    let params: Vec<(Vec<f32>, Vec<f32>)> = net
+        .parameters()
+        .into_iter()
+        .zip(&widths[1..])
+        .map(|((w, b), &out)| (w, if b.is_empty() { vec![0.0; out] } else { b }))
+        .collect();
+    let layers: Vec<Layer> = params
+        .iter()
+        .zip(widths.windows(2))
+        .map(|((w, b), io)| Layer {
+            weight: w,
+            bias: b,
+            fan_in: io[0],
+            fan_out: io[1],
+        })
+        .collect();
+    let mut outs = Vec::new();
+    mlp_forward(&layers, state, 1, &mut outs);
+    let q = outs.pop().expect("at least one layer");
+    let mut best = 0;
+    for (a, &v) in q.iter().enumerate().skip(1) {
+        if v > q[best] {
+            best = a;
+        }
+    }
+    Ok(best as u32)
 }
 
 fn record(

@@ -302,8 +302,8 @@ impl Optimiser {
         });
         st.t += 1;
         let (b1, b2) = (self.config.beta_1 as f32, self.config.beta_2 as f32);
-        let bc1 = 1.0 - self.config.beta_1.powi(st.t as i32);
-        let bc2_sqrt = (1.0 - self.config.beta_2.powi(st.t as i32)).sqrt();
+        let bc1 = 1.0 - uav_env::portable::powi(self.config.beta_1, st.t);
+        let bc2_sqrt = (1.0 - uav_env::portable::powi(self.config.beta_2, st.t)).sqrt();
         let step_size = (self.config.lr / bc1) as f32;
         let (inv_bc2_sqrt, eps) = ((1.0 / bc2_sqrt) as f32, self.config.epsilon as f32);
         let (m, v) = (&mut st.m[..n], &mut st.v[..n]);

@@ -122,6 +122,12 @@ pub(crate) fn loss_values_at(
     target: &AgentNets,
     batch: &Batch,
 ) -> LossValues {
+    // The host forward (the same kernels as training, the same bits on every machine);
+    // burn's autodiff only for networks it does not cover.
+    if let Some(values) = crate::host_step::loss_values(loss, params, target, batch) {
+        release_autodiff_records();
+        return values;
+    }
     let values = loss_at(loss, &params.clone().no_grad(), target, batch).values();
     release_autodiff_records();
     values

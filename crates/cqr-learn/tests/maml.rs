@@ -9,6 +9,7 @@ use cqr_learn::maml::{
     RunHooks, RunOptions, TaskData, TrainConfig, maml_objective, meta_train, shifted,
     task_meta_gradient, train,
 };
+use cqr_learn::matmul::{Kernel, with_kernel};
 use cqr_learn::{
     AgentNets, Algorithm, Batch, Checkpoint, Error, detached, gradients_at, train_device,
 };
@@ -234,8 +235,8 @@ fn zero_inner_learning_rate_gives_the_multi_task_gradient() {
             let target = detached(theta);
             let mut expected: Option<ParamVec> = None;
             for d in &draws {
-                let (gq, _) = gradients_at(m.loss(), theta, &target, &d.query);
-                let v = ParamVec::from_grads(theta, &gq);
+                // the gradient of the query loss on the kernels the meta-gradient uses
+                let (v, _) = cqr_learn::maml::grad_vec(m.loss(), theta, &target, &d.query);
                 match expected.as_mut() {
                     Some(e) => e.add_scaled(1.0, &v),
                     None => expected = Some(v),
@@ -548,12 +549,10 @@ fn whole_set_meta_gradient_is_the_mean_of_minibatch_gradients() {
     }
 }
 
-/// The `minibatch` budget with the `dabney` convention is the meta-training of before the
-/// budgets and conventions existed: θ after two meta-epochs hashes to the values recorded
-/// on this project's x86-64 machines — M-I-CQL's with that code (commit 9693d84), still
-/// bit for bit; M-CTDE-CQR's re-recorded when the loss moved onto the host (`loss/host.rs`:
-/// the quantile Huber sums run in another order, which moved the sum of θ from
-/// −2.5680664671526756 by 6·10⁻⁹ relative).
+/// The `minibatch` budget with the `dabney` convention, two meta-epochs: θ hashes to the
+/// values recorded here, under every matrix kernel this CPU has — one record for every
+/// machine, since each kernel computes each product as the same chain of fused
+/// multiply-adds and no platform libm is in the path.
 #[test]
 fn minibatch_budget_reproduces_the_recorded_behaviour() {
     let split = |rows: usize, seed: u64| {
@@ -583,56 +582,27 @@ fn minibatch_budget_reproduces_the_recorded_behaviour() {
             query: split(40, 20 + k),
         })
         .collect();
-    // The gemm crate picks its f32 kernels by CPU at run time, and an AVX-512F kernel rounds
-    // differently from the AVX2 + FMA one: a run is recorded per kernel kind (same CPU kind,
-    // same bits; README "Determinism").
-    let recorded = match gemm_kernel_kind() {
-        "avx512f" => [
-            (-2.5680664522515144, 0x162d_0b7d_673e_0fcdu64),
-            (4.098465983639471, 0xbc1c_8a99_6f22_ec7c),
-        ],
-        "avx2+fma" => [
-            (-2.5680664671526756, 0x6589_b3c5_fdce_94dau64),
-            (4.098465983639471, 0xbc1c_8a99_6f22_ec7c),
-        ],
-        other => {
-            eprintln!(
-                "no run recorded for gemm's {other} kernels: only the determinism is checked"
+    let recorded = [
+        (Algorithm::MCtdeCqr, RECORDED_CTDE_CQR),
+        (Algorithm::MICql, RECORDED_I_CQL),
+    ];
+    for kernel in Kernel::available() {
+        for (alg, (sum, hash)) in recorded {
+            let (s, h) = with_kernel(kernel, || minibatch_run(&data, alg));
+            eprintln!("{alg} under the {kernel} kernel: θ sum {s:?}, hash {h:#018x}");
+            assert_eq!(
+                s.to_bits(),
+                sum.to_bits(),
+                "{alg}, {kernel}: θ sum {s:?} vs {sum:?}"
             );
-            let run = || minibatch_run(&data, Algorithm::MCtdeCqr);
-            assert_eq!(run(), run());
-            return;
+            assert_eq!(h, hash, "{alg}, {kernel}: θ differs from the recorded run");
         }
-    };
-    for (alg, (sum, hash)) in [Algorithm::MCtdeCqr, Algorithm::MICql]
-        .into_iter()
-        .zip(recorded)
-    {
-        let (s, h) = minibatch_run(&data, alg);
-        eprintln!(
-            "{alg} on {}: θ sum {s:?}, hash {h:#018x}",
-            gemm_kernel_kind()
-        );
-        assert_eq!(s, sum, "{alg}");
-        assert_eq!(h, hash, "{alg}: θ differs from the recorded run");
     }
 }
 
-/// Which f32 kernels the gemm crate runs on this CPU (its run-time dispatch: AVX-512F when
-/// the CPU has it, else AVX2 + FMA).
-fn gemm_kernel_kind() -> &'static str {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            return "avx512f";
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            return "avx2+fma";
-        }
-    }
-    "other"
-}
+/// θ's (sum, hash) of [`minibatch_budget_reproduces_the_recorded_behaviour`].
+const RECORDED_CTDE_CQR: (f64, u64) = (-2.5680664522515144, 0x162d_0b7d_673e_0fcd);
+const RECORDED_I_CQL: (f64, u64) = (4.098465983639471, 0xbc1c_8a99_6f22_ec7c);
 
 /// θ after two minibatch-budget meta-epochs: (sum, FNV hash of the bits).
 fn minibatch_run(data: &[TaskData], alg: Algorithm) -> (f64, u64) {

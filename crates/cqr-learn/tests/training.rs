@@ -851,3 +851,50 @@ fn the_flop_counter_counts_a_train_step() {
         }
     }
 }
+
+/// A CTDE-CQR learner at the paper's network size trained for a few steps under each matrix
+/// kernel this CPU has (and the portable one) ends with bit-identical weights, targets and
+/// losses: the kernels only decide how many outputs are computed side by side.
+#[test]
+fn every_matrix_kernel_trains_to_the_same_bits() {
+    use cqr_learn::matmul::{Kernel, with_kernel};
+    let data = env_like(200, 9);
+    let cfg = uav_env::EnvConfig::paper();
+    let run = |kernel: Kernel| {
+        with_kernel(kernel, || {
+            let lc = LearnerConfig::paper(
+                Algorithm::CtdeCqr,
+                cfg.uavs as usize,
+                cfg.obs_dim(),
+                cfg.num_actions(),
+            );
+            let mut l = Learner::new(lc).unwrap();
+            let stats = l.fit(&data, 2).unwrap();
+            let bits: Vec<u32> = l
+                .online()
+                .nets
+                .iter()
+                .chain(&l.target().nets)
+                .flat_map(|n| n.parameters())
+                .flat_map(|(w, b)| w.into_iter().chain(b))
+                .map(f32::to_bits)
+                .collect();
+            let loss: Vec<u32> = stats.iter().map(|s| s.loss.total.to_bits()).collect();
+            (bits, loss)
+        })
+    };
+    let reference = run(Kernel::Scalar);
+    let kernels = Kernel::available();
+    eprintln!("kernels on this CPU: {kernels:?}");
+    for kernel in kernels {
+        let got = run(kernel);
+        assert_eq!(
+            got.1, reference.1,
+            "{kernel}: losses differ from the scalar kernel's"
+        );
+        assert!(
+            got.0 == reference.0,
+            "{kernel}: weights differ from the scalar kernel's"
+        );
+    }
+}

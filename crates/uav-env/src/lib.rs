@@ -43,6 +43,7 @@ mod kernel;
 pub mod manifest;
 mod metrics;
 mod policy;
+pub mod portable;
 pub mod protocol;
 mod rng;
 mod task;

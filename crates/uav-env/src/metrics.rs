@@ -49,7 +49,7 @@ pub fn cvar(returns: &[f64], alpha: f64) -> Result<f64> {
 
 /// Power in dBm of a power in W: 10·log10(p / 1 mW).
 pub fn dbm(watts: f64) -> f64 {
-    10.0 * (watts / 1e-3).log10()
+    10.0 * crate::portable::log10(watts / 1e-3)
 }
 
 /// Mean of a slice (0 for an empty one).

@@ -65,7 +65,7 @@ impl EnvRng {
     #[inline]
     pub fn exp1(&mut self) -> f64 {
         // 1 − U ∈ (0, 1], so the log is finite.
-        -(1.0 - self.uniform()).ln()
+        -crate::portable::ln(1.0 - self.uniform())
     }
 }
 

@@ -123,7 +123,7 @@ fn lse_line_any(x: &[f32], p: &mut [f32]) -> f32 {
     for (e, &v) in p.iter_mut().zip(x) {
         *e = if v - m < FLOOR { 0.0 } else { *e / s };
     }
-    s.ln() + m
+    uav_env::portable::ln_f32(s) + m
 }
 
 /// `exp(max(d, −60))` for `d ≤ 0` (a shift from the line's maximum), branch-free so a loop

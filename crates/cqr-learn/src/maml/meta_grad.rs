@@ -76,6 +76,19 @@ pub fn grad_vec(
     target: &AgentNets,
     batch: &Batch,
 ) -> (ParamVec, LossValues) {
+    // The host forward and backward (the training step's kernels); burn's autodiff only
+    // for networks the host path does not cover.
+    let mut scratch = host_step::Scratch::default();
+    if let Some((g, values)) = host_step::mean_gradient(
+        loss,
+        params,
+        target,
+        std::slice::from_ref(batch),
+        &mut scratch,
+    ) {
+        crate::trainer::release_autodiff_records();
+        return (ParamVec::from_host(params, g), values);
+    }
     let (g, values) = gradients_at(loss, params, target, batch);
     (ParamVec::from_grads(params, &g), values)
 }

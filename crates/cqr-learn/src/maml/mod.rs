@@ -54,8 +54,8 @@ use crate::loss::LossValues;
 use crate::trainer::LearnerConfig;
 
 pub use meta_grad::{
-    MetaGradSpec, TaskGradient, adapt, hessian_vector_product, maml_objective, set_grad_vec,
-    task_meta_gradient, task_meta_gradient_on_sets,
+    MetaGradSpec, TaskGradient, adapt, grad_vec, hessian_vector_product, maml_objective,
+    set_grad_vec, task_meta_gradient, task_meta_gradient_on_sets,
 };
 pub use meta_learner::{MetaEpochStats, MetaLearner, TaskDraw};
 pub use multitask::{MultiTaskLearner, TrainConfig};

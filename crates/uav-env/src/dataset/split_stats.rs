@@ -68,7 +68,7 @@ impl SplitStats {
         let std_return = if n > 0 {
             (returns
                 .iter()
-                .map(|r| (r - mean_return).powi(2))
+                .map(|r| (r - mean_return) * (r - mean_return))
                 .sum::<f64>()
                 / n as f64)
                 .sqrt()

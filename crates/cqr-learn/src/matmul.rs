@@ -1,0 +1,561 @@
+//! The learner's matrix products, with the same bits on every machine.
+//!
+//! `dst = a·b` (or `dst += a·b`) where every output element is **one chain of fused
+//! multiply-adds over k in index order**, starting from 0 (or from the destination's value):
+//!
+//! ```text
+//! acc = dst[i][j] (or 0);  for p in 0..k { acc = fma(a[i][p], b[p][j], acc) };  dst[i][j] = acc
+//! ```
+//!
+//! A fused multiply-add is exactly rounded (IEEE 754 `fusedMultiplyAdd`), so that chain has
+//! one result whatever computes it. The kernels only decide how many outputs are computed
+//! side by side — a tile of `MR` rows × `NR` columns held in registers, `NR` a multiple of
+//! the vector width — never the order of the sum: there is no splitting of k, no tree
+//! reduction, no threads, and nothing depends on cache sizes. So every [`Kernel`] gives
+//! identical bits, which the tests check against [`Kernel::Scalar`] on odd shapes and on
+//! whole training runs.
+//!
+//! The kernels are one generic tile loop ([`tile`], `f32::mul_add` on fixed-size arrays)
+//! compiled for each instruction set: AVX-512F and AVX2+FMA (x86-64, chosen at run time),
+//! NEON (aarch64, where FMA is baseline), and the portable fallback (the same loop for the
+//! baseline target; `mul_add` is then libm's `fmaf`, exactly rounded too, only slower).
+//!
+//! Layout and packing: a row-major `b` (unit column stride) is read in place, so a layer's
+//! forward pass — `x·W` with `W` row-major `fan_in × fan_out` — never copies its weights;
+//! only the columns of a last, partial tile are copied into a zero-padded panel. A `b` with
+//! another stride (the transposed weights `Wᵀ` of a backward pass) is packed into panels of
+//! `NR` columns once per product. `a` is packed into `MR`-row panels (the rows interleaved,
+//! padded with zeros), once per product. Padding only adds outputs that are never stored, so
+//! it cannot change a stored one.
+
+use std::cell::{Cell, RefCell};
+
+/// A read-only matrix view: `rows × cols`, element (i, j) at `i·row_stride + j·col_stride`.
+#[derive(Clone, Copy)]
+pub(crate) struct Mat<'a> {
+    pub data: &'a [f32],
+    pub rows: usize,
+    pub cols: usize,
+    pub row_stride: usize,
+    pub col_stride: usize,
+}
+
+impl<'a> Mat<'a> {
+    /// A row-major `rows × cols` matrix.
+    pub fn rows(data: &'a [f32], rows: usize, cols: usize) -> Self {
+        assert!(data.len() >= rows * cols, "matrix buffer too short");
+        Self {
+            data,
+            rows,
+            cols,
+            row_stride: cols,
+            col_stride: 1,
+        }
+    }
+
+    /// The transpose (a view, no copy).
+    pub fn t(self) -> Self {
+        Self {
+            rows: self.cols,
+            cols: self.rows,
+            row_stride: self.col_stride,
+            col_stride: self.row_stride,
+            ..self
+        }
+    }
+
+    #[inline(always)]
+    fn at(&self, i: usize, j: usize) -> f32 {
+        self.data[i * self.row_stride + j * self.col_stride]
+    }
+}
+
+/// An implementation of the matrix product. Every kernel gives the same bits; they differ
+/// only in speed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Kernel {
+    /// The portable tile loop for the baseline target (any CPU).
+    Scalar,
+    /// x86-64 with AVX2 and FMA: tiles of 6 × 16.
+    Avx2Fma,
+    /// x86-64 with AVX-512F: tiles of 6 × 32.
+    Avx512f,
+    /// aarch64 NEON: tiles of 6 × 16.
+    Neon,
+}
+
+impl Kernel {
+    /// Every kernel this crate has, the fastest first.
+    pub const ALL: [Kernel; 4] = [
+        Kernel::Avx512f,
+        Kernel::Avx2Fma,
+        Kernel::Neon,
+        Kernel::Scalar,
+    ];
+
+    /// Its name (`avx512f`, `avx2+fma`, `neon`, `scalar`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Scalar => "scalar",
+            Kernel::Avx2Fma => "avx2+fma",
+            Kernel::Avx512f => "avx512f",
+            Kernel::Neon => "neon",
+        }
+    }
+
+    /// Whether this CPU can run it.
+    pub fn is_available(self) -> bool {
+        match self {
+            Kernel::Scalar => true,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2Fma => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512f => {
+                std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(target_arch = "aarch64")]
+            Kernel::Neon => std::arch::is_aarch64_feature_detected!("neon"),
+            #[allow(unreachable_patterns)]
+            _ => false,
+        }
+    }
+
+    /// The kernels this CPU can run, the fastest first.
+    pub fn available() -> Vec<Kernel> {
+        Kernel::ALL
+            .into_iter()
+            .filter(|k| k.is_available())
+            .collect()
+    }
+
+    /// The fastest kernel this CPU can run (what products use unless [`with_kernel`] says
+    /// otherwise).
+    pub fn detected() -> Kernel {
+        thread_local! {
+            static DETECTED: Kernel = Kernel::available()[0];
+        }
+        DETECTED.with(|k| *k)
+    }
+}
+
+impl std::fmt::Display for Kernel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+thread_local! {
+    static FORCED: Cell<Option<Kernel>> = const { Cell::new(None) };
+    static FLOPS: Cell<u64> = const { Cell::new(0) };
+    static PACK: RefCell<(Vec<f32>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+    static GEMM_BASELINE: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Runs `f` with this thread's products computed by the general-purpose `gemm` crate these
+/// kernels replace, for side-by-side benchmarks only: its bits depend on the CPU (it picks
+/// its vector kernels and blocking at run time), so no result is computed this way.
+#[doc(hidden)]
+pub fn with_gemm_baseline<R>(f: impl FnOnce() -> R) -> R {
+    let before = GEMM_BASELINE.with(|c| c.replace(true));
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            GEMM_BASELINE.with(|c| c.set(self.0));
+        }
+    }
+    let _restore = Restore(before);
+    f()
+}
+
+/// The `gemm` crate's product (see [`with_gemm_baseline`]).
+#[allow(unsafe_code)]
+fn gemm_baseline(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    // SAFETY: `matmul` checked that `dst` is exactly m × n row-major and that every element
+    // of `a` (m × k) and `b` (k × n) read through the strides lies inside its slice; the
+    // three do not alias (`dst` is the only mutable borrow). gemm reads `dst` only when
+    // `read_dst`, and computes dst := alpha·dst + beta·a·b.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.data.as_ptr(),
+            a.col_stride as isize,
+            a.row_stride as isize,
+            b.data.as_ptr(),
+            b.col_stride as isize,
+            b.row_stride as isize,
+            1.0f32,
+            1.0f32,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+/// Runs `f` with every matrix product of this thread computed by `kernel` (the tests and
+/// benches compare kernels this way; the bits are the same, only the speed differs).
+///
+/// # Panics
+/// If this CPU cannot run `kernel`.
+pub fn with_kernel<R>(kernel: Kernel, f: impl FnOnce() -> R) -> R {
+    assert!(
+        kernel.is_available(),
+        "the {kernel} kernel needs instructions this CPU does not have"
+    );
+    let before = FORCED.with(|c| c.replace(Some(kernel)));
+    struct Restore(Option<Kernel>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            FORCED.with(|c| c.set(self.0));
+        }
+    }
+    let _restore = Restore(before);
+    f()
+}
+
+/// The kernel this thread's products use now.
+pub fn current_kernel() -> Kernel {
+    FORCED.with(Cell::get).unwrap_or_else(Kernel::detected)
+}
+
+/// Floating-point operations of the matrix products this thread has run so far (2·m·n·k per
+/// product: every forward and backward pass of the networks, in training, meta-gradients and
+/// acting). Take the difference around a piece of work to count its FLOPs (the stage profile).
+pub fn thread_flops() -> u64 {
+    FLOPS.with(Cell::get)
+}
+
+/// `dst = a·b`, or `dst += a·b` when `accumulate`; `dst` is row-major `a.rows × b.cols`.
+/// Each element is the fused multiply-add chain of the module docs, whichever kernel runs.
+///
+/// # Panics
+/// If the shapes disagree or a view reaches past its slice.
+pub(crate) fn matmul(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    assert_eq!(b.rows, k, "inner dimensions agree");
+    assert_eq!(dst.len(), m * n, "destination is m × n");
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            dst.fill(0.0);
+        }
+        return;
+    }
+    let end = |x: &Mat| (x.rows - 1) * x.row_stride + (x.cols - 1) * x.col_stride;
+    assert!(
+        end(&a) < a.data.len() && end(&b) < b.data.len(),
+        "views in bounds"
+    );
+    FLOPS.with(|f| f.set(f.get() + 2 * (m * n * k) as u64));
+    if GEMM_BASELINE.with(Cell::get) {
+        return gemm_baseline(dst, a, b, accumulate);
+    }
+    let kernel = current_kernel();
+    PACK.with(|p| {
+        let (apack, bpack) = &mut *p.borrow_mut();
+        run_kernel(kernel, dst, a, b, accumulate, apack, bpack);
+    });
+}
+
+/// `dst = op(a)·op(b)` on row-major buffers, `(m, k, n)` the product's shape and
+/// `op` the transpose where `transposed` says so (`a` is then stored `k × m`, `b` `n × k`):
+/// the product of this module for benchmarks outside the crate.
+#[doc(hidden)]
+pub fn bench_matmul(
+    dst: &mut [f32],
+    a: &[f32],
+    b: &[f32],
+    (m, k, n): (usize, usize, usize),
+    transposed: (bool, bool),
+) {
+    let a = if transposed.0 {
+        Mat::rows(a, k, m).t()
+    } else {
+        Mat::rows(a, m, k)
+    };
+    let b = if transposed.1 {
+        Mat::rows(b, n, k).t()
+    } else {
+        Mat::rows(b, k, n)
+    };
+    matmul(dst, a, b, false);
+}
+
+/// [`matmul`] with an explicit kernel (which the caller has checked is available).
+pub(crate) fn run_kernel(
+    kernel: Kernel,
+    dst: &mut [f32],
+    a: Mat,
+    b: Mat,
+    accumulate: bool,
+    apack: &mut Vec<f32>,
+    bpack: &mut Vec<f32>,
+) {
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx512f => {
+            #[target_feature(enable = "avx512f,fma")]
+            fn avx512(
+                dst: &mut [f32],
+                a: Mat,
+                b: Mat,
+                acc: bool,
+                ap: &mut Vec<f32>,
+                bp: &mut Vec<f32>,
+            ) {
+                product::<6, 32>(dst, a, b, acc, ap, bp)
+            }
+            // SAFETY: `matmul` runs a kernel only when `is_available` (AVX-512F and FMA
+            // detected on this CPU).
+            #[allow(unsafe_code)]
+            unsafe {
+                avx512(dst, a, b, accumulate, apack, bpack)
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2Fma => {
+            #[target_feature(enable = "avx2,fma")]
+            fn avx2(
+                dst: &mut [f32],
+                a: Mat,
+                b: Mat,
+                acc: bool,
+                ap: &mut Vec<f32>,
+                bp: &mut Vec<f32>,
+            ) {
+                product::<6, 16>(dst, a, b, acc, ap, bp)
+            }
+            // SAFETY: as above, AVX2 and FMA detected.
+            #[allow(unsafe_code)]
+            unsafe {
+                avx2(dst, a, b, accumulate, apack, bpack)
+            }
+        }
+        // NEON and FMA are baseline on aarch64: the generic loop vectorises as it is.
+        #[cfg(target_arch = "aarch64")]
+        Kernel::Neon => product::<6, 16>(dst, a, b, accumulate, apack, bpack),
+        _ => product::<4, 8>(dst, a, b, accumulate, apack, bpack),
+    }
+}
+
+/// The product with tiles of `MR × NR` (see the module docs for the layout).
+#[inline(always)]
+fn product<const MR: usize, const NR: usize>(
+    dst: &mut [f32],
+    a: Mat,
+    b: Mat,
+    accumulate: bool,
+    apack: &mut Vec<f32>,
+    bpack: &mut Vec<f32>,
+) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let full_panels = n / NR;
+    let in_place = b.col_stride == 1;
+    // Panels of b: the packed ones (all of them, or only the partial last one when b is
+    // row-major) hold k rows of NR values each.
+    let packed_from = if in_place { full_panels } else { 0 };
+    let panels = n.div_ceil(NR);
+    bpack.clear();
+    bpack.resize((panels - packed_from) * k * NR, 0.0);
+    for (p, panel) in (packed_from..panels).zip(bpack.chunks_exact_mut(k * NR)) {
+        let j0 = p * NR;
+        let w = NR.min(n - j0);
+        for (kk, row) in panel.chunks_exact_mut(NR).enumerate() {
+            for (c, v) in row[..w].iter_mut().enumerate() {
+                *v = b.at(kk, j0 + c);
+            }
+        }
+    }
+    // a in panels of MR rows: apack[block][kk·MR + r] = a[block·MR + r][kk], zero-padded.
+    let blocks = m.div_ceil(MR);
+    apack.clear();
+    apack.resize(blocks * k * MR, 0.0);
+    for (blk, panel) in apack.chunks_exact_mut(k * MR).enumerate() {
+        let i0 = blk * MR;
+        let h = MR.min(m - i0);
+        for (kk, col) in panel.chunks_exact_mut(MR).enumerate() {
+            for (r, v) in col[..h].iter_mut().enumerate() {
+                *v = a.at(i0 + r, kk);
+            }
+        }
+    }
+    for p in 0..panels {
+        let j0 = p * NR;
+        let w = NR.min(n - j0);
+        let (bdata, bstride, boff): (&[f32], usize, usize) = if p < packed_from {
+            (b.data, b.row_stride, j0)
+        } else {
+            let at = (p - packed_from) * k * NR;
+            (&bpack[at..at + k * NR], NR, 0)
+        };
+        for (blk, ablock) in apack.chunks_exact(k * MR).enumerate() {
+            let i0 = blk * MR;
+            let h = MR.min(m - i0);
+            let mut acc = [[0f32; NR]; MR];
+            if accumulate {
+                for (r, row) in acc[..h].iter_mut().enumerate() {
+                    let s = (i0 + r) * n + j0;
+                    row[..w].copy_from_slice(&dst[s..s + w]);
+                }
+            }
+            tile::<MR, NR>(ablock, bdata, bstride, boff, &mut acc);
+            for (r, row) in acc[..h].iter().enumerate() {
+                let s = (i0 + r) * n + j0;
+                dst[s..s + w].copy_from_slice(&row[..w]);
+            }
+        }
+    }
+}
+
+/// `acc[r][c] = fma(a[r][kk], b[kk][c], acc[r][c])` for kk = 0, 1, …, k − 1 in order, with
+/// `a` an `MR`-row panel (`k × MR`, rows interleaved) and row kk of `b` at
+/// `b[boff + kk·bstride ..][..NR]`. The arrays are fixed-size, so the loops unroll and each
+/// row of `acc` lives in `NR / width` vector registers.
+#[inline(always)]
+fn tile<const MR: usize, const NR: usize>(
+    a: &[f32],
+    b: &[f32],
+    bstride: usize,
+    boff: usize,
+    acc: &mut [[f32; NR]; MR],
+) {
+    let mut t = *acc;
+    for (kk, ak) in a.chunks_exact(MR).enumerate() {
+        let s = boff + kk * bstride;
+        let bk: &[f32; NR] = b[s..s + NR].try_into().expect("a whole panel row");
+        for r in 0..MR {
+            let x = ak[r];
+            for c in 0..NR {
+                t[r][c] = x.mul_add(bk[c], t[r][c]);
+            }
+        }
+    }
+    *acc = t;
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{RngExt, SeedableRng};
+    use rand_pcg::Pcg64;
+
+    use super::*;
+
+    fn random(len: usize, rng: &mut Pcg64) -> Vec<f32> {
+        (0..len).map(|_| rng.random_range(-2.0f32..2.0)).collect()
+    }
+
+    /// The definition, element by element.
+    fn reference(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
+        for i in 0..a.rows {
+            for j in 0..b.cols {
+                let mut acc = if accumulate { dst[i * b.cols + j] } else { 0.0 };
+                for p in 0..a.cols {
+                    acc = a.at(i, p).mul_add(b.at(p, j), acc);
+                }
+                dst[i * b.cols + j] = acc;
+            }
+        }
+    }
+
+    /// Every kernel the CPU has gives the bits of the definition, on odd shapes from 1 to
+    /// 1,000, with and without transposed operands and accumulation.
+    #[test]
+    fn every_kernel_gives_the_bits_of_the_fma_chain() {
+        let mut rng = Pcg64::seed_from_u64(7);
+        let dims = [
+            1usize, 2, 3, 5, 7, 15, 17, 31, 33, 63, 65, 97, 255, 257, 1000,
+        ];
+        let kernels = Kernel::available();
+        assert!(kernels.contains(&Kernel::Scalar));
+        let mut cases = 0;
+        for case in 0..120 {
+            let pick = |rng: &mut Pcg64| dims[rng.random_range(0..dims.len())];
+            let (m, k, n) = (pick(&mut rng), pick(&mut rng), pick(&mut rng));
+            // keep the scalar reference affordable
+            if m * k * n > 12_000_000 {
+                continue;
+            }
+            let (ta, tb, accumulate) = (case % 2 == 1, case % 3 == 1, case % 5 < 2);
+            let adata = random(m * k, &mut rng);
+            let bdata = random(k * n, &mut rng);
+            let a = if ta {
+                Mat::rows(&adata, k, m).t()
+            } else {
+                Mat::rows(&adata, m, k)
+            };
+            let b = if tb {
+                Mat::rows(&bdata, n, k).t()
+            } else {
+                Mat::rows(&bdata, k, n)
+            };
+            let start = random(m * n, &mut rng);
+            let mut want = start.clone();
+            reference(&mut want, a, b, accumulate);
+            for &kernel in &kernels {
+                let mut got = start.clone();
+                with_kernel(kernel, || matmul(&mut got, a, b, accumulate));
+                let same = got
+                    .iter()
+                    .zip(&want)
+                    .all(|(x, y)| x.to_bits() == y.to_bits());
+                assert!(
+                    same,
+                    "{kernel}: m {m} k {k} n {n}, aᵀ {ta}, bᵀ {tb}, accumulate {accumulate}"
+                );
+            }
+            cases += 1;
+        }
+        assert!(cases >= 60, "only {cases} shapes ran");
+    }
+
+    /// The FMA chain is a product: close to an f64 sum, and k = 0 gives 0 (or leaves dst).
+    #[test]
+    fn products_are_products() {
+        let mut rng = Pcg64::seed_from_u64(3);
+        let (m, k, n) = (9, 70, 13);
+        let a = random(m * k, &mut rng);
+        let b = random(k * n, &mut rng);
+        let mut got = vec![0f32; m * n];
+        matmul(&mut got, Mat::rows(&a, m, k), Mat::rows(&b, k, n), false);
+        for i in 0..m {
+            for j in 0..n {
+                let exact: f64 = (0..k)
+                    .map(|p| f64::from(a[i * k + p]) * f64::from(b[p * n + j]))
+                    .sum();
+                assert!(
+                    (f64::from(got[i * n + j]) - exact).abs() < 1e-4,
+                    "({i}, {j})"
+                );
+            }
+        }
+        let mut d = vec![5f32; 6];
+        matmul(&mut d, Mat::rows(&[], 2, 0), Mat::rows(&[], 0, 3), true);
+        assert_eq!(d, vec![5.0; 6]);
+        matmul(&mut d, Mat::rows(&[], 2, 0), Mat::rows(&[], 0, 3), false);
+        assert_eq!(d, vec![0.0; 6]);
+    }
+
+    #[test]
+    fn forcing_a_kernel_is_scoped_to_the_call() {
+        let before = current_kernel();
+        with_kernel(Kernel::Scalar, || {
+            assert_eq!(current_kernel(), Kernel::Scalar)
+        });
+        assert_eq!(current_kernel(), before);
+        assert_eq!(before, Kernel::detected());
+    }
+}
