@@ -364,62 +364,102 @@ fn product<const MR: usize, const NR: usize>(
 ) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     let full_panels = n / NR;
-    let in_place = b.col_stride == 1;
-    // Panels of b: the packed ones (all of them, or only the partial last one when b is
-    // row-major) hold k rows of NR values each.
-    let packed_from = if in_place { full_panels } else { 0 };
+    // A row-major b is read in place (a forward pass never copies its weights); only a
+    // partial last panel is copied, zero-padded. Any other b (the transposed weights of a
+    // backward pass) is packed into panels of k rows × NR values.
+    let packed_from = if b.col_stride == 1 { full_panels } else { 0 };
     let panels = n.div_ceil(NR);
+    let len = (panels - packed_from) * k * NR;
+    // 64 bytes of slack so the panels can start on a cache line
     bpack.clear();
-    bpack.resize((panels - packed_from) * k * NR, 0.0);
+    bpack.resize(len + 16, 0.0);
+    let align = bpack.as_ptr().align_offset(64).min(16);
+    let bpack = &mut bpack[align..align + len];
     for (p, panel) in (packed_from..panels).zip(bpack.chunks_exact_mut(k * NR)) {
         let j0 = p * NR;
         let w = NR.min(n - j0);
-        for (kk, row) in panel.chunks_exact_mut(NR).enumerate() {
-            for (c, v) in row[..w].iter_mut().enumerate() {
-                *v = b.at(kk, j0 + c);
+        if b.col_stride == 1 {
+            for (kk, row) in panel.chunks_exact_mut(NR).enumerate() {
+                let s = kk * b.row_stride + j0;
+                row[..w].copy_from_slice(&b.data[s..s + w]);
+            }
+        } else if b.row_stride == 1 {
+            // a transposed row-major matrix: its columns are contiguous, read down them
+            for c in 0..w {
+                let s = (j0 + c) * b.col_stride;
+                for (row, &v) in panel.chunks_exact_mut(NR).zip(&b.data[s..s + k]) {
+                    row[c] = v;
+                }
+            }
+        } else {
+            for (kk, row) in panel.chunks_exact_mut(NR).enumerate() {
+                for (c, v) in row[..w].iter_mut().enumerate() {
+                    *v = b.at(kk, j0 + c);
+                }
             }
         }
     }
     // a in panels of MR rows: apack[block][kk·MR + r] = a[block·MR + r][kk], zero-padded.
     let blocks = m.div_ceil(MR);
+    let alen = blocks * k * MR;
     apack.clear();
-    apack.resize(blocks * k * MR, 0.0);
+    apack.resize(alen + 16, 0.0);
+    let align = apack.as_ptr().align_offset(64).min(16);
+    let apack = &mut apack[align..align + alen];
     for (blk, panel) in apack.chunks_exact_mut(k * MR).enumerate() {
         let i0 = blk * MR;
         let h = MR.min(m - i0);
-        for (kk, col) in panel.chunks_exact_mut(MR).enumerate() {
-            for (r, v) in col[..h].iter_mut().enumerate() {
-                *v = a.at(i0 + r, kk);
+        if a.row_stride == 1 {
+            // a transposed row-major matrix: a column of `a` is contiguous
+            for (kk, col) in panel.chunks_exact_mut(MR).enumerate() {
+                let s = kk * a.col_stride + i0;
+                col[..h].copy_from_slice(&a.data[s..s + h]);
+            }
+        } else {
+            for r in 0..h {
+                let s = (i0 + r) * a.row_stride;
+                for (kk, col) in panel.chunks_exact_mut(MR).enumerate() {
+                    col[r] = a.data[s + kk * a.col_stride];
+                }
             }
         }
     }
-    for p in 0..panels {
-        let j0 = p * NR;
-        let w = NR.min(n - j0);
-        let (bdata, bstride, boff): (&[f32], usize, usize) = if p < packed_from {
-            (b.data, b.row_stride, j0)
-        } else {
-            let at = (p - packed_from) * k * NR;
-            (&bpack[at..at + k * NR], NR, 0)
-        };
+    // Column blocks of b small enough to stay in L2 (≈ 256 KB) while every row tile passes
+    // over them; within one, row tile outer: its packed a (k × MR) stays in L1 while the
+    // panels of the block stream by. (The order of tiles never changes a bit.)
+    let block_panels = (L2_FLOATS / (k * NR)).max(1);
+    for first in (0..panels).step_by(block_panels) {
         for (blk, ablock) in apack.chunks_exact(k * MR).enumerate() {
             let i0 = blk * MR;
             let h = MR.min(m - i0);
-            let mut acc = [[0f32; NR]; MR];
-            if accumulate {
-                for (r, row) in acc[..h].iter_mut().enumerate() {
-                    let s = (i0 + r) * n + j0;
-                    row[..w].copy_from_slice(&dst[s..s + w]);
+            for p in first..panels.min(first + block_panels) {
+                let j0 = p * NR;
+                let w = NR.min(n - j0);
+                let (bdata, bstride, boff): (&[f32], usize, usize) = if p < packed_from {
+                    (b.data, b.row_stride, j0)
+                } else {
+                    let at = (p - packed_from) * k * NR;
+                    (&bpack[at..at + k * NR], NR, 0)
+                };
+                let mut acc = [[0f32; NR]; MR];
+                if accumulate {
+                    for (r, row) in acc[..h].iter_mut().enumerate() {
+                        let s = (i0 + r) * n + j0;
+                        row[..w].copy_from_slice(&dst[s..s + w]);
+                    }
                 }
-            }
-            tile::<MR, NR>(ablock, bdata, bstride, boff, &mut acc);
-            for (r, row) in acc[..h].iter().enumerate() {
-                let s = (i0 + r) * n + j0;
-                dst[s..s + w].copy_from_slice(&row[..w]);
+                tile::<MR, NR>(ablock, bdata, bstride, boff, &mut acc);
+                for (r, row) in acc[..h].iter().enumerate() {
+                    let s = (i0 + r) * n + j0;
+                    dst[s..s + w].copy_from_slice(&row[..w]);
+                }
             }
         }
     }
 }
+
+/// The values of b one column block may hold (256 KB: half of a small L2).
+const L2_FLOATS: usize = 64 * 1024;
 
 /// `acc[r][c] = fma(a[r][kk], b[kk][c], acc[r][c])` for kk = 0, 1, …, k − 1 in order, with
 /// `a` an `MR`-row panel (`k × MR`, rows interleaved) and row kk of `b` at

@@ -5,6 +5,8 @@ use std::time::Instant;
 
 use uav_env::{Behaviour, Dataset};
 
+mod common;
+
 fn collect(args: &[&str]) {
     let out = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
         .arg("collect")
@@ -77,6 +79,40 @@ fn dqn_behaviour_writes_its_kept_windows_and_settings() {
             "{f}"
         );
     }
+}
+
+/// A small online-DQN collection of the paper's env (one task, three episodes) hashes as
+/// recorded, on every machine.
+#[test]
+fn dqn_collection_matches_the_recorded_hashes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let out_s = out.display().to_string();
+    let args = [
+        "--behaviour",
+        "dqn",
+        "--dqn-episodes",
+        "3",
+        "--train-tasks",
+        "1",
+        "--test-tasks",
+        "0",
+        "--support",
+        "100",
+        "--query",
+        "100",
+        "--seed",
+        "4",
+        "--out",
+        &out_s,
+    ];
+    collect(&args);
+    common::check_recorded_hashes(
+        &out,
+        &|rel| !rel.contains("profile/") && !rel.ends_with("stage.json") && !rel.ends_with(".lock"),
+        "tests/data/dqn-collection.sha256",
+        &format!("mcqr-cli collect {} OUT", args[..args.len() - 1].join(" ")),
+    );
 }
 
 /// The paper's behaviour on one paper task (300 episodes, ≈ 1–2 min on one core): the kept

@@ -111,12 +111,29 @@ fn stage_markers(dir: &Path) -> Vec<(PathBuf, String)> {
     found
 }
 
+/// Files that record how long something took (a stage's `seconds`, a job's CPU time), the
+/// only outputs whose bytes may differ between runs, and the (empty) lock files.
+fn is_timing_record(rel: &str) -> bool {
+    let name = rel.rsplit('/').next().unwrap_or(rel);
+    name == "stage.json"
+        || name == "profile.json"
+        || rel.contains("profile/")
+        || name.ends_with(".lock")
+}
+
 #[test]
 fn reproduce_tiny_writes_everything_and_reuses_stages() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     let first = reproduce(&out);
     assert!(first.contains("0 reused"), "{first}");
+    // Same bits on every machine: every output (timing records aside) hashes as recorded.
+    common::check_recorded_hashes(
+        &out,
+        &|rel| !is_timing_record(rel),
+        "tests/data/tiny-outputs.sha256",
+        "mcqr-cli reproduce --preset tiny --jobs 2 --out OUT",
+    );
 
     // Resolved settings and datasets.
     let cfg = std::fs::read_to_string(out.join("config.toml")).unwrap();

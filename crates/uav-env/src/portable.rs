@@ -4,8 +4,10 @@
 //! code everywhere: glibc, musl, macOS and Windows round differently in the last place, and
 //! `powi`'s precision is unspecified. Every transcendental in a result path of this
 //! workspace — a reward, a metric, a loss, an optimiser step — goes through this module
-//! instead, which computes it in software ([`libm`], a pure-Rust port of musl's routines,
-//! built without its architecture-specific code) or with exactly rounded operations only.
+//! instead, which computes it in software ([`libm`], a pure-Rust port of musl's routines:
+//! its `arch` feature, which other dependencies enable, swaps in hardware instructions only
+//! for `sqrt`, `fma` and `rint` — exactly rounded operations — and never for the logarithms
+//! used here) or with exactly rounded operations only.
 //!
 //! | function | used for |
 //! |---|---|

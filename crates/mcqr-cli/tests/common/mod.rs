@@ -101,3 +101,73 @@ pub fn tree(
     }
     found
 }
+
+/// The SHA-256 of `bytes`, lower-case hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// Checks the files under `root` that pass `keep` against the `sha256sum` listing at
+/// `record` (a path relative to the workspace root; lines starting with `#` are comments,
+/// the first being `command`, the command that produced `root`): the same set of files,
+/// each with its recorded hash. With `MCQR_RECORD_HASHES=1` the listing is written instead.
+///
+/// # Panics
+/// Naming every file that is missing, extra or different.
+pub fn check_recorded_hashes(
+    root: &std::path::Path,
+    keep: &dyn Fn(&str) -> bool,
+    record: &str,
+    command: &str,
+) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(record);
+    let got: std::collections::BTreeMap<String, String> = tree(root, keep)
+        .into_iter()
+        .map(|(rel, bytes)| (rel, sha256_hex(&bytes)))
+        .collect();
+    if std::env::var("MCQR_RECORD_HASHES").as_deref() == Ok("1") {
+        let mut text = format!(
+            "# {command}\n# to check a machine: run the command above, then, inside OUT, `sha256sum --quiet -c` this file\n"
+        );
+        for (rel, hash) in &got {
+            text.push_str(&format!("{hash}  {rel}\n"));
+        }
+        std::fs::write(&path, text).unwrap();
+        eprintln!("recorded {} hashes in {record}", got.len());
+        return;
+    }
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("{record}: {e} (record it with MCQR_RECORD_HASHES=1)"));
+    let want: std::collections::BTreeMap<String, String> = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .map(|l| {
+            let (hash, rel) = l.split_once("  ").expect("`HASH  PATH` lines");
+            (rel.to_owned(), hash.to_owned())
+        })
+        .collect();
+    let mut problems = Vec::new();
+    for (rel, hash) in &want {
+        match got.get(rel) {
+            None => problems.push(format!("missing: {rel}")),
+            Some(h) if h != hash => problems.push(format!("differs: {rel}")),
+            Some(_) => {}
+        }
+    }
+    for rel in got.keys().filter(|r| !want.contains_key(*r)) {
+        problems.push(format!("not recorded: {rel}"));
+    }
+    assert!(
+        problems.is_empty(),
+        "{} of {} outputs do not match {record} (same config and seed must give the same bytes on every machine):\n{}",
+        problems.len(),
+        want.len(),
+        problems.join("\n")
+    );
+}
