@@ -442,16 +442,26 @@ fn product<const MR: usize, const NR: usize>(
                     (&bpack[at..at + k * NR], NR, 0)
                 };
                 let mut acc = [[0f32; NR]; MR];
+                // (fixed-size copies for whole tiles: a copy of a run-time length is a call)
+                let whole = h == MR && w == NR;
                 if accumulate {
                     for (r, row) in acc[..h].iter_mut().enumerate() {
                         let s = (i0 + r) * n + j0;
-                        row[..w].copy_from_slice(&dst[s..s + w]);
+                        if whole {
+                            row.copy_from_slice(&dst[s..s + NR]);
+                        } else {
+                            row[..w].copy_from_slice(&dst[s..s + w]);
+                        }
                     }
                 }
                 tile::<MR, NR>(ablock, bdata, bstride, boff, &mut acc);
                 for (r, row) in acc[..h].iter().enumerate() {
                     let s = (i0 + r) * n + j0;
-                    dst[s..s + w].copy_from_slice(&row[..w]);
+                    if whole {
+                        dst[s..s + NR].copy_from_slice(row);
+                    } else {
+                        dst[s..s + w].copy_from_slice(&row[..w]);
+                    }
                 }
             }
         }
@@ -466,6 +476,7 @@ const L2_FLOATS: usize = 64 * 1024;
 /// `b[boff + kk·bstride ..][..NR]`. The arrays are fixed-size, so the loops unroll and each
 /// row of `acc` lives in `NR / width` vector registers.
 #[inline(always)]
+#[allow(unsafe_code)]
 fn tile<const MR: usize, const NR: usize>(
     a: &[f32],
     b: &[f32],
@@ -473,16 +484,36 @@ fn tile<const MR: usize, const NR: usize>(
     boff: usize,
     acc: &mut [[f32; NR]; MR],
 ) {
+    let k = a.len() / MR;
+    if k == 0 {
+        return;
+    }
+    // Every row kk < k of the panel is inside `b` (checked once here, not in the loop).
+    assert!(
+        a.len() == k * MR && boff + (k - 1) * bstride + NR <= b.len(),
+        "panel in bounds"
+    );
     let mut t = *acc;
-    for (kk, ak) in a.chunks_exact(MR).enumerate() {
-        let s = boff + kk * bstride;
-        let bk: &[f32; NR] = b[s..s + NR].try_into().expect("a whole panel row");
+    let (mut ap, mut bp) = (a.as_ptr(), b[boff..].as_ptr());
+    for _ in 0..k {
+        // SAFETY: `ap` walks the k rows of MR values of `a` and `bp` the k panel rows of NR
+        // values at stride `bstride` from `boff`, all in bounds (the assert above); the
+        // reads are unaligned-tolerant (`read_unaligned`).
+        let (ak, bk) = unsafe {
+            (
+                ap.cast::<[f32; MR]>().read_unaligned(),
+                bp.cast::<[f32; NR]>().read_unaligned(),
+            )
+        };
         for r in 0..MR {
             let x = ak[r];
             for c in 0..NR {
                 t[r][c] = x.mul_add(bk[c], t[r][c]);
             }
         }
+        // SAFETY: one past the last row at most (`wrapping_add`: never dereferenced there).
+        ap = ap.wrapping_add(MR);
+        bp = bp.wrapping_add(bstride);
     }
     *acc = t;
 }
