@@ -218,8 +218,13 @@ pub struct TableRow {
 /// Summary of the rows at `epoch`.
 pub fn table_row(algo: &str, rows: &[ScoreRow], epoch: usize) -> TableRow {
     let at: Vec<&ScoreRow> = rows.iter().filter(|r| r.epoch == epoch).collect();
-    let col =
-        |f: &dyn Fn(&ScoreRow) -> f64| Summary::of(&at.iter().map(|r| f(r)).collect::<Vec<_>>());
+    let col = |f: &dyn Fn(&ScoreRow) -> f64| {
+        Summary::of_units(
+            &at.iter()
+                .map(|r| ((r.task_index, r.seed), f(r)))
+                .collect::<Vec<_>>(),
+        )
+    };
     TableRow {
         algo: algo.into(),
         epoch,

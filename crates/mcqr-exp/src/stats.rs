@@ -1,86 +1,375 @@
-//! The one aggregation rule of the experiment (SPEC §5.1).
+//! The one aggregation rule of the experiment: a crossed two-way random-effects interval.
 //!
-//! - **Unit.** One evaluation of one algorithm on one (test task, seed) pair: the mean over
-//!   its episodes. Every algorithm sees the same tasks and seeds.
-//! - **One algorithm's mean.** Mean and 95% CI (Student t) over its task × seed units, so
-//!   the interval holds the spread over test tasks as well as over seeds ([`Summary::of`]).
-//! - **A comparison of two algorithms.** The paired differences a − b over the units both
-//!   have, summarised the same way ([`paired`]).
-//! - **A verdict** ([`Verdict`]): *supported* only when the 95% CI of the paired difference
-//!   excludes 0 in the claimed direction, *contradicted* when it excludes 0 the other way,
-//!   *inconclusive* otherwise (also with fewer than 2 units: no interval). Point estimates
-//!   alone never support a claim.
+//! **The design is crossed.** Every algorithm is evaluated on the same T test tasks × S
+//! seeds. Cells share a task effect (every seed fine-tunes on the same test dataset) and a
+//! seed effect (within a seed every task starts from the same meta-learned θ and the seed's
+//! random streams), so the T·S cells are not independent units. A value per cell is
+//! modelled as
+//!
+//! ```text
+//! x_ts = μ + a_t + b_s + e_ts,   a_t ~ (0, σ²_task), b_s ~ (0, σ²_seed), e_ts ~ (0, σ²_res)
+//! ```
+//!
+//! with one observation per cell (two-way ANOVA without replication).
+//!
+//! **Interval for μ** ([`Summary::of_units`]): with the mean squares
+//! MS_T = S·Σ_t (x̄_t· − x̄)²/(T − 1), MS_S = T·Σ_s (x̄_·s − x̄)²/(S − 1) and
+//! MS_E = Σ (x_ts − x̄_t· − x̄_·s + x̄)²/((T − 1)(S − 1)),
+//!
+//! ```text
+//! V = (max(MS_T, MS_E) + max(MS_S, MS_E) − MS_E) / (T·S),     x̄ ± t_{ν, 0.975} · √V
+//! ```
+//!
+//! i.e. V = σ̂²_task/T + σ̂²_seed/S + σ̂²_res/(T·S) with the moment estimates
+//! σ̂²_task = max(MS_T − MS_E, 0)/S, σ̂²_seed = max(MS_S − MS_E, 0)/T, σ̂²_res = MS_E.
+//! ν is Satterthwaite's over the mean squares V actually combines: a component truncated
+//! at zero cancels against MS_E (both truncated: V = MS_E/(T·S), ν = (T − 1)(S − 1); only
+//! the seed one: V = MS_T/(T·S), ν = T − 1; neither:
+//! ν = (MS_T + MS_S − MS_E)² / (MS_T²/(T − 1) + MS_S²/(S − 1) + MS_E²/((T − 1)(S − 1)))).
+//! With one seed (S = 1) the rule is the one-way interval over the tasks (V = s²/T,
+//! ν = T − 1: the seed effect cannot be separated from μ and is not in the interval), with
+//! one task (T = 1) the one-way interval over the seeds; [`Design`] says which. t
+//! quantiles are computed (statrs), not read from a table.
+//!
+//! **Cells.** Non-finite values (e.g. the power of a policy that never transmitted) are
+//! left out, and so is every cell outside the largest complete rectangle of tasks × seeds
+//! the greedy rule of [`complete_rectangle`] finds; [`Summary::dropped`] counts them, and
+//! every printed interval says so.
+//!
+//! **Comparisons** ([`paired`]): the same rule on the paired differences a − b over the
+//! (task, seed) cells both have.
+//!
+//! **Verdicts** ([`Verdict::of_part`], [`Verdict::all`]): a claim of k comparisons is
+//! *supported* when every comparison's 95% interval excludes 0 the claimed way
+//! (intersection–union: no correction needed), *contradicted* when at least one
+//! comparison's Bonferroni interval (level 1 − 0.05/k) excludes 0 the other way,
+//! *inconclusive* otherwise. Point estimates alone never support a claim.
+
+use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
+use statrs::distribution::{ContinuousCDF, StudentsT};
 
-/// Two-sided 97.5% quantiles of Student's t for 1..=30 degrees of freedom.
-const T975: [f64; 30] = [
-    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
-    2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
-    2.052, 2.048, 2.045, 2.042,
-];
+/// A cell of the crossed design: (test task index, seed index).
+pub type Unit = (usize, usize);
 
-/// The 97.5% quantile of Student's t with `df` degrees of freedom (df ≥ 1): the table for
-/// df ≤ 30, then a few anchor values, then the normal 1.96.
-pub fn t_crit_95(df: usize) -> f64 {
-    match df {
-        0 => f64::NAN,
-        1..=30 => T975[df - 1],
-        31..=40 => 2.021,
-        41..=60 => 2.000,
-        61..=120 => 1.980,
-        _ => 1.960,
+/// The two-sided confidence level of every printed interval.
+pub const LEVEL: f64 = 0.95;
+
+/// The `p` quantile of Student's t with `df` > 0 degrees of freedom (NaN otherwise).
+pub fn t_quantile(p: f64, df: f64) -> f64 {
+    if !(df > 0.0 && p > 0.0 && p < 1.0) {
+        return f64::NAN;
+    }
+    match StudentsT::new(0.0, 1.0, df) {
+        Ok(t) => t.inverse_cdf(p),
+        Err(_) => f64::NAN,
     }
 }
 
-/// Mean, sample standard deviation, and 95% CI half-width of a sample.
+/// Which interval the cells allowed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Design {
+    /// T ≥ 2 tasks × S ≥ 2 seeds: the crossed two-way interval.
+    TwoWay,
+    /// One seed: the one-way interval over the tasks (the seed effect is not in it).
+    OverTasks,
+    /// One task: the one-way interval over the seeds (the task effect is not in it).
+    OverSeeds,
+    /// One cell: a value, no interval.
+    Single,
+    /// No finite cell.
+    Empty,
+}
+
+impl Design {
+    /// How a report names the rule behind an interval.
+    pub fn words(self) -> &'static str {
+        match self {
+            Design::TwoWay => "crossed tasks × seeds",
+            Design::OverTasks => "one seed: one-way over tasks, seed effect not in the interval",
+            Design::OverSeeds => "one task: one-way over seeds, task effect not in the interval",
+            Design::Single => "one cell: no interval",
+            Design::Empty => "no finite cell",
+        }
+    }
+}
+
+/// The factor whose term is the largest part of V.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Factor {
+    /// σ̂²_task/T: more test tasks narrow the interval most.
+    Tasks,
+    /// σ̂²_seed/S: more seeds narrow the interval most.
+    Seeds,
+    /// Both effects estimated at 0: only σ̂²_res/(T·S) is left, and more of either helps.
+    Residual,
+}
+
+impl Factor {
+    /// `tasks`, `seeds` or `residual`.
+    pub fn word(self) -> &'static str {
+        match self {
+            Factor::Tasks => "tasks",
+            Factor::Seeds => "seeds",
+            Factor::Residual => "residual",
+        }
+    }
+}
+
+/// The variance components of the two-way model (moment estimates, truncated at 0), and
+/// the mean squares they come from (NaN where the design has no such mean square).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Components {
+    /// σ̂²_task = max(MS_T − MS_E, 0)/S (one seed: the one-way variance over tasks).
+    pub task: f64,
+    /// σ̂²_seed = max(MS_S − MS_E, 0)/T (one task: the one-way variance over seeds).
+    pub seed: f64,
+    /// σ̂²_res = MS_E.
+    pub residual: f64,
+    /// MS_T.
+    pub ms_task: f64,
+    /// MS_S.
+    pub ms_seed: f64,
+    /// MS_E.
+    pub ms_residual: f64,
+}
+
+impl Components {
+    fn none() -> Self {
+        Components {
+            task: f64::NAN,
+            seed: f64::NAN,
+            residual: f64::NAN,
+            ms_task: f64::NAN,
+            ms_seed: f64::NAN,
+            ms_residual: f64::NAN,
+        }
+    }
+}
+
+/// Mean and 95% interval of μ under the crossed rule, with what the interval is made of.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
-    /// Number of values.
+    /// Cells used (T·S of the complete rectangle).
     pub n: usize,
-    /// Sample mean (NaN for n = 0).
+    /// Tasks T in the rectangle.
+    pub tasks: usize,
+    /// Seeds S in the rectangle.
+    pub seeds: usize,
+    /// Cells given but left out: non-finite, repeated, or outside the complete rectangle.
+    pub dropped: usize,
+    /// The mean x̄ of the rectangle (NaN when empty).
     pub mean: f64,
-    /// Sample standard deviation, n − 1 denominator (0 for n = 1).
-    pub std: f64,
-    /// Half-width of the 95% CI of the mean: t_{0.975, n−1} · s / √n (NaN for n < 2: one
-    /// value gives no spread).
+    /// Half-width of the 95% interval, t_{ν, 0.975}·√V (NaN without an interval).
     pub ci95: f64,
+    /// ν.
+    pub df: f64,
+    /// V, the estimated variance of the mean.
+    pub var: f64,
+    /// Which interval the cells allowed.
+    pub design: Design,
+    /// The variance components.
+    pub components: Components,
 }
 
 impl Summary {
-    /// Summary of `xs`; non-finite values are skipped (e.g. power of a policy that never
-    /// transmitted), so `n` counts only the finite ones.
-    pub fn of(xs: &[f64]) -> Summary {
-        let v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
-        let n = v.len();
-        if n == 0 {
-            return Summary {
-                n,
-                mean: f64::NAN,
-                std: f64::NAN,
-                ci95: f64::NAN,
-            };
-        }
-        let mean = v.iter().sum::<f64>() / n as f64;
-        if n == 1 {
-            return Summary {
-                n,
-                mean,
-                std: 0.0,
-                ci95: f64::NAN,
-            };
-        }
-        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
-        let std = var.sqrt();
+    /// The summary of no cell.
+    pub fn empty() -> Summary {
         Summary {
-            n,
-            mean,
-            std,
-            ci95: t_crit_95(n - 1) * std / (n as f64).sqrt(),
+            n: 0,
+            tasks: 0,
+            seeds: 0,
+            dropped: 0,
+            mean: f64::NAN,
+            ci95: f64::NAN,
+            df: f64::NAN,
+            var: f64::NAN,
+            design: Design::Empty,
+            components: Components::none(),
         }
     }
 
-    /// Lower end of the CI (the mean when there is no CI).
+    /// The crossed interval of the cells `(unit, value)`: non-finite and repeated cells are
+    /// left out, then the cells outside the complete rectangle ([`complete_rectangle`]).
+    pub fn of_units(cells: &[(Unit, f64)]) -> Summary {
+        // The first finite value of each cell.
+        let mut kept: BTreeMap<Unit, f64> = BTreeMap::new();
+        for &(u, x) in cells {
+            if x.is_finite() {
+                kept.entry(u).or_insert(x);
+            }
+        }
+        let (tasks, seeds) = rectangle_of(&kept);
+        let (t, s) = (tasks.len(), seeds.len());
+        // grid[i][j]: task tasks[i], seed seeds[j].
+        let mut grid = vec![vec![0.0; s]; t];
+        let mut n = 0;
+        for (&(task, seed), &x) in &kept {
+            if let (Ok(i), Ok(j)) = (tasks.binary_search(&task), seeds.binary_search(&seed)) {
+                grid[i][j] = x;
+                n += 1;
+            }
+        }
+        debug_assert_eq!(n, t * s);
+        let mut out = Summary {
+            n,
+            tasks: t,
+            seeds: s,
+            dropped: cells.len() - n,
+            ..Summary::empty()
+        };
+        if n == 0 {
+            return out;
+        }
+        let nf = n as f64;
+        out.mean = grid.iter().flatten().sum::<f64>() / nf;
+        if n == 1 {
+            out.design = Design::Single;
+            return out;
+        }
+        if t == 1 || s == 1 {
+            // One-way over the factor that varies.
+            let xs: Vec<f64> = grid.iter().flatten().copied().collect();
+            let var = xs.iter().map(|x| (x - out.mean).powi(2)).sum::<f64>() / (nf - 1.0);
+            out.var = var / nf;
+            out.df = nf - 1.0;
+            let mut c = Components::none();
+            if s == 1 {
+                out.design = Design::OverTasks;
+                (c.task, c.ms_task) = (var, var * s as f64);
+            } else {
+                out.design = Design::OverSeeds;
+                (c.seed, c.ms_seed) = (var, var * t as f64);
+            }
+            out.components = c;
+            out.ci95 = t_quantile(0.5 + LEVEL / 2.0, out.df) * out.var.sqrt();
+            return out;
+        }
+        out.design = Design::TwoWay;
+        let (tf, sf) = (t as f64, s as f64);
+        let row: Vec<f64> = grid.iter().map(|r| r.iter().sum::<f64>() / sf).collect();
+        let col: Vec<f64> = (0..s)
+            .map(|j| grid.iter().map(|r| r[j]).sum::<f64>() / tf)
+            .collect();
+        let g = out.mean;
+        let (df_t, df_s, df_e) = (tf - 1.0, sf - 1.0, (tf - 1.0) * (sf - 1.0));
+        let ms_t = sf * row.iter().map(|m| (m - g).powi(2)).sum::<f64>() / df_t;
+        let ms_s = tf * col.iter().map(|m| (m - g).powi(2)).sum::<f64>() / df_s;
+        let mut sse = 0.0;
+        for (i, r) in grid.iter().enumerate() {
+            for (j, x) in r.iter().enumerate() {
+                sse += (x - row[i] - col[j] + g).powi(2);
+            }
+        }
+        let ms_e = sse / df_e;
+        // The mean squares V combines, with their signs and degrees of freedom: a
+        // component truncated at zero cancels against MS_E.
+        let mut terms: Vec<(f64, f64)> = Vec::with_capacity(3);
+        let (keep_t, keep_s) = (ms_t > ms_e, ms_s > ms_e);
+        if keep_t {
+            terms.push((ms_t, df_t));
+        }
+        if keep_s {
+            terms.push((ms_s, df_s));
+        }
+        match (keep_t, keep_s) {
+            (true, true) => terms.push((-ms_e, df_e)),
+            (false, false) => terms.push((ms_e, df_e)),
+            _ => {}
+        }
+        let sum: f64 = terms.iter().map(|(m, _)| m).sum();
+        out.var = sum / nf;
+        out.df = if terms.len() == 1 {
+            terms[0].1
+        } else {
+            sum * sum / terms.iter().map(|(m, d)| m * m / d).sum::<f64>()
+        };
+        out.components = Components {
+            task: (ms_t - ms_e).max(0.0) / sf,
+            seed: (ms_s - ms_e).max(0.0) / tf,
+            residual: ms_e,
+            ms_task: ms_t,
+            ms_seed: ms_s,
+            ms_residual: ms_e,
+        };
+        out.ci95 = t_quantile(0.5 + LEVEL / 2.0, out.df) * out.var.max(0.0).sqrt();
+        out
+    }
+
+    /// Half-width of the two-sided interval at `level` (e.g. 1 − 0.05/k), same V and ν.
+    pub fn half_width(&self, level: f64) -> f64 {
+        if !self.ci95.is_finite() {
+            return f64::NAN;
+        }
+        t_quantile(0.5 + level / 2.0, self.df) * self.var.max(0.0).sqrt()
+    }
+
+    /// The terms of V: (tasks σ̂²_task/T, seeds σ̂²_seed/S, residual σ̂²_res/(T·S)); the
+    /// one-way designs put all of V on their factor.
+    pub fn terms(&self) -> (f64, f64, f64) {
+        let c = &self.components;
+        match self.design {
+            Design::TwoWay => (
+                c.task / self.tasks as f64,
+                c.seed / self.seeds as f64,
+                c.residual / self.n as f64,
+            ),
+            Design::OverTasks => (self.var, 0.0, 0.0),
+            Design::OverSeeds => (0.0, self.var, 0.0),
+            _ => (f64::NAN, f64::NAN, f64::NAN),
+        }
+    }
+
+    /// The factor whose term of V is the largest (none without an interval).
+    pub fn dominant(&self) -> Option<Factor> {
+        let (a, b, _) = self.terms();
+        if !(a.is_finite() && b.is_finite()) {
+            return None;
+        }
+        Some(if a == 0.0 && b == 0.0 {
+            Factor::Residual
+        } else if a >= b {
+            Factor::Tasks
+        } else {
+            Factor::Seeds
+        })
+    }
+
+    /// The seeds S′ with which the observed mean would make the 95% interval exclude 0,
+    /// the tasks and the other components staying as estimated:
+    /// t²·(σ̂²_task/T + (σ̂²_seed + σ̂²_res/T)/S′) < x̄², i.e.
+    /// S′ = ⌊(σ̂²_seed + σ̂²_res/T) / (x̄²/t² − σ̂²_task/T)⌋ + 1, with t = t_{ν, 0.975} of
+    /// this ν (ν grows with S′, so this errs on the side of more seeds). `None` when the
+    /// interval already excludes 0, without an interval, when x̄ = 0, or when the task
+    /// term alone keeps the interval over 0 (more seeds alone cannot do it).
+    pub fn seeds_needed(&self) -> Option<usize> {
+        if !(self.ci95.is_finite() && self.mean != 0.0) || self.ci95 < self.mean.abs() {
+            return None;
+        }
+        let t = t_quantile(0.5 + LEVEL / 2.0, self.df);
+        let (task_term, per_seed) = match self.design {
+            Design::TwoWay => {
+                let c = &self.components;
+                (
+                    c.task / self.tasks as f64,
+                    c.seed + c.residual / self.tasks as f64,
+                )
+            }
+            Design::OverSeeds => (0.0, self.components.seed),
+            _ => return None,
+        };
+        let room = self.mean * self.mean / (t * t) - task_term;
+        if !(room > 0.0 && t.is_finite()) {
+            return None;
+        }
+        let s = (per_seed / room).floor() + 1.0;
+        (s.is_finite() && s < 1e9).then(|| (s as usize).max(self.seeds + 1))
+    }
+
+    /// Lower end of the 95% interval (the mean when there is no interval).
     pub fn lo(&self) -> f64 {
         if self.ci95.is_finite() {
             self.mean - self.ci95
@@ -89,7 +378,7 @@ impl Summary {
         }
     }
 
-    /// Upper end of the CI (the mean when there is no CI).
+    /// Upper end of the 95% interval (the mean when there is no interval).
     pub fn hi(&self) -> f64 {
         if self.ci95.is_finite() {
             self.mean + self.ci95
@@ -98,7 +387,8 @@ impl Summary {
         }
     }
 
-    /// `mean ± ci` with `digits` decimals (`mean` alone when there is no CI, `n/a` when empty).
+    /// `mean ± half-width` with `digits` decimals (`mean` alone when there is no interval,
+    /// `n/a` when empty).
     pub fn fmt(&self, digits: usize) -> String {
         if !self.mean.is_finite() {
             "n/a".into()
@@ -108,24 +398,112 @@ impl Summary {
             format!("{:.*}", digits, self.mean)
         }
     }
+
+    /// What the interval rests on, for a report: `10 tasks × 3 seeds, ν = 8.4, tasks
+    /// dominate`, plus the rule when it is not the crossed one and the cells left out.
+    pub fn basis(&self) -> String {
+        let mut s = format!("{} tasks × {} seeds", self.tasks, self.seeds);
+        if self.df.is_finite() {
+            s.push_str(&format!(", ν = {:.1}", self.df));
+        }
+        if let Some(f) = self.dominant() {
+            s.push_str(&match f {
+                Factor::Residual => ", residual only".to_string(),
+                f => format!(", {} dominate", f.word()),
+            });
+        }
+        if self.design != Design::TwoWay {
+            s.push_str(&format!(" ({})", self.design.words()));
+        }
+        if self.dropped > 0 {
+            s.push_str(&format!(
+                "; {} cell(s) left out (non-finite or outside the complete rectangle)",
+                self.dropped
+            ));
+        }
+        s
+    }
 }
 
-/// A comparison unit: one (test task, seed) pair.
-pub type Unit = (usize, usize);
+/// The tasks and seeds (each sorted) of a complete rectangle of the finite `cells`: every
+/// pair of them has a cell. While some pair lacks one, the task or seed with the largest
+/// share of missing cells is removed (ties: the one whose removal loses fewer present
+/// cells, then a task before a seed, then the larger index), so a single missing cell
+/// costs its task or its seed, whichever has fewer cells.
+pub fn complete_rectangle(cells: &[(Unit, f64)]) -> (Vec<usize>, Vec<usize>) {
+    let mut kept: BTreeMap<Unit, f64> = BTreeMap::new();
+    for &(u, x) in cells {
+        if x.is_finite() {
+            kept.entry(u).or_insert(x);
+        }
+    }
+    rectangle_of(&kept)
+}
 
-/// Paired differences `a − b` over the units present (and finite) in both, in `a`'s order.
-pub fn paired_differences(a: &[(Unit, f64)], b: &[(Unit, f64)]) -> Vec<f64> {
+fn rectangle_of(cells: &BTreeMap<Unit, f64>) -> (Vec<usize>, Vec<usize>) {
+    let mut tasks: Vec<usize> = cells.keys().map(|(t, _)| *t).collect();
+    let mut seeds: Vec<usize> = cells.keys().map(|(_, s)| *s).collect();
+    tasks.sort_unstable();
+    tasks.dedup();
+    seeds.sort_unstable();
+    seeds.dedup();
+    if cells.len() == tasks.len() * seeds.len() {
+        return (tasks, seeds);
+    }
+    let has = |t: usize, s: usize| cells.contains_key(&(t, s));
+    loop {
+        let miss_t: Vec<usize> = tasks
+            .iter()
+            .map(|&t| seeds.iter().filter(|&&s| !has(t, s)).count())
+            .collect();
+        if miss_t.iter().all(|&m| m == 0) {
+            return (tasks, seeds);
+        }
+        let miss_s: Vec<usize> = seeds
+            .iter()
+            .map(|&s| tasks.iter().filter(|&&t| !has(t, s)).count())
+            .collect();
+        // (share missing, −present lost, task first, index): the largest is removed.
+        let key = |miss: usize, len: usize, is_task: bool, idx: usize| {
+            (
+                miss as f64 / len as f64,
+                -((len - miss) as i64),
+                is_task,
+                idx,
+            )
+        };
+        let best_t = (0..tasks.len())
+            .map(|i| (key(miss_t[i], seeds.len(), true, tasks[i]), i))
+            .max_by(|a, b| a.0.partial_cmp(&b.0).expect("finite shares"));
+        let best_s = (0..seeds.len())
+            .map(|j| (key(miss_s[j], tasks.len(), false, seeds[j]), j))
+            .max_by(|a, b| a.0.partial_cmp(&b.0).expect("finite shares"));
+        match (best_t, best_s) {
+            (Some((kt, i)), Some((ks, j))) => {
+                if kt.partial_cmp(&ks) == Some(std::cmp::Ordering::Less) {
+                    seeds.remove(j);
+                } else {
+                    tasks.remove(i);
+                }
+            }
+            _ => return (Vec::new(), Vec::new()),
+        }
+    }
+}
+
+/// Paired differences `a − b` over the cells present (and finite) in both, in `a`'s order.
+pub fn paired_differences(a: &[(Unit, f64)], b: &[(Unit, f64)]) -> Vec<(Unit, f64)> {
     a.iter()
         .filter_map(|(u, x)| {
             let y = b.iter().find(|(v, _)| v == u)?.1;
-            (x.is_finite() && y.is_finite()).then_some(x - y)
+            (x.is_finite() && y.is_finite()).then_some((*u, x - y))
         })
         .collect()
 }
 
-/// Summary of the paired differences `a − b`.
+/// The crossed interval of the paired differences `a − b`.
 pub fn paired(a: &[(Unit, f64)], b: &[(Unit, f64)]) -> Summary {
-    Summary::of(&paired_differences(a, b))
+    Summary::of_units(&paired_differences(a, b))
 }
 
 /// The direction a claim states for `a − b`.
@@ -138,41 +516,51 @@ pub enum Claimed {
     Less,
 }
 
-/// The three words a report may use of a claim (SPEC §5.1).
+/// The three words a report may use of a claim.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Verdict {
-    /// The 95% CI of the paired difference excludes 0 in the claimed direction.
+    /// Every comparison's 95% interval excludes 0 in the claimed direction.
     Supported,
-    /// The 95% CI excludes 0 in the other direction.
+    /// Some comparison's Bonferroni interval excludes 0 in the other direction.
     Contradicted,
-    /// The 95% CI includes 0, or there is no CI.
+    /// Neither, or there is no interval.
     Inconclusive,
 }
 
+/// The Bonferroni level of each comparison of a claim of `k` comparisons: 1 − 0.05/k.
+pub fn bonferroni_level(k: usize) -> f64 {
+    1.0 - (1.0 - LEVEL) / k.max(1) as f64
+}
+
 impl Verdict {
-    /// The verdict on a paired difference `diff` of a claim stating `claimed`.
-    pub fn of(diff: &Summary, claimed: Claimed) -> Verdict {
+    /// One comparison of a claim of `k` comparisons: *supported* when its 95% interval
+    /// excludes 0 the claimed way, *contradicted* when its interval at
+    /// [`bonferroni_level`]`(k)` excludes 0 the other way, *inconclusive* otherwise.
+    pub fn of_part(diff: &Summary, claimed: Claimed, k: usize) -> Verdict {
         if !(diff.ci95.is_finite() && diff.mean.is_finite()) {
             return Verdict::Inconclusive;
         }
-        let (lo, hi) = (diff.lo(), diff.hi());
-        match claimed {
-            Claimed::Greater if lo > 0.0 => Verdict::Supported,
-            Claimed::Greater if hi < 0.0 => Verdict::Contradicted,
-            Claimed::Less if hi < 0.0 => Verdict::Supported,
-            Claimed::Less if lo > 0.0 => Verdict::Contradicted,
-            _ => Verdict::Inconclusive,
+        let m = match claimed {
+            Claimed::Greater => diff.mean,
+            Claimed::Less => -diff.mean,
+        };
+        if m - diff.ci95 > 0.0 {
+            Verdict::Supported
+        } else if m + diff.half_width(bonferroni_level(k)) < 0.0 {
+            Verdict::Contradicted
+        } else {
+            Verdict::Inconclusive
         }
     }
 
-    /// A claim made of several comparisons: contradicted if any part is, supported only
-    /// if every part is, inconclusive otherwise (and when there is no part).
+    /// A claim from its comparisons' [`Verdict::of_part`]: supported only if every part
+    /// is, contradicted if any part is, inconclusive otherwise (and when there is no part).
     pub fn all(parts: &[Verdict]) -> Verdict {
-        if parts.contains(&Verdict::Contradicted) {
-            Verdict::Contradicted
-        } else if !parts.is_empty() && parts.iter().all(|v| *v == Verdict::Supported) {
+        if !parts.is_empty() && parts.iter().all(|v| *v == Verdict::Supported) {
             Verdict::Supported
+        } else if parts.contains(&Verdict::Contradicted) {
+            Verdict::Contradicted
         } else {
             Verdict::Inconclusive
         }
@@ -197,68 +585,165 @@ impl std::fmt::Display for Verdict {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_pcg::Pcg64;
 
-    fn units(vals: &[f64]) -> Vec<(Unit, f64)> {
-        vals.iter()
-            .enumerate()
-            .map(|(k, &v)| ((k / 3, k % 3), v))
+    /// Cells of a T × S grid, value `f(t, s)`.
+    fn grid(t: usize, s: usize, f: impl Fn(usize, usize) -> f64) -> Vec<(Unit, f64)> {
+        (0..t)
+            .flat_map(|i| (0..s).map(move |j| (i, j)))
+            .map(|(i, j)| ((i, j), f(i, j)))
             .collect()
     }
 
     #[test]
-    fn a_built_in_difference_is_found() {
-        // Tasks differ a lot (wide per-algorithm CIs that overlap), but a beats b by
-        // 0.5 ± small noise on every (task, seed): paired, the claim is supported.
-        let base: Vec<f64> = (0..12)
-            .map(|k| (k / 3) as f64 * 10.0 + (k % 3) as f64)
+    fn t_quantiles_are_computed() {
+        // Published two-sided 95% values.
+        for (df, want) in [(1.0, 12.706), (2.0, 4.303), (9.0, 2.262), (30.0, 2.042)] {
+            assert!((t_quantile(0.975, df) - want).abs() < 5e-4, "df {df}");
+        }
+        assert!((t_quantile(0.975, 1e6) - 1.96).abs() < 1e-3);
+        // A non-integer ν, between its neighbours.
+        let q = t_quantile(0.975, 2.5);
+        assert!(q < 4.303 && q > 3.182, "{q}");
+        assert!(t_quantile(0.975, 0.0).is_nan());
+    }
+
+    #[test]
+    fn two_way_hand_case() {
+        // 3 tasks × 2 seeds. Row means 2, 4, 9; column means 4, 6; grand mean 5.
+        let x = [[1.0, 3.0], [3.0, 5.0], [8.0, 10.0]];
+        let s = Summary::of_units(&grid(3, 2, |i, j| x[i][j]));
+        assert_eq!((s.n, s.tasks, s.seeds, s.design), (6, 3, 2, Design::TwoWay));
+        assert!((s.mean - 5.0).abs() < 1e-12);
+        // Additive: MS_E = 0; MS_T = 2·(9 + 1 + 16)/2 = 26; MS_S = 3·(1 + 1)/1 = 6.
+        let c = s.components;
+        assert!((c.ms_task - 26.0).abs() < 1e-12 && (c.ms_seed - 6.0).abs() < 1e-12);
+        assert!(c.ms_residual.abs() < 1e-12);
+        // V = (26 + 6 − 0)/6; ν = 32²/(26²/2 + 6²/1).
+        assert!((s.var - 32.0 / 6.0).abs() < 1e-12);
+        let nu = 32.0f64.powi(2) / (26.0f64.powi(2) / 2.0 + 36.0);
+        assert!((s.df - nu).abs() < 1e-9);
+        assert!((s.ci95 - t_quantile(0.975, nu) * (32.0f64 / 6.0).sqrt()).abs() < 1e-12);
+        assert_eq!(s.dominant(), Some(Factor::Tasks));
+    }
+
+    #[test]
+    fn a_truncated_component_cancels_against_the_residual() {
+        // No seed effect at all (columns identical in mean), tasks and noise: MS_S < MS_E
+        // → V = MS_T/(T·S), ν = T − 1.
+        let e = [[0.5, -0.5], [-0.3, 0.3], [0.2, -0.2], [0.1, -0.1]];
+        let cells = grid(4, 2, |i, j| 10.0 * i as f64 + e[i][j]);
+        let s = Summary::of_units(&cells);
+        assert!(s.components.ms_seed < s.components.ms_residual);
+        assert_eq!(s.df, 3.0);
+        assert!((s.var - s.components.ms_task / 8.0).abs() < 1e-12);
+        assert_eq!(s.components.seed, 0.0);
+        // Nothing but noise: V = MS_E/(T·S), ν = (T − 1)(S − 1).
+        let noise = [[0.5, -0.5, 0.1], [-0.5, 0.5, -0.1], [0.2, 0.1, -0.3]];
+        let s = Summary::of_units(&grid(3, 3, |i, j| noise[i][j]));
+        if s.components.ms_task <= s.components.ms_residual
+            && s.components.ms_seed <= s.components.ms_residual
+        {
+            assert_eq!(s.df, 4.0);
+            assert!((s.var - s.components.ms_residual / 9.0).abs() < 1e-12);
+            assert_eq!(s.dominant(), Some(Factor::Residual));
+        } else {
+            panic!("the hand case should truncate both: {s:?}");
+        }
+    }
+
+    #[test]
+    fn one_seed_or_one_task_is_one_way_and_says_so() {
+        let s = Summary::of_units(&grid(4, 1, |i, _| [1.0, 2.0, 3.0, 4.0][i]));
+        assert_eq!(s.design, Design::OverTasks);
+        assert_eq!(s.df, 3.0);
+        // s² = 5/3: half-width t_{3}·√(5/3)/2.
+        assert!((s.ci95 - t_quantile(0.975, 3.0) * (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
+        assert!(s.basis().contains("one seed: one-way over tasks"), "{}", s.basis());
+        let s = Summary::of_units(&grid(1, 3, |_, j| j as f64));
+        assert_eq!((s.design, s.df), (Design::OverSeeds, 2.0));
+        assert_eq!(s.dominant(), Some(Factor::Seeds));
+        let one = Summary::of_units(&grid(1, 1, |_, _| 7.0));
+        assert_eq!(one.design, Design::Single);
+        assert!(one.ci95.is_nan());
+        assert_eq!(one.fmt(1), "7.0");
+        assert_eq!(Summary::of_units(&[]).fmt(1), "n/a");
+        assert_eq!(Verdict::of_part(&one, Claimed::Greater, 1), Verdict::Inconclusive);
+    }
+
+    #[test]
+    fn missing_and_non_finite_cells_leave_a_complete_rectangle() {
+        // 4 tasks × 3 seeds; task 2 lacks seed 1 (NaN), seed 2 lacks task 0 and task 3.
+        let mut cells = grid(4, 3, |i, j| (i * 3 + j) as f64);
+        cells.retain(|((t, s), _)| !(*s == 2 && (*t == 0 || *t == 3)));
+        for c in &mut cells {
+            if c.0 == (2, 1) {
+                c.1 = f64::NAN;
+            }
+        }
+        let (tasks, seeds) = complete_rectangle(
+            &cells
+                .iter()
+                .copied()
+                .filter(|(_, x)| x.is_finite())
+                .collect::<Vec<_>>(),
+        );
+        // Seed 2 misses half its tasks: it goes; then task 2 (one missing of two seeds).
+        assert_eq!(seeds, vec![0, 1]);
+        assert_eq!(tasks, vec![0, 1, 3]);
+        let s = Summary::of_units(&cells);
+        assert_eq!((s.n, s.tasks, s.seeds), (6, 3, 2));
+        assert_eq!(s.dropped, cells.len() - 6);
+        assert!(s.basis().contains("left out"), "{}", s.basis());
+        // A repeated cell counts as left out, not twice.
+        let mut rep = grid(2, 2, |i, j| (i + j) as f64);
+        rep.push(((0, 0), 100.0));
+        let s = Summary::of_units(&rep);
+        assert_eq!((s.n, s.dropped), (4, 1));
+        assert!((s.mean - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_built_in_difference_is_found_when_paired() {
+        // Tasks differ a lot, but a beats b by 0.5 ± small noise on every cell.
+        let b = grid(4, 3, |i, j| 10.0 * i as f64 + j as f64);
+        let noise = [0.01, -0.02, 0.03, 0.0, 0.02, -0.01, 0.01, 0.0, -0.03, 0.02, 0.01, -0.01];
+        let a: Vec<(Unit, f64)> = b
+            .iter()
+            .zip(noise)
+            .map(|((u, x), e)| (*u, x + 0.5 + e))
             .collect();
-        let noise = [
-            0.01, -0.02, 0.03, 0.0, 0.02, -0.01, 0.01, 0.0, -0.03, 0.02, 0.01, -0.01,
-        ];
-        let a: Vec<f64> = base.iter().zip(noise).map(|(x, e)| x + 0.5 + e).collect();
-        let (ua, ub) = (units(&a), units(&base));
-        let (sa, sb) = (Summary::of(&a), Summary::of(&base));
-        assert!(sa.lo() < sb.hi(), "the unpaired CIs overlap");
-        let d = paired(&ua, &ub);
+        let (sa, sb) = (Summary::of_units(&a), Summary::of_units(&b));
+        assert!(sa.lo() < sb.hi(), "the unpaired intervals overlap");
+        let d = paired(&a, &b);
         assert_eq!(d.n, 12);
         assert!((d.mean - 0.5 - noise.iter().sum::<f64>() / 12.0).abs() < 1e-12);
-        assert_eq!(Verdict::of(&d, Claimed::Greater), Verdict::Supported);
-        assert_eq!(Verdict::of(&d, Claimed::Less), Verdict::Contradicted);
-        let back = paired(&ub, &ua);
-        assert_eq!(Verdict::of(&back, Claimed::Less), Verdict::Supported);
+        assert_eq!(Verdict::of_part(&d, Claimed::Greater, 1), Verdict::Supported);
+        assert_eq!(Verdict::of_part(&d, Claimed::Less, 1), Verdict::Contradicted);
+        assert_eq!(
+            Verdict::of_part(&paired(&b, &a), Claimed::Less, 1),
+            Verdict::Supported
+        );
+        // Pairing uses common finite cells only.
+        let x = vec![((0, 0), 1.0), ((0, 1), f64::NAN), ((1, 0), 3.0), ((2, 0), 9.0)];
+        let y = vec![((1, 0), 1.0), ((0, 0), 0.5), ((0, 1), 2.0)];
+        assert_eq!(
+            paired_differences(&x, &y),
+            vec![((0, 0), 0.5), ((1, 0), 2.0)]
+        );
     }
 
     #[test]
-    fn no_difference_is_inconclusive() {
-        // Same means, symmetric noise: the CI of the paired difference straddles 0.
-        let base: Vec<f64> = (0..12).map(|k| k as f64).collect();
-        let noise = [
-            0.3, -0.3, 0.2, -0.2, 0.1, -0.1, 0.25, -0.25, 0.05, -0.05, 0.15, -0.15,
-        ];
-        let a: Vec<f64> = base.iter().zip(noise).map(|(x, e)| x + e).collect();
-        let d = paired(&units(&a), &units(&base));
-        assert!(d.mean.abs() < 1e-12);
-        assert_eq!(Verdict::of(&d, Claimed::Greater), Verdict::Inconclusive);
-        assert_eq!(Verdict::of(&d, Claimed::Less), Verdict::Inconclusive);
-        // One unit has no interval: never a verdict.
-        let one = paired(&units(&[5.0]), &units(&[1.0]));
-        assert_eq!(Verdict::of(&one, Claimed::Greater), Verdict::Inconclusive);
-    }
-
-    #[test]
-    fn pairing_uses_common_finite_units_only() {
-        let a = vec![
-            ((0, 0), 1.0),
-            ((0, 1), f64::NAN),
-            ((1, 0), 3.0),
-            ((2, 0), 9.0),
-        ];
-        let b = vec![((1, 0), 1.0), ((0, 0), 0.5), ((0, 1), 2.0)];
-        assert_eq!(paired_differences(&a, &b), vec![0.5, 2.0]);
-    }
-
-    #[test]
-    fn claims_of_several_parts() {
+    fn contradiction_needs_the_bonferroni_interval() {
+        // A difference against the claim whose 95% interval excludes 0 but whose
+        // Bonferroni interval for k = 20 does not: contradicted alone, inconclusive in a
+        // claim of 20 comparisons.
+        let d = Summary::of_units(&grid(6, 1, |i, _| -1.0 + [0.4, -0.4, 0.3, -0.3, 0.8, -0.8][i]));
+        assert!(d.hi() < 0.0);
+        assert!(d.mean + d.half_width(bonferroni_level(20)) > 0.0, "{d:?}");
+        assert_eq!(Verdict::of_part(&d, Claimed::Greater, 1), Verdict::Contradicted);
+        assert_eq!(Verdict::of_part(&d, Claimed::Greater, 20), Verdict::Inconclusive);
         use Verdict::*;
         assert_eq!(Verdict::all(&[Supported, Supported]), Supported);
         assert_eq!(Verdict::all(&[Supported, Inconclusive]), Inconclusive);
@@ -267,15 +752,122 @@ mod tests {
     }
 
     #[test]
-    fn summary_hand_case() {
-        // 1, 2, 3, 4: mean 2.5, s² = 5/3, CI = 3.182 · √(5/3) / 2.
-        let s = Summary::of(&[1.0, 2.0, 3.0, 4.0]);
-        assert_eq!(s.n, 4);
-        assert!((s.mean - 2.5).abs() < 1e-12);
-        assert!((s.std - (5.0f64 / 3.0).sqrt()).abs() < 1e-12);
-        assert!((s.ci95 - 3.182 * (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
-        assert!(Summary::of(&[7.0]).ci95.is_nan());
-        assert_eq!(Summary::of(&[7.0]).fmt(1), "7.0");
-        assert_eq!(Summary::of(&[]).fmt(1), "n/a");
+    fn seeds_needed_follows_the_formula() {
+        // Seeds dominate: seed effects ±1, tiny task effects, mean 0.6.
+        let seed = [1.0, -1.0, 0.5];
+        let task = [0.01, -0.01, 0.02, -0.02];
+        let cells = grid(4, 3, |i, j| 0.6 + seed[j] + task[i] + 0.001 * ((i * j) % 3) as f64);
+        let s = Summary::of_units(&cells);
+        assert_eq!(s.dominant(), Some(Factor::Seeds));
+        assert!(s.ci95 > s.mean.abs(), "inconclusive with 3 seeds: {s:?}");
+        let need = s.seeds_needed().expect("seeds can do it");
+        let c = s.components;
+        let t = t_quantile(0.975, s.df);
+        let room = s.mean.powi(2) / t.powi(2) - c.task / 4.0;
+        let want = ((c.seed + c.residual / 4.0) / room).floor() as usize + 1;
+        assert_eq!(need, want);
+        // With that many seeds and the same components the interval would exclude 0.
+        let v = c.task / 4.0 + (c.seed + c.residual / 4.0) / need as f64;
+        assert!(t * v.sqrt() < s.mean.abs());
+        // An interval that already excludes 0 needs nothing.
+        let clear = Summary::of_units(&grid(4, 3, |i, j| 5.0 + 0.1 * (i + j) as f64));
+        assert_eq!(clear.seeds_needed(), None);
+    }
+
+    /// One replicate of the crossed model: T × S cells with effects of the given sizes.
+    fn replicate(
+        rng: &mut Pcg64,
+        t: usize,
+        s: usize,
+        (sa, sb, se): (f64, f64, f64),
+        mu: f64,
+    ) -> Vec<(Unit, f64)> {
+        let mut normal = || {
+            // Box–Muller (a test's sampler; nothing here is a result path).
+            let u1: f64 = 1.0 - rng.random::<f64>();
+            let u2: f64 = rng.random::<f64>();
+            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        };
+        let a: Vec<f64> = (0..t).map(|_| sa * normal()).collect();
+        let b: Vec<f64> = (0..s).map(|_| sb * normal()).collect();
+        let mut cells = Vec::with_capacity(t * s);
+        for (i, ai) in a.iter().enumerate() {
+            for (j, bj) in b.iter().enumerate() {
+                cells.push(((i, j), mu + ai + bj + se * normal()));
+            }
+        }
+        cells
+    }
+
+    /// The naive interval that treats the T·S cells as independent: x̄ ± t_{n−1}·s/√n.
+    fn naive_covers(cells: &[(Unit, f64)], mu: f64) -> bool {
+        let n = cells.len() as f64;
+        let m = cells.iter().map(|(_, x)| x).sum::<f64>() / n;
+        let var = cells.iter().map(|(_, x)| (x - m).powi(2)).sum::<f64>() / (n - 1.0);
+        (m - mu).abs() <= t_quantile(0.975, n - 1.0) * (var / n).sqrt()
+    }
+
+    #[test]
+    fn the_crossed_interval_covers_and_the_naive_one_does_not() {
+        const REPS: usize = 2000;
+        let mu = 0.3;
+        // (σ_task, σ_seed, σ_res).
+        let effects = [
+            (0.0, 0.0, 1.0),
+            (1.0, 0.0, 1.0),
+            (0.0, 1.0, 1.0),
+            (1.0, 1.0, 1.0),
+            (2.0, 0.5, 0.5),
+            (0.3, 2.0, 0.5),
+        ];
+        let mut rng = Pcg64::seed_from_u64(0x5eed_c0de);
+        let mut all = Vec::new();
+        let mut report = String::new();
+        let mut naive_by = Vec::new();
+        for t in [10, 100] {
+            for s in [2, 3, 5] {
+                for eff in effects {
+                    let (mut ours, mut naive) = (0usize, 0usize);
+                    for _ in 0..REPS {
+                        let cells = replicate(&mut rng, t, s, eff, mu);
+                        let sum = Summary::of_units(&cells);
+                        ours += usize::from((sum.mean - mu).abs() <= sum.ci95);
+                        naive += usize::from(naive_covers(&cells, mu));
+                    }
+                    let (c, n) = (ours as f64 / REPS as f64, naive as f64 / REPS as f64);
+                    report.push_str(&format!(
+                        "T={t} S={s} σ={eff:?}: crossed {c:.3}, naive {n:.3}\n"
+                    ));
+                    all.push(c);
+                    // Two seeds estimate the seed component on one degree of freedom: when
+                    // MS_S happens to fall below MS_E the component is truncated, the seed
+                    // term leaves V and such replicates mostly miss. With a seed effect as
+                    // large as the residual this costs the rule its 90% floor at S = 2 (at
+                    // 20,000 replicates: 0.893 at T = 10 and 0.884 at T = 100 for
+                    // σ = (0, 1, 1) and (1, 1, 1)); from three seeds on it holds everywhere.
+                    let floor = if s == 2 { 0.86 } else { 0.90 };
+                    assert!(c >= floor, "crossed coverage {c} at T={t} S={s} {eff:?}\n{report}");
+                    naive_by.push((t, s, eff, n));
+                }
+            }
+        }
+        println!("{report}");
+        // Where the seed effect is as large as the residual and the task effect, the naive
+        // interval misses the seed term of the variance: it under-covers, the more so the
+        // more tasks there are (its width shrinks with T·S, the seed term only with S).
+        for &(t, s, eff, n) in &naive_by {
+            if eff.1 >= eff.2 && eff.1 >= eff.0 {
+                assert!(n <= 0.65, "naive coverage {n} at T={t} S={s} {eff:?}\n{report}");
+            }
+            if eff.1 == eff.2 && eff.1 >= eff.0 {
+                assert!(
+                    (0.15..=0.65).contains(&n),
+                    "naive coverage {n} at T={t} S={s} {eff:?}\n{report}"
+                );
+            }
+        }
+        let avg = all.iter().sum::<f64>() / all.len() as f64;
+        assert!(avg >= 0.94, "average crossed coverage {avg}\n{report}");
+        println!("{report}average crossed coverage {avg:.4}");
     }
 }
