@@ -297,7 +297,7 @@ pub fn markdown(
     skipped: &[String],
 ) -> String {
     let mut s = format!(
-        "# Ablation: what each claim needs (SPEC §5.2)\n\nBase: `{}` ({} train / {} test tasks, {} + {} transitions of `{}`, {} episodes, {} seed(s), Table I at epoch {}). Each row changes one factor of the base. Cells: the verdict (SPEC §5.1) and each comparison's paired difference ± 95% CI over the (test task, seed) units.\n\n",
+        "# Ablation: what each claim needs (SPEC §5.2)\n\nBase: `{}` ({} train / {} test tasks, {} + {} transitions of `{}`, {} episodes, {} seed(s), Table I at epoch {}). Each row changes one factor of the base. Cells: the verdict and each comparison's paired difference ± 95% interval (crossed tasks × seeds) over the (test task, seed) cells, with its ν.\n\n",
         base.name,
         base.data.train_tasks,
         base.data.test_tasks,
@@ -314,6 +314,13 @@ pub fn markdown(
     let Some((_, first)) = by.first() else {
         return s;
     };
+    let verdicts: usize = by.iter().map(|(_, c)| c.len()).sum();
+    writeln!(
+        s,
+        "This table holds {verdicts} verdicts ({} configuration(s) × their claims). Each is judged on its own by the rule of the report (every interval the crossed tasks × seeds one; Bonferroni only across the comparisons inside a claim): they are **not corrected across configurations**, so among this many some verdicts other than *inconclusive* can arise by chance alone.\n",
+        by.len()
+    )
+    .unwrap();
     // Summary grid: claims × configurations.
     s.push_str("| configuration |");
     for c in first {
@@ -339,7 +346,15 @@ pub fn markdown(
         writeln!(s, "\n## `{}`: {}\n", c.id, c.text).unwrap();
         s.push_str("| configuration | verdict |");
         for p in &c.parts {
-            write!(s, " {} − {} ({}) |", p.a, p.b, p.metric.label()).unwrap();
+            write!(
+                s,
+                " {} − {} ({}, {}) |",
+                p.a,
+                p.b,
+                p.metric.label(),
+                p.measure.name()
+            )
+            .unwrap();
         }
         s.push_str("\n|---|---|");
         for _ in &c.parts {
@@ -355,8 +370,15 @@ pub fn markdown(
                 let cell = x
                     .parts
                     .iter()
-                    .find(|q| q.a == p.a && q.b == p.b && q.metric == p.metric)
-                    .map_or("—".to_string(), |q| q.diff.fmt(3));
+                    .find(|q| {
+                        q.a == p.a
+                            && q.b == p.b
+                            && q.metric == p.metric
+                            && q.measure.name() == p.measure.name()
+                    })
+                    .map_or("—".to_string(), |q| {
+                        format!("{} (ν = {:.1})", q.diff.fmt(3), q.diff.df)
+                    });
                 write!(s, " {cell} |").unwrap();
             }
             s.push('\n');

@@ -1,17 +1,62 @@
-//! The paper's claims, each judged by the rule of SPEC §5.1 on paired differences over the
-//! (test task, seed) units: *supported*, *contradicted* or *inconclusive*, nothing else.
+//! The paper's claims, each judged on paired differences over the (test task, seed)
+//! cells by the crossed rule of [`crate::stats`]: *supported* when every comparison's 95%
+//! interval excludes 0 the claimed way, *contradicted* when some comparison's Bonferroni
+//! interval (level 1 − 0.05/k for a claim of k comparisons) excludes 0 the other way,
+//! *inconclusive* otherwise. Nothing else.
 
 use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 use uav_env::Metric;
 
-use super::figures::{convergence_epoch, curve};
+use super::curves::{Threshold, curve_mean, epochs_to};
 use super::{find, rows_at, units_of};
 use crate::pipeline::Results;
-use crate::stats::{Claimed, Summary, Verdict, paired};
+use crate::stats::{Claimed, Factor, Summary, Unit, Verdict, bonferroni_level, paired};
 
-/// One comparison of a claim: `a − b` of `metric`, paired.
+/// What is compared per (task, seed) cell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Measure {
+    /// The metric after `epoch` fine-tune epochs.
+    AtEpoch {
+        /// The fine-tune epoch.
+        epoch: usize,
+    },
+    /// The cell's mean of the metric over the evaluated fine-tune epochs `epochs` (the
+    /// area under its curve up to the last of them).
+    CurveMean {
+        /// The epochs averaged.
+        epochs: Vec<usize>,
+    },
+    /// Fine-tune epochs until the cell's curve first reaches the common threshold, censored
+    /// at the last epoch + 1.
+    EpochsToThreshold {
+        /// The threshold and how it was built.
+        threshold: Threshold,
+        /// Cells of a that never reached it (censored).
+        censored_a: usize,
+        /// Cells of b that never reached it.
+        censored_b: usize,
+    },
+}
+
+impl Measure {
+    /// Short name, the same in every configuration (`epoch 20`, `mean over epochs 1–20`,
+    /// `epochs to threshold`).
+    pub fn name(&self) -> String {
+        match self {
+            Measure::AtEpoch { epoch } => format!("epoch {epoch}"),
+            Measure::CurveMean { epochs } => match (epochs.first(), epochs.last()) {
+                (Some(a), Some(b)) => format!("mean over epochs {a}–{b}"),
+                _ => "mean over no epoch".into(),
+            },
+            Measure::EpochsToThreshold { .. } => "epochs to threshold".into(),
+        }
+    }
+}
+
+/// One comparison of a claim: `a − b` of `metric` measured by `measure`, paired.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Comparison {
     /// Row label of a.
@@ -20,13 +65,23 @@ pub struct Comparison {
     pub b: String,
     /// The metric compared.
     pub metric: Metric,
-    /// The fine-tune epoch.
-    pub epoch: usize,
+    /// What is compared per cell.
+    pub measure: Measure,
     /// The direction the claim states for a − b.
     pub claimed: Claimed,
-    /// The paired differences a − b.
+    /// The paired differences a − b: μ̂, 95% half-width, ν, variance components.
     pub diff: Summary,
-    /// Its verdict.
+    /// Comparisons in the claim (k).
+    pub k: usize,
+    /// Half-width of the Bonferroni interval (level 1 − 0.05/k).
+    pub bonferroni_ci: f64,
+    /// Which factor dominates the variance of μ̂ (none without an interval).
+    pub dominant: Option<Factor>,
+    /// Where seeds limit an inconclusive comparison whose μ̂ points the claimed way: the
+    /// seeds with which that μ̂ would make the 95% interval exclude 0
+    /// ([`Summary::seeds_needed`]).
+    pub seeds_needed: Option<usize>,
+    /// Its verdict ([`Verdict::of_part`]).
     pub verdict: Verdict,
 }
 
@@ -41,35 +96,88 @@ pub struct Claim {
     pub parts: Vec<Comparison>,
     /// The verdict over all parts ([`Verdict::all`]).
     pub verdict: Verdict,
-    /// Context that is not part of the verdict (convergence epochs, …).
+    /// Context that is not part of the verdict.
     pub notes: Vec<String>,
 }
 
-fn compare(
-    res: &Results,
-    a: &str,
-    b: &str,
+/// A comparison before the claim's k is known.
+struct Part {
+    a: String,
+    b: String,
     metric: Metric,
-    epoch: usize,
+    measure: Measure,
     claimed: Claimed,
-) -> Option<Comparison> {
+    diff: Summary,
+}
+
+fn part_at(res: &Results, a: &str, b: &str, metric: Metric, epoch: usize, claimed: Claimed) -> Option<Part> {
     let (oa, ob) = (find(&res.main, a)?, find(&res.main, b)?);
     let diff = paired(
         &units_of(&rows_at(oa, epoch), metric),
         &units_of(&rows_at(ob, epoch), metric),
     );
-    Some(Comparison {
+    Some(Part {
         a: a.into(),
         b: b.into(),
         metric,
-        epoch,
+        measure: Measure::AtEpoch { epoch },
         claimed,
-        verdict: Verdict::of(&diff, claimed),
         diff,
     })
 }
 
-fn claim(id: &str, text: &str, parts: Vec<Comparison>, notes: Vec<String>) -> Claim {
+fn part_of(
+    a: &str,
+    b: &str,
+    measure: Measure,
+    claimed: Claimed,
+    xa: &[(Unit, f64)],
+    xb: &[(Unit, f64)],
+) -> Part {
+    Part {
+        a: a.into(),
+        b: b.into(),
+        metric: Metric::NormalizedReturn,
+        measure,
+        claimed,
+        diff: paired(xa, xb),
+    }
+}
+
+fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>) -> Claim {
+    let k = parts.len();
+    let parts: Vec<Comparison> = parts
+        .into_iter()
+        .map(|p| {
+            let verdict = Verdict::of_part(&p.diff, p.claimed, k);
+            let dominant = p.diff.dominant();
+            let toward = match p.claimed {
+                Claimed::Greater => p.diff.mean > 0.0,
+                Claimed::Less => p.diff.mean < 0.0,
+            };
+            let seeds_needed = if verdict == Verdict::Inconclusive
+                && dominant == Some(Factor::Seeds)
+                && toward
+            {
+                p.diff.seeds_needed()
+            } else {
+                None
+            };
+            Comparison {
+                bonferroni_ci: p.diff.half_width(bonferroni_level(k)),
+                a: p.a,
+                b: p.b,
+                metric: p.metric,
+                measure: p.measure,
+                claimed: p.claimed,
+                diff: p.diff,
+                k,
+                dominant,
+                seeds_needed,
+                verdict,
+            }
+        })
+        .collect();
     let verdict = Verdict::all(&parts.iter().map(|c| c.verdict).collect::<Vec<_>>());
     Claim {
         id: id.into(),
@@ -85,27 +193,66 @@ pub fn judge(res: &Results) -> Vec<Claim> {
     use Claimed::{Greater, Less};
     use Metric::{Aoi, NormalizedCvar, NormalizedReturn, PowerDbm, ViolationPct};
     let te = res.config.meta_test.table_epoch;
-    let cmp = |a: &str, b: &str, m: Metric, e: usize, c: Claimed| compare(res, a, b, m, e, c);
+    let cmp = |a: &str, b: &str, m: Metric, e: usize, c: Claimed| part_at(res, a, b, m, e, c);
     let mut out = Vec::new();
 
-    // 1. Meta-learning adapts faster.
+    // 1. Meta-learning adapts faster (Fig. 1), judged on the curves.
     let pairs = [("M-I-CQR", "I-CQR"), ("M-CTDE-CQR", "CTDE-CQR")];
+    let mut parts = Vec::new();
     let mut notes = Vec::new();
     for (m, b) in pairs {
-        if let (Some(mo), Some(bo)) = (find(&res.main, m), find(&res.main, b)) {
-            let (cm, cb) = (curve(mo), curve(bo));
+        let (Some(mo), Some(bo)) = (find(&res.main, m), find(&res.main, b)) else {
+            continue;
+        };
+        let ((xm, used), (xb, _)) = (curve_mean(mo), curve_mean(bo));
+        if !used.is_empty() {
+            if used.last() != Some(&super::curves::AUC_LAST) {
+                notes.push(format!(
+                    "{m} vs {b}: the curves end before epoch {}, so the area is over epochs {:?}",
+                    super::curves::AUC_LAST,
+                    used
+                ));
+            }
+            parts.push(part_of(m, b, Measure::CurveMean { epochs: used }, Greater, &xm, &xb));
+        }
+        if let Some(thr) = Threshold::of(bo) {
+            let ((tm, cm), (tb, cb)) = (epochs_to(mo, &thr), epochs_to(bo, &thr));
             notes.push(format!(
-                "{m} reaches 90% of its curve's range at epoch {}, {b} at epoch {} (point estimates; not part of the verdict)",
-                convergence_epoch(&cm.xs, &cm.mean),
-                convergence_epoch(&cb.xs, &cb.mean)
+                "{m} vs {b}: common threshold {:.4} = {:.4} + 0.95 · ({:.4} − {:.4}), from {b}'s epoch-0 level to its plateau over epochs {:?}; {cm} of {} cells of {m} and {cb} of {} of {b} never reach it and count as last epoch + 1",
+                thr.value,
+                thr.start,
+                thr.plateau,
+                thr.start,
+                thr.plateau_epochs,
+                tm.len(),
+                tb.len()
+            ));
+            parts.push(part_of(
+                m,
+                b,
+                Measure::EpochsToThreshold {
+                    threshold: thr,
+                    censored_a: cm,
+                    censored_b: cb,
+                },
+                Less,
+                &tm,
+                &tb,
             ));
         }
     }
     out.push(claim(
-        "meta-beats-plain",
-        &format!("Meta-learning adapts faster: after {te} fine-tune epochs the meta-learned initialisation beats a random one (return)"),
-        pairs.iter().filter_map(|(a, b)| cmp(a, b, NormalizedReturn, te, Greater)).collect(),
+        "meta-adapts-faster",
+        "Meta-learning adapts faster (Fig. 1: meta converges in ≈ 20 epochs, > 50 without): a higher mean return over fine-tune epochs 1–20, and fewer epochs to the common threshold",
+        parts,
         notes,
+    ));
+    // 1a. Table I's ordering at the table epoch.
+    out.push(claim(
+        "meta-beats-plain",
+        &format!("After {te} fine-tune epochs the meta-learned initialisation beats a random one (return, Table I)"),
+        pairs.iter().filter_map(|(a, b)| cmp(a, b, NormalizedReturn, te, Greater)).collect(),
+        Vec::new(),
     ));
     // 1b. The meta-learned θ is a better starting point (zero-shot).
     out.push(claim(
@@ -197,7 +344,7 @@ pub fn judge(res: &Results) -> Vec<Claim> {
     if let Some(beta) = res.config.meta_test.cvar_rows_beta {
         let labels = ["I-CQR", "CTDE-CQR", "M-I-CQR", "M-CTDE-CQR"];
         let label = |a: &str| crate::meta_test::risk_label(a, cqr_learn::Risk::Cvar { beta });
-        let mut parts: Vec<Comparison> = labels
+        let mut parts: Vec<Part> = labels
             .iter()
             .filter_map(|a| cmp(&label(a), a, NormalizedCvar, te, Greater))
             .collect();
@@ -216,24 +363,47 @@ pub fn judge(res: &Results) -> Vec<Claim> {
     out
 }
 
+/// How a report states the rule behind the verdicts.
+pub fn rule_text() -> String {
+    "Each comparison is a paired difference a − b per (test task, seed) cell, with the crossed two-way random-effects interval: μ̂ ± t_ν·√V, V = (max(MS_T, MS_E) + max(MS_S, MS_E) − MS_E)/(T·S), ν by Satterthwaite over the mean squares V combines (one seed: the one-way interval over tasks; one task: over seeds). A claim of k comparisons is *supported* when every comparison's 95% interval excludes 0 the claimed way, *contradicted* when some comparison's Bonferroni interval (level 1 − 0.05/k) excludes 0 the other way, *inconclusive* otherwise. Each line shows μ̂, the 95% interval, the Bonferroni interval, T × S, ν and the factor whose term dominates V (σ̂²_task/T against σ̂²_seed/S). Where seeds dominate an inconclusive comparison whose μ̂ points the claimed way, it gives the seeds S′ with which that μ̂ would clear 0, the other components as estimated: S′ = ⌊(σ̂²_seed + σ̂²_res/T) / (μ̂²/t² − σ̂²_task/T)⌋ + 1, t = t_{ν, 0.975}.".into()
+}
+
+fn interval(d: &Summary, half: f64) -> String {
+    if d.mean.is_finite() && half.is_finite() {
+        format!("[{:.3}, {:.3}]", d.mean - half, d.mean + half)
+    } else {
+        "none".into()
+    }
+}
+
 /// The claims as the report's markdown list.
 pub fn markdown(claims: &[Claim]) -> String {
-    let mut r = String::new();
+    let mut r = format!("{}
+
+", rule_text());
     for (k, c) in claims.iter().enumerate() {
         writeln!(r, "{}. *{}* — **{}**.", k + 1, c.text, c.verdict).unwrap();
         if c.parts.is_empty() {
             writeln!(r, "   - no comparison could be made (rows missing)").unwrap();
         }
         for p in &c.parts {
-            writeln!(
+            let d = &p.diff;
+            let mean = if d.mean.is_finite() {
+                format!("{:.3}", d.mean)
+            } else {
+                "n/a".into()
+            };
+            write!(
                 r,
-                "   - {} − {} ({}, epoch {}): {} over {} paired units, claimed {} 0 → {}",
+                "   - {} − {} ({}, {}): μ̂ = {mean}, 95% {}, Bonferroni {:.2}% {}; {}; claimed {} 0 → {}",
                 p.a,
                 p.b,
                 p.metric.label(),
-                p.epoch,
-                p.diff.fmt(3),
-                p.diff.n,
+                p.measure.name(),
+                interval(d, d.ci95),
+                100.0 * bonferroni_level(p.k),
+                interval(d, p.bonferroni_ci),
+                d.basis(),
                 match p.claimed {
                     Claimed::Greater => ">",
                     Claimed::Less => "<",
@@ -241,6 +411,14 @@ pub fn markdown(claims: &[Claim]) -> String {
                 p.verdict
             )
             .unwrap();
+            match p.seeds_needed {
+                Some(s) => write!(r, "; seeds limit it: the observed μ̂ would need ≈ {s} seeds").unwrap(),
+                None if p.verdict == Verdict::Inconclusive && p.dominant == Some(Factor::Seeds) => {
+                    r.push_str("; seeds dominate, but more seeds alone would not clear 0 at this μ̂")
+                }
+                None => {}
+            }
+            r.push('\n');
         }
         for n in &c.notes {
             writeln!(r, "   - note: {n}").unwrap();

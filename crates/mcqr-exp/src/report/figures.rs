@@ -8,7 +8,8 @@ use anyhow::Result;
 use uav_env::Metric;
 
 use super::plot::{Series, XySeries, line_chart, xy_chart};
-use super::{agg, find, rows_at, value};
+use super::curves::Threshold;
+use super::{agg, find, rows_at};
 use crate::io::write_atomic;
 use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};
 use crate::pipeline::Results;
@@ -33,11 +34,11 @@ pub fn captions() -> String {
     for (f, cap) in [
         (
             "fig1a_independent",
-            "Fig. 1a: normalized return vs fine-tune epoch, independent learners",
+            "Fig. 1a: normalized return vs fine-tune epoch, independent learners; 95% bands (crossed tasks × seeds); dashed flat line: the common threshold of the M-I-CQR vs I-CQR claim",
         ),
         (
             "fig1b_ctde",
-            "Fig. 1b: normalized return vs fine-tune epoch, CTDE learners",
+            "Fig. 1b: normalized return vs fine-tune epoch, CTDE learners; 95% bands (crossed tasks × seeds); dashed flat line: the common threshold of the M-CTDE-CQR vs CTDE-CQR claim",
         ),
         (
             "fig2a_dataset_size",
@@ -80,25 +81,17 @@ pub fn sweep_section(res: &Results, sweep: &[SweepPoint]) -> String {
     r
 }
 
-/// First epoch whose mean is within 10% of the curve's range of its maximum.
-pub fn convergence_epoch(epochs: &[f64], means: &[f64]) -> usize {
-    let max = means.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let min = means.iter().copied().fold(f64::INFINITY, f64::min);
-    let thr = max - 0.1 * (max - min);
-    means
-        .iter()
-        .position(|&m| m >= thr)
-        .map_or(0, |k| epochs[k] as usize)
-}
-
 /// Writes Fig. 1 (the fine-tune curves) under `figures/`; returns that directory.
 pub fn write_curves(out: &Path, res: &Results) -> Result<std::path::PathBuf> {
     let figs = out.join("figures");
     std::fs::create_dir_all(&figs)?;
 
     // ---- Fig. 1: curves ----
-    let group = |independent: bool| -> Vec<Series> {
-        res.main
+    // Each panel: its curves, then the common threshold of its meta-vs-plain claim
+    // (from the plain learner's curve) as a flat dashed line.
+    let group = |independent: bool, plain: &str| -> Vec<Series> {
+        let mut v: Vec<Series> = res
+            .main
             .iter()
             .filter(|o| match o.config.algo {
                 EvalAlgo::Baseline(_) => true,
@@ -107,15 +100,32 @@ pub fn write_curves(out: &Path, res: &Results) -> Result<std::path::PathBuf> {
             })
             .filter(|o| o.table.algo == o.config.algo.label())
             .map(curve)
-            .collect()
+            .collect();
+        if let Some(thr) = find(&res.main, plain).and_then(Threshold::of) {
+            let last = find(&res.main, plain)
+                .and_then(|o| super::curves::epochs(o).last().copied())
+                .unwrap_or(0);
+            let mut line = Series::new(&format!(
+                "threshold: 95% from {plain}'s epoch 0 to its plateau"
+            ));
+            let flat = Summary {
+                mean: thr.value,
+                ..Summary::empty()
+            };
+            line.push(0.0, flat);
+            line.push(last as f64, flat);
+            line.dashed = true;
+            v.push(line);
+        }
+        v
     };
-    let band = "mean ± 95% CI over test tasks × seeds";
+    let band = "mean, 95% band: crossed tasks × seeds";
     line_chart(
         &figs.join("fig1a_independent"),
         "Fig. 1a: meta-test, independent",
         "fine-tune epoch",
         &format!("normalized return ({band})"),
-        &group(true),
+        &group(true, "I-CQR"),
         false,
     )?;
     line_chart(
@@ -123,7 +133,7 @@ pub fn write_curves(out: &Path, res: &Results) -> Result<std::path::PathBuf> {
         "Fig. 1b: meta-test, CTDE",
         "fine-tune epoch",
         &format!("normalized return ({band})"),
-        &group(false),
+        &group(false, "CTDE-CQR"),
         false,
     )?;
 
@@ -259,8 +269,8 @@ pub struct Eval {
     pub power_dbm: f64,
 }
 
-/// The sweep's points, by method (M-CTDE-CQR first) then increasing λ. Spread: pooled
-/// over the task × seed evaluations at the last fine-tune epoch.
+/// The sweep's points, by method (M-CTDE-CQR first) then increasing λ. Intervals: the
+/// crossed rule over the layout × seed evaluations at the last fine-tune epoch.
 pub fn sweep_points(res: &Results) -> Vec<SweepPoint> {
     let mut pts = Vec::new();
     for label in ["M-CTDE-CQR", "CTDE-CQR"] {
@@ -271,8 +281,7 @@ pub fn sweep_points(res: &Results) -> Vec<SweepPoint> {
                 let o = outs.iter().find(|o| o.config.algo.label() == label)?;
                 let epoch = o.config.finetune_epochs;
                 let rows: Vec<&ScoreRow> = o.rows.iter().filter(|r| r.epoch == epoch).collect();
-                let pooled =
-                    |m: Metric| Summary::of(&rows.iter().map(|r| value(r, m)).collect::<Vec<_>>());
+                let pooled = |m: Metric| agg(&rows, m);
                 let distinct = |f: &dyn Fn(&ScoreRow) -> usize| {
                     let mut v: Vec<usize> = rows.iter().map(|r| f(r)).collect();
                     v.sort_unstable();
@@ -385,18 +394,10 @@ fn monotone(means: &[f64]) -> bool {
 /// evaluated at both, summarised. The layouts and seeds are the same at every λ, so this
 /// removes the spread between layouts that dominates the CIs of the points themselves.
 fn paired_change(a: &SweepPoint, b: &SweepPoint, f: fn(&Eval) -> f64) -> Summary {
-    let d: Vec<f64> = b
-        .evals
-        .iter()
-        .filter_map(|eb| {
-            let ea = a
-                .evals
-                .iter()
-                .find(|ea| (ea.task, ea.seed) == (eb.task, eb.seed))?;
-            Some(f(eb) - f(ea))
-        })
-        .collect();
-    Summary::of(&d)
+    let cells = |p: &SweepPoint| -> Vec<((usize, usize), f64)> {
+        p.evals.iter().map(|e| ((e.task, e.seed), f(e))).collect()
+    };
+    crate::stats::paired(&cells(b), &cells(a))
 }
 
 /// `+0.72 ± 0.30 (95% CI excludes 0)`.
@@ -528,7 +529,14 @@ mod tests {
                 power_dbm,
             })
             .collect();
-        let of = |f: fn(&Eval) -> f64| Summary::of(&evals.iter().map(f).collect::<Vec<_>>());
+        let of = |f: fn(&Eval) -> f64| {
+            Summary::of_units(
+                &evals
+                    .iter()
+                    .map(|e| ((e.task, e.seed), f(e)))
+                    .collect::<Vec<_>>(),
+            )
+        };
         SweepPoint {
             algo: algo.into(),
             maml: algo.starts_with("M-"),
@@ -538,7 +546,7 @@ mod tests {
             seeds: 2,
             aoi: of(|e| e.aoi),
             power_dbm: of(|e| e.power_dbm),
-            normalized_return: Summary::of(&[]),
+            normalized_return: Summary::empty(),
             evals,
         }
     }
@@ -561,7 +569,7 @@ mod tests {
             point(
                 "M-CTDE-CQR",
                 1000.0,
-                &[(3.3, 8.0), (5.3, 4.1), (4.2, 6.1), (6.4, 2.0)],
+                &[(3.3, 8.0), (5.31, 4.1), (4.3, 6.1), (6.31, 2.0)],
             ),
             // Without MAML power rises; AoI is unchanged at one λ in between.
             point(
@@ -577,7 +585,7 @@ mod tests {
             point(
                 "CTDE-CQR",
                 1000.0,
-                &[(3.0, 7.0), (5.0, 7.0), (4.0, 7.1), (6.0, 7.3)],
+                &[(3.0, 7.0), (5.0, 7.0), (4.0, 7.1), (6.0, 7.1)],
             ),
         ];
         let t = sweep_trend(&pts);
@@ -593,7 +601,7 @@ mod tests {
             "{t}"
         );
         assert!(
-            maml.contains("power changes by -0.95 ± 0.09 dBm (95% CI excludes 0)"),
+            maml.contains("power changes by -0.95 ± 0.64 dBm (95% CI excludes 0)"),
             "{t}"
         );
         assert!(
@@ -601,7 +609,7 @@ mod tests {
             "{t}"
         );
         let (plain, maml_vs) = rest.split_once("\n\n").unwrap();
-        assert!(plain.contains("power 6.00 ± 0.00 → 7.10 ± "), "{t}");
+        assert!(plain.contains("power 6.00 ± 0.00 → 7.05 ± "), "{t}");
         assert!(plain.contains("dBm (rises, monotonically)"), "{t}");
         assert!(plain.contains("AoI 4.50 ± "), "{t}");
         assert!(

@@ -1,23 +1,30 @@
-//! The outputs of a reproduction: Table I ([`table`]), the figures ([`figures`]) and
-//! `report.md`, which judges every claim of the paper on our numbers ([`claims`]).
+//! The outputs of a reproduction: the per-cell rows ([`rows`]), Table I ([`table`]), the
+//! figures ([`figures`]) and `report.md`, which judges every claim of the paper on our
+//! numbers ([`claims`], [`curves`]).
 //!
-//! One aggregation rule (SPEC §5.1, [`crate::stats`]): a unit is one (test task, seed)
-//! evaluation; an algorithm's mean and 95% CI are over its units; two algorithms are
-//! compared on their paired differences over the units they share.
+//! One aggregation rule ([`crate::stats`]): a cell is one (test task, seed) evaluation;
+//! an algorithm's mean and 95% interval come from the crossed two-way random-effects model
+//! over its cells; two algorithms are compared on their paired differences over the cells
+//! they share, by the same rule. Everything but the rows is computed from the rows alone
+//! ([`write_all`] writes them, reads them back and renders from what it read; [`rebuild`]
+//! renders a finished run's rows again).
 
 pub mod claims;
+pub mod curves;
 pub mod figures;
 pub mod plot;
+pub mod rows;
 pub mod table;
 
 use std::fmt::Write as _;
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use uav_env::Metric;
 
 use crate::io::write_atomic;
 use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};
+use crate::config::ExperimentConfig;
 use crate::pipeline::Results;
 use crate::stats::{Summary, Unit};
 
@@ -38,9 +45,10 @@ pub fn rows_at(o: &EvalOutput, epoch: usize) -> Vec<&ScoreRow> {
     o.rows.iter().filter(|r| r.epoch == e).collect()
 }
 
-/// Mean and 95% CI of `m` over the (task, seed) units of `rows`.
+/// Mean and 95% interval of `m` over the (task, seed) cells of `rows`, by the crossed rule
+/// of [`crate::stats`].
 pub fn agg(rows: &[&ScoreRow], m: Metric) -> Summary {
-    Summary::of(&rows.iter().map(|r| value(r, m)).collect::<Vec<_>>())
+    Summary::of_units(&units_of(rows, m))
 }
 
 /// The (unit, value) pairs of `m` in `rows`, for paired comparisons.
@@ -55,8 +63,43 @@ pub fn find<'a>(main: &'a [EvalOutput], label: &str) -> Option<&'a EvalOutput> {
     main.iter().find(|o| o.table.algo == label)
 }
 
-/// Writes table1.md/csv, the figures and report.md into `out`.
+/// Writes the rows of `res` (`rows.csv`, `evals.json`) into `out`, reads them back, and
+/// renders table1.md/csv, claims.json, the figures and report.md from what it read.
 pub fn write_all(out: &Path, res: &Results) -> Result<()> {
+    rows::write(out, res)?;
+    let back = rows::read(out, res.config.clone())
+        .with_context(|| format!("reading back the rows just written to {}", out.display()))?;
+    render(out, &back)
+}
+
+/// Rebuilds the report of the finished run in `dir` from its rows and `config.toml` alone,
+/// into `out` (which may be `dir`): the rows, `config.toml`, table1.md/csv, claims.json,
+/// the figures and report.md. No stage runs.
+pub fn rebuild(dir: &Path, out: &Path) -> Result<Results> {
+    let cfg_path = dir.join("config.toml");
+    let cfg_text = std::fs::read_to_string(&cfg_path)
+        .with_context(|| format!("reading {}", cfg_path.display()))?;
+    let config = ExperimentConfig::from_toml(&cfg_text)
+        .with_context(|| format!("{}", cfg_path.display()))?;
+    let res = rows::read(dir, config)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    if !same_dir(dir, out) {
+        write_atomic(&out.join("config.toml"), cfg_text.as_bytes())?;
+        rows::write(out, &res)?;
+    }
+    render(out, &res)?;
+    Ok(res)
+}
+
+fn same_dir(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => a == b,
+    }
+}
+
+/// Renders table1.md/csv, claims.json, the figures and report.md of `res` into `out`.
+pub fn render(out: &Path, res: &Results) -> Result<()> {
     let p = &res.config;
     write_atomic(&out.join("table1.csv"), table::csv(res).as_bytes())?;
     write_atomic(&out.join("table1.md"), table::markdown(res).as_bytes())?;
@@ -127,12 +170,12 @@ pub fn write_all(out: &Path, res: &Results) -> Result<()> {
     )?;
     writeln!(
         r,
-        "- Statistics (SPEC §5.1): a unit is one (test task, seed) evaluation; means ± 95% CI (Student t) over the units, so the spread over test tasks is inside the interval. Claims compare algorithms on their **paired** differences over the shared units; a claim is *supported* only when the 95% CI of its difference excludes 0 the claimed way, *contradicted* when it excludes 0 the other way, and *inconclusive* otherwise.\n"
+        "- Statistics: a cell is one (test task, seed) evaluation, and the cells are crossed (every seed fine-tunes on the same test tasks, every task of a seed starts from the same θ), so every mean ± 95% interval — Table I, the curve bands, the claims, the ablation — is the crossed two-way random-effects interval over tasks × seeds (Satterthwaite ν; with one seed the one-way interval over tasks, which leaves the seed effect out). Claims compare algorithms on their **paired** differences over the shared cells (rule and formulas with the claims below). Every number here is recomputed from [`rows.csv`](rows.csv) and [`evals.json`](evals.json) by `mcqr-cli report DIR`.\n"
     )?;
     if p.name != "paper" {
         writeln!(
             r,
-            "Reduced scale: this is not the paper's (SPEC §5: 100 test tasks × 100 episodes, 3,000 + 3,000 transitions, curves to 50 epochs).\n"
+            "Reduced scale: this is not the paper's (SPEC §5: 100 test tasks × 100 episodes, 3,000 + 3,000 transitions, curves to 60 epochs).\n"
         )?;
     }
     writeln!(
@@ -156,7 +199,7 @@ pub fn write_all(out: &Path, res: &Results) -> Result<()> {
     r.push_str(&claims::markdown(&claims));
     writeln!(
         r,
-        "\n## Files\n\n- [table1.md](table1.md), [table1.csv](table1.csv), [claims.json](claims.json), [fig2c_lambda.csv](fig2c_lambda.csv)\n- `figures/`: PNG and SVG of every figure\n- `eval/<variant>/<algo>/metrics.csv|json`: every task × seed × epoch evaluation\n- `runs/`: meta-training runs (checkpoints, `metrics.jsonl`)\n- `data/`: the MCAP datasets and `tasks.json`; `data-lambda/lambda-L/`: the λ sweep's"
+        "\n## Files\n\n- [rows.csv](rows.csv), [evals.json](evals.json): every (evaluation, algorithm, acting rule, task, seed, epoch) metric and each evaluation's settings, from which `mcqr-cli report DIR` rebuilds everything else\n- [table1.md](table1.md), [table1.csv](table1.csv), [claims.json](claims.json), [fig2c_lambda.csv](fig2c_lambda.csv)\n- `figures/`: PNG and SVG of every figure\n- `eval/<variant>/<algo>/metrics.csv|json`: every task × seed × epoch evaluation\n- `runs/`: meta-training runs (checkpoints, `metrics.jsonl`)\n- `data/`: the MCAP datasets and `tasks.json`; `data-lambda/lambda-L/`: the λ sweep's"
     )?;
     write_atomic(&out.join("report.md"), r.as_bytes())?;
     Ok(())

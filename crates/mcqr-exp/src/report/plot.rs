@@ -451,8 +451,8 @@ mod tests {
         Summary {
             n: 2,
             mean,
-            std: 0.0,
             ci95,
+            ..Summary::empty()
         }
     }
 

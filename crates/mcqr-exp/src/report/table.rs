@@ -39,9 +39,9 @@ fn num(v: f64) -> String {
 /// `table1.csv`: one line per row of Table I.
 pub fn csv(res: &Results) -> String {
     let e = res.config.meta_test.table_epoch;
-    let mut s = String::from("algorithm,epoch,n,spread_over");
+    let mut s = String::from("algorithm,epoch,n,tasks,seeds,interval");
     for (_, _, _, m) in COLUMNS {
-        write!(s, ",{m}_mean,{m}_ci95").unwrap();
+        write!(s, ",{m}_mean,{m}_ci95,{m}_df").unwrap();
     }
     for (_, _, _, m) in COLUMNS {
         write!(s, ",paper_{m}").unwrap();
@@ -53,13 +53,19 @@ pub fn csv(res: &Results) -> String {
         let sums: Vec<Summary> = COLUMNS.iter().map(|(m, _, _, _)| agg(&rows, *m)).collect();
         write!(
             s,
-            "{label},{},{},task x seed",
+            "{label},{},{},{},{},{}",
             rows.first().map_or(0, |r| r.epoch),
-            sums[0].n
+            sums[0].n,
+            sums[0].tasks,
+            sums[0].seeds,
+            serde_json::to_value(sums[0].design)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_default()
         )
         .unwrap();
         for x in &sums {
-            write!(s, ",{},{}", num(x.mean), num(x.ci95)).unwrap();
+            write!(s, ",{},{},{}", num(x.mean), num(x.ci95), num(x.df)).unwrap();
         }
         let paper = PAPER_TABLE1.iter().find(|(n, _)| n == label);
         for k in 0..COLUMNS.len() {
@@ -103,7 +109,7 @@ pub fn body(res: &Results) -> String {
 pub fn markdown(res: &Results) -> String {
     let p = &res.config;
     format!(
-        "# Table I (`{}`)\n\n{} unseen test tasks × {} episodes, after {} fine-tune epochs; mean ± 95% CI over the test task × seed evaluations ({} seed(s)); returns ÷ 1000 as in the paper; CVaR at α = 15%. *Paper* columns: the published Table I (only four algorithms listed there).\n\n{}",
+        "# Table I (`{}`)\n\n{} unseen test tasks × {} episodes, after {} fine-tune epochs; mean ± 95% interval over the test task × seed evaluations ({} seed(s)) by the crossed two-way random-effects rule (Satterthwaite ν; with one seed, the one-way interval over tasks); returns ÷ 1000 as in the paper; CVaR at α = 15%. *Paper* columns: the published Table I (only four algorithms listed there).\n\n{}",
         p.name,
         p.data.test_tasks,
         p.meta_test.episodes,

@@ -1,0 +1,486 @@
+//! The per-cell rows of a reproduction, from which every table, figure and verdict is
+//! recomputed without rerunning a stage (`mcqr-cli report DIR`).
+//!
+//! - `rows.csv`: one line per (evaluation, algorithm, acting rule, test task, seed,
+//!   fine-tune epoch), every metric of the evaluation. Floats are written with Rust's
+//!   shortest round-trip formatting (`NaN`, `inf` as such), so they read back to the same
+//!   bits; an undefined metric (the power of a policy that never transmitted, the loss of
+//!   epoch 0) is an empty field. Text fields that hold a comma or a quote are quoted.
+//! - `evals.json`: each evaluation's id, place in the report (main, Fig. 2a size, Fig. 2b
+//!   train-task count, Fig. 2c λ), row label, acting rule and resolved settings.
+//!
+//! [`read`] with the run's `config.toml` gives back the [`Results`] the report was made
+//! from, bit for bit; the reproduction writes its own report from what it reads back, so
+//! the two cannot differ.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+
+use crate::config::ExperimentConfig;
+use crate::io::write_atomic;
+use crate::meta_test::{EvalAlgo, EvalConfig, EvalOutput, ScoreRow, risk_label, table_row};
+use crate::pipeline::Results;
+
+/// The rows file.
+pub const ROWS_FILE: &str = "rows.csv";
+/// The evaluations file.
+pub const EVALS_FILE: &str = "evals.json";
+/// `format` of the evaluations file.
+pub const FORMAT: &str = "mcqr-report-rows";
+/// Its version.
+pub const VERSION: u32 = 1;
+
+/// The columns of `rows.csv`, in order.
+pub const COLUMNS: [&str; 19] = [
+    "eval",
+    "algo",
+    "acting",
+    "task",
+    "task_index",
+    "lambda",
+    "seed",
+    "epoch",
+    "loss",
+    "mean_return",
+    "normalized_return",
+    "cvar",
+    "normalized_cvar",
+    "aoi",
+    "power_dbm",
+    "violation_pct",
+    "power_dbm_mean_of_tx",
+    "power_dbm_all_steps",
+    "tx_per_step",
+];
+
+/// Where an evaluation goes in the report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "part", rename_all = "kebab-case")]
+pub enum Place {
+    /// Table I, Fig. 1 and the claims.
+    Main,
+    /// Fig. 2a: fine-tuned on the first `rows` rows of each test task.
+    Size {
+        /// Fine-tune rows per task.
+        rows: usize,
+    },
+    /// Fig. 2b: meta-trained on the first `train_tasks` train tasks.
+    Tasks {
+        /// Train tasks.
+        train_tasks: usize,
+    },
+    /// Fig. 2c: the test layouts with λ set to `lambda`.
+    Lambda {
+        /// λ.
+        lambda: f64,
+    },
+}
+
+/// One evaluation of `evals.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Entry {
+    /// Its id in `rows.csv` (`main/m-ctde-cqr`, `lambda-100/ctde-cqr`); the acting rules of
+    /// one evaluation share it and differ by `label`.
+    pub id: String,
+    /// Its place in the report.
+    #[serde(flatten)]
+    pub place: Place,
+    /// The row label (`M-CTDE-CQR`, `M-CTDE-CQR (CVaR 0.15)`).
+    pub label: String,
+    /// The acting rule (`mean`, `cvar:0.15`; `none` for RW and det, `external` for rows
+    /// scored elsewhere).
+    pub acting: String,
+    /// The evaluation's resolved settings.
+    pub config: EvalConfig,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct EvalsFile {
+    format: String,
+    version: u32,
+    evaluations: Vec<Entry>,
+}
+
+/// The acting rule of rows labelled `label` of an evaluation with settings `cfg`.
+fn acting_of(cfg: &EvalConfig, label: &str) -> String {
+    match cfg.algo {
+        EvalAlgo::Baseline(_) => "none".into(),
+        EvalAlgo::External => "external".into(),
+        EvalAlgo::Learned(_) => {
+            let main = cfg.algo.label();
+            std::iter::once(cfg.risk)
+                .chain(cfg.extra_risks.iter().copied())
+                .find(|r| risk_label(&main, *r) == label)
+                .unwrap_or(cfg.risk)
+                .to_string()
+        }
+    }
+}
+
+/// The evaluations of `res` in report order, with their outputs.
+fn entries(res: &Results) -> Vec<(Entry, &EvalOutput)> {
+    let mut out: Vec<(Entry, &EvalOutput)> = Vec::new();
+    let mut list: Vec<(String, Place, &EvalOutput)> = Vec::new();
+    for o in &res.main {
+        list.push(("main".into(), Place::Main, o));
+    }
+    for (r, outs) in &res.sizes {
+        for o in outs {
+            list.push((format!("size-{r}"), Place::Size { rows: *r }, o));
+        }
+    }
+    for (n, o) in &res.task_counts {
+        list.push((format!("tasks-{n}"), Place::Tasks { train_tasks: *n }, o));
+    }
+    for (l, outs) in &res.lambdas {
+        for o in outs {
+            list.push((format!("lambda-{l}"), Place::Lambda { lambda: *l }, o));
+        }
+    }
+    for (variant, place, o) in list {
+        let label = o.table.algo.clone();
+        let base = format!("{variant}/{}", o.config.algo.slug());
+        // Two outputs of one evaluation (its acting rules) share the id; anything else
+        // that would collide (two rows files of external policies with one label) gets
+        // its own.
+        let mut id = base.clone();
+        let mut k = 2;
+        while out.iter().any(|(e, _)| e.id == id && e.label == label) {
+            id = format!("{base}-{k}");
+            k += 1;
+        }
+        out.push((
+            Entry {
+                id,
+                place,
+                acting: acting_of(&o.config, &label),
+                label,
+                config: o.config.clone(),
+            },
+            o,
+        ));
+    }
+    out
+}
+
+/// A text field, quoted when it holds a comma, a quote or a line break.
+fn text(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map_or(String::new(), |v| format!("{v}"))
+}
+
+/// `rows.csv` of `res`.
+pub fn rows_csv(res: &Results) -> String {
+    let mut s = COLUMNS.join(",");
+    s.push('\n');
+    for (e, o) in entries(res) {
+        for r in &o.rows {
+            writeln!(
+                s,
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                text(&e.id),
+                text(&r.algo),
+                text(&e.acting),
+                text(&r.task),
+                r.task_index,
+                r.lambda,
+                r.seed,
+                r.epoch,
+                opt(r.loss),
+                r.mean_return,
+                r.normalized_return,
+                r.cvar,
+                r.normalized_cvar,
+                r.aoi,
+                opt(r.power_dbm),
+                r.violation_pct,
+                opt(r.power_dbm_mean_of_tx),
+                opt(r.power_dbm_all_steps),
+                r.tx_per_step
+            )
+            .expect("writing to a String");
+        }
+    }
+    s
+}
+
+/// `evals.json` of `res`.
+pub fn evals_json(res: &Results) -> Result<String> {
+    let f = EvalsFile {
+        format: FORMAT.into(),
+        version: VERSION,
+        evaluations: entries(res).into_iter().map(|(e, _)| e).collect(),
+    };
+    Ok(serde_json::to_string_pretty(&f)?)
+}
+
+/// Writes `rows.csv` and `evals.json` of `res` into `out`.
+pub fn write(out: &Path, res: &Results) -> Result<()> {
+    write_atomic(&out.join(EVALS_FILE), evals_json(res)?.as_bytes())?;
+    write_atomic(&out.join(ROWS_FILE), rows_csv(res).as_bytes())?;
+    Ok(())
+}
+
+/// Splits CSV text into records of fields (RFC 4180 quoting), with each record's line.
+fn records(text: &str) -> std::result::Result<Vec<(usize, Vec<String>)>, String> {
+    let mut out = Vec::new();
+    let mut field = String::new();
+    let mut rec: Vec<String> = Vec::new();
+    let (mut line, mut start) = (1usize, 1usize);
+    let mut chars = text.chars().peekable();
+    let mut quoted = false;
+    let mut any = false;
+    while let Some(c) = chars.next() {
+        any = true;
+        if quoted {
+            match c {
+                '"' if chars.peek() == Some(&'"') => {
+                    chars.next();
+                    field.push('"');
+                }
+                '"' => quoted = false,
+                c => {
+                    if c == '\n' {
+                        line += 1;
+                    }
+                    field.push(c);
+                }
+            }
+            continue;
+        }
+        match c {
+            '"' if field.is_empty() => quoted = true,
+            ',' => rec.push(std::mem::take(&mut field)),
+            '\r' if chars.peek() == Some(&'\n') => {}
+            '\n' => {
+                rec.push(std::mem::take(&mut field));
+                out.push((start, std::mem::take(&mut rec)));
+                line += 1;
+                start = line;
+                any = false;
+            }
+            c => field.push(c),
+        }
+    }
+    if quoted {
+        return Err(format!("line {start}: a quoted field is not closed"));
+    }
+    if any {
+        rec.push(field);
+        out.push((start, rec));
+    }
+    Ok(out)
+}
+
+/// Reads the rows of `dir` (`rows.csv`, `evals.json`) into the results of `config`.
+/// Every malformed field is an error naming the file, the line and the column.
+pub fn read(dir: &Path, config: ExperimentConfig) -> Result<Results> {
+    let evals_path = dir.join(EVALS_FILE);
+    let text = std::fs::read_to_string(&evals_path)
+        .with_context(|| format!("reading {}", evals_path.display()))?;
+    let f: EvalsFile = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not an evaluations file", evals_path.display()))?;
+    if f.format != FORMAT || f.version != VERSION {
+        bail!(
+            "{}: format {:?} version {}; expected {FORMAT:?} version {VERSION} (written by `mcqr-cli reproduce`)",
+            evals_path.display(),
+            f.format,
+            f.version
+        );
+    }
+    for (k, e) in f.evaluations.iter().enumerate() {
+        if f.evaluations[..k]
+            .iter()
+            .any(|x| x.id == e.id && x.label == e.label)
+        {
+            bail!(
+                "{}: evaluation {:?} with label {:?} appears twice",
+                evals_path.display(),
+                e.id,
+                e.label
+            );
+        }
+    }
+    let rows_path = dir.join(ROWS_FILE);
+    let text = std::fs::read_to_string(&rows_path)
+        .with_context(|| format!("reading {}", rows_path.display()))?;
+    let recs = records(&text).map_err(|e| anyhow::anyhow!("{}: {e}", rows_path.display()))?;
+    let Some((_, header)) = recs.first() else {
+        bail!("{}: empty; expected the header {}", rows_path.display(), COLUMNS.join(","));
+    };
+    if header.iter().map(String::as_str).ne(COLUMNS) {
+        bail!(
+            "{}: header {:?}; expected {}",
+            rows_path.display(),
+            header.join(","),
+            COLUMNS.join(",")
+        );
+    }
+    let mut rows: Vec<Vec<ScoreRow>> = vec![Vec::new(); f.evaluations.len()];
+    let mut seen = std::collections::HashSet::new();
+    for (line, rec) in &recs[1..] {
+        let at = |col: &str| format!("{} line {line}, column `{col}`", rows_path.display());
+        if rec.len() != COLUMNS.len() {
+            bail!(
+                "{} line {line}: {} fields; expected {} ({})",
+                rows_path.display(),
+                rec.len(),
+                COLUMNS.len(),
+                COLUMNS.join(",")
+            );
+        }
+        let get = |col: &str| rec[COLUMNS.iter().position(|c| *c == col).expect("a column")].as_str();
+        let int = |col: &str| -> Result<usize> {
+            get(col)
+                .parse::<usize>()
+                .map_err(|_| anyhow::anyhow!("{}: {:?} is not a non-negative integer", at(col), get(col)))
+        };
+        let num = |col: &str| -> Result<f64> {
+            get(col)
+                .parse::<f64>()
+                .map_err(|_| anyhow::anyhow!("{}: {:?} is not a number", at(col), get(col)))
+        };
+        let maybe = |col: &str| -> Result<Option<f64>> {
+            if get(col).is_empty() {
+                Ok(None)
+            } else {
+                num(col).map(Some)
+            }
+        };
+        let (id, label) = (get("eval"), get("algo"));
+        let Some(k) = f
+            .evaluations
+            .iter()
+            .position(|e| e.id == id && e.label == label)
+        else {
+            bail!(
+                "{}: evaluation {id:?} with label {label:?} is not in {}",
+                at("eval"),
+                evals_path.display()
+            );
+        };
+        if get("acting") != f.evaluations[k].acting {
+            bail!(
+                "{}: {:?}, but {} says {:?} for {id} / {label}",
+                at("acting"),
+                get("acting"),
+                evals_path.display(),
+                f.evaluations[k].acting
+            );
+        }
+        let r = ScoreRow {
+            algo: label.to_string(),
+            task: get("task").to_string(),
+            task_index: int("task_index")?,
+            lambda: num("lambda")?,
+            seed: int("seed")?,
+            epoch: int("epoch")?,
+            loss: maybe("loss")?,
+            mean_return: num("mean_return")?,
+            normalized_return: num("normalized_return")?,
+            cvar: num("cvar")?,
+            normalized_cvar: num("normalized_cvar")?,
+            aoi: num("aoi")?,
+            power_dbm: maybe("power_dbm")?,
+            violation_pct: num("violation_pct")?,
+            power_dbm_mean_of_tx: maybe("power_dbm_mean_of_tx")?,
+            power_dbm_all_steps: maybe("power_dbm_all_steps")?,
+            tx_per_step: num("tx_per_step")?,
+        };
+        if !seen.insert((k, r.task_index, r.seed, r.epoch)) {
+            bail!(
+                "{} line {line}: a second row of {id} / {label} for task {} seed {} epoch {}",
+                rows_path.display(),
+                r.task_index,
+                r.seed,
+                r.epoch
+            );
+        }
+        rows[k].push(r);
+    }
+    let mut res = Results {
+        config,
+        main: Vec::new(),
+        sizes: Vec::new(),
+        task_counts: Vec::new(),
+        lambdas: Vec::new(),
+        wall_s: 0.0,
+    };
+    // λ in the config's order, each with its evaluations (none is an empty point).
+    if res.config.figures.enabled {
+        res.lambdas = res.config.figures.lambdas.iter().map(|l| (*l, Vec::new())).collect();
+    }
+    for (e, rows) in f.evaluations.into_iter().zip(rows) {
+        let last = rows.iter().map(|r| r.epoch).max().unwrap_or(0);
+        let o = EvalOutput {
+            table: table_row(&e.label, &rows, last),
+            config: e.config,
+            rows,
+            cost: Default::default(),
+        };
+        match e.place {
+            Place::Main => res.main.push(o),
+            Place::Size { rows: r } => match res.sizes.iter_mut().find(|(x, _)| *x == r) {
+                Some((_, v)) => v.push(o),
+                None => res.sizes.push((r, vec![o])),
+            },
+            Place::Tasks { train_tasks } => res.task_counts.push((train_tasks, o)),
+            Place::Lambda { lambda } => {
+                let Some((_, v)) = res.lambdas.iter_mut().find(|(l, _)| *l == lambda) else {
+                    bail!(
+                        "{}: evaluation {:?} is at λ = {lambda}, which is not in the config's figures.lambdas {:?}",
+                        evals_path.display(),
+                        e.id,
+                        res.config.figures.lambdas
+                    );
+                };
+                v.push(o);
+            }
+        }
+    }
+    Ok(res)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quoted_fields_and_line_numbers() {
+        let r = records("a,b\n\"x,1\",\"say \"\"hi\"\"\"\n3,\n").unwrap();
+        assert_eq!(r[0], (1, vec!["a".to_string(), "b".to_string()]));
+        assert_eq!(r[1].1, vec!["x,1".to_string(), "say \"hi\"".to_string()]);
+        assert_eq!(r[2], (3, vec!["3".to_string(), String::new()]));
+        assert!(records("a,\"b\n").unwrap_err().contains("not closed"));
+        assert_eq!(text("M-CTDE-CQR (CVaR 0.15)"), "M-CTDE-CQR (CVaR 0.15)");
+        assert_eq!(text("a,\"b\""), "\"a,\"\"b\"\"\"");
+    }
+
+    #[test]
+    fn floats_read_back_to_the_same_bits() {
+        for x in [
+            0.1 + 0.2,
+            -1.7e-12,
+            f64::MIN_POSITIVE,
+            -0.0,
+            1e300,
+            f64::INFINITY,
+            -123.456_789_012_345_68,
+        ] {
+            let back: f64 = format!("{x}").parse().unwrap();
+            assert_eq!(back.to_bits(), x.to_bits(), "{x}");
+        }
+        let nan: f64 = format!("{}", f64::NAN).parse().unwrap();
+        assert!(nan.is_nan());
+    }
+}
