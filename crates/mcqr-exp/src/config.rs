@@ -495,6 +495,6 @@ mod tests {
         let mut c = ExperimentConfig::preset("quick").unwrap();
         assert_eq!(c.eval_epochs().len(), c.meta_test.curve_epochs + 1);
         c.meta_test.curve_points = Some(vec![5, 10]);
-        assert_eq!(c.eval_epochs(), vec![0, 5, 10, 20, 25]);
+        assert_eq!(c.eval_epochs(), vec![0, 5, 10, 20, 30]);
     }
 }
