@@ -12,6 +12,7 @@ mod job;
 mod meta_train;
 mod plan;
 mod progress;
+mod report;
 mod reproduce;
 mod train;
 
@@ -42,6 +43,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// The paper's Table I, figures and report in one command: collect → meta-train → eval.
     Reproduce(reproduce::ReproduceArgs),
+    /// Rebuilds a reproduction's table, claims, figures and report from its rows alone.
+    Report(report::ReportArgs),
     /// Single-factor ablation of the claims at quick scale (SPEC §5.2).
     Ablation(ablation::AblationArgs),
     /// The reproduction as a graph of deterministic jobs: writes `DIR/plan.json`.
@@ -58,6 +61,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::MetaTrain(args) => meta_train::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Reproduce(args) => reproduce::run(args),
+        Command::Report(args) => report::run(args),
         Command::Ablation(args) => ablation::run(args),
         Command::Plan(args) => plan::run(args),
         Command::Job(args) => job::run(args),

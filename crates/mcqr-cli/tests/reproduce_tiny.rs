@@ -286,6 +286,9 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
     }
     assert!(links >= 13, "{links} links");
 
+    // The report rebuilt from the rows alone, into another directory: the same bytes.
+    rebuild_from_rows(&out, &dir.path().join("rebuilt"));
+
     // A re-run reuses every job (issue 13: the report's too, its inputs being the same
     // bytes): markers untouched.
     let before = stage_markers(&out);
@@ -354,4 +357,124 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
             && !fifth.contains("eval CTDE-CQR at λ = 1000 seed 1: reused"),
         "{fifth}"
     );
+}
+
+/// Files the report renders, compared byte for byte between a run and its rebuild.
+const RENDERED: [&str; 7] = [
+    "table1.csv",
+    "table1.md",
+    "claims.json",
+    "report.md",
+    "fig2c_lambda.csv",
+    "rows.csv",
+    "evals.json",
+];
+
+/// `mcqr-cli report OUT --out REBUILT`: every table, verdict, figure and the report come
+/// out byte-identical from the rows and config.toml alone, and a damaged rows file is
+/// refused with the file, line and column named.
+fn rebuild_from_rows(out: &Path, rebuilt: &Path) {
+    let said = common::ok(&[
+        "report",
+        out.to_str().unwrap(),
+        "--out",
+        rebuilt.to_str().unwrap(),
+    ]);
+    assert!(said.contains("report `tiny`"), "{said}");
+    for f in RENDERED {
+        assert_eq!(
+            std::fs::read(out.join(f)).unwrap(),
+            std::fs::read(rebuilt.join(f)).unwrap_or_else(|e| panic!("{f}: {e}")),
+            "{f} differs when rebuilt from the rows"
+        );
+    }
+    for f in FIGURES {
+        for ext in ["svg", "png"] {
+            let name = format!("figures/{f}.{ext}");
+            assert_eq!(
+                std::fs::read(out.join(&name)).unwrap(),
+                std::fs::read(rebuilt.join(&name)).unwrap(),
+                "{name} differs when rebuilt from the rows"
+            );
+        }
+    }
+    // Every (evaluation, acting rule, task, seed, epoch) of the run is a row: tiny has 2
+    // tasks × 2 seeds, curves of epochs 0..=2.
+    let rows = std::fs::read_to_string(out.join("rows.csv")).unwrap();
+    let main_mcq = rows
+        .lines()
+        .filter(|l| l.starts_with("main/m-ctde-cqr,M-CTDE-CQR,mean,"))
+        .count();
+    assert_eq!(main_mcq, 2 * 2 * 3, "{rows}");
+    assert!(
+        rows.lines()
+            .any(|l| l.starts_with("main/m-ctde-cqr,M-CTDE-CQR (CVaR 0.15),cvar:0.15,")),
+        "the CVaR rows carry their acting rule"
+    );
+    // The report in place (no --out) rewrites the same bytes.
+    common::ok(&["report", rebuilt.to_str().unwrap()]);
+    for f in RENDERED {
+        assert_eq!(
+            std::fs::read(out.join(f)).unwrap(),
+            std::fs::read(rebuilt.join(f)).unwrap(),
+            "{f} differs after an in-place rebuild"
+        );
+    }
+
+    // Bad input, by class: each error names the file and what is wrong.
+    let bad = rebuilt.parent().unwrap().join("bad");
+    let reset = || {
+        let _ = std::fs::remove_dir_all(&bad);
+        std::fs::create_dir_all(&bad).unwrap();
+        for f in ["config.toml", "rows.csv", "evals.json"] {
+            std::fs::copy(rebuilt.join(f), bad.join(f)).unwrap();
+        }
+    };
+    let b = bad.to_str().unwrap();
+    let edit_rows = |f: &dyn Fn(&str) -> String| {
+        reset();
+        let text = std::fs::read_to_string(bad.join("rows.csv")).unwrap();
+        std::fs::write(bad.join("rows.csv"), f(&text)).unwrap();
+        common::err(&["report", b])
+    };
+    // A number that is not one: line and column named.
+    let e = edit_rows(&|t| {
+        let mut lines: Vec<String> = t.lines().map(str::to_string).collect();
+        let mut f: Vec<String> = lines[2].split(',').map(str::to_string).collect();
+        f[9] = "abc".into();
+        lines[2] = f.join(",");
+        lines.join("\n") + "\n"
+    });
+    assert!(
+        e.contains("rows.csv line 3, column `mean_return`: \"abc\" is not a number"),
+        "{e}"
+    );
+    // A row of an evaluation that evals.json does not list.
+    let e = edit_rows(&|t| t.replacen("main/rw,", "main/nope,", 1));
+    assert!(e.contains("rows.csv line 2, column `eval`") && e.contains("\"main/nope\""), "{e}");
+    // A ragged row, a wrong header, a repeated row.
+    let e = edit_rows(&|t| t.replacen("\n", "\nx,y\n", 1));
+    assert!(e.contains("rows.csv line 2: 2 fields; expected 19"), "{e}");
+    let e = edit_rows(&|t| t.replacen("eval,algo", "evaluation,algo", 1));
+    assert!(e.contains("rows.csv: header") && e.contains("expected eval,algo"), "{e}");
+    let e = edit_rows(&|t| {
+        let second = t.lines().nth(1).unwrap();
+        format!("{t}{second}\n")
+    });
+    assert!(e.contains("a second row of main/rw / RW for task 0 seed 0 epoch 0"), "{e}");
+    // Missing files and a foreign evaluations file.
+    reset();
+    std::fs::remove_file(bad.join("rows.csv")).unwrap();
+    let e = common::err(&["report", b]);
+    assert!(e.contains("reading") && e.contains("rows.csv"), "{e}");
+    reset();
+    std::fs::write(bad.join("evals.json"), "{\"format\": \"other\", \"version\": 1, \"evaluations\": []}").unwrap();
+    let e = common::err(&["report", b]);
+    assert!(e.contains("evals.json: format \"other\""), "{e}");
+    reset();
+    std::fs::remove_file(bad.join("config.toml")).unwrap();
+    let e = common::err(&["report", b]);
+    assert!(e.contains("config.toml"), "{e}");
+    let e = common::err(&["report", bad.join("nowhere").to_str().unwrap()]);
+    assert!(e.contains("not a directory"), "{e}");
 }

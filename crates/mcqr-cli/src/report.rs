@@ -1,0 +1,46 @@
+//! `mcqr-cli report DIR`: rebuilds a finished reproduction's table, claims, figures and
+//! report from its per-cell rows (`rows.csv`, `evals.json`) and `config.toml` alone
+//! ([`mcqr_exp::report::rebuild`]); no stage runs.
+
+use std::path::PathBuf;
+
+use anyhow::{Result, bail};
+use clap::Args;
+
+/// Flags of `mcqr-cli report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// A reproduction's output directory: it must hold `config.toml`, `rows.csv` and
+    /// `evals.json`.
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+    /// Where to write the rebuilt report (default: DIR itself). A directory other than DIR
+    /// also gets a copy of the rows and `config.toml`, so it can be rebuilt in turn.
+    #[arg(long, value_name = "OUT")]
+    out: Option<PathBuf>,
+}
+
+/// Runs `mcqr-cli report`.
+pub fn run(args: ReportArgs) -> Result<()> {
+    if !args.dir.is_dir() {
+        bail!("report {}: not a directory", args.dir.display());
+    }
+    let out = args.out.unwrap_or_else(|| args.dir.clone());
+    let res = mcqr_exp::report::rebuild(&args.dir, &out)?;
+    let rows: usize = res.main.iter().map(|o| o.rows.len()).sum::<usize>()
+        + res
+            .sizes
+            .iter()
+            .flat_map(|(_, v)| v)
+            .chain(res.task_counts.iter().map(|(_, o)| o))
+            .chain(res.lambdas.iter().flat_map(|(_, v)| v))
+            .map(|o| o.rows.len())
+            .sum::<usize>();
+    println!(
+        "report `{}`: {rows} rows of {}; see {}/report.md",
+        res.config.name,
+        args.dir.display(),
+        out.display()
+    );
+    Ok(())
+}
