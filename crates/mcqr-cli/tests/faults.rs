@@ -307,6 +307,8 @@ fn reproduce_files(rel: &str) -> bool {
         || rel == "table1.md"
         || rel == "fig2c_lambda.csv"
         || rel == "claims.json"
+        || rel == "rows.csv"
+        || rel == "evals.json"
         || rel == "config.toml"
         || (rel.starts_with("eval/") && rel.ends_with("metrics.csv"))
         || (rel.starts_with("data") && (rel.ends_with(".mcap") || rel.ends_with("tasks.json")))

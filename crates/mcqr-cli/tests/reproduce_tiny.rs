@@ -451,24 +451,37 @@ fn rebuild_from_rows(out: &Path, rebuilt: &Path) {
     );
     // A row of an evaluation that evals.json does not list.
     let e = edit_rows(&|t| t.replacen("main/rw,", "main/nope,", 1));
-    assert!(e.contains("rows.csv line 2, column `eval`") && e.contains("\"main/nope\""), "{e}");
+    assert!(
+        e.contains("rows.csv line 2, column `eval`") && e.contains("\"main/nope\""),
+        "{e}"
+    );
     // A ragged row, a wrong header, a repeated row.
     let e = edit_rows(&|t| t.replacen("\n", "\nx,y\n", 1));
     assert!(e.contains("rows.csv line 2: 2 fields; expected 19"), "{e}");
     let e = edit_rows(&|t| t.replacen("eval,algo", "evaluation,algo", 1));
-    assert!(e.contains("rows.csv: header") && e.contains("expected eval,algo"), "{e}");
+    assert!(
+        e.contains("rows.csv: header") && e.contains("expected eval,algo"),
+        "{e}"
+    );
     let e = edit_rows(&|t| {
         let second = t.lines().nth(1).unwrap();
         format!("{t}{second}\n")
     });
-    assert!(e.contains("a second row of main/rw / RW for task 0 seed 0 epoch 0"), "{e}");
+    assert!(
+        e.contains("a second row of main/rw / RW for task 0 seed 0 epoch 0"),
+        "{e}"
+    );
     // Missing files and a foreign evaluations file.
     reset();
     std::fs::remove_file(bad.join("rows.csv")).unwrap();
     let e = common::err(&["report", b]);
     assert!(e.contains("reading") && e.contains("rows.csv"), "{e}");
     reset();
-    std::fs::write(bad.join("evals.json"), "{\"format\": \"other\", \"version\": 1, \"evaluations\": []}").unwrap();
+    std::fs::write(
+        bad.join("evals.json"),
+        "{\"format\": \"other\", \"version\": 1, \"evaluations\": []}",
+    )
+    .unwrap();
     let e = common::err(&["report", b]);
     assert!(e.contains("evals.json: format \"other\""), "{e}");
     reset();

@@ -422,6 +422,8 @@ fn build(c: &ExperimentConfig, layout: &Layout) -> Result<Built> {
             "table1.md",
             "claims.json",
             "report.md",
+            crate::report::rows::ROWS_FILE,
+            crate::report::rows::EVALS_FILE,
             "figures",
             MARKER,
         ],

@@ -660,7 +660,11 @@ mod tests {
         assert_eq!(s.df, 3.0);
         // s² = 5/3: half-width t_{3}·√(5/3)/2.
         assert!((s.ci95 - t_quantile(0.975, 3.0) * (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
-        assert!(s.basis().contains("one seed: one-way over tasks"), "{}", s.basis());
+        assert!(
+            s.basis().contains("one seed: one-way over tasks"),
+            "{}",
+            s.basis()
+        );
         let s = Summary::of_units(&grid(1, 3, |_, j| j as f64));
         assert_eq!((s.design, s.df), (Design::OverSeeds, 2.0));
         assert_eq!(s.dominant(), Some(Factor::Seeds));
@@ -669,7 +673,10 @@ mod tests {
         assert!(one.ci95.is_nan());
         assert_eq!(one.fmt(1), "7.0");
         assert_eq!(Summary::of_units(&[]).fmt(1), "n/a");
-        assert_eq!(Verdict::of_part(&one, Claimed::Greater, 1), Verdict::Inconclusive);
+        assert_eq!(
+            Verdict::of_part(&one, Claimed::Greater, 1),
+            Verdict::Inconclusive
+        );
     }
 
     #[test]
@@ -708,7 +715,9 @@ mod tests {
     fn a_built_in_difference_is_found_when_paired() {
         // Tasks differ a lot, but a beats b by 0.5 ± small noise on every cell.
         let b = grid(4, 3, |i, j| 10.0 * i as f64 + j as f64);
-        let noise = [0.01, -0.02, 0.03, 0.0, 0.02, -0.01, 0.01, 0.0, -0.03, 0.02, 0.01, -0.01];
+        let noise = [
+            0.01, -0.02, 0.03, 0.0, 0.02, -0.01, 0.01, 0.0, -0.03, 0.02, 0.01, -0.01,
+        ];
         let a: Vec<(Unit, f64)> = b
             .iter()
             .zip(noise)
@@ -719,14 +728,25 @@ mod tests {
         let d = paired(&a, &b);
         assert_eq!(d.n, 12);
         assert!((d.mean - 0.5 - noise.iter().sum::<f64>() / 12.0).abs() < 1e-12);
-        assert_eq!(Verdict::of_part(&d, Claimed::Greater, 1), Verdict::Supported);
-        assert_eq!(Verdict::of_part(&d, Claimed::Less, 1), Verdict::Contradicted);
+        assert_eq!(
+            Verdict::of_part(&d, Claimed::Greater, 1),
+            Verdict::Supported
+        );
+        assert_eq!(
+            Verdict::of_part(&d, Claimed::Less, 1),
+            Verdict::Contradicted
+        );
         assert_eq!(
             Verdict::of_part(&paired(&b, &a), Claimed::Less, 1),
             Verdict::Supported
         );
         // Pairing uses common finite cells only.
-        let x = vec![((0, 0), 1.0), ((0, 1), f64::NAN), ((1, 0), 3.0), ((2, 0), 9.0)];
+        let x = vec![
+            ((0, 0), 1.0),
+            ((0, 1), f64::NAN),
+            ((1, 0), 3.0),
+            ((2, 0), 9.0),
+        ];
         let y = vec![((1, 0), 1.0), ((0, 0), 0.5), ((0, 1), 2.0)];
         assert_eq!(
             paired_differences(&x, &y),
@@ -739,11 +759,19 @@ mod tests {
         // A difference against the claim whose 95% interval excludes 0 but whose
         // Bonferroni interval for k = 20 does not: contradicted alone, inconclusive in a
         // claim of 20 comparisons.
-        let d = Summary::of_units(&grid(6, 1, |i, _| -1.0 + [0.4, -0.4, 0.3, -0.3, 0.8, -0.8][i]));
+        let d = Summary::of_units(&grid(6, 1, |i, _| {
+            -1.0 + [0.4, -0.4, 0.3, -0.3, 0.8, -0.8][i]
+        }));
         assert!(d.hi() < 0.0);
         assert!(d.mean + d.half_width(bonferroni_level(20)) > 0.0, "{d:?}");
-        assert_eq!(Verdict::of_part(&d, Claimed::Greater, 1), Verdict::Contradicted);
-        assert_eq!(Verdict::of_part(&d, Claimed::Greater, 20), Verdict::Inconclusive);
+        assert_eq!(
+            Verdict::of_part(&d, Claimed::Greater, 1),
+            Verdict::Contradicted
+        );
+        assert_eq!(
+            Verdict::of_part(&d, Claimed::Greater, 20),
+            Verdict::Inconclusive
+        );
         use Verdict::*;
         assert_eq!(Verdict::all(&[Supported, Supported]), Supported);
         assert_eq!(Verdict::all(&[Supported, Inconclusive]), Inconclusive);
@@ -756,7 +784,9 @@ mod tests {
         // Seeds dominate: seed effects ±1, tiny task effects, mean 0.6.
         let seed = [1.0, -1.0, 0.5];
         let task = [0.01, -0.01, 0.02, -0.02];
-        let cells = grid(4, 3, |i, j| 0.6 + seed[j] + task[i] + 0.001 * ((i * j) % 3) as f64);
+        let cells = grid(4, 3, |i, j| {
+            0.6 + seed[j] + task[i] + 0.001 * ((i * j) % 3) as f64
+        });
         let s = Summary::of_units(&cells);
         assert_eq!(s.dominant(), Some(Factor::Seeds));
         assert!(s.ci95 > s.mean.abs(), "inconclusive with 3 seeds: {s:?}");
@@ -846,7 +876,10 @@ mod tests {
                     // 20,000 replicates: 0.893 at T = 10 and 0.884 at T = 100 for
                     // σ = (0, 1, 1) and (1, 1, 1)); from three seeds on it holds everywhere.
                     let floor = if s == 2 { 0.86 } else { 0.90 };
-                    assert!(c >= floor, "crossed coverage {c} at T={t} S={s} {eff:?}\n{report}");
+                    assert!(
+                        c >= floor,
+                        "crossed coverage {c} at T={t} S={s} {eff:?}\n{report}"
+                    );
                     naive_by.push((t, s, eff, n));
                 }
             }
@@ -857,7 +890,10 @@ mod tests {
         // more tasks there are (its width shrinks with T·S, the seed term only with S).
         for &(t, s, eff, n) in &naive_by {
             if eff.1 >= eff.2 && eff.1 >= eff.0 {
-                assert!(n <= 0.65, "naive coverage {n} at T={t} S={s} {eff:?}\n{report}");
+                assert!(
+                    n <= 0.65,
+                    "naive coverage {n} at T={t} S={s} {eff:?}\n{report}"
+                );
             }
             if eff.1 == eff.2 && eff.1 >= eff.0 {
                 assert!(

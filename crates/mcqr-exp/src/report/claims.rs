@@ -110,7 +110,14 @@ struct Part {
     diff: Summary,
 }
 
-fn part_at(res: &Results, a: &str, b: &str, metric: Metric, epoch: usize, claimed: Claimed) -> Option<Part> {
+fn part_at(
+    res: &Results,
+    a: &str,
+    b: &str,
+    metric: Metric,
+    epoch: usize,
+    claimed: Claimed,
+) -> Option<Part> {
     let (oa, ob) = (find(&res.main, a)?, find(&res.main, b)?);
     let diff = paired(
         &units_of(&rows_at(oa, epoch), metric),
@@ -155,14 +162,12 @@ fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>) -> Claim {
                 Claimed::Greater => p.diff.mean > 0.0,
                 Claimed::Less => p.diff.mean < 0.0,
             };
-            let seeds_needed = if verdict == Verdict::Inconclusive
-                && dominant == Some(Factor::Seeds)
-                && toward
-            {
-                p.diff.seeds_needed()
-            } else {
-                None
-            };
+            let seeds_needed =
+                if verdict == Verdict::Inconclusive && dominant == Some(Factor::Seeds) && toward {
+                    p.diff.seeds_needed()
+                } else {
+                    None
+                };
             Comparison {
                 bonferroni_ci: p.diff.half_width(bonferroni_level(k)),
                 a: p.a,
@@ -213,7 +218,14 @@ pub fn judge(res: &Results) -> Vec<Claim> {
                     used
                 ));
             }
-            parts.push(part_of(m, b, Measure::CurveMean { epochs: used }, Greater, &xm, &xb));
+            parts.push(part_of(
+                m,
+                b,
+                Measure::CurveMean { epochs: used },
+                Greater,
+                &xm,
+                &xb,
+            ));
         }
         if let Some(thr) = Threshold::of(bo) {
             let ((tm, cm), (tb, cb)) = (epochs_to(mo, &thr), epochs_to(bo, &thr));
@@ -368,6 +380,14 @@ pub fn rule_text() -> String {
     "Each comparison is a paired difference a − b per (test task, seed) cell, with the crossed two-way random-effects interval: μ̂ ± t_ν·√V, V = (max(MS_T, MS_E) + max(MS_S, MS_E) − MS_E)/(T·S), ν by Satterthwaite over the mean squares V combines (one seed: the one-way interval over tasks; one task: over seeds). A claim of k comparisons is *supported* when every comparison's 95% interval excludes 0 the claimed way, *contradicted* when some comparison's Bonferroni interval (level 1 − 0.05/k) excludes 0 the other way, *inconclusive* otherwise. Each line shows μ̂, the 95% interval, the Bonferroni interval, T × S, ν and the factor whose term dominates V (σ̂²_task/T against σ̂²_seed/S). Where seeds dominate an inconclusive comparison whose μ̂ points the claimed way, it gives the seeds S′ with which that μ̂ would clear 0, the other components as estimated: S′ = ⌊(σ̂²_seed + σ̂²_res/T) / (μ̂²/t² − σ̂²_task/T)⌋ + 1, t = t_{ν, 0.975}.".into()
 }
 
+/// Whether μ̂ points the way the comparison claims.
+fn toward(p: &Comparison) -> bool {
+    match p.claimed {
+        Claimed::Greater => p.diff.mean > 0.0,
+        Claimed::Less => p.diff.mean < 0.0,
+    }
+}
+
 fn interval(d: &Summary, half: f64) -> String {
     if d.mean.is_finite() && half.is_finite() {
         format!("[{:.3}, {:.3}]", d.mean - half, d.mean + half)
@@ -378,9 +398,12 @@ fn interval(d: &Summary, half: f64) -> String {
 
 /// The claims as the report's markdown list.
 pub fn markdown(claims: &[Claim]) -> String {
-    let mut r = format!("{}
+    let mut r = format!(
+        "{}
 
-", rule_text());
+",
+        rule_text()
+    );
     for (k, c) in claims.iter().enumerate() {
         writeln!(r, "{}. *{}* — **{}**.", k + 1, c.text, c.verdict).unwrap();
         if c.parts.is_empty() {
@@ -412,8 +435,13 @@ pub fn markdown(claims: &[Claim]) -> String {
             )
             .unwrap();
             match p.seeds_needed {
-                Some(s) => write!(r, "; seeds limit it: the observed μ̂ would need ≈ {s} seeds").unwrap(),
-                None if p.verdict == Verdict::Inconclusive && p.dominant == Some(Factor::Seeds) => {
+                Some(s) => {
+                    write!(r, "; seeds limit it: the observed μ̂ would need ≈ {s} seeds").unwrap()
+                }
+                None if p.verdict == Verdict::Inconclusive
+                    && p.dominant == Some(Factor::Seeds)
+                    && toward(p) =>
+                {
                     r.push_str("; seeds dominate, but more seeds alone would not clear 0 at this μ̂")
                 }
                 None => {}

@@ -225,7 +225,13 @@ mod tests {
         // Meta: at −2 from epoch 2 on, except cell (1, 1), which never gets there:
         // censored at the last epoch + 1 = 31.
         let meta = eval("m-ctde-cqr", 30, |t, s, e| {
-            if (t, s) == (1, 1) { -2.5 } else if e >= 2 { -2.0 } else { -2.8 }
+            if (t, s) == (1, 1) {
+                -2.5
+            } else if e >= 2 {
+                -2.0
+            } else {
+                -2.8
+            }
         });
         let (tm, cm) = epochs_to(&meta, &thr);
         assert_eq!(cm, 1);

@@ -7,8 +7,8 @@ use std::path::Path;
 use anyhow::Result;
 use uav_env::Metric;
 
-use super::plot::{Series, XySeries, line_chart, xy_chart};
 use super::curves::Threshold;
+use super::plot::{Series, XySeries, line_chart, xy_chart};
 use super::{agg, find, rows_at};
 use crate::io::write_atomic;
 use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};

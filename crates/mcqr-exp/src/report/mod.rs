@@ -22,9 +22,9 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use uav_env::Metric;
 
+use crate::config::ExperimentConfig;
 use crate::io::write_atomic;
 use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};
-use crate::config::ExperimentConfig;
 use crate::pipeline::Results;
 use crate::stats::{Summary, Unit};
 

@@ -316,7 +316,11 @@ pub fn read(dir: &Path, config: ExperimentConfig) -> Result<Results> {
         .with_context(|| format!("reading {}", rows_path.display()))?;
     let recs = records(&text).map_err(|e| anyhow::anyhow!("{}: {e}", rows_path.display()))?;
     let Some((_, header)) = recs.first() else {
-        bail!("{}: empty; expected the header {}", rows_path.display(), COLUMNS.join(","));
+        bail!(
+            "{}: empty; expected the header {}",
+            rows_path.display(),
+            COLUMNS.join(",")
+        );
     };
     if header.iter().map(String::as_str).ne(COLUMNS) {
         bail!(
@@ -339,11 +343,12 @@ pub fn read(dir: &Path, config: ExperimentConfig) -> Result<Results> {
                 COLUMNS.join(",")
             );
         }
-        let get = |col: &str| rec[COLUMNS.iter().position(|c| *c == col).expect("a column")].as_str();
+        let get =
+            |col: &str| rec[COLUMNS.iter().position(|c| *c == col).expect("a column")].as_str();
         let int = |col: &str| -> Result<usize> {
-            get(col)
-                .parse::<usize>()
-                .map_err(|_| anyhow::anyhow!("{}: {:?} is not a non-negative integer", at(col), get(col)))
+            get(col).parse::<usize>().map_err(|_| {
+                anyhow::anyhow!("{}: {:?} is not a non-negative integer", at(col), get(col))
+            })
         };
         let num = |col: &str| -> Result<f64> {
             get(col)
@@ -418,7 +423,13 @@ pub fn read(dir: &Path, config: ExperimentConfig) -> Result<Results> {
     };
     // λ in the config's order, each with its evaluations (none is an empty point).
     if res.config.figures.enabled {
-        res.lambdas = res.config.figures.lambdas.iter().map(|l| (*l, Vec::new())).collect();
+        res.lambdas = res
+            .config
+            .figures
+            .lambdas
+            .iter()
+            .map(|l| (*l, Vec::new()))
+            .collect();
     }
     for (e, rows) in f.evaluations.into_iter().zip(rows) {
         let last = rows.iter().map(|r| r.epoch).max().unwrap_or(0);
