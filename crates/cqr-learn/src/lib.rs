@@ -64,8 +64,8 @@ pub use loss::{
     OfflineLoss, TauWeighting, TdLoss,
 };
 pub use maml::{
-    MetaBudget, MetaConfig, MetaGradMode, MetaLearner, MultiTaskLearner, RunOptions, TaskData,
-    TrainConfig, meta_train, train,
+    MetaBudget, MetaConfig, MetaGradMode, MetaLearner, MultiTaskLearner, OuterLoss, RunOptions,
+    TaskData, TrainConfig, meta_train, train,
 };
 pub use online::{BehaviourRun, EpisodeReport, OnlineDqnConfig, record_behaviour, train_behaviour};
 pub use optim::{OptimConfig, Optimiser, clip_global_norm, detached, polyak_update};
@@ -73,6 +73,6 @@ pub use params::axpy;
 pub use policy::{Policy, Risk};
 pub use qnet::{AgentNets, QNet, QNetConfig};
 pub use trainer::{
-    EpochStats, Learner, LearnerConfig, StepStats, gradients_at, loss_at, release_autodiff_records,
-    train_device,
+    AdamScope, EpochStats, Learner, LearnerConfig, StepStats, gradients_at, loss_at,
+    release_autodiff_records, train_device,
 };

@@ -366,6 +366,14 @@ impl Optimiser {
         (Param::initialized(id, t).set_require_grad(true), target)
     }
 
+    /// Forgets every Adam moment and step count: the next step is a first Adam step,
+    /// `lr·m̂/(√v̂ + ε)` with m̂ = g and v̂ = g², i.e. lr·g/(|g| + ε) per weight (a sign step
+    /// of size lr where |g| ≫ ε). What a fresh `torch.optim.Adam` built before each
+    /// minibatch does.
+    pub fn reset(&mut self) {
+        self.state.clear();
+    }
+
     /// Adam's state (step counts and moments of every parameter) as bytes, to resume
     /// training exactly.
     pub fn state_bytes(&self) -> Result<Vec<u8>> {

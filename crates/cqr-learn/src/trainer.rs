@@ -20,6 +20,30 @@ use crate::loss::{AgentQuantiles, LossConfig, LossParts, LossValues, OfflineLoss
 use crate::optim::{OptimConfig, Optimiser, detached};
 use crate::qnet::{AgentNets, QNetConfig};
 
+/// How long one Adam optimiser lives in a [`Learner`].
+///
+/// The paper's fine-tune keeps one Adam for the whole run. The authors' CTDE fine-tune files
+/// build `torch.optim.Adam` inside their minibatch loop, so every step is a first Adam step:
+/// with m̂ = g and v̂ = g² it moves each weight by lr·g/(|g| + ε), a sign step of size lr
+/// with no momentum and no second-moment averaging.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AdamScope {
+    /// One Adam for the whole run (default).
+    #[default]
+    Run,
+    /// A fresh Adam before every minibatch (the authors' CTDE fine-tunes).
+    Minibatch,
+}
+
+impl AdamScope {
+    /// Whether this is the default, one Adam for the run (such configs serialize as before
+    /// the option existed, so their recorded settings and stage keys are unchanged).
+    pub fn is_run(&self) -> bool {
+        *self == AdamScope::Run
+    }
+}
+
 /// Everything an offline learner needs. [`LearnerConfig::paper`] gives SPEC §4's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LearnerConfig {
@@ -41,6 +65,9 @@ pub struct LearnerConfig {
     pub drop_last: bool,
     /// Seed of the initial weights and of the minibatch shuffles.
     pub seed: u64,
+    /// One Adam for the run (default) or a fresh one every minibatch.
+    #[serde(default, skip_serializing_if = "AdamScope::is_run")]
+    pub adam_scope: AdamScope,
 }
 
 impl LearnerConfig {
@@ -58,6 +85,7 @@ impl LearnerConfig {
             batch_size: 64,
             drop_last: false,
             seed: 0,
+            adam_scope: AdamScope::Run,
         }
     }
 
@@ -387,6 +415,7 @@ impl Learner {
     /// float rounding, without burn's autodiff graph of the networks (the `train_step` bench
     /// times it).
     pub fn train_step(&mut self, batch: &Batch) -> StepStats {
+        self.begin_step();
         let online = std::mem::replace(&mut self.online, AgentNets { nets: Vec::new() });
         let target = std::mem::replace(&mut self.target, AgentNets { nets: Vec::new() });
         let nets = (online, target);
@@ -422,9 +451,18 @@ impl Learner {
     /// then [`apply_gradients`](Self::apply_gradients). The reference the host step is tested
     /// against.
     pub fn autodiff_step(&mut self, batch: &Batch) -> StepStats {
+        self.begin_step();
         let (grads, loss) = gradients_at(&self.loss, &self.online, &self.target, batch);
         let grad_norm = self.apply_gradients(grads);
         StepStats { loss, grad_norm }
+    }
+
+    /// Before a minibatch's step: with [`AdamScope::Minibatch`], a fresh Adam (no moments,
+    /// step count 0). Idempotent, so the host step's autodiff fallback may call it again.
+    fn begin_step(&mut self) {
+        if self.config.adam_scope == AdamScope::Minibatch {
+            self.optim.reset();
+        }
     }
 
     /// Mean pre-clip gradient norm per clipping group over the last epoch's steps (empty

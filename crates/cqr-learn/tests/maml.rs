@@ -5,9 +5,9 @@
 use std::ops::ControlFlow;
 
 use cqr_learn::maml::{
-    EpochMetrics, MetaBudget, MetaConfig, MetaGradMode, MetaGradSpec, MetaLearner, ParamVec,
-    RunHooks, RunOptions, TaskData, TrainConfig, maml_objective, meta_train, shifted,
-    task_meta_gradient, train,
+    EpochMetrics, MetaBudget, MetaConfig, MetaGradMode, MetaGradSpec, MetaLearner, OuterLoss,
+    ParamVec, RunHooks, RunOptions, TaskData, TrainConfig, maml_objective, meta_train,
+    set_grad_vec, shifted, task_meta_gradient, task_meta_gradient_on_sets, train,
 };
 use cqr_learn::{
     AgentNets, Algorithm, Batch, Checkpoint, Error, detached, gradients_at, train_device,
@@ -126,6 +126,7 @@ fn check_meta_gradient_against_fd(alg: Algorithm, inner_steps: usize) -> (f64, f
             inner_lr,
             mode,
             fd_eps: 1e-3,
+            outer_loss: OuterLoss::Adapted,
         };
         task_meta_gradient(&loss, &theta, &target, &support, &query, &spec).grad
     };
@@ -776,4 +777,101 @@ fn damaged_state_or_history_is_refused_on_resume() {
     // Intact, it resumes.
     let c = run("c");
     assert_eq!(resume(&c).unwrap().epochs, cfg.epochs);
+}
+
+/// The authors' outer loss (`meta.outer_loss = "initial"`): the meta-gradient is the gradient
+/// of the query loss at θ itself, whatever the mode and η₁, on one minibatch and on sets;
+/// MAML's (at θ′) is not.
+#[test]
+fn initial_outer_loss_is_the_query_gradient_at_theta() {
+    let (agents, obs_dim, actions) = (2, 3, 4);
+    for alg in [Algorithm::MCtdeCqr, Algorithm::MICql] {
+        let cfg = small_meta(alg, agents, obs_dim, actions);
+        let data = tasks(1, 64, agents, obs_dim, actions as u32);
+        let device = train_device();
+        let theta = AgentNets::init(&cfg.learner.net, agents, 3, &device).unwrap();
+        let target = detached(&theta);
+        let loss = cfg.learner.loss.init(cfg.learner.net.quantiles).unwrap();
+        let batches = |t: &Transitions| -> Vec<Batch> {
+            [(0..32).collect::<Vec<usize>>(), (32..64).collect()]
+                .iter()
+                .map(|r| Batch::from_rows(t, r, &device))
+                .collect()
+        };
+        let (support, query) = (batches(&data[0].support), batches(&data[0].query));
+        let spec = |mode, outer_loss| MetaGradSpec {
+            inner_lr: 0.3,
+            mode,
+            fd_eps: 1e-3,
+            outer_loss,
+        };
+        let max_diff = |a: &ParamVec, b: &ParamVec| {
+            a.to_host()
+                .iter()
+                .zip(b.to_host())
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0f32, f32::max)
+        };
+        // One query minibatch.
+        let at_theta = gradients_at(&loss, &theta, &target, &query[0]);
+        let at_theta = ParamVec::from_grads(&theta, &at_theta.0);
+        for mode in [MetaGradMode::FdHvp, MetaGradMode::FirstOrder] {
+            let g = task_meta_gradient(
+                &loss,
+                &theta,
+                &target,
+                &support,
+                &query[0],
+                &spec(mode, OuterLoss::Initial),
+            );
+            assert_eq!(g.grad.to_host(), at_theta.to_host(), "{alg} {mode}");
+            let maml = task_meta_gradient(
+                &loss,
+                &theta,
+                &target,
+                &support,
+                &query[0],
+                &spec(mode, OuterLoss::Adapted),
+            );
+            let d = max_diff(&maml.grad, &at_theta);
+            assert!(
+                d > 1e-4,
+                "{alg} {mode}: MAML's gradient equals ∇L_q(θ) ({d})"
+            );
+            // The support loss at θ is reported either way.
+            assert_eq!(g.support, maml.support, "{alg} {mode}");
+        }
+        // Whole sets (the default budget).
+        let (set_at_theta, _) = set_grad_vec(&loss, &theta, &target, &query);
+        let g = task_meta_gradient_on_sets(
+            &loss,
+            &theta,
+            &target,
+            &support,
+            1,
+            &query,
+            &spec(MetaGradMode::FdHvp, OuterLoss::Initial),
+        );
+        assert_eq!(g.grad.to_host(), set_at_theta.to_host(), "{alg} sets");
+        let maml = task_meta_gradient_on_sets(
+            &loss,
+            &theta,
+            &target,
+            &support,
+            1,
+            &query,
+            &spec(MetaGradMode::FdHvp, OuterLoss::Adapted),
+        );
+        assert!(max_diff(&maml.grad, &set_at_theta) > 1e-4, "{alg} sets");
+    }
+    // The config key reaches the spec, and a default config does not record it.
+    let mut cfg = small_meta(Algorithm::MCtdeCqr, 2, 3, 4);
+    assert_eq!(cfg.spec().outer_loss, OuterLoss::Adapted);
+    assert!(!serde_json::to_string(&cfg).unwrap().contains("outer_loss"));
+    cfg.outer_loss = OuterLoss::Initial;
+    assert_eq!(cfg.spec().outer_loss, OuterLoss::Initial);
+    let json = serde_json::to_string(&cfg).unwrap();
+    assert!(json.contains(r#""outer_loss":"initial""#), "{json}");
+    let back: MetaConfig = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, cfg);
 }

@@ -2,10 +2,11 @@
 
 use burn::optim::GradientsParams;
 use burn::prelude::*;
+use cqr_learn::maml::ParamVec;
 use cqr_learn::{
-    AgentNets, Algorithm, Batch, Checkpoint, Error, Learner, LearnerConfig, LossConvention, Policy,
-    QNetConfig, Risk, TdLoss, axpy, clip_global_norm, gradients_at, load_nets, polyak_update,
-    save_nets, train_device,
+    AdamScope, AgentNets, Algorithm, Batch, Checkpoint, Error, Learner, LearnerConfig,
+    LossConvention, Policy, QNetConfig, Risk, TdLoss, axpy, clip_global_norm, gradients_at,
+    load_nets, polyak_update, save_nets, train_device,
 };
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
@@ -850,4 +851,76 @@ fn the_flop_counter_counts_a_train_step() {
             assert!((184e6..186e6).contains(&(got as f64)), "{got}");
         }
     }
+}
+
+/// Two fine-tune steps on two different minibatches: per step, the change of every weight
+/// and the gradient it was taken on (at the weights before the step).
+fn two_steps(scope: AdamScope) -> (f32, Vec<(Vec<f32>, Vec<f32>)>) {
+    let data = chain(64, 2, 5);
+    let mut cfg = small_config(Algorithm::CtdeCqr, 2, 2, 3);
+    cfg.batch_size = 32;
+    cfg.seed = 4;
+    cfg.adam_scope = scope;
+    let lr = cfg.optim.lr as f32;
+    let mut l = Learner::new(cfg).unwrap();
+    let device = train_device();
+    let steps = [(0..32).collect::<Vec<usize>>(), (32..64).collect()]
+        .iter()
+        .map(|rows| {
+            let b = Batch::from_rows(&data, rows, &device);
+            let before = ParamVec::of_params(l.online()).to_host();
+            let (g, _) = gradients_at(l.loss(), l.online(), l.target(), &b);
+            let g = ParamVec::from_grads(l.online(), &g).to_host();
+            l.train_step(&b);
+            let after = ParamVec::of_params(l.online()).to_host();
+            let delta = after.iter().zip(&before).map(|(a, b)| a - b).collect();
+            (delta, g)
+        })
+        .collect();
+    (lr, steps)
+}
+
+/// Largest |Δθ + lr·sign(g)| / lr over the weights whose gradient is far above Adam's ε
+/// (clipping rescales g but keeps its sign), and how many weights that is.
+fn sign_step_error(lr: f32, delta: &[f32], g: &[f32]) -> (f32, usize) {
+    let mut n = 0;
+    let mut worst = 0.0f32;
+    for (d, g) in delta.iter().zip(g) {
+        if g.abs() > 1e-3 {
+            n += 1;
+            worst = worst.max((d + lr * g.signum()).abs() / lr);
+        }
+    }
+    (worst, n)
+}
+
+/// `adam_scope = minibatch` (the authors' CTDE fine-tune, a `torch.optim.Adam` built inside
+/// the batch loop): every step is a first Adam step, lr·g/(|g| + ε) = lr·sign(g) to rounding.
+/// With one Adam for the run only the first step is; the second carries momentum.
+#[test]
+fn a_fresh_adam_every_minibatch_takes_sign_steps() {
+    let (lr, fresh) = two_steps(AdamScope::Minibatch);
+    for (k, (delta, g)) in fresh.iter().enumerate() {
+        let (err, n) = sign_step_error(lr, delta, g);
+        assert!(
+            n > g.len() / 4,
+            "step {k}: only {n} of {} weights with |g| > 1e-3",
+            g.len()
+        );
+        assert!(err < 2e-3, "step {k}: not a sign step (error {err} of lr)");
+    }
+    let (lr, one) = two_steps(AdamScope::Run);
+    let (err, _) = sign_step_error(lr, &one[0].0, &one[0].1);
+    assert!(err < 2e-3, "first step of one Adam: error {err} of lr");
+    let (err, _) = sign_step_error(lr, &one[1].0, &one[1].1);
+    assert!(
+        err > 0.05,
+        "second step of one Adam looks like a sign step ({err} of lr)"
+    );
+    // Both start the same: the first steps agree bit for bit.
+    assert_eq!(fresh[0].0, one[0].0);
+    // The default is not written into a recorded config.
+    let cfg = small_config(Algorithm::CtdeCqr, 2, 2, 3);
+    assert_eq!(cfg.adam_scope, AdamScope::Run);
+    assert!(!serde_json::to_string(&cfg).unwrap().contains("adam_scope"));
 }

@@ -30,7 +30,9 @@
 //! budgets existed.
 //!
 //! The query loss is taken at the *adapted* θ′, as the paper and Finn et al. state; the
-//! authors' code takes it at θ, which is multi-task pre-training (SPEC §4.1).
+//! authors' code takes it at θ, which is multi-task pre-training (SPEC §4.1). That is the
+//! [`OuterLoss::Initial`] option: g = ∇L_q(θ), with neither inner step nor Hessian term in
+//! it (the support loss at θ is still computed, for the logs).
 //!
 //! Independent learners (M-I-*) are one meta-learner per agent: their loss is a sum of
 //! per-agent losses, so the Hessian is block diagonal and one joint pass computes every
@@ -44,7 +46,7 @@ use crate::maml::param_vec::{ParamVec, shifted};
 use crate::qnet::AgentNets;
 use crate::trainer::gradients_at;
 
-use super::MetaGradMode;
+use super::{MetaGradMode, OuterLoss};
 
 /// How one task's meta-gradient is computed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -55,6 +57,8 @@ pub struct MetaGradSpec {
     pub mode: MetaGradMode,
     /// ε₀ of the finite difference: the probe is ε₀ long whatever ‖v‖ is.
     pub fd_eps: f64,
+    /// Where the query loss is taken: θ′ (MAML) or θ (the authors' code).
+    pub outer_loss: OuterLoss,
 }
 
 /// One task's meta-gradient and the losses seen on the way.
@@ -65,7 +69,7 @@ pub struct TaskGradient {
     pub grad: ParamVec,
     /// Support loss at θ (before adaptation), on b_0 (or the whole support set).
     pub support: LossValues,
-    /// Query loss at the adapted θ′.
+    /// Query loss at the adapted θ′ (at θ with [`OuterLoss::Initial`]).
     pub query: LossValues,
 }
 
@@ -252,6 +256,17 @@ fn meta_gradient_with(
     query_grad: &dyn Fn(&AgentNets) -> (ParamVec, LossValues),
     spec: &MetaGradSpec,
 ) -> TaskGradient {
+    if spec.outer_loss == OuterLoss::Initial {
+        // The authors' outer loss: the query loss at θ itself. Only the support loss at θ
+        // is computed, for the logs; θ′ does not enter the gradient.
+        let (_, support) = support_grad(theta, 0);
+        let (grad, query) = query_grad(theta);
+        return TaskGradient {
+            grad,
+            support,
+            query,
+        };
+    }
     // Inner loop: θ → θ′ by k SGD steps on the support loss, keeping θ_0 … θ_k.
     let step = vec![-spec.inner_lr; theta.agents()];
     let mut path = Vec::with_capacity(inner_steps + 1);

@@ -23,7 +23,8 @@ pub struct MetaEpochStats {
     pub tasks: Vec<usize>,
     /// Mean over the sampled tasks of the support loss at θ (first inner batch).
     pub support: LossValues,
-    /// Mean over the sampled tasks of the query loss at the adapted θ′.
+    /// Mean over the sampled tasks of the query loss at the adapted θ′ (at θ with the
+    /// authors' outer loss, [`OuterLoss::Initial`](super::OuterLoss::Initial)).
     pub query: LossValues,
     /// Global norm of the averaged meta-gradient before clipping, per clipping group (mean
     /// over the epoch's outer steps).

@@ -107,6 +107,59 @@ impl FromStr for MetaGradMode {
     }
 }
 
+/// Where the outer (query) loss of a task is taken.
+///
+/// MAML (Finn et al., the paper's Algorithm 1) differentiates the query loss at the adapted
+/// parameters θ′ = θ − η₁∇L_support(θ). The authors' code evaluates the query loss at θ
+/// itself, so its meta-gradient is ∇_θ L_query(θ): the inner step then has no effect on the
+/// update, and the meta-training is a multi-task initialisation rather than MAML.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OuterLoss {
+    /// L_query(θ′) at the adapted parameters: MAML (default).
+    #[default]
+    Adapted,
+    /// L_query(θ) at the meta-parameters: the authors' code.
+    Initial,
+}
+
+impl OuterLoss {
+    /// The config name: `adapted` or `initial`.
+    pub fn name(self) -> &'static str {
+        match self {
+            OuterLoss::Adapted => "adapted",
+            OuterLoss::Initial => "initial",
+        }
+    }
+
+    /// Whether this is the default, MAML's θ′ (such configs serialize as before the option
+    /// existed, so their recorded settings and stage keys are unchanged).
+    pub fn is_adapted(&self) -> bool {
+        *self == OuterLoss::Adapted
+    }
+}
+
+impl fmt::Display for OuterLoss {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for OuterLoss {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "adapted" => Ok(OuterLoss::Adapted),
+            "initial" => Ok(OuterLoss::Initial),
+            _ => Err(Error::UnknownName {
+                what: "meta outer loss",
+                got: s.to_string(),
+                allowed: "adapted (at θ′, MAML), initial (at θ, the authors' code)".into(),
+            }),
+        }
+    }
+}
+
 /// How much data one meta-epoch reads and how many outer steps it takes (SPEC §4.1). With a
 /// task's support set S (its rows in order, cut into minibatches of `learner.batch_size`) and
 /// query set Q (minibatches of `query_batch_size`), L_S and L_Q the mean of the minibatch
@@ -208,6 +261,9 @@ pub struct MetaConfig {
     pub fd_eps: f64,
     /// Rows of a query minibatch (paper: the support batch size, 64).
     pub query_batch_size: usize,
+    /// Where the query loss is taken: at θ′ (MAML, default) or at θ (the authors' code).
+    #[serde(default, skip_serializing_if = "OuterLoss::is_adapted")]
+    pub outer_loss: OuterLoss,
 }
 
 impl MetaConfig {
@@ -225,6 +281,7 @@ impl MetaConfig {
             mode: MetaGradMode::FdHvp,
             fd_eps: 1e-3,
             query_batch_size: 64,
+            outer_loss: OuterLoss::Adapted,
         }
     }
 
@@ -266,6 +323,7 @@ impl MetaConfig {
             inner_lr: self.inner_lr,
             mode: self.mode,
             fd_eps: self.fd_eps,
+            outer_loss: self.outer_loss,
         }
     }
 }
