@@ -10,7 +10,8 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use mcqr_exp::collect::{
-    CollectSettings, Existing, TaskSource, collect, existing_collection, plan, plan_text,
+    CollectSettings, DataWindow, Existing, TaskSource, collect, existing_collection, plan,
+    plan_text,
 };
 use uav_env::{Behaviour, EnvConfig, SplitSizes};
 
@@ -55,6 +56,15 @@ pub struct CollectArgs {
     #[arg(long, value_name = "ROW", allow_negative_numbers = true,
           value_parser = clap::value_parser!(i64).range(0..))]
     dqn_keep_from: Option<i64>,
+    /// With --behaviour dqn and no --dqn-keep-from: the kept rows, `authors` (their
+    /// 22,000–28,000 of 30,000; default) or `final` (the last --support + --query rows).
+    #[arg(
+        long,
+        value_name = "NAME",
+        default_value = "authors",
+        conflicts_with = "dqn_keep_from"
+    )]
+    dqn_window: DataWindow,
     /// Read the tasks from a file instead of sampling them: a tasks list
     /// (`{"tasks": [...]}`, .json or .toml) or the tasks.json of an earlier collect.
     #[arg(long, value_name = "F")]
@@ -100,6 +110,7 @@ fn settings_of(args: &CollectArgs) -> Result<CollectSettings> {
     };
     s.dqn_episodes = args.dqn_episodes as usize;
     s.dqn_keep_from = args.dqn_keep_from.map(|r| r as usize);
+    s.window = args.dqn_window;
     s.tasks = match &args.tasks_file {
         Some(p) => TaskSource::File(p.clone()),
         None => TaskSource::Sampled,

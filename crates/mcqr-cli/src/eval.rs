@@ -6,9 +6,10 @@ use anyhow::{Result, bail};
 use clap::Args;
 use cqr_learn::Risk;
 use cqr_learn::loss::{LossConvention, TdLoss};
+use mcqr_exp::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use mcqr_exp::hooks::Progress;
 use mcqr_exp::meta_test::{
-    EvalAlgo, EvalConfig, Init, default_jobs, evaluate_tasks, format_table, open_test_tasks,
+    EvalAlgo, EvalConfig, Init, default_jobs, evaluate_tasks, format_table, open_eval_tasks,
     unfinished_inits, units, write_output,
 };
 
@@ -73,6 +74,19 @@ pub struct EvalArgs {
     /// TD loss of DQN / CQL fine-tunes: squared (paper) or huber.
     #[arg(long, value_name = "NAME", default_value = "squared")]
     td_loss: TdLoss,
+    /// The fine-tune's Adam: `one` (one Adam for the fine-tune; default), `per-minibatch`
+    /// (a new Adam every minibatch: sign steps) or `per-minibatch-ctde` (as the authors'
+    /// files: a new Adam every minibatch for the CTDE learners only).
+    #[arg(long, value_name = "NAME", default_value = "one")]
+    finetune_optimiser: FinetuneOptimiser,
+    /// The fine-tune's target network at step 0: `copy` of the online network (default) or
+    /// `independent` (a random init of its own; from a run, the run's own target).
+    #[arg(long, value_name = "NAME", default_value = "copy")]
+    finetune_target: FinetuneTarget,
+    /// Rows of each test task the fine-tune trains on: `support-query` (default) or
+    /// `support` (the authors' code).
+    #[arg(long, value_name = "NAME", default_value = "support-query")]
+    finetune_rows: FinetuneRows,
     /// Worker threads across (task, seed) jobs; results do not depend on it. Default:
     /// the number of cores.
     #[arg(long, value_name = "N")]
@@ -176,6 +190,9 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
         convention: args.convention,
         cql_alpha: args.cql_alpha,
         td_loss: args.td_loss,
+        finetune_optimiser: args.finetune_optimiser,
+        finetune_target: args.finetune_target,
+        finetune_rows: args.finetune_rows,
         eval_epochs: None,
         allow_unfinished: args.allow_unfinished,
         extra_risks: Vec::new(),
@@ -196,7 +213,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             eprintln!("warning: {found}; used anyway (--allow-unfinished)");
         }
     }
-    let (env, tasks) = open_test_tasks(&cfg.data, cfg.max_tasks, cfg.max_rows)?;
+    let (env, tasks) = open_eval_tasks(&cfg)?;
     let bars = Bars::new(&format!("eval {}", cfg.algo.label()));
     let bar = bars.bar(
         units(&cfg, tasks.len()),

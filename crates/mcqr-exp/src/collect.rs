@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use cqr_learn::{OnlineDqnConfig, record_behaviour};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use uav_env::{
     Behaviour, Dataset, DatasetMeta, EnvConfig, Manifest, ManifestEntry, SplitSizes, Task, TaskList,
 };
@@ -39,6 +39,59 @@ pub enum TaskSource {
     },
 }
 
+/// Which rows of the online DQN's experience a `dqn` collection keeps as its support and
+/// query sets (the other behaviours have no experience to choose from).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DataWindow {
+    /// The authors' rows: the window ends 1/15 of the run before its end (their 22,000 to
+    /// 28,000 of 30,000 steps). Default.
+    #[default]
+    Authors,
+    /// The paper's "final" rows read literally: the last support + query transitions of
+    /// the experience.
+    Final,
+}
+
+impl DataWindow {
+    /// The values.
+    pub const ALL: [DataWindow; 2] = [DataWindow::Authors, DataWindow::Final];
+
+    /// The config name: `authors` or `final`.
+    pub fn name(self) -> &'static str {
+        match self {
+            DataWindow::Authors => "authors",
+            DataWindow::Final => "final",
+        }
+    }
+
+    /// The experience row where the kept support window starts, of `total` recorded rows
+    /// and `keep` kept ones.
+    pub fn keep_from(self, total: usize, keep: usize) -> usize {
+        match self {
+            DataWindow::Authors => total.saturating_sub(keep + total / 15),
+            DataWindow::Final => total.saturating_sub(keep),
+        }
+    }
+}
+
+impl std::fmt::Display for DataWindow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for DataWindow {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let key = s.trim().to_ascii_lowercase();
+        DataWindow::ALL
+            .into_iter()
+            .find(|w| w.name() == key)
+            .ok_or_else(|| format!("unknown data window {s:?}: allowed authors, final"))
+    }
+}
+
 /// The settings of a collection (what `mcqr-cli collect`'s flags become).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CollectSettings {
@@ -57,6 +110,8 @@ pub struct CollectSettings {
     /// With `dqn`: experience row where the kept support window starts (default: the
     /// window ends 1/15 of the run before its end, as the authors' 22,000–28,000 of 30,000).
     pub dqn_keep_from: Option<usize>,
+    /// With `dqn` and no `dqn_keep_from`: which rows of the experience are kept.
+    pub window: DataWindow,
     /// Where the tasks come from.
     pub tasks: TaskSource,
     /// Environment config (default: the paper's, or the tasks file's).
@@ -82,6 +137,7 @@ impl CollectSettings {
             },
             dqn_episodes: 300,
             dqn_keep_from: None,
+            window: DataWindow::Authors,
             tasks: TaskSource::Sampled,
             config: None,
             collection_penalty: None,
@@ -438,7 +494,7 @@ fn dqn_settings(
     let keep = sizes.total();
     let from = match args.dqn_keep_from {
         Some(r) => r,
-        None => total.saturating_sub(keep + total / 15),
+        None => args.window.keep_from(total, keep),
     };
     if from + keep > total {
         bail!(
@@ -725,4 +781,34 @@ pub fn collect(
         rows: rows.into_inner(),
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+#[cfg(test)]
+mod window_tests {
+    use super::*;
+
+    /// The authors' window keeps 22,000–28,000 of 30,000 rows; the final one the last 6,000.
+    #[test]
+    fn windows_keep_the_authors_or_the_last_rows() {
+        let config = EnvConfig::paper();
+        let mut s = CollectSettings::new(Behaviour::Dqn {
+            settings: serde_json::Value::Null,
+        });
+        let cfg = dqn_settings(&s, &config, s.sizes).unwrap();
+        assert_eq!((cfg.support, cfg.query), (22_000..25_000, 25_000..28_000));
+        s.window = DataWindow::Final;
+        let cfg = dqn_settings(&s, &config, s.sizes).unwrap();
+        assert_eq!((cfg.support, cfg.query), (24_000..27_000, 27_000..30_000));
+        // An explicit start wins over the window.
+        s.dqn_keep_from = Some(100);
+        let cfg = dqn_settings(&s, &config, s.sizes).unwrap();
+        assert_eq!(cfg.support.start, 100);
+        assert_eq!("final".parse::<DataWindow>(), Ok(DataWindow::Final));
+        assert!(
+            "last"
+                .parse::<DataWindow>()
+                .unwrap_err()
+                .contains("authors, final")
+        );
+    }
 }

@@ -5,7 +5,7 @@
 //! | settings of a run (TOML; the presets) | [`config`] |
 //! | collect the offline datasets | [`collect`] |
 //! | meta-train (MAML over the offline loss) | [`pipeline`] (stage 2, on [`cqr_learn::meta_train`]) |
-//! | meta-test: fine-tune on unseen tasks, greedy episodes | [`meta_test`] |
+//! | meta-test: fine-tune on unseen tasks, greedy episodes | [`meta_test`], [`finetune`] |
 //! | statistics and verdicts (SPEC §5.1) | [`stats`] |
 //! | Table I, claims, figures, report | [`report`] |
 //! | the staged, resumable reproduction | [`pipeline`] |
@@ -29,6 +29,7 @@ pub mod ablation;
 pub mod collect;
 pub mod config;
 pub mod cost;
+pub mod finetune;
 pub mod hooks;
 pub mod io;
 pub mod meta_test;

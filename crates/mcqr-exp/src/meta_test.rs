@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use uav_env::{Baseline, BatchEnv, EnvConfig, Task};
 
 use crate::cost::{Cost, write_profile};
+use crate::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use crate::hooks::Bar;
 use crate::io::write_atomic;
 use crate::parallel::parallel_try_map;
@@ -128,6 +129,16 @@ pub struct EvalConfig {
     /// TD loss of DQN / CQL fine-tunes.
     #[serde(default)]
     pub td_loss: TdLoss,
+    /// The fine-tune's Adam: one for the fine-tune, or a new one every minibatch.
+    #[serde(default, skip_serializing_if = "FinetuneOptimiser::is_default")]
+    pub finetune_optimiser: FinetuneOptimiser,
+    /// The fine-tune's target network at step 0: a copy of the online network, or
+    /// independent of it.
+    #[serde(default, skip_serializing_if = "FinetuneTarget::is_default")]
+    pub finetune_target: FinetuneTarget,
+    /// The rows of each test task the fine-tune trains on: support + query, or support.
+    #[serde(default, skip_serializing_if = "FinetuneRows::is_default")]
+    pub finetune_rows: FinetuneRows,
     /// Further acting rules evaluated on the same fine-tuned networks at
     /// `extra_risks_epoch` (e.g. the CVaR rows of Table I); their rows carry the label
     /// [`risk_label`] of the algorithm and the rule.
@@ -173,6 +184,9 @@ impl EvalConfig {
             convention: LossConvention::default(),
             cql_alpha: 1.0,
             td_loss: TdLoss::default(),
+            finetune_optimiser: FinetuneOptimiser::default(),
+            finetune_target: FinetuneTarget::default(),
+            finetune_rows: FinetuneRows::default(),
             eval_epochs: None,
             allow_unfinished: false,
             extra_risks: Vec::new(),
@@ -496,7 +510,8 @@ fn run_job(
     lcfg.loss.convention = cfg.convention;
     lcfg.loss.alpha = cfg.cql_alpha;
     lcfg.loss.td_loss = cfg.td_loss;
-    let mut learner = match init {
+    lcfg.adam_scope = cfg.finetune_optimiser.scope(algo);
+    let learner = match init {
         None => {
             lcfg.net.hidden = cfg.hidden.clone();
             Learner::new(lcfg)?
@@ -511,6 +526,7 @@ fn run_job(
             Learner::with_nets(lcfg, nets)?
         }
     };
+    let mut learner = with_finetune_target(learner, cfg.finetune_target, init, train_seed)?;
     // The episodes of the policy `risk` acts by, counted in `cost`.
     let episodes = |learner: &Learner, risk: Risk, cost: &mut EvalCost| {
         let (m, c) = Cost::measure(|| -> Result<uav_env::EvalMetrics> {
@@ -577,6 +593,36 @@ fn run_job(
         record_rollouts(env, &t.task, &mut p, cfg.record_episodes, eval_seed, path)?;
     }
     Ok((rows, cost))
+}
+
+/// The fine-tune's target network at step 0 under `target` (see [`FinetuneTarget`]): the
+/// learner's own copy of its online network, or an independent one — a random init drawn
+/// from the job's named target seed for a random init, the checkpoint's target networks for
+/// a run that saved them, and θ itself for a meta-training (which bootstraps from
+/// stop-gradient θ and saves no other target).
+pub fn with_finetune_target(
+    mut learner: Learner,
+    target: FinetuneTarget,
+    init: Option<&Checkpoint>,
+    train_seed: u64,
+) -> Result<Learner> {
+    if target == FinetuneTarget::Copy {
+        return Ok(learner);
+    }
+    let device = cqr_learn::train_device();
+    let nets = match init {
+        None => Some(cqr_learn::AgentNets::init(
+            &learner.config().net,
+            learner.config().agents,
+            uav_env::splitmix64(train_seed ^ uav_env::protocol::salt::FINETUNE_TARGET),
+            &device,
+        )?),
+        Some(ck) => ck.target_nets(&device)?,
+    };
+    if let Some(t) = nets {
+        learner.set_target(t);
+    }
+    Ok(learner)
 }
 
 /// The row label of `algo` acting by `risk`: `M-CTDE-CQR` for the mean, `M-CTDE-CQR
@@ -660,6 +706,27 @@ impl TaskSet for uav_env::TestTasks {
     fn task(&self, k: usize) -> Result<Cow<'_, TestTask>> {
         Ok(Cow::Owned(self.load(k)?))
     }
+}
+
+/// The env config and test tasks of an evaluation: [`open_test_tasks`] of its collection,
+/// with the rows its fine-tune trains on (`finetune_rows`: support + query, or the first
+/// `support` rows of each task, which are its support split).
+pub fn open_eval_tasks(cfg: &EvalConfig) -> Result<(EnvConfig, uav_env::TestTasks)> {
+    let max_rows = match cfg.finetune_rows {
+        FinetuneRows::SupportQuery => cfg.max_rows,
+        FinetuneRows::Support => {
+            let m = uav_env::Manifest::read(&cfg.data)
+                .map_err(|e| anyhow::anyhow!("--data {}: {e}", cfg.data.display()))?;
+            if let Some(r) = cfg.max_rows
+                && r > m.sizes.total()
+            {
+                // Let the collection's own check name the limit.
+                return open_test_tasks(&cfg.data, cfg.max_tasks, Some(r));
+            }
+            cfg.finetune_rows.max_rows(cfg.max_rows, m.sizes.support)
+        }
+    };
+    open_test_tasks(&cfg.data, cfg.max_tasks, max_rows)
 }
 
 /// A collection's env config and its test tasks, opened and every file verified, but
@@ -958,3 +1025,147 @@ pub fn record_rollouts(
 const TASK_SCHEMA: &str = r#"{"type":"object","title":"mcqr.rollout.Task","properties":{"grid":{"type":"integer"},"devices":{"type":"array","items":{"type":"object","properties":{"x":{"type":"integer"},"y":{"type":"integer"}}}},"risk_region":{"type":"object","properties":{"x0":{"type":"integer"},"y0":{"type":"integer"},"x1":{"type":"integer"},"y1":{"type":"integer"}}},"lambda":{"type":"number"},"episodes":{"type":"integer"},"episode_len":{"type":"integer"}}}"#;
 
 const STEP_SCHEMA: &str = r#"{"type":"object","title":"mcqr.rollout.Step","properties":{"episode":{"type":"integer"},"t":{"type":"integer"},"reward":{"type":"number"},"return":{"type":"number"},"aoi":{"type":"array","items":{"type":"integer"}},"aoi_mean":{"type":"number"},"uavs":{"type":"array","items":{"type":"object","properties":{"x":{"type":"integer"},"y":{"type":"integer"},"action":{"type":"integer"},"served":{"type":"integer","description":"device served, -1 for none"},"power_w":{"type":"number"},"power_dbm":{"type":["number","null"]},"in_risk":{"type":"boolean"},"penalty":{"type":"boolean"}}}}}}"#;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::collect::{CollectSettings, Existing, collect, plan};
+    use crate::hooks::Quiet;
+    use cqr_learn::AgentNets;
+    use cqr_learn::maml::{MetaConfig, RunOptions, TaskData, meta_train};
+    use uav_env::{Behaviour, SplitSizes};
+
+    /// Weights of every agent, flattened.
+    fn weights(n: &AgentNets) -> Vec<f32> {
+        n.nets
+            .iter()
+            .flat_map(|q| q.parameters())
+            .flat_map(|(w, b)| w.into_iter().chain(b))
+            .collect()
+    }
+
+    fn small_learner(algo: Algorithm, seed: u64) -> Learner {
+        let env = EnvConfig::paper();
+        let mut cfg = LearnerConfig::paper(algo, 2, env.obs_dim(), env.num_actions());
+        cfg.net.hidden = vec![8];
+        cfg.seed = seed;
+        Learner::new(cfg).unwrap()
+    }
+
+    /// `finetune_target = "independent"`: a random init's target differs from its online
+    /// network at step 0 (drawn from its own seed, the same on every run); a meta learner's
+    /// is the meta-training's target, θ; the default is a copy.
+    #[test]
+    fn an_independent_target_is_not_a_copy_of_the_online_network() {
+        let l = small_learner(Algorithm::CtdeCqr, 5);
+        assert_eq!(weights(l.target()), weights(l.online()));
+        let l = with_finetune_target(l, FinetuneTarget::Copy, None, 9).unwrap();
+        assert_eq!(weights(l.target()), weights(l.online()));
+        let l = with_finetune_target(l, FinetuneTarget::Independent, None, 9).unwrap();
+        let (t, o) = (weights(l.target()), weights(l.online()));
+        assert_eq!(t.len(), o.len());
+        let differ = t.iter().zip(&o).filter(|(a, b)| a != b).count();
+        assert!(
+            differ > t.len() / 2,
+            "{differ} of {} weights differ",
+            t.len()
+        );
+        let again = small_learner(Algorithm::CtdeCqr, 5);
+        let again = with_finetune_target(again, FinetuneTarget::Independent, None, 9).unwrap();
+        assert_eq!(weights(again.target()), t);
+
+        // A meta-training's checkpoint: bootstrapped from stop-gradient θ, it saves no other
+        // target, so the fine-tune's target is θ.
+        let dir = tempfile::tempdir().unwrap();
+        let env = EnvConfig::paper();
+        let task = uav_env::TaskDistribution::new(&env).sample(1);
+        let sizes = SplitSizes {
+            support: 32,
+            query: 32,
+        };
+        let ds = uav_env::Dataset::collect(
+            "train-000",
+            &env,
+            &task,
+            &Behaviour::EpsDet { epsilon: 0.3 },
+            3,
+            sizes,
+        )
+        .unwrap();
+        let mut mc = MetaConfig::paper(
+            Algorithm::MCtdeCqr,
+            env.uavs as usize,
+            env.obs_dim(),
+            env.num_actions(),
+        );
+        mc.learner.net.hidden = vec![8];
+        mc.epochs = 2;
+        mc.tasks_per_epoch = 1;
+        let run = dir.path().join("run");
+        meta_train(&mc, &[TaskData::from(ds)], &RunOptions::new(&run), &mut ()).unwrap();
+        let ck = Checkpoint::load(resolve_checkpoint(&run, 0, false).unwrap()).unwrap();
+        assert!(!ck.header.has_target);
+        let theta = ck.online_nets(&cqr_learn::train_device()).unwrap();
+        let mut lc = LearnerConfig::paper(
+            Algorithm::MCtdeCqr,
+            env.uavs as usize,
+            env.obs_dim(),
+            env.num_actions(),
+        );
+        lc.net = ck.header.net.clone();
+        let l = Learner::with_nets(lc, theta.clone()).unwrap();
+        let l = with_finetune_target(l, FinetuneTarget::Independent, Some(&ck), 9).unwrap();
+        assert_eq!(weights(l.target()), weights(&theta));
+        assert_eq!(weights(l.online()), weights(&theta));
+        // A checkpoint that stores targets gives those.
+        let other = small_learner(Algorithm::CtdeCqr, 6);
+        let ck2 = Checkpoint::from_nets(
+            l.online(),
+            Some(other.online()),
+            None,
+            serde_json::Value::Null,
+        )
+        .unwrap();
+        let l = with_finetune_target(l, FinetuneTarget::Independent, Some(&ck2), 9).unwrap();
+        assert_eq!(weights(l.target()), weights(other.online()));
+    }
+
+    /// `finetune_rows = "support"`: each test task's fine-tune data are its support split
+    /// (capped by a row limit); the default is support then query.
+    #[test]
+    fn support_only_fine_tunes_see_only_the_support_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = CollectSettings::new(Behaviour::EpsDet { epsilon: 0.3 });
+        s.train_tasks = Some(1);
+        s.test_tasks = Some(2);
+        s.sizes = SplitSizes {
+            support: 40,
+            query: 30,
+        };
+        s.jobs = 1;
+        let p = plan(&s).unwrap();
+        collect(&p, dir.path(), 1, Existing::Refuse, &Quiet).unwrap();
+        let mut cfg = EvalConfig::new(dir.path().to_path_buf(), EvalAlgo::Learned(Algorithm::ICqr));
+        let (_, all) = open_eval_tasks(&cfg).unwrap();
+        cfg.finetune_rows = FinetuneRows::Support;
+        let (_, support) = open_eval_tasks(&cfg).unwrap();
+        cfg.max_rows = Some(25);
+        let (_, first) = open_eval_tasks(&cfg).unwrap();
+        cfg.max_rows = Some(60);
+        let (_, capped) = open_eval_tasks(&cfg).unwrap();
+        for k in 0..2 {
+            let file = dir.path().join(&p.test[k].file);
+            let ds = uav_env::Dataset::read(&file).unwrap();
+            assert_eq!(all.load(k).unwrap().data.len(), 70);
+            assert_eq!(support.load(k).unwrap().data, ds.support, "task {k}");
+            assert_eq!(capped.load(k).unwrap().data, ds.support, "task {k}");
+            let f = first.load(k).unwrap().data;
+            assert_eq!(f.len(), 25);
+            assert_eq!(f.reward[..], ds.support.reward[..25]);
+        }
+        // A limit beyond the collection is still the collection's error.
+        cfg.max_rows = Some(71);
+        let e = format!("{:#}", open_eval_tasks(&cfg).unwrap_err());
+        assert!(e.contains("max_rows"), "{e}");
+    }
+}

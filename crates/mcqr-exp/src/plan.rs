@@ -49,7 +49,7 @@ use crate::config::ExperimentConfig;
 use crate::hooks::{Bar, Progress};
 use crate::io::write_atomic;
 use crate::meta_test::{
-    EvalAlgo, EvalOutput, Init, evaluate_seed, merge_seeds, open_test_tasks, units,
+    EvalAlgo, EvalOutput, Init, evaluate_seed, merge_seeds, open_eval_tasks, units,
 };
 use crate::pipeline::{
     EvalJob, Layout, MetaRun, Results, Stages, collect_settings, extra_rows, lambda_data_dir,
@@ -246,7 +246,10 @@ fn eval_cost(c: &ExperimentConfig, env: &EnvConfig, e: &EvalJob) -> f64 {
     } else {
         c.data.test_tasks
     } as f64;
-    let rows = cfg.max_rows.unwrap_or(c.full_rows()) as f64;
+    let rows = cfg
+        .finetune_rows
+        .max_rows(cfg.max_rows, c.data.support)
+        .unwrap_or(c.full_rows()) as f64;
     let steps = (cfg.episodes * env.episode_len as usize) as f64;
     let per_task = match cfg.algo {
         EvalAlgo::Learned(a) => {
@@ -1008,7 +1011,7 @@ impl<'a> Executor<'a> {
                     cfg.init = Init::Run(self.at(d));
                 }
                 cfg.jobs = self.plan.jobs[i].num_cpus;
-                let (env, tasks) = open_test_tasks(&cfg.data, cfg.max_tasks, cfg.max_rows)?;
+                let (env, tasks) = open_eval_tasks(&cfg)?;
                 let bar = progress.bar(
                     units(&cfg, tasks.len()) / cfg.seeds as u64,
                     &self.plan.jobs[i].label,

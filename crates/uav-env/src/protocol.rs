@@ -65,6 +65,10 @@ pub mod salt {
     /// `"meta"`: the learner seed of a meta-training run,
     /// `splitmix64(base ^ META_TRAIN ^ (seed << 16) ^ train_tasks)`.
     pub const META_TRAIN: u64 = 0x6d65_7461;
+    /// `"target"`, 5: the independent random target network of a fine-tune from a random
+    /// init (`meta_test.finetune_target = "independent"`), `splitmix64(train ^
+    /// FINETUNE_TARGET)` with `train` the job's [`super::JobSeeds::train`].
+    pub const FINETUNE_TARGET: u64 = 0x7461_7267_6574_0005;
 }
 
 /// The two seeds of one (test task, seed) job.
