@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use cqr_learn::loss::{LossConvention, TdLoss};
 use cqr_learn::maml::{
-    EpochMetrics, MetaBudget, MetaConfig, MetaGradMode, RunHooks, RunOptions, TaskData,
+    EpochMetrics, MetaBudget, MetaConfig, MetaGradMode, OuterLoss, RunHooks, RunOptions, TaskData,
 };
 use cqr_learn::{Algorithm, meta_train};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -34,6 +34,10 @@ pub struct MetaTrainArgs {
     /// task) or per-query-minibatch (one outer step per query minibatch).
     #[arg(long, value_name = "NAME", default_value = "whole-set")]
     pub budget: MetaBudget,
+    /// Where the query loss is taken: adapted (at θ′, MAML) or initial (at θ, the authors'
+    /// code: a multi-task initialisation).
+    #[arg(long, value_name = "NAME", default_value = "adapted")]
+    pub outer_loss: OuterLoss,
     #[command(flatten)]
     pub loss: LossArgs,
     /// Meta-epochs (paper 100).
@@ -266,6 +270,7 @@ fn config(args: &MetaTrainArgs, env: &EnvConfig) -> Result<MetaConfig> {
     );
     cfg.mode = args.mode;
     cfg.budget = args.budget;
+    cfg.outer_loss = args.outer_loss;
     args.loss.apply(&mut cfg.learner.loss);
     cfg.epochs = args.epochs as usize;
     cfg.tasks_per_epoch = args.tasks_per_epoch;

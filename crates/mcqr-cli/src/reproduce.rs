@@ -8,6 +8,7 @@ use clap::Args;
 use mcqr_exp::config::ExperimentConfig;
 use mcqr_exp::meta_test::default_jobs;
 use mcqr_exp::pipeline::reproduce;
+use mcqr_exp::profile::Profile;
 
 use crate::progress::Bars;
 
@@ -27,6 +28,13 @@ pub struct ConfigArgs {
     /// Seeds (overrides the config's `meta_test.seeds`).
     #[arg(long, value_name = "N")]
     seeds: Option<usize>,
+    /// `paper` (the paper as written) or `authors` (every factor as the authors' code ran
+    /// it: collection penalty 1100, loss convention `authors`, meta outer loss at θ, a new
+    /// Adam every CTDE fine-tune minibatch, independent fine-tune target, support-only
+    /// fine-tuning). Sets the config's `profile` and every factor key over the preset or
+    /// file; to change one factor of a profile, edit its `--print-config` output.
+    #[arg(long, value_name = "NAME")]
+    profile: Option<Profile>,
 }
 
 impl ConfigArgs {
@@ -36,6 +44,10 @@ impl ConfigArgs {
             Some(p) => ExperimentConfig::from_file(p)?,
             None => ExperimentConfig::preset(self.preset.as_deref().unwrap_or("quick"))?,
         };
+        if let Some(p) = self.profile {
+            c.apply_profile(p);
+            c.validate().context("--profile")?;
+        }
         if let Some(s) = self.seeds {
             c.meta_test.seeds = s;
             c.validate().context("--seeds")?;

@@ -2,8 +2,12 @@
 //!
 //! The base configuration (by default `quick` with Table I only: no Fig. 2 sweeps, the
 //! curves evaluated at epoch 0 and the table epoch) is run once as it is and once per
-//! single-factor change: data behaviour, loss convention, α, meta budget, collection-time
-//! penalty, acting rule and the TD loss of DQN/CQL. Every claim of [`crate::report::claims`]
+//! single-factor change: data behaviour, data window (the authors' rows / the final rows),
+//! loss convention, α, meta budget, meta outer loss (θ′ / θ), fine-tune optimiser (one Adam /
+//! a new Adam per minibatch), fine-tune target init (copy / independent), fine-tune rows
+//! (support + query / support), collection-time penalty, fading (none / Rayleigh), acting
+//! rule and the TD loss of DQN/CQL; plus one configuration with every factor as the
+//! authors' code ran it (the `authors` profile, [`crate::profile`]). Every claim of [`crate::report::claims`]
 //! is judged in every configuration; `ablation.md` / `ablation.csv` tabulate claim ×
 //! configuration → verdict, with the paired effect and its 95% CI.
 //!
@@ -17,13 +21,17 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use cqr_learn::loss::{LossConvention, TdLoss};
-use cqr_learn::maml::MetaBudget;
+use cqr_learn::maml::{MetaBudget, OuterLoss};
 use serde::{Deserialize, Serialize};
+use uav_env::Fading;
 
+use crate::collect::DataWindow;
 use crate::config::ExperimentConfig;
+use crate::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use crate::hooks::Progress;
 use crate::io::write_atomic;
 use crate::pipeline::{Layout, reproduce_in, short_key};
+use crate::profile::Profile;
 use crate::report::claims::{Claim, judge};
 use crate::stats::Verdict;
 
@@ -78,12 +86,31 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
         "mean"
     };
     push("acting", acting, &|c| c.meta_test.acting = acting.into());
+    // The fine-tune factors share the data and the meta-trainings.
+    for o in [FinetuneOptimiser::One, FinetuneOptimiser::PerMinibatch] {
+        push("finetune-optimiser", o.name(), &|c| {
+            c.meta_test.finetune_optimiser = o
+        });
+    }
+    for t in FinetuneTarget::ALL {
+        push("finetune-target", t.name(), &|c| {
+            c.meta_test.finetune_target = t
+        });
+    }
+    for r in FinetuneRows::ALL {
+        push("finetune-rows", r.name(), &|c| {
+            c.meta_test.finetune_rows = r
+        });
+    }
     for b in [
         MetaBudget::WholeSet,
         MetaBudget::Minibatch,
         MetaBudget::PerQueryMinibatch,
     ] {
         push("meta-budget", &b.to_string(), &|c| c.meta.budget = b);
+    }
+    for o in [OuterLoss::Adapted, OuterLoss::Initial] {
+        push("outer-loss", o.name(), &|c| c.meta.outer_loss = o);
     }
     for td in [TdLoss::Squared, TdLoss::Huber] {
         push("td-loss", &td.to_string(), &|c| c.learner.td_loss = td);
@@ -118,6 +145,18 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
         &pen.map_or("300".to_string(), |p| format!("{p}")),
         &|c| c.data.collection_penalty = pen,
     );
+    for w in DataWindow::ALL {
+        push("data-window", w.name(), &|c| c.data.window = w);
+    }
+    for f in [Fading::None, Fading::Rayleigh] {
+        push("fading", &f.to_string(), &|c| c.data.fading = f);
+    }
+    // Every factor as the other profile has it (from the paper's: the authors' code).
+    let other = match base.profile {
+        Profile::Paper => Profile::Authors,
+        Profile::Authors => Profile::Paper,
+    };
+    push("profile", other.name(), &|c| c.apply_profile(other));
     v
 }
 
@@ -125,7 +164,7 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
 /// meta-training directories of its settings.
 pub fn layout_of(out: &Path, v: &Variant) -> Layout {
     let c = &v.config;
-    let data_key = short_key(&(&c.data, c.seed));
+    let data_key = short_key(&(data_key_of(c), c.seed));
     Layout {
         out: out.join(&v.id),
         data: out.join("shared").join(format!("data-{data_key}")),
@@ -134,6 +173,22 @@ pub fn layout_of(out: &Path, v: &Variant) -> Layout {
         keyed_runs: true,
         shared_eval: Some(out.join("shared").join("eval")),
     }
+}
+
+/// The data settings that key a variant's datasets: `data` without the keys that do not
+/// change them (the window of a behaviour other than `dqn`) and without the keys at their
+/// defaults (so the datasets of a configuration keep the directory they had before the
+/// window and fading keys existed).
+fn data_key_of(c: &ExperimentConfig) -> serde_json::Value {
+    let mut v = serde_json::to_value(&c.data).expect("the data settings serialize");
+    let o = v.as_object_mut().expect("a table");
+    if c.data.window == DataWindow::default() || !c.data.behaviour.starts_with("dqn") {
+        o.remove("window");
+    }
+    if c.data.fading == Fading::default() {
+        o.remove("fading");
+    }
+    v
 }
 
 /// One row of the ablation table: one claim in one configuration.
@@ -386,6 +441,13 @@ mod tests {
             "collection-penalty-1100",
             "acting-cvar_0.15",
             "td-loss-huber",
+            "outer-loss-initial",
+            "finetune-optimiser-per-minibatch",
+            "finetune-target-independent",
+            "finetune-rows-support",
+            "data-window-final",
+            "fading-rayleigh",
+            "profile-authors",
         ] {
             assert!(ids.contains(&want), "{want} missing from {ids:?}");
         }
@@ -403,6 +465,59 @@ mod tests {
         assert_ne!(by("behaviour-eps-det_0.3").data, l0.data);
         assert_ne!(by("acting-cvar_0.15").out, l0.out);
         assert!(l0.keyed_runs && l0.shared_eval.is_some());
+        // Each new factor's row changes that one key of the base; the profile row changes
+        // every factor the authors' code differs in.
+        let of = |id: &str| &vs.iter().find(|v| v.id == id).unwrap().config;
+        let mut want = base.clone();
+        want.meta.outer_loss = OuterLoss::Initial;
+        assert_eq!(of("outer-loss-initial"), &want);
+        let mut want = base.clone();
+        want.meta_test.finetune_optimiser = FinetuneOptimiser::PerMinibatch;
+        assert_eq!(of("finetune-optimiser-per-minibatch"), &want);
+        let mut want = base.clone();
+        want.meta_test.finetune_target = FinetuneTarget::Independent;
+        assert_eq!(of("finetune-target-independent"), &want);
+        let mut want = base.clone();
+        want.meta_test.finetune_rows = FinetuneRows::Support;
+        assert_eq!(of("finetune-rows-support"), &want);
+        let mut want = base.clone();
+        want.data.window = DataWindow::Final;
+        assert_eq!(of("data-window-final"), &want);
+        let mut want = base.clone();
+        want.data.fading = Fading::Rayleigh;
+        assert_eq!(of("fading-rayleigh"), &want);
+        let authors = of("profile-authors");
+        assert_eq!(authors.profile, Profile::Authors);
+        assert_eq!(authors.data.collection_penalty, Some(1100.0));
+        assert_eq!(authors.learner.convention, LossConvention::Authors);
+        assert_eq!(authors.meta.outer_loss, OuterLoss::Initial);
+        assert_eq!(
+            authors.meta_test.finetune_optimiser,
+            FinetuneOptimiser::PerMinibatchCtde
+        );
+        assert_eq!(
+            authors.meta_test.finetune_target,
+            FinetuneTarget::Independent
+        );
+        assert_eq!(authors.meta_test.finetune_rows, FinetuneRows::Support);
+        assert_eq!(authors.meta.epochs, base.meta.epochs);
+        // The fine-tune factors share the data; the window and fading do not. The
+        // default's data directory does not depend on the keys added at their defaults.
+        assert_eq!(by("finetune-rows-support").data, l0.data);
+        assert_eq!(by("outer-loss-initial").data, l0.data);
+        assert_ne!(by("data-window-final").data, l0.data);
+        assert_ne!(by("fading-rayleigh").data, l0.data);
+        assert_eq!(
+            data_key_of(&base),
+            serde_json::json!({
+                "train_tasks": base.data.train_tasks,
+                "test_tasks": base.data.test_tasks,
+                "support": base.data.support,
+                "query": base.data.query,
+                "behaviour": base.data.behaviour,
+                "dqn_episodes": base.data.dqn_episodes,
+            })
+        );
         // Skipping a factor drops its variants; an unknown one is an error naming the
         // allowed factors.
         let kept = without(vs.clone(), &["meta-budget".into()]).unwrap();

@@ -6,14 +6,21 @@
 //! and `paper` (SPEC §5). `reproduce --config FILE.toml` reads any of their fields; a key
 //! that does not exist, a value of the wrong type or out of range is an error naming the key
 //! and what is allowed. Every deviation from the paper is one of these named settings, and
-//! the run directory keeps the resolved file (`config.toml`).
+//! the run directory keeps the resolved file (`config.toml`). The settings in which the
+//! authors' code differs from the paper (the *factors*) also come as a whole: `profile =
+//! "authors"` gives each factor key the file does not set the authors' value
+//! ([`crate::profile`]).
 
 use anyhow::{Context, Result, bail};
 use cqr_learn::Risk;
 use cqr_learn::loss::{LossConvention, TdLoss};
-use cqr_learn::maml::{MetaBudget, MetaGradMode};
+use cqr_learn::maml::{MetaBudget, MetaGradMode, OuterLoss};
 use serde::{Deserialize, Serialize};
-use uav_env::Behaviour;
+use uav_env::{Behaviour, Fading};
+
+use crate::collect::DataWindow;
+use crate::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
+use crate::profile::{Factors, Profile};
 
 /// The embedded presets: (name, TOML text).
 pub const PRESETS: [(&str, &str); 5] = [
@@ -47,6 +54,10 @@ pub struct ExperimentConfig {
     /// Base seed of everything random.
     #[serde(default)]
     pub seed: u64,
+    /// `paper` (default) or `authors`: the profile that gives every factor key this file
+    /// does not set its value ([`crate::profile`]).
+    #[serde(default)]
+    pub profile: Profile,
     /// The offline datasets.
     pub data: DataConfig,
     /// Q-networks and the offline loss.
@@ -81,6 +92,15 @@ pub struct DataConfig {
     /// (the authors collected at 1100 and evaluate at 300). Recorded in every dataset.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub collection_penalty: Option<f64>,
+    /// With `dqn`: the rows of the experience kept, `authors` (their 22,000–28,000 of
+    /// 30,000; default) or `final` (the last support + query rows). No effect on the other
+    /// behaviours.
+    #[serde(default)]
+    pub window: DataWindow,
+    /// Fading of the env the datasets are collected in and the policies evaluated in (the
+    /// evaluation runs the datasets' env): `none` (the authors' env; default) or `rayleigh`.
+    #[serde(default)]
+    pub fading: Fading,
 }
 
 fn default_dqn_episodes() -> usize {
@@ -124,6 +144,10 @@ pub struct MetaSettings {
     /// per task) or `per-query-minibatch` (one outer step per query minibatch).
     #[serde(default)]
     pub budget: MetaBudget,
+    /// Where the query loss is taken: `adapted` (at θ′, MAML; default) or `initial` (at θ,
+    /// the authors' code: a multi-task initialisation).
+    #[serde(default)]
+    pub outer_loss: OuterLoss,
 }
 
 /// The meta-test protocol (SPEC §5).
@@ -148,6 +172,20 @@ pub struct MetaTestSettings {
     /// absent: every epoch.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub curve_points: Option<Vec<usize>>,
+    /// The fine-tune's Adam: `one` for the fine-tune (default), `per-minibatch` (a new Adam
+    /// every minibatch, every learner) or `per-minibatch-ctde` (the authors' files: a new
+    /// Adam every minibatch for the CTDE learners, one for the independent ones).
+    #[serde(default)]
+    pub finetune_optimiser: FinetuneOptimiser,
+    /// The fine-tune's target network at step 0: `copy` of the online network (default) or
+    /// `independent` (the authors': a random init of its own for plain learners; the
+    /// meta-training's own target, θ, for meta learners).
+    #[serde(default)]
+    pub finetune_target: FinetuneTarget,
+    /// Rows of each test task the fine-tune trains on: `support-query` (default) or
+    /// `support` (the authors').
+    #[serde(default)]
+    pub finetune_rows: FinetuneRows,
 }
 
 fn default_acting() -> String {
@@ -177,6 +215,45 @@ fn yes() -> bool {
     true
 }
 
+/// Sets one factor of a config to a profile's value.
+type SetFactor = fn(&mut ExperimentConfig, &Factors);
+
+/// Every factor a profile sets: its config key (`section.key`) and its setter.
+const FACTORS: [(&str, SetFactor); 12] = [
+    ("data.collection_penalty", |c, f| {
+        c.data.collection_penalty = f.collection_penalty
+    }),
+    ("data.window", |c, f| c.data.window = f.window),
+    ("data.fading", |c, f| c.data.fading = f.fading),
+    ("learner.convention", |c, f| {
+        c.learner.convention = f.convention
+    }),
+    ("learner.alpha", |c, f| c.learner.alpha = f.alpha),
+    ("learner.td_loss", |c, f| c.learner.td_loss = f.td_loss),
+    ("meta.budget", |c, f| c.meta.budget = f.budget),
+    ("meta.outer_loss", |c, f| c.meta.outer_loss = f.outer_loss),
+    ("meta_test.acting", |c, f| {
+        c.meta_test.acting = f.acting.into()
+    }),
+    ("meta_test.finetune_optimiser", |c, f| {
+        c.meta_test.finetune_optimiser = f.finetune_optimiser
+    }),
+    ("meta_test.finetune_target", |c, f| {
+        c.meta_test.finetune_target = f.finetune_target
+    }),
+    ("meta_test.finetune_rows", |c, f| {
+        c.meta_test.finetune_rows = f.finetune_rows
+    }),
+];
+
+/// Whether the TOML table sets `section.key`.
+fn has_key(t: &toml::Table, dotted: &str) -> bool {
+    let (section, key) = dotted.split_once('.').expect("section.key");
+    t.get(section)
+        .and_then(|s| s.as_table())
+        .is_some_and(|s| s.contains_key(key))
+}
+
 fn range_err<T: std::fmt::Display>(key: &str, got: T, allowed: &str) -> anyhow::Error {
     anyhow::anyhow!("config key `{key}` = {got}: must be {allowed}")
 }
@@ -197,9 +274,10 @@ impl ExperimentConfig {
         Self::from_toml(text).with_context(|| format!("embedded preset `{name}`"))
     }
 
-    /// Parses and validates a TOML config.
+    /// Parses and validates a TOML config. The factor keys it does not set take the value
+    /// of its `profile` ([`crate::profile`]).
     pub fn from_toml(text: &str) -> Result<Self> {
-        let c: ExperimentConfig = toml::from_str(text).map_err(|e| {
+        let mut c: ExperimentConfig = toml::from_str(text).map_err(|e| {
             // Rust type names mean nothing to a user: say what a value must be.
             let msg = e
                 .to_string()
@@ -209,8 +287,30 @@ impl ExperimentConfig {
                 .replace("expected a boolean", "expected true or false");
             anyhow::anyhow!("{msg}")
         })?;
+        let table: toml::Table = toml::from_str(text).context("the config as a TOML table")?;
+        let f = c.profile.factors();
+        for (key, set) in FACTORS {
+            if !has_key(&table, key) {
+                set(&mut c, &f);
+            }
+        }
         c.validate()?;
         Ok(c)
+    }
+
+    /// Sets `profile` and every factor to its value (`--profile`: stronger than the keys of
+    /// a file, see [`crate::profile`]).
+    pub fn apply_profile(&mut self, p: Profile) {
+        self.profile = p;
+        let f = p.factors();
+        for (_, set) in FACTORS {
+            set(self, &f);
+        }
+    }
+
+    /// The config keys of the factors a profile sets.
+    pub fn factor_keys() -> Vec<&'static str> {
+        FACTORS.iter().map(|(k, _)| *k).collect()
     }
 
     /// Reads and validates a TOML config file.
@@ -488,6 +588,130 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(!e.is_empty());
+    }
+
+    /// A config without the factor keys: the file as it was before they existed.
+    fn without_factors(name: &str) -> toml::Table {
+        let c = ExperimentConfig::preset(name).unwrap();
+        let mut t: toml::Table = toml::from_str(&c.to_toml()).unwrap();
+        t.remove("profile");
+        for key in ExperimentConfig::factor_keys() {
+            let (s, k) = key.split_once('.').unwrap();
+            section(&mut t, s).remove(k);
+        }
+        t
+    }
+
+    #[test]
+    fn old_configs_read_as_the_paper_profile() {
+        for (name, _) in PRESETS {
+            let t = without_factors(name);
+            let c = ExperimentConfig::from_toml(&toml::to_string(&t).unwrap()).unwrap();
+            assert_eq!(c, ExperimentConfig::preset(name).unwrap(), "{name}");
+            assert_eq!(c.profile, Profile::Paper);
+            assert_eq!(c.meta.outer_loss, OuterLoss::Adapted);
+            assert_eq!(c.meta_test.finetune_optimiser, FinetuneOptimiser::One);
+            assert_eq!(c.meta_test.finetune_target, FinetuneTarget::Copy);
+            assert_eq!(c.meta_test.finetune_rows, FinetuneRows::SupportQuery);
+            assert_eq!(c.data.window, DataWindow::Authors);
+            assert_eq!(c.data.fading, Fading::None);
+        }
+        // The paper profile is the serde defaults, key by key.
+        let mut c = ExperimentConfig::preset("quick").unwrap();
+        let before = c.clone();
+        c.apply_profile(Profile::Paper);
+        assert_eq!(c, before);
+        // Every factor is written out.
+        let text = before.to_toml();
+        for key in ExperimentConfig::factor_keys() {
+            let k = key.split_once('.').unwrap().1;
+            if k != "collection_penalty" {
+                assert!(text.contains(&format!("\n{k} = ")), "{k} missing:\n{text}");
+            }
+        }
+        assert!(text.contains("profile = \"paper\""), "{text}");
+    }
+
+    #[test]
+    fn the_authors_profile_sets_every_factor_and_explicit_keys_win() {
+        let f = Profile::Authors.factors();
+        let check = |c: &ExperimentConfig| {
+            assert_eq!(c.profile, Profile::Authors);
+            assert_eq!(c.data.collection_penalty, Some(1100.0));
+            assert_eq!(c.learner.convention, LossConvention::Authors);
+            assert_eq!(c.meta.outer_loss, OuterLoss::Initial);
+            assert_eq!(
+                c.meta_test.finetune_optimiser,
+                FinetuneOptimiser::PerMinibatchCtde
+            );
+            assert_eq!(c.meta_test.finetune_target, FinetuneTarget::Independent);
+            assert_eq!(c.meta_test.finetune_rows, FinetuneRows::Support);
+            assert_eq!(c.data.window, f.window);
+            assert_eq!(c.meta_test.acting, "mean");
+        };
+        // In a file: `profile` fills the keys the file does not set.
+        let mut t = without_factors("tiny");
+        t.insert("profile".into(), "authors".into());
+        let c = ExperimentConfig::from_toml(&toml::to_string(&t).unwrap()).unwrap();
+        check(&c);
+        // The scale is the preset's.
+        let tiny = ExperimentConfig::preset("tiny").unwrap();
+        assert_eq!(
+            (
+                &c.data.behaviour,
+                c.data.support,
+                c.meta.epochs,
+                c.meta_test.episodes
+            ),
+            (
+                &tiny.data.behaviour,
+                tiny.data.support,
+                tiny.meta.epochs,
+                tiny.meta_test.episodes
+            )
+        );
+        // Its resolved file reads back as itself.
+        assert_eq!(ExperimentConfig::from_toml(&c.to_toml()).unwrap(), c);
+        // A key the file sets wins over the profile.
+        section(&mut t, "meta_test").insert("finetune_rows".into(), "support-query".into());
+        section(&mut t, "meta").insert("outer_loss".into(), "adapted".into());
+        let c = ExperimentConfig::from_toml(&toml::to_string(&t).unwrap()).unwrap();
+        assert_eq!(c.meta_test.finetune_rows, FinetuneRows::SupportQuery);
+        assert_eq!(c.meta.outer_loss, OuterLoss::Adapted);
+        assert_eq!(c.learner.convention, LossConvention::Authors);
+        // `--profile` is stronger than the keys of the preset or file.
+        let mut c = tiny.clone();
+        c.learner.convention = LossConvention::Dabney;
+        c.apply_profile(Profile::Authors);
+        check(&c);
+        assert_eq!(c.meta.epochs, tiny.meta.epochs);
+    }
+
+    #[test]
+    fn unknown_factor_values_name_the_key_and_the_allowed_values() {
+        let cases: [(&str, &str, &[&str]); 7] = [
+            ("meta", "outer_loss", &["adapted", "initial"]),
+            (
+                "meta_test",
+                "finetune_optimiser",
+                &["one", "per-minibatch", "per-minibatch-ctde"],
+            ),
+            ("meta_test", "finetune_target", &["copy", "independent"]),
+            ("meta_test", "finetune_rows", &["support-query", "support"]),
+            ("data", "window", &["authors", "final"]),
+            ("data", "fading", &["none", "rayleigh"]),
+            ("", "profile", &["paper", "authors"]),
+        ];
+        for (sec, key, allowed) in cases {
+            let e = err(|t| {
+                let t = if sec.is_empty() { t } else { section(t, sec) };
+                t.insert(key.into(), "bogus".into());
+            });
+            assert!(e.contains(key) && e.contains("bogus"), "{key}: {e}");
+            for a in allowed {
+                assert!(e.contains(&format!("`{a}`")), "{key}: {a} not in {e}");
+            }
+        }
     }
 
     #[test]

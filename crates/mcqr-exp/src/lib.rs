@@ -6,6 +6,7 @@
 //! | collect the offline datasets | [`collect`] |
 //! | meta-train (MAML over the offline loss) | [`pipeline`] (stage 2, on [`cqr_learn::meta_train`]) |
 //! | meta-test: fine-tune on unseen tasks, greedy episodes | [`meta_test`], [`finetune`] |
+//! | the paper as written or the authors' code as run | [`profile`] |
 //! | statistics and verdicts (SPEC §5.1) | [`stats`] |
 //! | Table I, claims, figures, report | [`report`] |
 //! | the staged, resumable reproduction | [`pipeline`] |
@@ -36,5 +37,6 @@ pub mod meta_test;
 pub mod parallel;
 pub mod pipeline;
 pub mod plan;
+pub mod profile;
 pub mod report;
 pub mod stats;

@@ -36,6 +36,7 @@ use uav_env::{EnvConfig, SplitSizes};
 
 use crate::collect::CollectSettings;
 use crate::config::ExperimentConfig;
+use crate::finetune::FinetuneTarget;
 use crate::hooks::Progress;
 use crate::io::remove_stale_temps_under;
 use crate::meta_test::{BaselineName, EvalAlgo, EvalConfig, EvalOutput, Init};
@@ -76,7 +77,14 @@ pub fn collect_settings(c: &ExperimentConfig, jobs: usize) -> Result<CollectSett
         query: c.data.query,
     };
     s.dqn_episodes = c.data.dqn_episodes;
+    s.window = c.data.window;
     s.collection_penalty = c.data.collection_penalty;
+    if c.data.fading != uav_env::Fading::None {
+        s.config = Some(EnvConfig {
+            fading: c.data.fading,
+            ..EnvConfig::paper()
+        });
+    }
     s.jobs = jobs;
     Ok(s)
 }
@@ -129,6 +137,7 @@ pub fn meta_config(c: &ExperimentConfig, env: &EnvConfig, r: &MetaRun) -> MetaCo
     cfg.tasks_per_epoch = c.meta.tasks_per_epoch.min(r.tasks);
     cfg.mode = c.meta.mode;
     cfg.budget = c.meta.budget;
+    cfg.outer_loss = c.meta.outer_loss;
     cfg
 }
 
@@ -196,6 +205,17 @@ fn eval_cfg(
         EvalAlgo::Learned(a) => {
             e.risk = c.acting()?;
             (e.convention, e.cql_alpha, e.td_loss) = loss_settings(c, a);
+            let t = &c.meta_test;
+            // Each setting as it applies to `a`, so that an evaluation it does not change
+            // keeps the default's settings (and its stage): `per-minibatch-ctde` is one
+            // Adam for an independent learner, and a meta-training saves no target network
+            // other than θ, so `independent` is a copy for a learner initialised from one.
+            e.finetune_optimiser = t.finetune_optimiser.for_algorithm(a);
+            e.finetune_target = match e.init {
+                Init::Run(_) if a.is_meta() => FinetuneTarget::Copy,
+                _ => t.finetune_target,
+            };
+            e.finetune_rows = t.finetune_rows;
         }
         // The baselines neither learn nor read an acting rule.
         _ => e.hidden = vec![256, 256],
