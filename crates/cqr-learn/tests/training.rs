@@ -853,9 +853,12 @@ fn the_flop_counter_counts_a_train_step() {
     }
 }
 
+/// One step's change of every weight and the gradient it was taken on.
+type StepDelta = (Vec<f32>, Vec<f32>);
+
 /// Two fine-tune steps on two different minibatches: per step, the change of every weight
 /// and the gradient it was taken on (at the weights before the step).
-fn two_steps(scope: AdamScope) -> (f32, Vec<(Vec<f32>, Vec<f32>)>) {
+fn two_steps(scope: AdamScope) -> (f32, Vec<StepDelta>) {
     let data = chain(64, 2, 5);
     let mut cfg = small_config(Algorithm::CtdeCqr, 2, 2, 3);
     cfg.batch_size = 32;
