@@ -783,8 +783,8 @@ fn initial_outer_loss_is_the_query_gradient_at_theta() {
                 .fold(0.0f32, f32::max)
         };
         // One query minibatch.
-        let at_theta = gradients_at(&loss, &theta, &target, &query[0]);
-        let at_theta = ParamVec::from_grads(&theta, &at_theta.0);
+        // (the gradient on the kernels the meta-gradient uses)
+        let (at_theta, _) = cqr_learn::maml::grad_vec(&loss, &theta, &target, &query[0]);
         for mode in [MetaGradMode::FdHvp, MetaGradMode::FirstOrder] {
             let g = task_meta_gradient(
                 &loss,
