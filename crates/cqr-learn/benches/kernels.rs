@@ -132,8 +132,10 @@ fn matmul<M: Measurement>(c: &mut Criterion<M>) {
     let mut g = c.benchmark_group("matmul");
     // (name, m, k, n, a transposed, b transposed): the products of one agent's step.
     let shapes = [
+        ("fwd-64x12x256", 64, 12, 256, false, false),
         ("fwd-64x256x256", 64, 256, 256, false, false),
         ("fwd-64x256x440", 64, 256, 440, false, false),
+        ("dW-12x64x256", 12, 64, 256, true, false),
         ("dW-256x64x256", 256, 64, 256, true, false),
         ("dX-64x440x256", 64, 440, 256, false, true),
     ];

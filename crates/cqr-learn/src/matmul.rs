@@ -495,7 +495,28 @@ fn tile<const MR: usize, const NR: usize>(
     );
     let mut t = *acc;
     let (mut ap, mut bp) = (a.as_ptr(), b[boff..].as_ptr());
-    for _ in 0..k {
+    // Four steps of k per trip (the same chain, in the same order: each step reads the
+    // accumulators the previous one wrote), so the loop's own bookkeeping is amortised.
+    for _ in 0..k / 4 {
+        for _ in 0..4 {
+            // SAFETY: as below; these are rows kk < 4·⌊k/4⌋ ≤ k.
+            let (ak, bk) = unsafe {
+                (
+                    ap.cast::<[f32; MR]>().read_unaligned(),
+                    bp.cast::<[f32; NR]>().read_unaligned(),
+                )
+            };
+            for r in 0..MR {
+                let x = ak[r];
+                for c in 0..NR {
+                    t[r][c] = x.mul_add(bk[c], t[r][c]);
+                }
+            }
+            ap = ap.wrapping_add(MR);
+            bp = bp.wrapping_add(bstride);
+        }
+    }
+    for _ in 0..k % 4 {
         // SAFETY: `ap` walks the k rows of MR values of `a` and `bp` the k panel rows of NR
         // values at stride `bstride` from `boff`, all in bounds (the assert above); the
         // reads are unaligned-tolerant (`read_unaligned`).
