@@ -1,6 +1,7 @@
 //! `mcqr-cli ablation`: the quick-scale protocol under single-factor changes of the
 //! default, and each claim's verdict per configuration ([`mcqr_exp::ablation`]).
 
+use crate::out::outln;
 use std::path::PathBuf;
 
 use anyhow::Result;
@@ -42,10 +43,10 @@ pub fn run(args: AblationArgs) -> Result<()> {
     let vars = without(variants(&base), &args.skip)?;
     if args.list {
         for v in &vars {
-            println!("{:<36} {} = {}", v.id, v.factor, v.value);
+            outln!("{:<36} {} = {}", v.id, v.factor, v.value);
             if args.stages {
                 for (what, dir) in stage_dirs(&v.config, &layout_of(&args.out, v))? {
-                    println!("    {what:<44} {}", dir.display());
+                    outln!("    {what:<44} {}", dir.display());
                 }
             }
         }
@@ -55,7 +56,7 @@ pub fn run(args: AblationArgs) -> Result<()> {
     let bars = Bars::new("ablation");
     let cells = run_ablation(&base, &vars, &args.out, jobs, &bars)?;
     bars.finish();
-    println!(
+    outln!(
         "ablation of `{}`: {} configurations × claims = {} verdicts; see {}/ablation.md",
         base.name,
         vars.len(),

@@ -4,6 +4,7 @@
 //! Writes `OUT/train/train-NNN.mcap`, `OUT/test/test-NNN.mcap` (one self-describing MCAP
 //! file per task, SPEC §3) and, last, `OUT/tasks.json`: the manifest.
 
+use crate::out::outln;
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -160,7 +161,7 @@ pub fn run(args: CollectArgs) -> Result<()> {
     };
     let summary = collect(&plan, out, settings.jobs, existing, &bars)?;
     bars.finish();
-    println!(
+    outln!(
         "collected {} train + {} test datasets ({} of them now, {} transitions, behaviour {}) into {} in {:.1} s",
         plan.train.len(),
         plan.test.len(),

@@ -1,5 +1,6 @@
 //! `mcqr-cli dataset info FILE`: metadata, counts and return statistics of a dataset.
 
+use crate::out::outln;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
@@ -48,36 +49,38 @@ fn info(args: InfoArgs) -> Result<()> {
             "support": summary_json(&support),
             "query": summary_json(&query),
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
     let m = &ds.meta;
     let bytes = std::fs::metadata(&args.file)
         .map(|md| md.len())
         .unwrap_or(0);
-    println!(
+    outln!(
         "{}  ({:.1} KiB)",
         args.file.display(),
         bytes as f64 / 1024.0
     );
-    println!("  name            {}", m.name);
-    println!(
+    outln!("  name            {}", m.name);
+    outln!(
         "  format          mcqr-dataset v{} (written by uav-env {})",
-        m.format_version, m.crate_version
+        m.format_version,
+        m.crate_version
     );
-    println!("  behaviour       {}", m.behaviour);
+    outln!("  behaviour       {}", m.behaviour);
     if let uav_env::Behaviour::Dqn { settings } = &m.behaviour
         && !settings.is_null()
     {
-        println!("  dqn settings    {settings}");
+        outln!("  dqn settings    {settings}");
     }
-    println!("  seed            {}", m.seed);
-    println!(
+    outln!("  seed            {}", m.seed);
+    outln!(
         "  experience rows support {}.., query {}..",
-        m.support_start, m.query_start
+        m.support_start,
+        m.query_start
     );
     let t = &m.task;
-    println!(
+    outln!(
         "  task            λ = {}, risk origin ({}, {}), devices {:?}{}",
         t.lambda,
         t.risk_origin[0],
@@ -90,29 +93,38 @@ fn info(args: InfoArgs) -> Result<()> {
         }
     );
     let c = &m.config;
-    println!(
+    outln!(
         "  env             {}×{} grid, {} devices, {} UAVs, T = {}, p_risk {}, penalty {}, fading {}",
-        c.grid, c.grid, c.devices, c.uavs, c.episode_len, c.p_risk, c.penalty, c.fading
+        c.grid,
+        c.grid,
+        c.devices,
+        c.uavs,
+        c.episode_len,
+        c.p_risk,
+        c.penalty,
+        c.fading
     );
-    println!(
+    outln!(
         "  shapes          {} agents × obs_dim {}, {} actions per agent",
         ds.support.agents,
         ds.support.obs_dim,
         c.num_actions()
     );
     for (name, s) in [("support", &support), ("query", &query)] {
-        print_split(name, s);
+        print_split(name, s)?;
     }
     Ok(())
 }
 
-fn print_split(name: &str, s: &SplitStats) {
-    println!(
+fn print_split(name: &str, s: &SplitStats) -> anyhow::Result<()> {
+    outln!(
         "  {name:<8} {} transitions, {} complete episodes (+{} rows of partial ones)",
-        s.rows, s.episodes, s.partial_rows
+        s.rows,
+        s.episodes,
+        s.partial_rows
     );
     if s.episodes > 0 {
-        println!(
+        outln!(
             "           return mean {:.1} ± {:.1} (normalized {:.3}), min {:.1}, max {:.1}, CVaR15% {:.1}",
             s.mean_return,
             s.std_return,
@@ -122,7 +134,7 @@ fn print_split(name: &str, s: &SplitStats) {
             s.cvar15_return
         );
     }
-    println!(
+    outln!(
         "           reward/step {:.3}, violations {:.2}% of UAV-steps, {} penalties, power {}",
         s.mean_reward,
         s.violation_pct,
@@ -130,6 +142,7 @@ fn print_split(name: &str, s: &SplitStats) {
         s.power_dbm
             .map_or("n/a".to_string(), |p| format!("{p:.2} dBm"))
     );
+    Ok(())
 }
 
 fn summary_json(s: &SplitStats) -> serde_json::Value {

@@ -1,5 +1,6 @@
 //! `mcqr-cli eval`: meta-test evaluation (SPEC §5, [`mcqr_exp::meta_test`]).
 
+use crate::out::{errln, out, outln};
 use std::path::PathBuf;
 
 use anyhow::{Result, bail};
@@ -210,7 +211,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let cfg = config_of(args)?;
     if cfg.allow_unfinished {
         for found in unfinished_inits(&cfg)? {
-            eprintln!("warning: {found}; used anyway (--allow-unfinished)");
+            errln!("warning: {found}; used anyway (--allow-unfinished)");
         }
     }
     let (env, tasks) = open_eval_tasks(&cfg)?;
@@ -225,7 +226,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     if let Some(out) = &out {
         write_output(out, &o)?;
     }
-    println!(
+    outln!(
         "{} on {} test task(s) × {} seed(s), {} episodes each, after {} fine-tune epoch(s) (mean ± 95% CI over tasks × seeds):",
         cfg.algo.label(),
         tasks.len(),
@@ -233,15 +234,15 @@ pub fn run(args: EvalArgs) -> Result<()> {
         cfg.episodes,
         o.table.epoch
     );
-    print!("{}", format_table(std::slice::from_ref(&o.table)));
+    out!("{}", format_table(std::slice::from_ref(&o.table)));
     if let Some(out) = &out {
-        println!(
+        outln!(
             "wrote {}/metrics.csv, metrics.json, summary.json",
             out.display()
         );
     }
     if let Some(r) = &cfg.record {
-        println!(
+        outln!(
             "recorded {} episode(s) of {} into {}",
             cfg.record_episodes,
             tasks.name(0),

@@ -1,6 +1,7 @@
 //! `mcqr-cli job`: runs one job of a plan (`mcqr-cli plan`), idempotently: a job whose
 //! outputs are finished and verified is skipped, and every file is written atomically.
 
+use crate::out::outln;
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
@@ -29,7 +30,7 @@ pub fn run(args: JobArgs) -> Result<()> {
     let root = args.plan.parent().unwrap_or(Path::new(""));
     let Some(id) = args.id else {
         for j in &plan.jobs {
-            println!(
+            outln!(
                 "{:<40} {:<16} {:>9.1} s  {} cpu  <- {}",
                 j.id,
                 serde_json::to_value(j.kind)?.as_str().unwrap_or(""),
@@ -57,8 +58,8 @@ pub fn run(args: JobArgs) -> Result<()> {
     bars.finish();
     // The last line is for executors: they parse the job's own time from it.
     match outcome {
-        Outcome::Ran(s) => println!("job {id}: ran {s:.3} s"),
-        Outcome::Reused => println!("job {id}: reused (outputs finished and verified)"),
+        Outcome::Ran(s) => outln!("job {id}: ran {s:.3} s"),
+        Outcome::Reused => outln!("job {id}: reused (outputs finished and verified)"),
     }
     Ok(())
 }

@@ -10,6 +10,7 @@ mod dataset;
 mod eval;
 mod job;
 mod meta_train;
+mod out;
 mod plan;
 mod progress;
 mod report;
@@ -92,9 +93,18 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        // The reader of stdout went away (`| head`): nothing left to say, and not a failure.
+        Err(e)
+            if e.chain().any(|c| {
+                c.downcast_ref::<out::StdoutError>()
+                    .is_some_and(|s| s.is_closed_pipe())
+            }) =>
+        {
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             // `{:#}` prints the whole context chain: "collecting train-003: writing …: …".
-            eprintln!("error: {e:#}");
+            out::errln!("error: {e:#}");
             ExitCode::FAILURE
         }
     }

@@ -2,6 +2,7 @@
 //! train tasks of a collection, into a run directory (resolved config, `last.ckpt`,
 //! `best.ckpt`, `metrics.jsonl`, resumable state; see `cqr_learn::maml::run`).
 
+use crate::out::outln;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
@@ -303,17 +304,18 @@ pub fn run(args: MetaTrainArgs) -> Result<()> {
         )
     })?;
     drop(hooks);
-    print_summary(&s);
+    print_summary(&s)?;
     Ok(())
 }
 
 /// The last line of `train` and `meta-train`.
-pub fn print_summary(s: &cqr_learn::maml::RunSummary) {
-    println!(
+pub fn print_summary(s: &cqr_learn::maml::RunSummary) -> anyhow::Result<()> {
+    outln!(
         "{} epochs; best query loss {:.5} at epoch {}; wrote {}",
         s.epochs,
         s.best_query_loss,
         s.best_epoch,
         s.out.display()
     );
+    Ok(())
 }

@@ -1,6 +1,7 @@
 //! `mcqr-cli plan`: the reproduction as a job graph, `DIR/plan.json` ([`mcqr_exp::plan`]),
 //! for `mcqr-cli job`, the Ray executor (`python -m mcqr_env.ray`) or a Slurm job array.
 
+use crate::out::{errln, outln};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
@@ -67,7 +68,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
     let count = |k: JobKind| plan.jobs.iter().filter(|j| j.kind == k).count();
     let waves = plan.waves();
     let work: f64 = plan.jobs.iter().map(|j| j.cost_s).sum();
-    eprintln!(
+    errln!(
         "{}: {} jobs ({} collect tasks, {} manifests, {} meta-training seeds, {} evaluation seeds, 1 report) in {} waves; estimated {:.0} s of work on one core, critical path {:.0} s",
         args.out.join(PLAN_FILE).display(),
         plan.jobs.len(),
@@ -82,7 +83,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
     if args.print_waves {
         for w in &waves {
             let ids: Vec<&str> = w.iter().map(|j| j.id.as_str()).collect();
-            println!("{}", ids.join(" "));
+            outln!("{}", ids.join(" "));
         }
     }
     Ok(())

@@ -63,7 +63,8 @@ impl Progress for Bars {
     fn line(&self, text: &str) {
         // Printed through the bars so they are not torn; to stdout when they are hidden.
         if self.bars.is_hidden() {
-            println!("{text}");
+            // a narration line: a closed stdout must not stop the run
+            let _ = crate::out::write_stdout(format_args!("{text}\n"));
         } else {
             let _ = self.bars.println(text);
         }

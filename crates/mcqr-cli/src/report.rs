@@ -2,6 +2,7 @@
 //! report from its per-cell rows (`rows.csv`, `evals.json`) and `config.toml` alone
 //! ([`mcqr_exp::report::rebuild`]); no stage runs.
 
+use crate::out::outln;
 use std::path::PathBuf;
 
 use anyhow::{Result, bail};
@@ -36,7 +37,7 @@ pub fn run(args: ReportArgs) -> Result<()> {
             .chain(res.lambdas.iter().flat_map(|(_, v)| v))
             .map(|o| o.rows.len())
             .sum::<usize>();
-    println!(
+    outln!(
         "report `{}`: {rows} rows of {}; see {}/report.md",
         res.config.name,
         args.dir.display(),

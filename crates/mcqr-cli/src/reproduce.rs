@@ -1,6 +1,7 @@
 //! `mcqr-cli reproduce`: from nothing to the paper's Table I and figures in one command
 //! ([`mcqr_exp::pipeline`]). Finished stages in `--out` are reused.
 
+use crate::out::{out, outln};
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
@@ -91,14 +92,14 @@ pub fn jobs_of(jobs: Option<usize>) -> Result<usize> {
 pub fn run(args: ReproduceArgs) -> Result<()> {
     let c = args.experiment.resolve()?;
     if args.print_config {
-        print!("{}", c.to_toml());
+        out!("{}", c.to_toml());
         return Ok(());
     }
     let jobs = jobs_of(args.jobs)?;
     let bars = Bars::new(&format!("reproduce {}", c.name));
     let res = reproduce(&c, &args.out, jobs, &args.extra_rows, &bars)?;
     bars.finish();
-    println!(
+    outln!(
         "reproduce `{}`: {} stage(s) ran, {} reused, {:.1} s; see {}/report.md",
         c.name,
         bars.ran.load(std::sync::atomic::Ordering::Relaxed),

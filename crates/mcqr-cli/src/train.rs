@@ -77,6 +77,6 @@ pub fn run(args: TrainArgs) -> Result<()> {
         )
     })?;
     drop(hooks);
-    print_summary(&s);
+    print_summary(&s)?;
     Ok(())
 }
