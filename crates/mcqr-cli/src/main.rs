@@ -19,7 +19,7 @@ mod train;
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 /// Risk-aware meta-offline multi-agent RL (M-CQR): collect datasets, train, evaluate.
 #[derive(Debug, Parser)]
@@ -86,11 +86,21 @@ fn fixed_malloc_thresholds() {
     }
 }
 
+/// `cmd` and every subcommand taking negative numbers as values.
+fn negative_numbers(cmd: clap::Command) -> clap::Command {
+    cmd.allow_negative_numbers(true)
+        .mut_subcommands(negative_numbers)
+}
+
 fn main() -> ExitCode {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     fixed_malloc_thresholds();
-    // clap exits with status 2 on bad flags and prints which flag and why.
-    let cli = Cli::parse();
+    // clap exits with status 2 on bad flags and prints which flag and why. A value that
+    // looks like a flag (`--lr -1`) is read as the value, so its own range check names it.
+    let cli = match Cli::from_arg_matches(&negative_numbers(Cli::command()).get_matches()) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         // The reader of stdout went away (`| head`): nothing left to say, and not a failure.

@@ -80,3 +80,25 @@ fn bad_config_files_name_the_key_and_write_nothing() {
     let e = err(&["reproduce", "--preset", "tiny", "--config", "x.toml"]);
     assert!(e.contains("cannot be used with"), "{e}");
 }
+
+/// A negative number after a flag is its value (`--lr -1`, not "unexpected argument '-1'"),
+/// so the flag's own range check names it — on every subcommand.
+#[test]
+fn negative_numbers_are_values_and_get_the_range_error() {
+    for args in [
+        vec!["reproduce", "--preset", "tiny", "--seeds", "-2", "--print-config"],
+        vec!["plan", "--preset", "tiny", "--seeds", "-1"],
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} accepted a negative count");
+        assert!(
+            !stderr.contains("unexpected argument"),
+            "{args:?}: the number was taken for a flag: {stderr}"
+        );
+        assert!(stderr.contains("seeds"), "{args:?}: {stderr}");
+    }
+}
