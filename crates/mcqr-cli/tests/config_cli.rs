@@ -86,7 +86,14 @@ fn bad_config_files_name_the_key_and_write_nothing() {
 #[test]
 fn negative_numbers_are_values_and_get_the_range_error() {
     for args in [
-        vec!["reproduce", "--preset", "tiny", "--seeds", "-2", "--print-config"],
+        vec![
+            "reproduce",
+            "--preset",
+            "tiny",
+            "--seeds",
+            "-2",
+            "--print-config",
+        ],
         vec!["plan", "--preset", "tiny", "--seeds", "-1"],
     ] {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))

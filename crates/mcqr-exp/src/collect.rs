@@ -240,8 +240,9 @@ fn tasks_from_file(
     config: &EnvConfig,
     args: &CollectSettings,
 ) -> Result<(Vec<Task>, Vec<Task>, EnvConfig)> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("--tasks-file {}: cannot read", path.display()))?;
+    let text =
+        uav_env::textfile::read_bounded(path, "tasks file", uav_env::textfile::MAX_TEXT_BYTES)
+            .with_context(|| format!("--tasks-file {}: cannot read", path.display()))?;
     let is_manifest = serde_json::from_str::<serde_json::Value>(&text)
         .ok()
         .and_then(|v| v.get("format").and_then(|f| f.as_str().map(str::to_owned)))

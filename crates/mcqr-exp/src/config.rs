@@ -315,9 +315,12 @@ impl ExperimentConfig {
 
     /// Reads and validates a TOML config file.
     pub fn from_file(path: &std::path::Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("--config {}: cannot read", path.display()))?;
-        Self::from_toml(&text).with_context(|| format!("--config {}", path.display()))
+        let text =
+            uav_env::textfile::read_bounded(path, "config", uav_env::textfile::MAX_TEXT_BYTES)
+                .with_context(|| format!("--config {}: cannot read", path.display()))?;
+        Self::from_toml(&text)
+            .map_err(|e| anyhow::anyhow!(uav_env::textfile::short(format!("{e:#}"))))
+            .with_context(|| format!("--config {}", path.display()))
     }
 
     /// The resolved TOML.

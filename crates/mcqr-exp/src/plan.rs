@@ -503,7 +503,7 @@ impl Plan {
     /// version and crate version, its config against its SHA-256, and its jobs against
     /// the jobs of its config. Each mismatch is an error that says how to rebuild it.
     pub fn load(path: &Path) -> Result<Plan> {
-        let text = std::fs::read_to_string(path)
+        let text = uav_env::textfile::read_bounded(path, "plan", uav_env::textfile::MAX_TEXT_BYTES)
             .with_context(|| format!("--plan {}: cannot read", path.display()))?;
         let v: serde_json::Value = serde_json::from_str(&text)
             .with_context(|| format!("--plan {}: not JSON", path.display()))?;

@@ -243,10 +243,10 @@ impl EnvConfig {
 
     /// Parses and validates a JSON config.
     pub fn from_json_str(s: &str) -> Result<Self> {
-        let cfg: EnvConfig = serde_json::from_str(s).map_err(|e| Error::Parse {
+        let cfg: EnvConfig = crate::textfile::json_object(s).map_err(|message| Error::Parse {
             what: "config",
             path: "<string>".into(),
-            message: e.to_string(),
+            message,
         })?;
         cfg.validate()?;
         Ok(cfg)
@@ -257,9 +257,9 @@ impl EnvConfig {
         let path = path.as_ref();
         let text = read_text(path)?;
         let parsed = if is_json(path) {
-            serde_json::from_str::<EnvConfig>(&text).map_err(|e| e.to_string())
+            crate::textfile::json_object::<EnvConfig>(&text)
         } else {
-            toml::from_str::<EnvConfig>(&text).map_err(|e| e.to_string())
+            toml::from_str::<EnvConfig>(&text).map_err(|e| crate::textfile::short(e.to_string()))
         };
         let cfg = parsed.map_err(|message| Error::Parse {
             what: "config",
@@ -282,10 +282,7 @@ impl EnvConfig {
 }
 
 pub(crate) fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|source| Error::Io {
-        path: path.display().to_string(),
-        source,
-    })
+    crate::textfile::read_bounded(path, "config or task file", crate::textfile::MAX_TEXT_BYTES)
 }
 
 pub(crate) fn is_json(path: &Path) -> bool {

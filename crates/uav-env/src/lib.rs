@@ -47,6 +47,7 @@ pub mod portable;
 pub mod protocol;
 mod rng;
 mod task;
+pub mod textfile;
 mod transitions;
 
 pub use atomic::{remove_stale_temps, temp_path, write_atomic, write_atomic_with};

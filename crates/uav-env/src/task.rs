@@ -134,9 +134,9 @@ impl TaskList {
 
 fn parse<T: for<'de> Deserialize<'de>>(path: &Path, text: &str, what: &'static str) -> Result<T> {
     let r = if is_json(path) {
-        serde_json::from_str(text).map_err(|e| e.to_string())
+        crate::textfile::json_object(text)
     } else {
-        toml::from_str(text).map_err(|e| e.to_string())
+        toml::from_str(text).map_err(|e| crate::textfile::short(e.to_string()))
     };
     r.map_err(|message| Error::Parse {
         what,

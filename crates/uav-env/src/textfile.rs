@@ -1,0 +1,165 @@
+//! Reading the small text files a user hands the tools (configs, task files, plans): only
+//! regular files (a FIFO would block forever, `/dev/zero` would fill the memory), only up
+//! to a size limit (checked before reading and again while reading, for a file that grows),
+//! and parse errors cut to a short excerpt (a 50 MB one-line file must not echo itself).
+
+use std::io::Read;
+use std::path::Path;
+
+use crate::error::{Error, Result};
+
+/// The largest config, task or plan file read (64 MiB: a plan of the paper's scale is
+/// under 1 MB).
+pub const MAX_TEXT_BYTES: u64 = 64 << 20;
+
+/// The most characters of a parser's message kept in an error.
+const MAX_MESSAGE_CHARS: usize = 600;
+
+/// The text of the regular file `path`, at most `limit` bytes; `what` names it in errors.
+pub fn read_bounded(path: &Path, what: &str, limit: u64) -> Result<String> {
+    let invalid = |message: String| Error::Parse {
+        what: "file",
+        path: path.display().to_string(),
+        message,
+    };
+    let io = |source| Error::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if !meta.is_file() {
+        return Err(invalid(format!(
+            "the {what} must be a regular file (this is {})",
+            kind(&meta.file_type())
+        )));
+    }
+    if meta.len() > limit {
+        return Err(invalid(format!(
+            "the {what} is {} bytes, over the limit of {limit}",
+            meta.len()
+        )));
+    }
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    std::fs::File::open(path)
+        .map_err(io)?
+        .take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    if bytes.len() as u64 > limit {
+        return Err(invalid(format!(
+            "the {what} grew past the limit of {limit} bytes while being read"
+        )));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        invalid(format!(
+            "the {what} is not UTF-8 text (invalid byte at offset {})",
+            e.utf8_error().valid_up_to()
+        ))
+    })
+}
+
+/// What a non-regular file is, in words.
+fn kind(t: &std::fs::FileType) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_fifo() {
+            return "a FIFO";
+        }
+        if t.is_char_device() || t.is_block_device() {
+            return "a device";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+    }
+    if t.is_dir() {
+        "a directory"
+    } else {
+        "not a regular file"
+    }
+}
+
+/// A parser's message cut to a short excerpt (a parser may quote a whole line of input).
+pub fn short(message: impl Into<String>) -> String {
+    let m: String = message.into();
+    if m.chars().count() <= MAX_MESSAGE_CHARS {
+        return m;
+    }
+    let head: String = m.chars().take(MAX_MESSAGE_CHARS).collect();
+    format!("{head}… (message cut at {MAX_MESSAGE_CHARS} characters)")
+}
+
+/// `T` from JSON `text` whose top level must be an object (serde would otherwise read an
+/// array positionally into a struct: `[5]` as a config with a 5 × 5 grid).
+pub fn json_object<T: serde::de::DeserializeOwned>(text: &str) -> std::result::Result<T, String> {
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| short(e.to_string()))?;
+    if !v.is_object() {
+        let kind = match &v {
+            serde_json::Value::Array(_) => "an array",
+            serde_json::Value::String(_) => "a string",
+            serde_json::Value::Number(_) => "a number",
+            serde_json::Value::Bool(_) => "a boolean",
+            serde_json::Value::Null => "null",
+            serde_json::Value::Object(_) => unreachable!(),
+        };
+        return Err(format!(
+            "the top level must be a JSON object {{…}}, not {kind}"
+        ));
+    }
+    serde_json::from_value(v).map_err(|e| short(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_regular_files_of_a_bounded_size_are_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("c.toml");
+        std::fs::write(&f, "grid = 5\n").unwrap();
+        assert_eq!(read_bounded(&f, "config", 100).unwrap(), "grid = 5\n");
+        let e = read_bounded(&f, "config", 4).unwrap_err().to_string();
+        assert!(e.contains("over the limit of 4"), "{e}");
+        let e = read_bounded(dir.path(), "config", 100)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a directory"), "{e}");
+        #[cfg(unix)]
+        {
+            let e = read_bounded(Path::new("/dev/zero"), "config", 100)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("a device"), "{e}");
+            let fifo = dir.path().join("fifo");
+            if std::process::Command::new("mkfifo")
+                .arg(&fifo)
+                .status()
+                .is_ok_and(|s| s.success())
+            {
+                // must return at once, not block on the FIFO
+                let e = read_bounded(&fifo, "config", 100).unwrap_err().to_string();
+                assert!(e.contains("a FIFO"), "{e}");
+            }
+        }
+        std::fs::write(&f, [0xffu8, 0xfe]).unwrap();
+        let e = read_bounded(&f, "config", 100).unwrap_err().to_string();
+        assert!(e.contains("not UTF-8"), "{e}");
+    }
+
+    #[test]
+    fn json_must_be_an_object_and_messages_are_short() {
+        #[derive(serde::Deserialize, Debug)]
+        #[allow(dead_code)]
+        struct S {
+            grid: u32,
+        }
+        assert!(json_object::<S>("{\"grid\": 5}").is_ok());
+        let e = json_object::<S>("[5]").unwrap_err();
+        assert!(e.contains("not an array"), "{e}");
+        let long = format!("{{\"grid\": \"{}\"}}", "x".repeat(5000));
+        let e = json_object::<S>(&long).unwrap_err();
+        assert!(e.chars().count() < 700, "{} chars", e.chars().count());
+    }
+}
