@@ -133,7 +133,7 @@ pub fn check_recorded_hashes(
         .collect();
     if std::env::var("MCQR_RECORD_HASHES").as_deref() == Ok("1") {
         let mut text = format!(
-            "# {command}\n# to check a machine: run the command above, then, inside OUT, `sha256sum --quiet -c` this file\n"
+            "# {command}\n# to check a machine: run the command above, then, inside OUT, `sha256sum --quiet -c` this file (timing records, lock files and figures, whose text depends on the system font, are not listed)\n"
         );
         for (rel, hash) in &got {
             text.push_str(&format!("{hash}  {rel}\n"));
