@@ -19,6 +19,11 @@ pub struct ReportArgs {
     /// also gets a copy of the rows and `config.toml`, so it can be rebuilt in turn.
     #[arg(long, value_name = "OUT")]
     out: Option<PathBuf>,
+    /// The interval rule of every mean and comparison: `quadrature` (the default: each
+    /// factor's part of the variance with its own t quantile) or `satterthwaite` (one ν by
+    /// Satterthwaite's approximation; under-covers with two seeds).
+    #[arg(long, value_name = "RULE", default_value = "quadrature", value_parser = ["quadrature", "satterthwaite"])]
+    interval: String,
 }
 
 /// Runs `mcqr-cli report`.
@@ -27,7 +32,9 @@ pub fn run(args: ReportArgs) -> Result<()> {
         bail!("report {}: not a directory", args.dir.display());
     }
     let out = args.out.unwrap_or_else(|| args.dir.clone());
-    let res = mcqr_exp::report::rebuild(&args.dir, &out)?;
+    let rule = mcqr_exp::stats::Rule::from_name(&args.interval)
+        .ok_or_else(|| anyhow::anyhow!("--interval: `{}` is not a rule (quadrature, satterthwaite)", args.interval))?;
+    let res = mcqr_exp::stats::with_rule(rule, || mcqr_exp::report::rebuild(&args.dir, &out))?;
     let rows: usize = res.main.iter().map(|o| o.rows.len()).sum::<usize>()
         + res
             .sizes

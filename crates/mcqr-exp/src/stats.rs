@@ -12,20 +12,33 @@
 //!
 //! with one observation per cell (two-way ANOVA without replication).
 //!
-//! **Interval for μ** ([`Summary::of_units`]): with the mean squares
+//! **Interval for μ** ([`Summary::of_units`]), from the mean squares
 //! MS_T = S·Σ_t (x̄_t· − x̄)²/(T − 1), MS_S = T·Σ_s (x̄_·s − x̄)²/(S − 1) and
-//! MS_E = Σ (x_ts − x̄_t· − x̄_·s + x̄)²/((T − 1)(S − 1)),
+//! MS_E = Σ (x_ts − x̄_t· − x̄_·s + x̄)²/((T − 1)(S − 1)). The variance of x̄ is
+//! σ²_task/T + σ²_seed/S + σ²_res/(T·S). With no more seeds than tasks (S ≤ T, every run
+//! of the experiment) it is estimated in two parts,
 //!
 //! ```text
-//! V = (max(MS_T, MS_E) + max(MS_S, MS_E) − MS_E) / (T·S),     x̄ ± t_{ν, 0.975} · √V
+//! A = max(MS_T − MS_E, 0)/(T·S)   (σ̂²_task/T, on T − 1 degrees of freedom)
+//! B = MS_S/(T·S)                  (the seed means' variance / S = σ̂²_seed/S + σ̂²_res/(T·S),
+//!                                  on S − 1 degrees of freedom, never truncated)
+//! x̄ ± √(t²_{T−1, 0.975}·A + t²_{S−1, 0.975}·B)
 //! ```
 //!
-//! i.e. V = σ̂²_task/T + σ̂²_seed/S + σ̂²_res/(T·S) with the moment estimates
-//! σ̂²_task = max(MS_T − MS_E, 0)/S, σ̂²_seed = max(MS_S − MS_E, 0)/T, σ̂²_res = MS_E.
-//! ν is Satterthwaite's over the mean squares V actually combines: a component truncated
-//! at zero cancels against MS_E (both truncated: V = MS_E/(T·S), ν = (T − 1)(S − 1); only
-//! the seed one: V = MS_T/(T·S), ν = T − 1; neither:
-//! ν = (MS_T + MS_S − MS_E)² / (MS_T²/(T − 1) + MS_S²/(S − 1) + MS_E²/((T − 1)(S − 1)))).
+//! ([`Rule::Quadrature`], mirrored when S > T). Each part gets the t quantile of its own
+//! degrees of freedom, so a factor measured on few levels (two or three seeds) keeps its
+//! wide quantile whatever its mean square happens to be, and the factor with fewer levels
+//! carries the residual, so the part on few degrees of freedom is never truncated. The ν
+//! a report prints is the effective one, t_ν·√(A + B) = the half-width.
+//!
+//! [`Rule::Satterthwaite`] is the textbook alternative, V = (max(MS_T, MS_E) +
+//! max(MS_S, MS_E) − MS_E)/(T·S) and t_ν·√V with ν by Satterthwaite over the mean squares
+//! V combines (a component truncated at zero cancels against MS_E). It is kept as a named
+//! option of `mcqr-cli report --interval`: with two seeds it under-covers (in this
+//! module's coverage test, 2,000 replicates in each of 48 settings: 0.879 at worst, against
+//! 0.943 at worst and 0.959 on average for the default), because when MS_S falls below MS_E by chance the seed term leaves V and ν
+//! jumps to T − 1, while x̄'s seed error is independent of how close the seed means are.
+//!
 //! With one seed (S = 1) the rule is the one-way interval over the tasks (V = s²/T,
 //! ν = T − 1: the seed effect cannot be separated from μ and is not in the interval), with
 //! one task (T = 1) the one-way interval over the seeds; [`Design`] says which. t
@@ -119,6 +132,98 @@ impl Factor {
     }
 }
 
+/// How the crossed design's interval combines its two factors.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Rule {
+    /// The default: V = A + B with A the task part and B the seed part, the factor with
+    /// fewer levels carrying the residual through its means' variance (never truncated),
+    /// and half-width √(t²_{T−1}·A + t²_{S−1}·B): each part gets the quantile of its own
+    /// degrees of freedom.
+    #[default]
+    Quadrature,
+    /// V = (max(MS_T, MS_E) + max(MS_S, MS_E) − MS_E)/(T·S) and t_ν·√V with ν by
+    /// Satterthwaite over the mean squares V combines. Under-covers with two seeds (a
+    /// seed component truncated at zero takes the seed term out of V and ν up to T − 1).
+    Satterthwaite,
+}
+
+impl Rule {
+    /// `quadrature` or `satterthwaite`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Rule::Quadrature => "quadrature",
+            Rule::Satterthwaite => "satterthwaite",
+        }
+    }
+
+    /// The rule named `name`.
+    pub fn from_name(name: &str) -> Option<Rule> {
+        [Rule::Quadrature, Rule::Satterthwaite]
+            .into_iter()
+            .find(|r| r.name() == name)
+    }
+
+    /// How a report states the rule.
+    pub fn words(self) -> &'static str {
+        match self {
+            Rule::Quadrature => {
+                "crossed two-way random-effects interval, each factor's part with the t quantile of its own degrees of freedom: x̄ ± √(t²_{T−1}·σ̂²_task/T + t²_{S−1}·MS_S/(T·S)), the seeds' part (their means' variance, which holds the residual) never truncated (mirrored when there are more seeds than tasks)"
+            }
+            Rule::Satterthwaite => {
+                "crossed two-way random-effects interval with Satterthwaite's ν: x̄ ± t_ν·√V, V = (max(MS_T, MS_E) + max(MS_S, MS_E) − MS_E)/(T·S)"
+            }
+        }
+    }
+}
+
+thread_local! {
+    static RULE: std::cell::Cell<Rule> = const { std::cell::Cell::new(Rule::Quadrature) };
+}
+
+/// The rule [`Summary::of_units`] applies on this thread.
+pub fn current_rule() -> Rule {
+    RULE.with(|r| r.get())
+}
+
+/// Runs `f` with this thread's intervals computed under `rule`.
+pub fn with_rule<R>(rule: Rule, f: impl FnOnce() -> R) -> R {
+    struct Restore(Rule);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            RULE.with(|r| r.set(self.0));
+        }
+    }
+    let _restore = Restore(RULE.with(|r| r.replace(rule)));
+    f()
+}
+
+/// The ν with t_{ν, 0.975}·√`var` = `half` (so a report can state one ν for an interval
+/// whose parts have their own quantiles), at least `floor`; bisection on log ν.
+fn effective_df(half: f64, var: f64, floor: f64) -> f64 {
+    if !(half > 0.0 && var > 0.0) {
+        return f64::NAN;
+    }
+    let want = half / var.sqrt();
+    let q = |nu: f64| t_quantile(0.5 + LEVEL / 2.0, nu);
+    if q(1e6) >= want {
+        return 1e6;
+    }
+    let (mut lo, mut hi) = (floor.max(1e-3).ln(), 1e6f64.ln());
+    if q(lo.exp()) <= want {
+        return lo.exp();
+    }
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if q(mid.exp()) > want {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (0.5 * (lo + hi)).exp()
+}
+
 /// The variance components of the two-way model (moment estimates, truncated at 0), and
 /// the mean squares they come from (NaN where the design has no such mean square).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -173,6 +278,16 @@ pub struct Summary {
     pub design: Design,
     /// The variance components.
     pub components: Components,
+    /// The two parts of V of the crossed design, (tasks, seeds) ([`Summary::terms`]).
+    #[serde(default = "nan_pair")]
+    pub parts: (f64, f64),
+    /// The rule of the interval.
+    #[serde(default)]
+    pub rule: Rule,
+}
+
+fn nan_pair() -> (f64, f64) {
+    (f64::NAN, f64::NAN)
 }
 
 impl Summary {
@@ -189,6 +304,8 @@ impl Summary {
             var: f64::NAN,
             design: Design::Empty,
             components: Components::none(),
+            parts: nan_pair(),
+            rule: current_rule(),
         }
     }
 
@@ -265,28 +382,6 @@ impl Summary {
             }
         }
         let ms_e = sse / df_e;
-        // The mean squares V combines, with their signs and degrees of freedom: a
-        // component truncated at zero cancels against MS_E.
-        let mut terms: Vec<(f64, f64)> = Vec::with_capacity(3);
-        let (keep_t, keep_s) = (ms_t > ms_e, ms_s > ms_e);
-        if keep_t {
-            terms.push((ms_t, df_t));
-        }
-        if keep_s {
-            terms.push((ms_s, df_s));
-        }
-        match (keep_t, keep_s) {
-            (true, true) => terms.push((-ms_e, df_e)),
-            (false, false) => terms.push((ms_e, df_e)),
-            _ => {}
-        }
-        let sum: f64 = terms.iter().map(|(m, _)| m).sum();
-        out.var = sum / nf;
-        out.df = if terms.len() == 1 {
-            terms[0].1
-        } else {
-            sum * sum / terms.iter().map(|(m, d)| m * m / d).sum::<f64>()
-        };
         out.components = Components {
             task: (ms_t - ms_e).max(0.0) / sf,
             seed: (ms_s - ms_e).max(0.0) / tf,
@@ -295,78 +390,153 @@ impl Summary {
             ms_seed: ms_s,
             ms_residual: ms_e,
         };
-        out.ci95 = t_quantile(0.5 + LEVEL / 2.0, out.df) * out.var.max(0.0).sqrt();
+        out.rule = current_rule();
+        match out.rule {
+            Rule::Quadrature => {
+                // The factor with fewer levels carries the residual through its means'
+                // variance (never truncated); the other factor's component is truncated.
+                let (a, b) = if s <= t {
+                    ((ms_t - ms_e).max(0.0) / nf, ms_s / nf)
+                } else {
+                    (ms_t / nf, (ms_s - ms_e).max(0.0) / nf)
+                };
+                out.parts = (a, b);
+                out.var = a + b;
+                out.ci95 = out.half_width(LEVEL);
+                out.df = effective_df(out.ci95, out.var, df_t.min(df_s));
+            }
+            Rule::Satterthwaite => {
+                // The mean squares V combines, with their signs and degrees of freedom: a
+                // component truncated at zero cancels against MS_E.
+                let mut terms: Vec<(f64, f64)> = Vec::with_capacity(3);
+                let (keep_t, keep_s) = (ms_t > ms_e, ms_s > ms_e);
+                if keep_t {
+                    terms.push((ms_t, df_t));
+                }
+                if keep_s {
+                    terms.push((ms_s, df_s));
+                }
+                match (keep_t, keep_s) {
+                    (true, true) => terms.push((-ms_e, df_e)),
+                    (false, false) => terms.push((ms_e, df_e)),
+                    _ => {}
+                }
+                let sum: f64 = terms.iter().map(|(m, _)| m).sum();
+                out.var = sum / nf;
+                out.df = if terms.len() == 1 {
+                    terms[0].1
+                } else {
+                    sum * sum / terms.iter().map(|(m, d)| m * m / d).sum::<f64>()
+                };
+                let c = &out.components;
+                out.parts = (c.task / tf, c.seed / sf + c.residual / nf);
+                out.ci95 = t_quantile(0.5 + LEVEL / 2.0, out.df) * out.var.max(0.0).sqrt();
+            }
+        }
         out
     }
 
-    /// Half-width of the two-sided interval at `level` (e.g. 1 − 0.05/k), same V and ν.
+    /// Half-width of the two-sided interval at `level` (e.g. 1 − 0.05/k), same parts:
+    /// under [`Rule::Quadrature`] √(t²_{T−1}·A + t²_{S−1}·B), under
+    /// [`Rule::Satterthwaite`] and the one-way designs t_ν·√V.
     pub fn half_width(&self, level: f64) -> f64 {
-        if !self.ci95.is_finite() {
+        if !self.var.is_finite() || self.n < 2 {
             return f64::NAN;
         }
-        t_quantile(0.5 + level / 2.0, self.df) * self.var.max(0.0).sqrt()
+        let p = 0.5 + level / 2.0;
+        if self.design == Design::TwoWay && self.rule == Rule::Quadrature {
+            let (a, b) = self.parts;
+            let qt = t_quantile(p, self.tasks as f64 - 1.0);
+            let qs = t_quantile(p, self.seeds as f64 - 1.0);
+            return (qt * qt * a + qs * qs * b).sqrt();
+        }
+        t_quantile(p, self.df) * self.var.max(0.0).sqrt()
     }
 
-    /// The terms of V: (tasks σ̂²_task/T, seeds σ̂²_seed/S, residual σ̂²_res/(T·S)); the
-    /// one-way designs put all of V on their factor.
-    pub fn terms(&self) -> (f64, f64, f64) {
-        let c = &self.components;
+    /// The two parts of V, (tasks, seeds): under [`Rule::Quadrature`] the task part
+    /// σ̂²_task/T and the seed part MS_S/(T·S) = σ̂²_seed/S + σ̂²_res/(T·S) when there are no
+    /// more seeds than tasks (the mirror otherwise); under [`Rule::Satterthwaite`]
+    /// σ̂²_task/T and σ̂²_seed/S + σ̂²_res/(T·S). The one-way designs put all of V on their
+    /// factor.
+    pub fn terms(&self) -> (f64, f64) {
         match self.design {
-            Design::TwoWay => (
-                c.task / self.tasks as f64,
-                c.seed / self.seeds as f64,
-                c.residual / self.n as f64,
-            ),
-            Design::OverTasks => (self.var, 0.0, 0.0),
-            Design::OverSeeds => (0.0, self.var, 0.0),
-            _ => (f64::NAN, f64::NAN, f64::NAN),
+            Design::TwoWay => self.parts,
+            Design::OverTasks => (self.var, 0.0),
+            Design::OverSeeds => (0.0, self.var),
+            _ => (f64::NAN, f64::NAN),
         }
     }
 
-    /// The factor whose term of V is the largest (none without an interval).
+    /// The factor whose part of the interval is the larger (each part weighted by its t
+    /// quantile squared under [`Rule::Quadrature`]); [`Factor::Residual`] when both
+    /// components are estimated at 0. None without an interval.
     pub fn dominant(&self) -> Option<Factor> {
-        let (a, b, _) = self.terms();
-        if !(a.is_finite() && b.is_finite()) {
+        let (a, b) = self.terms();
+        if !(a.is_finite() && b.is_finite()) || !self.ci95.is_finite() {
             return None;
         }
-        Some(if a == 0.0 && b == 0.0 {
-            Factor::Residual
-        } else if a >= b {
-            Factor::Tasks
+        let c = &self.components;
+        if self.design == Design::TwoWay && c.task == 0.0 && c.seed == 0.0 {
+            return Some(Factor::Residual);
+        }
+        let (wa, wb) = if self.design == Design::TwoWay && self.rule == Rule::Quadrature {
+            let qt = t_quantile(0.975, self.tasks as f64 - 1.0);
+            let qs = t_quantile(0.975, self.seeds as f64 - 1.0);
+            (qt * qt * a, qs * qs * b)
         } else {
-            Factor::Seeds
-        })
+            (a, b)
+        };
+        Some(if wa >= wb { Factor::Tasks } else { Factor::Seeds })
     }
 
     /// The seeds S′ with which the observed mean would make the 95% interval exclude 0,
-    /// the tasks and the other components staying as estimated:
-    /// t²·(σ̂²_task/T + (σ̂²_seed + σ̂²_res/T)/S′) < x̄², i.e.
-    /// S′ = ⌊(σ̂²_seed + σ̂²_res/T) / (x̄²/t² − σ̂²_task/T)⌋ + 1, with t = t_{ν, 0.975} of
-    /// this ν (ν grows with S′, so this errs on the side of more seeds). `None` when the
-    /// interval already excludes 0, without an interval, when x̄ = 0, or when the task
-    /// term alone keeps the interval over 0 (more seeds alone cannot do it).
+    /// the tasks and the variance components staying as estimated: the smallest S′ > S
+    /// whose half-width (same rule, the seed part scaled by S/S′ and its quantile taken at
+    /// S′ − 1 degrees of freedom) falls below |x̄|. `None` when the interval already
+    /// excludes 0, without an interval, when x̄ = 0, or when the task part alone keeps the
+    /// interval over 0 (more seeds alone cannot do it).
     pub fn seeds_needed(&self) -> Option<usize> {
         if !(self.ci95.is_finite() && self.mean != 0.0) || self.ci95 < self.mean.abs() {
             return None;
         }
-        let t = t_quantile(0.5 + LEVEL / 2.0, self.df);
-        let (task_term, per_seed) = match self.design {
-            Design::TwoWay => {
-                let c = &self.components;
-                (
-                    c.task / self.tasks as f64,
-                    c.seed + c.residual / self.tasks as f64,
-                )
-            }
-            Design::OverSeeds => (0.0, self.components.seed),
+        let (a, b) = match self.design {
+            Design::TwoWay => self.terms(),
+            Design::OverSeeds => (0.0, self.var),
             _ => return None,
         };
-        let room = self.mean * self.mean / (t * t) - task_term;
-        if !(room > 0.0 && t.is_finite()) {
+        let s = self.seeds as f64;
+        let per_seed = b * s;
+        let quad = self.rule == Rule::Quadrature || self.design == Design::OverSeeds;
+        let half = |s2: f64| -> f64 {
+            if quad {
+                let qt = if a > 0.0 {
+                    t_quantile(0.975, self.tasks as f64 - 1.0)
+                } else {
+                    0.0
+                };
+                let qs = t_quantile(0.975, s2 - 1.0);
+                (qt * qt * a + qs * qs * per_seed / s2).sqrt()
+            } else {
+                // Satterthwaite: this ν (it grows with S′, so this errs towards more seeds).
+                t_quantile(0.975, self.df) * (a + per_seed / s2).sqrt()
+            }
+        };
+        let target = self.mean.abs();
+        const MAX: f64 = 1e6;
+        if !(half(MAX) < target) {
             return None;
         }
-        let s = (per_seed / room).floor() + 1.0;
-        (s.is_finite() && s < 1e9).then(|| (s as usize).max(self.seeds + 1))
+        // The half-width falls with S′: bisect for the first S′ below the target.
+        let (mut lo, mut hi) = (s, MAX);
+        while hi - lo > 1.0 {
+            let mid = ((lo + hi) / 2.0).floor();
+            if half(mid) < target {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        Some((hi as usize).max(self.seeds + 1))
     }
 
     /// Lower end of the 95% interval (the mean when there is no interval).
@@ -610,10 +780,58 @@ mod tests {
     }
 
     #[test]
-    fn two_way_hand_case() {
+    fn two_way_hand_case_quadrature() {
         // 3 tasks × 2 seeds. Row means 2, 4, 9; column means 4, 6; grand mean 5.
         let x = [[1.0, 3.0], [3.0, 5.0], [8.0, 10.0]];
         let s = Summary::of_units(&grid(3, 2, |i, j| x[i][j]));
+        assert_eq!(s.rule, Rule::Quadrature);
+        // MS_T = 26, MS_S = 6, MS_E = 0: A = 26/6 (tasks), B = 6/6 (seeds, with the
+        // residual); half-width √(t²_2·26/6 + t²_1·6/6).
+        let (a, b) = s.terms();
+        assert!((a - 26.0 / 6.0).abs() < 1e-12 && (b - 1.0).abs() < 1e-12);
+        assert!((s.var - 32.0 / 6.0).abs() < 1e-12);
+        let (q2, q1) = (t_quantile(0.975, 2.0), t_quantile(0.975, 1.0));
+        let h = (q2 * q2 * 26.0 / 6.0 + q1 * q1).sqrt();
+        assert!((s.ci95 - h).abs() < 1e-12);
+        // The printed ν reproduces the half-width, between the two factors' ν.
+        assert!((t_quantile(0.975, s.df) * s.var.sqrt() - h).abs() < 1e-6 * h);
+        assert!(s.df > 1.0 && s.df < 2.0, "{}", s.df);
+        // t²_1·1 = 161 against t²_2·4.3 = 80: the seeds' part is the larger.
+        assert_eq!(s.dominant(), Some(Factor::Seeds));
+        // The Bonferroni half-width uses the same parts at the wider level.
+        let l = bonferroni_level(3);
+        let (q2, q1) = (t_quantile(0.5 + l / 2.0, 2.0), t_quantile(0.5 + l / 2.0, 1.0));
+        assert!((s.half_width(l) - (q2 * q2 * 26.0 / 6.0 + q1 * q1).sqrt()).abs() < 1e-9);
+        // More seeds than tasks: the mirror, the tasks carry the residual.
+        let m = Summary::of_units(&grid(2, 3, |i, j| x[j][i]));
+        let (a, b) = m.terms();
+        assert!((a - 6.0 / 6.0).abs() < 1e-12 && (b - 26.0 / 6.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_seed_mean_square_below_the_residual_keeps_its_part() {
+        // No seed effect (columns identical in mean), tasks and noise: MS_S < MS_E. The
+        // seed part stays MS_S/(T·S) with t_{S−1}; only the task part is truncated.
+        let e = [[0.5, -0.5], [-0.3, 0.3], [0.2, -0.2], [0.1, -0.1]];
+        let cells = grid(4, 2, |i, j| 10.0 * i as f64 + e[i][j]);
+        let s = Summary::of_units(&cells);
+        let c = s.components;
+        assert!(c.ms_seed < c.ms_residual);
+        let (a, b) = s.terms();
+        assert!((a - (c.ms_task - c.ms_residual) / 8.0).abs() < 1e-12);
+        assert!((b - c.ms_seed / 8.0).abs() < 1e-12);
+        let (q3, q1) = (t_quantile(0.975, 3.0), t_quantile(0.975, 1.0));
+        assert!((s.ci95 - (q3 * q3 * a + q1 * q1 * b).sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn two_way_hand_case_satterthwaite() {
+        let x = [[1.0, 3.0], [3.0, 5.0], [8.0, 10.0]];
+        let s = with_rule(Rule::Satterthwaite, || {
+            Summary::of_units(&grid(3, 2, |i, j| x[i][j]))
+        });
+        assert_eq!(s.rule, Rule::Satterthwaite);
+        assert_eq!(current_rule(), Rule::Quadrature, "with_rule restores the rule");
         assert_eq!((s.n, s.tasks, s.seeds, s.design), (6, 3, 2, Design::TwoWay));
         assert!((s.mean - 5.0).abs() < 1e-12);
         // Additive: MS_E = 0; MS_T = 2·(9 + 1 + 16)/2 = 26; MS_S = 3·(1 + 1)/1 = 6.
@@ -629,7 +847,11 @@ mod tests {
     }
 
     #[test]
-    fn a_truncated_component_cancels_against_the_residual() {
+    fn a_truncated_component_cancels_against_the_residual_under_satterthwaite() {
+        with_rule(Rule::Satterthwaite, satterthwaite_truncation);
+    }
+
+    fn satterthwaite_truncation() {
         // No seed effect at all (columns identical in mean), tasks and noise: MS_S < MS_E
         // → V = MS_T/(T·S), ν = T − 1.
         let e = [[0.5, -0.5], [-0.3, 0.3], [0.2, -0.2], [0.1, -0.1]];
@@ -780,7 +1002,7 @@ mod tests {
     }
 
     #[test]
-    fn seeds_needed_follows_the_formula() {
+    fn seeds_needed_is_the_first_seed_count_that_clears_zero() {
         // Seeds dominate: seed effects ±1, tiny task effects, mean 0.6.
         let seed = [1.0, -1.0, 0.5];
         let task = [0.01, -0.01, 0.02, -0.02];
@@ -791,17 +1013,26 @@ mod tests {
         assert_eq!(s.dominant(), Some(Factor::Seeds));
         assert!(s.ci95 > s.mean.abs(), "inconclusive with 3 seeds: {s:?}");
         let need = s.seeds_needed().expect("seeds can do it");
-        let c = s.components;
-        let t = t_quantile(0.975, s.df);
-        let room = s.mean.powi(2) / t.powi(2) - c.task / 4.0;
-        let want = ((c.seed + c.residual / 4.0) / room).floor() as usize + 1;
-        assert_eq!(need, want);
-        // With that many seeds and the same components the interval would exclude 0.
-        let v = c.task / 4.0 + (c.seed + c.residual / 4.0) / need as f64;
-        assert!(t * v.sqrt() < s.mean.abs());
+        // The half-width with S′ seeds: the task part as estimated, the seed part's
+        // variance per seed over S′ with t_{S′−1}.
+        let (a, b) = s.terms();
+        let qt = t_quantile(0.975, 3.0);
+        let half = |s2: usize| {
+            let qs = t_quantile(0.975, s2 as f64 - 1.0);
+            (qt * qt * a + qs * qs * b * 3.0 / s2 as f64).sqrt()
+        };
+        assert!(half(need) < s.mean.abs(), "{need} seeds clear 0");
+        assert!(need == 4 || half(need - 1) >= s.mean.abs(), "{need} is the first");
         // An interval that already excludes 0 needs nothing.
         let clear = Summary::of_units(&grid(4, 3, |i, j| 5.0 + 0.1 * (i + j) as f64));
         assert_eq!(clear.seeds_needed(), None);
+        // Under Satterthwaite's rule, the same question with its own ν.
+        let sat = with_rule(Rule::Satterthwaite, || Summary::of_units(&cells));
+        if let Some(n) = sat.seeds_needed() {
+            let (a, b) = sat.terms();
+            let t = t_quantile(0.975, sat.df);
+            assert!(t * (a + b * 3.0 / n as f64).sqrt() < sat.mean.abs());
+        }
     }
 
     /// One replicate of the crossed model: T × S cells with effects of the given sizes.
@@ -849,42 +1080,40 @@ mod tests {
             (1.0, 1.0, 1.0),
             (2.0, 0.5, 0.5),
             (0.3, 2.0, 0.5),
+            (0.0, 0.5, 1.0),
+            (0.0, 2.0, 1.0),
         ];
         let mut rng = Pcg64::seed_from_u64(0x5eed_c0de);
-        let mut all = Vec::new();
+        let (mut ours_all, mut sat_all) = (Vec::new(), Vec::new());
         let mut report = String::new();
         let mut naive_by = Vec::new();
         for t in [10, 100] {
             for s in [2, 3, 5] {
                 for eff in effects {
-                    let (mut ours, mut naive) = (0usize, 0usize);
+                    let (mut ours, mut sat, mut naive) = (0usize, 0usize, 0usize);
                     for _ in 0..REPS {
                         let cells = replicate(&mut rng, t, s, eff, mu);
-                        let sum = Summary::of_units(&cells);
-                        ours += usize::from((sum.mean - mu).abs() <= sum.ci95);
+                        let q = Summary::of_units(&cells);
+                        ours += usize::from((q.mean - mu).abs() <= q.ci95);
+                        let w = with_rule(Rule::Satterthwaite, || Summary::of_units(&cells));
+                        sat += usize::from((w.mean - mu).abs() <= w.ci95);
                         naive += usize::from(naive_covers(&cells, mu));
                     }
-                    let (c, n) = (ours as f64 / REPS as f64, naive as f64 / REPS as f64);
+                    let r = REPS as f64;
+                    let (c, w, n) = (ours as f64 / r, sat as f64 / r, naive as f64 / r);
                     report.push_str(&format!(
-                        "T={t} S={s} σ={eff:?}: crossed {c:.3}, naive {n:.3}\n"
+                        "T={t} S={s} σ={eff:?}: crossed {c:.3}, satterthwaite {w:.3}, naive {n:.3}\n"
                     ));
-                    all.push(c);
-                    // Two seeds estimate the seed component on one degree of freedom: when
-                    // MS_S happens to fall below MS_E the component is truncated, the seed
-                    // term leaves V and such replicates mostly miss. With a seed effect as
-                    // large as the residual this costs the rule its 90% floor at S = 2 (at
-                    // 20,000 replicates: 0.893 at T = 10 and 0.884 at T = 100 for
-                    // σ = (0, 1, 1) and (1, 1, 1)); from three seeds on it holds everywhere.
-                    let floor = if s == 2 { 0.86 } else { 0.90 };
+                    ours_all.push(c);
+                    sat_all.push(w);
                     assert!(
-                        c >= floor,
+                        c >= 0.90,
                         "crossed coverage {c} at T={t} S={s} {eff:?}\n{report}"
                     );
                     naive_by.push((t, s, eff, n));
                 }
             }
         }
-        println!("{report}");
         // Where the seed effect is as large as the residual and the task effect, the naive
         // interval misses the seed term of the variance: it under-covers, the more so the
         // more tasks there are (its width shrinks with T·S, the seed term only with S).
@@ -902,8 +1131,14 @@ mod tests {
                 );
             }
         }
-        let avg = all.iter().sum::<f64>() / all.len() as f64;
+        let avg = ours_all.iter().sum::<f64>() / ours_all.len() as f64;
+        let min = ours_all.iter().copied().fold(1.0, f64::min);
+        let sat_min = sat_all.iter().copied().fold(1.0, f64::min);
         assert!(avg >= 0.94, "average crossed coverage {avg}\n{report}");
-        println!("{report}average crossed coverage {avg:.4}");
+        // Satterthwaite's ν falls below the floor with two seeds: why it is not the default.
+        assert!(sat_min < 0.90, "satterthwaite's worst setting {sat_min}\n{report}");
+        println!(
+            "{report}crossed (quadrature): worst {min:.4}, average {avg:.4}; satterthwaite: worst {sat_min:.4}"
+        );
     }
 }

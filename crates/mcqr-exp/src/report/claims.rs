@@ -377,7 +377,10 @@ pub fn judge(res: &Results) -> Vec<Claim> {
 
 /// How a report states the rule behind the verdicts.
 pub fn rule_text() -> String {
-    "Each comparison is a paired difference a − b per (test task, seed) cell, with the crossed two-way random-effects interval: μ̂ ± t_ν·√V, V = (max(MS_T, MS_E) + max(MS_S, MS_E) − MS_E)/(T·S), ν by Satterthwaite over the mean squares V combines (one seed: the one-way interval over tasks; one task: over seeds). A claim of k comparisons is *supported* when every comparison's 95% interval excludes 0 the claimed way, *contradicted* when some comparison's Bonferroni interval (level 1 − 0.05/k) excludes 0 the other way, *inconclusive* otherwise. Each line shows μ̂, the 95% interval, the Bonferroni interval, T × S, ν and the factor whose term dominates V (σ̂²_task/T against σ̂²_seed/S). Where seeds dominate an inconclusive comparison whose μ̂ points the claimed way, it gives the seeds S′ with which that μ̂ would clear 0, the other components as estimated: S′ = ⌊(σ̂²_seed + σ̂²_res/T) / (μ̂²/t² − σ̂²_task/T)⌋ + 1, t = t_{ν, 0.975}.".into()
+    format!(
+        "Each comparison is a paired difference a − b per (test task, seed) cell, with the {} (one seed: the one-way interval over tasks; one task: over seeds). A claim of k comparisons is *supported* when every comparison's 95% interval excludes 0 the claimed way, *contradicted* when some comparison's Bonferroni interval (level 1 − 0.05/k) excludes 0 the other way, *inconclusive* otherwise. Each line shows μ̂, the 95% interval, the Bonferroni interval, T × S, ν (the effective ν of the interval: t_ν·√V equals its half-width) and the factor whose part of the interval dominates (tasks: σ̂²_task/T; seeds: the seed means' variance over S). Where seeds dominate an inconclusive comparison whose μ̂ points the claimed way, it gives the smallest number of seeds S′ with which that μ̂ would clear 0 under the same rule, the task part and the variance per seed as estimated.",
+        crate::stats::current_rule().words()
+    )
 }
 
 /// Whether μ̂ points the way the comparison claims.

@@ -569,7 +569,7 @@ mod tests {
             point(
                 "M-CTDE-CQR",
                 1000.0,
-                &[(3.3, 8.0), (5.31, 4.1), (4.3, 6.1), (6.31, 2.0)],
+                &[(3.3, 8.0), (5.31, 4.0), (4.3, 6.1), (6.31, 2.05)],
             ),
             // Without MAML power rises; AoI is unchanged at one λ in between.
             point(
@@ -601,7 +601,7 @@ mod tests {
             "{t}"
         );
         assert!(
-            maml.contains("power changes by -0.95 ± 0.64 dBm (95% CI excludes 0)"),
+            maml.contains("power changes by -0.96 ± 0.48 dBm (95% CI excludes 0)"),
             "{t}"
         );
         assert!(

@@ -170,7 +170,9 @@ pub fn render(out: &Path, res: &Results) -> Result<()> {
     )?;
     writeln!(
         r,
-        "- Statistics: a cell is one (test task, seed) evaluation, and the cells are crossed (every seed fine-tunes on the same test tasks, every task of a seed starts from the same θ), so every mean ± 95% interval — Table I, the curve bands, the claims, the ablation — is the crossed two-way random-effects interval over tasks × seeds (Satterthwaite ν; with one seed the one-way interval over tasks, which leaves the seed effect out). Claims compare algorithms on their **paired** differences over the shared cells (rule and formulas with the claims below). Every number here is recomputed from [`rows.csv`](rows.csv) and [`evals.json`](evals.json) by `mcqr-cli report DIR`.\n"
+        "- Statistics: a cell is one (test task, seed) evaluation, and the cells are crossed (every seed fine-tunes on the same test tasks, every task of a seed starts from the same θ), so every mean ± 95% interval — Table I, the curve bands, the claims, the ablation — is the {} over tasks × seeds (rule `{}`; with one seed the one-way interval over tasks, which leaves the seed effect out). Claims compare algorithms on their **paired** differences over the shared cells (rule and formulas with the claims below). Every number here is recomputed from [`rows.csv`](rows.csv) and [`evals.json`](evals.json) by `mcqr-cli report DIR`.\n",
+        crate::stats::current_rule().words(),
+        crate::stats::current_rule().name()
     )?;
     if p.name != "paper" {
         writeln!(

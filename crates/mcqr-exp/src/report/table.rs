@@ -109,12 +109,13 @@ pub fn body(res: &Results) -> String {
 pub fn markdown(res: &Results) -> String {
     let p = &res.config;
     format!(
-        "# Table I (`{}`)\n\n{} unseen test tasks × {} episodes, after {} fine-tune epochs; mean ± 95% interval over the test task × seed evaluations ({} seed(s)) by the crossed two-way random-effects rule (Satterthwaite ν; with one seed, the one-way interval over tasks); returns ÷ 1000 as in the paper; CVaR at α = 15%. *Paper* columns: the published Table I (only four algorithms listed there).\n\n{}",
+        "# Table I (`{}`)\n\n{} unseen test tasks × {} episodes, after {} fine-tune epochs; mean ± 95% interval over the test task × seed evaluations ({} seed(s)) by the crossed two-way random-effects rule `{}` (with one seed, the one-way interval over tasks); returns ÷ 1000 as in the paper; CVaR at α = 15%. *Paper* columns: the published Table I (only four algorithms listed there).\n\n{}",
         p.name,
         p.data.test_tasks,
         p.meta_test.episodes,
         p.meta_test.table_epoch,
         p.meta_test.seeds,
+        crate::stats::current_rule().name(),
         body(res)
     )
 }
