@@ -6,7 +6,7 @@ The PyTorch step is the same computation as `cqr_learn::Learner::train_step` for
 
 - 2 agents, each an MLP 12 -> 256 -> 256 -> 55*8 (ReLU), output viewed as (B, N=8, A=55);
   a Polyak target copy per agent; batch B = 64;
-- loss = QR + alpha * sum_i conservative_i (SPEC 4, loss convention `paper`, the Rust default):
+- loss = QR + alpha * sum_i conservative_i (design §4, loss convention `paper`, the Rust default):
   VDN sums of the data-action quantiles, targets r + gamma (1 - d) sum_i Zhat^i(o', a*^i) with
   a*^i = argmax of the target mean, quantile Huber (kappa = 1) weighted by tau of the *predicted*
   quantile, (1/N^2) mean_b sum_j sum_j';

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Throughput of the Python package `mcqr_env` (issue 7 performance targets).
+"""Throughput of the Python package `mcqr_env` (its performance targets).
 
     python bench/python_env_bench.py [--quick]
 

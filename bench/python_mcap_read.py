@@ -1,5 +1,5 @@
 """Python read speed of an M-CQR dataset with the PyPI `mcap` + `mcap-protobuf-support`
-packages (issue 4 budget: 1 M transitions in ≤ 3 s).
+packages (budget: 1 M transitions in ≤ 3 s).
 
     python bench/python_mcap_read.py [FILE.mcap]
 

@@ -1,4 +1,4 @@
-//! Dataset I/O (issue 4): write and read one MCAP dataset of 1 M transitions of the paper
+//! Dataset I/O: write and read one MCAP dataset of 1 M transitions of the paper
 //! preset (2 UAVs, obs_dim 12; 500 k support + 500 k query rows, one message per episode).
 //! Budget: each ≤ 2 s.
 //!

@@ -4,7 +4,7 @@
     python examples/python/baselines.py [--tasks 5] [--episodes 100] [--seed 0]
 
 For each of `--tasks` tasks drawn from the paper's distribution, runs both baselines
-for `--episodes` episodes and prints the SPEC §2 metrics (normalized return, CVaR 15%,
+for `--episodes` episodes and prints the design §2 metrics (normalized return, CVaR 15%,
 AoI, power in dBm, violation rate), then the mean and spread over tasks. Also shows the
 same det numbers computed by stepping a BatchEnv by hand with a numpy policy.
 """

@@ -10,7 +10,7 @@ in the paper's naming).
 a small eps-det:0.3 collection is made in a temporary directory. For every scored
 (test task, seed) job — the jobs `mcqr-cli eval` runs, with the same train seed — a
 Q-network per UAV, obs → 256 → 256 → A (ReLU), is trained from scratch on that task's
-support + query transitions (`mcqr_env.load_dataset`) with the CQL loss (SPEC §4):
+support + query transitions (`mcqr_env.load_dataset`) with the CQL loss (design §4):
 
     ½·mean (r + γ(1−d)·max_a′ Q̂(o′, a′) − Q(o, a))² + α·mean[logsumexp_ã Q(o, ã) − Q(o, a)]
 

@@ -8,7 +8,7 @@
 //!   (whole-support inner step of each task, one query minibatch): the tasks' query splits are
 //!   cut to 64 rows so that an epoch is one step. A full epoch is ⌈3000/64⌉ = 47 such steps.
 //!
-//! Issue 5 requires fd-hvp ≤ 2.5× first-order. The 100-epoch paper meta-train (whole-set) is
+//! The target is fd-hvp ≤ 2.5× first-order. The 100-epoch paper meta-train (whole-set) is
 //! timed by `MCQR_BENCH_FULL=1 cargo bench -p cqr-learn --bench meta_epoch` (one run,
 //! printed). `MCQR_BENCH_CLOCK=cpu` measures the bench thread's CPU time instead of wall
 //! time. Quick run: `… --bench meta_epoch -- --sample-size 10`.

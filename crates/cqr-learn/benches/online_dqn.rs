@@ -1,6 +1,6 @@
 //! `cargo bench -p cqr-learn --bench online_dqn`
 //!
-//! The online DQN behaviour of SPEC §3 (the `dqn` collection of every dataset task), at the
+//! The online DQN behaviour of design §3 (the `dqn` collection of every dataset task), at the
 //! paper's settings: two UAVs, each an MLP 14 → 256 → 256 → 55 over the global state, one
 //! ε-greedy action and one gradient step on a replay minibatch of 32 per UAV per
 //! environment step.

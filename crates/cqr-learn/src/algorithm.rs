@@ -110,7 +110,7 @@ impl Algorithm {
         }
     }
 
-    /// Number of quantiles of its network: 8 for the CQR family, 1 otherwise (SPEC §4).
+    /// Number of quantiles of its network: 8 for the CQR family, 1 otherwise (design §4).
     pub fn default_quantiles(self) -> usize {
         if self.loss_kind().is_distributional() {
             8

@@ -1,5 +1,5 @@
 //! The crate's error type: every fallible entry point returns [`Result`], and every message
-//! names the offending field, the value it got and what is allowed (SPEC §7).
+//! names the offending field, the value it got and what is allowed (design §7).
 
 use std::path::PathBuf;
 

@@ -20,7 +20,7 @@
 //! # Paper equations → items
 //!
 //! Doc comments cite the paper's equations by their LaTeX label (its printed numbers shift
-//! between versions). Where the SPEC fixes a reading, the item says which.
+//! between versions). Where docs/design.md fixes a reading, the item says which.
 //!
 //! | label | what | implemented by |
 //! |---|---|---|

@@ -1,4 +1,4 @@
-//! The online behaviour policy of SPEC §3: independent DQN per UAV on the global state,
+//! The online behaviour policy of design §3: independent DQN per UAV on the global state,
 //! trained online, whose experience in a window of steps becomes the offline dataset.
 //!
 //! As the authors' `Online/DQN_Online.py`: each UAV has its own Q-network over the *global*
@@ -11,7 +11,7 @@
 //! 25,000–28,000 as the query set (their "final 10 %").
 //!
 //! Where we differ: the recorded rows hold each UAV's *observation* (own cell + AoIs, the
-//! offline learners' input) and the step info of SPEC §1, rather than the global state; the
+//! offline learners' input) and the step info of design §1, rather than the global state; the
 //! joint transition is stored once and each UAV samples its own minibatch from it, which is
 //! what the authors' identical per-UAV buffers amount to.
 
@@ -31,7 +31,7 @@ use crate::policy::{Policy, Risk};
 use crate::qnet::{AgentNets, QNetConfig};
 use crate::trainer::{Learner, LearnerConfig};
 
-/// Settings of the online DQN behaviour trainer. [`Default`] is SPEC §3 (the authors').
+/// Settings of the online DQN behaviour trainer. [`Default`] is design §3 (the authors').
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OnlineDqnConfig {
     /// Episodes to run.

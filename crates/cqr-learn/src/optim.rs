@@ -13,7 +13,7 @@ use crate::loss::Mixer;
 use crate::qnet::{AgentNets, QNet};
 use crate::simd::simd_dispatch;
 
-/// Settings of [`Optimiser`]. Defaults are SPEC §4's (the authors' PyTorch settings).
+/// Settings of [`Optimiser`]. Defaults are design §4's (the authors' PyTorch settings).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OptimConfig {
     /// Adam learning rate.
@@ -638,7 +638,7 @@ impl ModuleMapper for Polyak {
     }
 }
 
-/// Soft target update `θ̂ ← (1 − τ) θ̂ + τ θ` (SPEC §4: τ = 1e-3 after every gradient step).
+/// Soft target update `θ̂ ← (1 − τ) θ̂ + τ θ` (design §4: τ = 1e-3 after every gradient step).
 /// `target` is typically on the plain device and `online` on the autodiff one; the result
 /// stays where `target` was. Errors if the two do not have the same shape.
 pub fn polyak_update(target: AgentNets, online: &AgentNets, tau: f64) -> Result<AgentNets> {

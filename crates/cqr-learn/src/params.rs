@@ -15,7 +15,7 @@ use crate::qnet::AgentNets;
 /// `v` is keyed by parameter id (a gradient, or any direction built like one); parameters
 /// missing from `v` are copied unchanged. The result is computed without autodiff, so
 /// nothing is differentiated *through* it (burn's autodiff is first order; second-order
-/// MAML uses finite-difference Hessian-vector products instead, SPEC §4.1).
+/// MAML uses finite-difference Hessian-vector products instead, design §4.1).
 ///
 /// `theta + (−η₁)·∇L_s(θ)` is one inner SGD step; `theta + (±ε)·v` the two probes of a
 /// central difference.

@@ -1,5 +1,5 @@
 //! The per-agent Q-network: an MLP from one agent's observation to `N` quantiles of the
-//! return of each of its `A` actions (SPEC §4).
+//! return of each of its `A` actions (design §4).
 
 use burn::module::{Param, ParamId};
 use burn::nn::Linear;

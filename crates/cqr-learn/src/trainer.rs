@@ -44,7 +44,7 @@ impl AdamScope {
     }
 }
 
-/// Everything an offline learner needs. [`LearnerConfig::paper`] gives SPEC §4's settings.
+/// Everything an offline learner needs. [`LearnerConfig::paper`] gives design §4's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LearnerConfig {
     /// The algorithm (fixes loss kind and mixer; a meta algorithm trains its base loss here).
@@ -71,7 +71,7 @@ pub struct LearnerConfig {
 }
 
 impl LearnerConfig {
-    /// SPEC §4: paper network (256-256, N = 8 for CQR, 1 otherwise), γ = 0.99, α = 1,
+    /// design §4: paper network (256-256, N = 8 for CQR, 1 otherwise), γ = 0.99, α = 1,
     /// κ = 1, Adam 1e-4, global clip 1.0, τ = 1e-3, batch 64.
     pub fn paper(algorithm: Algorithm, agents: usize, obs_dim: usize, num_actions: usize) -> Self {
         let base = algorithm.base();

@@ -1,4 +1,4 @@
-//! Issue 5: MAML over the offline losses — the meta-gradient against finite differences of
+//! MAML over the offline losses — the meta-gradient against finite differences of
 //! the MAML objective, its dependence on η₁, determinism, resume, and a task family whose
 //! best initialisation is known.
 
@@ -707,7 +707,7 @@ fn divergence_stops_the_run_with_an_error_and_a_status() {
     assert_eq!((s.state, s.epoch, s.epochs), (RunState::Finished, 4, 4));
 }
 
-/// Issue 15: the optimiser state and the metrics history carry checksums in the saved
+/// The optimiser state and the metrics history carry checksums in the saved
 /// state, so a flipped byte in `optim.bin` or a truncated `metrics.jsonl` is refused on
 /// resume instead of resuming silently.
 #[test]

@@ -1,4 +1,4 @@
-//! The online DQN behaviour trainer (SPEC §3) on a shortened environment.
+//! The online DQN behaviour trainer (design §3) on a shortened environment.
 
 use cqr_learn::{OnlineDqnConfig, record_behaviour, train_behaviour};
 use uav_env::{EnvConfig, TaskDistribution};

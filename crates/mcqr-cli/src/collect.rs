@@ -2,7 +2,7 @@
 //! ([`mcqr_exp::collect`]).
 //!
 //! Writes `OUT/train/train-NNN.mcap`, `OUT/test/test-NNN.mcap` (one self-describing MCAP
-//! file per task, SPEC §3) and, last, `OUT/tasks.json`: the manifest.
+//! file per task, design §3) and, last, `OUT/tasks.json`: the manifest.
 
 use crate::out::outln;
 use std::io::Write;

@@ -1,4 +1,4 @@
-//! `mcqr-cli eval`: meta-test evaluation (SPEC §5, [`mcqr_exp::meta_test`]).
+//! `mcqr-cli eval`: meta-test evaluation (design §5, [`mcqr_exp::meta_test`]).
 
 use crate::out::{errln, out, outln};
 use std::path::PathBuf;
@@ -54,7 +54,7 @@ pub struct EvalArgs {
     /// Use only the first N transitions of each task's fine-tune data (support + query).
     #[arg(long, value_name = "N")]
     max_rows: Option<usize>,
-    /// CVaR level α of the returns (SPEC §2: 0.15).
+    /// CVaR level α of the returns (design §2: 0.15).
     #[arg(long, value_name = "α", default_value_t = 0.15)]
     alpha: f64,
     /// Hidden layer widths of randomly initialised networks, comma-separated (paper:

@@ -46,7 +46,7 @@ enum Command {
     Reproduce(reproduce::ReproduceArgs),
     /// Rebuilds a reproduction's table, claims, figures and report from its rows alone.
     Report(report::ReportArgs),
-    /// Single-factor ablation of the claims at quick scale (SPEC §5.2).
+    /// Single-factor ablation of the claims at quick scale (design §5.2).
     Ablation(ablation::AblationArgs),
     /// The reproduction as a graph of deterministic jobs: writes `DIR/plan.json`.
     Plan(plan::PlanArgs),

@@ -1,4 +1,4 @@
-//! `mcqr-cli meta-train`: MAML over the offline loss of a meta algorithm (SPEC §4.1) on the
+//! `mcqr-cli meta-train`: MAML over the offline loss of a meta algorithm (design §4.1) on the
 //! train tasks of a collection, into a run directory (resolved config, `last.ckpt`,
 //! `best.ckpt`, `metrics.jsonl`, resumable state; see `cqr_learn::maml::run`).
 
@@ -105,7 +105,7 @@ pub fn check_batch(batch: usize, tasks: &[TaskData]) -> Result<()> {
     Ok(())
 }
 
-/// The loss settings `train` and `meta-train` share (SPEC §4).
+/// The loss settings `train` and `meta-train` share (design §4).
 #[derive(Debug, Args)]
 pub struct LossArgs {
     /// Quantile-loss convention: paper (the paper's equations), dabney or authors.

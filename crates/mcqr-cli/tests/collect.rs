@@ -1,4 +1,4 @@
-//! Issue 4: `mcqr-cli collect` and `mcqr-cli dataset info` end to end, from the binary.
+//! `mcqr-cli collect` and `mcqr-cli dataset info` end to end, from the binary.
 
 use std::path::Path;
 mod common;
@@ -252,7 +252,7 @@ fn bad_flags_name_the_flag_and_the_allowed_values() {
     assert!(e.contains("not an MCAP file"), "{e}");
 }
 
-/// Issue 15: a collection killed midway (some task files written, no manifest) is
+/// A collection killed midway (some task files written, no manifest) is
 /// completed by `--resume`, byte-identical to an uninterrupted run; a task file of other
 /// settings is collected again.
 #[test]
@@ -287,7 +287,7 @@ fn resume_completes_an_interrupted_collection_byte_for_byte() {
     assert_eq!(files(&part), want);
 }
 
-/// Issue 15: two collects into one --out cannot both write: the second one is refused
+/// Two collects into one --out cannot both write: the second one is refused
 /// while the first holds the directory's lock.
 #[test]
 fn a_second_collect_into_a_locked_directory_is_refused() {
@@ -309,7 +309,7 @@ fn a_second_collect_into_a_locked_directory_is_refused() {
     ok(&collect_args(out.to_str().unwrap(), &cfg, "1"));
 }
 
-/// Issue 15: clear messages and bounded sizes. A seed out of u64's range names the range;
+/// Clear messages and bounded sizes. A seed out of u64's range names the range;
 /// a task count past the bound is refused before anything is allocated (even with
 /// --dry-run); --dry-run shows the memory estimate; a closed pipe ends the listing quietly.
 #[test]

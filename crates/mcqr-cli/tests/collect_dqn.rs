@@ -1,4 +1,4 @@
-//! Issue 4: the `dqn` behaviour of `mcqr-cli collect` (cqr-learn's online DQN, SPEC §3).
+//! The `dqn` behaviour of `mcqr-cli collect` (cqr-learn's online DQN, design §3).
 
 use std::process::Command;
 use std::time::Instant;

@@ -1,4 +1,4 @@
-//! Issue 14: every run from a config file. `reproduce --print-config` shows the paper's
+//! Every run from a config file. `reproduce --print-config` shows the paper's
 //! experiment as the default, `--config` drives the stages, and a bad file is one clear
 //! error naming the key, before anything is written.
 

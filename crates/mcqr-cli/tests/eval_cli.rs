@@ -1,4 +1,4 @@
-//! Issue 6: `mcqr-cli eval` from the binary: outputs, independence of the thread count,
+//! `mcqr-cli eval` from the binary: outputs, independence of the thread count,
 //! the baselines' path, `--record` MCAP rollouts, and clear errors on bad flags.
 
 use std::path::Path;
@@ -185,7 +185,7 @@ fn bad_flags_are_named() {
     assert!(e.contains("tiny, quick, medium, paper"), "{e}");
 }
 
-/// Issue 15: `eval --out` and `--record` never overwrite silently, and `--record` never
+/// `eval --out` and `--record` never overwrite silently, and `--record` never
 /// writes over something that is not a regular file.
 #[test]
 fn eval_refuses_to_overwrite_without_force() {

@@ -1,4 +1,4 @@
-//! Issue 15, "runs you can trust": fault injection at tiny scale. Every long command is
+//! fault injection at tiny scale. Every long command is
 //! killed with SIGKILL at seeded random points and then resumed or rerun; the result must be
 //! byte-identical to an uninterrupted run. Damaged collections are refused naming the file,
 //! two collects cannot write into one directory, and the temporary files a killed writer
@@ -325,7 +325,7 @@ fn killed_reproduce_reruns_byte_identical_and_reuse_changes_nothing() {
     let want = tree(&full, &reproduce_files);
     assert!(want.len() > 40, "{} files", want.len());
 
-    // Issue 15 item 5: a rerun reuses every job (the report's too: its inputs are the
+    // A rerun reuses every job (the report's too: its inputs are the
     // same bytes) and changes nothing.
     let o = ok(&strs(&reproduce_args(&full)));
     assert!(o.contains("0 stage(s) ran, 58 reused"), "{o}");

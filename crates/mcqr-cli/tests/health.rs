@@ -1,4 +1,4 @@
-//! Issue 15 item 2: the health of a run directory from the CLI. A diverging run stops with
+//! The health of a run directory from the CLI. A diverging run stops with
 //! an error naming the epoch and the setting to lower, and says `diverged` in
 //! `status.json`; `--epochs 0` is refused before anything is written; a resume can extend
 //! a run but not shorten it, and not continue it on other data; `eval --init` of an
@@ -172,7 +172,7 @@ fn a_resume_cannot_shorten_a_run_or_change_its_data() {
     }
 }
 
-/// Issue 15 item 4: sizes are bounded before anything is allocated, and a batch larger
+/// Sizes are bounded before anything is allocated, and a batch larger
 /// than the data is refused instead of silently cut.
 #[test]
 fn sizes_are_bounded_and_never_clamped() {

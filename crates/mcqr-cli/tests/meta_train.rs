@@ -1,4 +1,4 @@
-//! Issue 5: `mcqr-cli meta-train` and `mcqr-cli train` end to end, from the binary, on a
+//! `mcqr-cli meta-train` and `mcqr-cli train` end to end, from the binary, on a
 //! tiny collection.
 
 use std::path::Path;

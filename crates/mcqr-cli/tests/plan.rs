@@ -1,4 +1,4 @@
-//! Issue 13: the reproduction as a plan of deterministic jobs. The tiny preset run job by
+//! The reproduction as a plan of deterministic jobs. The tiny preset run job by
 //! job (`mcqr-cli job`) in a seeded random order the dependencies allow gives the bytes of
 //! `mcqr-cli reproduce`; a job killed mid-way and run again gives the bytes of an
 //! uninterrupted one; bad input (unknown id, a plan of another version or config, a job

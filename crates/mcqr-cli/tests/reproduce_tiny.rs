@@ -1,4 +1,4 @@
-//! Issue 6: `mcqr-cli reproduce --preset tiny` end to end from the binary: every output
+//! `mcqr-cli reproduce --preset tiny` end to end from the binary: every output
 //! exists and parses, figures are valid PNG / SVG, and a re-run reuses finished stages.
 //! Also the Fig. 2c λ sweep: its datasets are the test layouts with λ replaced, its
 //! numbers parse, and its stages are reused like the others.
@@ -154,7 +154,7 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
     let t = check_csv(&out.join("table1.csv"));
     let labels: Vec<&str> = t[1..].iter().map(|r| r[0].as_str()).collect();
     assert_eq!(&labels[..ALGOS.len()], ALGOS);
-    // The risk-averse rows of the CQR learners (SPEC §5.1).
+    // The risk-averse rows of the CQR learners (design §5.1).
     assert_eq!(
         &labels[ALGOS.len()..],
         [
@@ -275,7 +275,7 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
     ] {
         assert!(report.contains(claim), "report lacks the claim {claim:?}");
     }
-    // Only the three verdict words of SPEC §5.1.
+    // Only the three verdict words of design §5.1.
     for word in ["partly", "point estimates only", "not supported", "**seen"] {
         assert!(!report.contains(word), "report uses {word:?}");
     }
@@ -310,7 +310,7 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
     // The report rebuilt from the rows alone, into another directory: the same bytes.
     rebuild_from_rows(&out, &dir.path().join("rebuilt"));
 
-    // A re-run reuses every job (issue 13: the report's too, its inputs being the same
+    // A re-run reuses every job (the report's too, its inputs being the same
     // bytes): markers untouched.
     let before = stage_markers(&out);
     assert!(before.len() >= 50, "{} markers", before.len());
@@ -326,7 +326,7 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
     let second = reproduce(&out);
     assert!(second.contains(": 0 stage(s) ran"), "{second}");
     assert_eq!(stage_markers(&out), before);
-    // Issue 15: reuse gives byte-identical outputs (the first run went on from the
+    // Reuse gives byte-identical outputs (the first run went on from the
     // stored rows too).
     for (f, t) in ["table1.csv", "fig2c_lambda.csv", "claims.json"]
         .iter()

@@ -1,4 +1,4 @@
-//! The ablation of SPEC §5.2: what each claim needs.
+//! The ablation of design §5.2: what each claim needs.
 //!
 //! The base configuration (by default `quick` with Table I only: no Fig. 2 sweeps, the
 //! curves evaluated at epoch 0 and the table epoch) is run once as it is and once per
@@ -352,7 +352,7 @@ pub fn markdown(
     skipped: &[String],
 ) -> String {
     let mut s = format!(
-        "# Ablation: what each claim needs (SPEC §5.2)\n\nBase: `{}` ({} train / {} test tasks, {} + {} transitions of `{}`, {} episodes, {} seed(s), Table I at epoch {}). Each row changes one factor of the base. Cells: the verdict and each comparison's paired difference ± 95% interval (crossed tasks × seeds) over the (test task, seed) cells, with its ν.\n\n",
+        "# Ablation: what each claim needs (design §5.2)\n\nBase: `{}` ({} train / {} test tasks, {} + {} transitions of `{}`, {} episodes, {} seed(s), Table I at epoch {}). Each row changes one factor of the base. Cells: the verdict and each comparison's paired difference ± 95% interval (crossed tasks × seeds) over the (test task, seed) cells, with its ν.\n\n",
         base.name,
         base.data.train_tasks,
         base.data.test_tasks,

@@ -1,7 +1,7 @@
 //! `mcqr-cli collect`: offline datasets for a set of train and test tasks.
 //!
 //! Writes `OUT/train/train-NNN.mcap`, `OUT/test/test-NNN.mcap` (one self-describing MCAP
-//! file per task, SPEC §3) and, last, `OUT/tasks.json`: the manifest with the resolved
+//! file per task, design §3) and, last, `OUT/tasks.json`: the manifest with the resolved
 //! settings, every task and its file, so a collection can be repeated (`--tasks-file
 //! OUT/tasks.json`) and a missing manifest means an incomplete collection.
 
@@ -123,7 +123,7 @@ pub struct CollectSettings {
 }
 
 impl CollectSettings {
-    /// SPEC §3 defaults with `behaviour`: 3,000 + 3,000 transitions, 300 DQN episodes,
+    /// design §3 defaults with `behaviour`: 3,000 + 3,000 transitions, 300 DQN episodes,
     /// sampled tasks, seed 0, all cores.
     pub fn new(behaviour: Behaviour) -> Self {
         Self {
@@ -482,7 +482,7 @@ fn collect_one(plan: &CollectPlan, e: &TaskEntry, on_episode: &dyn Fn(usize)) ->
     Ok(ds)
 }
 
-/// The online DQN settings of the flags: SPEC §3 defaults, `--dqn-episodes`, and kept
+/// The online DQN settings of the flags: design §3 defaults, `--dqn-episodes`, and kept
 /// windows of `--support` + `--query` rows from `--dqn-keep-from`. The per-task seed is
 /// filled in per task.
 fn dqn_settings(
@@ -517,7 +517,7 @@ fn dqn_settings(
     Ok(cfg)
 }
 
-/// The paper's online DQN behaviour (SPEC §3): trains per-UAV DQNs online on the task and
+/// The paper's online DQN behaviour (design §3): trains per-UAV DQNs online on the task and
 /// keeps the configured windows of their experience.
 fn dqn_dataset(
     plan: &CollectPlan,

@@ -3,7 +3,7 @@
 //! The named presets are such files, embedded in the binary (`presets/*.toml`): `tiny` (CI
 //! smoke test, seconds; cheap `eps-det` data), `quick` (the default: the paper's experiment
 //! at reduced scale), `medium` (the paper's data sizes, episodes and seeds on 10 test tasks)
-//! and `paper` (SPEC §5). `reproduce --config FILE.toml` reads any of their fields; a key
+//! and `paper` (design §5). `reproduce --config FILE.toml` reads any of their fields; a key
 //! that does not exist, a value of the wrong type or out of range is an error naming the key
 //! and what is allowed. Every deviation from the paper is one of these named settings, and
 //! the run directory keeps the resolved file (`config.toml`). The settings in which the
@@ -70,7 +70,7 @@ pub struct ExperimentConfig {
     pub figures: FigureSettings,
 }
 
-/// The datasets (SPEC §3).
+/// The datasets (design §3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DataConfig {
@@ -107,7 +107,7 @@ fn default_dqn_episodes() -> usize {
     300
 }
 
-/// The learner: networks and loss (SPEC §4).
+/// The learner: networks and loss (design §4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LearnerSettings {
@@ -128,7 +128,7 @@ fn one() -> f64 {
     1.0
 }
 
-/// Meta-training (SPEC §4.1).
+/// Meta-training (design §4.1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MetaSettings {
@@ -150,7 +150,7 @@ pub struct MetaSettings {
     pub outer_loss: OuterLoss,
 }
 
-/// The meta-test protocol (SPEC §5).
+/// The meta-test protocol (design §5).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MetaTestSettings {
@@ -165,7 +165,7 @@ pub struct MetaTestSettings {
     /// Acting rule of the main rows: `mean` (the paper's) or `cvar:β`.
     #[serde(default = "default_acting")]
     pub acting: String,
-    /// β of the extra risk-averse rows of the CQR learners (SPEC §5.1); absent: none.
+    /// β of the extra risk-averse rows of the CQR learners (design §5.1); absent: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cvar_rows_beta: Option<f64>,
     /// Evaluate the curves only at these fine-tune epochs (besides 0 and the table epoch);

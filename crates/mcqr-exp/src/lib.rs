@@ -7,11 +7,11 @@
 //! | meta-train (MAML over the offline loss) | [`pipeline`] (stage 2, on [`cqr_learn::meta_train`]) |
 //! | meta-test: fine-tune on unseen tasks, greedy episodes | [`meta_test`], [`finetune`] |
 //! | the paper as written or the authors' code as run | [`profile`] |
-//! | statistics and verdicts (SPEC §5.1) | [`stats`] |
+//! | statistics and verdicts (design §5.1) | [`stats`] |
 //! | Table I, claims, figures, report | [`report`] |
 //! | the staged, resumable reproduction | [`pipeline`] |
 //! | the reproduction as a plan of deterministic jobs (`plan.json`) | [`plan`] |
-//! | single-factor ablation of the claims (SPEC §5.2) | [`ablation`] |
+//! | single-factor ablation of the claims (design §5.2) | [`ablation`] |
 //!
 //! The library never prints: progress goes through [`hooks::Progress`], which the CLI
 //! implements with progress bars. Every file goes through one atomic write

@@ -1,4 +1,4 @@
-//! Meta-test (SPEC §5): fine-tune on unseen test tasks, then greedy episodes.
+//! Meta-test (design §5): fine-tune on unseen test tasks, then greedy episodes.
 //!
 //! For every test task of a collection (`DIR/tasks.json`, `DIR/test/*.mcap`) and every
 //! seed: start from the meta-learned networks of a run directory or from a random
@@ -6,7 +6,7 @@
 //! algorithm's loss, and after every fine-tune epoch (and once before the first) run
 //! greedy episodes of the task side by side ([`uav_env::evaluate`]). The RW and det
 //! baselines go through the same path without fine-tuning. Writes per-task, per-epoch
-//! metrics (`metrics.csv`, `metrics.json`) and the SPEC §2 table (`summary.json`, printed).
+//! metrics (`metrics.csv`, `metrics.json`) and the design §2 table (`summary.json`, printed).
 //!
 //! (task, seed) jobs run on a pool of worker threads; every job's seeds derive from its
 //! indices only, so the numbers do not depend on the thread count.
@@ -120,7 +120,7 @@ pub struct EvalConfig {
     pub alpha: f64,
     /// Hidden widths for random init.
     pub hidden: Vec<usize>,
-    /// Quantile-loss convention of the fine-tune (SPEC §4).
+    /// Quantile-loss convention of the fine-tune (design §4).
     #[serde(default)]
     pub convention: LossConvention,
     /// Conservative weight α of the fine-tune loss.
@@ -206,7 +206,7 @@ pub use crate::parallel::default_jobs;
 
 pub use uav_env::ScoreRow;
 
-/// The SPEC §2 table of one evaluation at one epoch: spread over tasks × seeds.
+/// The design §2 table of one evaluation at one epoch: spread over tasks × seeds.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TableRow {
     /// Algorithm label.
@@ -898,7 +898,7 @@ pub fn write_output(out: &Path, o: &EvalOutput) -> Result<()> {
     Ok(())
 }
 
-/// The SPEC §2 table as text.
+/// The design §2 table as text.
 pub fn format_table(rows: &[TableRow]) -> String {
     let mut s = format!(
         "{:<12} {:>5} {:>18} {:>14} {:>14} {:>16} {:>14} {:>14}\n",

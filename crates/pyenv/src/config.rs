@@ -1,4 +1,4 @@
-//! `EnvConfig`: the immutable environment configuration (SPEC §1), from/to dicts and
+//! `EnvConfig`: the immutable environment configuration (design §1), from/to dicts and
 //! TOML/JSON files.
 
 use std::path::Path;
@@ -147,7 +147,7 @@ pub(crate) fn is_json(path: &Path) -> bool {
         .is_some_and(|e| e.eq_ignore_ascii_case("json"))
 }
 
-/// Immutable configuration of the UAV network (SPEC §1). Every field defaults to the
+/// Immutable configuration of the UAV network (design §1). Every field defaults to the
 /// paper's value; `EnvConfig(uavs=3)` changes only what it names. Values are validated on
 /// construction: a bad one raises `ConfigError` naming the field and its allowed range.
 #[pyclass(name = "EnvConfig", module = "mcqr_env", frozen, eq, from_py_object)]

@@ -59,7 +59,7 @@ fn split<'py>(py: Python<'py>, t: Transitions) -> PyResult<Bound<'py, PyDict>> {
     Ok(d)
 }
 
-/// Reads a dataset MCAP file (SPEC §3) with the Rust reader.
+/// Reads a dataset MCAP file (design §3) with the Rust reader.
 ///
 /// Returns `{"support": split, "query": split, "meta": dict, "config": EnvConfig,
 /// "task": Task}` where each split holds numpy arrays: `obs`, `next_obs` (n, uavs,
@@ -91,7 +91,7 @@ pub(crate) fn load_dataset<'py>(
 }
 
 /// Collects a task's dataset with a cheap behaviour (`"random"`, `"det"`,
-/// `"eps-det:ε"`) and writes it to `path` (SPEC §3): `support` then `query` transitions
+/// `"eps-det:ε"`) and writes it to `path` (design §3): `support` then `query` transitions
 /// of experience, deterministic in (config, task, behaviour, seed).
 #[pyfunction]
 #[pyo3(signature = (path, task, behaviour="det", seed=Seed(0), support=Support(3000), query=Query(3000), config=None, name=None))]
@@ -136,7 +136,7 @@ pub(crate) fn collect_dataset(
 /// `test/test-NNN.mcap` and, last, the manifest `tasks.json` (format `mcqr-tasks` v2, with
 /// every file's SHA-256). Tasks are sampled from `seed` as the CLI samples them. With
 /// `collection_penalty`, rewards are computed under that penalty and recorded as such
-/// (SPEC §3). Refuses an `out` that already holds a manifest unless `force`. Returns the
+/// (design §3). Refuses an `out` that already holds a manifest unless `force`. Returns the
 /// manifest as a dict.
 #[pyfunction]
 #[pyo3(signature = (out, *, train_tasks=TrainTasks(10), test_tasks=TestTasks(100), behaviour="eps-det:0.3", seed=Seed(0), support=Support(3000), query=Query(3000), config=None, collection_penalty=None, force=false))]

@@ -26,7 +26,7 @@ pub(crate) fn array2_f32<'py>(
     Ok(arr)
 }
 
-/// Diagnostics of one step (SPEC §1), one entry per UAV: transmit power (W, without λ),
+/// Diagnostics of one step (design §1), one entry per UAV: transmit power (W, without λ),
 /// whether the UAV is in the risk region, whether the penalty fired, the device served
 /// (−1 for none), lost packets (Rayleigh fading), and the mean AoI after serving.
 #[pyclass(name = "StepInfo", module = "mcqr_env", frozen)]
@@ -100,7 +100,7 @@ impl PyStepInfo {
     }
 }
 
-/// The UAV-assisted IoT network (SPEC §1) for one task.
+/// The UAV-assisted IoT network (design §1) for one task.
 ///
 /// `step(actions)` takes one action per UAV in `[0, 5·(devices+1))` and returns
 /// `(obs, reward, terminated, truncated, info)`: observations `(uavs, obs_dim)` float32,

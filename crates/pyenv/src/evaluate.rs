@@ -1,4 +1,4 @@
-//! `evaluate`: SPEC §2 metrics of a baseline (`"random"`, `"det"`) or a Python policy.
+//! `evaluate`: design §2 metrics of a baseline (`"random"`, `"det"`) or a Python policy.
 
 use numpy::{PyArray1, PyArray3, PyArrayMethods};
 use pyo3::prelude::*;
@@ -60,7 +60,7 @@ impl Policy for CallablePolicy<'_> {
 }
 
 /// Runs `policy` for `episodes` episodes of `task` side by side (episode k seeded from
-/// stream k of `seed`) and returns the SPEC §2 metrics as a dict.
+/// stream k of `seed`) and returns the design §2 metrics as a dict.
 ///
 /// `policy`: `"random"` (uniform actions, "RW"), `"det"` (the paper's deterministic
 /// scheduler), or a callable mapping observations `(episodes, uavs, obs_dim)` float32 to

@@ -1,4 +1,4 @@
-"""evaluate: SPEC §2 metrics for the baselines and Python callables."""
+"""evaluate: design §2 metrics for the baselines and Python callables."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 13: the reproduction's plan run on a local Ray cluster (``python -m
+"""The reproduction's plan run on a local Ray cluster (``python -m
 mcqr_env.ray``) gives the bytes of ``mcqr-cli reproduce``, also when a worker dies mid-job;
 bad input (missing binary, unreachable address, a plan of another config) is a clear
 error that writes nothing.

@@ -1,4 +1,4 @@
-"""Issue 15 item 6: no pyo3 PanicException reaches a user; bad buffers, threads, actions
+"""No pyo3 PanicException reaches a user; bad buffers, threads, actions
 and arguments get McqrError subclasses naming what is wrong."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 11 item 4: a Table I row scored from Python is the CLI's row. `det` scored with
+"""A Table I row scored from Python is the CLI's row. `det` scored with
 `mcqr_env.score_baseline` equals `mcqr-cli eval --algo det` on the same collection, unit by
 unit; and `mcqr-cli reproduce --extra-rows` takes a rows file scored on its own data and
 refuses one scored on another collection.

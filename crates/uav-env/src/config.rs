@@ -13,7 +13,7 @@ pub enum Fading {
     /// Free-space path loss only (the authors' code).
     #[default]
     None,
-    /// Rayleigh block fading: per link and step |g|² ~ Exp(1) (paper text; SPEC §1.4).
+    /// Rayleigh block fading: per link and step |g|² ~ Exp(1) (paper text; design §1.4).
     Rayleigh,
 }
 
@@ -26,7 +26,7 @@ impl std::fmt::Display for Fading {
     }
 }
 
-/// Immutable configuration of the UAV network (SPEC §1). Every field has the paper's
+/// Immutable configuration of the UAV network (design §1). Every field has the paper's
 /// value as default, so a config file need only name what it changes; unknown fields are
 /// an error (a typo must not silently fall back to a default).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -1,4 +1,4 @@
-//! The UAV network environment ([`Env`]): SPEC §1 dynamics, step for step.
+//! The UAV network environment ([`Env`]): design §1 dynamics, step for step.
 
 use serde::{Deserialize, Serialize};
 
@@ -32,7 +32,7 @@ pub struct Step {
     pub done: bool,
 }
 
-/// Per-step diagnostics of every UAV (SPEC §1), overwritten by each step.
+/// Per-step diagnostics of every UAV (design §1), overwritten by each step.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct StepInfo {
     /// Transmit power of the device each UAV served, W, without λ (0 when none).
@@ -85,7 +85,7 @@ pub struct EnvState {
     pub rng: EnvRng,
 }
 
-/// The UAV-assisted IoT network of Eldeeb & Alves (SPEC §1).
+/// The UAV-assisted IoT network of Eldeeb & Alves (design §1).
 ///
 /// | | |
 /// |---|---|
@@ -262,7 +262,7 @@ impl Env {
         check_actions(actions, self.num_agents(), self.dynamics.num_actions)
     }
 
-    /// One step with the UAVs' actions (SPEC §1 order: AoI increment; per UAV move, risk,
+    /// One step with the UAVs' actions (design §1 order: AoI increment; per UAV move, risk,
     /// power and serve; reward after serving; done at T).
     pub fn step(&mut self, actions: &[u32]) -> Result<Step> {
         self.check_actions(actions)?;

@@ -1,4 +1,4 @@
-//! The step rule of SPEC §1, written once over slices so that [`crate::Env`] (its own
+//! The step rule of design §1, written once over slices so that [`crate::Env`] (its own
 //! vectors) and [`crate::BatchEnv`] (flat arrays of all environments, for cache-friendly
 //! batched stepping) run the very same code.
 
@@ -111,7 +111,7 @@ impl Dynamics {
         *st.t = 0;
     }
 
-    /// One step in SPEC §1 order; the caller has checked the actions and that t < T.
+    /// One step in design §1 order; the caller has checked the actions and that t < T.
     #[inline]
     pub fn step<S: InfoSink>(
         &self,

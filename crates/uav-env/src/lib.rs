@@ -25,10 +25,10 @@
 //! assert_eq!(obs.len(), 2 * cfg.obs_dim());
 //! ```
 //!
-//! Beside the env: [`dataset`] (self-describing MCAP datasets, SPEC §3), [`manifest`]
+//! Beside the env: [`dataset`] (self-describing MCAP datasets, design §3), [`manifest`]
 //! (a collection's verified `tasks.json`), [`protocol`] (the meta-test's job seeds, score
-//! rows and rows files, SPEC §5), [`Metric`] (the one definition of every reported
-//! statistic, SPEC §2) and [`write_atomic`] (the project's atomic file write).
+//! rows and rows files, design §5), [`Metric`] (the one definition of every reported
+//! statistic, design §2) and [`write_atomic`] (the project's atomic file write).
 //!
 //! No ML or Python dependency: the learner (`cqr-learn`) and the Python module
 //! (`mcqr_env`) build on this crate.

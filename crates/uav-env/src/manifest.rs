@@ -7,13 +7,13 @@
 //!
 //! ```text
 //! DIR/tasks.json          the Manifest (this module), written last
-//! DIR/train/train-NNN.mcap  one dataset per train task (SPEC §3)
+//! DIR/train/train-NNN.mcap  one dataset per train task (design §3)
 //! DIR/test/test-NNN.mcap    one dataset per test task
 //! ```
 //!
 //! Version 2 adds, per entry, `sha256` (lower-case hex) and `bytes`, and at the top level
 //! `collection_penalty` (when the data's rewards were computed under another penalty than
-//! the config's, SPEC §3) and `complete` (last key). Version 1 manifests (no checksums)
+//! the config's, design §3) and `complete` (last key). Version 1 manifests (no checksums)
 //! are refused with a message saying so.
 //!
 //! Readers go through [`Manifest::read`] and [`Manifest::verify`] (or the loaders

@@ -1,4 +1,4 @@
-//! SPEC §2 metrics: return, normalized return, CVaR_α, AoI, power in dBm, violation rate,
+//! design §2 metrics: return, normalized return, CVaR_α, AoI, power in dBm, violation rate,
 //! and [`evaluate`], which runs a policy for n episodes of a task side by side.
 //!
 //! This is the project's one definition of CVaR and of power in dBm; [`Metric`] names
@@ -6,7 +6,7 @@
 //!
 //! # Power, three ways (issue "power defined both ways")
 //!
-//! SPEC §2 defines **power (dBm)** as the dBm of the *mean watts per transmission*
+//! design §2 defines **power (dBm)** as the dBm of the *mean watts per transmission*
 //! ([`EvalMetrics::power_dbm`]). Two other readings are reported beside it, never instead:
 //! - [`EvalMetrics::power_dbm_mean_of_tx`]: the mean over transmissions of each
 //!   transmission's dBm (a geometric mean in watts, so never above `power_dbm`);
@@ -85,7 +85,7 @@ pub struct UavMetrics {
     pub penalties: u64,
 }
 
-/// Metrics of one policy on one task over n episodes (SPEC §2).
+/// Metrics of one policy on one task over n episodes (design §2).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvalMetrics {
     /// Episodes run.
@@ -104,7 +104,7 @@ pub struct EvalMetrics {
     pub normalized_cvar: f64,
     /// Mean AoI over devices, steps and episodes.
     pub aoi: f64,
-    /// SPEC §2 power: dBm of the mean transmit power per transmission over all UAVs, in
+    /// design §2 power: dBm of the mean transmit power per transmission over all UAVs, in
     /// W without λ (`None` if nothing was transmitted).
     pub power_dbm: Option<f64>,
     /// Mean over all transmissions of each transmission's dBm (`None` if none).
@@ -124,7 +124,7 @@ pub struct EvalMetrics {
 }
 
 /// Runs `policy` for `episodes` episodes of `task` side by side (one batched environment
-/// per episode, episode k seeded from stream k of `seed`) and returns the SPEC §2 metrics.
+/// per episode, episode k seeded from stream k of `seed`) and returns the design §2 metrics.
 pub fn evaluate(
     cfg: &EnvConfig,
     task: &Task,
@@ -247,7 +247,7 @@ pub enum Metric {
     NormalizedCvar,
     /// Mean AoI over devices, steps and episodes.
     Aoi,
-    /// SPEC §2 power: dBm of the mean watts per transmission.
+    /// design §2 power: dBm of the mean watts per transmission.
     PowerDbm,
     /// Mean over transmissions of each transmission's dBm.
     PowerDbmMeanOfTx,

@@ -1,11 +1,11 @@
-//! The episode side of the meta-test protocol (SPEC §5), below any learner: which seeds a
+//! The episode side of the meta-test protocol (design §5), below any learner: which seeds a
 //! (test task, seed) job uses, how one evaluation becomes a [`ScoreRow`], and the rows
 //! file other tools (Python baselines) hand to the report.
 //!
 //! `mcqr-cli eval` and [`score_policy`] derive every job's seeds with [`job_seeds`], so a
 //! policy scored here — a baseline, or a Python policy through `mcqr_env.score_policy` —
 //! meets exactly the episodes the learners of Table I meet, and its rows pair with theirs
-//! (SPEC §5.1: the unit of a comparison is a (task, seed) pair).
+//! (design §5.1: the unit of a comparison is a (task, seed) pair).
 //!
 //! ```
 //! use uav_env::protocol::{job_seeds, score_policy};
@@ -119,7 +119,7 @@ pub struct ScoreRow {
     pub normalized_cvar: f64,
     /// Mean AoI.
     pub aoi: f64,
-    /// SPEC §2 power: dBm of the mean watts per transmission (none if it never transmitted).
+    /// design §2 power: dBm of the mean watts per transmission (none if it never transmitted).
     pub power_dbm: Option<f64>,
     /// Share of UAV-steps in the risk region, %.
     pub violation_pct: f64,

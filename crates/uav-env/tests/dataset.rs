@@ -1,4 +1,4 @@
-//! Issue 4: MCAP datasets — round trip, determinism, and one distinct error per way a
+//! MCAP datasets — round trip, determinism, and one distinct error per way a
 //! file can be bad.
 
 use std::borrow::Cow;

@@ -1,4 +1,4 @@
-//! Each step rule of SPEC §1 on hand-computed cases, determinism, snapshots and the
+//! Each step rule of design §1 on hand-computed cases, determinism, snapshots and the
 //! batched environment.
 
 use uav_env::{BatchEnv, Env, EnvConfig, Error, Fading, Task, TaskDistribution, encode_action};

@@ -166,7 +166,7 @@ fn exp_floored(d: f32) -> f32 {
 /// actions while pushing up the Q of the action in the data, so actions the data never took
 /// are not over-estimated.
 ///
-/// The average over j (the 1/N) follows the paper and the SPEC; the authors' code sums over
+/// The average over j (the 1/N) follows the paper and docs/design.md; the authors' code sums over
 /// j, which is the same as α·N (the `authors` [`LossConvention`](super::LossConvention)
 /// multiplies this term by N).
 ///

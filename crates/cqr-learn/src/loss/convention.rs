@@ -1,5 +1,5 @@
 //! How the quantile losses are normalised: the paper's formula, Dabney et al.'s, or the
-//! authors' code (SPEC §4). One named option, recorded in every run's config.
+//! authors' code (design §4). One named option, recorded in every run's config.
 
 use std::fmt;
 use std::str::FromStr;
@@ -30,11 +30,11 @@ use crate::error::{Error, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum LossConvention {
-    /// The paper's eqs. `QRDQN_eq`, `Ind_CQR_revised`, `CTDE_CQR` as printed (SPEC §4's
+    /// The paper's eqs. `QRDQN_eq`, `Ind_CQR_revised`, `CTDE_CQR` as printed (design §4's
     /// default).
     #[default]
     Paper,
-    /// Dabney et al.'s QR-DQN normalisation with the ½ of the SPEC's earlier reading: what
+    /// Dabney et al.'s QR-DQN normalisation with the ½ of an earlier reading of the paper: what
     /// this crate computed before the conventions existed.
     Dabney,
     /// The authors' code (`Eslam211/MA_Meta_ODRL`): τ broadcast over the target axis,

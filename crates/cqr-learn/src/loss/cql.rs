@@ -6,7 +6,7 @@ use super::TdObjective;
 use super::dqn::DqnLoss;
 
 /// Conservative Q-learning, paper eq. `Ind_CQL_MARL` (eq. `Ind_CQL_CTDE` with the
-/// [VDN mixer](super::Mixer)), SPEC §4:
+/// [VDN mixer](super::Mixer)), design §4:
 ///
 /// ```text
 /// L = ½ · mean_b (y_b − Q(o_b, a_b))² + α · mean_b [ log Σ_ã exp Q(o_b, ã) − Q(o_b, a_b) ]

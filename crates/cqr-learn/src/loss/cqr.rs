@@ -7,7 +7,7 @@ use super::convention::LossConvention;
 use super::qr::QuantileHuberLoss;
 
 /// Conservative quantile regression, paper eq. `Ind_CQR_revised` and, with the
-/// [VDN mixer](super::Mixer), eq. `CTDE_CQR`; SPEC §4. With ρ and C_j as in
+/// [VDN mixer](super::Mixer), eq. `CTDE_CQR`; design §4. With ρ and C_j as in
 /// [`LossConvention`]:
 ///
 /// ```text

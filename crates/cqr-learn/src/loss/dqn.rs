@@ -60,7 +60,7 @@ impl FromStr for TdLoss {
 }
 
 /// DQN loss, paper eq. `bellman_error` (eq. `Ind_DQN_CTDE` for CTDE through the
-/// [VDN mixer](super::Mixer)), with the ½ of SPEC §4:
+/// [VDN mixer](super::Mixer)), with the ½ of design §4:
 ///
 /// ```text
 /// y_b = r_b + γ (1 − d_b) max_a′ Q̂(o′_b, a′)        (target network, no gradient)

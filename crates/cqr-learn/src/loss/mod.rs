@@ -72,7 +72,7 @@ impl LossKind {
     }
 }
 
-/// Settings of an offline loss. Defaults are SPEC §4's: γ = 0.99, α = 1, κ = 1, the
+/// Settings of an offline loss. Defaults are design §4's: γ = 0.99, α = 1, κ = 1, the
 /// `paper` convention (τ of the predicted quantile), squared TD error.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LossConfig {
@@ -97,7 +97,7 @@ pub struct LossConfig {
 }
 
 impl LossConfig {
-    /// SPEC §4 defaults for `kind` under `mixer`.
+    /// design §4 defaults for `kind` under `mixer`.
     pub fn new(kind: LossKind, mixer: Mixer) -> Self {
         Self {
             kind,

@@ -11,7 +11,7 @@ use crate::error::{Error, Result};
 #[serde(rename_all = "kebab-case")]
 pub enum TauWeighting {
     /// `|τ_j − 1{u < 0}|` with τ of the *predicted* quantile j (Dabney et al. 2018, the
-    /// paper's eqs. `QRDQN_eq` and `quantile_loss`, SPEC §4). Default.
+    /// paper's eqs. `QRDQN_eq` and `quantile_loss`, design §4). Default.
     #[default]
     Predicted,
     /// τ of the *target* quantile j′: what the authors' code computes, because its τ vector
@@ -32,7 +32,7 @@ pub enum QuantileReduction {
 }
 
 /// Quantile regression loss with the Huber kernel, paper eqs. `QRDQN_eq` and
-/// `quantile_loss`, SPEC §4:
+/// `quantile_loss`, design §4:
 ///
 /// ```text
 /// u_b,j,j′ = y_b,j′ − Z_j(o_b, a_b)

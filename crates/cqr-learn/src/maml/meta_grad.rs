@@ -1,4 +1,4 @@
-//! The MAML meta-gradient of one task (SPEC §4.1; the paper's eqs. `maml_1`, `maml_2`,
+//! The MAML meta-gradient of one task (design §4.1; the paper's eqs. `maml_1`, `maml_2`,
 //! `task_update`, `meta_optimization`).
 //!
 //! With support minibatches b_0 … b_{k−1}, a query minibatch q and Bellman targets from a
@@ -30,7 +30,7 @@
 //! budgets existed.
 //!
 //! The query loss is taken at the *adapted* θ′, as the paper and Finn et al. state; the
-//! authors' code takes it at θ, which is multi-task pre-training (SPEC §4.1). That is the
+//! authors' code takes it at θ, which is multi-task pre-training (design §4.1). That is the
 //! [`OuterLoss::Initial`] option: g = ∇L_q(θ), with neither inner step nor Hessian term in
 //! it (the support loss at θ is still computed, for the logs).
 //!

@@ -44,7 +44,7 @@ pub struct TaskDraw {
     pub query: Batch,
 }
 
-/// MAML over the offline loss of a meta algorithm (SPEC §4.1): meta-parameters θ (one
+/// MAML over the offline loss of a meta algorithm (design §4.1): meta-parameters θ (one
 /// network per agent), the outer Adam with global clipping, and the seeded RNG that picks
 /// tasks and minibatches. Holds the train tasks by reference.
 #[derive(Debug)]

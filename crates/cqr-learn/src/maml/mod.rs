@@ -1,4 +1,4 @@
-//! MAML over the offline losses (SPEC §4.1, the paper's Algorithm 1) and the plain
+//! MAML over the offline losses (design §4.1, the paper's Algorithm 1) and the plain
 //! multi-task trainer of the non-meta algorithms, with the run plumbing both share.
 //!
 //! One meta-epoch (Algorithm 1, paper `Meta_off_Alg`; the default `whole-set`
@@ -160,7 +160,7 @@ impl FromStr for OuterLoss {
     }
 }
 
-/// How much data one meta-epoch reads and how many outer steps it takes (SPEC §4.1). With a
+/// How much data one meta-epoch reads and how many outer steps it takes (design §4.1). With a
 /// task's support set S (its rows in order, cut into minibatches of `learner.batch_size`) and
 /// query set Q (minibatches of `query_batch_size`), L_S and L_Q the mean of the minibatch
 /// losses:
@@ -234,7 +234,7 @@ impl FromStr for MetaBudget {
     }
 }
 
-/// Settings of a meta-training run. [`MetaConfig::paper`] gives SPEC §4.1's.
+/// Settings of a meta-training run. [`MetaConfig::paper`] gives design §4.1's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MetaConfig {
     /// The networks, the loss, and the outer optimiser: `learner.optim.lr` is η₂ and
@@ -267,7 +267,7 @@ pub struct MetaConfig {
 }
 
 impl MetaConfig {
-    /// SPEC §4.1: paper networks and loss, η₁ = 1e-3, k = 1, U = 5, 100 epochs of the
+    /// design §4.1: paper networks and loss, η₁ = 1e-3, k = 1, U = 5, 100 epochs of the
     /// whole-set budget, Adam η₂ = 1e-4 with global clip 1.0, batch 64, fd-hvp with
     /// ε₀ = 1e-3.
     pub fn paper(algorithm: Algorithm, agents: usize, obs_dim: usize, num_actions: usize) -> Self {

@@ -22,7 +22,7 @@ use crate::trainer::{Learner, LearnerConfig, loss_values_at};
 /// Settings of a multi-task training run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
-    /// The learner (SPEC §4 settings); `algorithm` must be one of the six plain ones.
+    /// The learner (design §4 settings); `algorithm` must be one of the six plain ones.
     pub learner: LearnerConfig,
     /// Epochs over the pooled support splits.
     pub epochs: usize,
@@ -32,7 +32,7 @@ pub struct TrainConfig {
 }
 
 impl TrainConfig {
-    /// SPEC §4's learner for `algorithm`, `epochs` epochs.
+    /// design §4's learner for `algorithm`, `epochs` epochs.
     pub fn paper(
         algorithm: crate::Algorithm,
         agents: usize,

@@ -470,7 +470,7 @@ fn sweep_trend(pts: &[SweepPoint]) -> String {
         if !aoi_ok && aoi_dec {
             against.push("AoI falls");
         }
-        // The verdict of SPEC §5.1 on each direction's paired change: the trade-off is
+        // The verdict of design §5.1 on each direction's paired change: the trade-off is
         // supported when both CIs exclude 0 the expected way, contradicted when either
         // excludes 0 the other way, inconclusive otherwise.
         let verdict = if !against.is_empty() {

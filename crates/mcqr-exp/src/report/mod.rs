@@ -132,7 +132,7 @@ pub fn render(out: &Path, res: &Results) -> Result<()> {
         p.data.behaviour,
         if p.data.behaviour == "dqn" {
             format!(
-                " ({} online episodes per task: the paper's data, SPEC §3)",
+                " ({} online episodes per task: the paper's data, design §3)",
                 p.data.dqn_episodes
             )
         } else {
@@ -145,17 +145,17 @@ pub fn render(out: &Path, res: &Results) -> Result<()> {
     )?;
     writeln!(
         r,
-        "- Learner: Q-networks {:?}; loss convention `{}` (SPEC §4), α = {}, TD loss of DQN/CQL `{}`.",
+        "- Learner: Q-networks {:?}; loss convention `{}` (design §4), α = {}, TD loss of DQN/CQL `{}`.",
         p.learner.hidden, p.learner.convention, p.learner.alpha, p.learner.td_loss
     )?;
     writeln!(
         r,
-        "- Meta-training: {} meta-epochs, {} tasks per epoch, meta-gradient `{}`, budget `{}` (SPEC §4.1).",
+        "- Meta-training: {} meta-epochs, {} tasks per epoch, meta-gradient `{}`, budget `{}` (design §4.1).",
         p.meta.epochs, p.meta.tasks_per_epoch, p.meta.mode, p.meta.budget
     )?;
     writeln!(
         r,
-        "- Meta-test: fine-tune {} epochs (Table I at epoch {}), {} greedy episodes per evaluation acting on `{}`, {} seed(s); non-meta algorithms start from a random initialisation, meta algorithms from their meta-learned θ (SPEC §5).{}",
+        "- Meta-test: fine-tune {} epochs (Table I at epoch {}), {} greedy episodes per evaluation acting on `{}`, {} seed(s); non-meta algorithms start from a random initialisation, meta algorithms from their meta-learned θ (design §5).{}",
         p.meta_test.curve_epochs,
         p.meta_test.table_epoch,
         p.meta_test.episodes,
@@ -177,7 +177,7 @@ pub fn render(out: &Path, res: &Results) -> Result<()> {
     if p.name != "paper" {
         writeln!(
             r,
-            "Reduced scale: this is not the paper's (SPEC §5: 100 test tasks × 100 episodes, 3,000 + 3,000 transitions, curves to 60 epochs).\n"
+            "Reduced scale: this is not the paper's (design §5: 100 test tasks × 100 episodes, 3,000 + 3,000 transitions, curves to 60 epochs).\n"
         )?;
     }
     writeln!(

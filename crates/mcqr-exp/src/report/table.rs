@@ -152,7 +152,7 @@ pub fn zero_shot(res: &Results) -> String {
 pub fn power_readings(res: &Results) -> String {
     let e = res.config.meta_test.table_epoch;
     let mut s = String::from(
-        "SPEC §2 takes the dBm of the mean watts per transmission (Table I's column). The other readings: the mean of each transmission's dBm, and the dBm of the mean power over all UAV-steps with the silent steps as 0 W.\n\n| Alg. | dBm of mean W per tx (SPEC) | mean of per-tx dBm | dBm of mean W over all steps | tx per UAV-step | paper |\n|---|---:|---:|---:|---:|---:|\n",
+        "design §2 takes the dBm of the mean watts per transmission (Table I's column). The other readings: the mean of each transmission's dBm, and the dBm of the mean power over all UAV-steps with the silent steps as 0 W.\n\n| Alg. | dBm of mean W per tx (design) | mean of per-tx dBm | dBm of mean W over all steps | tx per UAV-step | paper |\n|---|---:|---:|---:|---:|---:|\n",
     );
     let mut dist = [0.0f64; 3];
     let mut count = 0usize;

@@ -13,7 +13,7 @@ use crate::rng::{EnvRng, splitmix64};
 use crate::task::Task;
 use crate::transitions::Transitions;
 
-/// Number of transitions in each split of a task's dataset (SPEC §3: 3 000 + 3 000).
+/// Number of transitions in each split of a task's dataset (design §3: 3 000 + 3 000).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SplitSizes {
     /// Support rows (MAML inner loop).

@@ -27,7 +27,7 @@ pub enum Behaviour {
         /// Probability of a random action, in [0, 1].
         epsilon: f64,
     },
-    /// The paper's online DQN behaviour (SPEC §3), trained by `cqr-learn`; `settings`
+    /// The paper's online DQN behaviour (design §3), trained by `cqr-learn`; `settings`
     /// holds the trainer's resolved config as written by its producer.
     Dqn {
         /// The DQN trainer's settings (free-form JSON; `null` until resolved).
@@ -114,7 +114,7 @@ pub struct DatasetMeta {
     /// Index in the behaviour's experience stream of the first query row.
     pub query_start: u64,
     /// The risk penalty under which the stored rewards were computed, when it differs
-    /// from `config.penalty` (SPEC §3: the authors collected under 1100 and evaluate
+    /// from `config.penalty` (design §3: the authors collected under 1100 and evaluate
     /// under 300); `None` = the env's own. Stored as key `collection_penalty` of the
     /// `mcqr.dataset` record, only when set, so files without it keep their bytes; older
     /// files, which lack it, read as `None`.

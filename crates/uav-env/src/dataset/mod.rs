@@ -1,4 +1,4 @@
-//! Offline datasets as self-describing MCAP files (SPEC §3): one file per task, holding
+//! Offline datasets as self-describing MCAP files (design §3): one file per task, holding
 //! a support and a query split of multi-agent transitions.
 //!
 //! # File layout (format version 1)

@@ -1,4 +1,4 @@
-"""Issue 4: a dataset written by `mcqr-cli collect` decodes in Python with only the PyPI
+"""A dataset written by `mcqr-cli collect` decodes in Python with only the PyPI
 packages `mcap` and `mcap-protobuf-support`.
 
 Run (after `cargo build --release -p mcqr-cli`):
