@@ -26,6 +26,8 @@ use crate::qnet::{AgentNets, QNetConfig};
 
 const MAGIC: &[u8; 8] = b"MCQRCKPT";
 const VERSION: u32 = 1;
+/// The largest checkpoint file read (16 GiB; the paper's networks take ≈ 0.5 MB).
+pub const MAX_CHECKPOINT_BYTES: u64 = 16 << 30;
 
 /// Per layer `(weight [fan_in × fan_out] row-major, bias)` of one network.
 pub type NetParams = Vec<(Vec<f32>, Vec<f32>)>;
@@ -127,10 +129,13 @@ impl Checkpoint {
     /// corrupt or newer file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        // Only a regular file, of bounded size (a FIFO or /dev/zero must not hang or fill
+        // the memory).
+        let bytes = uav_env::textfile::read_bytes_bounded(path, "checkpoint", MAX_CHECKPOINT_BYTES)
+            .map_err(|e| Error::Checkpoint {
+                path: path.to_path_buf(),
+                reason: e.to_string(),
+            })?;
         Self::from_bytes(&bytes, path)
     }
 
@@ -169,9 +174,22 @@ impl Checkpoint {
         }
         let sum = u64::from_le_bytes(body[hlen..hlen + 8].try_into().expect("8 bytes"));
         let payload = &body[hlen + 8..];
-        let per_net = header.net.num_params();
+        // Checked arithmetic, compared with what the file holds before anything is
+        // allocated: a hostile header must not wrap around or ask for terabytes.
+        let per_net = header.net.checked_num_params();
         let sets = 1 + usize::from(header.has_target);
-        let want = per_net * header.agents * sets;
+        let Some(want) = per_net
+            .and_then(|n| n.checked_mul(header.agents))
+            .and_then(|n| n.checked_mul(sets))
+            .filter(|n| n.checked_mul(4) == Some(payload.len()))
+        else {
+            return Err(bad(format!(
+                "header ({} agents × {} parameters × {sets}) disagrees with the {} payload bytes the file holds",
+                header.agents,
+                per_net.map_or("an overflowing number of".into(), |n| n.to_string()),
+                payload.len()
+            )));
+        };
         if header.payload_len != want as u64 {
             return Err(bad(format!(
                 "header payload_len {} disagrees with its network shape ({want})",

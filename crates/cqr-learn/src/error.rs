@@ -74,7 +74,7 @@ pub enum Error {
     },
     /// Training diverged: a loss, gradient or parameter became NaN or infinite.
     #[error(
-        "training diverged in epoch {epoch}: {what} is not finite; lower the learning rate (`lr`, `--lr`)"
+        "training diverged in epoch {epoch}: {what} is not finite (lower the learning rate that moved it)"
     )]
     Diverged {
         /// The epoch (from 1) in which it happened.

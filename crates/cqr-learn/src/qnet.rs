@@ -11,6 +11,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
+/// Most hidden layers a network may have.
+pub const MAX_LAYERS: usize = 16;
+/// Most parameters one network may have (2³¹: 8 GiB of f32), checked before allocating.
+pub const MAX_NET_PARAMS: usize = 1 << 31;
+
 /// Shape of one agent's Q-network: `obs_dim → hidden[0] → … → num_actions · quantiles`, ReLU
 /// between layers.
 ///
@@ -61,7 +66,38 @@ impl QNetConfig {
         for &h in &self.hidden {
             positive("hidden", h)?;
         }
-        Ok(())
+        if self.hidden.len() > MAX_LAYERS {
+            return Err(Error::config(
+                "hidden",
+                format!("{} layers", self.hidden.len()),
+                format!("at most {MAX_LAYERS} hidden layers"),
+            ));
+        }
+        match self.checked_num_params() {
+            Some(n) if n <= MAX_NET_PARAMS => Ok(()),
+            n => Err(Error::config(
+                "hidden",
+                format!(
+                    "{:?} ({} parameters per network)",
+                    self.hidden,
+                    n.map_or("more than usize::MAX".into(), |n| n.to_string())
+                ),
+                format!("a network of at most {MAX_NET_PARAMS} parameters"),
+            )),
+        }
+    }
+
+    /// [`QNetConfig::num_params`] in checked arithmetic: `None` when it overflows (a
+    /// hostile checkpoint header or config), before anything is allocated.
+    pub fn checked_num_params(&self) -> Option<usize> {
+        let out = self.num_actions.checked_mul(self.quantiles)?;
+        let mut widths = Vec::with_capacity(self.hidden.len().min(MAX_LAYERS + 1) + 2);
+        widths.push(self.obs_dim);
+        widths.extend(self.hidden.iter().take(MAX_LAYERS + 1));
+        widths.push(out);
+        widths.windows(2).try_fold(0usize, |acc, w| {
+            acc.checked_add(w[0].checked_mul(w[1])?.checked_add(w[1])?)
+        })
     }
 
     /// Widths of all layers, input first: `[obs_dim, hidden.., num_actions · quantiles]`.

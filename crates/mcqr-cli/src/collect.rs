@@ -149,7 +149,8 @@ pub fn run(args: CollectArgs) -> Result<()> {
         }
         // A closed pipe (`| head`) ends the listing quietly.
         let _ = std::io::stdout().lock().write_all(text.as_bytes());
-        return Ok(());
+        // A plan a real run would refuse is a failed dry run.
+        return mcqr_exp::collect::check_memory(&plan, settings.jobs);
     }
     let bars = Bars::new("collect");
     let existing = if args.resume {

@@ -3,7 +3,7 @@
 use crate::out::{errln, out, outln};
 use std::path::PathBuf;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use clap::Args;
 use cqr_learn::Risk;
 use cqr_learn::loss::{LossConvention, TdLoss};
@@ -115,9 +115,32 @@ fn parse_risk(s: &str) -> Result<Risk, String> {
     s.parse::<Risk>().map_err(|e| e.to_string())
 }
 
+/// Files that mark a directory as a collection (`tasks.json`, its lock), a train or
+/// meta-train run (`config.json`, its checkpoints, status, metrics and state) or a plan.
+const FOREIGN_MARKERS: [&str; 10] = [
+    "tasks.json",
+    ".collect.lock",
+    "config.json",
+    "status.json",
+    "last.ckpt",
+    "best.ckpt",
+    "metrics.jsonl",
+    "state",
+    "plan.json",
+    "config.toml",
+];
+
 /// No silent overwrite: an existing evaluation in --out, or any existing --record path,
 /// needs --force; --record never writes over something that is not a regular file.
 fn check_outputs(args: &EvalArgs) -> Result<()> {
+    if let Some(out) = &args.out
+        && let Some(marker) = FOREIGN_MARKERS.iter().find(|f| out.join(f).exists())
+    {
+        bail!(
+            "--out {}: holds {marker}, the mark of a collection, a training run or a plan; an evaluation never writes into one (not even with --force): give a directory of its own",
+            out.display()
+        );
+    }
     if let Some(out) = &args.out
         && !args.force
         && ["metrics.json", "metrics.csv", "summary.json"]
@@ -168,6 +191,9 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
         bail!("--record-episodes 0: must be ≥ 1");
     }
     crate::meta_train::check_hidden(&args.hidden)?;
+    if !(args.cql_alpha.is_finite() && args.cql_alpha >= 0.0) {
+        bail!("--cql-alpha {}: must be a finite number ≥ 0 (paper 1)", args.cql_alpha);
+    }
     if args.jobs == Some(0) {
         bail!("--jobs 0: must be ≥ 1");
     }
@@ -204,28 +230,86 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
     })
 }
 
+/// Refuses an evaluation whose fine-tune learners (one per worker thread) would not fit in
+/// memory, naming the flags that size them.
+fn check_memory(cfg: &EvalConfig, env: &uav_env::EnvConfig) -> Result<()> {
+    let (mcqr_exp::meta_test::EvalAlgo::Learned(algo), Init::Random) = (cfg.algo, &cfg.init)
+    else {
+        // Baselines have no network; a checkpoint's networks exist at their size.
+        return Ok(());
+    };
+    let mut learner =
+        cqr_learn::LearnerConfig::paper(algo, env.uavs as usize, env.obs_dim(), env.num_actions());
+    learner.net.hidden = cfg.hidden.clone();
+    mcqr_exp::memory::check_learner_memory(
+        "eval",
+        "--hidden/--jobs",
+        &mcqr_exp::memory::LearnerSize {
+            net: &learner.net,
+            agents: learner.agents,
+            batch: learner.batch_size,
+            extra_copies: 0,
+            learners: cfg.jobs,
+        },
+    )
+}
+
+/// A fine-tune divergence in words that name what eval lets one change (its fine-tune
+/// learning rate is the paper's, not a flag).
+fn diverged_error(e: anyhow::Error) -> anyhow::Error {
+    match e.downcast_ref::<cqr_learn::Error>() {
+        Some(cqr_learn::Error::Diverged { epoch, what }) => anyhow::anyhow!(
+            "fine-tuning diverged in epoch {epoch}: {what} is not finite (the fine-tune uses the paper's Adam, learning rate 1e-4); check the --init checkpoint, --cql-alpha and --convention, or the collection's rewards"
+        ),
+        _ => e,
+    }
+}
+
 /// Runs `mcqr-cli eval`.
 pub fn run(args: EvalArgs) -> Result<()> {
     let out = args.out.clone();
-    check_outputs(&args)?;
+    // Every setting first, then the outputs: a bad flag is named as such.
+    let outputs = check_outputs(&args);
     let cfg = config_of(args)?;
+    mcqr_exp::meta_test::check_eval(&cfg)?;
     if cfg.allow_unfinished {
         for found in unfinished_inits(&cfg)? {
             errln!("warning: {found}; used anyway (--allow-unfinished)");
         }
     }
     let (env, tasks) = open_eval_tasks(&cfg)?;
-    let bars = Bars::new(&format!("eval {}", cfg.algo.label()));
-    let bar = bars.bar(
-        units(&cfg, tasks.len()),
-        &format!("eval {}", cfg.algo.label()),
-    );
-    let o = evaluate_tasks(&cfg, &env, &tasks, bar.as_ref())?;
-    bar.finish();
-    bars.finish();
-    if let Some(out) = &out {
-        write_output(out, &o)?;
+    check_memory(&cfg, &env)?;
+    outputs?;
+    // The recording goes to a temporary file, renamed over --record only once the whole
+    // evaluation (and its --out) succeeded: a failed evaluation leaves no recording.
+    let record = cfg.record.clone();
+    let mut cfg = cfg;
+    cfg.record = record.as_deref().map(uav_env::temp_path);
+    let result = (|| -> Result<_> {
+        let bars = Bars::new(&format!("eval {}", cfg.algo.label()));
+        let bar = bars.bar(
+            units(&cfg, tasks.len()),
+            &format!("eval {}", cfg.algo.label()),
+        );
+        let o = evaluate_tasks(&cfg, &env, &tasks, bar.as_ref()).map_err(diverged_error)?;
+        bar.finish();
+        bars.finish();
+        if let Some(out) = &out {
+            write_output(out, &o)?;
+        }
+        if let (Some(tmp), Some(r)) = (&cfg.record, &record) {
+            std::fs::rename(tmp, r)
+                .with_context(|| format!("--record {}: renaming {}", r.display(), tmp.display()))?;
+        }
+        Ok(o)
+    })();
+    if let Some(tmp) = &cfg.record
+        && result.is_err()
+    {
+        let _ = std::fs::remove_file(tmp);
     }
+    let o = result?;
+    cfg.record = record;
     outln!(
         "{} on {} test task(s) × {} seed(s), {} episodes each, after {} fine-tune epoch(s) (mean ± 95% CI over tasks × seeds):",
         cfg.algo.label(),

@@ -10,6 +10,7 @@ mod dataset;
 mod eval;
 mod job;
 mod meta_train;
+mod no_effect;
 mod out;
 mod plan;
 mod progress;
@@ -97,7 +98,13 @@ fn main() -> ExitCode {
     fixed_malloc_thresholds();
     // clap exits with status 2 on bad flags and prints which flag and why. A value that
     // looks like a flag (`--lr -1`) is read as the value, so its own range check names it.
-    let cli = match Cli::from_arg_matches(&negative_numbers(Cli::command()).get_matches()) {
+    let matches = negative_numbers(Cli::command()).get_matches();
+    // A flag that would do nothing given the others is a usage error (status 2, as clap's).
+    if let Err(message) = no_effect::check(&matches) {
+        out::errln!("error: {message}");
+        return ExitCode::from(2);
+    }
+    let cli = match Cli::from_arg_matches(&matches) {
         Ok(cli) => cli,
         Err(e) => e.exit(),
     };

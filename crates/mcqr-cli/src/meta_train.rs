@@ -191,17 +191,82 @@ pub fn run_options(run: &RunArgs, data: &Path) -> Result<RunOptions> {
         .with_data(format!("tasks.json sha256 {sha}")))
 }
 
-/// The CLI's message for a failed run: a divergence names the flag to lower and its value.
-pub fn run_error(e: cqr_learn::Error, what: &str, out: &Path, lr: (&str, f64)) -> anyhow::Error {
-    match e {
-        cqr_learn::Error::Diverged { epoch, what: found } => anyhow::anyhow!(
-            "{what} into {}: diverged in epoch {epoch} ({found} is not finite; status.json says `diverged`); lower {} (now {})",
-            out.display(),
-            lr.0,
-            lr.1
-        ),
-        e => anyhow::Error::new(e).context(format!("{what} into {}", out.display())),
+/// A library error with the config field it names replaced by the flag that set it
+/// (`lr` is `--meta-lr` in meta-train, `--lr` in train): `flags` maps field → flag.
+pub fn flag_error(e: cqr_learn::Error, flags: &[(&str, &str)]) -> anyhow::Error {
+    if let cqr_learn::Error::Config {
+        field,
+        value,
+        allowed,
+    } = &e
+        && let Some((_, flag)) = flags.iter().find(|(f, _)| f == field)
+    {
+        return anyhow::anyhow!("{flag} {value}: allowed {allowed}");
     }
+    anyhow::Error::new(e)
+}
+
+/// The flags of the run options, by the field names of their errors.
+pub const RUN_FLAGS: [(&str, &str); 4] = [
+    ("out", "--out"),
+    ("resume", "--resume"),
+    ("epochs", "--epochs"),
+    ("tasks", "--tasks"),
+];
+
+/// The CLI's message for a failed run: a divergence names the flag to lower and its value
+/// (`lr_of` picks it from what diverged); other errors name their flags (`flags`).
+pub fn run_error(
+    e: cqr_learn::Error,
+    what: &str,
+    out: &Path,
+    lr_of: &dyn Fn(&str) -> (&'static str, f64),
+    flags: &[(&str, &str)],
+) -> anyhow::Error {
+    match e {
+        cqr_learn::Error::Diverged { epoch, what: found } => {
+            let (flag, value) = lr_of(&found);
+            anyhow::anyhow!(
+                "{what} into {}: diverged in epoch {epoch} ({found} is not finite; status.json says `diverged`); lower {flag} (now {value})",
+                out.display(),
+            )
+        }
+        e => flag_error(e, flags).context(format!("{what} into {}", out.display())),
+    }
+}
+
+/// The flags of meta-train's settings, by the field names of their errors.
+const META_FLAGS: [(&str, &str); 10] = [
+    ("lr", "--meta-lr"),
+    ("inner_lr", "--inner-lr"),
+    ("inner_steps", "--inner-steps"),
+    ("tasks_per_epoch", "--tasks-per-epoch"),
+    ("fd_eps", "--fd-eps"),
+    ("batch_size", "--batch-size"),
+    ("query_batch_size", "--batch-size"),
+    ("alpha", "--alpha"),
+    ("hidden", "--hidden"),
+    ("algorithm", "--algo"),
+];
+
+/// Refuses a run whose learner would not fit in memory, naming the flags that size it.
+pub fn check_memory(
+    what: &str,
+    flags: &str,
+    learner: &cqr_learn::LearnerConfig,
+    extra_copies: usize,
+) -> Result<()> {
+    mcqr_exp::memory::check_learner_memory(
+        what,
+        flags,
+        &mcqr_exp::memory::LearnerSize {
+            net: &learner.net,
+            agents: learner.agents,
+            batch: learner.batch_size,
+            extra_copies,
+            learners: 1,
+        },
+    )
 }
 
 /// A progress bar over epochs, showing the latest query loss.
@@ -283,7 +348,9 @@ fn config(args: &MetaTrainArgs, env: &EnvConfig) -> Result<MetaConfig> {
     cfg.fd_eps = args.fd_eps;
     cfg.learner.net.hidden = args.run.hidden.clone();
     cfg.learner.seed = args.seed;
-    cfg.validate().context("invalid meta-train settings")?;
+    cfg.validate()
+        .map_err(|e| flag_error(e, &META_FLAGS))
+        .context("invalid meta-train settings")?;
     Ok(cfg)
 }
 
@@ -293,16 +360,27 @@ pub fn run(args: MetaTrainArgs) -> Result<()> {
     let (tasks, env) = load_train_tasks(&args.data, args.run.tasks)?;
     let cfg = config(&args, &env)?;
     check_batch(args.batch_size, &tasks)?;
+    // θ′ after each inner step, and the finite-difference probes.
+    check_memory(
+        "meta-train",
+        "--hidden/--batch-size/--inner-steps",
+        &cfg.learner,
+        cfg.inner_steps.saturating_add(4),
+    )?;
     let opts = run_options(&args.run, &args.data)?;
     let mut hooks = ProgressHooks::new(args.run.quiet, "meta-train");
-    let s = meta_train(&cfg, &tasks, &opts, &mut hooks).map_err(|e| {
-        run_error(
-            e,
-            "meta-training",
-            &args.run.out,
-            ("the outer learning rate --meta-lr", args.meta_lr),
-        )
-    })?;
+    let lr_of = |found: &str| {
+        if found == cqr_learn::maml::DIVERGED_ADAPTED
+            || found == cqr_learn::maml::DIVERGED_META_GRADIENT
+        {
+            ("the inner learning rate --inner-lr", args.inner_lr)
+        } else {
+            ("the outer learning rate --meta-lr", args.meta_lr)
+        }
+    };
+    let flags: Vec<(&str, &str)> = META_FLAGS.iter().chain(&RUN_FLAGS).copied().collect();
+    let s = meta_train(&cfg, &tasks, &opts, &mut hooks)
+        .map_err(|e| run_error(e, "meta-training", &args.run.out, &lr_of, &flags))?;
     drop(hooks);
     print_summary(&s)?;
     Ok(())

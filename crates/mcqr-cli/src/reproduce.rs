@@ -96,6 +96,7 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         return Ok(());
     }
     let jobs = jobs_of(args.jobs)?;
+    mcqr_exp::pipeline::check_extra_rows(&args.extra_rows)?;
     let bars = Bars::new(&format!("reproduce {}", c.name));
     let res = reproduce(&c, &args.out, jobs, &args.extra_rows, &bars)?;
     bars.finish();

@@ -10,9 +10,18 @@ use cqr_learn::maml::TrainConfig;
 use cqr_learn::{Algorithm, train};
 
 use crate::meta_train::{
-    LossArgs, ProgressHooks, RunArgs, check_batch, check_hidden, load_train_tasks, parse_algorithm,
-    print_summary, run_error, run_options,
+    LossArgs, ProgressHooks, RUN_FLAGS, RunArgs, check_batch, check_hidden, check_memory,
+    flag_error, load_train_tasks, parse_algorithm, print_summary, run_error, run_options,
 };
+
+/// The flags of train's settings, by the field names of their errors.
+const TRAIN_FLAGS: [(&str, &str); 5] = [
+    ("lr", "--lr"),
+    ("batch_size", "--batch-size"),
+    ("alpha", "--alpha"),
+    ("hidden", "--hidden"),
+    ("algorithm", "--algo"),
+];
 
 /// Flags of `mcqr-cli train`.
 #[derive(Debug, Args)]
@@ -65,17 +74,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
     cfg.learner.net.hidden = args.run.hidden.clone();
     cfg.learner.seed = args.seed;
     args.loss.apply(&mut cfg.learner.loss);
-    cfg.validate().context("invalid train settings")?;
+    cfg.validate()
+        .map_err(|e| flag_error(e, &TRAIN_FLAGS))
+        .context("invalid train settings")?;
+    check_memory("train", "--hidden/--batch-size", &cfg.learner, 0)?;
     let opts = run_options(&args.run, &args.data)?;
     let mut hooks = ProgressHooks::new(args.run.quiet, "train");
-    let s = train(&cfg, &tasks, &opts, &mut hooks).map_err(|e| {
-        run_error(
-            e,
-            "training",
-            &args.run.out,
-            ("the learning rate --lr", args.lr),
-        )
-    })?;
+    let lr_of = |_: &str| ("the learning rate --lr", args.lr);
+    let flags: Vec<(&str, &str)> = TRAIN_FLAGS.iter().chain(&RUN_FLAGS).copied().collect();
+    let s = train(&cfg, &tasks, &opts, &mut hooks)
+        .map_err(|e| run_error(e, "training", &args.run.out, &lr_of, &flags))?;
     drop(hooks);
     print_summary(&s)?;
     Ok(())

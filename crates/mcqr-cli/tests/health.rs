@@ -147,7 +147,7 @@ fn a_resume_cannot_shorten_a_run_or_change_its_data() {
         // Fewer epochs than done: refused, the run untouched.
         let e = err(&args(cmd, &data, &out, &["--epochs", "2", "--resume"]));
         assert!(
-            e.contains("`epochs` = 2") && e.contains("has done 4 epochs"),
+            e.contains("--epochs 2") && e.contains("has done 4 epochs"),
             "{cmd}: {e}"
         );
         assert_eq!(std::fs::read(out.join("config.json")).unwrap(), config);
@@ -266,9 +266,15 @@ fn a_collection_beyond_memory_is_refused_before_writing() {
         "{e}"
     );
     assert!(!out.exists(), "wrote {}", out.display());
+    // A dry run prints the plan and its refusal, and fails as the real run would.
     let o = run(&["--dry-run"], "1000000000");
     let t = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!o.status.success(), "a refused dry run exited 0");
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--support 10000000"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(
         t.contains("memory: ≈") && t.contains("refused: --support"),
         "{t}"

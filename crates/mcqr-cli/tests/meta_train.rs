@@ -179,7 +179,7 @@ fn train_and_bad_flags() {
         "--out",
         x,
     ]);
-    assert!(e.contains("tasks_per_epoch"), "{e}");
+    assert!(e.contains("--tasks-per-epoch 5"), "{e}");
     let e = err(&[
         "meta-train",
         "--data",
@@ -189,7 +189,7 @@ fn train_and_bad_flags() {
         "--out",
         x,
     ]);
-    assert!(e.contains("inner_steps"), "{e}");
+    assert!(e.contains("--inner-steps 0"), "{e}");
     let e = err(&[
         "meta-train",
         "--data",

@@ -217,6 +217,13 @@ pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
             "nothing to collect: --train-tasks and --test-tasks are both 0 (each must be ≥ 0, together ≥ 1)"
         );
     }
+    if let Some(p) = args.collection_penalty {
+        // The rewards are computed under it: they must be finite too.
+        let mut c = config.clone();
+        c.penalty = p;
+        c.validate()
+            .map_err(|e| anyhow::anyhow!("--collection-penalty {p}: {e}"))?;
+    }
     let mut m = Manifest::plan(args.seed, behaviour, sizes, source, config, train, test);
     m.collection_penalty = args.collection_penalty;
     Ok(m)
@@ -636,56 +643,16 @@ pub fn finished_file(plan: &CollectPlan, out: &Path, e: &TaskEntry) -> bool {
         && m.task == e.task
         && m.seed == e.seed
         && m.config == plan.config
-        && same_behaviour(&m.behaviour, &plan.behaviour)
+        && m.behaviour.same_settings(&plan.behaviour)
         && m.collection_penalty == plan.collection_penalty
         && ds.support.len() == plan.sizes.support
         && ds.query.len() == plan.sizes.query
 }
 
-/// Whether a file's behaviour is the plan's: equal, or for `dqn` equal settings apart from
-/// the per-task seed (filled in per task).
-fn same_behaviour(file: &Behaviour, plan: &Behaviour) -> bool {
-    match (file, plan) {
-        (Behaviour::Dqn { settings: a }, Behaviour::Dqn { settings: b }) => {
-            let strip = |v: &serde_json::Value| {
-                let mut v = v.clone();
-                if let Some(o) = v.as_object_mut() {
-                    o.remove("seed");
-                }
-                v
-            };
-            strip(a) == strip(b)
-        }
-        (a, b) => a == b,
-    }
-}
-
 /// An exclusive lock on a collection directory, held while a collection writes into it
-/// (released when the process ends, even by a kill).
-struct DirLock {
-    _file: std::fs::File,
-}
-
-fn lock_dir(out: &Path) -> Result<DirLock> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let path = out.join(".collect.lock");
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&path)
-        .with_context(|| format!("opening {}", path.display()))?;
-    match file.try_lock() {
-        Ok(()) => Ok(DirLock { _file: file }),
-        Err(std::fs::TryLockError::WouldBlock) => bail!(
-            "--out {}: another collect is writing into it (it holds {}); wait for it or choose another --out",
-            out.display(),
-            path.display()
-        ),
-        Err(std::fs::TryLockError::Error(e)) => {
-            Err(anyhow::Error::new(e).context(format!("locking {}", path.display())))
-        }
-    }
+/// (the one the Python writers take too).
+fn lock_dir(out: &Path) -> Result<uav_env::lock::CollectLock> {
+    Ok(uav_env::lock::CollectLock::acquire(out, "--out")?)
 }
 
 /// Collects every task of `plan` into `out` on `jobs` threads and writes `tasks.json` last,

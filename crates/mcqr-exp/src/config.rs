@@ -44,6 +44,9 @@ const MAX_EPOCHS: usize = 100_000;
 const MAX_EPISODES: usize = 100_000;
 const MAX_SEEDS: usize = 1_000;
 const MAX_WIDTH: usize = 65_536;
+/// Most entries of a sweep list (`figures.sizes`, `figures.task_counts`, `figures.lambdas`,
+/// `meta_test.curve_points`): each entry adds stages to the plan.
+const MAX_LIST: usize = 100;
 
 /// Everything that sets a reproduction.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -258,6 +261,24 @@ fn range_err<T: std::fmt::Display>(key: &str, got: T, allowed: &str) -> anyhow::
     anyhow::anyhow!("config key `{key}` = {got}: must be {allowed}")
 }
 
+/// A sweep list: at most [`MAX_LIST`] entries, none twice (two equal entries would give
+/// two jobs of one id).
+fn check_list<T: PartialEq + std::fmt::Display>(key: &str, values: &[T]) -> Result<()> {
+    if values.len() > MAX_LIST {
+        return Err(range_err(
+            key,
+            format!("a list of {} entries", values.len()),
+            &format!("a list of at most {MAX_LIST} entries"),
+        ));
+    }
+    for (k, v) in values.iter().enumerate() {
+        if values[..k].contains(v) {
+            return Err(range_err(key, format!("{v} twice"), "distinct values"));
+        }
+    }
+    Ok(())
+}
+
 fn check_count(key: &str, v: usize, lo: usize, hi: usize) -> Result<()> {
     if v < lo || v > hi {
         return Err(range_err(key, v, &format!("an integer in {lo}..={hi}")));
@@ -386,6 +407,17 @@ impl ExperimentConfig {
                 "a finite number ≥ 0 (the env's penalty is 300; the authors collected at 1100)",
             ));
         }
+        if let Some(p) = d.collection_penalty {
+            let mut c = uav_env::EnvConfig::paper();
+            c.penalty = p;
+            c.validate().map_err(|e| {
+                range_err(
+                    "data.collection_penalty",
+                    p,
+                    &format!("a penalty whose rewards are computable ({e})"),
+                )
+            })?;
+        }
         let l = &self.learner;
         if l.hidden.is_empty() || l.hidden.len() > 16 {
             return Err(range_err(
@@ -418,6 +450,9 @@ impl ExperimentConfig {
                 "a number in (0, 1]",
             ));
         }
+        if let Some(pts) = &t.curve_points {
+            check_list("meta_test.curve_points", pts)?;
+        }
         if let Some(pts) = &t.curve_points
             && let Some(&e) = pts.iter().find(|&&e| e > t.curve_epochs)
         {
@@ -430,6 +465,9 @@ impl ExperimentConfig {
         let f = &self.figures;
         if f.enabled {
             check_count("figures.fig2_epochs", f.fig2_epochs, 1, t.curve_epochs)?;
+            check_list("figures.sizes", &f.sizes)?;
+            check_list("figures.task_counts", &f.task_counts)?;
+            check_list("figures.lambdas", &f.lambdas)?;
             for &r in &f.sizes {
                 check_count("figures.sizes", r, 1, MAX_ROWS)?;
             }

@@ -33,6 +33,7 @@ pub mod cost;
 pub mod finetune;
 pub mod hooks;
 pub mod io;
+pub mod memory;
 pub mod meta_test;
 pub mod parallel;
 pub mod pipeline;

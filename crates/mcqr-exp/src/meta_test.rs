@@ -337,7 +337,9 @@ pub fn unfinished_inits(cfg: &EvalConfig) -> Result<Vec<String>> {
     let mut found = Vec::new();
     for s in 0..cfg.seeds {
         let per_seed = run.join(format!("seed-{s}"));
-        let dir = if per_seed.is_dir() {
+        let dir = if run.is_file() {
+            run_dir_of_file(run)
+        } else if per_seed.is_dir() {
             per_seed
         } else {
             run.clone()
@@ -351,11 +353,21 @@ pub fn unfinished_inits(cfg: &EvalConfig) -> Result<Vec<String>> {
     Ok(found)
 }
 
+/// The directory whose `status.json` speaks for checkpoint file `file`: its own.
+fn run_dir_of_file(file: &Path) -> PathBuf {
+    match file.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
 /// The checkpoint file of a run directory for seed `seed`: `DIR/seed-K/` if it exists,
 /// then the first of `meta.ckpt`, `last.ckpt` (a meta-train run's final θ), `final.ckpt`, `model.ckpt`, `checkpoint.ckpt`, or the only
 /// `*.ckpt` in it. A file path is used as is.
 pub fn resolve_checkpoint(run: &Path, seed: usize, allow_unfinished: bool) -> Result<PathBuf> {
     if run.is_file() {
+        // A checkpoint file of a run directory gets the run's health check.
+        check_run_health(&run_dir_of_file(run), allow_unfinished)?;
         return Ok(run.to_path_buf());
     }
     if !run.is_dir() {
@@ -452,9 +464,21 @@ fn load_inits(cfg: &EvalConfig, seeds: &[usize]) -> Result<Vec<Option<Checkpoint
             .iter()
             .map(|&s| {
                 let p = resolve_checkpoint(run, s, cfg.allow_unfinished)?;
-                Checkpoint::load(&p)
-                    .with_context(|| format!("--init: loading {}", p.display()))
-                    .map(Some)
+                let ck = Checkpoint::load(&p)
+                    .with_context(|| format!("--init: loading {}", p.display()))?;
+                if let EvalAlgo::Learned(a) = cfg.algo
+                    && let Some(found) = ck.header.algorithm
+                    && found != a
+                {
+                    bail!(
+                        "--init {}: the checkpoint was trained by {}, but --algo is {}; evaluate it with --algo {}",
+                        p.display(),
+                        found.name(),
+                        a.name(),
+                        found.name()
+                    );
+                }
+                Ok(Some(ck))
             })
             .collect(),
     }
@@ -664,7 +688,8 @@ pub fn units(cfg: &EvalConfig, tasks: usize) -> u64 {
     (tasks * cfg.seeds * per) as u64
 }
 
-fn check_eval(cfg: &EvalConfig) -> Result<()> {
+/// Checks the settings [`evaluate_tasks`] checks, so a front can check them first.
+pub fn check_eval(cfg: &EvalConfig) -> Result<()> {
     if cfg.seeds == 0 {
         bail!("--seeds 0: must be ≥ 1");
     }

@@ -563,12 +563,59 @@ pub fn reproduce(
     run_locally(&plan, out, jobs, progress)
 }
 
+/// Whether `name` is (case-insensitively) the label of a built-in Table I row: one of the
+/// ten algorithms, a baseline (`RW`, `random`, `det`), either acting by CVaR
+/// (`M-CTDE-CQR (CVaR 0.15)`).
+pub fn is_builtin_row(name: &str) -> bool {
+    let base = name.trim();
+    let base = base
+        .split_once(" (")
+        .map_or(base, |(b, _)| b)
+        .trim()
+        .to_ascii_lowercase();
+    ["rw", "random", "det", "external"].contains(&base.as_str())
+        || cqr_learn::Algorithm::ALL.iter().any(|a| a.name() == base)
+}
+
+/// A rows file given with `--extra-rows`, read and checked: it exists, is one, and its
+/// algorithm's name is not a built-in row's (the table would hold two rows of one name).
+pub fn read_extra_rows(path: &Path) -> Result<uav_env::RowsFile> {
+    let f = uav_env::RowsFile::read(path)
+        .map_err(|e| anyhow::anyhow!("--extra-rows {}: {e}", path.display()))?;
+    if is_builtin_row(&f.algo) {
+        anyhow::bail!(
+            "--extra-rows {}: its rows are named {:?}, the name of a built-in row; score them under another name (mcqr_env.score_policy(…, algo=\"py-…\"))",
+            path.display(),
+            uav_env::textfile::short(f.algo.clone())
+        );
+    }
+    Ok(f)
+}
+
+/// Checks every `--extra-rows` file before anything is planned or run
+/// ([`read_extra_rows`]); two files of one row name are refused too.
+pub fn check_extra_rows(paths: &[PathBuf]) -> Result<()> {
+    let mut names: Vec<String> = Vec::new();
+    for p in paths {
+        let f = read_extra_rows(p)?;
+        let name = f.algo.to_ascii_lowercase();
+        if names.contains(&name) {
+            anyhow::bail!(
+                "--extra-rows {}: a second rows file named {:?}",
+                p.display(),
+                f.algo
+            );
+        }
+        names.push(name);
+    }
+    Ok(())
+}
+
 /// Table I rows from a rows file (`mcqr-score-rows`, e.g. a Python baseline scored with
 /// `mcqr_env.score_policy`): refused unless it was scored on the collection in `data`
 /// (the SHA-256 of its `tasks.json`), so its rows pair with ours unit by unit.
 pub fn extra_rows(path: &Path, data: &Path, c: &ExperimentConfig) -> Result<EvalOutput> {
-    let f = uav_env::RowsFile::read(path)
-        .map_err(|e| anyhow::anyhow!("--extra-rows {}: {e}", path.display()))?;
+    let f = read_extra_rows(path)?;
     let (_, sha) = uav_env::Manifest::read_with_sha256(data).map_err(|e| anyhow::anyhow!("{e}"))?;
     if f.data_manifest_sha256 != sha {
         anyhow::bail!(

@@ -532,6 +532,23 @@ impl Plan {
         }
         let plan: Plan = serde_json::from_value(v)
             .with_context(|| format!("--plan {}: bad plan", path.display()))?;
+        // Its jobs read and write under the layout's directories: each must stay inside
+        // the plan's directory.
+        let dir = path.parent().unwrap_or(Path::new(""));
+        let l = &plan.layout;
+        for (what, p) in [
+            ("layout.out", Some(&l.out)),
+            ("layout.data", Some(&l.data)),
+            ("layout.lambda_data", Some(&l.lambda_data)),
+            ("layout.runs", Some(&l.runs)),
+            ("layout.shared_eval", l.shared_eval.as_ref()),
+        ] {
+            let Some(p) = p.filter(|p| !p.as_os_str().is_empty()) else {
+                continue;
+            };
+            uav_env::paths::inside(dir, &p.to_string_lossy(), what)
+                .map_err(|e| anyhow::anyhow!("--plan {}: {e}", path.display()))?;
+        }
         let sha = uav_env::manifest::sha256_hex(plan.config.to_toml().as_bytes());
         if sha != plan.config_sha256 {
             bail!(

@@ -92,9 +92,10 @@ pub(crate) fn load_dataset<'py>(
 
 /// Collects a task's dataset with a cheap behaviour (`"random"`, `"det"`,
 /// `"eps-det:ε"`) and writes it to `path` (SPEC §3): `support` then `query` transitions
-/// of experience, deterministic in (config, task, behaviour, seed).
+/// of experience, deterministic in (config, task, behaviour, seed). Refuses an existing
+/// `path` unless `force` (and never writes over something that is not a regular file).
 #[pyfunction]
-#[pyo3(signature = (path, task, behaviour="det", seed=Seed(0), support=Support(3000), query=Query(3000), config=None, name=None))]
+#[pyo3(signature = (path, task, behaviour="det", seed=Seed(0), support=Support(3000), query=Query(3000), config=None, name=None, force=false))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn collect_dataset(
     py: Python<'_>,
@@ -106,8 +107,26 @@ pub(crate) fn collect_dataset(
     query: Query,
     config: Option<PyEnvConfig>,
     name: Option<String>,
+    force: bool,
 ) -> PyResult<()> {
     let path = path_of(path)?;
+    if let Ok(m) = std::fs::symlink_metadata(&path) {
+        let s = path.display().to_string();
+        if !m.file_type().is_file() {
+            return Err(new_err::<FileError>(
+                format!("`path` = {s} exists and is not a regular file; give a new .mcap path"),
+                Some("path"),
+                Some(&s),
+            ));
+        }
+        if !force {
+            return Err(new_err::<FileError>(
+                format!("`path` = {s} already exists; pass force=True to overwrite it"),
+                Some("path"),
+                Some(&s),
+            ));
+        }
+    }
     let cfg = PyEnvConfig::or_paper(config);
     let behaviour: Behaviour = behaviour.parse().py()?;
     if matches!(behaviour, Behaviour::Dqn { .. }) {
@@ -136,8 +155,9 @@ pub(crate) fn collect_dataset(
 /// `test/test-NNN.mcap` and, last, the manifest `tasks.json` (format `mcqr-tasks` v2, with
 /// every file's SHA-256). Tasks are sampled from `seed` as the CLI samples them. With
 /// `collection_penalty`, rewards are computed under that penalty and recorded as such
-/// (SPEC §3). Refuses an `out` that already holds a manifest unless `force`. Returns the
-/// manifest as a dict.
+/// (SPEC §3). Refuses an `out` that already holds a manifest unless `force`, and one that
+/// another writer (this module or `mcqr-cli collect`) holds the lock of, even with `force`.
+/// Returns the manifest as a dict.
 #[pyfunction]
 #[pyo3(signature = (out, *, train_tasks=TrainTasks(10), test_tasks=TestTasks(100), behaviour="eps-det:0.3", seed=Seed(0), support=Support(3000), query=Query(3000), config=None, collection_penalty=None, force=false))]
 #[allow(clippy::too_many_arguments)]
@@ -179,6 +199,9 @@ pub(crate) fn collect_collection<'py>(
         _ => None,
     };
     let manifest_path = Manifest::path(&dir);
+    // The lock `mcqr-cli collect` holds: a running collection is never replaced, with or
+    // without `force`.
+    let lock = uav_env::lock::CollectLock::acquire(&dir, "out").py()?;
     if manifest_path.exists() && !force {
         let s = manifest_path.display().to_string();
         return Err(new_err::<FileError>(
@@ -205,6 +228,7 @@ pub(crate) fn collect_collection<'py>(
             let mut m = Manifest::plan(seed.0, behaviour, sizes, "sampled", cfg, train, test);
             m.collection_penalty = penalty;
             m.collect_cheap(&dir)?;
+            drop(lock);
             Ok(m)
         })
         .py()?;

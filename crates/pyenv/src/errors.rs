@@ -135,6 +135,7 @@ pub(crate) fn to_py(e: uav_env::Error) -> PyErr {
         E::EpisodeOver { .. } => new_err::<EpisodeOverError>(msg, None, None),
         E::Parse { path, .. } => new_err::<ParseError>(msg, None, Some(path)),
         E::Io { path, .. } => new_err::<FileError>(msg, Some("path"), Some(path)),
+        E::Locked { .. } => new_err::<FileError>(msg, Some("out"), None),
         E::Dataset { path, .. } | E::Manifest { path, .. } => {
             new_err::<DatasetError>(msg, None, Some(path))
         }

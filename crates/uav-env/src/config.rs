@@ -227,6 +227,70 @@ impl EnvConfig {
                 "2^(packet_bits / bandwidth_hz) overflows; use a smaller ratio",
             ));
         }
+        self.check_worst_case()
+    }
+
+    /// The largest transmit power of a step, W without λ: a UAV at the far corner of the
+    /// grid from the device it serves (SPEC §1, step 2).
+    pub fn max_power_w(&self) -> f64 {
+        let d = self.cell_m * f64::from(self.grid - 1) * std::f64::consts::SQRT_2;
+        (d * d + self.altitude_m * self.altitude_m) * self.power_factor()
+    }
+
+    /// The largest |reward| of a step with transmit cost weight `lambda`: every UAV pays
+    /// the penalty and the largest power, and every AoI is at its cap.
+    pub fn max_step_cost(&self, lambda: f64) -> f64 {
+        let uavs = f64::from(self.uavs);
+        uavs * self.penalty + lambda * uavs * self.max_power_w() + f64::from(self.aoi_max)
+    }
+
+    /// Refuses values whose worst-case power or reward is not a finite number as stored
+    /// (datasets keep rewards and powers as f32), naming the field furthest from the
+    /// paper's value among those that set it.
+    fn check_worst_case(&self) -> Result<()> {
+        let limit = f64::from(f32::MAX);
+        let paper = Self::paper();
+        // How far a value is from the paper's, in decades.
+        let decades = |v: f64, p: f64| (v.max(f64::MIN_POSITIVE) / p).log10().abs();
+        let power = self.max_power_w();
+        if !(power.is_finite() && power <= limit) {
+            let fields = [
+                ("cell_m", self.cell_m, decades(self.cell_m, paper.cell_m)),
+                (
+                    "altitude_m",
+                    self.altitude_m,
+                    decades(self.altitude_m.max(1.0), paper.altitude_m),
+                ),
+                ("noise_w", self.noise_w, decades(self.noise_w, paper.noise_w)),
+                ("gain_ref", self.gain_ref, decades(self.gain_ref, paper.gain_ref)),
+                (
+                    "packet_bits",
+                    self.packet_bits,
+                    decades(self.packet_bits / self.bandwidth_hz, 5.0),
+                ),
+            ];
+            let (field, value, _) = fields
+                .iter()
+                .copied()
+                .fold(fields[0], |a, b| if b.2 > a.2 { b } else { a });
+            return Err(Error::config(
+                field,
+                value,
+                format!(
+                    "a value for which the largest transmit power ((cell_m·(grid−1)·√2)² + altitude_m²)·(2^(packet_bits/bandwidth_hz) − 1)·noise_w/gain_ref is a finite f32 (it is {power:e} W)"
+                ),
+            ));
+        }
+        let cost = f64::from(self.uavs) * self.penalty;
+        if !(cost.is_finite() && cost <= limit) {
+            return Err(Error::config(
+                "penalty",
+                self.penalty,
+                format!(
+                    "a value for which the worst step's penalty uavs·penalty is a finite f32 (it is {cost:e})"
+                ),
+            ));
+        }
         Ok(())
     }
 

@@ -72,6 +72,12 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// Another writer holds a collection's lock ([`crate::lock::CollectLock`]).
+    #[error("{message}")]
+    Locked {
+        /// Which directory, which lock file, what to do.
+        message: String,
+    },
 }
 
 /// Result alias of this crate.

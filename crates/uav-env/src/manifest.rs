@@ -44,6 +44,7 @@ pub const MANIFEST_VERSION: u32 = 2;
 
 /// One task of a collection and its dataset file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ManifestEntry {
     /// Dataset name, e.g. `train-003`.
     pub name: String,
@@ -60,8 +61,10 @@ pub struct ManifestEntry {
 }
 
 /// A collection's manifest (`tasks.json`). JSON field names are those of the version-1
-/// manifest `mcqr-cli collect` wrote, plus the version-2 fields.
+/// manifest `mcqr-cli collect` wrote, plus the version-2 fields. A key it does not know is
+/// refused on reading (a misspelt `collection_penalty` must not be dropped silently).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Manifest {
     /// Always [`MANIFEST_FORMAT`].
     pub format: String,
@@ -116,6 +119,11 @@ fn io_err(path: &Path, source: std::io::Error) -> Error {
     }
 }
 
+/// The first index where `a` and `b` differ, with `split`.
+fn first_unequal<'a>(a: &[Task], b: &[Task], split: &'a str) -> Option<(&'a str, usize)> {
+    a.iter().zip(b).position(|(x, y)| x != y).map(|k| (split, k))
+}
+
 fn hex(digest: &[u8]) -> String {
     digest.iter().map(|b| format!("{b:02x}")).collect()
 }
@@ -141,6 +149,12 @@ impl ManifestEntry {
     /// Path of the entry's file in collection `dir`.
     pub fn path(&self, dir: &Path) -> PathBuf {
         dir.join(&self.file)
+    }
+
+    /// [`ManifestEntry::path`], refused unless it stays inside `dir`
+    /// ([`crate::paths::inside`]): what every read of a listed file goes through.
+    pub fn checked_path(&self, dir: &Path) -> Result<PathBuf> {
+        crate::paths::inside(dir, &self.file, &format!("`file` of entry `{}`", self.name))
     }
 
     /// Records the SHA-256 and size of the entry's file, once written.
@@ -376,8 +390,12 @@ impl Manifest {
                 "`complete` is not true: the collection did not finish",
             ));
         }
-        let m: Manifest = serde_json::from_value(v)
-            .map_err(|e| manifest_err(&path, format!("bad manifest: {e}")))?;
+        let m: Manifest = serde_path_to_error::deserialize(v).map_err(|e| {
+            manifest_err(
+                &path,
+                crate::textfile::short(format!("bad manifest: `{}`: {}", e.path(), e.inner())),
+            )
+        })?;
         m.config
             .validate()
             .map_err(|e| manifest_err(&path, format!("`config`: {e}")))?;
@@ -395,7 +413,65 @@ impl Manifest {
                 }
             }
         }
+        m.check_own_fields(&path)?;
         Ok((m, sha256_hex(&bytes)))
+    }
+
+    /// Cross-checks the manifest's own fields against each other: every entry's name, file
+    /// and seed are those [`Manifest::plan`] gives its position under the manifest's `seed`;
+    /// `sampled` tasks are the ones `seed` samples; `tasks_source` is named.
+    fn check_own_fields(&self, path: &Path) -> Result<()> {
+        let tasks = |es: &[ManifestEntry]| es.iter().map(|e| e.task.clone()).collect::<Vec<_>>();
+        let (train, test) = (tasks(&self.train), tasks(&self.test));
+        if self.tasks_source.trim().is_empty() {
+            return Err(manifest_err(
+                path,
+                "`tasks_source` is empty: `sampled` or the tasks file the collection read",
+            ));
+        }
+        if self.tasks_source == "sampled" {
+            let (a, b) = Self::sample_tasks(&self.config, train.len(), test.len(), self.seed);
+            if let Some((split, k)) = first_unequal(&a, &train, "train")
+                .or_else(|| first_unequal(&b, &test, "test"))
+            {
+                return Err(manifest_err(
+                    path,
+                    format!(
+                        "`{split}[{k}].task` is not the task `seed` = {} samples, though `tasks_source` is \"sampled\"",
+                        self.seed
+                    ),
+                ));
+            }
+        }
+        let plan = Self::plan(
+            self.seed,
+            self.behaviour.clone(),
+            self.sizes,
+            self.tasks_source.clone(),
+            self.config.clone(),
+            train,
+            test,
+        );
+        for (split, have, want) in [("train", &self.train, &plan.train), ("test", &self.test, &plan.test)] {
+            for (k, (h, w)) in have.iter().zip(want).enumerate() {
+                let field = if h.name != w.name {
+                    Some(("name", format!("{:?}", h.name), format!("{:?}", w.name)))
+                } else if h.file != w.file {
+                    Some(("file", format!("{:?}", h.file), format!("{:?}", w.file)))
+                } else if h.seed != w.seed {
+                    Some(("seed", h.seed.to_string(), format!("{} (from `seed` = {})", w.seed, self.seed)))
+                } else {
+                    None
+                };
+                if let Some((f, got, expected)) = field {
+                    return Err(manifest_err(
+                        path,
+                        format!("`{split}[{k}].{f}` = {}, a collection's entry {k} has {expected}", crate::textfile::short(got)),
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The differences between a dataset's metadata and what the manifest says about
@@ -426,6 +502,12 @@ impl Manifest {
                 meta.seed, e.seed
             ));
         }
+        if !meta.behaviour.same_settings(&self.behaviour) {
+            d.push(format!(
+                "behaviour is {}, the manifest says {}",
+                meta.behaviour, self.behaviour
+            ));
+        }
         if meta.config != self.config {
             d.push("env config differs from the manifest's `config`".into());
         }
@@ -446,9 +528,11 @@ impl Manifest {
 
     /// Reads entry `e`'s file and checks size and SHA-256; returns its bytes.
     fn checked_bytes(&self, dir: &Path, e: &ManifestEntry) -> Result<Vec<u8>> {
-        let path = e.path(dir);
-        let bytes = match std::fs::read(&path) {
-            Ok(b) => b,
+        let path = e.checked_path(dir)?;
+        // Size first, from the metadata: a file of another size (or a symlink to
+        // /dev/zero, or a FIFO) is refused before a byte is read.
+        let size = match std::fs::metadata(&path) {
+            Ok(m) => m.is_file().then_some(m.len()),
             Err(err) if err.kind() == std::io::ErrorKind::NotFound => {
                 return Err(manifest_err(
                     &path,
@@ -457,16 +541,17 @@ impl Manifest {
             }
             Err(err) => return Err(io_err(&path, err)),
         };
-        if bytes.len() as u64 != e.bytes {
+        if size != Some(e.bytes) {
             return Err(manifest_err(
                 &path,
                 format!(
-                    "size is {} bytes, {MANIFEST_FILE} records {} (truncated or replaced since collection)",
-                    bytes.len(),
+                    "size is {}, {MANIFEST_FILE} records {} bytes (truncated or replaced since collection)",
+                    size.map_or("not that of a regular file".into(), |n| format!("{n} bytes")),
                     e.bytes
                 ),
             ));
         }
+        let bytes = crate::textfile::read_bytes_bounded(&path, "dataset file", e.bytes)?;
         let sha = sha256_hex(&bytes);
         if sha != e.sha256 {
             return Err(manifest_err(
@@ -507,7 +592,7 @@ impl Manifest {
     /// and seed and the manifest's config, penalty and split sizes.
     pub fn verify_entry(&self, dir: &Path, e: &ManifestEntry) -> Result<()> {
         let bytes = self.checked_bytes(dir, e)?;
-        let path = e.path(dir);
+        let path = e.checked_path(dir)?;
         let (meta, s, q) = Dataset::read_meta_at(&bytes, &path.display().to_string())?;
         self.check_meta(&path, e, &meta, (s, q))
     }
@@ -521,7 +606,7 @@ impl Manifest {
     /// Reads, verifies and fully checks one entry's dataset.
     pub fn load_entry(&self, dir: &Path, e: &ManifestEntry) -> Result<Dataset> {
         let bytes = self.checked_bytes(dir, e)?;
-        let path = e.path(dir);
+        let path = e.checked_path(dir)?;
         let ds = Dataset::from_bytes_at(&bytes, &path.display().to_string())?;
         self.check_meta(&path, e, &ds.meta, (ds.support.len(), ds.query.len()))?;
         Ok(ds)

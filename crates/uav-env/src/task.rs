@@ -66,6 +66,17 @@ impl Task {
                 "must be a finite number ≥ 0",
             ));
         }
+        let cost = cfg.max_step_cost(self.lambda);
+        if !(cost.is_finite() && cost <= f64::from(f32::MAX)) {
+            return Err(Error::task(
+                "lambda",
+                self.lambda,
+                format!(
+                    "must keep the worst step's cost uavs·(penalty + lambda·max power) + aoi_max a finite f32 (it is {cost:e}; max power {:e} W)",
+                    cfg.max_power_w()
+                ),
+            ));
+        }
         if let Some(w) = &self.weights {
             if w.len() != cfg.devices as usize {
                 return Err(Error::task(

@@ -17,6 +17,20 @@ const MAX_MESSAGE_CHARS: usize = 600;
 
 /// The text of the regular file `path`, at most `limit` bytes; `what` names it in errors.
 pub fn read_bounded(path: &Path, what: &str, limit: u64) -> Result<String> {
+    let bytes = read_bytes_bounded(path, what, limit)?;
+    String::from_utf8(bytes).map_err(|e| Error::Parse {
+        what: "file",
+        path: path.display().to_string(),
+        message: format!(
+            "the {what} is not UTF-8 text (invalid byte at offset {})",
+            e.utf8_error().valid_up_to()
+        ),
+    })
+}
+
+/// The bytes of the regular file `path`, at most `limit` of them (checked before reading
+/// and again while reading, for a file that grows); `what` names it in errors.
+pub fn read_bytes_bounded(path: &Path, what: &str, limit: u64) -> Result<Vec<u8>> {
     let invalid = |message: String| Error::Parse {
         what: "file",
         path: path.display().to_string(),
@@ -42,7 +56,7 @@ pub fn read_bounded(path: &Path, what: &str, limit: u64) -> Result<String> {
     let mut bytes = Vec::with_capacity(meta.len() as usize);
     std::fs::File::open(path)
         .map_err(io)?
-        .take(limit + 1)
+        .take(limit.saturating_add(1))
         .read_to_end(&mut bytes)
         .map_err(io)?;
     if bytes.len() as u64 > limit {
@@ -50,12 +64,7 @@ pub fn read_bounded(path: &Path, what: &str, limit: u64) -> Result<String> {
             "the {what} grew past the limit of {limit} bytes while being read"
         )));
     }
-    String::from_utf8(bytes).map_err(|e| {
-        invalid(format!(
-            "the {what} is not UTF-8 text (invalid byte at offset {})",
-            e.utf8_error().valid_up_to()
-        ))
-    })
+    Ok(bytes)
 }
 
 /// What a non-regular file is, in words.
@@ -91,7 +100,8 @@ pub fn short(message: impl Into<String>) -> String {
 }
 
 /// `T` from JSON `text` whose top level must be an object (serde would otherwise read an
-/// array positionally into a struct: `[5]` as a config with a 5 × 5 grid).
+/// array positionally into a struct: `[5]` as a config with a 5 × 5 grid). A value that
+/// does not fit is reported with its field path (`devices[2]: invalid value …`).
 pub fn json_object<T: serde::de::DeserializeOwned>(text: &str) -> std::result::Result<T, String> {
     let v: serde_json::Value = serde_json::from_str(text).map_err(|e| short(e.to_string()))?;
     if !v.is_object() {
@@ -107,7 +117,12 @@ pub fn json_object<T: serde::de::DeserializeOwned>(text: &str) -> std::result::R
             "the top level must be a JSON object {{…}}, not {kind}"
         ));
     }
-    serde_json::from_value(v).map_err(|e| short(e.to_string()))
+    drop(v);
+    let mut de = serde_json::Deserializer::from_str(text);
+    serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let path = e.path().to_string();
+        short(format!("`{path}`: {}", e.into_inner()))
+    })
 }
 
 #[cfg(test)]
@@ -158,6 +173,8 @@ mod tests {
         assert!(json_object::<S>("{\"grid\": 5}").is_ok());
         let e = json_object::<S>("[5]").unwrap_err();
         assert!(e.contains("not an array"), "{e}");
+        let e = json_object::<S>("{\"grid\": -1}").unwrap_err();
+        assert!(e.starts_with("`grid`:"), "{e}");
         let long = format!("{{\"grid\": \"{}\"}}", "x".repeat(5000));
         let e = json_object::<S>(&long).unwrap_err();
         assert!(e.chars().count() < 700, "{} chars", e.chars().count());

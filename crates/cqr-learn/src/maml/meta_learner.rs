@@ -79,6 +79,14 @@ fn in_row_order(data: &uav_env::Transitions, size: usize, device: &Device) -> Ve
         .collect()
 }
 
+/// What [`Error::Diverged`] names when the support loss at θ is not finite (the outer
+/// learning rate η₂ moved θ too far).
+pub const DIVERGED_THETA_LOSS: &str = "the support loss at the meta-parameters θ";
+/// ... when the query loss at the adapted θ′ is not finite (the inner learning rate η₁).
+pub const DIVERGED_ADAPTED: &str = "the query loss at the adapted parameters θ′";
+/// ... when the meta-gradient is not finite (taken through the inner steps: η₁).
+pub const DIVERGED_META_GRADIENT: &str = "the meta-gradient";
+
 /// Checks that the losses, the gradient norms and θ are finite.
 fn check_finite(
     epoch: usize,
@@ -86,14 +94,20 @@ fn check_finite(
     grad_norm: &[f32],
     theta: &AgentNets,
 ) -> Result<()> {
-    if losses
-        .iter()
-        .any(|l| !(l.total.is_finite() && l.td.is_finite() && l.conservative.is_finite()))
+    let finite = |l: &LossValues| l.total.is_finite() && l.td.is_finite() && l.conservative.is_finite();
+    // losses = [support at θ, query at θ′]: a finite support loss with a non-finite query
+    // loss means the inner steps (η₁) blew θ′ up; a non-finite support loss, that the outer
+    // steps (η₂) did θ.
+    if let Some(l) = losses.first()
+        && !finite(l)
     {
-        return Err(Error::diverged(epoch, "the loss"));
+        return Err(Error::diverged(epoch, DIVERGED_THETA_LOSS));
+    }
+    if losses.iter().any(|l| !finite(l)) {
+        return Err(Error::diverged(epoch, DIVERGED_ADAPTED));
     }
     if grad_norm.iter().any(|g| !g.is_finite()) {
-        return Err(Error::diverged(epoch, "the meta-gradient"));
+        return Err(Error::diverged(epoch, DIVERGED_META_GRADIENT));
     }
     if !crate::trainer::params_finite(theta) {
         return Err(Error::diverged(epoch, "the meta-parameters θ"));

@@ -57,7 +57,10 @@ pub use meta_grad::{
     MetaGradSpec, TaskGradient, adapt, grad_vec, hessian_vector_product, maml_objective,
     set_grad_vec, task_meta_gradient, task_meta_gradient_on_sets,
 };
-pub use meta_learner::{MetaEpochStats, MetaLearner, TaskDraw};
+pub use meta_learner::{
+    DIVERGED_ADAPTED, DIVERGED_META_GRADIENT, DIVERGED_THETA_LOSS, MetaEpochStats, MetaLearner,
+    TaskDraw,
+};
 pub use multitask::{MultiTaskLearner, TrainConfig};
 pub use param_vec::{ParamVec, shifted};
 pub use run::{
@@ -234,6 +237,12 @@ impl FromStr for MetaBudget {
     }
 }
 
+/// Most inner SGD steps k per task (the paper takes 1; each step keeps a copy of θ′ for the
+/// meta-gradient, so k drives the memory).
+pub const MAX_INNER_STEPS: usize = 1_000;
+/// Most tasks sampled per meta-epoch.
+pub const MAX_TASKS_PER_EPOCH: usize = 100_000;
+
 /// Settings of a meta-training run. [`MetaConfig::paper`] gives SPEC §4.1's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MetaConfig {
@@ -302,8 +311,19 @@ impl MetaConfig {
                 "a finite number ≥ 0",
             ));
         }
-        if self.inner_steps == 0 {
-            return Err(Error::config("inner_steps", 0, "an integer ≥ 1"));
+        if !(1..=MAX_INNER_STEPS).contains(&self.inner_steps) {
+            return Err(Error::config(
+                "inner_steps",
+                self.inner_steps,
+                format!("an integer in 1..={MAX_INNER_STEPS} (each step keeps a copy of θ′)"),
+            ));
+        }
+        if self.tasks_per_epoch > MAX_TASKS_PER_EPOCH {
+            return Err(Error::config(
+                "tasks_per_epoch",
+                self.tasks_per_epoch,
+                format!("an integer in 1..={MAX_TASKS_PER_EPOCH}"),
+            ));
         }
         if self.tasks_per_epoch == 0 {
             return Err(Error::config("tasks_per_epoch", 0, "an integer ≥ 1"));

@@ -414,8 +414,14 @@ fn load_state(out: &Path) -> Result<Option<Saved>> {
     if !latest.exists() {
         return Ok(None);
     }
-    let name = std::fs::read_to_string(&latest).map_err(io_err(&latest))?;
-    let dir = root.join(name.trim());
+    let name = uav_env::textfile::read_bounded(&latest, "state/LATEST", 4096).map_err(|e| {
+        Error::config("resume", e.to_string(), "a run's own state/LATEST; start a new run")
+    })?;
+    // The name comes from a file: it must stay inside state/ (no `..`, no absolute path,
+    // no symlink out).
+    let dir = uav_env::paths::inside(&root, name.trim(), "state/LATEST").map_err(|e| {
+        Error::config("resume", e.to_string(), "a run's own state/LATEST; start a new run")
+    })?;
     let sf = dir.join("state.json");
     let bytes = std::fs::read(&sf).map_err(io_err(&sf))?;
     let file: StateFile = serde_json::from_slice(&bytes).map_err(json_err("run state"))?;
@@ -528,6 +534,19 @@ fn drive(
                 "the run's own settings (only the number of epochs may change)",
             ));
         }
+    } else if opts.resume
+        && std::fs::read_dir(out)
+            .map_err(io_err(out))?
+            .next()
+            .is_some()
+    {
+        // Files but no config.json: not a run this build can resume with the same settings;
+        // starting afresh would overwrite its checkpoints.
+        return Err(Error::config(
+            "resume",
+            format!("{} has no config.json", out.display()),
+            "a run directory with its config.json (or a new, empty directory)",
+        ));
     } else if !opts.resume
         && std::fs::read_dir(out)
             .map_err(io_err(out))?

@@ -373,6 +373,7 @@ def collect_dataset(
     query: int = ...,
     config: Optional[EnvConfig] = None,
     name: Optional[str] = None,
+    force: bool = False,
 ) -> None: ...
 def collect_collection(
     out: _Path,

@@ -47,6 +47,24 @@ impl Behaviour {
         }
     }
 
+    /// Whether a dataset file's behaviour (`self`) is a collection's: equal, or for `dqn`
+    /// equal settings apart from the per-task `seed` (filled in per task).
+    pub fn same_settings(&self, collection: &Behaviour) -> bool {
+        match (self, collection) {
+            (Behaviour::Dqn { settings: a }, Behaviour::Dqn { settings: b }) => {
+                let strip = |v: &serde_json::Value| {
+                    let mut v = v.clone();
+                    if let Some(o) = v.as_object_mut() {
+                        o.remove("seed");
+                    }
+                    v
+                };
+                strip(a) == strip(b)
+            }
+            (a, b) => a == b,
+        }
+    }
+
     /// Checks the settings' ranges.
     pub fn validate(&self) -> Result<()> {
         if let Behaviour::EpsDet { epsilon } = self
