@@ -8,6 +8,8 @@ cd "$(dirname "$0")/.."
 
 echo "== cargo test (release profile)"
 cargo test --release --workspace
+# The hostile-input suite again, its counts per class shown.
+cargo test --release --workspace --test hostile -- --nocapture
 
 echo "== cargo bench --no-run (benches compile)"
 cargo bench --workspace --no-run

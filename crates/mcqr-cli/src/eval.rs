@@ -265,6 +265,20 @@ fn diverged_error(e: anyhow::Error) -> anyhow::Error {
     }
 }
 
+/// A collection's refusal of `max_tasks` / `max_rows` in the words of their flags.
+fn collection_flag_error(e: anyhow::Error) -> anyhow::Error {
+    // The library's message carries the field's name (the error reaches here as text).
+    let text = format!("{e:#}");
+    let flag = if text.contains("`max_tasks`") {
+        "--max-tasks"
+    } else if text.contains("`max_rows`") {
+        "--max-rows"
+    } else {
+        return e;
+    };
+    e.context(format!("{flag}: out of range for this collection"))
+}
+
 /// Runs `mcqr-cli eval`.
 pub fn run(args: EvalArgs) -> Result<()> {
     let out = args.out.clone();
@@ -277,7 +291,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             errln!("warning: {found}; used anyway (--allow-unfinished)");
         }
     }
-    let (env, tasks) = open_eval_tasks(&cfg)?;
+    let (env, tasks) = open_eval_tasks(&cfg).map_err(collection_flag_error)?;
     check_memory(&cfg, &env)?;
     outputs?;
     // The recording goes to a temporary file, renamed over --record only once the whole

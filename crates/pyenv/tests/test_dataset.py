@@ -70,3 +70,27 @@ def test_bad_files(tmp_path: Path, dataset_path: Path) -> None:
     with pytest.raises(mcqr_env.ConfigError) as ce:
         mcqr_env.collect_dataset(tmp_path / "x.mcap", mcqr_env.sample_tasks(1)[0], support=0)
     assert ce.value.field == "support" and "support" in str(ce.value)
+
+
+def test_collect_dataset_refuses_an_existing_file_unless_forced(tmp_path):
+    path = tmp_path / "x.mcap"
+    task = mcqr_env.sample_tasks(1)[0]
+    mcqr_env.collect_dataset(path, task, support=20, query=20)
+    before = path.read_bytes()
+    with pytest.raises(mcqr_env.FileError, match="force=True"):
+        mcqr_env.collect_dataset(path, task, "random", support=20, query=20)
+    assert path.read_bytes() == before
+    mcqr_env.collect_dataset(path, task, "random", support=20, query=20, force=True)
+    assert path.read_bytes() != before
+
+
+def test_collect_collection_honours_the_collect_lock_even_with_force(tmp_path):
+    import fcntl
+
+    out = tmp_path / "c"
+    out.mkdir()
+    with open(out / ".collect.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(mcqr_env.FileError, match="another collect is writing"):
+            mcqr_env.collect_collection(out, train_tasks=1, test_tasks=1, support=20, query=20, force=True)
+    assert not (out / "tasks.json").exists()

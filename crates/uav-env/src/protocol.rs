@@ -340,10 +340,7 @@ impl RowsFile {
     /// `version`, `algo`, `data_manifest_sha256`, `rows[k]` (with serde's reason).
     pub fn read(path: impl AsRef<Path>) -> Result<RowsFile> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let text = crate::textfile::read_bounded(path, "rows file", crate::textfile::MAX_TEXT_BYTES)?;
         let v: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| rows_err(path, format!("not JSON: {e}")))?;
         let obj = v

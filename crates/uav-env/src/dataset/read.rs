@@ -29,6 +29,17 @@ impl Dataset {
     /// (inconsistent contents).
     pub fn read(path: impl AsRef<Path>) -> DatasetResult<Dataset> {
         let path = path.as_ref();
+        // Only a regular file (a FIFO would block, /dev/zero would fill the memory).
+        let meta = std::fs::metadata(path).map_err(|e| DatasetError::io(path, e))?;
+        if !meta.is_file() {
+            return Err(DatasetError::io(
+                path,
+                std::io::Error::new(
+                    std::io::ErrorKind::InvalidInput,
+                    "a dataset must be a regular file (this is a FIFO, device or directory)",
+                ),
+            ));
+        }
         let bytes = std::fs::read(path).map_err(|e| DatasetError::io(path, e))?;
         Self::from_bytes_at(&bytes, &path.display().to_string())
     }
