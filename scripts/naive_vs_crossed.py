@@ -5,9 +5,11 @@
 
 For every (test task, seed) cell both algorithms have (evaluation `main/…`, acting as the
 label says), d = A − B. The naive interval treats the T·S cells as independent (a t-interval
-with T·S − 1 degrees of freedom, what the report used before); the crossed one is the report's
-two-way random-effects rule (d = μ + a_t + b_s + e, V = (max(MS_T, MS_E) + max(MS_S, MS_E) −
-MS_E)/(T·S), Satterthwaite ν). Standard library only: t quantiles by bisection on the
+with T·S − 1 degrees of freedom, what the report used before); the crossed ones are the report's
+two-way random-effects rules (d = μ + a_t + b_s + e): `quadrature`, the default,
+√(t²_{T−1}·A + t²_{S−1}·B) with A = max(MS_T − MS_E, 0)/(T·S) and B = MS_S/(T·S) when S ≤ T
+(mirrored otherwise), and `satterthwaite`, t_ν·√V with V = (max(MS_T, MS_E) + max(MS_S, MS_E)
+− MS_E)/(T·S) and Satterthwaite's ν. Standard library only: t quantiles by bisection on the
 regularised incomplete beta function.
 """
 
@@ -92,9 +94,15 @@ def main():
         terms.append((1, MS_E, (T - 1) * (S - 1)))
     V = sum(c * m for c, m, _ in terms) / (T * S)
     nu = (sum(c * m for c, m, _ in terms) ** 2) / sum(m * m / df for _, m, df in terms)
-    crossed = t_quantile(0.975, nu) * math.sqrt(V)
+    satt = t_quantile(0.975, nu) * math.sqrt(V)
+    if S <= T:
+        A, B = max(MS_T - MS_E, 0) / n, MS_S / n
+    else:
+        A, B = MS_T / n, max(MS_S - MS_E, 0) / n
+    quad = math.sqrt(t_quantile(0.975, T - 1) ** 2 * A + t_quantile(0.975, S - 1) ** 2 * B)
     print(f"{a} − {b} ({metric}, epoch {epoch}), {T} tasks × {S} seeds: μ̂ = {mean:+.3f}; "
-          f"naive ± {naive:.3f} (df {n - 1}); crossed ± {crossed:.3f} (ν = {nu:.1f})")
+          f"naive ± {naive:.3f} (df {n - 1}); crossed ± {quad:.3f} (quadrature); "
+          f"satterthwaite ± {satt:.3f} (ν = {nu:.1f})")
 
 
 if __name__ == "__main__":
