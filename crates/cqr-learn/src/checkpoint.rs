@@ -132,9 +132,16 @@ impl Checkpoint {
         // Only a regular file, of bounded size (a FIFO or /dev/zero must not hang or fill
         // the memory).
         let bytes = uav_env::textfile::read_bytes_bounded(path, "checkpoint", MAX_CHECKPOINT_BYTES)
-            .map_err(|e| Error::Checkpoint {
-                path: path.to_path_buf(),
-                reason: e.to_string(),
+            .map_err(|e| match e {
+                // A missing or unreadable file stays an IO error (callers tell it apart).
+                uav_env::Error::Io { source, .. } => Error::Io {
+                    path: path.to_path_buf(),
+                    source,
+                },
+                e => Error::Checkpoint {
+                    path: path.to_path_buf(),
+                    reason: e.to_string(),
+                },
             })?;
         Self::from_bytes(&bytes, path)
     }
@@ -184,7 +191,7 @@ impl Checkpoint {
             .filter(|n| n.checked_mul(4) == Some(payload.len()))
         else {
             return Err(bad(format!(
-                "header ({} agents × {} parameters × {sets}) disagrees with the {} payload bytes the file holds",
+                "truncated or damaged: its header ({} agents × {} parameters × {sets}) disagrees with the {} payload bytes the file holds",
                 header.agents,
                 per_net.map_or("an overflowing number of".into(), |n| n.to_string()),
                 payload.len()

@@ -679,7 +679,7 @@ fn divergence_stops_the_run_with_an_error_and_a_status() {
         };
         let msg = err.to_string();
         assert!(
-            msg.contains("lr") && msg.contains(&format!("epoch {epoch}")),
+            msg.contains("learning rate") && msg.contains(&format!("epoch {epoch}")),
             "{msg}"
         );
         let s = RunStatus::read(&out).unwrap();

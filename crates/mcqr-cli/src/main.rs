@@ -93,12 +93,42 @@ fn negative_numbers(cmd: clap::Command) -> clap::Command {
         .mut_subcommands(negative_numbers)
 }
 
+/// The command line with a non-finite value that follows its flag (`--lr -inf`, `--lr
+/// -NaN`) joined to it (`--lr=-inf`): clap reads only numbers as negative values, so the
+/// bare form would be an unknown flag `-i` instead of the value the flag's check refuses.
+fn joined_non_finite(args: impl IntoIterator<Item = std::ffi::OsString>) -> Vec<std::ffi::OsString> {
+    let mut out: Vec<std::ffi::OsString> = Vec::new();
+    for arg in args {
+        let non_finite = arg.to_str().is_some_and(|a| {
+            matches!(
+                a.to_ascii_lowercase().as_str(),
+                "-inf" | "-infinity" | "-nan"
+            )
+        });
+        let joins = non_finite
+            && out.last().and_then(|p| p.to_str()).is_some_and(|p| {
+                p.starts_with("--") && p.len() > 2 && !p.contains('=')
+            });
+        if joins {
+            let prev = out.pop().expect("checked above");
+            let mut j = prev;
+            j.push("=");
+            j.push(&arg);
+            out.push(j);
+        } else {
+            out.push(arg);
+        }
+    }
+    out
+}
+
 fn main() -> ExitCode {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     fixed_malloc_thresholds();
     // clap exits with status 2 on bad flags and prints which flag and why. A value that
     // looks like a flag (`--lr -1`) is read as the value, so its own range check names it.
-    let matches = negative_numbers(Cli::command()).get_matches();
+    let matches =
+        negative_numbers(Cli::command()).get_matches_from(joined_non_finite(std::env::args_os()));
     // A flag that would do nothing given the others is a usage error (status 2, as clap's).
     if let Err(message) = no_effect::check(&matches) {
         out::errln!("error: {message}");
@@ -124,5 +154,28 @@ fn main() -> ExitCode {
             out::errln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::joined_non_finite;
+
+    fn join(args: &[&str]) -> Vec<String> {
+        joined_non_finite(args.iter().map(std::ffi::OsString::from))
+            .into_iter()
+            .map(|a| a.into_string().unwrap())
+            .collect()
+    }
+
+    #[test]
+    fn a_bare_non_finite_value_joins_its_flag() {
+        assert_eq!(join(&["mcqr-cli", "train", "--lr", "-inf"]), ["mcqr-cli", "train", "--lr=-inf"]);
+        assert_eq!(join(&["x", "--lr", "-NaN", "--epochs", "-Infinity"]), ["x", "--lr=-NaN", "--epochs=-Infinity"]);
+        // Not after a flag, after a joined flag, or another word: left as it is.
+        assert_eq!(join(&["x", "-inf"]), ["x", "-inf"]);
+        assert_eq!(join(&["x", "--lr=1", "-inf"]), ["x", "--lr=1", "-inf"]);
+        assert_eq!(join(&["x", "--", "-inf"]), ["x", "--", "-inf"]);
+        assert_eq!(join(&["x", "--lr", "-info"]), ["x", "--lr", "-info"]);
     }
 }

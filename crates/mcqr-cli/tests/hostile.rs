@@ -183,6 +183,9 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
             add("numeric flags", with(base, flag, "-inf", extra).into_iter()
                 .map(|a| if a == *flag { format!("{flag}=-inf") } else { a }).filter(|a| a != "-inf").collect(),
                 Expect::Fail(vec![flag.clone()]));
+            for v in ["-inf", "-NaN", "-Infinity"] {
+                add("numeric flags", with(base, flag, v, extra), Expect::Fail(vec![flag.clone()]));
+            }
             add("numeric flags", with(base, flag, "-1", extra).into_iter()
                 .map(|a| if a == *flag { format!("{flag}=-1") } else { a }).filter(|a| a != "-1").collect(),
                 Expect::OkOr(vec![flag.clone(), "--out".into()]));

@@ -760,7 +760,6 @@ impl TestTasks {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::TaskDistribution;
 
     /// A finished 2 train + 2 test collection of tiny det datasets.
     fn collection(dir: &Path) -> Manifest {
@@ -769,27 +768,9 @@ mod tests {
             support: 30,
             query: 20,
         };
-        let tasks = TaskDistribution::new(&cfg).sample_n(4, 9);
-        let entry = |split: &str, k: usize, t: &Task| {
-            let name = format!("{split}-{k:03}");
-            ManifestEntry::new(
-                &name,
-                format!("{split}/{name}.mcap"),
-                100 + k as u64,
-                t.clone(),
-            )
-        };
-        let train: Vec<_> = (0..2).map(|k| entry("train", k, &tasks[k])).collect();
-        let test: Vec<_> = (0..2).map(|k| entry("test", k, &tasks[2 + k])).collect();
-        let mut m = Manifest::new(
-            0,
-            Behaviour::Det,
-            sizes,
-            "sampled",
-            cfg.clone(),
-            train,
-            test,
-        );
+        // The tasks and entries a collection of seed 0 has (the manifest cross-checks both).
+        let (train, test) = Manifest::sample_tasks(&cfg, 2, 2, 0);
+        let mut m = Manifest::plan(0, Behaviour::Det, sizes, "sampled", cfg.clone(), train, test);
         for e in m.train.iter_mut().chain(m.test.iter_mut()) {
             let ds =
                 Dataset::collect(&e.name, &cfg, &e.task, &Behaviour::Det, e.seed, sizes).unwrap();
