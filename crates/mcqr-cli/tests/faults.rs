@@ -331,6 +331,18 @@ fn killed_reproduce_reruns_byte_identical_and_reuse_changes_nothing() {
     assert!(o.contains("0 stage(s) ran, 58 reused"), "{o}");
     assert_same(&want, &tree(&full, &reproduce_files), "no-op rerun");
 
+    // A finished run whose checkpoint was damaged afterwards is neither reused nor
+    // resumed (which would record the damaged bytes as its output): it is recomputed, to
+    // the same bytes, and so is everything downstream of it.
+    let ckpt = full.join("runs/m-ctde-cqr/seed-0/last.ckpt");
+    let mut b = std::fs::read(&ckpt).unwrap();
+    b[100] ^= 0x40;
+    std::fs::write(&ckpt, b).unwrap();
+    let o = ok(&strs(&reproduce_args(&full)));
+    assert!(o.contains("last.ckpt differs from its recorded SHA-256; recomputing the run"), "{o}");
+    assert!(!o.contains("0 stage(s) ran"), "{o}");
+    assert_same(&want, &tree(&full, &reproduce_files), "rerun after a damaged checkpoint");
+
     let mut rng = Rng(150);
     for i in 0..3 {
         let out = dir.path().join(format!("killed-{i}"));

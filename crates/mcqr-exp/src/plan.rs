@@ -688,6 +688,19 @@ fn finished(dir: &Path, key: &serde_json::Value) -> bool {
     })
 }
 
+/// The first output of the finished stage of `key` in `dir` whose bytes are no longer
+/// the recorded ones (None when there is no such stage, or every output is intact).
+fn damaged_output(dir: &Path, key: &serde_json::Value) -> Option<String> {
+    let m = read_marker(dir)?;
+    if &m.key != key {
+        return None;
+    }
+    m.outputs
+        .iter()
+        .find(|(rel, sha)| sha256_of(&dir.join(rel)).as_ref() != Some(*sha))
+        .map(|(rel, _)| rel.clone())
+}
+
 /// Writes the marker of a finished stage into `dir`: its key, its seconds and the
 /// SHA-256 of each of `outputs` (relative to `dir`).
 fn write_marker(
@@ -1000,26 +1013,38 @@ impl<'a> Executor<'a> {
                     Manifest::read_with_sha256(&data).map_err(|e| anyhow::anyhow!("{e}"))?;
                 let cfg = meta_config(c, &b.colls[0].plan.config, r);
                 let tasks = &train[..r.tasks];
+                let key = meta_key(&cfg, &data_sha256);
+                if let Some(file) = damaged_output(&dir, &key) {
+                    // A finished run of these settings whose files are no longer the bytes it
+                    // recorded: resuming would keep (and re-record) the damage. The run is
+                    // deterministic, so it is recomputed from the start.
+                    progress.line(&format!(
+                        "{}: {file} differs from its recorded SHA-256; recomputing the run",
+                        dir.display()
+                    ));
+                    std::fs::remove_dir_all(&dir)
+                        .with_context(|| format!("clearing {}", dir.display()))?;
+                }
                 let resume = dir.join("config.json").is_file();
                 let bar = progress.bar(c.meta.epochs as u64, &self.plan.jobs[i].label);
                 let mut hooks = BarHooks(bar.as_ref());
                 let opts = RunOptions::new(&dir).with_data(&data_sha256);
                 let first = meta_train(&cfg, tasks, &opts.clone().resuming(resume), &mut hooks);
-                if first.is_err() && resume {
-                    // A run of other settings or other data: start it over.
-                    std::fs::remove_dir_all(&dir)
-                        .with_context(|| format!("clearing {}", dir.display()))?;
-                    meta_train(&cfg, tasks, &opts, &mut hooks)?;
-                } else {
-                    first?;
+                match first {
+                    // A run of other settings or other data, which the learner names: start
+                    // it over. Any other error (IO, a full disk, a divergence) stops the job
+                    // and leaves the run as it was.
+                    Err(cqr_learn::Error::Config { field: "resume", .. }) if resume => {
+                        std::fs::remove_dir_all(&dir)
+                            .with_context(|| format!("clearing {}", dir.display()))?;
+                        meta_train(&cfg, tasks, &opts, &mut hooks)?;
+                    }
+                    other => {
+                        other?;
+                    }
                 }
                 bar.finish();
-                write_marker(
-                    &dir,
-                    &meta_key(&cfg, &data_sha256),
-                    t.elapsed().as_secs_f64(),
-                    &files_in(&dir)?,
-                )?;
+                write_marker(&dir, &key, t.elapsed().as_secs_f64(), &files_in(&dir)?)?;
             }
             Work::Eval { eval, seed } => {
                 let e = b.stages.evals().nth(eval).expect("evaluation of the plan");
