@@ -194,6 +194,15 @@ pub(crate) fn collect_collection<'py>(
                     ),
                 ));
             }
+            // The rewards are computed under it: they must be finite too.
+            let mut c = cfg.clone();
+            c.penalty = v;
+            if let Err(e) = c.validate() {
+                return Err(config_err(
+                    "collection_penalty",
+                    format!("invalid value for `collection_penalty` = {v}: {e}"),
+                ));
+            }
             Some(v)
         }
         _ => None,

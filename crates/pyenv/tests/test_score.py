@@ -207,3 +207,11 @@ def test_collect_collection(tmp_path: Path) -> None:
     with pytest.raises(mcqr_env.ConfigError) as c:
         mcqr_env.collect_collection(out, test_tasks=0, force=True)
     assert c.value.field == "test_tasks"
+    # A collection penalty under which a reward would not be finite is refused, naming it,
+    # before anything is written.
+    fresh = tmp_path / "huge"
+    with pytest.raises(mcqr_env.ConfigError) as h:
+        mcqr_env.collect_collection(fresh, train_tasks=1, test_tasks=1, behaviour="random",
+                                    support=10, query=10, config=CFG, collection_penalty=1e39)
+    assert h.value.field == "collection_penalty"
+    assert not (fresh / "tasks.json").exists()
