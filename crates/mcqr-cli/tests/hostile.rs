@@ -455,6 +455,39 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
         add("flags without effect", s(&args), Expect::Fail(vec![flag, "no effect".into()]));
     }
 
+    // 9. Damaged MCAP datasets, read by `dataset info`: truncated at many lengths, single
+    // bytes flipped across the file, garbage appended, ranges zeroed. Each is a clear error
+    // naming the file, or (where the damage misses every checked byte) a correct result.
+    let mcap = std::fs::read(t.join("data/train/train-000.mcap")).unwrap();
+    let n = mcap.len();
+    let mut damaged: Vec<Vec<u8>> = Vec::new();
+    for k in 0..24 {
+        damaged.push(mcap[..(n * k / 24).max(1)].to_vec());
+    }
+    for k in 0..40 {
+        let mut b = mcap.clone();
+        b[(n - 1) * k / 39] ^= 0x5a;
+        damaged.push(b);
+    }
+    for junk in [&b"\0"[..], b"MCAP", &[0xff; 4096]] {
+        let mut b = mcap.clone();
+        b.extend_from_slice(junk);
+        damaged.push(b);
+    }
+    for k in 0..8 {
+        let mut b = mcap.clone();
+        let at = n * k / 8;
+        for x in &mut b[at..(at + 64).min(n)] {
+            *x = 0;
+        }
+        damaged.push(b);
+    }
+    for (k, bytes) in damaged.iter().enumerate() {
+        let f = format!("mcap-damaged-{k:03}.mcap");
+        std::fs::write(t.join(&f), bytes).unwrap();
+        add("damaged MCAP files", s(&["dataset", "info", &p(&f)]), Expect::OkOr(vec![f]));
+    }
+
     // Run every case; check the rule.
     let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
     let mut failures = Vec::new();
