@@ -146,6 +146,50 @@ impl Checkpoint {
         Self::from_bytes(&bytes, path)
     }
 
+    /// The header of the checkpoint at `path` alone, without reading its payload (e.g. to
+    /// size what loading it would allocate). The payload is not checked.
+    pub fn read_header(path: impl AsRef<Path>) -> Result<CheckpointHeader> {
+        use std::io::Read;
+        let path = path.as_ref();
+        let bad = |reason: String| Error::Checkpoint {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let io = |source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        if !std::fs::metadata(path).map_err(io)?.is_file() {
+            return Err(bad("not a regular file".into()));
+        }
+        let mut f = std::fs::File::open(path).map_err(io)?;
+        let mut head = [0u8; 20];
+        f.read_exact(&mut head)
+            .map_err(|_| bad("not an M-CQR checkpoint (shorter than its header)".into()))?;
+        if &head[..8] != MAGIC {
+            return Err(bad(
+                "not an M-CQR checkpoint (magic bytes `MCQRCKPT` missing)".into(),
+            ));
+        }
+        let hlen = u64::from_le_bytes(head[12..20].try_into().expect("8 bytes"));
+        // A header is a few hundred bytes of JSON; a larger claim is damage.
+        if hlen > 1 << 24 {
+            return Err(bad(format!("header of {hlen} bytes announced")));
+        }
+        let mut json = Vec::with_capacity(hlen as usize);
+        f.take(hlen).read_to_end(&mut json).map_err(io)?;
+        if json.len() as u64 != hlen {
+            return Err(bad(format!("truncated: header of {hlen} bytes announced")));
+        }
+        let header: CheckpointHeader =
+            serde_json::from_slice(&json).map_err(|source| Error::Json {
+                what: format!("checkpoint header of {}", path.display()),
+                source,
+            })?;
+        header.net.validate()?;
+        Ok(header)
+    }
+
     fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
         let bad = |reason: String| Error::Checkpoint {
             path: path.to_path_buf(),

@@ -233,22 +233,37 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
 /// Refuses an evaluation whose fine-tune learners (one per worker thread) would not fit in
 /// memory, naming the flags that size them.
 fn check_memory(cfg: &EvalConfig, env: &uav_env::EnvConfig) -> Result<()> {
-    let (mcqr_exp::meta_test::EvalAlgo::Learned(algo), Init::Random) = (cfg.algo, &cfg.init)
-    else {
-        // Baselines have no network; a checkpoint's networks exist at their size.
+    let mcqr_exp::meta_test::EvalAlgo::Learned(algo) = cfg.algo else {
+        // Baselines have no network.
         return Ok(());
     };
     let mut learner =
         cqr_learn::LearnerConfig::paper(algo, env.uavs as usize, env.obs_dim(), env.num_actions());
     learner.net.hidden = cfg.hidden.clone();
+    let (net, agents, extra_copies, flags) = match &cfg.init {
+        Init::Random => (learner.net.clone(), learner.agents, 0, "--hidden/--jobs"),
+        Init::Run(run) => {
+            // The networks are the checkpoint's, sized from its header alone; a checkpoint
+            // that cannot be found or read is reported by the evaluation itself.
+            let header = mcqr_exp::meta_test::resolve_checkpoint(run, 0, true)
+                .ok()
+                .and_then(|p| cqr_learn::Checkpoint::read_header(p).ok());
+            let Some(h) = header else {
+                return Ok(());
+            };
+            // Every seed's checkpoint is held (online and target) beside the learners.
+            let held = 2 * cfg.seeds;
+            (h.net, h.agents, held, "--init/--jobs")
+        }
+    };
     mcqr_exp::memory::check_learner_memory(
         "eval",
-        "--hidden/--jobs",
+        flags,
         &mcqr_exp::memory::LearnerSize {
-            net: &learner.net,
-            agents: learner.agents,
+            net: &net,
+            agents,
             batch: learner.batch_size,
-            extra_copies: 0,
+            extra_copies,
             learners: cfg.jobs,
         },
     )

@@ -286,3 +286,36 @@ fn a_collection_beyond_memory_is_refused_before_writing() {
         "{e}"
     );
 }
+
+/// `eval --init` sizes its memory estimate from the checkpoint's own networks (read from
+/// its header alone), so a run whose learners would not fit is refused before anything is
+/// loaded, naming `--init/--jobs`; the same run fits under a generous limit.
+#[test]
+fn eval_init_is_sized_by_its_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    collection(&data, "0");
+    let run = dir.path().join("run");
+    ok(&args("meta-train", &data, &run, &["--epochs", "1"]));
+    let eval = |limit: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+            .args(common::eval_of_run(
+                data.to_str().unwrap(),
+                run.to_str().unwrap(),
+                &["--jobs", "1"],
+            ))
+            .env("MCQR_MEMORY_LIMIT", limit)
+            .output()
+            .unwrap()
+    };
+    let o = eval("10000");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "an evaluation ran under a 10 kB limit");
+    assert!(e.contains("--init/--jobs") && e.contains("MB"), "{e}");
+    let o = eval("100000000000");
+    assert!(
+        o.status.success(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
