@@ -162,12 +162,14 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
         ("--hidden", "8"), ("--episodes", "1"), ("--finetune-epochs", "0"),
         ("--record", never_rec.as_str()), ("--out", meta.as_str())];
     let repro_base = [("reproduce", ""), ("--preset", "tiny"), ("--print-config", "")];
+    let ablation_base = [("ablation", ""), ("--preset", "tiny"), ("--list", ""), ("--out", occupied.as_str())];
     for (cmd, base) in [
         ("collect", &collect_base[..]),
         ("train", &train_base[..]),
         ("meta-train", &meta_base[..]),
         ("eval", &eval_base[..]),
         ("reproduce", &repro_base[..]),
+        ("ablation", &ablation_base[..]),
     ] {
         let flags = numeric_flags(cmd);
         assert!(flags.len() >= 2, "{cmd}: {flags:?}");
