@@ -819,7 +819,10 @@ fn absurd_learning_rate_is_a_divergence_error() {
         assert!(*epoch >= 1 && *epoch <= 5, "{alg}: {epoch}");
         assert_eq!(l.epochs(), epoch - 1, "{alg}: {what}");
         let msg = err.to_string();
-        assert!(msg.contains("learning rate") && msg.contains("diverged"), "{msg}");
+        assert!(
+            msg.contains("learning rate") && msg.contains("diverged"),
+            "{msg}"
+        );
     }
 }
 

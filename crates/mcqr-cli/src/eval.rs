@@ -192,7 +192,10 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
     }
     crate::meta_train::check_hidden(&args.hidden)?;
     if !(args.cql_alpha.is_finite() && args.cql_alpha >= 0.0) {
-        bail!("--cql-alpha {}: must be a finite number ≥ 0 (paper 1)", args.cql_alpha);
+        bail!(
+            "--cql-alpha {}: must be a finite number ≥ 0 (paper 1)",
+            args.cql_alpha
+        );
     }
     if args.jobs == Some(0) {
         bail!("--jobs 0: must be ≥ 1");

@@ -96,7 +96,9 @@ fn negative_numbers(cmd: clap::Command) -> clap::Command {
 /// The command line with a non-finite value that follows its flag (`--lr -inf`, `--lr
 /// -NaN`) joined to it (`--lr=-inf`): clap reads only numbers as negative values, so the
 /// bare form would be an unknown flag `-i` instead of the value the flag's check refuses.
-fn joined_non_finite(args: impl IntoIterator<Item = std::ffi::OsString>) -> Vec<std::ffi::OsString> {
+fn joined_non_finite(
+    args: impl IntoIterator<Item = std::ffi::OsString>,
+) -> Vec<std::ffi::OsString> {
     let mut out: Vec<std::ffi::OsString> = Vec::new();
     for arg in args {
         let non_finite = arg.to_str().is_some_and(|a| {
@@ -106,9 +108,10 @@ fn joined_non_finite(args: impl IntoIterator<Item = std::ffi::OsString>) -> Vec<
             )
         });
         let joins = non_finite
-            && out.last().and_then(|p| p.to_str()).is_some_and(|p| {
-                p.starts_with("--") && p.len() > 2 && !p.contains('=')
-            });
+            && out
+                .last()
+                .and_then(|p| p.to_str())
+                .is_some_and(|p| p.starts_with("--") && p.len() > 2 && !p.contains('='));
         if joins {
             let prev = out.pop().expect("checked above");
             let mut j = prev;
@@ -170,8 +173,14 @@ mod tests {
 
     #[test]
     fn a_bare_non_finite_value_joins_its_flag() {
-        assert_eq!(join(&["mcqr-cli", "train", "--lr", "-inf"]), ["mcqr-cli", "train", "--lr=-inf"]);
-        assert_eq!(join(&["x", "--lr", "-NaN", "--epochs", "-Infinity"]), ["x", "--lr=-NaN", "--epochs=-Infinity"]);
+        assert_eq!(
+            join(&["mcqr-cli", "train", "--lr", "-inf"]),
+            ["mcqr-cli", "train", "--lr=-inf"]
+        );
+        assert_eq!(
+            join(&["x", "--lr", "-NaN", "--epochs", "-Infinity"]),
+            ["x", "--lr=-NaN", "--epochs=-Infinity"]
+        );
         // Not after a flag, after a joined flag, or another word: left as it is.
         assert_eq!(join(&["x", "-inf"]), ["x", "-inf"]);
         assert_eq!(join(&["x", "--lr=1", "-inf"]), ["x", "--lr=1", "-inf"]);

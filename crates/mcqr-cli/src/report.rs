@@ -32,8 +32,12 @@ pub fn run(args: ReportArgs) -> Result<()> {
         bail!("report {}: not a directory", args.dir.display());
     }
     let out = args.out.unwrap_or_else(|| args.dir.clone());
-    let rule = mcqr_exp::stats::Rule::from_name(&args.interval)
-        .ok_or_else(|| anyhow::anyhow!("--interval: `{}` is not a rule (quadrature, satterthwaite)", args.interval))?;
+    let rule = mcqr_exp::stats::Rule::from_name(&args.interval).ok_or_else(|| {
+        anyhow::anyhow!(
+            "--interval: `{}` is not a rule (quadrature, satterthwaite)",
+            args.interval
+        )
+    })?;
     let res = mcqr_exp::stats::with_rule(rule, || mcqr_exp::report::rebuild(&args.dir, &out))?;
     let rows: usize = res.main.iter().map(|o| o.rows.len()).sum::<usize>()
         + res

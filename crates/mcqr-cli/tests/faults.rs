@@ -339,9 +339,16 @@ fn killed_reproduce_reruns_byte_identical_and_reuse_changes_nothing() {
     b[100] ^= 0x40;
     std::fs::write(&ckpt, b).unwrap();
     let o = ok(&strs(&reproduce_args(&full)));
-    assert!(o.contains("last.ckpt differs from its recorded SHA-256; recomputing the run"), "{o}");
+    assert!(
+        o.contains("last.ckpt differs from its recorded SHA-256; recomputing the run"),
+        "{o}"
+    );
     assert!(!o.contains("0 stage(s) ran"), "{o}");
-    assert_same(&want, &tree(&full, &reproduce_files), "rerun after a damaged checkpoint");
+    assert_same(
+        &want,
+        &tree(&full, &reproduce_files),
+        "rerun after a damaged checkpoint",
+    );
 
     let mut rng = Rng(150);
     for i in 0..3 {

@@ -313,9 +313,5 @@ fn eval_init_is_sized_by_its_checkpoint() {
     assert!(!o.status.success(), "an evaluation ran under a 10 kB limit");
     assert!(e.contains("--init/--jobs") && e.contains("MB"), "{e}");
     let o = eval("100000000000");
-    assert!(
-        o.status.success(),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }

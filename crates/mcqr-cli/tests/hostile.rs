@@ -44,7 +44,10 @@ fn run(args: &[String]) -> Result<(bool, String), String> {
         std::thread::sleep(Duration::from_millis(5));
     }
     let out = child.wait_with_output().unwrap();
-    Ok((out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned()))
+    Ok((
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    ))
 }
 
 /// Bytes of every file under `root`, by path.
@@ -81,7 +84,9 @@ fn numeric_flags(cmd: &str) -> Vec<String> {
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
-    let numeric = ["N", "M", "S", "LR", "B", "K", "U", "EPS", "α", "P", "ROW", "W,W"];
+    let numeric = [
+        "N", "M", "S", "LR", "B", "K", "U", "EPS", "α", "P", "ROW", "W,W",
+    ];
     text.lines()
         .filter_map(|l| {
             let l = l.trim_start();
@@ -109,9 +114,23 @@ fn with(base: &[(&str, &str)], flag: &str, value: &str, extra: &[&str]) -> Vec<S
 }
 
 const ENV_FIELDS: [&str; 17] = [
-    "grid", "cell_m", "devices", "uavs", "altitude_m", "move_cells", "episode_len", "aoi_max",
-    "bandwidth_hz", "packet_bits", "noise_w", "gain_ref", "risk_w", "risk_h", "p_risk",
-    "penalty", "p_max_w",
+    "grid",
+    "cell_m",
+    "devices",
+    "uavs",
+    "altitude_m",
+    "move_cells",
+    "episode_len",
+    "aoi_max",
+    "bandwidth_hz",
+    "packet_bits",
+    "noise_w",
+    "gain_ref",
+    "risk_w",
+    "risk_h",
+    "p_risk",
+    "penalty",
+    "p_max_w",
 ];
 
 #[test]
@@ -121,48 +140,155 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
     let p = |f: &str| t.join(f).display().to_string();
     // A tiny world: a 5×5 grid, 3 devices, 10-step episodes.
     let env = p("env.toml");
-    std::fs::write(&env, "grid = 5\ndevices = 3\nepisode_len = 10\nrisk_w = 2\nrisk_h = 2\n").unwrap();
+    std::fs::write(
+        &env,
+        "grid = 5\ndevices = 3\nepisode_len = 10\nrisk_w = 2\nrisk_h = 2\n",
+    )
+    .unwrap();
     let data = p("data");
-    ok(&["collect", "--config", &env, "--behaviour", "det", "--support", "64", "--query", "64",
-        "--train-tasks", "2", "--test-tasks", "1", "--jobs", "1", "--out", &data]);
+    ok(&[
+        "collect",
+        "--config",
+        &env,
+        "--behaviour",
+        "det",
+        "--support",
+        "64",
+        "--query",
+        "64",
+        "--train-tasks",
+        "2",
+        "--test-tasks",
+        "1",
+        "--jobs",
+        "1",
+        "--out",
+        &data,
+    ]);
     let meta = p("meta");
-    ok(&["meta-train", "--data", &data, "--epochs", "1", "--hidden", "8", "--batch-size", "16",
-        "--mode", "first-order", "--budget", "minibatch", "--tasks-per-epoch", "1", "--quiet",
-        "--out", &meta]);
+    ok(&[
+        "meta-train",
+        "--data",
+        &data,
+        "--epochs",
+        "1",
+        "--hidden",
+        "8",
+        "--batch-size",
+        "16",
+        "--mode",
+        "first-order",
+        "--budget",
+        "minibatch",
+        "--tasks-per-epoch",
+        "1",
+        "--quiet",
+        "--out",
+        &meta,
+    ]);
     let plain = p("plain");
-    ok(&["train", "--data", &data, "--algo", "ctde-cqr", "--epochs", "1", "--hidden", "8",
-        "--batch-size", "16", "--quiet", "--out", &plain]);
+    ok(&[
+        "train",
+        "--data",
+        &data,
+        "--algo",
+        "ctde-cqr",
+        "--epochs",
+        "1",
+        "--hidden",
+        "8",
+        "--batch-size",
+        "16",
+        "--quiet",
+        "--out",
+        &plain,
+    ]);
     // A directory with something in it: a run that passed every check refuses to write here.
     let occupied = p("occupied");
     std::fs::create_dir(&occupied).unwrap();
     std::fs::write(t.join("occupied/keep"), "keep").unwrap();
     let fifo = p("fifo");
-    let have_fifo = Command::new("mkfifo").arg(&fifo).status().is_ok_and(|s| s.success());
+    let have_fifo = Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .is_ok_and(|s| s.success());
     let before = snapshot(t);
 
     let mut cases: Vec<Case> = Vec::new();
     let mut add = |class: &'static str, args: Vec<String>, expect: Expect| {
-        cases.push(Case { class, args, expect })
+        cases.push(Case {
+            class,
+            args,
+            expect,
+        })
     };
     let words = |w: &[&str]| w.iter().map(|x| x.to_string()).collect::<Vec<_>>();
 
     // 1. Every numeric flag of every subcommand, bad values of every kind.
     let never_valid = ["nan", "NaN", "inf", "1e400", "abc", "", "0x10", "1,,2"];
-    let maybe_valid = ["0", "-1", "-0", "1.5", "99999999999999999999999", "18446744073709551616", "1e-320", "4294967296"];
+    let maybe_valid = [
+        "0",
+        "-1",
+        "-0",
+        "1.5",
+        "99999999999999999999999",
+        "18446744073709551616",
+        "1e-320",
+        "4294967296",
+    ];
     let dry = p("dry");
-    let collect_base = [("collect", ""), ("--config", env.as_str()), ("--out", dry.as_str()),
-        ("--dry-run", ""), ("--train-tasks", "1"), ("--test-tasks", "1"), ("--support", "16"),
-        ("--query", "16"), ("--jobs", "1")];
-    let train_base = [("train", ""), ("--data", data.as_str()), ("--hidden", "8"),
-        ("--batch-size", "16"), ("--epochs", "1"), ("--quiet", ""), ("--out", occupied.as_str())];
-    let meta_base = [("meta-train", ""), ("--data", data.as_str()), ("--hidden", "8"), ("--tasks-per-epoch", "1"),
-        ("--batch-size", "16"), ("--epochs", "1"), ("--quiet", ""), ("--out", occupied.as_str())];
+    let collect_base = [
+        ("collect", ""),
+        ("--config", env.as_str()),
+        ("--out", dry.as_str()),
+        ("--dry-run", ""),
+        ("--train-tasks", "1"),
+        ("--test-tasks", "1"),
+        ("--support", "16"),
+        ("--query", "16"),
+        ("--jobs", "1"),
+    ];
+    let train_base = [
+        ("train", ""),
+        ("--data", data.as_str()),
+        ("--hidden", "8"),
+        ("--batch-size", "16"),
+        ("--epochs", "1"),
+        ("--quiet", ""),
+        ("--out", occupied.as_str()),
+    ];
+    let meta_base = [
+        ("meta-train", ""),
+        ("--data", data.as_str()),
+        ("--hidden", "8"),
+        ("--tasks-per-epoch", "1"),
+        ("--batch-size", "16"),
+        ("--epochs", "1"),
+        ("--quiet", ""),
+        ("--out", occupied.as_str()),
+    ];
     let never_rec = p("never.mcap");
-    let eval_base = [("eval", ""), ("--data", data.as_str()), ("--algo", "ctde-cqr"),
-        ("--hidden", "8"), ("--episodes", "1"), ("--finetune-epochs", "0"),
-        ("--record", never_rec.as_str()), ("--out", meta.as_str())];
-    let repro_base = [("reproduce", ""), ("--preset", "tiny"), ("--print-config", "")];
-    let ablation_base = [("ablation", ""), ("--preset", "tiny"), ("--list", ""), ("--out", occupied.as_str())];
+    let eval_base = [
+        ("eval", ""),
+        ("--data", data.as_str()),
+        ("--algo", "ctde-cqr"),
+        ("--hidden", "8"),
+        ("--episodes", "1"),
+        ("--finetune-epochs", "0"),
+        ("--record", never_rec.as_str()),
+        ("--out", meta.as_str()),
+    ];
+    let repro_base = [
+        ("reproduce", ""),
+        ("--preset", "tiny"),
+        ("--print-config", ""),
+    ];
+    let ablation_base = [
+        ("ablation", ""),
+        ("--preset", "tiny"),
+        ("--list", ""),
+        ("--out", occupied.as_str()),
+    ];
     for (cmd, base) in [
         ("collect", &collect_base[..]),
         ("train", &train_base[..]),
@@ -174,28 +300,73 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
         let flags = numeric_flags(cmd);
         assert!(flags.len() >= 2, "{cmd}: {flags:?}");
         for flag in &flags {
-            let extra: &[&str] = if flag.starts_with("--dqn") { &["--behaviour", "dqn"] } else { &[] };
+            let extra: &[&str] = if flag.starts_with("--dqn") {
+                &["--behaviour", "dqn"]
+            } else {
+                &[]
+            };
             for v in never_valid {
-                add("numeric flags", with(base, flag, v, extra), Expect::Fail(vec![flag.clone()]));
+                add(
+                    "numeric flags",
+                    with(base, flag, v, extra),
+                    Expect::Fail(vec![flag.clone()]),
+                );
             }
             for v in maybe_valid {
-                add("numeric flags", with(base, flag, v, extra),
-                    Expect::OkOr(vec![flag.clone(), "--out".into()]));
+                add(
+                    "numeric flags",
+                    with(base, flag, v, extra),
+                    Expect::OkOr(vec![flag.clone(), "--out".into()]),
+                );
             }
-            add("numeric flags", with(base, flag, "-inf", extra).into_iter()
-                .map(|a| if a == *flag { format!("{flag}=-inf") } else { a }).filter(|a| a != "-inf").collect(),
-                Expect::Fail(vec![flag.clone()]));
+            add(
+                "numeric flags",
+                with(base, flag, "-inf", extra)
+                    .into_iter()
+                    .map(|a| {
+                        if a == *flag {
+                            format!("{flag}=-inf")
+                        } else {
+                            a
+                        }
+                    })
+                    .filter(|a| a != "-inf")
+                    .collect(),
+                Expect::Fail(vec![flag.clone()]),
+            );
             for v in ["-inf", "-NaN", "-Infinity"] {
-                add("numeric flags", with(base, flag, v, extra), Expect::Fail(vec![flag.clone()]));
+                add(
+                    "numeric flags",
+                    with(base, flag, v, extra),
+                    Expect::Fail(vec![flag.clone()]),
+                );
             }
-            add("numeric flags", with(base, flag, "-1", extra).into_iter()
-                .map(|a| if a == *flag { format!("{flag}=-1") } else { a }).filter(|a| a != "-1").collect(),
-                Expect::OkOr(vec![flag.clone(), "--out".into()]));
+            add(
+                "numeric flags",
+                with(base, flag, "-1", extra)
+                    .into_iter()
+                    .map(|a| if a == *flag { format!("{flag}=-1") } else { a })
+                    .filter(|a| a != "-1")
+                    .collect(),
+                Expect::OkOr(vec![flag.clone(), "--out".into()]),
+            );
         }
     }
 
     // 2. Env config files: every field, bad values and types, TOML and JSON.
-    let values = ["-1", "0", "1e39", "1e200", "1e-300", "\"x\"", "[1]", "true", "4294967296", "1.5", "{}"];
+    let values = [
+        "-1",
+        "0",
+        "1e39",
+        "1e200",
+        "1e-300",
+        "\"x\"",
+        "[1]",
+        "true",
+        "4294967296",
+        "1.5",
+        "{}",
+    ];
     let must_fail = |f: &str, v: &str| {
         matches!(v, "\"x\"" | "[1]" | "true" | "{}")
             || (f == "penalty" && v == "1e39")
@@ -208,47 +379,134 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
             for ext in ["toml", "json"] {
                 k += 1;
                 let file = t.join(format!("env-{k}.{ext}"));
-                let text = if ext == "toml" { format!("{f} = {v}\n") } else { format!("{{\"{f}\": {v}}}") };
+                let text = if ext == "toml" {
+                    format!("{f} = {v}\n")
+                } else {
+                    format!("{{\"{f}\": {v}}}")
+                };
                 std::fs::write(&file, text).unwrap();
-                let args = s(&["collect", "--config", &file.display().to_string(), "--out", &dry,
-                    "--dry-run", "--train-tasks", "1", "--test-tasks", "1", "--support", "16", "--query", "16"]);
+                let args = s(&[
+                    "collect",
+                    "--config",
+                    &file.display().to_string(),
+                    "--out",
+                    &dry,
+                    "--dry-run",
+                    "--train-tasks",
+                    "1",
+                    "--test-tasks",
+                    "1",
+                    "--support",
+                    "16",
+                    "--query",
+                    "16",
+                ]);
                 let e = vec![f.to_string()];
-                add("env config values", args, if must_fail(f, v) { Expect::Fail(e) } else { Expect::OkOr(e) });
+                add(
+                    "env config values",
+                    args,
+                    if must_fail(f, v) {
+                        Expect::Fail(e)
+                    } else {
+                        Expect::OkOr(e)
+                    },
+                );
             }
         }
     }
-    for (name, text) in [("top.json", "[5]"), ("num.json", "7"), ("str.json", "\"grid\""),
-        ("unknown.toml", "gird = 5\n"), ("unknown.json", "{\"gird\": 5}"), ("fading.toml", "fading = \"fog\"\n"),
-        ("nested.json", "{\"grid\": {\"x\": 1}}"), ("bad.toml", "grid = = 5"), ("bad.json", "{\"grid\": }")] {
+    for (name, text) in [
+        ("top.json", "[5]"),
+        ("num.json", "7"),
+        ("str.json", "\"grid\""),
+        ("unknown.toml", "gird = 5\n"),
+        ("unknown.json", "{\"gird\": 5}"),
+        ("fading.toml", "fading = \"fog\"\n"),
+        ("nested.json", "{\"grid\": {\"x\": 1}}"),
+        ("bad.toml", "grid = = 5"),
+        ("bad.json", "{\"grid\": }"),
+    ] {
         let file = t.join(name);
         std::fs::write(&file, text).unwrap();
-        add("env config types", s(&["collect", "--config", &file.display().to_string(), "--out", &dry, "--dry-run"]),
-            Expect::Fail(words(&["grid", "gird", "fading", "object", "config"])));
+        add(
+            "env config types",
+            s(&[
+                "collect",
+                "--config",
+                &file.display().to_string(),
+                "--out",
+                &dry,
+                "--dry-run",
+            ]),
+            Expect::Fail(words(&["grid", "gird", "fading", "object", "config"])),
+        );
     }
 
     // 3. Experiment config keys: bad values for every numeric key, duplicate and huge sweeps.
-    let out = Command::new(env!("CARGO_BIN_EXE_mcqr-cli")).args(["reproduce", "--preset", "tiny", "--print-config"]).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .args(["reproduce", "--preset", "tiny", "--print-config"])
+        .output()
+        .unwrap();
     let tiny = String::from_utf8(out.stdout).unwrap();
     for (i, line) in tiny.lines().enumerate() {
-        let Some((key, value)) = line.split_once(" = ") else { continue };
+        let Some((key, value)) = line.split_once(" = ") else {
+            continue;
+        };
         for bad in ["-1", "\"x\"", "99999999999", "[]", "nan", "{ a = 1 }"] {
-            if bad == value { continue; }
-            let text: String = tiny.lines().enumerate()
-                .map(|(j, l)| if i == j { format!("{key} = {bad}\n") } else { format!("{l}\n") }).collect();
+            if bad == value {
+                continue;
+            }
+            let text: String = tiny
+                .lines()
+                .enumerate()
+                .map(|(j, l)| {
+                    if i == j {
+                        format!("{key} = {bad}\n")
+                    } else {
+                        format!("{l}\n")
+                    }
+                })
+                .collect();
             let file = t.join(format!("exp-{i}-{}.toml", bad.len()));
             std::fs::write(&file, text).unwrap();
-            add("experiment config keys", s(&["reproduce", "--config", &file.display().to_string(), "--print-config"]),
-                Expect::OkOr(vec![key.trim().to_string()]));
+            add(
+                "experiment config keys",
+                s(&[
+                    "reproduce",
+                    "--config",
+                    &file.display().to_string(),
+                    "--print-config",
+                ]),
+                Expect::OkOr(vec![key.trim().to_string()]),
+            );
         }
     }
     let many: Vec<String> = (1..=200).map(|n| (n * 10).to_string()).collect();
-    for (key, bad) in [("sizes", "[100, 100]".to_string()), ("task_counts", "[1, 1]".into()),
-        ("lambdas", "[100.0, 100.0]".into()), ("sizes", format!("[{}]", many.join(", ")))] {
-        let text = tiny.replace(&tiny.lines().find(|l| l.starts_with(&format!("{key} ="))).unwrap().to_string(), &format!("{key} = {bad}"));
+    for (key, bad) in [
+        ("sizes", "[100, 100]".to_string()),
+        ("task_counts", "[1, 1]".into()),
+        ("lambdas", "[100.0, 100.0]".into()),
+        ("sizes", format!("[{}]", many.join(", "))),
+    ] {
+        let text = tiny.replace(
+            &tiny
+                .lines()
+                .find(|l| l.starts_with(&format!("{key} =")))
+                .unwrap()
+                .to_string(),
+            &format!("{key} = {bad}"),
+        );
         let file = t.join(format!("dup-{key}-{}.toml", bad.len()));
         std::fs::write(&file, text).unwrap();
-        add("experiment config arrays", s(&["reproduce", "--config", &file.display().to_string(), "--print-config"]),
-            Expect::Fail(vec![format!("figures.{key}")]));
+        add(
+            "experiment config arrays",
+            s(&[
+                "reproduce",
+                "--config",
+                &file.display().to_string(),
+                "--print-config",
+            ]),
+            Expect::Fail(vec![format!("figures.{key}")]),
+        );
     }
 
     // 4. Task files.
@@ -276,7 +534,10 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
         let d = t.join(name);
         for sub in ["", "train", "test"] {
             std::fs::create_dir_all(d.join(sub)).unwrap();
-            for e in std::fs::read_dir(Path::new(&data).join(sub)).unwrap().flatten() {
+            for e in std::fs::read_dir(Path::new(&data).join(sub))
+                .unwrap()
+                .flatten()
+            {
                 if e.file_type().unwrap().is_file() {
                     std::fs::copy(e.path(), d.join(sub).join(e.file_name())).unwrap();
                 }
@@ -284,24 +545,37 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
         }
         d
     };
-    let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(Path::new(&data).join("tasks.json")).unwrap()).unwrap();
+    let manifest: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(Path::new(&data).join("tasks.json")).unwrap(),
+    )
+    .unwrap();
     type Edit = fn(&mut serde_json::Value);
     let edits: [(&str, Edit); 16] = [
         ("seed", |v| v["seed"] = 99.into()),
-        ("behaviour", |v| v["behaviour"] = serde_json::json!({"kind": "random"})),
+        ("behaviour", |v| {
+            v["behaviour"] = serde_json::json!({"kind": "random"})
+        }),
         ("tasks_source", |v| v["tasks_source"] = "".into()),
         ("unknown key", |v| v["colection_penalty"] = 1100.into()),
         ("entry unknown key", |v| v["train"][0]["extra"] = 1.into()),
-        ("file ..", |v| v["train"][0]["file"] = "../../../../etc/passwd".into()),
-        ("file absolute", |v| v["train"][0]["file"] = "/etc/passwd".into()),
+        ("file ..", |v| {
+            v["train"][0]["file"] = "../../../../etc/passwd".into()
+        }),
+        ("file absolute", |v| {
+            v["train"][0]["file"] = "/etc/passwd".into()
+        }),
         ("entry seed", |v| v["train"][1]["seed"] = 5.into()),
         ("entry name", |v| v["train"][0]["name"] = "train-007".into()),
         ("bytes", |v| v["train"][0]["bytes"] = 5.into()),
-        ("sha256", |v| v["train"][0]["sha256"] = "0".repeat(64).into()),
+        ("sha256", |v| {
+            v["train"][0]["sha256"] = "0".repeat(64).into()
+        }),
         ("complete", |v| v["complete"] = false.into()),
         ("version", |v| v["version"] = 1.into()),
         ("format", |v| v["format"] = "other".into()),
-        ("task lambda", |v| v["train"][0]["task"]["lambda"] = 1e300.into()),
+        ("task lambda", |v| {
+            v["train"][0]["task"]["lambda"] = 1e300.into()
+        }),
         ("config penalty", |v| v["config"]["penalty"] = 1e39.into()),
     ];
     for (k, (what, edit)) in edits.iter().enumerate() {
@@ -310,29 +584,71 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
         edit(&mut m);
         std::fs::write(d.join("tasks.json"), serde_json::to_string(&m).unwrap()).unwrap();
         let dd = d.display().to_string();
-        for args in [
-            s(&["train", "--data", &dd, "--hidden", "8", "--batch-size", "16", "--epochs", "1", "--quiet", "--out", &p(&format!("never-{k}"))]),
-        ] {
+        for args in [s(&[
+            "train",
+            "--data",
+            &dd,
+            "--hidden",
+            "8",
+            "--batch-size",
+            "16",
+            "--epochs",
+            "1",
+            "--quiet",
+            "--out",
+            &p(&format!("never-{k}")),
+        ])] {
             let _ = what;
-            add("damaged manifests", args, Expect::Fail(words(&["tasks.json", "collection", "--data"])));
+            add(
+                "damaged manifests",
+                args,
+                Expect::Fail(words(&["tasks.json", "collection", "--data"])),
+            );
         }
         // An evaluation reads the test entries only: a damaged train entry may leave it correct.
-        add("damaged manifests", s(&["eval", "--data", &dd, "--algo", "det", "--episodes", "1"]),
-            Expect::OkOr(words(&["tasks.json", "collection", "--data"])));
+        add(
+            "damaged manifests",
+            s(&["eval", "--data", &dd, "--algo", "det", "--episodes", "1"]),
+            Expect::OkOr(words(&["tasks.json", "collection", "--data"])),
+        );
     }
     // Listed files that are not what they claim: symlinks out, to a device, a FIFO, a directory.
     let first = manifest["train"][0]["file"].as_str().unwrap().to_string();
-    for (k, target) in ["/dev/zero", "/etc/passwd", "fifo", "dir"].iter().enumerate() {
+    for (k, target) in ["/dev/zero", "/etc/passwd", "fifo", "dir"]
+        .iter()
+        .enumerate()
+    {
         let d = copy(&format!("link-{k}"));
         let f = d.join(&first);
         std::fs::remove_file(&f).unwrap();
         match *target {
-            "fifo" => { if !have_fifo { continue; } Command::new("mkfifo").arg(&f).status().unwrap(); }
+            "fifo" => {
+                if !have_fifo {
+                    continue;
+                }
+                Command::new("mkfifo").arg(&f).status().unwrap();
+            }
             "dir" => std::fs::create_dir(&f).unwrap(),
             other => std::os::unix::fs::symlink(other, &f).unwrap(),
         }
-        add("listed files", s(&["train", "--data", &d.display().to_string(), "--hidden", "8", "--batch-size", "16",
-            "--epochs", "1", "--quiet", "--out", &p(&format!("never-l{k}"))]), Expect::Fail(words(&["tasks.json", "size", "--data"])));
+        add(
+            "listed files",
+            s(&[
+                "train",
+                "--data",
+                &d.display().to_string(),
+                "--hidden",
+                "8",
+                "--batch-size",
+                "16",
+                "--epochs",
+                "1",
+                "--quiet",
+                "--out",
+                &p(&format!("never-l{k}")),
+            ]),
+            Expect::Fail(words(&["tasks.json", "size", "--data"])),
+        );
     }
 
     // 6. Damaged checkpoints and run directories.
@@ -347,9 +663,18 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
         b.extend_from_slice(&ckpt[20 + hlen..]);
         b
     };
-    let mut bad_ckpts: Vec<Vec<u8>> = vec![Vec::new(), ckpt[..10].to_vec(), ckpt[..ckpt.len() / 2].to_vec(), b"NOTACKPT".repeat(10)];
-    for (k, v) in [("agents", serde_json::json!(1u64 << 62)), ("agents", 0.into()), ("payload_len", 1.into()),
-        ("algorithm", "ctde-cqr".into())] {
+    let mut bad_ckpts: Vec<Vec<u8>> = vec![
+        Vec::new(),
+        ckpt[..10].to_vec(),
+        ckpt[..ckpt.len() / 2].to_vec(),
+        b"NOTACKPT".repeat(10),
+    ];
+    for (k, v) in [
+        ("agents", serde_json::json!(1u64 << 62)),
+        ("agents", 0.into()),
+        ("payload_len", 1.into()),
+        ("algorithm", "ctde-cqr".into()),
+    ] {
         let mut h = header.clone();
         h[k] = v;
         bad_ckpts.push(with_header(&h));
@@ -364,49 +689,183 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
     for (k, bytes) in bad_ckpts.iter().enumerate() {
         let f = t.join(format!("bad-{k}.ckpt"));
         std::fs::write(&f, bytes).unwrap();
-        add("damaged checkpoints", s(&["eval", "--data", &data, "--algo", "m-ctde-cqr", "--init", &f.display().to_string(),
-            "--episodes", "1", "--finetune-epochs", "0"]), Expect::Fail(words(&["checkpoint", "--init"])));
+        add(
+            "damaged checkpoints",
+            s(&[
+                "eval",
+                "--data",
+                &data,
+                "--algo",
+                "m-ctde-cqr",
+                "--init",
+                &f.display().to_string(),
+                "--episodes",
+                "1",
+                "--finetune-epochs",
+                "0",
+            ]),
+            Expect::Fail(words(&["checkpoint", "--init"])),
+        );
     }
     // The checkpoint's algorithm must be --algo's; a checkpoint file of an unfinished run is refused.
     for algo in ["m-i-cqr", "m-ctde-cql", "ctde-cqr"] {
-        add("checkpoint algorithm", s(&["eval", "--data", &data, "--algo", algo, "--init", &format!("{meta}/last.ckpt"),
-            "--episodes", "1", "--finetune-epochs", "0"]), Expect::Fail(words(&["--algo"])));
+        add(
+            "checkpoint algorithm",
+            s(&[
+                "eval",
+                "--data",
+                &data,
+                "--algo",
+                algo,
+                "--init",
+                &format!("{meta}/last.ckpt"),
+                "--episodes",
+                "1",
+                "--finetune-epochs",
+                "0",
+            ]),
+            Expect::Fail(words(&["--algo"])),
+        );
     }
     let running = copy_run(&meta, &t.join("running"));
-    std::fs::write(running.join("status.json"), r#"{"state":"running","epoch":0,"epochs":1}"#).unwrap();
-    add("checkpoint health", s(&["eval", "--data", &data, "--algo", "m-ctde-cqr", "--init",
-        &running.join("last.ckpt").display().to_string(), "--episodes", "1", "--finetune-epochs", "0"]),
-        Expect::Fail(words(&["running"])));
+    std::fs::write(
+        running.join("status.json"),
+        r#"{"state":"running","epoch":0,"epochs":1}"#,
+    )
+    .unwrap();
+    add(
+        "checkpoint health",
+        s(&[
+            "eval",
+            "--data",
+            &data,
+            "--algo",
+            "m-ctde-cqr",
+            "--init",
+            &running.join("last.ckpt").display().to_string(),
+            "--episodes",
+            "1",
+            "--finetune-epochs",
+            "0",
+        ]),
+        Expect::Fail(words(&["running"])),
+    );
     // state/LATEST leading out of the run; a resume without config.json.
-    for (k, latest) in ["../../..", "/etc", "../../meta/state/x", ""].iter().enumerate() {
+    for (k, latest) in ["../../..", "/etc", "../../meta/state/x", ""]
+        .iter()
+        .enumerate()
+    {
         let r = copy_run(&meta, &t.join(format!("latest-{k}")));
         std::fs::write(r.join("state/LATEST"), latest).unwrap();
-        add("paths leaving their directory", s(&["meta-train", "--data", &data, "--epochs", "2", "--hidden", "8", "--batch-size", "16",
-            "--mode", "first-order", "--budget", "minibatch", "--tasks-per-epoch", "1", "--quiet", "--resume",
-            "--out", &r.display().to_string()]), Expect::Fail(words(&["LATEST", "resume"])));
+        add(
+            "paths leaving their directory",
+            s(&[
+                "meta-train",
+                "--data",
+                &data,
+                "--epochs",
+                "2",
+                "--hidden",
+                "8",
+                "--batch-size",
+                "16",
+                "--mode",
+                "first-order",
+                "--budget",
+                "minibatch",
+                "--tasks-per-epoch",
+                "1",
+                "--quiet",
+                "--resume",
+                "--out",
+                &r.display().to_string(),
+            ]),
+            Expect::Fail(words(&["LATEST", "resume"])),
+        );
     }
     for cmd in ["meta-train", "train"] {
-        let r = copy_run(if cmd == "train" { &plain } else { &meta }, &t.join(format!("noconfig-{cmd}")));
+        let r = copy_run(
+            if cmd == "train" { &plain } else { &meta },
+            &t.join(format!("noconfig-{cmd}")),
+        );
         std::fs::remove_file(r.join("config.json")).unwrap();
-        let mut a = s(&[cmd, "--data", &data, "--epochs", "2", "--hidden", "8", "--batch-size", "16", "--quiet", "--resume",
-            "--out", &r.display().to_string()]);
+        let mut a = s(&[
+            cmd,
+            "--data",
+            &data,
+            "--epochs",
+            "2",
+            "--hidden",
+            "8",
+            "--batch-size",
+            "16",
+            "--quiet",
+            "--resume",
+            "--out",
+            &r.display().to_string(),
+        ]);
         if cmd == "meta-train" {
-            a.extend(s(&["--mode", "first-order", "--budget", "minibatch", "--tasks-per-epoch", "1"]));
+            a.extend(s(&[
+                "--mode",
+                "first-order",
+                "--budget",
+                "minibatch",
+                "--tasks-per-epoch",
+                "1",
+            ]));
         }
-        add("writes never clobber", a, Expect::Fail(words(&["config.json"])));
+        add(
+            "writes never clobber",
+            a,
+            Expect::Fail(words(&["config.json"])),
+        );
     }
 
     // 7. Writes that would clobber: eval into a collection, a run; --record before failing.
     for target in [&data, &meta, &plain] {
-        add("writes never clobber", s(&["eval", "--data", &data, "--algo", "det", "--episodes", "1", "--out", target, "--force"]),
-            Expect::Fail(words(&["--out"])));
+        add(
+            "writes never clobber",
+            s(&[
+                "eval",
+                "--data",
+                &data,
+                "--algo",
+                "det",
+                "--episodes",
+                "1",
+                "--out",
+                target,
+                "--force",
+            ]),
+            Expect::Fail(words(&["--out"])),
+        );
     }
     let bad_out = p("occupied/keep");
-    add("writes never clobber", s(&["eval", "--data", &data, "--algo", "det", "--episodes", "1", "--out", &bad_out,
-        "--record", &p("rec-never.mcap")]), Expect::Fail(words(&["--out", "keep"])));
+    add(
+        "writes never clobber",
+        s(&[
+            "eval",
+            "--data",
+            &data,
+            "--algo",
+            "det",
+            "--episodes",
+            "1",
+            "--out",
+            &bad_out,
+            "--record",
+            &p("rec-never.mcap"),
+        ]),
+        Expect::Fail(words(&["--out", "keep"])),
+    );
 
     // 8. Non-regular files and paths that leave their directory, for every file flag.
-    let mut specials = vec!["/dev/zero".to_string(), "/dev/null".to_string(), t.display().to_string(), p("missing")];
+    let mut specials = vec![
+        "/dev/zero".to_string(),
+        "/dev/null".to_string(),
+        t.display().to_string(),
+        p("missing"),
+    ];
     if have_fifo {
         specials.push(fifo.clone());
     }
@@ -417,8 +876,28 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
             s(&["reproduce", "--config", f, "--print-config"]),
             s(&["dataset", "info", f]),
             s(&["job", "--plan", f, "--id", "collect"]),
-            s(&["plan", "--preset", "tiny", "--extra-rows", f, "--out", &p("plan-x")]),
-            s(&["eval", "--data", &data, "--algo", "m-ctde-cqr", "--init", f, "--episodes", "1", "--finetune-epochs", "0"]),
+            s(&[
+                "plan",
+                "--preset",
+                "tiny",
+                "--extra-rows",
+                f,
+                "--out",
+                &p("plan-x"),
+            ]),
+            s(&[
+                "eval",
+                "--data",
+                &data,
+                "--algo",
+                "m-ctde-cqr",
+                "--init",
+                f,
+                "--episodes",
+                "1",
+                "--finetune-epochs",
+                "0",
+            ]),
             s(&["train", "--data", f, "--out", &p("never-t")]),
         ] {
             add("non-regular files", args, Expect::Fail(vec![]));
@@ -426,35 +905,136 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
     }
     // Plans whose layout leaves the plan's directory.
     ok(&["plan", "--preset", "tiny", "--out", &p("plan")]);
-    let plan: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(t.join("plan/plan.json")).unwrap()).unwrap();
-    for (k, (key, v)) in [("runs", "../../x"), ("data", "/etc"), ("out", ".."), ("lambda_data", "a/../../b")].iter().enumerate() {
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(t.join("plan/plan.json")).unwrap()).unwrap();
+    for (k, (key, v)) in [
+        ("runs", "../../x"),
+        ("data", "/etc"),
+        ("out", ".."),
+        ("lambda_data", "a/../../b"),
+    ]
+    .iter()
+    .enumerate()
+    {
         let d = t.join(format!("plan-{k}"));
         std::fs::create_dir_all(&d).unwrap();
         let mut pl = plan.clone();
         pl["layout"][key] = (*v).into();
         std::fs::write(d.join("plan.json"), serde_json::to_string(&pl).unwrap()).unwrap();
-        add("paths leaving their directory", s(&["job", "--plan", &d.join("plan.json").display().to_string(), "--id", "collect"]),
-            Expect::Fail(words(&["layout"])));
+        add(
+            "paths leaving their directory",
+            s(&[
+                "job",
+                "--plan",
+                &d.join("plan.json").display().to_string(),
+                "--id",
+                "collect",
+            ]),
+            Expect::Fail(words(&["layout"])),
+        );
     }
 
     // 9. Flags that have no effect in context.
     for args in [
         vec!["collect", "--dqn-episodes", "5", "--out", &dry, "--dry-run"],
-        vec!["collect", "--dqn-keep-from", "5", "--out", &dry, "--dry-run"],
-        vec!["collect", "--dqn-window", "final", "--out", &dry, "--dry-run"],
-        vec!["eval", "--data", &data, "--algo", "det", "--finetune-epochs", "3"],
+        vec![
+            "collect",
+            "--dqn-keep-from",
+            "5",
+            "--out",
+            &dry,
+            "--dry-run",
+        ],
+        vec![
+            "collect",
+            "--dqn-window",
+            "final",
+            "--out",
+            &dry,
+            "--dry-run",
+        ],
+        vec![
+            "eval",
+            "--data",
+            &data,
+            "--algo",
+            "det",
+            "--finetune-epochs",
+            "3",
+        ],
         vec!["eval", "--data", &data, "--algo", "det", "--cql-alpha", "2"],
-        vec!["eval", "--data", &data, "--algo", "det", "--policy", "cvar:0.1"],
-        vec!["eval", "--data", &data, "--algo", "ctde-cqr", "--record-episodes", "2"],
+        vec![
+            "eval", "--data", &data, "--algo", "det", "--policy", "cvar:0.1",
+        ],
+        vec![
+            "eval",
+            "--data",
+            &data,
+            "--algo",
+            "ctde-cqr",
+            "--record-episodes",
+            "2",
+        ],
         vec!["eval", "--data", &data, "--algo", "ctde-cqr", "--force"],
-        vec!["eval", "--data", &data, "--algo", "i-dqn", "--cql-alpha", "2"],
-        vec!["eval", "--data", &data, "--algo", "m-ctde-cqr", "--init", &meta, "--hidden", "8"],
-        vec!["meta-train", "--data", &data, "--mode", "first-order", "--fd-eps", "0.1", "--out", &occupied],
-        vec!["train", "--data", &data, "--algo", "ctde-cqr", "--td-loss", "huber", "--out", &occupied],
-        vec!["train", "--data", &data, "--algo", "i-dqn", "--alpha", "2", "--out", &occupied],
+        vec![
+            "eval",
+            "--data",
+            &data,
+            "--algo",
+            "i-dqn",
+            "--cql-alpha",
+            "2",
+        ],
+        vec![
+            "eval",
+            "--data",
+            &data,
+            "--algo",
+            "m-ctde-cqr",
+            "--init",
+            &meta,
+            "--hidden",
+            "8",
+        ],
+        vec![
+            "meta-train",
+            "--data",
+            &data,
+            "--mode",
+            "first-order",
+            "--fd-eps",
+            "0.1",
+            "--out",
+            &occupied,
+        ],
+        vec![
+            "train",
+            "--data",
+            &data,
+            "--algo",
+            "ctde-cqr",
+            "--td-loss",
+            "huber",
+            "--out",
+            &occupied,
+        ],
+        vec![
+            "train", "--data", &data, "--algo", "i-dqn", "--alpha", "2", "--out", &occupied,
+        ],
     ] {
-        let flag = args.iter().find(|a| a.starts_with("--") && !["--out", "--data", "--algo", "--init", "--dry-run", "--mode"].contains(a)).unwrap().to_string();
-        add("flags without effect", s(&args), Expect::Fail(vec![flag, "no effect".into()]));
+        let flag = args
+            .iter()
+            .find(|a| {
+                a.starts_with("--")
+                    && !["--out", "--data", "--algo", "--init", "--dry-run", "--mode"].contains(a)
+            })
+            .unwrap()
+            .to_string();
+        add(
+            "flags without effect",
+            s(&args),
+            Expect::Fail(vec![flag, "no effect".into()]),
+        );
     }
 
     // 9. Damaged MCAP datasets, read by `dataset info`: truncated at many lengths, single
@@ -487,7 +1067,11 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
     for (k, bytes) in damaged.iter().enumerate() {
         let f = format!("mcap-damaged-{k:03}.mcap");
         std::fs::write(t.join(&f), bytes).unwrap();
-        add("damaged MCAP files", s(&["dataset", "info", &p(&f)]), Expect::OkOr(vec![f]));
+        add(
+            "damaged MCAP files",
+            s(&["dataset", "info", &p(&f)]),
+            Expect::OkOr(vec![f]),
+        );
     }
 
     // Run every case; check the rule.
@@ -499,12 +1083,17 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
         let verdict = match run(&c.args) {
             Err(e) => Some(e),
             Ok((ok, err)) => {
-                let clear = !err.contains("panicked") && !err.contains("RUST_BACKTRACE") && err.len() < 2048;
-                let names = |w: &[String]| w.is_empty() || w.iter().any(|x| err.contains(x.as_str()));
+                let clear = !err.contains("panicked")
+                    && !err.contains("RUST_BACKTRACE")
+                    && err.len() < 2048;
+                let names =
+                    |w: &[String]| w.is_empty() || w.iter().any(|x| err.contains(x.as_str()));
                 match (&c.expect, ok) {
                     _ if !clear => Some(format!("unclear message ({} bytes): {err}", err.len())),
                     (Expect::Fail(_), true) => Some("accepted silently (exit 0)".into()),
-                    (Expect::Fail(w) | Expect::OkOr(w), false) if !names(w) => Some(format!("message names none of {w:?}: {err}")),
+                    (Expect::Fail(w) | Expect::OkOr(w), false) if !names(w) => {
+                        Some(format!("message names none of {w:?}: {err}"))
+                    }
                     _ => None,
                 }
             }
@@ -526,12 +1115,23 @@ fn every_hostile_input_ends_in_a_clear_error_or_a_correct_result() {
         }
     }
     let total: usize = counts.values().sum();
-    println!("hostile-input suite: rule = a clear error (non-zero exit, names the flag or field, no panic, under 2 KB, within 30 s) or a correct result; nothing overwritten");
+    println!(
+        "hostile-input suite: rule = a clear error (non-zero exit, names the flag or field, no panic, under 2 KB, within 30 s) or a correct result; nothing overwritten"
+    );
     for (class, n) in &counts {
         println!("  {class:<32} {n:>5} cases");
     }
-    println!("  {:<32} {total:>5} cases in {:.1} s", "total", started.elapsed().as_secs_f64());
-    assert!(failures.is_empty(), "{} of {total} cases broke the rule:\n{}", failures.len(), failures.join("\n"));
+    println!(
+        "  {:<32} {total:>5} cases in {:.1} s",
+        "total",
+        started.elapsed().as_secs_f64()
+    );
+    assert!(
+        failures.is_empty(),
+        "{} of {total} cases broke the rule:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
     assert!(total >= 400, "only {total} cases");
 }
 
@@ -540,7 +1140,10 @@ fn copy_run(src: &str, dst: &Path) -> PathBuf {
     let mut stack = vec![PathBuf::new()];
     while let Some(rel) = stack.pop() {
         std::fs::create_dir_all(dst.join(&rel)).unwrap();
-        for e in std::fs::read_dir(Path::new(src).join(&rel)).unwrap().flatten() {
+        for e in std::fs::read_dir(Path::new(src).join(&rel))
+            .unwrap()
+            .flatten()
+        {
             let r = rel.join(e.file_name());
             if e.file_type().unwrap().is_dir() {
                 stack.push(r);

@@ -41,11 +41,14 @@ impl LearnerSize<'_> {
             .net
             .checked_num_params()
             .map_or(f64::INFINITY, |n| n as f64);
-        let widths: f64 = [self.net.obs_dim, self.net.num_actions.saturating_mul(self.net.quantiles)]
-            .iter()
-            .chain(&self.net.hidden)
-            .map(|&w| w as f64)
-            .sum();
+        let widths: f64 = [
+            self.net.obs_dim,
+            self.net.num_actions.saturating_mul(self.net.quantiles),
+        ]
+        .iter()
+        .chain(&self.net.hidden)
+        .map(|&w| w as f64)
+        .sum();
         let agents = self.agents as f64;
         let per_learner = params * agents * (LEARNER_COPIES + self.extra_copies as f64) * 4.0
             + self.batch as f64 * widths * agents * ACTIVATION_COPIES * 4.0;
@@ -87,13 +90,31 @@ mod tests {
     #[test]
     fn a_learner_that_would_not_fit_is_refused_naming_its_flags() {
         let net = QNetConfig::paper(12, 55, 8);
-        let small = LearnerSize { net: &net, agents: 2, batch: 64, extra_copies: 0, learners: 1 };
+        let small = LearnerSize {
+            net: &net,
+            agents: 2,
+            batch: 64,
+            extra_copies: 0,
+            learners: 1,
+        };
         assert!(small.bytes() < 1e8, "{}", small.bytes());
-        let wide = QNetConfig { hidden: vec![60_000, 60_000], ..net.clone() };
-        let big = LearnerSize { net: &wide, agents: 2, batch: 64, extra_copies: 1000, learners: 1 };
+        let wide = QNetConfig {
+            hidden: vec![60_000, 60_000],
+            ..net.clone()
+        };
+        let big = LearnerSize {
+            net: &wide,
+            agents: 2,
+            batch: 64,
+            extra_copies: 1000,
+            learners: 1,
+        };
         let e = check_learner_memory("meta-train", "--hidden/--inner-steps", &big)
             .unwrap_err()
             .to_string();
-        assert!(e.starts_with("--hidden/--inner-steps: meta-train needs"), "{e}");
+        assert!(
+            e.starts_with("--hidden/--inner-steps: meta-train needs"),
+            "{e}"
+        );
     }
 }

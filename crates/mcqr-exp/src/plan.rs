@@ -1034,7 +1034,9 @@ impl<'a> Executor<'a> {
                     // A run of other settings or other data, which the learner names: start
                     // it over. Any other error (IO, a full disk, a divergence) stops the job
                     // and leaves the run as it was.
-                    Err(cqr_learn::Error::Config { field: "resume", .. }) if resume => {
+                    Err(cqr_learn::Error::Config {
+                        field: "resume", ..
+                    }) if resume => {
                         std::fs::remove_dir_all(&dir)
                             .with_context(|| format!("clearing {}", dir.display()))?;
                         meta_train(&cfg, tasks, &opts, &mut hooks)?;

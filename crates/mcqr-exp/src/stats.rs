@@ -486,7 +486,11 @@ impl Summary {
         } else {
             (a, b)
         };
-        Some(if wa >= wb { Factor::Tasks } else { Factor::Seeds })
+        Some(if wa >= wb {
+            Factor::Tasks
+        } else {
+            Factor::Seeds
+        })
     }
 
     /// The seeds S′ with which the observed mean would make the 95% interval exclude 0,
@@ -800,7 +804,10 @@ mod tests {
         assert_eq!(s.dominant(), Some(Factor::Seeds));
         // The Bonferroni half-width uses the same parts at the wider level.
         let l = bonferroni_level(3);
-        let (q2, q1) = (t_quantile(0.5 + l / 2.0, 2.0), t_quantile(0.5 + l / 2.0, 1.0));
+        let (q2, q1) = (
+            t_quantile(0.5 + l / 2.0, 2.0),
+            t_quantile(0.5 + l / 2.0, 1.0),
+        );
         assert!((s.half_width(l) - (q2 * q2 * 26.0 / 6.0 + q1 * q1).sqrt()).abs() < 1e-9);
         // More seeds than tasks: the mirror, the tasks carry the residual.
         let m = Summary::of_units(&grid(2, 3, |i, j| x[j][i]));
@@ -831,7 +838,11 @@ mod tests {
             Summary::of_units(&grid(3, 2, |i, j| x[i][j]))
         });
         assert_eq!(s.rule, Rule::Satterthwaite);
-        assert_eq!(current_rule(), Rule::Quadrature, "with_rule restores the rule");
+        assert_eq!(
+            current_rule(),
+            Rule::Quadrature,
+            "with_rule restores the rule"
+        );
         assert_eq!((s.n, s.tasks, s.seeds, s.design), (6, 3, 2, Design::TwoWay));
         assert!((s.mean - 5.0).abs() < 1e-12);
         // Additive: MS_E = 0; MS_T = 2·(9 + 1 + 16)/2 = 26; MS_S = 3·(1 + 1)/1 = 6.
@@ -1022,7 +1033,10 @@ mod tests {
             (qt * qt * a + qs * qs * b * 3.0 / s2 as f64).sqrt()
         };
         assert!(half(need) < s.mean.abs(), "{need} seeds clear 0");
-        assert!(need == 4 || half(need - 1) >= s.mean.abs(), "{need} is the first");
+        assert!(
+            need == 4 || half(need - 1) >= s.mean.abs(),
+            "{need} is the first"
+        );
         // An interval that already excludes 0 needs nothing.
         let clear = Summary::of_units(&grid(4, 3, |i, j| 5.0 + 0.1 * (i + j) as f64));
         assert_eq!(clear.seeds_needed(), None);
@@ -1136,7 +1150,10 @@ mod tests {
         let sat_min = sat_all.iter().copied().fold(1.0, f64::min);
         assert!(avg >= 0.94, "average crossed coverage {avg}\n{report}");
         // Satterthwaite's ν falls below the floor with two seeds: why it is not the default.
-        assert!(sat_min < 0.90, "satterthwaite's worst setting {sat_min}\n{report}");
+        assert!(
+            sat_min < 0.90,
+            "satterthwaite's worst setting {sat_min}\n{report}"
+        );
         println!(
             "{report}crossed (quadrature): worst {min:.4}, average {avg:.4}; satterthwaite: worst {sat_min:.4}"
         );

@@ -261,8 +261,16 @@ impl EnvConfig {
                     self.altitude_m,
                     decades(self.altitude_m.max(1.0), paper.altitude_m),
                 ),
-                ("noise_w", self.noise_w, decades(self.noise_w, paper.noise_w)),
-                ("gain_ref", self.gain_ref, decades(self.gain_ref, paper.gain_ref)),
+                (
+                    "noise_w",
+                    self.noise_w,
+                    decades(self.noise_w, paper.noise_w),
+                ),
+                (
+                    "gain_ref",
+                    self.gain_ref,
+                    decades(self.gain_ref, paper.gain_ref),
+                ),
                 (
                     "packet_bits",
                     self.packet_bits,

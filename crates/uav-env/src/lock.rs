@@ -61,7 +61,9 @@ mod tests {
     fn a_second_writer_is_refused_while_the_first_holds_the_lock() {
         let d = tempfile::tempdir().unwrap();
         let first = CollectLock::acquire(d.path(), "--out").unwrap();
-        let e = CollectLock::acquire(d.path(), "out").unwrap_err().to_string();
+        let e = CollectLock::acquire(d.path(), "out")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("another collect is writing into it"), "{e}");
         drop(first);
         assert!(CollectLock::acquire(d.path(), "--out").is_ok());

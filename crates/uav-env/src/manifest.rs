@@ -121,7 +121,10 @@ fn io_err(path: &Path, source: std::io::Error) -> Error {
 
 /// The first index where `a` and `b` differ, with `split`.
 fn first_unequal<'a>(a: &[Task], b: &[Task], split: &'a str) -> Option<(&'a str, usize)> {
-    a.iter().zip(b).position(|(x, y)| x != y).map(|k| (split, k))
+    a.iter()
+        .zip(b)
+        .position(|(x, y)| x != y)
+        .map(|k| (split, k))
 }
 
 fn hex(digest: &[u8]) -> String {
@@ -431,8 +434,8 @@ impl Manifest {
         }
         if self.tasks_source == "sampled" {
             let (a, b) = Self::sample_tasks(&self.config, train.len(), test.len(), self.seed);
-            if let Some((split, k)) = first_unequal(&a, &train, "train")
-                .or_else(|| first_unequal(&b, &test, "test"))
+            if let Some((split, k)) =
+                first_unequal(&a, &train, "train").or_else(|| first_unequal(&b, &test, "test"))
             {
                 return Err(manifest_err(
                     path,
@@ -452,21 +455,31 @@ impl Manifest {
             train,
             test,
         );
-        for (split, have, want) in [("train", &self.train, &plan.train), ("test", &self.test, &plan.test)] {
+        for (split, have, want) in [
+            ("train", &self.train, &plan.train),
+            ("test", &self.test, &plan.test),
+        ] {
             for (k, (h, w)) in have.iter().zip(want).enumerate() {
                 let field = if h.name != w.name {
                     Some(("name", format!("{:?}", h.name), format!("{:?}", w.name)))
                 } else if h.file != w.file {
                     Some(("file", format!("{:?}", h.file), format!("{:?}", w.file)))
                 } else if h.seed != w.seed {
-                    Some(("seed", h.seed.to_string(), format!("{} (from `seed` = {})", w.seed, self.seed)))
+                    Some((
+                        "seed",
+                        h.seed.to_string(),
+                        format!("{} (from `seed` = {})", w.seed, self.seed),
+                    ))
                 } else {
                     None
                 };
                 if let Some((f, got, expected)) = field {
                     return Err(manifest_err(
                         path,
-                        format!("`{split}[{k}].{f}` = {}, a collection's entry {k} has {expected}", crate::textfile::short(got)),
+                        format!(
+                            "`{split}[{k}].{f}` = {}, a collection's entry {k} has {expected}",
+                            crate::textfile::short(got)
+                        ),
                     ));
                 }
             }
@@ -546,7 +559,9 @@ impl Manifest {
                 &path,
                 format!(
                     "size is {}, {MANIFEST_FILE} records {} bytes (truncated or replaced since collection)",
-                    size.map_or("not that of a regular file".into(), |n| format!("{n} bytes")),
+                    size.map_or("not that of a regular file".into(), |n| format!(
+                        "{n} bytes"
+                    )),
                     e.bytes
                 ),
             ));
@@ -770,7 +785,15 @@ mod tests {
         };
         // The tasks and entries a collection of seed 0 has (the manifest cross-checks both).
         let (train, test) = Manifest::sample_tasks(&cfg, 2, 2, 0);
-        let mut m = Manifest::plan(0, Behaviour::Det, sizes, "sampled", cfg.clone(), train, test);
+        let mut m = Manifest::plan(
+            0,
+            Behaviour::Det,
+            sizes,
+            "sampled",
+            cfg.clone(),
+            train,
+            test,
+        );
         for e in m.train.iter_mut().chain(m.test.iter_mut()) {
             let ds =
                 Dataset::collect(&e.name, &cfg, &e.task, &Behaviour::Det, e.seed, sizes).unwrap();

@@ -14,10 +14,7 @@ pub fn inside(dir: &Path, rel: &str, what: &str) -> Result<PathBuf> {
     let refuse = |why: &str| Error::Config {
         field: "path",
         value: format!("{what} = {}", excerpt(rel)),
-        allowed: format!(
-            "a relative path inside {} ({why})",
-            dir.display()
-        ),
+        allowed: format!("a relative path inside {} ({why})", dir.display()),
     };
     if rel.is_empty() {
         return Err(refuse("it is empty"));

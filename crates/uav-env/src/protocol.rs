@@ -340,7 +340,8 @@ impl RowsFile {
     /// `version`, `algo`, `data_manifest_sha256`, `rows[k]` (with serde's reason).
     pub fn read(path: impl AsRef<Path>) -> Result<RowsFile> {
         let path = path.as_ref();
-        let text = crate::textfile::read_bounded(path, "rows file", crate::textfile::MAX_TEXT_BYTES)?;
+        let text =
+            crate::textfile::read_bounded(path, "rows file", crate::textfile::MAX_TEXT_BYTES)?;
         let v: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| rows_err(path, format!("not JSON: {e}")))?;
         let obj = v

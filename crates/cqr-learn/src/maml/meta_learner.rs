@@ -94,7 +94,8 @@ fn check_finite(
     grad_norm: &[f32],
     theta: &AgentNets,
 ) -> Result<()> {
-    let finite = |l: &LossValues| l.total.is_finite() && l.td.is_finite() && l.conservative.is_finite();
+    let finite =
+        |l: &LossValues| l.total.is_finite() && l.td.is_finite() && l.conservative.is_finite();
     // losses = [support at θ, query at θ′]: a finite support loss with a non-finite query
     // loss means the inner steps (η₁) blew θ′ up; a non-finite support loss, that the outer
     // steps (η₂) did θ.

@@ -415,12 +415,20 @@ fn load_state(out: &Path) -> Result<Option<Saved>> {
         return Ok(None);
     }
     let name = uav_env::textfile::read_bounded(&latest, "state/LATEST", 4096).map_err(|e| {
-        Error::config("resume", e.to_string(), "a run's own state/LATEST; start a new run")
+        Error::config(
+            "resume",
+            e.to_string(),
+            "a run's own state/LATEST; start a new run",
+        )
     })?;
     // The name comes from a file: it must stay inside state/ (no `..`, no absolute path,
     // no symlink out).
     let dir = uav_env::paths::inside(&root, name.trim(), "state/LATEST").map_err(|e| {
-        Error::config("resume", e.to_string(), "a run's own state/LATEST; start a new run")
+        Error::config(
+            "resume",
+            e.to_string(),
+            "a run's own state/LATEST; start a new run",
+        )
     })?;
     let sf = dir.join("state.json");
     let bytes = std::fs::read(&sf).map_err(io_err(&sf))?;
