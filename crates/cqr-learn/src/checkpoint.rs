@@ -163,31 +163,20 @@ impl Checkpoint {
             return Err(bad("not a regular file".into()));
         }
         let mut f = std::fs::File::open(path).map_err(io)?;
-        let mut head = [0u8; 20];
+        let mut head = [0u8; PREFIX];
         f.read_exact(&mut head)
             .map_err(|_| bad("not an M-CQR checkpoint (shorter than its header)".into()))?;
-        if &head[..8] != MAGIC {
-            return Err(bad(
-                "not an M-CQR checkpoint (magic bytes `MCQRCKPT` missing)".into(),
-            ));
-        }
-        let hlen = u64::from_le_bytes(head[12..20].try_into().expect("8 bytes"));
+        let hlen = header_len(&head, path)?;
         // A header is a few hundred bytes of JSON; a larger claim is damage.
         if hlen > 1 << 24 {
             return Err(bad(format!("header of {hlen} bytes announced")));
         }
-        let mut json = Vec::with_capacity(hlen as usize);
-        f.take(hlen).read_to_end(&mut json).map_err(io)?;
-        if json.len() as u64 != hlen {
+        let mut json = Vec::with_capacity(hlen);
+        f.take(hlen as u64).read_to_end(&mut json).map_err(io)?;
+        if json.len() != hlen {
             return Err(bad(format!("truncated: header of {hlen} bytes announced")));
         }
-        let header: CheckpointHeader =
-            serde_json::from_slice(&json).map_err(|source| Error::Json {
-                what: format!("checkpoint header of {}", path.display()),
-                source,
-            })?;
-        header.net.validate()?;
-        Ok(header)
+        parse_header(&json, path)
     }
 
     fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
@@ -195,34 +184,20 @@ impl Checkpoint {
             path: path.to_path_buf(),
             reason,
         };
-        if bytes.len() < 20 || &bytes[..8] != MAGIC {
+        if bytes.len() < PREFIX {
             return Err(bad(
                 "not an M-CQR checkpoint (magic bytes `MCQRCKPT` missing)".into(),
             ));
         }
-        let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if version != VERSION {
-            return Err(bad(format!(
-                "format version {version}, this build reads version {VERSION}"
-            )));
-        }
-        let hlen = u64::from_le_bytes(bytes[12..20].try_into().expect("8 bytes")) as usize;
-        let body = &bytes[20..];
+        let hlen = header_len(&bytes[..PREFIX], path)?;
+        let body = &bytes[PREFIX..];
         if body.len() < hlen.saturating_add(8) {
             return Err(bad(format!(
                 "truncated: header of {hlen} bytes announced, {} bytes left",
                 body.len()
             )));
         }
-        let header: CheckpointHeader =
-            serde_json::from_slice(&body[..hlen]).map_err(|source| Error::Json {
-                what: format!("checkpoint header of {}", path.display()),
-                source,
-            })?;
-        header.net.validate()?;
-        if header.agents == 0 {
-            return Err(bad("header says 0 agents".into()));
-        }
+        let header = parse_header(&body[..hlen], path)?;
         let sum = u64::from_le_bytes(body[hlen..hlen + 8].try_into().expect("8 bytes"));
         let payload = &body[hlen + 8..];
         // Checked arithmetic, compared with what the file holds before anything is
@@ -374,6 +349,48 @@ pub fn load_nets(
     let ck = Checkpoint::load(path)?;
     ck.check_shape(expected, agents, path)?;
     ck.online_nets(device)
+}
+
+/// Bytes before a checkpoint's JSON header: magic, format version, header length.
+const PREFIX: usize = 20;
+
+/// The header length that the prefix `head` ([`PREFIX`] bytes) announces, after checking
+/// its magic bytes and format version.
+fn header_len(head: &[u8], path: &Path) -> Result<usize> {
+    let bad = |reason: String| Error::Checkpoint {
+        path: path.to_path_buf(),
+        reason,
+    };
+    if &head[..8] != MAGIC {
+        return Err(bad(
+            "not an M-CQR checkpoint (magic bytes `MCQRCKPT` missing)".into(),
+        ));
+    }
+    let version = u32::from_le_bytes(head[8..12].try_into().expect("4 bytes"));
+    if version != VERSION {
+        return Err(bad(format!(
+            "format version {version}, this build reads version {VERSION}"
+        )));
+    }
+    let hlen = u64::from_le_bytes(head[12..PREFIX].try_into().expect("8 bytes"));
+    usize::try_from(hlen).map_err(|_| bad(format!("header of {hlen} bytes announced")))
+}
+
+/// The JSON header `json` of the checkpoint at `path`, with its network shape and agents
+/// checked.
+fn parse_header(json: &[u8], path: &Path) -> Result<CheckpointHeader> {
+    let header: CheckpointHeader = serde_json::from_slice(json).map_err(|source| Error::Json {
+        what: format!("checkpoint header of {}", path.display()),
+        source,
+    })?;
+    header.net.validate()?;
+    if header.agents == 0 {
+        return Err(Error::Checkpoint {
+            path: path.to_path_buf(),
+            reason: "header says 0 agents".into(),
+        });
+    }
+    Ok(header)
 }
 
 /// FNV-1a, 64 bit: a cheap corruption check (not a cryptographic one).

@@ -243,7 +243,7 @@ fn check_memory(cfg: &EvalConfig, env: &uav_env::EnvConfig) -> Result<()> {
     let mut learner =
         cqr_learn::LearnerConfig::paper(algo, env.uavs as usize, env.obs_dim(), env.num_actions());
     learner.net.hidden = cfg.hidden.clone();
-    let (net, agents, extra_copies, flags) = match &cfg.init {
+    let (net, agents, shared_copies, flags) = match &cfg.init {
         Init::Random => (learner.net.clone(), learner.agents, 0, "--hidden/--jobs"),
         Init::Run(run) => {
             // The networks are the checkpoint's, sized from its header alone; a checkpoint
@@ -266,8 +266,9 @@ fn check_memory(cfg: &EvalConfig, env: &uav_env::EnvConfig) -> Result<()> {
             net: &net,
             agents,
             batch: learner.batch_size,
-            extra_copies,
+            extra_copies: 0,
             learners: cfg.jobs,
+            shared_copies,
         },
     )
 }

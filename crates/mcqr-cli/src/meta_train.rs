@@ -265,6 +265,7 @@ pub fn check_memory(
             batch: learner.batch_size,
             extra_copies,
             learners: 1,
+            shared_copies: 0,
         },
     )
 }

@@ -32,6 +32,9 @@ pub struct LearnerSize<'a> {
     pub extra_copies: usize,
     /// Learners alive at once (eval: its worker threads).
     pub learners: usize,
+    /// Parameter copies held once beside the learners (eval: every seed's checkpoint,
+    /// online and target).
+    pub shared_copies: usize,
 }
 
 impl LearnerSize<'_> {
@@ -53,6 +56,7 @@ impl LearnerSize<'_> {
         let per_learner = params * agents * (LEARNER_COPIES + self.extra_copies as f64) * 4.0
             + self.batch as f64 * widths * agents * ACTIVATION_COPIES * 4.0;
         per_learner * self.learners.max(1) as f64
+            + params * agents * self.shared_copies as f64 * 4.0
     }
 }
 
@@ -96,6 +100,7 @@ mod tests {
             batch: 64,
             extra_copies: 0,
             learners: 1,
+            shared_copies: 0,
         };
         assert!(small.bytes() < 1e8, "{}", small.bytes());
         let wide = QNetConfig {
@@ -108,6 +113,7 @@ mod tests {
             batch: 64,
             extra_copies: 1000,
             learners: 1,
+            shared_copies: 0,
         };
         let e = check_learner_memory("meta-train", "--hidden/--inner-steps", &big)
             .unwrap_err()

@@ -680,25 +680,23 @@ fn sha256_of(path: &Path) -> Option<String> {
 
 /// Whether `dir` holds a finished stage of `key` whose outputs are the recorded bytes.
 fn finished(dir: &Path, key: &serde_json::Value) -> bool {
-    read_marker(dir).is_some_and(|m| {
-        &m.key == key
-            && m.outputs
-                .iter()
-                .all(|(rel, sha)| sha256_of(&dir.join(rel)).as_ref() == Some(sha))
-    })
+    read_marker(dir).is_some_and(|m| &m.key == key && changed_output(&m, dir).is_none())
+}
+
+/// The first output of `m` in `dir` whose bytes are not the recorded ones.
+fn changed_output(m: &StageMarker, dir: &Path) -> Option<String> {
+    m.outputs
+        .iter()
+        .find(|(rel, sha)| sha256_of(&dir.join(rel)).as_ref() != Some(*sha))
+        .map(|(rel, _)| rel.clone())
 }
 
 /// The first output of the finished stage of `key` in `dir` whose bytes are no longer
 /// the recorded ones (None when there is no such stage, or every output is intact).
 fn damaged_output(dir: &Path, key: &serde_json::Value) -> Option<String> {
-    let m = read_marker(dir)?;
-    if &m.key != key {
-        return None;
-    }
-    m.outputs
-        .iter()
-        .find(|(rel, sha)| sha256_of(&dir.join(rel)).as_ref() != Some(*sha))
-        .map(|(rel, _)| rel.clone())
+    read_marker(dir)
+        .filter(|m| &m.key == key)
+        .and_then(|m| changed_output(&m, dir))
 }
 
 /// Writes the marker of a finished stage into `dir`: its key, its seconds and the

@@ -542,30 +542,22 @@ fn drive(
                 "the run's own settings (only the number of epochs may change)",
             ));
         }
-    } else if opts.resume
-        && std::fs::read_dir(out)
-            .map_err(io_err(out))?
-            .next()
-            .is_some()
+    } else if std::fs::read_dir(out)
+        .map_err(io_err(out))?
+        .next()
+        .is_some()
     {
-        // Files but no config.json: not a run this build can resume with the same settings;
-        // starting afresh would overwrite its checkpoints.
-        return Err(Error::config(
-            "resume",
-            format!("{} has no config.json", out.display()),
-            "a run directory with its config.json (or a new, empty directory)",
-        ));
-    } else if !opts.resume
-        && std::fs::read_dir(out)
-            .map_err(io_err(out))?
-            .next()
-            .is_some()
-    {
-        return Err(Error::config(
-            "out",
-            out.display(),
-            "a new or empty directory",
-        ));
+        return Err(if opts.resume {
+            // Files but no config.json: not a run this build can resume with the same
+            // settings; starting afresh would overwrite its checkpoints.
+            Error::config(
+                "resume",
+                format!("{} has no config.json", out.display()),
+                "a run directory with its config.json (or a new, empty directory)",
+            )
+        } else {
+            Error::config("out", out.display(), "a new or empty directory")
+        });
     }
     // Resume from the last complete epoch, if there is one. A run is extended, never
     // shortened: its checkpoints hold `epoch` epochs, and config.json must say as many.
