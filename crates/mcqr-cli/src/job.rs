@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 use clap::Args;
-use mcqr_exp::plan::{Executor, Outcome, Plan};
+use mcqr_exp::executor::{Executor, Outcome};
+use mcqr_exp::plan::Plan;
 
 use crate::progress::Bars;
 
@@ -19,9 +20,14 @@ pub struct JobArgs {
     /// Id of the job to run (`--list` shows them), e.g. `collect/train-003`.
     #[arg(long, value_name = "ID", required_unless_present = "list")]
     id: Option<String>,
-    /// List the plan's jobs (id, kind, estimated seconds, cores, dependencies) and exit.
+    /// List the plan's jobs (id, kind, estimated seconds, priority, cores, dependencies)
+    /// and exit.
     #[arg(long, conflicts_with = "id")]
     list: bool,
+    /// End with one JSON line for executors, `{"id", "outcome": "ran" | "reused",
+    /// "seconds"}`, instead of the text line; with `--list`, one JSON line per job.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Runs `mcqr-cli job`.
@@ -30,14 +36,23 @@ pub fn run(args: JobArgs) -> Result<()> {
     let root = args.plan.parent().unwrap_or(Path::new(""));
     let Some(id) = args.id else {
         for j in &plan.jobs {
-            outln!(
-                "{:<40} {:<16} {:>9.1} s  {} cpu  <- {}",
-                j.id,
-                serde_json::to_value(j.kind)?.as_str().unwrap_or(""),
-                j.cost_s,
-                j.num_cpus,
-                j.deps.join(" ")
-            );
+            if args.json {
+                outln!(
+                    "{}",
+                    serde_json::json!({"id": j.id, "kind": j.kind().name(), "cost_s": j.cost_s,
+                        "priority_s": j.priority_s, "num_cpus": j.num_cpus, "deps": j.deps})
+                );
+            } else {
+                outln!(
+                    "{:<40} {:<16} {:>9.1} s  priority {:>9.1} s  {} cpu  <- {}",
+                    j.id,
+                    j.kind().name(),
+                    j.cost_s,
+                    j.priority_s,
+                    j.num_cpus,
+                    j.deps.join(" ")
+                );
+            }
         }
         return Ok(());
     };
@@ -51,12 +66,16 @@ pub fn run(args: JobArgs) -> Result<()> {
             }
         }
     }
-    let exec = Executor::new(&plan, root)?;
+    let exec = Executor::new(&plan, root);
     let bars = Bars::new(&id);
     mcqr_exp::hooks::Progress::stages(&bars, 1);
     let outcome = exec.run_job(&id, &bars)?;
     bars.finish();
-    // The last line is for executors: they parse the job's own time from it.
+    // The last line is for executors: they read the job's own time from it.
+    if args.json {
+        outln!("{}", outcome.json(&id));
+        return Ok(());
+    }
     match outcome {
         Outcome::Ran(s) => outln!("job {id}: ran {s:.3} s"),
         Outcome::Reused => outln!("job {id}: reused (outputs finished and verified)"),

@@ -66,7 +66,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
     check_existing(&args.out, &plan, args.force)?;
     write_atomic(&args.out.join("config.toml"), c.to_toml().as_bytes())?;
     plan.write(&args.out)?;
-    let count = |k: JobKind| plan.jobs.iter().filter(|j| j.kind == k).count();
+    let count = |k: JobKind| plan.jobs.iter().filter(|j| j.kind() == k).count();
     let waves = plan.waves();
     let work: f64 = plan.jobs.iter().map(|j| j.cost_s).sum();
     errln!(

@@ -7,8 +7,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use mcqr_exp::config::ExperimentConfig;
+use mcqr_exp::executor::reproduce;
 use mcqr_exp::meta_test::default_jobs;
-use mcqr_exp::pipeline::reproduce;
 use mcqr_exp::profile::Profile;
 
 use crate::progress::Bars;

@@ -27,10 +27,11 @@ use uav_env::Fading;
 
 use crate::collect::DataWindow;
 use crate::config::ExperimentConfig;
+use crate::executor::reproduce_in;
 use crate::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use crate::hooks::Progress;
 use crate::io::write_atomic;
-use crate::pipeline::{Layout, reproduce_in, short_key};
+use crate::pipeline::{Layout, short_key};
 use crate::profile::Profile;
 use crate::report::claims::{Claim, judge};
 use crate::stats::Verdict;

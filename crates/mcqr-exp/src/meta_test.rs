@@ -22,8 +22,11 @@ use uav_env::{Baseline, BatchEnv, EnvConfig, Task};
 
 use crate::cost::{Cost, write_profile};
 use crate::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
-use crate::hooks::Bar;
+use crate::hooks::{Bar, Progress};
 use crate::io::write_atomic;
+use crate::job::{
+    JobCtx, MARKER, StageJob, finished, marker_key, marker_text, seed_dir, write_marker,
+};
 use crate::parallel::parallel_try_map;
 use crate::stats::Summary;
 
@@ -94,7 +97,7 @@ pub enum Init {
 }
 
 /// The resolved settings of an evaluation (written to `metrics.json`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvalConfig {
     /// Collection directory.
     pub data: PathBuf,
@@ -156,13 +159,17 @@ pub struct EvalConfig {
     /// when set).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub allow_unfinished: bool,
-    /// Worker threads (does not change results).
-    #[serde(skip)]
+    /// Worker threads (does not change results; not recorded: 1 when read back).
+    #[serde(skip, default = "one_thread")]
     pub jobs: usize,
     /// Rollout recording.
     pub record: Option<PathBuf>,
     /// Episodes to record.
     pub record_episodes: usize,
+}
+
+fn one_thread() -> usize {
+    1
 }
 
 impl EvalConfig {
@@ -336,7 +343,7 @@ pub fn unfinished_inits(cfg: &EvalConfig) -> Result<Vec<String>> {
     };
     let mut found = Vec::new();
     for s in 0..cfg.seeds {
-        let per_seed = run.join(format!("seed-{s}"));
+        let per_seed = seed_dir(run, s);
         let dir = if run.is_file() {
             run_dir_of_file(run)
         } else if per_seed.is_dir() {
@@ -376,7 +383,7 @@ pub fn resolve_checkpoint(run: &Path, seed: usize, allow_unfinished: bool) -> Re
             run.display()
         );
     }
-    let per_seed = run.join(format!("seed-{seed}"));
+    let per_seed = seed_dir(run, seed);
     let dir = if per_seed.is_dir() {
         per_seed
     } else {
@@ -848,6 +855,96 @@ pub fn merge_seeds(cfg: &EvalConfig, per_seed: Vec<Vec<ScoreRow>>) -> EvalOutput
         }
     }
     EvalOutput::of_rows(cfg, rows)
+}
+
+/// One seed of an evaluation as a job of a plan: every test task fine-tuned and evaluated
+/// with that seed, its rows written to `DIR/seed-K/rows.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalSeedJob {
+    /// The evaluation's settings (its paths relative to the plan's directory).
+    pub eval: EvalConfig,
+    /// The evaluation's directory (its seeds' directories are below it).
+    pub dir: PathBuf,
+    /// The seed it runs.
+    pub seed: usize,
+    /// Worker threads (does not change results).
+    pub threads: usize,
+}
+
+impl EvalSeedJob {
+    /// Its own directory, `DIR/seed-K`.
+    pub fn seed_dir(&self) -> PathBuf {
+        seed_dir(&self.dir, self.seed)
+    }
+}
+
+impl StageJob for EvalSeedJob {
+    fn outputs(&self) -> Vec<PathBuf> {
+        let d = self.seed_dir();
+        vec![d.join(ROWS_JSON), d.join(MARKER)]
+    }
+
+    /// Its settings, its seed, and the markers of the run it starts from and of its
+    /// collection, so a re-run meta-training or re-collected data invalidate it.
+    fn key(&self, cx: &JobCtx) -> Result<serde_json::Value> {
+        let init = match &self.eval.init {
+            Init::Random => None,
+            Init::Run(dir) => marker_text(&seed_dir(&cx.at(dir), self.seed)),
+        };
+        Ok(
+            serde_json::json!({"eval": serde_json::to_value(&self.eval)?, "seed": self.seed,
+            "init": init, "data": marker_key(&cx.at(&self.eval.data))}),
+        )
+    }
+
+    fn is_done(&self, cx: &JobCtx) -> Result<bool> {
+        Ok(finished(&cx.at(&self.seed_dir()), &self.key(cx)?))
+    }
+
+    fn run(&self, cx: &JobCtx, label: &str, progress: &dyn Progress) -> Result<()> {
+        let t = std::time::Instant::now();
+        let key = self.key(cx)?;
+        let mut cfg = self.eval.clone();
+        cfg.data = cx.at(&cfg.data);
+        if let Init::Run(d) = &cfg.init {
+            cfg.init = Init::Run(cx.at(d));
+        }
+        cfg.jobs = self.threads.max(1);
+        let (env, tasks) = open_eval_tasks(&cfg)?;
+        let bar = progress.bar(units(&cfg, tasks.len()) / cfg.seeds as u64, label);
+        let (rows, cost) = evaluate_seed(&cfg, &env, &tasks, self.seed, bar.as_ref())?;
+        bar.finish();
+        let dir = cx.at(&self.seed_dir());
+        write_profile(
+            &dir,
+            "profile",
+            &serde_json::json!({"stage": "eval", "algo": cfg.algo.label(), "cost": cost}),
+        )?;
+        write_atomic(
+            &dir.join(ROWS_JSON),
+            serde_json::to_string(&rows)?.as_bytes(),
+        )?;
+        write_marker(&dir, &key, t.elapsed().as_secs_f64(), &[ROWS_JSON.into()])
+    }
+}
+
+/// One seed's rows file of an evaluation (`DIR/seed-K/rows.json`).
+pub const ROWS_JSON: &str = "rows.json";
+
+/// The rows of evaluation `cfg` in `dir` from its seeds' rows files, merged
+/// ([`merge_seeds`]); `id` names the evaluation's jobs in the error of a missing one.
+pub fn read_seed_rows(cfg: &EvalConfig, dir: &Path, id: &str) -> Result<EvalOutput> {
+    let per_seed = (0..cfg.seeds)
+        .map(|s| {
+            let p = seed_dir(dir, s).join(ROWS_JSON);
+            let text = std::fs::read_to_string(&p).with_context(|| {
+                format!("reading {} (run the job {id}/seed-{s} first)", p.display())
+            })?;
+            serde_json::from_str::<Vec<ScoreRow>>(&text)
+                .with_context(|| format!("{}: bad rows", p.display()))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(merge_seeds(cfg, per_seed))
 }
 
 impl EvalOutput {

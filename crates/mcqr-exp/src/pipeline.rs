@@ -16,31 +16,34 @@
 //!    seeds); `eval/lambda-L/<algo>/` the meta-test of M-CTDE-CQR and CTDE-CQR on them.
 //! 5. `table1.md`, `table1.csv`, `fig2c_lambda.csv`, `figures/*`, `report.md`.
 //!
-//! Each stage is split into the jobs of a [`Plan`] (one dataset task, one meta-training
-//! seed, one evaluation seed, the report; [`crate::plan`]), and [`reproduce`] is the local
-//! executor of that plan: the same jobs that `mcqr-cli job` and the Ray executor run.
+//! [`job_specs`] turns a config into the typed specs of its jobs (one dataset task, one
+//! meta-training seed, one evaluation seed, the report; [`crate::spec`]); the plan
+//! ([`crate::plan`]) costs and orders them, and the local executor ([`crate::executor`]),
+//! `mcqr-cli job` and the Ray executor run them.
 //! A job is reused when its marker (`stage.json`: its settings and the SHA-256 of its
 //! outputs, written last) matches. A meta-training run's key also holds the SHA-256 of its
 //! collection's `tasks.json`, and an evaluation's the marker of its collection and of the
 //! run it starts from, so re-collected data or a re-run meta-training invalidate them.
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use anyhow::{Context, Result};
 use cqr_learn::loss::{LossConvention, LossKind, TdLoss};
-use cqr_learn::maml::{MetaConfig, TaskData};
+use cqr_learn::maml::MetaConfig;
 use cqr_learn::{Algorithm, Risk};
 use serde::{Deserialize, Serialize};
-use uav_env::{EnvConfig, SplitSizes};
+use uav_env::{EnvConfig, SplitSizes, Task};
 
-use crate::collect::CollectSettings;
+use crate::collect::{CollectSettings, Collection, TaskSource, plan as collect_plan};
 use crate::config::ExperimentConfig;
 use crate::finetune::FinetuneTarget;
-use crate::hooks::Progress;
-use crate::io::remove_stale_temps_under;
-use crate::meta_test::{BaselineName, EvalAlgo, EvalConfig, EvalOutput, Init};
-use crate::plan::{Executor, Plan};
+use crate::job::seed_dir;
+use crate::meta_test::{BaselineName, EvalAlgo, EvalConfig, EvalSeedJob, Init};
+use crate::meta_train::MetaTrainJob;
+use crate::report::{EvalRef, ReportJob};
+use crate::spec::JobSpec;
+
+pub use crate::report::{Results, check_extra_rows, extra_rows, is_builtin_row, read_extra_rows};
 
 /// Salt of the meta-training seeds (`seed ^ SALT ^ (seed index << 16) ^ train tasks`),
 /// named with the protocol's other salts.
@@ -89,12 +92,7 @@ pub fn collect_settings(c: &ExperimentConfig, jobs: usize) -> Result<CollectSett
     Ok(s)
 }
 
-/// The train tasks of a finished collection, through its verified manifest.
-pub fn load_train_tasks(data: &Path) -> Result<Vec<TaskData>> {
-    let (_, sets) = uav_env::Manifest::load_train(data)
-        .map_err(|e| anyhow::anyhow!("--data {}: {e}", data.display()))?;
-    Ok(sets.into_iter().map(TaskData::from).collect())
-}
+pub use crate::meta_train::load_train_tasks;
 
 /// One meta-training run to do.
 #[derive(Debug, Clone)]
@@ -141,12 +139,6 @@ pub fn meta_config(c: &ExperimentConfig, env: &EnvConfig, r: &MetaRun) -> MetaCo
     cfg
 }
 
-/// The marker key of a meta-training run: its settings and its data (the SHA-256 of the
-/// collection's `tasks.json`).
-pub(crate) fn meta_key(cfg: &MetaConfig, data_sha256: &str) -> serde_json::Value {
-    serde_json::json!({"meta": cfg, "data": data_sha256})
-}
-
 /// One evaluation to do.
 #[derive(Debug, Clone)]
 pub struct EvalJob {
@@ -162,23 +154,11 @@ pub struct EvalJob {
     pub cfg: EvalConfig,
 }
 
-/// All outputs of the evaluations, by purpose.
-#[derive(Debug, Clone)]
-pub struct Results {
-    /// The configuration.
-    pub config: ExperimentConfig,
-    /// Main meta-test of every algorithm and baseline, Table I order; then the CVaR
-    /// rows of the CQR learners (their rows split out of the same evaluations), then any
-    /// extra rows (Python baselines).
-    pub main: Vec<EvalOutput>,
-    /// Fig. 2a: (rows, outputs of M-CTDE-CQR and CTDE-CQR).
-    pub sizes: Vec<(usize, Vec<EvalOutput>)>,
-    /// Fig. 2b: (train tasks, output; 0 = random init CTDE-CQR).
-    pub task_counts: Vec<(usize, EvalOutput)>,
-    /// Fig. 2c: (λ, outputs of M-CTDE-CQR and CTDE-CQR), in the config's λ order.
-    pub lambdas: Vec<(f64, Vec<EvalOutput>)>,
-    /// Wall seconds of this invocation.
-    pub wall_s: f64,
+impl EvalJob {
+    /// Id prefix of its jobs: `eval/<variant>/<algo>` (one job per seed below it).
+    pub fn id(&self) -> String {
+        format!("eval/{}/{}", self.variant, self.slug)
+    }
 }
 
 /// An evaluation's settings under a config.
@@ -351,7 +331,7 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
                 algo: a,
                 seed: s,
                 tasks: c.data.train_tasks,
-                dir: run_root(a, c.data.train_tasks).join(format!("seed-{s}")),
+                dir: seed_dir(&run_root(a, c.data.train_tasks), s),
             });
         }
     }
@@ -372,7 +352,7 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
                 algo: Algorithm::MCtdeCqr,
                 seed: s,
                 tasks: n,
-                dir: tasks_dir(n).join(format!("seed-{s}")),
+                dir: seed_dir(&tasks_dir(n), s),
             });
         }
     }
@@ -521,176 +501,196 @@ pub fn stage_dirs(c: &ExperimentConfig, layout: &Layout) -> Result<Vec<(String, 
     Ok(v)
 }
 
-/// Splits an evaluation with extra acting rules into one output per label (the main one
-/// first), each with its own table at its own last epoch.
-pub(crate) fn split_by_label(o: EvalOutput) -> Vec<EvalOutput> {
-    let mut labels: Vec<String> = Vec::new();
-    for r in &o.rows {
-        if !labels.contains(&r.algo) {
-            labels.push(r.algo.clone());
+// ---------------------------------------------------------------- config → job specs
+
+/// One job of a reproduction as its config gives it, before the plan costs it.
+#[derive(Debug, Clone)]
+pub struct JobDraft {
+    /// Stable, human-readable id (`collect/train-003`, `meta/m-ctde-cqr/seed-1`,
+    /// `eval/main/i-cqr/seed-0`, `report`).
+    pub id: String,
+    /// Its name in the log.
+    pub label: String,
+    /// Files and directories it reads.
+    pub inputs: Vec<PathBuf>,
+    /// Ids of the jobs that must finish first (earlier in the list).
+    pub deps: Vec<String>,
+    /// What it runs.
+    pub spec: JobSpec,
+}
+
+/// The collections of `c` under `layout`: the main one, then one per λ of the sweep.
+fn collections(c: &ExperimentConfig, layout: &Layout) -> Result<Vec<Collection>> {
+    let settings = collect_settings(c, 1)?;
+    let main = collect_plan(&settings).context("the collection of the config")?;
+    let mut v = Vec::new();
+    if c.figures.enabled {
+        let k = c.figures.lambda_tasks.min(main.test.len());
+        for &l in &c.figures.lambdas {
+            let tasks: Vec<Task> = main.test[..k]
+                .iter()
+                .map(|e| Task {
+                    lambda: l,
+                    ..e.task.clone()
+                })
+                .collect();
+            let mut s = settings.clone();
+            s.train_tasks = Some(0);
+            s.test_tasks = Some(k);
+            s.config = Some(main.config.clone());
+            s.tasks = TaskSource::Given {
+                train: Vec::new(),
+                test: tasks,
+                label: format!("the first {k} test layouts with λ = {l}"),
+            };
+            v.push(Collection {
+                prefix: format!("collect/lambda-{l}"),
+                label: format!("collect λ = {l}"),
+                dir: lambda_data_dir(&layout.lambda_data, l),
+                plan: collect_plan(&s).with_context(|| format!("the λ = {l} collection"))?,
+            });
         }
     }
-    if labels.len() <= 1 {
-        return vec![o];
+    v.insert(
+        0,
+        Collection {
+            prefix: "collect".into(),
+            label: "collect".into(),
+            dir: layout.data.clone(),
+            plan: main,
+        },
+    );
+    Ok(v)
+}
+
+/// The id of a meta-training run: `meta/<algo>/seed-K`, `meta/tasks-N/<algo>/seed-K`.
+fn meta_id(c: &ExperimentConfig, r: &MetaRun) -> String {
+    if r.tasks == c.data.train_tasks {
+        format!("meta/{}/seed-{}", r.algo.name(), r.seed)
+    } else {
+        format!("meta/tasks-{}/{}/seed-{}", r.tasks, r.algo.name(), r.seed)
     }
-    labels
-        .iter()
-        .map(|l| {
-            let rows: Vec<_> = o.rows.iter().filter(|r| &r.algo == l).cloned().collect();
-            let last = rows.iter().map(|r| r.epoch).max().unwrap_or(0);
-            EvalOutput {
-                config: o.config.clone(),
-                table: crate::meta_test::table_row(l, &rows, last),
-                rows,
-                cost: Default::default(),
-            }
-        })
-        .collect()
 }
 
-/// Runs the reproduction of `c` into `out` on `jobs` threads and writes its table,
-/// figures and report: the plan of `c` ([`Plan::build`], paths relative to `out`) run by
-/// the local executor [`run_locally`]. `extra` are further Table I rows (e.g. Python baselines scored on
-/// the same episodes), shown after ours.
-pub fn reproduce(
-    c: &ExperimentConfig,
-    out: &Path,
-    jobs: usize,
-    extra: &[PathBuf],
-    progress: &dyn Progress,
-) -> Result<Results> {
-    let plan = Plan::build(c, &Layout::single(Path::new("")), extra)?;
-    run_locally(&plan, out, jobs, progress)
-}
-
-/// Whether `name` is (case-insensitively) the label of a built-in Table I row: one of the
-/// ten algorithms, a baseline (`RW`, `random`, `det`), either acting by CVaR
-/// (`M-CTDE-CQR (CVaR 0.15)`).
-pub fn is_builtin_row(name: &str) -> bool {
-    let base = name.trim();
-    let base = base
-        .split_once(" (")
-        .map_or(base, |(b, _)| b)
-        .trim()
-        .to_ascii_lowercase();
-    ["rw", "random", "det", "external"].contains(&base.as_str())
-        || cqr_learn::Algorithm::ALL.iter().any(|a| a.name() == base)
-}
-
-/// A rows file given with `--extra-rows`, read and checked: it exists, is one, and its
-/// algorithm's name is not a built-in row's (the table would hold two rows of one name).
-pub fn read_extra_rows(path: &Path) -> Result<uav_env::RowsFile> {
-    let f = uav_env::RowsFile::read(path)
-        .map_err(|e| anyhow::anyhow!("--extra-rows {}: {e}", path.display()))?;
-    if is_builtin_row(&f.algo) {
-        anyhow::bail!(
-            "--extra-rows {}: its rows are named {:?}, the name of a built-in row; score them under another name (mcqr_env.score_policy(…, algo=\"py-…\"))",
-            path.display(),
-            uav_env::textfile::short(f.algo.clone())
-        );
-    }
-    Ok(f)
-}
-
-/// Checks every `--extra-rows` file before anything is planned or run
-/// ([`read_extra_rows`]); two files of one row name are refused too.
-pub fn check_extra_rows(paths: &[PathBuf]) -> Result<()> {
-    let mut names: Vec<String> = Vec::new();
-    for p in paths {
-        let f = read_extra_rows(p)?;
-        let name = f.algo.to_ascii_lowercase();
-        if names.contains(&name) {
-            anyhow::bail!(
-                "--extra-rows {}: a second rows file named {:?}",
-                p.display(),
-                f.algo
-            );
-        }
-        names.push(name);
-    }
-    Ok(())
-}
-
-/// Table I rows from a rows file (`mcqr-score-rows`, e.g. a Python baseline scored with
-/// `mcqr_env.score_policy`): refused unless it was scored on the collection in `data`
-/// (the SHA-256 of its `tasks.json`), so its rows pair with ours unit by unit.
-pub fn extra_rows(path: &Path, data: &Path, c: &ExperimentConfig) -> Result<EvalOutput> {
-    let f = read_extra_rows(path)?;
-    let (_, sha) = uav_env::Manifest::read_with_sha256(data).map_err(|e| anyhow::anyhow!("{e}"))?;
-    if f.data_manifest_sha256 != sha {
-        anyhow::bail!(
-            "--extra-rows {}: scored on the collection whose tasks.json has SHA-256 {}, but this run's {} has {sha}; score it on this run's data (mcqr_env.score_policy(…, \"{}\"))",
-            path.display(),
-            f.data_manifest_sha256,
-            data.join("tasks.json").display(),
-            data.display()
-        );
-    }
-    if let Some(r) = f.rows.iter().find(|r| r.epoch != 0) {
-        anyhow::bail!(
-            "--extra-rows {}: row of task {} seed {} has epoch {}; extra rows are scored without fine-tuning (epoch 0)",
-            path.display(),
-            r.task,
-            r.seed,
-            r.epoch
-        );
-    }
-    let mut cfg = EvalConfig::new(data.to_path_buf(), EvalAlgo::External);
-    cfg.finetune_epochs = 0;
-    cfg.seeds = c.meta_test.seeds;
-    cfg.episodes = c.meta_test.episodes;
-    Ok(EvalOutput {
-        config: cfg,
-        table: crate::meta_test::table_row(&f.algo, &f.rows, 0),
-        rows: f.rows,
-        cost: Default::default(),
-    })
-}
-
-/// [`reproduce`] with the stages where `layout` says (paths as given, relative to the
-/// working directory).
-pub fn reproduce_in(
+/// The collections and jobs of a reproduction of `c` laid out by `layout`, dependencies
+/// before dependents, with `extra` Table I rows files (absolute paths) read by the report.
+pub fn job_specs(
     c: &ExperimentConfig,
     layout: &Layout,
-    jobs: usize,
     extra: &[PathBuf],
-    progress: &dyn Progress,
-) -> Result<Results> {
-    let plan = Plan::build(c, layout, extra)?;
-    run_locally(&plan, Path::new(""), jobs, progress)
-}
-
-/// The local executor: every job of `plan` (paths under `root`) on `jobs` threads in
-/// dependency order, finished jobs skipped, then the results. It first removes the
-/// temporary files killed writers left in the plan's directories and writes `plan.json`
-/// into the output directory, so the same plan can be continued job by job.
-pub fn run_locally(
-    plan: &Plan,
-    root: &Path,
-    jobs: usize,
-    progress: &dyn Progress,
-) -> Result<Results> {
-    let started = Instant::now();
-    let c = &plan.config;
-    let l = &plan.layout;
-    let out = root.join(&l.out);
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    // What a killed reproduction left half-written (the stages' own files are written
-    // atomically, so only temporary files can be left over).
-    for dir in [&l.out, &l.data, &l.lambda_data, &l.runs] {
-        remove_stale_temps_under(&root.join(dir))?;
+) -> Result<(Vec<Collection>, Vec<JobDraft>)> {
+    c.validate()?;
+    let colls = collections(c, layout)?;
+    let st = stages(c, layout)?;
+    let env = colls[0].plan.config.clone();
+    let mut jobs = Vec::new();
+    for (ci, coll) in colls.iter().enumerate() {
+        let mut ids = Vec::new();
+        for (ei, e) in coll.plan.entries().enumerate() {
+            let id = format!("{}/{}", coll.prefix, e.name);
+            jobs.push(JobDraft {
+                id: id.clone(),
+                label: format!("{} {}", coll.label, e.name),
+                inputs: Vec::new(),
+                deps: Vec::new(),
+                spec: JobSpec::CollectTask {
+                    collection: ci,
+                    entry: ei,
+                },
+            });
+            ids.push(id);
+        }
+        jobs.push(JobDraft {
+            id: format!("{}/manifest", coll.prefix),
+            label: coll.label.clone(),
+            inputs: coll
+                .plan
+                .entries()
+                .map(|e| coll.dir.join(&e.file))
+                .collect(),
+            deps: ids,
+            spec: JobSpec::CollectManifest { collection: ci },
+        });
     }
-    let exec = Executor::new(plan, root)?;
-    plan.write(&out)?;
-    progress.stages(plan.jobs.len());
-    progress.line(&format!(
-        "reproduce `{}` ({} train / {} test tasks, {}+{} transitions of `{}`, {} meta-epochs ({}, {}), loss convention {}, α {}, {} fine-tune epochs, {} episodes, {} seed(s)) into {}: {} jobs",
-        c.name, c.data.train_tasks, c.data.test_tasks, c.data.support, c.data.query, c.data.behaviour,
-        c.meta.epochs, c.meta.mode, c.meta.budget, c.learner.convention, c.learner.alpha,
-        c.meta_test.curve_epochs, c.meta_test.episodes, c.meta_test.seeds, out.display(), plan.jobs.len()
-    ));
-    exec.run_all(jobs, progress)?;
-    let mut res = exec.results()?;
-    res.wall_s = started.elapsed().as_secs_f64();
-    Ok(res)
+    let manifest_of = |dir: &Path| -> Result<String> {
+        colls
+            .iter()
+            .find(|c| c.dir == dir)
+            .map(|c| format!("{}/manifest", c.prefix))
+            .with_context(|| format!("no collection of the plan is in {}", dir.display()))
+    };
+    for r in &st.runs {
+        jobs.push(JobDraft {
+            id: meta_id(c, r),
+            label: format!("meta-train {} seed {} ({} tasks)", r.algo, r.seed, r.tasks),
+            inputs: vec![layout.data.join("tasks.json")],
+            deps: vec![manifest_of(&layout.data)?],
+            spec: JobSpec::MetaTrain(MetaTrainJob {
+                algo: r.algo,
+                seed: r.seed,
+                tasks: r.tasks,
+                data: layout.data.clone(),
+                dir: r.dir.clone(),
+                config: meta_config(c, &env, r),
+            }),
+        });
+    }
+    let mut report_deps = Vec::new();
+    let mut report_inputs = Vec::new();
+    for e in st.evals() {
+        for s in 0..e.cfg.seeds {
+            let id = format!("{}/seed-{s}", e.id());
+            let mut deps = vec![manifest_of(&e.cfg.data)?];
+            let mut inputs = vec![e.cfg.data.join("tasks.json")];
+            if let (Init::Run(root), EvalAlgo::Learned(_)) = (&e.cfg.init, e.cfg.algo) {
+                let dir = seed_dir(root, s);
+                let r = st.runs.iter().find(|r| r.dir == dir).with_context(|| {
+                    format!("{id}: no meta-training run writes {}", dir.display())
+                })?;
+                deps.push(meta_id(c, r));
+                inputs.push(dir);
+            }
+            let job = EvalSeedJob {
+                eval: e.cfg.clone(),
+                dir: e.dir.clone(),
+                seed: s,
+                threads: 1,
+            };
+            report_inputs.push(job.seed_dir().join(crate::meta_test::ROWS_JSON));
+            jobs.push(JobDraft {
+                id: id.clone(),
+                label: format!("{} seed {s}", e.name),
+                inputs,
+                deps,
+                spec: JobSpec::Eval(job),
+            });
+            report_deps.push(id);
+        }
+    }
+    let eval_ref = |e: &EvalJob| EvalRef {
+        id: e.id(),
+        dir: e.dir.clone(),
+        eval: e.cfg.clone(),
+    };
+    report_inputs.extend(extra.iter().cloned());
+    let report = ReportJob {
+        config: c.clone(),
+        config_sha256: uav_env::manifest::sha256_hex(c.to_toml().as_bytes()),
+        out: layout.out.clone(),
+        data: layout.data.clone(),
+        main: st.main.iter().map(eval_ref).collect(),
+        sizes: st.sizes.iter().map(|(r, e)| (*r, eval_ref(e))).collect(),
+        counts: st.counts.iter().map(|(n, e)| (*n, eval_ref(e))).collect(),
+        lambdas: st.lambdas.iter().map(|(l, e)| (*l, eval_ref(e))).collect(),
+        extra_rows: extra.to_vec(),
+        inputs: report_inputs.clone(),
+    };
+    jobs.push(JobDraft {
+        id: "report".into(),
+        label: "table1, figures, report".into(),
+        inputs: report_inputs,
+        deps: report_deps,
+        spec: JobSpec::Report(Box::new(report)),
+    });
+    Ok((colls, jobs))
 }

@@ -152,11 +152,12 @@ def test_a_worker_without_the_binary_names_the_option(tmp_path: Path) -> None:
 def test_submission_order_puts_dependencies_first_and_long_chains_early() -> None:
     from mcqr_env.ray import _submission_order
 
+    # The plan records each job's priority: its cost plus its heaviest dependent's.
     jobs = [
-        {"id": "a", "deps": [], "cost_s": 1.0},
-        {"id": "b", "deps": [], "cost_s": 5.0},
-        {"id": "c", "deps": ["a"], "cost_s": 10.0},
-        {"id": "d", "deps": ["b", "c"], "cost_s": 1.0},
+        {"id": "a", "deps": [], "cost_s": 1.0, "priority_s": 12.0},
+        {"id": "b", "deps": [], "cost_s": 5.0, "priority_s": 6.0},
+        {"id": "c", "deps": ["a"], "cost_s": 10.0, "priority_s": 11.0},
+        {"id": "d", "deps": ["b", "c"], "cost_s": 1.0, "priority_s": 1.0},
     ]
-    # a heads the longest chain (1 + 10 + 1), then b (5 + 1) is ready, c after a, d last.
+    # a heads the longest chain (1 + 10 + 1), then c (ready after a) outranks b, d last.
     assert [j["id"] for j in _submission_order(jobs)] == ["a", "c", "b", "d"]

@@ -11,7 +11,7 @@ use uav_env::Metric;
 
 use super::curves::{Threshold, curve_mean, epochs_to};
 use super::{find, rows_at, units_of};
-use crate::pipeline::Results;
+use crate::report::Results;
 use crate::stats::{Claimed, Factor, Summary, Unit, Verdict, bonferroni_level, paired};
 
 /// What is compared per (task, seed) cell.

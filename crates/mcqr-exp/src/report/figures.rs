@@ -12,7 +12,7 @@ use super::plot::{Series, XySeries, line_chart, xy_chart};
 use super::{agg, find, rows_at};
 use crate::io::write_atomic;
 use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};
-use crate::pipeline::Results;
+use crate::report::Results;
 use crate::stats::Summary;
 
 /// Normalized-return curve of one evaluation over its evaluated fine-tune epochs.

@@ -12,6 +12,7 @@
 pub mod claims;
 pub mod curves;
 pub mod figures;
+pub mod job;
 pub mod plot;
 pub mod rows;
 pub mod table;
@@ -25,8 +26,11 @@ use uav_env::Metric;
 use crate::config::ExperimentConfig;
 use crate::io::write_atomic;
 use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};
-use crate::pipeline::Results;
 use crate::stats::{Summary, Unit};
+
+pub use job::{
+    EvalRef, ReportJob, Results, check_extra_rows, extra_rows, is_builtin_row, read_extra_rows,
+};
 
 /// The value of `m` in a row (NaN where it is undefined, e.g. the power of a policy that
 /// never transmitted).

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::ExperimentConfig;
 use crate::io::write_atomic;
 use crate::meta_test::{EvalAlgo, EvalConfig, EvalOutput, ScoreRow, risk_label, table_row};
-use crate::pipeline::Results;
+use crate::report::Results;
 
 /// The rows file.
 pub const ROWS_FILE: &str = "rows.csv";

@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use uav_env::Metric;
 
 use super::{agg, find, rows_at};
-use crate::pipeline::Results;
+use crate::report::Results;
 use crate::stats::Summary;
 
 /// The paper's Table I (Eldeeb & Alves, Table I): normalized average return, normalized

@@ -107,7 +107,7 @@ def _run_job(cli: str, plan: str, job_id: str, *_deps: Any) -> Tuple[str, float,
     t = time.perf_counter()
     try:
         r = subprocess.run(
-            [cli, "job", "--plan", plan, "--id", job_id],
+            [cli, "job", "--plan", plan, "--id", job_id, "--json"],
             capture_output=True,
             text=True,
             preexec_fn=_die_with_parent if sys.platform == "linux" else None,
@@ -121,21 +121,23 @@ def _run_job(cli: str, plan: str, job_id: str, *_deps: Any) -> Tuple[str, float,
         raise JobKilled(f"job {job_id}: mcqr-cli was killed by signal {-r.returncode}")
     if r.returncode != 0:
         raise RuntimeError(f"job {job_id} failed (exit {r.returncode}): {r.stderr.strip()}")
-    last = r.stdout.strip().splitlines()[-1] if r.stdout.strip() else ""
-    reused = ": reused" in last
-    job_s = 0.0 if reused else float(last.rsplit(" ", 2)[-2])
-    return job_id, job_s, time.perf_counter() - t, reused
+    lines = r.stdout.strip().splitlines()
+    try:
+        outcome = json.loads(lines[-1])
+    except (IndexError, ValueError):
+        raise RuntimeError(
+            f"job {job_id}: mcqr-cli job --json printed no outcome line: {r.stdout!r}"
+        ) from None
+    reused = outcome["outcome"] == "reused"
+    return job_id, float(outcome["seconds"]), time.perf_counter() - t, reused
 
 
 def _submission_order(jobs: List[Dict[str, Any]]) -> List[Dict[str, Any]]:
-    """The jobs dependencies first, among ready ones the longest chain of estimated
-    costs first (what the local executor does too)."""
+    """The jobs dependencies first, among ready ones the highest ``priority_s`` first:
+    the longest chain of estimated costs from the job on, which the plan records (what
+    the local executor uses too)."""
     index = {j["id"]: k for k, j in enumerate(jobs)}
-    level = [j["cost_s"] for j in jobs]
-    for k in range(len(jobs) - 1, -1, -1):
-        for d in jobs[k]["deps"]:
-            i = index[d]
-            level[i] = max(level[i], jobs[i]["cost_s"] + level[k])
+    level = [j["priority_s"] for j in jobs]
     missing = [len(j["deps"]) for j in jobs]
     dependents: List[List[int]] = [[] for _ in jobs]
     for k, j in enumerate(jobs):

@@ -1,0 +1,144 @@
+//! Meta-training (paper §III-C): one MAML seed of a meta algorithm on the train tasks of a
+//! collection, as a job of a plan ([`MetaTrainJob`]).
+//!
+//! The run directory holds the learner's checkpoints and its `status.json`; its marker
+//! (`stage.json`, [`crate::job`]) records the run's settings, the SHA-256 of its
+//! collection's `tasks.json` and of every file, so re-collected data invalidate it and a
+//! damaged finished run is recomputed. A run killed mid-way continues from its last
+//! complete epoch.
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use cqr_learn::Algorithm;
+use cqr_learn::maml::{EpochMetrics, MetaConfig, RunHooks, RunOptions, TaskData, meta_train};
+use serde::{Deserialize, Serialize};
+use uav_env::Manifest;
+
+use crate::hooks::{Bar, Progress};
+use crate::job::{JobCtx, StageJob, damaged_output, files_in, finished, write_marker};
+
+/// The train tasks of a finished collection, through its verified manifest.
+pub fn load_train_tasks(data: &Path) -> Result<Vec<TaskData>> {
+    let (_, sets) = Manifest::load_train(data)
+        .map_err(|e| anyhow::anyhow!("--data {}: {e}", data.display()))?;
+    Ok(sets.into_iter().map(TaskData::from).collect())
+}
+
+/// The marker key of a meta-training run: its settings and its data (the SHA-256 of the
+/// collection's `tasks.json`).
+pub(crate) fn meta_key(cfg: &MetaConfig, data_sha256: &str) -> serde_json::Value {
+    serde_json::json!({"meta": cfg, "data": data_sha256})
+}
+
+/// One meta-training seed: everything it needs, resolved.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetaTrainJob {
+    /// The meta algorithm.
+    pub algo: Algorithm,
+    /// Seed index.
+    pub seed: usize,
+    /// It trains on the first `tasks` train tasks.
+    pub tasks: usize,
+    /// The collection it reads (relative to the plan's directory).
+    pub data: PathBuf,
+    /// Its run directory (`runs/<algo>/seed-K`).
+    pub dir: PathBuf,
+    /// Its settings (seed included).
+    pub config: MetaConfig,
+}
+
+impl MetaTrainJob {
+    fn data_sha256(&self, cx: &JobCtx) -> Option<String> {
+        Manifest::read_with_sha256(&cx.at(&self.data))
+            .ok()
+            .map(|(_, s)| s)
+    }
+}
+
+impl StageJob for MetaTrainJob {
+    fn outputs(&self) -> Vec<PathBuf> {
+        vec![self.dir.clone()]
+    }
+
+    fn key(&self, cx: &JobCtx) -> Result<serde_json::Value> {
+        Ok(meta_key(
+            &self.config,
+            &self.data_sha256(cx).unwrap_or_default(),
+        ))
+    }
+
+    fn is_done(&self, cx: &JobCtx) -> Result<bool> {
+        Ok(finished(&cx.at(&self.dir), &self.key(cx)?))
+    }
+
+    fn run(&self, cx: &JobCtx, label: &str, progress: &dyn Progress) -> Result<()> {
+        let t = Instant::now();
+        let dir = cx.at(&self.dir);
+        let data = cx.at(&self.data);
+        let train = load_train_tasks(&data)?;
+        let (_, data_sha256) =
+            Manifest::read_with_sha256(&data).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let tasks = train.get(..self.tasks).with_context(|| {
+            format!(
+                "{}: {} train tasks, but the run trains on {}",
+                data.display(),
+                train.len(),
+                self.tasks
+            )
+        })?;
+        let key = meta_key(&self.config, &data_sha256);
+        if let Some(file) = damaged_output(&dir, &key) {
+            // A finished run of these settings whose files are no longer the bytes it
+            // recorded: resuming would keep (and re-record) the damage. The run is
+            // deterministic, so it is recomputed from the start.
+            progress.line(&format!(
+                "{}: {file} differs from its recorded SHA-256; recomputing the run",
+                dir.display()
+            ));
+            std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
+        }
+        let resume = dir.join("config.json").is_file();
+        let bar = progress.bar(self.config.epochs as u64, label);
+        let mut hooks = BarHooks(bar.as_ref());
+        let opts = RunOptions::new(&dir).with_data(&data_sha256);
+        let first = meta_train(
+            &self.config,
+            tasks,
+            &opts.clone().resuming(resume),
+            &mut hooks,
+        );
+        match first {
+            // A run of other settings or other data, which the learner names: start it
+            // over. Any other error (IO, a full disk, a divergence) stops the job and
+            // leaves the run as it was.
+            Err(cqr_learn::Error::Config {
+                field: "resume", ..
+            }) if resume => {
+                std::fs::remove_dir_all(&dir)
+                    .with_context(|| format!("clearing {}", dir.display()))?;
+                meta_train(&self.config, tasks, &opts, &mut hooks)?;
+            }
+            other => {
+                other?;
+            }
+        }
+        bar.finish();
+        write_marker(&dir, &key, t.elapsed().as_secs_f64(), &files_in(&dir)?)
+    }
+}
+
+/// Advances a bar once per meta-training epoch.
+struct BarHooks<'a>(&'a dyn Bar);
+
+impl RunHooks for BarHooks<'_> {
+    fn on_start(&mut self, done: usize, _total: usize) {
+        self.0.inc(done as u64);
+    }
+    fn on_epoch(&mut self, _m: &EpochMetrics) -> ControlFlow<()> {
+        self.0.inc(1);
+        ControlFlow::Continue(())
+    }
+}

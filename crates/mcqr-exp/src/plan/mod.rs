@@ -1,0 +1,530 @@
+//! The reproduction as a plan of deterministic jobs (`plan.json`): the job graph, its
+//! cost model ([`estimate`]) and its checks. The executor is [`crate::executor`].
+//!
+//! A [`Plan`] is the whole reproduction of a config as a job graph. Each job covers one
+//! unit of work whose outputs depend on its inputs only:
+//!
+//! | kind | id | does | writes |
+//! |---|---|---|---|
+//! | [`JobKind::CollectTask`] | `collect/train-003`, `collect/lambda-100/test-000` | one task's dataset | `data/train/train-003.mcap` |
+//! | [`JobKind::CollectManifest`] | `collect/manifest`, `collect/lambda-100/manifest` | checks every task file, records its SHA-256, writes the manifest last | `data/tasks.json`, `data/stage.json` |
+//! | [`JobKind::MetaTrain`] | `meta/m-ctde-cqr/seed-1`, `meta/tasks-2/m-ctde-cqr/seed-0` | one MAML meta-training seed | `runs/m-ctde-cqr/seed-1/` |
+//! | [`JobKind::Eval`] | `eval/main/i-cqr/seed-0`, `eval/lambda-100/ctde-cqr/seed-1` | fine-tune + episodes of one (algorithm, task set, seed) on every test task | `eval/main/i-cqr/seed-0/rows.json` |
+//! | [`JobKind::Report`] | `report` | merges each evaluation's seeds, Table I, figures, report | `table1.csv`, `report.md`, … |
+//!
+//! For each job the plan gives its typed spec ([`JobSpec`]: everything the job needs,
+//! resolved, so a job runs without rebuilding the plan), its inputs, outputs, dependencies
+//! (ids), an estimated cost in seconds ([`estimate`]), its priority (the longest chain of
+//! estimated costs from it to the end: ready jobs run highest first, whichever executor
+//! runs them) and the cores it uses (`num_cpus`, 1: every job is single-threaded). Paths
+//! are relative to the plan's directory (the reproduction's output), so a plan runs
+//! anywhere that directory is mounted.
+//!
+//! A job is idempotent: it is skipped when its outputs are finished and verified (a
+//! dataset reads back with the plan's settings; otherwise its `stage.json` marker holds
+//! its settings and the SHA-256 of every output, and both must match), and every file is
+//! written atomically, so a job killed at any point and run again gives the same bytes.
+//! Every seed of a job derives from the plan's config and the job's own indices, never
+//! from which process or machine runs it or in which order: the same plan run by
+//! [`crate::executor::Executor::run_all`] (`mcqr-cli reproduce`), job by job (`mcqr-cli job`) in any order
+//! the dependencies allow, or on a Ray cluster gives byte-identical datasets, metrics and
+//! tables.
+//!
+//! `plan.json` records the crate version, the config with its SHA-256 and the SHA-256 of
+//! its collections and jobs; a plan of another version, an edited config or edited jobs
+//! is refused, and so is one whose jobs would read or write outside its directory
+//! ([`Plan::load`]).
+
+pub mod estimate;
+
+use std::collections::{HashMap, HashSet};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+
+use crate::collect::Collection;
+use crate::config::ExperimentConfig;
+use crate::io::write_atomic;
+use crate::pipeline::{Layout, job_specs};
+
+pub use crate::job::PLAN_FILE;
+pub use crate::spec::{JobKind, JobSpec};
+
+/// `format` of `plan.json`.
+pub const PLAN_FORMAT: &str = "mcqr-plan";
+/// Version of the `plan.json` layout (2: typed job specs).
+pub const PLAN_VERSION: u32 = 2;
+
+/// One job of a plan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Job {
+    /// Stable, human-readable id (`collect/train-003`, `meta/m-ctde-cqr/seed-1`,
+    /// `eval/main/i-cqr/seed-0`, `report`).
+    pub id: String,
+    /// Its name in the log.
+    pub label: String,
+    /// Files and directories it reads (relative to the plan's directory, or absolute).
+    pub inputs: Vec<PathBuf>,
+    /// Files and directories it writes (its spec's outputs).
+    pub outputs: Vec<PathBuf>,
+    /// Ids of the jobs that must finish first.
+    pub deps: Vec<String>,
+    /// Estimated seconds on one core of the reference machine ([`estimate`]).
+    pub cost_s: f64,
+    /// Its cost plus the longest chain of its dependents' costs: among ready jobs, the
+    /// highest runs first.
+    pub priority_s: f64,
+    /// Cores it uses.
+    pub num_cpus: usize,
+    /// What it runs.
+    pub spec: JobSpec,
+}
+
+impl Job {
+    /// What it does.
+    pub fn kind(&self) -> JobKind {
+        self.spec.kind()
+    }
+}
+
+/// The reproduction of a config as a job graph (`plan.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    /// [`PLAN_FORMAT`].
+    pub format: String,
+    /// [`PLAN_VERSION`].
+    pub version: u32,
+    /// Version of the crate that built it; a job runs only under the same version.
+    pub crate_version: String,
+    /// SHA-256 of the config's TOML ([`ExperimentConfig::to_toml`]).
+    pub config_sha256: String,
+    /// The resolved config.
+    pub config: ExperimentConfig,
+    /// Extra Table I rows files (absolute paths), read by the report.
+    pub extra_rows: Vec<PathBuf>,
+    /// Where the stages live, relative to the plan's directory unless absolute.
+    pub layout: Layout,
+    /// The collections its collection jobs name by index.
+    pub collections: Vec<Collection>,
+    /// The jobs, dependencies before dependents.
+    pub jobs: Vec<Job>,
+    /// SHA-256 of the JSON of `collections` and `jobs` (an edited job is refused).
+    pub jobs_sha256: String,
+}
+
+/// SHA-256 of the JSON of a plan's collections and jobs.
+fn jobs_sha256(collections: &[Collection], jobs: &[Job]) -> Result<String> {
+    let text = serde_json::to_string(&(collections, jobs)).context("serializing the jobs")?;
+    Ok(uav_env::manifest::sha256_hex(text.as_bytes()))
+}
+
+impl Plan {
+    /// The plan of a reproduction of `c` laid out by `layout` (paths as given: relative
+    /// ones are relative to the directory the plan runs in), with `extra` Table I rows
+    /// files (made absolute). Costs come from [`estimate`].
+    pub fn build(c: &ExperimentConfig, layout: &Layout, extra: &[PathBuf]) -> Result<Plan> {
+        let extra_rows = extra
+            .iter()
+            .map(|p| {
+                std::path::absolute(p).with_context(|| format!("--extra-rows {}", p.display()))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let (collections, drafts) = job_specs(c, layout, &extra_rows)?;
+        let env = collections[0].plan.config.clone();
+        let mut jobs = Vec::with_capacity(drafts.len());
+        for d in drafts {
+            let outputs = d.spec.stage(&collections)?.outputs();
+            jobs.push(Job {
+                cost_s: estimate::cost(c, &env, &collections, &d.spec),
+                priority_s: 0.0,
+                id: d.id,
+                label: d.label,
+                inputs: d.inputs,
+                outputs,
+                deps: d.deps,
+                num_cpus: 1,
+                spec: d.spec,
+            });
+        }
+        let levels = bottom_levels(&jobs)?;
+        for (j, level) in jobs.iter_mut().zip(levels) {
+            j.priority_s = level;
+        }
+        let jobs_sha256 = jobs_sha256(&collections, &jobs)?;
+        Ok(Plan {
+            format: PLAN_FORMAT.into(),
+            version: PLAN_VERSION,
+            crate_version: env!("CARGO_PKG_VERSION").into(),
+            config_sha256: uav_env::manifest::sha256_hex(c.to_toml().as_bytes()),
+            config: c.clone(),
+            extra_rows,
+            layout: layout.clone(),
+            collections,
+            jobs,
+            jobs_sha256,
+        })
+    }
+
+    /// Writes `DIR/plan.json` atomically.
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let text = serde_json::to_string_pretty(self).context("serializing the plan")?;
+        write_atomic(&dir.join(PLAN_FILE), (text + "\n").as_bytes())
+    }
+
+    /// Reads a `plan.json` and checks it without rebuilding it: its format, version and
+    /// crate version; its config against its SHA-256; its collections and jobs against
+    /// theirs; that every dependency names an earlier job; that each job's outputs are
+    /// its spec's; and that every path a job reads or writes stays inside the plan's
+    /// directory (the extra rows files aside, which are read-only inputs). Each mismatch
+    /// is an error that says how to rebuild the plan.
+    pub fn load(path: &Path) -> Result<Plan> {
+        let text = uav_env::textfile::read_bounded(path, "plan", uav_env::textfile::MAX_TEXT_BYTES)
+            .with_context(|| format!("--plan {}: cannot read", path.display()))?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("--plan {}: not JSON", path.display()))?;
+        let field = |k: &str| v.get(k).map_or("(missing)".to_string(), |x| x.to_string());
+        if v.get("format").and_then(|f| f.as_str()) != Some(PLAN_FORMAT) {
+            bail!(
+                "--plan {}: format {} is not {PLAN_FORMAT:?}: not a plan written by `mcqr-cli plan`",
+                path.display(),
+                field("format")
+            );
+        }
+        let here = env!("CARGO_PKG_VERSION");
+        let dir_text = path
+            .parent()
+            .map_or(".".into(), |p| p.display().to_string());
+        if v.get("version").and_then(|f| f.as_u64()) != Some(PLAN_VERSION as u64)
+            || v.get("crate_version").and_then(|f| f.as_str()) != Some(here)
+        {
+            bail!(
+                "--plan {}: written by mcqr-cli {} (plan version {}), but this is mcqr-cli {here} (plan version {PLAN_VERSION}); rebuild it with this binary: `mcqr-cli plan --config {dir_text}/config.toml --out {dir_text} --force` (finished jobs are still reused where they match)",
+                path.display(),
+                field("crate_version"),
+                field("version"),
+            );
+        }
+        let plan: Plan = serde_json::from_value(v)
+            .with_context(|| format!("--plan {}: bad plan", path.display()))?;
+        let dir = path.parent().unwrap_or(Path::new(""));
+        plan.check(dir)
+            .map_err(|e| anyhow::anyhow!("--plan {}: {e:#}", path.display()))?;
+        Ok(plan)
+    }
+
+    /// The checks of [`Plan::load`] on a plan in directory `dir`.
+    fn check(&self, dir: &Path) -> Result<()> {
+        let rebuild = "rebuild the plan with `mcqr-cli plan`";
+        let inside = |what: &str, p: &Path| -> Result<()> {
+            if p.as_os_str().is_empty() {
+                return Ok(());
+            }
+            uav_env::paths::inside(dir, &p.to_string_lossy(), what)
+                .map(|_| ())
+                .map_err(|e| anyhow::anyhow!("{e}"))
+        };
+        // Its jobs read and write under the layout's directories: each must stay inside
+        // the plan's directory.
+        let l = &self.layout;
+        for (what, p) in [
+            ("layout.out", Some(&l.out)),
+            ("layout.data", Some(&l.data)),
+            ("layout.lambda_data", Some(&l.lambda_data)),
+            ("layout.runs", Some(&l.runs)),
+            ("layout.shared_eval", l.shared_eval.as_ref()),
+        ] {
+            if let Some(p) = p {
+                inside(what, p)?;
+            }
+        }
+        let sha = uav_env::manifest::sha256_hex(self.config.to_toml().as_bytes());
+        if sha != self.config_sha256 {
+            bail!(
+                "its config has SHA-256 {sha}, but the plan was built for {}: the config was edited after planning; {rebuild}",
+                self.config_sha256
+            );
+        }
+        let sha = jobs_sha256(&self.collections, &self.jobs)?;
+        if sha != self.jobs_sha256 {
+            bail!(
+                "its collections and jobs have SHA-256 {sha}, but the plan recorded {}: they were edited after planning; {rebuild}",
+                self.jobs_sha256
+            );
+        }
+        let mut seen = HashSet::new();
+        for j in &self.jobs {
+            for d in &j.deps {
+                if !seen.contains(d.as_str()) {
+                    bail!(
+                        "job {} depends on {d}, which is not an earlier job of the plan; {rebuild}",
+                        j.id
+                    );
+                }
+            }
+            if !seen.insert(j.id.as_str()) {
+                bail!("two jobs have the id {}; {rebuild}", j.id);
+            }
+            let stage = j
+                .spec
+                .stage(&self.collections)
+                .with_context(|| format!("job {}", j.id))?;
+            if stage.outputs() != j.outputs {
+                bail!("job {}: its outputs are not its spec's; {rebuild}", j.id);
+            }
+            for p in &j.outputs {
+                inside(&format!("job {} output", j.id), p)?;
+            }
+            for p in j.inputs.iter().filter(|p| !self.extra_rows.contains(p)) {
+                inside(&format!("job {} input", j.id), p)?;
+            }
+        }
+        for c in &self.collections {
+            inside(&format!("collection {}", c.prefix), &c.dir)?;
+        }
+        if self.jobs.last().map(Job::kind) != Some(JobKind::Report) {
+            bail!("its last job is not the report; {rebuild}");
+        }
+        Ok(())
+    }
+
+    /// The job with id `id`, or an error that says how to list the ids.
+    pub fn job(&self, id: &str) -> Result<&Job> {
+        self.jobs.iter().find(|j| j.id == id).with_context(|| {
+            let near: Vec<&str> = self
+                .jobs
+                .iter()
+                .map(|j| j.id.as_str())
+                .filter(|j| j.split('/').next() == id.split('/').next())
+                .take(4)
+                .collect();
+            format!(
+                "--id {id}: no such job in this plan ({} jobs{}); list them with `mcqr-cli job --plan PLAN --list`",
+                self.jobs.len(),
+                if near.is_empty() {
+                    String::new()
+                } else {
+                    format!(", e.g. {}", near.join(", "))
+                }
+            )
+        })
+    }
+
+    /// The index of each job's dependencies in `jobs`.
+    pub fn dep_indices(&self) -> Vec<Vec<usize>> {
+        let index: HashMap<&str, usize> = self
+            .jobs
+            .iter()
+            .enumerate()
+            .map(|(i, j)| (j.id.as_str(), i))
+            .collect();
+        self.jobs
+            .iter()
+            .map(|j| j.deps.iter().map(|d| index[d.as_str()]).collect())
+            .collect()
+    }
+
+    /// Dependency waves: wave 0 holds the jobs without dependencies, wave k the jobs whose
+    /// last dependency is in wave k − 1. Every job of a wave can run once the waves before
+    /// it are done (a Slurm job array per wave).
+    pub fn waves(&self) -> Vec<Vec<&Job>> {
+        let deps = self.dep_indices();
+        let mut wave = vec![0usize; self.jobs.len()];
+        // Jobs come dependencies first, so one pass suffices.
+        for i in 0..self.jobs.len() {
+            wave[i] = deps[i].iter().map(|&d| wave[d] + 1).max().unwrap_or(0);
+        }
+        let n = wave.iter().max().map_or(0, |m| m + 1);
+        let mut v: Vec<Vec<&Job>> = vec![Vec::new(); n];
+        for (i, j) in self.jobs.iter().enumerate() {
+            v[wave[i]].push(j);
+        }
+        v
+    }
+
+    /// Seconds of the longest chain of dependent jobs by their estimated costs: the least
+    /// wall time any number of cores can give.
+    pub fn critical_path_s(&self) -> f64 {
+        self.jobs.iter().map(|j| j.priority_s).fold(0.0, f64::max)
+    }
+}
+
+/// Per job, its cost plus the longest chain of its dependents' costs (jobs come
+/// dependencies first).
+fn bottom_levels(jobs: &[Job]) -> Result<Vec<f64>> {
+    let index: HashMap<&str, usize> = jobs
+        .iter()
+        .enumerate()
+        .map(|(i, j)| (j.id.as_str(), i))
+        .collect();
+    let mut level: Vec<f64> = jobs.iter().map(|j| j.cost_s).collect();
+    for (i, j) in jobs.iter().enumerate().rev() {
+        for d in &j.deps {
+            let k = *index
+                .get(d.as_str())
+                .with_context(|| format!("job {} depends on unknown job {d}", j.id))?;
+            level[k] = level[k].max(jobs[k].cost_s + level[i]);
+        }
+    }
+    Ok(level)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny() -> Plan {
+        let c = ExperimentConfig::preset("tiny").unwrap();
+        Plan::build(&c, &Layout::single(Path::new("")), &[]).unwrap()
+    }
+
+    #[test]
+    fn ids_are_unique_and_dependencies_come_first() {
+        let p = tiny();
+        let mut seen = std::collections::HashSet::new();
+        for j in &p.jobs {
+            for d in &j.deps {
+                assert!(seen.contains(d.as_str()), "{} depends on later {d}", j.id);
+            }
+            assert!(seen.insert(j.id.as_str()), "duplicate id {}", j.id);
+            assert!(j.cost_s > 0.0 && j.num_cpus == 1, "{j:?}");
+            assert!(j.priority_s >= j.cost_s, "{j:?}");
+        }
+        // tiny: 2 + 2 tasks, 2 λ collections of 1 task, each with a manifest.
+        let count = |k: JobKind| p.jobs.iter().filter(|j| j.kind() == k).count();
+        assert_eq!(count(JobKind::CollectTask), 6);
+        assert_eq!(count(JobKind::CollectManifest), 3);
+        // 4 meta algorithms × 2 seeds, Fig. 2b's one task count × 2 seeds.
+        assert_eq!(count(JobKind::MetaTrain), 10);
+        assert_eq!(count(JobKind::Report), 1);
+        assert!(p.job("eval/main/m-ctde-cqr/seed-1").is_ok());
+        assert!(p.job("meta/tasks-1/m-ctde-cqr/seed-0").is_ok());
+        let e = p.job("eval/lambda-100/ctde-cqr/seed-0").unwrap();
+        assert_eq!(e.deps, ["collect/lambda-100/manifest"]);
+        let e = p.job("eval/main/m-i-cqr/seed-1").unwrap();
+        assert_eq!(e.deps, ["collect/manifest", "meta/m-i-cqr/seed-1"]);
+        assert_eq!(
+            e.outputs,
+            [
+                Path::new("eval/main/m-i-cqr/seed-1/rows.json"),
+                Path::new("eval/main/m-i-cqr/seed-1/stage.json")
+            ]
+        );
+        let JobSpec::Eval(spec) = &e.spec else {
+            panic!("{e:?}")
+        };
+        assert_eq!(spec.seed, 1);
+        assert_eq!(
+            spec.eval.init,
+            crate::meta_test::Init::Run("runs/m-i-cqr".into())
+        );
+    }
+
+    #[test]
+    fn unknown_id_says_how_to_list() {
+        let e = tiny().job("eval/main/nope/seed-0").unwrap_err().to_string();
+        assert!(e.contains("--id eval/main/nope/seed-0: no such job"), "{e}");
+        assert!(e.contains("mcqr-cli job --plan PLAN --list"), "{e}");
+        assert!(e.contains("e.g. eval/"), "{e}");
+    }
+
+    #[test]
+    fn waves_respect_dependencies_and_the_critical_path_bounds_them() {
+        let p = tiny();
+        let waves = p.waves();
+        let wave_of: HashMap<&str, usize> = waves
+            .iter()
+            .enumerate()
+            .flat_map(|(w, js)| js.iter().map(move |j| (j.id.as_str(), w)))
+            .collect();
+        assert_eq!(wave_of.len(), p.jobs.len());
+        for j in &p.jobs {
+            for d in &j.deps {
+                assert!(wave_of[d.as_str()] < wave_of[j.id.as_str()]);
+            }
+        }
+        // collect tasks → manifest → meta → eval → report.
+        assert_eq!(waves.len(), 5);
+        assert_eq!(waves[4].len(), 1);
+        let total: f64 = p.jobs.iter().map(|j| j.cost_s).sum();
+        let cp = p.critical_path_s();
+        assert!(cp > 0.0 && cp < total, "{cp} of {total}");
+        // A job's priority is its cost plus its heaviest dependent's priority.
+        let report = p.jobs.last().unwrap();
+        assert_eq!(report.priority_s, report.cost_s);
+        for j in &p.jobs {
+            let heaviest = p
+                .jobs
+                .iter()
+                .filter(|k| k.deps.contains(&j.id))
+                .map(|k| k.priority_s)
+                .fold(0.0, f64::max);
+            assert_eq!(j.priority_s, j.cost_s + heaviest, "{}", j.id);
+        }
+    }
+
+    #[test]
+    fn load_refuses_other_versions_edited_configs_and_jobs_and_paths_outside() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = tiny();
+        p.write(dir.path()).unwrap();
+        let path = dir.path().join(PLAN_FILE);
+        assert_eq!(Plan::load(&path).unwrap(), p);
+        let edit = |f: &dyn Fn(&mut serde_json::Value)| {
+            let mut v: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            f(&mut v);
+            let bad = dir.path().join("bad.json");
+            std::fs::write(&bad, serde_json::to_string(&v).unwrap()).unwrap();
+            Plan::load(&bad).unwrap_err().to_string()
+        };
+        // Recomputes the jobs' SHA-256 after an edit: the checks behind it still hold.
+        let resealed = |v: &mut serde_json::Value| {
+            let colls: Vec<Collection> = serde_json::from_value(v["collections"].clone()).unwrap();
+            let jobs: Vec<Job> = serde_json::from_value(v["jobs"].clone()).unwrap();
+            v["jobs_sha256"] = jobs_sha256(&colls, &jobs).unwrap().into();
+        };
+        let e = edit(&|v| v["crate_version"] = "0.0.0-other".into());
+        assert!(e.contains("written by mcqr-cli \"0.0.0-other\""), "{e}");
+        let e = edit(&|v| v["config"]["meta"]["epochs"] = 3.into());
+        assert!(e.contains("the config was edited after planning"), "{e}");
+        let e = edit(&|v| v["jobs"][0]["cost_s"] = 1e9.into());
+        assert!(e.contains("they were edited after planning"), "{e}");
+        let e = edit(&|v| v["format"] = "other".into());
+        assert!(e.contains("not a plan written by `mcqr-cli plan`"), "{e}");
+        let e = edit(&|v| {
+            v["jobs"][0]["deps"] = serde_json::json!(["report"]);
+            resealed(v);
+        });
+        assert!(
+            e.contains("depends on report, which is not an earlier job"),
+            "{e}"
+        );
+        let e = edit(&|v| {
+            v["jobs"][0]["outputs"] = serde_json::json!(["../elsewhere.mcap"]);
+            resealed(v);
+        });
+        assert!(e.contains("its outputs are not its spec's"), "{e}");
+        let e = edit(&|v| {
+            v["collections"][0]["dir"] = "../elsewhere".into();
+            let n = v["jobs"].as_array().unwrap().len();
+            for k in 0..n {
+                if v["jobs"][k]["spec"]["collection"] == 0 {
+                    let outs = v["jobs"][k]["outputs"].as_array().unwrap().clone();
+                    let moved: Vec<String> = outs
+                        .iter()
+                        .map(|o| o.as_str().unwrap().replacen("data", "../elsewhere", 1))
+                        .collect();
+                    v["jobs"][k]["outputs"] = serde_json::json!(moved);
+                }
+            }
+            resealed(v);
+        });
+        assert!(e.contains("output") && e.contains("elsewhere"), "{e}");
+        let e = edit(&|v| {
+            v["jobs"][0]["spec"]["collection"] = 99.into();
+            resealed(v);
+        });
+        assert!(e.contains("collection 99 of a job: the plan has 3"), "{e}");
+    }
+}
