@@ -395,10 +395,5 @@ fn parse_header(json: &[u8], path: &Path) -> Result<CheckpointHeader> {
 
 /// FNV-1a, 64 bit: a cheap corruption check (not a cryptographic one).
 pub(crate) fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
+    uav_env::fnv1a64(bytes)
 }

@@ -326,4 +326,17 @@ impl AgentNets {
     pub fn config(&self) -> QNetConfig {
         self.nets[0].config()
     }
+
+    /// The same networks as fresh leaf parameters on `device`, with the same
+    /// (deterministic) ids.
+    pub(crate) fn rebuilt(&self, device: &Device) -> Result<AgentNets> {
+        let cfg = self.config();
+        let nets = self
+            .nets
+            .iter()
+            .enumerate()
+            .map(|(i, n)| cfg.from_parameters(i, &n.parameters(), device))
+            .collect::<Result<_>>()?;
+        Ok(AgentNets { nets })
+    }
 }

@@ -243,18 +243,6 @@ pub(crate) fn params_finite(nets: &AgentNets) -> bool {
     })
 }
 
-/// The same networks as fresh leaf parameters on `device` (same ids).
-fn rebuild(nets: &AgentNets, device: &Device) -> Result<AgentNets> {
-    let cfg = nets.config();
-    let nets = nets
-        .nets
-        .iter()
-        .enumerate()
-        .map(|(i, n)| cfg.from_parameters(i, &n.parameters(), device))
-        .collect::<Result<_>>()?;
-    Ok(AgentNets { nets })
-}
-
 /// Statistics of one step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StepStats {
@@ -319,7 +307,7 @@ impl Learner {
         // Rebuild from the values: fresh leaf parameters on the training device whatever
         // `online` was (plain, autodiff, or non-leaf fast weights of a MAML step), with the
         // same deterministic parameter ids.
-        let online = rebuild(&online, &device)?;
+        let online = online.rebuilt(&device)?;
         let target = detached(&online);
         let loss = config.loss.init(config.net.quantiles)?;
         let optim = Optimiser::new(config.optim.clone(), config.loss.mixer)?;
@@ -375,7 +363,7 @@ impl Learner {
                 format!("{} × {:?}", self.config.agents, self.config.net),
             ));
         }
-        self.online = rebuild(online, &self.device)?;
+        self.online = online.rebuilt(&self.device)?;
         Ok(())
     }
 

@@ -165,20 +165,7 @@ fn parse_mode(s: &str) -> Result<MetaGradMode, String> {
 /// The train tasks of a collection (the first `limit`), through its verified manifest
 /// (every file's size, SHA-256 and metadata checked), and their environment config.
 pub fn load_train_tasks(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskData>, EnvConfig)> {
-    let (m, mut sets) = uav_env::Manifest::load_train(dir)
-        .map_err(|e| anyhow::anyhow!("--data {}: {e}", dir.display()))?;
-
-    if let Some(n) = limit {
-        if n == 0 || n > sets.len() {
-            bail!(
-                "--tasks {n}: allowed 1..={} (train tasks of {})",
-                sets.len(),
-                dir.display()
-            );
-        }
-        sets.truncate(n);
-    }
-    Ok((sets.into_iter().map(TaskData::from).collect(), m.config))
+    mcqr_exp::meta_train::load_train(dir, limit)
 }
 
 /// The run options of `--out`/`--resume`, recording the collection the run trains on (the

@@ -221,3 +221,42 @@ pub fn run_locally(
     res.wall_s = started.elapsed().as_secs_f64();
     Ok(res)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hooks::Quiet;
+
+    /// The executor runs each job from its spec: a plan whose config no longer builds any
+    /// plan (0 train tasks is refused by `ExperimentConfig::validate`) still runs, job by
+    /// job, and gives the outputs of the plan it was built as.
+    #[test]
+    fn jobs_run_from_their_specs_without_rebuilding_the_plan() {
+        let c = ExperimentConfig::preset("tiny").unwrap();
+        let layout = Layout::single(Path::new(""));
+        let mut plan = Plan::build(&c, &layout, &[]).unwrap();
+        plan.config.data.train_tasks = 0;
+        assert!(Plan::build(&plan.config, &layout, &[]).is_err());
+        let dir = tempfile::tempdir().unwrap();
+        let exec = Executor::new(&plan, dir.path());
+        for id in ["collect/train-000", "collect/train-001", "collect/test-000"] {
+            assert!(matches!(exec.run_job(id, &Quiet).unwrap(), Outcome::Ran(_)));
+        }
+        let e = exec.run_job("collect/manifest", &Quiet).unwrap_err();
+        assert!(
+            format!("{e:#}").contains("needs job collect/test-001, which is not finished"),
+            "{e:#}"
+        );
+        exec.run_job("collect/test-001", &Quiet).unwrap();
+        exec.run_job("collect/manifest", &Quiet).unwrap();
+        assert!(dir.path().join("data/tasks.json").is_file());
+        assert_eq!(
+            exec.run_job("collect/train-000", &Quiet).unwrap(),
+            Outcome::Reused
+        );
+        assert_eq!(
+            Outcome::Ran(1.5).json("x"),
+            serde_json::json!({"id": "x", "outcome": "ran", "seconds": 1.5})
+        );
+    }
+}

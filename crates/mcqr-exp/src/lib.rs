@@ -4,13 +4,15 @@
 //! |---|---|
 //! | settings of a run (TOML; the presets) | [`config`] |
 //! | collect the offline datasets | [`collect`] |
-//! | meta-train (MAML over the offline loss) | [`pipeline`] (stage 2, on [`cqr_learn::meta_train`]) |
+//! | meta-train (MAML over the offline loss) | [`meta_train`] (on [`cqr_learn::meta_train`]) |
 //! | meta-test: fine-tune on unseen tasks, greedy episodes | [`meta_test`], [`finetune`] |
 //! | the paper as written or the authors' code as run | [`profile`] |
 //! | statistics and verdicts (design §5.1) | [`stats`] |
 //! | Table I, claims, figures, report | [`report`] |
-//! | the staged, resumable reproduction | [`pipeline`] |
-//! | the reproduction as a plan of deterministic jobs (`plan.json`) | [`plan`] |
+//! | a config as the typed specs of its jobs | [`pipeline`], [`spec`] |
+//! | what every job is: outputs, key, finished, run; the stage markers | [`job`] |
+//! | the reproduction as a plan of deterministic jobs (`plan.json`), its cost model | [`plan`] |
+//! | the local executor of a plan (`reproduce`, `job`) | [`executor`] |
 //! | single-factor ablation of the claims (design §5.2) | [`ablation`] |
 //!
 //! The library never prints: progress goes through [`hooks::Progress`], which the CLI
@@ -19,7 +21,7 @@
 //! [`parallel::parallel_dag`], whose results do not depend on the thread count.
 //!
 //! ```no_run
-//! use mcqr_exp::{config::ExperimentConfig, hooks::Quiet, pipeline::reproduce};
+//! use mcqr_exp::{config::ExperimentConfig, executor::reproduce, hooks::Quiet};
 //! let cfg = ExperimentConfig::preset("tiny")?;
 //! let res = reproduce(&cfg, std::path::Path::new("out"), 2, &[], &Quiet)?;
 //! println!("{} rows of Table I", res.main.len());

@@ -15,16 +15,32 @@ use anyhow::{Context, Result};
 use cqr_learn::Algorithm;
 use cqr_learn::maml::{EpochMetrics, MetaConfig, RunHooks, RunOptions, TaskData, meta_train};
 use serde::{Deserialize, Serialize};
-use uav_env::Manifest;
+use uav_env::{EnvConfig, Manifest};
 
 use crate::hooks::{Bar, Progress};
 use crate::job::{JobCtx, StageJob, damaged_output, files_in, finished, write_marker};
 
 /// The train tasks of a finished collection, through its verified manifest.
 pub fn load_train_tasks(data: &Path) -> Result<Vec<TaskData>> {
-    let (_, sets) = Manifest::load_train(data)
-        .map_err(|e| anyhow::anyhow!("--data {}: {e}", data.display()))?;
-    Ok(sets.into_iter().map(TaskData::from).collect())
+    Ok(load_train(data, None)?.0)
+}
+
+/// The train tasks of a collection (the first `limit`), through its verified manifest
+/// (every file's size, SHA-256 and metadata checked), and their environment config.
+pub fn load_train(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskData>, EnvConfig)> {
+    let (m, mut sets) =
+        Manifest::load_train(dir).map_err(|e| anyhow::anyhow!("--data {}: {e}", dir.display()))?;
+    if let Some(n) = limit {
+        if n == 0 || n > sets.len() {
+            anyhow::bail!(
+                "--tasks {n}: allowed 1..={} (train tasks of {})",
+                sets.len(),
+                dir.display()
+            );
+        }
+        sets.truncate(n);
+    }
+    Ok((sets.into_iter().map(TaskData::from).collect(), m.config))
 }
 
 /// The marker key of a meta-training run: its settings and its data (the SHA-256 of the

@@ -261,12 +261,7 @@ impl Layout {
 /// shared stages.
 pub fn short_key<T: Serialize>(v: &T) -> String {
     let text = serde_json::to_string(v).expect("serializable");
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in text.bytes() {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    format!("{h:016x}")
+    format!("{:016x}", uav_env::fnv1a64(text.as_bytes()))
 }
 
 /// The meta-training runs and evaluations of a reproduction, with their typed settings

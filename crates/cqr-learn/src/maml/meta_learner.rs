@@ -165,7 +165,7 @@ impl<'a> MetaLearner<'a> {
             ));
         }
         let device = train_device();
-        let theta = rebuild(&theta, &device)?;
+        let theta = theta.rebuilt(&device)?;
         let loss = config.learner.loss.init(config.learner.net.quantiles)?;
         let optim = Optimiser::new(config.learner.optim.clone(), config.learner.loss.mixer)?;
         // A stream of its own, apart from the weight initialisation's.
@@ -439,23 +439,11 @@ impl<'a> MetaLearner<'a> {
 
     /// Restores a [`snapshot`](Self::snapshot).
     pub(crate) fn restore(&mut self, s: super::run::TrainState) -> Result<()> {
-        self.theta = rebuild(&s.online, &self.device)?;
+        self.theta = s.online.rebuilt(&self.device)?;
         self.optim.load_state_bytes(&s.optim)?;
         self.rng = s.rng;
         self.epoch = s.epoch;
         self.steps = s.steps;
         Ok(())
     }
-}
-
-/// The same networks as fresh leaf parameters on `device`, same (deterministic) ids.
-pub(crate) fn rebuild(nets: &AgentNets, device: &Device) -> Result<AgentNets> {
-    let cfg = nets.config();
-    let nets = nets
-        .nets
-        .iter()
-        .enumerate()
-        .map(|(i, n)| cfg.from_parameters(i, &n.parameters(), device))
-        .collect::<Result<_>>()?;
-    Ok(AgentNets { nets })
 }
