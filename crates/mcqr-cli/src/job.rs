@@ -24,10 +24,12 @@ pub struct JobArgs {
     /// and exit.
     #[arg(long, conflicts_with = "id")]
     list: bool,
-    /// End with one JSON line for executors, `{"id", "outcome": "ran" | "reused",
+    /// End with one JSON line for executors, `{"id", "outcome": "ran" | "reused" | "adopted",
     /// "seconds"}`, instead of the text line; with `--list`, one JSON line per job.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    carry: crate::reproduce::CarryArgs,
 }
 
 /// Runs `mcqr-cli job`.
@@ -66,7 +68,10 @@ pub fn run(args: JobArgs) -> Result<()> {
             }
         }
     }
-    let exec = Executor::new(&plan, root);
+    let carry = args.carry.resolve()?;
+    let exec = Executor::new(&plan, root)
+        .rows_from(carry.from.as_deref())
+        .rows_to(carry.to.as_deref());
     let bars = Bars::new(&id);
     mcqr_exp::hooks::Progress::stages(&bars, 1);
     let outcome = exec.run_job(&id, &bars)?;
@@ -79,6 +84,9 @@ pub fn run(args: JobArgs) -> Result<()> {
     match outcome {
         Outcome::Ran(s) => outln!("job {id}: ran {s:.3} s"),
         Outcome::Reused => outln!("job {id}: reused (outputs finished and verified)"),
+        Outcome::Adopted => outln!(
+            "job {id}: adopted from --rows-from (its recorded inputs hash the same as this run's)"
+        ),
     }
     Ok(())
 }

@@ -7,8 +7,10 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use mcqr_exp::config::ExperimentConfig;
-use mcqr_exp::executor::reproduce;
+use mcqr_exp::executor::{Carry, run_locally_carrying};
 use mcqr_exp::meta_test::default_jobs;
+use mcqr_exp::pipeline::Layout;
+use mcqr_exp::plan::Plan;
 use mcqr_exp::profile::Profile;
 
 use crate::progress::Bars;
@@ -76,6 +78,46 @@ pub struct ReproduceArgs {
     /// Worker threads (results do not depend on it). Default: the number of cores.
     #[arg(long, value_name = "N")]
     jobs: Option<usize>,
+    #[command(flatten)]
+    carry: CarryArgs,
+}
+
+/// Where finished evaluation seeds are carried from and to (shared by `reproduce` and
+/// `job`): a run that cannot finish on one machine goes on elsewhere from the committed
+/// records.
+#[derive(Debug, Args)]
+pub struct CarryArgs {
+    /// Reuse the rows of evaluation seeds recorded under DIR (a run directory, or a
+    /// `--rows-to` directory, laid out as this run's) once this run has recomputed each
+    /// seed's inputs and their SHA-256 equal the recorded ones; a seed recorded with other
+    /// inputs is named and run.
+    #[arg(long, value_name = "DIR")]
+    rows_from: Option<PathBuf>,
+    /// Copy each evaluation seed's rows and marker (its settings and the SHA-256 of its
+    /// inputs) under DIR as it finishes, laid out as the run directory, to commit them.
+    #[arg(long, value_name = "DIR")]
+    rows_to: Option<PathBuf>,
+}
+
+impl CarryArgs {
+    /// The carry the flags ask for; `--rows-from` must be a directory.
+    pub fn resolve(&self) -> Result<Carry> {
+        if let Some(d) = &self.rows_from
+            && !d.is_dir()
+        {
+            bail!("--rows-from {}: not a directory", d.display());
+        }
+        if let Some(d) = &self.rows_to
+            && d.exists()
+            && !d.is_dir()
+        {
+            bail!("--rows-to {}: exists and is not a directory", d.display());
+        }
+        Ok(Carry {
+            from: self.rows_from.clone(),
+            to: self.rows_to.clone(),
+        })
+    }
 }
 
 /// The worker count of `--jobs`.
@@ -98,7 +140,13 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
     let jobs = jobs_of(args.jobs)?;
     mcqr_exp::pipeline::check_extra_rows(&args.extra_rows)?;
     let bars = Bars::new(&format!("reproduce {}", c.name));
-    let res = reproduce(&c, &args.out, jobs, &args.extra_rows, &bars)?;
+    let carry = args.carry.resolve()?;
+    let plan = Plan::build(
+        &c,
+        &Layout::single(std::path::Path::new("")),
+        &args.extra_rows,
+    )?;
+    let res = run_locally_carrying(&plan, &args.out, jobs, &carry, &bars)?;
     bars.finish();
     outln!(
         "reproduce `{}`: {} stage(s) ran, {} reused, {:.1} s; see {}/report.md",

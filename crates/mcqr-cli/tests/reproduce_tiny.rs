@@ -31,9 +31,14 @@ const FIGURES: [&str; 5] = [
 ];
 
 fn reproduce(out: &Path) -> String {
+    reproduce_with(out, &[])
+}
+
+fn reproduce_with(out: &Path, extra: &[&Path]) -> String {
     let o = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
         .args(["reproduce", "--preset", "tiny", "--jobs", "2", "--out"])
         .arg(out)
+        .args(extra)
         .output()
         .expect("runs");
     let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
@@ -377,6 +382,92 @@ fn reproduce_tiny_writes_everything_and_reuses_stages() {
         fifth.contains("eval CTDE-CQR at λ = 1000 seed 1:")
             && !fifth.contains("eval CTDE-CQR at λ = 1000 seed 1: reused"),
         "{fifth}"
+    );
+
+    goes_on_elsewhere_from_committed_rows(&out, dir.path(), &tables[0]);
+}
+
+/// A run continued on another machine from the evaluation seeds' committed records:
+/// `--rows-to` copies each seed's rows and marker (nothing else), and a run with
+/// `--rows-from` that recomputed their inputs adopts every seed whose recorded inputs hash
+/// the same (the same Table I, no evaluation run) and runs, naming why, a seed whose record
+/// is damaged or was made from other inputs.
+fn goes_on_elsewhere_from_committed_rows(out: &Path, tmp: &Path, table: &[u8]) {
+    let rows = tmp.join("committed");
+    let sixth = reproduce_with(out, &[Path::new("--rows-to"), &rows]);
+    assert!(sixth.contains(": 0 stage(s) ran"), "{sixth}");
+    let carried = common::tree(&rows, &|_| true);
+    assert!(
+        carried.keys().all(|rel| rel.starts_with("eval/")
+            && (rel.ends_with("/rows.json") || rel.ends_with("/stage.json"))),
+        "{:?}",
+        carried.keys()
+    );
+    let evals = json(&out.join("plan.json"))["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|j| j["spec"]["kind"] == "eval")
+        .count();
+    assert_eq!(carried.len(), 2 * evals, "{:?}", carried.keys());
+
+    // Another machine: the main collection, one meta-training seed and the report
+    // recomputed from nothing (the other seeds' runs and the λ collections copied), no
+    // evaluation.
+    let other = tmp.join("other");
+    for (rel, bytes) in common::tree(out, &|rel| {
+        (rel.starts_with("runs/") && !rel.starts_with("runs/m-i-cqr/seed-0/"))
+            || rel.starts_with("data-lambda/")
+    }) {
+        let p = other.join(rel);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, bytes).unwrap();
+    }
+    // A damaged record and a record of another initial checkpoint are not adopted.
+    std::fs::write(rows.join("eval/main/i-cqr/seed-1/rows.json"), "[]").unwrap();
+    let marker = rows.join("eval/main/m-i-cqr/seed-0/stage.json");
+    let mut m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&marker).unwrap()).unwrap();
+    m["key"]["init"]["sha256"] = serde_json::json!("0".repeat(64));
+    std::fs::write(&marker, serde_json::to_string(&m).unwrap()).unwrap();
+
+    let said = reproduce_with(&other, &[Path::new("--rows-from"), &rows]);
+    assert!(
+        said.contains("collect train-000:") && !said.contains("collect train-000: reused"),
+        "{said}"
+    );
+    assert!(
+        said.contains("eval M-CTDE-CQR seed 0: rows adopted from --rows-from"),
+        "{said}"
+    );
+    assert!(
+        said.contains("rows.json that differs from its recorded SHA-256; running the job"),
+        "{said}"
+    );
+    assert!(
+        said.contains("recorded other initial checkpoint (its SHA-256); running the job"),
+        "{said}"
+    );
+    assert!(
+        said.contains("eval I-CQR seed 1:") && !said.contains("eval I-CQR seed 1: reused"),
+        "{said}"
+    );
+    assert_eq!(
+        std::fs::read(other.join("table1.csv")).unwrap(),
+        table,
+        "the same Table I"
+    );
+    let ran = |label: &str| {
+        said.lines()
+            .any(|l| l.contains(label) && l.ends_with(" s") && !l.contains("reused"))
+    };
+    assert!(
+        ran("eval M-I-CQR seed 0:") && ran("eval I-CQR seed 1:"),
+        "{said}"
+    );
+    assert!(
+        !ran("eval M-CTDE-CQR seed 0:") && !ran("eval RW seed 0:"),
+        "{said}"
     );
 }
 

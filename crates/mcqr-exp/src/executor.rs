@@ -10,7 +10,8 @@ use anyhow::{Context, Result, bail};
 use crate::config::ExperimentConfig;
 use crate::hooks::Progress;
 use crate::io::remove_stale_temps_under;
-use crate::job::{JobCtx, StageJob};
+use crate::io::write_atomic;
+use crate::job::{self, JobCtx, MARKER, StageJob};
 use crate::pipeline::{Layout, Results};
 use crate::plan::{Job, Plan};
 use crate::spec::JobSpec;
@@ -22,6 +23,9 @@ pub enum Outcome {
     Ran(f64),
     /// Its outputs were already finished and verified.
     Reused,
+    /// Its outputs were copied from a record of the same job (`--rows-from`) whose inputs
+    /// hash the same as this run's.
+    Adopted,
 }
 
 impl Outcome {
@@ -30,14 +34,32 @@ impl Outcome {
         match self {
             Outcome::Ran(s) => serde_json::json!({"id": id, "outcome": "ran", "seconds": s}),
             Outcome::Reused => serde_json::json!({"id": id, "outcome": "reused", "seconds": 0.0}),
+            Outcome::Adopted => {
+                serde_json::json!({"id": id, "outcome": "adopted", "seconds": 0.0})
+            }
         }
     }
 }
 
 /// Runs the jobs of one plan in one directory.
+///
+/// An evaluation seed's outputs (its rows and its marker, a few hundred kB) are small
+/// enough to commit, and its marker's key holds the SHA-256 of every input it read. So a
+/// run that cannot finish on one machine can go on elsewhere: [`Executor::rows_to`]
+/// copies each finished evaluation seed's outputs into a directory as it finishes, and
+/// [`Executor::rows_from`] reuses such a record in another run once that run has
+/// recomputed the seed's inputs and their SHA-256 equal the recorded ones; a record of
+/// other inputs is named and the seed runs.
 pub struct Executor<'a> {
     plan: &'a Plan,
     cx: JobCtx,
+    rows_from: Option<PathBuf>,
+    rows_to: Option<PathBuf>,
+}
+
+/// Whether a job's outputs are carried by `--rows-to` / `--rows-from`: an evaluation seed's.
+fn portable(job: &Job) -> bool {
+    matches!(job.spec, JobSpec::Eval(_))
 }
 
 impl<'a> Executor<'a> {
@@ -46,7 +68,110 @@ impl<'a> Executor<'a> {
         Self {
             plan,
             cx: JobCtx::new(root),
+            rows_from: None,
+            rows_to: None,
         }
+    }
+
+    /// Reuses the outputs of evaluation seeds recorded under `dir` (laid out as the plan's
+    /// directory: a run directory, or a copy of one made by [`Executor::rows_to`]) when
+    /// the recorded key equals this run's, inputs included.
+    pub fn rows_from(mut self, dir: Option<&Path>) -> Self {
+        self.rows_from = dir.map(Path::to_path_buf);
+        self
+    }
+
+    /// Copies each finished evaluation seed's outputs under `dir` (at their paths in the
+    /// plan) as it finishes or is found finished.
+    pub fn rows_to(mut self, dir: Option<&Path>) -> Self {
+        self.rows_to = dir.map(Path::to_path_buf);
+        self
+    }
+
+    /// Adopts the record of `job` under `--rows-from` if it is one of this run's inputs:
+    /// its key (settings and inputs' SHA-256) is this job's and its outputs are the bytes
+    /// it recorded. A record of other inputs or damaged bytes is named on `progress` and
+    /// left; the job then runs.
+    fn adopt(&self, job: &Job, stage: &dyn StageJob, progress: &dyn Progress) -> Result<bool> {
+        let Some(from) = self.rows_from.as_deref().filter(|_| portable(job)) else {
+            return Ok(false);
+        };
+        let Some(marker) = job
+            .outputs
+            .iter()
+            .find(|o| o.file_name() == Some(MARKER.as_ref()))
+        else {
+            return Ok(false);
+        };
+        let src = from.join(marker.parent().unwrap_or(Path::new("")));
+        if !src.join(MARKER).exists() {
+            return Ok(false);
+        }
+        let key = stage.key(&self.cx)?;
+        let skip = |why: String| {
+            progress.line(&format!(
+                "{}: {} {why}; running the job",
+                job.id,
+                src.display()
+            ));
+            Ok(false)
+        };
+        match job::marker_key(&src) {
+            None => return skip(format!("has an unreadable {MARKER}")),
+            Some(k) if k != key => {
+                return skip(format!("recorded other {}", differing_fields(&k, &key)));
+            }
+            Some(_) => {}
+        }
+        if let Some(f) = job::damaged_output(&src, &key) {
+            return skip(format!(
+                "holds a {f} that differs from its recorded SHA-256"
+            ));
+        }
+        // The marker last, so that a copy cut short is not taken for a finished job.
+        let mut outputs: Vec<&PathBuf> = job.outputs.iter().collect();
+        outputs.sort_by_key(|o| o.file_name() == Some(MARKER.as_ref()));
+        for o in outputs {
+            let (from_file, to_file) = (from.join(o), self.cx.at(o));
+            let bytes = std::fs::read(&from_file)
+                .with_context(|| format!("reading {}", from_file.display()))?;
+            if let Some(dir) = to_file.parent() {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+            }
+            write_atomic(&to_file, &bytes)?;
+        }
+        if !stage.is_done(&self.cx)? {
+            bail!(
+                "job {}: the outputs copied from {} are not a finished job here",
+                job.id,
+                src.display()
+            );
+        }
+        Ok(true)
+    }
+
+    /// Copies the finished outputs of `job` under `--rows-to` (unchanged files are left).
+    fn export(&self, job: &Job) -> Result<()> {
+        let Some(to) = self.rows_to.as_deref().filter(|_| portable(job)) else {
+            return Ok(());
+        };
+        let mut outputs: Vec<&PathBuf> = job.outputs.iter().collect();
+        outputs.sort_by_key(|o| o.file_name() == Some(MARKER.as_ref()));
+        for o in outputs {
+            let (from_file, to_file) = (self.cx.at(o), to.join(o));
+            let bytes = std::fs::read(&from_file)
+                .with_context(|| format!("reading {}", from_file.display()))?;
+            if std::fs::read(&to_file).is_ok_and(|b| b == bytes) {
+                continue;
+            }
+            if let Some(dir) = to_file.parent() {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+            }
+            write_atomic(&to_file, &bytes)?;
+        }
+        Ok(())
     }
 
     fn stage(&self, i: usize) -> Result<Box<dyn StageJob + 'a>> {
@@ -98,6 +223,7 @@ impl<'a> Executor<'a> {
         let stage = self.stage(i)?;
         let reused = || -> Result<Outcome> {
             self.remove_dead_temps(job)?;
+            self.export(job)?;
             progress.stage_done(&job.label, true, 0.0);
             Ok(Outcome::Reused)
         };
@@ -110,11 +236,21 @@ impl<'a> Executor<'a> {
             return reused();
         }
         self.remove_dead_temps(job)?;
+        if self.adopt(job, stage.as_ref(), progress)? {
+            self.export(job)?;
+            progress.line(&format!(
+                "{}: rows adopted from --rows-from (the recorded inputs hash the same)",
+                job.label
+            ));
+            progress.stage_done(&job.label, true, 0.0);
+            return Ok(Outcome::Adopted);
+        }
         let t = Instant::now();
         stage
             .run(&self.cx, &job.label, progress)
             .with_context(|| format!("job {}", job.id))?;
         let secs = t.elapsed().as_secs_f64();
+        self.export(job)?;
         progress.stage_done(&job.label, false, secs);
         Ok(Outcome::Ran(secs))
     }
@@ -159,6 +295,32 @@ impl<'a> Executor<'a> {
     }
 }
 
+/// The top-level fields in which two keys differ, named for a reader: `init` is the
+/// checkpoint a job starts from, `data` its collection's manifest.
+fn differing_fields(a: &serde_json::Value, b: &serde_json::Value) -> String {
+    let (Some(a), Some(b)) = (a.as_object(), b.as_object()) else {
+        return "settings".into();
+    };
+    let mut names: Vec<&str> = a.keys().chain(b.keys()).map(String::as_str).collect();
+    names.sort_unstable();
+    names.dedup();
+    let differ: Vec<&str> = names
+        .into_iter()
+        .filter(|n| a.get(*n) != b.get(*n))
+        .map(|n| match n {
+            "init" => "initial checkpoint (its SHA-256)",
+            "data" => "data (its manifest's SHA-256)",
+            "eval" => "evaluation settings",
+            other => other,
+        })
+        .collect();
+    if differ.is_empty() {
+        "settings".into()
+    } else {
+        differ.join(", ")
+    }
+}
+
 /// Runs the reproduction of `c` into `out` on `threads` threads and writes its table,
 /// figures and report: the plan of `c` ([`Plan::build`], paths relative to `out`) run by
 /// [`run_locally`]. `extra` are further Table I rows (e.g. Python baselines scored on the
@@ -197,6 +359,27 @@ pub fn run_locally(
     threads: usize,
     progress: &dyn Progress,
 ) -> Result<Results> {
+    run_locally_carrying(plan, root, threads, &Carry::default(), progress)
+}
+
+/// Where evaluation seeds' records come from and go ([`Executor::rows_from`],
+/// [`Executor::rows_to`]).
+#[derive(Debug, Clone, Default)]
+pub struct Carry {
+    /// Records to reuse when their inputs hash the same as this run's.
+    pub from: Option<PathBuf>,
+    /// Where each finished seed's record is copied.
+    pub to: Option<PathBuf>,
+}
+
+/// [`run_locally`] with evaluation records carried in and out as `carry` says.
+pub fn run_locally_carrying(
+    plan: &Plan,
+    root: &Path,
+    threads: usize,
+    carry: &Carry,
+    progress: &dyn Progress,
+) -> Result<Results> {
     let started = Instant::now();
     let c = &plan.config;
     let l = &plan.layout;
@@ -207,7 +390,9 @@ pub fn run_locally(
     for dir in [&l.out, &l.data, &l.lambda_data, &l.runs] {
         remove_stale_temps_under(&root.join(dir))?;
     }
-    let exec = Executor::new(plan, root);
+    let exec = Executor::new(plan, root)
+        .rows_from(carry.from.as_deref())
+        .rows_to(carry.to.as_deref());
     plan.write(&out)?;
     progress.stages(plan.jobs.len());
     progress.line(&format!(

@@ -128,7 +128,7 @@ def _run_job(cli: str, plan: str, job_id: str, *_deps: Any) -> Tuple[str, float,
         raise RuntimeError(
             f"job {job_id}: mcqr-cli job --json printed no outcome line: {r.stdout!r}"
         ) from None
-    reused = outcome["outcome"] == "reused"
+    reused = outcome["outcome"] in ("reused", "adopted")
     return job_id, float(outcome["seconds"]), time.perf_counter() - t, reused
 
 

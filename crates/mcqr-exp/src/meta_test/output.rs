@@ -1,0 +1,199 @@
+//! What an evaluation produces: its rows, its Table I row, its cost, and their files.
+
+use std::path::Path;
+
+use anyhow::Result;
+use serde::{Deserialize, Serialize};
+
+use crate::cost::{Cost, write_profile};
+use crate::io::write_atomic;
+use crate::stats::Summary;
+
+use super::*;
+
+/// The design §2 table of one evaluation at one epoch: spread over tasks × seeds.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TableRow {
+    /// Algorithm label.
+    pub algo: String,
+    /// The epoch summarised.
+    pub epoch: usize,
+    /// Mean return.
+    pub mean_return: Summary,
+    /// Normalized return.
+    pub normalized_return: Summary,
+    /// CVaR_α.
+    pub cvar: Summary,
+    /// Normalized CVaR.
+    pub normalized_cvar: Summary,
+    /// AoI.
+    pub aoi: Summary,
+    /// Power dBm.
+    pub power_dbm: Summary,
+    /// Violation %.
+    pub violation_pct: Summary,
+}
+
+/// Summary of the rows at `epoch`.
+pub fn table_row(algo: &str, rows: &[ScoreRow], epoch: usize) -> TableRow {
+    let at: Vec<&ScoreRow> = rows.iter().filter(|r| r.epoch == epoch).collect();
+    let col = |f: &dyn Fn(&ScoreRow) -> f64| {
+        Summary::of_units(
+            &at.iter()
+                .map(|r| ((r.task_index, r.seed), f(r)))
+                .collect::<Vec<_>>(),
+        )
+    };
+    TableRow {
+        algo: algo.into(),
+        epoch,
+        mean_return: col(&|r| r.mean_return),
+        normalized_return: col(&|r| r.normalized_return),
+        cvar: col(&|r| r.cvar),
+        normalized_cvar: col(&|r| r.normalized_cvar),
+        aoi: col(&|r| r.aoi),
+        power_dbm: col(&|r| r.power_dbm.unwrap_or(f64::NAN)),
+        violation_pct: col(&|r| r.violation_pct),
+    }
+}
+
+/// Everything an evaluation produces.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalOutput {
+    /// Resolved settings.
+    pub config: EvalConfig,
+    /// One row per task × seed × epoch, ordered by task, seed, epoch.
+    pub rows: Vec<ScoreRow>,
+    /// The table at the last epoch.
+    pub table: TableRow,
+    /// What the evaluation cost (not stored in metrics.json; `profile.json` holds it).
+    #[serde(skip)]
+    pub cost: EvalCost,
+}
+
+/// What an evaluation cost: its fine-tune epochs and its episodes (acting and env steps).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct EvalCost {
+    /// (task, seed) jobs run.
+    pub jobs: usize,
+    /// Fine-tune epochs run, over all jobs.
+    pub epochs: usize,
+    /// The fine-tune epochs.
+    pub finetune: Cost,
+    /// Evaluation episodes run, over all jobs and evaluated epochs.
+    pub episodes: usize,
+    /// The episodes.
+    pub act: Cost,
+}
+
+impl std::ops::AddAssign for EvalCost {
+    fn add_assign(&mut self, o: EvalCost) {
+        self.jobs += o.jobs;
+        self.epochs += o.epochs;
+        self.finetune += o.finetune;
+        self.episodes += o.episodes;
+        self.act += o.act;
+    }
+}
+
+impl EvalOutput {
+    /// The output of `cfg` with `rows` (ordered by task, seed, epoch): the table of its
+    /// own label at the last evaluated epoch.
+    pub(crate) fn of_rows(cfg: &EvalConfig, rows: Vec<ScoreRow>) -> Self {
+        let label = cfg.algo.label();
+        let main: Vec<ScoreRow> = rows.iter().filter(|r| r.algo == label).cloned().collect();
+        let last = main.iter().map(|r| r.epoch).max().unwrap_or(0);
+        let table = table_row(&label, &main, last);
+        EvalOutput {
+            config: cfg.clone(),
+            rows,
+            table,
+            cost: EvalCost::default(),
+        }
+    }
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map_or(String::new(), |v| format!("{v}"))
+}
+
+/// `metrics.csv`: one line per task × seed × epoch.
+pub fn rows_csv(rows: &[ScoreRow]) -> String {
+    let mut s = String::from(
+        "algo,task,task_index,lambda,seed,epoch,loss,mean_return,normalized_return,cvar,normalized_cvar,aoi,power_dbm,violation_pct,power_dbm_mean_of_tx,power_dbm_all_steps,tx_per_step\n",
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            r.algo,
+            r.task,
+            r.task_index,
+            r.lambda,
+            r.seed,
+            r.epoch,
+            opt(r.loss),
+            r.mean_return,
+            r.normalized_return,
+            r.cvar,
+            r.normalized_cvar,
+            r.aoi,
+            opt(r.power_dbm),
+            r.violation_pct,
+            opt(r.power_dbm_mean_of_tx),
+            opt(r.power_dbm_all_steps),
+            r.tx_per_step
+        ));
+    }
+    s
+}
+
+/// Writes metrics.csv, metrics.json and summary.json into `out`.
+pub fn write_output(out: &Path, o: &EvalOutput) -> Result<()> {
+    write_atomic(&out.join("metrics.csv"), rows_csv(&o.rows).as_bytes())?;
+    write_atomic(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(&o.table)?.as_bytes(),
+    )?;
+    if o.cost.jobs > 0 {
+        write_profile(
+            out,
+            "profile",
+            &serde_json::json!({"stage": "eval", "algo": o.config.algo.label(), "cost": o.cost}),
+        )?;
+    }
+    // metrics.json last: it holds everything and marks a finished evaluation.
+    write_atomic(
+        &out.join("metrics.json"),
+        serde_json::to_string(o)?.as_bytes(),
+    )?;
+    Ok(())
+}
+
+/// The design §2 table as text.
+pub fn format_table(rows: &[TableRow]) -> String {
+    let mut s = format!(
+        "{:<12} {:>5} {:>18} {:>14} {:>14} {:>16} {:>14} {:>14}\n",
+        "algorithm",
+        "epoch",
+        "avg return",
+        "norm. return",
+        "CVaR (norm.)",
+        "AoI",
+        "power dBm",
+        "violation %"
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "{:<12} {:>5} {:>18} {:>14} {:>14} {:>16} {:>14} {:>14}\n",
+            r.algo,
+            r.epoch,
+            r.mean_return.fmt(1),
+            r.normalized_return.fmt(2),
+            r.normalized_cvar.fmt(2),
+            r.aoi.fmt(2),
+            r.power_dbm.fmt(2),
+            r.violation_pct.fmt(2)
+        ));
+    }
+    s
+}

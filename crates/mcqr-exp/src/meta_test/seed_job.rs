@@ -1,0 +1,117 @@
+//! One seed of an evaluation as a job of a plan, and its rows file.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use uav_env::Manifest;
+
+use crate::cost::write_profile;
+use crate::hooks::Progress;
+use crate::io::write_atomic;
+use crate::job::{JobCtx, MARKER, StageJob, finished, seed_dir, sha256_of, write_marker};
+
+use super::*;
+
+/// One seed of an evaluation as a job of a plan: every test task fine-tuned and evaluated
+/// with that seed, its rows written to `DIR/seed-K/rows.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalSeedJob {
+    /// The evaluation's settings (its paths relative to the plan's directory).
+    pub eval: EvalConfig,
+    /// The evaluation's directory (its seeds' directories are below it).
+    pub dir: PathBuf,
+    /// The seed it runs.
+    pub seed: usize,
+    /// Worker threads (does not change results).
+    pub threads: usize,
+}
+
+impl EvalSeedJob {
+    /// Its own directory, `DIR/seed-K`.
+    pub fn seed_dir(&self) -> PathBuf {
+        seed_dir(&self.dir, self.seed)
+    }
+}
+
+impl StageJob for EvalSeedJob {
+    fn outputs(&self) -> Vec<PathBuf> {
+        let d = self.seed_dir();
+        vec![d.join(ROWS_JSON), d.join(MARKER)]
+    }
+
+    /// Its settings, its seed, and the SHA-256 of each input it reads: the checkpoint it
+    /// starts from and its collection's manifest (which holds the SHA-256 of every task
+    /// file). Only bytes that are the same on every machine enter it, not the timing
+    /// records of the jobs before it, so a recomputed meta-training or collection of the
+    /// same bits keeps the evaluation, other bits invalidate it, and a finished seed's
+    /// rows can be carried to another machine and reused there ([`crate::executor`]).
+    fn key(&self, cx: &JobCtx) -> Result<serde_json::Value> {
+        let init = match &self.eval.init {
+            Init::Random => serde_json::Value::Null,
+            Init::Run(dir) => match resolve_checkpoint(&cx.at(dir), self.seed, true) {
+                Ok(p) => serde_json::json!({
+                    "file": p.file_name().map(|n| n.to_string_lossy().into_owned()),
+                    "sha256": sha256_of(&p),
+                }),
+                Err(_) => serde_json::Value::Null,
+            },
+        };
+        let data = Manifest::read_with_sha256(&cx.at(&self.eval.data))
+            .ok()
+            .map(|(_, sha)| sha);
+        Ok(
+            serde_json::json!({"eval": serde_json::to_value(&self.eval)?, "seed": self.seed,
+            "init": init, "data": data}),
+        )
+    }
+
+    fn is_done(&self, cx: &JobCtx) -> Result<bool> {
+        Ok(finished(&cx.at(&self.seed_dir()), &self.key(cx)?))
+    }
+
+    fn run(&self, cx: &JobCtx, label: &str, progress: &dyn Progress) -> Result<()> {
+        let t = std::time::Instant::now();
+        let key = self.key(cx)?;
+        let mut cfg = self.eval.clone();
+        cfg.data = cx.at(&cfg.data);
+        if let Init::Run(d) = &cfg.init {
+            cfg.init = Init::Run(cx.at(d));
+        }
+        cfg.jobs = self.threads.max(1);
+        let (env, tasks) = open_eval_tasks(&cfg)?;
+        let bar = progress.bar(units(&cfg, tasks.len()) / cfg.seeds as u64, label);
+        let (rows, cost) = evaluate_seed(&cfg, &env, &tasks, self.seed, bar.as_ref())?;
+        bar.finish();
+        let dir = cx.at(&self.seed_dir());
+        write_profile(
+            &dir,
+            "profile",
+            &serde_json::json!({"stage": "eval", "algo": cfg.algo.label(), "cost": cost}),
+        )?;
+        write_atomic(
+            &dir.join(ROWS_JSON),
+            serde_json::to_string(&rows)?.as_bytes(),
+        )?;
+        write_marker(&dir, &key, t.elapsed().as_secs_f64(), &[ROWS_JSON.into()])
+    }
+}
+
+/// One seed's rows file of an evaluation (`DIR/seed-K/rows.json`).
+pub const ROWS_JSON: &str = "rows.json";
+
+/// The rows of evaluation `cfg` in `dir` from its seeds' rows files, merged
+/// ([`merge_seeds`]); `id` names the evaluation's jobs in the error of a missing one.
+pub fn read_seed_rows(cfg: &EvalConfig, dir: &Path, id: &str) -> Result<EvalOutput> {
+    let per_seed = (0..cfg.seeds)
+        .map(|s| {
+            let p = seed_dir(dir, s).join(ROWS_JSON);
+            let text = std::fs::read_to_string(&p).with_context(|| {
+                format!("reading {} (run the job {id}/seed-{s} first)", p.display())
+            })?;
+            serde_json::from_str::<Vec<ScoreRow>>(&text)
+                .with_context(|| format!("{}: bad rows", p.display()))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(merge_seeds(cfg, per_seed))
+}
