@@ -335,7 +335,7 @@ pub(crate) fn step(
     };
     // The fresh trainable leaves are recorded by burn's autodiff, last step's are dead and
     // only a backward would sweep them: sweep here (this step runs none).
-    crate::trainer::release_autodiff_records();
+    crate::device::release_autodiff_records();
     Ok(step)
 }
 

@@ -42,6 +42,7 @@
 pub mod algorithm;
 pub mod batch;
 pub mod checkpoint;
+mod device;
 pub mod error;
 mod host_step;
 pub mod loss;

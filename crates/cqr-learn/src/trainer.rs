@@ -133,10 +133,7 @@ impl LearnerConfig {
     }
 }
 
-/// The device training runs on: Flex with autodiff.
-pub fn train_device() -> Device {
-    Device::flex().autodiff()
-}
+pub use crate::device::{release_autodiff_records, train_device};
 
 /// The loss of `batch` at `params` as numbers only (validation, a MAML objective): computed
 /// at untracked copies of the parameters (the buffers shared, nothing copied), so burn
@@ -159,23 +156,6 @@ pub(crate) fn loss_values_at(
     let values = loss_at(loss, &params.clone().no_grad(), target, batch).values();
     release_autodiff_records();
     values
-}
-
-/// Frees what burn's autodiff still records of tensors that no longer exist.
-///
-/// burn registers every tracked tensor — each leaf made trainable, each result of an op on
-/// one — in a process-wide graph, and sweeps the records of dropped tensors only when some
-/// `backward` runs. The host step makes fresh trainable leaves every step and runs no
-/// backward; unswept, the dead leaves' records accumulate (≈ 20 KB per DQN step: a
-/// collection task's process grew by 0.5 GB, an evaluation job's would by tens of GB). A
-/// loss that is only a number is computed by [`loss_values_at`] instead, since this sweep
-/// does not reach a graph hanging off live leaves. This runs burn's own sweep, the backward
-/// of a one-element tensor; records of tensors still alive, in this thread or another, are
-/// kept. `tests/memory.rs` checks that training and evaluating leave the process's memory
-/// flat.
-pub fn release_autodiff_records() {
-    let x = Tensor::<1>::zeros([1], &train_device()).require_grad();
-    let _ = x.sum().backward();
 }
 
 /// The loss of `batch` at parameters `params`, bootstrapping from `target`.

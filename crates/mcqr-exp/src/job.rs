@@ -155,6 +155,25 @@ pub fn write_marker(
     )
 }
 
+/// Rewrites the marker in `dir` under key `new` when it records key `old` and its outputs
+/// are still the recorded bytes (an earlier key format whose inputs are still the ones on
+/// disk); its seconds and outputs stay. Whether it did.
+pub fn rekey_marker(dir: &Path, old: &serde_json::Value, new: &serde_json::Value) -> Result<bool> {
+    let Some(m) = read_marker(dir).filter(|m| &m.key == old && changed_output(m, dir).is_none())
+    else {
+        return Ok(false);
+    };
+    let m = StageMarker {
+        key: new.clone(),
+        ..m
+    };
+    write_atomic(
+        &dir.join(MARKER),
+        serde_json::to_string_pretty(&m)?.as_bytes(),
+    )?;
+    Ok(true)
+}
+
 /// The plain files directly in `dir` (not the marker, not temporary files), sorted.
 pub fn files_in(dir: &Path) -> Result<Vec<String>> {
     let mut v: Vec<String> = std::fs::read_dir(dir)

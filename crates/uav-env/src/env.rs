@@ -8,29 +8,7 @@ use crate::kernel::{Dynamics, InfoSink, StateMut, TaskView, in_risk, write_obs, 
 use crate::rng::EnvRng;
 use crate::task::Task;
 
-/// Move directions of the action encoding: `w = a mod 5`.
-pub const DIRECTIONS: [&str; 5] = ["hover", "+x", "-x", "+y", "-y"];
-
-/// Decodes an action into (scheduled device, direction). Device `D` means "schedule none".
-#[inline]
-pub fn decode_action(a: u32) -> (u32, u32) {
-    (a / 5, a % 5)
-}
-
-/// Encodes (device, direction) into an action; `device = D` schedules none.
-#[inline]
-pub fn encode_action(device: u32, direction: u32) -> u32 {
-    device * 5 + direction
-}
-
-/// What one step returns besides the observations (read them with [`Env::observe_all`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Step {
-    /// The shared reward r = −P − Σ_d δ_d A_d.
-    pub reward: f64,
-    /// True after the T-th step (a time limit: PettingZoo's `truncated`).
-    pub done: bool,
-}
+pub use crate::step::{DIRECTIONS, Step, decode_action, encode_action};
 
 /// Per-step diagnostics of every UAV (design §1), overwritten by each step.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

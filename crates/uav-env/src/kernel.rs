@@ -3,8 +3,8 @@
 //! batched stepping) run the very same code.
 
 use crate::config::{EnvConfig, Fading};
-use crate::env::{Step, decode_action};
 use crate::rng::EnvRng;
+use crate::step::{Step, decode_action};
 use crate::task::Task;
 
 /// Config-derived constants, converted once.

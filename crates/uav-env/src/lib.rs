@@ -48,6 +48,7 @@ mod policy;
 pub mod portable;
 pub mod protocol;
 mod rng;
+mod step;
 mod task;
 pub mod textfile;
 mod transitions;

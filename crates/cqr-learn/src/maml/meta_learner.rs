@@ -426,8 +426,8 @@ impl<'a> MetaLearner<'a> {
     }
 
     /// Everything needed to continue exactly where this learner is.
-    pub(crate) fn snapshot(&self) -> Result<super::run::TrainState> {
-        Ok(super::run::TrainState {
+    pub(crate) fn snapshot(&self) -> Result<super::state::TrainState> {
+        Ok(super::state::TrainState {
             epoch: self.epoch,
             steps: self.steps,
             rng: self.rng.clone(),
@@ -438,7 +438,7 @@ impl<'a> MetaLearner<'a> {
     }
 
     /// Restores a [`snapshot`](Self::snapshot).
-    pub(crate) fn restore(&mut self, s: super::run::TrainState) -> Result<()> {
+    pub(crate) fn restore(&mut self, s: super::state::TrainState) -> Result<()> {
         self.theta = s.online.rebuilt(&self.device)?;
         self.optim.load_state_bytes(&s.optim)?;
         self.rng = s.rng;

@@ -40,6 +40,7 @@ mod meta_learner;
 mod multitask;
 pub mod param_vec;
 pub mod run;
+mod state;
 
 use std::fmt;
 use std::str::FromStr;

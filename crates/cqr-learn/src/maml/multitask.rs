@@ -13,7 +13,7 @@ use uav_env::Transitions;
 use crate::batch::Batch;
 use crate::error::{Error, Result};
 use crate::loss::LossValues;
-use crate::maml::run::{EpochMetrics, TrainState};
+use crate::maml::state::{EpochMetrics, TrainState};
 use crate::maml::{TaskData, add_values, check_tasks};
 use crate::optim::detached;
 use crate::qnet::AgentNets;

@@ -37,31 +37,13 @@ use serde::{Deserialize, Serialize};
 use crate::algorithm::Algorithm;
 use crate::checkpoint::{Checkpoint, fnv1a, save_nets};
 use crate::error::{Error, Result};
-use crate::loss::LossValues;
 use crate::maml::meta_learner::MetaLearner;
 use crate::maml::multitask::{MultiTaskLearner, TrainConfig};
+pub use crate::maml::state::EpochMetrics;
+use crate::maml::state::TrainState;
 use crate::maml::{MetaConfig, TaskData};
 use crate::qnet::AgentNets;
 use crate::trainer::train_device;
-
-/// One line of `metrics.jsonl`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpochMetrics {
-    /// Epoch number, from 1.
-    pub epoch: usize,
-    /// Meta-training: the sampled task indices; multi-task training: empty.
-    pub tasks: Vec<usize>,
-    /// Support loss parts: mean over sampled tasks at θ (meta), or mean training loss of
-    /// the epoch (train).
-    pub support: LossValues,
-    /// Query loss parts: mean over sampled tasks at the adapted θ′ (meta), or the loss of
-    /// the pooled query splits after the epoch (train). Picks `best.ckpt`.
-    pub query: LossValues,
-    /// Pre-clip global gradient norm per clipping group (mean over the epoch's steps).
-    pub grad_norm: Vec<f32>,
-    /// Optimiser steps taken so far.
-    pub steps: u64,
-}
 
 /// Callbacks of a run (progress bars, early stop). Every method has a default, and `()`
 /// is the no-op.
@@ -128,17 +110,6 @@ pub struct RunSummary {
     pub stopped: bool,
     /// The run directory.
     pub out: PathBuf,
-}
-
-/// Everything a learner needs to continue exactly.
-#[derive(Debug)]
-pub(crate) struct TrainState {
-    pub epoch: usize,
-    pub steps: u64,
-    pub rng: Pcg64,
-    pub online: AgentNets,
-    pub target: Option<AgentNets>,
-    pub optim: Vec<u8>,
 }
 
 /// What the run loop drives: a meta-learner or a multi-task learner.

@@ -117,32 +117,36 @@ fn opt(x: Option<f64>) -> String {
     x.map_or(String::new(), |v| format!("{v}"))
 }
 
+/// The columns of a row after its labels, from `task_index` to `tx_per_step`, comma
+/// separated (`metrics.csv` and a report's `rows.csv` both end with them).
+pub(crate) fn metric_fields(r: &ScoreRow) -> String {
+    format!(
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        r.task_index,
+        r.lambda,
+        r.seed,
+        r.epoch,
+        opt(r.loss),
+        r.mean_return,
+        r.normalized_return,
+        r.cvar,
+        r.normalized_cvar,
+        r.aoi,
+        opt(r.power_dbm),
+        r.violation_pct,
+        opt(r.power_dbm_mean_of_tx),
+        opt(r.power_dbm_all_steps),
+        r.tx_per_step
+    )
+}
+
 /// `metrics.csv`: one line per task × seed × epoch.
 pub fn rows_csv(rows: &[ScoreRow]) -> String {
     let mut s = String::from(
         "algo,task,task_index,lambda,seed,epoch,loss,mean_return,normalized_return,cvar,normalized_cvar,aoi,power_dbm,violation_pct,power_dbm_mean_of_tx,power_dbm_all_steps,tx_per_step\n",
     );
     for r in rows {
-        s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-            r.algo,
-            r.task,
-            r.task_index,
-            r.lambda,
-            r.seed,
-            r.epoch,
-            opt(r.loss),
-            r.mean_return,
-            r.normalized_return,
-            r.cvar,
-            r.normalized_cvar,
-            r.aoi,
-            opt(r.power_dbm),
-            r.violation_pct,
-            opt(r.power_dbm_mean_of_tx),
-            opt(r.power_dbm_all_steps),
-            r.tx_per_step
-        ));
+        s.push_str(&format!("{},{},{}\n", r.algo, r.task, metric_fields(r)));
     }
     s
 }

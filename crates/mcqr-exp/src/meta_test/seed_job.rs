@@ -9,7 +9,10 @@ use uav_env::Manifest;
 use crate::cost::write_profile;
 use crate::hooks::Progress;
 use crate::io::write_atomic;
-use crate::job::{JobCtx, MARKER, StageJob, finished, seed_dir, sha256_of, write_marker};
+use crate::job::{
+    JobCtx, MARKER, StageJob, finished, marker_key, marker_text, rekey_marker, seed_dir, sha256_of,
+    write_marker,
+};
 
 use super::*;
 
@@ -31,6 +34,19 @@ impl EvalSeedJob {
     /// Its own directory, `DIR/seed-K`.
     pub fn seed_dir(&self) -> PathBuf {
         seed_dir(&self.dir, self.seed)
+    }
+
+    /// Its key in the format before input hashes: its settings, its seed, the text of
+    /// the marker of the run it starts from and the key of its collection's marker.
+    pub(crate) fn earlier_key(&self, cx: &JobCtx) -> Result<serde_json::Value> {
+        let init = match &self.eval.init {
+            Init::Random => None,
+            Init::Run(dir) => marker_text(&seed_dir(&cx.at(dir), self.seed)),
+        };
+        Ok(
+            serde_json::json!({"eval": serde_json::to_value(&self.eval)?, "seed": self.seed,
+            "init": init, "data": marker_key(&cx.at(&self.eval.data))}),
+        )
     }
 }
 
@@ -66,8 +82,13 @@ impl StageJob for EvalSeedJob {
         )
     }
 
+    /// A marker of the key format before input hashes (which held the text of the
+    /// meta-training's marker and the collection's key) is rewritten in the current
+    /// format when what it recorded is still what is on disk.
     fn is_done(&self, cx: &JobCtx) -> Result<bool> {
-        Ok(finished(&cx.at(&self.seed_dir()), &self.key(cx)?))
+        let dir = cx.at(&self.seed_dir());
+        let key = self.key(cx)?;
+        Ok(finished(&dir, &key) || rekey_marker(&dir, &self.earlier_key(cx)?, &key)?)
     }
 
     fn run(&self, cx: &JobCtx, label: &str, progress: &dyn Progress) -> Result<()> {

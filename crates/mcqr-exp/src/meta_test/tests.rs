@@ -142,3 +142,40 @@ fn support_only_fine_tunes_see_only_the_support_rows() {
     let e = format!("{:#}", open_eval_tasks(&cfg).unwrap_err());
     assert!(e.contains("max_rows"), "{e}");
 }
+
+/// A seed finished under the key format before input hashes is kept when what it
+/// recorded is still on disk (its marker is rewritten in the current format), and run
+/// again when it is not.
+#[test]
+fn an_earlier_format_marker_is_upgraded_only_when_its_inputs_are_unchanged() {
+    use crate::job::{JobCtx, StageJob, marker_key, write_marker};
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let data = root.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    write_marker(&data, &serde_json::json!({"collection": 1}), 1.0, &[]).unwrap();
+    let job = EvalSeedJob {
+        eval: EvalConfig::new("data".into(), EvalAlgo::Baseline(BaselineName::Rw)),
+        dir: "eval/rw".into(),
+        seed: 1,
+        threads: 1,
+    };
+    let cx = JobCtx::new(root);
+    let seed = root.join(job.seed_dir());
+    std::fs::create_dir_all(&seed).unwrap();
+    std::fs::write(seed.join(ROWS_JSON), b"[]").unwrap();
+    let earlier = job.earlier_key(&cx).unwrap();
+    write_marker(&seed, &earlier, 2.0, &[ROWS_JSON.into()]).unwrap();
+    assert!(job.is_done(&cx).unwrap());
+    assert_eq!(marker_key(&seed), Some(job.key(&cx).unwrap()), "rewritten");
+    assert!(
+        job.is_done(&cx).unwrap(),
+        "and finished under the current key"
+    );
+
+    // The collection's marker changed since: not finished.
+    write_marker(&seed, &earlier, 2.0, &[ROWS_JSON.into()]).unwrap();
+    write_marker(&data, &serde_json::json!({"collection": 2}), 1.0, &[]).unwrap();
+    assert!(!job.is_done(&cx).unwrap());
+    assert_eq!(marker_key(&seed), Some(earlier), "left as it was");
+}

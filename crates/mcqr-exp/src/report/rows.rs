@@ -175,10 +175,6 @@ fn text(s: &str) -> String {
     }
 }
 
-fn opt(x: Option<f64>) -> String {
-    x.map_or(String::new(), |v| format!("{v}"))
-}
-
 /// `rows.csv` of `res`.
 pub fn rows_csv(res: &Results) -> String {
     let mut s = COLUMNS.join(",");
@@ -187,26 +183,12 @@ pub fn rows_csv(res: &Results) -> String {
         for r in &o.rows {
             writeln!(
                 s,
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{}",
                 text(&e.id),
                 text(&r.algo),
                 text(&e.acting),
                 text(&r.task),
-                r.task_index,
-                r.lambda,
-                r.seed,
-                r.epoch,
-                opt(r.loss),
-                r.mean_return,
-                r.normalized_return,
-                r.cvar,
-                r.normalized_cvar,
-                r.aoi,
-                opt(r.power_dbm),
-                r.violation_pct,
-                opt(r.power_dbm_mean_of_tx),
-                opt(r.power_dbm_all_steps),
-                r.tx_per_step
+                crate::meta_test::metric_fields(r)
             )
             .expect("writing to a String");
         }

@@ -1,0 +1,400 @@
+use super::*;
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+
+/// Cells of a T × S grid, value `f(t, s)`.
+fn grid(t: usize, s: usize, f: impl Fn(usize, usize) -> f64) -> Vec<(Unit, f64)> {
+    (0..t)
+        .flat_map(|i| (0..s).map(move |j| (i, j)))
+        .map(|(i, j)| ((i, j), f(i, j)))
+        .collect()
+}
+
+#[test]
+fn t_quantiles_are_computed() {
+    // Published two-sided 95% values.
+    for (df, want) in [(1.0, 12.706), (2.0, 4.303), (9.0, 2.262), (30.0, 2.042)] {
+        assert!((t_quantile(0.975, df) - want).abs() < 5e-4, "df {df}");
+    }
+    assert!((t_quantile(0.975, 1e6) - 1.96).abs() < 1e-3);
+    // A non-integer ν, between its neighbours.
+    let q = t_quantile(0.975, 2.5);
+    assert!(q < 4.303 && q > 3.182, "{q}");
+    assert!(t_quantile(0.975, 0.0).is_nan());
+}
+
+#[test]
+fn two_way_hand_case_quadrature() {
+    // 3 tasks × 2 seeds. Row means 2, 4, 9; column means 4, 6; grand mean 5.
+    let x = [[1.0, 3.0], [3.0, 5.0], [8.0, 10.0]];
+    let s = Summary::of_units(&grid(3, 2, |i, j| x[i][j]));
+    assert_eq!(s.rule, Rule::Quadrature);
+    // MS_T = 26, MS_S = 6, MS_E = 0: A = 26/6 (tasks), B = 6/6 (seeds, with the
+    // residual); half-width √(t²_2·26/6 + t²_1·6/6).
+    let (a, b) = s.terms();
+    assert!((a - 26.0 / 6.0).abs() < 1e-12 && (b - 1.0).abs() < 1e-12);
+    assert!((s.var - 32.0 / 6.0).abs() < 1e-12);
+    let (q2, q1) = (t_quantile(0.975, 2.0), t_quantile(0.975, 1.0));
+    let h = (q2 * q2 * 26.0 / 6.0 + q1 * q1).sqrt();
+    assert!((s.ci95 - h).abs() < 1e-12);
+    // The printed ν reproduces the half-width, between the two factors' ν.
+    assert!((t_quantile(0.975, s.df) * s.var.sqrt() - h).abs() < 1e-6 * h);
+    assert!(s.df > 1.0 && s.df < 2.0, "{}", s.df);
+    // t²_1·1 = 161 against t²_2·4.3 = 80: the seeds' part is the larger.
+    assert_eq!(s.dominant(), Some(Factor::Seeds));
+    // The Bonferroni half-width uses the same parts at the wider level.
+    let l = bonferroni_level(3);
+    let (q2, q1) = (
+        t_quantile(0.5 + l / 2.0, 2.0),
+        t_quantile(0.5 + l / 2.0, 1.0),
+    );
+    assert!((s.half_width(l) - (q2 * q2 * 26.0 / 6.0 + q1 * q1).sqrt()).abs() < 1e-9);
+    // More seeds than tasks: the mirror, the tasks carry the residual.
+    let m = Summary::of_units(&grid(2, 3, |i, j| x[j][i]));
+    let (a, b) = m.terms();
+    assert!((a - 6.0 / 6.0).abs() < 1e-12 && (b - 26.0 / 6.0).abs() < 1e-12);
+}
+
+#[test]
+fn a_seed_mean_square_below_the_residual_keeps_its_part() {
+    // No seed effect (columns identical in mean), tasks and noise: MS_S < MS_E. The
+    // seed part stays MS_S/(T·S) with t_{S−1}; only the task part is truncated.
+    let e = [[0.5, -0.5], [-0.3, 0.3], [0.2, -0.2], [0.1, -0.1]];
+    let cells = grid(4, 2, |i, j| 10.0 * i as f64 + e[i][j]);
+    let s = Summary::of_units(&cells);
+    let c = s.components;
+    assert!(c.ms_seed < c.ms_residual);
+    let (a, b) = s.terms();
+    assert!((a - (c.ms_task - c.ms_residual) / 8.0).abs() < 1e-12);
+    assert!((b - c.ms_seed / 8.0).abs() < 1e-12);
+    let (q3, q1) = (t_quantile(0.975, 3.0), t_quantile(0.975, 1.0));
+    assert!((s.ci95 - (q3 * q3 * a + q1 * q1 * b).sqrt()).abs() < 1e-12);
+}
+
+#[test]
+fn two_way_hand_case_satterthwaite() {
+    let x = [[1.0, 3.0], [3.0, 5.0], [8.0, 10.0]];
+    let s = with_rule(Rule::Satterthwaite, || {
+        Summary::of_units(&grid(3, 2, |i, j| x[i][j]))
+    });
+    assert_eq!(s.rule, Rule::Satterthwaite);
+    assert_eq!(
+        current_rule(),
+        Rule::Quadrature,
+        "with_rule restores the rule"
+    );
+    assert_eq!((s.n, s.tasks, s.seeds, s.design), (6, 3, 2, Design::TwoWay));
+    assert!((s.mean - 5.0).abs() < 1e-12);
+    // Additive: MS_E = 0; MS_T = 2·(9 + 1 + 16)/2 = 26; MS_S = 3·(1 + 1)/1 = 6.
+    let c = s.components;
+    assert!((c.ms_task - 26.0).abs() < 1e-12 && (c.ms_seed - 6.0).abs() < 1e-12);
+    assert!(c.ms_residual.abs() < 1e-12);
+    // V = (26 + 6 − 0)/6; ν = 32²/(26²/2 + 6²/1).
+    assert!((s.var - 32.0 / 6.0).abs() < 1e-12);
+    let nu = 32.0f64.powi(2) / (26.0f64.powi(2) / 2.0 + 36.0);
+    assert!((s.df - nu).abs() < 1e-9);
+    assert!((s.ci95 - t_quantile(0.975, nu) * (32.0f64 / 6.0).sqrt()).abs() < 1e-12);
+    assert_eq!(s.dominant(), Some(Factor::Tasks));
+}
+
+#[test]
+fn a_truncated_component_cancels_against_the_residual_under_satterthwaite() {
+    with_rule(Rule::Satterthwaite, satterthwaite_truncation);
+}
+
+fn satterthwaite_truncation() {
+    // No seed effect at all (columns identical in mean), tasks and noise: MS_S < MS_E
+    // → V = MS_T/(T·S), ν = T − 1.
+    let e = [[0.5, -0.5], [-0.3, 0.3], [0.2, -0.2], [0.1, -0.1]];
+    let cells = grid(4, 2, |i, j| 10.0 * i as f64 + e[i][j]);
+    let s = Summary::of_units(&cells);
+    assert!(s.components.ms_seed < s.components.ms_residual);
+    assert_eq!(s.df, 3.0);
+    assert!((s.var - s.components.ms_task / 8.0).abs() < 1e-12);
+    assert_eq!(s.components.seed, 0.0);
+    // Nothing but noise: V = MS_E/(T·S), ν = (T − 1)(S − 1).
+    let noise = [[0.5, -0.5, 0.1], [-0.5, 0.5, -0.1], [0.2, 0.1, -0.3]];
+    let s = Summary::of_units(&grid(3, 3, |i, j| noise[i][j]));
+    if s.components.ms_task <= s.components.ms_residual
+        && s.components.ms_seed <= s.components.ms_residual
+    {
+        assert_eq!(s.df, 4.0);
+        assert!((s.var - s.components.ms_residual / 9.0).abs() < 1e-12);
+        assert_eq!(s.dominant(), Some(Factor::Residual));
+    } else {
+        panic!("the hand case should truncate both: {s:?}");
+    }
+}
+
+#[test]
+fn one_seed_or_one_task_is_one_way_and_says_so() {
+    let s = Summary::of_units(&grid(4, 1, |i, _| [1.0, 2.0, 3.0, 4.0][i]));
+    assert_eq!(s.design, Design::OverTasks);
+    assert_eq!(s.df, 3.0);
+    // s² = 5/3: half-width t_{3}·√(5/3)/2.
+    assert!((s.ci95 - t_quantile(0.975, 3.0) * (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
+    assert!(
+        s.basis().contains("one seed: one-way over tasks"),
+        "{}",
+        s.basis()
+    );
+    let s = Summary::of_units(&grid(1, 3, |_, j| j as f64));
+    assert_eq!((s.design, s.df), (Design::OverSeeds, 2.0));
+    assert_eq!(s.dominant(), Some(Factor::Seeds));
+    let one = Summary::of_units(&grid(1, 1, |_, _| 7.0));
+    assert_eq!(one.design, Design::Single);
+    assert!(one.ci95.is_nan());
+    assert_eq!(one.fmt(1), "7.0");
+    assert_eq!(Summary::of_units(&[]).fmt(1), "n/a");
+    assert_eq!(
+        Verdict::of_part(&one, Claimed::Greater, 1),
+        Verdict::Inconclusive
+    );
+}
+
+#[test]
+fn missing_and_non_finite_cells_leave_a_complete_rectangle() {
+    // 4 tasks × 3 seeds; task 2 lacks seed 1 (NaN), seed 2 lacks task 0 and task 3.
+    let mut cells = grid(4, 3, |i, j| (i * 3 + j) as f64);
+    cells.retain(|((t, s), _)| !(*s == 2 && (*t == 0 || *t == 3)));
+    for c in &mut cells {
+        if c.0 == (2, 1) {
+            c.1 = f64::NAN;
+        }
+    }
+    let (tasks, seeds) = complete_rectangle(
+        &cells
+            .iter()
+            .copied()
+            .filter(|(_, x)| x.is_finite())
+            .collect::<Vec<_>>(),
+    );
+    // Seed 2 misses half its tasks: it goes; then task 2 (one missing of two seeds).
+    assert_eq!(seeds, vec![0, 1]);
+    assert_eq!(tasks, vec![0, 1, 3]);
+    let s = Summary::of_units(&cells);
+    assert_eq!((s.n, s.tasks, s.seeds), (6, 3, 2));
+    assert_eq!(s.dropped, cells.len() - 6);
+    assert!(s.basis().contains("left out"), "{}", s.basis());
+    // A repeated cell counts as left out, not twice.
+    let mut rep = grid(2, 2, |i, j| (i + j) as f64);
+    rep.push(((0, 0), 100.0));
+    let s = Summary::of_units(&rep);
+    assert_eq!((s.n, s.dropped), (4, 1));
+    assert!((s.mean - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn a_built_in_difference_is_found_when_paired() {
+    // Tasks differ a lot, but a beats b by 0.5 ± small noise on every cell.
+    let b = grid(4, 3, |i, j| 10.0 * i as f64 + j as f64);
+    let noise = [
+        0.01, -0.02, 0.03, 0.0, 0.02, -0.01, 0.01, 0.0, -0.03, 0.02, 0.01, -0.01,
+    ];
+    let a: Vec<(Unit, f64)> = b
+        .iter()
+        .zip(noise)
+        .map(|((u, x), e)| (*u, x + 0.5 + e))
+        .collect();
+    let (sa, sb) = (Summary::of_units(&a), Summary::of_units(&b));
+    assert!(sa.lo() < sb.hi(), "the unpaired intervals overlap");
+    let d = paired(&a, &b);
+    assert_eq!(d.n, 12);
+    assert!((d.mean - 0.5 - noise.iter().sum::<f64>() / 12.0).abs() < 1e-12);
+    assert_eq!(
+        Verdict::of_part(&d, Claimed::Greater, 1),
+        Verdict::Supported
+    );
+    assert_eq!(
+        Verdict::of_part(&d, Claimed::Less, 1),
+        Verdict::Contradicted
+    );
+    assert_eq!(
+        Verdict::of_part(&paired(&b, &a), Claimed::Less, 1),
+        Verdict::Supported
+    );
+    // Pairing uses common finite cells only.
+    let x = vec![
+        ((0, 0), 1.0),
+        ((0, 1), f64::NAN),
+        ((1, 0), 3.0),
+        ((2, 0), 9.0),
+    ];
+    let y = vec![((1, 0), 1.0), ((0, 0), 0.5), ((0, 1), 2.0)];
+    assert_eq!(
+        paired_differences(&x, &y),
+        vec![((0, 0), 0.5), ((1, 0), 2.0)]
+    );
+}
+
+#[test]
+fn contradiction_needs_the_bonferroni_interval() {
+    // A difference against the claim whose 95% interval excludes 0 but whose
+    // Bonferroni interval for k = 20 does not: contradicted alone, inconclusive in a
+    // claim of 20 comparisons.
+    let d = Summary::of_units(&grid(6, 1, |i, _| {
+        -1.0 + [0.4, -0.4, 0.3, -0.3, 0.8, -0.8][i]
+    }));
+    assert!(d.hi() < 0.0);
+    assert!(d.mean + d.half_width(bonferroni_level(20)) > 0.0, "{d:?}");
+    assert_eq!(
+        Verdict::of_part(&d, Claimed::Greater, 1),
+        Verdict::Contradicted
+    );
+    assert_eq!(
+        Verdict::of_part(&d, Claimed::Greater, 20),
+        Verdict::Inconclusive
+    );
+    use Verdict::*;
+    assert_eq!(Verdict::all(&[Supported, Supported]), Supported);
+    assert_eq!(Verdict::all(&[Supported, Inconclusive]), Inconclusive);
+    assert_eq!(Verdict::all(&[Supported, Contradicted]), Contradicted);
+    assert_eq!(Verdict::all(&[]), Inconclusive);
+}
+
+#[test]
+fn seeds_needed_is_the_first_seed_count_that_clears_zero() {
+    // Seeds dominate: seed effects ±1, tiny task effects, mean 0.6.
+    let seed = [1.0, -1.0, 0.5];
+    let task = [0.01, -0.01, 0.02, -0.02];
+    let cells = grid(4, 3, |i, j| {
+        0.6 + seed[j] + task[i] + 0.001 * ((i * j) % 3) as f64
+    });
+    let s = Summary::of_units(&cells);
+    assert_eq!(s.dominant(), Some(Factor::Seeds));
+    assert!(s.ci95 > s.mean.abs(), "inconclusive with 3 seeds: {s:?}");
+    let need = s.seeds_needed().expect("seeds can do it");
+    // The half-width with S′ seeds: the task part as estimated, the seed part's
+    // variance per seed over S′ with t_{S′−1}.
+    let (a, b) = s.terms();
+    let qt = t_quantile(0.975, 3.0);
+    let half = |s2: usize| {
+        let qs = t_quantile(0.975, s2 as f64 - 1.0);
+        (qt * qt * a + qs * qs * b * 3.0 / s2 as f64).sqrt()
+    };
+    assert!(half(need) < s.mean.abs(), "{need} seeds clear 0");
+    assert!(
+        need == 4 || half(need - 1) >= s.mean.abs(),
+        "{need} is the first"
+    );
+    // An interval that already excludes 0 needs nothing.
+    let clear = Summary::of_units(&grid(4, 3, |i, j| 5.0 + 0.1 * (i + j) as f64));
+    assert_eq!(clear.seeds_needed(), None);
+    // Under Satterthwaite's rule, the same question with its own ν.
+    let sat = with_rule(Rule::Satterthwaite, || Summary::of_units(&cells));
+    if let Some(n) = sat.seeds_needed() {
+        let (a, b) = sat.terms();
+        let t = t_quantile(0.975, sat.df);
+        assert!(t * (a + b * 3.0 / n as f64).sqrt() < sat.mean.abs());
+    }
+}
+
+/// One replicate of the crossed model: T × S cells with effects of the given sizes.
+fn replicate(
+    rng: &mut Pcg64,
+    t: usize,
+    s: usize,
+    (sa, sb, se): (f64, f64, f64),
+    mu: f64,
+) -> Vec<(Unit, f64)> {
+    let mut normal = || {
+        // Box–Muller (a test's sampler; nothing here is a result path).
+        let u1: f64 = 1.0 - rng.random::<f64>();
+        let u2: f64 = rng.random::<f64>();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    };
+    let a: Vec<f64> = (0..t).map(|_| sa * normal()).collect();
+    let b: Vec<f64> = (0..s).map(|_| sb * normal()).collect();
+    let mut cells = Vec::with_capacity(t * s);
+    for (i, ai) in a.iter().enumerate() {
+        for (j, bj) in b.iter().enumerate() {
+            cells.push(((i, j), mu + ai + bj + se * normal()));
+        }
+    }
+    cells
+}
+
+/// The naive interval that treats the T·S cells as independent: x̄ ± t_{n−1}·s/√n.
+fn naive_covers(cells: &[(Unit, f64)], mu: f64) -> bool {
+    let n = cells.len() as f64;
+    let m = cells.iter().map(|(_, x)| x).sum::<f64>() / n;
+    let var = cells.iter().map(|(_, x)| (x - m).powi(2)).sum::<f64>() / (n - 1.0);
+    (m - mu).abs() <= t_quantile(0.975, n - 1.0) * (var / n).sqrt()
+}
+
+#[test]
+fn the_crossed_interval_covers_and_the_naive_one_does_not() {
+    const REPS: usize = 2000;
+    let mu = 0.3;
+    // (σ_task, σ_seed, σ_res).
+    let effects = [
+        (0.0, 0.0, 1.0),
+        (1.0, 0.0, 1.0),
+        (0.0, 1.0, 1.0),
+        (1.0, 1.0, 1.0),
+        (2.0, 0.5, 0.5),
+        (0.3, 2.0, 0.5),
+        (0.0, 0.5, 1.0),
+        (0.0, 2.0, 1.0),
+    ];
+    let mut rng = Pcg64::seed_from_u64(0x5eed_c0de);
+    let (mut ours_all, mut sat_all) = (Vec::new(), Vec::new());
+    let mut report = String::new();
+    let mut naive_by = Vec::new();
+    for t in [10, 100] {
+        for s in [2, 3, 5] {
+            for eff in effects {
+                let (mut ours, mut sat, mut naive) = (0usize, 0usize, 0usize);
+                for _ in 0..REPS {
+                    let cells = replicate(&mut rng, t, s, eff, mu);
+                    let q = Summary::of_units(&cells);
+                    ours += usize::from((q.mean - mu).abs() <= q.ci95);
+                    let w = with_rule(Rule::Satterthwaite, || Summary::of_units(&cells));
+                    sat += usize::from((w.mean - mu).abs() <= w.ci95);
+                    naive += usize::from(naive_covers(&cells, mu));
+                }
+                let r = REPS as f64;
+                let (c, w, n) = (ours as f64 / r, sat as f64 / r, naive as f64 / r);
+                report.push_str(&format!(
+                    "T={t} S={s} σ={eff:?}: crossed {c:.3}, satterthwaite {w:.3}, naive {n:.3}\n"
+                ));
+                ours_all.push(c);
+                sat_all.push(w);
+                assert!(
+                    c >= 0.90,
+                    "crossed coverage {c} at T={t} S={s} {eff:?}\n{report}"
+                );
+                naive_by.push((t, s, eff, n));
+            }
+        }
+    }
+    // Where the seed effect is as large as the residual and the task effect, the naive
+    // interval misses the seed term of the variance: it under-covers, the more so the
+    // more tasks there are (its width shrinks with T·S, the seed term only with S).
+    for &(t, s, eff, n) in &naive_by {
+        if eff.1 >= eff.2 && eff.1 >= eff.0 {
+            assert!(
+                n <= 0.65,
+                "naive coverage {n} at T={t} S={s} {eff:?}\n{report}"
+            );
+        }
+        if eff.1 == eff.2 && eff.1 >= eff.0 {
+            assert!(
+                (0.15..=0.65).contains(&n),
+                "naive coverage {n} at T={t} S={s} {eff:?}\n{report}"
+            );
+        }
+    }
+    let avg = ours_all.iter().sum::<f64>() / ours_all.len() as f64;
+    let min = ours_all.iter().copied().fold(1.0, f64::min);
+    let sat_min = sat_all.iter().copied().fold(1.0, f64::min);
+    assert!(avg >= 0.94, "average crossed coverage {avg}\n{report}");
+    // Satterthwaite's ν falls below the floor with two seeds: why it is not the default.
+    assert!(
+        sat_min < 0.90,
+        "satterthwaite's worst setting {sat_min}\n{report}"
+    );
+    println!(
+        "{report}crossed (quadrature): worst {min:.4}, average {avg:.4}; satterthwaite: worst {sat_min:.4}"
+    );
+}
