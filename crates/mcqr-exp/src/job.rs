@@ -105,6 +105,12 @@ pub fn marker_text(dir: &Path) -> Option<String> {
     std::fs::read_to_string(dir.join(MARKER)).ok()
 }
 
+/// The marker of the stage in `dir` without its seconds (its key and its outputs'
+/// SHA-256), if any: what an earlier key format of later stages held of it.
+pub fn marker_identity(dir: &Path) -> Option<serde_json::Value> {
+    read_marker(dir).map(|m| serde_json::json!({"key": m.key, "outputs": m.outputs}))
+}
+
 /// The SHA-256 of the file at `path`, if it reads.
 pub fn sha256_of(path: &Path) -> Option<String> {
     Manifest::file_sha256(path).ok().map(|(sha, _)| sha)

@@ -10,8 +10,8 @@ use crate::cost::write_profile;
 use crate::hooks::Progress;
 use crate::io::write_atomic;
 use crate::job::{
-    JobCtx, MARKER, StageJob, finished, marker_key, marker_text, rekey_marker, seed_dir, sha256_of,
-    write_marker,
+    JobCtx, MARKER, StageJob, finished, marker_identity, marker_key, marker_text, rekey_marker,
+    seed_dir, sha256_of, write_marker,
 };
 
 use super::*;
@@ -36,17 +36,28 @@ impl EvalSeedJob {
         seed_dir(&self.dir, self.seed)
     }
 
-    /// Its key in the format before input hashes: its settings, its seed, the text of
-    /// the marker of the run it starts from and the key of its collection's marker.
-    pub(crate) fn earlier_key(&self, cx: &JobCtx) -> Result<serde_json::Value> {
-        let init = match &self.eval.init {
-            Init::Random => None,
-            Init::Run(dir) => marker_text(&seed_dir(&cx.at(dir), self.seed)),
+    /// Its keys in the formats before input hashes: its settings, its seed, the
+    /// collection's key, and the marker of the run it starts from, as text or as its key
+    /// and outputs.
+    pub(crate) fn earlier_keys(&self, cx: &JobCtx) -> Result<Vec<serde_json::Value>> {
+        let data = marker_key(&cx.at(&self.eval.data));
+        let eval = serde_json::to_value(&self.eval)?;
+        let inits = match &self.eval.init {
+            Init::Random => vec![serde_json::Value::Null],
+            Init::Run(dir) => {
+                let d = seed_dir(&cx.at(dir), self.seed);
+                vec![
+                    serde_json::to_value(marker_text(&d))?,
+                    serde_json::to_value(marker_identity(&d))?,
+                ]
+            }
         };
-        Ok(
-            serde_json::json!({"eval": serde_json::to_value(&self.eval)?, "seed": self.seed,
-            "init": init, "data": marker_key(&cx.at(&self.eval.data))}),
-        )
+        Ok(inits
+            .into_iter()
+            .map(|init| {
+                serde_json::json!({"eval": eval, "seed": self.seed, "init": init, "data": data})
+            })
+            .collect())
     }
 }
 
@@ -88,7 +99,15 @@ impl StageJob for EvalSeedJob {
     fn is_done(&self, cx: &JobCtx) -> Result<bool> {
         let dir = cx.at(&self.seed_dir());
         let key = self.key(cx)?;
-        Ok(finished(&dir, &key) || rekey_marker(&dir, &self.earlier_key(cx)?, &key)?)
+        if finished(&dir, &key) {
+            return Ok(true);
+        }
+        for earlier in self.earlier_keys(cx)? {
+            if rekey_marker(&dir, &earlier, &key)? {
+                return Ok(true);
+            }
+        }
+        Ok(false)
     }
 
     fn run(&self, cx: &JobCtx, label: &str, progress: &dyn Progress) -> Result<()> {

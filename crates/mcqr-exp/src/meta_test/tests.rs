@@ -164,7 +164,7 @@ fn an_earlier_format_marker_is_upgraded_only_when_its_inputs_are_unchanged() {
     let seed = root.join(job.seed_dir());
     std::fs::create_dir_all(&seed).unwrap();
     std::fs::write(seed.join(ROWS_JSON), b"[]").unwrap();
-    let earlier = job.earlier_key(&cx).unwrap();
+    let earlier = job.earlier_keys(&cx).unwrap().remove(0);
     write_marker(&seed, &earlier, 2.0, &[ROWS_JSON.into()]).unwrap();
     assert!(job.is_done(&cx).unwrap());
     assert_eq!(marker_key(&seed), Some(job.key(&cx).unwrap()), "rewritten");
