@@ -128,19 +128,7 @@ impl<'a> Executor<'a> {
                 "holds a {f} that differs from its recorded SHA-256"
             ));
         }
-        // The marker last, so that a copy cut short is not taken for a finished job.
-        let mut outputs: Vec<&PathBuf> = job.outputs.iter().collect();
-        outputs.sort_by_key(|o| o.file_name() == Some(MARKER.as_ref()));
-        for o in outputs {
-            let (from_file, to_file) = (from.join(o), self.cx.at(o));
-            let bytes = std::fs::read(&from_file)
-                .with_context(|| format!("reading {}", from_file.display()))?;
-            if let Some(dir) = to_file.parent() {
-                std::fs::create_dir_all(dir)
-                    .with_context(|| format!("creating {}", dir.display()))?;
-            }
-            write_atomic(&to_file, &bytes)?;
-        }
+        copy_outputs(job, from, self.cx.at(Path::new("")).as_path())?;
         if !stage.is_done(&self.cx)? {
             bail!(
                 "job {}: the outputs copied from {} are not a finished job here",
@@ -156,21 +144,7 @@ impl<'a> Executor<'a> {
         let Some(to) = self.rows_to.as_deref().filter(|_| portable(job)) else {
             return Ok(());
         };
-        let mut outputs: Vec<&PathBuf> = job.outputs.iter().collect();
-        outputs.sort_by_key(|o| o.file_name() == Some(MARKER.as_ref()));
-        for o in outputs {
-            let (from_file, to_file) = (self.cx.at(o), to.join(o));
-            let bytes = std::fs::read(&from_file)
-                .with_context(|| format!("reading {}", from_file.display()))?;
-            if std::fs::read(&to_file).is_ok_and(|b| b == bytes) {
-                continue;
-            }
-            if let Some(dir) = to_file.parent() {
-                std::fs::create_dir_all(dir)
-                    .with_context(|| format!("creating {}", dir.display()))?;
-            }
-            write_atomic(&to_file, &bytes)?;
-        }
+        copy_outputs(job, self.cx.at(Path::new("")).as_path(), to)?;
         Ok(())
     }
 
@@ -293,6 +267,26 @@ impl<'a> Executor<'a> {
             _ => bail!("the plan does not end with its report"),
         }
     }
+}
+
+/// Copies the outputs of `job` from under `from` to under `to`, the marker last (a copy
+/// cut short is not taken for a finished job); a file already holding the bytes is left.
+fn copy_outputs(job: &Job, from: &Path, to: &Path) -> Result<()> {
+    let mut outputs: Vec<&PathBuf> = job.outputs.iter().collect();
+    outputs.sort_by_key(|o| o.file_name() == Some(MARKER.as_ref()));
+    for o in outputs {
+        let (from_file, to_file) = (from.join(o), to.join(o));
+        let bytes = std::fs::read(&from_file)
+            .with_context(|| format!("reading {}", from_file.display()))?;
+        if std::fs::read(&to_file).is_ok_and(|b| b == bytes) {
+            continue;
+        }
+        if let Some(dir) = to_file.parent() {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        write_atomic(&to_file, &bytes)?;
+    }
+    Ok(())
 }
 
 /// The top-level fields in which two keys differ, named for a reader: `init` is the
