@@ -22,11 +22,14 @@
 //!
 //! Layout and packing: a row-major `b` (unit column stride) is read in place, so a layer's
 //! forward pass — `x·W` with `W` row-major `fan_in × fan_out` — never copies its weights;
-//! only the columns of a last, partial tile are copied into a zero-padded panel. A `b` with
-//! another stride (the transposed weights `Wᵀ` of a backward pass) is packed into panels of
-//! `NR` columns once per product. `a` is packed into `MR`-row panels (the rows interleaved,
-//! padded with zeros), once per product. Padding only adds outputs that are never stored, so
-//! it cannot change a stored one.
+//! only the columns of a last, partial tile are copied into a zero-padded panel. A transposed
+//! row-major `b` (the weights `Wᵀ` of a backward pass: unit row stride) is read in place too,
+//! by tiles whose vectors run down the rows of `dst` instead (`MT × NT`, `a` packed into
+//! `MT`-row panels, one value of each of the tile's `NT` columns of `b` broadcast per step):
+//! a column of `Wᵀ` is a contiguous row of `W`. Any other `b` is packed into panels of `NR`
+//! columns once per product. `a` is packed into row panels (the rows interleaved, padded with
+//! zeros), once per product. Padding only adds outputs that are never stored, so it cannot
+//! change a stored one.
 
 use std::cell::{Cell, RefCell};
 
@@ -76,11 +79,11 @@ impl<'a> Mat<'a> {
 pub enum Kernel {
     /// The portable tile loop for the baseline target (any CPU).
     Scalar,
-    /// x86-64 with AVX2 and FMA: tiles of 6 × 16.
+    /// x86-64 with AVX2 and FMA: tiles of 6 × 16 (16 × 6 for a transposed `b`).
     Avx2Fma,
-    /// x86-64 with AVX-512F: tiles of 6 × 32.
+    /// x86-64 with AVX-512F: tiles of 6 × 32 (32 × 6 for a transposed `b`).
     Avx512f,
-    /// aarch64 NEON: tiles of 6 × 16.
+    /// aarch64 NEON: tiles of 6 × 16 (16 × 6 for a transposed `b`).
     Neon,
 }
 
@@ -317,7 +320,7 @@ pub(crate) fn run_kernel(
                 ap: &mut Vec<f32>,
                 bp: &mut Vec<f32>,
             ) {
-                product::<6, 32>(dst, a, b, acc, ap, bp)
+                product::<6, 32, 32, 6, 128, 16>(dst, a, b, acc, ap, bp)
             }
             // SAFETY: `matmul` runs a kernel only when `is_available` (AVX-512F and FMA
             // detected on this CPU).
@@ -337,7 +340,7 @@ pub(crate) fn run_kernel(
                 ap: &mut Vec<f32>,
                 bp: &mut Vec<f32>,
             ) {
-                product::<6, 16>(dst, a, b, acc, ap, bp)
+                product::<6, 16, 16, 6, 64, 8>(dst, a, b, acc, ap, bp)
             }
             // SAFETY: as above, AVX2 and FMA detected.
             #[allow(unsafe_code)]
@@ -347,14 +350,25 @@ pub(crate) fn run_kernel(
         }
         // NEON and FMA are baseline on aarch64: the generic loop vectorises as it is.
         #[cfg(target_arch = "aarch64")]
-        Kernel::Neon => product::<6, 16>(dst, a, b, accumulate, apack, bpack),
-        _ => product::<4, 8>(dst, a, b, accumulate, apack, bpack),
+        Kernel::Neon => product::<6, 16, 16, 6, 32, 8>(dst, a, b, accumulate, apack, bpack),
+        _ => product::<4, 8, 8, 4, 16, 4>(dst, a, b, accumulate, apack, bpack),
     }
 }
 
-/// The product with tiles of `MR × NR` (see the module docs for the layout).
+/// The product: tiles of `MR × NR` (rows × columns of `dst`, the columns in vectors) where
+/// `b`'s rows can be read as vectors, and tiles of `MT × NT` (the rows in vectors) where `b` is
+/// a transposed row-major matrix (see the module docs for the layout). Fewer than `MR` rows
+/// (acting on one observation) take tiles of one row × `NV` columns, so no row is padded, and
+/// a last panel of at most `NH` columns takes tiles of `MR × NH`.
 #[inline(always)]
-fn product<const MR: usize, const NR: usize>(
+fn product<
+    const MR: usize,
+    const NR: usize,
+    const MT: usize,
+    const NT: usize,
+    const NV: usize,
+    const NH: usize,
+>(
     dst: &mut [f32],
     a: Mat,
     b: Mat,
@@ -362,6 +376,12 @@ fn product<const MR: usize, const NR: usize>(
     apack: &mut Vec<f32>,
     bpack: &mut Vec<f32>,
 ) {
+    if MR > 1 && a.rows < MR {
+        return product::<1, NV, MT, NT, NV, NH>(dst, a, b, accumulate, apack, bpack);
+    }
+    if MR > 1 && b.row_stride == 1 && b.col_stride != 1 {
+        return product_t::<MT, NT>(dst, a, b, accumulate, apack, bpack);
+    }
     let (m, k, n) = (a.rows, a.cols, b.cols);
     let full_panels = n / NR;
     // A row-major b is read in place (a forward pass never copies its weights); only a
@@ -383,14 +403,6 @@ fn product<const MR: usize, const NR: usize>(
                 let s = kk * b.row_stride + j0;
                 row[..w].copy_from_slice(&b.data[s..s + w]);
             }
-        } else if b.row_stride == 1 {
-            // a transposed row-major matrix: its columns are contiguous, read down them
-            for c in 0..w {
-                let s = (j0 + c) * b.col_stride;
-                for (row, &v) in panel.chunks_exact_mut(NR).zip(&b.data[s..s + k]) {
-                    row[c] = v;
-                }
-            }
         } else {
             for (kk, row) in panel.chunks_exact_mut(NR).enumerate() {
                 for (c, v) in row[..w].iter_mut().enumerate() {
@@ -399,31 +411,7 @@ fn product<const MR: usize, const NR: usize>(
             }
         }
     }
-    // a in panels of MR rows: apack[block][kk·MR + r] = a[block·MR + r][kk], zero-padded.
-    let blocks = m.div_ceil(MR);
-    let alen = blocks * k * MR;
-    apack.clear();
-    apack.resize(alen + 16, 0.0);
-    let align = apack.as_ptr().align_offset(64).min(16);
-    let apack = &mut apack[align..align + alen];
-    for (blk, panel) in apack.chunks_exact_mut(k * MR).enumerate() {
-        let i0 = blk * MR;
-        let h = MR.min(m - i0);
-        if a.row_stride == 1 {
-            // a transposed row-major matrix: a column of `a` is contiguous
-            for (kk, col) in panel.chunks_exact_mut(MR).enumerate() {
-                let s = kk * a.col_stride + i0;
-                col[..h].copy_from_slice(&a.data[s..s + h]);
-            }
-        } else {
-            for r in 0..h {
-                let s = (i0 + r) * a.row_stride;
-                for (kk, col) in panel.chunks_exact_mut(MR).enumerate() {
-                    col[r] = a.data[s + kk * a.col_stride];
-                }
-            }
-        }
-    }
+    let apack = pack_rows::<MR>(a, apack);
     // Column blocks of b small enough to stay in L2 (≈ 256 KB) while every row tile passes
     // over them; within one, row tile outer: its packed a (k × MR) stays in L1 while the
     // panels of the block stream by. (The order of tiles never changes a bit.)
@@ -441,6 +429,23 @@ fn product<const MR: usize, const NR: usize>(
                     let at = (p - packed_from) * k * NR;
                     (&bpack[at..at + k * NR], NR, 0)
                 };
+                if w <= NH {
+                    // a narrow last panel (a head of 55 actions): half-width tiles over the
+                    // same packed panel, so fewer padded columns are computed
+                    let mut acc = [[0f32; NH]; MR];
+                    if accumulate {
+                        for (r, row) in acc[..h].iter_mut().enumerate() {
+                            let s = (i0 + r) * n + j0;
+                            row[..w].copy_from_slice(&dst[s..s + w]);
+                        }
+                    }
+                    tile::<MR, NH>(ablock, bdata, bstride, boff, &mut acc);
+                    for (r, row) in acc[..h].iter().enumerate() {
+                        let s = (i0 + r) * n + j0;
+                        dst[s..s + w].copy_from_slice(&row[..w]);
+                    }
+                    continue;
+                }
                 let mut acc = [[0f32; NR]; MR];
                 // (fixed-size copies for whole tiles: a copy of a run-time length is a call)
                 let whole = h == MR && w == NR;
@@ -466,6 +471,133 @@ fn product<const MR: usize, const NR: usize>(
             }
         }
     }
+}
+
+/// `a` in panels of `R` rows, `panel[kk·R + r] = a[block·R + r][kk]`, zero-padded to whole
+/// panels, in `buf` from a 64-byte boundary; returns the panels.
+#[inline(always)]
+fn pack_rows<'p, const R: usize>(a: Mat, buf: &'p mut Vec<f32>) -> &'p [f32] {
+    let (m, k) = (a.rows, a.cols);
+    let len = m.div_ceil(R) * k * R;
+    buf.clear();
+    buf.resize(len + 16, 0.0);
+    let align = buf.as_ptr().align_offset(64).min(16);
+    let panels = &mut buf[align..align + len];
+    for (blk, panel) in panels.chunks_exact_mut(k * R).enumerate() {
+        let i0 = blk * R;
+        let h = R.min(m - i0);
+        if a.row_stride == 1 {
+            // a transposed row-major matrix: a column of `a` is contiguous
+            for (kk, col) in panel.chunks_exact_mut(R).enumerate() {
+                let s = kk * a.col_stride + i0;
+                col[..h].copy_from_slice(&a.data[s..s + h]);
+            }
+        } else {
+            for r in 0..h {
+                let s = (i0 + r) * a.row_stride;
+                for (kk, col) in panel.chunks_exact_mut(R).enumerate() {
+                    col[r] = a.data[s + kk * a.col_stride];
+                }
+            }
+        }
+    }
+    panels
+}
+
+/// The product for a transposed row-major `b` (the weights `Wᵀ` of a backward pass): column
+/// j of `b` is row j of `W`, contiguous. Tiles of `MT` rows × `NT` columns of `dst`, the rows
+/// in vectors: `a` is packed into `MT`-row panels, and each of the tile's `NT` columns of `b`
+/// is read in place, one value at a time, down its contiguous row of `W` — `b` is never
+/// copied (only the columns of a last, partial tile, into a zero-padded block). Each output
+/// is still the one FMA chain over k in order.
+#[inline(always)]
+fn product_t<const MT: usize, const NT: usize>(
+    dst: &mut [f32],
+    a: Mat,
+    b: Mat,
+    accumulate: bool,
+    apack: &mut Vec<f32>,
+    bpad: &mut Vec<f32>,
+) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let ldw = b.col_stride;
+    let apack = pack_rows::<MT>(a, apack);
+    let full = n / NT;
+    bpad.clear();
+    if n % NT != 0 {
+        bpad.resize(NT * k, 0.0);
+        for (c, row) in (full * NT..n).zip(bpad.chunks_exact_mut(k)) {
+            row.copy_from_slice(&b.data[c * ldw..c * ldw + k]);
+        }
+    }
+    for (blk, ablock) in apack.chunks_exact(k * MT).enumerate() {
+        let i0 = blk * MT;
+        let h = MT.min(m - i0);
+        for g in 0..n.div_ceil(NT) {
+            let j0 = g * NT;
+            let w = NT.min(n - j0);
+            let (cols, stride): (&[f32], usize) = if g < full {
+                (&b.data[j0 * ldw..], ldw)
+            } else {
+                (&bpad[..], k)
+            };
+            // acc[c][r] is dst[i0 + r][j0 + c]
+            let mut acc = [[0f32; MT]; NT];
+            if accumulate {
+                for (c, col) in acc[..w].iter_mut().enumerate() {
+                    for (r, v) in col[..h].iter_mut().enumerate() {
+                        *v = dst[(i0 + r) * n + j0 + c];
+                    }
+                }
+            }
+            tile_t::<MT, NT>(ablock, cols, stride, &mut acc);
+            for r in 0..h {
+                let row = &mut dst[(i0 + r) * n + j0..][..w];
+                for (c, v) in row.iter_mut().enumerate() {
+                    *v = acc[c][r];
+                }
+            }
+        }
+    }
+}
+
+/// `acc[c][r] = fma(a[r][kk], col_c[kk], acc[c][r])` for kk = 0, 1, …, k − 1 in order, with
+/// `a` an `MT`-row panel (`k × MT`, rows interleaved) and column c of the tile at
+/// `cols[c·stride ..][..k]`. Each column of `acc` lives in `MT / width` vector registers, and
+/// each step broadcasts one value of each column.
+#[inline(always)]
+#[allow(unsafe_code)]
+fn tile_t<const MT: usize, const NT: usize>(
+    a: &[f32],
+    cols: &[f32],
+    stride: usize,
+    acc: &mut [[f32; MT]; NT],
+) {
+    let k = a.len() / MT;
+    if k == 0 {
+        return;
+    }
+    // Every value read is inside its slice (checked once here, not in the loop).
+    assert!(
+        a.len() == k * MT && (NT - 1) * stride + k <= cols.len(),
+        "panel in bounds"
+    );
+    let mut t = *acc;
+    let (ap, cp) = (a.as_ptr(), cols.as_ptr());
+    for kk in 0..k {
+        // SAFETY: row kk < k of the panel is `a[kk·MT..][..MT]`, and `cols[c·stride + kk]`
+        // with c < NT, kk < k is in bounds (the assert above); the read of the row is
+        // unaligned-tolerant.
+        let ak = unsafe { ap.add(kk * MT).cast::<[f32; MT]>().read_unaligned() };
+        for (c, col) in t.iter_mut().enumerate() {
+            // SAFETY: as above.
+            let x = unsafe { *cp.add(c * stride + kk) };
+            for r in 0..MT {
+                col[r] = ak[r].mul_add(x, col[r]);
+            }
+        }
+    }
+    *acc = t;
 }
 
 /// The values of b one column block may hold (256 KB: half of a small L2).
@@ -563,6 +695,41 @@ mod tests {
         }
     }
 
+    /// Checks every kernel the CPU has against the definition on one shape and layout.
+    fn check(
+        (m, k, n): (usize, usize, usize),
+        (ta, tb, accumulate): (bool, bool, bool),
+        rng: &mut Pcg64,
+    ) {
+        let adata = random(m * k, rng);
+        let bdata = random(k * n, rng);
+        let a = if ta {
+            Mat::rows(&adata, k, m).t()
+        } else {
+            Mat::rows(&adata, m, k)
+        };
+        let b = if tb {
+            Mat::rows(&bdata, n, k).t()
+        } else {
+            Mat::rows(&bdata, k, n)
+        };
+        let start = random(m * n, rng);
+        let mut want = start.clone();
+        reference(&mut want, a, b, accumulate);
+        for kernel in Kernel::available() {
+            let mut got = start.clone();
+            with_kernel(kernel, || matmul(&mut got, a, b, accumulate));
+            let same = got
+                .iter()
+                .zip(&want)
+                .all(|(x, y)| x.to_bits() == y.to_bits());
+            assert!(
+                same,
+                "{kernel}: m {m} k {k} n {n}, aᵀ {ta}, bᵀ {tb}, accumulate {accumulate}"
+            );
+        }
+    }
+
     /// Every kernel the CPU has gives the bits of the definition, on odd shapes from 1 to
     /// 1,000, with and without transposed operands and accumulation.
     #[test]
@@ -571,8 +738,7 @@ mod tests {
         let dims = [
             1usize, 2, 3, 5, 7, 15, 17, 31, 33, 63, 65, 97, 255, 257, 1000,
         ];
-        let kernels = Kernel::available();
-        assert!(kernels.contains(&Kernel::Scalar));
+        assert!(Kernel::available().contains(&Kernel::Scalar));
         let mut cases = 0;
         for case in 0..120 {
             let pick = |rng: &mut Pcg64| dims[rng.random_range(0..dims.len())];
@@ -581,37 +747,28 @@ mod tests {
             if m * k * n > 12_000_000 {
                 continue;
             }
-            let (ta, tb, accumulate) = (case % 2 == 1, case % 3 == 1, case % 5 < 2);
-            let adata = random(m * k, &mut rng);
-            let bdata = random(k * n, &mut rng);
-            let a = if ta {
-                Mat::rows(&adata, k, m).t()
-            } else {
-                Mat::rows(&adata, m, k)
-            };
-            let b = if tb {
-                Mat::rows(&bdata, n, k).t()
-            } else {
-                Mat::rows(&bdata, k, n)
-            };
-            let start = random(m * n, &mut rng);
-            let mut want = start.clone();
-            reference(&mut want, a, b, accumulate);
-            for &kernel in &kernels {
-                let mut got = start.clone();
-                with_kernel(kernel, || matmul(&mut got, a, b, accumulate));
-                let same = got
-                    .iter()
-                    .zip(&want)
-                    .all(|(x, y)| x.to_bits() == y.to_bits());
-                assert!(
-                    same,
-                    "{kernel}: m {m} k {k} n {n}, aᵀ {ta}, bᵀ {tb}, accumulate {accumulate}"
-                );
-            }
+            let layout = (case % 2 == 1, case % 3 == 1, case % 5 < 2);
+            check((m, k, n), layout, &mut rng);
             cases += 1;
         }
         assert!(cases >= 60, "only {cases} shapes ran");
+    }
+
+    /// Every tile path — fewer rows than a tile (one observation), a partial last tile of
+    /// rows or columns, the transposed-`b` tiles — on every layout, against the definition.
+    #[test]
+    fn every_tile_edge_gives_the_bits_of_the_fma_chain() {
+        let mut rng = Pcg64::seed_from_u64(11);
+        for m in [1usize, 2, 5, 6, 7, 15, 16, 17, 31, 32, 33] {
+            for n in [1usize, 5, 6, 7, 16, 17, 33, 64, 65, 129] {
+                for k in [1usize, 5, 13] {
+                    for layout in 0..8 {
+                        let layout = (layout & 1 == 1, layout & 2 == 2, layout & 4 == 4);
+                        check((m, k, n), layout, &mut rng);
+                    }
+                }
+            }
+        }
     }
 
     /// The FMA chain is a product: close to an f64 sum, and k = 0 gives 0 (or leaves dst).
