@@ -7,7 +7,7 @@ For every (test task, seed) cell both algorithms have (evaluation `main/…`, ac
 label says), d = A − B. The naive interval treats the T·S cells as independent (a t-interval
 with T·S − 1 degrees of freedom, what the report used before); the crossed ones are the report's
 two-way random-effects rules (d = μ + a_t + b_s + e): `quadrature`, the default,
-√(t²_{T−1}·A + t²_{S−1}·B) with A = max(MS_T − MS_E, 0)/(T·S) and B = MS_S/(T·S) when S ≤ T
+√(t²_{T−1}·A + t²_{S−1}·B) with A = max(MS_T − MS_E, 0)/(T·S) and B = max(MS_S, MS_E)/(T·S) when S ≤ T
 (mirrored otherwise), and `satterthwaite`, t_ν·√V with V = (max(MS_T, MS_E) + max(MS_S, MS_E)
 − MS_E)/(T·S) and Satterthwaite's ν. Standard library only: t quantiles by bisection on the
 regularised incomplete beta function.
@@ -96,9 +96,9 @@ def main():
     nu = (sum(c * m for c, m, _ in terms) ** 2) / sum(m * m / df for _, m, df in terms)
     satt = t_quantile(0.975, nu) * math.sqrt(V)
     if S <= T:
-        A, B = max(MS_T - MS_E, 0) / n, MS_S / n
+        A, B = max(MS_T - MS_E, 0) / n, max(MS_S, MS_E) / n
     else:
-        A, B = MS_T / n, max(MS_S - MS_E, 0) / n
+        A, B = max(MS_T, MS_E) / n, max(MS_S - MS_E, 0) / n
     quad = math.sqrt(t_quantile(0.975, T - 1) ** 2 * A + t_quantile(0.975, S - 1) ** 2 * B)
     print(f"{a} − {b} ({metric}, epoch {epoch}), {T} tasks × {S} seeds: μ̂ = {mean:+.3f}; "
           f"naive ± {naive:.3f} (df {n - 1}); crossed ± {quad:.3f} (quadrature); "

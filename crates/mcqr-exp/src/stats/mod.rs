@@ -20,23 +20,26 @@
 //!
 //! ```text
 //! A = max(MS_T − MS_E, 0)/(T·S)   (σ̂²_task/T, on T − 1 degrees of freedom)
-//! B = MS_S/(T·S)                  (the seed means' variance / S = σ̂²_seed/S + σ̂²_res/(T·S),
-//!                                  on S − 1 degrees of freedom, never truncated)
+//! B = max(MS_S, MS_E)/(T·S)       (the seed means' variance / S = σ̂²_seed/S + σ̂²_res/(T·S),
+//!                                  on S − 1 degrees of freedom, never below the residual's)
 //! x̄ ± √(t²_{T−1, 0.975}·A + t²_{S−1, 0.975}·B)
 //! ```
 //!
 //! ([`Rule::Quadrature`], mirrored when S > T). Each part gets the t quantile of its own
 //! degrees of freedom, so a factor measured on few levels (two or three seeds) keeps its
 //! wide quantile whatever its mean square happens to be, and the factor with fewer levels
-//! carries the residual, so the part on few degrees of freedom is never truncated. The ν
+//! carries the residual, so the part on few degrees of freedom is never truncated: it is at
+//! least the residual's share MS_E/(T·S), as in Satterthwaite's max(MS_S, MS_E) below, so two
+//! seeds whose mean differences happen to coincide (epochs to a threshold are whole numbers)
+//! cannot make the interval a point. The ν
 //! a report prints is the effective one, t_ν·√(A + B) = the half-width.
 //!
 //! [`Rule::Satterthwaite`] is the textbook alternative, V = (max(MS_T, MS_E) +
 //! max(MS_S, MS_E) − MS_E)/(T·S) and t_ν·√V with ν by Satterthwaite over the mean squares
 //! V combines (a component truncated at zero cancels against MS_E). It is kept as a named
 //! option of `mcqr-cli report --interval`: with two seeds it under-covers (in this
-//! module's coverage test, 2,000 replicates in each of 48 settings: 0.879 at worst, against
-//! 0.943 at worst and 0.959 on average for the default), because when MS_S falls below MS_E by chance the seed term leaves V and ν
+//! module's coverage test, 2,000 replicates in each of 48 settings: 0.878 at worst, against
+//! 0.944 at worst and 0.974 on average for the default), because when MS_S falls below MS_E by chance the seed term leaves V and ν
 //! jumps to T − 1, while x̄'s seed error is independent of how close the seed means are.
 //!
 //! With one seed (S = 1) the rule is the one-way interval over the tasks (V = s²/T,
@@ -137,7 +140,8 @@ impl Factor {
 #[serde(rename_all = "kebab-case")]
 pub enum Rule {
     /// The default: V = A + B with A the task part and B the seed part, the factor with
-    /// fewer levels carrying the residual through its means' variance (never truncated),
+    /// fewer levels carrying the residual through its means' variance (never below the
+    /// residual's share MS_E/(T·S)),
     /// and half-width √(t²_{T−1}·A + t²_{S−1}·B): each part gets the quantile of its own
     /// degrees of freedom.
     #[default]
@@ -168,7 +172,7 @@ impl Rule {
     pub fn words(self) -> &'static str {
         match self {
             Rule::Quadrature => {
-                "crossed two-way random-effects interval, each factor's part with the t quantile of its own degrees of freedom: x̄ ± √(t²_{T−1}·σ̂²_task/T + t²_{S−1}·MS_S/(T·S)), the seeds' part (their means' variance, which holds the residual) never truncated (mirrored when there are more seeds than tasks)"
+                "crossed two-way random-effects interval, each factor's part with the t quantile of its own degrees of freedom: x̄ ± √(t²_{T−1}·σ̂²_task/T + t²_{S−1}·max(MS_S, MS_E)/(T·S)), the seeds' part (their means' variance, which holds the residual) never below the residual's share (mirrored when there are more seeds than tasks)"
             }
             Rule::Satterthwaite => {
                 "crossed two-way random-effects interval with Satterthwaite's ν: x̄ ± t_ν·√V, V = (max(MS_T, MS_E) + max(MS_S, MS_E) − MS_E)/(T·S)"
@@ -394,11 +398,12 @@ impl Summary {
         match out.rule {
             Rule::Quadrature => {
                 // The factor with fewer levels carries the residual through its means'
-                // variance (never truncated); the other factor's component is truncated.
+                // variance, never below the residual's share; the other factor's component is
+                // truncated at zero.
                 let (a, b) = if s <= t {
-                    ((ms_t - ms_e).max(0.0) / nf, ms_s / nf)
+                    ((ms_t - ms_e).max(0.0) / nf, ms_s.max(ms_e) / nf)
                 } else {
-                    (ms_t / nf, (ms_s - ms_e).max(0.0) / nf)
+                    (ms_t.max(ms_e) / nf, (ms_s - ms_e).max(0.0) / nf)
                 };
                 out.parts = (a, b);
                 out.var = a + b;
@@ -454,7 +459,7 @@ impl Summary {
     }
 
     /// The two parts of V, (tasks, seeds): under [`Rule::Quadrature`] the task part
-    /// σ̂²_task/T and the seed part MS_S/(T·S) = σ̂²_seed/S + σ̂²_res/(T·S) when there are no
+    /// σ̂²_task/T and the seed part max(MS_S, MS_E)/(T·S) (σ̂²_seed/S + σ̂²_res/(T·S)) when there are no
     /// more seeds than tasks (the mirror otherwise); under [`Rule::Satterthwaite`]
     /// σ̂²_task/T and σ̂²_seed/S + σ̂²_res/(T·S). The one-way designs put all of V on their
     /// factor.

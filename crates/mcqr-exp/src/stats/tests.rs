@@ -56,9 +56,10 @@ fn two_way_hand_case_quadrature() {
 }
 
 #[test]
-fn a_seed_mean_square_below_the_residual_keeps_its_part() {
+fn a_seed_mean_square_below_the_residual_keeps_the_residuals_share() {
     // No seed effect (columns identical in mean), tasks and noise: MS_S < MS_E. The
-    // seed part stays MS_S/(T·S) with t_{S−1}; only the task part is truncated.
+    // seed part is the residual's share MS_E/(T·S), with t_{S−1}; only the task part is
+    // truncated.
     let e = [[0.5, -0.5], [-0.3, 0.3], [0.2, -0.2], [0.1, -0.1]];
     let cells = grid(4, 2, |i, j| 10.0 * i as f64 + e[i][j]);
     let s = Summary::of_units(&cells);
@@ -66,9 +67,30 @@ fn a_seed_mean_square_below_the_residual_keeps_its_part() {
     assert!(c.ms_seed < c.ms_residual);
     let (a, b) = s.terms();
     assert!((a - (c.ms_task - c.ms_residual) / 8.0).abs() < 1e-12);
-    assert!((b - c.ms_seed / 8.0).abs() < 1e-12);
+    assert!((b - c.ms_residual / 8.0).abs() < 1e-12);
     let (q3, q1) = (t_quantile(0.975, 3.0), t_quantile(0.975, 1.0));
     assert!((s.ci95 - (q3 * q3 * a + q1 * q1 * b).sqrt()).abs() < 1e-12);
+}
+
+#[test]
+fn seeds_whose_means_coincide_leave_an_interval_not_a_point() {
+    // Whole numbers (epochs to a threshold): both seeds' mean difference is exactly −1/6,
+    // the task means tie with the noise (MS_T < MS_E), yet the cells differ. The interval
+    // keeps the residual's share and excludes nothing it should not.
+    let x = [
+        [0.0, -1.0],
+        [-1.0, 0.0],
+        [0.0, 0.0],
+        [0.0, 0.0],
+        [0.0, 0.0],
+        [0.0, 0.0],
+    ];
+    let s = Summary::of_units(&grid(6, 2, |i, j| x[i][j]));
+    let c = s.components;
+    assert_eq!(c.ms_seed, 0.0);
+    assert!(c.ms_task < c.ms_residual && c.ms_residual > 0.0);
+    assert!(s.var > 0.0 && s.df.is_finite(), "{s:?}");
+    assert!(s.mean - s.ci95 < 0.0 && s.mean + s.ci95 > 0.0, "{s:?}");
 }
 
 #[test]
