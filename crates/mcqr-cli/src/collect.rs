@@ -125,7 +125,7 @@ fn settings_of(args: &CollectArgs) -> Result<CollectSettings> {
     };
     s.collection_penalty = args.collection_penalty;
     if let Some(j) = args.jobs {
-        s.jobs = j as usize;
+        s.threads = j as usize;
     }
     Ok(s)
 }
@@ -138,7 +138,7 @@ pub fn run(args: CollectArgs) -> Result<()> {
     mcqr_exp::collect::memory_limit()?;
     let out = &args.out;
     if args.dry_run {
-        let mut text = plan_text(&plan, out, settings.jobs);
+        let mut text = plan_text(&plan, out, settings.threads);
         let existing = existing_collection(out);
         if !existing.is_empty() && !args.force {
             text.push_str(&format!(
@@ -150,7 +150,7 @@ pub fn run(args: CollectArgs) -> Result<()> {
         // A closed pipe (`| head`) ends the listing quietly.
         let _ = std::io::stdout().lock().write_all(text.as_bytes());
         // A plan a real run would refuse is a failed dry run.
-        return mcqr_exp::collect::check_memory(&plan, settings.jobs);
+        return mcqr_exp::collect::check_memory(&plan, settings.threads);
     }
     let bars = Bars::new("collect");
     let existing = if args.resume {
@@ -160,7 +160,7 @@ pub fn run(args: CollectArgs) -> Result<()> {
     } else {
         Existing::Refuse
     };
-    let summary = collect(&plan, out, settings.jobs, existing, &bars)?;
+    let summary = collect(&plan, out, settings.threads, existing, &bars)?;
     bars.finish();
     outln!(
         "collected {} train + {} test datasets ({} of them now, {} transitions, behaviour {}) into {} in {:.1} s",

@@ -227,7 +227,7 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
         allow_unfinished: args.allow_unfinished,
         extra_risks: Vec::new(),
         extra_risks_epoch: 0,
-        jobs: args.jobs.unwrap_or_else(default_jobs),
+        threads: args.jobs.unwrap_or_else(default_jobs),
         record: args.record,
         record_episodes: args.record_episodes,
     })
@@ -267,7 +267,7 @@ fn check_memory(cfg: &EvalConfig, env: &uav_env::EnvConfig) -> Result<()> {
             agents,
             batch: learner.batch_size,
             extra_copies: 0,
-            learners: cfg.jobs,
+            learners: cfg.threads,
             shared_copies,
         },
     )

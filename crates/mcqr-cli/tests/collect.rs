@@ -3,7 +3,7 @@
 use std::path::Path;
 mod common;
 
-use common::{err, ok};
+use common::{cli, err, ok};
 
 use uav_env::{Behaviour, Dataset};
 
@@ -306,7 +306,20 @@ fn a_second_collect_into_a_locked_directory_is_refused() {
     assert!(e.contains("another collect is writing into it"), "{e}");
     assert!(!out.join("tasks.json").exists());
     drop(lock);
-    ok(&collect_args(out.to_str().unwrap(), &cfg, "1"));
+    // The lock is free once dropped, but a child that another test thread is starting
+    // holds a copy of every open descriptor between its fork and its exec; wait that out
+    // (bounded), then the collect must run.
+    let args = collect_args(out.to_str().unwrap(), &cfg, "1");
+    for _ in 0..100 {
+        let o = cli(&args);
+        if o.status.success() {
+            return;
+        }
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains("another collect is writing into it"), "{e}");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    panic!("the released lock was still held after 5 s");
 }
 
 /// Clear messages and bounded sizes. A seed out of u64's range names the range;

@@ -70,7 +70,7 @@ pub fn cvar_algos() -> [Algorithm; 4] {
 }
 
 /// The collection settings of a config (train and test tasks sampled from its seed).
-pub fn collect_settings(c: &ExperimentConfig, jobs: usize) -> Result<CollectSettings> {
+pub fn collect_settings(c: &ExperimentConfig, threads: usize) -> Result<CollectSettings> {
     let mut s = CollectSettings::new(c.behaviour()?);
     s.train_tasks = Some(c.data.train_tasks);
     s.test_tasks = Some(c.data.test_tasks);
@@ -88,7 +88,7 @@ pub fn collect_settings(c: &ExperimentConfig, jobs: usize) -> Result<CollectSett
             ..EnvConfig::paper()
         });
     }
-    s.jobs = jobs;
+    s.threads = threads;
     Ok(s)
 }
 
@@ -168,7 +168,7 @@ fn eval_cfg(
     algo: EvalAlgo,
     init: Init,
     epochs: usize,
-    jobs: usize,
+    threads: usize,
 ) -> Result<EvalConfig> {
     let mut e = EvalConfig::new(data.to_path_buf(), algo);
     e.init = init;
@@ -203,7 +203,7 @@ fn eval_cfg(
     if c.meta_test.curve_points.is_some() {
         e.eval_epochs = Some(c.eval_epochs());
     }
-    e.jobs = jobs;
+    e.threads = threads;
     Ok(e)
 }
 

@@ -118,7 +118,7 @@ pub struct CollectSettings {
     /// Risk penalty of the collection's rewards when not the env's (authors: 1100).
     pub collection_penalty: Option<f64>,
     /// Worker threads (the data do not depend on it).
-    pub jobs: usize,
+    pub threads: usize,
 }
 
 impl CollectSettings {
@@ -140,7 +140,7 @@ impl CollectSettings {
             tasks: TaskSource::Sampled,
             config: None,
             collection_penalty: None,
-            jobs: crate::parallel::default_jobs(),
+            threads: crate::parallel::default_jobs(),
         }
     }
 }

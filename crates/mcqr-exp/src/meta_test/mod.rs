@@ -163,7 +163,7 @@ pub struct EvalConfig {
     pub allow_unfinished: bool,
     /// Worker threads (does not change results; not recorded: 1 when read back).
     #[serde(skip, default = "one_thread")]
-    pub jobs: usize,
+    pub threads: usize,
     /// Rollout recording.
     pub record: Option<PathBuf>,
     /// Episodes to record.
@@ -200,7 +200,7 @@ impl EvalConfig {
             allow_unfinished: false,
             extra_risks: Vec::new(),
             extra_risks_epoch: 20,
-            jobs: default_jobs(),
+            threads: default_jobs(),
             record: None,
             record_episodes: 3,
         }

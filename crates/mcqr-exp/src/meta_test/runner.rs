@@ -220,7 +220,7 @@ pub fn with_finetune_target(
     Ok(learner)
 }
 
-/// The rows of the (task, seed) jobs of `seeds` on every task, on `cfg.jobs` threads,
+/// The rows of the (task, seed) jobs of `seeds` on every task, on `cfg.threads` threads,
 /// ordered by task, then seed (in `seeds` order), then epoch. Every job's numbers depend
 /// on its task, its seed and the seed's init only.
 /// The test tasks of an evaluation: loaded already (`[TestTask]`), or a verified collection
@@ -307,7 +307,7 @@ pub(crate) fn rows_of_seeds(
         .collect();
     let mut cost = EvalCost::default();
     let mut rows = Vec::new();
-    for (r, c) in parallel_try_map(&jobs, cfg.jobs, |_, &(k, i)| {
+    for (r, c) in parallel_try_map(&jobs, cfg.threads, |_, &(k, i)| {
         let s = seeds[i];
         let what = || format!("{} on {} seed {s}", cfg.algo.label(), tasks.name(k));
         let task = tasks.task(k).with_context(what)?;

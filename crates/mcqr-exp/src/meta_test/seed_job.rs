@@ -118,7 +118,7 @@ impl StageJob for EvalSeedJob {
         if let Init::Run(d) = &cfg.init {
             cfg.init = Init::Run(cx.at(d));
         }
-        cfg.jobs = self.threads.max(1);
+        cfg.threads = self.threads.max(1);
         let (env, tasks) = open_eval_tasks(&cfg)?;
         let bar = progress.bar(units(&cfg, tasks.len()) / cfg.seeds as u64, label);
         let (rows, cost) = evaluate_seed(&cfg, &env, &tasks, self.seed, bar.as_ref())?;

@@ -116,7 +116,7 @@ fn support_only_fine_tunes_see_only_the_support_rows() {
         support: 40,
         query: 30,
     };
-    s.jobs = 1;
+    s.threads = 1;
     let p = plan(&s).unwrap();
     collect(&p, dir.path(), 1, Existing::Refuse, &Quiet).unwrap();
     let mut cfg = EvalConfig::new(dir.path().to_path_buf(), EvalAlgo::Learned(Algorithm::ICqr));
