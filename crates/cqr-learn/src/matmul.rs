@@ -429,46 +429,62 @@ fn product<
                     let at = (p - packed_from) * k * NR;
                     (&bpack[at..at + k * NR], NR, 0)
                 };
+                let at = Tile { i0, j0, h, w, n };
                 if w <= NH {
                     // a narrow last panel (a head of 55 actions): half-width tiles over the
                     // same packed panel, so fewer padded columns are computed
-                    let mut acc = [[0f32; NH]; MR];
-                    if accumulate {
-                        for (r, row) in acc[..h].iter_mut().enumerate() {
-                            let s = (i0 + r) * n + j0;
-                            row[..w].copy_from_slice(&dst[s..s + w]);
-                        }
-                    }
-                    tile::<MR, NH>(ablock, bdata, bstride, boff, &mut acc);
-                    for (r, row) in acc[..h].iter().enumerate() {
-                        let s = (i0 + r) * n + j0;
-                        dst[s..s + w].copy_from_slice(&row[..w]);
-                    }
-                    continue;
-                }
-                let mut acc = [[0f32; NR]; MR];
-                // (fixed-size copies for whole tiles: a copy of a run-time length is a call)
-                let whole = h == MR && w == NR;
-                if accumulate {
-                    for (r, row) in acc[..h].iter_mut().enumerate() {
-                        let s = (i0 + r) * n + j0;
-                        if whole {
-                            row.copy_from_slice(&dst[s..s + NR]);
-                        } else {
-                            row[..w].copy_from_slice(&dst[s..s + w]);
-                        }
-                    }
-                }
-                tile::<MR, NR>(ablock, bdata, bstride, boff, &mut acc);
-                for (r, row) in acc[..h].iter().enumerate() {
-                    let s = (i0 + r) * n + j0;
-                    if whole {
-                        dst[s..s + NR].copy_from_slice(row);
-                    } else {
-                        dst[s..s + w].copy_from_slice(&row[..w]);
-                    }
+                    tile_into::<MR, NH>(ablock, bdata, bstride, boff, dst, at, accumulate);
+                } else {
+                    tile_into::<MR, NR>(ablock, bdata, bstride, boff, dst, at, accumulate);
                 }
             }
+        }
+    }
+}
+
+/// Where a tile's outputs go in a row-major `dst` with `n` columns: rows `i0 .. i0 + h`,
+/// columns `j0 .. j0 + w`.
+#[derive(Clone, Copy)]
+struct Tile {
+    i0: usize,
+    j0: usize,
+    h: usize,
+    w: usize,
+    n: usize,
+}
+
+/// One `MR × W` tile of [`tile`] from and into `dst` (its starting values when
+/// `accumulate`, else 0).
+#[inline(always)]
+fn tile_into<const MR: usize, const W: usize>(
+    ablock: &[f32],
+    bdata: &[f32],
+    bstride: usize,
+    boff: usize,
+    dst: &mut [f32],
+    Tile { i0, j0, h, w, n }: Tile,
+    accumulate: bool,
+) {
+    let mut acc = [[0f32; W]; MR];
+    // (fixed-size copies for whole tiles: a copy of a run-time length is a call)
+    let whole = h == MR && w == W;
+    if accumulate {
+        for (r, row) in acc[..h].iter_mut().enumerate() {
+            let s = (i0 + r) * n + j0;
+            if whole {
+                row.copy_from_slice(&dst[s..s + W]);
+            } else {
+                row[..w].copy_from_slice(&dst[s..s + w]);
+            }
+        }
+    }
+    tile::<MR, W>(ablock, bdata, bstride, boff, &mut acc);
+    for (r, row) in acc[..h].iter().enumerate() {
+        let s = (i0 + r) * n + j0;
+        if whole {
+            dst[s..s + W].copy_from_slice(row);
+        } else {
+            dst[s..s + w].copy_from_slice(&row[..w]);
         }
     }
 }
