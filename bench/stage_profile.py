@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The stage profile of a `mcqr-cli reproduce` directory (issue: paper-scale Table I).
+"""The stage profile of a `mcqr-cli reproduce` directory.
 
     python bench/stage_profile.py DIR [--peak-gflops 150] [--markdown]
 

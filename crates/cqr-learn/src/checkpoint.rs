@@ -262,44 +262,30 @@ impl Checkpoint {
     /// Checks the file holds `agents` networks of shape `expected`, naming the first field
     /// that differs.
     pub fn check_shape(&self, expected: &QNetConfig, agents: usize, path: &Path) -> Result<()> {
-        let h = &self.header;
-        let mismatch =
-            |field: &'static str, found: String, expected: String| Error::CheckpointMismatch {
+        let (h, n) = (&self.header, &self.header.net);
+        let fields = [
+            ("agents", h.agents, agents),
+            ("obs_dim", n.obs_dim, expected.obs_dim),
+            ("num_actions", n.num_actions, expected.num_actions),
+            ("quantiles", n.quantiles, expected.quantiles),
+        ];
+        let mismatch = |field: &'static str, found: String, expected: String| {
+            Err(Error::CheckpointMismatch {
                 path: path.to_path_buf(),
                 field,
                 found,
                 expected,
-            };
-        if h.agents != agents {
-            return Err(mismatch("agents", h.agents.to_string(), agents.to_string()));
+            })
+        };
+        if let Some((field, found, want)) = fields.into_iter().find(|(_, f, w)| f != w) {
+            return mismatch(field, found.to_string(), want.to_string());
         }
-        if h.net.obs_dim != expected.obs_dim {
-            return Err(mismatch(
-                "obs_dim",
-                h.net.obs_dim.to_string(),
-                expected.obs_dim.to_string(),
-            ));
-        }
-        if h.net.num_actions != expected.num_actions {
-            return Err(mismatch(
-                "num_actions",
-                h.net.num_actions.to_string(),
-                expected.num_actions.to_string(),
-            ));
-        }
-        if h.net.quantiles != expected.quantiles {
-            return Err(mismatch(
-                "quantiles",
-                h.net.quantiles.to_string(),
-                expected.quantiles.to_string(),
-            ));
-        }
-        if h.net.hidden != expected.hidden {
-            return Err(mismatch(
+        if n.hidden != expected.hidden {
+            return mismatch(
                 "hidden",
-                format!("{:?}", h.net.hidden),
+                format!("{:?}", n.hidden),
                 format!("{:?}", expected.hidden),
-            ));
+            );
         }
         Ok(())
     }

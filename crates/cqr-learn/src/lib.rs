@@ -61,8 +61,8 @@ pub use batch::{Batch, check_dataset, shuffled_batches};
 pub use checkpoint::{Checkpoint, CheckpointHeader, load_nets, save_nets};
 pub use error::{Error, Result};
 pub use loss::{
-    AgentQuantiles, LossConfig, LossConvention, LossKind, LossParts, LossValues, Mixer,
-    OfflineLoss, TauWeighting, TdLoss,
+    AgentQuantiles, LossConfig, LossConvention, LossKind, LossParts, LossSettings, LossValues,
+    Mixer, OfflineLoss, TauWeighting, TdLoss,
 };
 pub use maml::{
     MetaBudget, MetaConfig, MetaGradMode, MetaLearner, MultiTaskLearner, OuterLoss, RunOptions,

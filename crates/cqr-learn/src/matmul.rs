@@ -308,46 +308,34 @@ pub(crate) fn run_kernel(
     apack: &mut Vec<f32>,
     bpack: &mut Vec<f32>,
 ) {
+    // `$product` compiled with `#[target_feature(enable = $features)]`, and called.
+    #[cfg(target_arch = "x86_64")]
+    macro_rules! with_features {
+        ($features:literal, $product:expr) => {{
+            #[target_feature(enable = $features)]
+            fn featured(
+                dst: &mut [f32],
+                a: Mat,
+                b: Mat,
+                acc: bool,
+                ap: &mut Vec<f32>,
+                bp: &mut Vec<f32>,
+            ) {
+                $product(dst, a, b, acc, ap, bp)
+            }
+            // SAFETY: `matmul` runs a kernel only when `is_available`: the CPU has the
+            // features it is compiled for.
+            #[allow(unsafe_code)]
+            unsafe {
+                featured(dst, a, b, accumulate, apack, bpack)
+            }
+        }};
+    }
     match kernel {
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx512f => {
-            #[target_feature(enable = "avx512f,fma")]
-            fn avx512(
-                dst: &mut [f32],
-                a: Mat,
-                b: Mat,
-                acc: bool,
-                ap: &mut Vec<f32>,
-                bp: &mut Vec<f32>,
-            ) {
-                product::<6, 32, 32, 6, 128, 16>(dst, a, b, acc, ap, bp)
-            }
-            // SAFETY: `matmul` runs a kernel only when `is_available` (AVX-512F and FMA
-            // detected on this CPU).
-            #[allow(unsafe_code)]
-            unsafe {
-                avx512(dst, a, b, accumulate, apack, bpack)
-            }
-        }
+        Kernel::Avx512f => with_features!("avx512f,fma", product::<6, 32, 32, 6, 128, 16>),
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx2Fma => {
-            #[target_feature(enable = "avx2,fma")]
-            fn avx2(
-                dst: &mut [f32],
-                a: Mat,
-                b: Mat,
-                acc: bool,
-                ap: &mut Vec<f32>,
-                bp: &mut Vec<f32>,
-            ) {
-                product::<6, 16, 16, 6, 64, 8>(dst, a, b, acc, ap, bp)
-            }
-            // SAFETY: as above, AVX2 and FMA detected.
-            #[allow(unsafe_code)]
-            unsafe {
-                avx2(dst, a, b, accumulate, apack, bpack)
-            }
-        }
+        Kernel::Avx2Fma => with_features!("avx2,fma", product::<6, 16, 16, 6, 64, 8>),
         // NEON and FMA are baseline on aarch64: the generic loop vectorises as it is.
         #[cfg(target_arch = "aarch64")]
         Kernel::Neon => product::<6, 16, 16, 6, 32, 8>(dst, a, b, accumulate, apack, bpack),
@@ -643,48 +631,51 @@ fn tile<const MR: usize, const NR: usize>(
     );
     let mut t = *acc;
     let (mut ap, mut bp) = (a.as_ptr(), b[boff..].as_ptr());
+    // SAFETY (every `fma_row` below): `ap` walks the k rows of MR values of `a` and `bp` the
+    // k panel rows of NR values at stride `bstride` from `boff`, all in bounds (the assert
+    // above); the reads are unaligned-tolerant (`read_unaligned`), and the pointers are
+    // advanced with `wrapping_add`, one past the last row at most, never dereferenced there.
     // Four steps of k per trip (the same chain, in the same order: each step reads the
     // accumulators the previous one wrote), so the loop's own bookkeeping is amortised.
     for _ in 0..k / 4 {
         for _ in 0..4 {
-            // SAFETY: as below; these are rows kk < 4·⌊k/4⌋ ≤ k.
-            let (ak, bk) = unsafe {
-                (
-                    ap.cast::<[f32; MR]>().read_unaligned(),
-                    bp.cast::<[f32; NR]>().read_unaligned(),
-                )
-            };
-            for r in 0..MR {
-                let x = ak[r];
-                for c in 0..NR {
-                    t[r][c] = x.mul_add(bk[c], t[r][c]);
-                }
-            }
-            ap = ap.wrapping_add(MR);
-            bp = bp.wrapping_add(bstride);
+            unsafe { fma_row(&mut t, &mut ap, &mut bp, bstride) };
         }
     }
     for _ in 0..k % 4 {
-        // SAFETY: `ap` walks the k rows of MR values of `a` and `bp` the k panel rows of NR
-        // values at stride `bstride` from `boff`, all in bounds (the assert above); the
-        // reads are unaligned-tolerant (`read_unaligned`).
-        let (ak, bk) = unsafe {
-            (
-                ap.cast::<[f32; MR]>().read_unaligned(),
-                bp.cast::<[f32; NR]>().read_unaligned(),
-            )
-        };
-        for r in 0..MR {
-            let x = ak[r];
-            for c in 0..NR {
-                t[r][c] = x.mul_add(bk[c], t[r][c]);
-            }
-        }
-        // SAFETY: one past the last row at most (`wrapping_add`: never dereferenced there).
-        ap = ap.wrapping_add(MR);
-        bp = bp.wrapping_add(bstride);
+        unsafe { fma_row(&mut t, &mut ap, &mut bp, bstride) };
     }
     *acc = t;
+}
+
+/// One step kk of [`tile`]: `t[r][c] = fma(a[r][kk], b[kk][c], t[r][c])` from the row of `a`
+/// at `*ap` and the row of `b` at `*bp`, then both pointers to the next row.
+///
+/// # Safety
+/// `*ap` must point to `MR` readable values and `*bp` to `NR`.
+#[inline(always)]
+#[allow(unsafe_code)]
+unsafe fn fma_row<const MR: usize, const NR: usize>(
+    t: &mut [[f32; NR]; MR],
+    ap: &mut *const f32,
+    bp: &mut *const f32,
+    bstride: usize,
+) {
+    // SAFETY: the caller's contract; unaligned-tolerant reads.
+    let (ak, bk) = unsafe {
+        (
+            ap.cast::<[f32; MR]>().read_unaligned(),
+            bp.cast::<[f32; NR]>().read_unaligned(),
+        )
+    };
+    for r in 0..MR {
+        let x = ak[r];
+        for c in 0..NR {
+            t[r][c] = x.mul_add(bk[c], t[r][c]);
+        }
+    }
+    *ap = ap.wrapping_add(MR);
+    *bp = bp.wrapping_add(bstride);
 }
 
 #[cfg(test)]

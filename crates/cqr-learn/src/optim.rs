@@ -319,7 +319,7 @@ impl Optimiser {
             assert_eq!(tv.len(), n, "target and online parameters have one shape");
             (tv, (1.0 - tau) as f32, tau as f32)
         });
-        k.run(theta, grad, m, v, target);
+        adam_pass(&k, theta, grad, m, v, target);
     }
 
     /// Adam on one parameter, fused with the clipping scale `coef` and, when `target` is
@@ -461,20 +461,10 @@ struct AdamStep {
 }
 
 impl AdamStep {
-    /// The Adam pass over one parameter, with the SIMD width the CPU offers
-    /// ([`simd_dispatch`]): element-wise IEEE arithmetic, so every width gives the same bits;
-    /// the wider ones only make the divisions and square roots cheaper.
-    fn run(
-        &self,
-        theta: &mut [f32],
-        grad: &[f32],
-        m: &mut [f32],
-        v: &mut [f32],
-        target: Option<(&mut [f32], f32, f32)>,
-    ) {
-        adam_pass(self, theta, grad, m, v, target)
-    }
-
+    /// The Adam pass over one parameter at the baseline SIMD width; [`adam_pass`] runs it
+    /// with the width the CPU offers ([`simd_dispatch`]): element-wise IEEE arithmetic, so
+    /// every width gives the same bits, the wider ones only make the divisions and square
+    /// roots cheaper.
     #[inline(always)]
     fn run_any(
         &self,
@@ -486,14 +476,8 @@ impl AdamStep {
     ) {
         let n = theta.len();
         let (grad, m, v) = (&grad[..n], &mut m[..n], &mut v[..n]);
-        let Self {
-            b1,
-            b2,
-            step_size,
-            inv_bc2_sqrt,
-            eps,
-            coef,
-        } = *self;
+        let (b1, b2, eps, coef) = (self.b1, self.b2, self.eps, self.coef);
+        let (step_size, inv_bc2_sqrt) = (self.step_size, self.inv_bc2_sqrt);
         // Moments that have decayed to (almost) nothing are flushed to 0 before they become
         // subnormal: a dead ReLU unit's weights get exactly-zero gradients, their m shrinks
         // by β₁ every step into f32's subnormal range, and subnormal arithmetic is ~100×
@@ -762,7 +746,7 @@ mod tests {
                         (theta.clone(), m.clone(), v.clone(), target.clone());
                     let tgt = polyak.then_some((&mut tg[..], 0.995f32, 0.005f32));
                     if dispatch {
-                        k.run(&mut t, &grad, &mut m, &mut v, tgt);
+                        super::adam_pass(&k, &mut t, &grad, &mut m, &mut v, tgt);
                     } else {
                         k.run_any(&mut t, &grad, &mut m, &mut v, tgt);
                     }

@@ -97,28 +97,25 @@ impl LearnerConfig {
         self.net.validate()?;
         self.loss.validate(self.net.quantiles)?;
         self.optim.validate()?;
-        if self.loss.kind != self.algorithm.loss_kind() {
-            return Err(Error::config(
-                "loss.kind",
-                format!("{:?}", self.loss.kind),
-                format!(
-                    "{:?} (what `{}` uses)",
-                    self.algorithm.loss_kind(),
-                    self.algorithm
-                ),
-            ));
-        }
-        if self.loss.mixer != self.algorithm.mixer() {
-            return Err(Error::config(
-                "loss.mixer",
-                format!("{:?}", self.loss.mixer),
-                format!(
-                    "{:?} (what `{}` uses)",
-                    self.algorithm.mixer(),
-                    self.algorithm
-                ),
-            ));
-        }
+        let uses = |field: &'static str, value: String, used: String| {
+            if value == used {
+                Ok(())
+            } else {
+                let allowed = format!("{used} (what `{}` uses)", self.algorithm);
+                Err(Error::config(field, value, allowed))
+            }
+        };
+        let (kind, mixer) = (self.algorithm.loss_kind(), self.algorithm.mixer());
+        uses(
+            "loss.kind",
+            format!("{:?}", self.loss.kind),
+            format!("{kind:?}"),
+        )?;
+        uses(
+            "loss.mixer",
+            format!("{:?}", self.loss.mixer),
+            format!("{mixer:?}"),
+        )?;
         if !(self.target_tau > 0.0 && self.target_tau <= 1.0) {
             return Err(Error::config(
                 "target_tau",

@@ -181,9 +181,9 @@ fn reference(c: &Case, cfg: &LossConfig) -> (f64, f64, f64) {
     }
     let (w, alpha) = match (cfg.kind, cfg.convention) {
         (LossKind::Dqn | LossKind::QrDqn, _) => (1.0, 0.0),
-        (LossKind::Cql, _) => (1.0, cfg.alpha),
-        (LossKind::Cqr, LossConvention::Paper) => (1.0, cfg.alpha),
-        (LossKind::Cqr, _) => (0.5, cfg.alpha),
+        (LossKind::Cql, _) => (1.0, cfg.cql_weight),
+        (LossKind::Cqr, LossConvention::Paper) => (1.0, cfg.cql_weight),
+        (LossKind::Cqr, _) => (0.5, cfg.cql_weight),
     };
     let cons = match (alpha > 0.0, cfg.kind, cfg.convention) {
         (false, _, _) => 0.0,
@@ -287,7 +287,7 @@ fn dqn_and_cql_match_reference() {
                     for td_loss in [TdLoss::Squared, TdLoss::Huber] {
                         let c = Case::random(b, n, a, agents, 100 + s as u64 * 10 + agents as u64);
                         let mut cfg = LossConfig::new(kind, mixer);
-                        cfg.alpha = 0.7;
+                        cfg.cql_weight = 0.7;
                         cfg.td_loss = td_loss;
                         check(&c, &cfg);
                     }
@@ -465,7 +465,7 @@ fn config_rejects_bad_values_naming_the_field() {
     cfg.kappa = 0.0;
     assert!(cfg.init(8).unwrap_err().to_string().contains("kappa"));
     cfg.kappa = 1.0;
-    cfg.alpha = -1.0;
+    cfg.cql_weight = -1.0;
     assert!(cfg.init(8).unwrap_err().to_string().contains("alpha"));
 }
 
@@ -562,7 +562,7 @@ fn hand_case(kind: LossKind, convention: LossConvention, td_loss: TdLoss, alpha:
     let mut cfg = LossConfig::new(kind, Mixer::Independent);
     cfg.convention = convention;
     cfg.td_loss = td_loss;
-    cfg.alpha = alpha;
+    cfg.cql_weight = alpha;
     let n = if kind.is_distributional() { 2 } else { 1 };
     let loss = cfg.init(n).unwrap();
     // Z(o, ·): quantile 0 = (0, ln 3), quantile 1 = (1, 1 + ln 3) for N = 2; (0, ln 3) for N = 1.
@@ -643,7 +643,7 @@ fn paper_and_dabney_quantile_terms_differ_by_n_over_2_for_cqr() {
     for (n, seed) in [(3usize, 31u64), (8, 32)] {
         let c = Case::random(2, n, 3, 1, seed);
         let mut paper = LossConfig::new(LossKind::Cqr, Mixer::Independent);
-        paper.alpha = 0.0;
+        paper.cql_weight = 0.0;
         let mut dabney = paper.clone();
         dabney.convention = LossConvention::Dabney;
         let (p, _, _) = reference(&c, &paper);
@@ -697,7 +697,7 @@ fn loss_config_defaults_and_old_configs() {
     let cfg = LossConfig::new(LossKind::Cqr, Mixer::Vdn);
     assert_eq!(cfg.convention, LossConvention::Paper);
     assert_eq!(cfg.td_loss, TdLoss::Squared);
-    assert_eq!(cfg.alpha, 1.0);
+    assert_eq!(cfg.cql_weight, 1.0);
     assert_eq!(cfg.tau_weighting(), TauWeighting::Predicted);
     // A config written before the conventions existed reads as paper / squared.
     let mut v = serde_json::to_value(&cfg).unwrap();

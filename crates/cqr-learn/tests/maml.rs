@@ -405,7 +405,7 @@ fn meta_learns_the_known_best_initialisation() {
     let data = bandit_tasks();
     let mut cfg = MetaConfig::paper(Algorithm::MICql, 1, 1, 2);
     cfg.learner.net.hidden = vec![16];
-    cfg.learner.loss.alpha = 0.0; // plain regression on r: the known optimum is exact
+    cfg.learner.loss.cql_weight = 0.0; // plain regression on r: the known optimum is exact
     cfg.learner.optim.lr = 1e-2;
     // All tasks and all rows every epoch: the objective is deterministic, so Adam settles.
     cfg.learner.batch_size = 64;

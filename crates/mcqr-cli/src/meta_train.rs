@@ -123,7 +123,7 @@ impl LossArgs {
     /// Sets the loss fields of `cfg`.
     pub fn apply(&self, cfg: &mut cqr_learn::LossConfig) {
         cfg.convention = self.convention;
-        cfg.alpha = self.alpha;
+        cfg.cql_weight = self.alpha;
         cfg.td_loss = self.td_loss;
     }
 }

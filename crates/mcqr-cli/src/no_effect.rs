@@ -44,6 +44,16 @@ fn has_td_loss(m: &ArgMatches) -> bool {
     a.ends_with("dqn") || a.ends_with("cql")
 }
 
+/// The rule of an `eval` flag that only a fine-tune reads.
+const fn fine_tune_rule(flag: &'static str) -> Rule {
+    Rule {
+        cmd: "eval",
+        flag,
+        needs: "a learned --algo (the baselines are not fine-tuned)",
+        applies: |m| !is_baseline(m),
+    }
+}
+
 const RULES: &[Rule] = &[
     Rule {
         cmd: "collect",
@@ -105,30 +115,10 @@ const RULES: &[Rule] = &[
         needs: "a DQN or CQL --algo",
         applies: |m| !is_baseline(m) && has_td_loss(m),
     },
-    Rule {
-        cmd: "eval",
-        flag: "finetune_optimiser",
-        needs: "a learned --algo (the baselines are not fine-tuned)",
-        applies: |m| !is_baseline(m),
-    },
-    Rule {
-        cmd: "eval",
-        flag: "finetune_target",
-        needs: "a learned --algo (the baselines are not fine-tuned)",
-        applies: |m| !is_baseline(m),
-    },
-    Rule {
-        cmd: "eval",
-        flag: "finetune_rows",
-        needs: "a learned --algo (the baselines are not fine-tuned)",
-        applies: |m| !is_baseline(m),
-    },
-    Rule {
-        cmd: "eval",
-        flag: "max_rows",
-        needs: "a learned --algo (the baselines are not fine-tuned)",
-        applies: |m| !is_baseline(m),
-    },
+    fine_tune_rule("finetune_optimiser"),
+    fine_tune_rule("finetune_target"),
+    fine_tune_rule("finetune_rows"),
+    fine_tune_rule("max_rows"),
     Rule {
         cmd: "eval",
         flag: "policy",

@@ -134,7 +134,7 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
         c.data.behaviour = other_behaviour.into()
     });
     for a in [0.25, 4.0] {
-        push("alpha", &format!("{a}"), &|c| c.learner.alpha = a);
+        push("alpha", &format!("{a}"), &|c| c.learner.cql_weight = a);
     }
     let pen = if base.data.collection_penalty == Some(1100.0) {
         None

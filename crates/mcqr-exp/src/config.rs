@@ -13,7 +13,7 @@
 
 use anyhow::{Context, Result, bail};
 use cqr_learn::Risk;
-use cqr_learn::loss::{LossConvention, TdLoss};
+use cqr_learn::loss::{LossConvention, LossSettings, TdLoss};
 use cqr_learn::maml::{MetaBudget, MetaGradMode, OuterLoss};
 use serde::{Deserialize, Serialize};
 use uav_env::{Behaviour, Fading};
@@ -119,9 +119,9 @@ pub struct LearnerSettings {
     /// Quantile-loss convention: `paper` (the paper's equations), `dabney` or `authors`.
     #[serde(default)]
     pub convention: LossConvention,
-    /// Conservative weight α (paper 1).
-    #[serde(default = "one")]
-    pub alpha: f64,
+    /// Conservative weight α (paper 1); `alpha` in the file.
+    #[serde(default = "one", rename = "alpha")]
+    pub cql_weight: f64,
     /// TD loss of DQN and CQL: `squared` (paper, authors) or `huber` (d3rlpy, usual DQN).
     #[serde(default)]
     pub td_loss: TdLoss,
@@ -129,6 +129,17 @@ pub struct LearnerSettings {
 
 fn one() -> f64 {
     1.0
+}
+
+impl LearnerSettings {
+    /// Its loss settings.
+    pub fn loss(&self) -> LossSettings {
+        LossSettings {
+            convention: self.convention,
+            cql_weight: self.cql_weight,
+            td_loss: self.td_loss,
+        }
+    }
 }
 
 /// Meta-training (design §4.1).
@@ -229,10 +240,12 @@ const FACTORS: [(&str, SetFactor); 12] = [
     ("data.window", |c, f| c.data.window = f.window),
     ("data.fading", |c, f| c.data.fading = f.fading),
     ("learner.convention", |c, f| {
-        c.learner.convention = f.convention
+        c.learner.convention = f.loss.convention
     }),
-    ("learner.alpha", |c, f| c.learner.alpha = f.alpha),
-    ("learner.td_loss", |c, f| c.learner.td_loss = f.td_loss),
+    ("learner.alpha", |c, f| {
+        c.learner.cql_weight = f.loss.cql_weight
+    }),
+    ("learner.td_loss", |c, f| c.learner.td_loss = f.loss.td_loss),
     ("meta.budget", |c, f| c.meta.budget = f.budget),
     ("meta.outer_loss", |c, f| c.meta.outer_loss = f.outer_loss),
     ("meta_test.acting", |c, f| {
@@ -429,8 +442,12 @@ impl ExperimentConfig {
         for &w in &l.hidden {
             check_count("learner.hidden", w, 1, MAX_WIDTH)?;
         }
-        if !(l.alpha.is_finite() && l.alpha >= 0.0) {
-            return Err(range_err("learner.alpha", l.alpha, "a finite number ≥ 0"));
+        if !(l.cql_weight.is_finite() && l.cql_weight >= 0.0) {
+            return Err(range_err(
+                "learner.alpha",
+                l.cql_weight,
+                "a finite number ≥ 0",
+            ));
         }
         let m = &self.meta;
         check_count("meta.epochs", m.epochs, 1, MAX_EPOCHS)?;
@@ -556,7 +573,7 @@ mod tests {
         let c = ExperimentConfig::preset("quick").unwrap();
         assert_eq!(c.data.behaviour, "dqn");
         assert_eq!(c.learner.convention, LossConvention::Paper);
-        assert_eq!(c.learner.alpha, 1.0);
+        assert_eq!(c.learner.cql_weight, 1.0);
         assert_eq!(c.learner.td_loss, TdLoss::Squared);
         assert_eq!(c.meta.budget, MetaBudget::WholeSet);
         assert_eq!(c.meta_test.acting, "mean");

@@ -11,8 +11,6 @@
 //! `meta_test.finetune_target`, `meta_test.finetune_rows`), recorded in the run's config and,
 //! when not the default, in every evaluation's `metrics.json`.
 
-use std::fmt;
-
 use cqr_learn::{AdamScope, Algorithm, Mixer};
 use serde::{Deserialize, Serialize};
 
@@ -148,14 +146,17 @@ impl FinetuneRows {
 }
 
 /// The comma-separated names of `all`, for messages.
-fn names<T: Copy>(all: &[T], name: fn(T) -> &'static str) -> String {
+pub(crate) fn names<T: Copy>(all: &[T], name: fn(T) -> &'static str) -> String {
     all.iter().map(|&v| name(v)).collect::<Vec<_>>().join(", ")
 }
 
+/// `Display` and `FromStr` of config enums that have `ALL` and `name()`: the name, read
+/// back case-insensitively with `_` for `-`; an unknown one is an error that lists the
+/// allowed names.
 macro_rules! by_name {
     ($($t:ty: $what:literal),*) => {$(
-        impl fmt::Display for $t {
-            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
                 f.write_str(self.name())
             }
         }
@@ -168,13 +169,14 @@ macro_rules! by_name {
                     format!(
                         "unknown {} {s:?}: allowed {}",
                         $what,
-                        names(&<$t>::ALL, <$t>::name)
+                        $crate::finetune::names(&<$t>::ALL, <$t>::name)
                     )
                 })
             }
         }
     )*};
 }
+pub(crate) use by_name;
 by_name!(
     FinetuneOptimiser: "fine-tune optimiser",
     FinetuneTarget: "fine-tune target init",

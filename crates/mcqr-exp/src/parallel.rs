@@ -17,6 +17,19 @@ pub fn default_jobs() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
+/// `work` on `workers` scoped threads (on this thread for one), until each returns.
+fn run_workers(workers: usize, work: impl Fn() + Sync) {
+    if workers <= 1 {
+        work();
+    } else {
+        std::thread::scope(|s| {
+            for _ in 0..workers {
+                s.spawn(&work);
+            }
+        });
+    }
+}
+
 /// `f` over `items` on up to `jobs` threads; results in input order. On error, the first
 /// error (in time) is returned and no new item is started.
 pub fn parallel_try_map<T, R, F>(items: &[T], jobs: usize, f: F) -> Result<Vec<R>>
@@ -47,15 +60,7 @@ where
             }
         }
     };
-    if workers <= 1 {
-        work();
-    } else {
-        std::thread::scope(|s| {
-            for _ in 0..workers {
-                s.spawn(work);
-            }
-        });
-    }
+    run_workers(workers, work);
     if let Some(e) = first_error.into_inner().unwrap_or_else(|p| p.into_inner()) {
         return Err(e);
     }
@@ -153,15 +158,7 @@ where
         }
     };
     let workers = jobs.max(1).min(n.max(1));
-    if workers <= 1 {
-        work();
-    } else {
-        std::thread::scope(|s| {
-            for _ in 0..workers {
-                s.spawn(work);
-            }
-        });
-    }
+    run_workers(workers, work);
     match state.into_inner().unwrap_or_else(|p| p.into_inner()).error {
         Some(e) => Err(e),
         None => Ok(()),

@@ -28,7 +28,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use cqr_learn::loss::{LossConvention, LossKind, TdLoss};
+use cqr_learn::loss::LossSettings;
 use cqr_learn::maml::MetaConfig;
 use cqr_learn::{Algorithm, Risk};
 use serde::{Deserialize, Serialize};
@@ -108,27 +108,17 @@ pub struct MetaRun {
 }
 
 /// The loss settings of `algo` under `c`, with those its loss does not read at their
-/// defaults (DQN reads neither α nor the quantile convention, CQL not the convention, CQR
-/// not the TD loss of DQN/CQL), so that configurations differing only in a setting an
-/// algorithm ignores share its stages, and a run's recorded config says what it used.
-pub fn loss_settings(c: &ExperimentConfig, algo: Algorithm) -> (LossConvention, f64, TdLoss) {
-    let l = &c.learner;
-    match algo.loss_kind() {
-        LossKind::Dqn => (LossConvention::default(), 1.0, l.td_loss),
-        LossKind::Cql => (LossConvention::default(), l.alpha, l.td_loss),
-        LossKind::QrDqn => (l.convention, 1.0, TdLoss::default()),
-        LossKind::Cqr => (l.convention, l.alpha, TdLoss::default()),
-    }
+/// defaults ([`LossSettings::for_kind`]), so that configurations differing only in a setting
+/// an algorithm ignores share its stages, and a run's recorded config says what it used.
+pub fn loss_settings(c: &ExperimentConfig, algo: Algorithm) -> LossSettings {
+    c.learner.loss().for_kind(algo.loss_kind())
 }
 
 /// The meta-training settings of a run under a config.
 pub fn meta_config(c: &ExperimentConfig, env: &EnvConfig, r: &MetaRun) -> MetaConfig {
     let mut cfg = MetaConfig::paper(r.algo, env.uavs as usize, env.obs_dim(), env.num_actions());
     cfg.learner.net.hidden = c.learner.hidden.clone();
-    let (convention, alpha, td_loss) = loss_settings(c, r.algo);
-    cfg.learner.loss.convention = convention;
-    cfg.learner.loss.alpha = alpha;
-    cfg.learner.loss.td_loss = td_loss;
+    cfg.learner.loss.set_settings(loss_settings(c, r.algo));
     cfg.learner.seed =
         uav_env::splitmix64(c.seed ^ SEED_META_TRAIN ^ ((r.seed as u64) << 16) ^ r.tasks as u64);
     cfg.epochs = c.meta.epochs;
@@ -184,7 +174,7 @@ fn eval_cfg(
     match algo {
         EvalAlgo::Learned(a) => {
             e.risk = c.acting()?;
-            (e.convention, e.cql_alpha, e.td_loss) = loss_settings(c, a);
+            e.set_loss(loss_settings(c, a));
             let t = &c.meta_test;
             // Each setting as it applies to `a`, so that an evaluation it does not change
             // keeps the default's settings (and its stage): `per-minibatch-ctde` is one
@@ -255,6 +245,18 @@ impl Layout {
             Some(root) => root.join(format!("{variant}-{slug}-{}", short_key(cfg))),
         }
     }
+
+    /// The evaluation `name` (in the log) of `slug` in `variant` under `cfg`, in its
+    /// directory.
+    fn eval_job(&self, name: String, variant: &str, slug: &str, cfg: EvalConfig) -> EvalJob {
+        EvalJob {
+            name,
+            variant: variant.into(),
+            slug: slug.into(),
+            dir: self.eval_dir(variant, slug, &cfg),
+            cfg,
+        }
+    }
 }
 
 /// A short stable key of a value's JSON (64-bit FNV-1a, hex): names directories of
@@ -305,11 +307,12 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
             format!("tasks-{n}/{}", a.name())
         };
         if layout.keyed_runs {
+            let l = loss_settings(c, a);
             let key = short_key(&(
                 &c.data,
                 c.seed,
                 &c.learner.hidden,
-                loss_settings(c, a),
+                (l.convention, l.cql_weight, l.td_loss),
                 &c.meta,
                 n,
             ));
@@ -378,14 +381,24 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
             cfg.extra_risks = cvar.clone();
             cfg.extra_risks_epoch = c.meta_test.table_epoch;
         }
-        main.push(EvalJob {
-            name: format!("eval {}", algo.label()),
-            variant: "main".into(),
-            slug: algo.slug(),
-            dir: layout.eval_dir("main", &algo.slug(), &cfg),
-            cfg,
-        });
+        main.push(layout.eval_job(format!("eval {}", algo.label()), "main", &algo.slug(), cfg));
     }
+    // An evaluation of Fig. 2: `a` from `init` on `data` (its first `rows` rows of each
+    // task when set), evaluated after `fig2_epochs` only.
+    let fig2 = |data: &Path,
+                a: Algorithm,
+                init: Init,
+                rows: Option<usize>,
+                name: String,
+                variant: String|
+     -> Result<EvalJob> {
+        let mut cfg = eval_cfg(c, data, EvalAlgo::Learned(a), init, f.fig2_epochs, jobs)?;
+        if rows.is_some() {
+            cfg.max_rows = rows;
+        }
+        cfg.eval_epochs = Some(vec![f.fig2_epochs]);
+        Ok(layout.eval_job(name, &variant, a.name(), cfg))
+    };
     let fig2a_algos = [Algorithm::MCtdeCqr, Algorithm::CtdeCqr];
     let mut sizes = Vec::new();
     let mut counts = Vec::new();
@@ -393,71 +406,22 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
     if f.enabled {
         for &r in f.sizes.iter().filter(|&&r| r < c.full_rows()) {
             for &a in &fig2a_algos {
-                let mut cfg = eval_cfg(
-                    c,
-                    &data,
-                    EvalAlgo::Learned(a),
-                    init_of(a),
-                    f.fig2_epochs,
-                    jobs,
-                )?;
-                cfg.max_rows = Some(r);
-                cfg.eval_epochs = Some(vec![f.fig2_epochs]);
-                sizes.push((
-                    r,
-                    EvalJob {
-                        name: format!("eval {} on {r} rows", a.name().to_uppercase()),
-                        variant: format!("size-{r}"),
-                        slug: a.name().into(),
-                        dir: layout.eval_dir(&format!("size-{r}"), a.name(), &cfg),
-                        cfg,
-                    },
-                ));
+                let name = format!("eval {} on {r} rows", a.name().to_uppercase());
+                let job = fig2(&data, a, init_of(a), Some(r), name, format!("size-{r}"))?;
+                sizes.push((r, job));
             }
         }
         for &n in &fig2b_counts {
-            let mut cfg = eval_cfg(
-                c,
-                &data,
-                EvalAlgo::Learned(Algorithm::MCtdeCqr),
-                Init::Run(tasks_dir(n)),
-                f.fig2_epochs,
-                jobs,
-            )?;
-            cfg.eval_epochs = Some(vec![f.fig2_epochs]);
-            counts.push((
-                n,
-                EvalJob {
-                    name: format!("eval M-CTDE-CQR from {n} train tasks"),
-                    variant: format!("tasks-{n}"),
-                    slug: Algorithm::MCtdeCqr.name().into(),
-                    dir: layout.eval_dir(&format!("tasks-{n}"), Algorithm::MCtdeCqr.name(), &cfg),
-                    cfg,
-                },
-            ));
+            let (a, init) = (Algorithm::MCtdeCqr, Init::Run(tasks_dir(n)));
+            let name = format!("eval M-CTDE-CQR from {n} train tasks");
+            counts.push((n, fig2(&data, a, init, None, name, format!("tasks-{n}"))?));
         }
         for &l in &f.lambdas {
             let ldata = lambda_data_dir(&layout.lambda_data, l);
             for &a in &fig2a_algos {
-                let mut cfg = eval_cfg(
-                    c,
-                    &ldata,
-                    EvalAlgo::Learned(a),
-                    init_of(a),
-                    f.fig2_epochs,
-                    jobs,
-                )?;
-                cfg.eval_epochs = Some(vec![f.fig2_epochs]);
-                lambdas.push((
-                    l,
-                    EvalJob {
-                        name: format!("eval {} at λ = {l}", a.name().to_uppercase()),
-                        variant: format!("lambda-{l}"),
-                        slug: a.name().into(),
-                        dir: layout.eval_dir(&format!("lambda-{l}"), a.name(), &cfg),
-                        cfg,
-                    },
-                ));
+                let name = format!("eval {} at λ = {l}", a.name().to_uppercase());
+                let job = fig2(&ldata, a, init_of(a), None, name, format!("lambda-{l}"))?;
+                lambdas.push((l, job));
             }
         }
     }

@@ -31,9 +31,7 @@
 //! `config.toml` of a run) writes every factor out, so to change one factor of a profile,
 //! print the profile's config, edit that key and run it with `--config`.
 
-use std::fmt;
-
-use cqr_learn::loss::{LossConvention, TdLoss};
+use cqr_learn::loss::{LossConvention, LossSettings};
 use cqr_learn::maml::{MetaBudget, OuterLoss};
 use serde::{Deserialize, Serialize};
 use uav_env::Fading;
@@ -62,12 +60,8 @@ pub struct Factors {
     pub window: DataWindow,
     /// Fading of the env.
     pub fading: Fading,
-    /// Quantile-loss convention.
-    pub convention: LossConvention,
-    /// Conservative weight α.
-    pub alpha: f64,
-    /// TD loss of DQN / CQL.
-    pub td_loss: TdLoss,
+    /// The loss: quantile convention, conservative weight α and TD loss of DQN / CQL.
+    pub loss: LossSettings,
     /// Data of one meta-epoch.
     pub budget: MetaBudget,
     /// Where the meta-training's query loss is taken.
@@ -100,9 +94,7 @@ impl Profile {
             collection_penalty: None,
             window: DataWindow::Authors,
             fading: Fading::None,
-            convention: LossConvention::Paper,
-            alpha: 1.0,
-            td_loss: TdLoss::Squared,
+            loss: LossSettings::default(),
             budget: MetaBudget::WholeSet,
             outer_loss: OuterLoss::Adapted,
             acting: "mean",
@@ -114,7 +106,10 @@ impl Profile {
             Profile::Paper => paper,
             Profile::Authors => Factors {
                 collection_penalty: Some(1100.0),
-                convention: LossConvention::Authors,
+                loss: LossSettings {
+                    convention: LossConvention::Authors,
+                    ..paper.loss
+                },
                 outer_loss: OuterLoss::Initial,
                 finetune_optimiser: FinetuneOptimiser::PerMinibatchCtde,
                 finetune_target: FinetuneTarget::Independent,
@@ -125,19 +120,4 @@ impl Profile {
     }
 }
 
-impl fmt::Display for Profile {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Profile {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let key = s.trim().to_ascii_lowercase();
-        Profile::ALL
-            .into_iter()
-            .find(|p| p.name() == key)
-            .ok_or_else(|| format!("unknown profile {s:?}: allowed paper, authors"))
-    }
-}
+crate::finetune::by_name!(Profile: "profile");

@@ -128,13 +128,7 @@ pub(crate) fn collect_dataset(
         }
     }
     let cfg = PyEnvConfig::or_paper(config);
-    let behaviour: Behaviour = behaviour.parse().py()?;
-    if matches!(behaviour, Behaviour::Dqn { .. }) {
-        return Err(config_err(
-            "behaviour",
-            "the dqn behaviour is trained by the learner (mcqr-cli collect); allowed here: random, det, eps-det:ε",
-        ));
-    }
+    let behaviour = offline_behaviour(behaviour)?;
     let sizes = SplitSizes {
         support: support.0,
         query: query.0,
@@ -176,13 +170,7 @@ pub(crate) fn collect_collection<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let dir = path_of(out)?;
     let cfg = PyEnvConfig::or_paper(config);
-    let behaviour: Behaviour = behaviour.parse().py()?;
-    if matches!(behaviour, Behaviour::Dqn { .. }) {
-        return Err(config_err(
-            "behaviour",
-            "the dqn behaviour is trained by the learner (mcqr-cli collect); allowed here: random, det, eps-det:ε",
-        ));
-    }
+    let behaviour = offline_behaviour(behaviour)?;
     let penalty = match collection_penalty {
         Some(p) if !p.is_none() => {
             let v = crate::args::real("collection_penalty", p)?;
@@ -243,4 +231,16 @@ pub(crate) fn collect_collection<'py>(
         .py()?;
     let v = serde_json::to_value(&m).map_err(|e| config_err("manifest", e.to_string()))?;
     convert::to_py(py, &v)
+}
+
+/// The `behaviour` argument: a behaviour that needs no learner.
+fn offline_behaviour(behaviour: &str) -> PyResult<Behaviour> {
+    let behaviour: Behaviour = behaviour.parse().py()?;
+    if matches!(behaviour, Behaviour::Dqn { .. }) {
+        return Err(config_err(
+            "behaviour",
+            "the dqn behaviour is trained by the learner (mcqr-cli collect); allowed here: random, det, eps-det:ε",
+        ));
+    }
+    Ok(behaviour)
 }

@@ -3,7 +3,7 @@
 use crate::config::EnvConfig;
 use crate::env::{Env, check_actions};
 use crate::error::{Error, Result};
-use crate::kernel::{Dynamics, InfoSink, StateMut, TaskView, write_obs, write_state};
+use crate::kernel::{Dynamics, InfoSink, StateMut, TaskView, UavRecord, write_obs, write_state};
 use crate::rng::EnvRng;
 use crate::task::Task;
 
@@ -71,19 +71,11 @@ struct RowSink<'a> {
 
 impl InfoSink for RowSink<'_> {
     #[inline]
-    fn record(
-        &mut self,
-        uav: usize,
-        power_w: f64,
-        in_risk: bool,
-        penalty: bool,
-        served: Option<u32>,
-        _lost: bool,
-    ) {
-        self.power_w[uav] = power_w;
-        self.in_risk[uav] = in_risk as u8;
-        self.penalty[uav] = penalty as u8;
-        self.served[uav] = served.map_or(-1, |d| d as i32);
+    fn record(&mut self, uav: usize, r: UavRecord) {
+        self.power_w[uav] = r.power_w;
+        self.in_risk[uav] = r.in_risk as u8;
+        self.penalty[uav] = r.penalty as u8;
+        self.served[uav] = r.served.map_or(-1, |d| d as i32);
     }
     #[inline]
     fn aoi_mean(&mut self, mean: f64) {

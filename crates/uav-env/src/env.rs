@@ -4,7 +4,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::EnvConfig;
 use crate::error::{Error, Result};
-use crate::kernel::{Dynamics, InfoSink, StateMut, TaskView, in_risk, write_obs, write_state};
+use crate::kernel::{
+    Dynamics, InfoSink, StateMut, TaskView, UavRecord, in_risk, write_obs, write_state,
+};
 use crate::rng::EnvRng;
 use crate::task::Task;
 
@@ -92,20 +94,12 @@ pub struct Env {
 
 impl InfoSink for StepInfo {
     #[inline]
-    fn record(
-        &mut self,
-        uav: usize,
-        power_w: f64,
-        in_risk: bool,
-        penalty: bool,
-        served: Option<u32>,
-        lost: bool,
-    ) {
-        self.power_w[uav] = power_w;
-        self.in_risk[uav] = in_risk;
-        self.penalty[uav] = penalty;
-        self.served[uav] = served;
-        self.lost[uav] = lost;
+    fn record(&mut self, uav: usize, r: UavRecord) {
+        self.power_w[uav] = r.power_w;
+        self.in_risk[uav] = r.in_risk;
+        self.penalty[uav] = r.penalty;
+        self.served[uav] = r.served;
+        self.lost[uav] = r.lost;
     }
     #[inline]
     fn aoi_mean(&mut self, mean: f64) {

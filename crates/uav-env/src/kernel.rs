@@ -44,17 +44,24 @@ pub(crate) struct StateMut<'a> {
     pub rng: &'a mut EnvRng,
 }
 
+/// One UAV's diagnostics of a step.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct UavRecord {
+    /// Transmit power, W (0 without a transmission).
+    pub power_w: f64,
+    /// Inside the risk region.
+    pub in_risk: bool,
+    /// Penalised (the risk region or a wasted action).
+    pub penalty: bool,
+    /// The device it served.
+    pub served: Option<u32>,
+    /// Its transmission was lost to fading.
+    pub lost: bool,
+}
+
 /// Where a step writes its per-UAV diagnostics.
 pub(crate) trait InfoSink {
-    fn record(
-        &mut self,
-        uav: usize,
-        power_w: f64,
-        in_risk: bool,
-        penalty: bool,
-        served: Option<u32>,
-        lost: bool,
-    );
+    fn record(&mut self, uav: usize, r: UavRecord);
     fn aoi_mean(&mut self, mean: f64);
 }
 
@@ -166,7 +173,16 @@ impl Dynamics {
                     lost = true;
                 }
             }
-            sink.record(i, power_w, inside, penalty, served, lost);
+            sink.record(
+                i,
+                UavRecord {
+                    power_w,
+                    in_risk: inside,
+                    penalty,
+                    served,
+                    lost,
+                },
+            );
         }
         // 3. Shared reward, on the AoI after serving.
         // AoI ≤ aoi_max (u32), summed in u64 so no device count can overflow.

@@ -28,17 +28,14 @@ pub struct CqlLoss {
     /// The TD part.
     pub dqn: DqnLoss,
     /// α, weight of the conservative term (1 in the paper).
-    pub alpha: f64,
+    pub cql_weight: f64,
 }
 
 impl TdObjective for CqlLoss {
     fn td(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
         self.dqn.forward(pred, target)
     }
-    fn td_weight(&self) -> f64 {
-        1.0
-    }
-    fn alpha(&self) -> f64 {
-        self.alpha
+    fn cql_weight(&self) -> f64 {
+        self.cql_weight
     }
 }

@@ -30,7 +30,7 @@ pub struct CqrLoss {
     /// The TD (quantile regression) part.
     pub qr: QuantileHuberLoss,
     /// α, weight of the conservative term (1 in the paper).
-    pub alpha: f64,
+    pub cql_weight: f64,
     /// The normalisation (its ½ and its sum or mean over j of the conservative term).
     pub convention: LossConvention,
 }
@@ -45,7 +45,7 @@ impl TdObjective for CqrLoss {
     fn conservative_scale(&self) -> f64 {
         self.convention.conservative_scale(self.qr.quantiles())
     }
-    fn alpha(&self) -> f64 {
-        self.alpha
+    fn cql_weight(&self) -> f64 {
+        self.cql_weight
     }
 }

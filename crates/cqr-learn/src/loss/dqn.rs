@@ -108,12 +108,6 @@ impl TdObjective for DqnLoss {
     fn td(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
         self.forward(pred, target)
     }
-    fn td_weight(&self) -> f64 {
-        1.0
-    }
-    fn alpha(&self) -> f64 {
-        0.0
-    }
 }
 
 /// Values of the data action: `Z_j(o_b, a_b)`.

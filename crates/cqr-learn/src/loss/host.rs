@@ -73,14 +73,14 @@ impl OfflineLoss {
         let (rows, n, na) = (input.rows, input.quantiles, input.num_actions);
         let agents = input.z.len();
         let obj = self.objective.as_dyn();
-        let alpha = obj.alpha();
+        let cql_weight = obj.cql_weight();
         let td_weight = obj.td_weight() as f32;
         let len = rows * n * na;
 
         // ---- per agent: the conservative term and its gradient, ẑ at the data action,
         // the greedy bootstrap ẑ′ ----
         let mut conservative = 0f64;
-        let coef_c = (alpha * obj.conservative_scale() / (rows * n) as f64) as f32;
+        let coef_c = (cql_weight * obj.conservative_scale() / (rows * n) as f64) as f32;
         scratch.pred.resize_with(agents, Vec::new);
         scratch.next.resize_with(agents, Vec::new);
         scratch.softmax.resize(na, 0.0);
@@ -100,7 +100,7 @@ impl OfflineLoss {
                     let at = (b * n + j) * na;
                     let line = &z[at..at + na];
                     pred.push(line[a]);
-                    if alpha > 0.0 {
+                    if cql_weight > 0.0 {
                         let lse = lse_line(line, &mut scratch.softmax);
                         c += f64::from(lse - line[a]);
                         let g = &mut d[at..at + na];
@@ -111,7 +111,7 @@ impl OfflineLoss {
                     }
                 }
             }
-            if alpha > 0.0 {
+            if cql_weight > 0.0 {
                 conservative += c / (rows * n) as f64 * obj.conservative_scale();
             }
             let next = &mut scratch.next[i];
@@ -203,7 +203,7 @@ impl OfflineLoss {
                 }
             }
         }
-        let total = td * obj.td_weight() + alpha * conservative;
+        let total = td * obj.td_weight() + cql_weight * conservative;
         LossValues {
             total: total as f32,
             td: td as f32,
@@ -320,7 +320,7 @@ mod tests {
                     let mut lc = LossConfig::new(kind, mixer);
                     lc.convention = LossConvention::ALL[case % 3];
                     lc.td_loss = TdLoss::ALL[case % 2];
-                    lc.alpha = [1.0, 0.5, 4.0][case % 3];
+                    lc.cql_weight = [1.0, 0.5, 4.0][case % 3];
                     lc.kappa = [1.0, 0.3][case % 2];
                     let loss = lc.init(n).unwrap();
                     let len = rows * n * na;

@@ -32,7 +32,7 @@ pub use vdn::Mixer;
 use crate::error::{Error, Result};
 
 /// The TD part of a loss and how it is weighted against the conservative term:
-/// `L = td_weight · Σ_groups td(pred, y) + alpha · Σ_i conservative_scale · C^i`.
+/// `L = td_weight · Σ_groups td(pred, y) + cql_weight · Σ_i conservative_scale · C^i`.
 pub trait TdObjective {
     /// TD loss of one group.
     ///
@@ -40,9 +40,13 @@ pub trait TdObjective {
     /// - `pred`: `(B, N)`; `target`: `(B, N)` (detached); output `(1)`
     fn td(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1>;
     /// Weight of the TD part (CQR: ½ or 1 by [`LossConvention`]; 1 otherwise).
-    fn td_weight(&self) -> f64;
+    fn td_weight(&self) -> f64 {
+        1.0
+    }
     /// Weight α of the conservative term (0 for DQN and QR-DQN).
-    fn alpha(&self) -> f64;
+    fn cql_weight(&self) -> f64 {
+        0.0
+    }
     /// Factor turning the quantile-averaged conservative term C^i into the one the loss
     /// uses (N for the `authors` convention's sum over quantiles, 1 otherwise).
     fn conservative_scale(&self) -> f64 {
@@ -82,8 +86,9 @@ pub struct LossConfig {
     pub mixer: Mixer,
     /// Discount γ ∈ [0, 1].
     pub gamma: f64,
-    /// Conservative weight α ≥ 0 (ignored by DQN and QR-DQN).
-    pub alpha: f64,
+    /// Conservative weight α ≥ 0 (ignored by DQN and QR-DQN); `alpha` in files.
+    #[serde(rename = "alpha")]
+    pub cql_weight: f64,
     /// Huber threshold κ > 0 (quantile losses only).
     pub kappa: f64,
     /// Normalisation of the quantile losses (QR-DQN, CQR), and with it their τ weighting;
@@ -96,6 +101,51 @@ pub struct LossConfig {
     pub td_loss: TdLoss,
 }
 
+/// The loss settings a configuration chooses; the rest of a [`LossConfig`] (kind, mixer,
+/// γ, κ) follows from the algorithm. The experiment's learner settings, an evaluation's
+/// fine-tune and the profiles carry them as this one value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LossSettings {
+    /// Normalisation of the quantile losses.
+    pub convention: LossConvention,
+    /// Conservative weight α ≥ 0.
+    pub cql_weight: f64,
+    /// Kernel of the DQN / CQL TD error.
+    pub td_loss: TdLoss,
+}
+
+impl Default for LossSettings {
+    /// The paper's: the `paper` convention, α = 1, squared TD error.
+    fn default() -> Self {
+        Self {
+            convention: LossConvention::Paper,
+            cql_weight: 1.0,
+            td_loss: TdLoss::Squared,
+        }
+    }
+}
+
+impl LossSettings {
+    /// These settings with those the `kind` of loss does not read put at their defaults
+    /// (DQN reads neither α nor the convention, CQL not the convention, QR-DQN neither α nor
+    /// the TD loss, CQR not the TD loss), so that two configurations that differ only in a
+    /// setting a loss ignores give it the same config.
+    pub fn for_kind(self, kind: LossKind) -> Self {
+        let d = Self::default();
+        let (convention, cql_weight, td_loss) = match kind {
+            LossKind::Dqn => (d.convention, d.cql_weight, self.td_loss),
+            LossKind::Cql => (d.convention, self.cql_weight, self.td_loss),
+            LossKind::QrDqn => (self.convention, d.cql_weight, d.td_loss),
+            LossKind::Cqr => (self.convention, self.cql_weight, d.td_loss),
+        };
+        Self {
+            convention,
+            cql_weight,
+            td_loss,
+        }
+    }
+}
+
 impl LossConfig {
     /// design §4 defaults for `kind` under `mixer`.
     pub fn new(kind: LossKind, mixer: Mixer) -> Self {
@@ -103,11 +153,27 @@ impl LossConfig {
             kind,
             mixer,
             gamma: 0.99,
-            alpha: 1.0,
+            cql_weight: 1.0,
             kappa: 1.0,
             convention: LossConvention::Paper,
             td_loss: TdLoss::Squared,
         }
+    }
+
+    /// Its [`LossSettings`].
+    pub fn settings(&self) -> LossSettings {
+        LossSettings {
+            convention: self.convention,
+            cql_weight: self.cql_weight,
+            td_loss: self.td_loss,
+        }
+    }
+
+    /// Sets its [`LossSettings`].
+    pub fn set_settings(&mut self, s: LossSettings) {
+        self.convention = s.convention;
+        self.cql_weight = s.cql_weight;
+        self.td_loss = s.td_loss;
     }
 
     /// The τ weighting of the quantile loss, as the convention fixes it.
@@ -120,8 +186,12 @@ impl LossConfig {
         if !(0.0..=1.0).contains(&self.gamma) {
             return Err(Error::config("gamma", self.gamma, "a number in [0, 1]"));
         }
-        if !(self.alpha.is_finite() && self.alpha >= 0.0) {
-            return Err(Error::config("alpha", self.alpha, "a finite number ≥ 0"));
+        if !(self.cql_weight.is_finite() && self.cql_weight >= 0.0) {
+            return Err(Error::config(
+                "alpha",
+                self.cql_weight,
+                "a finite number ≥ 0",
+            ));
         }
         if !(self.kappa.is_finite() && self.kappa > 0.0) {
             return Err(Error::config("kappa", self.kappa, "a finite number > 0"));
@@ -153,12 +223,12 @@ impl LossConfig {
             LossKind::Dqn => Objective::Dqn(dqn),
             LossKind::Cql => Objective::Cql(CqlLoss {
                 dqn,
-                alpha: self.alpha,
+                cql_weight: self.cql_weight,
             }),
             LossKind::QrDqn => Objective::Qr(qr()?),
             LossKind::Cqr => Objective::Cqr(CqrLoss {
                 qr: qr()?,
-                alpha: self.alpha,
+                cql_weight: self.cql_weight,
                 convention: self.convention,
             }),
         };
@@ -279,7 +349,7 @@ impl OfflineLoss {
             let z_a =
                 a.z.clone()
                     .gather(2, conservative::action_index(a.actions, b, n)); // (B, N, 1)
-            if obj.alpha() > 0.0 {
+            if obj.cql_weight() > 0.0 {
                 let mut c = conservative::conservative_from(a.z, z_a.clone());
                 let scale = obj.conservative_scale();
                 if scale != 1.0 {
@@ -306,7 +376,7 @@ impl OfflineLoss {
         let mut total = td.clone().mul_scalar(obj.td_weight());
         let conservative = match conservative {
             Some(c) => {
-                total = total.add(c.clone().mul_scalar(obj.alpha()));
+                total = total.add(c.clone().mul_scalar(obj.cql_weight()));
                 c
             }
             None => Tensor::zeros([1], &device),

@@ -154,12 +154,6 @@ impl TdObjective for QuantileHuberLoss {
     fn td(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
         self.forward(pred, target)
     }
-    fn td_weight(&self) -> f64 {
-        1.0
-    }
-    fn alpha(&self) -> f64 {
-        0.0
-    }
 }
 
 /// τ_j = (2j + 1)/(2N), j = 0..N.

@@ -9,7 +9,9 @@ use serde::{Deserialize, Serialize};
 use crate::batch::{Batch, shuffled_batches};
 use crate::error::{Error, Result};
 use crate::loss::{LossValues, OfflineLoss};
-use crate::maml::meta_grad::{mean_values, task_meta_gradient, task_meta_gradient_on_sets};
+use crate::maml::meta_grad::{
+    TaskGradient, mean_values, task_meta_gradient, task_meta_gradient_on_sets,
+};
 use crate::maml::param_vec::ParamVec;
 use crate::maml::{MetaBudget, MetaConfig, TaskData, check_tasks};
 use crate::optim::{Optimiser, detached};
@@ -243,28 +245,18 @@ impl<'a> MetaLearner<'a> {
     pub fn meta_gradient(&self, draws: &[TaskDraw]) -> (ParamVec, LossValues, LossValues) {
         let target = detached(&self.theta);
         let spec = self.config.spec();
-        let mut sum: Option<ParamVec> = None;
-        let mut support = Vec::with_capacity(draws.len());
-        let mut query = Vec::with_capacity(draws.len());
+        let mut sum = TaskSum::default();
         for d in draws {
-            let g = task_meta_gradient(
+            sum.add(task_meta_gradient(
                 &self.loss,
                 &self.theta,
                 &target,
                 &d.support,
                 &d.query,
                 &spec,
-            );
-            support.push(g.support);
-            query.push(g.query);
-            match sum.as_mut() {
-                Some(s) => s.add_scaled(1.0, &g.grad),
-                None => sum = Some(g.grad),
-            }
+            ));
         }
-        let mut g = sum.expect("at least one task per epoch (validated)");
-        g.scale(1.0 / draws.len() as f64);
-        (g, mean_values(&support), mean_values(&query))
+        sum.mean()
     }
 
     /// Step 4: one Adam step on θ with the global clip of the learner config. Returns the
@@ -298,12 +290,11 @@ impl<'a> MetaLearner<'a> {
         }
         let target = detached(&self.theta);
         let spec = self.config.spec();
-        let mut sum: Option<ParamVec> = None;
-        let (mut support, mut query_losses) = (Vec::new(), Vec::new());
+        let mut sum = TaskSum::default();
         for (k, &u) in tasks.iter().enumerate() {
             let sets = self.sets[u].as_ref().expect("built above");
             let q = query(sets, k);
-            let g = task_meta_gradient_on_sets(
+            sum.add(task_meta_gradient_on_sets(
                 &self.loss,
                 &self.theta,
                 &target,
@@ -311,17 +302,9 @@ impl<'a> MetaLearner<'a> {
                 self.config.inner_steps,
                 &q,
                 &spec,
-            );
-            support.push(g.support);
-            query_losses.push(g.query);
-            match sum.as_mut() {
-                Some(s) => s.add_scaled(1.0, &g.grad),
-                None => sum = Some(g.grad),
-            }
+            ));
         }
-        let mut g = sum.expect("at least one task per epoch (validated)");
-        g.scale(1.0 / tasks.len() as f64);
-        (g, mean_values(&support), mean_values(&query_losses))
+        sum.mean()
     }
 
     /// Steps 2–3 of a `whole-set` meta-epoch for the given task indices: each task's
@@ -445,5 +428,31 @@ impl<'a> MetaLearner<'a> {
         self.epoch = s.epoch;
         self.steps = s.steps;
         Ok(())
+    }
+}
+
+/// The sum of an epoch's task meta-gradients, in task order, with their losses.
+#[derive(Default)]
+struct TaskSum {
+    grad: Option<ParamVec>,
+    support: Vec<LossValues>,
+    query: Vec<LossValues>,
+}
+
+impl TaskSum {
+    fn add(&mut self, g: TaskGradient) {
+        self.support.push(g.support);
+        self.query.push(g.query);
+        match self.grad.as_mut() {
+            Some(s) => s.add_scaled(1.0, &g.grad),
+            None => self.grad = Some(g.grad),
+        }
+    }
+
+    /// The averaged meta-gradient and the mean support and query losses.
+    fn mean(self) -> (ParamVec, LossValues, LossValues) {
+        let mut g = self.grad.expect("at least one task per epoch (validated)");
+        g.scale(1.0 / self.support.len() as f64);
+        (g, mean_values(&self.support), mean_values(&self.query))
     }
 }

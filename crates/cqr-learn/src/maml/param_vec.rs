@@ -61,22 +61,30 @@ impl ParamVec {
     /// The gradients `grads` of a loss at `nets` (as [`GradientsParams::from_grads`] gives
     /// them) as a vector; a parameter without a gradient counts as zero.
     pub fn from_grads(nets: &AgentNets, grads: &GradientsParams) -> Self {
+        Self::map_params(nets, |id, dims, p| {
+            let n: usize = dims.iter().product();
+            if dims.len() == 2 {
+                grads.get::<2>(id).map(|g| g.reshape([n]))
+            } else {
+                grads.get::<1>(id)
+            }
+            .unwrap_or_else(|| Tensor::zeros([n], &p.device()))
+        })
+    }
+
+    /// A vector shaped like `nets` whose value for each parameter tensor (in the visiting
+    /// order: agent, layer, weight then bias) is `value(id, dims, the parameter flattened)`.
+    fn map_params(
+        nets: &AgentNets,
+        mut value: impl FnMut(ParamId, &[usize], Tensor<1>) -> Tensor<1>,
+    ) -> Self {
         let slots = params_of(nets)
             .into_iter()
-            .map(|(agent, id, dims, p)| {
-                let n: usize = dims.iter().product();
-                let value = if dims.len() == 2 {
-                    grads.get::<2>(id).map(|g| g.reshape([n]))
-                } else {
-                    grads.get::<1>(id)
-                }
-                .unwrap_or_else(|| Tensor::zeros([n], &p.device()));
-                Slot {
-                    id,
-                    agent,
-                    dims,
-                    value,
-                }
+            .map(|(agent, id, dims, p)| Slot {
+                value: value(id, &dims, p),
+                id,
+                agent,
+                dims,
             })
             .collect();
         Self {
@@ -88,47 +96,20 @@ impl ParamVec {
     /// A vector shaped like `nets` from host values, one `Vec` per parameter tensor in the
     /// visiting order (agent, layer, weight then bias), as the host step's gradients come.
     pub(crate) fn from_host(nets: &AgentNets, values: Vec<Vec<f32>>) -> Self {
-        let params = params_of(nets);
-        assert_eq!(
-            params.len(),
-            values.len(),
-            "one vector per parameter tensor"
-        );
-        let slots = params
-            .into_iter()
-            .zip(values)
-            .map(|((agent, id, dims, p), v)| {
-                let n = v.len();
-                assert_eq!(n, dims.iter().product::<usize>(), "parameter length");
-                Slot {
-                    id,
-                    agent,
-                    dims,
-                    value: Tensor::from_data(TensorData::new(v, [n]), &p.device()),
-                }
-            })
-            .collect();
-        Self {
-            slots,
-            agents: nets.agents(),
-        }
+        let mut values = values.into_iter();
+        let vec = Self::map_params(nets, |_, dims, p| {
+            let v = values.next().expect("one vector per parameter tensor");
+            let n = v.len();
+            assert_eq!(n, dims.iter().product::<usize>(), "parameter length");
+            Tensor::from_data(TensorData::new(v, [n]), &p.device())
+        });
+        assert!(values.next().is_none(), "one vector per parameter tensor");
+        vec
     }
 
     /// The parameters θ of `nets` themselves, as a vector.
     pub fn of_params(nets: &AgentNets) -> Self {
-        let slots = params_of(nets)
-            .into_iter()
-            .map(|(agent, id, dims, value)| Slot {
-                id,
-                agent,
-                dims,
-                value,
-            })
-            .collect();
-        Self {
-            slots,
-            agents: nets.agents(),
-        }
+        Self::map_params(nets, |_, _, p| p)
     }
 
     /// A random direction shaped like `nets`, entries uniform in [−1, 1), from `seed`.

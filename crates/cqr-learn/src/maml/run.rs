@@ -478,11 +478,57 @@ fn drive(
     if let Some(id) = &opts.data {
         resolved["data"] = serde_json::Value::String(id.clone());
     }
-    let config_path = out.join("config.json");
     let metrics_path = out.join("metrics.jsonl");
-    let mut best: Option<(usize, f32)> = None;
+    check_run_dir(out, &resolved, opts)?;
+    let mut best = open_run(trainee, &resolved, total, opts, &metrics_path)?;
 
-    // The run's config: written first; a resumed run must have the same one (epochs aside).
+    hooks.on_start(trainee.epoch(), total);
+    let status = |state, epoch| RunStatus {
+        state,
+        epoch,
+        epochs: total,
+    };
+    status(RunState::Running, trainee.epoch()).write(out)?;
+    let mut stopped = false;
+    let (flops, cpu) = (crate::thread_flops(), cpu_time::ThreadTime::now());
+    let first_epoch = trainee.epoch();
+    while trainee.epoch() < total {
+        let m = match trainee.run_epoch() {
+            Ok(m) => m,
+            Err(e) => {
+                if let Error::Diverged { epoch, .. } = &e {
+                    status(RunState::Diverged, *epoch).write(out)?;
+                }
+                return Err(e);
+            }
+        };
+        record_epoch(trainee, &m, &mut best, out, &metrics_path)?;
+        status(RunState::Running, trainee.epoch()).write(out)?;
+        if hooks.on_epoch(&m).is_break() {
+            stopped = trainee.epoch() < total;
+            break;
+        }
+    }
+    let cost = (crate::thread_flops() - flops, cpu.elapsed().as_secs_f64());
+    write_profile(out, trainee, trainee.epoch() - first_epoch, cost)?;
+    if trainee.epoch() >= total {
+        status(RunState::Finished, trainee.epoch()).write(out)?;
+    }
+    let (best_epoch, best_query_loss) = best.unwrap_or((0, f32::NAN));
+    Ok(RunSummary {
+        epochs: trainee.epoch(),
+        best_epoch,
+        best_query_loss,
+        nets: trainee.online().valid(),
+        stopped,
+        out: out.to_path_buf(),
+    })
+}
+
+/// Checks that `out` may hold the run of config `resolved`: a new or empty directory, or
+/// with `opts.resume` a run of the same config (its number of epochs aside).
+fn check_run_dir(out: &Path, resolved: &serde_json::Value, opts: &RunOptions) -> Result<()> {
+    let config_path = out.join("config.json");
     if config_path.exists() {
         if !opts.resume {
             return Err(Error::config(
@@ -494,7 +540,7 @@ fn drive(
         let bytes = std::fs::read(&config_path).map_err(io_err(&config_path))?;
         let saved: serde_json::Value =
             serde_json::from_slice(&bytes).map_err(json_err("config.json of the run"))?;
-        if let Some(field) = first_difference(&comparable(&saved), &comparable(&resolved), "") {
+        if let Some(field) = first_difference(&comparable(&saved), &comparable(resolved), "") {
             if field == "data" {
                 return Err(Error::config(
                     "resume",
@@ -530,6 +576,22 @@ fn drive(
             Error::config("out", out.display(), "a new or empty directory")
         });
     }
+    Ok(())
+}
+
+/// Writes the run's config.json and, with `opts.resume`, restores the saved state of the
+/// run in `out` (if it has one) into `trainee`, after checking that it is not longer than
+/// `total` epochs and that its metrics history is intact. Returns the best (epoch, query
+/// loss) so far.
+fn open_run(
+    trainee: &mut dyn Trainee,
+    resolved: &serde_json::Value,
+    total: usize,
+    opts: &RunOptions,
+    metrics_path: &Path,
+) -> Result<Option<(usize, f32)>> {
+    let out = opts.out.as_path();
+    let mut best = None;
     // Resume from the last complete epoch, if there is one. A run is extended, never
     // shortened: its checkpoints hold `epoch` epochs, and config.json must say as many.
     let saved = if opts.resume { load_state(out)? } else { None };
@@ -548,7 +610,7 @@ fn drive(
         ));
     }
     let json = serde_json::to_vec_pretty(&resolved).map_err(json_err("run config"))?;
-    write_atomic(&config_path, &json)?;
+    write_atomic(&out.join("config.json"), &json)?;
     if opts.resume {
         let mut metrics_fnv = None;
         if let Some((state, saved_best, fnv)) = saved {
@@ -556,10 +618,10 @@ fn drive(
             best = saved_best;
             metrics_fnv = fnv;
         }
-        truncate_metrics(&metrics_path, trainee.epoch())?;
+        truncate_metrics(metrics_path, trainee.epoch())?;
         // The history the state was saved with must still be there, whole.
         if let Some(want) = metrics_fnv {
-            let kept = std::fs::read(&metrics_path).unwrap_or_default();
+            let kept = std::fs::read(metrics_path).unwrap_or_default();
             if fnv1a(&kept) != want {
                 return Err(Error::config(
                     "resume",
@@ -573,90 +635,75 @@ fn drive(
             }
         }
     }
+    Ok(best)
+}
 
-    hooks.on_start(trainee.epoch(), total);
-    let status = |state, epoch| RunStatus {
-        state,
-        epoch,
-        epochs: total,
-    };
-    status(RunState::Running, trainee.epoch()).write(out)?;
-    let mut stopped = false;
-    let (flops, cpu) = (crate::thread_flops(), cpu_time::ThreadTime::now());
-    let first_epoch = trainee.epoch();
-    while trainee.epoch() < total {
-        let m = match trainee.run_epoch() {
-            Ok(m) => m,
-            Err(e) => {
-                if let Error::Diverged { epoch, .. } = &e {
-                    status(RunState::Diverged, *epoch).write(out)?;
-                }
-                return Err(e);
-            }
-        };
-        let extra = serde_json::json!({
-            "epoch": m.epoch,
-            "support": m.support,
-            "query": m.query,
-        });
+/// Saves epoch `m` of the run in `out`: the last checkpoint, the best one when its query
+/// loss is the lowest so far (updating `best`), its metrics line and the resumable state.
+fn record_epoch(
+    trainee: &dyn Trainee,
+    m: &EpochMetrics,
+    best: &mut Option<(usize, f32)>,
+    out: &Path,
+    metrics_path: &Path,
+) -> Result<()> {
+    let extra = serde_json::json!({
+        "epoch": m.epoch,
+        "support": m.support,
+        "query": m.query,
+    });
+    save_nets(
+        out.join("last.ckpt"),
+        trainee.online(),
+        None,
+        Some(trainee.algorithm()),
+        extra.clone(),
+    )?;
+    if best.is_none_or(|(_, b)| m.query.total < b) {
         save_nets(
-            out.join("last.ckpt"),
+            out.join("best.ckpt"),
             trainee.online(),
             None,
             Some(trainee.algorithm()),
-            extra.clone(),
+            extra,
         )?;
-        if best.is_none_or(|(_, b)| m.query.total < b) {
-            save_nets(
-                out.join("best.ckpt"),
-                trainee.online(),
-                None,
-                Some(trainee.algorithm()),
-                extra,
-            )?;
-            best = Some((m.epoch, m.query.total));
-        }
-        let mut line = serde_json::to_string(&m).map_err(json_err("metrics"))?;
-        line.push('\n');
-        let mut f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&metrics_path)
-            .map_err(io_err(&metrics_path))?;
-        f.write_all(line.as_bytes())
-            .and_then(|()| f.flush())
-            .map_err(io_err(&metrics_path))?;
-        save_state(
-            out,
-            &trainee.snapshot()?,
-            trainee.algorithm(),
-            best,
-            &metrics_path,
-        )?;
-        status(RunState::Running, trainee.epoch()).write(out)?;
-        if hooks.on_epoch(&m).is_break() {
-            stopped = trainee.epoch() < total;
-            break;
-        }
+        *best = Some((m.epoch, m.query.total));
     }
+    let mut line = serde_json::to_string(m).map_err(json_err("metrics"))?;
+    line.push('\n');
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(metrics_path)
+        .map_err(io_err(metrics_path))?;
+    f.write_all(line.as_bytes())
+        .and_then(|()| f.flush())
+        .map_err(io_err(metrics_path))?;
+    save_state(
+        out,
+        &trainee.snapshot()?,
+        trainee.algorithm(),
+        *best,
+        metrics_path,
+    )?;
+    Ok(())
+}
+
+/// Writes the run's `profile.json`: its stage, algorithm, epochs run by this call and their
+/// cost (`flops` of the matrix kernels, `cpu_s` of this thread).
+fn write_profile(
+    out: &Path,
+    trainee: &dyn Trainee,
+    epochs_run: usize,
+    (flops, cpu_s): (u64, f64),
+) -> Result<()> {
     let profile = serde_json::json!({
         "stage": if trainee.algorithm().is_meta() { "meta-train" } else { "train" },
         "algorithm": trainee.algorithm(),
-        "epochs_run": trainee.epoch() - first_epoch,
-        "cost": {"flops": crate::thread_flops() - flops, "cpu_s": cpu.elapsed().as_secs_f64()},
+        "epochs_run": epochs_run,
+        "cost": {"flops": flops, "cpu_s": cpu_s},
     });
     let json = serde_json::to_vec_pretty(&profile).map_err(json_err("run profile"))?;
     write_atomic(&out.join("profile.json"), &json)?;
-    if trainee.epoch() >= total {
-        status(RunState::Finished, trainee.epoch()).write(out)?;
-    }
-    let (best_epoch, best_query_loss) = best.unwrap_or((0, f32::NAN));
-    Ok(RunSummary {
-        epochs: trainee.epoch(),
-        best_epoch,
-        best_query_loss,
-        nets: trainee.online().valid(),
-        stopped,
-        out: out.to_path_buf(),
-    })
+    Ok(())
 }

@@ -74,22 +74,7 @@ impl DataWindow {
     }
 }
 
-impl std::fmt::Display for DataWindow {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for DataWindow {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let key = s.trim().to_ascii_lowercase();
-        DataWindow::ALL
-            .into_iter()
-            .find(|w| w.name() == key)
-            .ok_or_else(|| format!("unknown data window {s:?}: allowed authors, final"))
-    }
-}
+crate::finetune::by_name!(DataWindow: "data window");
 
 /// The settings of a collection (what `mcqr-cli collect`'s flags become).
 #[derive(Debug, Clone, PartialEq)]

@@ -14,7 +14,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Result, bail};
-use cqr_learn::loss::{LossConvention, TdLoss};
+use cqr_learn::loss::{LossConvention, LossSettings, TdLoss};
 use cqr_learn::{Algorithm, Risk};
 use serde::{Deserialize, Serialize};
 
@@ -121,16 +121,17 @@ pub struct EvalConfig {
     pub max_tasks: Option<usize>,
     /// First N rows of each fine-tune dataset only.
     pub max_rows: Option<usize>,
-    /// CVaR level of returns.
-    pub alpha: f64,
+    /// CVaR level of returns; `alpha` in files.
+    #[serde(rename = "alpha")]
+    pub cvar_level: f64,
     /// Hidden widths for random init.
     pub hidden: Vec<usize>,
     /// Quantile-loss convention of the fine-tune (design §4).
     #[serde(default)]
     pub convention: LossConvention,
-    /// Conservative weight α of the fine-tune loss.
-    #[serde(default = "one")]
-    pub cql_alpha: f64,
+    /// Conservative weight α of the fine-tune loss; `cql_alpha` in files.
+    #[serde(default = "one", rename = "cql_alpha")]
+    pub cql_weight: f64,
     /// TD loss of DQN / CQL fine-tunes.
     #[serde(default)]
     pub td_loss: TdLoss,
@@ -188,10 +189,10 @@ impl EvalConfig {
             seed: 0,
             max_tasks: None,
             max_rows: None,
-            alpha: 0.15,
+            cvar_level: 0.15,
             hidden: vec![256, 256],
             convention: LossConvention::default(),
-            cql_alpha: 1.0,
+            cql_weight: 1.0,
             td_loss: TdLoss::default(),
             finetune_optimiser: FinetuneOptimiser::default(),
             finetune_target: FinetuneTarget::default(),
@@ -240,6 +241,22 @@ impl EvalConfig {
             .filter(|&e| self.evaluates_at(e))
             .collect()
     }
+
+    /// The fine-tune's loss settings.
+    pub fn loss(&self) -> LossSettings {
+        LossSettings {
+            convention: self.convention,
+            cql_weight: self.cql_weight,
+            td_loss: self.td_loss,
+        }
+    }
+
+    /// Sets the fine-tune's loss settings.
+    pub fn set_loss(&mut self, s: LossSettings) {
+        self.convention = s.convention;
+        self.cql_weight = s.cql_weight;
+        self.td_loss = s.td_loss;
+    }
 }
 
 /// Progress units of an evaluation (one per evaluated epoch).
@@ -256,8 +273,8 @@ pub fn check_eval(cfg: &EvalConfig) -> Result<()> {
     if cfg.seeds == 0 {
         bail!("--seeds 0: must be ≥ 1");
     }
-    if !(cfg.alpha > 0.0 && cfg.alpha <= 1.0) {
-        bail!("--alpha {}: must be in (0, 1]", cfg.alpha);
+    if !(cfg.cvar_level > 0.0 && cfg.cvar_level <= 1.0) {
+        bail!("--alpha {}: must be in (0, 1]", cfg.cvar_level);
     }
     Ok(())
 }

@@ -76,7 +76,14 @@ pub(crate) fn run_job(
             };
             let mut p = b.build(env, &t.task, train_seed)?;
             let (m, c) = Cost::measure(|| {
-                uav_env::evaluate(env, &t.task, p.as_mut(), cfg.episodes, eval_seed, cfg.alpha)
+                uav_env::evaluate(
+                    env,
+                    &t.task,
+                    p.as_mut(),
+                    cfg.episodes,
+                    eval_seed,
+                    cfg.cvar_level,
+                )
             });
             (cost.act, cost.episodes) = (c, cfg.episodes);
             rows.push(row_of(cfg, t, k, s, 0, None, &m?));
@@ -102,9 +109,7 @@ pub(crate) fn run_job(
     };
     let mut lcfg = LearnerConfig::paper(algo, agents, env.obs_dim(), env.num_actions());
     lcfg.seed = train_seed;
-    lcfg.loss.convention = cfg.convention;
-    lcfg.loss.alpha = cfg.cql_alpha;
-    lcfg.loss.td_loss = cfg.td_loss;
+    lcfg.loss.set_settings(cfg.loss());
     lcfg.adam_scope = cfg.finetune_optimiser.scope(algo);
     let learner = match init {
         None => {
@@ -132,7 +137,7 @@ pub(crate) fn run_job(
                 &mut p,
                 cfg.episodes,
                 eval_seed,
-                cfg.alpha,
+                cfg.cvar_level,
             )?)
         });
         cost.act += c;

@@ -150,7 +150,7 @@ pub fn render(out: &Path, res: &Results) -> Result<()> {
     writeln!(
         r,
         "- Learner: Q-networks {:?}; loss convention `{}` (design §4), α = {}, TD loss of DQN/CQL `{}`.",
-        p.learner.hidden, p.learner.convention, p.learner.alpha, p.learner.td_loss
+        p.learner.hidden, p.learner.convention, p.learner.cql_weight, p.learner.td_loss
     )?;
     writeln!(
         r,
