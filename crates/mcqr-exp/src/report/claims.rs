@@ -193,19 +193,122 @@ fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>) -> Claim {
     }
 }
 
+/// The pairs of Fig. 1 and of Table I's meta claims: (meta, plain).
+const META_PAIRS: [(&str, &str); 2] = [("M-I-CQR", "I-CQR"), ("M-CTDE-CQR", "CTDE-CQR")];
+
 /// Judges every claim of the paper on `res`.
 pub fn judge(res: &Results) -> Vec<Claim> {
     use Claimed::{Greater, Less};
-    use Metric::{Aoi, NormalizedCvar, NormalizedReturn, PowerDbm, ViolationPct};
+    use Metric::{NormalizedReturn, ViolationPct};
     let te = res.config.meta_test.table_epoch;
-    let cmp = |a: &str, b: &str, m: Metric, e: usize, c: Claimed| part_at(res, a, b, m, e, c);
-    let mut out = Vec::new();
+    // The claim `id` that `a` beats `b` on `m` at epoch `e` (`c`: which side is better),
+    // for each pair.
+    let pairwise = |id: &str, text: &str, pairs: &[(&str, &str)], m, e, c| {
+        let parts = pairs
+            .iter()
+            .filter_map(|(a, b)| part_at(res, a, b, m, e, c))
+            .collect();
+        claim(id, text, parts, Vec::new())
+    };
+    let cqr_vs_cql = [
+        ("I-CQR", "I-CQL"),
+        ("CTDE-CQR", "CTDE-CQL"),
+        ("M-I-CQR", "M-I-CQL"),
+        ("M-CTDE-CQR", "M-CTDE-CQL"),
+    ];
+    let mut out = vec![
+        // 1. Meta-learning adapts faster (Fig. 1), judged on the curves.
+        adapts_faster(res),
+        // 1a. Table I's ordering at the table epoch.
+        pairwise(
+            "meta-beats-plain",
+            &format!(
+                "After {te} fine-tune epochs the meta-learned initialisation beats a random one (return, Table I)"
+            ),
+            &META_PAIRS,
+            NormalizedReturn,
+            te,
+            Greater,
+        ),
+        // 1b. The meta-learned θ is a better starting point (zero-shot).
+        pairwise(
+            "meta-zero-shot",
+            "The meta-learned θ is already better than a random init before any fine-tune (epoch 0, return) — implied by MAML, not stated by the paper",
+            &META_PAIRS,
+            NormalizedReturn,
+            0,
+            Greater,
+        ),
+        // 2. CTDE ≥ independent.
+        pairwise(
+            "ctde-beats-independent",
+            "CTDE beats independent learning (return)",
+            &[
+                ("M-CTDE-CQR", "M-I-CQR"),
+                ("CTDE-CQR", "I-CQR"),
+                ("CTDE-CQL", "I-CQL"),
+            ],
+            NormalizedReturn,
+            te,
+            Greater,
+        ),
+        // 3. CQR lowers violations.
+        pairwise(
+            "cqr-fewer-violations",
+            "The distributional CQR learners enter the risk region less than the CQL ones (violation %; paper 3.79% for M-CTDE-CQR vs 12.20% for CTDE-CQR)",
+            &cqr_vs_cql,
+            ViolationPct,
+            te,
+            Less,
+        ),
+        // 3b. Meta-CQR lowers violations against plain CQR (Table I's 3.79 vs 12.20).
+        pairwise(
+            "meta-cqr-fewer-violations",
+            "M-CTDE-CQR and M-I-CQR violate less than CTDE-CQR and I-CQR (Table I: 3.79 vs 12.20, 4.24 vs 13.34)",
+            &META_PAIRS,
+            ViolationPct,
+            te,
+            Less,
+        ),
+        // 4. DQN fails offline.
+        pairwise(
+            "dqn-fails-offline",
+            "Offline DQN fails (distributional shift): the conservative learners beat it (return)",
+            &[
+                ("I-CQR", "I-DQN"),
+                ("CTDE-CQR", "CTDE-DQN"),
+                ("I-CQL", "I-DQN"),
+                ("CTDE-CQL", "CTDE-DQN"),
+            ],
+            NormalizedReturn,
+            te,
+            Greater,
+        ),
+        // 4b. CQL fails where CQR works (the paper's Fig. 1).
+        pairwise(
+            "cqr-beats-cql",
+            "The CQR learners beat the CQL ones (return; the paper's Fig. 1)",
+            &cqr_vs_cql,
+            NormalizedReturn,
+            te,
+            Greater,
+        ),
+        // 5. M-CTDE-CQR best of Table I.
+        m_ctde_cqr_best(res, te),
+    ];
+    // 6. Acting on CVaR (motivated by the paper, never evaluated there).
+    if let Some(beta) = res.config.meta_test.cvar_rows_beta {
+        out.push(cvar_acting_safer(res, te, beta));
+    }
+    out
+}
 
-    // 1. Meta-learning adapts faster (Fig. 1), judged on the curves.
-    let pairs = [("M-I-CQR", "I-CQR"), ("M-CTDE-CQR", "CTDE-CQR")];
+/// Fig. 1's claim on the curves: for each meta pair, the paired mean return over fine-tune
+/// epochs 1–20 and the epochs to the plain learner's common threshold.
+fn adapts_faster(res: &Results) -> Claim {
     let mut parts = Vec::new();
     let mut notes = Vec::new();
-    for (m, b) in pairs {
+    for (m, b) in META_PAIRS {
         let (Some(mo), Some(bo)) = (find(&res.main, m), find(&res.main, b)) else {
             continue;
         };
@@ -218,14 +321,8 @@ pub fn judge(res: &Results) -> Vec<Claim> {
                     used
                 ));
             }
-            parts.push(part_of(
-                m,
-                b,
-                Measure::CurveMean { epochs: used },
-                Greater,
-                &xm,
-                &xb,
-            ));
+            let measure = Measure::CurveMean { epochs: used };
+            parts.push(part_of(m, b, measure, Claimed::Greater, &xm, &xb));
         }
         if let Some(thr) = Threshold::of(bo) {
             let ((tm, cm), (tb, cb)) = (epochs_to(mo, &thr), epochs_to(bo, &thr));
@@ -239,102 +336,26 @@ pub fn judge(res: &Results) -> Vec<Claim> {
                 tm.len(),
                 tb.len()
             ));
-            parts.push(part_of(
-                m,
-                b,
-                Measure::EpochsToThreshold {
-                    threshold: thr,
-                    censored_a: cm,
-                    censored_b: cb,
-                },
-                Less,
-                &tm,
-                &tb,
-            ));
+            let measure = Measure::EpochsToThreshold {
+                threshold: thr,
+                censored_a: cm,
+                censored_b: cb,
+            };
+            parts.push(part_of(m, b, measure, Claimed::Less, &tm, &tb));
         }
     }
-    out.push(claim(
+    claim(
         "meta-adapts-faster",
         "Meta-learning adapts faster (Fig. 1: meta converges in ≈ 20 epochs, > 50 without): a higher mean return over fine-tune epochs 1–20, and fewer epochs to the common threshold",
         parts,
         notes,
-    ));
-    // 1a. Table I's ordering at the table epoch.
-    out.push(claim(
-        "meta-beats-plain",
-        &format!("After {te} fine-tune epochs the meta-learned initialisation beats a random one (return, Table I)"),
-        pairs.iter().filter_map(|(a, b)| cmp(a, b, NormalizedReturn, te, Greater)).collect(),
-        Vec::new(),
-    ));
-    // 1b. The meta-learned θ is a better starting point (zero-shot).
-    out.push(claim(
-        "meta-zero-shot",
-        "The meta-learned θ is already better than a random init before any fine-tune (epoch 0, return) — implied by MAML, not stated by the paper",
-        pairs.iter().filter_map(|(a, b)| cmp(a, b, NormalizedReturn, 0, Greater)).collect(),
-        Vec::new(),
-    ));
-    // 2. CTDE ≥ independent.
-    out.push(claim(
-        "ctde-beats-independent",
-        "CTDE beats independent learning (return)",
-        [
-            ("M-CTDE-CQR", "M-I-CQR"),
-            ("CTDE-CQR", "I-CQR"),
-            ("CTDE-CQL", "I-CQL"),
-        ]
-        .iter()
-        .filter_map(|(a, b)| cmp(a, b, NormalizedReturn, te, Greater))
-        .collect(),
-        Vec::new(),
-    ));
-    // 3. CQR lowers violations.
-    out.push(claim(
-        "cqr-fewer-violations",
-        "The distributional CQR learners enter the risk region less than the CQL ones (violation %; paper 3.79% for M-CTDE-CQR vs 12.20% for CTDE-CQR)",
-        [("I-CQR", "I-CQL"), ("CTDE-CQR", "CTDE-CQL"), ("M-I-CQR", "M-I-CQL"), ("M-CTDE-CQR", "M-CTDE-CQL")]
-            .iter()
-            .filter_map(|(a, b)| cmp(a, b, ViolationPct, te, Less))
-            .collect(),
-        Vec::new(),
-    ));
-    // 3b. Meta-CQR lowers violations against plain CQR (Table I's 3.79 vs 12.20).
-    out.push(claim(
-        "meta-cqr-fewer-violations",
-        "M-CTDE-CQR and M-I-CQR violate less than CTDE-CQR and I-CQR (Table I: 3.79 vs 12.20, 4.24 vs 13.34)",
-        pairs.iter().filter_map(|(a, b)| cmp(a, b, ViolationPct, te, Less)).collect(),
-        Vec::new(),
-    ));
-    // 4. DQN fails offline.
-    out.push(claim(
-        "dqn-fails-offline",
-        "Offline DQN fails (distributional shift): the conservative learners beat it (return)",
-        [
-            ("I-CQR", "I-DQN"),
-            ("CTDE-CQR", "CTDE-DQN"),
-            ("I-CQL", "I-DQN"),
-            ("CTDE-CQL", "CTDE-DQN"),
-        ]
-        .iter()
-        .filter_map(|(a, b)| cmp(a, b, NormalizedReturn, te, Greater))
-        .collect(),
-        Vec::new(),
-    ));
-    // 4b. CQL fails where CQR works (the paper's Fig. 1).
-    out.push(claim(
-        "cqr-beats-cql",
-        "The CQR learners beat the CQL ones (return; the paper's Fig. 1)",
-        [
-            ("I-CQR", "I-CQL"),
-            ("CTDE-CQR", "CTDE-CQL"),
-            ("M-I-CQR", "M-I-CQL"),
-            ("M-CTDE-CQR", "M-CTDE-CQL"),
-        ]
-        .iter()
-        .filter_map(|(a, b)| cmp(a, b, NormalizedReturn, te, Greater))
-        .collect(),
-        Vec::new(),
-    ));
-    // 5. M-CTDE-CQR best of Table I.
+    )
+}
+
+/// M-CTDE-CQR against each other algorithm of Table I on return, CVaR, AoI and power.
+fn m_ctde_cqr_best(res: &Results, te: usize) -> Claim {
+    use Claimed::{Greater, Less};
+    use Metric::{Aoi, NormalizedCvar, NormalizedReturn, PowerDbm};
     let mut parts = Vec::new();
     for other in ["I-CQR", "M-I-CQR", "CTDE-CQR"] {
         for (m, c) in [
@@ -343,36 +364,48 @@ pub fn judge(res: &Results) -> Vec<Claim> {
             (Aoi, Less),
             (PowerDbm, Less),
         ] {
-            parts.extend(cmp("M-CTDE-CQR", other, m, te, c));
+            parts.extend(part_at(res, "M-CTDE-CQR", other, m, te, c));
         }
     }
-    out.push(claim(
+    claim(
         "m-ctde-cqr-best",
         "M-CTDE-CQR has the best return, CVaR, AoI and power of Table I's four algorithms",
         parts,
         Vec::new(),
-    ));
-    // 6. Acting on CVaR (motivated by the paper, never evaluated there).
-    if let Some(beta) = res.config.meta_test.cvar_rows_beta {
-        let labels = ["I-CQR", "CTDE-CQR", "M-I-CQR", "M-CTDE-CQR"];
-        let label = |a: &str| crate::meta_test::risk_label(a, cqr_learn::Risk::Cvar { beta });
-        let mut parts: Vec<Part> = labels
+    )
+}
+
+/// Acting on CVaR_β against acting on the mean, for each CQR learner: CVaR of the return
+/// and violations.
+fn cvar_acting_safer(res: &Results, te: usize, beta: f64) -> Claim {
+    let labels = ["I-CQR", "CTDE-CQR", "M-I-CQR", "M-CTDE-CQR"];
+    let label = |a: &str| crate::meta_test::risk_label(a, cqr_learn::Risk::Cvar { beta });
+    let mut parts: Vec<Part> = labels
+        .iter()
+        .filter_map(|a| {
+            part_at(
+                res,
+                &label(a),
+                a,
+                Metric::NormalizedCvar,
+                te,
+                Claimed::Greater,
+            )
+        })
+        .collect();
+    parts.extend(
+        labels
             .iter()
-            .filter_map(|a| cmp(&label(a), a, NormalizedCvar, te, Greater))
-            .collect();
-        parts.extend(
-            labels
-                .iter()
-                .filter_map(|a| cmp(&label(a), a, ViolationPct, te, Less)),
-        );
-        out.push(claim(
-            "cvar-acting-safer",
-            &format!("Acting on CVaR_{beta} of the quantiles (risk-averse) raises the CVaR of the return and lowers violations against acting on their mean (the paper's motivation; its code never evaluates it)"),
-            parts,
-            Vec::new(),
-        ));
-    }
-    out
+            .filter_map(|a| part_at(res, &label(a), a, Metric::ViolationPct, te, Claimed::Less)),
+    );
+    claim(
+        "cvar-acting-safer",
+        &format!(
+            "Acting on CVaR_{beta} of the quantiles (risk-averse) raises the CVaR of the return and lowers violations against acting on their mean (the paper's motivation; its code never evaluates it)"
+        ),
+        parts,
+        Vec::new(),
+    )
 }
 
 /// How a report states the rule behind the verdicts.
