@@ -6,6 +6,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+echo "== no two modules of a crate import each other"
+python3 scripts/mutual_imports.py
+
 echo "== cargo test (release profile)"
 cargo test --release --workspace
 # The hostile-input suite again, its counts per class shown.
