@@ -66,67 +66,17 @@ pub(crate) fn run_job(
     };
     let seeds = uav_env::job_seeds(cfg.seed, k, s);
     let (train_seed, eval_seed) = (seeds.train, seeds.episodes);
-    let agents = env.uavs as usize;
     let mut rows = Vec::new();
     let algo = match cfg.algo {
         EvalAlgo::Baseline(b) => {
-            let b = match b {
-                BaselineName::Rw => Baseline::Random,
-                BaselineName::Det => Baseline::Det,
-            };
-            let mut p = b.build(env, &t.task, train_seed)?;
-            let (m, c) = Cost::measure(|| {
-                uav_env::evaluate(
-                    env,
-                    &t.task,
-                    p.as_mut(),
-                    cfg.episodes,
-                    eval_seed,
-                    cfg.cvar_level,
-                )
-            });
-            (cost.act, cost.episodes) = (c, cfg.episodes);
-            rows.push(row_of(cfg, t, k, s, 0, None, &m?));
-            if k == 0
-                && s == 0
-                && let Some(path) = &cfg.record
-            {
-                let mut p = b.build(env, &t.task, train_seed)?;
-                record_rollouts(
-                    env,
-                    &t.task,
-                    p.as_mut(),
-                    cfg.record_episodes,
-                    eval_seed,
-                    path,
-                )?;
-            }
+            let rows = vec![baseline_job(cfg, env, t, (k, s), b, &mut cost)?];
             bar.inc(1);
             return Ok((rows, cost));
         }
         EvalAlgo::Learned(a) => a,
         EvalAlgo::External => bail!("external rows are scored outside; nothing to evaluate"),
     };
-    let mut lcfg = LearnerConfig::paper(algo, agents, env.obs_dim(), env.num_actions());
-    lcfg.seed = train_seed;
-    lcfg.loss.set_settings(cfg.loss());
-    lcfg.adam_scope = cfg.finetune_optimiser.scope(algo);
-    let learner = match init {
-        None => {
-            lcfg.net.hidden = cfg.hidden.clone();
-            Learner::new(lcfg)?
-        }
-        Some(ck) => {
-            // Hidden widths come from the checkpoint; everything else must match the env.
-            let mut expected = lcfg.net.clone();
-            expected.hidden = ck.header.net.hidden.clone();
-            ck.check_shape(&expected, agents, Path::new("--init"))?;
-            lcfg.net = ck.header.net.clone();
-            let nets = ck.online_nets(&cqr_learn::train_device())?;
-            Learner::with_nets(lcfg, nets)?
-        }
-    };
-    let mut learner = with_finetune_target(learner, cfg.finetune_target, init, train_seed)?;
+    let mut learner = finetune_learner(cfg, env, algo, init, train_seed)?;
     // The episodes of the policy `risk` acts by, counted in `cost`.
     let episodes = |learner: &Learner, risk: Risk, cost: &mut EvalCost| {
         let (m, c) = Cost::measure(|| -> Result<uav_env::EvalMetrics> {
@@ -193,6 +143,85 @@ pub(crate) fn run_job(
         record_rollouts(env, &t.task, &mut p, cfg.record_episodes, eval_seed, path)?;
     }
     Ok((rows, cost))
+}
+
+/// The one evaluation of baseline `b` on task `t` (index and seed `(k, s)`), its cost in
+/// `cost`; with `cfg.record`, job (0, 0) also records its rollouts.
+fn baseline_job(
+    cfg: &EvalConfig,
+    env: &EnvConfig,
+    t: &TestTask,
+    (k, s): (usize, usize),
+    b: BaselineName,
+    cost: &mut EvalCost,
+) -> Result<ScoreRow> {
+    let seeds = uav_env::job_seeds(cfg.seed, k, s);
+    let (train_seed, eval_seed) = (seeds.train, seeds.episodes);
+    let b = match b {
+        BaselineName::Rw => Baseline::Random,
+        BaselineName::Det => Baseline::Det,
+    };
+    let mut p = b.build(env, &t.task, train_seed)?;
+    let (m, c) = Cost::measure(|| {
+        uav_env::evaluate(
+            env,
+            &t.task,
+            p.as_mut(),
+            cfg.episodes,
+            eval_seed,
+            cfg.cvar_level,
+        )
+    });
+    (cost.act, cost.episodes) = (c, cfg.episodes);
+    let row = row_of(cfg, t, k, s, 0, None, &m?);
+    if k == 0
+        && s == 0
+        && let Some(path) = &cfg.record
+    {
+        let mut p = b.build(env, &t.task, train_seed)?;
+        record_rollouts(
+            env,
+            &t.task,
+            p.as_mut(),
+            cfg.record_episodes,
+            eval_seed,
+            path,
+        )?;
+    }
+    Ok(row)
+}
+
+/// The learner a job fine-tunes: `algo` under the evaluation's loss and optimiser settings,
+/// from `init` (its shape checked against the env) or a random init of seed `train_seed`,
+/// with its target network as `cfg.finetune_target` says.
+fn finetune_learner(
+    cfg: &EvalConfig,
+    env: &EnvConfig,
+    algo: Algorithm,
+    init: Option<&Checkpoint>,
+    train_seed: u64,
+) -> Result<Learner> {
+    let agents = env.uavs as usize;
+    let mut lcfg = LearnerConfig::paper(algo, agents, env.obs_dim(), env.num_actions());
+    lcfg.seed = train_seed;
+    lcfg.loss.set_settings(cfg.loss());
+    lcfg.adam_scope = cfg.finetune_optimiser.scope(algo);
+    let learner = match init {
+        None => {
+            lcfg.net.hidden = cfg.hidden.clone();
+            Learner::new(lcfg)?
+        }
+        Some(ck) => {
+            // Hidden widths come from the checkpoint; everything else must match the env.
+            let mut expected = lcfg.net.clone();
+            expected.hidden = ck.header.net.hidden.clone();
+            ck.check_shape(&expected, agents, Path::new("--init"))?;
+            lcfg.net = ck.header.net.clone();
+            let nets = ck.online_nets(&cqr_learn::train_device())?;
+            Learner::with_nets(lcfg, nets)?
+        }
+    };
+    with_finetune_target(learner, cfg.finetune_target, init, train_seed)
 }
 
 /// The fine-tune's target network at step 0 under `target` (see [`FinetuneTarget`]): the

@@ -268,6 +268,14 @@ fn records(text: &str) -> std::result::Result<Vec<(usize, Vec<String>)>, String>
 /// Every malformed field is an error naming the file, the line and the column.
 pub fn read(dir: &Path, config: ExperimentConfig) -> Result<Results> {
     let evals_path = dir.join(EVALS_FILE);
+    let f = read_evals(&evals_path)?;
+    let rows = read_rows(&dir.join(ROWS_FILE), &f, &evals_path)?;
+    assemble(config, f, rows, &evals_path)
+}
+
+/// The evaluations file at `evals_path`, checked: its format and version, and no
+/// evaluation twice.
+fn read_evals(evals_path: &Path) -> Result<EvalsFile> {
     let text = std::fs::read_to_string(&evals_path)
         .with_context(|| format!("reading {}", evals_path.display()))?;
     let f: EvalsFile = serde_json::from_str(&text)
@@ -293,7 +301,11 @@ pub fn read(dir: &Path, config: ExperimentConfig) -> Result<Results> {
             );
         }
     }
-    let rows_path = dir.join(ROWS_FILE);
+    Ok(f)
+}
+
+/// The rows of `rows.csv` at `rows_path`, by evaluation of `f` (read from `evals_path`).
+fn read_rows(rows_path: &Path, f: &EvalsFile, evals_path: &Path) -> Result<Vec<Vec<ScoreRow>>> {
     let text = std::fs::read_to_string(&rows_path)
         .with_context(|| format!("reading {}", rows_path.display()))?;
     let recs = records(&text).map_err(|e| anyhow::anyhow!("{}: {e}", rows_path.display()))?;
@@ -395,6 +407,16 @@ pub fn read(dir: &Path, config: ExperimentConfig) -> Result<Results> {
         }
         rows[k].push(r);
     }
+    Ok(rows)
+}
+
+/// The results of `config` from the evaluations `f` and their rows.
+fn assemble(
+    config: ExperimentConfig,
+    f: EvalsFile,
+    rows: Vec<Vec<ScoreRow>>,
+    evals_path: &Path,
+) -> Result<Results> {
     let mut res = Results {
         config,
         main: Vec::new(),
