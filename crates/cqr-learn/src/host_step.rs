@@ -130,10 +130,9 @@ impl HostNet {
         }
     }
 
-    /// Forward pass on `rows` inputs `x`; see [`mlp_forward`].
-    fn forward(&self, x: &[f32], rows: usize, outs: &mut Vec<Vec<f32>>) {
-        let layers: Vec<Layer> = self
-            .layers
+    /// Its layers as slices.
+    fn layers(&self) -> Vec<Layer<'_>> {
+        self.layers
             .iter()
             .map(|l| Layer {
                 weight: l.weight.values(),
@@ -141,8 +140,12 @@ impl HostNet {
                 fan_in: l.fan_in,
                 fan_out: l.fan_out,
             })
-            .collect();
-        mlp_forward(&layers, x, rows, outs);
+            .collect()
+    }
+
+    /// Forward pass on `rows` inputs `x`; see [`mlp_forward`].
+    fn forward(&self, x: &[f32], rows: usize, outs: &mut Vec<Vec<f32>>) {
+        mlp_forward(&self.layers(), x, rows, outs);
     }
 
     /// Backward pass of [`forward`](Self::forward) on input `x` with its saved `outs`, from
@@ -238,6 +241,30 @@ pub(crate) fn mlp_forward(layers: &[Layer], x: &[f32], rows: usize, outs: &mut V
             }
         }
     }
+}
+
+/// Runs `f` on the layers of `net` taken out of their modules to the host without a copy
+/// (as [`step`] does), then puts them back, trainable when `trainable`. `None`, with `net`
+/// unchanged, when a layer has no bias (never built by this crate). What acting reads
+/// between two training steps: the weights change every step, so a kept copy would be as
+/// dear as the copy it saves.
+pub(crate) fn with_host_layers<R>(
+    net: &mut QNet,
+    trainable: bool,
+    f: impl FnOnce(&[Layer]) -> R,
+) -> Option<R> {
+    if net.layers.iter().any(|l| l.bias.is_none()) {
+        return None;
+    }
+    let placeholder = QNet {
+        layers: Vec::new(),
+        num_actions: net.num_actions,
+        quantiles: net.quantiles,
+    };
+    let host = HostNet::take(std::mem::replace(net, placeholder));
+    let r = f(&host.layers());
+    *net = host.into_net(trainable);
+    Some(r)
 }
 
 /// Per-agent buffers kept between steps.

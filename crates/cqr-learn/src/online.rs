@@ -345,9 +345,9 @@ fn run_behaviour(
             env.state_into(&mut state);
             env.observe_all(&mut obs);
             let eps = cfg.epsilon(steps);
-            for (i, l) in learners.iter().enumerate() {
+            for (i, l) in learners.iter_mut().enumerate() {
                 actions[i] = if rng.random::<f64>() > eps {
-                    greedy(l.online(), &state)?
+                    greedy(l, &state)?
                 } else {
                     rng.random_range(0..na as u32)
                 };
@@ -408,31 +408,14 @@ fn run_behaviour(
 
 /// Greedy action of one UAV network on the global state (first maximum wins ties, as
 /// numpy's argmax). A one-row forward on the host kernels of training (the same bits on
-/// every machine), over a copy of the parameters: the learner trains them in place between
-/// two actions, so there is nothing to keep.
-fn greedy(nets: &AgentNets, state: &[f32]) -> Result<u32> {
-    use crate::host_step::{Layer, mlp_forward};
-    let net = &nets.nets[0];
-    let widths = net.config().layer_widths();
-    // (a layer without bias — never built by this crate — acts as one with zero bias)
-    let params: Vec<(Vec<f32>, Vec<f32>)> = net
-        .parameters()
-        .into_iter()
-        .zip(&widths[1..])
-        .map(|((w, b), &out)| (w, if b.is_empty() { vec![0.0; out] } else { b }))
-        .collect();
-    let layers: Vec<Layer> = params
-        .iter()
-        .zip(widths.windows(2))
-        .map(|((w, b), io)| Layer {
-            weight: w,
-            bias: b,
-            fan_in: io[0],
-            fan_out: io[1],
-        })
-        .collect();
+/// every machine), on the weights taken out of the learner's module without a copy (the
+/// learner trains them in place between two actions).
+fn greedy(learner: &mut Learner, state: &[f32]) -> Result<u32> {
+    use crate::host_step::{mlp_forward, with_host_layers};
     let mut outs = Vec::new();
-    mlp_forward(&layers, state, 1, &mut outs);
+    let net = &mut learner.online_mut().nets[0];
+    with_host_layers(net, true, |layers| mlp_forward(layers, state, 1, &mut outs))
+        .ok_or_else(|| Error::shape("behaviour network", "a layer without bias", "biases"))?;
     let q = outs.pop().expect("at least one layer");
     let mut best = 0;
     for (a, &v) in q.iter().enumerate().skip(1) {

@@ -325,6 +325,11 @@ impl Learner {
         &self.online
     }
 
+    /// θ, to act on in place between steps (the host step's trick, `host_step.rs`).
+    pub(crate) fn online_mut(&mut self) -> &mut AgentNets {
+        &mut self.online
+    }
+
     /// The target networks θ̂ (plain device).
     pub fn target(&self) -> &AgentNets {
         &self.target

@@ -86,3 +86,44 @@ fn training_steps_leave_nothing_behind() {
         );
     }
 }
+
+/// The online DQN behaviour acts greedily on its weights taken out of their modules between
+/// two training steps (handed back as fresh leaves, like the host step's): a long run grows
+/// the process no more than a short one.
+#[test]
+fn greedy_actions_of_a_behaviour_run_leave_nothing_behind() {
+    use cqr_learn::{OnlineDqnConfig, train_behaviour};
+    use uav_env::{EnvConfig, TaskDistribution};
+    let Some(_) = rss_bytes() else {
+        eprintln!("skipped: /proc/self/statm is not readable here (not Linux?)");
+        return;
+    };
+    let mut env = EnvConfig::paper();
+    env.episode_len = 20;
+    let task = TaskDistribution::new(&env).sample(1);
+    let run = |episodes: usize| {
+        let cfg = OnlineDqnConfig {
+            episodes,
+            eps_steps: 10,
+            batch_size: 16,
+            replay_capacity: 64,
+            prefill_random: 16,
+            support: 0..10,
+            query: 10..20,
+            seed: 5,
+            ..OnlineDqnConfig::default()
+        };
+        train_behaviour(&env, &task, &cfg, |_| {}).unwrap()
+    };
+    run(10);
+    let before = rss_bytes().unwrap();
+    // 1,500 steps, each ≈ 2 greedy actions (ε ≈ 0.05 after 10 steps)
+    let long = run(75);
+    let grown = rss_bytes().unwrap().saturating_sub(before);
+    assert_eq!(long.returns.len(), 75);
+    assert!(
+        grown < 8 << 20,
+        "the resident set grew by {} KB over a behaviour run of 1,500 steps",
+        grown >> 10
+    );
+}
