@@ -47,8 +47,9 @@ def main() -> int:
     ap.add_argument("--markdown", action="store_true", help="print a Markdown table")
     args = ap.parse_args()
     root: Path = args.dir
-    if not (root / "config.toml").is_file():
-        print(f"{root}: not a reproduce directory (no config.toml)", file=sys.stderr)
+    # A finished run has its config.toml; one in progress (or stopped) its plan.json.
+    if not any((root / f).is_file() for f in ("config.toml", "plan.json")):
+        print(f"{root}: not a reproduce directory (no config.toml or plan.json)", file=sys.stderr)
         return 2
 
     # stage -> {units, flops, cpu_s, wall_s}

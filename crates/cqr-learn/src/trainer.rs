@@ -97,25 +97,27 @@ impl LearnerConfig {
         self.net.validate()?;
         self.loss.validate(self.net.quantiles)?;
         self.optim.validate()?;
-        let uses = |field: &'static str, value: String, used: String| {
+        /// `value` of `field` is the one `algorithm` uses, or the error naming both.
+        fn uses<T: PartialEq + std::fmt::Debug>(
+            field: &'static str,
+            value: T,
+            used: T,
+            algorithm: Algorithm,
+        ) -> Result<()> {
             if value == used {
-                Ok(())
-            } else {
-                let allowed = format!("{used} (what `{}` uses)", self.algorithm);
-                Err(Error::config(field, value, allowed))
+                return Ok(());
             }
-        };
-        let (kind, mixer) = (self.algorithm.loss_kind(), self.algorithm.mixer());
+            let allowed = format!("{used:?} (what `{algorithm}` uses)");
+            Err(Error::config(field, format!("{value:?}"), allowed))
+        }
+        let algorithm = self.algorithm;
         uses(
             "loss.kind",
-            format!("{:?}", self.loss.kind),
-            format!("{kind:?}"),
+            self.loss.kind,
+            algorithm.loss_kind(),
+            algorithm,
         )?;
-        uses(
-            "loss.mixer",
-            format!("{:?}", self.loss.mixer),
-            format!("{mixer:?}"),
-        )?;
+        uses("loss.mixer", self.loss.mixer, algorithm.mixer(), algorithm)?;
         if !(self.target_tau > 0.0 && self.target_tau <= 1.0) {
             return Err(Error::config(
                 "target_tau",

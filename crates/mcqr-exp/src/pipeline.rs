@@ -151,17 +151,19 @@ impl EvalJob {
     }
 }
 
-/// An evaluation's settings under a config.
+/// An evaluation's settings under a config: `algo` from `init` on `data` (on each task's
+/// first `max_rows` rows when set), fine-tuned for `epochs`.
 fn eval_cfg(
     c: &ExperimentConfig,
     data: &Path,
     algo: EvalAlgo,
     init: Init,
-    epochs: usize,
+    (epochs, max_rows): (usize, Option<usize>),
     threads: usize,
 ) -> Result<EvalConfig> {
     let mut e = EvalConfig::new(data.to_path_buf(), algo);
     e.init = init;
+    e.max_rows = max_rows;
     e.finetune_epochs = if !matches!(algo, EvalAlgo::Learned(_)) {
         0
     } else {
@@ -374,7 +376,7 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
             EvalAlgo::Learned(a) => init_of(a),
             _ => Init::Random,
         };
-        let mut cfg = eval_cfg(c, &data, algo, init, c.meta_test.curve_epochs, jobs)?;
+        let mut cfg = eval_cfg(c, &data, algo, init, (c.meta_test.curve_epochs, None), jobs)?;
         if let EvalAlgo::Learned(a) = algo
             && cvar_algos().contains(&a)
         {
@@ -392,10 +394,8 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
                 name: String,
                 variant: String|
      -> Result<EvalJob> {
-        let mut cfg = eval_cfg(c, data, EvalAlgo::Learned(a), init, f.fig2_epochs, jobs)?;
-        if rows.is_some() {
-            cfg.max_rows = rows;
-        }
+        let learned = EvalAlgo::Learned(a);
+        let mut cfg = eval_cfg(c, data, learned, init, (f.fig2_epochs, rows), jobs)?;
         cfg.eval_epochs = Some(vec![f.fig2_epochs]);
         Ok(layout.eval_job(name, &variant, a.name(), cfg))
     };

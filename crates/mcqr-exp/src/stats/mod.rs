@@ -203,8 +203,13 @@ pub fn with_rule<R>(rule: Rule, f: impl FnOnce() -> R) -> R {
 }
 
 /// The ν with t_{ν, 0.975}·√`var` = `half` (so a report can state one ν for an interval
-/// whose parts have their own quantiles), at least `floor`; bisection on log ν.
+/// whose parts have their own quantiles), at least `floor`; bisection on log ν. A point
+/// interval (V = 0: every cell equal, e.g. a difference of two identical learners) holds
+/// for every ν and reports `floor`.
 fn effective_df(half: f64, var: f64, floor: f64) -> f64 {
+    if half == 0.0 && var == 0.0 {
+        return floor;
+    }
     if !(half > 0.0 && var > 0.0) {
         return f64::NAN;
     }

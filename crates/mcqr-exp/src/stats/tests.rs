@@ -420,3 +420,33 @@ fn the_crossed_interval_covers_and_the_naive_one_does_not() {
         "{report}crossed (quadrature): worst {min:.4}, average {avg:.4}; satterthwaite: worst {sat_min:.4}"
     );
 }
+
+#[test]
+fn equal_cells_give_a_point_interval_with_a_stated_nu() {
+    // The difference of two learners that score alike on every (task, seed) cell.
+    let cells = grid(4, 3, |_, _| 0.0);
+    let q = with_rule(Rule::Quadrature, || Summary::of_units(&cells));
+    assert_eq!(
+        (q.design, q.mean, q.var, q.ci95),
+        (Design::TwoWay, 0.0, 0.0, 0.0)
+    );
+    // every ν gives the point; the smaller factor's (S − 1 = 2) is the one stated
+    assert_eq!(q.df, 2.0);
+    let s = with_rule(Rule::Satterthwaite, || Summary::of_units(&cells));
+    assert_eq!((s.ci95, s.df), (0.0, 6.0));
+    for x in [&q, &s] {
+        assert_eq!(
+            Verdict::of_part(x, Claimed::Greater, 1),
+            Verdict::Inconclusive
+        );
+    }
+    // a constant, non-zero difference is a point too, and clears zero
+    let c = with_rule(Rule::Quadrature, || {
+        Summary::of_units(&grid(4, 3, |_, _| 1.5))
+    });
+    assert_eq!((c.ci95, c.df), (0.0, 2.0));
+    assert_eq!(
+        Verdict::of_part(&c, Claimed::Greater, 1),
+        Verdict::Supported
+    );
+}
