@@ -244,15 +244,12 @@ pub(crate) fn mlp_forward(layers: &[Layer], x: &[f32], rows: usize, outs: &mut V
 }
 
 /// Runs `f` on the layers of `net` taken out of their modules to the host without a copy
-/// (as [`step`] does), then puts them back, trainable when `trainable`. `None`, with `net`
+/// (as [`step`] does), then puts them back, trainable (the online networks that train in
+/// place between two uses; a frozen copy is never read this way). `None`, with `net`
 /// unchanged, when a layer has no bias (never built by this crate). What acting reads
 /// between two training steps: the weights change every step, so a kept copy would be as
 /// dear as the copy it saves.
-pub(crate) fn with_host_layers<R>(
-    net: &mut QNet,
-    trainable: bool,
-    f: impl FnOnce(&[Layer]) -> R,
-) -> Option<R> {
+pub(crate) fn with_host_layers<R>(net: &mut QNet, f: impl FnOnce(&[Layer]) -> R) -> Option<R> {
     if net.layers.iter().any(|l| l.bias.is_none()) {
         return None;
     }
@@ -263,7 +260,7 @@ pub(crate) fn with_host_layers<R>(
     };
     let host = HostNet::take(std::mem::replace(net, placeholder));
     let r = f(&host.layers());
-    *net = host.into_net(trainable);
+    *net = host.into_net(true);
     Some(r)
 }
 

@@ -414,7 +414,7 @@ fn greedy(learner: &mut Learner, state: &[f32]) -> Result<u32> {
     use crate::host_step::{mlp_forward, with_host_layers};
     let mut outs = Vec::new();
     let net = &mut learner.online_mut().nets[0];
-    with_host_layers(net, true, |layers| mlp_forward(layers, state, 1, &mut outs))
+    with_host_layers(net, |layers| mlp_forward(layers, state, 1, &mut outs))
         .ok_or_else(|| Error::shape("behaviour network", "a layer without bias", "biases"))?;
     let q = outs.pop().expect("at least one layer");
     let mut best = 0;

@@ -34,6 +34,11 @@ fn committed_reports_rebuild_from_their_rows() {
             "report.md",
             "fig2c_lambda.csv",
         ] {
+            if f == "fig2c_lambda.csv" && !dir.join(f).exists() {
+                // A run without the Fig. 2 sweeps (`paper-table1`) writes none.
+                assert!(!out.join(f).exists(), "{}: {f} written", dir.display());
+                continue;
+            }
             let want = std::fs::read(dir.join(f)).unwrap();
             let got = std::fs::read(out.join(f)).unwrap();
             assert!(

@@ -313,7 +313,14 @@ fn adapts_faster(res: &Results) -> Claim {
             continue;
         };
         let ((xm, used), (xb, _)) = (curve_mean(mo), curve_mean(bo));
-        if !used.is_empty() {
+        if used.len() == 1 {
+            // One epoch is a point, not an area: the same comparison as Table I's.
+            notes.push(format!(
+                "{m} vs {b}: no area: the curves are evaluated at only one epoch of 1–{} ({:?}; `meta_test.curve_points`), so Fig. 1's claim is not judged on them",
+                super::curves::AUC_LAST,
+                used
+            ));
+        } else if !used.is_empty() {
             if used.last() != Some(&super::curves::AUC_LAST) {
                 notes.push(format!(
                     "{m} vs {b}: the curves end before epoch {}, so the area is over epochs {:?}",
@@ -324,7 +331,14 @@ fn adapts_faster(res: &Results) -> Claim {
             let measure = Measure::CurveMean { epochs: used };
             parts.push(part_of(m, b, measure, Claimed::Greater, &xm, &xb));
         }
-        if let Some(thr) = Threshold::of(bo) {
+        let plain_epochs = super::curves::epochs(bo);
+        if plain_epochs.len() < 3 {
+            // Epoch 0 and one later epoch: the plateau is that epoch, and the time to 95%
+            // of the way there can only be 0, that epoch or censored.
+            notes.push(format!(
+                "{m} vs {b}: no epochs to threshold: {b}'s curve is evaluated only at epochs {plain_epochs:?}, and a plateau and the time to reach it need two epochs after 0"
+            ));
+        } else if let Some(thr) = Threshold::of(bo) {
             let ((tm, cm), (tb, cb)) = (epochs_to(mo, &thr), epochs_to(bo, &thr));
             notes.push(format!(
                 "{m} vs {b}: common threshold {:.4} = {:.4} + 0.95 · ({:.4} − {:.4}), from {b}'s epoch-0 level to its plateau over epochs {:?}; {cm} of {} cells of {m} and {cb} of {} of {b} never reach it and count as last epoch + 1",
@@ -443,7 +457,11 @@ pub fn markdown(claims: &[Claim]) -> String {
     for (k, c) in claims.iter().enumerate() {
         writeln!(r, "{}. *{}* — **{}**.", k + 1, c.text, c.verdict).unwrap();
         if c.parts.is_empty() {
-            writeln!(r, "   - no comparison could be made (rows missing)").unwrap();
+            if c.notes.is_empty() {
+                writeln!(r, "   - no comparison could be made (rows missing)").unwrap();
+            } else {
+                writeln!(r, "   - no comparison could be made (the notes say why)").unwrap();
+            }
         }
         for p in &c.parts {
             let d = &p.diff;

@@ -160,28 +160,91 @@ mod tests {
     use super::*;
     use crate::config::ExperimentConfig;
     use crate::meta_test::{EvalAlgo, EvalConfig, table_row};
+    use crate::stats::Verdict;
 
     /// An evaluation of `label` on 2 tasks × 2 seeds whose cell (t, s) has return
     /// `f(t, s, epoch)` at epochs 0..=last.
     fn eval(label: &str, last: usize, f: impl Fn(usize, usize, usize) -> f64) -> EvalOutput {
+        let epochs: Vec<usize> = (0..=last).collect();
+        let mut o = eval_at(label, &epochs, f);
+        o.table.algo = label.into();
+        o
+    }
+
+    /// As [`eval`], evaluated only at `epochs` (the last is the table's), its rows
+    /// labelled as a report labels them (`M-I-CQR`).
+    fn eval_at(
+        label: &str,
+        epochs: &[usize],
+        f: impl Fn(usize, usize, usize) -> f64,
+    ) -> EvalOutput {
         let algo = EvalAlgo::parse(label).unwrap();
+        let last = *epochs.last().unwrap();
         let mut cfg = EvalConfig::new("data".into(), algo);
         cfg.finetune_epochs = last;
         let mut rows = Vec::new();
         for t in 0..2 {
             for s in 0..2 {
-                for e in 0..=last {
+                for &e in epochs {
                     let x = f(t, s, e);
                     rows.push(ScoreRowLike::row(label, t, s, e, x));
                 }
             }
         }
         EvalOutput {
-            table: table_row(label, &rows, last),
+            table: table_row(&label.to_uppercase(), &rows, last),
             config: cfg,
             rows,
             cost: Default::default(),
         }
+    }
+
+    /// The Fig. 1 claim of a run whose four CQR learners are evaluated at `epochs`.
+    fn fig1_claim(epochs: &[usize]) -> crate::report::claims::Claim {
+        let curve = |gain: f64| {
+            move |t: usize, s: usize, e: usize| {
+                -3.0 + (0.1 + gain) * e.min(10) as f64 + 0.01 * (t + 2 * s) as f64
+            }
+        };
+        let main = vec![
+            eval_at("i-cqr", epochs, curve(0.0)),
+            eval_at("ctde-cqr", epochs, curve(0.0)),
+            eval_at("m-i-cqr", epochs, curve(0.02)),
+            eval_at("m-ctde-cqr", epochs, curve(0.02)),
+        ];
+        let res = crate::report::Results {
+            config: ExperimentConfig::preset("quick").unwrap(),
+            main,
+            sizes: Vec::new(),
+            task_counts: Vec::new(),
+            lambdas: Vec::new(),
+            wall_s: 0.0,
+        };
+        let claims = crate::report::claims::judge(&res);
+        claims
+            .into_iter()
+            .find(|c| c.id == "meta-adapts-faster")
+            .unwrap()
+    }
+
+    #[test]
+    fn fig1_is_judged_only_on_a_curve() {
+        // Every epoch to 20: the area and the threshold of both meta pairs.
+        let every: Vec<usize> = (0..=20).collect();
+        let c = fig1_claim(&every);
+        assert_eq!(c.parts.len(), 4, "{:?}", c.notes);
+        // Epochs 0 and 20 only: the "area" would be epoch 20 (Table I's comparison) and
+        // the time to threshold 0, 20 or censored, so neither is made, and the notes say
+        // why.
+        let c = fig1_claim(&[0, 20]);
+        assert!(c.parts.is_empty(), "{:?}", c.parts);
+        assert_eq!(c.verdict, Verdict::Inconclusive);
+        assert_eq!(c.notes.len(), 4, "{:?}", c.notes);
+        assert!(c.notes.iter().any(|n| n.contains("no area")));
+        assert!(c.notes.iter().any(|n| n.contains("no epochs to threshold")));
+        // Two epochs after 0: a (coarse) curve, judged.
+        let c = fig1_claim(&[0, 10, 20]);
+        assert_eq!(c.parts.len(), 4, "{:?}", c.notes);
     }
 
     struct ScoreRowLike;

@@ -102,6 +102,37 @@ fn same_dir(a: &Path, b: &Path) -> bool {
     }
 }
 
+/// Where a configuration's scale departs from the paper's protocol (design §5), one phrase
+/// each; empty at the paper's scale.
+fn scale_gaps(p: &ExperimentConfig) -> Vec<String> {
+    let mut v = Vec::new();
+    if p.data.test_tasks != 100 {
+        v.push(format!("{} unseen test tasks", p.data.test_tasks));
+    }
+    if p.meta_test.episodes != 100 {
+        v.push(format!("{} episodes per evaluation", p.meta_test.episodes));
+    }
+    if (p.data.support, p.data.query) != (3000, 3000) {
+        v.push(format!(
+            "{} + {} transitions per task",
+            p.data.support, p.data.query
+        ));
+    }
+    if p.meta_test.curve_epochs < 60 {
+        v.push(format!("curves to {} epochs", p.meta_test.curve_epochs));
+    }
+    if p.meta_test.curve_points.is_some() {
+        v.push(format!(
+            "curves evaluated only at epochs {:?}",
+            p.eval_epochs()
+        ));
+    }
+    if !p.figures.enabled {
+        v.push("no Fig. 2 sweeps".into());
+    }
+    v
+}
+
 /// Renders table1.md/csv, claims.json, the figures and report.md of `res` into `out`.
 pub fn render(out: &Path, res: &Results) -> Result<()> {
     let p = &res.config;
@@ -178,10 +209,12 @@ pub fn render(out: &Path, res: &Results) -> Result<()> {
         crate::stats::current_rule().words(),
         crate::stats::current_rule().name()
     )?;
-    if p.name != "paper" {
+    let gaps = scale_gaps(p);
+    if !gaps.is_empty() {
         writeln!(
             r,
-            "Reduced scale: this is not the paper's (design §5: 100 test tasks × 100 episodes, 3,000 + 3,000 transitions, curves to 60 epochs).\n"
+            "Reduced scale: this is not the paper's (design §5: 100 test tasks × 100 episodes, 3,000 + 3,000 transitions, curves to 60 epochs, the Fig. 2 sweeps): {}.\n",
+            gaps.join("; ")
         )?;
     }
     writeln!(
@@ -205,7 +238,17 @@ pub fn render(out: &Path, res: &Results) -> Result<()> {
     r.push_str(&claims::markdown(&claims));
     writeln!(
         r,
-        "\n## Files\n\n- [rows.csv](rows.csv), [evals.json](evals.json): every (evaluation, algorithm, acting rule, task, seed, epoch) metric and each evaluation's settings, from which `mcqr-cli report DIR` rebuilds everything else\n- [table1.md](table1.md), [table1.csv](table1.csv), [claims.json](claims.json), [fig2c_lambda.csv](fig2c_lambda.csv)\n- `figures/`: PNG and SVG of every figure\n- `eval/<variant>/<algo>/metrics.csv|json`: every task × seed × epoch evaluation\n- `runs/`: meta-training runs (checkpoints, `metrics.jsonl`)\n- `data/`: the MCAP datasets and `tasks.json`; `data-lambda/lambda-L/`: the λ sweep's"
+        "\n## Files\n\n- [rows.csv](rows.csv), [evals.json](evals.json): every (evaluation, algorithm, acting rule, task, seed, epoch) metric and each evaluation's settings, from which `mcqr-cli report DIR` rebuilds everything else\n- [table1.md](table1.md), [table1.csv](table1.csv), [claims.json](claims.json){}\n- `figures/`: PNG and SVG of every figure\n- `eval/<variant>/<algo>/metrics.csv|json`: every task × seed × epoch evaluation\n- `runs/`: meta-training runs (checkpoints, `metrics.jsonl`)\n- `data/`: the MCAP datasets and `tasks.json`{}",
+        if sweep.is_some() {
+            ", [fig2c_lambda.csv](fig2c_lambda.csv)"
+        } else {
+            ""
+        },
+        if sweep.is_some() {
+            "; `data-lambda/lambda-L/`: the λ sweep's"
+        } else {
+            ""
+        }
     )?;
     write_atomic(&out.join("report.md"), r.as_bytes())?;
     Ok(())
