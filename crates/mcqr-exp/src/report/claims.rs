@@ -331,32 +331,30 @@ fn adapts_faster(res: &Results) -> Claim {
             let measure = Measure::CurveMean { epochs: used };
             parts.push(part_of(m, b, measure, Claimed::Greater, &xm, &xb));
         }
-        let plain_epochs = super::curves::epochs(bo);
-        if plain_epochs.len() < 3 {
-            // Epoch 0 and one later epoch: the plateau is that epoch, and the time to 95%
-            // of the way there can only be 0, that epoch or censored.
-            notes.push(format!(
-                "{m} vs {b}: no epochs to threshold: {b}'s curve is evaluated only at epochs {plain_epochs:?}, and a plateau and the time to reach it need two epochs after 0"
-            ));
-        } else if let Some(thr) = Threshold::of(bo) {
-            let ((tm, cm), (tb, cb)) = (epochs_to(mo, &thr), epochs_to(bo, &thr));
-            notes.push(format!(
-                "{m} vs {b}: common threshold {:.4} = {:.4} + 0.95 · ({:.4} − {:.4}), from {b}'s epoch-0 level to its plateau over epochs {:?}; {cm} of {} cells of {m} and {cb} of {} of {b} never reach it and count as last epoch + 1",
-                thr.value,
-                thr.start,
-                thr.plateau,
-                thr.start,
-                thr.plateau_epochs,
-                tm.len(),
-                tb.len()
-            ));
-            let measure = Measure::EpochsToThreshold {
-                threshold: thr,
-                censored_a: cm,
-                censored_b: cb,
-            };
-            parts.push(part_of(m, b, measure, Claimed::Less, &tm, &tb));
-        }
+        let thr = match Threshold::of(bo) {
+            Ok(thr) => thr,
+            Err(why) => {
+                notes.push(format!("{m} vs {b}: no epochs to threshold: {why}"));
+                continue;
+            }
+        };
+        let ((tm, cm), (tb, cb)) = (epochs_to(mo, &thr), epochs_to(bo, &thr));
+        notes.push(format!(
+            "{m} vs {b}: common threshold {:.4} = {:.4} + 0.95 · ({:.4} − {:.4}), from {b}'s epoch-0 level to its plateau over epochs {:?}; {cm} of {} cells of {m} and {cb} of {} of {b} never reach it and count as last epoch + 1",
+            thr.value,
+            thr.start,
+            thr.plateau,
+            thr.start,
+            thr.plateau_epochs,
+            tm.len(),
+            tb.len()
+        ));
+        let measure = Measure::EpochsToThreshold {
+            threshold: thr,
+            censored_a: cm,
+            censored_b: cb,
+        };
+        parts.push(part_of(m, b, measure, Claimed::Less, &tm, &tb));
     }
     claim(
         "meta-adapts-faster",

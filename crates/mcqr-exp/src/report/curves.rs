@@ -97,11 +97,16 @@ pub struct Threshold {
 }
 
 impl Threshold {
-    /// The threshold of `plain`'s curve (none without epoch 0 and a later epoch).
-    pub fn of(plain: &EvalOutput) -> Option<Threshold> {
+    /// The threshold of `plain`'s curve, or why there is none: it needs epoch 0 and two
+    /// later epochs (with one, the plateau is that epoch and the time to 95% of the way
+    /// there can only be 0, that epoch or censored), and a finite start and plateau.
+    pub fn of(plain: &EvalOutput) -> std::result::Result<Threshold, String> {
         let ep = epochs(plain);
-        if ep.first() != Some(&0) || ep.len() < 2 {
-            return None;
+        let who = &plain.table.algo;
+        if ep.first() != Some(&0) || ep.len() < 3 {
+            return Err(format!(
+                "{who}'s curve is evaluated only at epochs {ep:?}, and a plateau and the time to reach it need epoch 0 and two epochs after it"
+            ));
         }
         let start = agg(&rows_at(plain, 0), Metric::NormalizedReturn).mean;
         let later = &ep[1..];
@@ -112,9 +117,11 @@ impl Threshold {
             .collect();
         let plateau = means.iter().sum::<f64>() / means.len() as f64;
         if !(start.is_finite() && plateau.is_finite()) {
-            return None;
+            return Err(format!(
+                "{who}'s epoch-0 level ({start}) or plateau ({plateau}) is not finite"
+            ));
         }
-        Some(Threshold {
+        Ok(Threshold {
             from: plain.table.algo.clone(),
             start,
             plateau,
@@ -166,13 +173,10 @@ mod tests {
     /// `f(t, s, epoch)` at epochs 0..=last.
     fn eval(label: &str, last: usize, f: impl Fn(usize, usize, usize) -> f64) -> EvalOutput {
         let epochs: Vec<usize> = (0..=last).collect();
-        let mut o = eval_at(label, &epochs, f);
-        o.table.algo = label.into();
-        o
+        eval_at(label, &epochs, f)
     }
 
-    /// As [`eval`], evaluated only at `epochs` (the last is the table's), its rows
-    /// labelled as a report labels them (`M-I-CQR`).
+    /// As [`eval`], evaluated only at `epochs` (the last is the table's).
     fn eval_at(
         label: &str,
         epochs: &[usize],
@@ -192,7 +196,7 @@ mod tests {
             }
         }
         EvalOutput {
-            table: table_row(&label.to_uppercase(), &rows, last),
+            table: table_row(&algo.label(), &rows, last),
             config: cfg,
             rows,
             cost: Default::default(),
@@ -311,6 +315,14 @@ mod tests {
         let falling = eval("i-cqr", 12, |_, _, e| -1.0 - 0.1 * e as f64);
         let thr = Threshold::of(&falling).unwrap();
         assert!(!thr.rising && thr.reached(-5.0) && !thr.reached(-1.0));
+        // Epoch 0 and one later epoch, or no epoch 0: no threshold, and the reason says
+        // which epochs there are.
+        let two = eval_at("i-cqr", &[0, 20], |_, _, e| -1.0 - 0.1 * e as f64);
+        let why = Threshold::of(&two).unwrap_err();
+        assert!(why.contains("[0, 20]"), "{why}");
+        let late = eval_at("i-cqr", &[5, 10, 20], |_, _, e| -1.0 - 0.1 * e as f64);
+        assert!(Threshold::of(&late).is_err());
+        assert!(Threshold::of(&eval_at("i-cqr", &[0, 10, 20], |_, _, _| -1.0)).is_ok());
     }
 
     #[test]

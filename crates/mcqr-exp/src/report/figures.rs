@@ -101,7 +101,7 @@ pub fn write_curves(out: &Path, res: &Results) -> Result<std::path::PathBuf> {
             .filter(|o| o.table.algo == o.config.algo.label())
             .map(curve)
             .collect();
-        if let Some(thr) = find(&res.main, plain).and_then(Threshold::of) {
+        if let Some(thr) = find(&res.main, plain).and_then(|o| Threshold::of(o).ok()) {
             let last = find(&res.main, plain)
                 .and_then(|o| super::curves::epochs(o).last().copied())
                 .unwrap_or(0);

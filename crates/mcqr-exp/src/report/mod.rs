@@ -102,23 +102,24 @@ fn same_dir(a: &Path, b: &Path) -> bool {
     }
 }
 
-/// Where a configuration's scale departs from the paper's protocol (design §5), one phrase
-/// each; empty at the paper's scale.
+/// Where a configuration's scale departs from the paper's protocol (design §5: the
+/// `paper` preset's scale), one phrase each; empty at the paper's scale.
 fn scale_gaps(p: &ExperimentConfig) -> Vec<String> {
+    let paper = ExperimentConfig::preset("paper").expect("the embedded `paper` preset parses");
     let mut v = Vec::new();
-    if p.data.test_tasks != 100 {
+    if p.data.test_tasks != paper.data.test_tasks {
         v.push(format!("{} unseen test tasks", p.data.test_tasks));
     }
-    if p.meta_test.episodes != 100 {
+    if p.meta_test.episodes != paper.meta_test.episodes {
         v.push(format!("{} episodes per evaluation", p.meta_test.episodes));
     }
-    if (p.data.support, p.data.query) != (3000, 3000) {
+    if (p.data.support, p.data.query) != (paper.data.support, paper.data.query) {
         v.push(format!(
             "{} + {} transitions per task",
             p.data.support, p.data.query
         ));
     }
-    if p.meta_test.curve_epochs < 60 {
+    if p.meta_test.curve_epochs < paper.meta_test.curve_epochs {
         v.push(format!("curves to {} epochs", p.meta_test.curve_epochs));
     }
     if p.meta_test.curve_points.is_some() {
@@ -236,19 +237,19 @@ pub fn render(out: &Path, res: &Results) -> Result<()> {
     }
     r.push_str("\n## The paper's claims against this run\n\n");
     r.push_str(&claims::markdown(&claims));
+    // The λ sweep's table and data exist only where the Fig. 2 sweeps ran.
+    let sweep_files = if sweep.is_some() {
+        (
+            ", [fig2c_lambda.csv](fig2c_lambda.csv)",
+            "; `data-lambda/lambda-L/`: the λ sweep's",
+        )
+    } else {
+        ("", "")
+    };
     writeln!(
         r,
         "\n## Files\n\n- [rows.csv](rows.csv), [evals.json](evals.json): every (evaluation, algorithm, acting rule, task, seed, epoch) metric and each evaluation's settings, from which `mcqr-cli report DIR` rebuilds everything else\n- [table1.md](table1.md), [table1.csv](table1.csv), [claims.json](claims.json){}\n- `figures/`: PNG and SVG of every figure\n- `eval/<variant>/<algo>/metrics.csv|json`: every task × seed × epoch evaluation\n- `runs/`: meta-training runs (checkpoints, `metrics.jsonl`)\n- `data/`: the MCAP datasets and `tasks.json`{}",
-        if sweep.is_some() {
-            ", [fig2c_lambda.csv](fig2c_lambda.csv)"
-        } else {
-            ""
-        },
-        if sweep.is_some() {
-            "; `data-lambda/lambda-L/`: the λ sweep's"
-        } else {
-            ""
-        }
+        sweep_files.0, sweep_files.1
     )?;
     write_atomic(&out.join("report.md"), r.as_bytes())?;
     Ok(())
