@@ -296,6 +296,18 @@ fn resume_equals_uninterrupted_bit_for_bit() {
     }
 }
 
+/// The state directories a run directory holds, sorted.
+fn state_dirs(run: &std::path::Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(run.join("state"))
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
 fn resume_case(cfg: &MetaConfig) {
     let cfg = cfg.clone();
     let data = tasks(3, 40, 2, 3, 4);
@@ -304,6 +316,17 @@ fn resume_case(cfg: &MetaConfig) {
     let full = meta_train(&cfg, &data, &RunOptions::new(&a), &mut ()).unwrap();
     assert_eq!(full.epochs, 4);
     assert!(!full.stopped);
+    assert_eq!(state_dirs(&a), ["epoch-000004"]);
+    // A finished run killed while removing its older state (here: half of epoch 3's
+    // files gone) and resumed: the remains are removed, and nothing else changes.
+    let before = std::fs::read(a.join("last.ckpt")).unwrap();
+    let stale = a.join("state/epoch-000003");
+    std::fs::create_dir_all(&stale).unwrap();
+    std::fs::write(stale.join("state.json"), "{}").unwrap();
+    let again = meta_train(&cfg, &data, &RunOptions::new(&a).resuming(true), &mut ()).unwrap();
+    assert_eq!(again.epochs, 4);
+    assert_eq!(state_dirs(&a), ["epoch-000004"]);
+    assert_eq!(std::fs::read(a.join("last.ckpt")).unwrap(), before);
 
     let part = meta_train(&cfg, &data, &RunOptions::new(&b), &mut StopAfter(2)).unwrap();
     assert!(part.stopped && part.epochs == 2);
@@ -312,6 +335,10 @@ fn resume_case(cfg: &MetaConfig) {
     let mut text = std::fs::read_to_string(&m).unwrap();
     text.push_str("{\"epoch\": 3, \"tas");
     std::fs::write(&m, text).unwrap();
+    // A later state whose writing was cut short (no state.json, not in LATEST).
+    let torn = b.join("state/epoch-000003");
+    std::fs::create_dir_all(&torn).unwrap();
+    std::fs::write(torn.join("nets.ckpt"), "torn").unwrap();
     // Without --resume the directory is refused.
     let err = meta_train(&cfg, &data, &RunOptions::new(&b), &mut ()).unwrap_err();
     assert!(err.to_string().contains("out"), "{err}");
@@ -323,6 +350,7 @@ fn resume_case(cfg: &MetaConfig) {
 
     let resumed = meta_train(&cfg, &data, &RunOptions::new(&b).resuming(true), &mut ()).unwrap();
     assert_eq!(resumed.epochs, 4);
+    assert_eq!(state_dirs(&b), ["epoch-000004"]);
     for f in ["last.ckpt", "best.ckpt"] {
         assert_eq!(online_values(&a.join(f)), online_values(&b.join(f)), "{f}");
     }

@@ -362,17 +362,28 @@ fn save_state(
     write_atomic(&dir.join("state.json"), &json)?;
     // The state counts from here on.
     write_atomic(&root.join(LATEST), name.as_bytes())?;
-    // Older states are no longer needed.
-    if let Ok(entries) = std::fs::read_dir(&root) {
-        for e in entries.flatten() {
-            let n = e.file_name();
-            let n = n.to_string_lossy();
-            if n.starts_with("epoch-") && n != name {
-                let _ = std::fs::remove_dir_all(e.path());
-            }
+    prune_states(&root);
+    Ok(())
+}
+
+/// Removes every state directory of `root` but the one `LATEST` names (all of them when
+/// there is no `LATEST`): older states, a later one whose writing was cut short, and the
+/// remains of a removal that was itself cut short. Called after a state is saved and when a
+/// run is resumed, so a run killed mid-way leaves no stale state once it has finished.
+fn prune_states(root: &Path) {
+    let keep = std::fs::read_to_string(root.join(LATEST)).ok();
+    let keep = keep.as_deref().map(str::trim);
+    let Ok(entries) = std::fs::read_dir(root) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let n = e.file_name();
+        let n = n.to_string_lossy();
+        if n.starts_with("epoch-") && Some(&*n) != keep {
+            // A directory that cannot be removed is left; it is never read.
+            let _ = std::fs::remove_dir_all(e.path());
         }
     }
-    Ok(())
 }
 
 /// A saved run state, its best epoch so far (epoch, score) if any, and the checksum of
@@ -618,6 +629,7 @@ fn open_run(
             best = saved_best;
             metrics_fnv = fnv;
         }
+        prune_states(&out.join(STATE_DIR));
         truncate_metrics(metrics_path, trainee.epoch())?;
         // The history the state was saved with must still be there, whole.
         if let Some(want) = metrics_fnv {
