@@ -67,7 +67,8 @@ pub fn check_learner_memory(what: &str, flags: &str, size: &LearnerSize<'_>) -> 
     let need = size.bytes();
     let machine = memory_limit()?;
     let limit = machine.map_or(MAX_LEARNER_BYTES, |m| m.min(MAX_LEARNER_BYTES));
-    if !(need <= limit) {
+    // Larger than the limit, or not comparable (NaN): refused.
+    if need.partial_cmp(&limit).is_none_or(|o| o.is_gt()) {
         bail!(
             "{flags}: {what} needs ≈ {:.1} MB ({} agent(s) of {} parameters, minibatch {}), more than the {:.1} MB {}; lower {flags}",
             need / 1e6,

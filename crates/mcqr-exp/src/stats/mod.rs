@@ -482,7 +482,7 @@ impl Summary {
     /// components are estimated at 0. None without an interval.
     pub fn dominant(&self) -> Option<Factor> {
         let (a, b) = self.terms();
-        if !(a.is_finite() && b.is_finite()) || !self.ci95.is_finite() {
+        if ![a, b, self.ci95].iter().all(|x| x.is_finite()) {
             return None;
         }
         let c = &self.components;
@@ -537,7 +537,8 @@ impl Summary {
         };
         let target = self.mean.abs();
         const MAX: f64 = 1e6;
-        if !(half(MAX) < target) {
+        // No S′ up to MAX gets below the target (or the half-width is NaN).
+        if half(MAX).partial_cmp(&target).is_none_or(|o| o.is_ge()) {
             return None;
         }
         // The half-width falls with S′: bisect for the first S′ below the target.
