@@ -234,6 +234,29 @@ fn a_killed_job_reruns_to_the_bytes_of_an_uninterrupted_one() {
         );
     }
 
+    // A run directory without its config.json and marker — a clear of a damaged run cut
+    // short, the files it had not reached yet still there — holds no run to resume: the job
+    // clears it and recomputes the run.
+    let cleared = dir.path().join("cleared");
+    let status = Command::new("cp")
+        .arg("-a")
+        .arg(&want_dir)
+        .arg(&cleared)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let run = cleared.join("runs/m-ctde-cqr/seed-1");
+    for f in ["config.json", "stage.json"] {
+        std::fs::remove_file(run.join(f)).unwrap();
+    }
+    let o = job(&cleared.join("plan.json"), id);
+    assert!(o.contains(&format!("job {id}: ran")), "{o}");
+    assert_same(
+        &want,
+        &outputs(&cleared.join("runs")),
+        "after a clear that was cut short",
+    );
+
     // Two processes on one job: the second waits for the first's lock, then finds the
     // job finished; the outputs are those of one uninterrupted run.
     let twice = copy("twice");

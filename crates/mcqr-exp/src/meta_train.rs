@@ -114,9 +114,24 @@ impl StageJob for MetaTrainJob {
                 "{}: {file} differs from its recorded SHA-256; recomputing the run",
                 dir.display()
             ));
-            std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
+            clear_run(&dir)?;
         }
         let resume = dir.join("config.json").is_file();
+        let has_files = dir.is_dir()
+            && std::fs::read_dir(&dir)
+                .with_context(|| format!("reading {}", dir.display()))?
+                .next()
+                .is_some();
+        if !resume && has_files {
+            // Files but no config.json: what a clear cut short leaves (the files it had not
+            // reached yet), never a run that can resume. The directory is this job's alone
+            // (its lock is held), so it is cleared and the run computed from the start.
+            progress.line(&format!(
+                "{}: no config.json (a run whose clearing was cut short); recomputing the run",
+                dir.display()
+            ));
+            clear_run(&dir)?;
+        }
         let bar = progress.bar(self.config.epochs as u64, label);
         let mut hooks = BarHooks(bar.as_ref());
         let opts = RunOptions::new(&dir).with_data(&data_sha256);
@@ -133,8 +148,7 @@ impl StageJob for MetaTrainJob {
             Err(cqr_learn::Error::Config {
                 field: "resume", ..
             }) if resume => {
-                std::fs::remove_dir_all(&dir)
-                    .with_context(|| format!("clearing {}", dir.display()))?;
+                clear_run(&dir)?;
                 meta_train(&self.config, tasks, &opts, &mut hooks)?;
             }
             other => {
@@ -144,6 +158,11 @@ impl StageJob for MetaTrainJob {
         bar.finish();
         write_marker(&dir, &key, t.elapsed().as_secs_f64(), &files_in(&dir)?)
     }
+}
+
+/// Removes the run directory `dir` and everything in it.
+fn clear_run(dir: &Path) -> Result<()> {
+    std::fs::remove_dir_all(dir).with_context(|| format!("clearing {}", dir.display()))
 }
 
 /// Advances a bar once per meta-training epoch.
