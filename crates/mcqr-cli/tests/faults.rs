@@ -221,8 +221,11 @@ fn meta_args(data: &Path, out: &Path, epochs: usize) -> Vec<String> {
     a
 }
 
+/// Every file of a run directory but its cost profile (CPU seconds): checkpoints, metrics,
+/// config, status and the saved state, which a resumed run must leave as an uninterrupted
+/// one does, and no other file.
 fn run_files(rel: &str) -> bool {
-    ["last.ckpt", "best.ckpt", "metrics.jsonl"].contains(&rel)
+    rel != "profile.json"
 }
 
 fn status_of(run: &Path) -> serde_json::Value {
@@ -243,7 +246,21 @@ fn killed_meta_train_resumes_byte_identical_and_is_not_evaluated_meanwhile() {
     ok(&strs(&meta_args(&data, &full, EPOCHS)));
     assert_eq!(status_of(&full)["state"], "finished");
     let want = tree(&full, &run_files);
-    assert_eq!(want.len(), 3);
+    let names: Vec<&str> = want.keys().map(String::as_str).collect();
+    assert_eq!(
+        names,
+        [
+            "best.ckpt",
+            "config.json",
+            "last.ckpt",
+            "metrics.jsonl",
+            "state/LATEST",
+            "state/epoch-000030/nets.ckpt",
+            "state/epoch-000030/optim.bin",
+            "state/epoch-000030/state.json",
+            "status.json",
+        ]
+    );
 
     let mut rng = Rng(1500);
     for i in 0..3 {
@@ -299,20 +316,17 @@ fn reproduce_args(out: &Path) -> Vec<String> {
     a
 }
 
-/// What a rerun must reproduce exactly: the table, the λ sweep, the claims, every
-/// evaluation's rows, every dataset and every run's checkpoints and metrics. (`stage.json`
-/// holds its seconds.)
+/// What a rerun must reproduce exactly: every file of the run directory — the table, the
+/// claims, the report and figures, every evaluation's rows, every dataset, every run's
+/// checkpoints, metrics and saved state — and no other file, but those that hold seconds
+/// (the stage markers `stage.json`, the cost profiles) and the job locks.
 fn reproduce_files(rel: &str) -> bool {
-    rel == "table1.csv"
-        || rel == "table1.md"
-        || rel == "fig2c_lambda.csv"
-        || rel == "claims.json"
-        || rel == "rows.csv"
-        || rel == "evals.json"
-        || rel == "config.toml"
-        || (rel.starts_with("eval/") && rel.ends_with("metrics.csv"))
-        || (rel.starts_with("data") && (rel.ends_with(".mcap") || rel.ends_with("tasks.json")))
-        || (rel.starts_with("runs/") && run_files(rel.rsplit('/').next().unwrap()))
+    let mut parts = rel.rsplit('/');
+    let name = parts.next().unwrap_or_default();
+    !(name == "stage.json"
+        || name == "profile.json"
+        || name.ends_with(".lock")
+        || parts.any(|dir| dir == "profile"))
 }
 
 #[test]
