@@ -135,13 +135,72 @@ impl Kernel {
             .collect()
     }
 
-    /// The fastest kernel this CPU can run (what products use unless [`with_kernel`] says
-    /// otherwise).
+    /// The kernel products use unless [`with_kernel`] says otherwise: the one
+    /// [`KERNEL_VAR`] names, else the fastest this CPU can run. (A value the CPU cannot run
+    /// is ignored here; the command line refuses it up front, see [`kernel_from_env`].)
     pub fn detected() -> Kernel {
         thread_local! {
-            static DETECTED: Kernel = Kernel::available()[0];
+            static DETECTED: Kernel = kernel_from_env()
+                .ok()
+                .flatten()
+                .unwrap_or_else(|| Kernel::available()[0]);
         }
         DETECTED.with(|k| *k)
+    }
+
+    /// The widest element-wise SIMD the host loops may use beside this kernel: AVX-512F
+    /// beside the AVX-512 kernel, AVX2 beside the AVX2 one, the baseline target beside the
+    /// others. So a process running as a CPU with a narrower kernel would
+    /// ([`KERNEL_VAR`]) runs its element-wise loops as that CPU would too.
+    pub(crate) fn simd_width(self) -> SimdWidth {
+        match self {
+            Kernel::Avx512f => SimdWidth::Avx512,
+            Kernel::Avx2Fma => SimdWidth::Avx2,
+            Kernel::Scalar | Kernel::Neon => SimdWidth::Baseline,
+        }
+    }
+}
+
+/// The widest SIMD of the element-wise host loops ([`Kernel::simd_width`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub(crate) enum SimdWidth {
+    Baseline,
+    Avx2,
+    Avx512,
+}
+
+/// The environment variable that picks the kernel: `auto` (or unset) for the fastest this
+/// CPU can run, or a kernel's name ([`Kernel::name`]) to compute as a CPU whose best kernel
+/// is that one — `scalar` for a CPU without AVX2, FMA or NEON. Every kernel gives the same
+/// bits, so this changes only the speed; it lets one machine check the bits another kind
+/// of CPU gives.
+pub const KERNEL_VAR: &str = "MCQR_KERNEL";
+
+/// The kernel [`KERNEL_VAR`] asks for: `None` when it is unset or `auto`, the named kernel
+/// when this CPU can run it, else an error naming the variable, its value and the values
+/// allowed on this CPU.
+pub fn kernel_from_env() -> Result<Option<Kernel>, String> {
+    let Some(value) = std::env::var_os(KERNEL_VAR) else {
+        return Ok(None);
+    };
+    let value = value.to_string_lossy();
+    if value == "auto" {
+        return Ok(None);
+    }
+    let allowed = || {
+        let names: Vec<&str> = Kernel::available().iter().map(|k| k.name()).collect();
+        format!("auto, {}", names.join(", "))
+    };
+    match Kernel::ALL.into_iter().find(|k| k.name() == value) {
+        Some(k) if k.is_available() => Ok(Some(k)),
+        Some(k) => Err(format!(
+            "{KERNEL_VAR} = {value:?}: this CPU cannot run the {k} kernel; allowed here: {}",
+            allowed()
+        )),
+        None => Err(format!(
+            "{KERNEL_VAR} = {value:?}: no such kernel; allowed here: {}",
+            allowed()
+        )),
     }
 }
 

@@ -858,7 +858,9 @@ fn the_flop_counter_counts_a_train_step() {
 
 /// A CTDE-CQR learner at the paper's network size trained for a few steps under each matrix
 /// kernel this CPU has (and the portable one) ends with bit-identical weights, targets and
-/// losses: the kernels only decide how many outputs are computed side by side.
+/// losses: the kernels only decide how many outputs are computed side by side. The
+/// element-wise loops (Adam, Σx², log-sum-exp) follow the kernel's width, so the portable
+/// run is also their baseline-target one.
 #[test]
 fn every_matrix_kernel_trains_to_the_same_bits() {
     use cqr_learn::matmul::{Kernel, with_kernel};

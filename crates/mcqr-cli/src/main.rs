@@ -141,6 +141,12 @@ fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(e) => e.exit(),
     };
+    // The kernel the environment asks for must be one this CPU runs (the library would
+    // quietly take the fastest instead).
+    if let Err(message) = cqr_learn::matmul::kernel_from_env() {
+        out::errln!("error: {message}");
+        return ExitCode::from(2);
+    }
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         // The reader of stdout went away (`| head`): nothing left to say, and not a failure.

@@ -130,6 +130,68 @@ fn is_unrecorded(rel: &str) -> bool {
         || name.ends_with(".lock")
 }
 
+/// Same bits on another kind of CPU, checked on this one: the whole reproduction with the
+/// portable kernel and the baseline element-wise loops (`MCQR_KERNEL=scalar`, as on a CPU
+/// without AVX2, FMA or NEON) hashes as recorded, as the default run does.
+#[test]
+fn reproduce_tiny_on_the_portable_kernel_hashes_as_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .env("MCQR_KERNEL", "scalar")
+        .args(["reproduce", "--preset", "tiny", "--jobs", "2", "--out"])
+        .arg(&out)
+        .output()
+        .expect("runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    common::check_recorded_hashes(
+        &out,
+        &|rel| !is_unrecorded(rel),
+        "tests/data/tiny-outputs.sha256",
+        "MCQR_KERNEL=scalar mcqr-cli reproduce --preset tiny --jobs 2 --out OUT",
+    );
+}
+
+/// A kernel this CPU cannot run, or no kernel at all, is refused before anything is
+/// written, naming the variable and the values allowed here.
+#[test]
+fn an_unknown_or_unavailable_kernel_is_refused_naming_the_variable() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let unavailable = ["avx512f", "avx2+fma", "neon"]
+        .into_iter()
+        .find(|k| !cqr_kernel_available(k));
+    for value in ["bogus", ""].into_iter().chain(unavailable) {
+        let o = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+            .env("MCQR_KERNEL", value)
+            .args(["reproduce", "--preset", "tiny", "--out"])
+            .arg(&out)
+            .output()
+            .expect("runs");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{value:?}: {e}");
+        assert!(
+            e.contains("MCQR_KERNEL") && e.contains("allowed here: auto, ") && e.contains("scalar"),
+            "{value:?}: {e}"
+        );
+        assert!(!out.exists(), "{value:?}: wrote {}", out.display());
+    }
+    // `auto` is the default.
+    let o = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .env("MCQR_KERNEL", "auto")
+        .args(["reproduce", "--preset", "tiny", "--print-config"])
+        .output()
+        .expect("runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// Whether this CPU runs the kernel named `name` (as `cqr_learn::matmul::Kernel` decides).
+fn cqr_kernel_available(name: &str) -> bool {
+    cqr_learn::matmul::Kernel::available()
+        .iter()
+        .any(|k| k.name() == name)
+}
+
 #[test]
 fn reproduce_tiny_writes_everything_and_reuses_stages() {
     let dir = tempfile::tempdir().unwrap();
