@@ -3,6 +3,11 @@
 
     python bench/stage_profile.py DIR [--peak-gflops 150] [--markdown]
 
+DIR is a reproduce directory, or a committed copy of a run's results whose job profiles sit
+under `DIR/profiles/` in the run's layout (`docs/results/paper-table1`): the FLOP and CPU
+columns come out the same; the wall column needs the run's stage markers, which such a
+copy does not hold.
+
 Every job writes its profile beside its outputs: each collected task (`data/profile/TASK.json`,
 and the λ collections'), every training or meta-training run (`runs/**/seed-K/profile.json`),
 every evaluation job (`eval/**/seed-K/profile.json`, split into its fine-tune epochs and its
@@ -51,6 +56,10 @@ def main() -> int:
     if not any((root / f).is_file() for f in ("config.toml", "plan.json")):
         print(f"{root}: not a reproduce directory (no config.toml or plan.json)", file=sys.stderr)
         return 2
+
+    # A committed copy of a run's results: its profiles, in the run's layout, under profiles/.
+    if not (root / "data").is_dir() and (root / "profiles").is_dir():
+        root = root / "profiles"
 
     # stage -> {units, flops, cpu_s, wall_s}
     rows: "OrderedDict[str, Dict[str, float]]" = OrderedDict()
