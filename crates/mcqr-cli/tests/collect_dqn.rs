@@ -8,7 +8,13 @@ use uav_env::{Behaviour, Dataset};
 mod common;
 
 fn collect(args: &[&str]) {
+    collect_on("auto", args);
+}
+
+/// `mcqr-cli collect args` with `MCQR_KERNEL=kernel`.
+fn collect_on(kernel: &str, args: &[&str]) {
     let out = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .env("MCQR_KERNEL", kernel)
         .arg("collect")
         .args(args)
         .output()
@@ -83,8 +89,17 @@ fn dqn_behaviour_writes_its_kept_windows_and_settings() {
 
 /// A small online-DQN collection of the paper's env (one task, three episodes) hashes as
 /// recorded, on every machine.
+/// On this CPU's fastest kernel, and on the portable one (as a CPU without AVX2, FMA or
+/// NEON computes: the greedy one-row actions and the 32-row gradient steps of the online
+/// DQN take paths the tiny reproduction does not).
 #[test]
 fn dqn_collection_matches_the_recorded_hashes() {
+    for kernel in ["auto", "scalar"] {
+        dqn_collection_on(kernel);
+    }
+}
+
+fn dqn_collection_on(kernel: &str) {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
     let out_s = out.display().to_string();
@@ -106,7 +121,7 @@ fn dqn_collection_matches_the_recorded_hashes() {
         "--out",
         &out_s,
     ];
-    collect(&args);
+    collect_on(kernel, &args);
     common::check_recorded_hashes(
         &out,
         &|rel| !rel.contains("profile/") && !rel.ends_with("stage.json") && !rel.ends_with(".lock"),
