@@ -35,7 +35,13 @@ fn reproduce(out: &Path) -> String {
 }
 
 fn reproduce_with(out: &Path, extra: &[&Path]) -> String {
+    reproduce_on("auto", out, extra)
+}
+
+/// `reproduce_with` computing on the matrix kernel `kernel` (`MCQR_KERNEL`).
+fn reproduce_on(kernel: &str, out: &Path, extra: &[&Path]) -> String {
     let o = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .env("MCQR_KERNEL", kernel)
         .args(["reproduce", "--preset", "tiny", "--jobs", "2", "--out"])
         .arg(out)
         .args(extra)
@@ -473,9 +479,9 @@ fn goes_on_elsewhere_from_committed_rows(out: &Path, tmp: &Path, table: &[u8]) {
         .count();
     assert_eq!(carried.len(), 2 * evals, "{:?}", carried.keys());
 
-    // Another machine: the main collection, one meta-training seed and the report
-    // recomputed from nothing (the other seeds' runs and the λ collections copied), no
-    // evaluation.
+    // Another machine, of another CPU kind (the portable kernel, as a CPU without AVX2,
+    // FMA or NEON): the main collection, one meta-training seed and the report recomputed
+    // from nothing (the other seeds' runs and the λ collections copied), no evaluation.
     let other = tmp.join("other");
     for (rel, bytes) in common::tree(out, &|rel| {
         (rel.starts_with("runs/") && !rel.starts_with("runs/m-i-cqr/seed-0/"))
@@ -493,7 +499,7 @@ fn goes_on_elsewhere_from_committed_rows(out: &Path, tmp: &Path, table: &[u8]) {
     m["key"]["init"]["sha256"] = serde_json::json!("0".repeat(64));
     std::fs::write(&marker, serde_json::to_string(&m).unwrap()).unwrap();
 
-    let said = reproduce_with(&other, &[Path::new("--rows-from"), &rows]);
+    let said = reproduce_on("scalar", &other, &[Path::new("--rows-from"), &rows]);
     assert!(
         said.contains("collect train-000:") && !said.contains("collect train-000: reused"),
         "{said}"
