@@ -256,6 +256,22 @@ fn a_killed_job_reruns_to_the_bytes_of_an_uninterrupted_one() {
         &outputs(&cleared.join("runs")),
         "after a clear that was cut short",
     );
+    // A file no run writes is not a run's remains: the directory is refused, naming it,
+    // and nothing in it is removed.
+    for f in ["config.json", "stage.json"] {
+        std::fs::remove_file(run.join(f)).unwrap();
+    }
+    std::fs::write(run.join("notes.txt"), "mine").unwrap();
+    let e = err(&["job", "--plan", p(&cleared.join("plan.json")), "--id", id]);
+    assert!(
+        e.contains("runs/m-ctde-cqr/seed-1") && e.contains("a new or empty directory"),
+        "{e}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(run.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    assert!(run.join("last.ckpt").is_file());
 
     // Two processes on one job: the second waits for the first's lock, then finds the
     // job finished; the outputs are those of one uninterrupted run.

@@ -13,12 +13,13 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use cqr_learn::Algorithm;
+use cqr_learn::maml::run::holds_only_run_files;
 use cqr_learn::maml::{EpochMetrics, MetaConfig, RunHooks, RunOptions, TaskData, meta_train};
 use serde::{Deserialize, Serialize};
 use uav_env::{EnvConfig, Manifest};
 
 use crate::hooks::{Bar, Progress};
-use crate::job::{JobCtx, StageJob, damaged_output, files_in, finished, write_marker};
+use crate::job::{JobCtx, MARKER, StageJob, damaged_output, files_in, finished, write_marker};
 
 /// The train tasks of a finished collection, through its verified manifest.
 pub fn load_train_tasks(data: &Path) -> Result<Vec<TaskData>> {
@@ -122,10 +123,11 @@ impl StageJob for MetaTrainJob {
                 .with_context(|| format!("reading {}", dir.display()))?
                 .next()
                 .is_some();
-        if !resume && has_files {
-            // Files but no config.json: what a clear cut short leaves (the files it had not
-            // reached yet), never a run that can resume. The directory is this job's alone
-            // (its lock is held), so it is cleared and the run computed from the start.
+        if !resume && has_files && holds_only_run_files(&dir, &[MARKER]) {
+            // A run's files but no config.json: what a clear cut short leaves (the files it
+            // had not reached yet), never a run that can resume. The directory is this job's
+            // alone (its lock is held), so it is cleared and the run computed from the start.
+            // A directory holding anything else is left for the run to refuse, naming it.
             progress.line(&format!(
                 "{}: no config.json (a run whose clearing was cut short); recomputing the run",
                 dir.display()

@@ -330,6 +330,35 @@ struct StateFile {
 const STATE_DIR: &str = "state";
 const LATEST: &str = "LATEST";
 
+/// The entries of a run directory (the table of the module docs).
+const RUN_ENTRIES: [&str; 7] = [
+    "config.json",
+    "status.json",
+    "profile.json",
+    "metrics.jsonl",
+    "last.ckpt",
+    "best.ckpt",
+    STATE_DIR,
+];
+
+/// Whether `dir` holds nothing but entries a run writes (the module docs' table, their
+/// temporary files) and the names in `beside`: a run directory, or what is left of one
+/// whose removal was cut short. False for anything else, and when `dir` cannot be read.
+pub fn holds_only_run_files(dir: &Path, beside: &[&str]) -> bool {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return false;
+    };
+    entries.into_iter().all(|e| {
+        e.is_ok_and(|e| {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            RUN_ENTRIES.contains(&&*name)
+                || beside.contains(&&*name)
+                || (name.starts_with('.') && name.contains(".tmp-"))
+        })
+    })
+}
+
 fn save_state(
     out: &Path,
     s: &TrainState,
@@ -371,7 +400,7 @@ fn save_state(
 /// remains of a removal that was itself cut short. Called after a state is saved and when a
 /// run is resumed, so a run killed mid-way leaves no stale state once it has finished.
 fn prune_states(root: &Path) {
-    let keep = std::fs::read_to_string(root.join(LATEST)).ok();
+    let keep = uav_env::textfile::read_bounded(&root.join(LATEST), "state/LATEST", 4096).ok();
     let keep = keep.as_deref().map(str::trim);
     let Ok(entries) = std::fs::read_dir(root) else {
         return;
