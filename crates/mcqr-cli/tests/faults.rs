@@ -365,7 +365,7 @@ fn killed_reproduce_reruns_byte_identical_and_reuse_changes_nothing() {
     );
 
     let mut rng = Rng(150);
-    for i in 0..3 {
+    for i in 0..8 {
         let out = dir.path().join(format!("killed-{i}"));
         let ms = rng.range(50, took.max(200));
         let status = kill_after(&reproduce_args(&out), ms);
