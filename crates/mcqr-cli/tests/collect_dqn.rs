@@ -124,7 +124,7 @@ fn dqn_collection_on(kernel: &str) {
     collect_on(kernel, &args);
     common::check_recorded_hashes(
         &out,
-        &|rel| !rel.contains("profile/") && !rel.ends_with("stage.json") && !rel.ends_with(".lock"),
+        &|rel| !common::is_timing_record(rel),
         "tests/data/dqn-collection.sha256",
         &format!("mcqr-cli collect {} OUT", args[..args.len() - 1].join(" ")),
     );

@@ -9,12 +9,11 @@
 
 mod common;
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{err, ok, tree};
+use common::{assert_same, err, ok, tree};
 
 /// splitmix64: the tests' seeded kill points (no OS randomness: a failure replays).
 struct Rng(u64);
@@ -72,18 +71,6 @@ fn temps(root: &Path) -> Vec<String> {
     tree(root, &|rel| rel.contains(".tmp-"))
         .into_keys()
         .collect()
-}
-
-/// Asserts two trees hold the same files with the same bytes, naming the first that differs.
-fn assert_same(want: &BTreeMap<String, Vec<u8>>, got: &BTreeMap<String, Vec<u8>>, what: &str) {
-    let names = |t: &BTreeMap<String, Vec<u8>>| t.keys().cloned().collect::<Vec<_>>();
-    assert_eq!(names(want), names(got), "{what}: the same files");
-    for (k, v) in want {
-        assert!(
-            v == &got[k],
-            "{what}: {k} differs from the uninterrupted run's"
-        );
-    }
 }
 
 /// A stale temporary file of a dead writer (PID 0 is never a user process).
@@ -225,7 +212,7 @@ fn meta_args(data: &Path, out: &Path, epochs: usize) -> Vec<String> {
 /// config, status and the saved state, which a resumed run must leave as an uninterrupted
 /// one does, and no other file.
 fn run_files(rel: &str) -> bool {
-    rel != "profile.json"
+    !common::is_timing_record(rel)
 }
 
 fn status_of(run: &Path) -> serde_json::Value {
@@ -318,15 +305,9 @@ fn reproduce_args(out: &Path) -> Vec<String> {
 
 /// What a rerun must reproduce exactly: every file of the run directory — the table, the
 /// claims, the report and figures, every evaluation's rows, every dataset, every run's
-/// checkpoints, metrics and saved state — and no other file, but those that hold seconds
-/// (the stage markers `stage.json`, the cost profiles) and the job locks.
+/// checkpoints, metrics and saved state — and no other file, timing records aside.
 fn reproduce_files(rel: &str) -> bool {
-    let mut parts = rel.rsplit('/');
-    let name = parts.next().unwrap_or_default();
-    !(name == "stage.json"
-        || name == "profile.json"
-        || name.ends_with(".lock")
-        || parts.any(|dir| dir == "profile"))
+    !common::is_timing_record(rel)
 }
 
 #[test]

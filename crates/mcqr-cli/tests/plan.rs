@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{err, ok};
+use common::{assert_same, err, ok};
 
 /// splitmix64: the seeded job order and kill points (a failure replays).
 struct Rng(u64);
@@ -33,21 +33,9 @@ fn p(path: &Path) -> &str {
     path.to_str().unwrap()
 }
 
-/// Every file under `root` but the markers (which hold seconds) and the stage profile's
-/// files (CPU seconds), relative path → bytes.
+/// Every file under `root` but the timing records, relative path → bytes.
 fn outputs(root: &Path) -> BTreeMap<String, Vec<u8>> {
-    common::tree(root, &|rel| {
-        let profile = rel.ends_with("profile.json") || rel.split('/').any(|c| c == "profile");
-        !rel.ends_with("stage.json") && !rel.ends_with(".lock") && !profile
-    })
-}
-
-fn assert_same(want: &BTreeMap<String, Vec<u8>>, got: &BTreeMap<String, Vec<u8>>, what: &str) {
-    let names = |t: &BTreeMap<String, Vec<u8>>| t.keys().cloned().collect::<Vec<_>>();
-    assert_eq!(names(want), names(got), "{what}: the same files");
-    for (k, v) in want {
-        assert!(v == &got[k], "{what}: {k} differs");
-    }
+    common::tree(root, &|rel| !common::is_timing_record(rel))
 }
 
 /// The plan's jobs: (id, deps).

@@ -122,18 +122,10 @@ fn stage_markers(dir: &Path) -> Vec<(PathBuf, String)> {
     found
 }
 
-/// Files that record how long something took (a stage's `seconds`, a job's CPU time), the
-/// only outputs whose bytes may differ between runs, the (empty) lock files, and the
-/// figures (their text is drawn with whichever system font the machine has).
+/// Files left out of the recorded hashes: the timing records and locks, and the figures
+/// (their text is drawn with whichever system font the machine has).
 fn is_unrecorded(rel: &str) -> bool {
-    let name = rel.rsplit('/').next().unwrap_or(rel);
-    if rel.starts_with("figures/") {
-        return true;
-    }
-    name == "stage.json"
-        || name == "profile.json"
-        || rel.contains("profile/")
-        || name.ends_with(".lock")
+    rel.starts_with("figures/") || common::is_timing_record(rel)
 }
 
 /// Same bits on another kind of CPU, checked on this one: the whole reproduction with the
@@ -156,6 +148,15 @@ fn reproduce_tiny_on_the_portable_kernel_hashes_as_recorded() {
         "tests/data/tiny-outputs.sha256",
         "MCQR_KERNEL=scalar mcqr-cli reproduce --preset tiny --jobs 2 --out OUT",
     );
+    // Every job computed on the portable kernel (its profile names it).
+    let profiles = common::tree(&out, &|rel| {
+        common::is_timing_record(rel) && rel.ends_with(".json") && !rel.ends_with("stage.json")
+    });
+    assert!(profiles.len() > 20, "{:?}", profiles.keys());
+    for (rel, bytes) in &profiles {
+        let p: serde_json::Value = serde_json::from_slice(bytes).unwrap();
+        assert_eq!(p["kernel"], "scalar", "{rel}");
+    }
 }
 
 /// A kernel this CPU cannot run, or no kernel at all, is refused before anything is

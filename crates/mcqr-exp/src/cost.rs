@@ -52,15 +52,23 @@ impl std::iter::Sum for Cost {
     }
 }
 
-/// Writes `profile` as `dir/NAME.json` (atomically).
+/// Writes `profile` as `dir/NAME.json` (atomically), with the matrix kernel that did the
+/// work (`"kernel"`: [`cqr_learn::matmul::Kernel::name`]).
 pub fn write_profile(
     dir: &std::path::Path,
     name: &str,
     profile: &serde_json::Value,
 ) -> anyhow::Result<()> {
+    let mut profile = profile.clone();
+    if let Some(o) = profile.as_object_mut() {
+        o.insert(
+            "kernel".into(),
+            cqr_learn::matmul::Kernel::detected().name().into(),
+        );
+    }
     crate::io::write_atomic(
         &dir.join(format!("{name}.json")),
-        serde_json::to_string_pretty(profile)?.as_bytes(),
+        serde_json::to_string_pretty(&profile)?.as_bytes(),
     )
 }
 

@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use cqr_learn::Algorithm;
-use cqr_learn::maml::run::holds_only_run_files;
+use cqr_learn::maml::run::holds_run_remains;
 use cqr_learn::maml::{EpochMetrics, MetaConfig, RunHooks, RunOptions, TaskData, meta_train};
 use serde::{Deserialize, Serialize};
 use uav_env::{EnvConfig, Manifest};
@@ -118,12 +118,7 @@ impl StageJob for MetaTrainJob {
             clear_run(&dir)?;
         }
         let resume = dir.join("config.json").is_file();
-        let has_files = dir.is_dir()
-            && std::fs::read_dir(&dir)
-                .with_context(|| format!("reading {}", dir.display()))?
-                .next()
-                .is_some();
-        if !resume && has_files && holds_only_run_files(&dir, &[MARKER]) {
+        if !resume && holds_run_remains(&dir, &[MARKER]) {
             // A run's files but no config.json: what a clear cut short leaves (the files it
             // had not reached yet), never a run that can resume. The directory is this job's
             // alone (its lock is held), so it is cleared and the run computed from the start.

@@ -7,7 +7,7 @@
 //! |---|---|
 //! | `config.json` | the resolved config, the train task names and the data's identity, [`RunOptions::data`] (written first) |
 //! | `status.json` | `{"state": "running" \| "finished" \| "diverged", "epoch": N, "epochs": M}` |
-//! | `profile.json` | this invocation's epochs, their FLOPs ([`crate::thread_flops`]) and thread CPU seconds (the stage profile; written when it ends) |
+//! | `profile.json` | this invocation's epochs, their FLOPs ([`crate::thread_flops`]), thread CPU seconds and matrix kernel (the stage profile; written when it ends) |
 //! | `metrics.jsonl` | one [`EpochMetrics`] per line, epoch 1 first |
 //! | `last.ckpt` | θ after the latest epoch ([`crate::Checkpoint`]) |
 //! | `best.ckpt` | θ of the epoch with the lowest query loss so far |
@@ -341,22 +341,28 @@ const RUN_ENTRIES: [&str; 7] = [
     STATE_DIR,
 ];
 
-/// Whether `dir` holds nothing but entries a run writes (the module docs' table, their
-/// temporary files) and the names in `beside`: a run directory, or what is left of one
-/// whose removal was cut short. False for anything else, and when `dir` cannot be read.
-pub fn holds_only_run_files(dir: &Path, beside: &[&str]) -> bool {
+/// Whether `dir` holds something, and nothing but entries a run writes (the module docs'
+/// table, their temporary files) and the names in `beside`: a run directory, or what is
+/// left of one whose removal was cut short. False for an empty or unreadable directory and
+/// for one with any other entry.
+pub fn holds_run_remains(dir: &Path, beside: &[&str]) -> bool {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return false;
     };
-    entries.into_iter().all(|e| {
-        e.is_ok_and(|e| {
-            let name = e.file_name();
-            let name = name.to_string_lossy();
-            RUN_ENTRIES.contains(&&*name)
-                || beside.contains(&&*name)
-                || (name.starts_with('.') && name.contains(".tmp-"))
-        })
-    })
+    let mut any = false;
+    for e in entries {
+        let Ok(e) = e else { return false };
+        let name = e.file_name();
+        let name = name.to_string_lossy();
+        let ours = RUN_ENTRIES.contains(&&*name)
+            || beside.contains(&&*name)
+            || (name.starts_with('.') && name.contains(".tmp-"));
+        if !ours {
+            return false;
+        }
+        any = true;
+    }
+    any
 }
 
 fn save_state(
@@ -730,8 +736,8 @@ fn record_epoch(
     Ok(())
 }
 
-/// Writes the run's `profile.json`: its stage, algorithm, epochs run by this call and their
-/// cost (`flops` of the matrix kernels, `cpu_s` of this thread).
+/// Writes the run's `profile.json`: its stage, algorithm, epochs run by this call, their
+/// cost (`flops` of the matrix kernels, `cpu_s` of this thread) and the kernel that ran them.
 fn write_profile(
     out: &Path,
     trainee: &dyn Trainee,
@@ -743,6 +749,7 @@ fn write_profile(
         "algorithm": trainee.algorithm(),
         "epochs_run": epochs_run,
         "cost": {"flops": flops, "cpu_s": cpu_s},
+        "kernel": crate::matmul::Kernel::detected().name(),
     });
     let json = serde_json::to_vec_pretty(&profile).map_err(json_err("run profile"))?;
     write_atomic(&out.join("profile.json"), &json)?;

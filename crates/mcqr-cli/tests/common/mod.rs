@@ -74,6 +74,34 @@ pub fn small_collection(out: &std::path::Path, seed: &str, test: &str) {
     ]);
 }
 
+/// A file whose bytes may differ between two runs of the same work: what records how long
+/// something took (a stage's marker `stage.json` with its seconds, a job's cost profile:
+/// `profile.json`, `profile/*.json`) and the (empty) job locks. Every other output of a
+/// run is compared byte for byte.
+pub fn is_timing_record(rel: &str) -> bool {
+    let mut parts = rel.rsplit('/');
+    let name = parts.next().unwrap_or(rel);
+    name == "stage.json"
+        || name == "profile.json"
+        || name.ends_with(".lock")
+        || parts.any(|dir| dir == "profile")
+}
+
+/// Asserts two trees hold the same files with the same bytes, naming the first that
+/// differs.
+pub fn assert_same(
+    want: &std::collections::BTreeMap<String, Vec<u8>>,
+    got: &std::collections::BTreeMap<String, Vec<u8>>,
+    what: &str,
+) {
+    let names =
+        |t: &std::collections::BTreeMap<String, Vec<u8>>| t.keys().cloned().collect::<Vec<_>>();
+    assert_eq!(names(want), names(got), "{what}: the same files");
+    for (k, v) in want {
+        assert!(v == &got[k], "{what}: {k} differs");
+    }
+}
+
 /// Every file under `root` whose path relative to it passes `keep`, with its bytes, by
 /// relative path.
 pub fn tree(

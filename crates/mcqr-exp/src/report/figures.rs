@@ -101,10 +101,10 @@ pub fn write_curves(out: &Path, res: &Results) -> Result<std::path::PathBuf> {
             .filter(|o| o.table.algo == o.config.algo.label())
             .map(curve)
             .collect();
-        if let Some(thr) = find(&res.main, plain).and_then(|o| Threshold::of(o).ok()) {
-            let last = find(&res.main, plain)
-                .and_then(|o| super::curves::epochs(o).last().copied())
-                .unwrap_or(0);
+        if let Some(o) = find(&res.main, plain)
+            && let Ok(thr) = Threshold::of(o)
+        {
+            let last = super::curves::epochs(o).last().copied().unwrap_or(0);
             let mut line = Series::new(&format!(
                 "threshold: 95% from {plain}'s epoch 0 to its plateau"
             ));
