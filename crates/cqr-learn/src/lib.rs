@@ -54,6 +54,8 @@ pub mod params;
 pub mod policy;
 pub mod qnet;
 mod simd;
+#[cfg(test)]
+mod primitive_bits;
 pub mod trainer;
 
 pub use algorithm::Algorithm;

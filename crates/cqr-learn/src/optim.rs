@@ -451,13 +451,13 @@ impl<'a> Reader<'a> {
 }
 
 /// The constants of one Adam step of one parameter.
-struct AdamStep {
-    b1: f32,
-    b2: f32,
-    step_size: f32,
-    inv_bc2_sqrt: f32,
-    eps: f32,
-    coef: f32,
+pub(crate) struct AdamStep {
+    pub(crate) b1: f32,
+    pub(crate) b2: f32,
+    pub(crate) step_size: f32,
+    pub(crate) inv_bc2_sqrt: f32,
+    pub(crate) eps: f32,
+    pub(crate) coef: f32,
 }
 
 impl AdamStep {
@@ -647,7 +647,7 @@ pub fn detached(nets: &AgentNets) -> AgentNets {
 }
 
 simd_dispatch! {
-    fn adam_pass(
+    pub(crate) fn adam_pass(
         step: &AdamStep,
         theta: &mut [f32],
         grad: &[f32],

@@ -180,28 +180,24 @@ impl ParamVec {
         self.scale_per_agent(&vec![alpha; self.agents]);
     }
 
-    /// The dot product ⟨self, x⟩, accumulated in f64 over tensors.
+    /// The dot product ⟨self, x⟩: each parameter tensor's in f32 ([`crate::simd::dot_f32`],
+    /// one order fixed independently of the CPU), accumulated in f64 over tensors.
     pub fn dot(&self, x: &ParamVec) -> f64 {
+        assert_eq!(self.slots.len(), x.slots.len(), "vectors of one shape");
         self.slots
             .iter()
             .zip(&x.slots)
-            .map(|(s, o)| {
-                f64::from(
-                    s.value
-                        .clone()
-                        .mul(o.value.clone())
-                        .sum()
-                        .into_scalar::<f32>(),
-                )
-            })
+            .map(|(s, o)| f64::from(crate::simd::dot_f32(&host(&s.value), &host(&o.value))))
             .sum()
     }
 
-    /// ‖v_i‖² of every agent's block.
+    /// ‖v_i‖² of every agent's block: each parameter tensor's Σ x² in f32
+    /// ([`crate::simd::dot_f32`]), accumulated in f64 per agent.
     pub fn sq_norm_per_agent(&self) -> Vec<f64> {
         let mut out = vec![0.0; self.agents];
         for s in &self.slots {
-            out[s.agent] += f64::from(s.value.clone().square().sum().into_scalar::<f32>());
+            let v = host(&s.value);
+            out[s.agent] += f64::from(crate::simd::dot_f32(&v, &v));
         }
         out
     }
@@ -210,15 +206,17 @@ impl ParamVec {
     pub fn to_host(&self) -> Vec<f32> {
         self.slots
             .iter()
-            .flat_map(|s| {
-                s.value
-                    .clone()
-                    .into_data()
-                    .try_into_vec::<f32>()
-                    .expect("f32 parameters")
-            })
+            .flat_map(|s| host(&s.value))
             .collect()
     }
+}
+
+/// A tensor's values on the host.
+fn host(t: &Tensor<1>) -> Vec<f32> {
+    t.clone()
+        .into_data()
+        .try_into_vec::<f32>()
+        .expect("f32 parameters")
 }
 
 /// The fast weights `θ + alpha[i] · v` (agent `i` shifted by `alpha[i]`) as fresh leaf
