@@ -151,7 +151,9 @@ impl Kernel {
     /// The widest element-wise SIMD the host loops may use beside this kernel: AVX-512F
     /// beside the AVX-512 kernel, AVX2 beside the AVX2 one, the baseline target beside the
     /// others. So a process running as a CPU with a narrower kernel would
-    /// ([`KERNEL_VAR`]) runs its element-wise loops as that CPU would too.
+    /// ([`KERNEL_VAR`]) runs its element-wise loops as that CPU would too. (Only x86-64 has
+    /// more than the baseline width to choose from.)
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     pub(crate) fn simd_width(self) -> SimdWidth {
         match self {
             Kernel::Avx512f => SimdWidth::Avx512,
@@ -163,6 +165,7 @@ impl Kernel {
 
 /// The widest SIMD of the element-wise host loops ([`Kernel::simd_width`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(crate) enum SimdWidth {
     Baseline,
     Avx2,
