@@ -2,7 +2,9 @@
 # The project's test command (README): Rust tests and bench builds in the one release
 # profile (burn compiles once), then the Python package installed into a fresh virtual
 # environment as a user would (with the `ray` extra), and its pytest suite (warnings are
-# errors), which runs the reproduction's plan on a local Ray with the mcqr-cli built here.
+# errors), which runs the reproduction's plan on a local Ray with the mcqr-cli built here;
+# last, the same bits on aarch64 (scripts/cross_arch.sh: an aarch64 build under qemu checks
+# the recorded hashes, or is skipped naming what is missing), and a summary.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -33,3 +35,10 @@ export MCQR_CLI="$target_dir/release/mcqr-cli"
 # suite's own pyproject.toml; the MCAP decode suite has none, so -W error is explicit.
 "$venv/bin/python" -m pytest -q crates/pyenv/tests
 "$venv/bin/python" -m pytest -q -W error crates/uav-env/tests/python
+
+echo "== same bits on aarch64 (NEON, under qemu-aarch64)"
+cross="$(bash scripts/cross_arch.sh | tee /dev/stderr | tail -n 1)" || { echo "$cross"; exit 1; }
+
+echo "== summary"
+echo "Rust, Python and hostile-input suites: passed"
+echo "$cross"
