@@ -19,10 +19,13 @@ pub struct ReportArgs {
     /// also gets a copy of the rows and `config.toml`, so it can be rebuilt in turn.
     #[arg(long, value_name = "OUT")]
     out: Option<PathBuf>,
-    /// The interval rule of every mean and comparison: `quadrature` (the default: each
-    /// factor's part of the variance with its own t quantile) or `satterthwaite` (one ν by
-    /// Satterthwaite's approximation; under-covers with two seeds).
-    #[arg(long, value_name = "RULE", default_value = "quadrature", value_parser = ["quadrature", "satterthwaite"])]
+    /// The interval rule of every mean and comparison: `banerjee` (the default:
+    /// Banerjee's conservative t²-weighted sum of the task and seed parts, each with its
+    /// own t quantile, without any floor), `satterthwaite` (one ν by Satterthwaite's
+    /// approximation; under-covers with few seeds) or `quadrature` (the earlier default:
+    /// Banerjee's sum with the seeds' part floored at the residual's share). The report
+    /// shows every claim under the other rules too.
+    #[arg(long, value_name = "RULE", default_value = "banerjee", value_parser = ["banerjee", "satterthwaite", "quadrature"])]
     interval: String,
 }
 
@@ -34,7 +37,7 @@ pub fn run(args: ReportArgs) -> Result<()> {
     let out = args.out.unwrap_or_else(|| args.dir.clone());
     let rule = mcqr_exp::stats::Rule::from_name(&args.interval).ok_or_else(|| {
         anyhow::anyhow!(
-            "--interval: `{}` is not a rule (quadrature, satterthwaite)",
+            "--interval: `{}` is not a rule (banerjee, satterthwaite, quadrature)",
             args.interval
         )
     })?;

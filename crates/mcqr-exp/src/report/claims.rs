@@ -12,7 +12,10 @@ use uav_env::Metric;
 use super::curves::{Threshold, curve_mean, epochs_to};
 use super::{find, rows_at, units_of};
 use crate::report::Results;
-use crate::stats::{Claimed, Factor, Summary, Unit, Verdict, bonferroni_level, paired};
+use crate::stats::{
+    Claimed, Factor, Rule, Summary, Unit, Verdict, bonferroni_level, current_rule, paired,
+    with_rule,
+};
 
 /// What is compared per (task, seed) cell.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -81,8 +84,50 @@ pub struct Comparison {
     /// seeds with which that μ̂ would make the 95% interval exclude 0
     /// ([`Summary::seeds_needed`]).
     pub seeds_needed: Option<usize>,
+    /// The treatment differs once per seed (meta against plain, CTDE against
+    /// independent) and there are fewer than 3 seeds: the estimate is printed with "needs
+    /// ≥ 3 seeds" instead of an interval, and the verdict is inconclusive.
+    #[serde(default)]
+    pub needs_seeds: bool,
     /// Its verdict ([`Verdict::of_part`]).
     pub verdict: Verdict,
+    /// The same comparison under the other interval rules (the sensitivity column).
+    #[serde(default)]
+    pub sensitivity: Vec<RuleInterval>,
+}
+
+/// A comparison's interval under another rule.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RuleInterval {
+    /// The rule.
+    pub rule: Rule,
+    /// μ̂ (the same under every rule).
+    pub mean: f64,
+    /// Its 95% half-width under `rule`.
+    pub ci95: f64,
+}
+
+/// A claim's direction verdict under another rule.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RuleVerdict {
+    /// The rule.
+    pub rule: Rule,
+    /// The verdict the claim would get under it.
+    pub verdict: Verdict,
+}
+
+/// The fewest seeds with which a comparison whose treatment is made once per seed gets
+/// an interval.
+pub const MIN_SEEDS: usize = 3;
+
+/// Whether `a` and `b` differ in something made once per seed: the meta-learned θ (a
+/// meta learner against a plain one) or the training scheme (CTDE against independent).
+pub fn per_seed_treatment(a: &str, b: &str) -> bool {
+    let base = |x: &str| x.split(" (").next().unwrap_or(x).to_string();
+    let (a, b) = (base(a), base(b));
+    let meta = |x: &str| x.starts_with("M-");
+    let ctde = |x: &str| x.contains("CTDE");
+    meta(&a) != meta(&b) || ctde(&a) != ctde(&b)
 }
 
 /// One claim and its verdict.
@@ -98,6 +143,9 @@ pub struct Claim {
     pub verdict: Verdict,
     /// Context that is not part of the verdict.
     pub notes: Vec<String>,
+    /// The verdict under each other interval rule (the sensitivity column).
+    #[serde(default)]
+    pub sensitivity: Vec<RuleVerdict>,
 }
 
 /// A comparison before the claim's k is known.
@@ -156,14 +204,24 @@ fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>) -> Claim {
     let parts: Vec<Comparison> = parts
         .into_iter()
         .map(|p| {
-            let verdict = Verdict::of_part(&p.diff, p.claimed, k);
+            let needs_seeds = per_seed_treatment(&p.a, &p.b)
+                && p.diff.n > 0
+                && p.diff.seeds < MIN_SEEDS;
+            let verdict = if needs_seeds {
+                Verdict::Inconclusive
+            } else {
+                Verdict::of_part(&p.diff, p.claimed, k)
+            };
             let dominant = p.diff.dominant();
             let toward = match p.claimed {
                 Claimed::Greater => p.diff.mean > 0.0,
                 Claimed::Less => p.diff.mean < 0.0,
             };
-            let seeds_needed =
-                if verdict == Verdict::Inconclusive && dominant == Some(Factor::Seeds) && toward {
+            let seeds_needed = if !needs_seeds
+                && verdict == Verdict::Inconclusive
+                && dominant == Some(Factor::Seeds)
+                && toward
+            {
                     p.diff.seeds_needed()
                 } else {
                     None
@@ -179,7 +237,9 @@ fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>) -> Claim {
                 k,
                 dominant,
                 seeds_needed,
+                needs_seeds,
                 verdict,
+                sensitivity: Vec::new(),
             }
         })
         .collect();
@@ -190,14 +250,41 @@ fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>) -> Claim {
         parts,
         verdict,
         notes,
+        sensitivity: Vec::new(),
     }
 }
 
 /// The pairs of Fig. 1 and of Table I's meta claims: (meta, plain).
 const META_PAIRS: [(&str, &str); 2] = [("M-I-CQR", "I-CQR"), ("M-CTDE-CQR", "CTDE-CQR")];
 
-/// Judges every claim of the paper on `res`.
+/// Judges every claim of the paper on `res` under this thread's rule
+/// ([`crate::stats::current_rule`]), and gives each claim and comparison its verdict and
+/// interval under every other rule.
 pub fn judge(res: &Results) -> Vec<Claim> {
+    let rule = current_rule();
+    let mut claims = judge_once(res);
+    for other in Rule::ALL.into_iter().filter(|r| *r != rule) {
+        let alt = with_rule(other, || judge_once(res));
+        for (c, a) in claims.iter_mut().zip(&alt) {
+            debug_assert_eq!(c.id, a.id);
+            c.sensitivity.push(RuleVerdict {
+                rule: other,
+                verdict: a.verdict,
+            });
+            for (p, q) in c.parts.iter_mut().zip(&a.parts) {
+                p.sensitivity.push(RuleInterval {
+                    rule: other,
+                    mean: q.diff.mean,
+                    ci95: if q.needs_seeds { f64::NAN } else { q.diff.ci95 },
+                });
+            }
+        }
+    }
+    claims
+}
+
+/// Judges every claim of the paper on `res` under this thread's rule alone.
+fn judge_once(res: &Results) -> Vec<Claim> {
     use Claimed::{Greater, Less};
     use Metric::{NormalizedReturn, ViolationPct};
     let te = res.config.meta_test.table_epoch;
@@ -423,8 +510,9 @@ fn cvar_acting_safer(res: &Results, te: usize, beta: f64) -> Claim {
 /// How a report states the rule behind the verdicts.
 pub fn rule_text() -> String {
     format!(
-        "Each comparison is a paired difference a − b per (test task, seed) cell, with the {} (one seed: the one-way interval over tasks; one task: over seeds). A claim of k comparisons is *supported* when every comparison's 95% interval excludes 0 the claimed way, *contradicted* when some comparison's Bonferroni interval (level 1 − 0.05/k) excludes 0 the other way, *inconclusive* otherwise. Each line shows μ̂, the 95% interval, the Bonferroni interval, T × S, ν (the effective ν of the interval: t_ν·√V equals its half-width) and the factor whose part of the interval dominates (tasks: σ̂²_task/T; seeds: the seed means' variance over S). Where seeds dominate an inconclusive comparison whose μ̂ points the claimed way, it gives the smallest number of seeds S′ with which that μ̂ would clear 0 under the same rule, the task part and the variance per seed as estimated.",
-        crate::stats::current_rule().words()
+        "Each comparison is a paired difference a − b per (test task, seed) cell, with the {} (rule `{}`; one seed: the one-way interval over tasks; one task: over seeds). A comparison whose treatment is made once per seed (a meta learner against a plain one, CTDE against independent) needs ≥ {MIN_SEEDS} seeds: with fewer it shows its estimate and no interval, and counts as inconclusive. A claim of k comparisons is *supported* when every comparison's 95% interval excludes 0 the claimed way, *contradicted* when some comparison's Bonferroni interval (level 1 − 0.05/k) excludes 0 the other way, *inconclusive* otherwise. Each line shows μ̂, the 95% interval, the Bonferroni interval, T × S, ν (the effective ν of the interval: t_ν·√V equals its half-width), the factor whose estimated variance component contributes more to the variance of μ̂ (σ̂²_task/T against σ̂²_seed/S; residual when both are estimated at 0), and the 95% interval under each other rule (the sensitivity column; the claim's verdict under each follows its own). Where seeds dominate an inconclusive comparison whose μ̂ points the claimed way, it gives the smallest number of seeds S′ with which that μ̂ would clear 0 under the same rule, the task part and the variance per seed as estimated.",
+        crate::stats::current_rule().words(),
+        crate::stats::current_rule().name()
     )
 }
 
@@ -453,7 +541,24 @@ pub fn markdown(claims: &[Claim]) -> String {
         rule_text()
     );
     for (k, c) in claims.iter().enumerate() {
-        writeln!(r, "{}. *{}* — **{}**.", k + 1, c.text, c.verdict).unwrap();
+        let others: Vec<String> = c
+            .sensitivity
+            .iter()
+            .map(|x| format!("{} {}", x.rule.name(), x.verdict))
+            .collect();
+        writeln!(
+            r,
+            "{}. *{}* — **{}**{}.",
+            k + 1,
+            c.text,
+            c.verdict,
+            if others.is_empty() {
+                String::new()
+            } else {
+                format!(" (other rules: {})", others.join(", "))
+            }
+        )
+        .unwrap();
         if c.parts.is_empty() {
             if c.notes.is_empty() {
                 writeln!(r, "   - no comparison could be made (rows missing)").unwrap();
@@ -468,6 +573,21 @@ pub fn markdown(claims: &[Claim]) -> String {
             } else {
                 "n/a".into()
             };
+            if p.needs_seeds {
+                writeln!(
+                    r,
+                    "   - {} − {} ({}, {}): μ̂ = {mean}; {} tasks × {} seeds: **needs ≥ {MIN_SEEDS} seeds** (the treatment is made once per seed), no interval → {}",
+                    p.a,
+                    p.b,
+                    p.metric.label(),
+                    p.measure.name(),
+                    d.tasks,
+                    d.seeds,
+                    p.verdict
+                )
+                .unwrap();
+                continue;
+            }
             write!(
                 r,
                 "   - {} − {} ({}, {}): μ̂ = {mean}, 95% {}, Bonferroni {:.2}% {}; {}; claimed {} 0 → {}",
@@ -497,6 +617,13 @@ pub fn markdown(claims: &[Claim]) -> String {
                     r.push_str("; seeds dominate, but more seeds alone would not clear 0 at this μ̂")
                 }
                 None => {}
+            }
+            for x in &p.sensitivity {
+                let d = Summary {
+                    mean: x.mean,
+                    ..*d
+                };
+                write!(r, "; {} {}", x.rule.name(), interval(&d, x.ci95)).unwrap();
             }
             r.push('\n');
         }

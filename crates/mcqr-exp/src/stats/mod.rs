@@ -16,31 +16,33 @@
 //! MS_T = S·Σ_t (x̄_t· − x̄)²/(T − 1), MS_S = T·Σ_s (x̄_·s − x̄)²/(S − 1) and
 //! MS_E = Σ (x_ts − x̄_t· − x̄_·s + x̄)²/((T − 1)(S − 1)). The variance of x̄ is
 //! σ²_task/T + σ²_seed/S + σ²_res/(T·S). With no more seeds than tasks (S ≤ T, every run
-//! of the experiment) it is estimated in two parts,
+//! of the experiment) the default rule, [`Rule::Banerjee`] (Banerjee's conservative
+//! t²-weighted sum, without any floor), estimates it in two parts,
 //!
 //! ```text
 //! A = max(MS_T − MS_E, 0)/(T·S)   (σ̂²_task/T, on T − 1 degrees of freedom)
-//! B = max(MS_S, MS_E)/(T·S)       (the seed means' variance / S = σ̂²_seed/S + σ̂²_res/(T·S),
-//!                                  on S − 1 degrees of freedom, never below the residual's)
+//! B = MS_S/(T·S)                  (the seed means' variance / S = σ̂²_seed/S + σ̂²_res/(T·S),
+//!                                  on S − 1 degrees of freedom)
 //! x̄ ± √(t²_{T−1, 0.975}·A + t²_{S−1, 0.975}·B)
 //! ```
 //!
-//! ([`Rule::Quadrature`], mirrored when S > T). Each part gets the t quantile of its own
-//! degrees of freedom, so a factor measured on few levels (two or three seeds) keeps its
-//! wide quantile whatever its mean square happens to be, and the factor with fewer levels
-//! carries the residual, so the part on few degrees of freedom is never truncated: it is at
-//! least the residual's share MS_E/(T·S), as in Satterthwaite's max(MS_S, MS_E) below, so two
-//! seeds whose mean differences happen to coincide (epochs to a threshold are whole numbers)
-//! cannot make the interval a point. The ν
-//! a report prints is the effective one, t_ν·√(A + B) = the half-width.
+//! (mirrored when S > T: A = MS_T/(T·S), B = max(MS_S − MS_E, 0)/(T·S)). Each part gets
+//! the t quantile of its own degrees of freedom, so a factor measured on few levels keeps
+//! its wide quantile whatever its mean square happens to be, and the factor with fewer
+//! levels carries the residual, so the part on few degrees of freedom is never truncated.
+//! The ν a report prints is the effective one, t_ν·√(A + B) = the half-width. The rule was
+//! chosen by the coverage-and-width simulation of this module's tests (2,000 replicates in
+//! each of 72 settings, T ∈ {10, 30, 100}, S ∈ {3, 5, 10, 20}, seed effect 0 included),
+//! which prints the table for every rule.
 //!
 //! [`Rule::Satterthwaite`] is the textbook alternative, V = (max(MS_T, MS_E) +
 //! max(MS_S, MS_E) − MS_E)/(T·S) and t_ν·√V with ν by Satterthwaite over the mean squares
-//! V combines (a component truncated at zero cancels against MS_E). It is kept as a named
-//! option of `mcqr-cli report --interval`: with two seeds it under-covers (in this
-//! module's coverage test, 2,000 replicates in each of 48 settings: 0.878 at worst, against
-//! 0.944 at worst and 0.974 on average for the default), because when MS_S falls below MS_E by chance the seed term leaves V and ν
+//! V combines (a component truncated at zero cancels against MS_E); it under-covers with
+//! few seeds, because when MS_S falls below MS_E by chance the seed term leaves V and ν
 //! jumps to T − 1, while x̄'s seed error is independent of how close the seed means are.
+//! [`Rule::Quadrature`] is Banerjee's sum with the seeds' part floored at the residual's
+//! share, max(MS_S, MS_E)/(T·S); the floor adds only width. Both are named options of
+//! `mcqr-cli report --interval` and the report's sensitivity column, never the default.
 //!
 //! With one seed (S = 1) the rule is the one-way interval over the tasks (V = s²/T,
 //! ν = T − 1: the seed effect cannot be separated from μ and is not in the interval), with
@@ -77,10 +79,30 @@ pub fn t_quantile(p: f64, df: f64) -> f64 {
     if !(df > 0.0 && p > 0.0 && p < 1.0) {
         return f64::NAN;
     }
-    match StudentsT::new(0.0, 1.0, df) {
+    let compute = || match StudentsT::new(0.0, 1.0, df) {
         Ok(t) => t.inverse_cdf(p),
         Err(_) => f64::NAN,
+    };
+    if df.fract() != 0.0 || df > 1e4 {
+        return compute();
     }
+    // Whole degrees of freedom (T − 1, S − 1) recur in every interval: remembered.
+    thread_local! {
+        static SEEN: std::cell::RefCell<BTreeMap<(u64, u64), f64>> =
+            const { std::cell::RefCell::new(BTreeMap::new()) };
+    }
+    let key = (p.to_bits(), df.to_bits());
+    if let Some(q) = SEEN.with(|m| m.borrow().get(&key).copied()) {
+        return q;
+    }
+    let q = compute();
+    SEEN.with(|m| {
+        let mut m = m.borrow_mut();
+        if m.len() < 4096 {
+            m.insert(key, q);
+        }
+    });
+    q
 }
 
 /// Which interval the cells allowed.
@@ -139,50 +161,67 @@ impl Factor {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Rule {
-    /// The default: V = A + B with A the task part and B the seed part, the factor with
-    /// fewer levels carrying the residual through its means' variance (never below the
-    /// residual's share MS_E/(T·S)),
-    /// and half-width √(t²_{T−1}·A + t²_{S−1}·B): each part gets the quantile of its own
-    /// degrees of freedom.
+    /// The default: Banerjee's conservative t²-weighted sum of the task and the seed part,
+    /// without any floor. With no more seeds than tasks, A = max(MS_T − MS_E, 0)/(T·S)
+    /// (σ̂²_task/T) and B = MS_S/(T·S) (the seed means' variance over S, which holds the
+    /// residual: σ̂²_seed/S + σ̂²_res/(T·S)); mirrored when there are more seeds than tasks
+    /// (A = MS_T/(T·S), B = max(MS_S − MS_E, 0)/(T·S)). Half-width √(t²_{T−1}·A + t²_{S−1}·B):
+    /// each part with the quantile of its own degrees of freedom.
     #[default]
-    Quadrature,
+    Banerjee,
     /// V = (max(MS_T, MS_E) + max(MS_S, MS_E) − MS_E)/(T·S) and t_ν·√V with ν by
-    /// Satterthwaite over the mean squares V combines. Under-covers with two seeds (a
-    /// seed component truncated at zero takes the seed term out of V and ν up to T − 1).
+    /// Satterthwaite over the mean squares V combines (for this balanced design what REML
+    /// with Satterthwaite's ν gives). Under-covers with few seeds (a seed component
+    /// truncated at zero takes the seed term out of V and ν up to T − 1).
     Satterthwaite,
+    /// The earlier default, kept as a named option: Banerjee's sum with the part of the
+    /// factor with fewer levels floored at the residual's share, B = max(MS_S, MS_E)/(T·S).
+    /// The floor only adds width.
+    Quadrature,
 }
 
 impl Rule {
-    /// `quadrature` or `satterthwaite`.
+    /// Every rule, the default first.
+    pub const ALL: [Rule; 3] = [Rule::Banerjee, Rule::Satterthwaite, Rule::Quadrature];
+
+    /// `banerjee`, `satterthwaite` or `quadrature`.
     pub fn name(self) -> &'static str {
         match self {
-            Rule::Quadrature => "quadrature",
+            Rule::Banerjee => "banerjee",
             Rule::Satterthwaite => "satterthwaite",
+            Rule::Quadrature => "quadrature",
         }
     }
 
     /// The rule named `name`.
     pub fn from_name(name: &str) -> Option<Rule> {
-        [Rule::Quadrature, Rule::Satterthwaite]
-            .into_iter()
-            .find(|r| r.name() == name)
+        Rule::ALL.into_iter().find(|r| r.name() == name)
+    }
+
+    /// Whether the half-width is the t²-weighted sum of two parts (each with its own
+    /// quantile) rather than one t_ν·√V.
+    fn weighted(self) -> bool {
+        matches!(self, Rule::Banerjee | Rule::Quadrature)
     }
 
     /// How a report states the rule.
     pub fn words(self) -> &'static str {
         match self {
-            Rule::Quadrature => {
-                "crossed two-way random-effects interval, each factor's part with the t quantile of its own degrees of freedom: x̄ ± √(t²_{T−1}·σ̂²_task/T + t²_{S−1}·max(MS_S, MS_E)/(T·S)), the seeds' part (their means' variance, which holds the residual) never below the residual's share (mirrored when there are more seeds than tasks)"
+            Rule::Banerjee => {
+                "crossed two-way random-effects interval by Banerjee's conservative t²-weighted sum, without any floor: x̄ ± √(t²_{T−1}·max(MS_T − MS_E, 0)/(T·S) + t²_{S−1}·MS_S/(T·S)), each factor's part with the t quantile of its own degrees of freedom (mirrored when there are more seeds than tasks)"
             }
             Rule::Satterthwaite => {
                 "crossed two-way random-effects interval with Satterthwaite's ν: x̄ ± t_ν·√V, V = (max(MS_T, MS_E) + max(MS_S, MS_E) − MS_E)/(T·S)"
+            }
+            Rule::Quadrature => {
+                "crossed two-way random-effects interval, Banerjee's t²-weighted sum with the seeds' part floored at the residual's share: x̄ ± √(t²_{T−1}·max(MS_T − MS_E, 0)/(T·S) + t²_{S−1}·max(MS_S, MS_E)/(T·S)) (mirrored when there are more seeds than tasks)"
             }
         }
     }
 }
 
 thread_local! {
-    static RULE: std::cell::Cell<Rule> = const { std::cell::Cell::new(Rule::Quadrature) };
+    static RULE: std::cell::Cell<Rule> = const { std::cell::Cell::new(Rule::Banerjee) };
 }
 
 /// The rule [`Summary::of_units`] applies on this thread.
@@ -374,23 +413,63 @@ impl Summary {
             out.ci95 = t_quantile(0.5 + LEVEL / 2.0, out.df) * out.var.sqrt();
             return out;
         }
-        out.design = Design::TwoWay;
         let (tf, sf) = (t as f64, s as f64);
         let row: Vec<f64> = grid.iter().map(|r| r.iter().sum::<f64>() / sf).collect();
         let col: Vec<f64> = (0..s)
             .map(|j| grid.iter().map(|r| r[j]).sum::<f64>() / tf)
             .collect();
         let g = out.mean;
-        let (df_t, df_s, df_e) = (tf - 1.0, sf - 1.0, (tf - 1.0) * (sf - 1.0));
-        let ms_t = sf * row.iter().map(|m| (m - g).powi(2)).sum::<f64>() / df_t;
-        let ms_s = tf * col.iter().map(|m| (m - g).powi(2)).sum::<f64>() / df_s;
+        let ms_t = sf * row.iter().map(|m| (m - g).powi(2)).sum::<f64>() / (tf - 1.0);
+        let ms_s = tf * col.iter().map(|m| (m - g).powi(2)).sum::<f64>() / (sf - 1.0);
         let mut sse = 0.0;
         for (i, r) in grid.iter().enumerate() {
             for (j, x) in r.iter().enumerate() {
                 sse += (x - row[i] - col[j] + g).powi(2);
             }
         }
-        let ms_e = sse / df_e;
+        let ms_e = sse / ((tf - 1.0) * (sf - 1.0));
+        let dropped = out.dropped;
+        Summary {
+            dropped,
+            ..Summary::two_way(g, t, s, (ms_t, ms_s, ms_e), out.rule)
+        }
+    }
+
+    /// The crossed interval of a T × S design (T, S ≥ 2) from its grand mean and mean
+    /// squares (MS_T, MS_S, MS_E), under `rule`: what [`Summary::of_units`] computes once it
+    /// has them.
+    pub fn two_way(
+        mean: f64,
+        t: usize,
+        s: usize,
+        ms: (f64, f64, f64),
+        rule: Rule,
+    ) -> Summary {
+        Summary::two_way_core(mean, t, s, ms, rule, true)
+    }
+
+    /// [`Summary::two_way`], with the effective ν of a t²-weighted rule (a bisection over
+    /// t quantiles, for the report only) left NaN unless `effective_nu`.
+    fn two_way_core(
+        mean: f64,
+        t: usize,
+        s: usize,
+        (ms_t, ms_s, ms_e): (f64, f64, f64),
+        rule: Rule,
+        effective_nu: bool,
+    ) -> Summary {
+        let (tf, sf) = (t as f64, s as f64);
+        let nf = tf * sf;
+        let (df_t, df_s, df_e) = (tf - 1.0, sf - 1.0, (tf - 1.0) * (sf - 1.0));
+        let mut out = Summary {
+            n: t * s,
+            tasks: t,
+            seeds: s,
+            mean,
+            design: Design::TwoWay,
+            rule,
+            ..Summary::empty()
+        };
         out.components = Components {
             task: (ms_t - ms_e).max(0.0) / sf,
             seed: (ms_s - ms_e).max(0.0) / tf,
@@ -399,21 +478,29 @@ impl Summary {
             ms_seed: ms_s,
             ms_residual: ms_e,
         };
-        out.rule = current_rule();
-        match out.rule {
-            Rule::Quadrature => {
+        match rule {
+            Rule::Banerjee | Rule::Quadrature => {
                 // The factor with fewer levels carries the residual through its means'
-                // variance, never below the residual's share; the other factor's component is
-                // truncated at zero.
+                // variance (under `quadrature` never below the residual's share); the other
+                // factor's component is truncated at zero.
+                let few = |ms: f64| {
+                    if rule == Rule::Quadrature {
+                        ms.max(ms_e)
+                    } else {
+                        ms
+                    }
+                };
                 let (a, b) = if s <= t {
-                    ((ms_t - ms_e).max(0.0) / nf, ms_s.max(ms_e) / nf)
+                    ((ms_t - ms_e).max(0.0) / nf, few(ms_s) / nf)
                 } else {
-                    (ms_t.max(ms_e) / nf, (ms_s - ms_e).max(0.0) / nf)
+                    (few(ms_t) / nf, (ms_s - ms_e).max(0.0) / nf)
                 };
                 out.parts = (a, b);
                 out.var = a + b;
                 out.ci95 = out.half_width(LEVEL);
-                out.df = effective_df(out.ci95, out.var, df_t.min(df_s));
+                if effective_nu {
+                    out.df = effective_df(out.ci95, out.var, df_t.min(df_s));
+                }
             }
             Rule::Satterthwaite => {
                 // The mean squares V combines, with their signs and degrees of freedom: a
@@ -446,15 +533,16 @@ impl Summary {
         out
     }
 
-    /// Half-width of the two-sided interval at `level` (e.g. 1 − 0.05/k), same parts:
-    /// under [`Rule::Quadrature`] √(t²_{T−1}·A + t²_{S−1}·B), under
-    /// [`Rule::Satterthwaite`] and the one-way designs t_ν·√V.
+    /// Half-width of the two-sided interval at `level` (e.g. 0.90 for the equivalence
+    /// test), same parts: under [`Rule::Banerjee`] and [`Rule::Quadrature`]
+    /// √(t²_{T−1}·A + t²_{S−1}·B), under [`Rule::Satterthwaite`] and the one-way designs
+    /// t_ν·√V.
     pub fn half_width(&self, level: f64) -> f64 {
         if !self.var.is_finite() || self.n < 2 {
             return f64::NAN;
         }
         let p = 0.5 + level / 2.0;
-        if self.design == Design::TwoWay && self.rule == Rule::Quadrature {
+        if self.design == Design::TwoWay && self.rule.weighted() {
             let (a, b) = self.parts;
             let qt = t_quantile(p, self.tasks as f64 - 1.0);
             let qs = t_quantile(p, self.seeds as f64 - 1.0);
@@ -463,9 +551,40 @@ impl Summary {
         t_quantile(p, self.df) * self.var.max(0.0).sqrt()
     }
 
-    /// The two parts of V, (tasks, seeds): under [`Rule::Quadrature`] the task part
-    /// σ̂²_task/T and the seed part max(MS_S, MS_E)/(T·S) (σ̂²_seed/S + σ̂²_res/(T·S)) when there are no
-    /// more seeds than tasks (the mirror otherwise); under [`Rule::Satterthwaite`]
+    /// The two-sided p-value of μ = 0 that the interval implies: 1 − the largest level
+    /// whose interval (by [`Summary::half_width`]) still excludes 0 (bisection on the
+    /// level). 0 for a point interval away from 0, 1 at x̄ = 0; NaN without an interval.
+    pub fn p_value(&self) -> f64 {
+        if !(self.mean.is_finite() && self.ci95.is_finite()) {
+            return f64::NAN;
+        }
+        let m = self.mean.abs();
+        if m == 0.0 {
+            return 1.0;
+        }
+        if self.ci95 == 0.0 {
+            return 0.0;
+        }
+        // half_width grows with the level: find the level where it equals |x̄|.
+        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+        if self.half_width(1.0 - 1e-15) < m {
+            return 1e-15;
+        }
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if self.half_width(mid) < m {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        1.0 - 0.5 * (lo + hi)
+    }
+
+    /// The two parts of V, (tasks, seeds): under [`Rule::Banerjee`] the task part
+    /// σ̂²_task/T and the seed part MS_S/(T·S) (σ̂²_seed/S + σ̂²_res/(T·S)) when there are
+    /// no more seeds than tasks (the mirror otherwise); under [`Rule::Quadrature`] the
+    /// same with the seed part max(MS_S, MS_E)/(T·S); under [`Rule::Satterthwaite`]
     /// σ̂²_task/T and σ̂²_seed/S + σ̂²_res/(T·S). The one-way designs put all of V on their
     /// factor.
     pub fn terms(&self) -> (f64, f64) {
@@ -477,26 +596,28 @@ impl Summary {
         }
     }
 
-    /// The factor whose part of the interval is the larger (each part weighted by its t
-    /// quantile squared under [`Rule::Quadrature`]); [`Factor::Residual`] when both
-    /// components are estimated at 0. None without an interval.
+    /// The factor whose estimated variance component contributes more to the variance of
+    /// x̄: σ̂²_task/T against σ̂²_seed/S (moment estimates, truncated at 0, the same under
+    /// every rule); [`Factor::Residual`] when both are estimated at 0. The one-way designs
+    /// name their factor. None without an interval.
     pub fn dominant(&self) -> Option<Factor> {
-        let (a, b) = self.terms();
-        if ![a, b, self.ci95].iter().all(|x| x.is_finite()) {
+        if !self.ci95.is_finite() {
             return None;
         }
-        let c = &self.components;
-        if self.design == Design::TwoWay && c.task == 0.0 && c.seed == 0.0 {
-            return Some(Factor::Residual);
+        match self.design {
+            Design::OverTasks => return Some(Factor::Tasks),
+            Design::OverSeeds => return Some(Factor::Seeds),
+            Design::TwoWay => {}
+            _ => return None,
         }
-        let (wa, wb) = if self.design == Design::TwoWay && self.rule == Rule::Quadrature {
-            let qt = t_quantile(0.975, self.tasks as f64 - 1.0);
-            let qs = t_quantile(0.975, self.seeds as f64 - 1.0);
-            (qt * qt * a, qs * qs * b)
-        } else {
-            (a, b)
-        };
-        Some(if wa >= wb {
+        let c = &self.components;
+        let (a, b) = (c.task / self.tasks as f64, c.seed / self.seeds as f64);
+        if !(a.is_finite() && b.is_finite()) {
+            return None;
+        }
+        Some(if a == 0.0 && b == 0.0 {
+            Factor::Residual
+        } else if a >= b {
             Factor::Tasks
         } else {
             Factor::Seeds
@@ -520,7 +641,7 @@ impl Summary {
         };
         let s = self.seeds as f64;
         let per_seed = b * s;
-        let quad = self.rule == Rule::Quadrature || self.design == Design::OverSeeds;
+        let quad = self.rule.weighted() || self.design == Design::OverSeeds;
         let half = |s2: f64| -> f64 {
             if quad {
                 let qt = if a > 0.0 {

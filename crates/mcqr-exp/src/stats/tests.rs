@@ -24,11 +24,11 @@ fn t_quantiles_are_computed() {
 }
 
 #[test]
-fn two_way_hand_case_quadrature() {
+fn two_way_hand_case_banerjee() {
     // 3 tasks × 2 seeds. Row means 2, 4, 9; column means 4, 6; grand mean 5.
     let x = [[1.0, 3.0], [3.0, 5.0], [8.0, 10.0]];
     let s = Summary::of_units(&grid(3, 2, |i, j| x[i][j]));
-    assert_eq!(s.rule, Rule::Quadrature);
+    assert_eq!(s.rule, Rule::Banerjee);
     // MS_T = 26, MS_S = 6, MS_E = 0: A = 26/6 (tasks), B = 6/6 (seeds, with the
     // residual); half-width √(t²_2·26/6 + t²_1·6/6).
     let (a, b) = s.terms();
@@ -40,8 +40,9 @@ fn two_way_hand_case_quadrature() {
     // The printed ν reproduces the half-width, between the two factors' ν.
     assert!((t_quantile(0.975, s.df) * s.var.sqrt() - h).abs() < 1e-6 * h);
     assert!(s.df > 1.0 && s.df < 2.0, "{}", s.df);
-    // t²_1·1 = 161 against t²_2·4.3 = 80: the seeds' part is the larger.
-    assert_eq!(s.dominant(), Some(Factor::Seeds));
+    // The components, not the quantiles, say which factor dominates: σ̂²_task/T = 13/3
+    // against σ̂²_seed/S = 2/2.
+    assert_eq!(s.dominant(), Some(Factor::Tasks));
     // The Bonferroni half-width uses the same parts at the wider level.
     let l = bonferroni_level(3);
     let (q2, q1) = (
@@ -56,10 +57,10 @@ fn two_way_hand_case_quadrature() {
 }
 
 #[test]
-fn a_seed_mean_square_below_the_residual_keeps_the_residuals_share() {
-    // No seed effect (columns identical in mean), tasks and noise: MS_S < MS_E. The
-    // seed part is the residual's share MS_E/(T·S), with t_{S−1}; only the task part is
-    // truncated.
+fn a_seed_mean_square_below_the_residual_is_not_floored() {
+    // No seed effect (columns identical in mean), tasks and noise: MS_S < MS_E. Under
+    // Banerjee's rule the seed part is MS_S/(T·S) as it is, with t_{S−1}; only the task
+    // part is truncated. The legacy `quadrature` floors it at MS_E/(T·S).
     let e = [[0.5, -0.5], [-0.3, 0.3], [0.2, -0.2], [0.1, -0.1]];
     let cells = grid(4, 2, |i, j| 10.0 * i as f64 + e[i][j]);
     let s = Summary::of_units(&cells);
@@ -67,16 +68,23 @@ fn a_seed_mean_square_below_the_residual_keeps_the_residuals_share() {
     assert!(c.ms_seed < c.ms_residual);
     let (a, b) = s.terms();
     assert!((a - (c.ms_task - c.ms_residual) / 8.0).abs() < 1e-12);
-    assert!((b - c.ms_residual / 8.0).abs() < 1e-12);
+    assert!((b - c.ms_seed / 8.0).abs() < 1e-12);
     let (q3, q1) = (t_quantile(0.975, 3.0), t_quantile(0.975, 1.0));
     assert!((s.ci95 - (q3 * q3 * a + q1 * q1 * b).sqrt()).abs() < 1e-12);
+    let q = with_rule(Rule::Quadrature, || Summary::of_units(&cells));
+    assert!((q.terms().1 - c.ms_residual / 8.0).abs() < 1e-12);
+    assert!(q.ci95 > s.ci95);
+    // Both components estimated at 0 or not, the dominant factor is read off them.
+    assert_eq!(s.dominant(), Some(Factor::Tasks));
 }
 
 #[test]
-fn seeds_whose_means_coincide_leave_an_interval_not_a_point() {
+fn seeds_whose_means_coincide() {
     // Whole numbers (epochs to a threshold): both seeds' mean difference is exactly −1/6,
-    // the task means tie with the noise (MS_T < MS_E), yet the cells differ. The interval
-    // keeps the residual's share and excludes nothing it should not.
+    // the task means tie with the noise (MS_T < MS_E), yet the cells differ. Banerjee's
+    // rule has no floor, so both parts are 0 and the interval is the point (the claims
+    // never judge a treatment made once per seed on fewer than 3 seeds); the legacy
+    // `quadrature` keeps the residual's share.
     let x = [
         [0.0, -1.0],
         [-1.0, 0.0],
@@ -85,12 +93,16 @@ fn seeds_whose_means_coincide_leave_an_interval_not_a_point() {
         [0.0, 0.0],
         [0.0, 0.0],
     ];
-    let s = Summary::of_units(&grid(6, 2, |i, j| x[i][j]));
+    let cells = grid(6, 2, |i, j| x[i][j]);
+    let s = Summary::of_units(&cells);
     let c = s.components;
     assert_eq!(c.ms_seed, 0.0);
     assert!(c.ms_task < c.ms_residual && c.ms_residual > 0.0);
-    assert!(s.var > 0.0 && s.df.is_finite(), "{s:?}");
-    assert!(s.mean - s.ci95 < 0.0 && s.mean + s.ci95 > 0.0, "{s:?}");
+    assert_eq!((s.var, s.ci95), (0.0, 0.0), "{s:?}");
+    assert_eq!(s.dominant(), Some(Factor::Residual));
+    let q = with_rule(Rule::Quadrature, || Summary::of_units(&cells));
+    assert!(q.var > 0.0 && q.df.is_finite(), "{q:?}");
+    assert!(q.mean - q.ci95 < 0.0 && q.mean + q.ci95 > 0.0, "{q:?}");
 }
 
 #[test]
@@ -102,7 +114,7 @@ fn two_way_hand_case_satterthwaite() {
     assert_eq!(s.rule, Rule::Satterthwaite);
     assert_eq!(
         current_rule(),
-        Rule::Quadrature,
+        Rule::Banerjee,
         "with_rule restores the rule"
     );
     assert_eq!((s.n, s.tasks, s.seeds, s.design), (6, 3, 2, Design::TwoWay));
@@ -417,7 +429,7 @@ fn the_crossed_interval_covers_and_the_naive_one_does_not() {
         "satterthwaite's worst setting {sat_min}\n{report}"
     );
     println!(
-        "{report}crossed (quadrature): worst {min:.4}, average {avg:.4}; satterthwaite: worst {sat_min:.4}"
+        "{report}crossed (default rule): worst {min:.4}, average {avg:.4}; satterthwaite: worst {sat_min:.4}"
     );
 }
 
@@ -449,4 +461,154 @@ fn equal_cells_give_a_point_interval_with_a_stated_nu() {
         Verdict::of_part(&c, Claimed::Greater, 1),
         Verdict::Supported
     );
+}
+
+/// One replicate's grand mean and mean squares (MS_T, MS_S, MS_E), straight from the
+/// simulated grid (the simulation's fast path; [`Summary::of_units`] computes the same).
+fn mean_squares(grid: &[Vec<f64>]) -> (f64, (f64, f64, f64)) {
+    let (t, s) = (grid.len(), grid[0].len());
+    let (tf, sf) = (t as f64, s as f64);
+    let row: Vec<f64> = grid.iter().map(|r| r.iter().sum::<f64>() / sf).collect();
+    let col: Vec<f64> = (0..s)
+        .map(|j| grid.iter().map(|r| r[j]).sum::<f64>() / tf)
+        .collect();
+    let g = row.iter().sum::<f64>() / tf;
+    let ms_t = sf * row.iter().map(|m| (m - g).powi(2)).sum::<f64>() / (tf - 1.0);
+    let ms_s = tf * col.iter().map(|m| (m - g).powi(2)).sum::<f64>() / (sf - 1.0);
+    let mut sse = 0.0;
+    for (i, r) in grid.iter().enumerate() {
+        for (j, x) in r.iter().enumerate() {
+            sse += (x - row[i] - col[j] + g).powi(2);
+        }
+    }
+    (g, (ms_t, ms_s, sse / ((tf - 1.0) * (sf - 1.0))))
+}
+
+/// The simulation that chose the default rule. Synthetic crossed data x_ts = μ + a_t +
+/// b_s + e_ts with task, seed and residual effects of several sizes (seed effect 0
+/// included), T ∈ {10, 30, 100}, S ∈ {3, 5, 10, 20}, 2,000 replicates per setting; for
+/// every rule the coverage of μ and the mean half-width relative to the interval with
+/// known variance components, x̄ ± 1.96·√V_true. The criterion: coverage ≥ 0.93 in every
+/// setting and ≥ 0.945 on average, mean width within 1.25× the known-components one at
+/// S ≥ 5. Run with `--nocapture` to see the table.
+#[test]
+fn the_rules_by_coverage_and_width() {
+    const REPS: usize = 2000;
+    let mu = 0.3;
+    let effects = [
+        (0.0, 0.0, 1.0),
+        (1.0, 0.0, 1.0),
+        (2.0, 0.0, 0.5),
+        (0.0, 1.0, 1.0),
+        (1.0, 1.0, 1.0),
+        (2.0, 0.5, 0.5),
+        (0.3, 2.0, 0.5),
+        (0.0, 0.5, 1.0),
+    ];
+    let z = {
+        use statrs::distribution::{ContinuousCDF, Normal};
+        Normal::new(0.0, 1.0).unwrap().inverse_cdf(0.975)
+    };
+    let mut rng = Pcg64::seed_from_u64(0xc0de_4a6e);
+    // Per rule: (T, S, σ, coverage, width ratio).
+    let mut table: Vec<Vec<(usize, usize, (f64, f64, f64), f64, f64)>> =
+        vec![Vec::new(); Rule::ALL.len()];
+    let mut text = String::from(
+        "T    S   (σ_task, σ_seed, σ_res)   coverage / width ÷ known-components\n",
+    );
+    for (k, r) in Rule::ALL.iter().enumerate() {
+        text.push_str(&format!("{}{}", if k == 0 { "" } else { " | " }, r.name()));
+    }
+    text.push('\n');
+    for t in [10, 30, 100] {
+        for s in [3, 5, 10, 20] {
+            for eff in effects {
+                let v_true = eff.0 * eff.0 / t as f64
+                    + eff.1 * eff.1 / s as f64
+                    + eff.2 * eff.2 / (t * s) as f64;
+                let known = z * v_true.sqrt();
+                let mut cover = [0usize; 3];
+                let mut width = [0.0f64; 3];
+                for rep in 0..REPS {
+                    let cells = replicate(&mut rng, t, s, eff, mu);
+                    let grid: Vec<Vec<f64>> =
+                        cells.chunks(s).map(|c| c.iter().map(|x| x.1).collect()).collect();
+                    let (g, ms) = mean_squares(&grid);
+                    for (k, &rule) in Rule::ALL.iter().enumerate() {
+                        let q = Summary::two_way_core(g, t, s, ms, rule, false);
+                        if rep == 0 {
+                            // The fast path is the report's path.
+                            let full = with_rule(rule, || Summary::of_units(&cells));
+                            assert!((full.ci95 - q.ci95).abs() <= 1e-9 * (1.0 + q.ci95));
+                            assert!((full.mean - q.mean).abs() <= 1e-12 * (1.0 + q.mean.abs()));
+                        }
+                        cover[k] += usize::from((q.mean - mu).abs() <= q.ci95);
+                        width[k] += q.ci95;
+                    }
+                }
+                text.push_str(&format!(
+                    "{t:<4} {s:<3} ({:.1}, {:.1}, {:.1})      ",
+                    eff.0, eff.1, eff.2
+                ));
+                for k in 0..Rule::ALL.len() {
+                    let c = cover[k] as f64 / REPS as f64;
+                    let w = width[k] / REPS as f64 / known;
+                    table[k].push((t, s, eff, c, w));
+                    text.push_str(&format!("{}{c:.3} / {w:.2}", if k == 0 { "" } else { " | " }));
+                }
+                text.push('\n');
+            }
+        }
+    }
+    text.push_str("\nsummary (S ≥ 3): worst coverage, mean coverage, widest mean width at S ≥ 5 (where)\n");
+    for (k, r) in Rule::ALL.iter().enumerate() {
+        let rows = &table[k];
+        let worst = rows.iter().map(|x| x.3).fold(1.0, f64::min);
+        let mean = rows.iter().map(|x| x.3).sum::<f64>() / rows.len() as f64;
+        let wide = rows
+            .iter()
+            .filter(|x| x.1 >= 5)
+            .max_by(|a, b| a.4.total_cmp(&b.4))
+            .unwrap();
+        let over: Vec<String> = rows
+            .iter()
+            .filter(|x| x.1 >= 5 && x.4 > 1.25)
+            .map(|x| format!("T={} S={} σ={:?}: {:.2}", x.0, x.1, x.2, x.4))
+            .collect();
+        text.push_str(&format!(
+            "{:<13} worst {worst:.3}, mean {mean:.4}, widest {:.2} (T={} S={} σ={:?}); {} setting(s) at S ≥ 5 over 1.25×{}\n",
+            r.name(),
+            wide.4,
+            wide.0,
+            wide.1,
+            wide.2,
+            over.len(),
+            if over.is_empty() {
+                String::new()
+            } else {
+                format!(": {}", over.join("; "))
+            }
+        ));
+    }
+    println!("{text}");
+    // The default meets the coverage criterion in every setting.
+    let rows = &table[0];
+    assert_eq!(Rule::ALL[0], Rule::default());
+    let worst = rows.iter().map(|x| x.3).fold(1.0, f64::min);
+    let mean = rows.iter().map(|x| x.3).sum::<f64>() / rows.len() as f64;
+    assert!(worst >= 0.93, "worst coverage {worst}\n{text}");
+    assert!(mean >= 0.945, "mean coverage {mean}\n{text}");
+    // Its width is within 1.25× the known-components interval from S = 10 on. At S = 5 no
+    // rule is, wherever the seeds or the residual carry the variance: the seed part's
+    // quantile t_{4, 0.975} = 2.78 is 1.42× z = 1.96, and a rule that covers cannot avoid
+    // it (Satterthwaite's ν is near 4 there too).
+    for x in rows.iter().filter(|x| x.1 >= 10) {
+        assert!(x.4 <= 1.25, "width {} at T={} S={} {:?}\n{text}", x.4, x.0, x.1, x.2);
+    }
+    for rows in &table {
+        assert!(rows.iter().any(|x| x.1 == 5 && x.4 > 1.25), "{text}");
+    }
+    // Satterthwaite falls below 0.93 somewhere at S = 3: why it is not the default.
+    let sat = &table[1];
+    assert!(sat.iter().any(|x| x.1 == 3 && x.3 < 0.93), "{text}");
 }
