@@ -22,7 +22,9 @@ pub struct ConfigArgs {
     /// Scale: `tiny` (seconds; a smoke test on cheap data), `quick` (the paper's experiment
     /// at reduced scale; the default), `medium` (the paper's data sizes, episodes and seeds
     /// on 10 test tasks), `paper-table1` (Table I alone at the paper's scale: 100 test
-    /// tasks) or `paper` (design §5).
+    /// tasks), `meta-question` (does meta-learning help: the four CQR learners, 30 test tasks
+    /// of their own stream × 20 seeds, each seed on its own train tasks, curves to 60 epochs)
+    /// or `paper` (design §5).
     #[arg(long, value_name = "NAME", conflicts_with = "config")]
     preset: Option<String>,
     /// A TOML config (any preset field; `reproduce --print-config` prints one).

@@ -22,13 +22,31 @@ use crate::collect::DataWindow;
 use crate::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use crate::profile::{Factors, Profile};
 
+/// The names `meta_test.algorithms` may list, in Table I order: the two baselines and the
+/// ten learners.
+pub const EVALUATED: [&str; 12] = [
+    "rw",
+    "det",
+    "i-dqn",
+    "ctde-dqn",
+    "i-cql",
+    "ctde-cql",
+    "i-cqr",
+    "ctde-cqr",
+    "m-i-cql",
+    "m-ctde-cql",
+    "m-i-cqr",
+    "m-ctde-cqr",
+];
+
 /// The embedded presets: (name, TOML text).
-pub const PRESETS: [(&str, &str); 5] = [
+pub const PRESETS: [(&str, &str); 6] = [
     ("tiny", include_str!("../presets/tiny.toml")),
     ("quick", include_str!("../presets/quick.toml")),
     ("medium", include_str!("../presets/medium.toml")),
     ("paper", include_str!("../presets/paper.toml")),
     ("paper-table1", include_str!("../presets/paper-table1.toml")),
+    ("meta-question", include_str!("../presets/meta-question.toml")),
 ];
 
 /// The names of the presets, for messages.
@@ -162,6 +180,40 @@ pub struct MetaSettings {
     /// the authors' code: a multi-task initialisation).
     #[serde(default)]
     pub outer_loss: OuterLoss,
+    /// Which train tasks a seed meta-trains on: `shared` (every seed on the same
+    /// `data.train_tasks` tasks, drawn from the base seed; default, the paper's protocol) or
+    /// `per-seed` (seed s on its own `data.train_tasks` tasks, drawn with the
+    /// [`uav_env::protocol::salt::SEED_TRAIN_TASKS`] salt, so an interval over seeds also
+    /// covers the draw of the train tasks).
+    #[serde(default, skip_serializing_if = "TrainTaskDraw::is_shared")]
+    pub train_tasks: TrainTaskDraw,
+}
+
+/// Which train tasks each seed meta-trains on (`meta.train_tasks`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrainTaskDraw {
+    /// Every seed on the same train tasks, drawn from the base seed (one collection).
+    #[default]
+    Shared,
+    /// Seed s on its own train tasks, drawn from `splitmix64(base ^ SEED_TRAIN_TASKS ^ (s
+    /// << 16))`, collected once (`data-seed-K/`) and shared by that seed's learners.
+    PerSeed,
+}
+
+impl TrainTaskDraw {
+    /// `shared` or `per-seed`.
+    pub fn name(self) -> &'static str {
+        match self {
+            TrainTaskDraw::Shared => "shared",
+            TrainTaskDraw::PerSeed => "per-seed",
+        }
+    }
+
+    /// Whether it is the default, `shared`.
+    pub fn is_shared(&self) -> bool {
+        *self == TrainTaskDraw::Shared
+    }
 }
 
 /// The meta-test protocol (design §5).
@@ -179,6 +231,11 @@ pub struct MetaTestSettings {
     /// Acting rule of the main rows: `mean` (the paper's) or `cvar:β`.
     #[serde(default = "default_acting")]
     pub acting: String,
+    /// The algorithms evaluated, by file-system name (`rw`, `det`, `i-dqn`, …,
+    /// `m-ctde-cqr`; [`EVALUATED`]); absent: all of Table I. A meta algorithm is
+    /// meta-trained only when it is listed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub algorithms: Option<Vec<String>>,
     /// β of the extra risk-averse rows of the CQR learners (design §5.1); absent: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cvar_rows_beta: Option<f64>,
@@ -458,6 +515,34 @@ impl ExperimentConfig {
         check_count("meta_test.episodes", t.episodes, 1, MAX_EPISODES)?;
         check_count("meta_test.seeds", t.seeds, 1, MAX_SEEDS)?;
         self.acting()?;
+        if let Some(list) = &t.algorithms {
+            if list.is_empty() {
+                bail!(
+                    "meta_test.algorithms = []: list at least one of {} (or leave the key out for all)",
+                    EVALUATED.join(", ")
+                );
+            }
+            for (k, name) in list.iter().enumerate() {
+                if !EVALUATED.contains(&name.as_str()) {
+                    bail!(
+                        "meta_test.algorithms[{k}] = {name:?}: allowed {}",
+                        EVALUATED.join(", ")
+                    );
+                }
+                if list[..k].contains(name) {
+                    bail!("meta_test.algorithms[{k}] = {name:?}: listed twice");
+                }
+            }
+            if self.figures.enabled {
+                for needed in ["m-ctde-cqr", "ctde-cqr"] {
+                    if !list.iter().any(|n| n == needed) {
+                        bail!(
+                            "meta_test.algorithms lacks {needed:?}, which the Fig. 2 sweeps evaluate: add it, or set figures.enabled = false"
+                        );
+                    }
+                }
+            }
+        }
         if let Some(b) = t.cvar_rows_beta
             && !(b > 0.0 && b <= 1.0)
         {
@@ -530,6 +615,15 @@ impl ExperimentConfig {
             1,
             self.data.test_tasks,
         )
+    }
+
+    /// Whether `meta_test.algorithms` lets the algorithm of file-system name `slug` be
+    /// evaluated (every one when the key is absent).
+    pub fn evaluates(&self, slug: &str) -> bool {
+        self.meta_test
+            .algorithms
+            .as_ref()
+            .is_none_or(|l| l.iter().any(|n| n == slug))
     }
 
     /// The fine-tune epochs at which the curves are evaluated: every epoch, or 0, the

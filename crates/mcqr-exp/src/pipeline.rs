@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 use uav_env::{EnvConfig, SplitSizes, Task};
 
 use crate::collect::{CollectSettings, Collection, TaskSource, plan as collect_plan};
-use crate::config::ExperimentConfig;
+use crate::config::{ExperimentConfig, TrainTaskDraw};
 use crate::finetune::FinetuneTarget;
 use crate::job::seed_dir;
 use crate::meta_test::{BaselineName, EvalAlgo, EvalConfig, EvalSeedJob, Init};
@@ -103,8 +103,30 @@ pub struct MetaRun {
     pub seed: usize,
     /// The first `tasks` train tasks.
     pub tasks: usize,
+    /// The collection whose train tasks it reads: the main one, or under `meta.train_tasks
+    /// = "per-seed"` its seed's own ([`seed_data_dir`]).
+    pub data: PathBuf,
     /// Run directory.
     pub dir: PathBuf,
+}
+
+/// The collection of seed `seed`'s own train tasks (`meta.train_tasks = "per-seed"`): the
+/// main collection's directory name with `-seed-K` appended (`data-seed-0/` beside `data/`).
+pub fn seed_data_dir(layout: &Layout, seed: usize) -> PathBuf {
+    let name = layout
+        .data
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "data".into());
+    layout.data.with_file_name(format!("{name}-seed-{seed}"))
+}
+
+/// The collection meta-training seed `seed` reads its train tasks from under `c`.
+fn train_data_dir(c: &ExperimentConfig, layout: &Layout, seed: usize) -> PathBuf {
+    match c.meta.train_tasks {
+        TrainTaskDraw::Shared => layout.data.clone(),
+        TrainTaskDraw::PerSeed => seed_data_dir(layout, seed),
+    }
 }
 
 /// The loss settings of `algo` under `c`, with those its loss does not read at their
@@ -325,12 +347,16 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
             layout.runs.join(name)
         }
     };
-    for &a in Algorithm::ALL.iter().filter(|a| a.is_meta()) {
+    for &a in Algorithm::ALL
+        .iter()
+        .filter(|a| a.is_meta() && c.evaluates(a.name()))
+    {
         for s in 0..seeds {
             runs.push(MetaRun {
                 algo: a,
                 seed: s,
                 tasks: c.data.train_tasks,
+                data: train_data_dir(c, layout, s),
                 dir: seed_dir(&run_root(a, c.data.train_tasks), s),
             });
         }
@@ -352,6 +378,7 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
                 algo: Algorithm::MCtdeCqr,
                 seed: s,
                 tasks: n,
+                data: train_data_dir(c, layout, s),
                 dir: seed_dir(&tasks_dir(n), s),
             });
         }
@@ -371,7 +398,7 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
         .into_iter()
         .collect();
     let mut main = Vec::new();
-    for algo in main_algos() {
+    for algo in main_algos().into_iter().filter(|a| c.evaluates(&a.slug())) {
         let init = match algo {
             EvalAlgo::Learned(a) => init_of(a),
             _ => Init::Random,
@@ -440,6 +467,11 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
 pub fn stage_dirs(c: &ExperimentConfig, layout: &Layout) -> Result<Vec<(String, PathBuf)>> {
     let plan = stages(c, layout)?;
     let mut v = vec![("collect".to_string(), layout.data.clone())];
+    if c.meta.train_tasks == TrainTaskDraw::PerSeed {
+        for s in 0..c.meta_test.seeds {
+            v.push((format!("collect seed {s}'s train tasks"), seed_data_dir(layout, s)));
+        }
+    }
     if c.figures.enabled {
         for &l in &c.figures.lambdas {
             v.push((
@@ -478,11 +510,31 @@ pub struct JobDraft {
     pub spec: JobSpec,
 }
 
-/// The collections of `c` under `layout`: the main one, then one per λ of the sweep.
+/// The collections of `c` under `layout`: the main one, then under `meta.train_tasks =
+/// "per-seed"` one of each seed's own train tasks (the main one then holds the test tasks
+/// only), then one per λ of the sweep.
 fn collections(c: &ExperimentConfig, layout: &Layout) -> Result<Vec<Collection>> {
-    let settings = collect_settings(c, 1)?;
+    let mut settings = collect_settings(c, 1)?;
+    let per_seed = c.meta.train_tasks == TrainTaskDraw::PerSeed;
+    if per_seed {
+        settings.train_tasks = Some(0);
+    }
     let main = collect_plan(&settings).context("the collection of the config")?;
     let mut v = Vec::new();
+    if per_seed {
+        for s in 0..c.meta_test.seeds {
+            let mut own = collect_settings(c, 1)?;
+            own.seed = uav_env::protocol::seed_train_collection_seed(c.seed, s);
+            own.test_tasks = Some(0);
+            v.push(Collection {
+                prefix: format!("collect/seed-{s}"),
+                label: format!("collect seed {s}"),
+                dir: seed_data_dir(layout, s),
+                plan: collect_plan(&own)
+                    .with_context(|| format!("the collection of seed {s}'s train tasks"))?,
+            });
+        }
+    }
     if c.figures.enabled {
         let k = c.figures.lambda_tasks.min(main.test.len());
         for &l in &c.figures.lambdas {
@@ -582,13 +634,13 @@ pub fn job_specs(
         jobs.push(JobDraft {
             id: meta_id(c, r),
             label: format!("meta-train {} seed {} ({} tasks)", r.algo, r.seed, r.tasks),
-            inputs: vec![layout.data.join("tasks.json")],
-            deps: vec![manifest_of(&layout.data)?],
+            inputs: vec![r.data.join("tasks.json")],
+            deps: vec![manifest_of(&r.data)?],
             spec: JobSpec::MetaTrain(MetaTrainJob {
                 algo: r.algo,
                 seed: r.seed,
                 tasks: r.tasks,
-                data: layout.data.clone(),
+                data: r.data.clone(),
                 dir: r.dir.clone(),
                 config: meta_config(c, &env, r),
             }),

@@ -69,6 +69,16 @@ pub mod salt {
     /// init (`meta_test.finetune_target = "independent"`), `splitmix64(train ^
     /// FINETUNE_TARGET)` with `train` the job's [`super::JobSeeds::train`].
     pub const FINETUNE_TARGET: u64 = 0x7461_7267_6574_0005;
+    /// `"seedtask"`: the collection seed of seed s's own train tasks (`meta.train_tasks =
+    /// "per-seed"`), `splitmix64(base ^ SEED_TRAIN_TASKS ^ (s << 16))`; its tasks and their
+    /// datasets are then drawn as any collection's, with [`TRAIN_TASKS`] and [`TRAIN_DATA`].
+    pub const SEED_TRAIN_TASKS: u64 = 0x7365_6564_7461_736b;
+}
+
+/// The collection seed of seed `seed`'s own train tasks under a base seed `base`
+/// ([`salt::SEED_TRAIN_TASKS`]).
+pub fn seed_train_collection_seed(base: u64, seed: usize) -> u64 {
+    splitmix64(base ^ salt::SEED_TRAIN_TASKS ^ ((seed as u64) << 16))
 }
 
 /// The two seeds of one (test task, seed) job.

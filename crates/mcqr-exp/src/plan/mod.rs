@@ -378,6 +378,92 @@ mod tests {
         Plan::build(&c, &Layout::single(Path::new("")), &[]).unwrap()
     }
 
+    /// `meta.train_tasks = "per-seed"`: each seed's meta-trainings read their own
+    /// collection (one per seed, shared by the seed's learners), seeds draw different train
+    /// tasks, and the main collection keeps only the test tasks, the same as `shared`'s.
+    #[test]
+    fn per_seed_train_tasks_are_drawn_and_collected_once_per_seed() {
+        let shared = tiny();
+        let mut c = ExperimentConfig::preset("tiny").unwrap();
+        c.meta.train_tasks = crate::config::TrainTaskDraw::PerSeed;
+        c.validate().unwrap();
+        let p = Plan::build(&c, &Layout::single(Path::new("")), &[]).unwrap();
+        let coll = |prefix: &str| {
+            p.collections
+                .iter()
+                .find(|c| c.prefix == prefix)
+                .unwrap_or_else(|| panic!("no collection {prefix}"))
+        };
+        let (main, s0, s1) = (coll("collect"), coll("collect/seed-0"), coll("collect/seed-1"));
+        assert!(main.plan.train.is_empty());
+        assert_eq!(
+            serde_json::to_value(&main.plan.test).unwrap(),
+            serde_json::to_value(&shared.collections[0].plan.test).unwrap(),
+            "the test tasks do not depend on how the train tasks are drawn"
+        );
+        assert_eq!(s0.dir, Path::new("data-seed-0"));
+        assert!(s0.plan.test.is_empty() && s0.plan.train.len() == c.data.train_tasks);
+        let tasks = |c: &crate::collect::Collection| {
+            c.plan.train.iter().map(|e| serde_json::to_string(&e.task).unwrap()).collect::<Vec<_>>()
+        };
+        let shared_tasks = tasks(&shared.collections[0]);
+        for (a, b) in [(tasks(s0), tasks(s1)), (tasks(s0), shared_tasks.clone()), (tasks(s1), shared_tasks)] {
+            assert!(a.iter().all(|t| !b.contains(t)), "two draws share a train task");
+        }
+        // Every meta-training of seed s reads seed s's collection, after its manifest.
+        let metas: Vec<_> = p.jobs.iter().filter(|j| j.kind() == JobKind::MetaTrain).collect();
+        assert_eq!(metas.len(), 10);
+        for j in metas {
+            let JobSpec::MetaTrain(m) = &j.spec else { panic!("{j:?}") };
+            assert_eq!(m.data, Path::new(&format!("data-seed-{}", m.seed)), "{}", j.id);
+            assert_eq!(j.deps, [format!("collect/seed-{}/manifest", m.seed)], "{}", j.id);
+        }
+        // The same config gives the same plan.
+        let again = Plan::build(&c, &Layout::single(Path::new("")), &[]).unwrap();
+        assert_eq!(again.jobs_sha256, p.jobs_sha256);
+    }
+
+    /// `meta_test.algorithms` evaluates (and meta-trains) only the algorithms it lists.
+    #[test]
+    fn an_algorithm_list_keeps_only_its_evaluations_and_meta_trainings() {
+        let mut c = ExperimentConfig::preset("tiny").unwrap();
+        c.figures.enabled = false;
+        c.meta_test.algorithms = Some(vec!["i-cqr".into(), "m-ctde-cqr".into()]);
+        c.validate().unwrap();
+        let p = Plan::build(&c, &Layout::single(Path::new("")), &[]).unwrap();
+        let mut evals: Vec<&str> = p
+            .jobs
+            .iter()
+            .filter(|j| j.kind() == JobKind::Eval)
+            .map(|j| j.id.as_str())
+            .collect();
+        evals.sort();
+        assert_eq!(
+            evals,
+            [
+                "eval/main/i-cqr/seed-0",
+                "eval/main/i-cqr/seed-1",
+                "eval/main/m-ctde-cqr/seed-0",
+                "eval/main/m-ctde-cqr/seed-1"
+            ]
+        );
+        let metas = p.jobs.iter().filter(|j| j.kind() == JobKind::MetaTrain).count();
+        assert_eq!(metas, 2);
+        for (bad, says) in [
+            (vec![], "at least one"),
+            (vec!["i-cqr".to_string(), "x".into()], "meta_test.algorithms[1]"),
+            (vec!["i-cqr".to_string(), "i-cqr".into()], "listed twice"),
+        ] {
+            c.meta_test.algorithms = Some(bad);
+            let e = format!("{:#}", c.validate().unwrap_err());
+            assert!(e.contains(says) && e.contains("meta_test.algorithms"), "{e}");
+        }
+        c.figures.enabled = true;
+        c.meta_test.algorithms = Some(vec!["i-cqr".into()]);
+        let e = format!("{:#}", c.validate().unwrap_err());
+        assert!(e.contains("figures.enabled"), "{e}");
+    }
+
     #[test]
     fn ids_are_unique_and_dependencies_come_first() {
         let p = tiny();
