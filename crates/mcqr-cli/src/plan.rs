@@ -10,13 +10,15 @@ use mcqr_exp::io::write_atomic;
 use mcqr_exp::pipeline::Layout;
 use mcqr_exp::plan::{JobKind, PLAN_FILE, Plan};
 
-use crate::reproduce::ConfigArgs;
+use crate::reproduce::{AnalysisArg, ConfigArgs};
 
 /// Flags of `mcqr-cli plan`.
 #[derive(Debug, Args)]
 pub struct PlanArgs {
     #[command(flatten)]
     experiment: ConfigArgs,
+    #[command(flatten)]
+    analysis: AnalysisArg,
     /// Further Table I rows files (as `reproduce --extra-rows`), read by the report job.
     #[arg(long, value_name = "FILE")]
     extra_rows: Vec<PathBuf>,
@@ -62,9 +64,12 @@ fn check_existing(dir: &Path, plan: &Plan, force: bool) -> Result<()> {
 pub fn run(args: PlanArgs) -> Result<()> {
     let c = args.experiment.resolve()?;
     mcqr_exp::pipeline::check_extra_rows(&args.extra_rows)?;
-    let plan = Plan::build(&c, &Layout::single(Path::new("")), &args.extra_rows)?;
+    let plan = args
+        .analysis
+        .apply(Plan::build(&c, &Layout::single(Path::new("")), &args.extra_rows)?)?;
     check_existing(&args.out, &plan, args.force)?;
     write_atomic(&args.out.join("config.toml"), c.to_toml().as_bytes())?;
+    mcqr_exp::plan::register_analysis(&args.out, &plan)?;
     plan.write(&args.out)?;
     let count = |k: JobKind| plan.jobs.iter().filter(|j| j.kind() == k).count();
     let waves = plan.waves();

@@ -61,11 +61,43 @@ impl ConfigArgs {
     }
 }
 
+/// The analysis plan a run registers before any stage runs (shared by `reproduce` and
+/// `plan`).
+#[derive(Debug, Args)]
+pub struct AnalysisArg {
+    /// The analysis plan to register (`analysis.toml`: interval rule, δ per metric,
+    /// read-out epoch, Fig. 1's windows, claim families); written into `--out` before any
+    /// stage runs and judged under by the report. Default: the built-in plan
+    /// (`mcqr-cli report DIR` on a run prints it in `DIR/analysis.toml`).
+    #[arg(long, value_name = "FILE")]
+    analysis: Option<PathBuf>,
+}
+
+impl AnalysisArg {
+    /// `plan` registering the chosen analysis plan.
+    pub fn apply(&self, plan: Plan) -> Result<Plan> {
+        let Some(path) = &self.analysis else {
+            return Ok(plan);
+        };
+        let text = uav_env::textfile::read_bounded(
+            path,
+            "analysis plan",
+            uav_env::textfile::MAX_TEXT_BYTES,
+        )
+        .with_context(|| format!("--analysis {}", path.display()))?;
+        let a = mcqr_exp::report::analysis::AnalysisPlan::from_toml(&text)
+            .with_context(|| format!("--analysis {}", path.display()))?;
+        Ok(plan.with_analysis(&a))
+    }
+}
+
 /// Flags of `mcqr-cli reproduce`.
 #[derive(Debug, Args)]
 pub struct ReproduceArgs {
     #[command(flatten)]
     experiment: ConfigArgs,
+    #[command(flatten)]
+    analysis: AnalysisArg,
     /// Print the resolved config as TOML and exit.
     #[arg(long)]
     print_config: bool,
@@ -143,11 +175,11 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
     mcqr_exp::pipeline::check_extra_rows(&args.extra_rows)?;
     let bars = Bars::new(&format!("reproduce {}", c.name));
     let carry = args.carry.resolve()?;
-    let plan = Plan::build(
+    let plan = args.analysis.apply(Plan::build(
         &c,
         &Layout::single(std::path::Path::new("")),
         &args.extra_rows,
-    )?;
+    )?)?;
     let res = run_locally_carrying(&plan, &args.out, jobs, &carry, &bars)?;
     bars.finish();
     outln!(

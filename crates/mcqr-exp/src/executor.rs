@@ -387,6 +387,7 @@ pub fn run_locally_carrying(
     let exec = Executor::new(plan, root)
         .rows_from(carry.from.as_deref())
         .rows_to(carry.to.as_deref());
+    crate::plan::register_analysis(&out, plan)?;
     plan.write(&out)?;
     progress.stages(plan.jobs.len());
     progress.line(&format!(

@@ -111,6 +111,36 @@ pub struct Plan {
     pub jobs: Vec<Job>,
     /// SHA-256 of the JSON of `collections` and `jobs` (an edited job is refused).
     pub jobs_sha256: String,
+    /// The analysis plan registered for the run: the text of its `analysis.toml`, written
+    /// before any stage runs ([`register_analysis`]); the report judges under it.
+    pub analysis: String,
+    /// SHA-256 of `analysis` (an edited plan is refused).
+    pub analysis_sha256: String,
+}
+
+/// Writes the analysis plan `plan` registers into `dir/analysis.toml` before any stage runs:
+/// nothing to do when the file already holds those bytes; a file holding another plan is
+/// refused (its run registered that one: re-judge with `mcqr-cli report --analysis`, or
+/// choose another `--out`), naming both SHA-256.
+pub fn register_analysis(dir: &Path, plan: &Plan) -> Result<()> {
+    let path = dir.join(crate::report::analysis::FILE);
+    if path.exists() {
+        let old = uav_env::textfile::read_bytes_bounded(
+            &path,
+            "analysis plan",
+            uav_env::textfile::MAX_TEXT_BYTES,
+        )?;
+        if old == plan.analysis.as_bytes() {
+            return Ok(());
+        }
+        bail!(
+            "{}: registers another analysis plan (SHA-256 {}) than this run's (SHA-256 {}): a run's plan is fixed before its results; re-judge a finished run with `mcqr-cli report DIR --analysis FILE`, or choose another --out",
+            path.display(),
+            crate::report::analysis::sha256_hex(&old),
+            plan.analysis_sha256
+        );
+    }
+    write_atomic(&path, plan.analysis.as_bytes())
 }
 
 /// SHA-256 of the JSON of a plan's collections and jobs.
@@ -152,7 +182,10 @@ impl Plan {
             j.priority_s = level;
         }
         let jobs_sha256 = jobs_sha256(&collections, &jobs)?;
+        let analysis = crate::report::analysis::AnalysisPlan::default().to_toml();
         Ok(Plan {
+            analysis_sha256: crate::report::analysis::sha256_hex(analysis.as_bytes()),
+            analysis,
             format: PLAN_FORMAT.into(),
             version: PLAN_VERSION,
             crate_version: env!("CARGO_PKG_VERSION").into(),
@@ -164,6 +197,13 @@ impl Plan {
             jobs,
             jobs_sha256,
         })
+    }
+
+    /// The same plan registering the analysis plan `analysis` instead of the default.
+    pub fn with_analysis(mut self, analysis: &crate::report::analysis::AnalysisPlan) -> Plan {
+        self.analysis = analysis.to_toml();
+        self.analysis_sha256 = crate::report::analysis::sha256_hex(self.analysis.as_bytes());
+        self
     }
 
     /// Writes `DIR/plan.json` atomically.
@@ -216,6 +256,15 @@ impl Plan {
     /// The checks of [`Plan::load`] on a plan in directory `dir`.
     fn check(&self, dir: &Path) -> Result<()> {
         let rebuild = "rebuild the plan with `mcqr-cli plan`";
+        let sha = crate::report::analysis::sha256_hex(self.analysis.as_bytes());
+        if sha != self.analysis_sha256 {
+            bail!(
+                "its analysis plan has SHA-256 {sha}, but the plan recorded {}: it was edited after planning; {rebuild}",
+                self.analysis_sha256
+            );
+        }
+        crate::report::analysis::AnalysisPlan::from_toml(&self.analysis)
+            .context("its analysis plan")?;
         let inside = |what: &str, p: &Path| -> Result<()> {
             if p.as_os_str().is_empty() {
                 return Ok(());
