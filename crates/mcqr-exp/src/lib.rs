@@ -32,6 +32,7 @@ pub mod ablation;
 pub mod collect;
 pub mod config;
 pub mod cost;
+pub mod design;
 pub mod executor;
 pub mod finetune;
 pub mod hooks;
