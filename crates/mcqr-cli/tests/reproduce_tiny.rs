@@ -465,13 +465,44 @@ fn goes_on_elsewhere_from_committed_rows(out: &Path, tmp: &Path, table: &[u8]) {
     let rows = tmp.join("committed");
     let sixth = reproduce_with(out, &[Path::new("--rows-to"), &rows]);
     assert!(sixth.contains(": 0 stage(s) ran"), "{sixth}");
-    let carried = common::tree(&rows, &|_| true);
+    let carried = common::tree(&rows, &|rel| rel != "records.json");
     assert!(
         carried.keys().all(|rel| rel.starts_with("eval/")
             && (rel.ends_with("/rows.json") || rel.ends_with("/stage.json"))),
         "{:?}",
         carried.keys()
     );
+    // The directory names its run; another run's records are never written over.
+    let names = json(&rows.join("records.json"));
+    assert_eq!(names["config"], "tiny");
+    let before = common::tree(&rows, &|_| true);
+    let o = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .args(["reproduce", "--preset", "tiny", "--seeds", "1", "--jobs", "2", "--out"])
+        .arg(tmp.join("another"))
+        .arg("--rows-to")
+        .arg(&rows)
+        .output()
+        .expect("runs");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && e.contains("--rows-to") && e.contains("records of another run"),
+        "{e}"
+    );
+    common::assert_same(&before, &common::tree(&rows, &|_| true), "another run's records");
+    // A directory of files that names no run is not written into either.
+    let foreign = tmp.join("foreign");
+    std::fs::create_dir_all(&foreign).unwrap();
+    std::fs::write(foreign.join("notes.txt"), "mine").unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .args(["reproduce", "--preset", "tiny", "--jobs", "2", "--out"])
+        .arg(out)
+        .arg("--rows-to")
+        .arg(&foreign)
+        .output()
+        .expect("runs");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("names no run"), "{e}");
+    assert_eq!(std::fs::read_dir(&foreign).unwrap().count(), 1);
     let evals = json(&out.join("plan.json"))["jobs"]
         .as_array()
         .unwrap()

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
 
 use crate::config::ExperimentConfig;
 use crate::hooks::Progress;
@@ -139,11 +140,13 @@ impl<'a> Executor<'a> {
         Ok(true)
     }
 
-    /// Copies the finished outputs of `job` under `--rows-to` (unchanged files are left).
+    /// Copies the finished outputs of `job` under `--rows-to` (unchanged files are left),
+    /// once the directory is this run's ([`claim_records`]).
     fn export(&self, job: &Job) -> Result<()> {
         let Some(to) = self.rows_to.as_deref().filter(|_| portable(job)) else {
             return Ok(());
         };
+        claim_records(to, self.plan)?;
         copy_outputs(job, self.cx.at(Path::new("")).as_path(), to)?;
         Ok(())
     }
@@ -267,6 +270,63 @@ impl<'a> Executor<'a> {
             _ => bail!("the plan does not end with its report"),
         }
     }
+}
+
+/// The file that names the run whose records a `--rows-to` directory holds.
+pub const RECORDS_FILE: &str = "records.json";
+
+/// What [`RECORDS_FILE`] says.
+#[derive(Debug, Serialize, Deserialize)]
+struct RecordsOf {
+    format: String,
+    config: String,
+    config_sha256: String,
+}
+
+const RECORDS_FORMAT: &str = "mcqr-records";
+
+/// Makes `dir` the `--rows-to` directory of `plan`'s run, or checks it already is: a new or
+/// empty directory gets [`RECORDS_FILE`] naming the run (its config and the config's
+/// SHA-256); a directory naming this run is used; one naming another run, or holding files
+/// without naming a run, is refused with nothing written (its records are another run's).
+fn claim_records(dir: &Path, plan: &Plan) -> Result<()> {
+    let path = dir.join(RECORDS_FILE);
+    let ours = RecordsOf {
+        format: RECORDS_FORMAT.into(),
+        config: plan.config.name.clone(),
+        config_sha256: plan.config_sha256.clone(),
+    };
+    if path.exists() {
+        let text = uav_env::textfile::read_bounded(&path, "--rows-to records file", 1 << 20)?;
+        let theirs: RecordsOf = serde_json::from_str(&text)
+            .with_context(|| format!("--rows-to {}: {RECORDS_FILE} is not a records file", dir.display()))?;
+        if theirs.format != RECORDS_FORMAT || theirs.config_sha256 != ours.config_sha256 {
+            bail!(
+                "--rows-to {}: holds the records of another run (`{}`, config SHA-256 {}; this run is `{}`, {}); choose another directory",
+                dir.display(),
+                theirs.config,
+                theirs.config_sha256,
+                ours.config,
+                ours.config_sha256
+            );
+        }
+        return Ok(());
+    }
+    // Hidden files aside: another process of this run may be writing the records file.
+    if let Ok(entries) = std::fs::read_dir(dir)
+        && let Some(e) = entries
+            .flatten()
+            .find(|e| !e.file_name().to_string_lossy().starts_with('.'))
+    {
+        bail!(
+            "--rows-to {}: not empty ({} and maybe more) and names no run ({RECORDS_FILE}): records of another run are not written over; choose a new or empty directory",
+            dir.display(),
+            e.file_name().to_string_lossy()
+        );
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let text = serde_json::to_string_pretty(&ours).context("serializing the records file")?;
+    write_atomic(&path, (text + "\n").as_bytes())
 }
 
 /// Copies the outputs of `job` from under `from` to under `to`, the marker last (a copy
