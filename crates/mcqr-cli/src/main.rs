@@ -7,6 +7,7 @@
 mod ablation;
 mod collect;
 mod dataset;
+mod design;
 mod eval;
 mod job;
 mod meta_train;
@@ -53,6 +54,8 @@ enum Command {
     Plan(plan::PlanArgs),
     /// Runs one job of a plan (skipped when its outputs are finished and verified).
     Job(job::JobArgs),
+    /// Candidate designs sized from a run's variance components and the measured cost.
+    Design(design::DesignArgs),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -67,6 +70,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Ablation(args) => ablation::run(args),
         Command::Plan(args) => plan::run(args),
         Command::Job(args) => job::run(args),
+        Command::Design(args) => design::run(args),
     }
 }
 

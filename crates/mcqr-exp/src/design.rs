@@ -297,7 +297,14 @@ fn cells(res: &Results, spec: &ClaimSpec) -> Option<Vec<(Unit, f64)>> {
         Some(
             sum.into_iter()
                 .map(|(u, (s, n))| {
-                    (u, if n == epochs.len() { s / n as f64 } else { f64::NAN })
+                    (
+                        u,
+                        if n == epochs.len() {
+                            s / n as f64
+                        } else {
+                            f64::NAN
+                        },
+                    )
                 })
                 .collect(),
         )
@@ -355,13 +362,20 @@ impl Pilot {
     }
 }
 
-/// Reads the rows of the run in `dir` (its `config.toml`, `rows.csv`, `evals.json`).
-pub fn read_run(dir: &Path, flag: &str) -> Result<Results> {
-    let cfg_path = dir.join("config.toml");
+/// Refuses `dir` (given by `flag`) unless it holds a finished run's rows: `config.toml`,
+/// `rows.csv`, `evals.json`.
+pub fn check_run_dir(dir: &Path, flag: &str) -> Result<()> {
     if !dir.is_dir() {
-        bail!("{flag} {}: no such directory (a finished run with rows, e.g. docs/results/paper-table1)", dir.display());
+        bail!(
+            "{flag} {}: no such directory (a finished run with rows, e.g. docs/results/paper-table1)",
+            dir.display()
+        );
     }
-    for f in ["config.toml", crate::report::rows::ROWS_FILE, crate::report::rows::EVALS_FILE] {
+    for f in [
+        "config.toml",
+        crate::report::rows::ROWS_FILE,
+        crate::report::rows::EVALS_FILE,
+    ] {
         if !dir.join(f).is_file() {
             bail!(
                 "{flag} {}: no {f}; design needs a finished run with rows (config.toml, rows.csv, evals.json), e.g. docs/results/paper-table1",
@@ -369,6 +383,13 @@ pub fn read_run(dir: &Path, flag: &str) -> Result<Results> {
             );
         }
     }
+    Ok(())
+}
+
+/// Reads the rows of the run in `dir` (its `config.toml`, `rows.csv`, `evals.json`).
+pub fn read_run(dir: &Path, flag: &str) -> Result<Results> {
+    check_run_dir(dir, flag)?;
+    let cfg_path = dir.join("config.toml");
     let config = ExperimentConfig::from_file(&cfg_path)
         .with_context(|| format!("{flag} {}", dir.display()))?;
     crate::report::rows::read(dir, config).with_context(|| format!("{flag} {}", dir.display()))
@@ -462,7 +483,13 @@ impl Rng {
 fn half_of(rule: Rule, t: usize, s: usize, ms: (f64, f64, f64), q: (f64, f64), level: f64) -> f64 {
     let (ms_t, ms_s, ms_e) = ms;
     let nf = (t * s) as f64;
-    let few = |m: f64| if rule == Rule::Quadrature { m.max(ms_e) } else { m };
+    let few = |m: f64| {
+        if rule == Rule::Quadrature {
+            m.max(ms_e)
+        } else {
+            m
+        }
+    };
     match rule {
         Rule::Banerjee | Rule::Quadrature => {
             let (a, b) = if s <= t {
@@ -564,7 +591,10 @@ impl Learners {
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
-        Learners::ALL.iter().find(|(l, _)| *l == self).map_or("?", |(_, n)| n)
+        Learners::ALL
+            .iter()
+            .find(|(l, _)| *l == self)
+            .map_or("?", |(_, n)| n)
     }
 
     /// The set named `name`, or an error naming `flag` and the allowed names.
@@ -609,7 +639,10 @@ impl Curves {
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
-        Curves::ALL.iter().find(|(c, _)| *c == self).map_or("?", |(_, n)| n)
+        Curves::ALL
+            .iter()
+            .find(|(c, _)| *c == self)
+            .map_or("?", |(_, n)| n)
     }
 
     /// The schedule named `name`, or an error naming `flag` and the allowed names.
@@ -656,7 +689,11 @@ pub struct Candidate {
 impl Candidate {
     /// Claims it decides ([`Prediction::decides`]).
     pub fn decided(&self, delta_only: bool) -> usize {
-        self.claims.iter().flatten().filter(|p| p.decides(delta_only)).count()
+        self.claims
+            .iter()
+            .flatten()
+            .filter(|p| p.decides(delta_only))
+            .count()
     }
 }
 
@@ -768,8 +805,16 @@ pub fn run(req: &Request) -> Result<Answer> {
     if pilots.iter().all(Option::is_none) {
         bail!(
             "--from {}: no run holds the paired cells of any claim asked ({}): it needs both learners of a claim with ≥ 2 tasks and ≥ 2 seeds",
-            req.from.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "),
-            req.claims.iter().map(|c| c.id).collect::<Vec<_>>().join(", ")
+            req.from
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            req.claims
+                .iter()
+                .map(|c| c.id)
+                .collect::<Vec<_>>()
+                .join(", ")
         );
     }
     let mut plans: BTreeMap<(usize, usize, usize, Curves), (Plan, Vec<f64>)> = BTreeMap::new();
@@ -808,31 +853,40 @@ pub fn run(req: &Request) -> Result<Answer> {
                             .iter()
                             .map(|j| job_algo(&j.id).is_none_or(|a| learners.keeps(a)))
                             .collect();
-                        if !plan.jobs.iter().zip(&keep).any(|(j, k)| *k && j.id.starts_with("eval/")) {
+                        if !plan
+                            .jobs
+                            .iter()
+                            .zip(&keep)
+                            .any(|(j, k)| *k && j.id.starts_with("eval/"))
+                        {
                             continue;
                         }
-                        let cpu_s: f64 =
-                            secs.iter().zip(&keep).filter(|(_, k)| **k).map(|(s, _)| s).sum();
+                        let cpu_s: f64 = secs
+                            .iter()
+                            .zip(&keep)
+                            .filter(|(_, k)| **k)
+                            .map(|(s, _)| s)
+                            .sum();
                         let wall_s = estimate::wall_s(plan, &keep, secs, req.cores);
                         let shape = Shape { learners, ..shape0 };
-                        let claims = req
-                            .claims
-                            .iter()
-                            .zip(&pilots)
-                            .map(|(spec, pilot)| {
-                                let pilot = pilot.as_ref()?;
-                                let has = spec.slugs().iter().all(|s| {
-                                    learners.keeps(s) && evaluated.iter().any(|e| e == s)
-                                });
-                                let epochs_ok =
-                                    spec.read.epochs().iter().all(|e| epochs.contains(e));
-                                if !(has && epochs_ok) {
-                                    return None;
-                                }
-                                let delta = *req.deltas.get(spec.delta_key)?;
-                                predict(pilot, spec, tasks, seeds, episodes, delta, rule)
-                            })
-                            .collect();
+                        let claims =
+                            req.claims
+                                .iter()
+                                .zip(&pilots)
+                                .map(|(spec, pilot)| {
+                                    let pilot = pilot.as_ref()?;
+                                    let has = spec.slugs().iter().all(|s| {
+                                        learners.keeps(s) && evaluated.iter().any(|e| e == s)
+                                    });
+                                    let epochs_ok =
+                                        spec.read.epochs().iter().all(|e| epochs.contains(e));
+                                    if !(has && epochs_ok) {
+                                        return None;
+                                    }
+                                    let delta = *req.deltas.get(spec.delta_key)?;
+                                    predict(pilot, spec, tasks, seeds, episodes, delta, rule)
+                                })
+                                .collect();
                         candidates.push(Candidate {
                             shape,
                             epochs: epochs.clone(),
@@ -891,10 +945,16 @@ impl Answer {
 /// The Zen generation and matrix kernel a CPU-kind string names, to tell whether two
 /// kinds are the same.
 fn kind_tokens(kind: &str) -> (Option<String>, Option<String>) {
-    let zen = kind.find("Zen ").map(|i| kind[i..].chars().take(5).collect::<String>());
-    let kernel = kind
-        .find("kernel ")
-        .map(|i| kind[i + 7..].split([',', ')', ' ']).next().unwrap_or("").to_string());
+    let zen = kind
+        .find("Zen ")
+        .map(|i| kind[i..].chars().take(5).collect::<String>());
+    let kernel = kind.find("kernel ").map(|i| {
+        kind[i + 7..]
+            .split([',', ')', ' '])
+            .next()
+            .unwrap_or("")
+            .to_string()
+    });
     (zen, kernel)
 }
 
@@ -926,10 +986,18 @@ impl Answer {
         let _ = writeln!(
             o,
             "Components from the rows of {}. Interval rule `{}` (the report's default), its half-width at the expected mean squares; power and equivalence from {} simulated intervals per design and claim (normal model). δ: {}. A claim is decided at power ≥ {DECIDES} at δ or probability of equivalence ≥ {DECIDES}{}.",
-            req.from.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", then "),
+            req.from
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", then "),
             self.rule.name(),
             DRAWS,
-            req.deltas.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "),
+            req.deltas
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect::<Vec<_>>()
+                .join(", "),
             if req.delta_only {
                 " (`--at-delta-only`)"
             } else {
@@ -966,7 +1034,11 @@ impl Answer {
         }
         let _ = writeln!(o, "\n| part of the cost | factor on the model |\n|---|---|");
         for (p, f) in &cal.factors {
-            let note = if cal.unmeasured.contains(p) { " (not measured: 1)" } else { "" };
+            let note = if cal.unmeasured.contains(p) {
+                " (not measured: 1)"
+            } else {
+                ""
+            };
             let _ = writeln!(o, "| {} | {f:.3}{note} |", p.name());
         }
         let _ = writeln!(
@@ -1082,7 +1154,11 @@ impl Answer {
                         o,
                         "{head}| {}{} | ±{:.4} | ±{:.4} | {} | {} | {} | {} |",
                         spec.id,
-                        if p.decides(self.delta_only) { " ✓" } else { "" },
+                        if p.decides(self.delta_only) {
+                            " ✓"
+                        } else {
+                            ""
+                        },
                         p.half,
                         p.mean_half,
                         pct(p.power_delta),
@@ -1101,11 +1177,7 @@ impl Answer {
                     .collect();
                 if !not.is_empty() {
                     let head = if first { lead.as_str() } else { blank };
-                    let _ = writeln!(
-                        o,
-                        "{head}| not judged: {} | | | | | | |",
-                        not.join(", ")
-                    );
+                    let _ = writeln!(o, "{head}| not judged: {} | | | | | | |", not.join(", "));
                 }
             }
         };
@@ -1172,7 +1244,11 @@ pub fn epochs_text(e: &[usize]) -> String {
         }
         // Every second epoch: 22, 24, …, 60.
         let mut k = i;
-        while j == i && k + 1 < e.len() && e[k + 1] == e[k] + 2 && (k + 2 >= e.len() || e[k + 2] != e[k + 1] + 1) {
+        while j == i
+            && k + 1 < e.len()
+            && e[k + 1] == e[k] + 2
+            && (k + 2 >= e.len() || e[k + 2] != e[k + 1] + 1)
+        {
             k += 1;
         }
         if j > i {

@@ -21,7 +21,13 @@ fn pilot(task: f64, seed: f64, residual: f64) -> Pilot {
 }
 
 /// Crossed cells μ + a_t + b_s + e_ts with normal effects of these variances.
-fn crossed(rng: &mut Rng, t: usize, s: usize, mu: f64, (vt, vs, ve): (f64, f64, f64)) -> Vec<(Unit, f64)> {
+fn crossed(
+    rng: &mut Rng,
+    t: usize,
+    s: usize,
+    mu: f64,
+    (vt, vs, ve): (f64, f64, f64),
+) -> Vec<(Unit, f64)> {
     let a: Vec<f64> = (0..t).map(|_| rng.normal() * vt.sqrt()).collect();
     let b: Vec<f64> = (0..s).map(|_| rng.normal() * vs.sqrt()).collect();
     let mut cells = Vec::with_capacity(t * s);
@@ -46,10 +52,7 @@ fn the_simulated_half_width_is_the_rules() {
                 );
                 for level in [0.95, 0.90] {
                     let p = 0.5 + level / 2.0;
-                    let q = (
-                        t_quantile(p, t as f64 - 1.0),
-                        t_quantile(p, s as f64 - 1.0),
-                    );
+                    let q = (t_quantile(p, t as f64 - 1.0), t_quantile(p, s as f64 - 1.0));
                     let want = Summary::two_way(0.0, t, s, ms, rule).half_width(level);
                     let got = half_of(rule, t, s, ms, q, level);
                     assert!(
@@ -74,10 +77,15 @@ fn predicted_half_widths_hold_on_simulated_crossed_data() {
     let mixes = [
         ("tasks", (0.05f64.powi(2), 0.0, 0.12f64.powi(2))),
         ("seeds", (0.01f64.powi(2), 0.06f64.powi(2), 0.10f64.powi(2))),
-        ("residual", (0.02f64.powi(2), 0.02f64.powi(2), 0.15f64.powi(2))),
+        (
+            "residual",
+            (0.02f64.powi(2), 0.02f64.powi(2), 0.15f64.powi(2)),
+        ),
     ];
     let reps = 300;
-    eprintln!("setting                 predicted  achieved  ratio | power δ: predicted achieved | equivalence: predicted achieved");
+    eprintln!(
+        "setting                 predicted  achieved  ratio | power δ: predicted achieved | equivalence: predicted achieved"
+    );
     let mut worst = 0.0f64;
     for (name, v) in mixes {
         for t in [10, 30, 100] {
@@ -109,14 +117,28 @@ fn predicted_half_widths_hold_on_simulated_crossed_data() {
                 // The simulated intervals' mean is the achieved one, up to the error of 300
                 // replicates (with 3 seeds the half-width's CV is ≈ 0.5: ±3% standard error).
                 let sim = achieved / pred.mean_half;
-                assert!((sim - 1.0).abs() <= 0.10, "{name} T={t} S={s}: simulated {sim}");
+                assert!(
+                    (sim - 1.0).abs() <= 0.10,
+                    "{name} T={t} S={s}: simulated {sim}"
+                );
                 // 300 replicates: a rate's standard error is at most 0.029.
-                assert!((pw - pred.power_delta).abs() <= 0.1, "{name} T={t} S={s}: power {pw} vs {}", pred.power_delta);
-                assert!((eq - pred.equivalence).abs() <= 0.1, "{name} T={t} S={s}: equivalence {eq} vs {}", pred.equivalence);
+                assert!(
+                    (pw - pred.power_delta).abs() <= 0.1,
+                    "{name} T={t} S={s}: power {pw} vs {}",
+                    pred.power_delta
+                );
+                assert!(
+                    (eq - pred.equivalence).abs() <= 0.1,
+                    "{name} T={t} S={s}: equivalence {eq} vs {}",
+                    pred.equivalence
+                );
             }
         }
     }
-    eprintln!("largest departure of the mean half-width from the prediction: {:.1}%", 100.0 * worst);
+    eprintln!(
+        "largest departure of the mean half-width from the prediction: {:.1}%",
+        100.0 * worst
+    );
 }
 
 #[test]
@@ -129,7 +151,11 @@ fn the_seed_component_is_taken_at_its_upper_bound() {
     let (_, ms_s, ms_e) = p.ms;
     let chi = ChiSquared::new(2.0).unwrap().inverse_cdf(0.025);
     let want = ((2.0 * ms_s / chi - ms_e) / 100.0).max(0.0);
-    assert!((p.seed_upper - want).abs() <= 1e-12, "{} vs {want}", p.seed_upper);
+    assert!(
+        (p.seed_upper - want).abs() <= 1e-12,
+        "{} vs {want}",
+        p.seed_upper
+    );
     assert!(p.seed_upper >= p.seed_point);
     // paper-table1 evaluates epochs 0 and 20 only: no early window.
     assert!(Pilot::of(&dir, &res, claim("meta-early-ctde", "--claims").unwrap()).is_none());
@@ -141,14 +167,30 @@ fn the_seed_component_is_taken_at_its_upper_bound() {
 #[test]
 fn unknown_claims_and_runs_without_rows_are_refused() {
     let e = claim("meta-wins", "--claims").unwrap_err().to_string();
-    assert!(e.contains("--claims") && e.contains("meta-return-ctde"), "{e}");
+    assert!(
+        e.contains("--claims") && e.contains("meta-return-ctde"),
+        "{e}"
+    );
     let dir = tempfile::tempdir().unwrap();
     let e = format!("{:#}", read_run(dir.path(), "--from").unwrap_err());
     assert!(e.contains("--from") && e.contains("config.toml"), "{e}");
-    let e = format!("{:#}", read_run(&dir.path().join("x"), "--from").unwrap_err());
+    let e = format!(
+        "{:#}",
+        read_run(&dir.path().join("x"), "--from").unwrap_err()
+    );
     assert!(e.contains("no such directory"), "{e}");
-    assert!(Learners::parse("most", "--learners").unwrap_err().to_string().contains("ctde-pair"));
-    assert!(Curves::parse("late", "--curves").unwrap_err().to_string().contains("readout"));
+    assert!(
+        Learners::parse("most", "--learners")
+            .unwrap_err()
+            .to_string()
+            .contains("ctde-pair")
+    );
+    assert!(
+        Curves::parse("late", "--curves")
+            .unwrap_err()
+            .to_string()
+            .contains("readout")
+    );
 }
 
 #[test]
@@ -181,7 +223,12 @@ fn candidates_cost_more_with_more_tasks_and_seeds_and_judge_what_they_evaluate()
     let find = |t, s, l, c| {
         a.candidates
             .iter()
-            .find(|x| x.shape.tasks == t && x.shape.seeds == s && x.shape.learners == l && x.shape.curves == c)
+            .find(|x| {
+                x.shape.tasks == t
+                    && x.shape.seeds == s
+                    && x.shape.learners == l
+                    && x.shape.curves == c
+            })
             .unwrap()
     };
     let small = find(10, 3, Learners::All, Curves::Readout);
@@ -197,17 +244,30 @@ fn candidates_cost_more_with_more_tasks_and_seeds_and_judge_what_they_evaluate()
     let more = find(10, 10, Learners::All, Curves::Readout);
     assert!(more.claims[0].unwrap().half < small.claims[0].unwrap().half);
     for c in &a.candidates {
-        assert!(c.wall_s >= c.cpu_s / 2.0 - 1e-6 && c.wall_s <= c.cpu_s + 1e-6, "{c:?}");
+        assert!(
+            c.wall_s >= c.cpu_s / 2.0 - 1e-6 && c.wall_s <= c.cpu_s + 1e-6,
+            "{c:?}"
+        );
     }
     let best = a.best_within(f64::INFINITY).unwrap();
-    assert!(a.candidates.iter().all(|c| c.decided(false) <= best.decided(false)));
+    assert!(
+        a.candidates
+            .iter()
+            .all(|c| c.decided(false) <= best.decided(false))
+    );
     // CTDE-CQR − CTDE-CQL: the run's lower bound lies far beyond δ, and 10 tasks × 3
     // seeds already have the power there.
     let p = small.claims[2].unwrap();
-    assert!(p.power_lower.is_some_and(|(l, w)| l > 1.0 && w >= 0.8), "{p:?}");
+    assert!(
+        p.power_lower.is_some_and(|(l, w)| l > 1.0 && w >= 0.8),
+        "{p:?}"
+    );
     assert!(p.decides(false) && !p.decides(true));
     let text = a.text(&req, Some(12.0), false);
-    assert!(text.contains("Zen 3") && text.contains("banerjee") && text.contains("Within 12 CPU-hours"), "{text}");
+    assert!(
+        text.contains("Zen 3") && text.contains("banerjee") && text.contains("Within 12 CPU-hours"),
+        "{text}"
+    );
 }
 
 #[test]

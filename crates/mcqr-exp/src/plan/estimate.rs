@@ -112,7 +112,7 @@ fn collect_cost(plan: &CollectPlan) -> f64 {
 /// [`collect_cost`] less the job's fixed start-up.
 fn collect_work(plan: &CollectPlan) -> f64 {
     match &plan.behaviour {
-            Behaviour::Dqn { settings } => {
+        Behaviour::Dqn { settings } => {
             let episodes = settings
                 .get("episodes")
                 .and_then(|v| v.as_u64())
@@ -269,7 +269,10 @@ pub fn breakdown(plan: &Plan, job: &Job) -> Vec<(Part, f64)> {
     };
     match &job.spec {
         JobSpec::CollectTask { collection, .. } => match colls.get(*collection) {
-            Some(k) => vec![(Part::Fixed, JOB_BASE_S), (Part::Collect, collect_work(&k.plan))],
+            Some(k) => vec![
+                (Part::Fixed, JOB_BASE_S),
+                (Part::Collect, collect_work(&k.plan)),
+            ],
             None => vec![(Part::Fixed, JOB_BASE_S)],
         },
         JobSpec::MetaTrain(j) => vec![
@@ -335,13 +338,15 @@ fn measured(plan: &Plan, job: &Job, root: &Path) -> Result<Option<Vec<(Part, f64
         for k in p {
             x = &x[*k];
         }
-        x.as_f64().filter(|s| s.is_finite() && *s >= 0.0).with_context(|| {
-            format!(
-                "{}: no `cost.{}` (thread-CPU seconds) in this profile",
-                path.display(),
-                p.join(".")
-            )
-        })
+        x.as_f64()
+            .filter(|s| s.is_finite() && *s >= 0.0)
+            .with_context(|| {
+                format!(
+                    "{}: no `cost.{}` (thread-CPU seconds) in this profile",
+                    path.display(),
+                    p.join(".")
+                )
+            })
     };
     let parts = match breakdown(plan, job).iter().find(|(p, _)| *p != Part::Fixed) {
         Some((Part::Collect, _)) => vec![(Part::Collect, secs(&["cpu_s"])?)],
@@ -621,9 +626,7 @@ pub fn this_cpu() -> String {
     let zen = match (field("vendor_id").as_deref(), family, model) {
         (Some("AuthenticAMD"), Some(23), Some(m)) if m < 0x30 => Some("Zen / Zen+"),
         (Some("AuthenticAMD"), Some(23), Some(_)) => Some("Zen 2"),
-        (Some("AuthenticAMD"), Some(25), Some(m))
-            if m < 0x10 || (0x20..0x60).contains(&m) =>
-        {
+        (Some("AuthenticAMD"), Some(25), Some(m)) if m < 0x10 || (0x20..0x60).contains(&m) => {
             Some("Zen 3")
         }
         (Some("AuthenticAMD"), Some(25), Some(_)) => Some("Zen 4"),
@@ -672,7 +675,12 @@ mod tests {
             let none = Calibration::none();
             for j in &p.jobs {
                 let sum: f64 = breakdown(&p, j).iter().map(|(_, s)| s).sum();
-                assert!((sum - j.cost_s).abs() <= 1e-9 * j.cost_s.max(1.0), "{}: {sum} vs {}", j.id, j.cost_s);
+                assert!(
+                    (sum - j.cost_s).abs() <= 1e-9 * j.cost_s.max(1.0),
+                    "{}: {sum} vs {}",
+                    j.id,
+                    j.cost_s
+                );
                 assert!((none.job_s(&p, j) - j.cost_s).abs() <= 1e-9 * j.cost_s.max(1.0));
             }
         }
@@ -734,6 +742,9 @@ mod tests {
         assert!(two >= work / 2.0 - 1e-6 && two >= plan.critical_path_s() - 1e-6);
         assert!(two <= work / 2.0 + plan.critical_path_s());
         let many = wall_s(&plan, &keep, &secs, 1000);
-        assert!((many - plan.critical_path_s()).abs() < 1e-6 * many, "{many}");
+        assert!(
+            (many - plan.critical_path_s()).abs() < 1e-6 * many,
+            "{many}"
+        );
     }
 }
