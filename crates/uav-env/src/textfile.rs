@@ -103,7 +103,12 @@ pub fn short(message: impl Into<String>) -> String {
 /// array positionally into a struct: `[5]` as a config with a 5 × 5 grid). A value that
 /// does not fit is reported with its field path (`devices[2]: invalid value …`).
 pub fn json_object<T: serde::de::DeserializeOwned>(text: &str) -> std::result::Result<T, String> {
-    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| short(e.to_string()))?;
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| {
+        match non_finite_at(text, e.line(), e.column()) {
+            Some(what) => short(format!("{what}; {e}")),
+            None => short(e.to_string()),
+        }
+    })?;
     if !v.is_object() {
         let kind = match &v {
             serde_json::Value::Array(_) => "an array",
@@ -125,9 +130,67 @@ pub fn json_object<T: serde::de::DeserializeOwned>(text: &str) -> std::result::R
     })
 }
 
+/// Where a JSON parse error stops at `Infinity`, `-Infinity` or `NaN` (which JSON does not
+/// have, though other languages write them so), what to tell the user: the field it is the
+/// value of (the nearest `"key":` before it) and that a finite number is needed.
+fn non_finite_at(text: &str, line: usize, column: usize) -> Option<String> {
+    let line_start: usize = text
+        .split_inclusive('\n')
+        .take(line.saturating_sub(1))
+        .map(str::len)
+        .sum();
+    // serde_json's column is 1-based and points at (or just after) the offending token.
+    let at = line_start + column.saturating_sub(1);
+    let from = text[..at.min(text.len())]
+        .rfind(|c: char| c == ':' || c == ',' || c == '[')
+        .map_or(0, |i| i + 1);
+    let token = text[from..].trim_start();
+    let word = ["-Infinity", "Infinity", "NaN"]
+        .into_iter()
+        .find(|w| token.starts_with(w))?;
+    let before = &text[..from];
+    let key = before
+        .trim_end()
+        .strip_suffix(':')
+        .and_then(|b| {
+            let b = b.trim_end().strip_suffix('"')?;
+            let open = b.rfind('"')?;
+            Some(b[open + 1..].to_string())
+        });
+    Some(match key {
+        Some(k) => format!(
+            "`{k}` = {word}: JSON has no Infinity or NaN; write a finite number"
+        ),
+        None => format!("{word}: JSON has no Infinity or NaN; write a finite number"),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A non-finite literal, which JSON lacks, is named with its field.
+    #[test]
+    fn json_without_infinity_says_so_naming_the_field() {
+        #[derive(serde::Deserialize, Debug)]
+        #[allow(dead_code)]
+        struct S {
+            cell_m: f64,
+        }
+        for (text, word) in [
+            ("{\"cell_m\": Infinity}", "Infinity"),
+            ("{\n  \"cell_m\":\n   -Infinity\n}", "-Infinity"),
+            ("{\"cell_m\": NaN}", "NaN"),
+        ] {
+            let e = json_object::<S>(text).unwrap_err();
+            assert!(
+                e.contains(&format!("`cell_m` = {word}")) && e.contains("JSON has no Infinity or NaN"),
+                "{text}: {e}"
+            );
+        }
+        let e = json_object::<S>("{\"cell_m\": x}").unwrap_err();
+        assert!(!e.contains("Infinity"), "{e}");
+    }
 
     #[test]
     fn only_regular_files_of_a_bounded_size_are_read() {
