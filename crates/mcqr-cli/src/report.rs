@@ -19,29 +19,46 @@ pub struct ReportArgs {
     /// also gets a copy of the rows and `config.toml`, so it can be rebuilt in turn.
     #[arg(long, value_name = "OUT")]
     out: Option<PathBuf>,
-    /// The interval rule of every mean and comparison: `banerjee` (the default:
-    /// Banerjee's conservative t²-weighted sum of the task and seed parts, each with its
-    /// own t quantile, without any floor), `satterthwaite` (one ν by Satterthwaite's
-    /// approximation; under-covers with few seeds) or `quadrature` (the earlier default:
-    /// Banerjee's sum with the seeds' part floored at the residual's share). The report
-    /// shows every claim under the other rules too.
-    #[arg(long, value_name = "RULE", default_value = "banerjee", value_parser = ["banerjee", "satterthwaite", "quadrature"])]
-    interval: String,
+    /// The interval rule of every mean and comparison, instead of the analysis plan's:
+    /// `banerjee` (the default plan's: Banerjee's conservative t²-weighted sum of the task
+    /// and seed parts, each with its own t quantile, without any floor), `satterthwaite`
+    /// (one ν by Satterthwaite's approximation; under-covers with few seeds) or
+    /// `quadrature` (Banerjee's sum with the seeds' part floored at the residual's share).
+    /// A rule other than the plan's re-judges the run, and the report says so; every
+    /// report shows each claim under the other rules too.
+    #[arg(long, value_name = "RULE", value_parser = ["banerjee", "satterthwaite", "quadrature"])]
+    interval: Option<String>,
+    /// Judge under the analysis plan in FILE (an `analysis.toml`) instead of the run's
+    /// registered one (or, for a run that predates its plan, the built-in default); the
+    /// report says "re-judged under plan X, registered plan Y" with both SHA-256s.
+    #[arg(long, value_name = "FILE")]
+    analysis: Option<PathBuf>,
 }
 
 /// Runs `mcqr-cli report`.
 pub fn run(args: ReportArgs) -> Result<()> {
+    use mcqr_exp::report::analysis::{CitedPlan, Judging};
     if !args.dir.is_dir() {
         bail!("report {}: not a directory", args.dir.display());
     }
     let out = args.out.unwrap_or_else(|| args.dir.clone());
-    let rule = mcqr_exp::stats::Rule::from_name(&args.interval).ok_or_else(|| {
-        anyhow::anyhow!(
-            "--interval: `{}` is not a rule (banerjee, satterthwaite, quadrature)",
-            args.interval
-        )
-    })?;
-    let res = mcqr_exp::stats::with_rule(rule, || mcqr_exp::report::rebuild(&args.dir, &out))?;
+    let mut judging = Judging::of_run(&args.dir)?;
+    if let Some(file) = &args.analysis {
+        judging.used = CitedPlan::read(file).map_err(|e| anyhow::anyhow!("--analysis: {e:#}"))?;
+    }
+    if let Some(name) = &args.interval {
+        let rule = mcqr_exp::stats::Rule::from_name(name).ok_or_else(|| {
+            anyhow::anyhow!("--interval: `{name}` is not a rule (banerjee, satterthwaite, quadrature)")
+        })?;
+        if rule != judging.used.plan.rule {
+            let used = &mut judging.used;
+            used.plan.rule = rule;
+            used.plan.name = format!("{} with rule {name}", used.plan.name);
+            used.sha256 = used.plan.sha256();
+            used.source = format!("{} and `--interval {name}`", used.source);
+        }
+    }
+    let res = mcqr_exp::report::rebuild_with(&args.dir, &out, &judging)?;
     let rows: usize = res.main.iter().map(|o| o.rows.len()).sum::<usize>()
         + res
             .sizes

@@ -373,7 +373,7 @@ pub fn markdown(
     let verdicts: usize = by.iter().map(|(_, c)| c.len()).sum();
     writeln!(
         s,
-        "This table holds {verdicts} verdicts ({} configuration(s) × their claims). Each is judged on its own by the rule of the report (every interval the crossed tasks × seeds one; Bonferroni only across the comparisons inside a claim): they are **not corrected across configurations**, so among this many some verdicts other than *inconclusive* can arise by chance alone.\n",
+        "This table holds {verdicts} verdicts ({} configuration(s) × their claims). Each is judged on its own by the rule of the report (every interval the crossed tasks × seeds one; Holm only across the comparisons of one configuration's claims): they are **not corrected across configurations**, so among this many some verdicts other than *inconclusive* can arise by chance alone.\n",
         by.len()
     )
     .unwrap();

@@ -1,20 +1,32 @@
 //! The paper's claims, each judged on paired differences over the (test task, seed)
-//! cells by the crossed rule of [`crate::stats`]: *supported* when every comparison's 95%
-//! interval excludes 0 the claimed way, *contradicted* when some comparison's Bonferroni
-//! interval (level 1 − 0.05/k for a claim of k comparisons) excludes 0 the other way,
-//! *inconclusive* otherwise. Nothing else.
+//! cells by the crossed rule of [`crate::stats`], with three answers per claim, each from
+//! the same rule and the analysis plan ([`super::analysis`]):
+//!
+//! 1. **Direction**: *supported* when every comparison's 95% interval excludes 0 the
+//!    claimed way (intersection–union), *contradicted* when some comparison points the
+//!    other way with a Holm-adjusted p-value ≤ 0.05 (Holm over every comparison of the
+//!    plan's family of claims), *inconclusive* otherwise.
+//! 2. **The paper's size**, where the paper reports the effect (Table I's gaps between
+//!    the algorithms it lists; Fig. 1's ≈ 20 against > 50 epochs): excluded from or inside
+//!    the 95% interval.
+//! 3. **Practical equivalence**: two one-sided tests at 5% with the plan's δ for the
+//!    metric: "no effect as large as δ" when the 90% interval lies inside ±δ.
+//!
+//! A comparison whose treatment is made once per seed gets none of them with fewer than
+//! 3 seeds: it shows its estimate and "needs ≥ 3 seeds".
 
 use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 use uav_env::Metric;
 
-use super::curves::{Threshold, curve_mean, epochs_to};
+use super::analysis::AnalysisPlan;
+use super::curves::{Threshold, curve_mean_over, epochs_to};
+use super::table::{COLUMNS, PAPER_TABLE1};
 use super::{find, rows_at, units_of};
 use crate::report::Results;
 use crate::stats::{
-    Claimed, Factor, Rule, Summary, Unit, Verdict, bonferroni_level, current_rule, paired,
-    with_rule,
+    Claimed, Factor, Rule, Summary, Unit, Verdict, current_rule, holm, paired, with_rule,
 };
 
 /// What is compared per (task, seed) cell.
@@ -76,8 +88,6 @@ pub struct Comparison {
     pub diff: Summary,
     /// Comparisons in the claim (k).
     pub k: usize,
-    /// Half-width of the Bonferroni interval (level 1 − 0.05/k).
-    pub bonferroni_ci: f64,
     /// Which factor dominates the variance of μ̂ (none without an interval).
     pub dominant: Option<Factor>,
     /// Where seeds limit an inconclusive comparison whose μ̂ points the claimed way: the
@@ -86,14 +96,82 @@ pub struct Comparison {
     pub seeds_needed: Option<usize>,
     /// The treatment differs once per seed (meta against plain, CTDE against
     /// independent) and there are fewer than 3 seeds: the estimate is printed with "needs
-    /// ≥ 3 seeds" instead of an interval, and the verdict is inconclusive.
+    /// ≥ 3 seeds" instead of an interval, and every answer is withheld.
     #[serde(default)]
     pub needs_seeds: bool,
-    /// Its verdict ([`Verdict::of_part`]).
+    /// The two-sided p-value of a − b = 0 that the rule's interval implies
+    /// ([`Summary::p_value`]; NaN without an interval).
+    pub p_value: f64,
+    /// `p_value` after Holm's adjustment over the comparisons of the claim's family.
+    pub holm_p: f64,
+    /// Its direction ([`Verdict::of_part`] with `holm_p`).
     pub verdict: Verdict,
+    /// The paper's a − b, where the paper reports it.
+    pub paper: Option<PaperSize>,
+    /// Whether the 95% interval excludes the paper's a − b (None: not reported, or no
+    /// interval).
+    pub size: Option<SizeAnswer>,
+    /// The smallest effect of interest δ of the analysis plan for this metric and measure.
+    pub delta: f64,
+    /// Half-width of the 90% interval (the two one-sided tests at 5%).
+    pub ci90: f64,
+    /// Whether the 90% interval lies inside ±δ (None without an interval).
+    pub equivalent: Option<bool>,
     /// The same comparison under the other interval rules (the sensitivity column).
     #[serde(default)]
     pub sensitivity: Vec<RuleInterval>,
+}
+
+/// The paper's value of a comparison.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PaperSize {
+    /// The paper's a − b.
+    pub value: f64,
+    /// The paper states a bound: a − b is at most `value` (Fig. 1's "> 50 epochs without
+    /// meta" against ≈ 20 with it); false: a point value (Table I).
+    pub at_most: bool,
+    /// Where the paper says it.
+    pub source: String,
+}
+
+/// Is the paper's size inside the 95% interval?
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SizeAnswer {
+    /// The interval excludes it (for a bound: the whole interval is beyond it).
+    Excluded,
+    /// The interval holds it (for a bound: some of the interval is within it).
+    Consistent,
+}
+
+/// A claim's answer on the paper's size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClaimSize {
+    /// Every comparison with a paper's value excludes it.
+    Excluded,
+    /// Every comparison with a paper's value holds it.
+    Consistent,
+    /// Some exclude it, some hold it.
+    Mixed,
+    /// The paper reports no size for these comparisons.
+    NotReported,
+    /// The paper reports one, but the comparisons need ≥ 3 seeds.
+    NeedsSeeds,
+}
+
+/// A claim's answer on practical equivalence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClaimEquivalence {
+    /// Every comparison's 90% interval lies inside ±δ.
+    NoEffectAsLargeAsDelta,
+    /// Some comparison's does not.
+    NotShown,
+    /// No comparison has an interval (fewer than 3 seeds).
+    NeedsSeeds,
+    /// No comparison was made.
+    NoComparison,
 }
 
 /// A comparison's interval under another rule.
@@ -139,8 +217,19 @@ pub struct Claim {
     pub text: String,
     /// Its comparisons.
     pub parts: Vec<Comparison>,
-    /// The verdict over all parts ([`Verdict::all`]).
+    /// The direction over all parts ([`Verdict::all`]; the field keeps its name for the
+    /// readers of earlier `claims.json`).
     pub verdict: Verdict,
+    /// The family of claims Holm's adjustment ran over.
+    pub family: String,
+    /// The answer on the paper's size.
+    pub size: ClaimSize,
+    /// Comparisons whose 95% interval excludes the paper's size, of those with one.
+    pub size_excluded: (usize, usize),
+    /// The answer on practical equivalence at the plan's δ.
+    pub equivalence: ClaimEquivalence,
+    /// Comparisons whose 90% interval lies inside ±δ, of those with an interval.
+    pub equivalent_parts: (usize, usize),
     /// Context that is not part of the verdict.
     pub notes: Vec<String>,
     /// The verdict under each other interval rule (the sensitivity column).
@@ -199,7 +288,54 @@ fn part_of(
     }
 }
 
-fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>) -> Claim {
+/// Fig. 1's "meta converges in ≈ 20 epochs, > 50 without": meta − plain epochs to
+/// converge is at most 20 − 50.
+const PAPER_EPOCHS: (f64, f64) = (20.0, 50.0);
+
+/// The paper's a − b for a comparison, where the paper reports it: Table I's values of
+/// the four algorithms it lists, read at the plan's read-out epoch; Fig. 1's epochs.
+fn paper_size(p: &Part, readout: usize) -> Option<PaperSize> {
+    match &p.measure {
+        Measure::AtEpoch { epoch } if *epoch == readout => {
+            let k = COLUMNS.iter().position(|c| c.0 == p.metric)?;
+            let of = |l: &str| PAPER_TABLE1.iter().find(|(n, _)| *n == l).map(|x| x.1[k]);
+            let (va, vb) = (of(&p.a)?, of(&p.b)?);
+            Some(PaperSize {
+                value: va - vb,
+                at_most: false,
+                source: format!("Table I: {} {va} − {} {vb}", p.a, p.b),
+            })
+        }
+        Measure::EpochsToThreshold { .. } => Some(PaperSize {
+            value: PAPER_EPOCHS.0 - PAPER_EPOCHS.1,
+            at_most: true,
+            source: format!(
+                "Fig. 1: ≈ {} epochs with meta-learning, > {} without",
+                PAPER_EPOCHS.0, PAPER_EPOCHS.1
+            ),
+        }),
+        _ => None,
+    }
+}
+
+/// The plan's δ for a comparison's metric and measure.
+fn delta_of(plan: &AnalysisPlan, metric: Metric, measure: &Measure) -> f64 {
+    let d = &plan.delta;
+    match measure {
+        Measure::EpochsToThreshold { .. } => d.epochs,
+        Measure::CurveMean { .. } => d.area,
+        Measure::AtEpoch { .. } => match metric {
+            Metric::NormalizedReturn | Metric::Return => d.ret,
+            Metric::NormalizedCvar | Metric::Cvar => d.cvar,
+            Metric::ViolationPct => d.violations,
+            Metric::Aoi => d.aoi,
+            Metric::PowerDbm | Metric::PowerDbmMeanOfTx | Metric::PowerDbmAllSteps => d.power,
+            _ => f64::NAN,
+        },
+    }
+}
+
+fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>, plan: &AnalysisPlan) -> Claim {
     let k = parts.len();
     let parts: Vec<Comparison> = parts
         .into_iter()
@@ -207,27 +343,42 @@ fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>) -> Claim {
             let needs_seeds = per_seed_treatment(&p.a, &p.b)
                 && p.diff.n > 0
                 && p.diff.seeds < MIN_SEEDS;
-            let verdict = if needs_seeds {
-                Verdict::Inconclusive
+            let has_interval = !needs_seeds && p.diff.ci95.is_finite() && p.diff.mean.is_finite();
+            let paper = paper_size(&p, plan.readout_epoch);
+            let size = match (&paper, has_interval) {
+                (Some(ps), true) => Some(
+                    if ps.at_most {
+                        if p.diff.lo() > ps.value {
+                            SizeAnswer::Excluded
+                        } else {
+                            SizeAnswer::Consistent
+                        }
+                    } else if p.diff.lo() <= ps.value && ps.value <= p.diff.hi() {
+                        SizeAnswer::Consistent
+                    } else {
+                        SizeAnswer::Excluded
+                    },
+                ),
+                _ => None,
+            };
+            let delta = delta_of(plan, p.metric, &p.measure);
+            let ci90 = if needs_seeds {
+                f64::NAN
             } else {
-                Verdict::of_part(&p.diff, p.claimed, k)
+                p.diff.half_width(0.90)
             };
-            let dominant = p.diff.dominant();
-            let toward = match p.claimed {
-                Claimed::Greater => p.diff.mean > 0.0,
-                Claimed::Less => p.diff.mean < 0.0,
-            };
-            let seeds_needed = if !needs_seeds
-                && verdict == Verdict::Inconclusive
-                && dominant == Some(Factor::Seeds)
-                && toward
-            {
-                    p.diff.seeds_needed()
-                } else {
-                    None
-                };
+            let equivalent = (has_interval && ci90.is_finite() && delta.is_finite()).then(|| {
+                p.diff.mean - ci90 > -delta && p.diff.mean + ci90 < delta
+            });
             Comparison {
-                bonferroni_ci: p.diff.half_width(bonferroni_level(k)),
+                p_value: if has_interval {
+                    p.diff.p_value()
+                } else {
+                    f64::NAN
+                },
+                holm_p: f64::NAN,
+                dominant: p.diff.dominant(),
+                seeds_needed: None,
                 a: p.a,
                 b: p.b,
                 metric: p.metric,
@@ -235,36 +386,119 @@ fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>) -> Claim {
                 claimed: p.claimed,
                 diff: p.diff,
                 k,
-                dominant,
-                seeds_needed,
                 needs_seeds,
-                verdict,
+                verdict: Verdict::Inconclusive,
+                paper,
+                size,
+                delta,
+                ci90,
+                equivalent,
                 sensitivity: Vec::new(),
             }
         })
         .collect();
-    let verdict = Verdict::all(&parts.iter().map(|c| c.verdict).collect::<Vec<_>>());
+    let with_paper: Vec<&Comparison> = parts.iter().filter(|c| c.paper.is_some()).collect();
+    let answered: Vec<SizeAnswer> = with_paper.iter().filter_map(|c| c.size).collect();
+    let excluded = answered.iter().filter(|a| **a == SizeAnswer::Excluded).count();
+    let size = if with_paper.is_empty() {
+        ClaimSize::NotReported
+    } else if answered.is_empty() {
+        ClaimSize::NeedsSeeds
+    } else if excluded == answered.len() {
+        ClaimSize::Excluded
+    } else if excluded == 0 {
+        ClaimSize::Consistent
+    } else {
+        ClaimSize::Mixed
+    };
+    let tested: Vec<bool> = parts.iter().filter_map(|c| c.equivalent).collect();
+    let inside = tested.iter().filter(|e| **e).count();
+    let equivalence = if parts.is_empty() {
+        ClaimEquivalence::NoComparison
+    } else if tested.is_empty() {
+        ClaimEquivalence::NeedsSeeds
+    } else if inside == parts.len() {
+        ClaimEquivalence::NoEffectAsLargeAsDelta
+    } else {
+        ClaimEquivalence::NotShown
+    };
     Claim {
         id: id.into(),
         text: text.into(),
         parts,
-        verdict,
+        verdict: Verdict::Inconclusive,
+        family: plan.family_of(id),
+        size,
+        size_excluded: (excluded, answered.len()),
+        equivalence,
+        equivalent_parts: (inside, tested.len()),
         notes,
         sensitivity: Vec::new(),
+    }
+}
+
+/// Holm's adjustment over each family's comparisons, then every comparison's and
+/// claim's direction.
+fn decide(claims: &mut [Claim]) {
+    let mut families: Vec<String> = claims.iter().map(|c| c.family.clone()).collect();
+    families.sort();
+    families.dedup();
+    for f in families {
+        let idx: Vec<(usize, usize)> = claims
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.family == f)
+            .flat_map(|(i, c)| (0..c.parts.len()).map(move |j| (i, j)))
+            .collect();
+        let ps: Vec<f64> = idx.iter().map(|&(i, j)| claims[i].parts[j].p_value).collect();
+        for (&(i, j), q) in idx.iter().zip(holm(&ps)) {
+            claims[i].parts[j].holm_p = q;
+        }
+    }
+    for c in claims.iter_mut() {
+        for p in &mut c.parts {
+            p.verdict = if p.needs_seeds {
+                Verdict::Inconclusive
+            } else {
+                Verdict::of_part(&p.diff, p.claimed, p.holm_p)
+            };
+            let toward = match p.claimed {
+                Claimed::Greater => p.diff.mean > 0.0,
+                Claimed::Less => p.diff.mean < 0.0,
+            };
+            p.seeds_needed = if !p.needs_seeds
+                && p.verdict == Verdict::Inconclusive
+                && p.dominant == Some(Factor::Seeds)
+                && toward
+            {
+                p.diff.seeds_needed()
+            } else {
+                None
+            };
+        }
+        c.verdict = Verdict::all(&c.parts.iter().map(|p| p.verdict).collect::<Vec<_>>());
     }
 }
 
 /// The pairs of Fig. 1 and of Table I's meta claims: (meta, plain).
 const META_PAIRS: [(&str, &str); 2] = [("M-I-CQR", "I-CQR"), ("M-CTDE-CQR", "CTDE-CQR")];
 
-/// Judges every claim of the paper on `res` under this thread's rule
-/// ([`crate::stats::current_rule`]), and gives each claim and comparison its verdict and
-/// interval under every other rule.
+/// Judges every claim of the paper on `res` under the default analysis plan with this
+/// thread's rule ([`crate::stats::current_rule`]).
 pub fn judge(res: &Results) -> Vec<Claim> {
-    let rule = current_rule();
-    let mut claims = judge_once(res);
-    for other in Rule::ALL.into_iter().filter(|r| *r != rule) {
-        let alt = with_rule(other, || judge_once(res));
+    let plan = AnalysisPlan {
+        rule: current_rule(),
+        ..AnalysisPlan::default()
+    };
+    judge_with(res, &plan)
+}
+
+/// Judges every claim of the paper on `res` under `plan`, and gives each claim and
+/// comparison its direction and interval under every other rule.
+pub fn judge_with(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
+    let mut claims = with_rule(plan.rule, || judge_once(res, plan));
+    for other in Rule::ALL.into_iter().filter(|r| *r != plan.rule) {
+        let alt = with_rule(other, || judge_once(res, plan));
         for (c, a) in claims.iter_mut().zip(&alt) {
             debug_assert_eq!(c.id, a.id);
             c.sensitivity.push(RuleVerdict {
@@ -283,11 +517,11 @@ pub fn judge(res: &Results) -> Vec<Claim> {
     claims
 }
 
-/// Judges every claim of the paper on `res` under this thread's rule alone.
-fn judge_once(res: &Results) -> Vec<Claim> {
+/// Judges every claim of the paper on `res` under `plan` with this thread's rule alone.
+fn judge_once(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
     use Claimed::{Greater, Less};
-    use Metric::{NormalizedReturn, ViolationPct};
-    let te = res.config.meta_test.table_epoch;
+    use Metric::{Aoi, NormalizedReturn, PowerDbm, ViolationPct};
+    let te = plan.readout_epoch;
     // The claim `id` that `a` beats `b` on `m` at epoch `e` (`c`: which side is better),
     // for each pair.
     let pairwise = |id: &str, text: &str, pairs: &[(&str, &str)], m, e, c| {
@@ -295,7 +529,7 @@ fn judge_once(res: &Results) -> Vec<Claim> {
             .iter()
             .filter_map(|(a, b)| part_at(res, a, b, m, e, c))
             .collect();
-        claim(id, text, parts, Vec::new())
+        claim(id, text, parts, Vec::new(), plan)
     };
     let cqr_vs_cql = [
         ("I-CQR", "I-CQL"),
@@ -305,12 +539,12 @@ fn judge_once(res: &Results) -> Vec<Claim> {
     ];
     let mut out = vec![
         // 1. Meta-learning adapts faster (Fig. 1), judged on the curves.
-        adapts_faster(res),
-        // 1a. Table I's ordering at the table epoch.
+        adapts_faster(res, plan),
+        // 1a. Table I's ordering at the read-out epoch.
         pairwise(
             "meta-beats-plain",
             &format!(
-                "After {te} fine-tune epochs the meta-learned initialisation beats a random one (return, Table I)"
+                "After {te} fine-tune epochs the meta-learned initialisation beats a random one (return, Table I: −1.8 vs −2.4, −1.7 vs −2.3)"
             ),
             &META_PAIRS,
             NormalizedReturn,
@@ -357,6 +591,24 @@ fn judge_once(res: &Results) -> Vec<Claim> {
             te,
             Less,
         ),
+        // 3c. Meta-CQR lowers AoI and power against plain CQR (Table I).
+        {
+            let parts = [Aoi, PowerDbm]
+                .into_iter()
+                .flat_map(|m| {
+                    META_PAIRS
+                        .iter()
+                        .filter_map(move |(a, b)| part_at(res, a, b, m, te, Less))
+                })
+                .collect();
+            claim(
+                "meta-lowers-aoi-power",
+                "The meta-learned initialisation lowers AoI and transmit power against a random one (Table I: AoI 10.87 vs 18.845, 8.32 vs 16.26; power 3.79 vs 5.94, 2.87 vs 4.89 dBm)",
+                parts,
+                Vec::new(),
+                plan,
+            )
+        },
         // 4. DQN fails offline.
         pairwise(
             "dqn-fails-offline",
@@ -381,43 +633,60 @@ fn judge_once(res: &Results) -> Vec<Claim> {
             Greater,
         ),
         // 5. M-CTDE-CQR best of Table I.
-        m_ctde_cqr_best(res, te),
+        m_ctde_cqr_best(res, te, plan),
     ];
     // 6. Acting on CVaR (motivated by the paper, never evaluated there).
     if let Some(beta) = res.config.meta_test.cvar_rows_beta {
-        out.push(cvar_acting_safer(res, te, beta));
+        out.push(cvar_acting_safer(res, te, beta, plan));
     }
+    decide(&mut out);
     out
 }
 
-/// Fig. 1's claim on the curves: for each meta pair, the paired mean return over fine-tune
-/// epochs 1–20 and the epochs to the plain learner's common threshold.
-fn adapts_faster(res: &Results) -> Claim {
+/// One Fig. 1 area of a meta pair: the paired mean return over the evaluated epochs of
+/// `[first, last]`, or a note saying why there is none.
+fn area_part(
+    (m, mo): (&str, &crate::meta_test::EvalOutput),
+    (b, bo): (&str, &crate::meta_test::EvalOutput),
+    [first, last]: [usize; 2],
+    what: &str,
+    notes: &mut Vec<String>,
+) -> Option<Part> {
+    let ((xm, used), (xb, _)) = (curve_mean_over(mo, first, last), curve_mean_over(bo, first, last));
+    if used.is_empty() {
+        notes.push(format!(
+            "{m} vs {b}: no {what}: the curves are evaluated at no epoch of {first}–{last}"
+        ));
+        return None;
+    }
+    if used.len() == 1 {
+        // One epoch is a point, not an area: the same comparison as Table I's.
+        notes.push(format!(
+            "{m} vs {b}: no {what}: the curves are evaluated at only one epoch of {first}–{last} ({used:?}; `meta_test.curve_points`), so it is not judged on them"
+        ));
+        return None;
+    }
+    if used.last() != Some(&last) {
+        notes.push(format!(
+            "{m} vs {b}: the curves end before epoch {last}, so the {what} is over epochs {used:?}"
+        ));
+    }
+    let measure = Measure::CurveMean { epochs: used };
+    Some(part_of(m, b, measure, Claimed::Greater, &xm, &xb))
+}
+
+/// Fig. 1's claim on the curves: for each meta pair, the paired mean return over the
+/// plan's early window (epochs 1–5) and over its area (1–20), and the epochs to the plain
+/// learner's common threshold.
+fn adapts_faster(res: &Results, plan: &AnalysisPlan) -> Claim {
     let mut parts = Vec::new();
     let mut notes = Vec::new();
     for (m, b) in META_PAIRS {
         let (Some(mo), Some(bo)) = (find(&res.main, m), find(&res.main, b)) else {
             continue;
         };
-        let ((xm, used), (xb, _)) = (curve_mean(mo), curve_mean(bo));
-        if used.len() == 1 {
-            // One epoch is a point, not an area: the same comparison as Table I's.
-            notes.push(format!(
-                "{m} vs {b}: no area: the curves are evaluated at only one epoch of 1–{} ({:?}; `meta_test.curve_points`), so Fig. 1's claim is not judged on them",
-                super::curves::AUC_LAST,
-                used
-            ));
-        } else if !used.is_empty() {
-            if used.last() != Some(&super::curves::AUC_LAST) {
-                notes.push(format!(
-                    "{m} vs {b}: the curves end before epoch {}, so the area is over epochs {:?}",
-                    super::curves::AUC_LAST,
-                    used
-                ));
-            }
-            let measure = Measure::CurveMean { epochs: used };
-            parts.push(part_of(m, b, measure, Claimed::Greater, &xm, &xb));
-        }
+        parts.extend(area_part((m, mo), (b, bo), plan.early_window, "early window", &mut notes));
+        parts.extend(area_part((m, mo), (b, bo), plan.area_window, "area", &mut notes));
         let thr = match Threshold::of(bo) {
             Ok(thr) => thr,
             Err(why) => {
@@ -443,16 +712,21 @@ fn adapts_faster(res: &Results) -> Claim {
         };
         parts.push(part_of(m, b, measure, Claimed::Less, &tm, &tb));
     }
+    let [e0, e1] = plan.early_window;
+    let [a0, a1] = plan.area_window;
     claim(
         "meta-adapts-faster",
-        "Meta-learning adapts faster (Fig. 1: meta converges in ≈ 20 epochs, > 50 without): a higher mean return over fine-tune epochs 1–20, and fewer epochs to the common threshold",
+        &format!(
+            "Meta-learning adapts faster (Fig. 1: meta converges in ≈ 20 epochs, > 50 without): a higher mean return over the early window (fine-tune epochs {e0}–{e1}) and over epochs {a0}–{a1}, and fewer epochs to the common threshold"
+        ),
         parts,
         notes,
+        plan,
     )
 }
 
 /// M-CTDE-CQR against each other algorithm of Table I on return, CVaR, AoI and power.
-fn m_ctde_cqr_best(res: &Results, te: usize) -> Claim {
+fn m_ctde_cqr_best(res: &Results, te: usize, plan: &AnalysisPlan) -> Claim {
     use Claimed::{Greater, Less};
     use Metric::{Aoi, NormalizedCvar, NormalizedReturn, PowerDbm};
     let mut parts = Vec::new();
@@ -471,12 +745,13 @@ fn m_ctde_cqr_best(res: &Results, te: usize) -> Claim {
         "M-CTDE-CQR has the best return, CVaR, AoI and power of Table I's four algorithms",
         parts,
         Vec::new(),
+        plan,
     )
 }
 
 /// Acting on CVaR_β against acting on the mean, for each CQR learner: CVaR of the return
 /// and violations.
-fn cvar_acting_safer(res: &Results, te: usize, beta: f64) -> Claim {
+fn cvar_acting_safer(res: &Results, te: usize, beta: f64, plan: &AnalysisPlan) -> Claim {
     let labels = ["I-CQR", "CTDE-CQR", "M-I-CQR", "M-CTDE-CQR"];
     let label = |a: &str| crate::meta_test::risk_label(a, cqr_learn::Risk::Cvar { beta });
     let mut parts: Vec<Part> = labels
@@ -504,15 +779,26 @@ fn cvar_acting_safer(res: &Results, te: usize, beta: f64) -> Claim {
         ),
         parts,
         Vec::new(),
+        plan,
     )
 }
 
 /// How a report states the rule behind the verdicts.
-pub fn rule_text() -> String {
+pub fn rule_text(plan: &AnalysisPlan) -> String {
+    let d = &plan.delta;
     format!(
-        "Each comparison is a paired difference a − b per (test task, seed) cell, with the {} (rule `{}`; one seed: the one-way interval over tasks; one task: over seeds). A comparison whose treatment is made once per seed (a meta learner against a plain one, CTDE against independent) needs ≥ {MIN_SEEDS} seeds: with fewer it shows its estimate and no interval, and counts as inconclusive. A claim of k comparisons is *supported* when every comparison's 95% interval excludes 0 the claimed way, *contradicted* when some comparison's Bonferroni interval (level 1 − 0.05/k) excludes 0 the other way, *inconclusive* otherwise. Each line shows μ̂, the 95% interval, the Bonferroni interval, T × S, ν (the effective ν of the interval: t_ν·√V equals its half-width), the factor whose estimated variance component contributes more to the variance of μ̂ (σ̂²_task/T against σ̂²_seed/S; residual when both are estimated at 0), and the 95% interval under each other rule (the sensitivity column; the claim's verdict under each follows its own). Where seeds dominate an inconclusive comparison whose μ̂ points the claimed way, it gives the smallest number of seeds S′ with which that μ̂ would clear 0 under the same rule, the task part and the variance per seed as estimated.",
-        crate::stats::current_rule().words(),
-        crate::stats::current_rule().name()
+        "Each comparison is a paired difference a − b per (test task, seed) cell, with the {} (rule `{}`; one seed: the one-way interval over tasks; one task: over seeds); Table I's claims are read at fine-tune epoch {}. A comparison whose treatment is made once per seed (a meta learner against a plain one, CTDE against independent) needs ≥ {MIN_SEEDS} seeds: with fewer it shows its estimate and no interval, and gets no answer. Each claim gets three answers. **Direction:** *supported* when every comparison's 95% interval excludes 0 the claimed way (intersection–union), *contradicted* when some comparison points the other way with a Holm-adjusted p-value ≤ 0.05 (Holm over every comparison of the claim's family; the p-value is the two-sided one the rule's interval implies), *inconclusive* otherwise. **The paper's size**, where the paper reports the effect (Table I's values of the four algorithms it lists, at epoch {}; Fig. 1's ≈ 20 against > 50 epochs, a − b ≤ −30): *excluded* when the 95% interval lies wholly on one side of it (for Fig. 1's bound: above it), *consistent* otherwise. **Practical equivalence** (two one-sided tests at 5%): *no effect as large as δ* when every comparison's 90% interval lies inside ±δ, with δ = {} (return ÷1000), {} (CVaR ÷1000), {} points (violations), {} (AoI), {} dB (power), {} epochs (time to threshold), {} (mean return over a window of epochs). Each line shows μ̂, the 95% and 90% intervals, the p-value and its Holm adjustment, T × S, ν (the effective ν of the interval: t_ν·√V equals its half-width), the factor whose estimated variance component contributes more to the variance of μ̂ (σ̂²_task/T against σ̂²_seed/S; residual when both are estimated at 0), the three answers, and the 95% interval under each other rule (the sensitivity column; the claim's direction under each follows its own). Where seeds dominate an inconclusive comparison whose μ̂ points the claimed way, it gives the smallest number of seeds S′ with which that μ̂ would clear 0 under the same rule, the task part and the variance per seed as estimated.",
+        plan.rule.words(),
+        plan.rule.name(),
+        plan.readout_epoch,
+        plan.readout_epoch,
+        d.ret,
+        d.cvar,
+        d.violations,
+        d.aoi,
+        d.power,
+        d.epochs,
+        d.area,
     )
 }
 
@@ -532,14 +818,66 @@ fn interval(d: &Summary, half: f64) -> String {
     }
 }
 
-/// The claims as the report's markdown list.
-pub fn markdown(claims: &[Claim]) -> String {
-    let mut r = format!(
-        "{}
+fn p_text(p: f64) -> String {
+    if !p.is_finite() {
+        "n/a".into()
+    } else if p < 0.001 {
+        "< 0.001".into()
+    } else {
+        format!("{p:.3}")
+    }
+}
 
-",
-        rule_text()
-    );
+impl ClaimSize {
+    /// How the report states it.
+    pub fn words(self, (excluded, of): (usize, usize)) -> String {
+        match self {
+            ClaimSize::Excluded => "the paper's size is excluded".into(),
+            ClaimSize::Consistent => "consistent with the paper's size".into(),
+            ClaimSize::Mixed => format!("the paper's size is excluded in {excluded} of {of} comparisons"),
+            ClaimSize::NotReported => "the paper reports no size".into(),
+            ClaimSize::NeedsSeeds => format!("needs ≥ {MIN_SEEDS} seeds"),
+        }
+    }
+}
+
+impl ClaimEquivalence {
+    /// How the report states it.
+    pub fn words(self, (inside, of): (usize, usize)) -> String {
+        match self {
+            ClaimEquivalence::NoEffectAsLargeAsDelta => "no effect as large as δ".into(),
+            ClaimEquivalence::NotShown => {
+                format!("not shown ({inside} of {of} comparisons inside ±δ)")
+            }
+            ClaimEquivalence::NeedsSeeds => format!("needs ≥ {MIN_SEEDS} seeds"),
+            ClaimEquivalence::NoComparison => "no comparison".into(),
+        }
+    }
+}
+
+impl Claim {
+    /// The direction as the report states it: the verdict in bold, and "needs ≥ 3
+    /// seeds" where no comparison has an interval for that reason.
+    pub fn direction_words(&self) -> String {
+        if self.verdict == Verdict::Inconclusive
+            && !self.parts.is_empty()
+            && self.parts.iter().all(|p| p.needs_seeds)
+        {
+            format!("**inconclusive** (needs ≥ {MIN_SEEDS} seeds)")
+        } else {
+            format!("**{}**", self.verdict.word())
+        }
+    }
+}
+
+/// A comparison's label: `a − b (metric, measure)`.
+pub fn comparison_label(p: &Comparison) -> String {
+    format!("{} − {} ({}, {})", p.a, p.b, p.metric.label(), p.measure.name())
+}
+
+/// The claims as the report's markdown list.
+pub fn markdown(claims: &[Claim], plan: &AnalysisPlan) -> String {
+    let mut r = format!("{}\n\n", rule_text(plan));
     for (k, c) in claims.iter().enumerate() {
         let others: Vec<String> = c
             .sensitivity
@@ -548,15 +886,17 @@ pub fn markdown(claims: &[Claim]) -> String {
             .collect();
         writeln!(
             r,
-            "{}. *{}* — **{}**{}.",
+            "{}. *{}* — {}{}; the paper's size: **{}**; equivalence: **{}**.",
             k + 1,
             c.text,
-            c.verdict,
+            c.direction_words(),
             if others.is_empty() {
                 String::new()
             } else {
                 format!(" (other rules: {})", others.join(", "))
-            }
+            },
+            c.size.words(c.size_excluded),
+            c.equivalence.words(c.equivalent_parts),
         )
         .unwrap();
         if c.parts.is_empty() {
@@ -573,31 +913,35 @@ pub fn markdown(claims: &[Claim]) -> String {
             } else {
                 "n/a".into()
             };
+            let paper = p.paper.as_ref().map(|ps| {
+                format!(
+                    "paper {}{:.2} ({})",
+                    if ps.at_most { "≤ " } else { "" },
+                    ps.value,
+                    ps.source
+                )
+            });
             if p.needs_seeds {
                 writeln!(
                     r,
-                    "   - {} − {} ({}, {}): μ̂ = {mean}; {} tasks × {} seeds: **needs ≥ {MIN_SEEDS} seeds** (the treatment is made once per seed), no interval → {}",
-                    p.a,
-                    p.b,
-                    p.metric.label(),
-                    p.measure.name(),
+                    "   - {}: μ̂ = {mean}; {} tasks × {} seeds: **needs ≥ {MIN_SEEDS} seeds** (the treatment is made once per seed), no interval → {}{}",
+                    comparison_label(p),
                     d.tasks,
                     d.seeds,
-                    p.verdict
+                    p.verdict,
+                    paper.map_or(String::new(), |x| format!("; {x}"))
                 )
                 .unwrap();
                 continue;
             }
             write!(
                 r,
-                "   - {} − {} ({}, {}): μ̂ = {mean}, 95% {}, Bonferroni {:.2}% {}; {}; claimed {} 0 → {}",
-                p.a,
-                p.b,
-                p.metric.label(),
-                p.measure.name(),
+                "   - {}: μ̂ = {mean}, 95% {}, 90% {}, p {}, Holm {}; {}; claimed {} 0 → {}",
+                comparison_label(p),
                 interval(d, d.ci95),
-                100.0 * bonferroni_level(p.k),
-                interval(d, p.bonferroni_ci),
+                interval(d, p.ci90),
+                p_text(p.p_value),
+                p_text(p.holm_p),
                 d.basis(),
                 match p.claimed {
                     Claimed::Greater => ">",
@@ -618,11 +962,28 @@ pub fn markdown(claims: &[Claim]) -> String {
                 }
                 None => {}
             }
+            if let (Some(x), Some(a)) = (&paper, p.size) {
+                write!(
+                    r,
+                    "; {x}: {}",
+                    match a {
+                        SizeAnswer::Excluded => "excluded",
+                        SizeAnswer::Consistent => "consistent",
+                    }
+                )
+                .unwrap();
+            }
+            if let Some(e) = p.equivalent {
+                write!(
+                    r,
+                    "; ±δ = ±{}: {}",
+                    p.delta,
+                    if e { "inside" } else { "not inside" }
+                )
+                .unwrap();
+            }
             for x in &p.sensitivity {
-                let d = Summary {
-                    mean: x.mean,
-                    ..*d
-                };
+                let d = Summary { mean: x.mean, ..*d };
                 write!(r, "; {} {}", x.rule.name(), interval(&d, x.ci95)).unwrap();
             }
             r.push('\n');

@@ -2,8 +2,9 @@
 //! normalized-return curve over the fine-tune epochs, reduced to one value per cell so
 //! that two learners compare by the crossed rule of [`crate::stats`].
 //!
-//! - **Area under the curve** ([`curve_mean`]): the cell's mean return over the evaluated
-//!   fine-tune epochs 1..=20 (or up to the last epoch when the curves are shorter).
+//! - **Area under the curve** ([`curve_mean_over`]): the cell's mean return over the
+//!   evaluated fine-tune epochs of a window — the analysis plan's early window (1–5) and
+//!   its area (1–20; up to the last epoch when the curves are shorter).
 //! - **Epochs to a common threshold** ([`Threshold`], [`epochs_to`]): the threshold lies 95%
 //!   of the way from the plain learner's epoch-0 level (its random initialisation; the
 //!   mean over its cells) to its plateau (the mean of its curve over its last 10 evaluated
@@ -53,9 +54,15 @@ pub fn cell_curves(o: &EvalOutput) -> BTreeMap<Unit, Vec<(usize, f64)>> {
 /// Each cell's mean normalized return over the evaluated epochs in `1..=AUC_LAST` (the
 /// finite ones), and those epochs.
 pub fn curve_mean(o: &EvalOutput) -> (Vec<(Unit, f64)>, Vec<usize>) {
+    curve_mean_over(o, 1, AUC_LAST)
+}
+
+/// Each cell's mean normalized return over the evaluated epochs in `first..=last` (a cell
+/// without a finite value at every one of them is NaN), and those epochs.
+pub fn curve_mean_over(o: &EvalOutput, first: usize, last: usize) -> (Vec<(Unit, f64)>, Vec<usize>) {
     let used: Vec<usize> = epochs(o)
         .into_iter()
-        .filter(|&e| (1..=AUC_LAST).contains(&e))
+        .filter(|&e| (first..=last).contains(&e))
         .collect();
     let cells = cell_curves(o)
         .into_iter()
@@ -234,19 +241,23 @@ mod tests {
     #[test]
     fn fig1_is_judged_only_on_a_curve() {
         // Every epoch to 20: the area and the threshold of both meta pairs.
+        // Every epoch to 20: the early window, the area and the threshold of both meta
+        // pairs.
         let every: Vec<usize> = (0..=20).collect();
         let c = fig1_claim(&every);
-        assert_eq!(c.parts.len(), 4, "{:?}", c.notes);
-        // Epochs 0 and 20 only: the "area" would be epoch 20 (Table I's comparison) and
-        // the time to threshold 0, 20 or censored, so neither is made, and the notes say
-        // why.
+        assert_eq!(c.parts.len(), 6, "{:?}", c.notes);
+        // Epochs 0 and 20 only: no early window, the "area" would be epoch 20 (Table I's
+        // comparison) and the time to threshold 0, 20 or censored, so none is made, and
+        // the notes say why.
         let c = fig1_claim(&[0, 20]);
         assert!(c.parts.is_empty(), "{:?}", c.parts);
         assert_eq!(c.verdict, Verdict::Inconclusive);
-        assert_eq!(c.notes.len(), 4, "{:?}", c.notes);
+        assert_eq!(c.notes.len(), 6, "{:?}", c.notes);
+        assert!(c.notes.iter().any(|n| n.contains("no early window")));
         assert!(c.notes.iter().any(|n| n.contains("no area")));
         assert!(c.notes.iter().any(|n| n.contains("no epochs to threshold")));
-        // Two epochs after 0: a (coarse) curve, judged.
+        // Two epochs after 0: a (coarse) curve, judged on its area; the early window
+        // holds none of them.
         let c = fig1_claim(&[0, 10, 20]);
         assert_eq!(c.parts.len(), 4, "{:?}", c.notes);
     }

@@ -9,8 +9,10 @@
 //! ([`write_all`] writes them, reads them back and renders from what it read; [`rebuild`]
 //! renders a finished run's rows again).
 
+pub mod analysis;
 pub mod claims;
 pub mod curves;
+pub mod forest;
 pub mod figures;
 pub mod job;
 pub mod plot;
@@ -78,8 +80,14 @@ pub fn write_all(out: &Path, res: &Results) -> Result<()> {
 
 /// Rebuilds the report of the finished run in `dir` from its rows and `config.toml` alone,
 /// into `out` (which may be `dir`): the rows, `config.toml`, table1.md/csv, claims.json,
-/// the figures and report.md. No stage runs.
+/// the figures and report.md, judged under the run's registered analysis plan (the
+/// built-in default for a run that predates it). No stage runs.
 pub fn rebuild(dir: &Path, out: &Path) -> Result<Results> {
+    rebuild_with(dir, out, &analysis::Judging::of_run(dir)?)
+}
+
+/// [`rebuild`] under the plan of `judging`.
+pub fn rebuild_with(dir: &Path, out: &Path, judging: &analysis::Judging) -> Result<Results> {
     let cfg_path = dir.join("config.toml");
     let cfg_text = std::fs::read_to_string(&cfg_path)
         .with_context(|| format!("reading {}", cfg_path.display()))?;
@@ -89,9 +97,15 @@ pub fn rebuild(dir: &Path, out: &Path) -> Result<Results> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     if !same_dir(dir, out) {
         write_atomic(&out.join("config.toml"), cfg_text.as_bytes())?;
+        let plan = dir.join(analysis::FILE);
+        if plan.is_file() {
+            let bytes =
+                std::fs::read(&plan).with_context(|| format!("reading {}", plan.display()))?;
+            write_atomic(&out.join(analysis::FILE), &bytes)?;
+        }
         rows::write(out, &res)?;
     }
-    render(out, &res)?;
+    render_with(out, &res, judging)?;
     Ok(res)
 }
 
@@ -134,8 +148,20 @@ fn scale_gaps(p: &ExperimentConfig) -> Vec<String> {
     v
 }
 
-/// Renders table1.md/csv, claims.json, the figures and report.md of `res` into `out`.
+/// Renders table1.md/csv, claims.json, the figures and report.md of `res` into `out`,
+/// judged under the analysis plan `out` holds (the built-in default where it holds none).
 pub fn render(out: &Path, res: &Results) -> Result<()> {
+    render_with(out, res, &analysis::Judging::of_run(out)?)
+}
+
+/// [`render`] under the plan of `judging`: its rule for every interval, its δ, read-out,
+/// windows and families for the claims.
+pub fn render_with(out: &Path, res: &Results, judging: &analysis::Judging) -> Result<()> {
+    crate::stats::with_rule(judging.used.plan.rule, || render_inner(out, res, judging))
+}
+
+fn render_inner(out: &Path, res: &Results, judging: &analysis::Judging) -> Result<()> {
+    let plan = &judging.used.plan;
     let p = &res.config;
     write_atomic(&out.join("table1.csv"), table::csv(res).as_bytes())?;
     write_atomic(&out.join("table1.md"), table::markdown(res).as_bytes())?;
@@ -145,14 +171,31 @@ pub fn render(out: &Path, res: &Results) -> Result<()> {
         let _ = figures::write_curves(out, res)?;
         None
     };
-    let claims = claims::judge(res);
+    let claims = claims::judge_with(res, plan);
     write_atomic(
         &out.join("claims.json"),
         serde_json::to_string_pretty(&claims)?.as_bytes(),
     )?;
 
+    let forest = forest::write(out, &claims)?;
     let mut r = String::new();
     writeln!(r, "# M-CQR reproduction report (`{}`)\n", p.name)?;
+    writeln!(r, "## The paper's claims: three answers\n")?;
+    writeln!(
+        r,
+        "{} Interval rule `{}`; each claim's direction, whether its interval excludes the paper's size, and whether it shows no effect as large as the plan's δ (rule, δ and families with the claims below).\n",
+        judging.statement(),
+        plan.rule.name()
+    )?;
+    r.push_str(&forest::claims_table(&claims));
+    if !forest.is_empty() {
+        writeln!(
+            r,
+            "\n![Forest plot of every comparison](figures/forest.png)\n\nEvery comparison a − b in units of its δ: dot and bar, the estimate and its 95% interval (green: supported the claimed way, red: contradicted, blue: neither; a hollow dot: no interval, fewer than 3 seeds); red cross, the paper's value (with an arrow where the paper gives a bound); grey band, ±δ ([SVG](figures/forest.svg)).\n"
+        )?;
+    } else {
+        r.push('\n');
+    }
     writeln!(
         r,
         "Produced by the jobs of [`plan.json`](plan.json) (`mcqr-cli reproduce`, `mcqr-cli job` or the Ray executor: every executor gives the same bytes). Settings: [`config.toml`](config.toml) (rerun with `mcqr-cli reproduce --config config.toml`).\n"
@@ -236,7 +279,7 @@ pub fn render(out: &Path, res: &Results) -> Result<()> {
         r.push_str(&figures::sweep_section(res, sweep));
     }
     r.push_str("\n## The paper's claims against this run\n\n");
-    r.push_str(&claims::markdown(&claims));
+    r.push_str(&claims::markdown(&claims, plan));
     // The λ sweep's table and data exist only where the Fig. 2 sweeps ran.
     let sweep_files = if sweep.is_some() {
         (

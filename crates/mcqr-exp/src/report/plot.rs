@@ -126,7 +126,7 @@ const FONT_PATHS: [&str; 6] = [
 ];
 
 /// Registers a font once; false when none was found.
-fn font_available() -> bool {
+pub(crate) fn font_available() -> bool {
     static FONT: OnceLock<bool> = OnceLock::new();
     *FONT.get_or_init(|| {
         let from_env = std::env::var_os("MCQR_FONT").map(PathBuf::from);
@@ -376,7 +376,7 @@ fn draw_xy<DB: DrawingBackend>(
 }
 
 /// `rgb` (8-bit RGB, row by row) encoded as a PNG file.
-fn png_bytes(rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>> {
+pub(crate) fn png_bytes(rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>> {
     let mut out = Vec::new();
     let mut enc = png::Encoder::new(&mut out, w, h);
     enc.set_color(png::ColorType::Rgb);

@@ -60,8 +60,10 @@
 //! **Verdicts** ([`Verdict::of_part`], [`Verdict::all`]): a claim of k comparisons is
 //! *supported* when every comparison's 95% interval excludes 0 the claimed way
 //! (intersection–union: no correction needed), *contradicted* when at least one
-//! comparison's Bonferroni interval (level 1 − 0.05/k) excludes 0 the other way,
-//! *inconclusive* otherwise. Point estimates alone never support a claim.
+//! comparison points the other way with a Holm-adjusted p-value ≤ 0.05 ([`holm`] over the
+//! family of claims the analysis plan names; each p-value is the two-sided one the rule's
+//! interval implies, [`Summary::p_value`]), *inconclusive* otherwise. Point estimates alone
+//! never support a claim.
 
 use std::collections::BTreeMap;
 
@@ -822,28 +824,46 @@ pub enum Claimed {
     Less,
 }
 
-/// The three words a report may use of a claim.
+/// The three words a report may use of a claim's direction.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Verdict {
     /// Every comparison's 95% interval excludes 0 in the claimed direction.
     Supported,
-    /// Some comparison's Bonferroni interval excludes 0 in the other direction.
+    /// Some comparison's Holm-adjusted test excludes 0 in the other direction.
     Contradicted,
     /// Neither, or there is no interval.
     Inconclusive,
 }
 
-/// The Bonferroni level of each comparison of a claim of `k` comparisons: 1 − 0.05/k.
+/// Holm's step-down adjustment of the p-values `ps` (a family of tests): the adjusted
+/// p-value of the i-th smallest of m is max over j ≤ i of min(1, (m − j + 1)·p_(j)).
+/// Rejecting where the adjusted value is ≤ α keeps the family-wise error rate ≤ α.
+/// Non-finite p-values (no test) stay NaN and do not count in m.
+pub fn holm(ps: &[f64]) -> Vec<f64> {
+    let mut idx: Vec<usize> = (0..ps.len()).filter(|&i| ps[i].is_finite()).collect();
+    idx.sort_by(|&a, &b| ps[a].total_cmp(&ps[b]).then(a.cmp(&b)));
+    let m = idx.len();
+    let mut out = vec![f64::NAN; ps.len()];
+    let mut run = 0.0f64;
+    for (j, &i) in idx.iter().enumerate() {
+        run = run.max(((m - j) as f64 * ps[i]).min(1.0));
+        out[i] = run;
+    }
+    out
+}
+
+/// The Bonferroni level of each of `k` intervals: 1 − 0.05/k.
 pub fn bonferroni_level(k: usize) -> f64 {
     1.0 - (1.0 - LEVEL) / k.max(1) as f64
 }
 
 impl Verdict {
-    /// One comparison of a claim of `k` comparisons: *supported* when its 95% interval
-    /// excludes 0 the claimed way, *contradicted* when its interval at
-    /// [`bonferroni_level`]`(k)` excludes 0 the other way, *inconclusive* otherwise.
-    pub fn of_part(diff: &Summary, claimed: Claimed, k: usize) -> Verdict {
+    /// One comparison: *supported* when its 95% interval excludes 0 the claimed way,
+    /// *contradicted* when its μ̂ points the other way and its `adjusted_p` (the
+    /// two-sided p-value of [`Summary::p_value`] after Holm's adjustment over the family,
+    /// [`holm`]) is ≤ 0.05, *inconclusive* otherwise.
+    pub fn of_part(diff: &Summary, claimed: Claimed, adjusted_p: f64) -> Verdict {
         if !(diff.ci95.is_finite() && diff.mean.is_finite()) {
             return Verdict::Inconclusive;
         }
@@ -853,7 +873,7 @@ impl Verdict {
         };
         if m - diff.ci95 > 0.0 {
             Verdict::Supported
-        } else if m + diff.half_width(bonferroni_level(k)) < 0.0 {
+        } else if m < 0.0 && adjusted_p <= 1.0 - LEVEL {
             Verdict::Contradicted
         } else {
             Verdict::Inconclusive

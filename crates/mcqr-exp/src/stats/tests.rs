@@ -44,7 +44,7 @@ fn two_way_hand_case_banerjee() {
     // against σ̂²_seed/S = 2/2.
     assert_eq!(s.dominant(), Some(Factor::Tasks));
     // The Bonferroni half-width uses the same parts at the wider level.
-    let l = bonferroni_level(3);
+    let l = 1.0 - 0.05 / 3.0;
     let (q2, q1) = (
         t_quantile(0.5 + l / 2.0, 2.0),
         t_quantile(0.5 + l / 2.0, 1.0),
@@ -181,7 +181,7 @@ fn one_seed_or_one_task_is_one_way_and_says_so() {
     assert_eq!(one.fmt(1), "7.0");
     assert_eq!(Summary::of_units(&[]).fmt(1), "n/a");
     assert_eq!(
-        Verdict::of_part(&one, Claimed::Greater, 1),
+        Verdict::of_part(&one, Claimed::Greater, one.p_value()),
         Verdict::Inconclusive
     );
 }
@@ -236,15 +236,15 @@ fn a_built_in_difference_is_found_when_paired() {
     assert_eq!(d.n, 12);
     assert!((d.mean - 0.5 - noise.iter().sum::<f64>() / 12.0).abs() < 1e-12);
     assert_eq!(
-        Verdict::of_part(&d, Claimed::Greater, 1),
+        Verdict::of_part(&d, Claimed::Greater, d.p_value()),
         Verdict::Supported
     );
     assert_eq!(
-        Verdict::of_part(&d, Claimed::Less, 1),
+        Verdict::of_part(&d, Claimed::Less, d.p_value()),
         Verdict::Contradicted
     );
     assert_eq!(
-        Verdict::of_part(&paired(&b, &a), Claimed::Less, 1),
+        Verdict::of_part(&paired(&b, &a), Claimed::Less, 1.0),
         Verdict::Supported
     );
     // Pairing uses common finite cells only.
@@ -262,23 +262,26 @@ fn a_built_in_difference_is_found_when_paired() {
 }
 
 #[test]
-fn contradiction_needs_the_bonferroni_interval() {
-    // A difference against the claim whose 95% interval excludes 0 but whose
-    // Bonferroni interval for k = 20 does not: contradicted alone, inconclusive in a
-    // claim of 20 comparisons.
+fn contradiction_needs_the_holm_adjusted_p_value() {
+    // A difference against the claim whose 95% interval excludes 0 but whose p-value,
+    // Holm-adjusted in a family of 20 tests of which it is the smallest, does not clear
+    // 0.05: contradicted alone, inconclusive in the family.
     let d = Summary::of_units(&grid(6, 1, |i, _| {
         -1.0 + [0.4, -0.4, 0.3, -0.3, 0.8, -0.8][i]
     }));
     assert!(d.hi() < 0.0);
-    assert!(d.mean + d.half_width(bonferroni_level(20)) > 0.0, "{d:?}");
-    assert_eq!(
-        Verdict::of_part(&d, Claimed::Greater, 1),
-        Verdict::Contradicted
-    );
-    assert_eq!(
-        Verdict::of_part(&d, Claimed::Greater, 20),
-        Verdict::Inconclusive
-    );
+    let p = d.p_value();
+    assert!(p < 0.05 && 20.0 * p > 0.05, "{p}");
+    // The p-value is where the interval's level reaches |μ̂|.
+    assert!((d.half_width(1.0 - p) - d.mean.abs()).abs() < 1e-9);
+    let mut family = vec![0.5; 20];
+    family[3] = p;
+    let adj = holm(&family);
+    assert!((adj[3] - 20.0 * p).abs() < 1e-12);
+    assert_eq!(Verdict::of_part(&d, Claimed::Greater, p), Verdict::Contradicted);
+    assert_eq!(Verdict::of_part(&d, Claimed::Greater, adj[3]), Verdict::Inconclusive);
+    // Pointing the claimed way is never a contradiction, whatever its p-value.
+    assert_eq!(Verdict::of_part(&d, Claimed::Less, p), Verdict::Supported);
     use Verdict::*;
     assert_eq!(Verdict::all(&[Supported, Supported]), Supported);
     assert_eq!(Verdict::all(&[Supported, Inconclusive]), Inconclusive);
@@ -448,7 +451,7 @@ fn equal_cells_give_a_point_interval_with_a_stated_nu() {
     assert_eq!((s.ci95, s.df), (0.0, 6.0));
     for x in [&q, &s] {
         assert_eq!(
-            Verdict::of_part(x, Claimed::Greater, 1),
+            Verdict::of_part(x, Claimed::Greater, x.p_value()),
             Verdict::Inconclusive
         );
     }
@@ -458,7 +461,7 @@ fn equal_cells_give_a_point_interval_with_a_stated_nu() {
     });
     assert_eq!((c.ci95, c.df), (0.0, 2.0));
     assert_eq!(
-        Verdict::of_part(&c, Claimed::Greater, 1),
+        Verdict::of_part(&c, Claimed::Greater, c.p_value()),
         Verdict::Supported
     );
 }
@@ -611,4 +614,33 @@ fn the_rules_by_coverage_and_width() {
     // Satterthwaite falls below 0.93 somewhere at S = 3: why it is not the default.
     let sat = &table[1];
     assert!(sat.iter().any(|x| x.1 == 3 && x.3 < 0.93), "{text}");
+}
+
+#[test]
+fn holm_steps_down() {
+    // p = 0.01, 0.04, 0.03, NaN (no test), 0.005: m = 4. Sorted 0.005, 0.01, 0.03, 0.04
+    // → 4·0.005, 3·0.01, 2·0.03, 1·0.04 with the running maximum: 0.02, 0.03, 0.06, 0.06.
+    let adj = holm(&[0.01, 0.04, 0.03, f64::NAN, 0.005]);
+    let want = [0.03, 0.06, 0.06, f64::NAN, 0.02];
+    for (a, w) in adj.iter().zip(want) {
+        assert!(a.is_nan() && w.is_nan() || (a - w).abs() < 1e-12, "{adj:?}");
+    }
+    assert_eq!(holm(&[0.9, 0.8]), vec![1.0, 1.0]);
+    assert_eq!(holm(&[0.3, 0.2]), vec![0.4, 0.4]);
+    assert!(holm(&[]).is_empty());
+}
+
+#[test]
+fn p_values_agree_with_the_interval_under_every_rule() {
+    let mut rng = Pcg64::seed_from_u64(7);
+    for rule in Rule::ALL {
+        for _ in 0..20 {
+            let cells = replicate(&mut rng, 10, 3, (0.5, 0.3, 1.0), 0.4);
+            let q = with_rule(rule, || Summary::of_units(&cells));
+            let p = q.p_value();
+            assert!((0.0..=1.0).contains(&p), "{rule:?} {p}");
+            let excludes = q.lo() > 0.0 || q.hi() < 0.0;
+            assert_eq!(excludes, p < 0.05, "{rule:?}: {q:?} p = {p}");
+        }
+    }
 }
