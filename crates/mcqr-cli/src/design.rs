@@ -13,6 +13,7 @@ use mcqr_exp::design::{self, Curves, Learners, Request};
 use mcqr_exp::pipeline::Layout;
 use mcqr_exp::plan::Plan;
 use mcqr_exp::plan::estimate::Calibration;
+use mcqr_exp::report::analysis::{CitedPlan, Judging};
 
 /// Flags of `mcqr-cli design`.
 #[derive(Debug, Args)]
@@ -28,11 +29,15 @@ pub struct DesignArgs {
     /// cqr-cql-i, cql-dqn-ctde, cql-dqn-i (default: all but the meta-area ones).
     #[arg(long, value_name = "IDS", value_delimiter = ',')]
     claims: Vec<String>,
-    /// δ of a metric, `METRIC=VALUE`, comma-separated (return, cvar, violations, aoi,
-    /// power, area; defaults: return 0.05, cvar 0.05, violations 1, aoi 0.5, power 0.5,
-    /// area 0.05).
+    /// δ of a metric over the analysis plan's, `METRIC=VALUE`, comma-separated (return,
+    /// cvar, violations, aoi, power, epochs, area; the default plan's: return 0.05, cvar
+    /// 0.05, violations 1, aoi 0.5, power 0.5, epochs 2, area 0.05).
     #[arg(long, value_name = "METRIC=VALUE", value_delimiter = ',')]
     delta: Vec<String>,
+    /// The analysis plan (`analysis.toml`: rule, read-out epoch, windows, δ per metric;
+    /// default: the first --from run's registered plan, else the built-in default).
+    #[arg(long, value_name = "FILE")]
+    analysis: Option<PathBuf>,
     /// The configuration the candidates vary: a preset name (default: the first --from
     /// run's config.toml).
     #[arg(long, value_name = "NAME", conflicts_with = "config")]
@@ -164,28 +169,46 @@ pub fn run(args: DesignArgs) -> Result<()> {
             .map(|c| design::claim(c.trim(), "--claims"))
             .collect::<Result<Vec<_>>>()?
     };
-    let mut deltas = design::default_deltas();
+    for dir in &args.from {
+        design::check_run_dir(dir, "--from")?;
+    }
+    let cited = match &args.analysis {
+        Some(f) => CitedPlan::read(f).with_context(|| format!("--analysis {}", f.display()))?,
+        None => {
+            Judging::of_run(&args.from[0])
+                .with_context(|| format!("--from {}", args.from[0].display()))?
+                .used
+        }
+    };
+    let mut plan = cited.plan.clone();
+    let mut cite = cited.cite();
     for d in &args.delta {
         let (k, v) = d
             .split_once('=')
             .with_context(|| format!("--delta {d:?}: write METRIC=VALUE, e.g. return=0.05"))?;
-        let known: Vec<String> = deltas.keys().cloned().collect();
-        let Some(slot) = deltas.get_mut(k.trim()) else {
-            bail!(
-                "--delta {d:?}: unknown metric {k:?}; allowed {}",
-                known.join(", ")
-            );
-        };
         let v: f64 = v
             .trim()
             .parse()
             .ok()
             .filter(|v: &f64| v.is_finite() && *v > 0.0)
             .with_context(|| format!("--delta {d:?}: δ must be a finite number > 0"))?;
+        let t = &mut plan.delta;
+        let slot = match k.trim() {
+            "return" => &mut t.ret,
+            "cvar" => &mut t.cvar,
+            "violations" => &mut t.violations,
+            "aoi" => &mut t.aoi,
+            "power" => &mut t.power,
+            "epochs" => &mut t.epochs,
+            "area" => &mut t.area,
+            other => bail!(
+                "--delta {d:?}: unknown metric {other:?}; allowed return, cvar, violations, aoi, power, epochs, area"
+            ),
+        };
         *slot = v;
     }
-    for dir in &args.from {
-        design::check_run_dir(dir, "--from")?;
+    if !args.delta.is_empty() {
+        cite.push_str(&format!(" with --delta {}", args.delta.join(",")));
     }
     let (base, base_source) = match (&args.preset, &args.config) {
         (Some(p), _) => (
@@ -208,15 +231,16 @@ pub fn run(args: DesignArgs) -> Result<()> {
     let run = profiled_run(&args)?;
     let profiled = ExperimentConfig::from_file(&run.join("config.toml"))
         .with_context(|| format!("--profiles-from {}", run.display()))?;
-    let plan = Plan::build(&profiled, &Layout::single(Path::new("")), &[])?;
-    let calibration = Calibration::fit(&plan, &run.join("profiles"))
+    let profiled_plan = Plan::build(&profiled, &Layout::single(Path::new("")), &[])?;
+    let calibration = Calibration::fit(&profiled_plan, &run.join("profiles"))
         .with_context(|| format!("calibrating the cost model on {}", run.display()))?;
     let req = Request {
         from: args.from.clone(),
         base,
         base_source,
         claims,
-        deltas,
+        plan,
+        plan_cite: cite,
         tasks: args.tasks.clone(),
         seeds: args.seeds.clone(),
         episodes: args.episodes.clone(),

@@ -15,7 +15,7 @@
 //!
 //! **Prediction** for T′ tasks × S′ seeds × e′ episodes: the expected mean squares
 //! E[MS_T] = σ²_res + S′σ²_task, E[MS_S] = σ²_res + T′σ²_seed, E[MS_E] = σ²_res, put into the
-//! report's interval rule ([`Rule::default`], with the t quantiles of T′ − 1 and S′ − 1
+//! analysis plan's interval rule (its `rule`, by default Banerjee's; with the t quantiles of T′ − 1 and S′ − 1
 //! degrees of freedom), give the expected 95% half-width. Power and equivalence come from
 //! the sampling distribution of the rule's interval under the normal model, by simulation
 //! (the grand mean and the three mean squares are independent: x̄ ~ N(μ, σ²_task/T′ +
@@ -48,15 +48,10 @@ use crate::config::ExperimentConfig;
 use crate::pipeline::Layout;
 use crate::plan::Plan;
 use crate::plan::estimate::{self, Calibration};
+use crate::report::analysis::AnalysisPlan;
 use crate::report::{Results, find, rows_at, units_of};
-use crate::stats::{Rule, Summary, Unit, paired_differences, t_quantile};
+use crate::stats::{Rule, Summary, Unit, paired_differences, t_quantile, with_rule};
 
-/// The fine-tune epoch the Table I claims are read at (the analysis plan's default).
-pub const READOUT_EPOCH: usize = 20;
-/// Fig. 1's pre-declared early window (the analysis plan's default).
-pub const EARLY_WINDOW: [usize; 2] = [1, 5];
-/// Fig. 1's area (the analysis plan's default).
-pub const AREA_WINDOW: [usize; 2] = [1, 20];
 /// The paper's meta − plain gap in return (÷1000) at Table I's epoch.
 pub const PAPER_META_GAP: f64 = 0.6;
 /// Power or probability of equivalence at which a design decides a claim.
@@ -64,29 +59,37 @@ pub const DECIDES: f64 = 0.8;
 /// Simulated intervals per (design, claim).
 pub const DRAWS: usize = 4000;
 
-/// What a claim compares per cell.
+/// What a claim compares per cell, with the epochs of the analysis plan.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Read {
-    /// The normalized return at [`READOUT_EPOCH`].
+    /// The normalized return at the plan's read-out epoch.
     Readout,
-    /// The mean normalized return over the epochs of `window` (each must be evaluated).
-    Window([usize; 2]),
+    /// The mean normalized return over the plan's early window (every epoch evaluated).
+    Early,
+    /// The mean normalized return over the plan's area window.
+    Area,
 }
 
 impl Read {
-    fn name(self) -> String {
+    fn window(self, plan: &AnalysisPlan) -> [usize; 2] {
         match self {
-            Read::Readout => format!("return at epoch {READOUT_EPOCH}"),
-            Read::Window([a, b]) => format!("mean return over epochs {a}–{b}"),
+            Read::Readout => [plan.readout_epoch, plan.readout_epoch],
+            Read::Early => plan.early_window,
+            Read::Area => plan.area_window,
+        }
+    }
+
+    fn name(self, plan: &AnalysisPlan) -> String {
+        match (self, self.window(plan)) {
+            (Read::Readout, [e, _]) => format!("return at epoch {e}"),
+            (_, [a, b]) => format!("mean return over epochs {a}–{b}"),
         }
     }
 
     /// The epochs it needs evaluated.
-    fn epochs(self) -> Vec<usize> {
-        match self {
-            Read::Readout => vec![READOUT_EPOCH],
-            Read::Window([a, b]) => (a..=b).collect(),
-        }
+    fn epochs(self, plan: &AnalysisPlan) -> Vec<usize> {
+        let [a, b] = self.window(plan);
+        (a..=b).collect()
     }
 }
 
@@ -108,9 +111,9 @@ pub struct ClaimSpec {
 }
 
 impl ClaimSpec {
-    /// `a − b, what`.
-    pub fn words(&self) -> String {
-        format!("{} − {}, {}", self.a, self.b, self.read.name())
+    /// `a − b, what` under the analysis plan `plan`.
+    pub fn words(&self, plan: &AnalysisPlan) -> String {
+        format!("{} − {}, {}", self.a, self.b, self.read.name(plan))
     }
 
     /// Whether a and b differ in something made once per seed (needs ≥ 3 seeds).
@@ -150,7 +153,7 @@ pub const CLAIMS: [ClaimSpec; 10] = [
         id: "meta-early-ctde",
         a: "M-CTDE-CQR",
         b: "CTDE-CQR",
-        read: Read::Window(EARLY_WINDOW),
+        read: Read::Early,
         delta_key: "area",
         paper: None,
     },
@@ -158,7 +161,7 @@ pub const CLAIMS: [ClaimSpec; 10] = [
         id: "meta-early-i",
         a: "M-I-CQR",
         b: "I-CQR",
-        read: Read::Window(EARLY_WINDOW),
+        read: Read::Early,
         delta_key: "area",
         paper: None,
     },
@@ -166,7 +169,7 @@ pub const CLAIMS: [ClaimSpec; 10] = [
         id: "meta-area-ctde",
         a: "M-CTDE-CQR",
         b: "CTDE-CQR",
-        read: Read::Window(AREA_WINDOW),
+        read: Read::Area,
         delta_key: "area",
         paper: None,
     },
@@ -174,7 +177,7 @@ pub const CLAIMS: [ClaimSpec; 10] = [
         id: "meta-area-i",
         a: "M-I-CQR",
         b: "I-CQR",
-        read: Read::Window(AREA_WINDOW),
+        read: Read::Area,
         delta_key: "area",
         paper: None,
     },
@@ -234,15 +237,17 @@ pub fn claim(id: &str, flag: &str) -> Result<&'static ClaimSpec> {
     })
 }
 
-/// The analysis plan's δ per metric, by name (design §5.1.1's defaults).
-pub fn default_deltas() -> BTreeMap<String, f64> {
+/// The analysis plan's δ per metric, by its name in `analysis.toml` (`return`, `area`, …).
+pub fn deltas_of(plan: &AnalysisPlan) -> BTreeMap<String, f64> {
+    let d = &plan.delta;
     [
-        ("return", 0.05),
-        ("cvar", 0.05),
-        ("violations", 1.0),
-        ("aoi", 0.5),
-        ("power", 0.5),
-        ("area", 0.05),
+        ("return", d.ret),
+        ("cvar", d.cvar),
+        ("violations", d.violations),
+        ("aoi", d.aoi),
+        ("power", d.power),
+        ("epochs", d.epochs),
+        ("area", d.area),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
@@ -278,11 +283,11 @@ pub struct Pilot {
 }
 
 /// The paired cells of `spec` in `res`, when it has every epoch the claim reads.
-fn cells(res: &Results, spec: &ClaimSpec) -> Option<Vec<(Unit, f64)>> {
+fn cells(res: &Results, spec: &ClaimSpec, plan: &AnalysisPlan) -> Option<Vec<(Unit, f64)>> {
     let (oa, ob) = (find(&res.main, spec.a)?, find(&res.main, spec.b)?);
     let per_cell = |o: &crate::meta_test::EvalOutput| -> Option<Vec<(Unit, f64)>> {
         let mut sum: BTreeMap<Unit, (f64, usize)> = BTreeMap::new();
-        let epochs = spec.read.epochs();
+        let epochs = spec.read.epochs(plan);
         for &e in &epochs {
             let at: Vec<_> = rows_at(o, e).into_iter().filter(|r| r.epoch == e).collect();
             if at.is_empty() {
@@ -320,9 +325,9 @@ fn chi2_quantile(p: f64, df: f64) -> f64 {
 impl Pilot {
     /// The components of `spec` in the run `dir` read as `res`; None when the run lacks
     /// one of its learners or epochs, or has fewer than 2 tasks or seeds.
-    pub fn of(dir: &Path, res: &Results, spec: &ClaimSpec) -> Option<Pilot> {
-        let d = cells(res, spec)?;
-        let s = Summary::of_units(&d);
+    pub fn of(dir: &Path, res: &Results, spec: &ClaimSpec, plan: &AnalysisPlan) -> Option<Pilot> {
+        let d = cells(res, spec, plan)?;
+        let s = with_rule(plan.rule, || Summary::of_units(&d));
         if s.design != crate::stats::Design::TwoWay {
             return None;
         }
@@ -708,8 +713,10 @@ pub struct Request {
     pub base_source: String,
     /// The claims.
     pub claims: Vec<&'static ClaimSpec>,
-    /// δ per metric.
-    pub deltas: BTreeMap<String, f64>,
+    /// The analysis plan: its rule, read-out epoch, windows and δ per metric.
+    pub plan: AnalysisPlan,
+    /// Where the plan came from, as the header cites it.
+    pub plan_cite: String,
     /// The grid.
     pub tasks: Vec<usize>,
     /// Seeds.
@@ -743,7 +750,11 @@ pub struct Answer {
 }
 
 /// The base with the shape's sizes and curve schedule set, no Fig. 2 sweeps.
-fn configure(base: &ExperimentConfig, shape: &Shape) -> Result<ExperimentConfig> {
+fn configure(
+    base: &ExperimentConfig,
+    shape: &Shape,
+    plan: &AnalysisPlan,
+) -> Result<ExperimentConfig> {
     let mut c = base.clone();
     c.data.test_tasks = shape.tasks;
     c.meta_test.seeds = shape.seeds;
@@ -753,11 +764,11 @@ fn configure(base: &ExperimentConfig, shape: &Shape) -> Result<ExperimentConfig>
     let upto = |n: usize| (1..=n.min(last)).collect::<Vec<_>>();
     match shape.curves {
         Curves::Readout => c.meta_test.curve_points = Some(Vec::new()),
-        Curves::Early => c.meta_test.curve_points = Some(upto(EARLY_WINDOW[1])),
+        Curves::Early => c.meta_test.curve_points = Some(upto(plan.early_window[1])),
         Curves::Window => {
-            let mut v = upto(AREA_WINDOW[1]);
+            let mut v = upto(plan.area_window[1]);
             if let Some(pts) = &base.meta_test.curve_points {
-                v.extend(pts.iter().copied().filter(|&e| e > AREA_WINDOW[1]));
+                v.extend(pts.iter().copied().filter(|&e| e > plan.area_window[1]));
             }
             c.meta_test.curve_points = if v.len() == last { None } else { Some(v) };
         }
@@ -792,7 +803,17 @@ pub fn run(req: &Request) -> Result<Answer> {
     if req.claims.is_empty() {
         bail!("--claims: name at least one claim");
     }
-    let rule = Rule::default();
+    let rule = req.plan.rule;
+    if req.base.meta_test.table_epoch != req.plan.readout_epoch {
+        bail!(
+            "the base configuration `{}` reads Table I at epoch {} (meta_test.table_epoch), the analysis plan `{}` at epoch {} (readout_epoch): make them agree",
+            req.base.name,
+            req.base.meta_test.table_epoch,
+            req.plan.name,
+            req.plan.readout_epoch
+        );
+    }
+    let deltas = deltas_of(&req.plan);
     let mut runs = Vec::new();
     for dir in &req.from {
         runs.push((dir.clone(), read_run(dir, "--from")?));
@@ -800,7 +821,10 @@ pub fn run(req: &Request) -> Result<Answer> {
     let pilots: Vec<Option<Pilot>> = req
         .claims
         .iter()
-        .map(|spec| runs.iter().find_map(|(d, r)| Pilot::of(d, r, spec)))
+        .map(|spec| {
+            runs.iter()
+                .find_map(|(d, r)| Pilot::of(d, r, spec, &req.plan))
+        })
         .collect();
     if pilots.iter().all(Option::is_none) {
         bail!(
@@ -831,7 +855,7 @@ pub fn run(req: &Request) -> Result<Answer> {
                         learners: Learners::All,
                         curves,
                     };
-                    let c = configure(&req.base, &shape0)?;
+                    let c = configure(&req.base, &shape0, &req.plan)?;
                     let plan = Plan::build(&c, &Layout::single(Path::new("")), &[])?;
                     let secs: Vec<f64> = plan
                         .jobs
@@ -878,12 +902,15 @@ pub fn run(req: &Request) -> Result<Answer> {
                                     let has = spec.slugs().iter().all(|s| {
                                         learners.keeps(s) && evaluated.iter().any(|e| e == s)
                                     });
-                                    let epochs_ok =
-                                        spec.read.epochs().iter().all(|e| epochs.contains(e));
+                                    let epochs_ok = spec
+                                        .read
+                                        .epochs(&req.plan)
+                                        .iter()
+                                        .all(|e| epochs.contains(e));
                                     if !(has && epochs_ok) {
                                         return None;
                                     }
-                                    let delta = *req.deltas.get(spec.delta_key)?;
+                                    let delta = *deltas.get(spec.delta_key)?;
                                     predict(pilot, spec, tasks, seeds, episodes, delta, rule)
                                 })
                                 .collect();
@@ -985,15 +1012,16 @@ impl Answer {
         let _ = writeln!(o, "# mcqr-cli design\n");
         let _ = writeln!(
             o,
-            "Components from the rows of {}. Interval rule `{}` (the report's default), its half-width at the expected mean squares; power and equivalence from {} simulated intervals per design and claim (normal model). δ: {}. A claim is decided at power ≥ {DECIDES} at δ or probability of equivalence ≥ {DECIDES}{}.",
+            "Components from the rows of {}. Analysis plan {}: interval rule `{}`, its half-width at the expected mean squares; power and equivalence from {} simulated intervals per design and claim (normal model). δ: {}. A claim is decided at power ≥ {DECIDES} at δ or probability of equivalence ≥ {DECIDES}{}.",
             req.from
                 .iter()
                 .map(|p| p.display().to_string())
                 .collect::<Vec<_>>()
                 .join(", then "),
+            req.plan_cite,
             self.rule.name(),
             DRAWS,
-            req.deltas
+            deltas_of(&req.plan)
                 .iter()
                 .map(|(k, v)| format!("{k} {v}"))
                 .collect::<Vec<_>>()
@@ -1007,7 +1035,7 @@ impl Answer {
         let b = &req.base;
         let _ = writeln!(
             o,
-            "\nBase configuration `{}` ({}): {} train tasks {}, curves to {} epochs, read-out epoch {READOUT_EPOCH}, no Fig. 2 sweeps; each candidate sets its tasks, seeds, episodes, evaluated epochs and learners.",
+            "\nBase configuration `{}` ({}): {} train tasks {}, curves to {} epochs, read-out epoch {}, no Fig. 2 sweeps; each candidate sets its tasks, seeds, episodes, evaluated epochs and learners.",
             b.name,
             req.base_source,
             b.data.train_tasks,
@@ -1015,7 +1043,8 @@ impl Answer {
                 crate::config::TrainTaskDraw::PerSeed => "drawn per seed",
                 _ => "shared by the seeds",
             },
-            b.meta_test.curve_epochs
+            b.meta_test.curve_epochs,
+            req.plan.readout_epoch
         );
         let _ = writeln!(
             o,
@@ -1068,7 +1097,7 @@ impl Answer {
                         o,
                         "| {} | {} | {} | {} × {} | {} | {:+.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
                         spec.id,
-                        spec.words(),
+                        spec.words(&req.plan),
                         p.run.display(),
                         p.tasks,
                         p.seeds,
@@ -1085,7 +1114,7 @@ impl Answer {
                         o,
                         "| {} | {} | none of the runs has both learners at every epoch it reads | — | — | — | — | — | — | — |",
                         spec.id,
-                        spec.words()
+                        spec.words(&req.plan)
                     );
                 }
             }

@@ -71,7 +71,7 @@ fn the_simulated_half_width_is_the_rules() {
 #[test]
 fn predicted_half_widths_hold_on_simulated_crossed_data() {
     let spec = claim("meta-return-ctde", "--claims").unwrap();
-    let rule = Rule::default();
+    let rule = AnalysisPlan::default().rule;
     let delta = 0.05;
     let mut rng = Rng(0xC0FFEE);
     let mixes = [
@@ -146,7 +146,7 @@ fn the_seed_component_is_taken_at_its_upper_bound() {
     let dir = repo().join("docs/results/paper-table1");
     let res = read_run(&dir, "--from").unwrap();
     let spec = claim("meta-return-ctde", "--claims").unwrap();
-    let p = Pilot::of(&dir, &res, spec).unwrap();
+    let p = Pilot::of(&dir, &res, spec, &AnalysisPlan::default()).unwrap();
     assert_eq!((p.tasks, p.seeds, p.episodes), (100, 3, 100));
     let (_, ms_s, ms_e) = p.ms;
     let chi = ChiSquared::new(2.0).unwrap().inverse_cdf(0.025);
@@ -158,7 +158,15 @@ fn the_seed_component_is_taken_at_its_upper_bound() {
     );
     assert!(p.seed_upper >= p.seed_point);
     // paper-table1 evaluates epochs 0 and 20 only: no early window.
-    assert!(Pilot::of(&dir, &res, claim("meta-early-ctde", "--claims").unwrap()).is_none());
+    assert!(
+        Pilot::of(
+            &dir,
+            &res,
+            claim("meta-early-ctde", "--claims").unwrap(),
+            &AnalysisPlan::default()
+        )
+        .is_none()
+    );
     // Fewer episodes scale the residual, more keep it.
     assert_eq!(p.residual_at(50), 2.0 * p.residual);
     assert_eq!(p.residual_at(200), p.residual);
@@ -207,7 +215,8 @@ fn candidates_cost_more_with_more_tasks_and_seeds_and_judge_what_they_evaluate()
             .iter()
             .map(|c| claim(c, "--claims").unwrap())
             .collect(),
-        deltas: default_deltas(),
+        plan: AnalysisPlan::default(),
+        plan_cite: "the built-in default".into(),
         tasks: vec![10, 30],
         seeds: vec![3, 10],
         episodes: vec![100],
