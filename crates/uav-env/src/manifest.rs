@@ -42,6 +42,15 @@ pub const MANIFEST_FORMAT: &str = "mcqr-tasks";
 /// `version` this build writes and reads.
 pub const MANIFEST_VERSION: u32 = 2;
 
+/// The largest `tasks.json` read (256 MiB): one entry is ≈ 0.7 KB, so the paper's
+/// 110 tasks take ≈ 80 KB and `collect`'s limit of 100,000 tasks ≈ 70 MB.
+pub const MAX_MANIFEST_BYTES: u64 = 256 << 20;
+
+/// The largest file whose SHA-256 is taken (16 GiB, streamed, never held in memory): the
+/// outputs a manifest or a job's marker records are datasets (at most
+/// [`crate::dataset::MAX_DATASET_BYTES`]), checkpoints (read up to 16 GiB) and rows files.
+pub const MAX_HASHED_BYTES: u64 = 16 << 30;
+
 /// One task of a collection and its dataset file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -293,7 +302,7 @@ impl Manifest {
     /// stores and [`Manifest::verify`] compares; resume logic can use it to keep the
     /// finished files of an interrupted collection.
     pub fn file_sha256(path: &Path) -> Result<(String, u64)> {
-        let mut f = std::fs::File::open(path).map_err(|e| io_err(path, e))?;
+        let (mut f, _) = crate::textfile::open_bounded(path, "file to hash", MAX_HASHED_BYTES)?;
         let mut hasher = Sha256::new();
         let mut buf = vec![0u8; 1 << 20];
         let mut n = 0u64;
@@ -340,9 +349,13 @@ impl Manifest {
     /// rows file records as `data_manifest_sha256`).
     pub fn read_with_sha256(dir: &Path) -> Result<(Manifest, String)> {
         let path = Self::path(dir);
-        let bytes = match std::fs::read(&path) {
+        let bytes = match crate::textfile::read_bytes_bounded(
+            &path,
+            MANIFEST_FILE,
+            MAX_MANIFEST_BYTES,
+        ) {
             Ok(b) => b,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            Err(Error::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
                 return Err(manifest_err(
                     &path,
                     format!(
@@ -351,7 +364,7 @@ impl Manifest {
                     ),
                 ));
             }
-            Err(e) => return Err(io_err(&path, e)),
+            Err(e) => return Err(e),
         };
         let v: serde_json::Value = serde_json::from_slice(&bytes)
             .map_err(|e| manifest_err(&path, format!("not JSON: {e}")))?;

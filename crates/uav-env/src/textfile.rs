@@ -31,6 +31,20 @@ pub fn read_bounded(path: &Path, what: &str, limit: u64) -> Result<String> {
 /// The bytes of the regular file `path`, at most `limit` of them (checked before reading
 /// and again while reading, for a file that grows); `what` names it in errors.
 pub fn read_bytes_bounded(path: &Path, what: &str, limit: u64) -> Result<Vec<u8>> {
+    let (mut reader, len) = open_bounded(path, what, limit)?;
+    let mut bytes = Vec::with_capacity(len as usize);
+    reader.read_to_end(&mut bytes).map_err(|source| Error::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    Ok(bytes)
+}
+
+/// A reader over the regular file `path` and its size at opening, for a caller that
+/// streams it (a hash) or reads a part of it (a header): the same checks as
+/// [`read_bytes_bounded`] — only a regular file, at most `limit` bytes, checked before
+/// reading — and a read past `limit` (a file that grows) fails naming `what`.
+pub fn open_bounded(path: &Path, what: &str, limit: u64) -> Result<(BoundedReader, u64)> {
     let invalid = |message: String| Error::Parse {
         what: "file",
         path: path.display().to_string(),
@@ -40,31 +54,98 @@ pub fn read_bytes_bounded(path: &Path, what: &str, limit: u64) -> Result<Vec<u8>
         path: path.display().to_string(),
         source,
     };
+    // The path's type first: opening a FIFO would block until a writer comes.
     let meta = std::fs::metadata(path).map_err(io)?;
-    if !meta.is_file() {
-        return Err(invalid(format!(
+    let check = |meta: &std::fs::Metadata| {
+        if !meta.is_file() {
+            return Err(invalid(format!(
+                "the {what} must be a regular file (this is {})",
+                kind(&meta.file_type())
+            )));
+        }
+        if meta.len() > limit {
+            return Err(invalid(format!(
+                "the {what} is {} bytes, over the limit of {limit}",
+                meta.len()
+            )));
+        }
+        Ok(meta.len())
+    };
+    check(&meta)?;
+    let file = std::fs::File::open(path).map_err(io)?;
+    // Again on the file opened (the path may have been replaced in between).
+    let len = check(&file.metadata().map_err(io)?)?;
+    Ok((
+        BoundedReader {
+            inner: file.take(limit.saturating_add(1)),
+            read: 0,
+            limit,
+            what: what.to_string(),
+        },
+        len,
+    ))
+}
+
+/// A file opened by [`open_bounded`]: reading more than its limit is an error naming the
+/// file's kind.
+#[derive(Debug)]
+pub struct BoundedReader {
+    inner: std::io::Take<std::fs::File>,
+    read: u64,
+    limit: u64,
+    what: String,
+}
+
+impl Read for BoundedReader {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read += n as u64;
+        if self.read > self.limit {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!(
+                    "the {} grew past the limit of {} bytes while being read",
+                    self.what, self.limit
+                ),
+            ));
+        }
+        Ok(n)
+    }
+}
+
+/// Opens (creating it if needed) the lock file `path` for writing, never truncating it;
+/// `what` names it in errors. Anything there that is not a regular file (a FIFO would
+/// block the open, a device or a directory is no lock) is refused, naming `what`.
+pub fn open_lock(path: &Path, what: &str) -> Result<std::fs::File> {
+    let io = |source| Error::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let refuse = |meta: &std::fs::Metadata| Error::Parse {
+        what: "file",
+        path: path.display().to_string(),
+        message: format!(
             "the {what} must be a regular file (this is {})",
             kind(&meta.file_type())
-        )));
+        ),
+    };
+    match std::fs::metadata(path) {
+        Ok(meta) if !meta.is_file() => return Err(refuse(&meta)),
+        Ok(_) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(io(e)),
     }
-    if meta.len() > limit {
-        return Err(invalid(format!(
-            "the {what} is {} bytes, over the limit of {limit}",
-            meta.len()
-        )));
-    }
-    let mut bytes = Vec::with_capacity(meta.len() as usize);
-    std::fs::File::open(path)
-        .map_err(io)?
-        .take(limit.saturating_add(1))
-        .read_to_end(&mut bytes)
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(path)
         .map_err(io)?;
-    if bytes.len() as u64 > limit {
-        return Err(invalid(format!(
-            "the {what} grew past the limit of {limit} bytes while being read"
-        )));
+    let meta = file.metadata().map_err(io)?;
+    if !meta.is_file() {
+        return Err(refuse(&meta));
     }
-    Ok(bytes)
+    Ok(file)
 }
 
 /// What a non-regular file is, in words.
@@ -224,6 +305,65 @@ mod tests {
         std::fs::write(&f, [0xffu8, 0xfe]).unwrap();
         let e = read_bounded(&f, "config", 100).unwrap_err().to_string();
         assert!(e.contains("not UTF-8"), "{e}");
+    }
+
+    #[test]
+    fn streamed_reads_and_locks_take_only_regular_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("data.bin");
+        std::fs::write(&f, b"0123456789").unwrap();
+        let (mut r, len) = open_bounded(&f, "dataset file", 10).unwrap();
+        let mut head = [0u8; 4];
+        r.read_exact(&mut head).unwrap();
+        assert_eq!((&head, len), (b"0123", 10));
+        let e = open_bounded(&f, "dataset file", 9).unwrap_err().to_string();
+        assert!(
+            e.contains("the dataset file is 10 bytes, over the limit of 9"),
+            "{e}"
+        );
+        let e = open_bounded(dir.path(), "dataset file", 9)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("the dataset file must be a regular file (this is a directory)"),
+            "{e}"
+        );
+        let lock = dir.path().join("x.lock");
+        drop(open_lock(&lock, "lock file of --out").unwrap());
+        assert!(lock.is_file());
+        std::fs::write(&lock, b"kept").unwrap();
+        drop(open_lock(&lock, "lock file of --out").unwrap());
+        assert_eq!(
+            std::fs::read(&lock).unwrap(),
+            b"kept",
+            "a lock is never truncated"
+        );
+        let e = open_lock(dir.path(), "lock file of --out")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("the lock file of --out must be a regular file"),
+            "{e}"
+        );
+        #[cfg(unix)]
+        {
+            let fifo = dir.path().join("fifo");
+            if std::process::Command::new("mkfifo")
+                .arg(&fifo)
+                .status()
+                .is_ok_and(|s| s.success())
+            {
+                // both must return at once, not block on the FIFO
+                let e = open_bounded(&fifo, "dataset file", 9)
+                    .unwrap_err()
+                    .to_string();
+                assert!(e.contains("a FIFO"), "{e}");
+                let e = open_lock(&fifo, "lock file of --out")
+                    .unwrap_err()
+                    .to_string();
+                assert!(e.contains("a FIFO"), "{e}");
+            }
+        }
     }
 
     #[test]

@@ -16,6 +16,37 @@ use super::{Dataset, FORMAT_VERSION};
 use crate::transitions::Transitions;
 
 const MAGIC: &[u8] = mcap::MAGIC;
+
+/// The largest dataset file read (8 GiB). A dataset of the paper's size (3,000 + 3,000
+/// transitions, 2 UAVs) is ≈ 0.2 MB; the largest a config lets `collect` write
+/// (10⁷ + 10⁷ transitions) is ≈ 0.7 GB compressed and ≈ 4.5 GB even if zstd gained
+/// nothing, so every dataset the tools write is read, and a sparse or runaway file of
+/// terabytes is refused before a byte is read (a dataset is read whole into memory).
+pub const MAX_DATASET_BYTES: u64 = 8 << 30;
+
+/// The bytes of dataset file `path`, read once: only a regular file (a FIFO would block,
+/// `/dev/zero` would fill the memory) of at most [`MAX_DATASET_BYTES`].
+fn read_dataset_file(path: &Path) -> DatasetResult<Vec<u8>> {
+    crate::textfile::read_bytes_bounded(path, "dataset file", MAX_DATASET_BYTES).map_err(|e| {
+        match e {
+            crate::Error::Io { source, .. } => DatasetError::io(path, source),
+            // Not a regular file, or over the limit: the reader's message names both.
+            e => DatasetError::io(
+                path,
+                std::io::Error::new(std::io::ErrorKind::InvalidInput, refusal(&e)),
+            ),
+        }
+    })
+}
+
+/// The reason of a refusal of the bounded reader, without its path (the dataset error
+/// names it).
+fn refusal(e: &crate::Error) -> String {
+    match e {
+        crate::Error::Parse { message, .. } => message.clone(),
+        e => e.to_string(),
+    }
+}
 /// Upper bound on one record or decompressed chunk; far above what the writer makes.
 const RECORD_LIMIT: usize = 1 << 30;
 
@@ -29,18 +60,7 @@ impl Dataset {
     /// (inconsistent contents).
     pub fn read(path: impl AsRef<Path>) -> DatasetResult<Dataset> {
         let path = path.as_ref();
-        // Only a regular file (a FIFO would block, /dev/zero would fill the memory).
-        let meta = std::fs::metadata(path).map_err(|e| DatasetError::io(path, e))?;
-        if !meta.is_file() {
-            return Err(DatasetError::io(
-                path,
-                std::io::Error::new(
-                    std::io::ErrorKind::InvalidInput,
-                    "a dataset must be a regular file (this is a FIFO, device or directory)",
-                ),
-            ));
-        }
-        let bytes = std::fs::read(path).map_err(|e| DatasetError::io(path, e))?;
+        let bytes = read_dataset_file(path)?;
         Self::from_bytes_at(&bytes, &path.display().to_string())
     }
 
@@ -54,7 +74,7 @@ impl Dataset {
     /// not the transitions; use [`Dataset::read`] for a full check.
     pub fn read_meta(path: impl AsRef<Path>) -> DatasetResult<(DatasetMeta, usize, usize)> {
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|e| DatasetError::io(path, e))?;
+        let bytes = read_dataset_file(path)?;
         Self::read_meta_at(&bytes, &path.display().to_string())
     }
 
