@@ -159,10 +159,12 @@ impl Checkpoint {
             path: path.to_path_buf(),
             source,
         };
-        if !std::fs::metadata(path).map_err(io)?.is_file() {
-            return Err(bad("not a regular file".into()));
-        }
-        let mut f = std::fs::File::open(path).map_err(io)?;
+        let (mut f, _) = uav_env::textfile::open_bounded(path, "checkpoint", MAX_CHECKPOINT_BYTES)
+            .map_err(|e| match e {
+                // A missing or unreadable file stays an IO error (callers tell it apart).
+                uav_env::Error::Io { source, .. } => io(source),
+                e => bad(e.to_string()),
+            })?;
         let mut head = [0u8; PREFIX];
         f.read_exact(&mut head)
             .map_err(|_| bad("not an M-CQR checkpoint (shorter than its header)".into()))?;

@@ -33,9 +33,10 @@ use std::path::{Path, PathBuf};
 use burn::prelude::*;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
+use uav_env::textfile::MAX_TEXT_BYTES;
 
 use crate::algorithm::Algorithm;
-use crate::checkpoint::{Checkpoint, fnv1a, save_nets};
+use crate::checkpoint::{Checkpoint, MAX_CHECKPOINT_BYTES, fnv1a, save_nets};
 use crate::error::{Error, Result};
 use crate::maml::meta_learner::MetaLearner;
 use crate::maml::multitask::{MultiTaskLearner, TrainConfig};
@@ -217,6 +218,33 @@ fn resolved_config<C: Serialize>(
     }))
 }
 
+/// The largest `status.json` or `state.json` of a run read (1 MiB; they hold a few
+/// counters, an RNG state and two checksums: ≈ 0.3 KB).
+pub const MAX_RUN_STATE_BYTES: u64 = 1 << 20;
+
+/// The largest `metrics.jsonl` of a run read (4 GiB; it is read again at every epoch's
+/// state): one line per epoch of ≈ 0.3 KB at the paper's 5 tasks per epoch (its 100 epochs
+/// ≈ 30 KB) and ≈ 6 bytes more per further task, so 100,000 epochs of 1,000 tasks each
+/// ≈ 0.6 GB.
+pub const MAX_METRICS_BYTES: u64 = 4 << 30;
+
+/// The run's own file `path` (`what` in errors), read by the bounded reader (only a
+/// regular file, at most `limit` bytes); a missing or unreadable file stays
+/// [`Error::Io`].
+fn read_run_file(path: &Path, what: &str, limit: u64) -> Result<Vec<u8>> {
+    uav_env::textfile::read_bytes_bounded(path, what, limit).map_err(|e| match e {
+        uav_env::Error::Io { source, .. } => Error::Io {
+            path: path.to_path_buf(),
+            source,
+        },
+        e => Error::config(
+            "out",
+            e,
+            "a run directory written by this tool (its files regular and of their usual size)",
+        ),
+    })
+}
+
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
     move |source| Error::Io {
         path: path.to_path_buf(),
@@ -257,7 +285,7 @@ impl RunStatus {
     /// Reads `status.json` of the run directory `out`.
     pub fn read(out: &Path) -> Result<Self> {
         let path = out.join(STATUS);
-        let bytes = std::fs::read(&path).map_err(io_err(&path))?;
+        let bytes = read_run_file(&path, STATUS, MAX_RUN_STATE_BYTES)?;
         serde_json::from_slice(&bytes).map_err(json_err("status.json"))
     }
 
@@ -384,7 +412,7 @@ fn save_state(
         serde_json::json!({ "epoch": s.epoch }),
     )?;
     write_atomic(&dir.join("optim.bin"), &s.optim)?;
-    let metrics_bytes = std::fs::read(metrics).map_err(io_err(metrics))?;
+    let metrics_bytes = read_run_file(metrics, "metrics.jsonl of the run", MAX_METRICS_BYTES)?;
     let file = StateFile {
         epoch: s.epoch,
         steps: s.steps,
@@ -448,13 +476,14 @@ fn load_state(out: &Path) -> Result<Option<Saved>> {
         )
     })?;
     let sf = dir.join("state.json");
-    let bytes = std::fs::read(&sf).map_err(io_err(&sf))?;
+    let bytes = read_run_file(&sf, "state.json of the run", MAX_RUN_STATE_BYTES)?;
     let file: StateFile = serde_json::from_slice(&bytes).map_err(json_err("run state"))?;
     let ck = Checkpoint::load(dir.join("nets.ckpt"))?;
     let online = ck.online_nets(&train_device())?;
     let target = ck.target_nets(&Device::flex())?;
     let op = dir.join("optim.bin");
-    let optim = std::fs::read(&op).map_err(io_err(&op))?;
+    // Two moments per parameter: as large as a checkpoint with its target networks.
+    let optim = read_run_file(&op, "optim.bin of the run", MAX_CHECKPOINT_BYTES)?;
     if let Some(want) = file.optim_fnv
         && fnv1a(&optim) != want
     {
@@ -481,8 +510,15 @@ fn load_state(out: &Path) -> Result<Option<Saved>> {
 /// Keeps the metrics lines of epochs 1 … `done` (dropping those of an epoch whose state
 /// was never completed, and any torn last line).
 fn truncate_metrics(path: &Path, done: usize) -> Result<()> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Ok(());
+    // A missing (or unreadable, or non-UTF-8) history is left as it is: the check of its
+    // checksum that follows names it.
+    let text = match read_run_file(path, "metrics.jsonl of the run", MAX_METRICS_BYTES) {
+        Ok(bytes) => match String::from_utf8(bytes) {
+            Ok(text) => text,
+            Err(_) => return Ok(()),
+        },
+        Err(Error::Io { .. }) => return Ok(()),
+        Err(e) => return Err(e),
     };
     let mut kept = String::new();
     for line in text.lines() {
@@ -583,7 +619,7 @@ fn check_run_dir(out: &Path, resolved: &serde_json::Value, opts: &RunOptions) ->
                 "a new or empty directory (it holds a run; resume it or pick another)",
             ));
         }
-        let bytes = std::fs::read(&config_path).map_err(io_err(&config_path))?;
+        let bytes = read_run_file(&config_path, "config.json of the run", MAX_TEXT_BYTES)?;
         let saved: serde_json::Value =
             serde_json::from_slice(&bytes).map_err(json_err("config.json of the run"))?;
         if let Some(field) = first_difference(&comparable(&saved), &comparable(resolved), "") {
@@ -668,7 +704,12 @@ fn open_run(
         truncate_metrics(metrics_path, trainee.epoch())?;
         // The history the state was saved with must still be there, whole.
         if let Some(want) = metrics_fnv {
-            let kept = std::fs::read(metrics_path).unwrap_or_default();
+            let kept =
+                match read_run_file(metrics_path, "metrics.jsonl of the run", MAX_METRICS_BYTES) {
+                    Ok(bytes) => bytes,
+                    Err(Error::Io { .. }) => Vec::new(),
+                    Err(e) => return Err(e),
+                };
             if fnv1a(&kept) != want {
                 return Err(Error::config(
                     "resume",
