@@ -74,6 +74,15 @@ fn bad_input_names_the_flag_and_what_is_allowed() {
         e.contains("--from") && e.contains("no such directory"),
         "{e}"
     );
+    // An analysis plan that is not there.
+    let e = err(&[
+        "design",
+        "--from",
+        &from,
+        "--analysis",
+        &format!("{empty}/analysis.toml"),
+    ]);
+    assert!(e.contains("--analysis") && e.contains("reading"), "{e}");
     // No --from at all.
     let e = err(&["design"]);
     assert!(e.contains("--from"), "{e}");
