@@ -167,14 +167,16 @@ pub fn jobs_of(jobs: Option<usize>) -> Result<usize> {
 /// Runs `mcqr-cli reproduce`.
 pub fn run(args: ReproduceArgs) -> Result<()> {
     let c = args.experiment.resolve()?;
+    // Every flag is checked before anything happens, `--print-config` included: a bad
+    // value is an error whichever flags come with it.
+    let jobs = jobs_of(args.jobs)?;
+    mcqr_exp::pipeline::check_extra_rows(&args.extra_rows)?;
+    let carry = args.carry.resolve()?;
     if args.print_config {
         out!("{}", c.to_toml());
         return Ok(());
     }
-    let jobs = jobs_of(args.jobs)?;
-    mcqr_exp::pipeline::check_extra_rows(&args.extra_rows)?;
     let bars = Bars::new(&format!("reproduce {}", c.name));
-    let carry = args.carry.resolve()?;
     let plan = args.analysis.apply(Plan::build(
         &c,
         &Layout::single(std::path::Path::new("")),

@@ -23,12 +23,21 @@ fn quick_prints_the_papers_experiment() {
     }
 }
 
+/// Every flag is checked before `--print-config` prints.
+#[test]
+fn print_config_checks_the_other_flags_first() {
+    let e = err(&["reproduce", "--preset", "tiny", "--jobs", "0", "--print-config"]);
+    assert!(e.contains("--jobs 0"), "{e}");
+    let e = err(&["reproduce", "--preset", "tiny", "--rows-from", "/nonexistent/records", "--print-config"]);
+    assert!(e.contains("--rows-from"), "{e}");
+}
+
 #[test]
 fn bad_config_files_name_the_key_and_write_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let tiny = ok(&["reproduce", "--preset", "tiny", "--print-config"]);
     let out = dir.path().join("out");
-    let cases: [(&str, String, &[&str]); 6] = [
+    let cases: [(&str, String, &[&str]); 9] = [
         ("malformed", "name = [".to_string(), &["TOML", "parse"]),
         (
             "unknown key",
@@ -54,6 +63,21 @@ fn bad_config_files_name_the_key_and_write_nothing() {
             "unknown behaviour",
             tiny.replace("behaviour = \"eps-det:0.3\"", "behaviour = \"greedy\""),
             &["data.behaviour", "dqn"],
+        ),
+        (
+            "a window without DQN data (no effect)",
+            tiny.replace("window = \"authors\"", "window = \"final\""),
+            &["data.window", "no effect", "dqn"],
+        ),
+        (
+            "a Fig. 2a size beyond the dataset (no effect)",
+            tiny.replacen("sizes = [", "sizes = [1000000, ", 1),
+            &["figures.sizes[0] = 1000000", "below the dataset"],
+        ),
+        (
+            "an unknown algorithm",
+            tiny.replace("[meta_test]\n", "[meta_test]\nalgorithms = [\"m-ctde-cqr\", \"q-learning\"]\n"),
+            &["meta_test.algorithms[1]", "m-ctde-cqr"],
         ),
     ];
     for (what, text, needles) in cases {

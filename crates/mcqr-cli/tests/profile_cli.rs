@@ -97,11 +97,15 @@ fn the_authors_profile_prints_every_factor() {
         "finetune-optimiser-per-minibatch",
         "finetune-target-independent",
         "finetune-rows-support",
-        "data-window-final",
         "fading-rayleigh",
     ] {
         assert!(l.contains(id), "{id} missing:\n{l}");
     }
+    // tiny's data are not the online DQN's: the window, which picks rows of its
+    // experience, is no factor there (at quick scale it is).
+    assert!(!l.contains("data-window-final"), "{l}");
+    let l = ok(&["ablation", "--preset", "quick", "--list"]);
+    assert!(l.contains("data-window-final"), "{l}");
 }
 
 #[test]

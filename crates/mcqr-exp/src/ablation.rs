@@ -146,8 +146,11 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
         &pen.map_or("300".to_string(), |p| format!("{p}")),
         &|c| c.data.collection_penalty = pen,
     );
-    for w in DataWindow::ALL {
-        push("data-window", w.name(), &|c| c.data.window = w);
+    // The window picks rows of the online DQN's experience: a factor only of `dqn` data.
+    if base.data.behaviour == "dqn" {
+        for w in DataWindow::ALL {
+            push("data-window", w.name(), &|c| c.data.window = w);
+        }
     }
     for f in [Fading::None, Fading::Rayleigh] {
         push("fading", &f.to_string(), &|c| c.data.fading = f);

@@ -467,7 +467,14 @@ impl ExperimentConfig {
         check_count("data.support", d.support, 1, MAX_ROWS)?;
         check_count("data.query", d.query, 1, MAX_ROWS)?;
         check_count("data.dqn_episodes", d.dqn_episodes, 1, 1_000_000)?;
-        self.behaviour()?;
+        let behaviour = self.behaviour()?;
+        if d.window != DataWindow::default() && !matches!(behaviour, Behaviour::Dqn { .. }) {
+            bail!(
+                "data.window = {:?} has no effect with data.behaviour = {:?}: the window picks rows of the online DQN's experience, which only `dqn` data has; remove the key or use behaviour `dqn`",
+                d.window.name(),
+                d.behaviour
+            );
+        }
         if let Some(p) = d.collection_penalty
             && !(p.is_finite() && p >= 0.0)
         {
@@ -568,6 +575,14 @@ impl ExperimentConfig {
         if f.enabled {
             check_count("figures.fig2_epochs", f.fig2_epochs, 1, t.curve_epochs)?;
             check_list("figures.sizes", &f.sizes)?;
+            for (k, &r) in f.sizes.iter().enumerate() {
+                if r >= self.full_rows() {
+                    bail!(
+                        "figures.sizes[{k}] = {r}: must be below the dataset's {} rows (data.support + data.query; the full dataset is the main evaluation's)",
+                        self.full_rows()
+                    );
+                }
+            }
             check_list("figures.task_counts", &f.task_counts)?;
             check_list("figures.lambdas", &f.lambdas)?;
             for &r in &f.sizes {
