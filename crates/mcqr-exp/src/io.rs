@@ -1,9 +1,44 @@
 //! Files the experiment writes: every one through the project's one atomic write,
-//! [`uav_env::write_atomic`] (temporary file in the same directory, fsync, rename).
+//! [`uav_env::write_atomic`] (temporary file in the same directory, fsync, rename); and
+//! the files it reads: every one through the bounded reader
+//! ([`uav_env::textfile::read_bytes_bounded`]: only a regular file, at most a size limit
+//! per kind of file, refusals naming the flag, key or file).
 
 use std::path::Path;
 
 pub use uav_env::remove_stale_temps;
+pub use uav_env::textfile::MAX_TEXT_BYTES;
+
+/// The largest rows file read (`rows.csv` of a run, one seed's `rows.json`; 4 GiB): the
+/// `medium` run's `rows.csv` (10 test tasks) is 4 MB, so one of the paper's 100 test
+/// tasks ≈ 40 MB; this is that ×100.
+pub const MAX_ROWS_BYTES: u64 = 4 << 30;
+
+/// The largest stage marker read (`stage.json`; 64 MiB): it holds the stage's key (its
+/// settings and its inputs' SHA-256) and its outputs' SHA-256, ≈ 1 KB in the committed
+/// runs; a config, the largest thing a key may quote, is at most [`MAX_TEXT_BYTES`].
+pub const MAX_MARKER_BYTES: u64 = MAX_TEXT_BYTES;
+
+/// The largest job output copied between a run and its `--rows-to` / `--rows-from`
+/// records (16 GiB): the outputs are rows files, markers and, at most, checkpoints
+/// ([`cqr_learn::checkpoint::MAX_CHECKPOINT_BYTES`]).
+pub const MAX_OUTPUT_BYTES: u64 = cqr_learn::checkpoint::MAX_CHECKPOINT_BYTES;
+
+/// The largest font file read (`MCQR_FONT`, the system fonts; 64 MiB): DejaVu Sans is
+/// 0.7 MB, the largest fonts in common use (CJK faces) ≈ 20 MB.
+pub const MAX_FONT_BYTES: u64 = 64 << 20;
+
+/// The text of the regular file `path`, at most `limit` bytes, through the bounded reader;
+/// `what` names it in a refusal (the flag, key or file: `rows.csv of report DIR`).
+pub fn read_text(path: &Path, what: &str, limit: u64) -> anyhow::Result<String> {
+    Ok(uav_env::textfile::read_bounded(path, what, limit)?)
+}
+
+/// The bytes of the regular file `path`, at most `limit`, read once through the bounded
+/// reader; `what` names it in a refusal.
+pub fn read_bytes(path: &Path, what: &str, limit: u64) -> anyhow::Result<Vec<u8>> {
+    Ok(uav_env::textfile::read_bytes_bounded(path, what, limit)?)
+}
 
 /// [`uav_env::write_atomic`] into `path`, creating its directory first, with an
 /// `anyhow` error (the experiment's error type).

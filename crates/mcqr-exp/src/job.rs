@@ -90,9 +90,7 @@ struct StageMarker {
 }
 
 fn read_marker(dir: &Path) -> Option<StageMarker> {
-    std::fs::read_to_string(dir.join(MARKER))
-        .ok()
-        .and_then(|t| serde_json::from_str::<StageMarker>(&t).ok())
+    marker_text(dir).and_then(|t| serde_json::from_str::<StageMarker>(&t).ok())
 }
 
 /// The key of the finished stage in `dir`, if any.
@@ -101,8 +99,10 @@ pub fn marker_key(dir: &Path) -> Option<serde_json::Value> {
 }
 
 /// The marker file of the stage in `dir` as text, if any (a later stage's key holds it).
+/// Only a regular file of at most [`crate::io::MAX_MARKER_BYTES`] is read: anything else is no
+/// marker (the stage then runs again and writes its own).
 pub fn marker_text(dir: &Path) -> Option<String> {
-    std::fs::read_to_string(dir.join(MARKER)).ok()
+    crate::io::read_text(&dir.join(MARKER), MARKER, crate::io::MAX_MARKER_BYTES).ok()
 }
 
 /// The marker of the stage in `dir` without its seconds (its key and its outputs'

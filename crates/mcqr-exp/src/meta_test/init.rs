@@ -15,8 +15,16 @@ use super::*;
 /// directory made by hand).
 pub fn run_health(dir: &Path) -> Result<Option<String>> {
     let path = dir.join("status.json");
-    let Ok(text) = std::fs::read_to_string(&path) else {
-        return Ok(None);
+    // Missing or unreadable: no run of ours (a checkpoint directory made by hand); a FIFO,
+    // a device or a runaway file is refused, naming `--init`.
+    let text = match uav_env::textfile::read_bounded(
+        &path,
+        "status.json of --init",
+        cqr_learn::maml::run::MAX_RUN_STATE_BYTES,
+    ) {
+        Ok(text) => text,
+        Err(uav_env::Error::Io { .. }) => return Ok(None),
+        Err(e) => return Err(e.into()),
     };
     let v: serde_json::Value = serde_json::from_str(&text)
         .with_context(|| format!("--init: {} is not valid JSON", path.display()))?;

@@ -146,9 +146,10 @@ pub fn read_seed_rows(cfg: &EvalConfig, dir: &Path, id: &str) -> Result<EvalOutp
     let per_seed = (0..cfg.seeds)
         .map(|s| {
             let p = seed_dir(dir, s).join(ROWS_JSON);
-            let text = std::fs::read_to_string(&p).with_context(|| {
-                format!("reading {} (run the job {id}/seed-{s} first)", p.display())
-            })?;
+            let text = crate::io::read_text(&p, ROWS_JSON, crate::io::MAX_ROWS_BYTES)
+                .with_context(|| {
+                    format!("reading {} (run the job {id}/seed-{s} first)", p.display())
+                })?;
             serde_json::from_str::<Vec<ScoreRow>>(&text)
                 .with_context(|| format!("{}: bad rows", p.display()))
         })
