@@ -240,11 +240,7 @@ impl<'a> Executor<'a> {
         let dir = self.cx.at(&self.plan.layout.out).join(".locks");
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
         let path = dir.join(format!("{}.lock", job.id.replace('/', "__")));
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&path)
+        let file = uav_env::textfile::open_lock(&path, "job lock file")
             .with_context(|| format!("opening {}", path.display()))?;
         file.lock()
             .with_context(|| format!("locking {}", path.display()))?;
@@ -337,13 +333,15 @@ fn claim_records(dir: &Path, plan: &Plan) -> Result<()> {
 /// Copies the outputs of `job` from under `from` to under `to`, the marker last (a copy
 /// cut short is not taken for a finished job); a file already holding the bytes is left.
 fn copy_outputs(job: &Job, from: &Path, to: &Path) -> Result<()> {
+    use crate::io::MAX_OUTPUT_BYTES;
     let mut outputs: Vec<&PathBuf> = job.outputs.iter().collect();
     outputs.sort_by_key(|o| o.file_name() == Some(MARKER.as_ref()));
     for o in outputs {
         let (from_file, to_file) = (from.join(o), to.join(o));
-        let bytes = std::fs::read(&from_file)
+        let bytes = crate::io::read_bytes(&from_file, "recorded job output", MAX_OUTPUT_BYTES)
             .with_context(|| format!("reading {}", from_file.display()))?;
-        if std::fs::read(&to_file).is_ok_and(|b| b == bytes) {
+        let same = crate::io::read_bytes(&to_file, "job output", MAX_OUTPUT_BYTES);
+        if same.is_ok_and(|b| b == bytes) {
             continue;
         }
         if let Some(dir) = to_file.parent() {

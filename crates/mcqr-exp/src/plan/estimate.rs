@@ -329,8 +329,8 @@ fn measured(plan: &Plan, job: &Job, root: &Path) -> Result<Option<Vec<(Part, f64
     if !path.is_file() {
         return Ok(None);
     }
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let text = crate::io::read_text(&path, "job profile", crate::io::MAX_TEXT_BYTES)
+        .with_context(|| format!("reading {}", path.display()))?;
     let v: serde_json::Value = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a job profile (JSON)", path.display()))?;
     let secs = |p: &[&str]| -> Result<f64> {
@@ -426,7 +426,11 @@ impl Calibration {
                 profiles.display()
             );
         }
-        let cpu_kind = match std::fs::read_to_string(profiles.join(MACHINE_FILE)) {
+        let cpu_kind = match crate::io::read_text(
+            &profiles.join(MACHINE_FILE),
+            MACHINE_FILE,
+            crate::io::MAX_TEXT_BYTES,
+        ) {
             Ok(text) => {
                 let v: serde_json::Value = serde_json::from_str(&text).with_context(|| {
                     format!("{}: not JSON", profiles.join(MACHINE_FILE).display())

@@ -208,8 +208,8 @@ impl CitedPlan {
 
     /// The plan in `path`.
     pub fn read(path: &Path) -> Result<CitedPlan> {
-        let bytes =
-            std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let bytes = crate::io::read_bytes(path, "analysis plan", crate::io::MAX_TEXT_BYTES)
+            .with_context(|| format!("reading {}", path.display()))?;
         let text = String::from_utf8(bytes.clone())
             .with_context(|| format!("{}: not UTF-8", path.display()))?;
         let plan = AnalysisPlan::from_toml(&text).with_context(|| format!("{}", path.display()))?;

@@ -89,7 +89,7 @@ pub fn rebuild(dir: &Path, out: &Path) -> Result<Results> {
 /// [`rebuild`] under the plan of `judging`.
 pub fn rebuild_with(dir: &Path, out: &Path, judging: &analysis::Judging) -> Result<Results> {
     let cfg_path = dir.join("config.toml");
-    let cfg_text = std::fs::read_to_string(&cfg_path)
+    let cfg_text = crate::io::read_text(&cfg_path, "config.toml", crate::io::MAX_TEXT_BYTES)
         .with_context(|| format!("reading {}", cfg_path.display()))?;
     let config = ExperimentConfig::from_toml(&cfg_text)
         .with_context(|| format!("{}", cfg_path.display()))?;
@@ -99,8 +99,8 @@ pub fn rebuild_with(dir: &Path, out: &Path, judging: &analysis::Judging) -> Resu
         write_atomic(&out.join("config.toml"), cfg_text.as_bytes())?;
         let plan = dir.join(analysis::FILE);
         if plan.is_file() {
-            let bytes =
-                std::fs::read(&plan).with_context(|| format!("reading {}", plan.display()))?;
+            let bytes = crate::io::read_bytes(&plan, analysis::FILE, crate::io::MAX_TEXT_BYTES)
+                .with_context(|| format!("reading {}", plan.display()))?;
             write_atomic(&out.join(analysis::FILE), &bytes)?;
         }
         rows::write(out, &res)?;

@@ -133,8 +133,8 @@ pub(crate) fn font_available() -> bool {
         if from_env.as_deref() == Some(Path::new("none")) {
             return false;
         }
-        for p in from_env.into_iter().chain(FONT_PATHS.iter().map(PathBuf::from)) {
-            if let Ok(bytes) = std::fs::read(&p) {
+        for p in from_env.clone().into_iter().chain(FONT_PATHS.iter().map(PathBuf::from)) {
+            if let Some(bytes) = font_bytes(&p, from_env.as_ref() == Some(&p)) {
                 // plotters keeps fonts for the whole process (it wants &'static bytes).
                 let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
                 if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
@@ -147,6 +147,24 @@ pub(crate) fn font_available() -> bool {
         );
         false
     })
+}
+
+/// The bytes of the font file `p`, through the bounded reader (only a regular file of at
+/// most [`crate::io::MAX_FONT_BYTES`]: a FIFO or a device must not hang the report). A
+/// refused or unreadable `MCQR_FONT` file is said; the system fonts are tried next.
+fn font_bytes(p: &Path, from_env: bool) -> Option<Vec<u8>> {
+    match crate::io::read_bytes(p, "font file", crate::io::MAX_FONT_BYTES) {
+        Ok(bytes) => Some(bytes),
+        Err(e) => {
+            if from_env {
+                eprintln!(
+                    "warning: MCQR_FONT={}: {e:#}; trying the system fonts",
+                    p.display()
+                );
+            }
+            None
+        }
+    }
 }
 
 const COLORS: [RGBColor; 12] = [

@@ -276,7 +276,7 @@ pub fn read(dir: &Path, config: ExperimentConfig) -> Result<Results> {
 /// The evaluations file at `evals_path`, checked: its format and version, and no
 /// evaluation twice.
 fn read_evals(evals_path: &Path) -> Result<EvalsFile> {
-    let text = std::fs::read_to_string(evals_path)
+    let text = crate::io::read_text(evals_path, "evals.json", crate::io::MAX_TEXT_BYTES)
         .with_context(|| format!("reading {}", evals_path.display()))?;
     let f: EvalsFile = serde_json::from_str(&text)
         .with_context(|| format!("{}: not an evaluations file", evals_path.display()))?;
@@ -306,7 +306,7 @@ fn read_evals(evals_path: &Path) -> Result<EvalsFile> {
 
 /// The rows of `rows.csv` at `rows_path`, by evaluation of `f` (read from `evals_path`).
 fn read_rows(rows_path: &Path, f: &EvalsFile, evals_path: &Path) -> Result<Vec<Vec<ScoreRow>>> {
-    let text = std::fs::read_to_string(rows_path)
+    let text = crate::io::read_text(rows_path, "rows.csv of the run", crate::io::MAX_ROWS_BYTES)
         .with_context(|| format!("reading {}", rows_path.display()))?;
     let recs = records(&text).map_err(|e| anyhow::anyhow!("{}: {e}", rows_path.display()))?;
     let Some((_, header)) = recs.first() else {
