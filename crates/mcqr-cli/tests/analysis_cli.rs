@@ -74,3 +74,47 @@ fn the_plan_is_registered_before_the_run_and_another_one_is_refused() {
     assert!(!o.status.success() && e.contains("--analysis") && e.contains("banerjee"), "{e}");
     assert!(!none.exists());
 }
+
+/// `report A --out B` never writes over another run: B must be new, empty, or an earlier
+/// rebuild of A; otherwise it is refused with B untouched.
+#[test]
+fn a_rebuilt_report_never_writes_over_another_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    for (out, seeds) in [(&a, "2"), (&b, "1")] {
+        let o = mcqr(&["reproduce", "--preset", "tiny", "--jobs", "2", "--seeds", seeds], out);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let report = |out: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+            .arg("report")
+            .arg(&a)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .expect("runs")
+    };
+    // Over another finished run: refused, nothing changed.
+    let before = common::tree(&b, &|_| true);
+    let o = report(&b);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("--out") && e.contains("another run"), "{e}");
+    common::assert_same(&before, &common::tree(&b, &|_| true), "another run");
+    // Over a directory of other files: refused too.
+    let other = dir.path().join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("notes.md"), "mine").unwrap();
+    let o = report(&other);
+    assert!(!o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read_dir(&other).unwrap().count(), 1);
+    // A new directory, then the same rebuild again: fine, the same bytes.
+    let rebuilt = dir.path().join("rebuilt");
+    for _ in 0..2 {
+        let o = report(&rebuilt);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert_eq!(
+        std::fs::read(rebuilt.join("claims.json")).unwrap(),
+        std::fs::read(a.join("claims.json")).unwrap()
+    );
+}

@@ -22,7 +22,7 @@ pub mod table;
 use std::fmt::Write as _;
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use uav_env::Metric;
 
 use crate::config::ExperimentConfig;
@@ -94,6 +94,9 @@ pub fn rebuild_with(dir: &Path, out: &Path, judging: &analysis::Judging) -> Resu
     let config = ExperimentConfig::from_toml(&cfg_text)
         .with_context(|| format!("{}", cfg_path.display()))?;
     let res = rows::read(dir, config)?;
+    if !same_dir(dir, out) {
+        check_out_is_this_run(dir, out, &cfg_text)?;
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     if !same_dir(dir, out) {
         write_atomic(&out.join("config.toml"), cfg_text.as_bytes())?;
@@ -107,6 +110,60 @@ pub fn rebuild_with(dir: &Path, out: &Path, judging: &analysis::Judging) -> Resu
     }
     render_with(out, &res, judging)?;
     Ok(res)
+}
+
+/// A report rebuilt into `out` (not the run's own directory) never writes over another
+/// run's outputs: `out` must be new or empty, or hold this same run (its `config.toml` and
+/// `rows.csv` the bytes of `dir`'s, i.e. an earlier rebuild of it). Anything else is refused
+/// with nothing written, naming the file that differs.
+fn check_out_is_this_run(dir: &Path, out: &Path, cfg_text: &str) -> Result<()> {
+    let Ok(entries) = std::fs::read_dir(out) else {
+        return Ok(());
+    };
+    let names: Vec<String> = entries
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with('.'))
+        .collect();
+    if names.is_empty() {
+        return Ok(());
+    }
+    let refuse = |why: String| {
+        anyhow::anyhow!(
+            "--out {}: {why}; a rebuilt report is not written over another run's outputs: choose a new or empty directory (or --out {} itself)",
+            out.display(),
+            dir.display()
+        )
+    };
+    let cfg = out.join("config.toml");
+    if !cfg.is_file() {
+        bail!(refuse(format!(
+            "not empty ({} and maybe more) and not a rebuild of {}",
+            names[0],
+            dir.display()
+        )));
+    }
+    let theirs = crate::io::read_text(&cfg, "config.toml of --out", crate::io::MAX_TEXT_BYTES)?;
+    if theirs != cfg_text {
+        bail!(refuse(format!(
+            "its config.toml is not {}'s (another run)",
+            dir.display()
+        )));
+    }
+    let (ours, theirs) = (dir.join(rows::ROWS_FILE), out.join(rows::ROWS_FILE));
+    if theirs.exists() {
+        let limit = crate::io::MAX_OUTPUT_BYTES;
+        let a = crate::io::read_bytes(&ours, rows::ROWS_FILE, limit)?;
+        let b = crate::io::read_bytes(&theirs, "rows.csv of --out", limit)?;
+        if a != b {
+            bail!(refuse(format!(
+                "its {} is not {}'s (another run of the same config)",
+                rows::ROWS_FILE,
+                dir.display()
+            )));
+        }
+    }
+    Ok(())
 }
 
 fn same_dir(a: &Path, b: &Path) -> bool {
