@@ -118,3 +118,90 @@ fn a_rebuilt_report_never_writes_over_another_run() {
         std::fs::read(a.join("claims.json")).unwrap()
     );
 }
+
+/// Damaged rows are refused before anything is judged, naming what is wrong: a deleted
+/// row, a NaN metric, a seed the run does not have, a config.toml of another run.
+#[test]
+fn damaged_rows_are_refused_before_they_are_judged() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let o = mcqr(&["reproduce", "--preset", "tiny", "--jobs", "2"], &run);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = std::fs::read_to_string(run.join("rows.csv")).unwrap();
+    let header: Vec<&str> = rows.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|c| *c == name).unwrap();
+    // A line of RW's rows (no quoted fields), edited.
+    let edit = |f: &dyn Fn(&mut Vec<String>)| -> String {
+        let mut done = false;
+        rows.lines()
+            .map(|l| {
+                if !done && l.contains(",RW,") {
+                    done = true;
+                    let mut v: Vec<String> = l.split(',').map(str::to_string).collect();
+                    f(&mut v);
+                    v.join(",")
+                } else {
+                    l.to_string()
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+            + "\n"
+    };
+    let deleted: String = {
+        let mut skipped = false;
+        rows.lines()
+            .filter(|l| {
+                let skip = !skipped && l.contains(",RW,");
+                skipped |= skip;
+                !skip
+            })
+            .map(|l| format!("{l}\n"))
+            .collect()
+    };
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    let cases: Vec<(&str, String, String, &[&str])> = vec![
+        ("a deleted row", deleted, config.clone(), &["lacks the row", "RW"]),
+        (
+            "a NaN metric",
+            edit(&|v| v[col("mean_return")] = "NaN".into()),
+            config.clone(),
+            &["mean_return", "not a finite number"],
+        ),
+        (
+            "a seed the run does not have",
+            edit(&|v| v[col("seed")] = "99".into()),
+            config.clone(),
+            &["seed 99"],
+        ),
+        (
+            "another run's config.toml",
+            rows.clone(),
+            config.replace("seeds = 2", "seeds = 3"),
+            &["meta_test.seeds", "not one run's"],
+        ),
+    ];
+    for (what, rows_text, config_text, needles) in cases {
+        let bad = dir.path().join("bad");
+        let _ = std::fs::remove_dir_all(&bad);
+        std::fs::create_dir_all(&bad).unwrap();
+        for f in ["evals.json", "analysis.toml"] {
+            std::fs::copy(run.join(f), bad.join(f)).unwrap();
+        }
+        std::fs::write(bad.join("rows.csv"), rows_text).unwrap();
+        std::fs::write(bad.join("config.toml"), config_text).unwrap();
+        let out = dir.path().join("out");
+        let o = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+            .arg("report")
+            .arg(&bad)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .expect("runs");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{what}: judged");
+        assert!(needles.iter().all(|n| e.contains(n)), "{what}: {e}");
+        assert!(!out.exists(), "{what}: wrote {}", out.display());
+        assert!(!bad.join("claims.json").exists(), "{what}: judged in place");
+    }
+}

@@ -269,7 +269,9 @@ fn records(text: &str) -> std::result::Result<Vec<(usize, Vec<String>)>, String>
 pub fn read(dir: &Path, config: ExperimentConfig) -> Result<Results> {
     let evals_path = dir.join(EVALS_FILE);
     let f = read_evals(&evals_path)?;
-    let rows = read_rows(&dir.join(ROWS_FILE), &f, &evals_path)?;
+    let rows_path = dir.join(ROWS_FILE);
+    let rows = read_rows(&rows_path, &f, &evals_path)?;
+    check_complete(&config, &f, &rows, &rows_path)?;
     assemble(config, f, rows, &evals_path)
 }
 
@@ -344,10 +346,16 @@ fn read_rows(rows_path: &Path, f: &EvalsFile, evals_path: &Path) -> Result<Vec<V
                 anyhow::anyhow!("{}: {:?} is not a non-negative integer", at(col), get(col))
             })
         };
+        // Every metric a row holds is finite (a policy that never transmitted has an empty
+        // power, not a NaN): a NaN or an infinity in rows.csv is damage, not a result.
         let num = |col: &str| -> Result<f64> {
-            get(col)
+            let x = get(col)
                 .parse::<f64>()
-                .map_err(|_| anyhow::anyhow!("{}: {:?} is not a number", at(col), get(col)))
+                .map_err(|_| anyhow::anyhow!("{}: {:?} is not a number", at(col), get(col)))?;
+            if !x.is_finite() {
+                bail!("{}: {:?} is not a finite number (a damaged rows file)", at(col), get(col));
+            }
+            Ok(x)
         };
         let maybe = |col: &str| -> Result<Option<f64>> {
             if get(col).is_empty() {
@@ -408,6 +416,80 @@ fn read_rows(rows_path: &Path, f: &EvalsFile, evals_path: &Path) -> Result<Vec<V
         rows[k].push(r);
     }
     Ok(rows)
+}
+
+/// Checks the rows of every evaluation against its settings and the run's config before
+/// anything is judged: the seeds are `0..seeds` of the evaluation (the config's
+/// `meta_test.seeds`), a main evaluation has the config's `data.test_tasks` tasks, and each
+/// acting rule's rows are the complete rectangle of its tasks × seeds × epochs. The first
+/// missing or foreign cell is named; a deleted row, a seed or task the config does not have,
+/// or a config.toml of another run is refused instead of judged.
+fn check_complete(
+    config: &ExperimentConfig,
+    f: &EvalsFile,
+    rows: &[Vec<ScoreRow>],
+    rows_path: &Path,
+) -> Result<()> {
+    use std::collections::{BTreeSet, HashSet};
+    for (e, rows) in f.evaluations.iter().zip(rows) {
+        let what = format!("{} / {}", e.id, e.label);
+        if rows.is_empty() {
+            bail!("{}: no row of {what}, which {EVALS_FILE} lists", rows_path.display());
+        }
+        let external = matches!(e.config.algo, EvalAlgo::External);
+        if !external {
+            if e.config.seeds != config.meta_test.seeds {
+                bail!(
+                    "{}: {what} has {} seed(s), but config.toml's meta_test.seeds is {}: the rows and config.toml are not one run's",
+                    rows_path.display(),
+                    e.config.seeds,
+                    config.meta_test.seeds
+                );
+            }
+            if let Some(r) = rows.iter().find(|r| r.seed >= e.config.seeds) {
+                bail!(
+                    "{}: a row of {what} has seed {}, but the run has seeds 0..{}",
+                    rows_path.display(),
+                    r.seed,
+                    e.config.seeds
+                );
+            }
+        }
+        let tasks: BTreeSet<usize> = rows.iter().map(|r| r.task_index).collect();
+        let seeds: BTreeSet<usize> = rows.iter().map(|r| r.seed).collect();
+        let epochs: BTreeSet<usize> = rows.iter().map(|r| r.epoch).collect();
+        if !external && matches!(e.place, Place::Main) && tasks.len() != config.data.test_tasks {
+            bail!(
+                "{}: {what} has rows of {} test task(s), but config.toml's data.test_tasks is {}",
+                rows_path.display(),
+                tasks.len(),
+                config.data.test_tasks
+            );
+        }
+        if !external && seeds.len() != e.config.seeds {
+            let missing = (0..e.config.seeds).find(|s| !seeds.contains(s)).unwrap_or(0);
+            bail!(
+                "{}: {what} has no row of seed {missing} (the run has seeds 0..{})",
+                rows_path.display(),
+                e.config.seeds
+            );
+        }
+        let have: HashSet<(usize, usize, usize)> =
+            rows.iter().map(|r| (r.task_index, r.seed, r.epoch)).collect();
+        for &t in &tasks {
+            for &s in &seeds {
+                for &ep in &epochs {
+                    if !have.contains(&(t, s, ep)) {
+                        bail!(
+                            "{}: {what} lacks the row of task {t}, seed {s}, epoch {ep} (its other cells have one): an incomplete rows file is not judged",
+                            rows_path.display()
+                        );
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The results of `config` from the evaluations `f` and their rows.
