@@ -28,7 +28,7 @@ if [ "${MCQR_CROSS_ARCH:-}" = skip ]; then skip "MCQR_CROSS_ARCH=skip"; fi
 
 # What is missing, installed where possible.
 if ! rustup target list --installed 2>/dev/null | grep -qx "$target"; then
-  rustup target add "$target" >/dev/null 2>&1 || true
+  timeout 300 rustup target add "$target" >/dev/null 2>&1 || true
 fi
 need=()
 command -v qemu-aarch64 >/dev/null 2>&1 || need+=(qemu-user)
@@ -36,7 +36,7 @@ command -v aarch64-linux-gnu-gcc >/dev/null 2>&1 || need+=(gcc-aarch64-linux-gnu
 [ -e "$sysroot/lib/ld-linux-aarch64.so.1" ] || need+=(libc6-dev-arm64-cross)
 if [ ${#need[@]} -gt 0 ] && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
   echo "installing ${need[*]} (Debian packages)"
-  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need[@]}") >/dev/null 2>&1 || true
+  (timeout 300 apt-get update -qq && DEBIAN_FRONTEND=noninteractive timeout 600 apt-get install -y -qq "${need[@]}") >/dev/null 2>&1 || true
 fi
 missing=()
 rustup target list --installed 2>/dev/null | grep -qx "$target" || missing+=("the Rust target $target (rustup target add $target)")
