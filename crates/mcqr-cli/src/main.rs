@@ -6,6 +6,7 @@
 
 mod ablation;
 mod collect;
+mod compare;
 mod dataset;
 mod design;
 mod eval;
@@ -56,6 +57,8 @@ enum Command {
     Job(job::JobArgs),
     /// Candidate designs sized from a run's variance components and the measured cost.
     Design(design::DesignArgs),
+    /// Whether other runs change meta − plain: difference-in-differences against a base run.
+    Compare(compare::CompareArgs),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -71,6 +74,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plan(args) => plan::run(args),
         Command::Job(args) => job::run(args),
         Command::Design(args) => design::run(args),
+        Command::Compare(args) => compare::run(args),
     }
 }
 

@@ -12,6 +12,7 @@
 pub mod analysis;
 pub mod claims;
 pub mod curves;
+pub mod did;
 pub mod forest;
 pub mod figures;
 pub mod job;
