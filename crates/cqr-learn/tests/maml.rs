@@ -739,6 +739,27 @@ fn divergence_stops_the_run_with_an_error_and_a_status() {
 /// state, so a flipped byte in `optim.bin` or a truncated `metrics.jsonl` is refused on
 /// resume instead of resuming silently.
 #[test]
+fn resuming_a_new_or_empty_directory_is_refused() {
+    let cfg = small_meta(Algorithm::MICqr, 2, 3, 4);
+    let data = tasks(3, 40, 2, 3, 4);
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    for out in [empty.clone(), dir.path().join("new")] {
+        let e = meta_train(&cfg, &data, &RunOptions::new(&out).resuming(true), &mut ())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("resume") && e.contains("new or empty"), "{e}");
+        assert!(
+            !out.exists() || std::fs::read_dir(&out).unwrap().next().is_none(),
+            "{} was written into",
+            out.display()
+        );
+    }
+    assert!(!dir.path().join("new").exists(), "a refused resume created its directory");
+}
+
+#[test]
 fn damaged_state_or_history_is_refused_on_resume() {
     let cfg = small_meta(Algorithm::MICqr, 2, 3, 4);
     let data = tasks(3, 40, 2, 3, 4);

@@ -555,6 +555,18 @@ fn drive(
     hooks: &mut dyn RunHooks,
 ) -> Result<RunSummary> {
     let out = opts.out.as_path();
+    // Resuming needs a run to resume: a new or empty directory is an error, not a fresh
+    // start under a flag that says otherwise (checked before anything is created).
+    if opts.resume
+        && !out.join("config.json").exists()
+        && std::fs::read_dir(out).map_or(true, |mut d| d.next().is_none())
+    {
+        return Err(Error::config(
+            "resume",
+            out.display(),
+            "a directory holding a run to resume (this one is new or empty: leave out --resume to start the run)",
+        ));
+    }
     std::fs::create_dir_all(out).map_err(io_err(out))?;
     remove_stale_temps(out)?;
     if let Some(id) = &opts.data {
