@@ -493,6 +493,7 @@ fn config_errors_name_the_field() {
     check(&|c| c.tasks_per_epoch = 3, "tasks_per_epoch");
     check(&|c| c.inner_lr = -1.0, "inner_lr");
     check(&|c| c.fd_eps = 0.0, "fd_eps");
+    check(&|c| c.fd_eps = 1e30, "fd_eps");
     check(&|c| c.query_batch_size = 0, "query_batch_size");
     check(&|c| c.learner.algorithm = Algorithm::CtdeCqr, "algorithm");
     assert_eq!(

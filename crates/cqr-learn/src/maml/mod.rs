@@ -241,6 +241,8 @@ impl FromStr for MetaBudget {
 /// Most inner SGD steps k per task (the paper takes 1; each step keeps a copy of θ′ for the
 /// meta-gradient, so k drives the memory).
 pub const MAX_INNER_STEPS: usize = 1_000;
+/// Largest ε₀ of the finite-difference HVP ([`MetaConfig::fd_eps`]).
+const MAX_FD_EPS: f64 = 1.0;
 /// Most tasks sampled per meta-epoch.
 pub const MAX_TASKS_PER_EPOCH: usize = 100_000;
 
@@ -329,8 +331,15 @@ impl MetaConfig {
         if self.tasks_per_epoch == 0 {
             return Err(Error::config("tasks_per_epoch", 0, "an integer ≥ 1"));
         }
-        if !(self.fd_eps.is_finite() && self.fd_eps > 0.0) {
-            return Err(Error::config("fd_eps", self.fd_eps, "a finite number > 0"));
+        // ε₀ is the length of the probe θ ± ε₀·v/‖v‖ in parameter space: beyond 1 it is no
+        // longer a finite difference (the probe leaves the neighbourhood the HVP describes, and
+        // a huge one makes the loss non-finite, which would be misread as a divergence).
+        if !(self.fd_eps.is_finite() && self.fd_eps > 0.0 && self.fd_eps <= MAX_FD_EPS) {
+            return Err(Error::config(
+                "fd_eps",
+                self.fd_eps,
+                format!("a number in (0, {MAX_FD_EPS}] (the probe length of the finite-difference HVP; 1e-3 suits f32)"),
+            ));
         }
         if self.query_batch_size == 0 {
             return Err(Error::config("query_batch_size", 0, "an integer ≥ 1"));
