@@ -318,6 +318,17 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let record = cfg.record.clone();
     let mut cfg = cfg;
     cfg.record = record.as_deref().map(uav_env::temp_path);
+    // Where the recording cannot be written, say so of --record before the evaluation runs
+    // (not of its temporary file, after it).
+    if let (Some(tmp), Some(r)) = (&cfg.record, &record) {
+        if let Err(e) = std::fs::File::create(tmp) {
+            bail!(
+                "--record {}: cannot be written there ({e}); give a .mcap path in a writable directory",
+                r.display()
+            );
+        }
+        let _ = std::fs::remove_file(tmp);
+    }
     let result = (|| -> Result<_> {
         let bars = Bars::new(&format!("eval {}", cfg.algo.label()));
         let bar = bars.bar(
