@@ -52,10 +52,10 @@ pub mod online;
 pub mod optim;
 pub mod params;
 pub mod policy;
-pub mod qnet;
-mod simd;
 #[cfg(test)]
 mod primitive_bits;
+pub mod qnet;
+mod simd;
 pub mod trainer;
 
 pub use algorithm::Algorithm;

@@ -136,7 +136,10 @@ fn outputs() -> Outputs {
     put("param_vec", vec![u.dot(&v).to_bits()]);
     v.add_scaled_per_agent(&[-0.3, 1e-4], &u);
     v.scale_per_agent(&[0.5 / 3e-3, 7.0]);
-    put("param_vec", v.to_host().iter().map(|x| u64::from(x.to_bits())).collect());
+    put(
+        "param_vec",
+        v.to_host().iter().map(|x| u64::from(x.to_bits())).collect(),
+    );
     out
 }
 

@@ -72,7 +72,8 @@ pub(crate) fn sum_f32(xs: &[f32]) -> f32 {
     }
     let mut sum = [0f32; L];
     for (l, x) in sum.iter_mut().enumerate() {
-        *x = ((s[0][l] + s[1][l]) + (s[2][l] + s[3][l])) + ((s[4][l] + s[5][l]) + (s[6][l] + s[7][l]));
+        *x = ((s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
+            + ((s[4][l] + s[5][l]) + (s[6][l] + s[7][l]));
     }
     let groups = rest.chunks_exact(L);
     let tail = groups.remainder();
@@ -81,7 +82,12 @@ pub(crate) fn sum_f32(xs: &[f32]) -> f32 {
             *x += y;
         }
     }
-    let h = [sum[0] + sum[4], sum[1] + sum[5], sum[2] + sum[6], sum[3] + sum[7]];
+    let h = [
+        sum[0] + sum[4],
+        sum[1] + sum[5],
+        sum[2] + sum[6],
+        sum[3] + sum[7],
+    ];
     let lanes = (h[0] + h[2]) + (h[1] + h[3]);
     lanes + tail.iter().copied().sum::<f32>()
 }
@@ -109,7 +115,9 @@ mod tests {
         #[cfg(not(target_arch = "x86_64"))]
         let avx2_only = false;
         if !avx2_only {
-            eprintln!("not an AVX2-without-AVX-512 CPU: the library's sum takes another order here");
+            eprintln!(
+                "not an AVX2-without-AVX-512 CPU: the library's sum takes another order here"
+            );
             return;
         }
         let device = Device::flex();

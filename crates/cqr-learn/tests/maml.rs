@@ -757,7 +757,10 @@ fn resuming_a_new_or_empty_directory_is_refused() {
             out.display()
         );
     }
-    assert!(!dir.path().join("new").exists(), "a refused resume created its directory");
+    assert!(
+        !dir.path().join("new").exists(),
+        "a refused resume created its directory"
+    );
 }
 
 #[test]

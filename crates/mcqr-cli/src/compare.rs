@@ -32,7 +32,10 @@ pub struct CompareArgs {
 pub fn run(args: CompareArgs) -> Result<()> {
     for d in std::iter::once(&args.base).chain(&args.others) {
         if !d.is_dir() {
-            bail!("compare {}: not a directory (a finished run with rows)", d.display());
+            bail!(
+                "compare {}: not a directory (a finished run with rows)",
+                d.display()
+            );
         }
     }
     let plan = match &args.analysis {
@@ -41,7 +44,11 @@ pub fn run(args: CompareArgs) -> Result<()> {
     };
     let others: Vec<&std::path::Path> = args.others.iter().map(PathBuf::as_path).collect();
     let did = mcqr_exp::report::did::compare(&args.base, &others, &plan.plan)?;
-    let text = format!("Under the analysis plan {}.\n\n{}", plan.cite(), did.markdown());
+    let text = format!(
+        "Under the analysis plan {}.\n\n{}",
+        plan.cite(),
+        did.markdown()
+    );
     if let Some(out) = &args.out {
         mcqr_exp::io::write_atomic(out, text.as_bytes())?;
         let json = serde_json::to_string_pretty(&did).context("serializing the comparison")?;

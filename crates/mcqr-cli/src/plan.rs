@@ -64,9 +64,11 @@ fn check_existing(dir: &Path, plan: &Plan, force: bool) -> Result<()> {
 pub fn run(args: PlanArgs) -> Result<()> {
     let c = args.experiment.resolve()?;
     mcqr_exp::pipeline::check_extra_rows(&args.extra_rows)?;
-    let plan = args
-        .analysis
-        .apply(Plan::build(&c, &Layout::single(Path::new("")), &args.extra_rows)?)?;
+    let plan = args.analysis.apply(Plan::build(
+        &c,
+        &Layout::single(Path::new("")),
+        &args.extra_rows,
+    )?)?;
     check_existing(&args.out, &plan, args.force)?;
     write_atomic(&args.out.join("config.toml"), c.to_toml().as_bytes())?;
     mcqr_exp::plan::register_analysis(&args.out, &plan)?;

@@ -48,7 +48,9 @@ pub fn run(args: ReportArgs) -> Result<()> {
     }
     if let Some(name) = &args.interval {
         let rule = mcqr_exp::stats::Rule::from_name(name).ok_or_else(|| {
-            anyhow::anyhow!("--interval: `{name}` is not a rule (banerjee, satterthwaite, quadrature)")
+            anyhow::anyhow!(
+                "--interval: `{name}` is not a rule (banerjee, satterthwaite, quadrature)"
+            )
         })?;
         if rule != judging.used.plan.rule {
             let used = &mut judging.used;

@@ -35,43 +35,85 @@ fn the_plan_is_registered_before_the_run_and_another_one_is_refused() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(std::fs::read(out.join("analysis.toml")).unwrap(), text);
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
-    assert!(report.contains(&sha), "the report cites the registered plan");
+    assert!(
+        report.contains(&sha),
+        "the report cites the registered plan"
+    );
 
     // Another plan over it is refused, naming both, and nothing is changed.
     let other = dir.path().join("other.toml");
-    let edited = String::from_utf8(text.clone())
-        .unwrap()
-        .replacen("name = \"default\"", "name = \"mine\"", 1);
+    let edited = String::from_utf8(text.clone()).unwrap().replacen(
+        "name = \"default\"",
+        "name = \"mine\"",
+        1,
+    );
     assert_ne!(edited.as_bytes(), &text[..]);
     std::fs::write(&other, &edited).unwrap();
     let before = common::tree(&out, &|_| true);
     let o = mcqr(
-        &["reproduce", "--preset", "tiny", "--analysis", other.to_str().unwrap()],
+        &[
+            "reproduce",
+            "--preset",
+            "tiny",
+            "--analysis",
+            other.to_str().unwrap(),
+        ],
         &out,
     );
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
-    assert!(e.contains("analysis.toml") && e.contains(&sha) && e.contains("report DIR --analysis"), "{e}");
+    assert!(
+        e.contains("analysis.toml") && e.contains(&sha) && e.contains("report DIR --analysis"),
+        "{e}"
+    );
     common::assert_same(&before, &common::tree(&out, &|_| true), "a refused run");
 
     // In a new directory it is registered, and the report is judged under it.
     let mine = dir.path().join("mine");
     let o = mcqr(
-        &["reproduce", "--preset", "tiny", "--analysis", other.to_str().unwrap()],
+        &[
+            "reproduce",
+            "--preset",
+            "tiny",
+            "--analysis",
+            other.to_str().unwrap(),
+        ],
         &mine,
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_eq!(std::fs::read_to_string(mine.join("analysis.toml")).unwrap(), edited);
+    assert_eq!(
+        std::fs::read_to_string(mine.join("analysis.toml")).unwrap(),
+        edited
+    );
     let report = std::fs::read_to_string(mine.join("report.md")).unwrap();
-    assert!(report.contains("`mine`"), "judged under the registered plan");
+    assert!(
+        report.contains("`mine`"),
+        "judged under the registered plan"
+    );
 
     // A bad plan file is refused before anything is written, naming the flag.
     let bad = dir.path().join("bad.toml");
-    std::fs::write(&bad, edited.replacen("rule = \"banerjee\"", "rule = \"bogus\"", 1)).unwrap();
+    std::fs::write(
+        &bad,
+        edited.replacen("rule = \"banerjee\"", "rule = \"bogus\"", 1),
+    )
+    .unwrap();
     let none = dir.path().join("none");
-    let o = mcqr(&["plan", "--preset", "tiny", "--analysis", bad.to_str().unwrap()], &none);
+    let o = mcqr(
+        &[
+            "plan",
+            "--preset",
+            "tiny",
+            "--analysis",
+            bad.to_str().unwrap(),
+        ],
+        &none,
+    );
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && e.contains("--analysis") && e.contains("banerjee"), "{e}");
+    assert!(
+        !o.status.success() && e.contains("--analysis") && e.contains("banerjee"),
+        "{e}"
+    );
     assert!(!none.exists());
 }
 
@@ -82,7 +124,18 @@ fn a_rebuilt_report_never_writes_over_another_run() {
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
     for (out, seeds) in [(&a, "2"), (&b, "1")] {
-        let o = mcqr(&["reproduce", "--preset", "tiny", "--jobs", "2", "--seeds", seeds], out);
+        let o = mcqr(
+            &[
+                "reproduce",
+                "--preset",
+                "tiny",
+                "--jobs",
+                "2",
+                "--seeds",
+                seeds,
+            ],
+            out,
+        );
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     let report = |out: &Path| {
@@ -98,14 +151,21 @@ fn a_rebuilt_report_never_writes_over_another_run() {
     let before = common::tree(&b, &|_| true);
     let o = report(&b);
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && e.contains("--out") && e.contains("another run"), "{e}");
+    assert!(
+        !o.status.success() && e.contains("--out") && e.contains("another run"),
+        "{e}"
+    );
     common::assert_same(&before, &common::tree(&b, &|_| true), "another run");
     // Over a directory of other files: refused too.
     let other = dir.path().join("other");
     std::fs::create_dir_all(&other).unwrap();
     std::fs::write(other.join("notes.md"), "mine").unwrap();
     let o = report(&other);
-    assert!(!o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        !o.status.success(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert_eq!(std::fs::read_dir(&other).unwrap().count(), 1);
     // A new directory, then the same rebuild again: fine, the same bytes.
     let rebuilt = dir.path().join("rebuilt");
@@ -161,7 +221,12 @@ fn damaged_rows_are_refused_before_they_are_judged() {
     };
     let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
     let cases: Vec<(&str, String, String, &[&str])> = vec![
-        ("a deleted row", deleted, config.clone(), &["lacks the row", "RW"]),
+        (
+            "a deleted row",
+            deleted,
+            config.clone(),
+            &["lacks the row", "RW"],
+        ),
         (
             "a NaN metric",
             edit(&|v| v[col("mean_return")] = "NaN".into()),

@@ -128,7 +128,12 @@ fn another_plan_rejudges_openly() {
     std::fs::write(&file, other.to_toml()).unwrap();
 
     let out = tmp.path().join("registered");
-    common::ok(&["report", run.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    common::ok(&[
+        "report",
+        run.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(
         report.contains("Judged under the run's registered analysis plan")
@@ -136,7 +141,10 @@ fn another_plan_rejudges_openly() {
         "{report}"
     );
     let claims = std::fs::read_to_string(out.join("claims.json")).unwrap();
-    assert!(claims.contains("\"no-effect-as-large-as-delta\""), "the default's δ shows equivalence");
+    assert!(
+        claims.contains("\"no-effect-as-large-as-delta\""),
+        "the default's δ shows equivalence"
+    );
 
     let out = tmp.path().join("rejudged");
     common::ok(&[

@@ -2,7 +2,6 @@
 //! cells, with Benjamini–Hochberg and an omnibus test; the committed comparisons are what the
 //! command prints from the committed rows.
 
-
 use std::path::Path;
 use std::process::Command;
 
@@ -34,7 +33,9 @@ fn committed_comparisons_are_what_the_rows_give() {
                 "profile-authors",
             ]
             .iter()
-            .map(|c| Box::leak(format!("docs/results/ablation-authors/{c}").into_boxed_str()) as &str)
+            .map(|c| {
+                Box::leak(format!("docs/results/ablation-authors/{c}").into_boxed_str()) as &str
+            })
             .collect(),
             "docs/results/ablation-authors/did.md",
         ),
@@ -62,7 +63,10 @@ fn committed_comparisons_are_what_the_rows_give() {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/results/did-medium-profiles.md"),
     )
     .unwrap();
-    assert!(t.contains(" ± ") && t.contains("q (BH)") && t.contains("Omnibus"), "{t}");
+    assert!(
+        t.contains(" ± ") && t.contains("q (BH)") && t.contains("Omnibus"),
+        "{t}"
+    );
 }
 
 #[test]
@@ -71,9 +75,16 @@ fn bad_input_names_what_is_wrong() {
     assert!(!o.status.success());
     let o = cli(&["compare", "docs/results/medium", "/nonexistent/run"]);
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && e.contains("/nonexistent/run") && e.contains("not a directory"), "{e}");
+    assert!(
+        !o.status.success() && e.contains("/nonexistent/run") && e.contains("not a directory"),
+        "{e}"
+    );
     let dir = tempfile::tempdir().unwrap();
-    let o = cli(&["compare", "docs/results/medium", dir.path().to_str().unwrap()]);
+    let o = cli(&[
+        "compare",
+        "docs/results/medium",
+        dir.path().to_str().unwrap(),
+    ]);
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("config.toml"), "{e}");
 }

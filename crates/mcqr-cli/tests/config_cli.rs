@@ -26,9 +26,23 @@ fn quick_prints_the_papers_experiment() {
 /// Every flag is checked before `--print-config` prints.
 #[test]
 fn print_config_checks_the_other_flags_first() {
-    let e = err(&["reproduce", "--preset", "tiny", "--jobs", "0", "--print-config"]);
+    let e = err(&[
+        "reproduce",
+        "--preset",
+        "tiny",
+        "--jobs",
+        "0",
+        "--print-config",
+    ]);
     assert!(e.contains("--jobs 0"), "{e}");
-    let e = err(&["reproduce", "--preset", "tiny", "--rows-from", "/nonexistent/records", "--print-config"]);
+    let e = err(&[
+        "reproduce",
+        "--preset",
+        "tiny",
+        "--rows-from",
+        "/nonexistent/records",
+        "--print-config",
+    ]);
     assert!(e.contains("--rows-from"), "{e}");
 }
 
@@ -76,7 +90,10 @@ fn bad_config_files_name_the_key_and_write_nothing() {
         ),
         (
             "an unknown algorithm",
-            tiny.replace("[meta_test]\n", "[meta_test]\nalgorithms = [\"m-ctde-cqr\", \"q-learning\"]\n"),
+            tiny.replace(
+                "[meta_test]\n",
+                "[meta_test]\nalgorithms = [\"m-ctde-cqr\", \"q-learning\"]\n",
+            ),
             &["meta_test.algorithms[1]", "m-ctde-cqr"],
         ),
     ];

@@ -152,8 +152,21 @@ fn bad_flags_are_named() {
         String::from_utf8_lossy(&o.stderr).into_owned()
     };
     // A --record where nothing can be written is named as --record, before the evaluation.
-    let e = err(&["eval", "--data", d, "--init", "random", "--algo", "random", "--record", "/proc/self/x.mcap"]);
-    assert!(e.contains("--record /proc/self/x.mcap: cannot be written"), "{e}");
+    let e = err(&[
+        "eval",
+        "--data",
+        d,
+        "--init",
+        "random",
+        "--algo",
+        "random",
+        "--record",
+        "/proc/self/x.mcap",
+    ]);
+    assert!(
+        e.contains("--record /proc/self/x.mcap: cannot be written"),
+        "{e}"
+    );
     let e = err(&["eval", "--data", d, "--algo", "ctde-qr"]);
     assert!(
         e.contains("ctde-qr") && e.contains("m-ctde-cqr") && e.contains("det"),

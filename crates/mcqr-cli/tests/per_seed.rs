@@ -44,7 +44,10 @@ fn seeds_draw_their_own_train_tasks_collected_once_and_a_rerun_gives_the_same_by
     reproduce(&config, &a);
 
     // The main collection holds the test tasks only; each seed has its own train tasks.
-    assert_eq!(json(&a.join("data/tasks.json"))["train"], serde_json::json!([]));
+    assert_eq!(
+        json(&a.join("data/tasks.json"))["train"],
+        serde_json::json!([])
+    );
     let tasks = |s: usize| {
         let m = json(&a.join(format!("data-seed-{s}/tasks.json")));
         assert_eq!(m["test"], serde_json::json!([]), "seed {s}");
@@ -57,7 +60,10 @@ fn seeds_draw_their_own_train_tasks_collected_once_and_a_rerun_gives_the_same_by
     };
     let (t0, t1) = (tasks(0), tasks(1));
     assert_eq!(t0.len(), 2);
-    assert!(t0.iter().all(|t| !t1.contains(t)), "seeds 0 and 1 share a train task");
+    assert!(
+        t0.iter().all(|t| !t1.contains(t)),
+        "seeds 0 and 1 share a train task"
+    );
 
     // Every meta-training run of seed s read seed s's collection: its marker records the
     // SHA-256 of that collection's manifest.

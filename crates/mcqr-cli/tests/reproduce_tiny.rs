@@ -477,7 +477,16 @@ fn goes_on_elsewhere_from_committed_rows(out: &Path, tmp: &Path, table: &[u8]) {
     assert_eq!(names["config"], "tiny");
     let before = common::tree(&rows, &|_| true);
     let o = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
-        .args(["reproduce", "--preset", "tiny", "--seeds", "1", "--jobs", "2", "--out"])
+        .args([
+            "reproduce",
+            "--preset",
+            "tiny",
+            "--seeds",
+            "1",
+            "--jobs",
+            "2",
+            "--out",
+        ])
         .arg(tmp.join("another"))
         .arg("--rows-to")
         .arg(&rows)
@@ -488,7 +497,11 @@ fn goes_on_elsewhere_from_committed_rows(out: &Path, tmp: &Path, table: &[u8]) {
         !o.status.success() && e.contains("--rows-to") && e.contains("records of another run"),
         "{e}"
     );
-    common::assert_same(&before, &common::tree(&rows, &|_| true), "another run's records");
+    common::assert_same(
+        &before,
+        &common::tree(&rows, &|_| true),
+        "another run's records",
+    );
     // A directory of files that names no run is not written into either.
     let foreign = tmp.join("foreign");
     std::fs::create_dir_all(&foreign).unwrap();

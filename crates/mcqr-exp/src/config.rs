@@ -46,7 +46,10 @@ pub const PRESETS: [(&str, &str); 6] = [
     ("medium", include_str!("../presets/medium.toml")),
     ("paper", include_str!("../presets/paper.toml")),
     ("paper-table1", include_str!("../presets/paper-table1.toml")),
-    ("meta-question", include_str!("../presets/meta-question.toml")),
+    (
+        "meta-question",
+        include_str!("../presets/meta-question.toml"),
+    ),
 ];
 
 /// The names of the presets, for messages.

@@ -299,8 +299,12 @@ fn claim_records(dir: &Path, plan: &Plan) -> Result<()> {
     };
     if path.exists() {
         let text = uav_env::textfile::read_bounded(&path, "--rows-to records file", 1 << 20)?;
-        let theirs: RecordsOf = serde_json::from_str(&text)
-            .with_context(|| format!("--rows-to {}: {RECORDS_FILE} is not a records file", dir.display()))?;
+        let theirs: RecordsOf = serde_json::from_str(&text).with_context(|| {
+            format!(
+                "--rows-to {}: {RECORDS_FILE} is not a records file",
+                dir.display()
+            )
+        })?;
         if theirs.format != RECORDS_FORMAT || theirs.config_sha256 != ours.config_sha256 {
             bail!(
                 "--rows-to {}: holds the records of another run (`{}`, config SHA-256 {}; this run is `{}`, {}); choose another directory",

@@ -469,7 +469,10 @@ pub fn stage_dirs(c: &ExperimentConfig, layout: &Layout) -> Result<Vec<(String, 
     let mut v = vec![("collect".to_string(), layout.data.clone())];
     if c.meta.train_tasks == TrainTaskDraw::PerSeed {
         for s in 0..c.meta_test.seeds {
-            v.push((format!("collect seed {s}'s train tasks"), seed_data_dir(layout, s)));
+            v.push((
+                format!("collect seed {s}'s train tasks"),
+                seed_data_dir(layout, s),
+            ));
         }
     }
     if c.figures.enabled {

@@ -230,18 +230,13 @@ fn non_finite_at(text: &str, line: usize, column: usize) -> Option<String> {
         .into_iter()
         .find(|w| token.starts_with(w))?;
     let before = &text[..from];
-    let key = before
-        .trim_end()
-        .strip_suffix(':')
-        .and_then(|b| {
-            let b = b.trim_end().strip_suffix('"')?;
-            let open = b.rfind('"')?;
-            Some(b[open + 1..].to_string())
-        });
+    let key = before.trim_end().strip_suffix(':').and_then(|b| {
+        let b = b.trim_end().strip_suffix('"')?;
+        let open = b.rfind('"')?;
+        Some(b[open + 1..].to_string())
+    });
     Some(match key {
-        Some(k) => format!(
-            "`{k}` = {word}: JSON has no Infinity or NaN; write a finite number"
-        ),
+        Some(k) => format!("`{k}` = {word}: JSON has no Infinity or NaN; write a finite number"),
         None => format!("{word}: JSON has no Infinity or NaN; write a finite number"),
     })
 }
@@ -265,7 +260,8 @@ mod tests {
         ] {
             let e = json_object::<S>(text).unwrap_err();
             assert!(
-                e.contains(&format!("`cell_m` = {word}")) && e.contains("JSON has no Infinity or NaN"),
+                e.contains(&format!("`cell_m` = {word}"))
+                    && e.contains("JSON has no Infinity or NaN"),
                 "{text}: {e}"
             );
         }

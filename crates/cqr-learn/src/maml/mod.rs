@@ -338,7 +338,9 @@ impl MetaConfig {
             return Err(Error::config(
                 "fd_eps",
                 self.fd_eps,
-                format!("a number in (0, {MAX_FD_EPS}] (the probe length of the finite-difference HVP; 1e-3 suits f32)"),
+                format!(
+                    "a number in (0, {MAX_FD_EPS}] (the probe length of the finite-difference HVP; 1e-3 suits f32)"
+                ),
             ));
         }
         if self.query_batch_size == 0 {

@@ -204,10 +204,7 @@ impl ParamVec {
 
     /// All entries, agent by agent in visiting order (for tests and bitwise comparisons).
     pub fn to_host(&self) -> Vec<f32> {
-        self.slots
-            .iter()
-            .flat_map(|s| host(&s.value))
-            .collect()
+        self.slots.iter().flat_map(|s| host(&s.value)).collect()
     }
 }
 

@@ -443,7 +443,11 @@ mod tests {
                 .find(|c| c.prefix == prefix)
                 .unwrap_or_else(|| panic!("no collection {prefix}"))
         };
-        let (main, s0, s1) = (coll("collect"), coll("collect/seed-0"), coll("collect/seed-1"));
+        let (main, s0, s1) = (
+            coll("collect"),
+            coll("collect/seed-0"),
+            coll("collect/seed-1"),
+        );
         assert!(main.plan.train.is_empty());
         assert_eq!(
             serde_json::to_value(&main.plan.test).unwrap(),
@@ -453,19 +457,46 @@ mod tests {
         assert_eq!(s0.dir, Path::new("data-seed-0"));
         assert!(s0.plan.test.is_empty() && s0.plan.train.len() == c.data.train_tasks);
         let tasks = |c: &crate::collect::Collection| {
-            c.plan.train.iter().map(|e| serde_json::to_string(&e.task).unwrap()).collect::<Vec<_>>()
+            c.plan
+                .train
+                .iter()
+                .map(|e| serde_json::to_string(&e.task).unwrap())
+                .collect::<Vec<_>>()
         };
         let shared_tasks = tasks(&shared.collections[0]);
-        for (a, b) in [(tasks(s0), tasks(s1)), (tasks(s0), shared_tasks.clone()), (tasks(s1), shared_tasks)] {
-            assert!(a.iter().all(|t| !b.contains(t)), "two draws share a train task");
+        for (a, b) in [
+            (tasks(s0), tasks(s1)),
+            (tasks(s0), shared_tasks.clone()),
+            (tasks(s1), shared_tasks),
+        ] {
+            assert!(
+                a.iter().all(|t| !b.contains(t)),
+                "two draws share a train task"
+            );
         }
         // Every meta-training of seed s reads seed s's collection, after its manifest.
-        let metas: Vec<_> = p.jobs.iter().filter(|j| j.kind() == JobKind::MetaTrain).collect();
+        let metas: Vec<_> = p
+            .jobs
+            .iter()
+            .filter(|j| j.kind() == JobKind::MetaTrain)
+            .collect();
         assert_eq!(metas.len(), 10);
         for j in metas {
-            let JobSpec::MetaTrain(m) = &j.spec else { panic!("{j:?}") };
-            assert_eq!(m.data, Path::new(&format!("data-seed-{}", m.seed)), "{}", j.id);
-            assert_eq!(j.deps, [format!("collect/seed-{}/manifest", m.seed)], "{}", j.id);
+            let JobSpec::MetaTrain(m) = &j.spec else {
+                panic!("{j:?}")
+            };
+            assert_eq!(
+                m.data,
+                Path::new(&format!("data-seed-{}", m.seed)),
+                "{}",
+                j.id
+            );
+            assert_eq!(
+                j.deps,
+                [format!("collect/seed-{}/manifest", m.seed)],
+                "{}",
+                j.id
+            );
         }
         // The same config gives the same plan.
         let again = Plan::build(&c, &Layout::single(Path::new("")), &[]).unwrap();
@@ -496,16 +527,26 @@ mod tests {
                 "eval/main/m-ctde-cqr/seed-1"
             ]
         );
-        let metas = p.jobs.iter().filter(|j| j.kind() == JobKind::MetaTrain).count();
+        let metas = p
+            .jobs
+            .iter()
+            .filter(|j| j.kind() == JobKind::MetaTrain)
+            .count();
         assert_eq!(metas, 2);
         for (bad, says) in [
             (vec![], "at least one"),
-            (vec!["i-cqr".to_string(), "x".into()], "meta_test.algorithms[1]"),
+            (
+                vec!["i-cqr".to_string(), "x".into()],
+                "meta_test.algorithms[1]",
+            ),
             (vec!["i-cqr".to_string(), "i-cqr".into()], "listed twice"),
         ] {
             c.meta_test.algorithms = Some(bad);
             let e = format!("{:#}", c.validate().unwrap_err());
-            assert!(e.contains(says) && e.contains("meta_test.algorithms"), "{e}");
+            assert!(
+                e.contains(says) && e.contains("meta_test.algorithms"),
+                "{e}"
+            );
         }
         c.figures.enabled = true;
         c.meta_test.algorithms = Some(vec!["i-cqr".into()]);

@@ -215,9 +215,10 @@ impl CitedPlan {
         let plan = AnalysisPlan::from_toml(&text).with_context(|| format!("{}", path.display()))?;
         Ok(CitedPlan {
             plan,
-            source: path
-                .file_name()
-                .map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into()),
+            source: path.file_name().map_or_else(
+                || path.display().to_string(),
+                |n| n.to_string_lossy().into(),
+            ),
             sha256: sha256_hex(&bytes),
         })
     }

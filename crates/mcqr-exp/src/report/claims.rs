@@ -340,25 +340,22 @@ fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>, plan: &Anal
     let parts: Vec<Comparison> = parts
         .into_iter()
         .map(|p| {
-            let needs_seeds = per_seed_treatment(&p.a, &p.b)
-                && p.diff.n > 0
-                && p.diff.seeds < MIN_SEEDS;
+            let needs_seeds =
+                per_seed_treatment(&p.a, &p.b) && p.diff.n > 0 && p.diff.seeds < MIN_SEEDS;
             let has_interval = !needs_seeds && p.diff.ci95.is_finite() && p.diff.mean.is_finite();
             let paper = paper_size(&p, plan.readout_epoch);
             let size = match (&paper, has_interval) {
-                (Some(ps), true) => Some(
-                    if ps.at_most {
-                        if p.diff.lo() > ps.value {
-                            SizeAnswer::Excluded
-                        } else {
-                            SizeAnswer::Consistent
-                        }
-                    } else if p.diff.lo() <= ps.value && ps.value <= p.diff.hi() {
-                        SizeAnswer::Consistent
-                    } else {
+                (Some(ps), true) => Some(if ps.at_most {
+                    if p.diff.lo() > ps.value {
                         SizeAnswer::Excluded
-                    },
-                ),
+                    } else {
+                        SizeAnswer::Consistent
+                    }
+                } else if p.diff.lo() <= ps.value && ps.value <= p.diff.hi() {
+                    SizeAnswer::Consistent
+                } else {
+                    SizeAnswer::Excluded
+                }),
                 _ => None,
             };
             let delta = delta_of(plan, p.metric, &p.measure);
@@ -367,9 +364,8 @@ fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>, plan: &Anal
             } else {
                 p.diff.half_width(0.90)
             };
-            let equivalent = (has_interval && ci90.is_finite() && delta.is_finite()).then(|| {
-                p.diff.mean - ci90 > -delta && p.diff.mean + ci90 < delta
-            });
+            let equivalent = (has_interval && ci90.is_finite() && delta.is_finite())
+                .then(|| p.diff.mean - ci90 > -delta && p.diff.mean + ci90 < delta);
             Comparison {
                 p_value: if has_interval {
                     p.diff.p_value()
@@ -399,7 +395,10 @@ fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>, plan: &Anal
         .collect();
     let with_paper: Vec<&Comparison> = parts.iter().filter(|c| c.paper.is_some()).collect();
     let answered: Vec<SizeAnswer> = with_paper.iter().filter_map(|c| c.size).collect();
-    let excluded = answered.iter().filter(|a| **a == SizeAnswer::Excluded).count();
+    let excluded = answered
+        .iter()
+        .filter(|a| **a == SizeAnswer::Excluded)
+        .count();
     let size = if with_paper.is_empty() {
         ClaimSize::NotReported
     } else if answered.is_empty() {
@@ -450,7 +449,10 @@ fn decide(claims: &mut [Claim]) {
             .filter(|(_, c)| c.family == f)
             .flat_map(|(i, c)| (0..c.parts.len()).map(move |j| (i, j)))
             .collect();
-        let ps: Vec<f64> = idx.iter().map(|&(i, j)| claims[i].parts[j].p_value).collect();
+        let ps: Vec<f64> = idx
+            .iter()
+            .map(|&(i, j)| claims[i].parts[j].p_value)
+            .collect();
         for (&(i, j), q) in idx.iter().zip(holm(&ps)) {
             claims[i].parts[j].holm_p = q;
         }
@@ -652,7 +654,10 @@ fn area_part(
     what: &str,
     notes: &mut Vec<String>,
 ) -> Option<Part> {
-    let ((xm, used), (xb, _)) = (curve_mean_over(mo, first, last), curve_mean_over(bo, first, last));
+    let ((xm, used), (xb, _)) = (
+        curve_mean_over(mo, first, last),
+        curve_mean_over(bo, first, last),
+    );
     if used.is_empty() {
         notes.push(format!(
             "{m} vs {b}: no {what}: the curves are evaluated at no epoch of {first}–{last}"
@@ -685,8 +690,20 @@ fn adapts_faster(res: &Results, plan: &AnalysisPlan) -> Claim {
         let (Some(mo), Some(bo)) = (find(&res.main, m), find(&res.main, b)) else {
             continue;
         };
-        parts.extend(area_part((m, mo), (b, bo), plan.early_window, "early window", &mut notes));
-        parts.extend(area_part((m, mo), (b, bo), plan.area_window, "area", &mut notes));
+        parts.extend(area_part(
+            (m, mo),
+            (b, bo),
+            plan.early_window,
+            "early window",
+            &mut notes,
+        ));
+        parts.extend(area_part(
+            (m, mo),
+            (b, bo),
+            plan.area_window,
+            "area",
+            &mut notes,
+        ));
         let thr = match Threshold::of(bo) {
             Ok(thr) => thr,
             Err(why) => {
@@ -834,7 +851,9 @@ impl ClaimSize {
         match self {
             ClaimSize::Excluded => "the paper's size is excluded".into(),
             ClaimSize::Consistent => "consistent with the paper's size".into(),
-            ClaimSize::Mixed => format!("the paper's size is excluded in {excluded} of {of} comparisons"),
+            ClaimSize::Mixed => {
+                format!("the paper's size is excluded in {excluded} of {of} comparisons")
+            }
             ClaimSize::NotReported => "the paper reports no size".into(),
             ClaimSize::NeedsSeeds => format!("needs ≥ {MIN_SEEDS} seeds"),
         }
@@ -872,7 +891,13 @@ impl Claim {
 
 /// A comparison's label: `a − b (metric, measure)`.
 pub fn comparison_label(p: &Comparison) -> String {
-    format!("{} − {} ({}, {})", p.a, p.b, p.metric.label(), p.measure.name())
+    format!(
+        "{} − {} ({}, {})",
+        p.a,
+        p.b,
+        p.metric.label(),
+        p.measure.name()
+    )
 }
 
 /// The claims as the report's markdown list.

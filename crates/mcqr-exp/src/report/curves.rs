@@ -59,7 +59,11 @@ pub fn curve_mean(o: &EvalOutput) -> (Vec<(Unit, f64)>, Vec<usize>) {
 
 /// Each cell's mean normalized return over the evaluated epochs in `first..=last` (a cell
 /// without a finite value at every one of them is NaN), and those epochs.
-pub fn curve_mean_over(o: &EvalOutput, first: usize, last: usize) -> (Vec<(Unit, f64)>, Vec<usize>) {
+pub fn curve_mean_over(
+    o: &EvalOutput,
+    first: usize,
+    last: usize,
+) -> (Vec<(Unit, f64)>, Vec<usize>) {
     let used: Vec<usize> = epochs(o)
         .into_iter()
         .filter(|&e| (first..=last).contains(&e))

@@ -21,8 +21,8 @@ use super::analysis::AnalysisPlan;
 use super::curves::curve_mean_over;
 use super::{Results, find, rows_at, units_of};
 use crate::config::ExperimentConfig;
-use uav_env::Metric;
 use crate::stats::{Summary, Unit, paired_differences, with_rule};
+use uav_env::Metric;
 
 /// The (meta, plain) pairs compared.
 pub const PAIRS: [(&str, &str); 2] = [("M-I-CQR", "I-CQR"), ("M-CTDE-CQR", "CTDE-CQR")];
@@ -73,8 +73,8 @@ pub fn read_run(dir: &Path) -> Result<Results> {
     let cfg_path = dir.join("config.toml");
     let text = crate::io::read_text(&cfg_path, "config.toml", crate::io::MAX_TEXT_BYTES)
         .with_context(|| format!("reading {}", cfg_path.display()))?;
-    let config = ExperimentConfig::from_toml(&text)
-        .with_context(|| format!("{}", cfg_path.display()))?;
+    let config =
+        ExperimentConfig::from_toml(&text).with_context(|| format!("{}", cfg_path.display()))?;
     super::rows::read(dir, config)
 }
 
@@ -123,7 +123,12 @@ fn gap_cells(
 /// plan's rule.
 pub fn compare(base: &Path, others: &[&Path], plan: &AnalysisPlan) -> Result<Did> {
     let b = read_run(base).with_context(|| format!("{}", base.display()))?;
-    let name = |p: &Path| p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
+    let name = |p: &Path| {
+        p.file_name().map_or_else(
+            || p.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        )
+    };
     let [w0, w1] = plan.early_window;
     let measures: [(String, Option<(usize, usize)>); 2] = [
         (format!("return at epoch {}", plan.readout_epoch), None),
@@ -202,7 +207,13 @@ impl Did {
         );
         t.push_str("| run | pair | measure | gap in base | gap in run | change of the gap | T × S | p | q (BH) |\n");
         t.push_str("|---|---|---|---:|---:|---:|---|---:|---:|\n");
-        let num = |x: f64| if x.is_finite() { format!("{x:.3}") } else { "—".into() };
+        let num = |x: f64| {
+            if x.is_finite() {
+                format!("{x:.3}")
+            } else {
+                "—".into()
+            }
+        };
         for r in &self.rows {
             let change = if r.needs_seeds {
                 format!("{:+.3} (needs ≥ {MIN_SEEDS} seeds)", r.did.mean)
@@ -211,8 +222,17 @@ impl Did {
             };
             t.push_str(&format!(
                 "| {} | {} − {} | {} | {:+.3} | {:+.3} | {} | {} × {} | {} | {} |\n",
-                r.run, r.pair.0, r.pair.1, r.measure, r.base_gap, r.other_gap, change,
-                r.did.tasks, r.did.seeds, num(r.p), num(r.q)
+                r.run,
+                r.pair.0,
+                r.pair.1,
+                r.measure,
+                r.base_gap,
+                r.other_gap,
+                change,
+                r.did.tasks,
+                r.did.seeds,
+                num(r.p),
+                num(r.q)
             ));
         }
         t.push_str(&format!(

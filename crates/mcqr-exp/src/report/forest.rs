@@ -158,7 +158,11 @@ where
         } else {
             // No interval (fewer than 3 seeds): the estimate alone, hollow.
             chart
-                .draw_series(std::iter::once(Circle::new((r.mean, y), 4, c.stroke_width(2))))
+                .draw_series(std::iter::once(Circle::new(
+                    (r.mean, y),
+                    4,
+                    c.stroke_width(2),
+                )))
                 .map_err(e)?;
         }
         if let Some((v, at_most)) = r.paper {

@@ -353,7 +353,11 @@ fn read_rows(rows_path: &Path, f: &EvalsFile, evals_path: &Path) -> Result<Vec<V
                 .parse::<f64>()
                 .map_err(|_| anyhow::anyhow!("{}: {:?} is not a number", at(col), get(col)))?;
             if !x.is_finite() {
-                bail!("{}: {:?} is not a finite number (a damaged rows file)", at(col), get(col));
+                bail!(
+                    "{}: {:?} is not a finite number (a damaged rows file)",
+                    at(col),
+                    get(col)
+                );
             }
             Ok(x)
         };
@@ -434,7 +438,10 @@ fn check_complete(
     for (e, rows) in f.evaluations.iter().zip(rows) {
         let what = format!("{} / {}", e.id, e.label);
         if rows.is_empty() {
-            bail!("{}: no row of {what}, which {EVALS_FILE} lists", rows_path.display());
+            bail!(
+                "{}: no row of {what}, which {EVALS_FILE} lists",
+                rows_path.display()
+            );
         }
         let external = matches!(e.config.algo, EvalAlgo::External);
         if !external {
@@ -467,15 +474,19 @@ fn check_complete(
             );
         }
         if !external && seeds.len() != e.config.seeds {
-            let missing = (0..e.config.seeds).find(|s| !seeds.contains(s)).unwrap_or(0);
+            let missing = (0..e.config.seeds)
+                .find(|s| !seeds.contains(s))
+                .unwrap_or(0);
             bail!(
                 "{}: {what} has no row of seed {missing} (the run has seeds 0..{})",
                 rows_path.display(),
                 e.config.seeds
             );
         }
-        let have: HashSet<(usize, usize, usize)> =
-            rows.iter().map(|r| (r.task_index, r.seed, r.epoch)).collect();
+        let have: HashSet<(usize, usize, usize)> = rows
+            .iter()
+            .map(|r| (r.task_index, r.seed, r.epoch))
+            .collect();
         for &t in &tasks {
             for &s in &seeds {
                 for &ep in &epochs {

@@ -440,13 +440,7 @@ impl Summary {
     /// The crossed interval of a T × S design (T, S ≥ 2) from its grand mean and mean
     /// squares (MS_T, MS_S, MS_E), under `rule`: what [`Summary::of_units`] computes once it
     /// has them.
-    pub fn two_way(
-        mean: f64,
-        t: usize,
-        s: usize,
-        ms: (f64, f64, f64),
-        rule: Rule,
-    ) -> Summary {
+    pub fn two_way(mean: f64, t: usize, s: usize, ms: (f64, f64, f64), rule: Rule) -> Summary {
         Summary::two_way_core(mean, t, s, ms, rule, true)
     }
 

@@ -278,8 +278,14 @@ fn contradiction_needs_the_holm_adjusted_p_value() {
     family[3] = p;
     let adj = holm(&family);
     assert!((adj[3] - 20.0 * p).abs() < 1e-12);
-    assert_eq!(Verdict::of_part(&d, Claimed::Greater, p), Verdict::Contradicted);
-    assert_eq!(Verdict::of_part(&d, Claimed::Greater, adj[3]), Verdict::Inconclusive);
+    assert_eq!(
+        Verdict::of_part(&d, Claimed::Greater, p),
+        Verdict::Contradicted
+    );
+    assert_eq!(
+        Verdict::of_part(&d, Claimed::Greater, adj[3]),
+        Verdict::Inconclusive
+    );
     // Pointing the claimed way is never a contradiction, whatever its p-value.
     assert_eq!(Verdict::of_part(&d, Claimed::Less, p), Verdict::Supported);
     use Verdict::*;
@@ -516,9 +522,8 @@ fn the_rules_by_coverage_and_width() {
     // Per rule: (T, S, σ, coverage, width ratio).
     let mut table: Vec<Vec<(usize, usize, (f64, f64, f64), f64, f64)>> =
         vec![Vec::new(); Rule::ALL.len()];
-    let mut text = String::from(
-        "T    S   (σ_task, σ_seed, σ_res)   coverage / width ÷ known-components\n",
-    );
+    let mut text =
+        String::from("T    S   (σ_task, σ_seed, σ_res)   coverage / width ÷ known-components\n");
     for (k, r) in Rule::ALL.iter().enumerate() {
         text.push_str(&format!("{}{}", if k == 0 { "" } else { " | " }, r.name()));
     }
@@ -534,8 +539,10 @@ fn the_rules_by_coverage_and_width() {
                 let mut width = [0.0f64; 3];
                 for rep in 0..REPS {
                     let cells = replicate(&mut rng, t, s, eff, mu);
-                    let grid: Vec<Vec<f64>> =
-                        cells.chunks(s).map(|c| c.iter().map(|x| x.1).collect()).collect();
+                    let grid: Vec<Vec<f64>> = cells
+                        .chunks(s)
+                        .map(|c| c.iter().map(|x| x.1).collect())
+                        .collect();
                     let (g, ms) = mean_squares(&grid);
                     for (k, &rule) in Rule::ALL.iter().enumerate() {
                         let q = Summary::two_way_core(g, t, s, ms, rule, false);
@@ -557,13 +564,18 @@ fn the_rules_by_coverage_and_width() {
                     let c = cover[k] as f64 / REPS as f64;
                     let w = width[k] / REPS as f64 / known;
                     table[k].push((t, s, eff, c, w));
-                    text.push_str(&format!("{}{c:.3} / {w:.2}", if k == 0 { "" } else { " | " }));
+                    text.push_str(&format!(
+                        "{}{c:.3} / {w:.2}",
+                        if k == 0 { "" } else { " | " }
+                    ));
                 }
                 text.push('\n');
             }
         }
     }
-    text.push_str("\nsummary (S ≥ 3): worst coverage, mean coverage, widest mean width at S ≥ 5 (where)\n");
+    text.push_str(
+        "\nsummary (S ≥ 3): worst coverage, mean coverage, widest mean width at S ≥ 5 (where)\n",
+    );
     for (k, r) in Rule::ALL.iter().enumerate() {
         let rows = &table[k];
         let worst = rows.iter().map(|x| x.3).fold(1.0, f64::min);
@@ -606,7 +618,14 @@ fn the_rules_by_coverage_and_width() {
     // quantile t_{4, 0.975} = 2.78 is 1.42× z = 1.96, and a rule that covers cannot avoid
     // it (Satterthwaite's ν is near 4 there too).
     for x in rows.iter().filter(|x| x.1 >= 10) {
-        assert!(x.4 <= 1.25, "width {} at T={} S={} {:?}\n{text}", x.4, x.0, x.1, x.2);
+        assert!(
+            x.4 <= 1.25,
+            "width {} at T={} S={} {:?}\n{text}",
+            x.4,
+            x.0,
+            x.1,
+            x.2
+        );
     }
     for rows in &table {
         assert!(rows.iter().any(|x| x.1 == 5 && x.4 > 1.25), "{text}");

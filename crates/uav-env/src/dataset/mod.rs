@@ -58,8 +58,8 @@ mod write;
 
 pub use collect::{EpsDetPolicy, SplitSizes, behaviour_policy, episode_seed, rollout};
 pub use error::{DatasetError, DatasetResult};
-pub use read::MAX_DATASET_BYTES;
 pub use metadata::{Behaviour, DatasetMeta, META_BEHAVIOUR, META_CONFIG, META_DATASET, META_TASK};
+pub use read::MAX_DATASET_BYTES;
 pub use schema::{SCHEMA_NAME, Split, TOPIC, TransitionChunk};
 pub use split_stats::SplitStats;
 
