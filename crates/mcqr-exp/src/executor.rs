@@ -286,11 +286,6 @@ const RECORDS_FORMAT: &str = "mcqr-records";
 /// SHA-256); a directory naming this run is used; one naming another run, or holding files
 /// without naming a run, is refused with nothing written (its records are another run's).
 fn claim_records(dir: &Path, plan: &Plan) -> Result<()> {
-    // One claim at a time in this process: its worker threads would otherwise write the
-    // same temporary file (named by the process) side by side. Other processes' temporary
-    // files have their own names.
-    static CLAIMING: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    let _one = CLAIMING.lock().unwrap_or_else(|e| e.into_inner());
     let path = dir.join(RECORDS_FILE);
     let ours = RecordsOf {
         format: RECORDS_FORMAT.into(),

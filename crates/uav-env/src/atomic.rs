@@ -2,8 +2,8 @@
 //! [`write_atomic_with`]) and the clean-up of what a killed writer leaves,
 //! [`remove_stale_temps`].
 //!
-//! A file is written into `DIR/.NAME.tmp-PID` (same directory, so the rename is atomic;
-//! hidden; named after the writing process), flushed, fsynced, then renamed over
+//! A file is written into `DIR/.NAME.tmp-PID.K` (same directory, so the rename is atomic;
+//! hidden; named after the writing process, K one per write), flushed, fsynced, then renamed over
 //! `DIR/NAME`. A reader therefore sees either the old file or the whole new one, never a
 //! prefix; an interrupted write leaves at most a temporary file, which
 //! [`remove_stale_temps`] recognises by its name and removes once its process is gone.
@@ -53,7 +53,13 @@ pub fn write_atomic_with(
     path: &Path,
     fill: impl FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 ) -> Result<()> {
-    let tmp = temp_path(path);
+    // One temporary file per call: two threads of a process writing the same path side by
+    // side must not share one (`.NAME.tmp-PID.K`; the PID still names its writer).
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let k = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let mut tmp = temp_path(path).into_os_string();
+    tmp.push(format!(".{k}"));
+    let tmp = PathBuf::from(tmp);
     let result = (|| -> std::io::Result<()> {
         let mut out = BufWriter::with_capacity(1 << 20, File::create(&tmp)?);
         fill(&mut out)?;
@@ -138,6 +144,34 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("a.json")]);
+    }
+
+    /// Threads of one process writing the same file at once each get their own temporary
+    /// file: every write succeeds and the file is one of them, whole.
+    #[test]
+    fn concurrent_writes_of_one_file_do_not_collide() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.json");
+        std::thread::scope(|s| {
+            for k in 0..8u8 {
+                let path = &path;
+                s.spawn(move || {
+                    for _ in 0..50 {
+                        write_atomic(path, &[k; 64]).unwrap();
+                    }
+                });
+            }
+        });
+        let b = std::fs::read(&path).unwrap();
+        assert!(b.len() == 64 && b.iter().all(|&x| x == b[0]));
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("r.json")]);
+        // Its temporary names still name the writing process.
+        assert_eq!(temp_pid(".r.json.tmp-12.3"), Some(12));
     }
 
     #[test]
