@@ -27,6 +27,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Dict, List, Set
@@ -87,6 +88,7 @@ def main() -> int:
     failed: List[str] = []
     running: Dict[str, subprocess.Popen] = {}
     started: Dict[str, float] = {}
+    logs: Dict[str, tuple] = {}
     print(f"{len(todo)} jobs for seed(s) {args.seeds} of {args.plan}", flush=True)
     extra: List[str] = []
     if args.rows_to:
@@ -106,9 +108,11 @@ def main() -> int:
         while ready and len(running) < args.workers and not failed:
             j = ready.pop(0)
             cmd = [args.cli, "job", "--plan", str(args.plan), "--id", j["id"], "--json"] + extra
-            running[j["id"]] = subprocess.Popen(
-                cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-            )
+            # Output to files, not pipes: a job that writes more than a pipe holds would
+            # block on it while this loop only polls.
+            out, err = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
+            logs[j["id"]] = (out, err)
+            running[j["id"]] = subprocess.Popen(cmd, stdout=out, stderr=err, text=True)
             started[j["id"]] = time.time()
         if not running:
             break
@@ -116,8 +120,14 @@ def main() -> int:
         for i, p in list(running.items()):
             if p.poll() is None:
                 continue
-            out, err = p.communicate()
+            p.wait()
             del running[i]
+            out_f, err_f = logs.pop(i)
+            out_f.seek(0)
+            err_f.seek(0)
+            out, err = out_f.read(), err_f.read()
+            out_f.close()
+            err_f.close()
             took = time.time() - started[i]
             if p.returncode == 0:
                 done.add(i)
