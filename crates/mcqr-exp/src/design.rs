@@ -587,28 +587,21 @@ pub enum Learners {
 }
 
 impl Learners {
-    /// Every set, by name.
-    pub const ALL: [(Learners, &'static str); 3] = [
-        (Learners::All, "all"),
-        (Learners::Cqr, "cqr"),
-        (Learners::CtdePair, "ctde-pair"),
-    ];
+    /// Every set.
+    pub const ALL: [Learners; 3] = [Learners::All, Learners::Cqr, Learners::CtdePair];
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
-        Learners::ALL
-            .iter()
-            .find(|(l, _)| *l == self)
-            .map_or("?", |(_, n)| n)
+        match self {
+            Learners::All => "all",
+            Learners::Cqr => "cqr",
+            Learners::CtdePair => "ctde-pair",
+        }
     }
 
     /// The set named `name`, or an error naming `flag` and the allowed names.
     pub fn parse(name: &str, flag: &str) -> Result<Learners> {
-        Learners::ALL
-            .iter()
-            .find(|(_, n)| *n == name)
-            .map(|(l, _)| *l)
-            .with_context(|| format!("{flag} {name:?}: allowed all, cqr, ctde-pair"))
+        name.parse().map_err(|e| anyhow::anyhow!("{flag}: {e}"))
     }
 
     fn keeps(self, slug: &str) -> bool {
@@ -634,31 +627,26 @@ pub enum Curves {
 }
 
 impl Curves {
-    /// Every schedule, by name.
-    pub const ALL: [(Curves, &'static str); 4] = [
-        (Curves::Readout, "readout"),
-        (Curves::Early, "early"),
-        (Curves::Window, "window"),
-        (Curves::Base, "base"),
-    ];
+    /// Every schedule.
+    pub const ALL: [Curves; 4] = [Curves::Readout, Curves::Early, Curves::Window, Curves::Base];
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
-        Curves::ALL
-            .iter()
-            .find(|(c, _)| *c == self)
-            .map_or("?", |(_, n)| n)
+        match self {
+            Curves::Readout => "readout",
+            Curves::Early => "early",
+            Curves::Window => "window",
+            Curves::Base => "base",
+        }
     }
 
     /// The schedule named `name`, or an error naming `flag` and the allowed names.
     pub fn parse(name: &str, flag: &str) -> Result<Curves> {
-        Curves::ALL
-            .iter()
-            .find(|(_, n)| *n == name)
-            .map(|(c, _)| *c)
-            .with_context(|| format!("{flag} {name:?}: allowed readout, early, window, base"))
+        name.parse().map_err(|e| anyhow::anyhow!("{flag}: {e}"))
     }
 }
+
+crate::finetune::by_name!(Learners: "learner set", Curves: "curve schedule");
 
 /// One point of the grid of candidate designs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
