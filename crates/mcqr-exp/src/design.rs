@@ -394,10 +394,7 @@ pub fn check_run_dir(dir: &Path, flag: &str) -> Result<()> {
 /// Reads the rows of the run in `dir` (its `config.toml`, `rows.csv`, `evals.json`).
 pub fn read_run(dir: &Path, flag: &str) -> Result<Results> {
     check_run_dir(dir, flag)?;
-    let cfg_path = dir.join("config.toml");
-    let config = ExperimentConfig::from_file(&cfg_path)
-        .with_context(|| format!("{flag} {}", dir.display()))?;
-    crate::report::rows::read(dir, config).with_context(|| format!("{flag} {}", dir.display()))
+    crate::report::read_run(dir).with_context(|| format!("{flag} {}", dir.display()))
 }
 
 /// What one design predicts for one claim.

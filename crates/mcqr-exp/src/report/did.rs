@@ -19,8 +19,7 @@ use serde::Serialize;
 
 use super::analysis::AnalysisPlan;
 use super::curves::curve_mean_over;
-use super::{Results, find, rows_at, units_of};
-use crate::config::ExperimentConfig;
+use super::{Results, find, read_run, rows_at, units_of};
 use crate::stats::{Summary, Unit, paired_differences, with_rule};
 use uav_env::Metric;
 
@@ -66,16 +65,6 @@ pub struct Did {
     pub omnibus_p: f64,
     /// The rows it is over.
     pub omnibus_rows: usize,
-}
-
-/// A finished run's results from its rows and config.toml alone.
-pub fn read_run(dir: &Path) -> Result<Results> {
-    let cfg_path = dir.join("config.toml");
-    let text = crate::io::read_text(&cfg_path, "config.toml", crate::io::MAX_TEXT_BYTES)
-        .with_context(|| format!("reading {}", cfg_path.display()))?;
-    let config =
-        ExperimentConfig::from_toml(&text).with_context(|| format!("{}", cfg_path.display()))?;
-    super::rows::read(dir, config)
 }
 
 /// Benjamini–Hochberg's adjusted p-values (NaN stays NaN and does not count).

@@ -167,6 +167,17 @@ fn check_out_is_this_run(dir: &Path, out: &Path, cfg_text: &str) -> Result<()> {
     Ok(())
 }
 
+/// A finished run's results from its rows and config.toml alone (checked as [`rows::read`]
+/// checks them), no stage run.
+pub fn read_run(dir: &Path) -> Result<Results> {
+    let cfg_path = dir.join("config.toml");
+    let text = crate::io::read_text(&cfg_path, "config.toml", crate::io::MAX_TEXT_BYTES)
+        .with_context(|| format!("reading {}", cfg_path.display()))?;
+    let config =
+        ExperimentConfig::from_toml(&text).with_context(|| format!("{}", cfg_path.display()))?;
+    rows::read(dir, config)
+}
+
 fn same_dir(a: &Path, b: &Path) -> bool {
     match (a.canonicalize(), b.canonicalize()) {
         (Ok(x), Ok(y)) => x == y,
