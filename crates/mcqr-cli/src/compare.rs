@@ -26,6 +26,9 @@ pub struct CompareArgs {
     /// Also write the table (markdown) and the rows (JSON, `FILE.json`) here.
     #[arg(long, value_name = "FILE.md")]
     out: Option<PathBuf>,
+    /// Replace an existing --out file (and its .json) that holds something else.
+    #[arg(long)]
+    force: bool,
 }
 
 /// Runs `mcqr-cli compare`.
@@ -50,9 +53,28 @@ pub fn run(args: CompareArgs) -> Result<()> {
         did.markdown()
     );
     if let Some(out) = &args.out {
-        mcqr_exp::io::write_atomic(out, text.as_bytes())?;
-        let json = serde_json::to_string_pretty(&did).context("serializing the comparison")?;
-        mcqr_exp::io::write_atomic(&out.with_extension("json"), (json + "\n").as_bytes())?;
+        let json = serde_json::to_string_pretty(&did).context("serializing the comparison")? + "\n";
+        let files = [
+            (out.clone(), text.as_bytes()),
+            (out.with_extension("json"), json.as_bytes()),
+        ];
+        // Nothing is written over silently: an existing file must hold these bytes already,
+        // or --force say so.
+        for (f, bytes) in &files {
+            if f.exists() && !args.force {
+                let same = mcqr_exp::io::read_bytes(f, "--out file", mcqr_exp::io::MAX_TEXT_BYTES)
+                    .is_ok_and(|b| b == *bytes);
+                if !same {
+                    bail!(
+                        "--out {}: the file exists and holds something else; pass --force to replace it",
+                        f.display()
+                    );
+                }
+            }
+        }
+        for (f, bytes) in &files {
+            mcqr_exp::io::write_atomic(f, bytes)?;
+        }
     }
     outln!("{text}");
     Ok(())

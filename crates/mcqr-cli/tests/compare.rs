@@ -79,7 +79,28 @@ fn bad_input_names_what_is_wrong() {
         !o.status.success() && e.contains("/nonexistent/run") && e.contains("not a directory"),
         "{e}"
     );
+    // An --out file holding something else is not written over without --force.
     let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("did.md");
+    std::fs::write(&out, "mine").unwrap();
+    let args = [
+        "compare",
+        "docs/results/medium",
+        "docs/results/medium-authors",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let o = cli(&args);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("--force"), "{e}");
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "mine");
+    let mut forced = args.to_vec();
+    forced.push("--force");
+    assert!(cli(&forced).status.success());
+    assert!(
+        cli(&args).status.success(),
+        "the same bytes again need no --force"
+    );
     let o = cli(&[
         "compare",
         "docs/results/medium",
