@@ -37,7 +37,14 @@ export MCQR_CLI="$target_dir/release/mcqr-cli"
 "$venv/bin/python" -m pytest -q -W error crates/uav-env/tests/python
 
 echo "== same bits on aarch64 (NEON, under qemu-aarch64)"
-cross="$(bash scripts/cross_arch.sh | tee /dev/stderr | tail -n 1)" || { echo "$cross"; exit 1; }
+# Its output goes to a file first (a `tee /dev/stderr` would reopen, and so truncate, a log
+# file this script's stderr is redirected to), then here; its last line is the summary's.
+cross_log="$(mktemp)"
+cross_rc=0
+bash scripts/cross_arch.sh >"$cross_log" 2>&1 || cross_rc=$?
+cat "$cross_log"
+cross="$(tail -n 1 "$cross_log")"
+if [ "$cross_rc" != 0 ]; then echo "$cross"; exit 1; fi
 
 echo "== summary"
 echo "Rust, Python and hostile-input suites: passed"
