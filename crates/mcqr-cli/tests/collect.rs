@@ -90,11 +90,14 @@ fn collect_writes_datasets_and_manifest_identically_for_any_thread_count() {
     let manifest: serde_json::Value = serde_json::from_str(&ma).unwrap();
     let ds = Dataset::read(a.join("train/train-002.mcap")).unwrap();
     assert_eq!((ds.support.len(), ds.query.len()), (60, 40));
-    assert_eq!(ds.meta.behaviour, Behaviour::EpsDet { epsilon: 0.3 });
-    assert_eq!(ds.meta.config.episode_len, 10);
+    assert_eq!(
+        ds.meta.uav().unwrap().behaviour,
+        Behaviour::EpsDet { epsilon: 0.3 }
+    );
+    assert_eq!(ds.meta.uav().unwrap().config.episode_len, 10);
     assert_eq!(ds.meta.name, "train-002");
     assert_eq!(
-        serde_json::to_value(&ds.meta.task).unwrap(),
+        serde_json::to_value(&ds.meta.uav().unwrap().task).unwrap(),
         manifest["train"][2]["task"]
     );
     assert_eq!(manifest["train"][2]["seed"].as_u64().unwrap(), ds.meta.seed);

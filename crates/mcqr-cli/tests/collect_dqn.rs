@@ -66,8 +66,8 @@ fn dqn_behaviour_writes_its_kept_windows_and_settings() {
     assert_eq!((ds.support.len(), ds.query.len()), (20, 15));
     // 60 recorded steps; the window ends 60/15 = 4 steps before the end: rows 21..56.
     assert_eq!((ds.meta.support_start, ds.meta.query_start), (21, 41));
-    let Behaviour::Dqn { settings } = &ds.meta.behaviour else {
-        panic!("{:?}", ds.meta.behaviour)
+    let Behaviour::Dqn { settings } = &ds.meta.uav().unwrap().behaviour else {
+        panic!("{:?}", ds.meta.uav().unwrap().behaviour)
     };
     assert_eq!(settings["episodes"], 6);
     assert_eq!(settings["support"]["start"], 21);
@@ -163,7 +163,10 @@ fn dqn_final_experience_beats_random_on_a_paper_task() {
     };
     let (dqn, secs) = run("dqn", "dqn");
     let (random, _) = run("random", "random");
-    assert_eq!(dqn.meta.task, random.meta.task);
+    assert_eq!(
+        dqn.meta.uav().unwrap().task,
+        random.meta.uav().unwrap().task
+    );
     let (d, r) = (mean_return(&dqn), mean_return(&random));
     eprintln!("dqn final-experience return {d:.1} vs random {r:.1}; dqn collection {secs:.1} s");
     assert!(d > r, "dqn {d} should beat random {r}");

@@ -35,6 +35,7 @@
 
 mod atomic;
 mod batch;
+pub mod collection;
 mod config;
 pub mod dataset;
 mod env;
@@ -55,8 +56,11 @@ mod transitions;
 
 pub use atomic::{remove_stale_temps, temp_path, write_atomic, write_atomic_with};
 pub use batch::BatchEnv;
+pub use collection::{Collection, GenericEntry, GenericManifest};
 pub use config::{EnvConfig, Fading};
-pub use dataset::{Behaviour, Dataset, DatasetError, DatasetMeta, SplitSizes, SplitStats};
+pub use dataset::{
+    Behaviour, Dataset, DatasetError, DatasetMeta, DatasetShape, SplitSizes, SplitStats,
+};
 pub use env::{DIRECTIONS, Env, EnvState, Step, StepInfo, decode_action, encode_action};
 pub use error::{Error, Result};
 pub use manifest::{Manifest, ManifestEntry, TestTasks};

@@ -145,6 +145,96 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
     hex(&Sha256::digest(bytes))
 }
 
+/// Checks a manifest's `format`, `version` and `complete` keys (either kind of
+/// collection).
+pub(crate) fn check_header(path: &Path, v: &serde_json::Value) -> Result<()> {
+    match v.get("format").and_then(|f| f.as_str()) {
+        Some(MANIFEST_FORMAT) => {}
+        other => {
+            return Err(manifest_err(
+                path,
+                format!(
+                    "`format` = {}, expected {MANIFEST_FORMAT:?}",
+                    other.map_or("(missing)".into(), |f| format!("{f:?}"))
+                ),
+            ));
+        }
+    }
+    match v.get("version").and_then(|f| f.as_u64()) {
+        Some(x) if x == MANIFEST_VERSION as u64 => {}
+        Some(1) => {
+            return Err(manifest_err(
+                path,
+                format!(
+                    "`version` = 1: a manifest from before files were checksummed; this build reads version {MANIFEST_VERSION} (collect again)"
+                ),
+            ));
+        }
+        other => {
+            return Err(manifest_err(
+                path,
+                format!(
+                    "`version` = {}, this build reads version {MANIFEST_VERSION}",
+                    other.map_or("(missing)".into(), |x| x.to_string())
+                ),
+            ));
+        }
+    }
+    if v.get("complete").and_then(|c| c.as_bool()) != Some(true) {
+        return Err(manifest_err(
+            path,
+            "`complete` is not true: the collection did not finish",
+        ));
+    }
+    Ok(())
+}
+
+/// Reads listed file `file` (entry `name`) of collection `dir`, checking its size and
+/// SHA-256 against the manifest's `bytes` and `sha256`; returns its path and bytes.
+pub(crate) fn checked_file(
+    dir: &Path,
+    name: &str,
+    file: &str,
+    bytes: u64,
+    sha256: &str,
+) -> Result<(PathBuf, Vec<u8>)> {
+    let path = crate::paths::inside(dir, file, &format!("`file` of entry `{name}`"))?;
+    // Size first, from the metadata: a file of another size (or a symlink to
+    // /dev/zero, or a FIFO) is refused before a byte is read.
+    let size = match std::fs::metadata(&path) {
+        Ok(m) => m.is_file().then_some(m.len()),
+        Err(err) if err.kind() == std::io::ErrorKind::NotFound => {
+            return Err(manifest_err(
+                &path,
+                format!("listed in {MANIFEST_FILE} as `{name}` but missing"),
+            ));
+        }
+        Err(err) => return Err(io_err(&path, err)),
+    };
+    if size != Some(bytes) {
+        return Err(manifest_err(
+            &path,
+            format!(
+                "size is {}, {MANIFEST_FILE} records {bytes} bytes (truncated or replaced since collection)",
+                size.map_or("not that of a regular file".into(), |n| format!(
+                    "{n} bytes"
+                ))
+            ),
+        ));
+    }
+    let data = crate::textfile::read_bytes_bounded(&path, "dataset file", bytes)?;
+    let sha = sha256_hex(&data);
+    if sha != sha256 {
+        return Err(manifest_err(
+            &path,
+            format!(
+                "sha256 is {sha}, {MANIFEST_FILE} records {sha256} (changed or swapped since collection)"
+            ),
+        ));
+    }
+    Ok((path, data))
+}
+
 impl ManifestEntry {
     /// An entry whose file is not written yet (`sha256` empty, `bytes` 0).
     pub fn new(name: impl Into<String>, file: impl Into<String>, seed: u64, task: Task) -> Self {
@@ -280,8 +370,10 @@ impl Manifest {
                 cfg.penalty = p;
             }
             let mut ds = Dataset::collect(&e.name, &cfg, &e.task, &behaviour, e.seed, sizes)?;
-            ds.meta.config = config.clone();
-            ds.meta.collection_penalty = penalty;
+            if let Some(u) = ds.meta.uav_mut() {
+                u.config = config.clone();
+                u.collection_penalty = penalty;
+            }
             ds.write(e.path(dir))?;
             e.record(dir)?;
         }
@@ -368,42 +460,15 @@ impl Manifest {
         };
         let v: serde_json::Value = serde_json::from_slice(&bytes)
             .map_err(|e| manifest_err(&path, format!("not JSON: {e}")))?;
-        match v.get("format").and_then(|f| f.as_str()) {
-            Some(MANIFEST_FORMAT) => {}
-            other => {
-                return Err(manifest_err(
-                    &path,
-                    format!(
-                        "`format` = {}, expected {MANIFEST_FORMAT:?}",
-                        other.map_or("(missing)".into(), |f| format!("{f:?}"))
-                    ),
-                ));
-            }
-        }
-        match v.get("version").and_then(|f| f.as_u64()) {
-            Some(x) if x == MANIFEST_VERSION as u64 => {}
-            Some(1) => {
-                return Err(manifest_err(
-                    &path,
-                    format!(
-                        "`version` = 1: a manifest from before files were checksummed; this build reads version {MANIFEST_VERSION} (collect again)"
-                    ),
-                ));
-            }
-            other => {
-                return Err(manifest_err(
-                    &path,
-                    format!(
-                        "`version` = {}, this build reads version {MANIFEST_VERSION}",
-                        other.map_or("(missing)".into(), |x| x.to_string())
-                    ),
-                ));
-            }
-        }
-        if v.get("complete").and_then(|c| c.as_bool()) != Some(true) {
+        check_header(&path, &v)?;
+        if v.get("origin").and_then(|o| o.as_str()) == Some(crate::dataset::ORIGIN_GENERIC) {
             return Err(manifest_err(
                 &path,
-                "`complete` is not true: the collection did not finish",
+                format!(
+                    "`{}` is a generic collection (env `{}`), this needs a UAV collection: collect, eval and the experiment plans work on the UAV network only (train, meta-train and dataset info take generic data)",
+                    dir.display(),
+                    v.get("env").and_then(|e| e.as_str()).unwrap_or("?")
+                ),
             ));
         }
         let m: Manifest = serde_path_to_error::deserialize(v).map_err(|e| {
@@ -515,6 +580,15 @@ impl Manifest {
                 meta.name, e.name
             ));
         }
+        let Some(meta_uav) = meta.uav() else {
+            d.push(format!(
+                "it is a generic dataset (env `{}`), the manifest is a UAV collection's",
+                meta.env_name()
+            ));
+            return d;
+        };
+        let seed = meta.seed;
+        let meta = meta_uav;
         if meta.task != e.task {
             d.push(format!(
                 "task is {}, the manifest says {}",
@@ -522,11 +596,8 @@ impl Manifest {
                 serde_json::to_string(&e.task).unwrap_or_default()
             ));
         }
-        if meta.seed != e.seed {
-            d.push(format!(
-                "seed is {}, the manifest says {}",
-                meta.seed, e.seed
-            ));
+        if seed != e.seed {
+            d.push(format!("seed is {}, the manifest says {}", seed, e.seed));
         }
         if !meta.behaviour.same_settings(&self.behaviour) {
             d.push(format!(
@@ -554,43 +625,7 @@ impl Manifest {
 
     /// Reads entry `e`'s file and checks size and SHA-256; returns its bytes.
     fn checked_bytes(&self, dir: &Path, e: &ManifestEntry) -> Result<Vec<u8>> {
-        let path = e.checked_path(dir)?;
-        // Size first, from the metadata: a file of another size (or a symlink to
-        // /dev/zero, or a FIFO) is refused before a byte is read.
-        let size = match std::fs::metadata(&path) {
-            Ok(m) => m.is_file().then_some(m.len()),
-            Err(err) if err.kind() == std::io::ErrorKind::NotFound => {
-                return Err(manifest_err(
-                    &path,
-                    format!("listed in {MANIFEST_FILE} as `{}` but missing", e.name),
-                ));
-            }
-            Err(err) => return Err(io_err(&path, err)),
-        };
-        if size != Some(e.bytes) {
-            return Err(manifest_err(
-                &path,
-                format!(
-                    "size is {}, {MANIFEST_FILE} records {} bytes (truncated or replaced since collection)",
-                    size.map_or("not that of a regular file".into(), |n| format!(
-                        "{n} bytes"
-                    )),
-                    e.bytes
-                ),
-            ));
-        }
-        let bytes = crate::textfile::read_bytes_bounded(&path, "dataset file", e.bytes)?;
-        let sha = sha256_hex(&bytes);
-        if sha != e.sha256 {
-            return Err(manifest_err(
-                &path,
-                format!(
-                    "sha256 is {sha}, {MANIFEST_FILE} records {} (changed or swapped since collection)",
-                    e.sha256
-                ),
-            ));
-        }
-        Ok(bytes)
+        Ok(checked_file(dir, &e.name, &e.file, e.bytes, &e.sha256)?.1)
     }
 
     fn check_meta(
@@ -1050,8 +1085,8 @@ mod tests {
         let (_, t) = Manifest::load_test(d, None, None).unwrap();
         assert_eq!(t.len(), 2);
         let ds = Dataset::read(back.test[0].path(d)).unwrap();
-        assert_eq!(ds.meta.config.penalty, 300.0);
-        assert_eq!(ds.meta.reward_penalty(), 1100.0);
+        assert_eq!(ds.meta.uav().unwrap().config.penalty, 300.0);
+        assert_eq!(ds.meta.uav().unwrap().reward_penalty(), 1100.0);
     }
 
     #[test]

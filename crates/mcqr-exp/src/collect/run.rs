@@ -36,8 +36,10 @@ pub(crate) fn collect_one(
         Behaviour::Dqn { .. } => dqn_dataset(plan, &cfg, e, on_episode)?,
         b => Dataset::collect(&e.name, &cfg, &e.task, b, e.seed, plan.sizes)?,
     };
-    ds.meta.config = plan.config.clone();
-    ds.meta.collection_penalty = plan.collection_penalty;
+    if let Some(u) = ds.meta.uav_mut() {
+        u.config = plan.config.clone();
+        u.collection_penalty = plan.collection_penalty;
+    }
     Ok(ds)
 }
 
@@ -190,10 +192,12 @@ pub fn finished_file(plan: &CollectPlan, out: &Path, e: &TaskEntry) -> bool {
     let Ok(ds) = Dataset::read(out.join(&e.file)) else {
         return false;
     };
-    let m = &ds.meta;
-    m.name == e.name
+    let Some(m) = ds.meta.uav() else {
+        return false;
+    };
+    ds.meta.name == e.name
         && m.task == e.task
-        && m.seed == e.seed
+        && ds.meta.seed == e.seed
         && m.config == plan.config
         && m.behaviour.same_settings(&plan.behaviour)
         && m.collection_penalty == plan.collection_penalty

@@ -3,17 +3,22 @@
 //!
 //! # File layout (format version 1)
 //!
-//! | part | content |
-//! |---|---|
-//! | header | profile `""`, library `mcap-rust/…` |
-//! | metadata `mcqr.dataset` | `format = mcqr-dataset`, `format_version`, `crate_version`, `schema`, `topic`, `name`, `seed`, `support_size`, `query_size`, `support_start`, `query_start`, `agents`, `obs_dim`, `rows_per_message` |
-//! | metadata `mcqr.task` | `json` (the [`Task`](crate::Task)), `lambda`, `risk_origin` |
-//! | metadata `mcqr.env_config` | `json` (the full [`EnvConfig`](crate::EnvConfig)) |
-//! | metadata `mcqr.behaviour` | `kind` (`random`, `det`, `eps-det:0.3`, `dqn`), `json` ([`Behaviour`]) |
-//! | schema | `mcqr.dataset.v1.TransitionChunk`, encoding `protobuf`, a `FileDescriptorSet` ([`schema`]) |
-//! | channel | topic [`TOPIC`] (`/dataset/transitions`), message encoding `protobuf` |
-//! | messages | [`TransitionChunk`]s: support rows then query rows, one message per episode length of rows, columnar (packed repeated) |
-//! | chunks | zstd level 1, single-threaded, 4 MiB; chunk, data and summary CRCs |
+//! | part | UAV dataset | generic dataset (another env) |
+//! |---|---|---|
+//! | header | profile `""`, library `mcap-rust/…` | same |
+//! | metadata `mcqr.dataset` | `format = mcqr-dataset`, `format_version`, `crate_version`, `schema`, `topic`, `name`, `seed`, `support_size`, `query_size`, `support_start`, `query_start`, `agents`, `obs_dim`, `rows_per_message` (+ `collection_penalty` when set) | the same keys + `origin = generic`, `state_dim` (0 = no global state) |
+//! | metadata `mcqr.task` | `json` (the [`Task`](crate::Task)), `lambda`, `risk_origin` | `json` (the task's parameters, any JSON) |
+//! | metadata `mcqr.env_config` / `mcqr.env` | `mcqr.env_config`: `json` (the full [`EnvConfig`](crate::EnvConfig)) | `mcqr.env`: `name`, `version`, `num_actions`, `episode_len` (when fixed) |
+//! | metadata `mcqr.behaviour` | `kind` (`random`, `det`, `eps-det:0.3`, `dqn`), `json` ([`Behaviour`]) | `kind` (the behaviour's name), `json` ([`GenericBehaviour`]: name and settings) |
+//! | schema | `mcqr.dataset.v1.TransitionChunk`, encoding `protobuf`, a `FileDescriptorSet` of fields 1–14 ([`schema`]) | the same message with fields 15–17 (`state_dim`, `state`, `next_state`) |
+//! | channel | topic [`TOPIC`] (`/dataset/transitions`), message encoding `protobuf` | same |
+//! | messages | [`TransitionChunk`]s: support rows then query rows, one message per episode length of rows, columnar (packed repeated), with the step info (fields 11–14) | the same without the step info, with the global state when stored; `episode_len` rows per message (1 000 without one) |
+//! | chunks | zstd level 1, single-threaded, 4 MiB; chunk, data and summary CRCs | same |
+//!
+//! A file is generic exactly when `mcqr.dataset` has `origin = generic`: UAV files carry no
+//! new key, field or descriptor, so their bytes are those of earlier builds, and readers of
+//! earlier builds refuse a generic file (it lacks `mcqr.env_config`) rather than misread it.
+//! [`Dataset::shape`] gives either kind's shape.
 //!
 //! Message `k` covering global row g (support rows first) has `log_time = g · 0.1 s`
 //! ([`STEP_NS`]): timestamps come from step indices, never the clock, so a fixed seed gives
@@ -58,7 +63,10 @@ mod write;
 
 pub use collect::{EpsDetPolicy, SplitSizes, behaviour_policy, episode_seed, rollout};
 pub use error::{DatasetError, DatasetResult};
-pub use metadata::{Behaviour, DatasetMeta, META_BEHAVIOUR, META_CONFIG, META_DATASET, META_TASK};
+pub use metadata::{
+    Behaviour, DatasetMeta, GenericBehaviour, GenericOrigin, META_BEHAVIOUR, META_CONFIG,
+    META_DATASET, META_ENV, META_TASK, ORIGIN_GENERIC, Origin, UAV_ENV_NAME, UavOrigin,
+};
 pub use read::MAX_DATASET_BYTES;
 pub use schema::{SCHEMA_NAME, Split, TOPIC, TransitionChunk};
 pub use split_stats::SplitStats;
@@ -86,14 +94,49 @@ pub struct Dataset {
     pub query: Transitions,
 }
 
+/// The shape of a dataset's rows: what a learner's networks are built for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct DatasetShape {
+    /// Agents per row.
+    pub agents: usize,
+    /// Length of one agent's observation.
+    pub obs_dim: usize,
+    /// Length of the global state (0: none stored; CTDE learners then use the agents'
+    /// observations).
+    pub state_dim: usize,
+    /// Actions per agent (every action is in `0..num_actions`).
+    pub num_actions: usize,
+}
+
 impl Dataset {
-    /// Statistics of the support and the query split.
+    /// The shape of the rows (agents, observation and state lengths, actions per agent).
+    pub fn shape(&self) -> DatasetShape {
+        DatasetShape {
+            agents: self.support.agents,
+            obs_dim: self.support.obs_dim,
+            state_dim: self.support.state_dim,
+            num_actions: self.meta.num_actions(),
+        }
+    }
+
+    /// Whether the dataset is of the UAV network (else generic: another environment).
+    pub fn is_uav(&self) -> bool {
+        self.meta.uav().is_some()
+    }
+
+    /// Statistics of the support and the query split. The UAV-only ones (violations,
+    /// penalties, power) are zero or `None` on generic data, which has no step info.
     pub fn stats(&self) -> (SplitStats, SplitStats) {
         // The support split starts an episode when its first experience row does
-        // (episodes are `episode_len` rows, back to back from row 0).
-        let t = self.meta.config.episode_len as u64;
-        let support = SplitStats::of(&self.support, self.meta.support_start.is_multiple_of(t));
-        let query = SplitStats::of(&self.query, self.meta.query_start.is_multiple_of(t));
+        // (episodes are `episode_len` rows, back to back from row 0; a generic dataset
+        // starts each split at an episode start).
+        let starts = |row: u64| {
+            self.meta
+                .episode_len()
+                .is_none_or(|t| row.is_multiple_of(t))
+        };
+        let support = SplitStats::of(&self.support, starts(self.meta.support_start));
+        let query = SplitStats::of(&self.query, starts(self.meta.query_start));
         (support, query)
     }
 }

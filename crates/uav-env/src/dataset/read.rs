@@ -137,20 +137,33 @@ impl Dataset {
             ));
         }
         let (meta, counts) = metadata::from_records(path, &records)?;
-        let cfg = &meta.config;
-        let agents = cfg.uavs as usize;
-        let obs_dim = cfg.obs_dim();
-        let support = st
-            .support
-            .unwrap_or_else(|| Transitions::new(agents, obs_dim));
-        let query = st
-            .query
-            .unwrap_or_else(|| Transitions::new(agents, obs_dim));
+        // The shape of the rows: the config's for UAV data, the declared one otherwise.
+        let (agents, obs_dim) = match meta.uav() {
+            Some(u) => (u.config.uavs as usize, u.config.obs_dim()),
+            None => (counts.agents, counts.obs_dim),
+        };
+        let state_dim = counts.state_dim;
+        let empty = || Transitions::new(agents, obs_dim).with_state_dim(state_dim);
+        let support = st.support.unwrap_or_else(empty);
+        let query = st.query.unwrap_or_else(empty);
+        let held = |t: &Transitions| (t.agents, t.obs_dim, t.state_dim);
+        for (split, t) in [("support", &support), ("query", &query)] {
+            if !t.is_empty() && held(t) != (agents, obs_dim, state_dim) {
+                return Err(DatasetError::invalid(
+                    path,
+                    format!(
+                        "metadata declares {agents} agents × obs_dim {obs_dim} (state_dim {state_dim}), the {split} messages hold {} × {} ({})",
+                        t.agents, t.obs_dim, t.state_dim
+                    ),
+                ));
+            }
+        }
         let expect = Counts {
             support: support.len(),
             query: query.len(),
             agents,
             obs_dim,
+            state_dim,
             rows_per_message: counts.rows_per_message,
         };
         if counts != expect {
@@ -267,17 +280,19 @@ impl ReadState {
             }
         };
         let (rows, a, od) = (c.rows as usize, c.agents as usize, c.obs_dim as usize);
-        let t = slot.get_or_insert_with(|| Transitions::with_capacity(a, od, 4096));
+        let sd = c.state_dim as usize;
+        let t =
+            slot.get_or_insert_with(|| Transitions::with_capacity(a, od, 4096).with_state_dim(sd));
         let shape_err = |what: &str| {
             DatasetError::invalid(
                 path,
                 format!("{} message at row {}: {what}", split.name(), c.first_row),
             )
         };
-        if a != t.agents || od != t.obs_dim {
+        if a != t.agents || od != t.obs_dim || sd != t.state_dim {
             return Err(shape_err(&format!(
-                "{a} agents × obs_dim {od}, earlier messages had {} × {}",
-                t.agents, t.obs_dim
+                "{a} agents × obs_dim {od} (state_dim {sd}), earlier messages had {} × {} ({})",
+                t.agents, t.obs_dim, t.state_dim
             )));
         }
         if c.first_row != t.len() as u64 {
@@ -286,16 +301,25 @@ impl ReadState {
                 t.len()
             )));
         }
+        // The UAV step info: in every message of a split, or in none (generic data).
+        let with_info = if t.is_empty() {
+            !c.power_w.is_empty()
+        } else {
+            t.has_step_info()
+        };
+        let info = if with_info { rows * a } else { 0 };
         let lens = [
             ("obs", c.obs.len(), rows * a * od),
             ("next_obs", c.next_obs.len(), rows * a * od),
             ("actions", c.actions.len(), rows * a),
             ("reward", c.reward.len(), rows),
             ("done", c.done.len(), rows),
-            ("power_w", c.power_w.len(), rows * a),
-            ("in_risk", c.in_risk.len(), rows * a),
-            ("penalty", c.penalty.len(), rows * a),
-            ("served", c.served.len(), rows * a),
+            ("power_w", c.power_w.len(), info),
+            ("in_risk", c.in_risk.len(), info),
+            ("penalty", c.penalty.len(), info),
+            ("served", c.served.len(), info),
+            ("state", c.state.len(), rows * sd),
+            ("next_state", c.next_state.len(), rows * sd),
         ];
         for (name, got, want) in lens {
             if got != want {
@@ -313,6 +337,8 @@ impl ReadState {
         t.in_risk.extend(c.in_risk.iter().map(|&b| b as u8));
         t.penalty.extend(c.penalty.iter().map(|&b| b as u8));
         t.served.extend_from_slice(&c.served);
+        t.state.extend_from_slice(&c.state);
+        t.next_state.extend_from_slice(&c.next_state);
         Ok(())
     }
 }

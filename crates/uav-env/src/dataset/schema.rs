@@ -26,9 +26,17 @@
 //!   repeated bool in_risk = 12;    // rows × agents
 //!   repeated bool penalty = 13;    // rows × agents
 //!   repeated sint32 served = 14;   // rows × agents, −1 for none
+//!   uint32 state_dim = 15;         // generic datasets: global state length (0 = none)
+//!   repeated float state = 16;     // rows × state_dim
+//!   repeated float next_state = 17; // rows × state_dim
 //! }
 //! ```
 //! proto3 packs repeated scalars, so every column is one length-delimited run of bytes.
+//!
+//! Fields 11–14 are the UAV env's step info: a generic dataset leaves them empty. Fields
+//! 15–17 exist for generic datasets only; proto3 writes neither a zero scalar nor an empty
+//! packed column, so a UAV message has the bytes it had before they were added, and UAV
+//! files carry the 14-field descriptor ([`file_descriptor_set_of`]`(false)`).
 
 use prost::Message as _;
 use prost_types::field_descriptor_proto::{Label, Type};
@@ -112,6 +120,15 @@ pub struct TransitionChunk {
     /// rows × agents served devices, −1 for none.
     #[prost(sint32, repeated, tag = "14")]
     pub served: Vec<i32>,
+    /// Length of the global state (generic datasets; 0 = none stored).
+    #[prost(uint32, tag = "15")]
+    pub state_dim: u32,
+    /// rows × state_dim global states before the step.
+    #[prost(float, repeated, tag = "16")]
+    pub state: Vec<f32>,
+    /// rows × state_dim global states after the step.
+    #[prost(float, repeated, tag = "17")]
+    pub next_state: Vec<f32>,
 }
 
 fn field(name: &str, number: i32, ty: Type, repeated: bool) -> FieldDescriptorProto {
@@ -146,9 +163,16 @@ fn json_name(name: &str) -> String {
     out
 }
 
-/// The schema of [`TransitionChunk`] as a `FileDescriptorSet` (what MCAP's `protobuf`
-/// schema encoding expects, and what Foxglove and `mcap-protobuf-support` decode with).
+/// The schema of UAV files: [`file_descriptor_set_of`]`(false)`.
 pub fn file_descriptor_set() -> FileDescriptorSet {
+    file_descriptor_set_of(false)
+}
+
+/// The schema of [`TransitionChunk`] as a `FileDescriptorSet` (what MCAP's `protobuf`
+/// schema encoding expects, and what Foxglove and `mcap-protobuf-support` decode with):
+/// fields 1–14, plus the state fields 15–17 when `generic` (UAV files keep the 14-field
+/// descriptor, so their bytes do not change).
+pub fn file_descriptor_set_of(generic: bool) -> FileDescriptorSet {
     let split_enum = EnumDescriptorProto {
         name: Some("Split".into()),
         value: ["SPLIT_UNSPECIFIED", "SPLIT_SUPPORT", "SPLIT_QUERY"]
@@ -164,7 +188,7 @@ pub fn file_descriptor_set() -> FileDescriptorSet {
     };
     let mut split = field("split", 1, Type::Enum, false);
     split.type_name = Some(format!(".{PACKAGE}.Split"));
-    let fields = vec![
+    let mut fields = vec![
         split,
         field("first_row", 2, Type::Uint64, false),
         field("rows", 3, Type::Uint32, false),
@@ -180,6 +204,13 @@ pub fn file_descriptor_set() -> FileDescriptorSet {
         field("penalty", 13, Type::Bool, true),
         field("served", 14, Type::Sint32, true),
     ];
+    if generic {
+        fields.extend([
+            field("state_dim", 15, Type::Uint32, false),
+            field("state", 16, Type::Float, true),
+            field("next_state", 17, Type::Float, true),
+        ]);
+    }
     let message = DescriptorProto {
         name: Some("TransitionChunk".into()),
         field: fields,
@@ -197,9 +228,14 @@ pub fn file_descriptor_set() -> FileDescriptorSet {
     }
 }
 
-/// [`file_descriptor_set`] encoded: the bytes of the MCAP schema record.
+/// [`file_descriptor_set`] encoded: the bytes of the MCAP schema record of UAV files.
 pub fn schema_bytes() -> Vec<u8> {
     file_descriptor_set().encode_to_vec()
+}
+
+/// [`file_descriptor_set_of`] encoded.
+pub fn schema_bytes_of(generic: bool) -> Vec<u8> {
+    file_descriptor_set_of(generic).encode_to_vec()
 }
 
 #[cfg(test)]
@@ -220,6 +256,14 @@ mod tests {
         let mut numbers: Vec<i32> = msg.field.iter().map(|f| f.number()).collect();
         numbers.sort_unstable();
         assert_eq!(numbers, (1..=14).collect::<Vec<_>>());
+        let generic = file_descriptor_set_of(true);
+        let mut numbers: Vec<i32> = generic.file[0].message_type[0]
+            .field
+            .iter()
+            .map(|f| f.number())
+            .collect();
+        numbers.sort_unstable();
+        assert_eq!(numbers, (1..=17).collect::<Vec<_>>());
         // Encoding a chunk with every field set uses exactly those tags.
         let chunk = TransitionChunk {
             split: Split::Query as i32,
@@ -236,8 +280,20 @@ mod tests {
             in_risk: vec![true],
             penalty: vec![true],
             served: vec![-1],
+            state_dim: 2,
+            state: vec![0.5, 1.5],
+            next_state: vec![2.5, 3.5],
         };
         let bytes = chunk.encode_to_vec();
         assert_eq!(TransitionChunk::decode(&bytes[..]).unwrap(), chunk);
+        // Without a state, the new fields add no byte.
+        let plain = TransitionChunk {
+            state_dim: 0,
+            state: vec![],
+            next_state: vec![],
+            ..chunk.clone()
+        };
+        let legacy_len = plain.encode_to_vec().len();
+        assert_eq!(legacy_len, bytes.len() - 2 - 2 * (2 + 1 + 8));
     }
 }

@@ -9,8 +9,9 @@ use std::path::Path;
 use prost::Message as _;
 
 use super::error::{DatasetError, DatasetResult};
+use super::metadata::Origin;
 use super::metadata::{self, Counts};
-use super::schema::{SCHEMA_NAME, Split, TOPIC, TransitionChunk, schema_bytes};
+use super::schema::{SCHEMA_NAME, Split, TOPIC, TransitionChunk, schema_bytes_of};
 use super::{Dataset, STEP_NS};
 use crate::transitions::Transitions;
 
@@ -21,11 +22,19 @@ const CHUNK_BYTES: u64 = 4 << 20;
 /// zstd level: 1 is ~2× faster than the default 3 at a few % larger files, which keeps a
 /// 1 M-transition write within budget on a slow core.
 const ZSTD_LEVEL: u32 = 1;
+/// Rows per message of a generic dataset without a fixed episode length.
+const GENERIC_ROWS_PER_MESSAGE: usize = 1_000;
 
 impl Dataset {
-    /// Rows per protobuf message: one episode (`episode_len` rows, capped at 10 000).
+    /// Rows per protobuf message: one episode (`episode_len` rows, capped at 10 000;
+    /// 1 000 for a generic dataset without a fixed episode length).
     pub fn rows_per_message(&self) -> usize {
-        (self.meta.config.episode_len as usize).clamp(1, MAX_ROWS_PER_MESSAGE)
+        self.meta
+            .episode_len()
+            .map_or(GENERIC_ROWS_PER_MESSAGE, |t| {
+                t.min(MAX_ROWS_PER_MESSAGE as u64) as usize
+            })
+            .clamp(1, MAX_ROWS_PER_MESSAGE)
     }
 
     /// Checks that the dataset is internally consistent before it is written: config,
@@ -37,19 +46,23 @@ impl Dataset {
 
     pub(crate) fn validate_at(&self, path: &str) -> DatasetResult<()> {
         let inv = |m: String| DatasetError::invalid(path, m);
-        let cfg = &self.meta.config;
+        match &self.meta.origin {
+            Origin::Uav(u) => self.validate_uav(u, path)?,
+            Origin::Generic(g) => self.validate_generic(g, path)?,
+        }
+        for (split, t) in [("support", &self.support), ("query", &self.query)] {
+            check_finite(split, t).map_err(inv)?;
+        }
+        Ok(())
+    }
+
+    fn validate_uav(&self, u: &super::metadata::UavOrigin, path: &str) -> DatasetResult<()> {
+        let inv = |m: String| DatasetError::invalid(path, m);
+        let cfg = &u.config;
         cfg.validate().map_err(|e| inv(e.to_string()))?;
-        self.meta
-            .task
-            .validate(cfg)
-            .map_err(|e| inv(e.to_string()))?;
-        self.meta
-            .behaviour
-            .validate()
-            .map_err(|e| inv(e.to_string()))?;
-        self.meta
-            .validate_penalty()
-            .map_err(|e| inv(e.to_string()))?;
+        u.task.validate(cfg).map_err(|e| inv(e.to_string()))?;
+        u.behaviour.validate().map_err(|e| inv(e.to_string()))?;
+        u.validate_penalty().map_err(|e| inv(e.to_string()))?;
         let agents = cfg.uavs as usize;
         let obs_dim = cfg.obs_dim();
         let actions = cfg.num_actions() as u32;
@@ -63,6 +76,17 @@ impl Dataset {
                     t.agents, t.obs_dim
                 )));
             }
+            if t.state_dim != 0 {
+                return Err(inv(format!(
+                    "{split} split: `state_dim` = {}, a UAV dataset stores no global state (allowed: 0)",
+                    t.state_dim
+                )));
+            }
+            if !t.has_step_info() {
+                return Err(inv(format!(
+                    "{split} split lacks the UAV step info (`power_w`, `in_risk`, `penalty`, `served`)"
+                )));
+            }
             if let Some(a) = t.actions.iter().find(|&&a| a >= actions) {
                 return Err(inv(format!(
                     "{split} split: action {a} out of range 0..{actions}"
@@ -71,6 +95,55 @@ impl Dataset {
             if let Some(s) = t.served.iter().find(|&&s| s < -1 || s >= devices) {
                 return Err(inv(format!(
                     "{split} split: served device {s} out of range -1..{devices}"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_generic(
+        &self,
+        g: &super::metadata::GenericOrigin,
+        path: &str,
+    ) -> DatasetResult<()> {
+        let inv = |m: String| DatasetError::invalid(path, m);
+        g.validate().map_err(|e| inv(e.to_string()))?;
+        let s = &self.support;
+        if s.agents == 0 {
+            return Err(inv(
+                "`agents` = 0: a dataset needs at least 1 agent".to_string()
+            ));
+        }
+        if s.obs_dim == 0 {
+            return Err(inv(
+                "`obs_dim` = 0: each agent's observation needs at least 1 value".to_string(),
+            ));
+        }
+        let actions = g.num_actions as u64;
+        for (split, t) in [("support", &self.support), ("query", &self.query)] {
+            t.validate()
+                .map_err(|e| inv(format!("{split} split: {e}")))?;
+            if t.is_empty() {
+                return Err(inv(format!(
+                    "{split} split is empty: each split needs at least 1 transition"
+                )));
+            }
+            if (t.agents, t.obs_dim, t.state_dim) != (s.agents, s.obs_dim, s.state_dim) {
+                return Err(inv(format!(
+                    "{split} split has {} agents × obs_dim {} (state_dim {}), the support split {} × {} ({})",
+                    t.agents, t.obs_dim, t.state_dim, s.agents, s.obs_dim, s.state_dim
+                )));
+            }
+            if let Some((k, a)) = t
+                .actions
+                .iter()
+                .enumerate()
+                .find(|&(_, &a)| a as u64 >= actions)
+            {
+                return Err(inv(format!(
+                    "{split} split: `actions` row {} agent {} = {a}, allowed 0..{actions} (`num_actions` = {actions})",
+                    k / t.agents,
+                    k % t.agents
                 )));
             }
         }
@@ -125,13 +198,15 @@ impl Dataset {
             query: self.query.len(),
             agents: self.support.agents,
             obs_dim: self.support.obs_dim,
+            state_dim: self.support.state_dim,
             rows_per_message,
         };
+        let generic = matches!(self.meta.origin, Origin::Generic(_));
         for rec in metadata::to_records(&self.meta, counts) {
             w.write_metadata(&rec).map_err(mcap_err)?;
         }
         let schema = w
-            .add_schema(SCHEMA_NAME, "protobuf", &schema_bytes())
+            .add_schema(SCHEMA_NAME, "protobuf", &schema_bytes_of(generic))
             .map_err(mcap_err)?;
         let channel = w
             .add_channel(schema, TOPIC, "protobuf", &BTreeMap::new())
@@ -172,7 +247,16 @@ impl Dataset {
 fn chunk_of(split: Split, t: &Transitions, start: usize, end: usize) -> TransitionChunk {
     let a = t.agents;
     let od = t.obs_dim;
+    let sd = t.state_dim;
     let flags = |v: &[u8]| v.iter().map(|&x| x != 0).collect::<Vec<bool>>();
+    // Optional columns (the UAV step info, the global state) stay empty when they are.
+    fn cut<T: Clone>(v: &[T], start: usize, end: usize, per: usize) -> &[T] {
+        if v.is_empty() {
+            &[]
+        } else {
+            &v[start * per..end * per]
+        }
+    }
     TransitionChunk {
         split: split as i32,
         first_row: start as u64,
@@ -184,9 +268,33 @@ fn chunk_of(split: Split, t: &Transitions, start: usize, end: usize) -> Transiti
         reward: t.reward[start..end].to_vec(),
         next_obs: t.next_obs[start * a * od..end * a * od].to_vec(),
         done: flags(&t.done[start..end]),
-        power_w: t.power_w[start * a..end * a].to_vec(),
-        in_risk: flags(&t.in_risk[start * a..end * a]),
-        penalty: flags(&t.penalty[start * a..end * a]),
-        served: t.served[start * a..end * a].to_vec(),
+        power_w: cut(&t.power_w, start, end, a).to_vec(),
+        in_risk: flags(cut(&t.in_risk, start, end, a)),
+        penalty: flags(cut(&t.penalty, start, end, a)),
+        served: cut(&t.served, start, end, a).to_vec(),
+        state_dim: sd as u32,
+        state: cut(&t.state, start, end, sd).to_vec(),
+        next_state: cut(&t.next_state, start, end, sd).to_vec(),
     }
+}
+
+/// The first non-finite reward, observation or state of a split, named.
+fn check_finite(split: &str, t: &Transitions) -> Result<(), String> {
+    let row = |k: usize, per: usize| if per == 0 { 0 } else { k / per };
+    let cols: [(&str, &[f32], usize); 5] = [
+        ("reward", &t.reward, 1),
+        ("obs", &t.obs, t.agents * t.obs_dim),
+        ("next_obs", &t.next_obs, t.agents * t.obs_dim),
+        ("state", &t.state, t.state_dim),
+        ("next_state", &t.next_state, t.state_dim),
+    ];
+    for (name, col, per) in cols {
+        if let Some((k, v)) = col.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(format!(
+                "{split} split: `{name}` row {} is {v}; allowed: finite numbers",
+                row(k, per)
+            ));
+        }
+    }
+    Ok(())
 }
