@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use uav_env::dataset::{GenericOrigin, Origin, UavOrigin};
 use uav_env::{Dataset, SplitStats};
 
 /// Flags of `mcqr-cli dataset`.
@@ -24,7 +25,8 @@ enum DatasetCommand {
 /// Flags of `mcqr-cli dataset info`.
 #[derive(Debug, Args)]
 struct InfoArgs {
-    /// The dataset file (.mcap, as written by `mcqr-cli collect`).
+    /// The dataset file (.mcap, as written by `mcqr-cli collect` or by the Python writer
+    /// for another environment).
     file: PathBuf,
     /// Print JSON (metadata and statistics) instead of text.
     #[arg(long)]
@@ -46,8 +48,9 @@ fn info(args: InfoArgs) -> Result<()> {
         let v = serde_json::json!({
             "file": args.file.display().to_string(),
             "meta": ds.meta,
-            "support": summary_json(&support),
-            "query": summary_json(&query),
+            "shape": ds.shape(),
+            "support": summary_json(&support, ds.is_uav()),
+            "query": summary_json(&query, ds.is_uav()),
         });
         outln!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
@@ -67,11 +70,9 @@ fn info(args: InfoArgs) -> Result<()> {
         m.format_version,
         m.crate_version
     );
-    outln!("  behaviour       {}", m.behaviour);
-    if let uav_env::Behaviour::Dqn { settings } = &m.behaviour
-        && !settings.is_null()
-    {
-        outln!("  dqn settings    {settings}");
+    match &m.origin {
+        Origin::Uav(u) => print_uav(u)?,
+        Origin::Generic(g) => print_generic(g)?,
     }
     outln!("  seed            {}", m.seed);
     outln!(
@@ -79,7 +80,33 @@ fn info(args: InfoArgs) -> Result<()> {
         m.support_start,
         m.query_start
     );
-    let t = &m.task;
+    let shape = ds.shape();
+    outln!(
+        "  shapes          {} agents × obs_dim {}, {}, {} actions per agent",
+        shape.agents,
+        shape.obs_dim,
+        if shape.state_dim == 0 {
+            "no global state".to_string()
+        } else {
+            format!("global state of {}", shape.state_dim)
+        },
+        shape.num_actions
+    );
+    let uav = ds.is_uav();
+    for (name, s) in [("support", &support), ("query", &query)] {
+        print_split(name, s, uav)?;
+    }
+    Ok(())
+}
+
+fn print_uav(u: &UavOrigin) -> Result<()> {
+    outln!("  behaviour       {}", u.behaviour);
+    if let uav_env::Behaviour::Dqn { settings } = &u.behaviour
+        && !settings.is_null()
+    {
+        outln!("  dqn settings    {settings}");
+    }
+    let t = &u.task;
     outln!(
         "  task            λ = {}, risk origin ({}, {}), devices {:?}{}",
         t.lambda,
@@ -92,7 +119,7 @@ fn info(args: InfoArgs) -> Result<()> {
             ""
         }
     );
-    let c = &m.config;
+    let c = &u.config;
     outln!(
         "  env             {}×{} grid, {} devices, {} UAVs, T = {}, p_risk {}, penalty {}, fading {}",
         c.grid,
@@ -104,19 +131,26 @@ fn info(args: InfoArgs) -> Result<()> {
         c.penalty,
         c.fading
     );
-    outln!(
-        "  shapes          {} agents × obs_dim {}, {} actions per agent",
-        ds.support.agents,
-        ds.support.obs_dim,
-        c.num_actions()
-    );
-    for (name, s) in [("support", &support), ("query", &query)] {
-        print_split(name, s)?;
-    }
     Ok(())
 }
 
-fn print_split(name: &str, s: &SplitStats) -> anyhow::Result<()> {
+fn print_generic(g: &GenericOrigin) -> Result<()> {
+    outln!("  behaviour       {}", g.behaviour.name);
+    if !g.behaviour.settings.is_null() {
+        outln!("  settings        {}", g.behaviour.settings);
+    }
+    outln!("  task            {}", g.task);
+    outln!(
+        "  env             {} {} (generic){}",
+        g.env,
+        g.env_version,
+        g.episode_len
+            .map_or(String::new(), |t| format!(", T = {t}"))
+    );
+    Ok(())
+}
+
+fn print_split(name: &str, s: &SplitStats, uav: bool) -> anyhow::Result<()> {
     outln!(
         "  {name:<8} {} transitions, {} complete episodes (+{} rows of partial ones)",
         s.rows,
@@ -134,18 +168,25 @@ fn print_split(name: &str, s: &SplitStats) -> anyhow::Result<()> {
             s.cvar15_return
         );
     }
-    outln!(
-        "           reward/step {:.3}, violations {:.2}% of UAV-steps, {} penalties, power {}",
-        s.mean_reward,
-        s.violation_pct,
-        s.penalties,
-        s.power_dbm
-            .map_or("n/a".to_string(), |p| format!("{p:.2} dBm"))
-    );
+    if uav {
+        outln!(
+            "           reward/step {:.3}, violations {:.2}% of UAV-steps, {} penalties, power {}",
+            s.mean_reward,
+            s.violation_pct,
+            s.penalties,
+            s.power_dbm
+                .map_or("n/a".to_string(), |p| format!("{p:.2} dBm"))
+        );
+    } else {
+        outln!("           reward/step {:.3}; {UAV_ONLY}", s.mean_reward);
+    }
     Ok(())
 }
 
-fn summary_json(s: &SplitStats) -> serde_json::Value {
+/// What `dataset info` says of the UAV statistics on generic data.
+const UAV_ONLY: &str = "violations, penalties and power: UAV-only statistics (n/a on generic data)";
+
+fn summary_json(s: &SplitStats, uav: bool) -> serde_json::Value {
     let num = |x: f64| {
         if x.is_finite() {
             serde_json::json!(x)
@@ -153,7 +194,7 @@ fn summary_json(s: &SplitStats) -> serde_json::Value {
             serde_json::Value::Null
         }
     };
-    serde_json::json!({
+    let mut v = serde_json::json!({
         "rows": s.rows,
         "episodes": s.episodes,
         "partial_rows": s.partial_rows,
@@ -163,8 +204,14 @@ fn summary_json(s: &SplitStats) -> serde_json::Value {
         "max_return": num(s.max_return),
         "cvar15_return": num(s.cvar15_return),
         "mean_reward": num(s.mean_reward),
-        "violation_pct": num(s.violation_pct),
-        "penalties": s.penalties,
-        "power_dbm": s.power_dbm,
-    })
+    });
+    let o = v.as_object_mut().expect("an object");
+    if uav {
+        o.insert("violation_pct".into(), num(s.violation_pct));
+        o.insert("penalties".into(), s.penalties.into());
+        o.insert("power_dbm".into(), serde_json::json!(s.power_dbm));
+    } else {
+        o.insert("uav_only".into(), UAV_ONLY.into());
+    }
+    v
 }

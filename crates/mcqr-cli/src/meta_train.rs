@@ -14,13 +14,13 @@ use cqr_learn::maml::{
 };
 use cqr_learn::{Algorithm, meta_train};
 use indicatif::{ProgressBar, ProgressStyle};
-use uav_env::EnvConfig;
+use uav_env::DatasetShape;
 
 /// Flags of `mcqr-cli meta-train`.
 #[derive(Debug, Args)]
 pub struct MetaTrainArgs {
-    /// Collection directory (as written by `mcqr-cli collect`): its train/*.mcap are the
-    /// train tasks.
+    /// Collection directory (as written by `mcqr-cli collect`, or a generic one written by
+    /// the Python writer or recorder): its train/*.mcap are the train tasks.
     #[arg(long, value_name = "DIR")]
     pub data: PathBuf,
     /// Meta algorithm: m-i-cql, m-ctde-cql, m-i-cqr or m-ctde-cqr.
@@ -164,14 +164,14 @@ fn parse_mode(s: &str) -> Result<MetaGradMode, String> {
 
 /// The train tasks of a collection (the first `limit`), through its verified manifest
 /// (every file's size, SHA-256 and metadata checked), and their environment config.
-pub fn load_train_tasks(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskData>, EnvConfig)> {
+pub fn load_train_tasks(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskData>, DatasetShape)> {
     mcqr_exp::meta_train::load_train(dir, limit)
 }
 
 /// The run options of `--out`/`--resume`, recording the collection the run trains on (the
 /// SHA-256 of its `tasks.json`) so that a resume on re-collected data is refused.
 pub fn run_options(run: &RunArgs, data: &Path) -> Result<RunOptions> {
-    let (_, sha) = uav_env::Manifest::read_with_sha256(data)
+    let (_, sha) = uav_env::Collection::read_with_sha256(data)
         .map_err(|e| anyhow::anyhow!("--data {}: {e}", data.display()))?;
     Ok(RunOptions::new(&run.out)
         .resuming(run.resume)
@@ -309,19 +309,14 @@ impl Drop for ProgressHooks {
 }
 
 /// The library config the flags describe.
-fn config(args: &MetaTrainArgs, env: &EnvConfig) -> Result<MetaConfig> {
+fn config(args: &MetaTrainArgs, shape: &DatasetShape) -> Result<MetaConfig> {
     if !args.algo.is_meta() {
         bail!(
             "--algo {}: not a meta algorithm; allowed m-i-cql, m-ctde-cql, m-i-cqr, m-ctde-cqr (use `mcqr-cli train` for the others)",
             args.algo
         );
     }
-    let mut cfg = MetaConfig::paper(
-        args.algo,
-        env.uavs as usize,
-        env.obs_dim(),
-        env.num_actions(),
-    );
+    let mut cfg = MetaConfig::paper(args.algo, shape.agents, shape.obs_dim, shape.num_actions);
     cfg.mode = args.mode;
     cfg.budget = args.budget;
     cfg.outer_loss = args.outer_loss;
@@ -345,8 +340,8 @@ fn config(args: &MetaTrainArgs, env: &EnvConfig) -> Result<MetaConfig> {
 /// Runs `mcqr-cli meta-train`.
 pub fn run(args: MetaTrainArgs) -> Result<()> {
     check_hidden(&args.run.hidden)?;
-    let (tasks, env) = load_train_tasks(&args.data, args.run.tasks)?;
-    let cfg = config(&args, &env)?;
+    let (tasks, shape) = load_train_tasks(&args.data, args.run.tasks)?;
+    let cfg = config(&args, &shape)?;
     check_batch(args.batch_size, &tasks)?;
     // θ′ after each inner step, and the finite-difference probes.
     check_memory(

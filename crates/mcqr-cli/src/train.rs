@@ -26,7 +26,8 @@ const TRAIN_FLAGS: [(&str, &str); 5] = [
 /// Flags of `mcqr-cli train`.
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// Collection directory (as written by `mcqr-cli collect`): its train/*.mcap are pooled.
+    /// Collection directory (as written by `mcqr-cli collect`, or a generic one written by
+    /// the Python writer or recorder): its train/*.mcap are pooled.
     #[arg(long, value_name = "DIR")]
     pub data: PathBuf,
     /// Algorithm: i-dqn, ctde-dqn, i-cql, ctde-cql, i-cqr or ctde-cqr.
@@ -60,13 +61,13 @@ pub fn run(args: TrainArgs) -> Result<()> {
         );
     }
     check_hidden(&args.run.hidden)?;
-    let (tasks, env) = load_train_tasks(&args.data, args.run.tasks)?;
+    let (tasks, shape) = load_train_tasks(&args.data, args.run.tasks)?;
     check_batch(args.batch_size, &tasks)?;
     let mut cfg = TrainConfig::paper(
         args.algo,
-        env.uavs as usize,
-        env.obs_dim(),
-        env.num_actions(),
+        shape.agents,
+        shape.obs_dim,
+        shape.num_actions,
         args.epochs as usize,
     );
     cfg.learner.optim.lr = args.lr;

@@ -16,7 +16,7 @@ use cqr_learn::Algorithm;
 use cqr_learn::maml::run::holds_run_remains;
 use cqr_learn::maml::{EpochMetrics, MetaConfig, RunHooks, RunOptions, TaskData, meta_train};
 use serde::{Deserialize, Serialize};
-use uav_env::{EnvConfig, Manifest};
+use uav_env::{Collection, DatasetShape, Manifest};
 
 use crate::hooks::{Bar, Progress};
 use crate::job::{JobCtx, MARKER, StageJob, damaged_output, files_in, finished, write_marker};
@@ -26,11 +26,12 @@ pub fn load_train_tasks(data: &Path) -> Result<Vec<TaskData>> {
     Ok(load_train(data, None)?.0)
 }
 
-/// The train tasks of a collection (the first `limit`), through its verified manifest
-/// (every file's size, SHA-256 and metadata checked), and their environment config.
-pub fn load_train(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskData>, EnvConfig)> {
-    let (m, mut sets) =
-        Manifest::load_train(dir).map_err(|e| anyhow::anyhow!("--data {}: {e}", dir.display()))?;
+/// The train tasks of a collection of either kind, UAV or generic (the first `limit`),
+/// through its verified manifest (every file's size, SHA-256 and metadata checked), and
+/// the shape of their rows (what the networks are built for).
+pub fn load_train(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskData>, DatasetShape)> {
+    let (m, mut sets) = Collection::load_train(dir)
+        .map_err(|e| anyhow::anyhow!("--data {}: {e}", dir.display()))?;
     if let Some(n) = limit {
         if n == 0 || n > sets.len() {
             anyhow::bail!(
@@ -41,7 +42,7 @@ pub fn load_train(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskData>, En
         }
         sets.truncate(n);
     }
-    Ok((sets.into_iter().map(TaskData::from).collect(), m.config))
+    Ok((sets.into_iter().map(TaskData::from).collect(), m.shape()))
 }
 
 /// The marker key of a meta-training run: its settings and its data (the SHA-256 of the

@@ -234,10 +234,20 @@ pub(crate) fn tasks_from_file(
     let text =
         uav_env::textfile::read_bounded(path, "tasks file", uav_env::textfile::MAX_TEXT_BYTES)
             .with_context(|| format!("--tasks-file {}: cannot read", path.display()))?;
-    let is_manifest = serde_json::from_str::<serde_json::Value>(&text)
-        .ok()
+    let parsed = serde_json::from_str::<serde_json::Value>(&text).ok();
+    let is_manifest = parsed
+        .as_ref()
         .and_then(|v| v.get("format").and_then(|f| f.as_str().map(str::to_owned)))
         .is_some_and(|f| f == uav_env::manifest::MANIFEST_FORMAT);
+    if let Some(v) = &parsed
+        && v.get("origin").and_then(|o| o.as_str()) == Some(uav_env::dataset::ORIGIN_GENERIC)
+    {
+        bail!(
+            "--tasks-file {}: the manifest of a generic collection (env `{}`); collect works on the UAV network only (its tasks are UAV tasks)",
+            path.display(),
+            v.get("env").and_then(|e| e.as_str()).unwrap_or("?")
+        );
+    }
     let take = |mut v: Vec<Task>, n: Option<usize>, what: &str, flag: &str| -> Result<Vec<Task>> {
         if let Some(n) = n {
             if n > v.len() {
