@@ -6,6 +6,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use uav_env::{
     Behaviour, Dataset, DatasetError as RsDatasetError, Manifest, SplitSizes, Transitions,
+    dataset::Origin,
 };
 
 use crate::args::{Query, Seed, Support, TestTasks, TrainTasks, path_of};
@@ -42,7 +43,7 @@ fn bools<'py>(py: Python<'py>, v: Vec<u8>, shape: &[usize]) -> PyResult<Bound<'p
 }
 
 /// One split as a dict of numpy arrays.
-fn split<'py>(py: Python<'py>, t: Transitions) -> PyResult<Bound<'py, PyDict>> {
+fn split<'py>(py: Python<'py>, t: Transitions, uav: bool) -> PyResult<Bound<'py, PyDict>> {
     let (n, a, od) = (t.len(), t.agents, t.obs_dim);
     let d = PyDict::new(py);
     d.set_item("obs", shaped(py, t.obs, &[n, a, od])?)?;
@@ -52,21 +53,31 @@ fn split<'py>(py: Python<'py>, t: Transitions) -> PyResult<Bound<'py, PyDict>> {
     d.set_item("reward", shaped(py, t.reward, &[n])?)?;
     d.set_item("next_obs", shaped(py, t.next_obs, &[n, a, od])?)?;
     d.set_item("done", bools(py, t.done, &[n])?)?;
-    d.set_item("power_w", shaped(py, t.power_w, &[n, a])?)?;
-    d.set_item("in_risk", bools(py, t.in_risk, &[n, a])?)?;
-    d.set_item("penalty", bools(py, t.penalty, &[n, a])?)?;
-    d.set_item("served", shaped(py, t.served, &[n, a])?)?;
+    // The UAV step info, in UAV datasets only.
+    if uav || !t.power_w.is_empty() {
+        d.set_item("power_w", shaped(py, t.power_w, &[n, a])?)?;
+        d.set_item("in_risk", bools(py, t.in_risk, &[n, a])?)?;
+        d.set_item("penalty", bools(py, t.penalty, &[n, a])?)?;
+        d.set_item("served", shaped(py, t.served, &[n, a])?)?;
+    }
+    let sd = t.state_dim;
+    d.set_item("state", shaped(py, t.state, &[n, sd])?)?;
+    d.set_item("next_state", shaped(py, t.next_state, &[n, sd])?)?;
     Ok(d)
 }
 
 /// Reads a dataset MCAP file (design §3) with the Rust reader.
 ///
-/// Returns `{"support": split, "query": split, "meta": dict, "config": EnvConfig,
-/// "task": Task}` where each split holds numpy arrays: `obs`, `next_obs` (n, uavs,
-/// obs_dim) float32; `actions` (n, uavs) int64; `reward` (n,) float32; `done` (n,) bool;
-/// `power_w` (n, uavs) float32; `in_risk`, `penalty` (n, uavs) bool; `served` (n, uavs)
-/// int32 (−1 for none). `meta` holds name, config, task, behaviour, seed, support_start,
-/// query_start, format_version and crate_version. Bad files raise `DatasetError`
+/// Returns `{"support": split, "query": split, "meta": dict, "shape": dict, "config":
+/// EnvConfig | None, "task": Task | None}` where each split holds numpy arrays: `obs`,
+/// `next_obs` (n, agents, obs_dim) float32; `actions` (n, agents) int64; `reward` (n,)
+/// float32; `done` (n,) bool; `state`, `next_state` (n, state_dim) float32 (state_dim 0
+/// when none is stored); and, in UAV datasets only, `power_w` (n, uavs) float32;
+/// `in_risk`, `penalty` (n, uavs) bool; `served` (n, uavs) int32 (−1 for none). `meta`
+/// holds name, seed, support_start, query_start, format_version, crate_version and the
+/// origin: config, task, behaviour (UAV; `config` and `task` are also given as objects)
+/// or env, env_version, task, behaviour, num_actions, episode_len (generic; `config` and
+/// `task` are then None). `shape` holds agents, obs_dim, state_dim, num_actions. Bad files raise `DatasetError`
 /// (truncated, corrupted, foreign MCAP, other format version); missing ones `FileError`.
 #[pyfunction]
 pub(crate) fn load_dataset<'py>(
@@ -75,18 +86,31 @@ pub(crate) fn load_dataset<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let path = path_of(path)?;
     let ds = py.detach(|| Dataset::read(&path)).map_err(dataset_err)?;
+    let shape = ds.shape();
+    let uav = ds.is_uav();
     let Dataset {
         meta,
         support,
         query,
     } = ds;
     let out = PyDict::new(py);
+    let shape_v = serde_json::to_value(shape).map_err(|e| config_err("shape", e.to_string()))?;
+    out.set_item("shape", convert::to_py(py, &shape_v)?)?;
     let meta_v = serde_json::to_value(&meta).map_err(|e| config_err("meta", e.to_string()))?;
-    out.set_item("config", PyEnvConfig { inner: meta.config })?;
-    out.set_item("task", PyTask { inner: meta.task })?;
+    match meta.origin {
+        Origin::Uav(u) => {
+            out.set_item("config", PyEnvConfig { inner: u.config })?;
+            out.set_item("task", PyTask { inner: u.task })?;
+        }
+        Origin::Generic(_) => {
+            // A generic dataset's task is free JSON: it is `meta["task"]`.
+            out.set_item("config", py.None())?;
+            out.set_item("task", py.None())?;
+        }
+    }
     out.set_item("meta", convert::to_py(py, &meta_v)?)?;
-    out.set_item("support", split(py, support)?)?;
-    out.set_item("query", split(py, query)?)?;
+    out.set_item("support", split(py, support, uav)?)?;
+    out.set_item("query", split(py, query, uav)?)?;
     Ok(out)
 }
 
