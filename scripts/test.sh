@@ -3,6 +3,8 @@
 # profile (burn compiles once), then the Python package installed into a fresh virtual
 # environment as a user would (with the `ray` extra), and its pytest suite (warnings are
 # errors), which runs the reproduction's plan on a local Ray with the mcqr-cli built here;
+# then the learners' package (./crates/pylearn) and its suite, which compares its runs with
+# that mcqr-cli's byte for byte;
 # last, the same bits on aarch64 (scripts/cross_arch.sh: an aarch64 build under qemu checks
 # the recorded hashes, or is skipped naming what is missing), and a summary.
 set -euo pipefail
@@ -19,7 +21,7 @@ cargo test --release --workspace --test hostile -- --nocapture
 echo "== cargo bench --no-run (benches compile)"
 cargo bench --workspace --no-run
 
-echo "== Python: fresh venv, pip install ./crates/pyenv, pytest"
+echo "== Python: fresh venv, pip install ./crates/pyenv and ./crates/pylearn, pytest"
 venv="${MCQR_TEST_VENV:-$(mktemp -d)/venv}"
 python3 -m venv "$venv"
 "$venv/bin/python" -m pip install --quiet --upgrade pip
@@ -34,6 +36,10 @@ export MCQR_CLI="$target_dir/release/mcqr-cli"
 # One pytest run per suite: pytest takes its config (filterwarnings = error) from the
 # suite's own pyproject.toml; the MCAP decode suite has none, so -W error is explicit.
 "$venv/bin/python" -m pytest -q crates/pyenv/tests
+# The learners' package (it compiles burn; the env package does not), in the same venv: its
+# same-bits tests run the mcqr-cli built above.
+"$venv/bin/python" -m pip install --quiet './crates/pylearn[test]'
+"$venv/bin/python" -m pytest -q crates/pylearn/tests
 "$venv/bin/python" -m pytest -q -W error crates/uav-env/tests/python
 
 echo "== same bits on aarch64 (NEON, under qemu-aarch64)"

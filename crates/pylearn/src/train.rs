@@ -1,0 +1,311 @@
+//! `fit` (the six plain algorithms, pooled over the train tasks: `mcqr-cli train`) and
+//! `meta_fit` (MAML, Algorithm 1: `mcqr-cli meta-train`), through the same library calls
+//! (`cqr_learn::train`, `cqr_learn::meta_train`) and so the same bits.
+
+use std::path::{Path, PathBuf};
+
+use cqr_learn::maml::{
+    DIVERGED_ADAPTED, DIVERGED_META_GRADIENT, MetaBudget, MetaConfig, MetaGradMode, OuterLoss,
+    RunOptions, RunSummary, TaskData, TrainConfig,
+};
+use cqr_learn::{Checkpoint, meta_train, train};
+use pyo3::prelude::*;
+
+use crate::data::{Data, resolve};
+use crate::errors::{DivergedError, RunError, learn_err, new_err};
+use crate::model::{PyModel, from_checkpoint};
+use crate::options::{
+    LossArgs, MAX_EPOCHS, algorithm, check_batch, check_memory, hidden, int_in, name, number, seed,
+};
+use crate::progress::Progress;
+
+/// Library config fields whose keyword argument has another name in `fit`.
+const FIT_RENAMES: [(&str, &str); 2] = [("cql_weight", "alpha"), ("algorithm", "algo")];
+/// … and in `meta_fit`.
+const META_RENAMES: [(&str, &str); 4] = [
+    ("lr", "meta_lr"),
+    ("query_batch_size", "batch_size"),
+    ("cql_weight", "alpha"),
+    ("algorithm", "algo"),
+];
+
+/// Where a run writes: `out`, or a temporary directory removed once the model is read.
+struct RunDir {
+    path: PathBuf,
+    _temp: Option<tempfile::TempDir>,
+    kept: bool,
+}
+
+impl RunDir {
+    fn new(out: Option<PathBuf>) -> PyResult<Self> {
+        match out {
+            Some(path) => Ok(Self {
+                path,
+                _temp: None,
+                kept: true,
+            }),
+            None => {
+                let t = tempfile::Builder::new()
+                    .prefix("mcqr-learn-")
+                    .tempdir()
+                    .map_err(|e| {
+                        new_err::<RunError>(
+                            format!("out = None: a temporary run directory cannot be made: {e}"),
+                            Some("out"),
+                            None,
+                        )
+                    })?;
+                Ok(Self {
+                    path: t.path().join("run"),
+                    _temp: Some(t),
+                    kept: false,
+                })
+            }
+        }
+    }
+}
+
+/// Runs `run` without the GIL, then reads the model from the run directory's `last.ckpt`.
+fn finish_run(
+    py: Python<'_>,
+    dir: RunDir,
+    mut progress: Progress,
+    lr_of: &dyn Fn(&str) -> (&'static str, f64),
+    renames: &[(&str, &str)],
+    run: impl FnOnce(&mut Progress) -> cqr_learn::Result<RunSummary> + Send,
+) -> PyResult<PyModel> {
+    let result = py.detach(move || {
+        let r = run(&mut progress);
+        progress.finish();
+        (r, progress)
+    });
+    let (result, progress) = result;
+    if let Some(e) = progress.error {
+        return Err(e);
+    }
+    result.map_err(|e| match e {
+        cqr_learn::Error::Diverged { epoch, what } => {
+            let (arg, value) = lr_of(&what);
+            new_err::<DivergedError>(
+                format!(
+                    "training diverged in epoch {epoch}: {what} is not finite; lower {arg} (now {value})"
+                ),
+                Some(arg),
+                None,
+            )
+        }
+        e => learn_err(e, renames),
+    })?;
+    let file = dir.path.join("last.ckpt");
+    let ck = py
+        .detach(|| Checkpoint::load(&file))
+        .map_err(|e| learn_err(e, &[]))?;
+    let mut model = from_checkpoint(ck, &file)?;
+    model.history = progress.records;
+    model.run_dir = dir.kept.then(|| dir.path.clone());
+    Ok(model)
+}
+
+/// The run options: the directory, resuming, and the data's identity (a collection's, as
+/// `mcqr-cli` records it, so that both runs' `config.json` agree).
+fn run_options(dir: &Path, resume: bool, data: &Data) -> RunOptions {
+    let opts = RunOptions::new(dir).resuming(resume);
+    match &data.id {
+        Some(id) => opts.with_data(id.clone()),
+        None => opts,
+    }
+}
+
+/// Trains one of the six plain algorithms on the pooled support splits of `data` (the
+/// query splits held out to pick `best.ckpt`), as `mcqr-cli train` does.
+#[pyfunction]
+#[pyo3(signature = (data, algo="ctde-cqr", epochs=None, *, lr=None, batch_size=None, seed=None, hidden=None, convention="paper", alpha=None, td_loss="squared", num_actions=None, out=None, resume=false, progress=true, callback=None))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn fit(
+    py: Python<'_>,
+    data: &Bound<'_, PyAny>,
+    algo: &str,
+    epochs: Option<&Bound<'_, PyAny>>,
+    lr: Option<&Bound<'_, PyAny>>,
+    batch_size: Option<&Bound<'_, PyAny>>,
+    seed: Option<&Bound<'_, PyAny>>,
+    hidden: Option<&Bound<'_, PyAny>>,
+    convention: &str,
+    alpha: Option<&Bound<'_, PyAny>>,
+    td_loss: &str,
+    num_actions: Option<&Bound<'_, PyAny>>,
+    out: Option<PathBuf>,
+    resume: bool,
+    progress: bool,
+    callback: Option<Py<PyAny>>,
+) -> PyResult<PyModel> {
+    let algo = algorithm(algo, false)?;
+    let epochs = epochs.map_or(Ok(100), |e| int_in(e, "epochs", 1, MAX_EPOCHS))? as usize;
+    let a = Args::read(py, lr, batch_size, seed, hidden, alpha)?;
+    let loss = LossArgs {
+        convention,
+        alpha: &a.alpha,
+        td_loss,
+    }
+    .settings()?;
+    let num_actions = num_actions
+        .map(|n| int_in(n, "num_actions", 1, u32::MAX as u64).map(|n| n as usize))
+        .transpose()?;
+    let data = resolve(py, data, "data", num_actions)?;
+    check_batch(a.batch_size, &data.tasks)?;
+    let s = data.shape;
+    let mut cfg = TrainConfig::paper(algo, s.agents, s.obs_dim, s.num_actions, epochs);
+    cfg.learner.optim.lr = a.lr;
+    cfg.learner.batch_size = a.batch_size as usize;
+    cfg.learner.net.hidden = a.hidden;
+    cfg.learner.seed = a.seed;
+    cfg.learner.loss.set_settings(loss);
+    cfg.validate().map_err(|e| learn_err(e, &FIT_RENAMES))?;
+    check_memory("fit", "hidden/batch_size", &cfg.learner, 0)?;
+    let dir = RunDir::new(out)?;
+    let opts = run_options(&dir.path, resume, &data);
+    let lr = a.lr;
+    let lr_of = move |_: &str| ("lr", lr);
+    let tasks: Vec<TaskData> = data.tasks;
+    finish_run(
+        py,
+        dir,
+        Progress::new(progress, "train", callback),
+        &lr_of,
+        &FIT_RENAMES,
+        |p| train(&cfg, &tasks, &opts, p),
+    )
+}
+
+/// The numeric keyword arguments `fit` and `meta_fit` share, with the paper's defaults.
+struct Args<'py> {
+    lr: f64,
+    batch_size: u64,
+    seed: u64,
+    hidden: Vec<usize>,
+    alpha: Bound<'py, PyAny>,
+}
+
+impl<'py> Args<'py> {
+    fn read(
+        py: Python<'py>,
+        lr: Option<&Bound<'py, PyAny>>,
+        batch_size: Option<&Bound<'py, PyAny>>,
+        seed_arg: Option<&Bound<'py, PyAny>>,
+        hidden_arg: Option<&Bound<'py, PyAny>>,
+        alpha: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Self> {
+        Ok(Self {
+            lr: lr.map_or(Ok(1e-4), |x| number(x, "lr"))?,
+            batch_size: batch_size
+                .map_or(Ok(64u64), |b| int_in(b, "batch_size", 1, u32::MAX as u64))?,
+            seed: seed_arg.map_or(Ok(0u64), seed)?,
+            hidden: hidden_arg.map_or(Ok(vec![256, 256]), hidden)?,
+            alpha: alpha
+                .cloned()
+                .unwrap_or_else(|| 1.0f64.into_pyobject(py).expect("a float").into_any()),
+        })
+    }
+}
+
+/// Meta-trains θ with MAML (Algorithm 1, design §4.1) on the train tasks `tasks`, as
+/// `mcqr-cli meta-train` does, with every option of its flags.
+#[pyfunction]
+#[pyo3(signature = (tasks, algo="m-ctde-cqr", epochs=None, *, mode="fd-hvp", budget="whole-set", outer_loss="adapted", tasks_per_epoch=None, inner_steps=None, inner_lr=None, meta_lr=None, batch_size=None, fd_eps=None, seed=None, hidden=None, convention="paper", alpha=None, td_loss="squared", num_actions=None, out=None, resume=false, progress=true, callback=None))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn meta_fit(
+    py: Python<'_>,
+    tasks: &Bound<'_, PyAny>,
+    algo: &str,
+    epochs: Option<&Bound<'_, PyAny>>,
+    mode: &str,
+    budget: &str,
+    outer_loss: &str,
+    tasks_per_epoch: Option<&Bound<'_, PyAny>>,
+    inner_steps: Option<&Bound<'_, PyAny>>,
+    inner_lr: Option<&Bound<'_, PyAny>>,
+    meta_lr: Option<&Bound<'_, PyAny>>,
+    batch_size: Option<&Bound<'_, PyAny>>,
+    fd_eps: Option<&Bound<'_, PyAny>>,
+    seed: Option<&Bound<'_, PyAny>>,
+    hidden: Option<&Bound<'_, PyAny>>,
+    convention: &str,
+    alpha: Option<&Bound<'_, PyAny>>,
+    td_loss: &str,
+    num_actions: Option<&Bound<'_, PyAny>>,
+    out: Option<PathBuf>,
+    resume: bool,
+    progress: bool,
+    callback: Option<Py<PyAny>>,
+) -> PyResult<PyModel> {
+    let algo = algorithm(algo, true)?;
+    let epochs = epochs.map_or(Ok(100), |e| int_in(e, "epochs", 1, MAX_EPOCHS))? as usize;
+    let mode: MetaGradMode = name(mode, "mode")?;
+    let budget: MetaBudget = name(budget, "budget")?;
+    let outer_loss: OuterLoss = name(outer_loss, "outer_loss")?;
+    let a = Args::read(py, meta_lr, batch_size, seed, hidden, alpha)?;
+    let loss = LossArgs {
+        convention,
+        alpha: &a.alpha,
+        td_loss,
+    }
+    .settings()?;
+    let usize_arg = |x: Option<&Bound<'_, PyAny>>, field: &str, default: u64| {
+        x.map_or(Ok::<u64, PyErr>(default), |x| {
+            int_in(x, field, 0, u32::MAX as u64)
+        })
+        .map(|v| v as usize)
+    };
+    let tasks_per_epoch = usize_arg(tasks_per_epoch, "tasks_per_epoch", 5)?;
+    let inner_steps = usize_arg(inner_steps, "inner_steps", 1)?;
+    let inner_lr = inner_lr.map_or(Ok(1e-3), |x| number(x, "inner_lr"))?;
+    let fd_eps = fd_eps.map_or(Ok(1e-3), |x| number(x, "fd_eps"))?;
+    let num_actions = num_actions
+        .map(|n| int_in(n, "num_actions", 1, u32::MAX as u64).map(|n| n as usize))
+        .transpose()?;
+    let data = resolve(py, tasks, "tasks", num_actions)?;
+    let s = data.shape;
+    let mut cfg = MetaConfig::paper(algo, s.agents, s.obs_dim, s.num_actions);
+    cfg.mode = mode;
+    cfg.budget = budget;
+    cfg.outer_loss = outer_loss;
+    cfg.learner.loss.set_settings(loss);
+    cfg.epochs = epochs;
+    cfg.tasks_per_epoch = tasks_per_epoch;
+    cfg.inner_steps = inner_steps;
+    cfg.inner_lr = inner_lr;
+    cfg.learner.optim.lr = a.lr;
+    cfg.learner.batch_size = a.batch_size as usize;
+    cfg.query_batch_size = a.batch_size as usize;
+    cfg.fd_eps = fd_eps;
+    cfg.learner.net.hidden = a.hidden;
+    cfg.learner.seed = a.seed;
+    cfg.validate().map_err(|e| learn_err(e, &META_RENAMES))?;
+    check_batch(a.batch_size, &data.tasks)?;
+    // θ′ after each inner step, and the finite-difference probes.
+    check_memory(
+        "meta_fit",
+        "hidden/batch_size/inner_steps",
+        &cfg.learner,
+        cfg.inner_steps.saturating_add(4),
+    )?;
+    let dir = RunDir::new(out)?;
+    let opts = run_options(&dir.path, resume, &data);
+    let meta_lr_value = a.lr;
+    let lr_of = move |found: &str| {
+        if found == DIVERGED_ADAPTED || found == DIVERGED_META_GRADIENT {
+            ("inner_lr", inner_lr)
+        } else {
+            ("meta_lr", meta_lr_value)
+        }
+    };
+    let tasks: Vec<TaskData> = data.tasks;
+    finish_run(
+        py,
+        dir,
+        Progress::new(progress, "meta-train", callback),
+        &lr_of,
+        &META_RENAMES,
+        |p| meta_train(&cfg, &tasks, &opts, p),
+    )
+}
