@@ -24,12 +24,14 @@ def test_load(dataset_path: Path, task: Task) -> None:
     dtypes = {
         "obs": np.float32, "next_obs": np.float32, "actions": np.int64, "reward": np.float32,
         "done": np.bool_, "power_w": np.float32, "in_risk": np.bool_, "penalty": np.bool_,
-        "served": np.int32,
+        "served": np.int32, "state": np.float32, "next_state": np.float32,
     }
     for split in (s, q):
         assert set(split) == set(dtypes)
         for k, dt in dtypes.items():
             assert split[k].dtype == dt, k
+        # UAV datasets have no global state column: (n, 0).
+        assert split["state"].shape == split["next_state"].shape == (len(split["reward"]), 0)
         assert split["actions"].min() >= 0 and split["actions"].max() < 55
     # Rows are consecutive steps: next_obs of a step is obs of the next unless done.
     cont = ~s["done"][:-1]
