@@ -16,6 +16,7 @@ mod dataset;
 mod env;
 mod errors;
 mod evaluate;
+mod generic;
 mod score;
 mod task;
 
@@ -38,6 +39,8 @@ fn native_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(dataset::load_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(dataset::collect_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(dataset::collect_collection, m)?)?;
+    m.add_function(wrap_pyfunction!(generic::_write_generic, m)?)?;
+    m.add_function(wrap_pyfunction!(generic::_write_generic_collection, m)?)?;
     m.add_function(wrap_pyfunction!(score::score_policy, m)?)?;
     m.add_function(wrap_pyfunction!(score::score_baseline, m)?)?;
     m.add_function(wrap_pyfunction!(score::read_rows, m)?)?;

@@ -43,7 +43,9 @@ from mcqr_env._native import (
     score_baseline,
     score_policy,
 )
+from mcqr_env.datasets import DatasetWriter, write_collection, write_dataset
 from mcqr_env.parallel import UavParallelEnv, parallel_env
+from mcqr_env.record import record
 
 #: The paper's configuration (Eldeeb & Alves §IV); ``EnvConfig`` is immutable.
 PAPER: EnvConfig = EnvConfig.paper()
@@ -55,6 +57,7 @@ __all__ = [
     "ConcurrencyError",
     "ConfigError",
     "DatasetError",
+    "DatasetWriter",
     "EnvConfig",
     "EpisodeOverError",
     "FileError",
@@ -74,8 +77,11 @@ __all__ = [
     "load_tasks",
     "parallel_env",
     "read_rows",
+    "record",
     "sample_tasks",
     "save_tasks",
     "score_baseline",
     "score_policy",
+    "write_collection",
+    "write_dataset",
 ]

@@ -31,6 +31,8 @@ __all__ = [
     "load_dataset",
     "collect_dataset",
     "collect_collection",
+    "_write_generic",
+    "_write_generic_collection",
     "score_policy",
     "score_baseline",
     "read_rows",
@@ -332,12 +334,17 @@ class _RowsFile(TypedDict):
     data_manifest_sha256: str
     rows: List[_ScoreRow]
 
-class _Split(TypedDict):
+class _SplitColumns(TypedDict):
     obs: _F32
     actions: npt.NDArray[np.int64]
     reward: _F32
     next_obs: _F32
     done: _Bool
+    state: _F32
+    next_state: _F32
+
+class _Split(_SplitColumns, total=False):
+    # The UAV step info: in UAV datasets only.
     power_w: _F32
     in_risk: _Bool
     penalty: _Bool
@@ -347,8 +354,9 @@ class _Dataset(TypedDict):
     support: _Split
     query: _Split
     meta: Dict[str, Any]
-    config: EnvConfig
-    task: Task
+    shape: Dict[str, int]
+    config: Optional[EnvConfig]
+    task: Optional[Task]
 
 _Policy = Union[str, Callable[[_F32], _Actions]]
 
@@ -364,6 +372,19 @@ def evaluate(
     config: Optional[EnvConfig] = None,
 ) -> _Metrics: ...
 def load_dataset(path: _Path) -> _Dataset: ...
+def _write_generic(
+    path: _Path,
+    support: Dict[str, Any],
+    query: Dict[str, Any],
+    meta: str,
+    force: bool = False,
+) -> None: ...
+def _write_generic_collection(
+    out: _Path,
+    train: Sequence[Tuple[Dict[str, Any], Dict[str, Any], str]],
+    test: Sequence[Tuple[Dict[str, Any], Dict[str, Any], str]],
+    force: bool = False,
+) -> Any: ...
 def collect_dataset(
     path: _Path,
     task: Task,
