@@ -18,7 +18,7 @@ use crate::progress::{EpochRecord, Progress};
 /// given; its rows are the task's support then query rows (`rows="support-query"`) or
 /// its support rows only (`rows="support"`).
 #[pyfunction]
-#[pyo3(signature = (model, data, epochs=None, *, seed=None, lr=None, batch_size=None, convention="paper", alpha=None, td_loss="squared", optimiser="one", target="copy", rows="support-query", num_actions=None, progress=true, callback=None))]
+#[pyo3(signature = (model, data, epochs=None, *, seed=None, lr=None, batch_size=None, convention="paper", alpha=None, td_loss=None, optimiser="one", target="copy", rows="support-query", num_actions=None, progress=true, callback=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn finetune(
     py: Python<'_>,
@@ -30,7 +30,7 @@ pub(crate) fn finetune(
     batch_size: Option<&Bound<'_, PyAny>>,
     convention: &str,
     alpha: Option<&Bound<'_, PyAny>>,
-    td_loss: &str,
+    td_loss: Option<&str>,
     optimiser: &str,
     target: &str,
     rows: &str,

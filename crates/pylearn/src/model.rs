@@ -263,7 +263,7 @@ impl PyModel {
         obs: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let algo = self.algorithm();
-        if algo.base().loss_kind() != LossKind::Cqr {
+        if !algo.base().loss_kind().is_distributional() {
             return Err(config_err(
                 "algorithm",
                 format!(

@@ -82,8 +82,8 @@ pub(crate) struct LossArgs<'py> {
     pub convention: &'py str,
     /// α.
     pub alpha: &'py Bound<'py, PyAny>,
-    /// `squared` or `huber`.
-    pub td_loss: &'py str,
+    /// `squared` or `huber` (None: squared).
+    pub td_loss: Option<&'py str>,
 }
 
 impl LossArgs<'_> {
@@ -92,7 +92,7 @@ impl LossArgs<'_> {
         Ok(LossSettings {
             convention: name::<LossConvention>(self.convention, "convention")?,
             cql_weight: number(self.alpha, "alpha")?,
-            td_loss: name::<TdLoss>(self.td_loss, "td_loss")?,
+            td_loss: name::<TdLoss>(self.td_loss.unwrap_or("squared"), "td_loss")?,
         })
     }
 }
@@ -161,4 +161,21 @@ pub(crate) fn check_memory(
         },
     )
     .map_err(|e| config_err("hidden", format!("{e:#}")))
+}
+
+/// Refuses an argument that was given but has no effect with the others (as `mcqr-cli`
+/// refuses such a flag): `needs` says when it applies.
+pub(crate) fn no_effect(given: bool, applies: bool, field: &str, needs: &str) -> PyResult<()> {
+    if given && !applies {
+        return Err(config_err(
+            field,
+            format!("{field}: has no effect here; it applies with {needs} only (leave it out)"),
+        ));
+    }
+    Ok(())
+}
+
+/// Whether `algo` has a TD loss of its own (DQN, CQL; CQR's is the quantile loss).
+pub(crate) fn has_td_loss(algo: Algorithm) -> bool {
+    !algo.base().loss_kind().is_distributional()
 }

@@ -15,7 +15,8 @@ use crate::data::{Data, resolve};
 use crate::errors::{DivergedError, RunError, learn_err, new_err};
 use crate::model::{PyModel, from_checkpoint};
 use crate::options::{
-    LossArgs, MAX_EPOCHS, algorithm, check_batch, check_memory, hidden, int_in, name, number, seed,
+    LossArgs, MAX_EPOCHS, algorithm, check_batch, check_memory, has_td_loss, hidden, int_in, name,
+    no_effect, number, seed,
 };
 use crate::progress::Progress;
 
@@ -119,7 +120,7 @@ fn run_options(dir: &Path, resume: bool, data: &Data) -> RunOptions {
 /// Trains one of the six plain algorithms on the pooled support splits of `data` (the
 /// query splits held out to pick `best.ckpt`), as `mcqr-cli train` does.
 #[pyfunction]
-#[pyo3(signature = (data, algo="ctde-cqr", epochs=None, *, lr=None, batch_size=None, seed=None, hidden=None, convention="paper", alpha=None, td_loss="squared", num_actions=None, out=None, resume=false, progress=true, callback=None))]
+#[pyo3(signature = (data, algo="ctde-cqr", epochs=None, *, lr=None, batch_size=None, seed=None, hidden=None, convention="paper", alpha=None, td_loss=None, num_actions=None, out=None, resume=false, progress=true, callback=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn fit(
     py: Python<'_>,
@@ -132,7 +133,7 @@ pub(crate) fn fit(
     hidden: Option<&Bound<'_, PyAny>>,
     convention: &str,
     alpha: Option<&Bound<'_, PyAny>>,
-    td_loss: &str,
+    td_loss: Option<&str>,
     num_actions: Option<&Bound<'_, PyAny>>,
     out: Option<PathBuf>,
     resume: bool,
@@ -140,6 +141,18 @@ pub(crate) fn fit(
     callback: Option<Py<PyAny>>,
 ) -> PyResult<PyModel> {
     let algo = algorithm(algo, false)?;
+    no_effect(
+        alpha.is_some(),
+        algo.base().loss_kind() != cqr_learn::LossKind::Dqn,
+        "alpha",
+        "a conservative algo (CQL or CQR)",
+    )?;
+    no_effect(
+        td_loss.is_some(),
+        has_td_loss(algo),
+        "td_loss",
+        "a DQN or CQL algo (CQR's TD loss is the quantile loss)",
+    )?;
     let epochs = epochs.map_or(Ok(100), |e| int_in(e, "epochs", 1, MAX_EPOCHS))? as usize;
     let a = Args::read(py, lr, batch_size, seed, hidden, alpha)?;
     let loss = LossArgs {
@@ -211,7 +224,7 @@ impl<'py> Args<'py> {
 /// Meta-trains θ with MAML (Algorithm 1, design §4.1) on the train tasks `tasks`, as
 /// `mcqr-cli meta-train` does, with every option of its flags.
 #[pyfunction]
-#[pyo3(signature = (tasks, algo="m-ctde-cqr", epochs=None, *, mode="fd-hvp", budget="whole-set", outer_loss="adapted", tasks_per_epoch=None, inner_steps=None, inner_lr=None, meta_lr=None, batch_size=None, fd_eps=None, seed=None, hidden=None, convention="paper", alpha=None, td_loss="squared", num_actions=None, out=None, resume=false, progress=true, callback=None))]
+#[pyo3(signature = (tasks, algo="m-ctde-cqr", epochs=None, *, mode="fd-hvp", budget="whole-set", outer_loss="adapted", tasks_per_epoch=None, inner_steps=None, inner_lr=None, meta_lr=None, batch_size=None, fd_eps=None, seed=None, hidden=None, convention="paper", alpha=None, td_loss=None, num_actions=None, out=None, resume=false, progress=true, callback=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn meta_fit(
     py: Python<'_>,
@@ -231,7 +244,7 @@ pub(crate) fn meta_fit(
     hidden: Option<&Bound<'_, PyAny>>,
     convention: &str,
     alpha: Option<&Bound<'_, PyAny>>,
-    td_loss: &str,
+    td_loss: Option<&str>,
     num_actions: Option<&Bound<'_, PyAny>>,
     out: Option<PathBuf>,
     resume: bool,
@@ -243,6 +256,18 @@ pub(crate) fn meta_fit(
     let mode: MetaGradMode = name(mode, "mode")?;
     let budget: MetaBudget = name(budget, "budget")?;
     let outer_loss: OuterLoss = name(outer_loss, "outer_loss")?;
+    no_effect(
+        fd_eps.is_some(),
+        mode == MetaGradMode::FdHvp,
+        "fd_eps",
+        "mode=\"fd-hvp\"",
+    )?;
+    no_effect(
+        td_loss.is_some(),
+        has_td_loss(algo),
+        "td_loss",
+        "a CQL algo (CQR's TD loss is the quantile loss)",
+    )?;
     let a = Args::read(py, meta_lr, batch_size, seed, hidden, alpha)?;
     let loss = LossArgs {
         convention,

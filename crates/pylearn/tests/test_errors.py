@@ -37,8 +37,10 @@ FIT_CONFIG = [
     (dict(hidden=[0]), "hidden", "1..=65536"),
     (dict(hidden=[8, -2]), "hidden", "1..=65536"),
     (dict(convention="mine"), "convention", "paper, dabney, authors"),
-    (dict(td_loss="l1"), "td_loss", "squared, huber"),
+    (dict(algo="i-cql", td_loss="l1"), "td_loss", "squared, huber"),
     (dict(alpha=-1.0), "alpha", "alpha"),
+    (dict(algo="i-dqn", alpha=0.5), "alpha", "no effect"),
+    (dict(algo="ctde-cqr", td_loss="huber"), "td_loss", "no effect"),
 ]
 
 
@@ -64,7 +66,9 @@ META_CONFIG = [
     (dict(inner_steps=0), "inner_steps", "inner_steps"),
     (dict(inner_lr=-1e-3), "inner_lr", "inner_lr"),
     (dict(meta_lr=0.0), "meta_lr", "meta_lr"),
-    (dict(fd_eps=0.0), "fd_eps", "fd_eps"),
+    (dict(fd_eps=0.0, mode="fd-hvp"), "fd_eps", "fd_eps"),
+    (dict(fd_eps=1e-3, mode="first-order"), "fd_eps", "no effect"),
+    (dict(algo="m-i-cqr", td_loss="huber"), "td_loss", "no effect"),
 ]
 
 

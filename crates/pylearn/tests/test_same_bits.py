@@ -62,8 +62,10 @@ def test_fit_is_mcqr_cli_train(cli: str, collection: Path, tmp_path: Path, algo:
     import json
 
     first = json.loads(lines[0])
-    assert model.history[0]["loss"] == pytest.approx(first["support"]["total"], rel=0, abs=0)
-    assert model.history[0]["query_loss"] == pytest.approx(first["query"]["total"], rel=0, abs=0)
+    # (f32 values: metrics.jsonl writes the shortest decimal that reads back as the same f32)
+    assert np.float32(model.history[0]["loss"]) == np.float32(first["support"]["total"])
+    assert np.float32(model.history[0]["query_loss"]) == np.float32(first["query"]["total"])
+    assert np.float32(model.history[0]["td"]) == np.float32(first["support"]["td"])
 
 
 def test_fit_without_out_gives_the_same_model(cli: str, collection: Path, tmp_path: Path) -> None:
@@ -85,17 +87,18 @@ def test_meta_fit_is_mcqr_cli_meta_train(
 ) -> None:
     # ε₀ only for the finite-difference mode (the CLI refuses a flag with no effect).
     fd = mode == "fd-hvp"
+    cql = algo.endswith("cql")
     run_cli(cli, ["meta-train", "--data", str(collection), "--algo", algo, "--mode", mode,
                   "--budget", budget, "--outer-loss", outer, "--epochs", "2",
                   "--tasks-per-epoch", "2", "--inner-steps", "2", "--inner-lr", "2e-3",
                   "--meta-lr", "5e-4", "--batch-size", "32", *(["--fd-eps", "2e-3"] if fd else []),
                   "--seed", "4", "--hidden", "16", "--convention", "dabney",
-                  "--td-loss", "huber", "--out", str(tmp_path / "cli")])
+                  *(["--td-loss", "huber"] if cql else []), "--out", str(tmp_path / "cli")])
     mcqr_learn.meta_fit(
         collection, algo, 2, mode=mode, budget=budget, outer_loss=outer, tasks_per_epoch=2,
         inner_steps=2, inner_lr=2e-3, meta_lr=5e-4, batch_size=32, seed=4, hidden=[16],
-        convention="dabney", td_loss="huber", out=tmp_path / "py", progress=False,
-        **({"fd_eps": 2e-3} if fd else {}),
+        convention="dabney", out=tmp_path / "py", progress=False,
+        **({"fd_eps": 2e-3} if fd else {}), **({"td_loss": "huber"} if cql else {}),
     )
     assert_same_run(tmp_path / "cli", tmp_path / "py")
 
@@ -110,7 +113,7 @@ def test_a_python_checkpoint_initialises_mcqr_cli_eval(
     subprocess.run(
         [cli, "eval", "--data", str(collection), "--init", str(tmp_path / "init"),
          "--algo", "ctde-cqr", "--finetune-epochs", "1", "--episodes", "1",
-         "--out", str(tmp_path / "eval"), "--quiet"],
+         "--out", str(tmp_path / "eval")],
         check=True,
         capture_output=True,
     )
