@@ -130,8 +130,13 @@ impl Transitions {
         &self.next_obs[start..start + self.obs_dim]
     }
 
-    /// Appends all rows of `other` (same shape).
+    /// Appends all rows of `other` (same shape). An empty set made without a state
+    /// (`Transitions::new`, as a pool of several datasets starts) takes `other`'s
+    /// `state_dim`, so pooling datasets that carry a global state works.
     pub fn extend_from(&mut self, other: &Transitions) -> Result<()> {
+        if self.is_empty() && self.state_dim == 0 {
+            self.state_dim = other.state_dim;
+        }
         if other.agents != self.agents
             || other.obs_dim != self.obs_dim
             || other.state_dim != self.state_dim

@@ -260,3 +260,23 @@ fn bad_collections_are_refused_naming_the_field() {
         assert!(!dir.path().join("tasks.json").exists(), "{what}");
     }
 }
+
+/// Pooling datasets with a global state into a set made by `Transitions::new` (as the
+/// multi-task learner pools its tasks) failed on the state width (0 against the data's);
+/// the empty pool now takes it, and a pool with rows still refuses another width.
+#[test]
+fn an_empty_pool_takes_the_state_width_of_the_first_rows() {
+    let (a, b) = (rows(8, 3, 4, 6, 0), rows(4, 3, 4, 6, 50));
+    let mut pool = Transitions::new(3, 4);
+    pool.extend_from(&a).unwrap();
+    pool.extend_from(&b).unwrap();
+    assert_eq!((pool.len(), pool.state_dim), (12, 6));
+    pool.validate().unwrap();
+    assert_eq!(pool.state_of(8), b.state_of(0));
+    let err = pool.extend_from(&rows(4, 3, 4, 2, 0)).unwrap_err();
+    assert!(err.to_string().contains("state_dim 2"), "{err}");
+    // Without a state the pool stays state-less.
+    let mut plain = Transitions::new(3, 4);
+    plain.extend_from(&rows(4, 3, 4, 0, 0)).unwrap();
+    assert_eq!(plain.state_dim, 0);
+}
