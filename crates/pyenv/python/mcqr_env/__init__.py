@@ -44,6 +44,7 @@ from mcqr_env._native import (
     score_policy,
 )
 from mcqr_env.datasets import DatasetWriter, write_collection, write_dataset
+from mcqr_env.minari_io import export_minari, import_minari
 from mcqr_env.parallel import UavParallelEnv, parallel_env
 from mcqr_env.record import record
 
@@ -73,6 +74,8 @@ __all__ = [
     "collect_collection",
     "collect_dataset",
     "evaluate",
+    "export_minari",
+    "import_minari",
     "load_dataset",
     "load_tasks",
     "parallel_env",
