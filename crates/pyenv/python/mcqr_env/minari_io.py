@@ -138,19 +138,20 @@ def _source(source: Any) -> Tuple[Dict[str, Any], Dict[str, Any], Dict[str, Any]
     if num_actions is None:
         raise _err(ConfigError, "`meta` lacks `num_actions`", "num_actions")
     splits = {}
+    step_info: List[str] = []
     for name in ("support", "query"):
         d = source[name]
         if not isinstance(d, Mapping):
             raise _err(ConfigError, f"`{name}` must be a dict of arrays, got {type(d).__name__}", name)
-        info = [k for k in _STEP_INFO if k in d]
-        if info and f"UAV step info {info}" not in " ".join(dropped):
-            dropped.append(f"UAV step info {info}: no Minari counterpart")
+        step_info += [k for k in _STEP_INFO if k in d and k not in step_info]
         cols = {k: v for k, v in d.items() if k not in _STEP_INFO}
         # load_dataset gives UAV data an empty (n, 0) state: no state.
         if "state" in cols and np.asarray(cols["state"]).ndim == 2 and np.asarray(cols["state"]).shape[1] == 0:
             cols.pop("state")
             cols.pop("next_state", None)
         splits[name] = cols
+    if step_info:
+        dropped.append(f"UAV step info {step_info}: no Minari counterpart")
     m = _generic_meta(meta, int(num_actions), dropped)
     s, q, m_json = _prepared(splits["support"], splits["query"], m)
     return s, q, json.loads(m_json), dropped
