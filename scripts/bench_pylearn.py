@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import resource
 import shutil
 import statistics
 import subprocess
@@ -62,8 +63,11 @@ def main() -> None:
             )
         settings = dict(algo=a.algo, epochs=a.epochs)
         times: Dict[str, List[float]] = {"mcqr-cli train": [], "mcqr_learn.fit": []}
+        # CPU seconds too: on a loaded machine the wall clock also measures the neighbours.
+        cpu_s: Dict[str, List[float]] = {"mcqr-cli train": [], "mcqr_learn.fit": []}
         for r in range(a.repeats):
             out_cli, out_py = work / f"cli-{r}", work / f"py-{r}"
+            c = resource.getrusage(resource.RUSAGE_CHILDREN)
             t = time.perf_counter()
             subprocess.run(
                 [a.cli, "train", "--data", str(data), "--algo", a.algo, "--epochs",
@@ -71,9 +75,13 @@ def main() -> None:
                 check=True, capture_output=True,
             )
             times["mcqr-cli train"].append(time.perf_counter() - t)
+            c2 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu_s["mcqr-cli train"].append(c2.ru_utime + c2.ru_stime - c.ru_utime - c.ru_stime)
+            p0 = time.process_time()
             t = time.perf_counter()
             mcqr_learn.fit(data, settings["algo"], settings["epochs"], out=out_py, progress=False)
             times["mcqr_learn.fit"].append(time.perf_counter() - t)
+            cpu_s["mcqr_learn.fit"].append(time.process_time() - p0)
             same = (out_cli / "last.ckpt").read_bytes() == (out_py / "last.ckpt").read_bytes()
             if not same:
                 raise SystemExit(f"repeat {r}: the checkpoints differ")
@@ -84,8 +92,14 @@ def main() -> None:
         med = {k: statistics.median(v) for k, v in times.items()}
         for k, v in times.items():
             print(f"{k:>15}: median {med[k]:.3f} s  ({', '.join(f'{x:.3f}' for x in v)})")
+        cmed = {k: statistics.median(v) for k, v in cpu_s.items()}
+        for k, v in cpu_s.items():
+            print(f"{k:>15}: median {cmed[k]:.3f} CPU s  ({', '.join(f'{x:.3f}' for x in v)})")
         ratio = med["mcqr_learn.fit"] / med["mcqr-cli train"]
-        print(f"ratio fit / cli: {ratio:.3f} ({(ratio - 1) * 100:+.1f}%); checkpoints identical")
+        cratio = cmed["mcqr_learn.fit"] / cmed["mcqr-cli train"]
+        print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+        print(f"ratio fit / cli: wall {ratio:.3f} ({(ratio - 1) * 100:+.1f}%), "
+              f"CPU {cratio:.3f} ({(cratio - 1) * 100:+.1f}%); checkpoints identical")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -12,7 +12,34 @@ CVaR of its quantiles and reads and writes the checkpoints the CLI reads.
 array([3, 17])
 """
 
-from mcqr_learn._native import (
+import ctypes
+import platform
+import sys
+
+
+def _fixed_malloc_thresholds() -> None:
+    """Fixes glibc malloc's mmap and trim thresholds, as ``mcqr-cli`` does first in ``main``.
+
+    glibc adapts them to the order of the first frees; a learner step frees and re-allocates
+    buffers of ≈ 0.3 MB, and under the adaptive thresholds those may go back to the kernel
+    every step (page faults: ≈ 20% more CPU time per epoch than the CLI). Under 32 MB the heap
+    serves every allocation, and up to 64 MB of free heap stays mapped. Elsewhere (not Linux
+    with glibc) nothing is changed.
+    """
+    if not sys.platform.startswith("linux") or platform.libc_ver()[0] != "glibc":
+        return
+    try:
+        libc = ctypes.CDLL(None)
+        m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+        libc.mallopt(m_mmap_threshold, 32 << 20)
+        libc.mallopt(m_trim_threshold, 64 << 20)
+    except (OSError, AttributeError):  # no mallopt: the allocator keeps its defaults
+        pass
+
+
+_fixed_malloc_thresholds()
+
+from mcqr_learn._native import (  # noqa: E402 (after the allocator settings)
     CheckpointError,
     ConfigError,
     DataError,
