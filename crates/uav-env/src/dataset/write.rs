@@ -280,7 +280,7 @@ fn chunk_of(split: Split, t: &Transitions, start: usize, end: usize) -> Transiti
 
 /// The first non-finite reward, observation or state of a split, named.
 fn check_finite(split: &str, t: &Transitions) -> Result<(), String> {
-    let row = |k: usize, per: usize| if per == 0 { 0 } else { k / per };
+    let row = |k: usize, per: usize| k.checked_div(per).unwrap_or(0);
     let cols: [(&str, &[f32], usize); 5] = [
         ("reward", &t.reward, 1),
         ("obs", &t.obs, t.agents * t.obs_dim),
