@@ -99,7 +99,13 @@ impl Checkpoint {
 
     /// Writes the file (atomically: temporary file, then rename).
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
-        let path = path.as_ref();
+        let buf = self.to_bytes()?;
+        // The project's one atomic write: temporary file, fsync, rename.
+        uav_env::write_atomic(path.as_ref(), &buf).map_err(Error::from)
+    }
+
+    /// The bytes of the file [`save`](Self::save) writes.
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
         let header = serde_json::to_vec(&self.header).map_err(|source| Error::Json {
             what: "checkpoint header".into(),
             source,
@@ -121,8 +127,7 @@ impl Checkpoint {
         buf.extend_from_slice(&header);
         buf.extend_from_slice(&fnv1a(&payload).to_le_bytes());
         buf.extend_from_slice(&payload);
-        // The project's one atomic write: temporary file, fsync, rename.
-        uav_env::write_atomic(path, &buf).map_err(Error::from)
+        Ok(buf)
     }
 
     /// Reads a file written by [`save`](Self::save); errors clearly on a foreign, truncated,
@@ -181,7 +186,7 @@ impl Checkpoint {
         parse_header(&json, path)
     }
 
-    fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
+    pub(crate) fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
         let bad = |reason: String| Error::Checkpoint {
             path: path.to_path_buf(),
             reason,
@@ -254,6 +259,19 @@ impl Checkpoint {
         };
         let online = read_set();
         let target = header.has_target.then(&mut read_set);
+        // A diverged network (NaN or ±inf weights) must not be fine-tuned or evaluated as
+        // if it were one: every use of a checkpoint comes through here.
+        for (which, set) in [("online", Some(&online)), ("target", target.as_ref())] {
+            for (agent, layers) in set.into_iter().flatten().enumerate() {
+                for (layer, (w, b)) in layers.iter().enumerate() {
+                    if let Some(x) = w.iter().chain(b).find(|x| !x.is_finite()) {
+                        return Err(bad(format!(
+                            "its {which} network of agent {agent} holds a non-finite parameter ({x}) in layer {layer}: the networks of a diverged run cannot be used"
+                        )));
+                    }
+                }
+            }
+        }
         Ok(Self {
             header,
             online,

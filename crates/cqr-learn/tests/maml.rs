@@ -736,9 +736,7 @@ fn divergence_stops_the_run_with_an_error_and_a_status() {
     assert_eq!((s.state, s.epoch, s.epochs), (RunState::Finished, 4, 4));
 }
 
-/// The optimiser state and the metrics history carry checksums in the saved
-/// state, so a flipped byte in `optim.bin` or a truncated `metrics.jsonl` is refused on
-/// resume instead of resuming silently.
+/// Resuming a directory that holds no run is refused, and nothing is written.
 #[test]
 fn resuming_a_new_or_empty_directory_is_refused() {
     let cfg = small_meta(Algorithm::MICqr, 2, 3, 4);
@@ -763,6 +761,9 @@ fn resuming_a_new_or_empty_directory_is_refused() {
     );
 }
 
+/// The optimiser state, the networks and the metrics history carry checksums in the saved
+/// state, so a flipped byte in `optim.bin`, another run's `nets.ckpt` or a truncated
+/// `metrics.jsonl` is refused on resume instead of resuming silently.
 #[test]
 fn damaged_state_or_history_is_refused_on_resume() {
     let cfg = small_meta(Algorithm::MICqr, 2, 3, 4);
@@ -795,6 +796,33 @@ fn damaged_state_or_history_is_refused_on_resume() {
     let e = resume(&b).unwrap_err().to_string();
     assert!(
         e.contains("metrics.jsonl") && e.contains("truncated"),
+        "{e}"
+    );
+    // Another run's networks (same shape and epoch, another seed) put in the state's
+    // place: resuming would continue from weights this run never had.
+    let d = run("d");
+    let mut other_cfg = cfg.clone();
+    other_cfg.learner.seed += 1;
+    let other = dir.path().join("other");
+    meta_train(
+        &other_cfg,
+        &data,
+        &RunOptions::new(&other),
+        &mut StopAfter(3),
+    )
+    .unwrap();
+    let state_nets = |r: &std::path::Path| {
+        let latest = std::fs::read_to_string(r.join("state/LATEST")).unwrap();
+        r.join("state").join(latest.trim()).join("nets.ckpt")
+    };
+    assert_ne!(
+        std::fs::read(state_nets(&d)).unwrap(),
+        std::fs::read(state_nets(&other)).unwrap()
+    );
+    std::fs::copy(state_nets(&other), state_nets(&d)).unwrap();
+    let e = resume(&d).unwrap_err().to_string();
+    assert!(
+        e.contains("nets.ckpt") && e.contains("another run's networks"),
         "{e}"
     );
     // Intact, it resumes.

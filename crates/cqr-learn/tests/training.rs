@@ -533,6 +533,19 @@ fn checkpoint_round_trip_is_bit_identical_and_bad_files_are_clear_errors() {
     std::fs::write(&cut, &bad).unwrap();
     let e = Checkpoint::load(&cut).unwrap_err().to_string();
     assert!(e.contains("checksum"), "{e}");
+    // a diverged network: a NaN or an infinite weight, with a valid checksum
+    for x in [f32::NAN, f32::INFINITY] {
+        let mut diverged = Checkpoint::load(&path).unwrap();
+        diverged.target.as_mut().unwrap()[1][2].1[0] = x;
+        diverged.save(&cut).unwrap();
+        let e = Checkpoint::load(&cut).unwrap_err().to_string();
+        assert!(
+            e.contains("target network of agent 1")
+                && e.contains("non-finite")
+                && e.contains("layer 2"),
+            "{e}"
+        );
+    }
     // missing file
     assert!(matches!(
         Checkpoint::load(dir.path().join("nope")).unwrap_err(),

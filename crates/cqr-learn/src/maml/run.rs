@@ -353,6 +353,10 @@ struct StateFile {
     /// `epoch`).
     #[serde(default)]
     metrics_fnv: Option<u64>,
+    /// FNV-1a of this state's `nets.ckpt` (absent in states written before it existed):
+    /// networks put in its place (another run's) are refused on resume.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    nets_fnv: Option<u64>,
 }
 
 const STATE_DIR: &str = "state";
@@ -404,13 +408,14 @@ fn save_state(
     let name = format!("epoch-{:06}", s.epoch);
     let dir = root.join(&name);
     std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
-    save_nets(
-        dir.join("nets.ckpt"),
+    let nets = Checkpoint::from_nets(
         &s.online,
         s.target.as_ref(),
         Some(algorithm),
         serde_json::json!({ "epoch": s.epoch }),
-    )?;
+    )?
+    .to_bytes()?;
+    write_atomic(&dir.join("nets.ckpt"), &nets)?;
     write_atomic(&dir.join("optim.bin"), &s.optim)?;
     let metrics_bytes = read_run_file(metrics, "metrics.jsonl of the run", MAX_METRICS_BYTES)?;
     let file = StateFile {
@@ -420,6 +425,7 @@ fn save_state(
         best,
         optim_fnv: Some(fnv1a(&s.optim)),
         metrics_fnv: Some(fnv1a(&metrics_bytes)),
+        nets_fnv: Some(fnv1a(&nets)),
     };
     let json = serde_json::to_vec_pretty(&file).map_err(json_err("run state"))?;
     write_atomic(&dir.join("state.json"), &json)?;
@@ -478,7 +484,21 @@ fn load_state(out: &Path) -> Result<Option<Saved>> {
     let sf = dir.join("state.json");
     let bytes = read_run_file(&sf, "state.json of the run", MAX_RUN_STATE_BYTES)?;
     let file: StateFile = serde_json::from_slice(&bytes).map_err(json_err("run state"))?;
-    let ck = Checkpoint::load(dir.join("nets.ckpt"))?;
+    let np = dir.join("nets.ckpt");
+    let nets = read_run_file(&np, "nets.ckpt of the run's state", MAX_CHECKPOINT_BYTES)?;
+    if let Some(want) = file.nets_fnv
+        && fnv1a(&nets) != want
+    {
+        return Err(Error::config(
+            "resume",
+            format!(
+                "{}: checksum mismatch (changed, damaged or another run's networks)",
+                np.display()
+            ),
+            "the networks this run saved with its state: this run cannot resume exactly; start a new run",
+        ));
+    }
+    let ck = Checkpoint::from_bytes(&nets, &np)?;
     let online = ck.online_nets(&train_device())?;
     let target = ck.target_nets(&Device::flex())?;
     let op = dir.join("optim.bin");

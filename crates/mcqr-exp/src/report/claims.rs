@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use uav_env::Metric;
 
 use super::analysis::AnalysisPlan;
-use super::curves::{Threshold, curve_mean_over, epochs_to};
+use super::curves::{LATE_EPOCHS, LATE_MEASURABLE, curve_mean_over, own_threshold_times};
 use super::table::{COLUMNS, PAPER_TABLE1};
 use super::{find, rows_at, units_of};
 use crate::report::Results;
@@ -44,21 +44,20 @@ pub enum Measure {
         /// The epochs averaged.
         epochs: Vec<usize>,
     },
-    /// Fine-tune epochs until the cell's curve first reaches the common threshold, censored
-    /// at the last epoch + 1.
-    EpochsToThreshold {
-        /// The threshold and how it was built.
-        threshold: Threshold,
-        /// Cells of a that never reached it (censored).
-        censored_a: usize,
-        /// Cells of b that never reached it.
-        censored_b: usize,
+    /// Fine-tune epochs until the cell's curve first reaches its own threshold (95% of
+    /// the way from its epoch 0 to its plateau; never censored,
+    /// [`super::curves::own_threshold_times`]).
+    EpochsToOwnThreshold {
+        /// The plateau epochs.
+        plateau_epochs: Vec<usize>,
+        /// The last evaluated epoch.
+        last_epoch: usize,
     },
 }
 
 impl Measure {
     /// Short name, the same in every configuration (`epoch 20`, `mean over epochs 1–20`,
-    /// `epochs to threshold`).
+    /// `epochs to own threshold`).
     pub fn name(&self) -> String {
         match self {
             Measure::AtEpoch { epoch } => format!("epoch {epoch}"),
@@ -66,7 +65,7 @@ impl Measure {
                 (Some(a), Some(b)) => format!("mean over epochs {a}–{b}"),
                 _ => "mean over no epoch".into(),
             },
-            Measure::EpochsToThreshold { .. } => "epochs to threshold".into(),
+            Measure::EpochsToOwnThreshold { .. } => "epochs to own threshold".into(),
         }
     }
 }
@@ -194,6 +193,36 @@ pub struct RuleVerdict {
     pub verdict: Verdict,
 }
 
+/// Fig. 1's "> 50 epochs without meta-learning", tested on a plain learner's cells: the
+/// share whose time to their own threshold is more than [`LATE_EPOCHS`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LateShare {
+    /// The plain learner.
+    pub learner: String,
+    /// Its cells.
+    pub cells: usize,
+    /// Those whose time is more than [`LATE_EPOCHS`] epochs.
+    pub late: usize,
+    /// The cells' mean 0/1 lateness (the share) with its 95% interval under the plan's
+    /// rule, the crossed one of every comparison.
+    pub share: Summary,
+    /// Against the paper's statement read as "most plain cells need more than 50 epochs"
+    /// (a share above 1/2): excluded when the interval's upper end is below 1/2 (None
+    /// without an interval).
+    pub size: Option<SizeAnswer>,
+}
+
+/// A Table I claim read again at the end of the curves.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ReadoutCheck {
+    /// The epoch it was read at: the last evaluated one.
+    pub epoch: usize,
+    /// The direction there.
+    pub verdict: Verdict,
+    /// Whether it differs from the direction at the plan's read-out epoch.
+    pub changed: bool,
+}
+
 /// The fewest seeds with which a comparison whose treatment is made once per seed gets
 /// an interval.
 pub const MIN_SEEDS: usize = 3;
@@ -235,6 +264,14 @@ pub struct Claim {
     /// The verdict under each other interval rule (the sensitivity column).
     #[serde(default)]
     pub sensitivity: Vec<RuleVerdict>,
+    /// Fig. 1's claim: the plain learners' share of late cells, where the curves are long
+    /// enough ([`LATE_MEASURABLE`] epochs).
+    #[serde(default)]
+    pub late_shares: Vec<LateShare>,
+    /// A claim read at the plan's read-out epoch, read again at the curves' last epoch
+    /// where they go beyond it (None: they do not, or the claim is not read at one epoch).
+    #[serde(default)]
+    pub readout: Option<ReadoutCheck>,
 }
 
 /// A comparison before the claim's k is known.
@@ -306,14 +343,18 @@ fn paper_size(p: &Part, readout: usize) -> Option<PaperSize> {
                 source: format!("Table I: {} {va} − {} {vb}", p.a, p.b),
             })
         }
-        Measure::EpochsToThreshold { .. } => Some(PaperSize {
-            value: PAPER_EPOCHS.0 - PAPER_EPOCHS.1,
-            at_most: true,
-            source: format!(
-                "Fig. 1: ≈ {} epochs with meta-learning, > {} without",
-                PAPER_EPOCHS.0, PAPER_EPOCHS.1
-            ),
-        }),
+        // Only where a plain time beyond 50 epochs can be seen: on shorter curves every
+        // time is at most the last epoch, and the bound would be excluded by construction.
+        Measure::EpochsToOwnThreshold { last_epoch, .. } if *last_epoch >= LATE_MEASURABLE => {
+            Some(PaperSize {
+                value: PAPER_EPOCHS.0 - PAPER_EPOCHS.1,
+                at_most: true,
+                source: format!(
+                    "Fig. 1: ≈ {} epochs with meta-learning, > {} without",
+                    PAPER_EPOCHS.0, PAPER_EPOCHS.1
+                ),
+            })
+        }
         _ => None,
     }
 }
@@ -322,7 +363,7 @@ fn paper_size(p: &Part, readout: usize) -> Option<PaperSize> {
 fn delta_of(plan: &AnalysisPlan, metric: Metric, measure: &Measure) -> f64 {
     let d = &plan.delta;
     match measure {
-        Measure::EpochsToThreshold { .. } => d.epochs,
+        Measure::EpochsToOwnThreshold { .. } => d.epochs,
         Measure::CurveMean { .. } => d.area,
         Measure::AtEpoch { .. } => match metric {
             Metric::NormalizedReturn | Metric::Return => d.ret,
@@ -393,23 +434,9 @@ fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>, plan: &Anal
             }
         })
         .collect();
-    let with_paper: Vec<&Comparison> = parts.iter().filter(|c| c.paper.is_some()).collect();
-    let answered: Vec<SizeAnswer> = with_paper.iter().filter_map(|c| c.size).collect();
-    let excluded = answered
-        .iter()
-        .filter(|a| **a == SizeAnswer::Excluded)
-        .count();
-    let size = if with_paper.is_empty() {
-        ClaimSize::NotReported
-    } else if answered.is_empty() {
-        ClaimSize::NeedsSeeds
-    } else if excluded == answered.len() {
-        ClaimSize::Excluded
-    } else if excluded == 0 {
-        ClaimSize::Consistent
-    } else {
-        ClaimSize::Mixed
-    };
+    let with_paper = parts.iter().filter(|c| c.paper.is_some()).count();
+    let answered: Vec<SizeAnswer> = parts.iter().filter_map(|c| c.size).collect();
+    let (size, size_excluded) = claim_size(with_paper, &answered);
     let tested: Vec<bool> = parts.iter().filter_map(|c| c.equivalent).collect();
     let inside = tested.iter().filter(|e| **e).count();
     let equivalence = if parts.is_empty() {
@@ -428,12 +455,35 @@ fn claim(id: &str, text: &str, parts: Vec<Part>, notes: Vec<String>, plan: &Anal
         verdict: Verdict::Inconclusive,
         family: plan.family_of(id),
         size,
-        size_excluded: (excluded, answered.len()),
+        size_excluded,
         equivalence,
         equivalent_parts: (inside, tested.len()),
         notes,
         sensitivity: Vec::new(),
+        late_shares: Vec::new(),
+        readout: None,
     }
+}
+
+/// A claim's answer on the paper's size from its comparisons that the paper sizes
+/// (`with_paper`) and the answers of those with an interval; and (excluded, answered).
+fn claim_size(with_paper: usize, answered: &[SizeAnswer]) -> (ClaimSize, (usize, usize)) {
+    let excluded = answered
+        .iter()
+        .filter(|a| **a == SizeAnswer::Excluded)
+        .count();
+    let size = if with_paper == 0 {
+        ClaimSize::NotReported
+    } else if answered.is_empty() {
+        ClaimSize::NeedsSeeds
+    } else if excluded == answered.len() {
+        ClaimSize::Excluded
+    } else if excluded == 0 {
+        ClaimSize::Consistent
+    } else {
+        ClaimSize::Mixed
+    };
+    (size, (excluded, answered.len()))
 }
 
 /// Holm's adjustment over each family's comparisons, then every comparison's and
@@ -516,7 +566,51 @@ pub fn judge_with(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
             }
         }
     }
+    readout_sensitivity(res, plan, &mut claims);
     claims
+}
+
+/// Table I's claims read again at the curves' last evaluated epoch, where every main
+/// evaluation goes beyond the plan's read-out (the plateau, where the curves reach it):
+/// each claim read at the read-out epoch alone gets its direction there, and whether it
+/// changed. A claim whose comparisons are not all made there on the same cells gets none.
+fn readout_sensitivity(res: &Results, plan: &AnalysisPlan, claims: &mut [Claim]) {
+    let Some(last) = res
+        .main
+        .iter()
+        .map(|o| super::curves::epochs(o).last().copied().unwrap_or(0))
+        .min()
+    else {
+        return;
+    };
+    if last <= plan.readout_epoch {
+        return;
+    }
+    let at_last = AnalysisPlan {
+        readout_epoch: last,
+        ..plan.clone()
+    };
+    let alt = with_rule(plan.rule, || judge_once(res, &at_last));
+    let read_at = |c: &Claim, e: usize| {
+        !c.parts.is_empty()
+            && c.parts
+                .iter()
+                .all(|p| p.measure == Measure::AtEpoch { epoch: e })
+    };
+    for (c, a) in claims.iter_mut().zip(&alt) {
+        let same_cells = c.parts.len() == a.parts.len()
+            && c.parts.iter().zip(&a.parts).all(|(p, q)| {
+                (p.a.as_str(), p.b.as_str(), p.metric, p.diff.n)
+                    == (q.a.as_str(), q.b.as_str(), q.metric, q.diff.n)
+            });
+        if read_at(c, plan.readout_epoch) && read_at(a, last) && same_cells {
+            c.readout = Some(ReadoutCheck {
+                epoch: last,
+                verdict: a.verdict,
+                changed: a.verdict != c.verdict,
+            });
+        }
+    }
 }
 
 /// Judges every claim of the paper on `res` under `plan` with this thread's rule alone.
@@ -686,6 +780,7 @@ fn area_part(
 fn adapts_faster(res: &Results, plan: &AnalysisPlan) -> Claim {
     let mut parts = Vec::new();
     let mut notes = Vec::new();
+    let mut late = Vec::new();
     for (m, b) in META_PAIRS {
         let (Some(mo), Some(bo)) = (find(&res.main, m), find(&res.main, b)) else {
             continue;
@@ -704,42 +799,82 @@ fn adapts_faster(res: &Results, plan: &AnalysisPlan) -> Claim {
             "area",
             &mut notes,
         ));
-        let thr = match Threshold::of(bo) {
-            Ok(thr) => thr,
-            Err(why) => {
-                notes.push(format!("{m} vs {b}: no epochs to threshold: {why}"));
+        let (tm, tb) = match (own_threshold_times(mo), own_threshold_times(bo)) {
+            (Ok(tm), Ok(tb)) => (tm, tb),
+            (Err(why), _) | (_, Err(why)) => {
+                notes.push(format!("{m} vs {b}: no epochs to own threshold: {why}"));
                 continue;
             }
         };
-        let ((tm, cm), (tb, cb)) = (epochs_to(mo, &thr), epochs_to(bo, &thr));
         notes.push(format!(
-            "{m} vs {b}: common threshold {:.4} = {:.4} + 0.95 · ({:.4} − {:.4}), from {b}'s epoch-0 level to its plateau over epochs {:?}; {cm} of {} cells of {m} and {cb} of {} of {b} never reach it and count as last epoch + 1",
-            thr.value,
-            thr.start,
-            thr.plateau,
-            thr.start,
-            thr.plateau_epochs,
-            tm.len(),
-            tb.len()
+            "{m} vs {b}: each cell's time is the first epoch at which its curve is 95% of the way from its own epoch-0 return to its own plateau (the mean over epochs {:?}), so no time is censored{}",
+            tb.plateau_epochs,
+            if tb.last_epoch >= LATE_MEASURABLE {
+                String::new()
+            } else {
+                format!(
+                    "; the curves end at epoch {}, before the {LATE_MEASURABLE} on which a time beyond {LATE_EPOCHS} epochs can be seen, so the paper's ≈ 20 against > 50 epochs is not sized and the share of late cells is not measured",
+                    tb.last_epoch
+                )
+            }
         ));
-        let measure = Measure::EpochsToThreshold {
-            threshold: thr,
-            censored_a: cm,
-            censored_b: cb,
+        if tb.last_epoch >= LATE_MEASURABLE {
+            late.push(late_share(b, &tb));
+        }
+        let measure = Measure::EpochsToOwnThreshold {
+            plateau_epochs: tb.plateau_epochs.clone(),
+            last_epoch: tb.last_epoch,
         };
-        parts.push(part_of(m, b, measure, Claimed::Less, &tm, &tb));
+        parts.push(part_of(m, b, measure, Claimed::Less, &tm.times, &tb.times));
     }
     let [e0, e1] = plan.early_window;
     let [a0, a1] = plan.area_window;
-    claim(
+    let mut c = claim(
         "meta-adapts-faster",
         &format!(
-            "Meta-learning adapts faster (Fig. 1: meta converges in ≈ 20 epochs, > 50 without): a higher mean return over the early window (fine-tune epochs {e0}–{e1}) and over epochs {a0}–{a1}, and fewer epochs to the common threshold"
+            "Meta-learning adapts faster (Fig. 1: meta converges in ≈ 20 epochs, > 50 without): a higher mean return over the early window (fine-tune epochs {e0}–{e1}) and over epochs {a0}–{a1}, and fewer epochs to each cell's own threshold"
         ),
         parts,
         notes,
         plan,
-    )
+    );
+    // The share of late plain cells answers the paper's size beside the comparisons.
+    let with_paper = c.parts.iter().filter(|p| p.paper.is_some()).count() + late.len();
+    let answered: Vec<SizeAnswer> = c
+        .parts
+        .iter()
+        .filter_map(|p| p.size)
+        .chain(late.iter().filter_map(|l| l.size))
+        .collect();
+    (c.size, c.size_excluded) = claim_size(with_paper, &answered);
+    c.late_shares = late;
+    c
+}
+
+/// The share of `plain`'s cells whose time to their own threshold is more than
+/// [`LATE_EPOCHS`], with its interval, against the paper's "> 50 epochs without".
+fn late_share(plain: &str, t: &super::curves::CellTimes) -> LateShare {
+    let lateness: Vec<(Unit, f64)> = t
+        .times
+        .iter()
+        .map(|(u, x)| (*u, f64::from(u8::from(*x > LATE_EPOCHS as f64))))
+        .collect();
+    let zeros: Vec<(Unit, f64)> = t.times.iter().map(|(u, _)| (*u, 0.0)).collect();
+    let share = paired(&lateness, &zeros);
+    let size = (share.ci95.is_finite() && share.mean.is_finite()).then(|| {
+        if share.hi() < 0.5 {
+            SizeAnswer::Excluded
+        } else {
+            SizeAnswer::Consistent
+        }
+    });
+    LateShare {
+        learner: plain.into(),
+        cells: t.times.len(),
+        late: lateness.iter().filter(|(_, x)| *x > 0.0).count(),
+        share,
+        size,
+    }
 }
 
 /// M-CTDE-CQR against each other algorithm of Table I on return, CVaR, AoI and power.
@@ -804,7 +939,7 @@ fn cvar_acting_safer(res: &Results, te: usize, beta: f64, plan: &AnalysisPlan) -
 pub fn rule_text(plan: &AnalysisPlan) -> String {
     let d = &plan.delta;
     format!(
-        "Each comparison is a paired difference a − b per (test task, seed) cell, with the {} (rule `{}`; one seed: the one-way interval over tasks; one task: over seeds); Table I's claims are read at fine-tune epoch {}. A comparison whose treatment is made once per seed (a meta learner against a plain one, CTDE against independent) needs ≥ {MIN_SEEDS} seeds: with fewer it shows its estimate and no interval, and gets no answer. Each claim gets three answers. **Direction:** *supported* when every comparison's 95% interval excludes 0 the claimed way (intersection–union), *contradicted* when some comparison points the other way with a Holm-adjusted p-value ≤ 0.05 (Holm over every comparison of the claim's family; the p-value is the two-sided one the rule's interval implies), *inconclusive* otherwise. **The paper's size**, where the paper reports the effect (Table I's values of the four algorithms it lists, at epoch {}; Fig. 1's ≈ 20 against > 50 epochs, a − b ≤ −30): *excluded* when the 95% interval lies wholly on one side of it (for Fig. 1's bound: above it), *consistent* otherwise. **Practical equivalence** (two one-sided tests at 5%): *no effect as large as δ* when every comparison's 90% interval lies inside ±δ, with δ = {} (return ÷1000), {} (CVaR ÷1000), {} points (violations), {} (AoI), {} dB (power), {} epochs (time to threshold), {} (mean return over a window of epochs). Each line shows μ̂, the 95% and 90% intervals, the p-value and its Holm adjustment, T × S, ν (the effective ν of the interval: t_ν·√V equals its half-width), the factor whose estimated variance component contributes more to the variance of μ̂ (σ̂²_task/T against σ̂²_seed/S; residual when both are estimated at 0), the three answers, and the 95% interval under each other rule (the sensitivity column; the claim's direction under each follows its own). Where seeds dominate an inconclusive comparison whose μ̂ points the claimed way, it gives the smallest number of seeds S′ with which that μ̂ would clear 0 under the same rule, the task part and the variance per seed as estimated.",
+        "Each comparison is a paired difference a − b per (test task, seed) cell, with the {} (rule `{}`; one seed: the one-way interval over tasks; one task: over seeds); Table I's claims are read at fine-tune epoch {}. A comparison whose treatment is made once per seed (a meta learner against a plain one, CTDE against independent) needs ≥ {MIN_SEEDS} seeds: with fewer it shows its estimate and no interval, and gets no answer. Each claim gets three answers. **Direction:** *supported* when every comparison's 95% interval excludes 0 the claimed way (intersection–union), *contradicted* when some comparison points the other way with a Holm-adjusted p-value ≤ 0.05 (Holm over every comparison of the claim's family; the p-value is the two-sided one the rule's interval implies), *inconclusive* otherwise. **The paper's size**, where the paper reports the effect (Table I's values of the four algorithms it lists, at epoch {}; Fig. 1's ≈ 20 against > 50 epochs: a − b ≤ −30 epochs to each cell's own threshold, and most plain cells needing more than 50, both on curves of at least {LATE_MEASURABLE} epochs): *excluded* when the 95% interval lies wholly on one side of it (for Fig. 1's bound: above it; for the share of late plain cells: below 1/2), *consistent* otherwise. **Practical equivalence** (two one-sided tests at 5%): *no effect as large as δ* when every comparison's 90% interval lies inside ±δ, with δ = {} (return ÷1000), {} (CVaR ÷1000), {} points (violations), {} (AoI), {} dB (power), {} epochs (time to threshold), {} (mean return over a window of epochs). Each line shows μ̂, the 95% and 90% intervals, the p-value and its Holm adjustment, T × S, ν (the effective ν of the interval: t_ν·√V equals its half-width), the factor whose estimated variance component contributes more to the variance of μ̂ (σ̂²_task/T against σ̂²_seed/S; residual when both are estimated at 0), the three answers, and the 95% interval under each other rule (the sensitivity column; the claim's direction under each follows its own). Where seeds dominate an inconclusive comparison whose μ̂ points the claimed way, it gives the smallest number of seeds S′ with which that μ̂ would clear 0 under the same rule, the task part and the variance per seed as estimated. Where every main curve goes beyond the read-out epoch, each claim read at that epoch is read again at the curves' last epoch (the read-out sensitivity), and a direction that changes there says so.",
         plan.rule.words(),
         plan.rule.name(),
         plan.readout_epoch,
@@ -1012,6 +1147,48 @@ pub fn markdown(claims: &[Claim], plan: &AnalysisPlan) -> String {
                 write!(r, "; {} {}", x.rule.name(), interval(&d, x.ci95)).unwrap();
             }
             r.push('\n');
+        }
+        for l in &c.late_shares {
+            let d = &l.share;
+            write!(
+                r,
+                "   - {}: {} of {} cells need more than {LATE_EPOCHS} epochs to their own threshold, share {:.3}, 95% {}",
+                l.learner,
+                l.late,
+                l.cells,
+                d.mean,
+                interval(d, d.ci95),
+            )
+            .unwrap();
+            if l.size.is_some() && d.ci95 == 0.0 {
+                r.push_str(" (every cell alike, so the crossed interval has no width)");
+            }
+            if let Some(a) = l.size {
+                write!(
+                    r,
+                    "; the paper's \"> {LATE_EPOCHS} epochs without meta-learning\" read as most cells: {}",
+                    match a {
+                        SizeAnswer::Excluded => "excluded",
+                        SizeAnswer::Consistent => "consistent",
+                    }
+                )
+                .unwrap();
+            }
+            r.push('\n');
+        }
+        if let Some(x) = &c.readout {
+            writeln!(
+                r,
+                "   - read-out sensitivity: at epoch {} (the curves' last) → {}{}",
+                x.epoch,
+                x.verdict,
+                if x.changed {
+                    "; **the direction changes with the read-out epoch**"
+                } else {
+                    "; the same direction"
+                }
+            )
+            .unwrap();
         }
         for n in &c.notes {
             writeln!(r, "   - note: {n}").unwrap();

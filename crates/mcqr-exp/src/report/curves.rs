@@ -5,20 +5,20 @@
 //! - **Area under the curve** ([`curve_mean_over`]): the cell's mean return over the
 //!   evaluated fine-tune epochs of a window — the analysis plan's early window (1–5) and
 //!   its area (1–20; up to the last epoch when the curves are shorter).
-//! - **Epochs to a common threshold** ([`Threshold`], [`epochs_to`]): the threshold lies 95%
-//!   of the way from the plain learner's epoch-0 level (its random initialisation; the
-//!   mean over its cells) to its plateau (the mean of its curve over its last 10 evaluated
-//!   epochs); both learners are timed against the same value. A cell's time is the first
-//!   evaluated epoch (0 included) whose return is at or beyond the threshold, in the
-//!   direction from the epoch-0 level to the plateau; a curve that never gets there is
-//!   **censored at the last epoch + 1**, and the report says how many were.
+//! - **Epochs to the cell's own threshold** ([`own_threshold_times`]): the threshold lies
+//!   95% of the way from the cell's epoch-0 return to its plateau (the mean of its last 10
+//!   evaluated epochs); the time is the first evaluated epoch (0 included) at or beyond it.
+//!   It measures speed on the cell's own range, so a low plateau does not read as slow,
+//!   and no time is censored: every curve reaches its own threshold by its last epoch.
+//! - **The share of late cells** ([`LATE_EPOCHS`]): the cells whose time is more than 50
+//!   epochs, measured on curves of at least [`LATE_MEASURABLE`] epochs: the paper's "> 50
+//!   epochs without meta-learning", tested directly.
 
 use std::collections::BTreeMap;
 
-use serde::{Deserialize, Serialize};
 use uav_env::Metric;
 
-use super::{agg, rows_at, value};
+use super::value;
 use crate::meta_test::EvalOutput;
 use crate::stats::Unit;
 
@@ -89,89 +89,82 @@ pub fn curve_mean_over(
     (cells, used)
 }
 
-/// The common threshold of a meta-vs-plain comparison, from the plain learner's curve.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Threshold {
-    /// The learner it is built from (the plain one).
-    pub from: String,
-    /// Its mean return at epoch 0 (its random initialisation).
-    pub start: f64,
-    /// Its plateau: the mean of its mean curve over `plateau_epochs`.
-    pub plateau: f64,
-    /// The epochs of the plateau (its last evaluated ones, at most [`PLATEAU_EPOCHS`],
-    /// never epoch 0).
+/// Each cell's time to its own threshold: the cells' times, and the epochs they come from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellTimes {
+    /// (cell, epochs to its own threshold), in cell order.
+    pub times: Vec<(Unit, f64)>,
+    /// The plateau epochs (the last evaluated ones, at most [`PLATEAU_EPOCHS`], never 0).
     pub plateau_epochs: Vec<usize>,
-    /// start + 0.95 · (plateau − start).
-    pub value: f64,
-    /// A curve reaches it going up (plateau ≥ start) or down.
-    pub rising: bool,
+    /// The last evaluated epoch.
+    pub last_epoch: usize,
 }
 
-impl Threshold {
-    /// The threshold of `plain`'s curve, or why there is none: it needs epoch 0 and two
-    /// later epochs (with one, the plateau is that epoch and the time to 95% of the way
-    /// there can only be 0, that epoch or censored), and a finite start and plateau.
-    pub fn of(plain: &EvalOutput) -> std::result::Result<Threshold, String> {
-        let ep = epochs(plain);
-        let who = &plain.table.algo;
-        if ep.first() != Some(&0) || ep.len() < 3 {
-            return Err(format!(
-                "{who}'s curve is evaluated only at epochs {ep:?}, and a plateau and the time to reach it need epoch 0 and two epochs after it"
-            ));
-        }
-        let start = agg(&rows_at(plain, 0), Metric::NormalizedReturn).mean;
-        let later = &ep[1..];
-        let plateau_epochs = later[later.len().saturating_sub(PLATEAU_EPOCHS)..].to_vec();
-        let means: Vec<f64> = plateau_epochs
-            .iter()
-            .map(|&e| agg(&rows_at(plain, e), Metric::NormalizedReturn).mean)
-            .collect();
-        let plateau = means.iter().sum::<f64>() / means.len() as f64;
-        if !(start.is_finite() && plateau.is_finite()) {
-            return Err(format!(
-                "{who}'s epoch-0 level ({start}) or plateau ({plateau}) is not finite"
-            ));
-        }
-        Ok(Threshold {
-            from: plain.table.algo.clone(),
-            start,
-            plateau,
-            value: start + THRESHOLD_SHARE * (plateau - start),
-            rising: plateau >= start,
-            plateau_epochs,
-        })
+/// Each cell's epochs to **its own** threshold, 95% of the way from its epoch-0 return
+/// to its plateau (the mean of its last [`PLATEAU_EPOCHS`] evaluated epochs after 0): the
+/// first evaluated epoch (0 included) at or beyond it, in the direction from epoch 0 to
+/// the plateau. Measured against the cell's own range, the time says how fast a curve
+/// gets where it is going, whatever level it goes to (a common threshold would time a
+/// low-plateau cell as never arriving). **No time is censored, by construction**: the
+/// threshold lies between the epoch-0 return and the plateau, and some plateau epoch is
+/// at least its mean (at most, for a falling curve), so every curve reaches it by its
+/// last epoch. Needs epoch 0 and two later epochs (with one, the plateau is that epoch
+/// and the time can only be 0 or it); or says why not.
+pub fn own_threshold_times(o: &EvalOutput) -> std::result::Result<CellTimes, String> {
+    let ep = epochs(o);
+    let who = &o.table.algo;
+    if ep.first() != Some(&0) || ep.len() < 3 {
+        return Err(format!(
+            "{who}'s curve is evaluated only at epochs {ep:?}, and a plateau and the time to reach it need epoch 0 and two epochs after it"
+        ));
     }
-
-    /// Whether a return is at or beyond the threshold.
-    pub fn reached(&self, x: f64) -> bool {
-        if self.rising {
-            x >= self.value
-        } else {
-            x <= self.value
-        }
-    }
-}
-
-/// Each cell's epochs to `thr`: the first evaluated epoch whose return reaches it, else
-/// the last evaluated epoch + 1 (censored); and how many cells were censored.
-pub fn epochs_to(o: &EvalOutput, thr: &Threshold) -> (Vec<(Unit, f64)>, usize) {
-    let last = epochs(o).last().copied().unwrap_or(0);
-    let mut censored = 0;
-    let cells = cell_curves(o)
-        .into_iter()
-        .map(|(u, c)| {
-            let hit = c
+    let later = &ep[1..];
+    let plateau_epochs = later[later.len().saturating_sub(PLATEAU_EPOCHS)..].to_vec();
+    let mut times = Vec::new();
+    for (u, c) in cell_curves(o) {
+        let at = |e: usize| c.iter().find(|(x, _)| *x == e).map(|(_, v)| *v);
+        let (Some(start), Some(plateau)) = (
+            at(0),
+            plateau_epochs
                 .iter()
-                .find(|(_, x)| x.is_finite() && thr.reached(*x))
-                .map(|(e, _)| *e);
-            if hit.is_none() {
-                censored += 1;
-            }
-            (u, hit.unwrap_or(last + 1) as f64)
-        })
-        .collect();
-    (cells, censored)
+                .map(|&e| at(e))
+                .sum::<Option<f64>>()
+                .map(|s| s / plateau_epochs.len() as f64),
+        ) else {
+            return Err(format!(
+                "{who}'s cell (task {}, seed {}) is not evaluated at every epoch of {plateau_epochs:?} and 0",
+                u.0, u.1
+            ));
+        };
+        let thr = start + THRESHOLD_SHARE * (plateau - start);
+        let rising = plateau >= start;
+        let hit = c
+            .iter()
+            .find(|(_, x)| if rising { *x >= thr } else { *x <= thr })
+            .map(|(e, _)| *e);
+        let Some(t) = hit else {
+            return Err(format!(
+                "{who}'s cell (task {}, seed {}) has a return that is not finite",
+                u.0, u.1
+            ));
+        };
+        times.push((u, t as f64));
+    }
+    Ok(CellTimes {
+        times,
+        plateau_epochs,
+        last_epoch: *ep.last().unwrap_or(&0),
+    })
 }
+
+/// Fig. 1's "> 50 epochs without meta-learning": a cell is late when its time to its own
+/// threshold is more than this.
+pub const LATE_EPOCHS: usize = 50;
+
+/// The shortest curve on which lateness is measured: [`LATE_EPOCHS`] plus a plateau after
+/// it ([`PLATEAU_EPOCHS`]), so that a time beyond 50 epochs can be seen and is not the
+/// plateau itself.
+pub const LATE_MEASURABLE: usize = LATE_EPOCHS + PLATEAU_EPOCHS;
 
 #[cfg(test)]
 mod tests {
@@ -259,7 +252,11 @@ mod tests {
         assert_eq!(c.notes.len(), 6, "{:?}", c.notes);
         assert!(c.notes.iter().any(|n| n.contains("no early window")));
         assert!(c.notes.iter().any(|n| n.contains("no area")));
-        assert!(c.notes.iter().any(|n| n.contains("no epochs to threshold")));
+        assert!(
+            c.notes
+                .iter()
+                .any(|n| n.contains("no epochs to own threshold"))
+        );
         // Two epochs after 0: a (coarse) curve, judged on its area; the early window
         // holds none of them.
         let c = fig1_claim(&[0, 10, 20]);
@@ -292,20 +289,17 @@ mod tests {
     }
 
     #[test]
-    fn threshold_and_censoring() {
+    fn own_threshold_times_are_never_censored() {
         // Plain: −3 at epoch 0, rising by 0.1 per epoch up to −2 at epoch 10, then flat to
-        // epoch 30: plateau −2 (last 10 epochs), threshold −3 + 0.95 = −2.05 → reached at
-        // epoch 10 in every cell.
+        // epoch 30: plateau −2 (last 10 epochs), own threshold −2.05 → epoch 10 in every
+        // cell.
         let plain = eval("ctde-cqr", 30, |_, _, e| -3.0 + 0.1 * e.min(10) as f64);
-        let thr = Threshold::of(&plain).unwrap();
-        assert_eq!(thr.plateau_epochs, (21..=30).collect::<Vec<_>>());
-        assert!((thr.plateau + 2.0).abs() < 1e-12 && (thr.start + 3.0).abs() < 1e-12);
-        assert!((thr.value + 2.05).abs() < 1e-12 && thr.rising);
-        let (tp, cp) = epochs_to(&plain, &thr);
-        assert_eq!(cp, 0);
-        assert!(tp.iter().all(|(_, e)| *e == 10.0), "{tp:?}");
-        // Meta: at −2 from epoch 2 on, except cell (1, 1), which never gets there:
-        // censored at the last epoch + 1 = 31.
+        let t = own_threshold_times(&plain).unwrap();
+        assert_eq!(t.plateau_epochs, (21..=30).collect::<Vec<_>>());
+        assert_eq!(t.last_epoch, 30);
+        assert!(t.times.iter().all(|(_, e)| *e == 10.0), "{:?}", t.times);
+        // Meta: cell (1, 1) stays at −2.5 (a low plateau, reached at once: a common
+        // threshold would have censored it); the others jump from −2.8 to −2 at epoch 2.
         let meta = eval("m-ctde-cqr", 30, |t, s, e| {
             if (t, s) == (1, 1) {
                 -2.5
@@ -315,29 +309,77 @@ mod tests {
                 -2.8
             }
         });
-        let (tm, cm) = epochs_to(&meta, &thr);
-        assert_eq!(cm, 1);
+        let t = own_threshold_times(&meta).unwrap();
         assert_eq!(
-            tm,
-            vec![((0, 0), 2.0), ((0, 1), 2.0), ((1, 0), 2.0), ((1, 1), 31.0)]
+            t.times,
+            vec![((0, 0), 2.0), ((0, 1), 2.0), ((1, 0), 2.0), ((1, 1), 0.0)]
         );
+        // A noisy curve whose plateau mean is above every but one plateau epoch still
+        // reaches its own threshold (at the highest plateau epoch at the latest).
+        let spiky = eval("i-cqr", 20, |_, _, e| if e == 20 { 9.0 } else { 0.0 });
+        let t = own_threshold_times(&spiky).unwrap();
+        assert!(t.times.iter().all(|(_, e)| *e == 20.0), "{:?}", t.times);
+        // A falling curve: reached going down.
+        let falling = eval("i-cqr", 12, |_, _, e| -1.0 - 0.1 * e as f64);
+        let t = own_threshold_times(&falling).unwrap();
+        assert!(t.times.iter().all(|(_, e)| *e > 0.0));
         // Area over epochs 1..=20: every cell's mean of those epochs.
         let (auc, used) = curve_mean(&plain);
         assert_eq!(used, (1..=20).collect::<Vec<_>>());
         let want = (1..=20).map(|e| -3.0 + 0.1 * e.min(10) as f64).sum::<f64>() / 20.0;
         assert!(auc.iter().all(|(_, x)| (x - want).abs() < 1e-12));
-        // A falling plain curve: the threshold is reached going down.
-        let falling = eval("i-cqr", 12, |_, _, e| -1.0 - 0.1 * e as f64);
-        let thr = Threshold::of(&falling).unwrap();
-        assert!(!thr.rising && thr.reached(-5.0) && !thr.reached(-1.0));
-        // Epoch 0 and one later epoch, or no epoch 0: no threshold, and the reason says
-        // which epochs there are.
+        // Epoch 0 and one later epoch, or no epoch 0: no times, and the reason says which
+        // epochs there are.
         let two = eval_at("i-cqr", &[0, 20], |_, _, e| -1.0 - 0.1 * e as f64);
-        let why = Threshold::of(&two).unwrap_err();
+        let why = own_threshold_times(&two).unwrap_err();
         assert!(why.contains("[0, 20]"), "{why}");
         let late = eval_at("i-cqr", &[5, 10, 20], |_, _, e| -1.0 - 0.1 * e as f64);
-        assert!(Threshold::of(&late).is_err());
-        assert!(Threshold::of(&eval_at("i-cqr", &[0, 10, 20], |_, _, _| -1.0)).is_ok());
+        assert!(own_threshold_times(&late).is_err());
+        assert!(own_threshold_times(&eval_at("i-cqr", &[0, 10, 20], |_, _, _| -1.0)).is_ok());
+    }
+
+    #[test]
+    fn late_share_is_measured_on_long_curves_and_sizes_the_paper() {
+        // Plain cells reach their plateau at epoch 30 (task 0) or 55 (task 1) of 70:
+        // half of them are late; meta cells at epoch 5.
+        let ramp = |stop: usize| move |e: usize| e.min(stop) as f64 / stop as f64;
+        let main = vec![
+            eval("i-cqr", 70, move |t, s, e| {
+                ramp(if t == 0 { 30 } else { 55 })(e) + 0.01 * s as f64
+            }),
+            eval("m-i-cqr", 70, move |_, s, e| ramp(5)(e) + 0.01 * s as f64),
+        ];
+        let res = crate::report::Results {
+            config: ExperimentConfig::preset("quick").unwrap(),
+            main,
+            sizes: Vec::new(),
+            task_counts: Vec::new(),
+            lambdas: Vec::new(),
+            wall_s: 0.0,
+        };
+        let c = crate::report::claims::judge(&res)
+            .into_iter()
+            .find(|c| c.id == "meta-adapts-faster")
+            .unwrap();
+        assert_eq!(c.late_shares.len(), 1, "{:?}", c.notes);
+        let l = &c.late_shares[0];
+        assert_eq!((l.learner.as_str(), l.cells, l.late), ("I-CQR", 4, 2));
+        assert!((l.share.mean - 0.5).abs() < 1e-12);
+        let t = c
+            .parts
+            .iter()
+            .find(|p| p.measure.name() == "epochs to own threshold")
+            .unwrap();
+        assert!(t.paper.is_some(), "sized on curves of 70 epochs");
+        // On curves of 20 epochs neither is sized nor measured, and a note says why.
+        let short = fig1_claim(&(0..=20).collect::<Vec<_>>());
+        assert!(short.late_shares.is_empty());
+        assert!(short.parts.iter().all(|p| p.paper.is_none()));
+        assert!(
+            short.notes.iter().any(|n| n.contains("not sized")),
+            "{:?}",
+            short.notes
+        );
     }
 
     #[test]

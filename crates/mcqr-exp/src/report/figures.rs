@@ -7,7 +7,6 @@ use std::path::Path;
 use anyhow::Result;
 use uav_env::Metric;
 
-use super::curves::Threshold;
 use super::plot::{Series, XySeries, line_chart, xy_chart};
 use super::{agg, find, rows_at};
 use crate::io::write_atomic;
@@ -34,11 +33,11 @@ pub fn captions() -> String {
     for (f, cap) in [
         (
             "fig1a_independent",
-            "Fig. 1a: normalized return vs fine-tune epoch, independent learners; 95% bands (crossed tasks × seeds); dashed flat line: the common threshold of the M-I-CQR vs I-CQR claim",
+            "Fig. 1a: normalized return vs fine-tune epoch, independent learners; 95% bands (crossed tasks × seeds)",
         ),
         (
             "fig1b_ctde",
-            "Fig. 1b: normalized return vs fine-tune epoch, CTDE learners; 95% bands (crossed tasks × seeds); dashed flat line: the common threshold of the M-CTDE-CQR vs CTDE-CQR claim",
+            "Fig. 1b: normalized return vs fine-tune epoch, CTDE learners; 95% bands (crossed tasks × seeds)",
         ),
         (
             "fig2a_dataset_size",
@@ -87,10 +86,10 @@ pub fn write_curves(out: &Path, res: &Results) -> Result<std::path::PathBuf> {
     std::fs::create_dir_all(&figs)?;
 
     // ---- Fig. 1: curves ----
-    // Each panel: its curves, then the common threshold of its meta-vs-plain claim
-    // (from the plain learner's curve) as a flat dashed line.
-    let group = |independent: bool, plain: &str| -> Vec<Series> {
-        let mut v: Vec<Series> = res
+    // Each panel: its curves (each cell's time to its own threshold is judged in the
+    // claims; a common line would not show it).
+    let group = |independent: bool| -> Vec<Series> {
+        let v: Vec<Series> = res
             .main
             .iter()
             .filter(|o| match o.config.algo {
@@ -101,22 +100,6 @@ pub fn write_curves(out: &Path, res: &Results) -> Result<std::path::PathBuf> {
             .filter(|o| o.table.algo == o.config.algo.label())
             .map(curve)
             .collect();
-        if let Some(o) = find(&res.main, plain)
-            && let Ok(thr) = Threshold::of(o)
-        {
-            let last = super::curves::epochs(o).last().copied().unwrap_or(0);
-            let mut line = Series::new(&format!(
-                "threshold: 95% from {plain}'s epoch 0 to its plateau"
-            ));
-            let flat = Summary {
-                mean: thr.value,
-                ..Summary::empty()
-            };
-            line.push(0.0, flat);
-            line.push(last as f64, flat);
-            line.dashed = true;
-            v.push(line);
-        }
         v
     };
     let band = "mean, 95% band: crossed tasks × seeds";
@@ -125,7 +108,7 @@ pub fn write_curves(out: &Path, res: &Results) -> Result<std::path::PathBuf> {
         "Fig. 1a: meta-test, independent",
         "fine-tune epoch",
         &format!("normalized return ({band})"),
-        &group(true, "I-CQR"),
+        &group(true),
         false,
     )?;
     line_chart(
@@ -133,7 +116,7 @@ pub fn write_curves(out: &Path, res: &Results) -> Result<std::path::PathBuf> {
         "Fig. 1b: meta-test, CTDE",
         "fine-tune epoch",
         &format!("normalized return ({band})"),
-        &group(false, "CTDE-CQR"),
+        &group(false),
         false,
     )?;
 
