@@ -570,16 +570,17 @@ pub fn judge_with(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
     claims
 }
 
-/// Table I's claims read again at the curves' last evaluated epoch, where every main
-/// evaluation goes beyond the plan's read-out (the plateau, where the curves reach it):
-/// each claim read at the read-out epoch alone gets its direction there, and whether it
-/// changed. A claim whose comparisons are not all made there on the same cells gets none.
+/// Table I's claims read again at the curves' last evaluated epoch, where the curves go
+/// beyond the plan's read-out (the plateau, where they reach it): each claim read at the
+/// read-out epoch alone gets its direction there, and whether it changed. A claim whose
+/// comparisons are not all made there on the same cells (a baseline evaluated once, an
+/// acting rule read only at the read-out) gets none.
 fn readout_sensitivity(res: &Results, plan: &AnalysisPlan, claims: &mut [Claim]) {
     let Some(last) = res
         .main
         .iter()
         .map(|o| super::curves::epochs(o).last().copied().unwrap_or(0))
-        .min()
+        .max()
     else {
         return;
     };
@@ -775,8 +776,8 @@ fn area_part(
 }
 
 /// Fig. 1's claim on the curves: for each meta pair, the paired mean return over the
-/// plan's early window (epochs 1–5) and over its area (1–20), and the epochs to the plain
-/// learner's common threshold.
+/// plan's early window (epochs 1–5) and over its area (1–20), and the epochs to each
+/// cell's own threshold, and the share of the plain learner's late cells.
 fn adapts_faster(res: &Results, plan: &AnalysisPlan) -> Claim {
     let mut parts = Vec::new();
     let mut notes = Vec::new();
@@ -939,7 +940,7 @@ fn cvar_acting_safer(res: &Results, te: usize, beta: f64, plan: &AnalysisPlan) -
 pub fn rule_text(plan: &AnalysisPlan) -> String {
     let d = &plan.delta;
     format!(
-        "Each comparison is a paired difference a − b per (test task, seed) cell, with the {} (rule `{}`; one seed: the one-way interval over tasks; one task: over seeds); Table I's claims are read at fine-tune epoch {}. A comparison whose treatment is made once per seed (a meta learner against a plain one, CTDE against independent) needs ≥ {MIN_SEEDS} seeds: with fewer it shows its estimate and no interval, and gets no answer. Each claim gets three answers. **Direction:** *supported* when every comparison's 95% interval excludes 0 the claimed way (intersection–union), *contradicted* when some comparison points the other way with a Holm-adjusted p-value ≤ 0.05 (Holm over every comparison of the claim's family; the p-value is the two-sided one the rule's interval implies), *inconclusive* otherwise. **The paper's size**, where the paper reports the effect (Table I's values of the four algorithms it lists, at epoch {}; Fig. 1's ≈ 20 against > 50 epochs: a − b ≤ −30 epochs to each cell's own threshold, and most plain cells needing more than 50, both on curves of at least {LATE_MEASURABLE} epochs): *excluded* when the 95% interval lies wholly on one side of it (for Fig. 1's bound: above it; for the share of late plain cells: below 1/2), *consistent* otherwise. **Practical equivalence** (two one-sided tests at 5%): *no effect as large as δ* when every comparison's 90% interval lies inside ±δ, with δ = {} (return ÷1000), {} (CVaR ÷1000), {} points (violations), {} (AoI), {} dB (power), {} epochs (time to threshold), {} (mean return over a window of epochs). Each line shows μ̂, the 95% and 90% intervals, the p-value and its Holm adjustment, T × S, ν (the effective ν of the interval: t_ν·√V equals its half-width), the factor whose estimated variance component contributes more to the variance of μ̂ (σ̂²_task/T against σ̂²_seed/S; residual when both are estimated at 0), the three answers, and the 95% interval under each other rule (the sensitivity column; the claim's direction under each follows its own). Where seeds dominate an inconclusive comparison whose μ̂ points the claimed way, it gives the smallest number of seeds S′ with which that μ̂ would clear 0 under the same rule, the task part and the variance per seed as estimated. Where every main curve goes beyond the read-out epoch, each claim read at that epoch is read again at the curves' last epoch (the read-out sensitivity), and a direction that changes there says so.",
+        "Each comparison is a paired difference a − b per (test task, seed) cell, with the {} (rule `{}`; one seed: the one-way interval over tasks; one task: over seeds); Table I's claims are read at fine-tune epoch {}. A comparison whose treatment is made once per seed (a meta learner against a plain one, CTDE against independent) needs ≥ {MIN_SEEDS} seeds: with fewer it shows its estimate and no interval, and gets no answer. Each claim gets three answers. **Direction:** *supported* when every comparison's 95% interval excludes 0 the claimed way (intersection–union), *contradicted* when some comparison points the other way with a Holm-adjusted p-value ≤ 0.05 (Holm over every comparison of the claim's family; the p-value is the two-sided one the rule's interval implies), *inconclusive* otherwise. **The paper's size**, where the paper reports the effect (Table I's values of the four algorithms it lists, at epoch {}; Fig. 1's ≈ 20 against > 50 epochs: a − b ≤ −30 epochs to each cell's own threshold, and most plain cells needing more than 50, both on curves of at least {LATE_MEASURABLE} epochs): *excluded* when the 95% interval lies wholly on one side of it (for Fig. 1's bound: above it; for the share of late plain cells: below 1/2), *consistent* otherwise. **Practical equivalence** (two one-sided tests at 5%): *no effect as large as δ* when every comparison's 90% interval lies inside ±δ, with δ = {} (return ÷1000), {} (CVaR ÷1000), {} points (violations), {} (AoI), {} dB (power), {} epochs (time to threshold), {} (mean return over a window of epochs). Each line shows μ̂, the 95% and 90% intervals, the p-value and its Holm adjustment, T × S, ν (the effective ν of the interval: t_ν·√V equals its half-width), the factor whose estimated variance component contributes more to the variance of μ̂ (σ̂²_task/T against σ̂²_seed/S; residual when both are estimated at 0), the three answers, and the 95% interval under each other rule (the sensitivity column; the claim's direction under each follows its own). Where seeds dominate an inconclusive comparison whose μ̂ points the claimed way, it gives the smallest number of seeds S′ with which that μ̂ would clear 0 under the same rule, the task part and the variance per seed as estimated. Where the curves go beyond the read-out epoch, each claim read at that epoch whose comparisons all have rows at the curves' last epoch is read again there (the read-out sensitivity), and a direction that changes there says so.",
         plan.rule.words(),
         plan.rule.name(),
         plan.readout_epoch,

@@ -339,6 +339,42 @@ mod tests {
     }
 
     #[test]
+    fn table_claims_are_read_again_at_the_last_epoch() {
+        // Curves to 30: the claims read at epoch 20 are read again at 30, on the same
+        // cells; the zero-shot claim (epoch 0) and the curve claim are not.
+        let claims = |epochs: &[usize]| {
+            let curve = |gain: f64| {
+                move |t: usize, s: usize, e: usize| {
+                    -3.0 + (0.1 + gain) * e.min(10) as f64 + 0.01 * (t + 2 * s) as f64
+                }
+            };
+            let res = crate::report::Results {
+                config: ExperimentConfig::preset("quick").unwrap(),
+                main: vec![
+                    eval_at("i-cqr", epochs, curve(0.0)),
+                    eval_at("m-i-cqr", epochs, curve(0.02)),
+                ],
+                sizes: Vec::new(),
+                task_counts: Vec::new(),
+                lambdas: Vec::new(),
+                wall_s: 0.0,
+            };
+            crate::report::claims::judge(&res)
+        };
+        let long = claims(&(0..=30).collect::<Vec<_>>());
+        let by_id = |cs: &[crate::report::claims::Claim], id: &str| {
+            cs.iter().find(|c| c.id == id).unwrap().readout.clone()
+        };
+        let r = by_id(&long, "meta-beats-plain").expect("read again at 30");
+        assert_eq!(r.epoch, 30);
+        assert!(by_id(&long, "meta-zero-shot").is_none());
+        assert!(by_id(&long, "meta-adapts-faster").is_none());
+        // Curves that end at the read-out: nothing to read again.
+        let short = claims(&(0..=20).collect::<Vec<_>>());
+        assert!(short.iter().all(|c| c.readout.is_none()));
+    }
+
+    #[test]
     fn late_share_is_measured_on_long_curves_and_sizes_the_paper() {
         // Plain cells reach their plateau at epoch 30 (task 0) or 55 (task 1) of 70:
         // half of them are late; meta cells at epoch 5.
