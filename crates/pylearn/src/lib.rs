@@ -7,7 +7,8 @@
 //! commands build from their flags, so the same data, settings and seed give the same
 //! bytes; `finetune` is the meta-test's fine-tune (`mcqr-cli eval --init
 //! --finetune-epochs`); `Model` acts on the mean or CVaR_β of its quantiles and reads and
-//! writes the CLI's checkpoints. Errors are `ValueError` subclasses naming the argument.
+//! writes the CLI's checkpoints; `summarize`, `paired_difference` and `cvar` are the
+//! experiment's statistics (`mcqr_exp::stats`, `uav_env::metrics::cvar`). Errors are `ValueError` subclasses naming the argument.
 //! The training releases the GIL. This package compiles burn; the environment package
 //! `mcqr_env` (`crates/pyenv`) does not.
 
@@ -17,6 +18,7 @@ mod finetune;
 mod model;
 mod options;
 mod progress;
+mod stats;
 mod train;
 
 use pyo3::prelude::*;
@@ -30,6 +32,10 @@ fn native_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train::fit, m)?)?;
     m.add_function(wrap_pyfunction!(train::meta_fit, m)?)?;
     m.add_function(wrap_pyfunction!(finetune::finetune, m)?)?;
+    m.add_class::<stats::PySummary>()?;
+    m.add_function(wrap_pyfunction!(stats::summarize, m)?)?;
+    m.add_function(wrap_pyfunction!(stats::paired_difference, m)?)?;
+    m.add_function(wrap_pyfunction!(stats::cvar, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -4,7 +4,9 @@ The learners are the Rust crate ``cqr-learn``, compiled into the private module
 ``mcqr_learn._native``: ``fit`` and ``meta_fit`` run the code of ``mcqr-cli train`` and
 ``mcqr-cli meta-train`` (the same data, settings and seed give the same checkpoint bytes),
 ``finetune`` the meta-test's fine-tune, and a ``Model`` acts greedily on the mean or the
-CVaR of its quantiles and reads and writes the checkpoints the CLI reads.
+CVaR of its quantiles and reads and writes the checkpoints the CLI reads. ``evaluate`` and
+``grid`` score models (or any behaviour callable) on a PettingZoo ``ParallelEnv``, and
+``summarize`` and ``compare`` give the crossed tasks × seeds intervals of ``mcqr-cli report``.
 
 >>> import mcqr_learn
 >>> model = mcqr_learn.fit("data", "ctde-cqr", epochs=20, progress=False)  # doctest: +SKIP
@@ -48,10 +50,22 @@ from mcqr_learn._native import (  # noqa: E402 (after the allocator settings)
     Model,
     RunError,
     ShapeError,
+    Summary,
     __version__,
+    cvar,
     finetune,
     fit,
     meta_fit,
+)
+from mcqr_learn.evaluate import (  # noqa: E402
+    ROW_COLUMNS,
+    UAV_ONLY_METRICS,
+    compare,
+    evaluate,
+    grid,
+    read_rows,
+    summarize,
+    write_rows,
 )
 
 #: The six plain algorithms ``fit`` trains.
@@ -62,6 +76,8 @@ META_ALGORITHMS = ("m-i-cql", "m-ctde-cql", "m-i-cqr", "m-ctde-cqr")
 __all__ = [
     "META_ALGORITHMS",
     "PLAIN_ALGORITHMS",
+    "ROW_COLUMNS",
+    "UAV_ONLY_METRICS",
     "CheckpointError",
     "ConfigError",
     "DataError",
@@ -70,8 +86,16 @@ __all__ = [
     "Model",
     "RunError",
     "ShapeError",
+    "Summary",
     "__version__",
+    "compare",
+    "cvar",
+    "evaluate",
     "finetune",
     "fit",
+    "grid",
     "meta_fit",
+    "read_rows",
+    "summarize",
+    "write_rows",
 ]

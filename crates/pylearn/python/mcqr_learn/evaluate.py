@@ -1,0 +1,419 @@
+"""Evaluation on the user's environment, and the crossed statistics of the experiment.
+
+``evaluate(policy, env_fn, tasks, episodes=..., seed=...)`` runs a fitted ``Model`` (or any
+behaviour callable: observation dict → action dict, e.g. a behaviour policy or a peer
+library's agent) greedily for ``episodes`` episodes on each task of a PettingZoo
+``ParallelEnv`` and gives per task the mean return, CVaR_β of the episode returns and the
+returns themselves. A return is the sum over steps of the shared reward, which is the mean
+(or the sum) of the agents' rewards: what ``mcqr_env.record`` stores as a dataset's reward.
+
+``grid(algorithms, env_fn, tasks, seeds, ...)`` evaluates every algorithm on every
+(task, seed) cell and gives the rows (``write_rows`` writes them as CSV, ``read_rows``
+reads them, ``mcqr-cli report``'s ``rows.csv`` included). ``summarize(rows, algo)`` is one
+algorithm's mean with its 95% interval and ``compare(rows, a, b)`` the paired difference
+a − b, both by the crossed tasks × seeds rule ``mcqr-cli report`` applies
+(``mcqr_exp::stats``, Banerjee's t²-weighted sum by default).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from mcqr_learn._native import ConfigError, Model, Summary, cvar, paired_difference, summarize as _summarize
+
+__all__ = [
+    "ROW_COLUMNS",
+    "UAV_ONLY_METRICS",
+    "compare",
+    "cvar",
+    "evaluate",
+    "grid",
+    "read_rows",
+    "summarize",
+    "write_rows",
+]
+
+#: The columns ``grid`` writes, in order.
+ROW_COLUMNS = (
+    "algo",
+    "acting",
+    "task",
+    "task_index",
+    "seed",
+    "epoch",
+    "episodes",
+    "mean_return",
+    "cvar",
+    "cvar_beta",
+)
+#: The metrics only the UAV network's evaluation records (``mcqr-cli report``'s rows).
+UAV_ONLY_METRICS = (
+    "aoi",
+    "power_dbm",
+    "violation_pct",
+    "power_dbm_mean_of_tx",
+    "power_dbm_all_steps",
+    "tx_per_step",
+)
+#: The columns ``summarize`` and ``compare`` read as numbers besides the metrics.
+_INT_COLUMNS = ("task_index", "seed", "epoch", "episodes")
+
+Policy = Union[Model, Callable[[Dict[Any, np.ndarray]], Mapping[Any, Any]]]
+Row = Dict[str, Any]
+
+
+def _err(cls: type, message: str, field: str) -> Exception:
+    e = cls(message)
+    e.field = field
+    e.path = None
+    return e
+
+
+def _check_int(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise _err(ConfigError, f"`{name}` = {value!r}; allowed: an integer ≥ {low}", name)
+    return int(value)
+
+
+def _obs_matrix(obs: Mapping[Any, Any], agents: Sequence[Any]) -> np.ndarray:
+    return np.stack([np.asarray(obs[a], dtype=np.float32).reshape(-1) for a in agents])
+
+
+def _run_model(
+    model: Model, envs: List[Any], seeds: List[int], rule: str, reward: str, max_steps: int
+) -> List[float]:
+    """Runs one episode in each env side by side, acting on all live ones in one batch."""
+    agents = list(envs[0].possible_agents)
+    if len(agents) != model.agents:
+        raise _err(
+            ConfigError,
+            f"the env has {len(agents)} agents ({agents}), the model {model.agents}; allowed: the agents the model was fitted on",
+            "env_fn",
+        )
+    obs = [env.reset(seed=s)[0] for env, s in zip(envs, seeds)]
+    returns = [0.0] * len(envs)
+    live = list(range(len(envs)))
+    for _ in range(max_steps):
+        if not live:
+            break
+        acts = model.act(np.stack([_obs_matrix(obs[i], agents) for i in live]), rule=rule)
+        still = []
+        for row, i in enumerate(live):
+            nxt, rew, term, trunc, _ = envs[i].step({a: int(acts[row, k]) for k, a in enumerate(agents)})
+            rs = [float(rew[a]) for a in agents]
+            returns[i] += sum(rs) / len(rs) if reward == "mean" else sum(rs)
+            ended = any(bool(term.get(a, False)) or bool(trunc.get(a, False)) for a in agents)
+            if not ended and nxt:
+                obs[i] = nxt
+                still.append(i)
+        live = still
+    return returns
+
+
+def _run_callable(
+    policy: Callable[[Dict[Any, np.ndarray]], Mapping[Any, Any]], env: Any, seed: int, reward: str, max_steps: int
+) -> float:
+    agents = list(env.possible_agents)
+    obs, _ = env.reset(seed=seed)
+    total = 0.0
+    for _ in range(max_steps):
+        acts = policy(dict(obs))
+        if not isinstance(acts, Mapping) or set(acts) != set(agents):
+            raise _err(
+                ConfigError,
+                f"the policy returned {acts!r}; allowed: a dict with an action for every agent {agents}",
+                "policy",
+            )
+        obs, rew, term, trunc, _ = env.step({a: int(acts[a]) for a in agents})
+        rs = [float(rew[a]) for a in agents]
+        total += sum(rs) / len(rs) if reward == "mean" else sum(rs)
+        if not obs or any(bool(term.get(a, False)) or bool(trunc.get(a, False)) for a in agents):
+            break
+    return total
+
+
+def _close(env: Any) -> None:
+    close = getattr(env, "close", None)
+    if callable(close):
+        close()
+
+
+def evaluate(
+    policy: Union[Policy, Sequence[Policy]],
+    env_fn: Callable[[Any], Any],
+    tasks: Sequence[Any],
+    *,
+    episodes: int,
+    seed: int = 0,
+    rule: str = "mean",
+    cvar_beta: float = 0.15,
+    reward: str = "mean",
+    max_steps: int = 100_000,
+    batch: int = 32,
+) -> List[Dict[str, Any]]:
+    """Scores ``policy`` on each task: ``episodes`` episodes of ``env_fn(task)``.
+
+    ``policy``: a ``Model`` (acting greedily on the mean or ``"cvar:β"`` of its quantiles,
+    ``rule``), a callable (observation dict → action dict; ``rule`` does not apply), or a
+    list of either with one per task (e.g. the model fine-tuned on each task). Episode
+    ``k`` of every task is reset with seed ``seed + k``, so two policies evaluated with one
+    seed meet the same starts. ``reward``: the shared reward per step, ``"mean"`` (as
+    ``mcqr_env.record`` stores it) or ``"sum"`` of the agents' rewards. A ``Model`` runs
+    ``batch`` episodes side by side (one ``act`` call per step for all of them).
+
+    Returns one dict per task: ``task``, ``task_index``, ``mean_return``, ``cvar`` (CVaR_β:
+    the mean of the worst ⌈β·n⌉ of the n returns), ``cvar_beta``, ``episodes`` and
+    ``returns`` (float64 array, episode order).
+    """
+    episodes = _check_int("episodes", episodes, 1)
+    seed = _check_int("seed", seed, 0)
+    max_steps = _check_int("max_steps", max_steps, 1)
+    batch = _check_int("batch", batch, 1)
+    if reward not in ("mean", "sum"):
+        raise _err(ConfigError, f"`reward` = {reward!r}; allowed: 'mean', 'sum'", "reward")
+    if not (isinstance(cvar_beta, (int, float)) and 0.0 < cvar_beta <= 1.0):
+        raise _err(ConfigError, f"`cvar_beta` = {cvar_beta!r}; allowed: a level in (0, 1]", "cvar_beta")
+    tasks = list(tasks)
+    if not tasks:
+        raise _err(ConfigError, "`tasks` is empty; allowed: at least 1 task", "tasks")
+    if isinstance(policy, Model) or callable(policy):
+        policies: List[Any] = [policy] * len(tasks)
+    else:
+        policies = list(policy)
+        if len(policies) != len(tasks):
+            raise _err(
+                ConfigError,
+                f"`policy` is a list of {len(policies)}; allowed: one Model or callable, or one per task ({len(tasks)})",
+                "policy",
+            )
+    for p in policies:
+        if not (isinstance(p, Model) or callable(p)):
+            raise _err(
+                ConfigError,
+                f"`policy` holds {type(p).__name__}; allowed: a mcqr_learn.Model or a callable (observation dict → action dict)",
+                "policy",
+            )
+    if isinstance(policies[0], Model):
+        policies[0].act(np.zeros((policies[0].agents, policies[0].obs_dim), np.float32), rule=rule)  # checks `rule`
+
+    out = []
+    for ti, (task, pol) in enumerate(zip(tasks, policies)):
+        returns: List[float] = []
+        if isinstance(pol, Model):
+            envs = [env_fn(task) for _ in range(min(batch, episodes))]
+            try:
+                for start in range(0, episodes, len(envs)):
+                    n = min(len(envs), episodes - start)
+                    seeds = [seed + start + k for k in range(n)]
+                    returns += _run_model(pol, envs[:n], seeds, rule, reward, max_steps)
+            finally:
+                for env in envs:
+                    _close(env)
+        else:
+            env = env_fn(task)
+            try:
+                returns = [_run_callable(pol, env, seed + k, reward, max_steps) for k in range(episodes)]
+            finally:
+                _close(env)
+        out.append(
+            {
+                "task": task,
+                "task_index": ti,
+                "mean_return": float(np.mean(returns)),
+                "cvar": cvar(returns, float(cvar_beta)),
+                "cvar_beta": float(cvar_beta),
+                "episodes": episodes,
+                "returns": np.asarray(returns, dtype=np.float64),
+            }
+        )
+    return out
+
+
+def grid(
+    algorithms: Mapping[str, Callable[[int, Any, int], Union[Policy, Sequence[Policy]]]],
+    env_fn: Callable[[Any], Any],
+    tasks: Sequence[Any],
+    seeds: Sequence[int],
+    *,
+    episodes: int,
+    rule: str = "mean",
+    cvar_beta: float = 0.15,
+    epoch: int = 0,
+    eval_seed: Callable[[int], int] = lambda s: 1_000_000 + 10_000 * s,
+    reward: str = "mean",
+    max_steps: int = 100_000,
+    out: Optional[Union[str, "os.PathLike[str]"]] = None,
+    progress: Optional[Callable[[str], None]] = None,
+) -> List[Row]:
+    """Evaluates every algorithm on every task × seed cell and returns the rows.
+
+    ``algorithms``: label → ``make(task_index, task, seed)`` giving the policy of that cell
+    (a ``Model``, e.g. the one fine-tuned on that task from that seed's meta-learned θ, or
+    a callable). Every algorithm of a seed meets the same episode starts
+    (``eval_seed(seed) + k``), so differences between algorithms are paired within a cell.
+    ``epoch``: the fine-tune epochs the policies had, written to each row; ``acting`` is
+    ``rule`` for a ``Model`` and ``"callable"`` for a callable. ``out``: also
+    writes the rows there as CSV (``write_rows``). ``progress(label)`` is called per cell.
+    """
+    tasks = list(tasks)
+    seeds = [_check_int("seeds", s, 0) for s in seeds]
+    if not seeds:
+        raise _err(ConfigError, "`seeds` is empty; allowed: at least 1 seed", "seeds")
+    if not algorithms:
+        raise _err(ConfigError, "`algorithms` is empty; allowed: label → make(task_index, task, seed)", "algorithms")
+    rows: List[Row] = []
+    for algo, make in algorithms.items():
+        for s in seeds:
+            for ti, task in enumerate(tasks):
+                if progress is not None:
+                    progress(f"{algo} task {ti} seed {s}")
+                pol = make(ti, task, s)
+                (score,) = evaluate(
+                    pol, env_fn, [task], episodes=episodes, seed=eval_seed(s), rule=rule,
+                    cvar_beta=cvar_beta, reward=reward, max_steps=max_steps,
+                )
+                rows.append(
+                    {
+                        "algo": algo,
+                        "acting": rule if isinstance(pol, Model) else "callable",
+                        "task": task,
+                        "task_index": ti,
+                        "seed": s,
+                        "epoch": epoch,
+                        "episodes": score["episodes"],
+                        "mean_return": score["mean_return"],
+                        "cvar": score["cvar"],
+                        "cvar_beta": score["cvar_beta"],
+                    }
+                )
+    if out is not None:
+        write_rows(rows, out)
+    return rows
+
+
+def write_rows(rows: Iterable[Row], path: Union[str, "os.PathLike[str]"]) -> None:
+    """Writes rows as CSV (``ROW_COLUMNS`` first, then any other keys in first-seen order;
+    a task that is not a string is written as JSON)."""
+    rows = list(rows)
+    columns = list(ROW_COLUMNS)
+    for r in rows:
+        columns += [k for k in r if k not in columns and k != "returns"]
+    tmp = f"{os.fspath(path)}.tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (v if isinstance(v, str) or k != "task" else json.dumps(v)) for k, v in r.items()})
+    os.replace(tmp, path)
+
+
+def read_rows(path: Union[str, "os.PathLike[str]"]) -> List[Row]:
+    """Reads a rows CSV (``write_rows``'s, or ``mcqr-cli report``'s ``rows.csv``): integer
+    columns as ``int``, other numeric cells as ``float``, the rest as strings."""
+    out = []
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            row: Row = {}
+            for k, v in r.items():
+                if k in _INT_COLUMNS and v not in ("", None):
+                    row[k] = int(v)
+                    continue
+                try:
+                    row[k] = float(v) if k not in ("algo", "acting", "task", "eval") else v
+                except (TypeError, ValueError):
+                    row[k] = v
+            out.append(row)
+    return out
+
+
+def _rows(rows: Union[str, "os.PathLike[str]", Iterable[Row]]) -> List[Row]:
+    if isinstance(rows, (str, os.PathLike)):
+        return read_rows(rows)
+    return list(rows)
+
+
+def _value(row: Row, metric: str) -> float:
+    v = row.get(metric)
+    if v in (None, ""):
+        return math.nan
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise _err(ConfigError, f"`metric` {metric!r} holds {v!r} in a row of {row.get('algo')!r}; allowed: a numeric column", "metric")
+
+
+def _cells(rows: List[Row], algo: str, metric: str, epoch: Optional[int], acting: Optional[str]) -> List[Tuple[int, int, float]]:
+    if not rows:
+        raise _err(ConfigError, "`rows` is empty; allowed: the rows of an evaluation (grid, read_rows)", "rows")
+    if not any(metric in r for r in rows):
+        if metric in UAV_ONLY_METRICS:
+            raise _err(
+                ConfigError,
+                f"`metric` = {metric!r} is UAV-only (only the UAV network's evaluation records it); these rows have {sorted(rows[0])}; allowed here: mean_return, cvar",
+                "metric",
+            )
+        raise _err(ConfigError, f"`metric` = {metric!r} is no column of the rows; allowed: {sorted(k for k in rows[0] if k not in ('algo', 'acting', 'task', 'eval'))}", "metric")
+    mine = [r for r in rows if r.get("algo") == algo]
+    if not mine:
+        raise _err(ConfigError, f"no row of algorithm {algo!r}; the rows hold {sorted({str(r.get('algo')) for r in rows})}", "algo")
+    if acting is not None:
+        mine = [r for r in mine if r.get("acting") == acting]
+    if epoch is not None:
+        mine = [r for r in mine if int(r.get("epoch", -1)) == epoch]
+    if not mine:
+        raise _err(ConfigError, f"no row of {algo!r} with epoch = {epoch!r} and acting = {acting!r}", "epoch" if epoch is not None else "acting")
+    if metric in UAV_ONLY_METRICS and all(math.isnan(_value(r, metric)) for r in mine):
+        raise _err(ConfigError, f"`metric` = {metric!r} is UAV-only, and the rows of {algo!r} have no value of it (data of another env)", "metric")
+    seen: Dict[Tuple[int, int], Row] = {}
+    for r in mine:
+        key = (int(r["task_index"]), int(r["seed"]))
+        if key in seen:
+            varying = [c for c in ("epoch", "acting", "eval", "lambda") if c in r and r.get(c) != seen[key].get(c)]
+            raise _err(
+                ConfigError,
+                f"{algo!r} has more than one row for task_index {key[0]}, seed {key[1]} (they differ in {varying or 'nothing'}); pass epoch= or acting= to pick one",
+                varying[0] if varying else "rows",
+            )
+        seen[key] = r
+    return [(t, s, _value(r, metric)) for (t, s), r in sorted(seen.items())]
+
+
+def summarize(
+    rows: Union[str, "os.PathLike[str]", Iterable[Row]],
+    algo: str,
+    metric: str = "mean_return",
+    *,
+    epoch: Optional[int] = None,
+    acting: Optional[str] = None,
+    interval: str = "banerjee",
+) -> Summary:
+    """One algorithm's mean of ``metric`` over its (task, seed) cells with the 95% interval
+    of the crossed rule (``interval``: banerjee, the default, satterthwaite or quadrature)."""
+    rows = _rows(rows)
+    return _summarize(_cells(rows, algo, metric, epoch, acting), interval=interval)
+
+
+def compare(
+    rows: Union[str, "os.PathLike[str]", Iterable[Row]],
+    a: str,
+    b: str,
+    metric: str = "mean_return",
+    *,
+    epoch: Optional[int] = None,
+    acting: Optional[str] = None,
+    interval: str = "banerjee",
+) -> Summary:
+    """The paired difference a − b of ``metric`` over the (task_index, seed) cells both
+    algorithms have, with the 95% interval of the crossed tasks × seeds rule that
+    ``mcqr-cli report`` applies (``mcqr_exp::stats::paired``). UAV-only metrics (AoI,
+    power, violations) raise a ``ConfigError`` saying so on rows of other environments."""
+    rows = _rows(rows)
+    return paired_difference(
+        _cells(rows, a, metric, epoch, acting), _cells(rows, b, metric, epoch, acting), interval=interval
+    )
