@@ -92,6 +92,20 @@ impl Task {
                     "each weight must be a finite number ≥ 0",
                 ));
             }
+            // The AoI term is Σ_d δ_d·AoI_d ≤ aoi_max·Σ δ (aoi_max with the default 1/D
+            // each): the worst step's cost must stay a finite f32 with these weights too.
+            let sum: f64 = w.iter().sum();
+            let cost = cost - f64::from(cfg.aoi_max) + f64::from(cfg.aoi_max) * sum;
+            if !(cost.is_finite() && cost <= f64::from(f32::MAX)) {
+                return Err(Error::task(
+                    "weights",
+                    format!("sum {sum:e}"),
+                    format!(
+                        "must keep the worst step's cost uavs·(penalty + lambda·max power) + aoi_max·Σ weights a finite f32 (it is {cost:e}); the default is 1/{} each",
+                        cfg.devices
+                    ),
+                ));
+            }
         }
         Ok(())
     }
@@ -283,8 +297,18 @@ mod tests {
         let mut t = good.clone();
         t.weights = Some(vec![1.0; 3]);
         assert_eq!(field(&t), "weights");
-        let mut t = good;
+        let mut t = good.clone();
         t.weights = Some(vec![-1.0; 10]);
         assert_eq!(field(&t), "weights");
+        // Finite weights whose AoI term overflows an f32 reward (it read "-inf" in the
+        // dataset's statistics); large but representable ones are kept.
+        let mut t = good.clone();
+        t.weights = Some(vec![1e39; 10]);
+        assert_eq!(field(&t), "weights");
+        let e = t.validate(&cfg).unwrap_err().to_string();
+        assert!(e.contains("finite f32") && e.contains("1/10"), "{e}");
+        let mut t = good;
+        t.weights = Some(vec![1e3; 10]);
+        assert!(t.validate(&cfg).is_ok());
     }
 }
