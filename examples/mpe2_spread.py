@@ -21,7 +21,8 @@ The chain, all through the Python packages:
 5. **Peers.** The behaviour policy itself, and, when ``d3rlpy`` imports, its ``DiscreteCQL``
    on the Minari export (``mcqr_env.export_minari``: the joint observation and one joint
    action of 5³): fitted on the pooled train tasks, then fitted further on each test task's
-   support episodes, per seed, as the plain learners are.
+   support episodes, per seed, as the plain learners are (with as many gradient steps, up to a
+   cap per size: d3rlpy is the slow part on a small CPU).
 6. **Scores.** ``mcqr_learn.grid`` evaluates every algorithm on every test layout × seed
    cell (the same episode starts for every algorithm of a seed) and writes ``rows.csv``;
    ``summarize`` and ``compare`` give the crossed tasks × seeds 95% intervals by the rule of
@@ -67,14 +68,15 @@ RECORD_NOISE_SEED = 7_000
 EVAL_NOISE_SEED = 9_000
 
 SIZES: Dict[str, Dict[str, Any]] = {
-    # ≤ 2 minutes on 2 busy cores: the chain runs, the numbers mean little.
+    # Seconds: the chain runs, the numbers mean little.
     "tiny": dict(train_tasks=4, test_tasks=2, episodes=8, eval_episodes=5, seeds=2, meta_epochs=3,
                  plain_epochs=3, finetune_epochs=2, hidden=[64, 64], tasks_per_epoch=2, batch_size=32,
-                 d3_steps=200, d3_finetune_steps=100),
-    # ≈ 20 minutes on 2 busy cores.
-    "full": dict(train_tasks=8, test_tasks=4, episodes=40, eval_episodes=20, seeds=3, meta_epochs=10,
-                 plain_epochs=10, finetune_epochs=5, hidden=[128, 128], tasks_per_epoch=4, batch_size=64,
-                 d3_steps=3000, d3_finetune_steps=600),
+                 d3_max_steps=(100, 20)),
+    # ≈ 15–20 minutes on 2 busy cores, d3rlpy included (≈ 20 of its steps per second there, so
+    # it gets at most 1,500 + 150 steps, fewer than the learners' 5,000 + 320).
+    "full": dict(train_tasks=8, test_tasks=6, episodes=40, eval_episodes=20, seeds=4, meta_epochs=40,
+                 plain_epochs=40, finetune_epochs=20, hidden=[256, 256], tasks_per_epoch=4, batch_size=64,
+                 d3_max_steps=(1500, 150)),
 }
 
 
@@ -312,23 +314,31 @@ def main(argv: Optional[List[str]] = None) -> int:
             supports = [joint_dataset(d3rlpy, [f], minari_root, size["episodes"]) for f in test_files]
         finally:
             shutil.rmtree(minari_root, ignore_errors=True)
+        # As many gradient steps as the plain learners take (epochs × minibatches per epoch), at
+        # most `d3_max_steps`; its target network is copied every 200 steps (d3rlpy's default,
+        # 8,000, is more than the steps it gets here).
+        rows_per_task = size["episodes"] * MAX_CYCLES
+        d3_steps = min(size["plain_epochs"] * -(-len(train_files) * rows_per_task // size["batch_size"]),
+                       size["d3_max_steps"][0])
+        d3_finetune_steps = min(size["finetune_epochs"] * -(-rows_per_task // size["batch_size"]),
+                                size["d3_max_steps"][1])
         d3: Dict[tuple, Any] = {}
         fit_kw = dict(show_progress=False, logger_adapter=d3rlpy.logging.NoopAdapterFactory(), save_interval=10**9)
         for s in seeds:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 d3rlpy.seed(s)
-                base = d3rlpy.algos.DiscreteCQLConfig(batch_size=size["batch_size"]).create(device=False)
-                base.fit(pooled, n_steps=size["d3_steps"], n_steps_per_epoch=size["d3_steps"], **fit_kw)
+                base = d3rlpy.algos.DiscreteCQLConfig(batch_size=size["batch_size"], target_update_interval=200).create(device=False)
+                base.fit(pooled, n_steps=d3_steps, n_steps_per_epoch=d3_steps, **fit_kw)
                 path = out / f"d3rlpy-seed-{s}.d3"
                 base.save(str(path))
                 for ti, sup in enumerate(supports):
                     d3rlpy.seed(s)
                     cql = d3rlpy.load_learnable(str(path), device=False)
-                    cql.fit(sup, n_steps=size["d3_finetune_steps"], n_steps_per_epoch=size["d3_finetune_steps"], **fit_kw)
+                    cql.fit(sup, n_steps=d3_finetune_steps, n_steps_per_epoch=d3_finetune_steps, **fit_kw)
                     d3[(ti, s)] = joint_policy(cql)
         algorithms["d3rlpy-discrete-cql"] = lambda ti, task, s: d3[(ti, s)]
-        print(f"d3rlpy {d3rlpy.__version__}: DiscreteCQL fitted and fine-tuned ({time.time() - start:.0f} s)")
+        print(f"d3rlpy {d3rlpy.__version__}: DiscreteCQL fitted ({d3_steps} steps) and fine-tuned ({d3_finetune_steps} steps per test layout) ({time.time() - start:.0f} s)")
 
     # 6. Evaluate every algorithm on every test layout × seed, then the crossed statistics.
     rows = mcqr_learn.grid(algorithms, make_env_of, test_tasks, seeds, episodes=size["eval_episodes"],
