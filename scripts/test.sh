@@ -37,7 +37,8 @@ export MCQR_CLI="$target_dir/release/mcqr-cli"
 # suite's own pyproject.toml; the MCAP decode suite has none, so -W error is explicit.
 "$venv/bin/python" -m pytest -q crates/pyenv/tests
 # The learners' package (it compiles burn; the env package does not), in the same venv: its
-# same-bits tests run the mcqr-cli built above.
+# same-bits tests run the mcqr-cli built above, and its worked-example test runs
+# examples/mpe2_spread.py at the tiny size (mpe2 comes with both packages' test extras).
 "$venv/bin/python" -m pip install --quiet './crates/pylearn[test]'
 "$venv/bin/python" -m pytest -q crates/pylearn/tests
 "$venv/bin/python" -m pytest -q -W error crates/uav-env/tests/python
