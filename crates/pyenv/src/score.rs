@@ -80,6 +80,46 @@ fn check_algo(algo: &str) -> PyResult<()> {
     Ok(())
 }
 
+/// The learner labels of the report's own evaluations (beside the baselines): an outside
+/// policy's rows under one of them, or under one with an acting rule's " (CVaR β)", would
+/// be read as that evaluation's.
+const RESERVED_LABELS: [&str; 10] = [
+    "i-dqn",
+    "ctde-dqn",
+    "i-cql",
+    "ctde-cql",
+    "i-cqr",
+    "ctde-cqr",
+    "m-i-cql",
+    "m-ctde-cql",
+    "m-i-cqr",
+    "m-ctde-cqr",
+];
+
+/// An outside policy's label: valid, and none of the report's own (a label of its own
+/// that names one, such as "I-CQL (torch)", is fine).
+fn check_external_algo(algo: &str) -> PyResult<()> {
+    check_algo(algo)?;
+    let l = algo.trim().to_ascii_lowercase();
+    let (base, rule) = match l.split_once(" (") {
+        Some((b, r)) => (b.trim(), Some(r)),
+        None => (l.as_str(), None),
+    };
+    let own = match rule {
+        None => base.parse::<Baseline>().is_ok() || RESERVED_LABELS.contains(&base),
+        Some(r) => RESERVED_LABELS.contains(&base) && r.starts_with("cvar"),
+    };
+    if own {
+        return Err(config_err(
+            "algo",
+            format!(
+                "invalid value for `algo` = {algo:?}: the label of one of the report's own evaluations (det, RW, random, a learner such as I-CQR, or a learner's CVaR rows); name the outside policy, e.g. \"torch-cql\" or \"I-CQL (torch)\" (the baselines' rows come from score_baseline)"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// A Python policy whose first error stops every later job (kept in `slot`).
 struct SlotPolicy<'a, 'py> {
     inner: CallablePolicy<'py>,
@@ -158,7 +198,7 @@ pub(crate) fn score_policy<'py>(
             "`policy` must be a callable mapping observations (episodes, uavs, obs_dim) float32 to actions (episodes, uavs); for the built-in baselines use score_baseline(\"det\" | \"random\", ...)",
         ));
     }
-    check_algo(&algo)?;
+    check_external_algo(&algo)?;
     let dir = path_of(data_dir)?;
     let max_tasks = opt_count("max_tasks", max_tasks, u32::MAX as u64)?;
     let out = out_path(out, force)?;

@@ -46,17 +46,18 @@ def test_det_through_python_equals_the_rust_protocol(collection: Path, tmp_path:
         state["t"] += 1
         return det_numpy(state["task"], obs)
 
-    rows = mcqr_env.score_policy(policy, collection, algo="det", episodes=4, seeds=2, seed=3)
-    assert rows == rust
+    # Its rows are det's under a label of its own (the report's own labels are refused).
+    rows = mcqr_env.score_policy(policy, collection, algo="det (numpy)", episodes=4, seeds=2, seed=3)
+    assert relabelled(rows, "det") == rust
     # Called once per env step, all episodes of a (task, seed) job batched.
     assert len(calls) == 3 * 2 * CFG.episode_len and set(calls) == {(4, 2, 12)}
     # The rows file round-trips and records the manifest's hash.
     out = tmp_path / "rows.json"
-    mcqr_env.score_policy(policy_again(tasks), collection, algo="det", episodes=4, seeds=2,
+    mcqr_env.score_policy(policy_again(tasks), collection, algo="det (numpy)", episodes=4, seeds=2,
                           seed=3, out=out)
     f = mcqr_env.read_rows(out)
-    assert f["format"] == "mcqr-score-rows" and f["version"] == 1 and f["algo"] == "det"
-    same_rows(f["rows"], rust)
+    assert f["format"] == "mcqr-score-rows" and f["version"] == 1 and f["algo"] == "det (numpy)"
+    same_rows(relabelled(f["rows"], "det"), rust)
     import hashlib
     assert f["data_manifest_sha256"] == hashlib.sha256((collection / "tasks.json").read_bytes()).hexdigest()
     with pytest.raises(mcqr_env.FileError) as e:
@@ -64,6 +65,24 @@ def test_det_through_python_equals_the_rust_protocol(collection: Path, tmp_path:
     assert e.value.field == "out" and "force=True" in str(e.value)
     mcqr_env.score_baseline("det", collection, episodes=2, seeds=1, out=out, force=True)
     assert len(mcqr_env.read_rows(out)["rows"]) == 3
+
+
+def relabelled(rows: List[Dict[str, Any]], algo: str) -> List[Dict[str, Any]]:
+    """The rows under another `algo` label."""
+    return [{**r, "algo": algo} for r in rows]
+
+
+def test_the_reports_own_labels_are_refused(collection: Path) -> None:
+    # An outside policy's rows under a baseline's or a learner's label (or a learner's CVaR
+    # rows) would be read as that evaluation's; a label of its own that names one is fine.
+    for label in ["det", "RW", "random", "I-CQR", "m-ctde-cqr", "CTDE-CQR (CVaR 0.15)"]:
+        with pytest.raises(mcqr_env.ConfigError) as e:
+            mcqr_env.score_policy(lambda obs: np.zeros(obs.shape[:2], dtype=np.int64), collection,
+                                  algo=label, episodes=1, seeds=1)
+        assert e.value.field == "algo" and "report's own" in str(e.value), label
+    rows = mcqr_env.score_policy(lambda obs: np.zeros(obs.shape[:2], dtype=np.int64), collection,
+                                 algo="I-CQL (torch)", episodes=1, seeds=1, max_tasks=1)
+    assert {r["algo"] for r in rows} == {"I-CQL (torch)"}
 
 
 def same_rows(a: List[Dict[str, Any]], b: List[Dict[str, Any]]) -> None:
@@ -114,9 +133,10 @@ def test_per_job_factories_get_the_job_and_its_train_seed(collection: Path) -> N
         jobs.append((k, s, train_seed))
         return lambda obs: det_numpy(tasks[k], obs)
 
-    rows = mcqr_env.score_policy(factory, collection, algo="det", episodes=4, seeds=2, seed=3,
-                                 per_job=True)
-    same_rows(rows, mcqr_env.score_baseline("det", collection, episodes=4, seeds=2, seed=3))
+    rows = mcqr_env.score_policy(factory, collection, algo="det (numpy)", episodes=4, seeds=2,
+                                 seed=3, per_job=True)
+    same_rows(relabelled(rows, "det"),
+              mcqr_env.score_baseline("det", collection, episodes=4, seeds=2, seed=3))
     assert [(k, s) for k, s, _ in jobs] == [(k, s) for k in range(3) for s in range(2)]
     assert len({t for _, _, t in jobs}) == 6
     with pytest.raises(mcqr_env.ConfigError) as e:
