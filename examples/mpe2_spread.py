@@ -1,7 +1,7 @@
 """M-CQR on an environment no one here wrote: mpe2's simple_spread, a task family of fixed
 landmark layouts, from recording to the crossed comparison.
 
-    python examples/mpe2_spread.py --size tiny --out /tmp/spread-tiny
+    python examples/mpe2_spread.py --size tiny --out runs/spread-tiny
     python examples/mpe2_spread.py --size full --out runs/spread
 
 The chain, all through the Python packages:
@@ -72,7 +72,7 @@ SIZES: Dict[str, Dict[str, Any]] = {
     "tiny": dict(train_tasks=4, test_tasks=2, episodes=8, eval_episodes=5, seeds=2, meta_epochs=3,
                  plain_epochs=3, finetune_epochs=2, hidden=[64, 64], tasks_per_epoch=2, batch_size=32,
                  d3_max_steps=(100, 20)),
-    # ≈ 15–20 minutes on 2 busy cores, d3rlpy included (≈ 20 of its steps per second there, so
+    # ≈ 12 minutes on 2 busy cores, d3rlpy included (≈ 20 of its steps per second there, so
     # it gets at most 1,500 + 150 steps, fewer than the learners' 5,000 + 320).
     "full": dict(train_tasks=8, test_tasks=6, episodes=40, eval_episodes=20, seeds=4, meta_epochs=40,
                  plain_epochs=40, finetune_epochs=20, hidden=[256, 256], tasks_per_epoch=4, batch_size=64,
