@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
-use cqr_learn::{AgentNets, Algorithm, Checkpoint, LossKind, Policy, Risk};
+use cqr_learn::{AgentNets, Algorithm, Checkpoint, Policy, Risk};
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
