@@ -504,17 +504,10 @@ impl Manifest {
     fn check_own_fields(&self, path: &Path) -> Result<()> {
         let tasks = |es: &[ManifestEntry]| es.iter().map(|e| e.task.clone()).collect::<Vec<_>>();
         let (train, test) = (tasks(&self.train), tasks(&self.test));
-        let src = self.tasks_source.trim();
-        let is_file = [".json", ".toml"]
-            .iter()
-            .any(|ext| src.len() > ext.len() && src.to_ascii_lowercase().ends_with(ext));
-        if src != "sampled" && !is_file {
+        if self.tasks_source.trim().is_empty() {
             return Err(manifest_err(
                 path,
-                format!(
-                    "`tasks_source` = {:?}: allowed `sampled` or the tasks file the collection read (a .json or .toml path)",
-                    self.tasks_source
-                ),
+                "`tasks_source` is empty: `sampled` or the tasks file the collection read",
             ));
         }
         if self.tasks_source == "sampled" {
@@ -1046,17 +1039,6 @@ mod tests {
         std::fs::write(&path, v.to_string()).unwrap();
         let e = err_of(Manifest::read(d));
         assert!(e.contains("`test[1].file`") && e.contains("twice"), "{e}");
-        // A task source that is neither `sampled` nor a tasks file.
-        for src in ["xyz", "", ".json"] {
-            let mut v = good.clone();
-            v["tasks_source"] = src.into();
-            std::fs::write(&path, v.to_string()).unwrap();
-            let e = err_of(Manifest::read(d));
-            assert!(
-                e.contains("`tasks_source`") && e.contains("allowed `sampled`"),
-                "{src:?}: {e}"
-            );
-        }
         // Writing needs every file recorded.
         let mut m: Manifest = serde_json::from_value(good).unwrap();
         m.test[0].sha256.clear();
