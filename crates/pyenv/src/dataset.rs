@@ -114,6 +114,29 @@ pub(crate) fn load_dataset<'py>(
     Ok(out)
 }
 
+/// A dataset path that may be written: refused if something that is not a regular file is
+/// there, and if a file is there and `force` is false.
+pub(crate) fn check_mcap_target(path: &std::path::Path, force: bool) -> PyResult<()> {
+    if let Ok(m) = std::fs::symlink_metadata(path) {
+        let s = path.display().to_string();
+        if !m.file_type().is_file() {
+            return Err(new_err::<FileError>(
+                format!("`path` = {s} exists and is not a regular file; give a new .mcap path"),
+                Some("path"),
+                Some(&s),
+            ));
+        }
+        if !force {
+            return Err(new_err::<FileError>(
+                format!("`path` = {s} already exists; pass force=True to overwrite it"),
+                Some("path"),
+                Some(&s),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Collects a task's dataset with a cheap behaviour (`"random"`, `"det"`,
 /// `"eps-det:ε"`) and writes it to `path` (design §3): `support` then `query` transitions
 /// of experience, deterministic in (config, task, behaviour, seed). Refuses an existing
@@ -134,23 +157,7 @@ pub(crate) fn collect_dataset(
     force: bool,
 ) -> PyResult<()> {
     let path = path_of(path)?;
-    if let Ok(m) = std::fs::symlink_metadata(&path) {
-        let s = path.display().to_string();
-        if !m.file_type().is_file() {
-            return Err(new_err::<FileError>(
-                format!("`path` = {s} exists and is not a regular file; give a new .mcap path"),
-                Some("path"),
-                Some(&s),
-            ));
-        }
-        if !force {
-            return Err(new_err::<FileError>(
-                format!("`path` = {s} already exists; pass force=True to overwrite it"),
-                Some("path"),
-                Some(&s),
-            ));
-        }
-    }
+    check_mcap_target(&path, force)?;
     let cfg = PyEnvConfig::or_paper(config);
     let behaviour = offline_behaviour(behaviour)?;
     let sizes = SplitSizes {

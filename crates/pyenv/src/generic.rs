@@ -11,7 +11,7 @@ use uav_env::{Dataset, DatasetMeta, GenericManifest, Transitions};
 
 use crate::args::path_of;
 use crate::convert;
-use crate::dataset::dataset_err;
+use crate::dataset::{check_mcap_target, dataset_err};
 use crate::errors::{FileError, IntoPyResult, ShapeError, config_err, new_err};
 
 /// Column `key` of split dict `d`, as the numpy type `T`.
@@ -115,28 +115,6 @@ fn dataset_of(
     })
 }
 
-/// Refuses an existing `path` unless `force`, and anything but a regular file always.
-fn check_target(path: &std::path::Path, force: bool) -> PyResult<()> {
-    if let Ok(m) = std::fs::symlink_metadata(path) {
-        let s = path.display().to_string();
-        if !m.file_type().is_file() {
-            return Err(new_err::<FileError>(
-                format!("`path` = {s} exists and is not a regular file; give a new .mcap path"),
-                Some("path"),
-                Some(&s),
-            ));
-        }
-        if !force {
-            return Err(new_err::<FileError>(
-                format!("`path` = {s} already exists; pass force=True to overwrite it"),
-                Some("path"),
-                Some(&s),
-            ));
-        }
-    }
-    Ok(())
-}
-
 /// Writes one generic dataset (atomically: nothing at `path` unless it is whole).
 #[pyfunction]
 #[pyo3(signature = (path, support, query, meta, force=false))]
@@ -149,7 +127,7 @@ pub(crate) fn _write_generic(
     force: bool,
 ) -> PyResult<()> {
     let path = path_of(path)?;
-    check_target(&path, force)?;
+    check_mcap_target(&path, force)?;
     let ds = dataset_of(support, query, meta)?;
     py.detach(|| ds.write(&path)).map_err(dataset_err)
 }
