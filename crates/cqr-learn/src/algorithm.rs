@@ -50,20 +50,10 @@ impl Algorithm {
         Algorithm::MCtdeCqr,
     ];
 
-    /// The paper's name, lower case: `i-dqn`, …, `m-ctde-cqr`.
+    /// The paper's name, lower case: `i-dqn`, …, `m-ctde-cqr` (the list of labels the
+    /// config and the scoring of outside policies read too; [`Algorithm::ALL`] is in its order).
     pub fn name(self) -> &'static str {
-        match self {
-            Algorithm::IDqn => "i-dqn",
-            Algorithm::CtdeDqn => "ctde-dqn",
-            Algorithm::ICql => "i-cql",
-            Algorithm::CtdeCql => "ctde-cql",
-            Algorithm::ICqr => "i-cqr",
-            Algorithm::CtdeCqr => "ctde-cqr",
-            Algorithm::MICql => "m-i-cql",
-            Algorithm::MCtdeCql => "m-ctde-cql",
-            Algorithm::MICqr => "m-i-cqr",
-            Algorithm::MCtdeCqr => "m-ctde-cqr",
-        }
+        uav_env::LEARNERS[self as usize]
     }
 
     /// The offline loss it minimises (the meta versions minimise the same loss through MAML).
@@ -167,6 +157,27 @@ impl From<Algorithm> for String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn names_are_the_papers_in_order() {
+        let names: Vec<_> = Algorithm::ALL.iter().map(|a| a.name()).collect();
+        assert_eq!(
+            names,
+            [
+                "i-dqn",
+                "ctde-dqn",
+                "i-cql",
+                "ctde-cql",
+                "i-cqr",
+                "ctde-cqr",
+                "m-i-cql",
+                "m-ctde-cql",
+                "m-i-cqr",
+                "m-ctde-cqr"
+            ]
+        );
+        assert_eq!(uav_env::LEARNERS.len(), Algorithm::ALL.len());
+    }
 
     #[test]
     fn names_round_trip() {

@@ -24,20 +24,7 @@ use crate::profile::{Factors, Profile};
 
 /// The names `meta_test.algorithms` may list, in Table I order: the two baselines and the
 /// ten learners.
-pub const EVALUATED: [&str; 12] = [
-    "rw",
-    "det",
-    "i-dqn",
-    "ctde-dqn",
-    "i-cql",
-    "ctde-cql",
-    "i-cqr",
-    "ctde-cqr",
-    "m-i-cql",
-    "m-ctde-cql",
-    "m-i-cqr",
-    "m-ctde-cqr",
-];
+pub use uav_env::EVALUATED;
 
 /// The embedded presets: (name, TOML text).
 pub const PRESETS: [(&str, &str); 6] = [

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use pyo3::prelude::*;
 use pyo3::types::PyList;
 use uav_env::protocol::{self, RowsFile, ScoreRow};
-use uav_env::{Baseline, EnvConfig, Manifest, Policy, Task};
+use uav_env::{Baseline, EnvConfig, LEARNERS, Manifest, Policy, Task};
 
 use crate::args::{Alpha, Episodes, Seed, Seeds, opt_count, path_of};
 use crate::convert;
@@ -80,22 +80,6 @@ fn check_algo(algo: &str) -> PyResult<()> {
     Ok(())
 }
 
-/// The learner labels of the report's own evaluations (beside the baselines): an outside
-/// policy's rows under one of them, or under one with an acting rule's " (CVaR β)", would
-/// be read as that evaluation's.
-const RESERVED_LABELS: [&str; 10] = [
-    "i-dqn",
-    "ctde-dqn",
-    "i-cql",
-    "ctde-cql",
-    "i-cqr",
-    "ctde-cqr",
-    "m-i-cql",
-    "m-ctde-cql",
-    "m-i-cqr",
-    "m-ctde-cqr",
-];
-
 /// An outside policy's label: valid, and none of the report's own (a label of its own
 /// that names one, such as "I-CQL (torch)", is fine).
 fn check_external_algo(algo: &str) -> PyResult<()> {
@@ -106,8 +90,8 @@ fn check_external_algo(algo: &str) -> PyResult<()> {
         None => (l.as_str(), None),
     };
     let own = match rule {
-        None => base.parse::<Baseline>().is_ok() || RESERVED_LABELS.contains(&base),
-        Some(r) => RESERVED_LABELS.contains(&base) && r.starts_with("cvar"),
+        None => base.parse::<Baseline>().is_ok() || LEARNERS.contains(&base),
+        Some(r) => LEARNERS.contains(&base) && r.starts_with("cvar"),
     };
     if own {
         return Err(config_err(

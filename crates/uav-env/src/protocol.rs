@@ -45,6 +45,27 @@ use crate::policy::Policy;
 use crate::rng::{EnvRng, splitmix64};
 use crate::task::Task;
 
+/// The labels of the report's own evaluations, in Table I order: the two baselines, then
+/// the paper's ten learners. The one list the config check, the learners' names and the
+/// scoring of outside policies read.
+pub const EVALUATED: [&str; 12] = [
+    "rw",
+    "det",
+    "i-dqn",
+    "ctde-dqn",
+    "i-cql",
+    "ctde-cql",
+    "i-cqr",
+    "ctde-cqr",
+    "m-i-cql",
+    "m-ctde-cql",
+    "m-i-cqr",
+    "m-ctde-cqr",
+];
+
+/// The ten learners' labels ([`EVALUATED`] without the two baselines), in the paper's order.
+pub const LEARNERS: &[&str] = EVALUATED.split_at(2).1;
+
 /// Salts of every seed the experiment derives from its base seed, in one place. A derived
 /// seed is `splitmix64(base ^ SALT ^ …)`; a salt is ASCII of its purpose, so two purposes
 /// never share a stream.
