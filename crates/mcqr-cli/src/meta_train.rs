@@ -70,39 +70,19 @@ pub struct MetaTrainArgs {
     pub run: RunArgs,
 }
 
-/// Largest hidden layer width and count a network may have (checked before anything is
-/// allocated: a 10⁶-wide layer would need terabytes).
-pub const MAX_WIDTH: usize = 65_536;
-/// Largest number of hidden layers.
-pub const MAX_LAYERS: usize = 16;
+/// A learner setting refused by the library's shared checks, said with its flag.
+fn refused(e: mcqr_exp::learner_checks::Refused) -> anyhow::Error {
+    anyhow::anyhow!("--{} {}", e.field.replace('_', "-"), e.reason)
+}
 
 /// Checks `--hidden`: 1 to 16 widths, each in 1..=65536.
 pub fn check_hidden(hidden: &[usize]) -> Result<()> {
-    if hidden.is_empty() || hidden.len() > MAX_LAYERS {
-        bail!(
-            "--hidden {hidden:?}: give 1 to {MAX_LAYERS} comma-separated widths (paper: 256,256)"
-        );
-    }
-    if let Some(w) = hidden.iter().find(|&&w| w == 0 || w > MAX_WIDTH) {
-        bail!("--hidden {hidden:?}: width {w} must be in 1..={MAX_WIDTH} (paper: 256,256)");
-    }
-    Ok(())
+    mcqr_exp::learner_checks::check_hidden(hidden).map_err(refused)
 }
 
-/// Checks `--batch-size` against the rows of the smallest split it draws from: a batch
-/// larger than the data is refused, not silently cut.
+/// Checks `--batch-size` against the rows of the smallest split it draws from.
 pub fn check_batch(batch: usize, tasks: &[TaskData]) -> Result<()> {
-    let rows = tasks
-        .iter()
-        .map(|t| t.support.len().min(t.query.len()))
-        .min()
-        .unwrap_or(0);
-    if batch == 0 || batch > rows {
-        bail!(
-            "--batch-size {batch}: must be in 1..={rows} (the smallest support or query split of the train tasks)"
-        );
-    }
-    Ok(())
+    mcqr_exp::learner_checks::check_batch(batch, tasks).map_err(refused)
 }
 
 /// The loss settings `train` and `meta-train` share (design §4).
@@ -236,27 +216,6 @@ const META_FLAGS: [(&str, &str); 10] = [
     ("algorithm", "--algo"),
 ];
 
-/// Refuses a run whose learner would not fit in memory, naming the flags that size it.
-pub fn check_memory(
-    what: &str,
-    flags: &str,
-    learner: &cqr_learn::LearnerConfig,
-    extra_copies: usize,
-) -> Result<()> {
-    mcqr_exp::memory::check_learner_memory(
-        what,
-        flags,
-        &mcqr_exp::memory::LearnerSize {
-            net: &learner.net,
-            agents: learner.agents,
-            batch: learner.batch_size,
-            extra_copies,
-            learners: 1,
-            shared_copies: 0,
-        },
-    )
-}
-
 /// A progress bar over epochs, showing the latest query loss.
 pub struct ProgressHooks {
     bar: Option<ProgressBar>,
@@ -344,7 +303,7 @@ pub fn run(args: MetaTrainArgs) -> Result<()> {
     let cfg = config(&args, &shape)?;
     check_batch(args.batch_size, &tasks)?;
     // θ′ after each inner step, and the finite-difference probes.
-    check_memory(
+    mcqr_exp::memory::check_one_learner(
         "meta-train",
         "--hidden/--batch-size/--inner-steps",
         &cfg.learner,

@@ -10,8 +10,8 @@ use cqr_learn::maml::TrainConfig;
 use cqr_learn::{Algorithm, train};
 
 use crate::meta_train::{
-    LossArgs, ProgressHooks, RUN_FLAGS, RunArgs, check_batch, check_hidden, check_memory,
-    flag_error, load_train_tasks, parse_algorithm, print_summary, run_error, run_options,
+    LossArgs, ProgressHooks, RUN_FLAGS, RunArgs, check_batch, check_hidden, flag_error,
+    load_train_tasks, parse_algorithm, print_summary, run_error, run_options,
 };
 
 /// The flags of train's settings, by the field names of their errors.
@@ -78,7 +78,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     cfg.validate()
         .map_err(|e| flag_error(e, &TRAIN_FLAGS))
         .context("invalid train settings")?;
-    check_memory("train", "--hidden/--batch-size", &cfg.learner, 0)?;
+    mcqr_exp::memory::check_one_learner("train", "--hidden/--batch-size", &cfg.learner, 0)?;
     let opts = run_options(&args.run, &args.data)?;
     let mut hooks = ProgressHooks::new(args.run.quiet, "train");
     let lr_of = |_: &str| ("the learning rate --lr", args.lr);

@@ -38,6 +38,7 @@ pub mod finetune;
 pub mod hooks;
 pub mod io;
 pub mod job;
+pub mod learner_checks;
 pub mod memory;
 pub mod meta_test;
 pub mod meta_train;

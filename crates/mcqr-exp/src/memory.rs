@@ -88,6 +88,29 @@ pub fn check_learner_memory(what: &str, flags: &str, size: &LearnerSize<'_>) -> 
     Ok(())
 }
 
+/// [`check_learner_memory`] for one learner of `learner`'s size, with `extra_copies` more
+/// parameter copies (meta-train: inner steps + 4); `names` are the front end's names of the
+/// settings that size it.
+pub fn check_one_learner(
+    what: &str,
+    names: &str,
+    learner: &cqr_learn::LearnerConfig,
+    extra_copies: usize,
+) -> Result<()> {
+    check_learner_memory(
+        what,
+        names,
+        &LearnerSize {
+            net: &learner.net,
+            agents: learner.agents,
+            batch: learner.batch_size,
+            extra_copies,
+            learners: 1,
+            shared_copies: 0,
+        },
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
