@@ -31,7 +31,7 @@ use crate::dataset::{Dataset, DatasetShape, GenericBehaviour, GenericOrigin, ORI
 use crate::error::{Error, Result};
 use crate::manifest::{
     MANIFEST_FILE, MANIFEST_FORMAT, MANIFEST_VERSION, MAX_MANIFEST_BYTES, Manifest, checked_file,
-    sha256_hex,
+    load_train_entries, sha256_hex,
 };
 
 /// One task of a generic collection and its dataset file.
@@ -384,17 +384,7 @@ impl Collection {
                 Ok((Collection::Uav(m), data))
             }
             Collection::Generic(m) => {
-                if m.train.is_empty() {
-                    return Err(manifest_err(
-                        &Manifest::path(dir),
-                        "the collection has no train tasks",
-                    ));
-                }
-                let data = m
-                    .train
-                    .iter()
-                    .map(|e| m.load_entry(dir, e))
-                    .collect::<Result<Vec<_>>>()?;
+                let data = load_train_entries(dir, &m.train, |e| m.load_entry(dir, e))?;
                 Ok((Collection::Generic(m), data))
             }
         }

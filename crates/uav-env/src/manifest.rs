@@ -189,6 +189,22 @@ pub(crate) fn check_header(path: &Path, v: &serde_json::Value) -> Result<()> {
     Ok(())
 }
 
+/// The datasets of a collection's train entries, each read and checked by `load`; a
+/// collection without train tasks is refused (the UAV and the generic manifests alike).
+pub(crate) fn load_train_entries<E>(
+    dir: &Path,
+    train: &[E],
+    load: impl Fn(&E) -> Result<Dataset>,
+) -> Result<Vec<Dataset>> {
+    if train.is_empty() {
+        return Err(manifest_err(
+            &Manifest::path(dir),
+            "the collection has no train tasks",
+        ));
+    }
+    train.iter().map(load).collect()
+}
+
 /// Reads listed file `file` (entry `name`) of collection `dir`, checking its size and
 /// SHA-256 against the manifest's `bytes` and `sha256`; returns its path and bytes.
 pub(crate) fn checked_file(
@@ -678,17 +694,7 @@ impl Manifest {
     /// The manifest of `dir` and its train datasets, verified (meta-training's input).
     pub fn load_train(dir: &Path) -> Result<(Manifest, Vec<Dataset>)> {
         let m = Self::read(dir)?;
-        if m.train.is_empty() {
-            return Err(manifest_err(
-                &Self::path(dir),
-                "the collection has no train tasks",
-            ));
-        }
-        let data = m
-            .train
-            .iter()
-            .map(|e| m.load_entry(dir, e))
-            .collect::<Result<Vec<_>>>()?;
+        let data = load_train_entries(dir, &m.train, |e| m.load_entry(dir, e))?;
         Ok((m, data))
     }
 
