@@ -9,7 +9,7 @@ use pyo3::prelude::*;
 use crate::data::resolve;
 use crate::errors::{CheckpointError, DivergedError, config_err, learn_err, new_err};
 use crate::model::PyModel;
-use crate::options::{LossArgs, MAX_EPOCHS, check_batch, int_in, name, number};
+use crate::options::{self, MAX_EPOCHS, check_batch, int_in, loss_settings, name, number};
 use crate::progress::{EpochRecord, Progress};
 
 /// Fine-tunes `model` on one task's data for `epochs` epochs and returns the fine-tuned
@@ -44,18 +44,11 @@ pub(crate) fn finetune(
     let batch_size =
         batch_size.map_or(Ok(64u64), |b| int_in(b, "batch_size", 1, u32::MAX as u64))?;
     let one = 1.0f64.into_pyobject(py)?.into_any();
-    let loss = LossArgs {
-        convention,
-        alpha: alpha.unwrap_or(&one),
-        td_loss,
-    }
-    .settings()?;
+    let loss = loss_settings(convention, alpha.unwrap_or(&one), td_loss)?;
     let optimiser: FinetuneOptimiser = name(optimiser, "optimiser")?;
     let target: FinetuneTarget = name(target, "target")?;
     let rows: FinetuneRows = name(rows, "rows")?;
-    let num_actions = num_actions
-        .map(|n| int_in(n, "num_actions", 1, u32::MAX as u64).map(|n| n as usize))
-        .transpose()?;
+    let num_actions = options::num_actions(num_actions)?;
     // Arrays need not state their number of actions: the model's is the one that fits.
     let num_actions = num_actions.or(Some(model.shape().num_actions));
     let d = resolve(py, data, "data", num_actions)?;

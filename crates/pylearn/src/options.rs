@@ -76,69 +76,61 @@ pub(crate) fn algorithm(s: &str, meta: bool) -> PyResult<Algorithm> {
     Ok(a)
 }
 
-/// The loss keyword arguments (design §4): `convention`, `alpha`, `td_loss`.
-pub(crate) struct LossArgs<'py> {
-    /// `paper`, `dabney` or `authors`.
-    pub convention: &'py str,
-    /// α.
-    pub alpha: &'py Bound<'py, PyAny>,
-    /// `squared` or `huber` (None: squared).
-    pub td_loss: Option<&'py str>,
+/// The loss settings of the keyword arguments `convention` (`paper`, `dabney` or
+/// `authors`), `alpha` (the CQL weight) and `td_loss` (`squared` or `huber`; None:
+/// squared), design §4.
+pub(crate) fn loss_settings(
+    convention: &str,
+    alpha: &Bound<'_, PyAny>,
+    td_loss: Option<&str>,
+) -> PyResult<LossSettings> {
+    Ok(LossSettings {
+        convention: name::<LossConvention>(convention, "convention")?,
+        cql_weight: number(alpha, "alpha")?,
+        td_loss: name::<TdLoss>(td_loss.unwrap_or("squared"), "td_loss")?,
+    })
 }
 
-impl LossArgs<'_> {
-    /// The settings they give.
-    pub fn settings(&self) -> PyResult<LossSettings> {
-        Ok(LossSettings {
-            convention: name::<LossConvention>(self.convention, "convention")?,
-            cql_weight: number(self.alpha, "alpha")?,
-            td_loss: name::<TdLoss>(self.td_loss.unwrap_or("squared"), "td_loss")?,
-        })
-    }
+/// The optional `num_actions` argument: an integer in 1..=2³²−1.
+pub(crate) fn num_actions(n: Option<&Bound<'_, PyAny>>) -> PyResult<Option<usize>> {
+    n.map(|n| int_in(n, "num_actions", 1, u32::MAX.into()).map(|n| n as usize))
+        .transpose()
 }
 
-/// Hidden widths: 1 to 16 integers in 1..=65536.
+/// Hidden widths: 1 to 16 integers in 1..=65536 (mcqr-exp's shared check).
 pub(crate) fn hidden(obj: &Bound<'_, PyAny>) -> PyResult<Vec<usize>> {
-    let bad = |why: String| {
+    let bad = || {
+        let got = obj.repr().map_or("?".into(), |r| r.to_string());
         config_err(
             "hidden",
-            format!("hidden = {why}: give 1 to 16 widths, each in 1..=65536 (paper: [256, 256])"),
+            format!("hidden = {got}: give 1 to 16 widths, each in 1..=65536 (paper: [256, 256])"),
         )
     };
-    let items: Vec<Bound<'_, PyAny>> = obj
+    // One more than the most layers allowed is enough to refuse a longer list.
+    let widths: Vec<usize> = obj
         .try_iter()
-        .map_err(|_| bad(obj.repr().map_or("?".into(), |r| r.to_string())))?
-        .collect::<PyResult<_>>()?;
-    if items.is_empty() || items.len() > 16 {
-        return Err(bad(format!("{} widths", items.len())));
-    }
-    items
-        .iter()
+        .map_err(|_| bad())?
+        .take(cqr_learn::qnet::MAX_LAYERS + 1)
         .map(|w| {
-            int_in(w, "hidden", 1, 65_536)
+            int_in(&w?, "hidden", 0, u32::MAX.into())
                 .map(|w| w as usize)
-                .map_err(|_| bad(obj.repr().map_or("?".into(), |r| r.to_string())))
+                .map_err(|_| bad())
         })
-        .collect()
+        .collect::<PyResult<_>>()?;
+    mcqr_exp::learner_checks::check_hidden(&widths).map_err(refused)?;
+    Ok(widths)
+}
+
+/// A learner setting refused by mcqr-exp's shared checks, said with its argument name.
+fn refused(e: mcqr_exp::learner_checks::Refused) -> PyErr {
+    config_err(e.field, format!("{} = {}", e.field, e.reason))
 }
 
 /// The minibatch against the rows of the smallest split it draws from (a batch larger than
 /// the data is refused, not cut).
 pub(crate) fn check_batch(batch: u64, tasks: &[TaskData]) -> PyResult<()> {
-    let rows = tasks
-        .iter()
-        .map(|t| t.support.len().min(t.query.len()))
-        .min()
-        .unwrap_or(0);
-    if batch == 0 || batch > rows as u64 {
-        return Err(config_err(
-            "batch_size",
-            format!(
-                "batch_size = {batch}: allowed 1..={rows} (the smallest support or query split of the tasks)"
-            ),
-        ));
-    }
-    Ok(())
+    let batch = usize::try_from(batch).unwrap_or(usize::MAX);
+    mcqr_exp::learner_checks::check_batch(batch, tasks).map_err(refused)
 }
 
 /// Refuses a learner that would not fit in memory, naming the arguments that size it.
@@ -148,19 +140,8 @@ pub(crate) fn check_memory(
     learner: &LearnerConfig,
     extra_copies: usize,
 ) -> PyResult<()> {
-    mcqr_exp::memory::check_learner_memory(
-        what,
-        args,
-        &mcqr_exp::memory::LearnerSize {
-            net: &learner.net,
-            agents: learner.agents,
-            batch: learner.batch_size,
-            extra_copies,
-            learners: 1,
-            shared_copies: 0,
-        },
-    )
-    .map_err(|e| config_err("hidden", format!("{e:#}")))
+    mcqr_exp::memory::check_one_learner(what, args, learner, extra_copies)
+        .map_err(|e| config_err("hidden", format!("{e:#}")))
 }
 
 /// Refuses an argument that was given but has no effect with the others (as `mcqr-cli`

@@ -15,8 +15,8 @@ use crate::data::{Data, resolve};
 use crate::errors::{DivergedError, RunError, learn_err, new_err};
 use crate::model::{PyModel, from_checkpoint};
 use crate::options::{
-    LossArgs, MAX_EPOCHS, algorithm, check_batch, check_memory, has_td_loss, hidden, int_in, name,
-    no_effect, number, seed,
+    self, MAX_EPOCHS, algorithm, check_batch, check_memory, has_td_loss, hidden, int_in,
+    loss_settings, name, no_effect, number, seed,
 };
 use crate::progress::Progress;
 
@@ -155,15 +155,8 @@ pub(crate) fn fit(
     )?;
     let epochs = epochs.map_or(Ok(100), |e| int_in(e, "epochs", 1, MAX_EPOCHS))? as usize;
     let a = Args::read(py, lr, batch_size, seed, hidden, alpha)?;
-    let loss = LossArgs {
-        convention,
-        alpha: &a.alpha,
-        td_loss,
-    }
-    .settings()?;
-    let num_actions = num_actions
-        .map(|n| int_in(n, "num_actions", 1, u32::MAX as u64).map(|n| n as usize))
-        .transpose()?;
+    let loss = loss_settings(convention, &a.alpha, td_loss)?;
+    let num_actions = options::num_actions(num_actions)?;
     let data = resolve(py, data, "data", num_actions)?;
     check_batch(a.batch_size, &data.tasks)?;
     let s = data.shape;
@@ -269,12 +262,7 @@ pub(crate) fn meta_fit(
         "a CQL algo (CQR's TD loss is the quantile loss)",
     )?;
     let a = Args::read(py, meta_lr, batch_size, seed, hidden, alpha)?;
-    let loss = LossArgs {
-        convention,
-        alpha: &a.alpha,
-        td_loss,
-    }
-    .settings()?;
+    let loss = loss_settings(convention, &a.alpha, td_loss)?;
     let usize_arg = |x: Option<&Bound<'_, PyAny>>, field: &str, default: u64| {
         x.map_or(Ok::<u64, PyErr>(default), |x| {
             int_in(x, field, 0, u32::MAX as u64)
@@ -285,9 +273,7 @@ pub(crate) fn meta_fit(
     let inner_steps = usize_arg(inner_steps, "inner_steps", 1)?;
     let inner_lr = inner_lr.map_or(Ok(1e-3), |x| number(x, "inner_lr"))?;
     let fd_eps = fd_eps.map_or(Ok(1e-3), |x| number(x, "fd_eps"))?;
-    let num_actions = num_actions
-        .map(|n| int_in(n, "num_actions", 1, u32::MAX as u64).map(|n| n as usize))
-        .transpose()?;
+    let num_actions = options::num_actions(num_actions)?;
     let data = resolve(py, tasks, "tasks", num_actions)?;
     let s = data.shape;
     let mut cfg = MetaConfig::paper(algo, s.agents, s.obs_dim, s.num_actions);
