@@ -46,7 +46,7 @@ use crate::maml::param_vec::{ParamVec, shifted};
 use crate::qnet::AgentNets;
 use crate::trainer::gradients_at;
 
-use super::{MetaGradMode, OuterLoss};
+use super::options::{MetaGradMode, OuterLoss};
 
 /// How one task's meta-gradient is computed.
 #[derive(Debug, Clone, Copy, PartialEq)]

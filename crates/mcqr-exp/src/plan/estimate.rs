@@ -26,7 +26,7 @@ use cqr_learn::Algorithm;
 use cqr_learn::maml::{MetaBudget, MetaConfig, MetaGradMode};
 use uav_env::{Behaviour, EnvConfig};
 
-use super::{Job, Plan};
+use super::graph::{Job, Plan};
 use crate::collect::{CollectPlan, Collection};
 use crate::config::ExperimentConfig;
 use crate::meta_test::{EvalAlgo, EvalConfig};

@@ -133,7 +133,7 @@ pub struct DatasetMeta {
     pub support_start: u64,
     /// Index in the behaviour's experience stream of the first query row.
     pub query_start: u64,
-    /// Dataset format version (set by the writer: [`super::FORMAT_VERSION`]).
+    /// Dataset format version (set by the writer: [`super::format::FORMAT_VERSION`]).
     pub format_version: u32,
     /// Version of `uav-env` that wrote the file (set by the writer).
     pub crate_version: String,
@@ -229,8 +229,8 @@ impl DatasetMeta {
             seed,
             support_start: 0,
             query_start: 0,
-            format_version: super::FORMAT_VERSION,
-            crate_version: super::CRATE_VERSION.to_string(),
+            format_version: super::format::FORMAT_VERSION,
+            crate_version: super::format::CRATE_VERSION.to_string(),
         }
     }
 
@@ -395,9 +395,9 @@ pub(crate) fn to_records(meta: &DatasetMeta, counts: Counts) -> Vec<mcap::record
     };
     let mut dataset: Vec<(&str, String)> = vec![
         ("format", "mcqr-dataset".into()),
-        ("format_version", super::FORMAT_VERSION.to_string()),
+        ("format_version", super::format::FORMAT_VERSION.to_string()),
         ("crate", "uav-env".into()),
-        ("crate_version", super::CRATE_VERSION.into()),
+        ("crate_version", super::format::CRATE_VERSION.into()),
         ("schema", super::SCHEMA_NAME.into()),
         ("topic", super::TOPIC.into()),
         ("name", meta.name.clone()),
