@@ -3,7 +3,7 @@
 use anyhow::{Result, bail};
 use uav_env::{Behaviour, EnvConfig};
 
-use super::*;
+use super::settings::CollectPlan;
 
 /// Bytes of one stored transition of `plan`'s env: observations and next observations
 /// (f32), actions (u32), and the reward, done and per-UAV step info (f64 / bytes).

@@ -6,13 +6,14 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use cqr_learn::{OnlineDqnConfig, record_behaviour};
-use uav_env::{Behaviour, Dataset, DatasetMeta, EnvConfig, SplitSizes};
+use uav_env::{Behaviour, Dataset, DatasetMeta, EnvConfig};
 
 use crate::cost::{Cost, write_profile};
 use crate::hooks::Progress;
 use crate::parallel::parallel_try_map;
 
-use super::*;
+use super::memory::check_memory;
+use super::settings::{CollectPlan, TaskEntry, existing_collection};
 
 /// The env config the rewards of a collection are computed under: the plan's, with the
 /// collection-time penalty when one is set.
@@ -41,41 +42,6 @@ pub(crate) fn collect_one(
         u.collection_penalty = plan.collection_penalty;
     }
     Ok(ds)
-}
-
-/// The online DQN settings of the flags: design §3 defaults, `--dqn-episodes`, and kept
-/// windows of `--support` + `--query` rows from `--dqn-keep-from`. The per-task seed is
-/// filled in per task.
-pub(crate) fn dqn_settings(
-    args: &CollectSettings,
-    config: &EnvConfig,
-    sizes: SplitSizes,
-) -> Result<OnlineDqnConfig> {
-    let episodes = args.dqn_episodes;
-    let total = episodes * config.episode_len as usize;
-    let keep = sizes.total();
-    let from = match args.dqn_keep_from {
-        Some(r) => r,
-        None => args.window.keep_from(total, keep),
-    };
-    if from + keep > total {
-        bail!(
-            "--dqn-keep-from {from} + --support {} + --query {} = {} rows, but --dqn-episodes {episodes} × episode_len {} records only {total}",
-            sizes.support,
-            sizes.query,
-            from + keep,
-            config.episode_len
-        );
-    }
-    let cfg = OnlineDqnConfig {
-        episodes,
-        support: from..from + sizes.support,
-        query: from + sizes.support..from + keep,
-        ..OnlineDqnConfig::default()
-    };
-    cfg.validate(config.episode_len as usize)
-        .context("--behaviour dqn settings")?;
-    Ok(cfg)
 }
 
 /// The paper's online DQN behaviour (design §3): trains per-UAV DQNs online on the task and

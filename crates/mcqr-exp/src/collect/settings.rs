@@ -1,0 +1,351 @@
+//! What a collection is asked for (tasks, behaviour, sizes, window) and the plan it
+//! resolves to.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use cqr_learn::OnlineDqnConfig;
+use serde::{Deserialize, Serialize};
+use uav_env::{Behaviour, EnvConfig, Manifest, ManifestEntry, SplitSizes, Task, TaskList};
+
+/// Where the tasks of a collection come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TaskSource {
+    /// Sampled from the task distribution with the collection's seed.
+    Sampled,
+    /// A tasks list (`{"tasks": [...]}`, .json or .toml) or the tasks.json of an earlier
+    /// collection.
+    File(PathBuf),
+    /// Given in memory (e.g. the λ sweep's layouts), with a label for the manifest.
+    Given {
+        /// Train tasks.
+        train: Vec<Task>,
+        /// Test tasks.
+        test: Vec<Task>,
+        /// What the manifest records as their source.
+        label: String,
+    },
+}
+
+/// Which rows of the online DQN's experience a `dqn` collection keeps as its support and
+/// query sets (the other behaviours have no experience to choose from).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DataWindow {
+    /// The authors' rows: the window ends 1/15 of the run before its end (their 22,000 to
+    /// 28,000 of 30,000 steps). Default.
+    #[default]
+    Authors,
+    /// The paper's "final" rows read literally: the last support + query transitions of
+    /// the experience.
+    Final,
+}
+
+impl DataWindow {
+    /// The values.
+    pub const ALL: [DataWindow; 2] = [DataWindow::Authors, DataWindow::Final];
+
+    /// The config name: `authors` or `final`.
+    pub fn name(self) -> &'static str {
+        match self {
+            DataWindow::Authors => "authors",
+            DataWindow::Final => "final",
+        }
+    }
+
+    /// The experience row where the kept support window starts, of `total` recorded rows
+    /// and `keep` kept ones.
+    pub fn keep_from(self, total: usize, keep: usize) -> usize {
+        match self {
+            DataWindow::Authors => total.saturating_sub(keep + total / 15),
+            DataWindow::Final => total.saturating_sub(keep),
+        }
+    }
+}
+
+crate::finetune::by_name!(DataWindow: "data window");
+
+/// The settings of a collection (what `mcqr-cli collect`'s flags become).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CollectSettings {
+    /// Number of train tasks (default: the file's, or 10).
+    pub train_tasks: Option<usize>,
+    /// Number of test tasks (default: the file's, or 100).
+    pub test_tasks: Option<usize>,
+    /// Seed of everything random.
+    pub seed: u64,
+    /// Behaviour policy.
+    pub behaviour: Behaviour,
+    /// Transitions per split.
+    pub sizes: SplitSizes,
+    /// With `dqn`: online episodes per task.
+    pub dqn_episodes: usize,
+    /// With `dqn`: experience row where the kept support window starts (default: the
+    /// window ends 1/15 of the run before its end, as the authors' 22,000–28,000 of 30,000).
+    pub dqn_keep_from: Option<usize>,
+    /// With `dqn` and no `dqn_keep_from`: which rows of the experience are kept.
+    pub window: DataWindow,
+    /// Where the tasks come from.
+    pub tasks: TaskSource,
+    /// Environment config (default: the paper's, or the tasks file's).
+    pub config: Option<EnvConfig>,
+    /// Risk penalty of the collection's rewards when not the env's (authors: 1100).
+    pub collection_penalty: Option<f64>,
+    /// Worker threads (the data do not depend on it).
+    pub threads: usize,
+}
+
+impl CollectSettings {
+    /// design §3 defaults with `behaviour`: 3,000 + 3,000 transitions, 300 DQN episodes,
+    /// sampled tasks, seed 0, all cores.
+    pub fn new(behaviour: Behaviour) -> Self {
+        Self {
+            train_tasks: None,
+            test_tasks: None,
+            seed: 0,
+            behaviour,
+            sizes: SplitSizes {
+                support: 3000,
+                query: 3000,
+            },
+            dqn_episodes: 300,
+            dqn_keep_from: None,
+            window: DataWindow::Authors,
+            tasks: TaskSource::Sampled,
+            config: None,
+            collection_penalty: None,
+            threads: crate::parallel::default_jobs(),
+        }
+    }
+}
+
+/// The plan of a collection is its manifest before any file is written ([`Manifest::plan`]:
+/// names, files and per-task seeds); [`collect`] records each file's SHA-256 and size in
+/// it and writes it last.
+pub type CollectPlan = Manifest;
+
+/// One task of a collection.
+pub type TaskEntry = ManifestEntry;
+
+/// Manifest as read back by `--tasks-file`: the parts it needs (any version).
+#[derive(Debug, Deserialize)]
+struct ManifestTasks {
+    config: EnvConfig,
+    train: Vec<TaskOnly>,
+    test: Vec<TaskOnly>,
+}
+
+#[derive(Debug, Deserialize)]
+struct TaskOnly {
+    name: String,
+    task: Task,
+}
+
+/// Turns the flags into a plan: config, tasks, seeds, file names.
+pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
+    let mut config = args.config.clone().unwrap_or_else(EnvConfig::paper);
+    args.behaviour.validate().context("--behaviour")?;
+    if let Some(p) = args.collection_penalty
+        && !(p.is_finite() && p >= 0.0)
+    {
+        bail!(
+            "--collection-penalty {p}: must be a finite number ≥ 0 (the env's is {})",
+            config.penalty
+        );
+    }
+    let sizes = args.sizes;
+    let behaviour = match &args.behaviour {
+        Behaviour::Dqn { .. } => Behaviour::Dqn {
+            settings: serde_json::to_value(dqn_settings(args, &config, sizes)?)
+                .context("serializing the DQN settings")?,
+        },
+        b => b.clone(),
+    };
+    let (train, test, source) = match &args.tasks {
+        TaskSource::Sampled => {
+            let n = args.train_tasks.unwrap_or(10);
+            let m = args.test_tasks.unwrap_or(100);
+            check_task_count("--train-tasks", n)?;
+            check_task_count("--test-tasks", m)?;
+            let (train, test) = Manifest::sample_tasks(&config, n, m, args.seed);
+            (train, test, "sampled".to_string())
+        }
+        TaskSource::File(path) => {
+            let (train, test, cfg) = tasks_from_file(path, &config, args)?;
+            if args.config.is_none() {
+                config = cfg;
+            }
+            (train, test, path.display().to_string())
+        }
+        TaskSource::Given { train, test, label } => {
+            for (k, t) in train.iter().chain(test).enumerate() {
+                t.validate(&config)
+                    .with_context(|| format!("task {k} of {label}"))?;
+            }
+            (train.clone(), test.clone(), label.clone())
+        }
+    };
+    if train.is_empty() && test.is_empty() {
+        bail!(
+            "nothing to collect: --train-tasks and --test-tasks are both 0 (each must be ≥ 0, together ≥ 1)"
+        );
+    }
+    if let Some(p) = args.collection_penalty {
+        // The rewards are computed under it: they must be finite too.
+        let mut c = config.clone();
+        c.penalty = p;
+        c.validate()
+            .map_err(|e| anyhow::anyhow!("--collection-penalty {p}: {e}"))?;
+    }
+    let mut m = Manifest::plan(args.seed, behaviour, sizes, source, config, train, test);
+    m.collection_penalty = args.collection_penalty;
+    Ok(m)
+}
+
+/// Largest number of tasks of one split a collection may have (checked before anything
+/// is allocated).
+pub const MAX_TASKS: usize = 100_000;
+
+pub(crate) fn check_task_count(flag: &str, n: usize) -> Result<()> {
+    if n > MAX_TASKS {
+        bail!("{flag} {n}: must be in 0..={MAX_TASKS}");
+    }
+    Ok(())
+}
+
+/// Train and test tasks from `--tasks-file`, and the config they come with (a manifest's
+/// config, or `config` for a plain list).
+pub(crate) fn tasks_from_file(
+    path: &Path,
+    config: &EnvConfig,
+    args: &CollectSettings,
+) -> Result<(Vec<Task>, Vec<Task>, EnvConfig)> {
+    let text =
+        uav_env::textfile::read_bounded(path, "tasks file", uav_env::textfile::MAX_TEXT_BYTES)
+            .with_context(|| format!("--tasks-file {}: cannot read", path.display()))?;
+    let parsed = serde_json::from_str::<serde_json::Value>(&text).ok();
+    let is_manifest = parsed
+        .as_ref()
+        .and_then(|v| v.get("format").and_then(|f| f.as_str().map(str::to_owned)))
+        .is_some_and(|f| f == uav_env::manifest::MANIFEST_FORMAT);
+    if let Some(v) = &parsed
+        && v.get("origin").and_then(|o| o.as_str()) == Some(uav_env::dataset::ORIGIN_GENERIC)
+    {
+        bail!(
+            "--tasks-file {}: the manifest of a generic collection (env `{}`); collect works on the UAV network only (its tasks are UAV tasks)",
+            path.display(),
+            v.get("env").and_then(|e| e.as_str()).unwrap_or("?")
+        );
+    }
+    let take = |mut v: Vec<Task>, n: Option<usize>, what: &str, flag: &str| -> Result<Vec<Task>> {
+        if let Some(n) = n {
+            if n > v.len() {
+                bail!(
+                    "{flag} {n}: --tasks-file {} holds only {} {what} tasks",
+                    path.display(),
+                    v.len()
+                );
+            }
+            v.truncate(n);
+        }
+        Ok(v)
+    };
+    if is_manifest {
+        let m: ManifestTasks = serde_json::from_str(&text)
+            .with_context(|| format!("--tasks-file {}: bad tasks.json manifest", path.display()))?;
+        let cfg = if args.config.is_some() {
+            config.clone()
+        } else {
+            m.config
+        };
+        for (k, e) in m.train.iter().chain(&m.test).enumerate() {
+            e.task.validate(&cfg).with_context(|| {
+                format!("--tasks-file {}: task {k} ({})", path.display(), e.name)
+            })?;
+        }
+        let train = take(
+            m.train.into_iter().map(|e| e.task).collect(),
+            args.train_tasks,
+            "train",
+            "--train-tasks",
+        )?;
+        let test = take(
+            m.test.into_iter().map(|e| e.task).collect(),
+            args.test_tasks,
+            "test",
+            "--test-tasks",
+        )?;
+        return Ok((train, test, cfg));
+    }
+    let all = TaskList::from_file(path, config)
+        .with_context(|| format!("--tasks-file {}", path.display()))?;
+    let n = args.train_tasks.unwrap_or(all.len().min(10));
+    let m = args.test_tasks.unwrap_or(all.len().saturating_sub(n));
+    if n + m > all.len() {
+        bail!(
+            "--train-tasks {n} + --test-tasks {m} = {} tasks, but --tasks-file {} holds {}",
+            n + m,
+            path.display(),
+            all.len()
+        );
+    }
+    Ok((all[..n].to_vec(), all[n..n + m].to_vec(), config.clone()))
+}
+
+/// Existing outputs of a collection in `out`.
+pub fn existing_collection(out: &Path) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    let manifest = out.join("tasks.json");
+    if manifest.exists() {
+        found.push(manifest);
+    }
+    for split in ["train", "test"] {
+        if let Ok(dir) = std::fs::read_dir(out.join(split)) {
+            for e in dir.flatten() {
+                let p = e.path();
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name.ends_with(".mcap") || (name.starts_with('.') && name.contains(".mcap.tmp-"))
+                {
+                    found.push(p);
+                }
+            }
+        }
+    }
+    found.sort();
+    found
+}
+
+/// The online DQN settings of the flags: design §3 defaults, `--dqn-episodes`, and kept
+/// windows of `--support` + `--query` rows from `--dqn-keep-from`. The per-task seed is
+/// filled in per task.
+pub(crate) fn dqn_settings(
+    args: &CollectSettings,
+    config: &EnvConfig,
+    sizes: SplitSizes,
+) -> Result<OnlineDqnConfig> {
+    let episodes = args.dqn_episodes;
+    let total = episodes * config.episode_len as usize;
+    let keep = sizes.total();
+    let from = match args.dqn_keep_from {
+        Some(r) => r,
+        None => args.window.keep_from(total, keep),
+    };
+    if from + keep > total {
+        bail!(
+            "--dqn-keep-from {from} + --support {} + --query {} = {} rows, but --dqn-episodes {episodes} × episode_len {} records only {total}",
+            sizes.support,
+            sizes.query,
+            from + keep,
+            config.episode_len
+        );
+    }
+    let cfg = OnlineDqnConfig {
+        episodes,
+        support: from..from + sizes.support,
+        query: from + sizes.support..from + keep,
+        ..OnlineDqnConfig::default()
+    };
+    cfg.validate(config.episode_len as usize)
+        .context("--behaviour dqn settings")?;
+    Ok(cfg)
+}
