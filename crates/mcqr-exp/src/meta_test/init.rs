@@ -5,9 +5,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use cqr_learn::Checkpoint;
 
+use super::config::{EvalAlgo, EvalConfig, Init};
 use crate::job::seed_dir;
-
-use super::*;
 
 /// What a run directory's `status.json` says when the run is not finished (still running,
 /// killed mid-way, or diverged): `Some(description)`, naming the state, the epoch and the

@@ -4,12 +4,12 @@ use std::path::Path;
 
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
+use uav_env::ScoreRow;
 
+use super::config::EvalConfig;
 use crate::cost::{Cost, write_profile};
 use crate::io::write_atomic;
 use crate::stats::Summary;
-
-use super::*;
 
 /// The design §2 table of one evaluation at one epoch: spread over tasks × seeds.
 #[derive(Debug, Clone, Serialize, Deserialize)]

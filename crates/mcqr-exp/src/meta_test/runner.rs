@@ -4,15 +4,20 @@ use std::borrow::Cow;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
+use cqr_learn::Algorithm;
 use cqr_learn::{Checkpoint, Learner, LearnerConfig, Risk};
+use uav_env::ScoreRow;
+use uav_env::manifest::TestTask;
 use uav_env::{Baseline, EnvConfig};
 
+use super::config::{BaselineName, EvalAlgo, EvalConfig, check_eval, risk_label};
+use super::init::load_inits;
+use super::output::{EvalCost, EvalOutput};
+use super::record::record_rollouts;
 use crate::cost::Cost;
 use crate::finetune::{FinetuneRows, FinetuneTarget};
 use crate::hooks::Bar;
 use crate::parallel::parallel_try_map;
-
-use super::*;
 
 /// Greedy acting of a `cqr_learn::Policy` through the env's batched `Policy` trait.
 pub struct NetPolicy(pub cqr_learn::Policy);

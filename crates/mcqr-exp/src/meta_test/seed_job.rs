@@ -5,7 +5,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use uav_env::Manifest;
+use uav_env::ScoreRow;
 
+use super::config::{EvalConfig, Init, units};
+use super::init::resolve_checkpoint;
+use super::output::EvalOutput;
+use super::runner::{evaluate_seed, merge_seeds, open_eval_tasks};
 use crate::cost::write_profile;
 use crate::hooks::Progress;
 use crate::io::write_atomic;
@@ -13,8 +18,6 @@ use crate::job::{
     JobCtx, MARKER, StageJob, finished, marker_identity, marker_key, marker_text, rekey_marker,
     seed_dir, sha256_of, write_marker,
 };
-
-use super::*;
 
 /// One seed of an evaluation as a job of a plan: every test task fine-tuned and evaluated
 /// with that seed, its rows written to `DIR/seed-K/rows.json`.
