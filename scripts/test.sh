@@ -10,8 +10,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-echo "== no two modules of a crate import each other"
+echo "== module structure: no import cycle of any length, no glob over a crate's own modules"
+python3 scripts/test_mutual_imports.py
 python3 scripts/mutual_imports.py
+echo "== sizes: production files over 800 lines, functions over 100, the CLI against 1,500"
+python3 scripts/test_sizes.py
+python3 scripts/sizes.py
 
 echo "== cargo test (release profile)"
 cargo test --release --workspace

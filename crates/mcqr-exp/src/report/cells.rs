@@ -1,0 +1,42 @@
+//! The ground of the report: a row's value of a metric, the rows of an epoch, their
+//! aggregate and units, and an evaluation by its label.
+
+use uav_env::Metric;
+
+use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};
+use crate::stats::{Summary, Unit};
+
+/// The value of `m` in a row (NaN where it is undefined, e.g. the power of a policy that
+/// never transmitted).
+pub fn value(r: &ScoreRow, m: Metric) -> f64 {
+    r.metric(m).unwrap_or(f64::NAN)
+}
+
+/// Rows of `o` at `epoch` (the baselines have only epoch 0; an epoch past the last
+/// fine-tune epoch means the last).
+pub fn rows_at(o: &EvalOutput, epoch: usize) -> Vec<&ScoreRow> {
+    let e = if matches!(o.config.algo, EvalAlgo::Baseline(_)) {
+        0
+    } else {
+        epoch.min(o.config.finetune_epochs)
+    };
+    o.rows.iter().filter(|r| r.epoch == e).collect()
+}
+
+/// Mean and 95% interval of `m` over the (task, seed) cells of `rows`, by the crossed rule
+/// of [`crate::stats`].
+pub fn agg(rows: &[&ScoreRow], m: Metric) -> Summary {
+    Summary::of_units(&units_of(rows, m))
+}
+
+/// The (unit, value) pairs of `m` in `rows`, for paired comparisons.
+pub fn units_of(rows: &[&ScoreRow], m: Metric) -> Vec<(Unit, f64)> {
+    rows.iter()
+        .map(|r| ((r.task_index, r.seed), value(r, m)))
+        .collect()
+}
+
+/// The evaluation whose rows carry `label`.
+pub fn find<'a>(main: &'a [EvalOutput], label: &str) -> Option<&'a EvalOutput> {
+    main.iter().find(|o| o.table.algo == label)
+}
