@@ -180,7 +180,8 @@ fn a_rebuilt_report_never_writes_over_another_run() {
 }
 
 /// Damaged rows are refused before anything is judged, naming what is wrong: a deleted
-/// row, a NaN metric, a seed the run does not have, a config.toml of another run.
+/// row, a NaN metric, a value no evaluation writes (a positive return, a share over 100 %),
+/// a seed the run does not have, a config.toml of another run.
 #[test]
 fn damaged_rows_are_refused_before_they_are_judged() {
     let dir = tempfile::tempdir().unwrap();
@@ -232,6 +233,21 @@ fn damaged_rows_are_refused_before_they_are_judged() {
             edit(&|v| v[col("mean_return")] = "NaN".into()),
             config.clone(),
             &["mean_return", "not a finite number"],
+        ),
+        (
+            "a return no evaluation writes",
+            edit(&|v| v[col("mean_return")] = "1000000".into()),
+            config.clone(),
+            &[
+                "`mean_return` = 1000000",
+                "not a value an evaluation writes",
+            ],
+        ),
+        (
+            "a violation share over 100 %",
+            edit(&|v| v[col("violation_pct")] = "250".into()),
+            config.clone(),
+            &["`violation_pct` = 250", "0..=100"],
         ),
         (
             "a seed the run does not have",

@@ -40,7 +40,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::EnvConfig;
 use crate::error::{Error, Result};
-use crate::metrics::{EvalMetrics, Metric, cvar, evaluate};
+use crate::metrics::{EvalMetrics, Metric, RETURN_SCALE, cvar, evaluate};
 use crate::policy::Policy;
 use crate::rng::{EnvRng, splitmix64};
 use crate::task::Task;
@@ -198,6 +198,85 @@ impl ScoreRow {
             power_dbm_mean_of_tx: m.power_dbm_mean_of_tx,
             power_dbm_all_steps: m.power_dbm_all_steps,
             tx_per_step: m.tx_per_step,
+        }
+    }
+
+    /// Checks the values against what they claim to be, naming the first field that is
+    /// not: every metric finite; a return and its CVaR ≤ 0 (every reward is −P − Σ δ A ≤ 0);
+    /// the CVaR (the mean of the worst episodes) ≤ the mean return; the normalised values
+    /// the raw ones ÷ [`RETURN_SCALE`]; the violation share in 0..=100 %; transmissions per
+    /// UAV-step in 0..=1; the mean AoI ≥ 1 (an age counts from 1). A row that fails was
+    /// not written by an evaluation: it is edited or damaged.
+    pub fn check_values(&self) -> std::result::Result<(), String> {
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
+        let mut finite = vec![
+            ("lambda", self.lambda),
+            ("mean_return", self.mean_return),
+            ("normalized_return", self.normalized_return),
+            ("cvar", self.cvar),
+            ("normalized_cvar", self.normalized_cvar),
+            ("aoi", self.aoi),
+            ("violation_pct", self.violation_pct),
+            ("tx_per_step", self.tx_per_step),
+        ];
+        for (k, v) in [
+            ("loss", self.loss),
+            ("power_dbm", self.power_dbm),
+            ("power_dbm_mean_of_tx", self.power_dbm_mean_of_tx),
+            ("power_dbm_all_steps", self.power_dbm_all_steps),
+        ] {
+            if let Some(v) = v {
+                finite.push((k, v));
+            }
+        }
+        if let Some((k, v)) = finite.iter().find(|(_, v)| !v.is_finite()) {
+            return Err(format!("`{k}` = {v}: not a finite number"));
+        }
+        let r = self.mean_return;
+        let checks = [
+            (
+                "mean_return",
+                r,
+                r <= 0.0,
+                "a return is ≤ 0: every reward is −P − Σ δ A",
+            ),
+            (
+                "cvar",
+                self.cvar,
+                self.cvar <= r + 1e-9 * r.abs().max(1.0),
+                "the CVaR, a mean of the worst episodes, is ≤ the mean return",
+            ),
+            (
+                "normalized_return",
+                self.normalized_return,
+                close(self.normalized_return, r / RETURN_SCALE),
+                "normalized_return is mean_return / 1000",
+            ),
+            (
+                "normalized_cvar",
+                self.normalized_cvar,
+                close(self.normalized_cvar, self.cvar / RETURN_SCALE),
+                "normalized_cvar is cvar / 1000",
+            ),
+            (
+                "violation_pct",
+                self.violation_pct,
+                (0.0..=100.0).contains(&self.violation_pct),
+                "a share in 0..=100 %",
+            ),
+            (
+                "tx_per_step",
+                self.tx_per_step,
+                (0.0..=1.0).contains(&self.tx_per_step),
+                "a share in 0..=1",
+            ),
+            ("aoi", self.aoi, self.aoi >= 1.0, "a mean age is ≥ 1"),
+        ];
+        match checks.iter().find(|c| !c.2) {
+            Some((k, v, _, why)) => Err(format!(
+                "`{k}` = {v}: not a value an evaluation writes ({why})"
+            )),
+            None => Ok(()),
         }
     }
 
@@ -423,7 +502,11 @@ impl RowsFile {
             .iter()
             .enumerate()
             .map(|(k, r)| {
-                ScoreRow::deserialize(r).map_err(|e| rows_err(path, format!("`rows[{k}]`: {e}")))
+                let row = ScoreRow::deserialize(r)
+                    .map_err(|e| rows_err(path, format!("`rows[{k}]`: {e}")))?;
+                row.check_values()
+                    .map_err(|e| rows_err(path, format!("`rows[{k}]`: {e}")))?;
+                Ok(row)
             })
             .collect::<Result<Vec<_>>>()?;
         let file = RowsFile {
@@ -612,6 +695,38 @@ mod tests {
                 Box::new(|v| v["rows"][0]["algo"] = "RW".into()),
             ),
             ("`rows`", Box::new(|v| v["rows"] = 3.into())),
+            // Values that no evaluation writes: edited, not measured.
+            (
+                "`rows[0]`: `mean_return` = 1000000",
+                Box::new(|v| v["rows"][0]["mean_return"] = 1e6.into()),
+            ),
+            (
+                "`rows[0]`: `normalized_return`",
+                Box::new(|v| {
+                    let r = v["rows"][0]["mean_return"].as_f64().unwrap();
+                    v["rows"][0]["normalized_return"] = (r / 500.0).into();
+                }),
+            ),
+            (
+                "`rows[0]`: `cvar`",
+                Box::new(|v| {
+                    let r = v["rows"][0]["mean_return"].as_f64().unwrap();
+                    v["rows"][0]["cvar"] = (r / 2.0).into();
+                    v["rows"][0]["normalized_cvar"] = (r / 2000.0).into();
+                }),
+            ),
+            (
+                "`rows[0]`: `violation_pct` = 101",
+                Box::new(|v| v["rows"][0]["violation_pct"] = 101.0.into()),
+            ),
+            (
+                "`rows[0]`: `tx_per_step` = 2",
+                Box::new(|v| v["rows"][0]["tx_per_step"] = 2.0.into()),
+            ),
+            (
+                "`rows[0]`: `aoi` = 0",
+                Box::new(|v| v["rows"][0]["aoi"] = 0.0.into()),
+            ),
         ];
         for (want, tamper) in cases {
             let mut v = good.clone();

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use uav_env::Manifest;
 use uav_env::ScoreRow;
@@ -153,8 +153,19 @@ pub fn read_seed_rows(cfg: &EvalConfig, dir: &Path, id: &str) -> Result<EvalOutp
                 .with_context(|| {
                     format!("reading {} (run the job {id}/seed-{s} first)", p.display())
                 })?;
-            serde_json::from_str::<Vec<ScoreRow>>(&text)
-                .with_context(|| format!("{}: bad rows", p.display()))
+            let rows = serde_json::from_str::<Vec<ScoreRow>>(&text)
+                .with_context(|| format!("{}: bad rows", p.display()))?;
+            if let Some((i, e)) = rows
+                .iter()
+                .enumerate()
+                .find_map(|(i, r)| r.check_values().err().map(|e| (i, e)))
+            {
+                bail!(
+                    "{}: row {i}: {e}; an edited or damaged record is not judged",
+                    p.display()
+                );
+            }
+            Ok(rows)
         })
         .collect::<Result<Vec<_>>>()?;
     Ok(merge_seeds(cfg, per_seed))

@@ -408,6 +408,12 @@ fn read_rows(rows_path: &Path, f: &EvalsFile, evals_path: &Path) -> Result<Vec<V
             power_dbm_all_steps: maybe("power_dbm_all_steps")?,
             tx_per_step: num("tx_per_step")?,
         };
+        r.check_values().map_err(|e| {
+            anyhow::anyhow!(
+                "{} line {line}: {e}; an edited or damaged rows file is not judged",
+                rows_path.display()
+            )
+        })?;
         if !seen.insert((k, r.task_index, r.seed, r.epoch)) {
             bail!(
                 "{} line {line}: a second row of {id} / {label} for task {} seed {} epoch {}",
