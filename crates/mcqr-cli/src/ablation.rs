@@ -30,7 +30,7 @@ pub struct AblationArgs {
     stages: bool,
     /// Output directory (finished stages in it are reused; data and meta-trainings are
     /// shared between configurations that differ only later).
-    #[arg(long, value_name = "DIR", default_value = "ablation-out")]
+    #[arg(long, value_name = "DIR", default_value = "ablation-out", value_parser = crate::progress::parse_out_dir)]
     out: PathBuf,
     /// Worker threads (results do not depend on it). Default: the number of cores.
     #[arg(long, value_name = "N")]

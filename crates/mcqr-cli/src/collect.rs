@@ -33,7 +33,7 @@ pub struct CollectArgs {
     #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::progress::parse_seed)]
     seed: u64,
     /// Output directory; gets train/*.mcap, test/*.mcap and tasks.json.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", value_parser = crate::progress::parse_out_dir)]
     out: PathBuf,
     /// Behaviour policy: random, det, eps-det:ε (ε-mixture of det and random, ε in [0, 1]),
     /// or dqn (the paper's online DQN, keeping its late experience).

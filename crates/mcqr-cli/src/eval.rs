@@ -93,7 +93,7 @@ pub struct EvalArgs {
     #[arg(long, value_name = "N")]
     jobs: Option<usize>,
     /// Output directory for metrics.csv, metrics.json, summary.json.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", value_parser = crate::progress::parse_out_dir)]
     out: Option<PathBuf>,
     /// Also record per-step rollouts of the first test task (seed 0, final policy) as an
     /// MCAP file Foxglove plays back (topics /uav/rollout and /uav/task, JSON).

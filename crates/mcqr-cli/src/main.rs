@@ -167,16 +167,43 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            // `{:#}` prints the whole context chain: "collecting train-003: writing …: …".
-            out::errln!("error: {e:#}");
+            out::errln!("error: {}", chain_text(&e));
             ExitCode::FAILURE
         }
     }
 }
 
+/// The whole context chain, "collecting train-003: writing …: …", with a cause left out
+/// where the message before it already ends with it (an error that prints its source).
+fn chain_text(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if text.is_empty() {
+            text = c;
+        } else if !text.ends_with(&c) {
+            text = format!("{text}: {c}");
+        }
+    }
+    text
+}
+
 #[cfg(test)]
 mod tests {
-    use super::joined_non_finite;
+    use super::{chain_text, joined_non_finite};
+
+    #[test]
+    fn a_cause_its_message_already_ends_with_is_said_once() {
+        let io = std::io::Error::from(std::io::ErrorKind::AlreadyExists);
+        let inner = anyhow::Error::new(io).context(format!(
+            "i/o error on x: {}",
+            std::io::Error::from(std::io::ErrorKind::AlreadyExists)
+        ));
+        let e = inner.context("training into x");
+        let t = chain_text(&e);
+        assert_eq!(t.matches("entity already exists").count(), 1, "{t}");
+        assert!(t.starts_with("training into x: i/o error on x: "), "{t}");
+    }
 
     fn join(args: &[&str]) -> Vec<String> {
         joined_non_finite(args.iter().map(std::ffi::OsString::from))

@@ -124,7 +124,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "N")]
     pub tasks: Option<usize>,
     /// Run directory: config.json, last.ckpt, best.ckpt, metrics.jsonl, state/.
-    #[arg(long, value_name = "RUN_DIR")]
+    #[arg(long, value_name = "RUN_DIR", value_parser = crate::progress::parse_out_dir)]
     pub out: PathBuf,
     /// Continue the interrupted run in --out (same flags; --epochs may grow).
     #[arg(long)]

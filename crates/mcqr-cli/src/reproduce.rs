@@ -107,7 +107,7 @@ pub struct ReproduceArgs {
     #[arg(long, value_name = "FILE")]
     extra_rows: Vec<PathBuf>,
     /// Output directory (finished stages in it are reused).
-    #[arg(long, value_name = "DIR", default_value = "reproduce-out")]
+    #[arg(long, value_name = "DIR", default_value = "reproduce-out", value_parser = crate::progress::parse_out_dir)]
     out: PathBuf,
     /// Worker threads (results do not depend on it). Default: the number of cores.
     #[arg(long, value_name = "N")]
@@ -129,7 +129,7 @@ pub struct CarryArgs {
     rows_from: Option<PathBuf>,
     /// Copy each evaluation seed's rows and marker (its settings and the SHA-256 of its
     /// inputs) under DIR as it finishes, laid out as the run directory, to commit them.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", value_parser = crate::progress::parse_out_dir)]
     rows_to: Option<PathBuf>,
 }
 
