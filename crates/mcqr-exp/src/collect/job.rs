@@ -8,11 +8,10 @@ use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use uav_env::{Behaviour, Manifest};
 
-use crate::hooks::Progress;
-use crate::job::{JobCtx, MARKER, StageJob, finished, write_marker};
-
 use super::run::{collect_task, finish_manifest, finished_file};
 use super::settings::{CollectPlan, TaskEntry};
+use crate::hooks::Progress;
+use crate::job::{JobCtx, MARKER, StageJob, finished, write_marker};
 
 /// One collection of a plan (the main one or a λ sweep's): its tasks and settings and
 /// where it lives. A plan holds each once; its jobs name it by index.

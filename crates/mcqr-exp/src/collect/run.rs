@@ -8,12 +8,11 @@ use anyhow::{Context, Result, bail};
 use cqr_learn::{OnlineDqnConfig, record_behaviour};
 use uav_env::{Behaviour, Dataset, DatasetMeta, EnvConfig};
 
+use super::memory::check_memory;
+use super::settings::{CollectPlan, TaskEntry, existing_collection};
 use crate::cost::{Cost, write_profile};
 use crate::hooks::Progress;
 use crate::parallel::parallel_try_map;
-
-use super::memory::check_memory;
-use super::settings::{CollectPlan, TaskEntry, existing_collection};
 
 /// The env config the rewards of a collection are computed under: the plan's, with the
 /// collection-time penalty when one is set.

@@ -1,4 +1,15 @@
+use std::path::{Path, PathBuf};
+
+use statrs::distribution::{ChiSquared, ContinuousCDF};
+
+use super::predict::{Rng, half_of};
 use super::*;
+use crate::config::ExperimentConfig;
+use crate::pipeline::Layout;
+use crate::plan::Plan;
+use crate::plan::estimate::Calibration;
+use crate::report::analysis::AnalysisPlan;
+use crate::stats::{Rule, Summary, Unit, t_quantile};
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
