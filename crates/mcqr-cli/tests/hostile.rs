@@ -1448,6 +1448,22 @@ fn plans_leaving_their_directory(w: &World, c: &mut Cases) {
             Expect::Fail(words(&["layout"])),
         );
     }
+    // A plan whose lock directory is a file: named, not repaired.
+    let d = t.join("plan-locks");
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::copy(&w.plan, d.join("plan.json")).unwrap();
+    std::fs::write(d.join(".locks"), "not a directory").unwrap();
+    c.add(
+        "damaged plan directories",
+        s(&[
+            "job",
+            "--plan",
+            &d.join("plan.json").display().to_string(),
+            "--id",
+            "collect/train-000",
+        ]),
+        Expect::Fail(words(&[".locks", "not a directory"])),
+    );
 }
 
 /// Flags that have no effect in context.

@@ -238,6 +238,12 @@ impl<'a> Executor<'a> {
     /// then finds the job finished instead of racing it.
     fn lock(&self, job: &Job) -> Result<std::fs::File> {
         let dir = self.cx.at(&self.plan.layout.out).join(".locks");
+        if std::fs::symlink_metadata(&dir).is_ok_and(|m| !m.is_dir()) {
+            bail!(
+                "{}: exists and is not a directory; it holds the plan's job locks, and nothing else is kept there: remove it (no job of this plan may be running) and run the job again",
+                dir.display()
+            );
+        }
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
         let path = dir.join(format!("{}.lock", job.id.replace('/', "__")));
         let file = uav_env::textfile::open_lock(&path, "job lock file")
