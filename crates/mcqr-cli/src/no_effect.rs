@@ -44,13 +44,18 @@ fn has_td_loss(m: &ArgMatches) -> bool {
     a.ends_with("dqn") || a.ends_with("cql")
 }
 
+/// Whether `--finetune-epochs` is 0: the evaluation is of the initialisation alone.
+fn no_finetune_epochs(m: &ArgMatches) -> bool {
+    raw(m, "finetune_epochs").trim().parse::<u64>() == Ok(0)
+}
+
 /// The rule of an `eval` flag that only a fine-tune reads.
 const fn fine_tune_rule(flag: &'static str) -> Rule {
     Rule {
         cmd: "eval",
         flag,
-        needs: "a learned --algo (the baselines are not fine-tuned)",
-        applies: |m| !is_baseline(m),
+        needs: "a learned --algo and --finetune-epochs ≥ 1 (the baselines are not fine-tuned, and 0 epochs evaluates the initialisation alone)",
+        applies: |m| !is_baseline(m) && !no_finetune_epochs(m),
     }
 }
 
