@@ -964,4 +964,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except BrokenPipeError:
+        # The reader went away (`| head`): nothing left to say, and not a failure.
+        sys.stderr.close()
+        sys.exit(0)

@@ -42,6 +42,7 @@ mod multitask;
 mod options;
 pub mod param_vec;
 pub mod run;
+mod run_dir;
 mod state;
 
 pub use config::{MAX_INNER_STEPS, MAX_TASKS_PER_EPOCH, MetaConfig, TaskData};
