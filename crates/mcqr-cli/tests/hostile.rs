@@ -1448,6 +1448,23 @@ fn plans_leaving_their_directory(w: &World, c: &mut Cases) {
             Expect::Fail(words(&["layout"])),
         );
     }
+    // A plan whose `extra_rows` were edited (the report job's are the ones planned).
+    let d = t.join("plan-extra");
+    std::fs::create_dir_all(&d).unwrap();
+    let mut pl = plan.clone();
+    pl["extra_rows"] = serde_json::json!(["/etc/passwd"]);
+    std::fs::write(d.join("plan.json"), serde_json::to_string(&pl).unwrap()).unwrap();
+    c.add(
+        "damaged plan directories",
+        s(&[
+            "job",
+            "--plan",
+            &d.join("plan.json").display().to_string(),
+            "--id",
+            "collect/train-000",
+        ]),
+        Expect::Fail(words(&["extra_rows"])),
+    );
     // A plan whose lock directory is a file: named, not repaired.
     let d = t.join("plan-locks");
     std::fs::create_dir_all(&d).unwrap();

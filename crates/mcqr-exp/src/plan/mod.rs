@@ -265,8 +265,14 @@ impl Plan {
         for c in &self.collections {
             inside(&format!("collection {}", c.prefix), &c.dir)?;
         }
-        if self.jobs.last().map(Job::kind) != Some(JobKind::Report) {
-            bail!("its last job is not the report; {rebuild}");
+        match self.jobs.last().map(|j| &j.spec) {
+            Some(JobSpec::Report(r)) if r.extra_rows != self.extra_rows => bail!(
+                "its `extra_rows` {:?} are not its report job's {:?}: edited after planning; {rebuild}",
+                self.extra_rows,
+                r.extra_rows
+            ),
+            Some(JobSpec::Report(_)) => {}
+            _ => bail!("its last job is not the report; {rebuild}"),
         }
         Ok(())
     }
