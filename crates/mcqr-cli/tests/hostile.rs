@@ -853,7 +853,7 @@ fn environment_variables(w: &World, c: &mut Cases) {
             Number => (
                 s(&["abc", "-1", "nan", "1e400", "99999999999999999999999"]),
                 dry_run.clone(),
-                Expect::OkOr(vec![var.to_string()]),
+                Expect::Fail(vec![var.to_string()]),
             ),
             _ => {
                 let mut v = vec![
