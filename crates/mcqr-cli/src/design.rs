@@ -59,8 +59,9 @@ pub struct DesignArgs {
     #[arg(long, value_name = "E,…", value_delimiter = ',', default_values_t = [50usize, 100])]
     episodes: Vec<usize>,
     /// Learner sets, comma-separated: all (every algorithm the configuration evaluates),
-    /// cqr (the four CQR learners), ctde-pair (M-CTDE-CQR and CTDE-CQR).
-    #[arg(long, value_name = "SET,…", value_delimiter = ',', default_values_t = ["all".to_string(), "cqr".into(), "ctde-pair".into()])]
+    /// cqr (the four CQR learners), ctde-pair (M-CTDE-CQR and CTDE-CQR), ctde (M-CTDE-CQR,
+    /// CTDE-CQR, CTDE-CQL, CTDE-DQN and the baselines).
+    #[arg(long, value_name = "SET,…", value_delimiter = ',', default_values_t = ["all".to_string(), "cqr".into(), "ctde-pair".into(), "ctde".into()])]
     learners: Vec<String>,
     /// Evaluated curve epochs, comma-separated: readout (0, the read-out epoch and the
     /// last), early (and the early window 1–5), window (every epoch to 20, then the
@@ -170,7 +171,7 @@ pub fn run(args: DesignArgs) -> Result<()> {
             .collect::<Result<Vec<_>>>()?
     };
     for dir in &args.from {
-        design::check_run_dir(dir, "--from")?;
+        design::check_run_dir(dir, mcqr_exp::setting::Setting::From)?;
     }
     let cited = match &args.analysis {
         Some(f) => CitedPlan::read(f).with_context(|| format!("--analysis {}", f.display()))?,

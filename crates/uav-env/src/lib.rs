@@ -66,7 +66,9 @@ pub use error::{Error, Result};
 pub use manifest::{Manifest, ManifestEntry, TestTasks};
 pub use metrics::{EvalMetrics, Metric, RETURN_SCALE, UavMetrics, cvar, dbm, evaluate, mean};
 pub use policy::{Baseline, DetPolicy, Policy, RandomPolicy};
-pub use protocol::{EVALUATED, JobSeeds, LEARNERS, RowsFile, ScoreRow, job_seeds, score_policy};
+pub use protocol::{
+    BASELINES, EVALUATED, JobSeeds, LEARNERS, RowsFile, ScoreRow, job_seeds, score_policy,
+};
 pub use rng::{EnvRng, fnv1a64, splitmix64};
 pub use task::{Task, TaskDistribution, TaskList};
 pub use transitions::Transitions;

@@ -66,6 +66,9 @@ pub const EVALUATED: [&str; 12] = [
 /// The ten learners' labels ([`EVALUATED`] without the two baselines), in the paper's order.
 pub const LEARNERS: &[&str] = EVALUATED.split_at(2).1;
 
+/// The two baselines' labels ([`EVALUATED`] without the learners).
+pub const BASELINES: &[&str] = EVALUATED.split_at(2).0;
+
 /// Salts of every seed the experiment derives from its base seed, in one place. A derived
 /// seed is `splitmix64(base ^ SALT ^ …)`; a salt is ASCII of its purpose, so two purposes
 /// never share a stream.

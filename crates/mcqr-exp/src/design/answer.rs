@@ -6,26 +6,26 @@ use crate::plan::estimate;
 
 impl Answer {
     /// The candidate that decides the most claims within `budget_s` CPU seconds (ties: the
-    /// cheapest); None when none fits.
+    /// one that answers the most paper's sizes, then the cheapest); None when none fits.
     pub fn best_within(&self, budget_s: f64) -> Option<&Candidate> {
         self.candidates
             .iter()
             .filter(|c| c.cpu_s <= budget_s)
             .min_by(|a, b| {
-                b.decided(self.delta_only)
-                    .cmp(&a.decided(self.delta_only))
+                b.score(self.delta_only)
+                    .cmp(&a.score(self.delta_only))
                     .then(a.cpu_s.total_cmp(&b.cpu_s))
             })
     }
 
-    /// The frontier: for each number ≥ 1 of decided claims, the cheapest candidate
-    /// deciding at least that many, cheapest first (the cheapest candidate alone when none
-    /// decides any).
+    /// The frontier: for each score ([`Candidate::score`]: claims decided, then paper's sizes
+    /// answered) above (0, 0), the cheapest candidate reaching a better one than every cheaper
+    /// candidate, cheapest first (the cheapest candidate alone when none scores).
     pub fn frontier(&self) -> Vec<&Candidate> {
         let mut out: Vec<&Candidate> = Vec::new();
-        let mut best = 0;
+        let mut best = (0, 0);
         for c in &self.candidates {
-            let d = c.decided(self.delta_only);
+            let d = c.score(self.delta_only);
             if d > best {
                 best = d;
                 out.push(c);
@@ -96,10 +96,14 @@ impl Answer {
                 .collect::<Vec<_>>()
                 .join(", "),
             if req.delta_only {
-                " (`--at-delta-only`)"
+                " (δ alone: the run's own bound is not counted)"
             } else {
-                ", or at power ≥ 0.8 at the run's own lower 95% bound where that lies beyond δ (an effect the run has shown to be at least that large; `--at-delta-only` counts δ alone)"
+                ", or at power ≥ 0.8 at the run's own lower 95% bound where that lies beyond δ (an effect the run has shown to be at least that large; counting δ alone leaves this out)"
             }
+        );
+        let _ = writeln!(
+            o,
+            "\nA claim marked ✓ is decided; one marked ✓p has its paper's size answered: power ≥ {DECIDES} at the paper's size, so the interval tells the paper's effect from none either way (it excludes 0 with that chance if the paper's effect is true, and the paper's size with the same chance if there is none). Candidates rank by claims decided, then paper's sizes answered, then CPU time."
         );
         let b = &req.base;
         let _ = writeln!(
@@ -216,7 +220,7 @@ impl Answer {
             if all {
                 "every design"
             } else {
-                "the cheapest design for each number of decided claims"
+                "the cheapest design for each better score of decided claims and paper's sizes answered"
             },
             self.candidates.len(),
             budget_h.map_or(String::new(), |h| format!(", within {h} CPU-hours"))
@@ -230,7 +234,7 @@ impl Answer {
             for c in list {
                 let s = &c.shape;
                 let lead = format!(
-                    "| {} | {} | {} | {} | {} ({}) | {} | {} | {}/{} ",
+                    "| {} | {} | {} | {} | {} ({}) | {} | {} | {}/{}{} ",
                     s.tasks,
                     s.seeds,
                     s.episodes,
@@ -240,7 +244,11 @@ impl Answer {
                     hours(c.cpu_s),
                     hours(c.wall_s),
                     c.decided(self.delta_only),
-                    req.claims.len()
+                    req.claims.len(),
+                    match c.paper_answers() {
+                        0 => String::new(),
+                        k => format!(", paper's size {k}"),
+                    }
                 );
                 let blank = "| | | | | | | | ";
                 let mut first = true;
@@ -252,10 +260,11 @@ impl Answer {
                         o,
                         "{head}| {}{} | ±{:.4} | ±{:.4} | {} | {} | {} | {} |",
                         spec.id,
-                        if p.decides(self.delta_only) {
-                            " ✓"
-                        } else {
-                            ""
+                        match (p.decides(self.delta_only), p.answers_paper()) {
+                            (true, true) => " ✓ ✓p",
+                            (true, false) => " ✓",
+                            (false, true) => " ✓p",
+                            (false, false) => "",
                         },
                         p.half,
                         p.mean_half,
@@ -296,9 +305,16 @@ impl Answer {
                         .filter(|(_, p)| p.is_some_and(|p| p.decides(self.delta_only)))
                         .map(|(spec, _)| spec.id)
                         .collect();
+                    let paper: Vec<&str> = req
+                        .claims
+                        .iter()
+                        .zip(&c.claims)
+                        .filter(|(_, p)| p.is_some_and(|p| p.answers_paper()))
+                        .map(|(spec, _)| spec.id)
+                        .collect();
                     let _ = writeln!(
                         o,
-                        "The design that decides the most claims: **{} tasks × {} seeds × {} episodes, learners `{}`, epochs {}**: {} CPU-hours, {} h wall on {} cores; decides {} of {}{}.\n",
+                        "The design that decides the most claims: **{} tasks × {} seeds × {} episodes, learners `{}`, epochs {}**: {} CPU-hours, {} h wall on {} cores; decides {} of {}{}; answers the paper's size of {}{}.\n",
                         s.tasks,
                         s.seeds,
                         s.episodes,
@@ -313,6 +329,12 @@ impl Answer {
                             String::new()
                         } else {
                             format!(" ({})", decided.join(", "))
+                        },
+                        paper.len(),
+                        if paper.is_empty() {
+                            String::new()
+                        } else {
+                            format!(" ({})", paper.join(", "))
                         }
                     );
                     table(&mut o, &[c]);

@@ -12,7 +12,9 @@ use crate::config::ExperimentConfig;
 use crate::pipeline::Layout;
 use crate::plan::Plan;
 use crate::plan::estimate::{self, Calibration};
+use crate::refuse;
 use crate::report::analysis::AnalysisPlan;
+use crate::setting::Setting;
 use crate::stats::Rule;
 
 /// Which learners a candidate runs.
@@ -24,11 +26,19 @@ pub enum Learners {
     Cqr,
     /// M-CTDE-CQR and CTDE-CQR.
     CtdePair,
+    /// The centralised learners the claims compare (M-CTDE-CQR, CTDE-CQR, CTDE-CQL, CTDE-DQN)
+    /// and the baselines: the CTDE side of the offline-RL and meta claims.
+    Ctde,
 }
 
 impl Learners {
     /// Every set.
-    pub const ALL: [Learners; 3] = [Learners::All, Learners::Cqr, Learners::CtdePair];
+    pub const ALL: [Learners; 4] = [
+        Learners::All,
+        Learners::Cqr,
+        Learners::CtdePair,
+        Learners::Ctde,
+    ];
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
@@ -36,6 +46,7 @@ impl Learners {
             Learners::All => "all",
             Learners::Cqr => "cqr",
             Learners::CtdePair => "ctde-pair",
+            Learners::Ctde => "ctde",
         }
     }
 
@@ -44,11 +55,15 @@ impl Learners {
         name.parse().map_err(|e| anyhow::anyhow!("{flag}: {e}"))
     }
 
-    fn keeps(self, slug: &str) -> bool {
+    pub(super) fn keeps(self, slug: &str) -> bool {
         match self {
             Learners::All => true,
             Learners::Cqr => ["i-cqr", "ctde-cqr", "m-i-cqr", "m-ctde-cqr"].contains(&slug),
             Learners::CtdePair => ["ctde-cqr", "m-ctde-cqr"].contains(&slug),
+            Learners::Ctde => {
+                ["ctde-dqn", "ctde-cql", "ctde-cqr", "m-ctde-cqr"].contains(&slug)
+                    || uav_env::BASELINES.contains(&slug)
+            }
         }
     }
 }
@@ -127,6 +142,21 @@ impl Candidate {
             .flatten()
             .filter(|p| p.decides(delta_only))
             .count()
+    }
+
+    /// Claims whose paper's size it tells apart from no effect
+    /// ([`Prediction::answers_paper`]).
+    pub fn paper_answers(&self) -> usize {
+        self.claims
+            .iter()
+            .flatten()
+            .filter(|p| p.answers_paper())
+            .count()
+    }
+
+    /// What a candidate is ranked by: claims decided, then paper's sizes answered.
+    pub fn score(&self, delta_only: bool) -> (usize, usize) {
+        (self.decided(delta_only), self.paper_answers())
     }
 }
 
@@ -229,7 +259,7 @@ fn job_algo(id: &str) -> Option<&str> {
 /// Runs `design`: the components of every claim, then every candidate of the grid.
 pub fn run(req: &Request) -> Result<Answer> {
     if req.claims.is_empty() {
-        bail!("--claims: name at least one claim");
+        refuse!(Setting::Claims, ": name at least one claim");
     }
     let rule = req.plan.rule;
     if req.base.meta_test.table_epoch != req.plan.readout_epoch {
@@ -244,7 +274,7 @@ pub fn run(req: &Request) -> Result<Answer> {
     let deltas = deltas_of(&req.plan);
     let mut runs = Vec::new();
     for dir in &req.from {
-        runs.push((dir.clone(), read_run(dir, "--from")?));
+        runs.push((dir.clone(), read_run(dir, Setting::From)?));
     }
     let pilots: Vec<Option<Pilot>> = req
         .claims
@@ -255,18 +285,21 @@ pub fn run(req: &Request) -> Result<Answer> {
         })
         .collect();
     if pilots.iter().all(Option::is_none) {
-        bail!(
-            "--from {}: no run holds the paired cells of any claim asked ({}): it needs both learners of a claim with ≥ 2 tasks and ≥ 2 seeds",
-            req.from
-                .iter()
-                .map(|p| p.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", "),
-            req.claims
-                .iter()
-                .map(|c| c.id)
-                .collect::<Vec<_>>()
-                .join(", ")
+        refuse!(
+            Setting::From,
+            format!(
+                " {}: no run holds the paired cells of any claim asked ({}): it needs both learners of a claim with ≥ 2 tasks and ≥ 2 seeds",
+                req.from
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                req.claims
+                    .iter()
+                    .map(|c| c.id)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
         );
     }
     let mut plans: BTreeMap<(usize, usize, usize, Curves), (Plan, Vec<f64>)> = BTreeMap::new();

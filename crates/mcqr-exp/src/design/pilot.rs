@@ -3,14 +3,16 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::Result;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 use uav_env::Metric;
 
 use super::claims::ClaimSpec;
 use crate::report::analysis::AnalysisPlan;
 use crate::report::{Results, find, rows_at, units_of};
+use crate::setting::Setting;
 use crate::stats::{Summary, Unit, paired_differences, with_rule};
+use crate::{refusal, refuse};
 
 /// One claim's variance components, from one run's cells.
 #[derive(Debug, Clone, PartialEq)]
@@ -127,11 +129,14 @@ impl Pilot {
 
 /// Refuses `dir` (given by `flag`) unless it holds a finished run's rows: `config.toml`,
 /// `rows.csv`, `evals.json`.
-pub fn check_run_dir(dir: &Path, flag: &str) -> Result<()> {
+pub fn check_run_dir(dir: &Path, setting: Setting) -> Result<()> {
     if !dir.is_dir() {
-        bail!(
-            "{flag} {}: no such directory (a finished run with rows, e.g. docs/results/paper-table1)",
-            dir.display()
+        refuse!(
+            setting,
+            format!(
+                " {}: no such directory (a finished run with rows, e.g. docs/results/paper-table1)",
+                dir.display()
+            )
         );
     }
     for f in [
@@ -140,9 +145,12 @@ pub fn check_run_dir(dir: &Path, flag: &str) -> Result<()> {
         crate::report::rows::EVALS_FILE,
     ] {
         if !dir.join(f).is_file() {
-            bail!(
-                "{flag} {}: no {f}; design needs a finished run with rows (config.toml, rows.csv, evals.json), e.g. docs/results/paper-table1",
-                dir.display()
+            refuse!(
+                setting,
+                format!(
+                    " {}: no {f}; design needs a finished run with rows (config.toml, rows.csv, evals.json), e.g. docs/results/paper-table1",
+                    dir.display()
+                )
             );
         }
     }
@@ -150,7 +158,11 @@ pub fn check_run_dir(dir: &Path, flag: &str) -> Result<()> {
 }
 
 /// Reads the rows of the run in `dir` (its `config.toml`, `rows.csv`, `evals.json`).
-pub fn read_run(dir: &Path, flag: &str) -> Result<Results> {
-    check_run_dir(dir, flag)?;
-    crate::report::read_run(dir).with_context(|| format!("{flag} {}", dir.display()))
+pub fn read_run(dir: &Path, setting: Setting) -> Result<Results> {
+    check_run_dir(dir, setting)?;
+    crate::report::read_run(dir).map_err(|e| {
+        refusal!(setting, format!(" {}", dir.display()))
+            .caused_by(e)
+            .into()
+    })
 }

@@ -33,6 +33,14 @@ impl Prediction {
             || self.equivalence >= DECIDES
             || (!delta_only && self.power_lower.is_some_and(|(_, p)| p >= DECIDES))
     }
+
+    /// Power ≥ [`DECIDES`] at the paper's size: the interval excludes 0 with that chance if
+    /// the paper's effect is true and, the interval being symmetric, excludes the paper's
+    /// size with the same chance if there is no effect. The design answers "is the effect as
+    /// large as the paper's?" either way.
+    pub fn answers_paper(&self) -> bool {
+        self.power_paper.is_some_and(|p| p >= DECIDES)
+    }
 }
 
 /// A small deterministic generator (SplitMix64) with normal and χ² draws, so that every

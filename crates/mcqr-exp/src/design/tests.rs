@@ -9,6 +9,7 @@ use crate::pipeline::Layout;
 use crate::plan::Plan;
 use crate::plan::estimate::Calibration;
 use crate::report::analysis::AnalysisPlan;
+use crate::setting::Setting;
 use crate::stats::{Rule, Summary, Unit, t_quantile};
 
 fn repo() -> PathBuf {
@@ -155,7 +156,7 @@ fn predicted_half_widths_hold_on_simulated_crossed_data() {
 #[test]
 fn the_seed_component_is_taken_at_its_upper_bound() {
     let dir = repo().join("docs/results/paper-table1");
-    let res = read_run(&dir, "--from").unwrap();
+    let res = read_run(&dir, Setting::From).unwrap();
     let spec = claim("meta-return-ctde", "--claims").unwrap();
     let p = Pilot::of(&dir, &res, spec, &AnalysisPlan::default()).unwrap();
     assert_eq!((p.tasks, p.seeds, p.episodes), (100, 3, 100));
@@ -191,11 +192,11 @@ fn unknown_claims_and_runs_without_rows_are_refused() {
         "{e}"
     );
     let dir = tempfile::tempdir().unwrap();
-    let e = format!("{:#}", read_run(dir.path(), "--from").unwrap_err());
-    assert!(e.contains("--from") && e.contains("config.toml"), "{e}");
+    let e = format!("{:#}", read_run(dir.path(), Setting::From).unwrap_err());
+    assert!(e.contains("`from`") && e.contains("config.toml"), "{e}");
     let e = format!(
         "{:#}",
-        read_run(&dir.path().join("x"), "--from").unwrap_err()
+        read_run(&dir.path().join("x"), Setting::From).unwrap_err()
     );
     assert!(e.contains("no such directory"), "{e}");
     assert!(
@@ -231,14 +232,14 @@ fn candidates_cost_more_with_more_tasks_and_seeds_and_judge_what_they_evaluate()
         tasks: vec![10, 30],
         seeds: vec![3, 10],
         episodes: vec![100],
-        learners: vec![Learners::All, Learners::CtdePair],
+        learners: vec![Learners::All, Learners::CtdePair, Learners::Ctde],
         curves: vec![Curves::Readout, Curves::Early],
         cores: 2,
         calibration,
         delta_only: false,
     };
     let a = run(&req).unwrap();
-    assert_eq!(a.candidates.len(), 16);
+    assert_eq!(a.candidates.len(), 24);
     assert!(a.pilots[0].is_some() && a.pilots[1].is_none() && a.pilots[2].is_some());
     let find = |t, s, l, c| {
         a.candidates
@@ -260,6 +261,25 @@ fn candidates_cost_more_with_more_tasks_and_seeds_and_judge_what_they_evaluate()
     // The pair has no CQL learner; no run has the early window.
     assert!(pair.claims[0].is_some() && pair.claims[1].is_none() && pair.claims[2].is_none());
     assert!(small.claims[2].is_some());
+    // The CTDE side: the pair and its CQL and DQN learners, without the independent ones
+    // or M-CTDE-CQL.
+    let ctde = find(10, 3, Learners::Ctde, Curves::Readout);
+    assert!(pair.cpu_s < ctde.cpu_s && ctde.cpu_s < small.cpu_s);
+    assert!(ctde.claims[0].is_some() && ctde.claims[2].is_some());
+    assert_eq!(ctde.claims[0], small.claims[0]);
+    for slug in [
+        "rw",
+        "det",
+        "ctde-dqn",
+        "ctde-cql",
+        "ctde-cqr",
+        "m-ctde-cqr",
+    ] {
+        assert!(Learners::Ctde.keeps(slug), "{slug}");
+    }
+    for slug in ["i-cqr", "m-i-cqr", "m-ctde-cql", "i-dqn"] {
+        assert!(!Learners::Ctde.keeps(slug), "{slug}");
+    }
     // More seeds narrow the meta claim's interval.
     let more = find(10, 10, Learners::All, Curves::Readout);
     assert!(more.claims[0].unwrap().half < small.claims[0].unwrap().half);
@@ -273,7 +293,23 @@ fn candidates_cost_more_with_more_tasks_and_seeds_and_judge_what_they_evaluate()
     assert!(
         a.candidates
             .iter()
-            .all(|c| c.decided(false) <= best.decided(false))
+            .all(|c| c.score(false) <= best.score(false))
+    );
+    // The paper's size of the meta claim (+0.6) is told apart from none by every candidate
+    // that judges it here, and only the meta claim has a paper's size.
+    for c in &a.candidates {
+        for (k, p) in c.claims.iter().enumerate() {
+            let Some(p) = p else { continue };
+            assert_eq!(p.answers_paper(), p.power_paper.is_some_and(|w| w >= 0.8));
+            assert_eq!(p.power_paper.is_some(), k == 0, "{c:?}");
+        }
+    }
+    assert!(small.paper_answers() == 1 && small.claims[0].unwrap().answers_paper());
+    // The frontier's scores rise as its cost does.
+    let f = a.frontier();
+    assert!(
+        f.windows(2)
+            .all(|w| w[0].score(false) < w[1].score(false) && w[0].cpu_s <= w[1].cpu_s)
     );
     // CTDE-CQR − CTDE-CQL: the run's lower bound lies far beyond δ, and 10 tasks × 3
     // seeds already have the power there.
