@@ -550,7 +550,7 @@ fn goes_on_elsewhere_from_committed_rows(out: &Path, tmp: &Path, table: &[u8]) {
         "{said}"
     );
     assert!(
-        said.contains("eval M-CTDE-CQR seed 0: rows adopted from --rows-from"),
+        said.contains("eval M-CTDE-CQR seed 0: rows adopted from the records"),
         "{said}"
     );
     assert!(
@@ -715,4 +715,53 @@ fn rebuild_from_rows(out: &Path, rebuilt: &Path) {
     assert!(e.contains("config.toml"), "{e}");
     let e = common::err(&["report", bad.join("nowhere").to_str().unwrap()]);
     assert!(e.contains("not a directory"), "{e}");
+}
+
+#[test]
+fn a_run_of_one_family_draws_only_its_panel_of_fig1_and_shows_it() {
+    // The CTDE side alone, as `quick` runs it, without the Fig. 2 sweeps.
+    let dir = tempfile::tempdir().unwrap();
+    let printed = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .args(["reproduce", "--preset", "tiny", "--print-config"])
+        .output()
+        .unwrap();
+    assert!(printed.status.success());
+    let mut t: toml::Table = toml::from_str(&String::from_utf8_lossy(&printed.stdout)).unwrap();
+    let algos = [
+        "rw",
+        "det",
+        "ctde-dqn",
+        "ctde-cql",
+        "ctde-cqr",
+        "m-ctde-cqr",
+    ];
+    t["meta_test"].as_table_mut().unwrap().insert(
+        "algorithms".into(),
+        toml::Value::Array(algos.iter().map(|a| (*a).into()).collect()),
+    );
+    t["figures"]
+        .as_table_mut()
+        .unwrap()
+        .insert("enabled".into(), false.into());
+    let cfg = dir.path().join("ctde.toml");
+    std::fs::write(&cfg, toml::to_string(&t).unwrap()).unwrap();
+    let out = dir.path().join("out");
+    let o = Command::new(env!("CARGO_BIN_EXE_mcqr-cli"))
+        .args(["reproduce", "--jobs", "2", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let figs = out.join("figures");
+    check_png(&figs.join("fig1b_ctde.png"));
+    assert!(
+        !figs.join("fig1a_independent.png").exists(),
+        "a panel of baselines alone is not drawn"
+    );
+    assert!(!figs.join("fig2a_dataset_size.png").exists());
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("## Figures") && report.contains("(figures/fig1b_ctde.png)"));
+    assert!(!report.contains("fig1a_independent") && !report.contains("Fig. 2a"));
 }

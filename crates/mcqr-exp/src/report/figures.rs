@@ -27,18 +27,39 @@ pub fn curve(o: &EvalOutput) -> Series {
     ser
 }
 
-/// The markdown of the figures with their captions.
-pub fn captions() -> String {
+/// Fig. 1's panels: file stem, title and which learners it draws.
+const FIG1: [(&str, &str, bool, &str); 2] = [
+    (
+        "fig1a_independent",
+        "Fig. 1a: meta-test, independent",
+        true,
+        "independent learners",
+    ),
+    (
+        "fig1b_ctde",
+        "Fig. 1b: meta-test, CTDE",
+        false,
+        "CTDE learners",
+    ),
+];
+
+/// The markdown of the figures with their captions: the Fig. 1 panels written (`fig1`,
+/// stems as [`write_curves`] returns them) and, with `sweeps`, Fig. 2.
+pub fn captions(fig1: &[&str], sweeps: bool) -> String {
     let mut r = String::new();
-    for (f, cap) in [
-        (
-            "fig1a_independent",
-            "Fig. 1a: normalized return vs fine-tune epoch, independent learners; 95% bands (crossed tasks × seeds)",
-        ),
-        (
-            "fig1b_ctde",
-            "Fig. 1b: normalized return vs fine-tune epoch, CTDE learners; 95% bands (crossed tasks × seeds)",
-        ),
+    let panels = FIG1
+        .iter()
+        .filter(|(f, ..)| fig1.contains(f))
+        .map(|(f, _, _, who)| {
+            (
+                *f,
+                format!(
+                    "Fig. 1{}: normalized return vs fine-tune epoch, {who}; 95% bands (crossed tasks × seeds)",
+                    &f[4..5]
+                ),
+            )
+        });
+    let sweep_figs = [
         (
             "fig2a_dataset_size",
             "Fig. 2a: effect of the fine-tune dataset size",
@@ -51,7 +72,11 @@ pub fn captions() -> String {
             "fig2c_aoi_power",
             "Fig. 2c: AoI vs transmit power as λ changes, one point per λ of the sweep",
         ),
-    ] {
+    ]
+    .into_iter()
+    .filter(|_| sweeps)
+    .map(|(f, c)| (f, c.to_string()));
+    for (f, cap) in panels.chain(sweep_figs) {
         let _ = writeln!(
             r,
             "![{cap}](figures/{f}.png)\n\n{cap} ([SVG](figures/{f}.svg)).\n"
@@ -80,16 +105,17 @@ pub fn sweep_section(res: &Results, sweep: &[SweepPoint]) -> String {
     r
 }
 
-/// Writes Fig. 1 (the fine-tune curves) under `figures/`; returns that directory.
-pub fn write_curves(out: &Path, res: &Results) -> Result<std::path::PathBuf> {
+/// Writes Fig. 1 (the fine-tune curves) under `figures/`: a panel for each family of
+/// learners the run evaluates (independent, CTDE), none for a family it leaves out. Returns
+/// the stems of the panels written.
+pub fn write_curves(out: &Path, res: &Results) -> Result<Vec<&'static str>> {
     let figs = out.join("figures");
     std::fs::create_dir_all(&figs)?;
 
-    // ---- Fig. 1: curves ----
     // Each panel: its curves (each cell's time to its own threshold is judged in the
-    // claims; a common line would not show it).
-    let group = |independent: bool| -> Vec<Series> {
-        let v: Vec<Series> = res
+    // claims; a common line would not show it). The baselines are drawn in both.
+    let group = |independent: bool| -> (Vec<Series>, bool) {
+        let outs: Vec<_> = res
             .main
             .iter()
             .filter(|o| match o.config.algo {
@@ -98,36 +124,38 @@ pub fn write_curves(out: &Path, res: &Results) -> Result<std::path::PathBuf> {
                 EvalAlgo::Learned(a) => (a.mixer() == cqr_learn::Mixer::Independent) == independent,
             })
             .filter(|o| o.table.algo == o.config.algo.label())
-            .map(curve)
             .collect();
-        v
+        let learners = outs
+            .iter()
+            .any(|o| matches!(o.config.algo, EvalAlgo::Learned(_)));
+        (outs.into_iter().map(curve).collect(), learners)
     };
     let band = "mean, 95% band: crossed tasks × seeds";
-    line_chart(
-        &figs.join("fig1a_independent"),
-        "Fig. 1a: meta-test, independent",
-        "fine-tune epoch",
-        &format!("normalized return ({band})"),
-        &group(true),
-        false,
-    )?;
-    line_chart(
-        &figs.join("fig1b_ctde"),
-        "Fig. 1b: meta-test, CTDE",
-        "fine-tune epoch",
-        &format!("normalized return ({band})"),
-        &group(false),
-        false,
-    )?;
-
-    Ok(figs)
+    let mut written = Vec::new();
+    for (stem, title, independent, _) in FIG1 {
+        let (series, learners) = group(independent);
+        if !learners {
+            continue;
+        }
+        line_chart(
+            &figs.join(stem),
+            title,
+            "fine-tune epoch",
+            &format!("normalized return ({band})"),
+            &series,
+            false,
+        )?;
+        written.push(stem);
+    }
+    Ok(written)
 }
 
 /// Writes the figures (PNG and SVG under `figures/`) and `fig2c_lambda.csv`; returns the
-/// sweep's points for the report.
-pub fn write_figures(out: &Path, res: &Results) -> Result<Vec<SweepPoint>> {
+/// Fig. 1 panels written and the sweep's points for the report.
+pub fn write_figures(out: &Path, res: &Results) -> Result<(Vec<&'static str>, Vec<SweepPoint>)> {
     let p = &res.config;
-    let figs = write_curves(out, res)?;
+    let fig1 = write_curves(out, res)?;
+    let figs = out.join("figures");
     // ---- Fig. 2a: dataset size ----
     let e2 = p.figures.fig2_epochs;
     let mut fig2a = Vec::new();
@@ -211,7 +239,7 @@ pub fn write_figures(out: &Path, res: &Results) -> Result<Vec<SweepPoint>> {
         &fig2c,
     )?;
 
-    Ok(sweep)
+    Ok((fig1, sweep))
 }
 
 /// One point of the Fig. 2c λ sweep: one method at one λ, at its last fine-tune epoch.

@@ -10,6 +10,8 @@ use super::results::Results;
 use super::{analysis, claims, figures, forest, rows, table};
 use crate::config::ExperimentConfig;
 use crate::io::write_atomic;
+use crate::refusal;
+use crate::setting::Setting;
 
 /// Writes the rows of `res` (`rows.csv`, `evals.json`) into `out`, reads them back, and
 /// renders table1.md/csv, claims.json, the figures and report.md from what it read.
@@ -71,10 +73,14 @@ fn check_out_is_this_run(dir: &Path, out: &Path, cfg_text: &str) -> Result<()> {
         return Ok(());
     }
     let refuse = |why: String| {
-        anyhow::anyhow!(
-            "--out {}: {why}; a rebuilt report is not written over another run's outputs: choose a new or empty directory (or --out {} itself)",
-            out.display(),
-            dir.display()
+        refusal!(
+            Setting::Out,
+            format!(
+                " {}: {why}; a rebuilt report is not written over another run's outputs: choose a new or empty directory (or ",
+                out.display()
+            ),
+            Setting::Out,
+            format!(" {} itself)", dir.display())
         )
     };
     let cfg = out.join("config.toml");
@@ -85,7 +91,11 @@ fn check_out_is_this_run(dir: &Path, out: &Path, cfg_text: &str) -> Result<()> {
             dir.display()
         )));
     }
-    let theirs = crate::io::read_text(&cfg, "config.toml of --out", crate::io::MAX_TEXT_BYTES)?;
+    let theirs = crate::io::read_text(
+        &cfg,
+        "config.toml of the output directory",
+        crate::io::MAX_TEXT_BYTES,
+    )?;
     if theirs != cfg_text {
         bail!(refuse(format!(
             "its config.toml is not {}'s (another run)",
@@ -96,7 +106,7 @@ fn check_out_is_this_run(dir: &Path, out: &Path, cfg_text: &str) -> Result<()> {
     if theirs.exists() {
         let limit = crate::io::MAX_OUTPUT_BYTES;
         let a = crate::io::read_bytes(&ours, rows::ROWS_FILE, limit)?;
-        let b = crate::io::read_bytes(&theirs, "rows.csv of --out", limit)?;
+        let b = crate::io::read_bytes(&theirs, "rows.csv of the output directory", limit)?;
         if a != b {
             bail!(refuse(format!(
                 "its {} is not {}'s (another run of the same config)",
@@ -175,11 +185,11 @@ fn render_inner(out: &Path, res: &Results, judging: &analysis::Judging) -> Resul
     let p = &res.config;
     write_atomic(&out.join("table1.csv"), table::csv(res).as_bytes())?;
     write_atomic(&out.join("table1.md"), table::markdown(res).as_bytes())?;
-    let sweep = if p.figures.enabled {
-        Some(figures::write_figures(out, res)?)
+    let (fig1, sweep) = if p.figures.enabled {
+        let (fig1, sweep) = figures::write_figures(out, res)?;
+        (fig1, Some(sweep))
     } else {
-        let _ = figures::write_curves(out, res)?;
-        None
+        (figures::write_curves(out, res)?, None)
     };
     let claims = claims::judge_with(res, plan);
     write_atomic(
@@ -283,10 +293,17 @@ fn render_inner(out: &Path, res: &Results, judging: &analysis::Judging) -> Resul
     r.push_str(&table::zero_shot(res));
     writeln!(r, "\n### Power, read three ways\n")?;
     r.push_str(&table::power_readings(res));
-    if let Some(sweep) = &sweep {
+    if !fig1.is_empty() || sweep.is_some() {
         r.push_str("\n## Figures\n\n");
-        r.push_str(&figures::captions());
-        r.push_str(&figures::sweep_section(res, sweep));
+        r.push_str(&figures::captions(&fig1, sweep.is_some()));
+    }
+    match &sweep {
+        Some(sweep) => r.push_str(&figures::sweep_section(res, sweep)),
+        // The captions end with a blank line; the next section brings its own.
+        None if !fig1.is_empty() => {
+            r.pop();
+        }
+        None => {}
     }
     r.push_str("\n## The paper's claims against this run\n\n");
     r.push_str(&claims::markdown(&claims, plan));
