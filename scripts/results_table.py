@@ -9,7 +9,9 @@ Each cell is `direction · size · equivalence`, abbreviated: direction S (suppo
 paper's size is excluded by every comparison's interval), `cons` (every one holds it),
 `mixed` (some exclude it), `—` (the paper reports no size, or no interval); equivalence `≡`
 (no effect as large as δ: every comparison's 90% interval inside ±δ), `≢` (not shown), `—`
-(no interval). Nothing is typed by hand: every cell is read from a committed claims.json,
+(no interval). A claim the run has no comparison of (it evaluates none of its learners, or not
+the epochs the claim reads) is
+`— · — · —`. Nothing is typed by hand: every cell is read from a committed claims.json,
 which `mcqr-cli report DIR` recomputes from the run's rows.
 """
 
@@ -20,15 +22,18 @@ import sys
 from pathlib import Path
 
 RUNS = [
+    ("quick", "docs/results/quick-ctde"),
     ("paper-table1", "docs/results/paper-table1"),
     ("medium", "docs/results/medium"),
     ("medium (authors)", "docs/results/medium-authors"),
-    ("quick", "docs/results/quick-paper"),
-    ("quick (authors)", "docs/results/quick-authors"),
+    ("quick, earlier", "docs/results/quick-paper"),
+    ("quick, earlier (authors)", "docs/results/quick-authors"),
 ]
 
 
 def direction(c: dict) -> str:
+    if c.get("equivalence") == "no-comparison":
+        return "—"
     v = c.get("verdict", "inconclusive")
     if v == "supported":
         return "**S**"
