@@ -138,7 +138,7 @@ pub fn run(args: CollectArgs) -> Result<()> {
     mcqr_exp::collect::memory_limit()?;
     let out = &args.out;
     if args.dry_run {
-        let mut text = plan_text(&plan, out, settings.threads);
+        let mut text = plan_text(&plan, out, settings.threads, crate::said::flag);
         let existing = existing_collection(out);
         if !existing.is_empty() && !args.force {
             text.push_str(&format!(

@@ -307,7 +307,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     mcqr_exp::meta_test::check_eval(&cfg)?;
     if cfg.allow_unfinished {
         for found in unfinished_inits(&cfg)? {
-            errln!("warning: {found}; used anyway (--allow-unfinished)");
+            errln!("warning: --init {found}; used anyway (--allow-unfinished)");
         }
     }
     let (env, tasks) = open_eval_tasks(&cfg).map_err(collection_flag_error)?;

@@ -18,6 +18,7 @@ mod plan;
 mod progress;
 mod report;
 mod reproduce;
+mod said;
 mod train;
 
 use std::process::ExitCode;
@@ -167,42 +168,40 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            out::errln!("error: {}", chain_text(&e));
+            out::errln!("error: {}", said::chain_text(&e));
             ExitCode::FAILURE
         }
     }
 }
 
-/// The whole context chain, "collecting train-003: writing …: …", with a cause left out
-/// where the message before it already ends with it (an error that prints its source).
-fn chain_text(e: &anyhow::Error) -> String {
-    let mut text = String::new();
-    for cause in e.chain() {
-        let c = cause.to_string();
-        if text.is_empty() {
-            text = c;
-        } else if !text.ends_with(&c) {
-            text = format!("{text}: {c}");
-        }
-    }
-    text
-}
-
 #[cfg(test)]
 mod tests {
-    use super::{chain_text, joined_non_finite};
+    use super::joined_non_finite;
+    use crate::said::flag;
+    use mcqr_exp::setting::Setting;
 
     #[test]
-    fn a_cause_its_message_already_ends_with_is_said_once() {
-        let io = std::io::Error::from(std::io::ErrorKind::AlreadyExists);
-        let inner = anyhow::Error::new(io).context(format!(
-            "i/o error on x: {}",
-            std::io::Error::from(std::io::ErrorKind::AlreadyExists)
-        ));
-        let e = inner.context("training into x");
-        let t = chain_text(&e);
-        assert_eq!(t.matches("entity already exists").count(), 1, "{t}");
-        assert!(t.starts_with("training into x: i/o error on x: "), "{t}");
+    fn every_setting_the_library_names_is_a_flag_of_a_subcommand() {
+        use clap::CommandFactory;
+        fn longs(c: &clap::Command, out: &mut std::collections::BTreeSet<String>) {
+            for a in c.get_arguments() {
+                if let Some(l) = a.get_long() {
+                    out.insert(format!("--{l}"));
+                }
+            }
+            for sub in c.get_subcommands() {
+                longs(sub, out);
+            }
+        }
+        let mut all = std::collections::BTreeSet::new();
+        longs(&super::Cli::command(), &mut all);
+        for s in Setting::ALL {
+            assert!(
+                all.contains(&flag(s)),
+                "{s:?}: {} is no flag of mcqr-cli",
+                flag(s)
+            );
+        }
     }
 
     fn join(args: &[&str]) -> Vec<String> {

@@ -54,8 +54,9 @@ fn check_existing(dir: &Path, plan: &Plan, force: bool) -> Result<()> {
             plan.config.name
         ),
         Err(e) => bail!(
-            "--out {}: holds a plan this binary does not accept ({e:#}); pass --force to replace it",
-            dir.display()
+            "--out {}: holds a plan this binary does not accept ({}); pass --force to replace it",
+            dir.display(),
+            crate::said::chain_text(&e)
         ),
     }
 }

@@ -33,7 +33,9 @@ use crate::hooks::Progress;
 use crate::io::write_atomic;
 use crate::pipeline::{Layout, short_key};
 use crate::profile::Profile;
+use crate::refuse;
 use crate::report::claims::{Claim, judge};
+use crate::setting::Setting;
 use crate::stats::Verdict;
 
 /// One configuration of the ablation.
@@ -219,21 +221,24 @@ pub fn without(vars: Vec<Variant>, skip: &[String]) -> Result<Vec<Variant>> {
     let ids: Vec<String> = vars.iter().map(|v| v.id.clone()).collect();
     for s in skip {
         if s == "default" || !(known.contains(s) || ids.contains(s)) {
-            anyhow::bail!(
-                "--skip {s}: not a factor or configuration of the ablation; factors: {} (or a configuration id of --list)",
-                known
-                    .iter()
-                    .filter(|k| *k != "default")
-                    .fold(Vec::<&String>::new(), |mut acc, k| {
-                        if !acc.contains(&k) {
-                            acc.push(k);
-                        }
-                        acc
-                    })
-                    .iter()
-                    .map(|k| k.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
+            let factors = known
+                .iter()
+                .filter(|k| *k != "default")
+                .fold(Vec::<&String>::new(), |mut acc, k| {
+                    if !acc.contains(&k) {
+                        acc.push(k);
+                    }
+                    acc
+                })
+                .iter()
+                .map(|k| k.as_str())
+                .collect::<Vec<_>>()
+                .join(", ");
+            refuse!(
+                Setting::Skip,
+                format!(
+                    " {s}: not a factor or configuration of the ablation; factors: {factors} (or a configuration id the ablation lists)"
+                )
             );
         }
     }

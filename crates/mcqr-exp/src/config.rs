@@ -21,6 +21,8 @@ use uav_env::{Behaviour, Fading};
 use crate::collect::DataWindow;
 use crate::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use crate::profile::{Factors, Profile};
+use crate::setting::Setting;
+use crate::{refusal, refuse};
 
 /// The names `meta_test.algorithms` may list, in Table I order: the two baselines and the
 /// ten learners.
@@ -350,7 +352,10 @@ impl ExperimentConfig {
     /// The named preset.
     pub fn preset(name: &str) -> Result<Self> {
         let Some((_, text)) = PRESETS.iter().find(|(n, _)| *n == name) else {
-            bail!("--preset {name}: one of {}", preset_names());
+            refuse!(
+                Setting::Preset,
+                format!(" {name}: one of {}", preset_names())
+            );
         };
         Self::from_toml(text).with_context(|| format!("embedded preset `{name}`"))
     }
@@ -398,10 +403,15 @@ impl ExperimentConfig {
     pub fn from_file(path: &std::path::Path) -> Result<Self> {
         let text =
             uav_env::textfile::read_bounded(path, "config", uav_env::textfile::MAX_TEXT_BYTES)
-                .with_context(|| format!("--config {}: cannot read", path.display()))?;
-        Self::from_toml(&text)
-            .map_err(|e| anyhow::anyhow!(uav_env::textfile::short(format!("{e:#}"))))
-            .with_context(|| format!("--config {}", path.display()))
+                .map_err(|e| {
+                    refusal!(Setting::Config, format!(" {}: cannot read", path.display()))
+                        .caused_by(e)
+                })?;
+        Self::from_toml(&text).map_err(|e| {
+            refusal!(Setting::Config, format!(" {}", path.display()))
+                .caused_by(anyhow::anyhow!(uav_env::textfile::short(format!("{e:#}"))))
+                .into()
+        })
     }
 
     /// The resolved TOML.

@@ -15,7 +15,9 @@ use crate::io::write_atomic;
 use crate::job::{self, JobCtx, MARKER, StageJob};
 use crate::pipeline::{Layout, Results};
 use crate::plan::{Job, Plan};
+use crate::setting::Setting;
 use crate::spec::JobSpec;
+use crate::{refusal, refuse};
 
 /// What running a job did.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -216,7 +218,7 @@ impl<'a> Executor<'a> {
         if self.adopt(job, stage.as_ref(), progress)? {
             self.export(job)?;
             progress.line(&format!(
-                "{}: rows adopted from --rows-from (the recorded inputs hash the same)",
+                "{}: rows adopted from the records (the recorded inputs hash the same)",
                 job.label
             ));
             progress.stage_done(&job.label, true, 0.0);
@@ -299,21 +301,26 @@ fn claim_records(dir: &Path, plan: &Plan) -> Result<()> {
         config_sha256: plan.config_sha256.clone(),
     };
     if path.exists() {
-        let text = uav_env::textfile::read_bounded(&path, "--rows-to records file", 1 << 20)?;
-        let theirs: RecordsOf = serde_json::from_str(&text).with_context(|| {
-            format!(
-                "--rows-to {}: {RECORDS_FILE} is not a records file",
-                dir.display()
+        let text = uav_env::textfile::read_bounded(&path, "records file", 1 << 20)
+            .map_err(|e| refusal!(Setting::RowsTo, format!(" {}", dir.display())).caused_by(e))?;
+        let theirs: RecordsOf = serde_json::from_str(&text).map_err(|e| {
+            refusal!(
+                Setting::RowsTo,
+                format!(" {}: {RECORDS_FILE} is not a records file", dir.display())
             )
+            .caused_by(e)
         })?;
         if theirs.format != RECORDS_FORMAT || theirs.config_sha256 != ours.config_sha256 {
-            bail!(
-                "--rows-to {}: holds the records of another run (`{}`, config SHA-256 {}; this run is `{}`, {}); choose another directory",
-                dir.display(),
-                theirs.config,
-                theirs.config_sha256,
-                ours.config,
-                ours.config_sha256
+            refuse!(
+                Setting::RowsTo,
+                format!(
+                    " {}: holds the records of another run (`{}`, config SHA-256 {}; this run is `{}`, {}); choose another directory",
+                    dir.display(),
+                    theirs.config,
+                    theirs.config_sha256,
+                    ours.config,
+                    ours.config_sha256
+                )
             );
         }
         return Ok(());
@@ -324,10 +331,13 @@ fn claim_records(dir: &Path, plan: &Plan) -> Result<()> {
             .flatten()
             .find(|e| !e.file_name().to_string_lossy().starts_with('.'))
     {
-        bail!(
-            "--rows-to {}: not empty ({} and maybe more) and names no run ({RECORDS_FILE}): records of another run are not written over; choose a new or empty directory",
-            dir.display(),
-            e.file_name().to_string_lossy()
+        refuse!(
+            Setting::RowsTo,
+            format!(
+                " {}: not empty ({} and maybe more) and names no run ({RECORDS_FILE}): records of another run are not written over; choose a new or empty directory",
+                dir.display(),
+                e.file_name().to_string_lossy()
+            )
         );
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

@@ -47,5 +47,6 @@ pub mod pipeline;
 pub mod plan;
 pub mod profile;
 pub mod report;
+pub mod setting;
 pub mod spec;
 pub mod stats;

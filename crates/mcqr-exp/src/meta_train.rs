@@ -20,6 +20,8 @@ use uav_env::{Collection, DatasetShape, Manifest};
 
 use crate::hooks::{Bar, Progress};
 use crate::job::{JobCtx, MARKER, StageJob, damaged_output, files_in, finished, write_marker};
+use crate::setting::Setting;
+use crate::{refusal, refuse};
 
 /// The train tasks of a finished collection, through its verified manifest.
 pub fn load_train_tasks(data: &Path) -> Result<Vec<TaskData>> {
@@ -31,13 +33,16 @@ pub fn load_train_tasks(data: &Path) -> Result<Vec<TaskData>> {
 /// the shape of their rows (what the networks are built for).
 pub fn load_train(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskData>, DatasetShape)> {
     let (m, mut sets) = Collection::load_train(dir)
-        .map_err(|e| anyhow::anyhow!("--data {}: {e}", dir.display()))?;
+        .map_err(|e| refusal!(Setting::Data, format!(" {}: {e}", dir.display())))?;
     if let Some(n) = limit {
         if n == 0 || n > sets.len() {
-            anyhow::bail!(
-                "--tasks {n}: allowed 1..={} (train tasks of {})",
-                sets.len(),
-                dir.display()
+            refuse!(
+                Setting::Tasks,
+                format!(
+                    " {n}: allowed 1..={} (train tasks of {})",
+                    sets.len(),
+                    dir.display()
+                )
             );
         }
         sets.truncate(n);

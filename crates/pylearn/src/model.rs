@@ -157,8 +157,13 @@ impl PyModel {
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         let file = if path.is_dir() {
             mcqr_exp::meta_test::resolve_checkpoint(&path, 0, false).map_err(|e| {
+                // The run directory is this call's `path`.
+                let said = mcqr_exp::setting::chain_text(&e, |s| match s {
+                    mcqr_exp::setting::Setting::Init => "path".to_string(),
+                    s => s.key().to_string(),
+                });
                 new_err::<crate::errors::CheckpointError>(
-                    format!("{e:#}"),
+                    said,
                     Some("path"),
                     Some(&path.display().to_string()),
                 )
@@ -229,6 +234,10 @@ impl PyModel {
         let s = self.shape();
         let nets = self.nets()?;
         let policy = Policy::new(&nets, risk).map_err(|e| learn_err(e, &[("beta", "rule")]))?;
+        if o.rows == 0 {
+            // No observations, no values (as `act` and `quantiles` answer).
+            return shaped(py, Vec::new(), &[0, s.agents, s.num_actions]);
+        }
         let device = Device::flex();
         let mut out = vec![0f32; o.rows * s.agents * s.num_actions];
         for i in 0..s.agents {

@@ -164,8 +164,11 @@ def test_checkpoint_errors(model: mcqr_learn.Model, tmp_path: Path) -> None:
     with pytest.raises(mcqr_learn.CheckpointError, match="checksum"):
         mcqr_learn.Model.load(tmp_path / "bad.ckpt")
     (tmp_path / "empty").mkdir()
-    with pytest.raises(mcqr_learn.CheckpointError, match="no \\*.ckpt"):
+    with pytest.raises(mcqr_learn.CheckpointError, match="no \\*.ckpt") as e:
         mcqr_learn.Model.load(tmp_path / "empty")
+    # The run directory is named as this call's argument, not as a command line's flag.
+    assert str(e.value).startswith("path "), str(e.value)
+    assert "--init" not in str(e.value)
 
 
 def test_finetune_refuses_data_of_another_shape(model: mcqr_learn.Model) -> None:

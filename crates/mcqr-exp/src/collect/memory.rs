@@ -4,6 +4,8 @@ use anyhow::{Result, bail};
 use uav_env::{Behaviour, EnvConfig};
 
 use super::settings::CollectPlan;
+use crate::refuse;
+use crate::setting::Setting;
 
 /// Bytes of one stored transition of `plan`'s env: observations and next observations
 /// (f32), actions (u32), and the reward, done and per-UAV step info (f64 / bytes).
@@ -79,14 +81,25 @@ pub fn check_memory(plan: &CollectPlan, jobs: usize) -> Result<()> {
     if let Some(limit) = memory_limit()?
         && total > limit
     {
-        bail!(
-            "--support {} / --query {}: a collection needs ≈ {:.1} MB per task ({:.1} MB with {} worker thread(s)), more than the {:.1} MB this machine has (MemTotal, cgroup memory.max or MCQR_MEMORY_LIMIT); lower --support/--query (or --dqn-episodes) or --jobs",
-            plan.sizes.support,
-            plan.sizes.query,
-            per_task / 1e6,
-            total / 1e6,
-            jobs.min(plan.train.len() + plan.test.len()).max(1),
-            limit / 1e6
+        refuse!(
+            Setting::Support,
+            format!(" {} / ", plan.sizes.support),
+            Setting::Query,
+            format!(
+                " {}: a collection needs ≈ {:.1} MB per task ({:.1} MB with {} worker thread(s)), more than the {:.1} MB this machine has (MemTotal, cgroup memory.max or MCQR_MEMORY_LIMIT); lower ",
+                plan.sizes.query,
+                per_task / 1e6,
+                total / 1e6,
+                jobs.min(plan.train.len() + plan.test.len()).max(1),
+                limit / 1e6
+            ),
+            Setting::Support,
+            "/",
+            Setting::Query,
+            " (or ",
+            Setting::DqnEpisodes,
+            ") or ",
+            Setting::Jobs
         );
     }
     Ok(())

@@ -6,9 +6,16 @@ use uav_env::Behaviour;
 
 use super::memory::{check_memory, memory_estimate};
 use super::settings::CollectPlan;
+use crate::setting::{Setting, chain_text};
 
-/// What a collection will do, as lines of text (`collect --dry-run`).
-pub fn plan_text(plan: &CollectPlan, out: &Path, jobs: usize) -> String {
+/// What a collection will do, as lines of text (`collect --dry-run`); a refusal names each
+/// setting as `say` says it (the CLI: its flag).
+pub fn plan_text(
+    plan: &CollectPlan,
+    out: &Path,
+    jobs: usize,
+    say: impl Fn(Setting) -> String,
+) -> String {
     let mut t = String::new();
     macro_rules! println {
         ($($a:tt)*) => {{ t.push_str(&format!($($a)*)); t.push('\n'); }};
@@ -48,7 +55,7 @@ pub fn plan_text(plan: &CollectPlan, out: &Path, jobs: usize) -> String {
         }
     );
     if let Err(e) = check_memory(plan, jobs) {
-        println!("  refused: {e}");
+        println!("  refused: {}", chain_text(&e, say));
     }
     println!("  then tasks.json");
     t

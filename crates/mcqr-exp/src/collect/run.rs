@@ -13,6 +13,8 @@ use super::settings::{CollectPlan, TaskEntry, existing_collection};
 use crate::cost::{Cost, write_profile};
 use crate::hooks::Progress;
 use crate::parallel::parallel_try_map;
+use crate::setting::Setting;
+use crate::{refusal, refuse};
 
 /// The env config the rewards of a collection are computed under: the plan's, with the
 /// collection-time penalty when one is set.
@@ -173,7 +175,10 @@ pub fn finished_file(plan: &CollectPlan, out: &Path, e: &TaskEntry) -> bool {
 /// An exclusive lock on a collection directory, held while a collection writes into it
 /// (the one the Python writers take too).
 pub(crate) fn lock_dir(out: &Path) -> Result<uav_env::lock::CollectLock> {
-    Ok(uav_env::lock::CollectLock::acquire(out, "--out")?)
+    Ok(uav_env::lock::CollectLock::acquire(
+        out,
+        "collection directory",
+    )?)
 }
 
 /// Collects every task of `plan` into `out` on `jobs` threads and writes `tasks.json` last,
@@ -201,16 +206,24 @@ pub fn collect(
     let found = existing_collection(out);
     let manifest = out.join("tasks.json");
     match existing {
-        Existing::Refuse if !found.is_empty() => bail!(
-            "--out {} already holds a collection ({} file(s), e.g. {}); pass --force to overwrite it or --resume to complete it",
-            out.display(),
-            found.len(),
-            found[0].display()
+        Existing::Refuse if !found.is_empty() => refuse!(
+            Setting::Out,
+            format!(
+                " {} already holds a collection ({} file(s), e.g. {}); pass ",
+                out.display(),
+                found.len(),
+                found[0].display()
+            ),
+            Setting::Force,
+            " to overwrite it or ",
+            Setting::Resume,
+            " to complete it"
         ),
         Existing::Replace => {
             for p in &found {
-                std::fs::remove_file(p)
-                    .with_context(|| format!("--force: removing {}", p.display()))?;
+                std::fs::remove_file(p).map_err(|e| {
+                    refusal!(Setting::Force, format!(": removing {}", p.display())).caused_by(e)
+                })?;
             }
         }
         _ => {

@@ -3,10 +3,13 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use cqr_learn::OnlineDqnConfig;
 use serde::{Deserialize, Serialize};
 use uav_env::{Behaviour, EnvConfig, Manifest, ManifestEntry, SplitSizes, Task, TaskList};
+
+use crate::setting::Setting;
+use crate::{refusal, refuse};
 
 /// Where the tasks of a collection come from.
 #[derive(Debug, Clone, PartialEq)]
@@ -144,13 +147,18 @@ struct TaskOnly {
 /// Turns the flags into a plan: config, tasks, seeds, file names.
 pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
     let mut config = args.config.clone().unwrap_or_else(EnvConfig::paper);
-    args.behaviour.validate().context("--behaviour")?;
+    args.behaviour
+        .validate()
+        .map_err(|e| refusal!(Setting::Behaviour).caused_by(e))?;
     if let Some(p) = args.collection_penalty
         && !(p.is_finite() && p >= 0.0)
     {
-        bail!(
-            "--collection-penalty {p}: must be a finite number ≥ 0 (the env's is {})",
-            config.penalty
+        refuse!(
+            Setting::CollectionPenalty,
+            format!(
+                " {p}: must be a finite number ≥ 0 (the env's is {})",
+                config.penalty
+            )
         );
     }
     let sizes = args.sizes;
@@ -165,8 +173,8 @@ pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
         TaskSource::Sampled => {
             let n = args.train_tasks.unwrap_or(10);
             let m = args.test_tasks.unwrap_or(100);
-            check_task_count("--train-tasks", n)?;
-            check_task_count("--test-tasks", m)?;
+            check_task_count(Setting::TrainTasks, n)?;
+            check_task_count(Setting::TestTasks, m)?;
             let (train, test) = Manifest::sample_tasks(&config, n, m, args.seed);
             (train, test, "sampled".to_string())
         }
@@ -186,8 +194,12 @@ pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
         }
     };
     if train.is_empty() && test.is_empty() {
-        bail!(
-            "nothing to collect: --train-tasks and --test-tasks are both 0 (each must be ≥ 0, together ≥ 1)"
+        refuse!(
+            "nothing to collect: ",
+            Setting::TrainTasks,
+            " and ",
+            Setting::TestTasks,
+            " are both 0 (each must be ≥ 0, together ≥ 1)"
         );
     }
     if let Some(p) = args.collection_penalty {
@@ -195,7 +207,7 @@ pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
         let mut c = config.clone();
         c.penalty = p;
         c.validate()
-            .map_err(|e| anyhow::anyhow!("--collection-penalty {p}: {e}"))?;
+            .map_err(|e| refusal!(Setting::CollectionPenalty, format!(" {p}: {e}")))?;
     }
     let mut m = Manifest::plan(args.seed, behaviour, sizes, source, config, train, test);
     m.collection_penalty = args.collection_penalty;
@@ -206,9 +218,9 @@ pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
 /// is allocated).
 pub const MAX_TASKS: usize = 100_000;
 
-pub(crate) fn check_task_count(flag: &str, n: usize) -> Result<()> {
+pub(crate) fn check_task_count(setting: Setting, n: usize) -> Result<()> {
     if n > MAX_TASKS {
-        bail!("{flag} {n}: must be in 0..={MAX_TASKS}");
+        refuse!(setting, format!(" {n}: must be in 0..={MAX_TASKS}"));
     }
     Ok(())
 }
@@ -222,7 +234,13 @@ pub(crate) fn tasks_from_file(
 ) -> Result<(Vec<Task>, Vec<Task>, EnvConfig)> {
     let text =
         uav_env::textfile::read_bounded(path, "tasks file", uav_env::textfile::MAX_TEXT_BYTES)
-            .with_context(|| format!("--tasks-file {}: cannot read", path.display()))?;
+            .map_err(|e| {
+                refusal!(
+                    Setting::TasksFile,
+                    format!(" {}: cannot read", path.display())
+                )
+                .caused_by(e)
+            })?;
     let parsed = serde_json::from_str::<serde_json::Value>(&text).ok();
     let is_manifest = parsed
         .as_ref()
@@ -231,62 +249,78 @@ pub(crate) fn tasks_from_file(
     if let Some(v) = &parsed
         && v.get("origin").and_then(|o| o.as_str()) == Some(uav_env::dataset::ORIGIN_GENERIC)
     {
-        bail!(
-            "--tasks-file {}: the manifest of a generic collection (env `{}`); collect works on the UAV network only (its tasks are UAV tasks)",
-            path.display(),
-            v.get("env").and_then(|e| e.as_str()).unwrap_or("?")
+        refuse!(
+            Setting::TasksFile,
+            format!(
+                " {}: the manifest of a generic collection (env `{}`); collect works on the UAV network only (its tasks are UAV tasks)",
+                path.display(),
+                v.get("env").and_then(|e| e.as_str()).unwrap_or("?")
+            )
         );
     }
-    let take = |mut v: Vec<Task>, n: Option<usize>, what: &str, flag: &str| -> Result<Vec<Task>> {
-        if let Some(n) = n {
-            if n > v.len() {
-                bail!(
-                    "{flag} {n}: --tasks-file {} holds only {} {what} tasks",
-                    path.display(),
-                    v.len()
-                );
+    let take =
+        |mut v: Vec<Task>, n: Option<usize>, what: &str, setting: Setting| -> Result<Vec<Task>> {
+            if let Some(n) = n {
+                if n > v.len() {
+                    refuse!(
+                        setting,
+                        format!(" {n}: "),
+                        Setting::TasksFile,
+                        format!(" {} holds only {} {what} tasks", path.display(), v.len())
+                    );
+                }
+                v.truncate(n);
             }
-            v.truncate(n);
-        }
-        Ok(v)
-    };
+            Ok(v)
+        };
     if is_manifest {
-        let m: ManifestTasks = serde_json::from_str(&text)
-            .with_context(|| format!("--tasks-file {}: bad tasks.json manifest", path.display()))?;
+        let m: ManifestTasks = serde_json::from_str(&text).map_err(|e| {
+            refusal!(
+                Setting::TasksFile,
+                format!(" {}: bad tasks.json manifest", path.display())
+            )
+            .caused_by(e)
+        })?;
         let cfg = if args.config.is_some() {
             config.clone()
         } else {
             m.config
         };
         for (k, e) in m.train.iter().chain(&m.test).enumerate() {
-            e.task.validate(&cfg).with_context(|| {
-                format!("--tasks-file {}: task {k} ({})", path.display(), e.name)
+            e.task.validate(&cfg).map_err(|err| {
+                refusal!(
+                    Setting::TasksFile,
+                    format!(" {}: task {k} ({})", path.display(), e.name)
+                )
+                .caused_by(err)
             })?;
         }
         let train = take(
             m.train.into_iter().map(|e| e.task).collect(),
             args.train_tasks,
             "train",
-            "--train-tasks",
+            Setting::TrainTasks,
         )?;
         let test = take(
             m.test.into_iter().map(|e| e.task).collect(),
             args.test_tasks,
             "test",
-            "--test-tasks",
+            Setting::TestTasks,
         )?;
         return Ok((train, test, cfg));
     }
     let all = TaskList::from_file(path, config)
-        .with_context(|| format!("--tasks-file {}", path.display()))?;
+        .map_err(|e| refusal!(Setting::TasksFile, format!(" {}", path.display())).caused_by(e))?;
     let n = args.train_tasks.unwrap_or(all.len().min(10));
     let m = args.test_tasks.unwrap_or(all.len().saturating_sub(n));
     if n + m > all.len() {
-        bail!(
-            "--train-tasks {n} + --test-tasks {m} = {} tasks, but --tasks-file {} holds {}",
-            n + m,
-            path.display(),
-            all.len()
+        refuse!(
+            Setting::TrainTasks,
+            format!(" {n} + "),
+            Setting::TestTasks,
+            format!(" {m} = {} tasks, but ", n + m),
+            Setting::TasksFile,
+            format!(" {} holds {}", path.display(), all.len())
         );
     }
     Ok((all[..n].to_vec(), all[n..n + m].to_vec(), config.clone()))
@@ -331,12 +365,18 @@ pub(crate) fn dqn_settings(
         None => args.window.keep_from(total, keep),
     };
     if from + keep > total {
-        bail!(
-            "--dqn-keep-from {from} + --support {} + --query {} = {} rows, but --dqn-episodes {episodes} × episode_len {} records only {total}",
-            sizes.support,
-            sizes.query,
-            from + keep,
-            config.episode_len
+        refuse!(
+            Setting::DqnKeepFrom,
+            format!(" {from} + "),
+            Setting::Support,
+            format!(" {} + ", sizes.support),
+            Setting::Query,
+            format!(" {} = {} rows, but ", sizes.query, from + keep),
+            Setting::DqnEpisodes,
+            format!(
+                " {episodes} × episode_len {} records only {total}",
+                config.episode_len
+            )
         );
     }
     let cfg = OnlineDqnConfig {
@@ -346,6 +386,6 @@ pub(crate) fn dqn_settings(
         ..OnlineDqnConfig::default()
     };
     cfg.validate(config.episode_len as usize)
-        .context("--behaviour dqn settings")?;
+        .map_err(|e| refusal!(Setting::Behaviour, " dqn settings").caused_by(e))?;
     Ok(cfg)
 }

@@ -3,13 +3,15 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use cqr_learn::loss::{LossConvention, LossSettings, TdLoss};
 use cqr_learn::{Algorithm, Risk};
 use serde::{Deserialize, Serialize};
 
 use crate::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use crate::parallel::default_jobs;
+use crate::setting::Setting;
+use crate::{refusal, refuse};
 
 /// What is evaluated: a learner or a baseline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -41,7 +43,12 @@ impl EvalAlgo {
             "random" | "rw" => Ok(EvalAlgo::Baseline(BaselineName::Rw)),
             "det" => Ok(EvalAlgo::Baseline(BaselineName::Det)),
             other => Ok(EvalAlgo::Learned(other.parse::<Algorithm>().map_err(
-                |e| anyhow::anyhow!("--algo {s}: {e}; or a baseline: random (RW), det"),
+                |e| {
+                    refusal!(
+                        Setting::Algo,
+                        format!(" {s}: {e}; or a baseline: random (RW), det")
+                    )
+                },
             )?)),
         }
     }
@@ -244,10 +251,13 @@ pub fn units(cfg: &EvalConfig, tasks: usize) -> u64 {
 /// Checks the settings [`evaluate_tasks`] checks, so a front can check them first.
 pub fn check_eval(cfg: &EvalConfig) -> Result<()> {
     if cfg.seeds == 0 {
-        bail!("--seeds 0: must be ≥ 1");
+        refuse!(Setting::Seeds, " 0: must be ≥ 1");
     }
     if !(cfg.cvar_level > 0.0 && cfg.cvar_level <= 1.0) {
-        bail!("--alpha {}: must be in (0, 1]", cfg.cvar_level);
+        refuse!(
+            Setting::CvarLevel,
+            format!(" {}: must be in (0, 1]", cfg.cvar_level)
+        );
     }
     Ok(())
 }

@@ -2,37 +2,44 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use cqr_learn::Checkpoint;
 
 use super::config::{EvalAlgo, EvalConfig, Init};
 use crate::job::seed_dir;
+use crate::setting::Setting;
+use crate::{refusal, refuse};
 
 /// What a run directory's `status.json` says when the run is not finished (still running,
-/// killed mid-way, or diverged): `Some(description)`, naming the state, the epoch and the
-/// file; `None` for a finished run, or a directory without the file (a checkpoint
-/// directory made by hand).
+/// killed mid-way, or diverged): `Some(description)`, naming the directory, the state, the
+/// epoch and the file; `None` for a finished run, or a directory without the file (a
+/// checkpoint directory made by hand).
 pub fn run_health(dir: &Path) -> Result<Option<String>> {
     let path = dir.join("status.json");
     // Missing or unreadable: no run of ours (a checkpoint directory made by hand); a FIFO,
-    // a device or a runaway file is refused, naming `--init`.
+    // a device or a runaway file is refused, naming the initialisation's run.
     let text = match uav_env::textfile::read_bounded(
         &path,
-        "status.json of --init",
+        "status.json of the initialisation's run",
         cqr_learn::maml::run::MAX_RUN_STATE_BYTES,
     ) {
         Ok(text) => text,
         Err(uav_env::Error::Io { .. }) => return Ok(None),
         Err(e) => return Err(e.into()),
     };
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("--init: {} is not valid JSON", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        refusal!(
+            Setting::Init,
+            format!(": {} is not valid JSON", path.display())
+        )
+        .caused_by(e)
+    })?;
     let state = v.get("state").and_then(|s| s.as_str()).unwrap_or("unknown");
     if state == "finished" {
         return Ok(None);
     }
     Ok(Some(format!(
-        "--init {}: the run is {state} (epoch {} of {}, {})",
+        "{}: the run is {state} (epoch {} of {}, {})",
         dir.display(),
         v.get("epoch").map_or("?".into(), |e| e.to_string()),
         v.get("epochs").map_or("?".into(), |e| e.to_string()),
@@ -44,8 +51,11 @@ pub fn run_health(dir: &Path) -> Result<Option<String>> {
 /// `allow_unfinished` (`eval --allow-unfinished`), naming what it found.
 pub fn check_run_health(dir: &Path, allow_unfinished: bool) -> Result<()> {
     match run_health(dir)? {
-        Some(found) if !allow_unfinished => bail!(
-            "{found}; only a finished run initialises an evaluation (pass --allow-unfinished to use its checkpoint anyway)"
+        Some(found) if !allow_unfinished => refuse!(
+            Setting::Init,
+            format!(" {found}; only a finished run initialises an evaluation (pass "),
+            Setting::AllowUnfinished,
+            " to use its checkpoint anyway)"
         ),
         _ => Ok(()),
     }
@@ -94,9 +104,12 @@ pub fn resolve_checkpoint(run: &Path, seed: usize, allow_unfinished: bool) -> Re
         return Ok(run.to_path_buf());
     }
     if !run.is_dir() {
-        bail!(
-            "--init {}: neither a run directory, a checkpoint file, nor `random`",
-            run.display()
+        refuse!(
+            Setting::Init,
+            format!(
+                " {}: neither a run directory, a checkpoint file, nor `random`",
+                run.display()
+            )
         );
     }
     let per_seed = seed_dir(run, seed);
@@ -127,16 +140,22 @@ pub fn resolve_checkpoint(run: &Path, seed: usize, allow_unfinished: bool) -> Re
     found.sort();
     match found.len() {
         1 => Ok(found.remove(0)),
-        0 => bail!(
-            "--init {}: no *.ckpt checkpoint in {}",
-            run.display(),
-            dir.display()
+        0 => refuse!(
+            Setting::Init,
+            format!(
+                " {}: no *.ckpt checkpoint in {}",
+                run.display(),
+                dir.display()
+            )
         ),
-        _ => bail!(
-            "--init {}: several checkpoints in {} and none named meta.ckpt/final.ckpt: {:?}",
-            run.display(),
-            dir.display(),
-            found
+        _ => refuse!(
+            Setting::Init,
+            format!(
+                " {}: several checkpoints in {} and none named meta.ckpt/final.ckpt: {:?}",
+                run.display(),
+                dir.display(),
+                found
+            )
         ),
     }
 }
@@ -151,18 +170,24 @@ pub(crate) fn load_inits(cfg: &EvalConfig, seeds: &[usize]) -> Result<Vec<Option
             .iter()
             .map(|&s| {
                 let p = resolve_checkpoint(run, s, cfg.allow_unfinished)?;
-                let ck = Checkpoint::load(&p)
-                    .with_context(|| format!("--init: loading {}", p.display()))?;
+                let ck = Checkpoint::load(&p).map_err(|e| {
+                    refusal!(Setting::Init, format!(": loading {}", p.display())).caused_by(e)
+                })?;
                 if let EvalAlgo::Learned(a) = cfg.algo
                     && let Some(found) = ck.header.algorithm
                     && found != a
                 {
-                    bail!(
-                        "--init {}: the checkpoint was trained by {}, but --algo is {}; evaluate it with --algo {}",
-                        p.display(),
-                        found.name(),
-                        a.name(),
-                        found.name()
+                    refuse!(
+                        Setting::Init,
+                        format!(
+                            " {}: the checkpoint was trained by {}, but ",
+                            p.display(),
+                            found.name()
+                        ),
+                        Setting::Algo,
+                        format!(" is {}; evaluate it with ", a.name()),
+                        Setting::Algo,
+                        format!(" {}", found.name())
                     );
                 }
                 Ok(Some(ck))

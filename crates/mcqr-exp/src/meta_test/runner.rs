@@ -18,6 +18,8 @@ use crate::cost::Cost;
 use crate::finetune::{FinetuneRows, FinetuneTarget};
 use crate::hooks::Bar;
 use crate::parallel::parallel_try_map;
+use crate::refusal;
+use crate::setting::Setting;
 
 /// Greedy acting of a `cqr_learn::Policy` through the env's batched `Policy` trait.
 pub struct NetPolicy(pub cqr_learn::Policy);
@@ -220,7 +222,8 @@ fn finetune_learner(
             // Hidden widths come from the checkpoint; everything else must match the env.
             let mut expected = lcfg.net.clone();
             expected.hidden = ck.header.net.hidden.clone();
-            ck.check_shape(&expected, agents, Path::new("--init"))?;
+            ck.check_shape(&expected, agents, Path::new("checkpoint"))
+                .map_err(|e| refusal!(Setting::Init).caused_by(e))?;
             lcfg.net = ck.header.net.clone();
             let nets = ck.online_nets(&cqr_learn::train_device())?;
             Learner::with_nets(lcfg, nets)?
@@ -306,7 +309,7 @@ pub fn open_eval_tasks(cfg: &EvalConfig) -> Result<(EnvConfig, uav_env::TestTask
         FinetuneRows::SupportQuery => cfg.max_rows,
         FinetuneRows::Support => {
             let m = uav_env::Manifest::read(&cfg.data)
-                .map_err(|e| anyhow::anyhow!("--data {}: {e}", cfg.data.display()))?;
+                .map_err(|e| refusal!(Setting::Data, format!(" {}: {e}", cfg.data.display())))?;
             if let Some(r) = cfg.max_rows
                 && r > m.sizes.total()
             {
@@ -328,7 +331,7 @@ pub fn open_test_tasks(
 ) -> Result<(EnvConfig, uav_env::TestTasks)> {
     let opened = uav_env::TestTasks::open(dir, max_tasks, max_rows)
         .and_then(|t| t.verify().map(|()| t))
-        .map_err(|e| anyhow::anyhow!("--data {}: {e}", dir.display()))?;
+        .map_err(|e| refusal!(Setting::Data, format!(" {}: {e}", dir.display())))?;
     Ok((opened.manifest().config.clone(), opened))
 }
 

@@ -47,6 +47,8 @@ use crate::collect::Collection;
 use crate::config::ExperimentConfig;
 use crate::io::write_atomic;
 use crate::pipeline::{Layout, job_specs};
+use crate::setting::Setting;
+use crate::{refusal, refuse};
 
 pub use crate::job::PLAN_FILE;
 pub use crate::spec::{JobKind, JobSpec};
@@ -67,11 +69,14 @@ pub fn register_analysis(dir: &Path, plan: &Plan) -> Result<()> {
         if old == plan.analysis.as_bytes() {
             return Ok(());
         }
-        bail!(
-            "{}: registers another analysis plan (SHA-256 {}) than this run's (SHA-256 {}): a run's plan is fixed before its results; re-judge a finished run with `mcqr-cli report DIR --analysis FILE`, or choose another --out",
-            path.display(),
-            crate::report::analysis::sha256_hex(&old),
-            plan.analysis_sha256
+        refuse!(
+            format!(
+                "{}: registers another analysis plan (SHA-256 {}) than this run's (SHA-256 {}): a run's plan is fixed before its results; re-judge a finished run with `mcqr-cli report DIR --analysis FILE`, or choose another ",
+                path.display(),
+                crate::report::analysis::sha256_hex(&old),
+                plan.analysis_sha256
+            ),
+            Setting::Out
         );
     }
     write_atomic(&path, plan.analysis.as_bytes())
@@ -91,7 +96,11 @@ impl Plan {
         let extra_rows = extra
             .iter()
             .map(|p| {
-                std::path::absolute(p).with_context(|| format!("--extra-rows {}", p.display()))
+                std::path::absolute(p).map_err(|e| {
+                    refusal!(Setting::ExtraRows, format!(" {}", p.display()))
+                        .caused_by(e)
+                        .into()
+                })
             })
             .collect::<Result<Vec<_>>>()?;
         let (collections, drafts) = job_specs(c, layout, &extra_rows)?;
@@ -154,15 +163,21 @@ impl Plan {
     /// is an error that says how to rebuild the plan.
     pub fn load(path: &Path) -> Result<Plan> {
         let text = uav_env::textfile::read_bounded(path, "plan", uav_env::textfile::MAX_TEXT_BYTES)
-            .with_context(|| format!("--plan {}: cannot read", path.display()))?;
-        let v: serde_json::Value = serde_json::from_str(&text)
-            .with_context(|| format!("--plan {}: not JSON", path.display()))?;
+            .map_err(|e| {
+                refusal!(Setting::Plan, format!(" {}: cannot read", path.display())).caused_by(e)
+            })?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+            refusal!(Setting::Plan, format!(" {}: not JSON", path.display())).caused_by(e)
+        })?;
         let field = |k: &str| v.get(k).map_or("(missing)".to_string(), |x| x.to_string());
         if v.get("format").and_then(|f| f.as_str()) != Some(PLAN_FORMAT) {
-            bail!(
-                "--plan {}: format {} is not {PLAN_FORMAT:?}: not a plan written by `mcqr-cli plan`",
-                path.display(),
-                field("format")
+            refuse!(
+                Setting::Plan,
+                format!(
+                    " {}: format {} is not {PLAN_FORMAT:?}: not a plan written by `mcqr-cli plan`",
+                    path.display(),
+                    field("format")
+                )
             );
         }
         let here = env!("CARGO_PKG_VERSION");
@@ -172,18 +187,22 @@ impl Plan {
         if v.get("version").and_then(|f| f.as_u64()) != Some(PLAN_VERSION as u64)
             || v.get("crate_version").and_then(|f| f.as_str()) != Some(here)
         {
-            bail!(
-                "--plan {}: written by mcqr-cli {} (plan version {}), but this is mcqr-cli {here} (plan version {PLAN_VERSION}); rebuild it with this binary: `mcqr-cli plan --config {dir_text}/config.toml --out {dir_text} --force` (finished jobs are still reused where they match)",
-                path.display(),
-                field("crate_version"),
-                field("version"),
+            refuse!(
+                Setting::Plan,
+                format!(
+                    " {}: written by mcqr-cli {} (plan version {}), but this is mcqr-cli {here} (plan version {PLAN_VERSION}); rebuild it with this binary: `mcqr-cli plan --config {dir_text}/config.toml --out {dir_text} --force` (finished jobs are still reused where they match)",
+                    path.display(),
+                    field("crate_version"),
+                    field("version"),
+                )
             );
         }
-        let plan: Plan = serde_json::from_value(v)
-            .with_context(|| format!("--plan {}: bad plan", path.display()))?;
+        let plan: Plan = serde_json::from_value(v).map_err(|e| {
+            refusal!(Setting::Plan, format!(" {}: bad plan", path.display())).caused_by(e)
+        })?;
         let dir = path.parent().unwrap_or(Path::new(""));
         plan.check(dir)
-            .map_err(|e| anyhow::anyhow!("--plan {}: {e:#}", path.display()))?;
+            .map_err(|e| refusal!(Setting::Plan, format!(" {}", path.display())).caused_by(e))?;
         Ok(plan)
     }
 
@@ -279,7 +298,7 @@ impl Plan {
 
     /// The job with id `id`, or an error that says how to list the ids.
     pub fn job(&self, id: &str) -> Result<&Job> {
-        self.jobs.iter().find(|j| j.id == id).with_context(|| {
+        self.jobs.iter().find(|j| j.id == id).ok_or_else(|| {
             let near: Vec<&str> = self
                 .jobs
                 .iter()
@@ -287,15 +306,19 @@ impl Plan {
                 .filter(|j| j.split('/').next() == id.split('/').next())
                 .take(4)
                 .collect();
-            format!(
-                "--id {id}: no such job in this plan ({} jobs{}); list them with `mcqr-cli job --plan PLAN --list`",
-                self.jobs.len(),
-                if near.is_empty() {
-                    String::new()
-                } else {
-                    format!(", e.g. {}", near.join(", "))
-                }
+            refusal!(
+                Setting::Id,
+                format!(
+                    " {id}: no such job in this plan ({} jobs{}); list them with `mcqr-cli job --plan PLAN --list`",
+                    self.jobs.len(),
+                    if near.is_empty() {
+                        String::new()
+                    } else {
+                        format!(", e.g. {}", near.join(", "))
+                    }
+                )
             )
+            .into()
         })
     }
 
@@ -539,7 +562,7 @@ mod tests {
     #[test]
     fn unknown_id_says_how_to_list() {
         let e = tiny().job("eval/main/nope/seed-0").unwrap_err().to_string();
-        assert!(e.contains("--id eval/main/nope/seed-0: no such job"), "{e}");
+        assert!(e.contains("`id` eval/main/nope/seed-0: no such job"), "{e}");
         assert!(e.contains("mcqr-cli job --plan PLAN --list"), "{e}");
         assert!(e.contains("e.g. eval/"), "{e}");
     }
@@ -592,7 +615,7 @@ mod tests {
             f(&mut v);
             let bad = dir.path().join("bad.json");
             std::fs::write(&bad, serde_json::to_string(&v).unwrap()).unwrap();
-            Plan::load(&bad).unwrap_err().to_string()
+            format!("{:#}", Plan::load(&bad).unwrap_err())
         };
         // Recomputes the jobs' SHA-256 after an edit: the checks behind it still hold.
         let resealed = |v: &mut serde_json::Value| {

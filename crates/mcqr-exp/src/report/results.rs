@@ -3,11 +3,13 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use serde::{Deserialize, Serialize};
 
 use crate::config::ExperimentConfig;
 use crate::meta_test::{EvalAlgo, EvalConfig, EvalOutput, table_row};
+use crate::setting::Setting;
+use crate::{refusal, refuse};
 
 /// All outputs of the evaluations, by purpose.
 #[derive(Debug, Clone)]
@@ -84,12 +86,15 @@ pub fn is_builtin_row(name: &str) -> bool {
 /// algorithm's name is not a built-in row's (the table would hold two rows of one name).
 pub fn read_extra_rows(path: &Path) -> Result<uav_env::RowsFile> {
     let f = uav_env::RowsFile::read(path)
-        .map_err(|e| anyhow::anyhow!("--extra-rows {}: {e}", path.display()))?;
+        .map_err(|e| refusal!(Setting::ExtraRows, format!(" {}: {e}", path.display())))?;
     if is_builtin_row(&f.algo) {
-        bail!(
-            "--extra-rows {}: its rows are named {:?}, the name of a built-in row; score them under another name (mcqr_env.score_policy(…, algo=\"py-…\"))",
-            path.display(),
-            uav_env::textfile::short(f.algo.clone())
+        refuse!(
+            Setting::ExtraRows,
+            format!(
+                " {}: its rows are named {:?}, the name of a built-in row; score them under another name (mcqr_env.score_policy(…, algo=\"py-…\"))",
+                path.display(),
+                uav_env::textfile::short(f.algo.clone())
+            )
         );
     }
     Ok(f)
@@ -103,10 +108,9 @@ pub fn check_extra_rows(paths: &[PathBuf]) -> Result<()> {
         let f = read_extra_rows(p)?;
         let name = f.algo.to_ascii_lowercase();
         if names.contains(&name) {
-            bail!(
-                "--extra-rows {}: a second rows file named {:?}",
-                p.display(),
-                f.algo
+            refuse!(
+                Setting::ExtraRows,
+                format!(" {}: a second rows file named {:?}", p.display(), f.algo)
             );
         }
         names.push(name);
@@ -121,21 +125,27 @@ pub fn extra_rows(path: &Path, data: &Path, c: &ExperimentConfig) -> Result<Eval
     let f = read_extra_rows(path)?;
     let (_, sha) = uav_env::Manifest::read_with_sha256(data).map_err(|e| anyhow::anyhow!("{e}"))?;
     if f.data_manifest_sha256 != sha {
-        bail!(
-            "--extra-rows {}: scored on the collection whose tasks.json has SHA-256 {}, but this run's {} has {sha}; score it on this run's data (mcqr_env.score_policy(…, \"{}\"))",
-            path.display(),
-            f.data_manifest_sha256,
-            data.join("tasks.json").display(),
-            data.display()
+        refuse!(
+            Setting::ExtraRows,
+            format!(
+                " {}: scored on the collection whose tasks.json has SHA-256 {}, but this run's {} has {sha}; score it on this run's data (mcqr_env.score_policy(…, \"{}\"))",
+                path.display(),
+                f.data_manifest_sha256,
+                data.join("tasks.json").display(),
+                data.display()
+            )
         );
     }
     if let Some(r) = f.rows.iter().find(|r| r.epoch != 0) {
-        bail!(
-            "--extra-rows {}: row of task {} seed {} has epoch {}; extra rows are scored without fine-tuning (epoch 0)",
-            path.display(),
-            r.task,
-            r.seed,
-            r.epoch
+        refuse!(
+            Setting::ExtraRows,
+            format!(
+                " {}: row of task {} seed {} has epoch {}; extra rows are scored without fine-tuning (epoch 0)",
+                path.display(),
+                r.task,
+                r.seed,
+                r.epoch
+            )
         );
     }
     let mut cfg = EvalConfig::new(data.to_path_buf(), EvalAlgo::External);
