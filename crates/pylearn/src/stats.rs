@@ -97,10 +97,18 @@ impl PySummary {
         self.inner.basis()
     }
 
-    /// `mean ± ci95` with `digits` decimals (only the mean without an interval).
+    /// `mean ± ci95` with `digits` decimals, 0 to 17 (only the mean without an interval).
     #[pyo3(signature = (digits = 3))]
-    fn format(&self, digits: usize) -> String {
-        self.inner.fmt(digits)
+    fn format(&self, digits: u64) -> PyResult<String> {
+        if digits > 17 {
+            return Err(config_err(
+                "digits",
+                format!(
+                    "`digits` = {digits}; allowed: 0..=17 (an f64 holds 17 significant digits)"
+                ),
+            ));
+        }
+        Ok(self.inner.fmt(digits as usize))
     }
 
     fn __repr__(&self) -> String {

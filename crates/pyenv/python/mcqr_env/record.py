@@ -175,6 +175,19 @@ def _split(
     }
 
 
+MAX_EPISODES = 1_000_000
+"""Most episodes of one split of one task (a bound, so a mistyped count is refused, not run)."""
+MAX_STEPS = 10_000_000
+"""Most steps of one episode."""
+
+
+def _int_in(name: str, value: Any, low: int, high: int) -> int:
+    """``value`` as an int in ``low..=high``, else a ConfigError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= high:
+        raise _err(ConfigError, f"`{name}` = {value!r}; allowed: an integer in {low}..={high}", name)
+    return int(value)
+
+
 def record(
     env_fn: Callable[[Any], Any],
     tasks: Sequence[Any],
@@ -201,13 +214,17 @@ def record(
     seeded behaviour and env give the same bytes). ``reward``: ``"mean"`` or ``"sum"`` of
     the agents' rewards. ``max_steps`` caps an episode (its last row is then ``done``).
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise _err(ConfigError, f"`episodes` = {episodes!r}; allowed: an integer ≥ 1", "episodes")
-    q_eps = episodes if query_episodes is None else query_episodes
-    if isinstance(q_eps, bool) or not isinstance(q_eps, int) or q_eps < 1:
-        raise _err(ConfigError, f"`query_episodes` = {q_eps!r}; allowed: an integer ≥ 1", "query_episodes")
+    episodes = _int_in("episodes", episodes, 1, MAX_EPISODES)
+    q_eps = _int_in("query_episodes", episodes if query_episodes is None else query_episodes, 1, MAX_EPISODES)
+    max_steps = _int_in("max_steps", max_steps, 1, MAX_STEPS)
+    seed = _int_in("seed", seed, 0, 2**64 - 1)
     if reward not in ("mean", "sum"):
         raise _err(ConfigError, f"`reward` = {reward!r}; allowed: 'mean', 'sum'", "reward")
+    if not callable(env_fn):
+        raise _err(ConfigError, f"`env_fn` = {env_fn!r}; allowed: a callable task → ParallelEnv", "env_fn")
+    for name, value in (("tasks", tasks), ("test_tasks", test_tasks)):
+        if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sequence):
+            raise _err(ConfigError, f"`{name}` = {value!r:.80}; allowed: a list of tasks (JSON values)", name)
     if not tasks:
         raise _err(ConfigError, "`tasks` is empty; allowed: at least 1 train task", "tasks")
     if not callable(behaviour):

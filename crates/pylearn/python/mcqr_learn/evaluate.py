@@ -18,14 +18,16 @@ a − b, both by the crossed tasks × seeds rule ``mcqr-cli report`` applies
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
+import stat
 from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from mcqr_learn._native import ConfigError, Model, Summary, cvar, paired_difference, summarize as _summarize
+from mcqr_learn._native import ConfigError, DataError, Model, Summary, cvar, paired_difference, summarize as _summarize
 
 __all__ = [
     "ROW_COLUMNS",
@@ -75,9 +77,14 @@ def _err(cls: type, message: str, field: str) -> Exception:
     return e
 
 
-def _check_int(name: str, value: Any, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise _err(ConfigError, f"`{name}` = {value!r}; allowed: an integer ≥ {low}", name)
+MAX_EPISODES = 100_000
+"""Most episodes per task of one evaluation (as a run's `meta_test.episodes`)."""
+
+
+def _check_int(name: str, value: Any, low: int, high: int = 2**63 - 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= high:
+        bound = f"≥ {low}" if high == 2**63 - 1 else f"in {low}..={high}"
+        raise _err(ConfigError, f"`{name}` = {value!r}; allowed: an integer {bound}", name)
     return int(value)
 
 
@@ -171,7 +178,7 @@ def evaluate(
     the mean of the worst ⌈β·n⌉ of the n returns), ``cvar_beta``, ``episodes`` and
     ``returns`` (float64 array, episode order).
     """
-    episodes = _check_int("episodes", episodes, 1)
+    episodes = _check_int("episodes", episodes, 1, MAX_EPISODES)
     seed = _check_int("seed", seed, 0)
     max_steps = _check_int("max_steps", max_steps, 1)
     batch = _check_int("batch", batch, 1)
@@ -263,6 +270,11 @@ def grid(
     """
     tasks = list(tasks)
     seeds = [_check_int("seeds", s, 0) for s in seeds]
+    episodes = _check_int("episodes", episodes, 1, MAX_EPISODES)
+    if out is not None:
+        target = _path_arg("out", out)
+        if os.path.isdir(target):
+            raise _err(ConfigError, f"`out` = {target!r} is a directory; give a file path", "out")
     if not seeds:
         raise _err(ConfigError, "`seeds` is empty; allowed: at least 1 seed", "seeds")
     if not algorithms:
@@ -297,38 +309,88 @@ def grid(
     return rows
 
 
+MAX_ROWS_BYTES = 1 << 30
+"""Largest rows CSV ``read_rows`` reads (1 GiB)."""
+
+
+def _path_arg(name: str, path: Any) -> str:
+    """``path`` as a path string, else a ConfigError naming ``name`` (an int would be a file descriptor)."""
+    if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)):
+        raise _err(ConfigError, f"`{name}` = {path!r}; allowed: a path (str or os.PathLike)", name)
+    text = os.fspath(path)
+    if not isinstance(text, str) or not text or "\0" in text:
+        raise _err(ConfigError, f"`{name}` = {path!r}; allowed: a non-empty path without NUL", name)
+    return text
+
+
 def write_rows(rows: Iterable[Row], path: Union[str, "os.PathLike[str]"]) -> None:
     """Writes rows as CSV (``ROW_COLUMNS`` first, then any other keys in first-seen order;
-    a task that is not a string is written as JSON)."""
-    rows = list(rows)
+    a task that is not a string is written as JSON), through a temporary file renamed over
+    ``path`` once whole: a failed write leaves nothing."""
+    target = _path_arg("path", path)
+    try:
+        rows = list(rows)
+    except TypeError:
+        raise _err(ConfigError, f"`rows` = {rows!r}; allowed: an iterable of row dicts", "rows") from None
+    for k, r in enumerate(rows):
+        if not isinstance(r, Mapping):
+            raise _err(ConfigError, f"`rows[{k}]` = {r!r}; allowed: a dict of a row's columns", "rows")
+    if os.path.isdir(target):
+        raise _err(ConfigError, f"`path` = {target!r} is a directory; give a file path", "path")
     columns = list(ROW_COLUMNS)
     for r in rows:
         columns += [k for k in r if k not in columns and k != "returns"]
-    tmp = f"{os.fspath(path)}.tmp"
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (v if isinstance(v, str) or k != "task" else json.dumps(v)) for k, v in r.items()})
-    os.replace(tmp, path)
+    tmp = f"{target}.tmp"
+    try:
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: (v if isinstance(v, str) or k != "task" else json.dumps(v)) for k, v in r.items()})
+        os.replace(tmp, target)
+    except OSError as e:
+        if os.path.isfile(tmp):
+            os.remove(tmp)
+        raise _err(DataError, f"`path` = {target!r}: cannot write the rows ({e.strerror or e})", "path") from None
 
 
 def read_rows(path: Union[str, "os.PathLike[str]"]) -> List[Row]:
     """Reads a rows CSV (``write_rows``'s, or ``mcqr-cli report``'s ``rows.csv``): integer
     columns as ``int``, other numeric cells as ``float``, the rest as strings."""
+    target = _path_arg("path", path)
+    try:
+        st = os.stat(target)
+    except OSError as e:
+        raise _err(DataError, f"`path` = {target!r}: cannot read the rows ({e.strerror or e})", "path") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise _err(DataError, f"`path` = {target!r} is not a regular file (a directory, FIFO or device)", "path")
+    if st.st_size > MAX_ROWS_BYTES:
+        raise _err(DataError, f"`path` = {target!r}: {st.st_size} bytes, more than a rows file's {MAX_ROWS_BYTES}", "path")
+    try:
+        with open(target, "rb") as f:
+            text = f.read(MAX_ROWS_BYTES + 1).decode("utf-8")
+    except OSError as e:
+        raise _err(DataError, f"`path` = {target!r}: cannot read the rows ({e.strerror or e})", "path") from None
+    except UnicodeDecodeError as e:
+        raise _err(DataError, f"`path` = {target!r}: not UTF-8 text at byte {e.start}: not a rows CSV", "path") from None
     out = []
-    with open(path, newline="") as f:
-        for r in csv.DictReader(f):
-            row: Row = {}
-            for k, v in r.items():
-                if k in _INT_COLUMNS and v not in ("", None):
-                    row[k] = int(v)
-                    continue
+    reader = csv.DictReader(io.StringIO(text, newline=""))
+    for r in reader:
+        if None in r or any(v is None for v in r.values()):
+            raise _err(DataError, f"`path` = {target!r}: line {reader.line_num} has {'more' if None in r else 'fewer'} cells than the header (a damaged rows CSV)", "path")
+        row: Row = {}
+        for k, v in r.items():
+            if k in _INT_COLUMNS and v not in ("", None):
                 try:
-                    row[k] = float(v) if k not in ("algo", "acting", "task", "eval") else v
-                except (TypeError, ValueError):
-                    row[k] = v
-            out.append(row)
+                    row[k] = int(v)
+                except ValueError:
+                    raise _err(DataError, f"`path` = {target!r}: line {reader.line_num}: `{k}` = {v!r} is not an integer", "path") from None
+                continue
+            try:
+                row[k] = float(v) if k not in ("algo", "acting", "task", "eval") else v
+            except (TypeError, ValueError):
+                row[k] = v
+        out.append(row)
     return out
 
 

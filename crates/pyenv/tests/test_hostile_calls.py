@@ -1,0 +1,1256 @@
+"""Hostile inputs for every public callable of mcqr_env, by construction.
+
+A REGISTRY lists every public callable of the package (module functions, constructors,
+methods) with one valid baseline call and the kind of each argument. Every registry
+entry × argument × hostile value of that argument's kind is one case: the baseline is
+called with that one argument replaced, and the outcome must be a clean refusal: an
+exception of the package's own hierarchy (``McqrError`` and its subclasses) or a
+``TypeError``/``ValueError``/``OverflowError`` for a value of the wrong Python type, whose
+``field`` (or, without one, whose message) names the argument; never a pyo3
+``PanicException`` (nor any other ``BaseException`` that is not an ``Exception``), never a
+hang (each call runs under ``signal.alarm``; a FIFO is unblocked from outside and a call
+that waited on it fails; a hard ``faulthandler`` backstop ends a call stuck in native
+code), and nothing left behind in the case's directory (the output path included) after a
+refusal. Values that are valid for an argument (e.g. ``seed = 2**64 - 1``) are listed in
+the argument's ``ok`` set: those may succeed, or fail cleanly.
+
+``test_the_registry_names_every_public_callable`` introspects ``mcqr_env`` so that a new
+function, class or method without an entry fails the suite (and an entry for something
+that is gone fails it too). Cases that reveal a real defect are listed in
+``DEFECT_FAMILIES`` (left out of the parametrised cases, with what they do) instead of
+being asserted.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import faulthandler
+import inspect
+import json
+import os
+import re
+import resource
+import shutil
+import signal
+import stat
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Set, Tuple
+
+import numpy as np
+import pytest
+
+import mcqr_env
+from mcqr_env import EnvConfig, Task
+
+PKG = mcqr_env
+PKG_ERROR: type = mcqr_env.McqrError
+#: Clean refusals of a value of the wrong Python type (pyo3's own conversions).
+TYPE_ERRORS: Tuple[type, ...] = (TypeError, ValueError, OverflowError)
+#: Per-call limit (signal.alarm), and the hard backstop for a call stuck in native code.
+CALL_TIMEOUT_S = 20
+BACKSTOP_S = 90
+#: A call still blocked on a FIFO after this long is unblocked from outside (and fails).
+FIFO_UNBLOCK_S = 3.0
+#: How much more address space a call reading /dev/zero may take before it is refused.
+DEVZERO_EXTRA_BYTES = 2 << 30
+PROBE = os.environ.get("MCQR_HOSTILE_PROBE") == "1"
+#: Failures of a run that started (not refusals): what the run recorded may stay.
+RUN_FAILURES: Tuple[type, ...] = ()
+
+
+# --- hostile values ---------------------------------------------------------------------
+
+
+class Boom(Exception):
+    """Raised by the hostile callables: it must come out of the call unchanged."""
+
+
+@dataclass
+class WithArgs:
+    """A hostile value that needs other arguments of the baseline changed with it (e.g. a
+    run directory holding a bad state only matters with ``resume=True``)."""
+
+    value: Any
+    extra: Dict[str, Any]
+
+
+class Case:
+    """What a case's factories need: the module's shared inputs and the case's own empty
+    directory (everything a case may write goes there)."""
+
+    def __init__(self, ctx: "Ctx", dir: Path) -> None:
+        self.ctx = ctx
+        self.dir = dir
+        self.fifos: List[Path] = []
+        self.devzero = False
+        self.readonly: List[Path] = []
+        #: The case's baseline call, for factories that build on it.
+        self.baseline: Tuple[Callable[..., Any], Dict[str, Any]] = (lambda: None, {})
+
+    def path(self, name: str) -> Path:
+        return self.dir / name
+
+    def fifo(self, name: str = "fifo") -> Path:
+        p = self.dir / name
+        os.mkfifo(p)
+        self.fifos.append(p)
+        return p
+
+    def readonly_dir(self) -> Path:
+        """A directory no one can write into, root included (chmod, then chattr +i)."""
+        d = self.dir / "readonly"
+        d.mkdir()
+        d.chmod(0o555)
+        probe = d / ".probe"
+        try:
+            probe.write_bytes(b"")
+        except OSError:
+            return d
+        probe.unlink()
+        if shutil.which("chattr") and subprocess.run(["chattr", "+i", str(d)], capture_output=True).returncode == 0:
+            self.readonly.append(d)
+            return d
+        pytest.skip("no read-only directory can be made here (root without chattr)")
+        raise AssertionError("unreachable")
+
+    def cleanup(self) -> None:
+        for d in self.readonly:
+            subprocess.run(["chattr", "-i", str(d)], capture_output=True)
+        for d in self.dir.rglob("*"):
+            with contextlib.suppress(OSError):
+                if d.is_dir() and not d.is_symlink():
+                    d.chmod(0o755)
+
+
+def _basename(base: Any, default: str) -> str:
+    return Path(os.fspath(base)).name if isinstance(base, (str, os.PathLike)) else default
+
+
+def _truncated(case: Case, base: Any) -> Path:
+    src = Path(os.fspath(base))
+    data = src.read_bytes()
+    p = case.path("truncated" + src.suffix)
+    p.write_bytes(data[: max(1, len(data) // 2)])
+    return p
+
+
+def _garbage(case: Case, base: Any) -> Path:
+    suffix = Path(os.fspath(base)).suffix if isinstance(base, (str, os.PathLike)) else ""
+    p = case.path("garbage" + suffix)
+    p.write_bytes(bytes(np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8)))
+    return p
+
+
+def _empty_file(case: Case, base: Any) -> Path:
+    suffix = Path(os.fspath(base)).suffix if isinstance(base, (str, os.PathLike)) else ""
+    p = case.path("empty" + suffix)
+    p.write_bytes(b"")
+    return p
+
+
+def _existing_dir(case: Case, base: Any) -> Path:
+    p = case.path(_basename(base, "out"))
+    p.mkdir()
+    (p / "keep.txt").write_text("not to be touched\n")
+    return p
+
+
+def _missing_parent(case: Case, base: Any) -> Path:
+    return case.path("no-such-dir") / _basename(base, "out")
+
+
+def _in_readonly(case: Case, base: Any) -> Path:
+    return case.readonly_dir() / _basename(base, "out")
+
+
+def _is_file(case: Case, base: Any) -> Path:
+    p = case.path(_basename(base, "out"))
+    p.write_text("a regular file, not a directory\n")
+    return p
+
+
+def _dir_here(case: Case, base: Any) -> Path:
+    p = case.path("a-directory")
+    p.mkdir()
+    return p
+
+
+def _devzero(case: Case, base: Any) -> str:
+    case.devzero = True
+    return "/dev/zero"
+
+
+def _raises(*args: Any, **kwargs: Any) -> Any:
+    raise Boom("raised by the hostile callable")
+
+
+def _no_args() -> Any:
+    return 0
+
+
+NAN, INF = float("nan"), float("inf")
+Factory = Callable[[Case, Any], Any]
+
+
+def const(v: Any) -> Factory:
+    return lambda case, base: v
+
+
+#: The hostile classes of each kind of argument, with their default values.
+NUMBER: Dict[str, Factory] = {
+    "nan": const(NAN),
+    "pinf": const(INF),
+    "ninf": const(-INF),
+    "neg1": const(-1),
+    "zero": const(0),
+    "pow2_64": const(2**64),
+    "1e300": const(1e300),
+    "str": const("1"),
+    "bool": const(True),
+}
+SEED: Dict[str, Factory] = {
+    "seed_neg": const(-1),
+    "seed_neg_huge": const(-(2**70)),
+    "seed_2_64": const(2**64),
+    "seed_huge": const(2**200),
+    "seed_max": const(2**64 - 1),
+    "nan": const(NAN),
+    "float": const(1.5),
+    "str": const("7"),
+    "bool": const(True),
+}
+READ_PATH: Dict[str, Factory] = {
+    "missing": lambda case, base: case.path("missing" + Path(os.fspath(base)).suffix),
+    "dir": _dir_here,
+    "fifo": lambda case, base: case.fifo(),
+    "devzero": _devzero,
+    "empty_file": _empty_file,
+    "garbage": _garbage,
+    "truncated": _truncated,
+    "not_a_path": const(42),
+}
+WRITE_PATH: Dict[str, Factory] = {
+    "out_existing_dir": _existing_dir,
+    "out_missing_parent": _missing_parent,
+    "out_readonly_dir": _in_readonly,
+    "not_a_path": const(42),
+}
+WRITE_DIR: Dict[str, Factory] = {
+    "out_is_file": _is_file,
+    "out_missing_parent": _missing_parent,
+    "out_readonly_dir": _in_readonly,
+    "not_a_path": const(42),
+}
+CHOICE: Dict[str, Factory] = {
+    "empty_str": const(""),
+    "nope": const("nope"),
+    "str_10k": const("x" * 10_240),
+    "nul": const("det\x00"),
+    "not_str": const(42),
+}
+TEXT: Dict[str, Factory] = {
+    **CHOICE,
+    "truncated_text": lambda case, base: base[: len(base) // 2],
+    "deep_nesting": const("[" * 100_000),
+}
+ARRAY: Dict[str, Factory] = {}  # every array argument gives its own four
+ARRAY_CLASSES = ("wrong_shape", "wrong_dtype", "nan_entries", "empty")
+CALLABLE: Dict[str, Factory] = {
+    "not_callable": const(42),
+    "raises": const(_raises),
+    "wrong_arity": const(_no_args),
+    "bad_return": const(lambda *a, **k: "garbage"),
+}
+BOOL: Dict[str, Factory] = {"bool_str": const("yes"), "bool_int": const(2), "bool_nan": const(NAN)}
+OBJECT: Dict[str, Factory] = {"wrong_type": const(42), "wrong_object": const(object())}
+MAPPING: Dict[str, Factory] = {
+    "not_dict": const([("a", 1)]),
+    "unknown_key": lambda case, base: {**(base or {}), "no_such_key": 1},
+    "nonstr_key": lambda case, base: {**(base or {}), 1: 2},
+    "empty_dict": const({}),
+}
+SEQUENCE: Dict[str, Factory] = {"empty_seq": const([]), "not_seq": const(42), "bad_item": const([42])}
+
+KINDS: Dict[str, Dict[str, Factory]] = {
+    "count": NUMBER,
+    "nonneg": {k: v for k, v in NUMBER.items() if k != "zero"},
+    "real": NUMBER,
+    "seed": SEED,
+    "read_path": READ_PATH,
+    "write_path": WRITE_PATH,
+    "write_dir": WRITE_DIR,
+    "choice": CHOICE,
+    "text": TEXT,
+    "array": ARRAY,
+    "callable": CALLABLE,
+    "bool": BOOL,
+    "object": OBJECT,
+    "mapping": MAPPING,
+    "sequence": SEQUENCE,
+}
+#: Kinds whose argument is a path: an error may name it by the path it holds.
+PATH_KINDS = {"read_path", "write_path", "write_dir"}
+
+
+@dataclass
+class Arg:
+    """One argument of a registry entry: its name (the keyword), kind, the hostile classes
+    whose value is valid for it (``ok``), per-class values of its own (``values``; array
+    arguments give all of theirs), extra classes beyond its kind's (``extra``), classes that
+    do not apply (``skip``, with why), and other names an error may give it (``aliases``)."""
+
+    name: str
+    kind: str
+    ok: Set[str] = field(default_factory=set)
+    values: Dict[str, Factory] = field(default_factory=dict)
+    extra: Dict[str, Factory] = field(default_factory=dict)
+    skip: Dict[str, str] = field(default_factory=dict)
+    aliases: Set[str] = field(default_factory=set)
+    raises: Optional[type] = Boom  # the "raises" callable class: this exception comes out
+
+    def classes(self) -> Dict[str, Factory]:
+        out = dict(KINDS[self.kind])
+        if self.kind == "array":
+            out = {c: self.values[c] for c in ARRAY_CLASSES}
+        out.update(self.extra)
+        for c, f in self.values.items():
+            out[c] = f
+        return {c: f for c, f in out.items() if c not in self.skip}
+
+
+@dataclass
+class Entry:
+    """A public callable: ``baseline(case)`` gives ``(callable, kwargs)``, a valid call."""
+
+    name: str
+    baseline: Callable[[Case], Tuple[Callable[..., Any], Dict[str, Any]]]
+    args: List[Arg] = field(default_factory=list)
+    #: Parameters of the signature deliberately not listed (with why).
+    unlisted: Dict[str, str] = field(default_factory=dict)
+    #: A class without a constructor: calling it must be a clean TypeError.
+    no_constructor: bool = False
+
+
+# --- the guarded call -------------------------------------------------------------------
+
+
+class CallTimeout(BaseException):
+    pass
+
+
+@dataclass
+class Outcome:
+    exc: Optional[BaseException]
+    seconds: float
+    fifo_blocked: bool = False
+    result: Any = None
+
+
+def _vm_size() -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmSize:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
+def guarded_call(fn: Callable[..., Any], kwargs: Dict[str, Any], case: Case) -> Outcome:
+    def on_alarm(signum: int, frame: Any) -> None:
+        raise CallTimeout(f"the call did not return within {CALL_TIMEOUT_S} s")
+
+    helpers = [
+        subprocess.Popen(["sh", "-c", f'sleep {FIFO_UNBLOCK_S}; exec 3>"$1"', "sh", str(p)])
+        for p in case.fifos
+    ]
+    old_handler = signal.signal(signal.SIGALRM, on_alarm)
+    old_limit = resource.getrlimit(resource.RLIMIT_AS)
+    if case.devzero:
+        resource.setrlimit(resource.RLIMIT_AS, (_vm_size() + DEVZERO_EXTRA_BYTES, old_limit[1]))
+    faulthandler.dump_traceback_later(BACKSTOP_S, exit=True)
+    signal.alarm(CALL_TIMEOUT_S)
+    start = time.monotonic()
+    exc: Optional[BaseException] = None
+    result = None
+    try:
+        result = fn(**kwargs)
+    except BaseException as e:  # noqa: BLE001 - classified by the caller
+        exc = e
+    finally:
+        signal.alarm(0)
+        faulthandler.cancel_dump_traceback_later()
+        if case.devzero:
+            resource.setrlimit(resource.RLIMIT_AS, old_limit)
+        signal.signal(signal.SIGALRM, old_handler)
+    seconds = time.monotonic() - start
+    blocked = False
+    for h in helpers:
+        if h.poll() is None:
+            h.kill()
+        elif h.returncode == 0 and seconds >= FIFO_UNBLOCK_S:
+            blocked = True
+        h.wait()
+    return Outcome(exc, seconds, blocked, result)
+
+
+def snapshot(root: Path) -> Dict[str, Any]:
+    """Every path under ``root`` with its type and size (a FIFO is not opened)."""
+    out: Dict[str, Any] = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for n in dirnames + filenames:
+            p = os.path.join(dirpath, n)
+            st = os.lstat(p)
+            out[os.path.relpath(p, root)] = (stat.S_IFMT(st.st_mode), st.st_size if stat.S_ISREG(st.st_mode) else 0)
+    return out
+
+
+
+def error_text(exc: BaseException) -> str:
+    """The message and its notes (pyo3 names a badly typed argument in a note:
+    "while processing 'config'")."""
+    return "\n".join([str(exc), *map(str, getattr(exc, "__notes__", []) or [])])
+
+
+def names_the_argument(exc: BaseException, arg: Arg, value: Any, cls: str) -> bool:
+    """The error's ``field`` is the argument (or an alias), or its message or notes name it;
+    a path argument may be named by the path it holds (``FileError.path``, the message); a
+    dict argument by the key at fault (``field`` names the offending field)."""
+    names = {arg.name, *arg.aliases}
+    if arg.kind == "text":
+        names.add("`<string>`")  # a ParseError names a parsed string as its source
+    if cls == "wrong_arity":
+        names.add(_no_args.__name__)  # Python's own TypeError, naming the user's callable
+    f = getattr(exc, "field", None)
+    if f is not None and f in names:
+        return True
+    text = error_text(exc)
+    if any(re.search(rf"(?<![A-Za-z0-9_]){re.escape(n)}(?![A-Za-z0-9_])", text) for n in names):
+        return True
+    if arg.kind in PATH_KINDS and isinstance(value, (str, os.PathLike)):
+        shown = os.fspath(value)
+        if shown in text or shown == getattr(exc, "path", None):
+            return True
+    if arg.kind == "mapping" and f is not None:
+        return (isinstance(value, Mapping) and f in value) or str(f) in text
+    return False
+
+
+def describe(exc: Optional[BaseException]) -> str:
+    if exc is None:
+        return "returned normally"
+    return f"{type(exc).__module__}.{type(exc).__name__}(field={getattr(exc, 'field', None)!r}): {error_text(exc)[:300]}"
+
+
+# --- the shared inputs ------------------------------------------------------------------
+
+#: A small config: short episodes keep every call cheap.
+CFG = EnvConfig(episode_len=5)
+
+
+def split(n: int = 6, agents: int = 2, obs_dim: int = 3, seed: int = 0) -> Dict[str, Any]:
+    rng = np.random.default_rng(seed)
+    return {
+        "obs": rng.normal(size=(n, agents, obs_dim)).astype(np.float32),
+        "actions": rng.integers(0, 4, size=(n, agents)),
+        "reward": rng.normal(size=n),
+        "next_obs": rng.normal(size=(n, agents, obs_dim)).astype(np.float32),
+        "done": np.arange(n) % 3 == 2,
+    }
+
+
+def meta(name: str = "train-000") -> Dict[str, Any]:
+    return {"name": name, "env": "toy", "env_version": "1", "task": {"k": 1}, "behaviour": "random",
+            "seed": 0, "num_actions": 4}
+
+
+class ToyEnv:
+    """A two-agent ParallelEnv-like env: Discrete(3) actions, observations of 2, 3 steps."""
+
+    metadata: Dict[str, Any] = {"name": "toy"}
+
+    def __init__(self) -> None:
+        from gymnasium.spaces import Box, Discrete
+
+        self.possible_agents = ["a", "b"]
+        self.agents = list(self.possible_agents)
+        self._act, self._obs = Discrete(3), Box(-10, 10, (2,))
+        self.t = 0
+
+    def action_space(self, agent: str) -> Any:
+        return self._act
+
+    def observation_space(self, agent: str) -> Any:
+        return self._obs
+
+    def _o(self) -> Dict[str, Any]:
+        return {a: np.full(2, self.t, np.float32) for a in self.agents}
+
+    def reset(self, seed: Any = None, options: Any = None) -> Any:
+        self.t = 0
+        return self._o(), {a: {} for a in self.agents}
+
+    def step(self, actions: Dict[str, int]) -> Any:
+        self.t += 1
+        end = self.t >= 3
+        return (self._o(), {a: -1.0 for a in self.agents}, {a: end for a in self.agents},
+                {a: False for a in self.agents}, {a: {} for a in self.agents})
+
+
+def toy_behaviour(obs: Dict[Any, Any]) -> Dict[Any, int]:
+    return {a: 1 for a in obs}
+
+
+def zeros_policy(obs: np.ndarray) -> np.ndarray:
+    return np.zeros(obs.shape[:2], dtype=np.int64)
+
+
+class Ctx:
+    """The module's shared, read-only inputs (built once)."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.cfg = CFG
+        self.task = mcqr_env.sample_tasks(1, seed=7, config=CFG)[0]
+        self.misfit = Task([(50, 50)] * CFG.devices, (0, 0), 1.0)
+        self.collection = root / "data"
+        mcqr_env.collect_collection(self.collection, train_tasks=1, test_tasks=2, behaviour="det", seed=4,
+                                    support=10, query=10, config=CFG)
+        self.dataset = root / "d.mcap"
+        mcqr_env.collect_dataset(self.dataset, self.task, "det", seed=1, support=10, query=10, config=CFG)
+        self.generic = root / "g.mcap"
+        mcqr_env.write_dataset(self.generic, support=split(), query=split(seed=1), meta=meta())
+        self.config_json = root / "cfg.json"
+        CFG.save(self.config_json)
+        self.task_json = root / "task.json"
+        self.task.save(self.task_json)
+        self.tasks_json = root / "tasks.json"
+        mcqr_env.save_tasks(self.tasks_json, mcqr_env.sample_tasks(2, seed=3, config=CFG))
+        self.rows_json = root / "rows.json"
+        mcqr_env.score_baseline("det", self.collection, episodes=1, seeds=1, out=self.rows_json)
+        env = mcqr_env.UavEnv(self.task, CFG, seed=0)
+        env.step([0, 0])
+        self.snapshot = env.snapshot()
+        self.minari_root = root / "minari"
+        self.minari_id = "toy/base-v0"
+        self._minari_ok: Optional[bool] = None
+
+    def minari(self, case: Case) -> None:
+        """MINARI_DATASETS_PATH in the case's directory, holding the dataset ``minari_id``."""
+        if self._minari_ok is None:
+            try:
+                import h5py  # noqa: F401
+                import minari  # noqa: F401
+                self._minari_ok = True
+            except ImportError:
+                self._minari_ok = False
+        if not self._minari_ok:
+            pytest.skip("minari[hdf5] is not installed")
+        if not self.minari_root.exists():
+            old = os.environ.get("MINARI_DATASETS_PATH")
+            os.environ["MINARI_DATASETS_PATH"] = str(self.minari_root)
+            try:
+                mcqr_env.export_minari(self.generic, self.minari_id)
+            finally:
+                if old is None:
+                    del os.environ["MINARI_DATASETS_PATH"]
+                else:
+                    os.environ["MINARI_DATASETS_PATH"] = old
+        root = case.path("minari")
+        shutil.copytree(self.minari_root, root)
+        os.environ["MINARI_DATASETS_PATH"] = str(root)
+
+
+def collection_variant(case: Case, change: Callable[[Dict[str, Any], Path], None]) -> Path:
+    """A copy of the shared collection with its manifest changed by ``change``."""
+    d = case.path("data-variant")
+    shutil.copytree(case.ctx.collection, d, ignore=shutil.ignore_patterns(".collect.lock"))
+    m = json.loads((d / "tasks.json").read_text())
+    change(m, d)
+    (d / "tasks.json").write_text(json.dumps(m))
+    return d
+
+
+def _dotdot_entry(case: Case, base: Any) -> Path:
+    def change(m: Dict[str, Any], d: Path) -> None:
+        # The file exists (one directory up) and its hash is right: only `..` is wrong.
+        entry = m["test"][0]
+        shutil.copy(d / entry["file"], d.parent / "outside.mcap")
+        entry["file"] = "../outside.mcap"
+
+    return collection_variant(case, change)
+
+
+def _truncated_member(case: Case, base: Any) -> Path:
+    def change(m: Dict[str, Any], d: Path) -> None:
+        for split_name in ("train", "test"):
+            for e in m[split_name]:
+                p = d / e["file"]
+                p.write_bytes(p.read_bytes()[: e["bytes"] // 2])
+
+    return collection_variant(case, change)
+
+
+def _garbage_manifest(case: Case, base: Any) -> Path:
+    d = collection_variant(case, lambda m, d: None)
+    (d / "tasks.json").write_bytes(b"\x00\xff garbage {")
+    return d
+
+
+def _truncated_manifest(case: Case, base: Any) -> Path:
+    d = collection_variant(case, lambda m, d: None)
+    text = (d / "tasks.json").read_bytes()
+    (d / "tasks.json").write_bytes(text[: len(text) // 2])
+    return d
+
+
+def _empty_dir(case: Case, base: Any) -> Path:
+    d = case.path("empty-dir")
+    d.mkdir()
+    return d
+
+
+#: A collection directory to read: its own hostile classes.
+COLLECTION_DIR: Dict[str, Factory] = {
+    "missing": lambda case, base: case.path("missing-dir"),
+    "not_a_dir": lambda case, base: case.ctx.dataset,
+    "empty_dir": _empty_dir,
+    "fifo": lambda case, base: case.fifo(),
+    "devzero": _devzero,
+    "garbage": _garbage_manifest,
+    "truncated": _truncated_manifest,
+    "truncated_member": _truncated_member,
+    "dotdot": _dotdot_entry,
+    "not_a_path": const(42),
+}
+KINDS["read_dir"] = COLLECTION_DIR
+PATH_KINDS.add("read_dir")
+
+
+# --- the registry -----------------------------------------------------------------------
+
+
+#: Free-text labels (names, authors, descriptions): any text but the empty one is valid,
+#: NUL included (JSON and the dataset files hold it).
+FREE_TEXT = {"nope", "str_10k", "nul"}
+
+
+def count(name: str, **kw: Any) -> Arg:
+    return Arg(name, "count", **kw)
+
+
+def seed(name: str = "seed", **kw: Any) -> Arg:
+    return Arg(name, "seed", ok={"seed_max"} | kw.pop("ok", set()), **kw)
+
+
+def config_arg(name: str = "config") -> Arg:
+    return Arg(name, "object", values={"wrong_object": lambda case, base: case.ctx.task})
+
+
+def task_arg(name: str = "task", **kw: Any) -> Arg:
+    # A TaskError names the task's field that does not fit the config (the convention).
+    return Arg(name, "object", values={"wrong_object": lambda case, base: case.ctx.cfg},
+               extra={"misfit": lambda case, base: case.ctx.misfit}, aliases=TASK_FIELDS, **kw)
+
+
+TASK_FIELDS = {"devices", "risk_origin", "lambda", "weights"}
+
+
+def bool_arg(name: str) -> Arg:
+    return Arg(name, "bool")
+
+
+def env(case: Case) -> mcqr_env.UavEnv:
+    return mcqr_env.UavEnv(case.ctx.task, case.ctx.cfg, seed=0)
+
+
+def batch(case: Case) -> mcqr_env.BatchEnv:
+    return mcqr_env.BatchEnv(2, seed=0, config=case.ctx.cfg)
+
+
+def pz(case: Case) -> Any:
+    e = mcqr_env.UavParallelEnv(task=case.ctx.task, config=case.ctx.cfg, seed=0)
+    e.reset(seed=0)
+    return e
+
+
+def writer(case: Case, path: Optional[Path] = None) -> mcqr_env.DatasetWriter:
+    return mcqr_env.DatasetWriter(path or case.path("w.mcap"), meta=meta())
+
+
+def write_through(**kwargs: Any) -> None:
+    """DatasetWriter(**kwargs), one episode per split, close(): the path is used at close."""
+    w = mcqr_env.DatasetWriter(**kwargs)
+    for sp in ("support", "query"):
+        for _ in range(2):
+            w.add_step(np.zeros((2, 3)), [0, 1], -1.0, np.ones((2, 3)), split=sp)
+        w.end_episode(sp)
+    w.close()
+
+
+def step_values(case: Case, base: Any) -> Any:
+    return base
+
+
+ENV_ACTIONS = dict(
+    wrong_shape=const([0, 0, 0]),
+    wrong_dtype=const(np.array([0.5, 1.5])),
+    nan_entries=const([NAN, 0]),
+    empty=const([]),
+)
+BATCH_ACTIONS = dict(
+    wrong_shape=const(np.zeros((3, 2), np.int64)),
+    wrong_dtype=const(np.zeros((2, 2), np.float64)),
+    nan_entries=const(np.array([[NAN, 0], [0, 0]])),
+    empty=const(np.zeros((0, 2), np.int64)),
+)
+
+
+def spoil(key: str, f: Callable[[np.ndarray], Any]) -> Factory:
+    def make(case: Case, base: Any) -> Any:
+        d = dict(base)
+        d[key] = f(np.asarray(d[key]))
+        return d
+
+    return make
+
+
+def nan_at(a: np.ndarray) -> np.ndarray:
+    a = a.astype(np.float64).copy()
+    a.flat[1] = np.nan
+    return a
+
+
+SPLIT_VALUES = dict(
+    wrong_shape=spoil("obs", lambda a: a[:, 0]),
+    wrong_dtype=spoil("obs", lambda a: a.astype(str)),
+    nan_entries=spoil("reward", nan_at),
+    empty=lambda case, base: {k: np.asarray(v)[:0] for k, v in base.items()},
+)
+
+
+def split_arg(name: str) -> Arg:
+    return Arg(name, "array", values={**SPLIT_VALUES, "not_dict": const(42)})
+
+
+def _writer_with_step(case: Case) -> mcqr_env.DatasetWriter:
+    w = writer(case)
+    w.add_step(np.zeros((2, 3)), [0, 1], -1.0, np.ones((2, 3)))
+    return w
+
+
+def _full_writer(case: Case) -> mcqr_env.DatasetWriter:
+    w = writer(case)
+    for sp in ("support", "query"):
+        w.add_step(np.zeros((2, 3)), [0, 1], -1.0, np.ones((2, 3)), split=sp)
+        w.end_episode(sp)
+    return w
+
+
+def _escaping_id(case: Case, base: Any) -> str:
+    """An id with `..` naming a real dataset outside MINARI_DATASETS_PATH."""
+    shutil.copytree(case.ctx.minari_root / case.ctx.minari_id, case.path("escape-v0"))
+    return "../escape-v0"
+
+
+def _minari_call(case: Case, fn: Callable[..., Any]) -> Callable[..., Any]:
+    case.ctx.minari(case)
+    return fn
+
+
+REGISTRY: List[Entry] = [
+    # EnvConfig -------------------------------------------------------------------------
+    Entry("EnvConfig", lambda case: (EnvConfig, {"episode_len": 5}), [
+        count("grid"), count("devices"), count("uavs"), count("move_cells"), count("episode_len"),
+        count("aoi_max"), count("risk_w"), count("risk_h"),
+        # Huge but finite values are valid where the worst step's power and cost stay finite
+        # f32s (EnvConfig::validate); 0 where the field is "≥ 0".
+        Arg("cell_m", "real", ok={"pow2_64"}), Arg("altitude_m", "real", ok={"zero", "pow2_64"}),
+        Arg("bandwidth_hz", "real", ok={"pow2_64", "1e300"}), Arg("packet_bits", "real"),
+        Arg("noise_w", "real", ok={"zero", "pow2_64"}), Arg("gain_ref", "real", ok={"pow2_64", "1e300"}),
+        Arg("p_risk", "real", ok={"zero"}), Arg("penalty", "real", ok={"zero", "pow2_64"}),
+        Arg("p_max_w", "real", ok={"pow2_64", "1e300"}),
+        Arg("fading", "choice"),
+    ], unlisted={"fields": "the **fields are listed one by one"}),
+    Entry("EnvConfig.paper", lambda case: (EnvConfig.paper, {})),
+    Entry("EnvConfig.fields", lambda case: (EnvConfig.fields, {})),
+    # The error names the preset as field `preset` (the method has no other argument).
+    Entry("EnvConfig.preset", lambda case: (EnvConfig.preset, {"name": "paper"}), [Arg("name", "choice", aliases={"preset"})]),
+    Entry("EnvConfig.from_dict", lambda case: (EnvConfig.from_dict, {"d": {"uavs": 3}}), [Arg("d", "mapping", ok={"empty_dict"})]),
+    Entry("EnvConfig.from_toml", lambda case: (EnvConfig.from_toml, {"text": CFG.to_toml()}),
+          [Arg("text", "text", ok={"empty_str", "truncated_text"})]),
+    Entry("EnvConfig.from_json", lambda case: (EnvConfig.from_json, {"text": CFG.to_json()}), [Arg("text", "text")]),
+    Entry("EnvConfig.from_file", lambda case: (EnvConfig.from_file, {"path": case.ctx.config_json}), [Arg("path", "read_path")]),
+    Entry("EnvConfig.replace", lambda case: (CFG.replace, {"uavs": 3}), [
+        count("uavs"), Arg("p_risk", "real", ok={"zero"}), Arg("fading", "choice"),
+    ], unlisted={"fields": "the same fields as EnvConfig(); three of them stand for all"}),
+    Entry("EnvConfig.to_dict", lambda case: (CFG.to_dict, {})),
+    Entry("EnvConfig.to_toml", lambda case: (CFG.to_toml, {})),
+    Entry("EnvConfig.to_json", lambda case: (CFG.to_json, {})),
+    Entry("EnvConfig.save", lambda case: (CFG.save, {"path": case.path("cfg.json")}), [Arg("path", "write_path")]),
+    # Task ------------------------------------------------------------------------------
+    Entry("Task", lambda case: (Task, {"devices": [(1, 2), (3, 4)], "risk_origin": (0, 0), "lambda_": 1.0, "weights": [0.5, 0.5]}), [
+        Arg("devices", "sequence", ok={"empty_seq"}, extra={"nan_cell": const([(NAN, 1)]), "neg_cell": const([(-1, 1)]), "short_cell": const([(1,)])}),
+        Arg("risk_origin", "sequence", extra={"nan_cell": const((NAN, 0)), "neg_cell": const((-1, 0))}),
+        Arg("lambda_", "real", ok={"zero", "pow2_64", "1e300"}, aliases={"lambda"}),
+        Arg("weights", "sequence", ok={"empty_seq"}, values={"bad_item": const(["a"])},
+            extra={"nan_weight": const([NAN, 1.0]), "neg_weight": const([-1.0, 1.0])}),
+    ]),
+    Entry("Task.validate", lambda case: (case.ctx.task.validate, {"config": CFG}), [config_arg()]),
+    Entry("Task.to_dict", lambda case: (case.ctx.task.to_dict, {})),
+    Entry("Task.to_json", lambda case: (case.ctx.task.to_json, {})),
+    Entry("Task.from_dict", lambda case: (Task.from_dict, {"d": case.ctx.task.to_dict()}), [Arg("d", "mapping")]),
+    Entry("Task.from_json", lambda case: (Task.from_json, {"text": case.ctx.task.to_json(), "config": CFG}), [
+        Arg("text", "text"), config_arg(),
+    ]),
+    Entry("Task.from_file", lambda case: (Task.from_file, {"path": case.ctx.task_json, "config": CFG}), [
+        Arg("path", "read_path"), config_arg(),
+    ]),
+    Entry("Task.save", lambda case: (case.ctx.task.save, {"path": case.path("task.json")}), [Arg("path", "write_path")]),
+    # UavEnv ----------------------------------------------------------------------------
+    Entry("UavEnv", lambda case: (mcqr_env.UavEnv, {"task": case.ctx.task, "config": CFG, "seed": 0}), [
+        task_arg(), config_arg(), seed(),
+    ]),
+    Entry("UavEnv.reset", lambda case: (env(case).reset, {"seed": 1}), [seed()]),
+    Entry("UavEnv.reset_to", lambda case: (env(case).reset_to, {"cells": [(0, 0), (1, 1)], "seed": 0}), [
+        Arg("cells", "sequence", extra={"nan_cell": const([(NAN, 0), (1, 1)]), "neg_cell": const([(-1, 0), (1, 1)]),
+                                         "off_grid": const([(99, 0), (1, 1)])}),
+        seed(),
+    ]),
+    Entry("UavEnv.step", lambda case: (env(case).step, {"actions": [0, 1]}), [
+        Arg("actions", "array", values={**ENV_ACTIONS, "out_of_range": const([10**6, 0]), "neg": const([-1, 0])}),
+    ]),
+    Entry("UavEnv.observe", lambda case: (env(case).observe, {})),
+    Entry("UavEnv.state", lambda case: (env(case).state, {})),
+    Entry("UavEnv.snapshot", lambda case: (env(case).snapshot, {})),
+    Entry("UavEnv.restore", lambda case: (env(case).restore, {"snapshot": case.ctx.snapshot}), [Arg("snapshot", "text")]),
+    # StepInfo --------------------------------------------------------------------------
+    Entry("StepInfo", lambda case: (mcqr_env.StepInfo, {}), no_constructor=True),
+    Entry("StepInfo.to_dict", lambda case: (env(case).reset()[1].to_dict, {})),
+    # BatchEnv --------------------------------------------------------------------------
+    Entry("BatchEnv", lambda case: (mcqr_env.BatchEnv, {"n": 2, "tasks": None, "seed": 0, "config": CFG, "task_seed": 1}), [
+        count("n"), Arg("tasks", "sequence", extra={"misfit": lambda case, base: [case.ctx.misfit] * 2}),
+        seed(), config_arg(), seed("task_seed"),
+    ]),
+    Entry("BatchEnv.reset", lambda case: (batch(case).reset, {"seed": 1}), [seed()]),
+    Entry("BatchEnv.step", lambda case: (batch(case).step, {"actions": np.zeros((2, 2), np.int64)}), [
+        Arg("actions", "array", values=BATCH_ACTIONS),
+    ]),
+    Entry("BatchEnv.states", lambda case: (batch(case).states, {"out": np.zeros((2, CFG.state_dim), np.float32)}), [
+        Arg("out", "array", values=dict(
+            wrong_shape=const(np.zeros((3, CFG.state_dim), np.float32)),
+            wrong_dtype=const(np.zeros((2, CFG.state_dim), np.float64)),
+            nan_entries=const(np.full((2, CFG.state_dim), np.nan, np.float32)),
+            empty=const(np.zeros((0, CFG.state_dim), np.float32)),
+        ), ok={"nan_entries"}),
+    ]),
+    # module functions ------------------------------------------------------------------
+    Entry("sample_tasks", lambda case: (mcqr_env.sample_tasks, {"n": 2, "seed": 0, "config": CFG}), [
+        count("n"), seed(), config_arg(),
+    ]),
+    Entry("load_tasks", lambda case: (mcqr_env.load_tasks, {"path": case.ctx.tasks_json, "config": CFG}), [
+        Arg("path", "read_path"), config_arg(),
+    ]),
+    Entry("save_tasks", lambda case: (mcqr_env.save_tasks, {"path": case.path("tasks.json"), "tasks": [case.ctx.task]}), [
+        Arg("path", "write_path"), Arg("tasks", "sequence", ok={"empty_seq"}),
+    ]),
+    Entry("evaluate", lambda case: (mcqr_env.evaluate, {"policy": "det", "task": case.ctx.task, "episodes": 2, "seed": 0,
+                                                         "alpha": 0.5, "config": CFG}), [
+        Arg("policy", "choice", extra={k: v for k, v in CALLABLE.items() if k != "not_callable"}, raises=Boom,
+            aliases={"actions"}),  # an ActionError names the actions the policy returned
+        task_arg(), count("episodes"), seed(), Arg("alpha", "real", ok=set()), config_arg(),
+    ]),
+    Entry("load_dataset", lambda case: (mcqr_env.load_dataset, {"path": case.ctx.dataset}), [Arg("path", "read_path")]),
+    Entry("collect_dataset", lambda case: (mcqr_env.collect_dataset, {
+        "path": case.path("c.mcap"), "task": case.ctx.task, "behaviour": "det", "seed": 0, "support": 5, "query": 5,
+        "config": CFG, "name": "c", "force": False}), [
+        Arg("path", "write_path"), task_arg(), Arg("behaviour", "choice"), seed(), count("support"), count("query"),
+        config_arg(), Arg("name", "choice", ok={"nope", "str_10k", "nul"}), bool_arg("force"),
+    ]),
+    Entry("collect_collection", lambda case: (mcqr_env.collect_collection, {
+        "out": case.path("coll"), "train_tasks": 1, "test_tasks": 1, "behaviour": "det", "seed": 0, "support": 5,
+        "query": 5, "config": CFG, "collection_penalty": 10.0, "force": False}), [
+        Arg("out", "write_dir", ok={"out_missing_parent"}), count("train_tasks"), count("test_tasks"),
+        Arg("behaviour", "choice"), seed(), count("support"), count("query"), config_arg(),
+        Arg("collection_penalty", "real", ok={"zero", "pow2_64"}), bool_arg("force"),
+    ]),
+    Entry("score_policy", lambda case: (mcqr_env.score_policy, {
+        "policy": zeros_policy, "data_dir": case.ctx.collection, "algo": "zeros", "episodes": 1, "seeds": 1, "seed": 0,
+        "alpha": 0.5, "out": case.path("rows.json"), "max_tasks": 1, "force": False, "per_job": False}), [
+        Arg("policy", "callable", raises=Boom, aliases={"actions"}), Arg("data_dir", "read_dir"),
+        Arg("algo", "choice", ok={"nope", "str_10k"}), count("episodes"), count("seeds"), seed(),
+        Arg("alpha", "real"), Arg("out", "write_path"), count("max_tasks"),
+        bool_arg("force"), bool_arg("per_job"),
+    ]),
+    Entry("score_baseline", lambda case: (mcqr_env.score_baseline, {
+        "baseline": "det", "data_dir": case.ctx.collection, "episodes": 1, "seeds": 1, "seed": 0, "alpha": 0.5,
+        "out": case.path("rows.json"), "max_tasks": 1, "force": False, "algo": "det"}), [
+        Arg("baseline", "choice"), Arg("data_dir", "read_dir"), count("episodes"), count("seeds"),
+        seed(), Arg("alpha", "real"), Arg("out", "write_path"), count("max_tasks"), bool_arg("force"),
+        Arg("algo", "choice", ok={"nope", "str_10k"}),
+    ]),
+    Entry("read_rows", lambda case: (mcqr_env.read_rows, {"path": case.ctx.rows_json}), [Arg("path", "read_path")]),
+    Entry("write_dataset", lambda case: (mcqr_env.write_dataset, {
+        "path": case.path("w.mcap"), "support": split(), "query": split(seed=1), "meta": meta(), "force": False}), [
+        Arg("path", "write_path"), split_arg("support"), split_arg("query"), Arg("meta", "mapping"), bool_arg("force"),
+    ]),
+    Entry("write_collection", lambda case: (mcqr_env.write_collection, {
+        "out": case.path("gcoll"), "train": [{"support": split(), "query": split(seed=1), "meta": meta()}],
+        "test": [{"support": split(seed=2), "query": split(seed=3), "meta": meta("test-000")}], "force": False}), [
+        Arg("out", "write_dir", ok={"out_missing_parent"}), Arg("train", "sequence"), Arg("test", "sequence", ok={"empty_seq"}),
+        bool_arg("force"),
+    ]),
+    Entry("DatasetWriter", lambda case: (write_through, {"path": case.path("w.mcap"), "meta": meta(), "force": False}), [
+        Arg("path", "write_path"), Arg("meta", "mapping"), bool_arg("force"),
+    ]),
+    Entry("DatasetWriter.add_step", lambda case: (writer(case).add_step, {
+        "obs": np.zeros((2, 3)), "actions": [0, 1], "reward": -1.0, "next_obs": np.ones((2, 3)), "split": "support",
+        "done": False, "state": np.zeros(4), "next_state": np.ones(4)}), [
+        Arg("obs", "array", values=dict(wrong_shape=const(np.zeros(3)), wrong_dtype=const(np.array([["a"] * 3] * 2)),
+                                        nan_entries=const(np.full((2, 3), NAN)), empty=const(np.zeros((0, 3))))),
+        Arg("actions", "array", values=dict(wrong_shape=const([0, 1, 2]), wrong_dtype=const([0.5, 1.5]),
+                                            nan_entries=const([NAN, 1]), empty=const([]))),
+        Arg("reward", "real", ok={"neg1", "zero", "pow2_64", "1e300"}),
+        Arg("next_obs", "array", values=dict(wrong_shape=const(np.zeros(3)), wrong_dtype=const(np.array([["a"] * 3] * 2)),
+                                             nan_entries=const(np.full((2, 3), NAN)), empty=const(np.zeros((0, 3))))),
+        Arg("split", "choice"), Arg("done", "bool"),
+        Arg("state", "array", values=dict(wrong_shape=const(np.zeros((2, 2))), wrong_dtype=const(np.array(["a"] * 4)),
+                                          nan_entries=const(np.full(4, NAN)), empty=const(np.zeros(0)))),
+        Arg("next_state", "array", values=dict(wrong_shape=const(np.zeros((2, 2))), wrong_dtype=const(np.array(["a"] * 4)),
+                                               nan_entries=const(np.full(4, NAN)), empty=const(np.zeros(0)))),
+    ]),
+    Entry("DatasetWriter.end_episode", lambda case: (_writer_with_step(case).end_episode, {"split": "support"}), [
+        Arg("split", "choice"),
+    ]),
+    Entry("DatasetWriter.close", lambda case: (_full_writer(case).close, {})),
+    Entry("DatasetWriter.discard", lambda case: (_full_writer(case).discard, {})),
+    Entry("export_minari", lambda case: (_minari_call(case, mcqr_env.export_minari), {
+        "source": case.ctx.generic, "dataset_id": "toy/new-v0", "force": False, "author": "a", "author_email": "a@b.c",
+        "code_permalink": "https://example.org", "description": "d", "data_format": "hdf5"}), [
+        Arg("source", "read_path", values={"not_a_path": const(42)}),
+        Arg("dataset_id", "choice", extra={"dotdot": const("../../escape-v0"), "abs": lambda case, base: str(case.path("abs")) + "/x-v0"}),
+        bool_arg("force"), Arg("author", "choice", ok=FREE_TEXT | {"empty_str"}),
+        Arg("author_email", "choice", ok=FREE_TEXT | {"empty_str"}),
+        Arg("code_permalink", "choice", ok=FREE_TEXT | {"empty_str"}),
+        Arg("description", "choice", ok=FREE_TEXT | {"empty_str"}), Arg("data_format", "choice"),
+    ]),
+    Entry("import_minari", lambda case: (_minari_call(case, mcqr_env.import_minari), {
+        "dataset_id": case.ctx.minari_id, "agents": None, "query_episodes": None, "out": case.path("i.mcap"),
+        "name": "imported", "force": False}), [
+        Arg("dataset_id", "choice", extra={"dotdot": _escaping_id}),
+        count("agents"), count("query_episodes"), Arg("out", "write_path"),
+        Arg("name", "choice", ok=FREE_TEXT), bool_arg("force"),
+    ]),
+    Entry("record", lambda case: (mcqr_env.record, {
+        "env_fn": lambda t: ToyEnv(), "tasks": [{}], "behaviour": toy_behaviour, "episodes": 1, "out": case.path("rec"),
+        "env_name": "toy", "env_version": "1", "query_episodes": 1, "test_tasks": [], "behaviour_name": "fixed",
+        "behaviour_settings": None, "seed": 0, "reward": "mean", "max_steps": 10, "force": False}), [
+        Arg("env_fn", "callable", raises=Boom), Arg("tasks", "sequence", ok={"bad_item"}),
+        Arg("behaviour", "callable", raises=Boom), count("episodes"), Arg("out", "write_dir", ok={"out_missing_parent"}),
+        Arg("env_name", "choice", ok=FREE_TEXT), Arg("env_version", "choice", ok=FREE_TEXT | {"empty_str"}),
+        count("query_episodes"), Arg("test_tasks", "sequence", ok={"empty_seq", "bad_item"}),
+        Arg("behaviour_name", "choice", ok=FREE_TEXT),
+        Arg("behaviour_settings", "mapping",
+            ok={"not_dict", "unknown_key", "nonstr_key", "empty_dict"}, values={"unknown_key": const({"eps": 1}), "nonstr_key": const({1: 2})}, extra={"non_json": const(object())}),
+        seed(), Arg("reward", "choice"), count("max_steps", ok={"pow2_64"}), bool_arg("force"),
+    ]),
+    # PettingZoo wrapper ----------------------------------------------------------------
+    Entry("UavParallelEnv", lambda case: (mcqr_env.UavParallelEnv, {"task": case.ctx.task, "config": CFG, "seed": 0,
+                                                                     "render_mode": "ansi"}), [
+        task_arg(), config_arg(), seed(), Arg("render_mode", "choice"),
+    ]),
+    Entry("parallel_env", lambda case: (mcqr_env.parallel_env, {"task": case.ctx.task, "config": CFG, "seed": 0,
+                                                                 "render_mode": "ansi"}), [
+        task_arg(), config_arg(), seed(), Arg("render_mode", "choice"),
+    ]),
+    Entry("UavParallelEnv.observation_space", lambda case: (pz(case).observation_space, {"agent": "uav_0"}), [Arg("agent", "choice")]),
+    Entry("UavParallelEnv.action_space", lambda case: (pz(case).action_space, {"agent": "uav_0"}), [Arg("agent", "choice")]),
+    Entry("UavParallelEnv.reset", lambda case: (pz(case).reset, {"seed": 1, "options": None}), [
+        seed(), Arg("options", "mapping", ok=set(MAPPING)),
+    ]),
+    Entry("UavParallelEnv.step", lambda case: (pz(case).step, {"actions": {"uav_0": 0, "uav_1": 1}}), [
+        Arg("actions", "array", values=dict(
+            wrong_shape=const({"uav_0": 0}), wrong_dtype=const({"uav_0": 0.5, "uav_1": 1.5}),
+            nan_entries=const({"uav_0": NAN, "uav_1": 0}), empty=const({})), extra={"not_dict": const(42)}),
+    ]),
+    Entry("UavParallelEnv.state", lambda case: (pz(case).state, {})),
+    Entry("UavParallelEnv.render", lambda case: (pz(case).render, {})),
+    Entry("UavParallelEnv.close", lambda case: (pz(case).close, {})),
+]
+
+
+#: Cases that reveal a real defect, left out of the parametrised cases: (what it does,
+#: [(entry, argument, [classes])]). Each is in the suite's report with a reproduction.
+DEFECT_FAMILIES: List[Tuple[str, List[Tuple[str, str, List[str]]]]] = [
+    ("record: an env_fn returning no env raises an AttributeError",
+     [("record", "env_fn", ["bad_return"])]),
+    ("record: env_name and behaviour_name are refused under the meta keys `env`/`behaviour` (field and message)",
+     [("record", "env_name", ["empty_str", "not_str"]), ("record", "behaviour_name", ["empty_str", "not_str"])]),
+    ("a path argument not called `path` that is not a str/PathLike is refused as `path` (field and message: "
+     "'invalid value for `path`'), ambiguous where a call takes two paths (score_*: data_dir and out)",
+     [("collect_collection", "out", ["not_a_path"]), ("score_policy", "data_dir", ["not_a_path"]),
+      ("score_policy", "out", ["not_a_path"]), ("score_baseline", "data_dir", ["not_a_path"]),
+      ("score_baseline", "out", ["not_a_path"]), ("write_collection", "out", ["not_a_path"]),
+      ("import_minari", "out", ["not_a_path"]), ("record", "out", ["not_a_path"])]),
+    ("write_collection(train=[]) is refused after creating `out` and `out/.collect.lock` (left behind)",
+     [("write_collection", "train", ["empty_seq"])]),
+    ("write_collection: train/test that are not sequences give \"'int' object is not iterable\" (unnamed)",
+     [("write_collection", "train", ["not_seq"]), ("write_collection", "test", ["not_seq"])]),
+    ("DatasetWriter.add_step accepts NaN in obs/next_obs/state/next_state and float or NaN actions; only "
+     "close() refuses them (a NaN reward is refused at once)",
+     [("DatasetWriter.add_step", "obs", ["nan_entries"]), ("DatasetWriter.add_step", "next_obs", ["nan_entries"]),
+      ("DatasetWriter.add_step", "state", ["nan_entries"]), ("DatasetWriter.add_step", "next_state", ["nan_entries"]),
+      ("DatasetWriter.add_step", "actions", ["wrong_dtype", "nan_entries"])]),
+    ("DatasetWriter.add_step(reward='1') and reward=True are taken as 1.0 (float())",
+     [("DatasetWriter.add_step", "reward", ["str", "bool"])]),
+    ("DatasetWriter.add_step(done=...) takes any value by truthiness: 'yes', 2 and NaN are True",
+     [("DatasetWriter.add_step", "done", ["bool_str", "bool_int", "bool_nan"])]),
+    ("DatasetWriter.add_step: an empty next_obs or next_state is refused as field `obs`",
+     [("DatasetWriter.add_step", "next_obs", ["empty"]), ("DatasetWriter.add_step", "next_state", ["empty"])]),
+    ("export_minari(dataset_id='nope') (no -vN) raises minari's TypeError 'int() argument must be ...' (unnamed)",
+     [("export_minari", "dataset_id", ["nope", "str_10k"])]),
+    ("export_minari(force=...) takes any value by truthiness: force='no' overwrites an existing dataset",
+     [("export_minari", "force", ["bool_str", "bool_int", "bool_nan"])]),
+    ("export_minari: a non-str author/author_email/code_permalink raises a bare AssertionError from minari; "
+     "description=42 is accepted",
+     [("export_minari", "author", ["not_str"]), ("export_minari", "author_email", ["not_str"]),
+      ("export_minari", "code_permalink", ["not_str"]), ("export_minari", "description", ["not_str"])]),
+    ("export_minari: a bad data_format raises minari's ValueError 'No storage implemented for …' (unnamed) "
+     "and leaves MINARI_DATASETS_PATH/<namespace>/namespace_metadata.json behind",
+     [("export_minari", "data_format", ["empty_str", "nope", "str_10k", "nul", "not_str"])]),
+    ("import_minari: dataset_id=42 raises os.path.join's TypeError (unnamed); an id with `..` (or an absolute "
+     "path) reads a dataset outside MINARI_DATASETS_PATH, which export_minari refuses",
+     [("import_minari", "dataset_id", ["not_str", "dotdot"])]),
+    ("BatchEnv(tasks=[task not fitting the config]) raises ShapeError with field None (UavEnv: TaskError, "
+     "field `devices`)",
+     [("BatchEnv", "tasks", ["misfit"])]),
+    ("collect_dataset(name='') is accepted (write_dataset and DatasetWriter refuse an empty name)",
+     [("collect_dataset", "name", ["empty_str"])]),
+    ("UavParallelEnv.observation_space/action_space of an unknown agent raise a bare KeyError",
+     [("UavParallelEnv.observation_space", "agent", ["empty_str", "nope", "str_10k", "nul", "not_str"]),
+      ("UavParallelEnv.action_space", "agent", ["empty_str", "nope", "str_10k", "nul", "not_str"])]),
+    ("UavParallelEnv.step(42) raises \"argument of type 'int' is not iterable\" (unnamed)",
+     [("UavParallelEnv.step", "actions", ["not_dict"])]),
+]
+DEFECTS: Dict[Tuple[str, str, str], str] = {
+    (e, a, c): what for what, cases in DEFECT_FAMILIES for e, a, classes in cases for c in classes
+}
+
+
+def all_cases() -> List[Tuple[str, Entry, Arg, str, Factory]]:
+    out = []
+    for e in REGISTRY:
+        for a in e.args:
+            for c, f in a.classes().items():
+                if (e.name, a.name, c) in DEFECTS:
+                    continue
+                out.append((f"{e.name}-{a.name}-{c}", e, a, c, f))
+    return out
+
+
+CASES = all_cases()
+BY_NAME = {e.name: e for e in REGISTRY}
+
+
+# --- fixtures ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ctx(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Ctx]:
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    yield Ctx(tmp_path_factory.mktemp("hostile-shared"))
+    if old is None:
+        os.environ.pop("MINARI_DATASETS_PATH", None)
+    else:
+        os.environ["MINARI_DATASETS_PATH"] = old
+
+
+@pytest.fixture
+def case(ctx: Ctx, tmp_path: Path) -> Iterator[Case]:
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    c = Case(ctx, tmp_path)
+    yield c
+    c.cleanup()
+    if old is None:
+        os.environ.pop("MINARI_DATASETS_PATH", None)
+    else:
+        os.environ["MINARI_DATASETS_PATH"] = old
+
+
+_PROBED: List[str] = []
+
+
+def count_report() -> List[str]:
+    """The case count per hostile class (and per kind of argument)."""
+    per_class = collections.Counter(c for _, _, _, c, _ in CASES)
+    per_kind = collections.Counter(a.kind for _, _, a, _, _ in CASES)
+    left_out = collections.Counter(c for _, _, c in DEFECTS)
+    lines = [f"{PKG.__name__}: {len(CASES)} hostile cases over {len(REGISTRY)} registry entries "
+             f"({len(DEFECTS)} more left out as {len(DEFECT_FAMILIES)} known defects)",
+             "  per kind: " + ", ".join(f"{k} {n}" for k, n in sorted(per_kind.items())),
+             "  per class (cases, +left out):"]
+    for c in sorted(set(per_class) | set(left_out)):
+        extra = f" +{left_out[c]}" if left_out[c] else ""
+        lines.append(f"    {c:20s} {per_class[c]:4d}{extra}")
+    return lines
+
+
+class _CountReport:
+    """Prints ``count_report()`` in the terminal summary, once per session."""
+
+    def pytest_terminal_summary(self, terminalreporter: Any) -> None:
+        terminalreporter.section(f"{PKG.__name__} hostile cases")
+        for line in count_report():
+            terminalreporter.write_line(line)
+        if PROBE:
+            Path(os.environ.get("MCQR_HOSTILE_PROBE_OUT", "/tmp/hostile-probe.txt")).write_text("\n".join(_PROBED) + "\n")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _report_counts(request: pytest.FixtureRequest) -> None:
+    name = f"hostile-count-report-{PKG.__name__}"
+    if request.config.pluginmanager.get_plugin(name) is None:
+        request.config.pluginmanager.register(_CountReport(), name)
+
+
+# --- the tests --------------------------------------------------------------------------
+
+
+def public_surface() -> Set[str]:
+    """Every public callable of the package: module functions and classes (not the
+    exception classes, not submodules), and the public methods the package's own classes
+    define (inherited ones of other packages, e.g. PettingZoo's, excluded)."""
+    out: Set[str] = set()
+    for n in dir(PKG):
+        if n.startswith("_"):
+            continue
+        obj = getattr(PKG, n)
+        if inspect.ismodule(obj) or not callable(obj):
+            continue
+        if isinstance(obj, type) and issubclass(obj, BaseException):
+            continue
+        out.add(n)
+        if not isinstance(obj, type):
+            continue
+        for m in dir(obj):
+            if m.startswith("_"):
+                continue
+            owner = next((k for k in obj.__mro__ if m in vars(k)), None)
+            if owner is None or not (owner.__module__ or "").startswith(PKG.__name__):
+                continue
+            raw = vars(owner)[m]
+            if isinstance(raw, property) or type(raw).__name__ in ("getset_descriptor", "member_descriptor"):
+                continue
+            if callable(getattr(obj, m)):
+                out.add(f"{n}.{m}")
+    return out
+
+
+def resolve(name: str) -> Any:
+    obj: Any = PKG
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def test_the_registry_names_every_public_callable() -> None:
+    surface = public_surface()
+    names = [e.name for e in REGISTRY]
+    assert len(names) == len(set(names)), "an entry is listed twice"
+    missing = sorted(surface - set(names))
+    assert not missing, f"public callables without a REGISTRY entry: {missing}"
+    gone = sorted(set(names) - surface)
+    assert not gone, f"REGISTRY entries naming nothing public: {gone}"
+
+
+def signature_params(fn: Any) -> Optional[List[str]]:
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):
+        return None
+    return [p.name for p in sig.parameters.values() if p.name not in ("self", "cls")]
+
+
+@pytest.mark.parametrize("entry", REGISTRY, ids=lambda e: e.name)
+def test_the_registry_lists_every_argument(entry: Entry) -> None:
+    if entry.no_constructor:
+        return
+    obj = resolve(entry.name)
+    # A Python class: its __init__ (the pyo3 classes' signature is the class's own).
+    params = signature_params(vars(obj)["__init__"] if isinstance(obj, type) and "__init__" in vars(obj) else obj)
+    if params is None:
+        pytest.skip(f"{entry.name} has no introspectable signature")
+    listed = {a.name for a in entry.args} | set(entry.unlisted)
+    missing = [p for p in params if p not in listed]
+    assert not missing, f"{entry.name}: arguments without a kind in the REGISTRY: {missing}"
+    if entry.unlisted:
+        return  # a **kwargs entry lists some of its keywords
+    extra = [a.name for a in entry.args if a.name not in params]
+    assert not extra, f"{entry.name}: REGISTRY arguments the callable does not take: {extra}"
+
+
+def test_known_defects_name_registry_cases() -> None:
+    for (e, a, c) in DEFECTS:
+        assert e in BY_NAME, e
+        arg = next((x for x in BY_NAME[e].args if x.name == a), None)
+        assert arg is not None, (e, a)
+        assert c in arg.classes(), (e, a, c)
+
+
+@pytest.mark.parametrize("entry", REGISTRY, ids=lambda e: e.name)
+def test_the_baseline_call_is_valid(entry: Entry, case: Case) -> None:
+    """Each case changes one argument of a call that works."""
+    fn, kwargs = entry.baseline(case)
+    out = guarded_call(fn, kwargs, case)
+    if entry.no_constructor:
+        assert isinstance(out.exc, TypeError), describe(out.exc)
+        return
+    assert out.exc is None, f"{entry.name} baseline: {describe(out.exc)}"
+
+
+@pytest.mark.parametrize("name", [c[0] for c in CASES])
+def test_hostile_call(name: str, case: Case) -> None:
+    _, entry, arg, cls, factory = next(c for c in CASES if c[0] == name)
+    fn, kwargs = entry.baseline(case)
+    case.baseline = (fn, kwargs)
+    value = factory(case, kwargs.get(arg.name))
+    extra: Dict[str, Any] = {}
+    if isinstance(value, WithArgs):
+        value, extra = value.value, value.extra
+    kwargs = {**kwargs, **extra, arg.name: value}
+    before = snapshot(case.dir)
+    out = guarded_call(fn, kwargs, case)
+    exc = out.exc
+    if PROBE:
+        _PROBED.append(f"PROBE {name}: {describe(exc)}" + (" [FIFO-BLOCKED]" if out.fifo_blocked else "")
+                       + (f" [{out.seconds:.1f}s]" if out.seconds > 1 else ""))
+        return
+    assert not isinstance(exc, CallTimeout), f"{name}: hung ({exc})"
+    assert not out.fifo_blocked, f"{name}: blocked reading a FIFO until it was unblocked from outside ({describe(exc)})"
+    if exc is None:
+        assert cls in arg.ok, f"{name}: the hostile value {value!r:.80} was accepted"
+        return
+    assert type(exc).__name__ != "PanicException", f"{name}: panicked: {describe(exc)}"
+    assert isinstance(exc, Exception), f"{name}: raised a BaseException: {describe(exc)}"
+    if cls == "raises" and arg.raises is not None:
+        assert isinstance(exc, arg.raises), f"{name}: the callable's exception was replaced: {describe(exc)}"
+    else:
+        assert isinstance(exc, (PKG_ERROR, *TYPE_ERRORS)), f"{name}: not a clean refusal: {describe(exc)}"
+        assert names_the_argument(exc, arg, value, cls), f"{name}: the error does not name `{arg.name}`: {describe(exc)}"
+    if arg.kind == "callable" or isinstance(exc, RUN_FAILURES):
+        return  # the user's callable failed, or the run diverged: its run record may stay
+    after = snapshot(case.dir)
+    assert after == before, f"{name}: the refused call left files behind: {sorted(set(after) ^ set(before))}"
+
+
+def test_every_hostile_class_has_cases() -> None:
+    """Every class of every kind some argument has is exercised (or left out as a defect)."""
+    counts = collections.Counter(c for _, _, _, c, _ in CASES)
+    used = {a.kind for e in REGISTRY for a in e.args}
+    for kind, classes in KINDS.items():
+        if kind not in used:
+            continue
+        for c in classes:
+            assert counts[c] > 0 or any(k[2] == c for k in DEFECTS), f"class {c} of kind {kind} has no case"
