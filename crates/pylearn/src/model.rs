@@ -236,7 +236,7 @@ impl PyModel {
         let policy = Policy::new(&nets, risk).map_err(|e| learn_err(e, &[("beta", "rule")]))?;
         if o.rows == 0 {
             // No observations, no values (as `act` and `quantiles` answer).
-            return shaped(py, Vec::new(), &[0, s.agents, s.num_actions]);
+            return shaped(py, Vec::<f32>::new(), &[0, s.agents, s.num_actions]);
         }
         let device = Device::flex();
         let mut out = vec![0f32; o.rows * s.agents * s.num_actions];
