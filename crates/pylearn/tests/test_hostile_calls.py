@@ -819,8 +819,6 @@ DEFECT_FAMILIES: List[Tuple[str, List[Tuple[str, str, List[str]]]]] = [
     ("cvar(returns, beta): a bad beta is refused as field and message `cvar_beta` (the argument is `beta`); "
      "beta=True is taken as 1.0",
      [("cvar", "beta", ["nan", "pinf", "ninf", "neg1", "zero", "pow2_64", "1e300", "bool"])]),
-    ("evaluate/grid(cvar_beta=True) is taken as 1.0 (isinstance(True, int))",
-     [("evaluate", "cvar_beta", ["bool"]), ("grid", "cvar_beta", ["bool"])]),
     ("meta_fit: a non-number meta_lr is refused as field and message `lr`",
      [("meta_fit", "meta_lr", ["str", "bool"])]),
     ("meta_fit: NaN in the tasks' arrays is refused as field `data` (the argument is `tasks`; other task errors "
@@ -833,24 +831,8 @@ DEFECT_FAMILIES: List[Tuple[str, List[Tuple[str, str, List[str]]]]] = [
      "is not callable\" (unnamed)",
      [("fit", "callback", ["not_callable"]), ("meta_fit", "callback", ["not_callable"]),
       ("finetune", "callback", ["not_callable"])]),
-    ("summarize/compare: rows that are not a sequence of dicts (42, [42]) raise TypeErrors that do not name `rows`",
-     [("summarize", "rows", ["not_a_path", "bad_item"]), ("compare", "rows", ["not_a_path", "bad_item"])]),
-    ("evaluate(policy=42) raises list()'s TypeError \"'int' object is not iterable\" (unnamed)",
-     [("evaluate", "policy", ["not_callable"])]),
-    ("evaluate/grid: env_fn is not checked: 42 raises \"'int' object is not callable\", an env_fn returning no "
-     "env an AttributeError",
-     [("evaluate", "env_fn", ["not_callable", "bad_return"]), ("grid", "env_fn", ["not_callable", "bad_return"])]),
-    ("evaluate/grid: tasks (and grid's seeds) that are not sequences raise \"'int' object is not iterable\"",
-     [("evaluate", "tasks", ["not_seq"]), ("grid", "tasks", ["not_seq"]), ("grid", "seeds", ["not_seq"])]),
-    ("grid(tasks=[]) returns no rows (and writes an empty CSV) where evaluate refuses an empty task list",
-     [("grid", "tasks", ["empty_seq"])]),
-    ("grid: algorithms is not checked: a list raises AttributeError (.items), a value that is not callable "
-     "\"'int' object is not callable\"",
-     [("grid", "algorithms", ["not_dict", "unknown_key", "nonstr_key"])]),
-    ("grid: epoch is not checked at all: NaN, ±inf, -1, 2**64, 1e300, '1', True are written into the rows",
-     [("grid", "epoch", ["nan", "pinf", "ninf", "neg1", "pow2_64", "1e300", "str", "bool"])]),
-    ("grid: eval_seed/progress are not checked: 42 raises \"'int' object is not callable\" (unnamed)",
-     [("grid", "eval_seed", ["not_callable"]), ("grid", "progress", ["not_callable"])]),
+    ("evaluate/grid: an env_fn returning no env raises an AttributeError",
+     [("evaluate", "env_fn", ["bad_return"]), ("grid", "env_fn", ["bad_return"])]),
 ]
 DEFECTS: Dict[Tuple[str, str, str], str] = {
     (e, a, c): what for what, cases in DEFECT_FAMILIES for e, a, classes in cases for c in classes

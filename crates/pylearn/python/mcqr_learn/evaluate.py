@@ -88,6 +88,19 @@ def _check_int(name: str, value: Any, low: int, high: int = 2**63 - 1) -> int:
     return int(value)
 
 
+def _check_list(name: str, value: Any) -> List[Any]:
+    """``value`` as a list (it must be a sequence, not a string or mapping), else a ConfigError naming ``name``."""
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise _err(ConfigError, f"`{name}` = {value!r:.80}; allowed: a list", name)
+    return list(value)
+
+
+def _check_callable(name: str, value: Any, what: str) -> Any:
+    if not callable(value):
+        raise _err(ConfigError, f"`{name}` = {value!r:.80}; allowed: a callable {what}", name)
+    return value
+
+
 def _obs_matrix(obs: Mapping[Any, Any], agents: Sequence[Any]) -> np.ndarray:
     return np.stack([np.asarray(obs[a], dtype=np.float32).reshape(-1) for a in agents])
 
@@ -184,15 +197,16 @@ def evaluate(
     batch = _check_int("batch", batch, 1)
     if reward not in ("mean", "sum"):
         raise _err(ConfigError, f"`reward` = {reward!r}; allowed: 'mean', 'sum'", "reward")
-    if not (isinstance(cvar_beta, (int, float)) and 0.0 < cvar_beta <= 1.0):
+    if isinstance(cvar_beta, bool) or not (isinstance(cvar_beta, (int, float)) and 0.0 < cvar_beta <= 1.0):
         raise _err(ConfigError, f"`cvar_beta` = {cvar_beta!r}; allowed: a level in (0, 1]", "cvar_beta")
-    tasks = list(tasks)
+    _check_callable("env_fn", env_fn, "task → ParallelEnv")
+    tasks = _check_list("tasks", tasks)
     if not tasks:
         raise _err(ConfigError, "`tasks` is empty; allowed: at least 1 task", "tasks")
     if isinstance(policy, Model) or callable(policy):
         policies: List[Any] = [policy] * len(tasks)
     else:
-        policies = list(policy)
+        policies = _check_list("policy", policy)
         if len(policies) != len(tasks):
             raise _err(
                 ConfigError,
@@ -268,9 +282,20 @@ def grid(
     ``rule`` for a ``Model`` and ``"callable"`` for a callable. ``out``: also
     writes the rows there as CSV (``write_rows``). ``progress(label)`` is called per cell.
     """
-    tasks = list(tasks)
-    seeds = [_check_int("seeds", s, 0) for s in seeds]
+    tasks = _check_list("tasks", tasks)
+    if not tasks:
+        raise _err(ConfigError, "`tasks` is empty; allowed: at least 1 task", "tasks")
+    seeds = [_check_int("seeds", s, 0) for s in _check_list("seeds", seeds)]
     episodes = _check_int("episodes", episodes, 1, MAX_EPISODES)
+    epoch = _check_int("epoch", epoch, 0)
+    _check_callable("env_fn", env_fn, "task → ParallelEnv")
+    _check_callable("eval_seed", eval_seed, "seed → episode seed")
+    if progress is not None:
+        _check_callable("progress", progress, "label → None")
+    if not isinstance(algorithms, Mapping) or not all(isinstance(k, str) for k in algorithms):
+        raise _err(ConfigError, f"`algorithms` = {algorithms!r:.80}; allowed: a dict label → make(task_index, task, seed)", "algorithms")
+    for k, make in algorithms.items():
+        _check_callable("algorithms", make, f"make(task_index, task, seed) for {k!r}")
     if out is not None:
         target = _path_arg("out", out)
         if os.path.isdir(target):
@@ -397,7 +422,14 @@ def read_rows(path: Union[str, "os.PathLike[str]"]) -> List[Row]:
 def _rows(rows: Union[str, "os.PathLike[str]", Iterable[Row]]) -> List[Row]:
     if isinstance(rows, (str, os.PathLike)):
         return read_rows(rows)
-    return list(rows)
+    try:
+        out = list(rows)
+    except TypeError:
+        raise _err(ConfigError, f"`rows` = {rows!r:.80}; allowed: a rows CSV path or a list of row dicts", "rows") from None
+    for k, r in enumerate(out):
+        if not isinstance(r, Mapping):
+            raise _err(ConfigError, f"`rows[{k}]` = {r!r:.80}; allowed: a dict of a row's columns", "rows")
+    return out
 
 
 def _value(row: Row, metric: str) -> float:
