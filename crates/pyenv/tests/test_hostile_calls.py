@@ -1009,8 +1009,6 @@ DEFECT_FAMILIES: List[Tuple[str, List[Tuple[str, str, List[str]]]]] = [
      [("DatasetWriter.add_step", "done", ["bool_str", "bool_int", "bool_nan"])]),
     ("DatasetWriter.add_step: an empty next_obs or next_state is refused as field `obs`",
      [("DatasetWriter.add_step", "next_obs", ["empty"]), ("DatasetWriter.add_step", "next_state", ["empty"])]),
-    ("export_minari(dataset_id='nope') (no -vN) raises minari's TypeError 'int() argument must be ...' (unnamed)",
-     [("export_minari", "dataset_id", ["nope", "str_10k"])]),
     ("export_minari(force=...) takes any value by truthiness: force='no' overwrites an existing dataset",
      [("export_minari", "force", ["bool_str", "bool_int", "bool_nan"])]),
     ("export_minari: a non-str author/author_email/code_permalink raises a bare AssertionError from minari; "
@@ -1020,9 +1018,6 @@ DEFECT_FAMILIES: List[Tuple[str, List[Tuple[str, str, List[str]]]]] = [
     ("export_minari: a bad data_format raises minari's ValueError 'No storage implemented for …' (unnamed) "
      "and leaves MINARI_DATASETS_PATH/<namespace>/namespace_metadata.json behind",
      [("export_minari", "data_format", ["empty_str", "nope", "str_10k", "nul", "not_str"])]),
-    ("import_minari: dataset_id=42 raises os.path.join's TypeError (unnamed); an id with `..` (or an absolute "
-     "path) reads a dataset outside MINARI_DATASETS_PATH, which export_minari refuses",
-     [("import_minari", "dataset_id", ["not_str", "dotdot"])]),
     ("BatchEnv(tasks=[task not fitting the config]) raises ShapeError with field None (UavEnv: TaskError, "
      "field `devices`)",
      [("BatchEnv", "tasks", ["misfit"])]),

@@ -236,8 +236,13 @@ def export_minari(
         raise _err(ConfigError, f"`dataset_id` must be a str, got {type(dataset_id).__name__}", "dataset_id")
     try:
         parse_dataset_id(dataset_id)
-    except ValueError as e:
-        raise _err(ConfigError, f"`dataset_id` = {dataset_id!r}: {e}", "dataset_id") from None
+    except (TypeError, ValueError) as e:
+        # minari's parser raises a TypeError for an id without `-vN`.
+        raise _err(
+            ConfigError,
+            f"`dataset_id` = {dataset_id!r:.200}: not an id (namespace/)name-vN ({e})",
+            "dataset_id",
+        ) from None
     s, q, meta, dropped = _source(source)
     agents, obs_dim = s["obs"].shape[1:]
     num_actions = meta["num_actions"]
@@ -353,7 +358,20 @@ def import_minari(
     """
     minari = _minari()
     from gymnasium.spaces import Box, Discrete, MultiDiscrete
+    from minari.dataset.minari_dataset import parse_dataset_id  # type: ignore[import-untyped,import-not-found]
 
+    # An id, as export_minari takes it: never a path (`..`, absolute) out of MINARI_DATASETS_PATH.
+    if not isinstance(dataset_id, str):
+        raise _err(ConfigError, f"`dataset_id` must be a str, got {type(dataset_id).__name__}", "dataset_id")
+    try:
+        parse_dataset_id(dataset_id)
+    except (TypeError, ValueError) as e:
+        # minari's parser raises a TypeError for an id without `-vN`.
+        raise _err(
+            ConfigError,
+            f"`dataset_id` = {dataset_id!r:.200}: not an id (namespace/)name-vN ({e})",
+            "dataset_id",
+        ) from None
     try:
         ds = minari.load_dataset(dataset_id)
     except FileNotFoundError as e:
