@@ -1009,25 +1009,11 @@ DEFECT_FAMILIES: List[Tuple[str, List[Tuple[str, str, List[str]]]]] = [
      [("DatasetWriter.add_step", "done", ["bool_str", "bool_int", "bool_nan"])]),
     ("DatasetWriter.add_step: an empty next_obs or next_state is refused as field `obs`",
      [("DatasetWriter.add_step", "next_obs", ["empty"]), ("DatasetWriter.add_step", "next_state", ["empty"])]),
-    ("export_minari(force=...) takes any value by truthiness: force='no' overwrites an existing dataset",
-     [("export_minari", "force", ["bool_str", "bool_int", "bool_nan"])]),
-    ("export_minari: a non-str author/author_email/code_permalink raises a bare AssertionError from minari; "
-     "description=42 is accepted",
-     [("export_minari", "author", ["not_str"]), ("export_minari", "author_email", ["not_str"]),
-      ("export_minari", "code_permalink", ["not_str"]), ("export_minari", "description", ["not_str"])]),
-    ("export_minari: a bad data_format raises minari's ValueError 'No storage implemented for …' (unnamed) "
-     "and leaves MINARI_DATASETS_PATH/<namespace>/namespace_metadata.json behind",
-     [("export_minari", "data_format", ["empty_str", "nope", "str_10k", "nul", "not_str"])]),
     ("BatchEnv(tasks=[task not fitting the config]) raises ShapeError with field None (UavEnv: TaskError, "
      "field `devices`)",
      [("BatchEnv", "tasks", ["misfit"])]),
     ("collect_dataset(name='') is accepted (write_dataset and DatasetWriter refuse an empty name)",
      [("collect_dataset", "name", ["empty_str"])]),
-    ("UavParallelEnv.observation_space/action_space of an unknown agent raise a bare KeyError",
-     [("UavParallelEnv.observation_space", "agent", ["empty_str", "nope", "str_10k", "nul", "not_str"]),
-      ("UavParallelEnv.action_space", "agent", ["empty_str", "nope", "str_10k", "nul", "not_str"])]),
-    ("UavParallelEnv.step(42) raises \"argument of type 'int' is not iterable\" (unnamed)",
-     [("UavParallelEnv.step", "actions", ["not_dict"])]),
 ]
 DEFECTS: Dict[Tuple[str, str, str], str] = {
     (e, a, c): what for what, cases in DEFECT_FAMILIES for e, a, classes in cases for c in classes

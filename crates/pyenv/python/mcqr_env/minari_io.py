@@ -230,6 +230,29 @@ def export_minari(
     minari = _minari()
     from gymnasium.spaces import Box, Discrete
     from minari.dataset.minari_dataset import parse_dataset_id  # type: ignore[import-untyped,import-not-found]
+
+    if not isinstance(force, bool):
+        raise _err(ConfigError, f"`force` = {force!r:.80}; allowed: True or False", "force")
+    for name, value in (
+        ("author", author),
+        ("author_email", author_email),
+        ("code_permalink", code_permalink),
+        ("description", description),
+    ):
+        if value is not None and not isinstance(value, str):
+            raise _err(ConfigError, f"`{name}` = {value!r:.80}; allowed: a str or None", name)
+    try:  # the storage formats this minari has
+        from minari.dataset._storages import _registry as _storages  # type: ignore[import-untyped,import-not-found]
+
+        formats = tuple(sorted(_storages))
+    except ImportError:
+        formats = ("arrow", "hdf5")
+    if not isinstance(data_format, str) or data_format not in formats:
+        raise _err(
+            ConfigError,
+            f"`data_format` = {data_format!r:.80}; allowed: {', '.join(map(repr, formats))}",
+            "data_format",
+        )
     from minari.storage.datasets_root_dir import get_dataset_path  # type: ignore[import-untyped,import-not-found]
 
     if not isinstance(dataset_id, str):

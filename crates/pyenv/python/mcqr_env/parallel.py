@@ -69,11 +69,16 @@ class UavParallelEnv(ParallelEnv):  # type: ignore[misc]
         )
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
 
+    def _agent(self, agent: AgentID) -> AgentID:
+        if agent not in self._index:
+            raise ActionError(f"`agent` = {agent!r:.80}; allowed: one of {self.possible_agents}")
+        return agent
+
     def observation_space(self, agent: AgentID) -> spaces.Box:
-        return self.observation_spaces[agent]
+        return self.observation_spaces[self._agent(agent)]
 
     def action_space(self, agent: AgentID) -> spaces.Discrete:
-        return self.action_spaces[agent]
+        return self.action_spaces[self._agent(agent)]
 
     def reset(
         self, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None
@@ -96,6 +101,8 @@ class UavParallelEnv(ParallelEnv):  # type: ignore[misc]
     ]:
         if not self.agents:
             raise ActionError("the episode is over (no live agents); call reset() first")
+        if not isinstance(actions, dict):
+            raise ActionError(f"`actions` = {actions!r:.80}; allowed: a dict of one action per live agent {self.agents}")
         missing = [a for a in self.agents if a not in actions]
         extra = [a for a in actions if a not in self._index]
         if missing or extra:
