@@ -994,10 +994,6 @@ DEFECT_FAMILIES: List[Tuple[str, List[Tuple[str, str, List[str]]]]] = [
       ("score_policy", "out", ["not_a_path"]), ("score_baseline", "data_dir", ["not_a_path"]),
       ("score_baseline", "out", ["not_a_path"]), ("write_collection", "out", ["not_a_path"]),
       ("import_minari", "out", ["not_a_path"]), ("record", "out", ["not_a_path"])]),
-    ("write_collection(train=[]) is refused after creating `out` and `out/.collect.lock` (left behind)",
-     [("write_collection", "train", ["empty_seq"])]),
-    ("write_collection: train/test that are not sequences give \"'int' object is not iterable\" (unnamed)",
-     [("write_collection", "train", ["not_seq"]), ("write_collection", "test", ["not_seq"])]),
     ("DatasetWriter.add_step accepts NaN in obs/next_obs/state/next_state and float or NaN actions; only "
      "close() refuses them (a NaN reward is refused at once)",
      [("DatasetWriter.add_step", "obs", ["nan_entries"]), ("DatasetWriter.add_step", "next_obs", ["nan_entries"]),

@@ -262,6 +262,8 @@ def write_collection(
     are unique. Returns the manifest as a dict."""
 
     def each(split: str, items: Sequence[Mapping[str, Any]]) -> List[tuple]:
+        if isinstance(items, (str, bytes, Mapping)) or not isinstance(items, Sequence):
+            raise _err(ConfigError, f"`{split}` = {items!r:.80}; allowed: a list of datasets", split)
         out_list = []
         for k, d in enumerate(items):
             if not isinstance(d, Mapping) or not {"support", "query", "meta"} <= set(d):
@@ -269,7 +271,11 @@ def write_collection(
             out_list.append(_prepared(d["support"], d["query"], d["meta"]))
         return out_list
 
-    return _write_generic_collection(out, each("train", train), each("test", test), force)
+    prepared = each("train", train), each("test", test)
+    # Refused before the directory and its lock are made (the writer checks it again).
+    if not prepared[0]:
+        raise _err(ConfigError, "`train` is empty; allowed: at least 1 train dataset", "train")
+    return _write_generic_collection(out, prepared[0], prepared[1], force)
 
 
 class DatasetWriter:
