@@ -195,7 +195,7 @@ mod tests {
         }
         let mut all = std::collections::BTreeSet::new();
         longs(&super::Cli::command(), &mut all);
-        for s in Setting::ALL {
+        for &s in Setting::ALL {
             assert!(
                 all.contains(&flag(s)),
                 "{s:?}: {} is no flag of mcqr-cli",

@@ -9,149 +9,94 @@
 
 use std::fmt;
 
-/// A setting an error may name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Setting {
-    /// The algorithm evaluated or trained.
-    Algo,
-    /// Use an unfinished run's checkpoint anyway.
-    AllowUnfinished,
-    /// The analysis plan file.
-    Analysis,
-    /// The behaviour policy of a collection.
-    Behaviour,
-    /// The claims `design` sizes.
-    Claims,
-    /// The env penalty the collection's rewards use.
-    CollectionPenalty,
-    /// A configuration file.
-    Config,
-    /// The CVaR level α of the risk-averse read-out.
-    CvarLevel,
-    /// A collection directory read.
-    Data,
-    /// The first online episode kept of the DQN behaviour's experience.
-    DqnKeepFrom,
-    /// Online episodes of the DQN behaviour.
-    DqnEpisodes,
-    /// Rows scored outside the run (outside policies).
-    ExtraRows,
-    /// Overwrite outputs that exist.
-    Force,
-    /// The runs `design` reads its components from.
-    From,
-    /// Hidden layer widths.
-    Hidden,
-    /// A plan job's id.
-    Id,
-    /// The initialisation of an evaluation.
-    Init,
-    /// MAML inner steps.
-    InnerSteps,
-    /// Worker threads.
-    Jobs,
-    /// The output directory.
-    Out,
-    /// A plan file.
-    Plan,
-    /// A named configuration.
-    Preset,
-    /// Query rows per task.
-    Query,
-    /// Complete a collection or run that stopped.
-    Resume,
-    /// Where evaluation-seed records are written.
-    RowsTo,
-    /// Evaluation seeds.
-    Seeds,
-    /// Ablation factors or configurations left out.
-    Skip,
-    /// Support rows per task.
-    Support,
-    /// Train tasks a meta-training uses.
-    Tasks,
-    /// A tasks file a collection reads.
-    TasksFile,
-    /// Unseen test tasks.
-    TestTasks,
-    /// Train tasks.
-    TrainTasks,
+/// Declares [`Setting`], its [`Setting::ALL`] and its keys from one list.
+macro_rules! settings {
+    ($($(#[$doc:meta])* $variant:ident => $key:literal,)+) => {
+        /// A setting an error may name.
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        pub enum Setting {
+            $($(#[$doc])* $variant,)+
+        }
+
+        impl Setting {
+            /// Every setting.
+            pub const ALL: &'static [Setting] = &[$(Setting::$variant),+];
+
+            /// Its name in the library: the config key or argument name.
+            pub fn key(self) -> &'static str {
+                match self {
+                    $(Setting::$variant => $key,)+
+                }
+            }
+        }
+    };
 }
 
-impl Setting {
-    /// Every setting.
-    pub const ALL: [Setting; 32] = [
-        Setting::Algo,
-        Setting::AllowUnfinished,
-        Setting::Analysis,
-        Setting::Behaviour,
-        Setting::Claims,
-        Setting::CollectionPenalty,
-        Setting::Config,
-        Setting::CvarLevel,
-        Setting::Data,
-        Setting::DqnKeepFrom,
-        Setting::DqnEpisodes,
-        Setting::ExtraRows,
-        Setting::Force,
-        Setting::From,
-        Setting::Hidden,
-        Setting::Id,
-        Setting::Init,
-        Setting::InnerSteps,
-        Setting::Jobs,
-        Setting::Out,
-        Setting::Plan,
-        Setting::Preset,
-        Setting::Query,
-        Setting::Resume,
-        Setting::RowsTo,
-        Setting::Seeds,
-        Setting::Skip,
-        Setting::Support,
-        Setting::Tasks,
-        Setting::TasksFile,
-        Setting::TestTasks,
-        Setting::TrainTasks,
-    ];
-
-    /// Its name in the library: the config key or argument name.
-    pub fn key(self) -> &'static str {
-        match self {
-            Setting::Algo => "algo",
-            Setting::AllowUnfinished => "allow_unfinished",
-            Setting::Analysis => "analysis",
-            Setting::Behaviour => "behaviour",
-            Setting::Claims => "claims",
-            Setting::CollectionPenalty => "collection_penalty",
-            Setting::Config => "config",
-            Setting::CvarLevel => "cvar_level",
-            Setting::Data => "data",
-            Setting::DqnKeepFrom => "dqn_keep_from",
-            Setting::DqnEpisodes => "dqn_episodes",
-            Setting::ExtraRows => "extra_rows",
-            Setting::Force => "force",
-            Setting::From => "from",
-            Setting::Hidden => "hidden",
-            Setting::Id => "id",
-            Setting::Init => "init",
-            Setting::InnerSteps => "inner_steps",
-            Setting::Jobs => "jobs",
-            Setting::Out => "out",
-            Setting::Plan => "plan",
-            Setting::Preset => "preset",
-            Setting::Query => "query",
-            Setting::Resume => "resume",
-            Setting::RowsTo => "rows_to",
-            Setting::Seeds => "seeds",
-            Setting::Skip => "skip",
-            Setting::Support => "support",
-            Setting::Tasks => "tasks",
-            Setting::TasksFile => "tasks_file",
-            Setting::TestTasks => "test_tasks",
-            Setting::TrainTasks => "train_tasks",
-        }
-    }
+settings! {
+    /// The algorithm evaluated or trained.
+    Algo => "algo",
+    /// Use an unfinished run's checkpoint anyway.
+    AllowUnfinished => "allow_unfinished",
+    /// The analysis plan file.
+    Analysis => "analysis",
+    /// The behaviour policy of a collection.
+    Behaviour => "behaviour",
+    /// The claims `design` sizes.
+    Claims => "claims",
+    /// The env penalty the collection's rewards use.
+    CollectionPenalty => "collection_penalty",
+    /// A configuration file.
+    Config => "config",
+    /// The CVaR level α of the risk-averse read-out.
+    CvarLevel => "cvar_level",
+    /// A collection directory read.
+    Data => "data",
+    /// The first online episode kept of the DQN behaviour's experience.
+    DqnKeepFrom => "dqn_keep_from",
+    /// Online episodes of the DQN behaviour.
+    DqnEpisodes => "dqn_episodes",
+    /// Rows scored outside the run (outside policies).
+    ExtraRows => "extra_rows",
+    /// Overwrite outputs that exist.
+    Force => "force",
+    /// The runs `design` reads its components from.
+    From => "from",
+    /// Hidden layer widths.
+    Hidden => "hidden",
+    /// A plan job's id.
+    Id => "id",
+    /// The initialisation of an evaluation.
+    Init => "init",
+    /// MAML inner steps.
+    InnerSteps => "inner_steps",
+    /// Worker threads.
+    Jobs => "jobs",
+    /// The output directory.
+    Out => "out",
+    /// A plan file.
+    Plan => "plan",
+    /// A named configuration.
+    Preset => "preset",
+    /// Query rows per task.
+    Query => "query",
+    /// Complete a collection or run that stopped.
+    Resume => "resume",
+    /// Where evaluation-seed records are written.
+    RowsTo => "rows_to",
+    /// Evaluation seeds.
+    Seeds => "seeds",
+    /// Ablation factors or configurations left out.
+    Skip => "skip",
+    /// Support rows per task.
+    Support => "support",
+    /// Train tasks a meta-training uses.
+    Tasks => "tasks",
+    /// A tasks file a collection reads.
+    TasksFile => "tasks_file",
+    /// Unseen test tasks.
+    TestTasks => "test_tasks",
+    /// Train tasks.
+    TrainTasks => "train_tasks",
 }
 
 /// One piece of a [`SettingError`]'s text.
@@ -201,14 +146,6 @@ impl SettingError {
     pub fn caused_by(mut self, source: impl Into<anyhow::Error>) -> SettingError {
         self.source = Some(source.into());
         self
-    }
-
-    /// The settings it names, in order.
-    pub fn settings(&self) -> impl Iterator<Item = Setting> + '_ {
-        self.parts.iter().filter_map(|p| match p {
-            Part::Setting(s) => Some(*s),
-            Part::Text(_) => None,
-        })
     }
 
     /// Its text with each setting said by `say` (the CLI: as its flag).
@@ -287,10 +224,6 @@ mod tests {
         assert_eq!(e.to_string(), "`train_tasks` 3 + `test_tasks` 2 = 5");
         let flag = |s: Setting| format!("--{}", s.key().replace('_', "-"));
         assert_eq!(e.render(flag), "--train-tasks 3 + --test-tasks 2 = 5");
-        assert_eq!(
-            e.settings().collect::<Vec<_>>(),
-            [Setting::TrainTasks, Setting::TestTasks]
-        );
     }
 
     #[test]

@@ -150,6 +150,8 @@ pub(crate) fn _write_generic_collection<'py>(
             .collect::<PyResult<Vec<_>>>()
     };
     let (train, test) = (all(&train)?, all(&test)?);
+    // Refused datasets leave no directory and no lock behind.
+    GenericManifest::check_datasets(&train, &test).py()?;
     std::fs::create_dir_all(&dir).map_err(|e| {
         let s = dir.display().to_string();
         new_err::<FileError>(format!("`out` = {s}: {e}"), Some("out"), Some(&s))

@@ -115,18 +115,15 @@ fn check_name(at: &str, name: &str) -> Result<()> {
 }
 
 impl GenericManifest {
-    /// Writes a generic collection into `dir`: each dataset as `train/NAME.mcap` or
-    /// `test/NAME.mcap` (atomically), then the manifest last. Every dataset must be
-    /// generic, of the same env, env version, behaviour and shape, with names unique
-    /// across both splits; at least one train dataset. Refuses a `dir` that already holds
-    /// a manifest unless `force` (the old manifest is then removed first, so a failure
-    /// cannot leave it describing new files).
-    pub fn write_collection(
-        dir: &Path,
+    /// Checks the datasets of a collection before anything is written: every dataset
+    /// generic, valid, of the same env, env version, behaviour and shape as `train[0]`, with
+    /// names unique across both splits; at least one train dataset. Returns `train[0]`'s
+    /// origin and shape. A writer that makes its directory (or takes its lock) first calls
+    /// this before, so a refusal leaves nothing.
+    pub fn check_datasets(
         train: &[Dataset],
         test: &[Dataset],
-        force: bool,
-    ) -> Result<GenericManifest> {
+    ) -> Result<(GenericOrigin, DatasetShape)> {
         let first = train.first().ok_or_else(|| {
             Error::config(
                 "train",
@@ -181,6 +178,21 @@ impl GenericManifest {
                 }
             }
         }
+        Ok((g0, shape))
+    }
+
+    /// Writes a generic collection into `dir`: each dataset as `train/NAME.mcap` or
+    /// `test/NAME.mcap` (atomically), then the manifest last. The datasets must pass
+    /// [`GenericManifest::check_datasets`]. Refuses a `dir` that already holds a manifest
+    /// unless `force` (the old manifest is then removed first, so a failure cannot leave it
+    /// describing new files).
+    pub fn write_collection(
+        dir: &Path,
+        train: &[Dataset],
+        test: &[Dataset],
+        force: bool,
+    ) -> Result<GenericManifest> {
+        let (g0, shape) = Self::check_datasets(train, test)?;
         let manifest_path = Manifest::path(dir);
         if manifest_path.symlink_metadata().is_ok() {
             if !force {

@@ -27,20 +27,10 @@ pub fn curve(o: &EvalOutput) -> Series {
     ser
 }
 
-/// Fig. 1's panels: file stem, title and which learners it draws.
-const FIG1: [(&str, &str, bool, &str); 2] = [
-    (
-        "fig1a_independent",
-        "Fig. 1a: meta-test, independent",
-        true,
-        "independent learners",
-    ),
-    (
-        "fig1b_ctde",
-        "Fig. 1b: meta-test, CTDE",
-        false,
-        "CTDE learners",
-    ),
+/// Fig. 1's panels: file stem, label, the family of learners it draws, and whether that is the independent one.
+const FIG1: [(&str, &str, &str, bool); 2] = [
+    ("fig1a_independent", "Fig. 1a", "independent", true),
+    ("fig1b_ctde", "Fig. 1b", "CTDE", false),
 ];
 
 /// The markdown of the figures with their captions: the Fig. 1 panels written (`fig1`,
@@ -50,12 +40,11 @@ pub fn captions(fig1: &[&str], sweeps: bool) -> String {
     let panels = FIG1
         .iter()
         .filter(|(f, ..)| fig1.contains(f))
-        .map(|(f, _, _, who)| {
+        .map(|(f, label, family, _)| {
             (
                 *f,
                 format!(
-                    "Fig. 1{}: normalized return vs fine-tune epoch, {who}; 95% bands (crossed tasks × seeds)",
-                    &f[4..5]
+                    "{label}: normalized return vs fine-tune epoch, {family} learners; 95% bands (crossed tasks × seeds)"
                 ),
             )
         });
@@ -132,14 +121,14 @@ pub fn write_curves(out: &Path, res: &Results) -> Result<Vec<&'static str>> {
     };
     let band = "mean, 95% band: crossed tasks × seeds";
     let mut written = Vec::new();
-    for (stem, title, independent, _) in FIG1 {
+    for (stem, label, family, independent) in FIG1 {
         let (series, learners) = group(independent);
         if !learners {
             continue;
         }
         line_chart(
             &figs.join(stem),
-            title,
+            &format!("{label}: meta-test, {family}"),
             "fine-tune epoch",
             &format!("normalized return ({band})"),
             &series,

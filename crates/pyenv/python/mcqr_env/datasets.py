@@ -271,11 +271,7 @@ def write_collection(
             out_list.append(_prepared(d["support"], d["query"], d["meta"]))
         return out_list
 
-    prepared = each("train", train), each("test", test)
-    # Refused before the directory and its lock are made (the writer checks it again).
-    if not prepared[0]:
-        raise _err(ConfigError, "`train` is empty; allowed: at least 1 train dataset", "train")
-    return _write_generic_collection(out, prepared[0], prepared[1], force)
+    return _write_generic_collection(out, each("train", train), each("test", test), force)
 
 
 class DatasetWriter:

@@ -206,6 +206,24 @@ def _episodes(split: Dict[str, Any], num_actions: int) -> Tuple[List[Any], int]:
     return out, cuts
 
 
+def _check_dataset_id(dataset_id: Any) -> None:
+    """A Minari dataset id, ``(namespace/)name-vN``, else a ConfigError naming ``dataset_id``
+    (never a path: ``..`` and absolute paths are not ids)."""
+    from minari.dataset.minari_dataset import parse_dataset_id  # type: ignore[import-untyped,import-not-found]
+
+    if not isinstance(dataset_id, str):
+        raise _err(ConfigError, f"`dataset_id` must be a str, got {type(dataset_id).__name__}", "dataset_id")
+    try:
+        parse_dataset_id(dataset_id)
+    except (TypeError, ValueError) as e:
+        # minari's parser raises a TypeError for an id without `-vN`.
+        raise _err(
+            ConfigError,
+            f"`dataset_id` = {dataset_id!r:.200}: not an id (namespace/)name-vN ({e})",
+            "dataset_id",
+        ) from None
+
+
 def export_minari(
     source: Any,
     dataset_id: str,
@@ -229,7 +247,6 @@ def export_minari(
     """
     minari = _minari()
     from gymnasium.spaces import Box, Discrete
-    from minari.dataset.minari_dataset import parse_dataset_id  # type: ignore[import-untyped,import-not-found]
 
     if not isinstance(force, bool):
         raise _err(ConfigError, f"`force` = {force!r:.80}; allowed: True or False", "force")
@@ -255,17 +272,7 @@ def export_minari(
         )
     from minari.storage.datasets_root_dir import get_dataset_path  # type: ignore[import-untyped,import-not-found]
 
-    if not isinstance(dataset_id, str):
-        raise _err(ConfigError, f"`dataset_id` must be a str, got {type(dataset_id).__name__}", "dataset_id")
-    try:
-        parse_dataset_id(dataset_id)
-    except (TypeError, ValueError) as e:
-        # minari's parser raises a TypeError for an id without `-vN`.
-        raise _err(
-            ConfigError,
-            f"`dataset_id` = {dataset_id!r:.200}: not an id (namespace/)name-vN ({e})",
-            "dataset_id",
-        ) from None
+    _check_dataset_id(dataset_id)
     s, q, meta, dropped = _source(source)
     agents, obs_dim = s["obs"].shape[1:]
     num_actions = meta["num_actions"]
@@ -381,20 +388,9 @@ def import_minari(
     """
     minari = _minari()
     from gymnasium.spaces import Box, Discrete, MultiDiscrete
-    from minari.dataset.minari_dataset import parse_dataset_id  # type: ignore[import-untyped,import-not-found]
 
     # An id, as export_minari takes it: never a path (`..`, absolute) out of MINARI_DATASETS_PATH.
-    if not isinstance(dataset_id, str):
-        raise _err(ConfigError, f"`dataset_id` must be a str, got {type(dataset_id).__name__}", "dataset_id")
-    try:
-        parse_dataset_id(dataset_id)
-    except (TypeError, ValueError) as e:
-        # minari's parser raises a TypeError for an id without `-vN`.
-        raise _err(
-            ConfigError,
-            f"`dataset_id` = {dataset_id!r:.200}: not an id (namespace/)name-vN ({e})",
-            "dataset_id",
-        ) from None
+    _check_dataset_id(dataset_id)
     try:
         ds = minari.load_dataset(dataset_id)
     except FileNotFoundError as e:

@@ -81,9 +81,13 @@ MAX_EPISODES = 100_000
 """Most episodes per task of one evaluation (as a run's `meta_test.episodes`)."""
 
 
-def _check_int(name: str, value: Any, low: int, high: int = 2**63 - 1) -> int:
+INT64_MAX = 2**63 - 1
+"""Largest integer a row's integer column holds."""
+
+
+def _check_int(name: str, value: Any, low: int, high: int = INT64_MAX) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= high:
-        bound = f"≥ {low}" if high == 2**63 - 1 else f"in {low}..={high}"
+        bound = f"≥ {low}" if high == INT64_MAX else f"in {low}..={high}"
         raise _err(ConfigError, f"`{name}` = {value!r}; allowed: an integer {bound}", name)
     return int(value)
 
@@ -297,9 +301,7 @@ def grid(
     for k, make in algorithms.items():
         _check_callable("algorithms", make, f"make(task_index, task, seed) for {k!r}")
     if out is not None:
-        target = _path_arg("out", out)
-        if os.path.isdir(target):
-            raise _err(ConfigError, f"`out` = {target!r} is a directory; give a file path", "out")
+        _out_file("out", out)
     if not seeds:
         raise _err(ConfigError, "`seeds` is empty; allowed: at least 1 seed", "seeds")
     if not algorithms:
@@ -348,20 +350,32 @@ def _path_arg(name: str, path: Any) -> str:
     return text
 
 
+def _out_file(name: str, path: Any) -> str:
+    """An output file path (not a directory), else a ConfigError naming ``name``."""
+    target = _path_arg(name, path)
+    if os.path.isdir(target):
+        raise _err(ConfigError, f"`{name}` = {target!r} is a directory; give a file path", name)
+    return target
+
+
+def _row_list(rows: Any) -> List[Row]:
+    """``rows`` as a list of row dicts, else a ConfigError naming ``rows``."""
+    try:
+        out = list(rows)
+    except TypeError:
+        raise _err(ConfigError, f"`rows` = {rows!r:.80}; allowed: a rows CSV path or a list of row dicts", "rows") from None
+    for k, r in enumerate(out):
+        if not isinstance(r, Mapping):
+            raise _err(ConfigError, f"`rows[{k}]` = {r!r:.80}; allowed: a dict of a row's columns", "rows")
+    return out
+
+
 def write_rows(rows: Iterable[Row], path: Union[str, "os.PathLike[str]"]) -> None:
     """Writes rows as CSV (``ROW_COLUMNS`` first, then any other keys in first-seen order;
     a task that is not a string is written as JSON), through a temporary file renamed over
     ``path`` once whole: a failed write leaves nothing."""
-    target = _path_arg("path", path)
-    try:
-        rows = list(rows)
-    except TypeError:
-        raise _err(ConfigError, f"`rows` = {rows!r}; allowed: an iterable of row dicts", "rows") from None
-    for k, r in enumerate(rows):
-        if not isinstance(r, Mapping):
-            raise _err(ConfigError, f"`rows[{k}]` = {r!r}; allowed: a dict of a row's columns", "rows")
-    if os.path.isdir(target):
-        raise _err(ConfigError, f"`path` = {target!r} is a directory; give a file path", "path")
+    target = _out_file("path", path)
+    rows = _row_list(rows)
     columns = list(ROW_COLUMNS)
     for r in rows:
         columns += [k for k in r if k not in columns and k != "returns"]
@@ -384,15 +398,14 @@ def read_rows(path: Union[str, "os.PathLike[str]"]) -> List[Row]:
     columns as ``int``, other numeric cells as ``float``, the rest as strings."""
     target = _path_arg("path", path)
     try:
-        st = os.stat(target)
-    except OSError as e:
-        raise _err(DataError, f"`path` = {target!r}: cannot read the rows ({e.strerror or e})", "path") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise _err(DataError, f"`path` = {target!r} is not a regular file (a directory, FIFO or device)", "path")
-    if st.st_size > MAX_ROWS_BYTES:
-        raise _err(DataError, f"`path` = {target!r}: {st.st_size} bytes, more than a rows file's {MAX_ROWS_BYTES}", "path")
-    try:
-        with open(target, "rb") as f:
+        # Opened without blocking (a FIFO would wait for a writer), then what was opened is checked.
+        fd = os.open(target, os.O_RDONLY | os.O_NONBLOCK)
+        with open(fd, "rb") as f:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                raise _err(DataError, f"`path` = {target!r} is not a regular file (a directory, FIFO or device)", "path")
+            if st.st_size > MAX_ROWS_BYTES:
+                raise _err(DataError, f"`path` = {target!r}: {st.st_size} bytes, more than a rows file's {MAX_ROWS_BYTES}", "path")
             text = f.read(MAX_ROWS_BYTES + 1).decode("utf-8")
     except OSError as e:
         raise _err(DataError, f"`path` = {target!r}: cannot read the rows ({e.strerror or e})", "path") from None
@@ -422,14 +435,7 @@ def read_rows(path: Union[str, "os.PathLike[str]"]) -> List[Row]:
 def _rows(rows: Union[str, "os.PathLike[str]", Iterable[Row]]) -> List[Row]:
     if isinstance(rows, (str, os.PathLike)):
         return read_rows(rows)
-    try:
-        out = list(rows)
-    except TypeError:
-        raise _err(ConfigError, f"`rows` = {rows!r:.80}; allowed: a rows CSV path or a list of row dicts", "rows") from None
-    for k, r in enumerate(out):
-        if not isinstance(r, Mapping):
-            raise _err(ConfigError, f"`rows[{k}]` = {r!r:.80}; allowed: a dict of a row's columns", "rows")
-    return out
+    return _row_list(rows)
 
 
 def _value(row: Row, metric: str) -> float:
