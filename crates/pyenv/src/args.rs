@@ -97,13 +97,13 @@ pub(crate) fn real(field: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
     })
 }
 
-/// A path argument: `str` or `os.PathLike`.
-pub(crate) fn path_of(v: &Bound<'_, PyAny>) -> PyResult<std::path::PathBuf> {
+/// A path argument named `field`: `str` or `os.PathLike`.
+pub(crate) fn path_of(field: &str, v: &Bound<'_, PyAny>) -> PyResult<std::path::PathBuf> {
     v.extract::<std::path::PathBuf>().map_err(|_| {
         config_err(
-            "path",
+            field,
             format!(
-                "invalid value for `path`: expected str or os.PathLike, got {}",
+                "invalid value for `{field}`: expected str or os.PathLike, got {}",
                 type_name(v)
             ),
         )

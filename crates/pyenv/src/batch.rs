@@ -247,6 +247,17 @@ impl PyBatchEnv {
                 }
             }
         };
+        // Each task checked as `UavEnv` checks it: a `TaskError` naming the task's field,
+        // its message the task's place in `tasks`.
+        cfg.validate().py()?;
+        for (k, t) in tasks.iter().enumerate() {
+            match t.validate(&cfg) {
+                Err(e @ uav_env::Error::Task { field, .. }) => {
+                    return Err(task_err(field, format!("tasks[{k}]: {e}")));
+                }
+                r => r.py()?,
+            }
+        }
         let batch = py.detach(|| BatchEnv::new(&cfg, &tasks, seed)).py()?;
         let (a, od) = (batch.num_agents(), batch.obs_dim());
         let this = PyBatchEnv {

@@ -218,7 +218,7 @@ impl PyEnvConfig {
     #[staticmethod]
     fn from_file(path: &Bound<'_, PyAny>) -> PyResult<Self> {
         Ok(PyEnvConfig {
-            inner: EnvConfig::from_file(path_of(path)?).py()?,
+            inner: EnvConfig::from_file(path_of("path", path)?).py()?,
         })
     }
 
@@ -252,7 +252,7 @@ impl PyEnvConfig {
 
     /// Writes the config to `path` as JSON (`.json`) or TOML (anything else).
     fn save(&self, path: &Bound<'_, PyAny>) -> PyResult<()> {
-        let p = path_of(path)?;
+        let p = path_of("path", path)?;
         let text = if is_json(&p) {
             self.to_json()
         } else {

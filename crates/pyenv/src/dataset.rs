@@ -84,7 +84,7 @@ pub(crate) fn load_dataset<'py>(
     py: Python<'py>,
     path: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let path = path_of(path)?;
+    let path = path_of("path", path)?;
     let ds = py.detach(|| Dataset::read(&path)).map_err(dataset_err)?;
     let shape = ds.shape();
     let uav = ds.is_uav();
@@ -156,7 +156,13 @@ pub(crate) fn collect_dataset(
     name: Option<String>,
     force: bool,
 ) -> PyResult<()> {
-    let path = path_of(path)?;
+    let path = path_of("path", path)?;
+    if let Some(n) = name.as_deref().filter(|n| n.trim().is_empty()) {
+        return Err(config_err(
+            "name",
+            format!("`name` = {n:?}; allowed: a non-empty string (or None: the file's stem)"),
+        ));
+    }
     check_mcap_target(&path, force)?;
     let cfg = PyEnvConfig::or_paper(config);
     let behaviour = offline_behaviour(behaviour)?;
@@ -199,7 +205,7 @@ pub(crate) fn collect_collection<'py>(
     collection_penalty: Option<&Bound<'py, PyAny>>,
     force: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let dir = path_of(out)?;
+    let dir = path_of("out", out)?;
     let cfg = PyEnvConfig::or_paper(config);
     let behaviour = offline_behaviour(behaviour)?;
     let penalty = match collection_penalty {

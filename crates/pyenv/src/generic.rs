@@ -126,7 +126,7 @@ pub(crate) fn _write_generic(
     meta: &str,
     force: bool,
 ) -> PyResult<()> {
-    let path = path_of(path)?;
+    let path = path_of("path", path)?;
     check_mcap_target(&path, force)?;
     let ds = dataset_of(support, query, meta)?;
     py.detach(|| ds.write(&path)).map_err(dataset_err)
@@ -143,7 +143,7 @@ pub(crate) fn _write_generic_collection<'py>(
     test: Vec<(Bound<'py, PyDict>, Bound<'py, PyDict>, String)>,
     force: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let dir = path_of(out)?;
+    let dir = path_of("out", out)?;
     let all = |list: &[(Bound<'py, PyDict>, Bound<'py, PyDict>, String)]| {
         list.iter()
             .map(|(s, q, m)| dataset_of(s, q, m))

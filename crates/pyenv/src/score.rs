@@ -43,7 +43,7 @@ fn out_path(out: Option<&Bound<'_, PyAny>>, force: bool) -> PyResult<Option<Path
     let Some(o) = out.filter(|o| !o.is_none()) else {
         return Ok(None);
     };
-    let p = path_of(o)?;
+    let p = path_of("out", o)?;
     if p.exists() && !force {
         let s = p.display().to_string();
         return Err(new_err::<FileError>(
@@ -183,7 +183,7 @@ pub(crate) fn score_policy<'py>(
         ));
     }
     check_external_algo(&algo)?;
-    let dir = path_of(data_dir)?;
+    let dir = path_of("data_dir", data_dir)?;
     let max_tasks = opt_count("max_tasks", max_tasks, u32::MAX as u64)?;
     let out = out_path(out, force)?;
     let (cfg, sha, tasks) = test_tasks(py, &dir, max_tasks)?;
@@ -255,7 +255,7 @@ pub(crate) fn score_baseline<'py>(
         Baseline::Random => "RW".into(),
     });
     check_algo(&algo)?;
-    let dir = path_of(data_dir)?;
+    let dir = path_of("data_dir", data_dir)?;
     let max_tasks = opt_count("max_tasks", max_tasks, u32::MAX as u64)?;
     let out = out_path(out, force)?;
     let (cfg, sha, tasks) = test_tasks(py, &dir, max_tasks)?;
@@ -283,7 +283,7 @@ pub(crate) fn read_rows<'py>(
     py: Python<'py>,
     path: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let p = path_of(path)?;
+    let p = path_of("path", path)?;
     let f = RowsFile::read(&p).py()?;
     let v = serde_json::to_value(&f).map_err(|e| config_err("rows", e.to_string()))?;
     convert::to_py(py, &v)

@@ -198,13 +198,13 @@ impl PyTask {
     fn from_file(path: &Bound<'_, PyAny>, config: Option<PyEnvConfig>) -> PyResult<Self> {
         let cfg = PyEnvConfig::or_paper(config);
         Ok(PyTask {
-            inner: Task::from_file(path_of(path)?, &cfg).py()?,
+            inner: Task::from_file(path_of("path", path)?, &cfg).py()?,
         })
     }
 
     /// Writes the task as JSON (`.json`) or TOML (anything else).
     fn save(&self, path: &Bound<'_, PyAny>) -> PyResult<()> {
-        let p = path_of(path)?;
+        let p = path_of("path", path)?;
         let text = if is_json(&p) {
             self.to_json()
         } else {
@@ -269,7 +269,7 @@ pub(crate) fn load_tasks(
     config: Option<PyEnvConfig>,
 ) -> PyResult<Vec<PyTask>> {
     let cfg = PyEnvConfig::or_paper(config);
-    Ok(TaskList::from_file(path_of(path)?, &cfg)
+    Ok(TaskList::from_file(path_of("path", path)?, &cfg)
         .py()?
         .into_iter()
         .map(|inner| PyTask { inner })
@@ -279,7 +279,7 @@ pub(crate) fn load_tasks(
 /// Writes a tasks file (`{"tasks": [...]}`) as JSON (`.json`) or TOML.
 #[pyfunction]
 pub(crate) fn save_tasks(path: &Bound<'_, PyAny>, tasks: Vec<PyTask>) -> PyResult<()> {
-    let p = path_of(path)?;
+    let p = path_of("path", path)?;
     let list = TaskList {
         tasks: tasks.into_iter().map(|t| t.inner).collect(),
     };

@@ -607,32 +607,6 @@ REGISTRY: List[Entry] = [
 #: Cases that reveal a real defect, left out of the parametrised cases: (what it does,
 #: [(entry, argument, [classes])]). Each is in the suite's report with a reproduction.
 DEFECT_FAMILIES: List[Tuple[str, List[Tuple[str, str, List[str]]]]] = [
-    ("record: an env_fn returning no env raises an AttributeError",
-     [("record", "env_fn", ["bad_return"])]),
-    ("record: env_name and behaviour_name are refused under the meta keys `env`/`behaviour` (field and message)",
-     [("record", "env_name", ["empty_str", "not_str"]), ("record", "behaviour_name", ["empty_str", "not_str"])]),
-    ("a path argument not called `path` that is not a str/PathLike is refused as `path` (field and message: "
-     "'invalid value for `path`'), ambiguous where a call takes two paths (score_*: data_dir and out)",
-     [("collect_collection", "out", ["not_a_path"]), ("score_policy", "data_dir", ["not_a_path"]),
-      ("score_policy", "out", ["not_a_path"]), ("score_baseline", "data_dir", ["not_a_path"]),
-      ("score_baseline", "out", ["not_a_path"]), ("write_collection", "out", ["not_a_path"]),
-      ("import_minari", "out", ["not_a_path"]), ("record", "out", ["not_a_path"])]),
-    ("DatasetWriter.add_step accepts NaN in obs/next_obs/state/next_state and float or NaN actions; only "
-     "close() refuses them (a NaN reward is refused at once)",
-     [("DatasetWriter.add_step", "obs", ["nan_entries"]), ("DatasetWriter.add_step", "next_obs", ["nan_entries"]),
-      ("DatasetWriter.add_step", "state", ["nan_entries"]), ("DatasetWriter.add_step", "next_state", ["nan_entries"]),
-      ("DatasetWriter.add_step", "actions", ["wrong_dtype", "nan_entries"])]),
-    ("DatasetWriter.add_step(reward='1') and reward=True are taken as 1.0 (float())",
-     [("DatasetWriter.add_step", "reward", ["str", "bool"])]),
-    ("DatasetWriter.add_step(done=...) takes any value by truthiness: 'yes', 2 and NaN are True",
-     [("DatasetWriter.add_step", "done", ["bool_str", "bool_int", "bool_nan"])]),
-    ("DatasetWriter.add_step: an empty next_obs or next_state is refused as field `obs`",
-     [("DatasetWriter.add_step", "next_obs", ["empty"]), ("DatasetWriter.add_step", "next_state", ["empty"])]),
-    ("BatchEnv(tasks=[task not fitting the config]) raises ShapeError with field None (UavEnv: TaskError, "
-     "field `devices`)",
-     [("BatchEnv", "tasks", ["misfit"])]),
-    ("collect_dataset(name='') is accepted (write_dataset and DatasetWriter refuse an empty name)",
-     [("collect_dataset", "name", ["empty_str"])]),
 ]
 DEFECTS: Dict[Tuple[str, str, str], str] = {
     (e, a, c): what for what, cases in DEFECT_FAMILIES for e, a, classes in cases for c in classes

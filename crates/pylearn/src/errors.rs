@@ -70,6 +70,28 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 }
 
 /// An exception of type `E` with `field` and `path` attributes set.
+/// A run that diverged: names the step size `lr` (the argument that most often fixes it)
+/// and, where a CQL term weighs the loss, its weight `alpha` (a huge weight diverges at once).
+pub(crate) fn diverged(
+    run: &str,
+    epoch: usize,
+    what: &str,
+    lr: (&str, f64),
+    cql_weight: Option<f64>,
+) -> PyErr {
+    let (arg, value) = lr;
+    let alpha = cql_weight.map_or(String::new(), |w| {
+        format!(", or alpha (the CQL weight, now {w})")
+    });
+    new_err::<DivergedError>(
+        format!(
+            "{run} diverged in epoch {epoch}: {what} is not finite; lower {arg} (now {value}){alpha}"
+        ),
+        Some(arg),
+        None,
+    )
+}
+
 pub(crate) fn new_err<E: PyTypeInfo>(
     message: impl Into<String>,
     field: Option<&str>,
@@ -107,9 +129,10 @@ fn argument<'a>(field: &'a str, renames: &[(&str, &'a str)]) -> &'a str {
 }
 
 /// Converts a learner error into the matching Python exception; config fields are named by
-/// their keyword argument (`renames`: library field → argument).
+/// their keyword argument (`renames`: library field → argument; `data` → the data argument).
 pub(crate) fn learn_err(e: cqr_learn::Error, renames: &[(&str, &str)]) -> PyErr {
     use cqr_learn::Error as E;
+    let data = argument("data", renames);
     match &e {
         E::Config {
             field,
@@ -120,12 +143,12 @@ pub(crate) fn learn_err(e: cqr_learn::Error, renames: &[(&str, &str)]) -> PyErr 
             let msg = format!("{arg} = {value}: allowed {allowed}");
             match *field {
                 "out" | "resume" => new_err::<RunError>(msg, Some(arg), None),
-                "tasks" => new_err::<DataError>(msg, Some("data"), None),
+                "tasks" => new_err::<DataError>(msg, Some(data), None),
                 _ => config_err(arg, msg),
             }
         }
         E::UnknownName { what, .. } => config_err(what, e.to_string()),
-        E::Shape { .. } | E::Action { .. } => data_err("data", e.to_string(), None),
+        E::Shape { .. } | E::Action { .. } => data_err(data, e.to_string(), None),
         E::Checkpoint { path, .. } | E::CheckpointMismatch { path, .. } => {
             let p = path.display().to_string();
             new_err::<CheckpointError>(e.to_string(), Some("path"), Some(&p))
@@ -135,7 +158,7 @@ pub(crate) fn learn_err(e: cqr_learn::Error, renames: &[(&str, &str)]) -> PyErr 
             let p = path.display().to_string();
             new_err::<RunError>(e.to_string(), Some("out"), Some(&p))
         }
-        E::Env(inner) => env_err(inner, "data"),
+        E::Env(inner) => env_err(inner, data),
         _ => new_err::<McqrLearnError>(e.to_string(), None, None),
     }
 }

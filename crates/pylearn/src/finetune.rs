@@ -7,7 +7,7 @@ use mcqr_exp::meta_test::with_finetune_target;
 use pyo3::prelude::*;
 
 use crate::data::resolve;
-use crate::errors::{CheckpointError, DivergedError, config_err, learn_err, new_err};
+use crate::errors::{CheckpointError, config_err, diverged, learn_err, new_err};
 use crate::model::PyModel;
 use crate::options::{self, MAX_EPOCHS, check_batch, int_in, loss_settings, name, number};
 use crate::progress::{EpochRecord, Progress};
@@ -38,6 +38,7 @@ pub(crate) fn finetune(
     progress: bool,
     callback: Option<Py<PyAny>>,
 ) -> PyResult<PyModel> {
+    let callback = crate::options::callback(py, callback)?;
     let epochs = epochs.map_or(Ok(20), |e| int_in(e, "epochs", 0, MAX_EPOCHS))? as usize;
     let seed = seed.map_or(Ok(0u64), crate::options::seed)?;
     let lr = lr.map_or(Ok(1e-4), |x| number(x, "lr"))?;
@@ -84,6 +85,7 @@ pub(crate) fn finetune(
     let ck = &model.checkpoint;
     let mut lcfg = LearnerConfig::paper(algo, want.agents, want.obs_dim, want.num_actions);
     lcfg.seed = seed;
+    let cql_weight = loss.cql_weight;
     lcfg.loss.set_settings(loss);
     lcfg.adam_scope = optimiser.scope(algo);
     lcfg.optim.lr = lr;
@@ -116,12 +118,12 @@ pub(crate) fn finetune(
         Ok((learner, p))
     });
     let (learner, p) = result.map_err(|e| match e {
-        cqr_learn::Error::Diverged { epoch, what } => new_err::<DivergedError>(
-            format!(
-                "fine-tuning diverged in epoch {epoch}: {what} is not finite; lower lr (now {lr})"
-            ),
-            Some("lr"),
-            None,
+        cqr_learn::Error::Diverged { epoch, what } => diverged(
+            "fine-tuning",
+            epoch,
+            &what,
+            ("lr", lr),
+            crate::options::conservative(algo).then_some(cql_weight),
         ),
         e => learn_err(e, &[("cql_weight", "alpha")]),
     })?;

@@ -160,3 +160,26 @@ pub(crate) fn no_effect(given: bool, applies: bool, field: &str, needs: &str) ->
 pub(crate) fn has_td_loss(algo: Algorithm) -> bool {
     !algo.base().loss_kind().is_distributional()
 }
+
+/// Whether `algo`'s loss has a CQL term (weighted by `alpha`): CQL and CQR, not DQN.
+pub(crate) fn conservative(algo: Algorithm) -> bool {
+    algo.base().loss_kind() != cqr_learn::LossKind::Dqn
+}
+
+/// The optional per-epoch `callback`: refused before the run starts unless callable.
+pub(crate) fn callback(py: Python<'_>, cb: Option<Py<PyAny>>) -> PyResult<Option<Py<PyAny>>> {
+    match cb {
+        Some(c) if c.bind(py).is_none() => Ok(None),
+        Some(c) if !c.bind(py).is_callable() => {
+            let got = c
+                .bind(py)
+                .repr()
+                .map_or_else(|_| "?".into(), |r| r.to_string());
+            Err(config_err(
+                "callback",
+                format!("callback = {got}: allowed None or a callable taking the epoch's record"),
+            ))
+        }
+        c => Ok(c),
+    }
+}

@@ -10,6 +10,7 @@ use mcqr_exp::stats::{Rule, Summary, Unit, paired, with_rule};
 use pyo3::prelude::*;
 
 use crate::errors::config_err;
+use crate::options::{int_in, number};
 
 /// Mean and 95% interval of μ under the crossed rule (`mcqr_exp::stats::Summary`).
 #[pyclass(name = "Summary", module = "mcqr_learn", frozen)]
@@ -98,17 +99,11 @@ impl PySummary {
     }
 
     /// `mean ± ci95` with `digits` decimals, 0 to 17 (only the mean without an interval).
-    #[pyo3(signature = (digits = 3))]
-    fn format(&self, digits: u64) -> PyResult<String> {
-        if digits > 17 {
-            return Err(config_err(
-                "digits",
-                format!(
-                    "`digits` = {digits}; allowed: 0..=17 (an f64 holds 17 significant digits)"
-                ),
-            ));
-        }
-        Ok(self.inner.fmt(digits as usize))
+    #[pyo3(signature = (digits = None))]
+    fn format(&self, digits: Option<&Bound<'_, PyAny>>) -> PyResult<String> {
+        // 3 by default; at most 17: an f64 holds 17 significant digits.
+        let digits = digits.map_or(Ok(3), |d| int_in(d, "digits", 0, 17))? as usize;
+        Ok(self.inner.fmt(digits))
     }
 
     fn __repr__(&self) -> String {
@@ -166,8 +161,10 @@ pub(crate) fn paired_difference(
 /// CVaR_β of episode returns: the mean of the worst ⌈β·n⌉ of the n returns (design §2;
 /// `uav_env::metrics::cvar`).
 #[pyfunction]
-#[pyo3(signature = (returns, beta = 0.15))]
-pub(crate) fn cvar(returns: Vec<f64>, beta: f64) -> PyResult<f64> {
+#[pyo3(signature = (returns, beta = None))]
+pub(crate) fn cvar(returns: Vec<f64>, beta: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
+    // β = 0.15 by default (the paper's level).
+    let beta = beta.map_or(Ok(0.15), |b| number(b, "beta"))?;
     if returns.iter().any(|r| !r.is_finite()) {
         return Err(config_err(
             "returns",
@@ -179,9 +176,6 @@ pub(crate) fn cvar(returns: Vec<f64>, beta: f64) -> PyResult<f64> {
             "returns",
             "returns is empty: allowed at least 1 episode return",
         ),
-        _ => config_err(
-            "cvar_beta",
-            format!("cvar_beta = {beta}: allowed a level in (0, 1]"),
-        ),
+        _ => config_err("beta", format!("beta = {beta}: allowed a level in (0, 1]")),
     })
 }

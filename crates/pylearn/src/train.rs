@@ -12,18 +12,19 @@ use cqr_learn::{Checkpoint, meta_train, train};
 use pyo3::prelude::*;
 
 use crate::data::{Data, resolve};
-use crate::errors::{DivergedError, RunError, learn_err, new_err};
+use crate::errors::{RunError, diverged, learn_err, new_err};
 use crate::model::{PyModel, from_checkpoint};
 use crate::options::{
-    self, MAX_EPOCHS, algorithm, check_batch, check_memory, has_td_loss, hidden, int_in,
-    loss_settings, name, no_effect, number, seed,
+    self, MAX_EPOCHS, algorithm, callback as callback_of, check_batch, check_memory, conservative,
+    has_td_loss, hidden, int_in, loss_settings, name, no_effect, number, seed,
 };
 use crate::progress::Progress;
 
 /// Library config fields whose keyword argument has another name in `fit`.
 const FIT_RENAMES: [(&str, &str); 2] = [("cql_weight", "alpha"), ("algorithm", "algo")];
-/// … and in `meta_fit`.
-const META_RENAMES: [(&str, &str); 4] = [
+/// … and in `meta_fit` (whose data argument is `tasks`).
+const META_RENAMES: [(&str, &str); 5] = [
+    ("data", "tasks"),
     ("lr", "meta_lr"),
     ("query_batch_size", "batch_size"),
     ("cql_weight", "alpha"),
@@ -66,13 +67,22 @@ impl RunDir {
     }
 }
 
+/// What a run's errors are said with: its name, the learning-rate argument to lower when
+/// it diverges (by what diverged), the CQL term's weight where the loss has one, and the
+/// library field → argument renames.
+struct Said<'a> {
+    run: &'static str,
+    lr_of: &'a dyn Fn(&str) -> (&'static str, f64),
+    cql_weight: Option<f64>,
+    renames: &'a [(&'a str, &'a str)],
+}
+
 /// Runs `run` without the GIL, then reads the model from the run directory's `last.ckpt`.
 fn finish_run(
     py: Python<'_>,
     dir: RunDir,
     mut progress: Progress,
-    lr_of: &dyn Fn(&str) -> (&'static str, f64),
-    renames: &[(&str, &str)],
+    said: Said<'_>,
     run: impl FnOnce(&mut Progress) -> cqr_learn::Result<RunSummary> + Send,
 ) -> PyResult<PyModel> {
     let result = py.detach(move || {
@@ -86,16 +96,9 @@ fn finish_run(
     }
     result.map_err(|e| match e {
         cqr_learn::Error::Diverged { epoch, what } => {
-            let (arg, value) = lr_of(&what);
-            new_err::<DivergedError>(
-                format!(
-                    "training diverged in epoch {epoch}: {what} is not finite; lower {arg} (now {value})"
-                ),
-                Some(arg),
-                None,
-            )
+            diverged(said.run, epoch, &what, (said.lr_of)(&what), said.cql_weight)
         }
-        e => learn_err(e, renames),
+        e => learn_err(e, said.renames),
     })?;
     let file = dir.path.join("last.ckpt");
     let ck = py
@@ -141,9 +144,10 @@ pub(crate) fn fit(
     callback: Option<Py<PyAny>>,
 ) -> PyResult<PyModel> {
     let algo = algorithm(algo, false)?;
+    let callback = callback_of(py, callback)?;
     no_effect(
         alpha.is_some(),
-        algo.base().loss_kind() != cqr_learn::LossKind::Dqn,
+        conservative(algo),
         "alpha",
         "a conservative algo (CQL or CQR)",
     )?;
@@ -154,8 +158,9 @@ pub(crate) fn fit(
         "a DQN or CQL algo (CQR's TD loss is the quantile loss)",
     )?;
     let epochs = epochs.map_or(Ok(100), |e| int_in(e, "epochs", 1, MAX_EPOCHS))? as usize;
-    let a = Args::read(py, lr, batch_size, seed, hidden, alpha)?;
+    let a = Args::read(py, ("lr", lr), batch_size, seed, hidden, alpha)?;
     let loss = loss_settings(convention, &a.alpha, td_loss)?;
+    let cql_weight = conservative(algo).then_some(loss.cql_weight);
     let num_actions = options::num_actions(num_actions)?;
     let data = resolve(py, data, "data", num_actions)?;
     check_batch(a.batch_size, &data.tasks)?;
@@ -177,8 +182,12 @@ pub(crate) fn fit(
         py,
         dir,
         Progress::new(progress, "train", callback),
-        &lr_of,
-        &FIT_RENAMES,
+        Said {
+            run: "training",
+            lr_of: &lr_of,
+            cql_weight,
+            renames: &FIT_RENAMES,
+        },
         |p| train(&cfg, &tasks, &opts, p),
     )
 }
@@ -195,14 +204,14 @@ struct Args<'py> {
 impl<'py> Args<'py> {
     fn read(
         py: Python<'py>,
-        lr: Option<&Bound<'py, PyAny>>,
+        lr: (&str, Option<&Bound<'py, PyAny>>),
         batch_size: Option<&Bound<'py, PyAny>>,
         seed_arg: Option<&Bound<'py, PyAny>>,
         hidden_arg: Option<&Bound<'py, PyAny>>,
         alpha: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Self> {
         Ok(Self {
-            lr: lr.map_or(Ok(1e-4), |x| number(x, "lr"))?,
+            lr: lr.1.map_or(Ok(1e-4), |x| number(x, lr.0))?,
             batch_size: batch_size
                 .map_or(Ok(64u64), |b| int_in(b, "batch_size", 1, u32::MAX as u64))?,
             seed: seed_arg.map_or(Ok(0u64), seed)?,
@@ -245,6 +254,7 @@ pub(crate) fn meta_fit(
     callback: Option<Py<PyAny>>,
 ) -> PyResult<PyModel> {
     let algo = algorithm(algo, true)?;
+    let callback = callback_of(py, callback)?;
     let epochs = epochs.map_or(Ok(100), |e| int_in(e, "epochs", 1, MAX_EPOCHS))? as usize;
     let mode: MetaGradMode = name(mode, "mode")?;
     let budget: MetaBudget = name(budget, "budget")?;
@@ -261,8 +271,9 @@ pub(crate) fn meta_fit(
         "td_loss",
         "a CQL algo (CQR's TD loss is the quantile loss)",
     )?;
-    let a = Args::read(py, meta_lr, batch_size, seed, hidden, alpha)?;
+    let a = Args::read(py, ("meta_lr", meta_lr), batch_size, seed, hidden, alpha)?;
     let loss = loss_settings(convention, &a.alpha, td_loss)?;
+    let cql_weight = conservative(algo).then_some(loss.cql_weight);
     let usize_arg = |x: Option<&Bound<'_, PyAny>>, field: &str, default: u64| {
         x.map_or(Ok::<u64, PyErr>(default), |x| {
             int_in(x, field, 0, u32::MAX as u64)
@@ -315,8 +326,12 @@ pub(crate) fn meta_fit(
         py,
         dir,
         Progress::new(progress, "meta-train", callback),
-        &lr_of,
-        &META_RENAMES,
+        Said {
+            run: "meta-training",
+            lr_of: &lr_of,
+            cql_weight,
+            renames: &META_RENAMES,
+        },
         |p| meta_train(&cfg, &tasks, &opts, p),
     )
 }

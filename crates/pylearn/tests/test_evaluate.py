@@ -98,7 +98,7 @@ def test_cvar_is_the_mean_of_the_worst_share(returns: List[float], beta: float) 
     assert mcqr_learn.cvar([float(r) for r in returns], beta) == pytest.approx(spec_cvar(returns, beta), abs=0)
 
 
-@pytest.mark.parametrize("returns, beta, field", [([], 0.15, "returns"), ([1.0], 0.0, "cvar_beta"), ([1.0], 1.5, "cvar_beta"),
+@pytest.mark.parametrize("returns, beta, field", [([], 0.15, "returns"), ([1.0], 0.0, "beta"), ([1.0], 1.5, "beta"),
                                                   ([1.0, math.nan], 0.15, "returns")])
 def test_cvar_refuses_bad_input(returns: List[float], beta: float, field: str) -> None:
     with pytest.raises(mcqr_learn.ConfigError) as e:

@@ -445,25 +445,6 @@ REGISTRY: List[Entry] = [
 #: Cases that reveal a real defect, left out of the parametrised cases: (what it does,
 #: [(entry, argument, [classes])]). Each is in the suite's report with a reproduction.
 DEFECT_FAMILIES: List[Tuple[str, List[Tuple[str, str, List[str]]]]] = [
-    ("Summary.format(digits=True) is taken as 1 (isinstance(True, int))",
-     [("Summary.format", "digits", ["bool"])]),
-    ("cvar(returns, beta): a bad beta is refused as field and message `cvar_beta` (the argument is `beta`); "
-     "beta=True is taken as 1.0",
-     [("cvar", "beta", ["nan", "pinf", "ninf", "neg1", "zero", "pow2_64", "1e300", "bool"])]),
-    ("meta_fit: a non-number meta_lr is refused as field and message `lr`",
-     [("meta_fit", "meta_lr", ["str", "bool"])]),
-    ("meta_fit: NaN in the tasks' arrays is refused as field `data` (the argument is `tasks`; other task errors "
-     "name `tasks`)",
-     [("meta_fit", "tasks", ["nan_entries"])]),
-    ("fit/meta_fit/finetune: a huge alpha (CQL weight; 2**64 or 1e300) is accepted and the run diverges with a "
-     "DivergedError that names the learning rate (lr, inner_lr or meta_lr), not alpha",
-     [("fit", "alpha", ["1e300"]), ("meta_fit", "alpha", ["pow2_64", "1e300"]), ("finetune", "alpha", ["1e300"])]),
-    ("fit/meta_fit/finetune: callback is not checked: callback=42 trains an epoch, then raises \"'int' object "
-     "is not callable\" (unnamed)",
-     [("fit", "callback", ["not_callable"]), ("meta_fit", "callback", ["not_callable"]),
-      ("finetune", "callback", ["not_callable"])]),
-    ("evaluate/grid: an env_fn returning no env raises an AttributeError",
-     [("evaluate", "env_fn", ["bad_return"]), ("grid", "env_fn", ["bad_return"])]),
 ]
 DEFECTS: Dict[Tuple[str, str, str], str] = {
     (e, a, c): what for what, cases in DEFECT_FAMILIES for e, a, classes in cases for c in classes

@@ -223,7 +223,7 @@ fn non_finite_at(text: &str, line: usize, column: usize) -> Option<String> {
     // serde_json's column is 1-based and points at (or just after) the offending token.
     let at = line_start + column.saturating_sub(1);
     let from = text[..at.min(text.len())]
-        .rfind(|c: char| c == ':' || c == ',' || c == '[')
+        .rfind([':', ',', '['])
         .map_or(0, |i| i + 1);
     let token = text[from..].trim_start();
     let word = ["-Infinity", "Infinity", "NaN"]

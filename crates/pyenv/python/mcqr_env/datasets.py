@@ -323,30 +323,56 @@ class DatasetWriter:
         if split not in self._rows:
             raise _err(ConfigError, f"`split` = {split!r}; allowed: 'support', 'query'", "split")
         o = _float_array(split, "obs", obs, 2)
+        if 0 in o.shape:
+            raise _err(ShapeError, f"`obs` has shape {o.shape}; allowed: (agents ≥ 1, obs_dim ≥ 1)", "obs")
         no = _float_array(split, "next_obs", next_obs, 2)
-        a = np.asarray(actions)
+        if no.shape != o.shape:
+            raise _err(ShapeError, f"`next_obs` has shape {no.shape}; allowed: {o.shape}, the shape of `obs`", "next_obs")
+        if (state is None) != (next_state is None):
+            raise _err(ShapeError, "give both `state` and `next_state`, or neither", "state")
         st = None if state is None else _float_array(split, "state", state, 1)
         nst = None if next_state is None else _float_array(split, "next_state", next_state, 1)
+        if st is not None and nst is not None:
+            if st.shape[0] == 0:
+                raise _err(ShapeError, f"`state` has shape {st.shape}; allowed: (state_dim ≥ 1,)", "state")
+            if nst.shape != st.shape:
+                raise _err(
+                    ShapeError, f"`next_state` has shape {nst.shape}; allowed: {st.shape}, the shape of `state`",
+                    "next_state",
+                )
         shape = (o.shape, None if st is None else st.shape)
         if self._shape is None:
             self._shape = shape
-        if shape != self._shape or no.shape != o.shape or (st is None) != (nst is None) or (
-            st is not None and nst is not None and nst.shape != st.shape
-        ):
+        if shape != self._shape:
             raise _err(
                 ShapeError,
                 f"step of obs {o.shape} (state {None if st is None else st.shape}); the first step had obs {self._shape[0]} (state {self._shape[1]}): agents and shapes must not change between steps",
                 "obs",
             )
+        for key, arr in (("obs", o), ("next_obs", no), ("state", st), ("next_state", nst)):
+            if arr is not None and not np.isfinite(arr).all():
+                raise _err(DatasetError, f"`{key}` has a non-finite entry; allowed: finite numbers", key)
+        a = np.asarray(actions)
+        if a.dtype.kind not in "iu":
+            raise _err(ShapeError, f"`actions` has dtype {a.dtype}; allowed: an integer dtype", "actions")
         if a.shape != (o.shape[0],):
             raise _err(ShapeError, f"`actions` has shape {a.shape}; allowed: ({o.shape[0]},), one per agent", "actions")
+        n_act = self._meta["num_actions"]
+        if ((a < 0) | (a >= n_act)).any():
+            raise _err(
+                ConfigError, f"`actions` = {a.tolist()}; allowed: 0..{n_act} (`num_actions` = {n_act})", "actions"
+            )
+        if isinstance(reward, (bool, np.bool_)) or not isinstance(reward, (int, float, np.integer, np.floating)):
+            raise _err(ConfigError, f"`reward` = {reward!r:.80}; allowed: a finite number", "reward")
         r = float(reward)
         if not np.isfinite(r):
             raise _err(DatasetError, f"`reward` = {r}; allowed: a finite number", "reward")
+        if not isinstance(done, (bool, np.bool_)):
+            raise _err(ConfigError, f"`done` = {done!r:.80}; allowed: True or False", "done")
         rows = self._rows[split]
         rows["obs"].append(o)
         rows["next_obs"].append(no)
-        rows["actions"].append(a)
+        rows["actions"].append(a.astype(np.int64))
         rows["reward"].append(r)
         rows["done"].append(bool(done))
         rows["state"].append(st)

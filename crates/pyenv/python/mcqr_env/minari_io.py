@@ -386,6 +386,8 @@ def import_minari(
     ``DatasetError`` (fewer than 2 episodes, non-finite values), ``FileError``
     (``dataset_id`` not found; ``out`` exists and not ``force``).
     """
+    if out is not None and not isinstance(out, (str, os.PathLike)):
+        raise _err(ConfigError, f"`out` = {out!r:.80}; allowed: None, a str or an os.PathLike", "out")
     minari = _minari()
     from gymnasium.spaces import Box, Discrete, MultiDiscrete
 

@@ -229,11 +229,23 @@ def record(
         raise _err(ConfigError, "`tasks` is empty; allowed: at least 1 train task", "tasks")
     if not callable(behaviour):
         raise _err(ConfigError, "`behaviour` must be a callable: observation dict → action dict", "behaviour")
+    for name, value in (("env_name", env_name), ("behaviour_name", behaviour_name)):
+        if not isinstance(value, str) or not value:
+            raise _err(ConfigError, f"`{name}` = {value!r:.80}; allowed: a non-empty str", name)
+    if not isinstance(env_version, str):
+        raise _err(ConfigError, f"`env_version` = {env_version!r:.80}; allowed: a str", "env_version")
 
     shapes: Dict[str, Optional[tuple]] = {"obs": None, "state": None}
 
     def one(split: str, k: int, task: Any) -> Dict[str, Any]:
         env = env_fn(task)
+        missing = [m for m in ("possible_agents", "reset", "step") if not hasattr(env, m)]
+        if missing:
+            raise _err(
+                ConfigError,
+                f"`env_fn` returned {env!r:.80}, which has no {', '.join(missing)}; allowed: a callable task → ParallelEnv",
+                "env_fn",
+            )
         try:
             agents = list(env.possible_agents)
             if not agents:

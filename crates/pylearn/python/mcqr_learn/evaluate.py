@@ -105,6 +105,20 @@ def _check_callable(name: str, value: Any, what: str) -> Any:
     return value
 
 
+def _make_env(env_fn: Callable[[Any], Any], task: Any) -> Any:
+    """``env_fn(task)``, refused (field ``env_fn``) unless it is a ParallelEnv-like object."""
+    env = env_fn(task)
+    missing = [m for m in ("possible_agents", "reset", "step") if not hasattr(env, m)]
+    if missing:
+        _close(env)
+        raise _err(
+            ConfigError,
+            f"`env_fn` returned {env!r:.80}, which has no {', '.join(missing)}; allowed: a callable task → ParallelEnv",
+            "env_fn",
+        )
+    return env
+
+
 def _obs_matrix(obs: Mapping[Any, Any], agents: Sequence[Any]) -> np.ndarray:
     return np.stack([np.asarray(obs[a], dtype=np.float32).reshape(-1) for a in agents])
 
@@ -231,7 +245,7 @@ def evaluate(
     for ti, (task, pol) in enumerate(zip(tasks, policies)):
         returns: List[float] = []
         if isinstance(pol, Model):
-            envs = [env_fn(task) for _ in range(min(batch, episodes))]
+            envs = [_make_env(env_fn, task) for _ in range(min(batch, episodes))]
             try:
                 for start in range(0, episodes, len(envs)):
                     n = min(len(envs), episodes - start)
@@ -241,7 +255,7 @@ def evaluate(
                 for env in envs:
                     _close(env)
         else:
-            env = env_fn(task)
+            env = _make_env(env_fn, task)
             try:
                 returns = [_run_callable(pol, env, seed + k, reward, max_steps) for k in range(episodes)]
             finally:
