@@ -141,6 +141,12 @@ fn collect_writes_datasets_and_manifest_identically_for_any_thread_count() {
         &c_s,
     ]);
     assert_eq!(files(&c), fa);
+    // The manifest names the tasks file it read, with the SHA-256 of its bytes.
+    let mc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(c.join("tasks.json")).unwrap()).unwrap();
+    assert_eq!(mc["tasks_source"], manifest_path.as_str());
+    let read = std::fs::read(a.join("tasks.json")).unwrap();
+    assert_eq!(mc["tasks_file_sha256"], common::sha256_hex(&read).as_str());
 }
 
 #[test]

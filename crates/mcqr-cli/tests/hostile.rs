@@ -1095,12 +1095,20 @@ fn damaged_collections(w: &World, c: &mut Cases) {
         serde_json::from_str(&std::fs::read_to_string(Path::new(data).join("tasks.json")).unwrap())
             .unwrap();
     type Edit = fn(&mut serde_json::Value);
-    let edits: [(&str, Edit); 16] = [
+    let edits: [(&str, Edit); 19] = [
         ("seed", |v| v["seed"] = 99.into()),
         ("behaviour", |v| {
             v["behaviour"] = serde_json::json!({"kind": "random"})
         }),
         ("tasks_source", |v| v["tasks_source"] = "".into()),
+        ("tasks_source", |v| v["tasks_source"] = "xyz".into()),
+        ("tasks_source", |v| {
+            v["tasks_source"] = "the first 2 test layouts with λ = 100".into()
+        }),
+        ("tasks_file_sha256", |v| {
+            v["tasks_source"] = "tasks.toml".into();
+            v["tasks_file_sha256"] = "not hex".into()
+        }),
         ("unknown key", |v| v["colection_penalty"] = 1100.into()),
         ("entry unknown key", |v| v["train"][0]["extra"] = 1.into()),
         ("file ..", |v| {

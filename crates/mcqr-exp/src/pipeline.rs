@@ -32,6 +32,7 @@ use cqr_learn::loss::LossSettings;
 use cqr_learn::maml::MetaConfig;
 use cqr_learn::{Algorithm, Risk};
 use serde::{Deserialize, Serialize};
+use uav_env::manifest::Manifest;
 use uav_env::{EnvConfig, SplitSizes, Task};
 
 use crate::collect::{CollectSettings, Collection, TaskSource, plan as collect_plan};
@@ -555,7 +556,7 @@ fn collections(c: &ExperimentConfig, layout: &Layout) -> Result<Vec<Collection>>
             s.tasks = TaskSource::Given {
                 train: Vec::new(),
                 test: tasks,
-                label: format!("the first {k} test layouts with λ = {l}"),
+                label: Manifest::lambda_source(k, l),
             };
             v.push(Collection {
                 prefix: format!("collect/lambda-{l}"),

@@ -144,8 +144,12 @@ impl TaskList {
     /// Reads a tasks file (`.json` or `.toml`) and validates every task against `cfg`.
     pub fn from_file(path: impl AsRef<Path>, cfg: &EnvConfig) -> Result<Vec<Task>> {
         let path = path.as_ref();
-        let text = read_text(path)?;
-        let list: TaskList = parse(path, &text, "tasks")?;
+        Self::from_text(&read_text(path)?, path, cfg)
+    }
+
+    /// [`TaskList::from_file`] of the text already read from `path`.
+    pub fn from_text(text: &str, path: &Path, cfg: &EnvConfig) -> Result<Vec<Task>> {
+        let list: TaskList = parse(path, text, "tasks")?;
         for (k, t) in list.tasks.iter().enumerate() {
             t.validate(cfg).map_err(|e| Error::Parse {
                 what: "tasks",

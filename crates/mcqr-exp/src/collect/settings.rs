@@ -169,6 +169,7 @@ pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
         },
         b => b.clone(),
     };
+    let mut file_sha256 = None;
     let (train, test, source) = match &args.tasks {
         TaskSource::Sampled => {
             let n = args.train_tasks.unwrap_or(10);
@@ -179,10 +180,11 @@ pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
             (train, test, "sampled".to_string())
         }
         TaskSource::File(path) => {
-            let (train, test, cfg) = tasks_from_file(path, &config, args)?;
+            let (train, test, cfg, sha256) = tasks_from_file(path, &config, args)?;
             if args.config.is_none() {
                 config = cfg;
             }
+            file_sha256 = Some(sha256);
             (train, test, path.display().to_string())
         }
         TaskSource::Given { train, test, label } => {
@@ -211,6 +213,11 @@ pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
     }
     let mut m = Manifest::plan(args.seed, behaviour, sizes, source, config, train, test);
     m.collection_penalty = args.collection_penalty;
+    m.tasks_file_sha256 = file_sha256;
+    // What reading the manifest back will check, checked before anything is collected.
+    if let Some(problem) = m.tasks_source_problem() {
+        anyhow::bail!("the collection's tasks: {problem}");
+    }
     Ok(m)
 }
 
@@ -227,11 +234,13 @@ pub(crate) fn check_task_count(setting: Setting, n: usize) -> Result<()> {
 
 /// Train and test tasks from `--tasks-file`, and the config they come with (a manifest's
 /// config, or `config` for a plain list).
+/// The train and test tasks of a tasks file (a tasks list or an earlier collection's
+/// manifest), the config they fit, and the SHA-256 of the file's bytes.
 pub(crate) fn tasks_from_file(
     path: &Path,
     config: &EnvConfig,
     args: &CollectSettings,
-) -> Result<(Vec<Task>, Vec<Task>, EnvConfig)> {
+) -> Result<(Vec<Task>, Vec<Task>, EnvConfig, String)> {
     let text =
         uav_env::textfile::read_bounded(path, "tasks file", uav_env::textfile::MAX_TEXT_BYTES)
             .map_err(|e| {
@@ -241,6 +250,7 @@ pub(crate) fn tasks_from_file(
                 )
                 .caused_by(e)
             })?;
+    let sha256 = uav_env::manifest::sha256_hex(text.as_bytes());
     let parsed = serde_json::from_str::<serde_json::Value>(&text).ok();
     let is_manifest = parsed
         .as_ref()
@@ -307,9 +317,9 @@ pub(crate) fn tasks_from_file(
             "test",
             Setting::TestTasks,
         )?;
-        return Ok((train, test, cfg));
+        return Ok((train, test, cfg, sha256));
     }
-    let all = TaskList::from_file(path, config)
+    let all = TaskList::from_text(&text, path, config)
         .map_err(|e| refusal!(Setting::TasksFile, format!(" {}", path.display())).caused_by(e))?;
     let n = args.train_tasks.unwrap_or(all.len().min(10));
     let m = args.test_tasks.unwrap_or(all.len().saturating_sub(n));
@@ -323,7 +333,12 @@ pub(crate) fn tasks_from_file(
             format!(" {} holds {}", path.display(), all.len())
         );
     }
-    Ok((all[..n].to_vec(), all[n..n + m].to_vec(), config.clone()))
+    Ok((
+        all[..n].to_vec(),
+        all[n..n + m].to_vec(),
+        config.clone(),
+        sha256,
+    ))
 }
 
 /// Existing outputs of a collection in `out`.

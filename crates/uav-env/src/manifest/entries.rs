@@ -54,8 +54,14 @@ pub struct Manifest {
     pub behaviour: Behaviour,
     /// Split sizes of every dataset.
     pub sizes: SplitSizes,
-    /// Where the tasks came from: `sampled` or a tasks file.
+    /// Where the tasks came from: `sampled` (verified against `seed`), the λ sweep's
+    /// [`Manifest::lambda_source`] (verified against the tasks), or the path of the tasks
+    /// file read, with its `tasks_file_sha256`.
     pub tasks_source: String,
+    /// SHA-256 of the tasks file the collection read (lower-case hex), where
+    /// `tasks_source` is that file's path; absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tasks_file_sha256: Option<String>,
     /// Environment config (every dataset's metadata carries the same).
     pub config: EnvConfig,
     /// Penalty the stored rewards were computed under, if not `config.penalty`
@@ -134,12 +140,73 @@ impl Manifest {
             behaviour,
             sizes,
             tasks_source: tasks_source.into(),
+            tasks_file_sha256: None,
             config,
             collection_penalty: None,
             train,
             test,
             crate_version: env!("CARGO_PKG_VERSION").into(),
             complete: false,
+        }
+    }
+
+    /// The `tasks_source` of the λ sweep's collection: the first `k` test layouts of a
+    /// collection with λ set to `lambda` (no train tasks).
+    pub fn lambda_source(k: usize, lambda: f64) -> String {
+        format!("the first {k} test layouts with λ = {lambda}")
+    }
+
+    /// What is wrong with `tasks_source` against the values it claims, if anything: `sampled`
+    /// tasks are those `seed` samples; a [`Manifest::lambda_source`] has no train tasks, its
+    /// count of test tasks, and each of them has its λ; any other value is a tasks file's
+    /// path and needs the file's `tasks_file_sha256` (64 lower-case hex digits).
+    pub fn tasks_source_problem(&self) -> Option<String> {
+        let allowed = "allowed: `sampled`, the λ sweep's `the first K test layouts with λ = L`, or \
+                       the path of the tasks file read, with its `tasks_file_sha256`";
+        let src = self.tasks_source.as_str();
+        if src.trim().is_empty() {
+            return Some(format!("`tasks_source` is empty; {allowed}"));
+        }
+        let tasks = |es: &[ManifestEntry]| es.iter().map(|e| e.task.clone()).collect::<Vec<_>>();
+        if src == "sampled" {
+            let (a, b) =
+                Self::sample_tasks(&self.config, self.train.len(), self.test.len(), self.seed);
+            return first_unequal(&a, &tasks(&self.train), "train")
+                .or_else(|| first_unequal(&b, &tasks(&self.test), "test"))
+                .map(|(split, k)| {
+                    format!(
+                        "`{split}[{k}].task` is not the task `seed` = {} samples, though `tasks_source` is \"sampled\"",
+                        self.seed
+                    )
+                });
+        }
+        if let Some((k, lambda)) = parse_lambda_source(src) {
+            let wrong = self
+                .test
+                .iter()
+                .position(|e| e.task.lambda != lambda)
+                .map(|i| format!("`test[{i}].task.lambda` = {}", self.test[i].task.lambda));
+            return (!self.train.is_empty() || self.test.len() != k || wrong.is_some()).then(|| {
+                format!(
+                    "`tasks_source` = {src:?} claims {k} test tasks with λ = {lambda} and no train tasks; the manifest has {} train and {} test tasks{}",
+                    self.train.len(),
+                    self.test.len(),
+                    wrong.map_or(String::new(), |w| format!(", {w}"))
+                )
+            });
+        }
+        match &self.tasks_file_sha256 {
+            Some(h)
+                if h.len() == 64 && h.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f')) =>
+            {
+                None
+            }
+            Some(h) => Some(format!(
+                "`tasks_file_sha256` = {h:?}; allowed: 64 lower-case hex digits (the SHA-256 of the tasks file `tasks_source` names)"
+            )),
+            None => Some(format!(
+                "`tasks_source` = {src:?} is not `sampled` or the λ sweep's, so it names a tasks file, but the manifest has no `tasks_file_sha256` of it; {allowed} (a collection written without it: collect it again from its tasks file)"
+            )),
         }
     }
 
@@ -348,30 +415,13 @@ impl Manifest {
 
     /// Cross-checks the manifest's own fields against each other: every entry's name, file
     /// and seed are those [`Manifest::plan`] gives its position under the manifest's `seed`;
-    /// `sampled` tasks are the ones `seed` samples; `tasks_source` is named.
+    /// `tasks_source` holds against the tasks ([`Manifest::tasks_source_problem`]).
     fn check_own_fields(&self, path: &Path) -> Result<()> {
+        if let Some(problem) = self.tasks_source_problem() {
+            return Err(manifest_err(path, problem));
+        }
         let tasks = |es: &[ManifestEntry]| es.iter().map(|e| e.task.clone()).collect::<Vec<_>>();
         let (train, test) = (tasks(&self.train), tasks(&self.test));
-        if self.tasks_source.trim().is_empty() {
-            return Err(manifest_err(
-                path,
-                "`tasks_source` is empty: `sampled` or the tasks file the collection read",
-            ));
-        }
-        if self.tasks_source == "sampled" {
-            let (a, b) = Self::sample_tasks(&self.config, train.len(), test.len(), self.seed);
-            if let Some((split, k)) =
-                first_unequal(&a, &train, "train").or_else(|| first_unequal(&b, &test, "test"))
-            {
-                return Err(manifest_err(
-                    path,
-                    format!(
-                        "`{split}[{k}].task` is not the task `seed` = {} samples, though `tasks_source` is \"sampled\"",
-                        self.seed
-                    ),
-                ));
-            }
-        }
         let plan = Self::plan(
             self.seed,
             self.behaviour.clone(),
@@ -544,4 +594,12 @@ impl Manifest {
             )),
         }
     }
+}
+
+/// `(k, λ)` of a [`Manifest::lambda_source`] label, written exactly as it writes it.
+fn parse_lambda_source(s: &str) -> Option<(usize, f64)> {
+    let rest = s.strip_prefix("the first ")?;
+    let (k, lambda) = rest.split_once(" test layouts with λ = ")?;
+    let (k, lambda) = (k.parse::<usize>().ok()?, lambda.parse::<f64>().ok()?);
+    (Manifest::lambda_source(k, lambda) == s).then_some((k, lambda))
 }

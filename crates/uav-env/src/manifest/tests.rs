@@ -280,3 +280,102 @@ fn collection_penalty_must_agree() {
     let e = err_of(Manifest::read(d).unwrap().verify(d));
     assert!(e.contains("collection_penalty"), "{e}");
 }
+
+#[test]
+fn tasks_source_is_checked_against_what_it_claims() {
+    let cfg = EnvConfig::paper();
+    let sizes = SplitSizes {
+        support: 30,
+        query: 20,
+    };
+    let (train, test) = Manifest::sample_tasks(&cfg, 2, 3, 0);
+    let plan = |source: &str, train: Vec<crate::task::Task>, test: Vec<crate::task::Task>| {
+        Manifest::plan(0, Behaviour::Det, sizes, source, cfg.clone(), train, test)
+    };
+    assert_eq!(
+        plan("sampled", train.clone(), test.clone()).tasks_source_problem(),
+        None
+    );
+    // Sampled tasks that are not the seed's.
+    let swapped = plan("sampled", test[..2].to_vec(), test.clone());
+    assert!(
+        swapped
+            .tasks_source_problem()
+            .unwrap()
+            .contains("`train[0].task`")
+    );
+
+    // The λ sweep's label: no train tasks, its count of test tasks, each with its λ.
+    let with_lambda = |l: f64| {
+        test.iter()
+            .map(|t| crate::task::Task {
+                lambda: l,
+                ..t.clone()
+            })
+            .collect::<Vec<_>>()
+    };
+    let label = Manifest::lambda_source(3, 100.0);
+    assert_eq!(label, "the first 3 test layouts with λ = 100");
+    assert_eq!(
+        plan(&label, Vec::new(), with_lambda(100.0)).tasks_source_problem(),
+        None
+    );
+    for (what, m) in [
+        ("λ", plan(&label, Vec::new(), with_lambda(200.0))),
+        (
+            "count",
+            plan(
+                &Manifest::lambda_source(2, 100.0),
+                Vec::new(),
+                with_lambda(100.0),
+            ),
+        ),
+        ("train", plan(&label, train.clone(), with_lambda(100.0))),
+    ] {
+        let p = m
+            .tasks_source_problem()
+            .unwrap_or_else(|| panic!("{what}: accepted"));
+        assert!(
+            p.contains("claims 3 test tasks") || p.contains("claims 2 test tasks"),
+            "{what}: {p}"
+        );
+    }
+
+    // Anything else names a tasks file and needs its hash.
+    let mut file = plan("xyz", train.clone(), test.clone());
+    let p = file.tasks_source_problem().unwrap();
+    assert!(
+        p.contains("`tasks_source` = \"xyz\"") && p.contains("tasks_file_sha256"),
+        "{p}"
+    );
+    file.tasks_file_sha256 = Some("A".repeat(64));
+    assert!(
+        file.tasks_source_problem()
+            .unwrap()
+            .contains("lower-case hex")
+    );
+    file.tasks_file_sha256 = Some(sha256_hex(b"tasks"));
+    assert_eq!(file.tasks_source_problem(), None);
+    // Empty is never a source.
+    assert!(
+        plan(" ", train, test)
+            .tasks_source_problem()
+            .unwrap()
+            .contains("empty")
+    );
+}
+
+#[test]
+fn a_manifest_whose_tasks_source_does_not_hold_is_refused_on_reading() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    collection(d);
+    let path = Manifest::path(d);
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, text.replace("\"sampled\"", "\"xyz\"")).unwrap();
+    let e = err_of(Manifest::read(d));
+    assert!(
+        e.contains("`tasks_source` = \"xyz\"") && e.contains("tasks_file_sha256"),
+        "{e}"
+    );
+}
