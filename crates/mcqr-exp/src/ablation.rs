@@ -83,6 +83,23 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
     };
     // Cheapest first (by what they share with the base), so that an interrupted
     // ablation has the most configurations.
+    meta_test_factors(base, &mut push);
+    meta_and_loss_factors(&mut push);
+    data_factors(base, &mut push);
+    // Every factor as the other profile has it (from the paper's: the authors' code).
+    let other = match base.profile {
+        Profile::Paper => Profile::Authors,
+        Profile::Authors => Profile::Paper,
+    };
+    push("profile", other.name(), &|c| c.apply_profile(other));
+    v
+}
+
+/// One single-factor change: the factor, its value, and the edit of the base config.
+type Push<'a> = &'a mut dyn FnMut(&str, &str, &dyn Fn(&mut ExperimentConfig));
+
+/// The meta-test's factors: acting and the fine-tune (they share the data and the meta-trainings).
+fn meta_test_factors(base: &ExperimentConfig, push: Push<'_>) {
     let acting = if base.meta_test.acting == "mean" {
         "cvar:0.15"
     } else {
@@ -105,6 +122,10 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
             c.meta_test.finetune_rows = r
         });
     }
+}
+
+/// The meta-training's and the loss's factors.
+fn meta_and_loss_factors(push: Push<'_>) {
     for b in [
         MetaBudget::WholeSet,
         MetaBudget::Minibatch,
@@ -127,6 +148,10 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
             c.learner.convention = conv
         });
     }
+}
+
+/// The data's factors: behaviour, the CQL weight, the collection penalty, the DQN window, fading.
+fn data_factors(base: &ExperimentConfig, push: Push<'_>) {
     let other_behaviour = if base.data.behaviour == "dqn" {
         "eps-det:0.3"
     } else {
@@ -157,13 +182,6 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
     for f in [Fading::None, Fading::Rayleigh] {
         push("fading", &f.to_string(), &|c| c.data.fading = f);
     }
-    // Every factor as the other profile has it (from the paper's: the authors' code).
-    let other = match base.profile {
-        Profile::Paper => Profile::Authors,
-        Profile::Authors => Profile::Paper,
-    };
-    push("profile", other.name(), &|c| c.apply_profile(other));
-    v
 }
 
 /// The layout of one variant under `out`: its own `eval/` and report, the shared data and

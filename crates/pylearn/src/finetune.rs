@@ -49,38 +49,8 @@ pub(crate) fn finetune(
     let optimiser: FinetuneOptimiser = name(optimiser, "optimiser")?;
     let target: FinetuneTarget = name(target, "target")?;
     let rows: FinetuneRows = name(rows, "rows")?;
-    let num_actions = options::num_actions(num_actions)?;
-    // Arrays need not state their number of actions: the model's is the one that fits.
-    let num_actions = num_actions.or(Some(model.shape().num_actions));
-    let d = resolve(py, data, "data", num_actions)?;
-    if d.tasks.len() != 1 {
-        return Err(config_err(
-            "data",
-            format!(
-                "data: {} tasks; finetune takes one task's dataset (a file, a dict or arrays)",
-                d.tasks.len()
-            ),
-        ));
-    }
+    let (task_name, rows_data) = task_rows(py, model, data, num_actions, rows, batch_size)?;
     let want = model.shape();
-    if d.shape != want {
-        return Err(new_err::<CheckpointError>(
-            format!(
-                "data have {}, but the model's networks take {want}: fine-tune on data of the shape it was trained on",
-                d.shape
-            ),
-            Some("data"),
-            None,
-        ));
-    }
-    check_batch(batch_size, &d.tasks)?;
-    let task = d.tasks.into_iter().next().expect("one task");
-    let mut rows_data = task.support;
-    if rows == FinetuneRows::SupportQuery {
-        rows_data
-            .extend_from(&task.query)
-            .map_err(|e| crate::errors::data_err("data", e.to_string(), None))?;
-    }
     let algo = model.algorithm();
     let ck = &model.checkpoint;
     let mut lcfg = LearnerConfig::paper(algo, want.agents, want.obs_dim, want.num_actions);
@@ -134,7 +104,7 @@ pub(crate) fn finetune(
         "finetune": {
             "epochs": learner.epochs(),
             "seed": seed,
-            "task": task.name,
+            "task": task_name,
             "from": ck.header.extra,
         }
     });
@@ -143,4 +113,49 @@ pub(crate) fn finetune(
     let mut m = PyModel::of(ck);
     m.history = p.records;
     Ok(m)
+}
+
+/// The one task's rows `finetune` trains on (`rows`: support, or support then query) and
+/// its name: `data` must be one task of the model's shape, with at least a batch of rows.
+fn task_rows(
+    py: Python<'_>,
+    model: &PyModel,
+    data: &Bound<'_, PyAny>,
+    num_actions: Option<&Bound<'_, PyAny>>,
+    rows: FinetuneRows,
+    batch_size: u64,
+) -> PyResult<(String, uav_env::Transitions)> {
+    let num_actions = options::num_actions(num_actions)?;
+    // Arrays need not state their number of actions: the model's is the one that fits.
+    let num_actions = num_actions.or(Some(model.shape().num_actions));
+    let d = resolve(py, data, "data", num_actions)?;
+    if d.tasks.len() != 1 {
+        return Err(config_err(
+            "data",
+            format!(
+                "data: {} tasks; finetune takes one task's dataset (a file, a dict or arrays)",
+                d.tasks.len()
+            ),
+        ));
+    }
+    let want = model.shape();
+    if d.shape != want {
+        return Err(new_err::<CheckpointError>(
+            format!(
+                "data have {}, but the model's networks take {want}: fine-tune on data of the shape it was trained on",
+                d.shape
+            ),
+            Some("data"),
+            None,
+        ));
+    }
+    check_batch(batch_size, &d.tasks)?;
+    let task = d.tasks.into_iter().next().expect("one task");
+    let mut rows_data = task.support;
+    if rows == FinetuneRows::SupportQuery {
+        rows_data
+            .extend_from(&task.query)
+            .map_err(|e| crate::errors::data_err("data", e.to_string(), None))?;
+    }
+    Ok((task.name, rows_data))
 }

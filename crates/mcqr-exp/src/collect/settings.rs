@@ -180,12 +180,12 @@ pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
             (train, test, "sampled".to_string())
         }
         TaskSource::File(path) => {
-            let (train, test, cfg, sha256) = tasks_from_file(path, &config, args)?;
+            let t = tasks_from_file(path, &config, args)?;
             if args.config.is_none() {
-                config = cfg;
+                config = t.config;
             }
-            file_sha256 = Some(sha256);
-            (train, test, path.display().to_string())
+            file_sha256 = Some(t.sha256);
+            (t.train, t.test, path.display().to_string())
         }
         TaskSource::Given { train, test, label } => {
             for (k, t) in train.iter().chain(test).enumerate() {
@@ -232,15 +232,23 @@ pub(crate) fn check_task_count(setting: Setting, n: usize) -> Result<()> {
     Ok(())
 }
 
-/// Train and test tasks from `--tasks-file`, and the config they come with (a manifest's
-/// config, or `config` for a plain list).
-/// The train and test tasks of a tasks file (a tasks list or an earlier collection's
-/// manifest), the config they fit, and the SHA-256 of the file's bytes.
+/// The tasks `--tasks-file` gives.
+pub(crate) struct FileTasks {
+    pub train: Vec<Task>,
+    pub test: Vec<Task>,
+    /// The config they fit: a manifest's (unless a config is given), or the given one.
+    pub config: EnvConfig,
+    /// SHA-256 of the file's bytes, recorded as the manifest's `tasks_file_sha256`.
+    pub sha256: String,
+}
+
+/// The train and test tasks of a tasks file: a tasks list or an earlier collection's
+/// manifest (not a generic collection's).
 pub(crate) fn tasks_from_file(
     path: &Path,
     config: &EnvConfig,
     args: &CollectSettings,
-) -> Result<(Vec<Task>, Vec<Task>, EnvConfig, String)> {
+) -> Result<FileTasks> {
     let text =
         uav_env::textfile::read_bounded(path, "tasks file", uav_env::textfile::MAX_TEXT_BYTES)
             .map_err(|e| {
@@ -268,58 +276,86 @@ pub(crate) fn tasks_from_file(
             )
         );
     }
-    let take =
-        |mut v: Vec<Task>, n: Option<usize>, what: &str, setting: Setting| -> Result<Vec<Task>> {
-            if let Some(n) = n {
-                if n > v.len() {
-                    refuse!(
-                        setting,
-                        format!(" {n}: "),
-                        Setting::TasksFile,
-                        format!(" {} holds only {} {what} tasks", path.display(), v.len())
-                    );
-                }
-                v.truncate(n);
-            }
-            Ok(v)
-        };
-    if is_manifest {
-        let m: ManifestTasks = serde_json::from_str(&text).map_err(|e| {
+    let (train, test, config) = if is_manifest {
+        tasks_of_manifest(path, &text, config, args)?
+    } else {
+        tasks_of_list(path, &text, config, args)?
+    };
+    Ok(FileTasks {
+        train,
+        test,
+        config,
+        sha256,
+    })
+}
+
+/// The first `--train-tasks`/`--test-tasks` of an earlier collection's manifest, and its
+/// config unless one is given.
+fn tasks_of_manifest(
+    path: &Path,
+    text: &str,
+    config: &EnvConfig,
+    args: &CollectSettings,
+) -> Result<(Vec<Task>, Vec<Task>, EnvConfig)> {
+    let m: ManifestTasks = serde_json::from_str(text).map_err(|e| {
+        refusal!(
+            Setting::TasksFile,
+            format!(" {}: bad tasks.json manifest", path.display())
+        )
+        .caused_by(e)
+    })?;
+    let cfg = if args.config.is_some() {
+        config.clone()
+    } else {
+        m.config
+    };
+    for (k, e) in m.train.iter().chain(&m.test).enumerate() {
+        e.task.validate(&cfg).map_err(|err| {
             refusal!(
                 Setting::TasksFile,
-                format!(" {}: bad tasks.json manifest", path.display())
+                format!(" {}: task {k} ({})", path.display(), e.name)
             )
-            .caused_by(e)
+            .caused_by(err)
         })?;
-        let cfg = if args.config.is_some() {
-            config.clone()
-        } else {
-            m.config
-        };
-        for (k, e) in m.train.iter().chain(&m.test).enumerate() {
-            e.task.validate(&cfg).map_err(|err| {
-                refusal!(
-                    Setting::TasksFile,
-                    format!(" {}: task {k} ({})", path.display(), e.name)
-                )
-                .caused_by(err)
-            })?;
-        }
-        let train = take(
-            m.train.into_iter().map(|e| e.task).collect(),
-            args.train_tasks,
-            "train",
-            Setting::TrainTasks,
-        )?;
-        let test = take(
-            m.test.into_iter().map(|e| e.task).collect(),
-            args.test_tasks,
-            "test",
-            Setting::TestTasks,
-        )?;
-        return Ok((train, test, cfg, sha256));
     }
-    let all = TaskList::from_text(&text, path, config)
+    let take = |mut v: Vec<Task>, n: Option<usize>, what: &str, setting: Setting| {
+        if let Some(n) = n {
+            if n > v.len() {
+                refuse!(
+                    setting,
+                    format!(" {n}: "),
+                    Setting::TasksFile,
+                    format!(" {} holds only {} {what} tasks", path.display(), v.len())
+                );
+            }
+            v.truncate(n);
+        }
+        Ok::<_, anyhow::Error>(v)
+    };
+    let train = take(
+        m.train.into_iter().map(|e| e.task).collect(),
+        args.train_tasks,
+        "train",
+        Setting::TrainTasks,
+    )?;
+    let test = take(
+        m.test.into_iter().map(|e| e.task).collect(),
+        args.test_tasks,
+        "test",
+        Setting::TestTasks,
+    )?;
+    Ok((train, test, cfg))
+}
+
+/// A tasks list's first `--train-tasks` (default: up to 10) as train tasks and the next
+/// `--test-tasks` (default: the rest) as test tasks.
+fn tasks_of_list(
+    path: &Path,
+    text: &str,
+    config: &EnvConfig,
+    args: &CollectSettings,
+) -> Result<(Vec<Task>, Vec<Task>, EnvConfig)> {
+    let all = TaskList::from_text(text, path, config)
         .map_err(|e| refusal!(Setting::TasksFile, format!(" {}", path.display())).caused_by(e))?;
     let n = args.train_tasks.unwrap_or(all.len().min(10));
     let m = args.test_tasks.unwrap_or(all.len().saturating_sub(n));
@@ -333,12 +369,7 @@ pub(crate) fn tasks_from_file(
             format!(" {} holds {}", path.display(), all.len())
         );
     }
-    Ok((
-        all[..n].to_vec(),
-        all[n..n + m].to_vec(),
-        config.clone(),
-        sha256,
-    ))
+    Ok((all[..n].to_vec(), all[n..n + m].to_vec(), config.clone()))
 }
 
 /// Existing outputs of a collection in `out`.

@@ -403,6 +403,25 @@ pub struct Calibration {
     pub checks: Vec<Check>,
 }
 
+/// A profiled job: the job, its modelled and its measured seconds per part.
+type Profiled<'a> = (&'a Job, Vec<(Part, f64)>, Vec<(Part, f64)>);
+
+/// The CPU kind `profiles/machine.json` names (`{"cpu": "…"}`), or that it is unrecorded.
+fn recorded_cpu_kind(profiles: &Path) -> Result<String> {
+    let file = profiles.join(MACHINE_FILE);
+    let Ok(text) = crate::io::read_text(&file, MACHINE_FILE, crate::io::MAX_TEXT_BYTES) else {
+        return Ok(format!(
+            "unrecorded (no {MACHINE_FILE} beside the profiles)"
+        ));
+    };
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", file.display()))?;
+    Ok(v["cpu"]
+        .as_str()
+        .with_context(|| format!("{}: no string `cpu` naming the CPU kind", file.display()))?
+        .to_string())
+}
+
 impl Calibration {
     /// No calibration: every factor 1 (the reference machine of the model's constants).
     pub fn none() -> Calibration {
@@ -426,28 +445,8 @@ impl Calibration {
                 profiles.display()
             );
         }
-        let cpu_kind = match crate::io::read_text(
-            &profiles.join(MACHINE_FILE),
-            MACHINE_FILE,
-            crate::io::MAX_TEXT_BYTES,
-        ) {
-            Ok(text) => {
-                let v: serde_json::Value = serde_json::from_str(&text).with_context(|| {
-                    format!("{}: not JSON", profiles.join(MACHINE_FILE).display())
-                })?;
-                v["cpu"]
-                    .as_str()
-                    .with_context(|| {
-                        format!(
-                            "{}: no string `cpu` naming the CPU kind",
-                            profiles.join(MACHINE_FILE).display()
-                        )
-                    })?
-                    .to_string()
-            }
-            Err(_) => format!("unrecorded (no {MACHINE_FILE} beside the profiles)"),
-        };
-        let mut rows: Vec<(&Job, Vec<(Part, f64)>, Vec<(Part, f64)>)> = Vec::new();
+        let cpu_kind = recorded_cpu_kind(profiles)?;
+        let mut rows: Vec<Profiled<'_>> = Vec::new();
         for job in &plan.jobs {
             if let Some(m) = measured(plan, job, profiles)? {
                 let model: Vec<(Part, f64)> = breakdown(plan, job)
@@ -494,9 +493,15 @@ impl Calibration {
             unmeasured,
             checks: Vec::new(),
         };
-        // Per kind, then per kind and algorithm (the job id's second field).
+        cal.checks = cal.checks_of(&rows);
+        Ok(cal)
+    }
+
+    /// The calibrated model against the profiled jobs: per kind, then per kind and
+    /// algorithm (the job id's second field).
+    fn checks_of(&self, rows: &[Profiled<'_>]) -> Vec<Check> {
         let mut groups: BTreeMap<(usize, String), Check> = BTreeMap::new();
-        for (job, model, m) in &rows {
+        for (job, model, m) in rows {
             let kind = job.kind().name().to_string();
             let algo = match job.kind() {
                 JobKind::MetaTrain => job.id.split('/').nth(1),
@@ -508,7 +513,7 @@ impl Calibration {
                 keys.push((1, format!("{kind} {a}")));
             }
             let model_s: f64 = model.iter().map(|(_, s)| s).sum();
-            let predicted_s: f64 = model.iter().map(|(p, s)| cal.factor(*p) * s).sum();
+            let predicted_s: f64 = model.iter().map(|(p, s)| self.factor(*p) * s).sum();
             let measured_s: f64 = m.iter().map(|(_, s)| s).sum();
             for key in keys {
                 let g = groups.entry(key.clone()).or_insert_with(|| Check {
@@ -524,8 +529,7 @@ impl Calibration {
                 g.predicted_s += predicted_s;
             }
         }
-        cal.checks = groups.into_values().collect();
-        Ok(cal)
+        groups.into_values().collect()
     }
 
     /// The factor of `part` (1 for [`Part::Fixed`]).
