@@ -183,52 +183,11 @@ pub fn run(args: DesignArgs) -> Result<()> {
     };
     let mut plan = cited.plan.clone();
     let mut cite = cited.cite();
-    for d in &args.delta {
-        let (k, v) = d
-            .split_once('=')
-            .with_context(|| format!("--delta {d:?}: write METRIC=VALUE, e.g. return=0.05"))?;
-        let v: f64 = v
-            .trim()
-            .parse()
-            .ok()
-            .filter(|v: &f64| v.is_finite() && *v > 0.0)
-            .with_context(|| format!("--delta {d:?}: δ must be a finite number > 0"))?;
-        let t = &mut plan.delta;
-        let slot = match k.trim() {
-            "return" => &mut t.ret,
-            "cvar" => &mut t.cvar,
-            "violations" => &mut t.violations,
-            "aoi" => &mut t.aoi,
-            "power" => &mut t.power,
-            "epochs" => &mut t.epochs,
-            "area" => &mut t.area,
-            other => bail!(
-                "--delta {d:?}: unknown metric {other:?}; allowed return, cvar, violations, aoi, power, epochs, area"
-            ),
-        };
-        *slot = v;
-    }
+    apply_deltas(&mut plan.delta, &args.delta)?;
     if !args.delta.is_empty() {
         cite.push_str(&format!(" with --delta {}", args.delta.join(",")));
     }
-    let (base, base_source) = match (&args.preset, &args.config) {
-        (Some(p), _) => (
-            ExperimentConfig::preset(p).context("--preset")?,
-            format!("preset `{p}`"),
-        ),
-        (None, Some(f)) => (
-            ExperimentConfig::from_file(f).with_context(|| format!("--config {}", f.display()))?,
-            f.display().to_string(),
-        ),
-        (None, None) => {
-            let f = args.from[0].join("config.toml");
-            (
-                ExperimentConfig::from_file(&f)
-                    .with_context(|| format!("--from {}", args.from[0].display()))?,
-                f.display().to_string(),
-            )
-        }
-    };
+    let (base, base_source) = base_config(&args)?;
     let run = profiled_run(&args)?;
     let profiled = ExperimentConfig::from_file(&run.join("config.toml"))
         .with_context(|| format!("--profiles-from {}", run.display()))?;
@@ -254,4 +213,56 @@ pub fn run(args: DesignArgs) -> Result<()> {
     let answer = design::run(&req)?;
     outln!("{}", answer.text(&req, args.budget, args.all));
     Ok(())
+}
+
+/// `--delta METRIC=VALUE,…` over the analysis plan's δ.
+fn apply_deltas(t: &mut mcqr_exp::report::analysis::Deltas, deltas: &[String]) -> Result<()> {
+    for d in deltas {
+        let (k, v) = d
+            .split_once('=')
+            .with_context(|| format!("--delta {d:?}: write METRIC=VALUE, e.g. return=0.05"))?;
+        let v: f64 = v
+            .trim()
+            .parse()
+            .ok()
+            .filter(|v: &f64| v.is_finite() && *v > 0.0)
+            .with_context(|| format!("--delta {d:?}: δ must be a finite number > 0"))?;
+        let slot = match k.trim() {
+            "return" => &mut t.ret,
+            "cvar" => &mut t.cvar,
+            "violations" => &mut t.violations,
+            "aoi" => &mut t.aoi,
+            "power" => &mut t.power,
+            "epochs" => &mut t.epochs,
+            "area" => &mut t.area,
+            other => bail!(
+                "--delta {d:?}: unknown metric {other:?}; allowed return, cvar, violations, aoi, power, epochs, area"
+            ),
+        };
+        *slot = v;
+    }
+    Ok(())
+}
+
+/// The configuration the candidates vary: `--preset`, `--config`, or the first `--from`
+/// run's, and where it came from.
+fn base_config(args: &DesignArgs) -> Result<(ExperimentConfig, String)> {
+    Ok(match (&args.preset, &args.config) {
+        (Some(p), _) => (
+            ExperimentConfig::preset(p).context("--preset")?,
+            format!("preset `{p}`"),
+        ),
+        (None, Some(f)) => (
+            ExperimentConfig::from_file(f).with_context(|| format!("--config {}", f.display()))?,
+            f.display().to_string(),
+        ),
+        (None, None) => {
+            let f = args.from[0].join("config.toml");
+            (
+                ExperimentConfig::from_file(&f)
+                    .with_context(|| format!("--from {}", args.from[0].display()))?,
+                f.display().to_string(),
+            )
+        }
+    })
 }
