@@ -1,5 +1,7 @@
 //! The answer as text: the components, the calibration and the candidate table.
 
+use std::fmt::Write as _;
+
 use super::candidates::{Answer, Candidate, Request};
 use super::claims::{DECIDES, DRAWS, deltas_of};
 use crate::plan::estimate;
@@ -74,8 +76,46 @@ impl Answer {
     /// within the budget if any, or every candidate with `all`) and, with a budget, the
     /// design that decides the most claims within it.
     pub fn text(&self, req: &Request, budget_h: Option<f64>, all: bool) -> String {
-        use std::fmt::Write as _;
         let mut o = String::new();
+        self.header(&mut o, req);
+        self.components(&mut o, req);
+        let budget_s = budget_h.map(|h| h * 3600.0);
+        let shown: Vec<&Candidate> = if all {
+            self.candidates
+                .iter()
+                .filter(|c| budget_s.is_none_or(|b| c.cpu_s <= b))
+                .collect()
+        } else {
+            self.frontier()
+                .into_iter()
+                .filter(|c| budget_s.is_none_or(|b| c.cpu_s <= b))
+                .collect()
+        };
+        let _ = writeln!(
+            o,
+            "\n## Candidates ({} of {}{})\n",
+            if all {
+                "every design"
+            } else {
+                "the cheapest design for each better score of decided claims and paper's sizes answered"
+            },
+            self.candidates.len(),
+            budget_h.map_or(String::new(), |h| format!(", within {h} CPU-hours"))
+        );
+        if shown.is_empty() {
+            let _ = writeln!(o, "No candidate fits.");
+        } else {
+            self.table(&mut o, req, &shown);
+        }
+        if let Some(h) = budget_h {
+            self.within(&mut o, req, h);
+        }
+        o
+    }
+
+    /// The header: what the components come from, the plan, the base configuration and the
+    /// cost model's calibration.
+    fn header(&self, o: &mut String, req: &Request) {
         let cal = &req.calibration;
         let here = estimate::this_cpu();
         let _ = writeln!(o, "# mcqr-cli design\n");
@@ -159,6 +199,11 @@ impl Answer {
                 c.ratio()
             );
         }
+    }
+
+    /// The variance components of each claim's paired differences.
+    fn components(&self, o: &mut String, req: &Request) {
+        let b = &req.base;
         let _ = writeln!(
             o,
             "\n## Variance components of the paired differences (SD, return ÷1000)\n\nσ_seed is used at its upper 95% bound, √max(((S−1)·MS_S/χ²_{{S−1, 0.025}} − MS_E)/T, 0), not its point estimate.\n\n| claim | comparison | run | T × S | e₀ | mean | σ_task | σ_seed (point) | σ_seed (upper 95%, used) | σ_res |\n|---|---|---|---|---|---|---|---|---|---|"
@@ -202,154 +247,129 @@ impl Answer {
                 "Train tasks per seed: the runs the components come from shared one draw of train tasks, so their seed component holds none of that draw's variance; the upper bound is the margin for it."
             );
         }
-        let budget_s = budget_h.map(|h| h * 3600.0);
-        let shown: Vec<&Candidate> = if all {
-            self.candidates
-                .iter()
-                .filter(|c| budget_s.is_none_or(|b| c.cpu_s <= b))
-                .collect()
-        } else {
-            self.frontier()
-                .into_iter()
-                .filter(|c| budget_s.is_none_or(|b| c.cpu_s <= b))
-                .collect()
-        };
+    }
+
+    /// The candidates' table, one row per claim of each candidate.
+    fn table(&self, o: &mut String, req: &Request, list: &[&Candidate]) {
         let _ = writeln!(
             o,
-            "\n## Candidates ({} of {}{})\n",
-            if all {
-                "every design"
-            } else {
-                "the cheapest design for each better score of decided claims and paper's sizes answered"
-            },
-            self.candidates.len(),
-            budget_h.map_or(String::new(), |h| format!(", within {h} CPU-hours"))
+            "| T tasks | S seeds | episodes | learners | epochs evaluated | CPU h | wall h ({} cores) | decided | claim | expected ± (95%) | mean simulated ± | power at δ | power at paper's size | power at run's lower bound | P(equivalence \\| 0) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            req.cores
         );
-        let table = |o: &mut String, list: &[&Candidate]| {
-            let _ = writeln!(
-                o,
-                "| T tasks | S seeds | episodes | learners | epochs evaluated | CPU h | wall h ({} cores) | decided | claim | expected ± (95%) | mean simulated ± | power at δ | power at paper's size | power at run's lower bound | P(equivalence \\| 0) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-                req.cores
+        for c in list {
+            let s = &c.shape;
+            let lead = format!(
+                "| {} | {} | {} | {} | {} ({}) | {} | {} | {}/{}{} ",
+                s.tasks,
+                s.seeds,
+                s.episodes,
+                s.learners.name(),
+                epochs_text(&c.epochs),
+                c.epochs.len(),
+                hours(c.cpu_s),
+                hours(c.wall_s),
+                c.decided(self.delta_only),
+                req.claims.len(),
+                match c.paper_answers() {
+                    0 => String::new(),
+                    k => format!(", paper's size {k}"),
+                }
             );
-            for c in list {
+            let blank = "| | | | | | | | ";
+            let mut first = true;
+            for (spec, p) in req.claims.iter().zip(&c.claims) {
+                let Some(p) = p else { continue };
+                let head = if first { lead.as_str() } else { blank };
+                first = false;
+                let _ = writeln!(
+                    o,
+                    "{head}| {}{} | ±{:.4} | ±{:.4} | {} | {} | {} | {} |",
+                    spec.id,
+                    match (p.decides(self.delta_only), p.answers_paper()) {
+                        (true, true) => " ✓ ✓p",
+                        (true, false) => " ✓",
+                        (false, true) => " ✓p",
+                        (false, false) => "",
+                    },
+                    p.half,
+                    p.mean_half,
+                    pct(p.power_delta),
+                    p.power_paper.map_or("—".into(), pct),
+                    p.power_lower
+                        .map_or("—".into(), |(l, w)| format!("{} (at {l:+.3})", pct(w))),
+                    pct(p.equivalence)
+                );
+            }
+            let not: Vec<&str> = req
+                .claims
+                .iter()
+                .zip(&c.claims)
+                .filter(|(_, p)| p.is_none())
+                .map(|(spec, _)| spec.id)
+                .collect();
+            if !not.is_empty() {
+                let head = if first { lead.as_str() } else { blank };
+                let _ = writeln!(o, "{head}| not judged: {} | | | | | | |", not.join(", "));
+            }
+        }
+    }
+
+    /// The design that decides the most claims within `h` CPU-hours.
+    fn within(&self, o: &mut String, req: &Request, h: f64) {
+        let _ = writeln!(o, "\n## Within {h} CPU-hours\n");
+        match self.best_within(h * 3600.0) {
+            Some(c) => {
                 let s = &c.shape;
-                let lead = format!(
-                    "| {} | {} | {} | {} | {} ({}) | {} | {} | {}/{}{} ",
+                let decided: Vec<&str> = req
+                    .claims
+                    .iter()
+                    .zip(&c.claims)
+                    .filter(|(_, p)| p.is_some_and(|p| p.decides(self.delta_only)))
+                    .map(|(spec, _)| spec.id)
+                    .collect();
+                let paper: Vec<&str> = req
+                    .claims
+                    .iter()
+                    .zip(&c.claims)
+                    .filter(|(_, p)| p.is_some_and(|p| p.answers_paper()))
+                    .map(|(spec, _)| spec.id)
+                    .collect();
+                let _ = writeln!(
+                    o,
+                    "The design that decides the most claims: **{} tasks × {} seeds × {} episodes, learners `{}`, epochs {}**: {} CPU-hours, {} h wall on {} cores; decides {} of {}{}; answers the paper's size of {}{}.\n",
                     s.tasks,
                     s.seeds,
                     s.episodes,
                     s.learners.name(),
                     epochs_text(&c.epochs),
-                    c.epochs.len(),
                     hours(c.cpu_s),
                     hours(c.wall_s),
-                    c.decided(self.delta_only),
+                    req.cores,
+                    decided.len(),
                     req.claims.len(),
-                    match c.paper_answers() {
-                        0 => String::new(),
-                        k => format!(", paper's size {k}"),
+                    if decided.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" ({})", decided.join(", "))
+                    },
+                    paper.len(),
+                    if paper.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" ({})", paper.join(", "))
                     }
                 );
-                let blank = "| | | | | | | | ";
-                let mut first = true;
-                for (spec, p) in req.claims.iter().zip(&c.claims) {
-                    let Some(p) = p else { continue };
-                    let head = if first { lead.as_str() } else { blank };
-                    first = false;
-                    let _ = writeln!(
-                        o,
-                        "{head}| {}{} | ±{:.4} | ±{:.4} | {} | {} | {} | {} |",
-                        spec.id,
-                        match (p.decides(self.delta_only), p.answers_paper()) {
-                            (true, true) => " ✓ ✓p",
-                            (true, false) => " ✓",
-                            (false, true) => " ✓p",
-                            (false, false) => "",
-                        },
-                        p.half,
-                        p.mean_half,
-                        pct(p.power_delta),
-                        p.power_paper.map_or("—".into(), pct),
-                        p.power_lower
-                            .map_or("—".into(), |(l, w)| format!("{} (at {l:+.3})", pct(w))),
-                        pct(p.equivalence)
-                    );
-                }
-                let not: Vec<&str> = req
-                    .claims
-                    .iter()
-                    .zip(&c.claims)
-                    .filter(|(_, p)| p.is_none())
-                    .map(|(spec, _)| spec.id)
-                    .collect();
-                if !not.is_empty() {
-                    let head = if first { lead.as_str() } else { blank };
-                    let _ = writeln!(o, "{head}| not judged: {} | | | | | | |", not.join(", "));
-                }
+                self.table(o, req, &[c]);
             }
-        };
-        if shown.is_empty() {
-            let _ = writeln!(o, "No candidate fits.");
-        } else {
-            table(&mut o, &shown);
-        }
-        if let Some(h) = budget_h {
-            let _ = writeln!(o, "\n## Within {h} CPU-hours\n");
-            match self.best_within(h * 3600.0) {
-                Some(c) => {
-                    let s = &c.shape;
-                    let decided: Vec<&str> = req
-                        .claims
-                        .iter()
-                        .zip(&c.claims)
-                        .filter(|(_, p)| p.is_some_and(|p| p.decides(self.delta_only)))
-                        .map(|(spec, _)| spec.id)
-                        .collect();
-                    let paper: Vec<&str> = req
-                        .claims
-                        .iter()
-                        .zip(&c.claims)
-                        .filter(|(_, p)| p.is_some_and(|p| p.answers_paper()))
-                        .map(|(spec, _)| spec.id)
-                        .collect();
-                    let _ = writeln!(
-                        o,
-                        "The design that decides the most claims: **{} tasks × {} seeds × {} episodes, learners `{}`, epochs {}**: {} CPU-hours, {} h wall on {} cores; decides {} of {}{}; answers the paper's size of {}{}.\n",
-                        s.tasks,
-                        s.seeds,
-                        s.episodes,
-                        s.learners.name(),
-                        epochs_text(&c.epochs),
-                        hours(c.cpu_s),
-                        hours(c.wall_s),
-                        req.cores,
-                        decided.len(),
-                        req.claims.len(),
-                        if decided.is_empty() {
-                            String::new()
-                        } else {
-                            format!(" ({})", decided.join(", "))
-                        },
-                        paper.len(),
-                        if paper.is_empty() {
-                            String::new()
-                        } else {
-                            format!(" ({})", paper.join(", "))
-                        }
-                    );
-                    table(&mut o, &[c]);
-                }
-                None => {
-                    let cheapest = self.candidates.first().map_or(f64::NAN, |c| c.cpu_s);
-                    let _ = writeln!(
-                        o,
-                        "No candidate fits: the cheapest needs {} CPU-hours.",
-                        hours(cheapest)
-                    );
-                }
+            None => {
+                let cheapest = self.candidates.first().map_or(f64::NAN, |c| c.cpu_s);
+                let _ = writeln!(
+                    o,
+                    "No candidate fits: the cheapest needs {} CPU-hours.",
+                    hours(cheapest)
+                );
             }
         }
-        o
     }
 }
 

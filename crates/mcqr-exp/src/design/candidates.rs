@@ -272,6 +272,38 @@ pub fn run(req: &Request) -> Result<Answer> {
         );
     }
     let deltas = deltas_of(&req.plan);
+    let pilots = pilots_of(req)?;
+    let mut candidates = Vec::new();
+    for &tasks in &req.tasks {
+        for &seeds in &req.seeds {
+            for &episodes in &req.episodes {
+                for &curves in &req.curves {
+                    let shape = Shape {
+                        tasks,
+                        seeds,
+                        episodes,
+                        learners: Learners::All,
+                        curves,
+                    };
+                    let c = configure(&req.base, &shape, &req.plan)?;
+                    let plan = Plan::build(&c, &Layout::single(Path::new("")), &[])?;
+                    candidates.extend(of_plan(req, &plan, shape, &pilots, &deltas));
+                }
+            }
+        }
+    }
+    candidates.sort_by(|a, b| a.cpu_s.total_cmp(&b.cpu_s).then(a.shape.cmp(&b.shape)));
+    Ok(Answer {
+        rule,
+        pilots,
+        candidates,
+        delta_only: req.delta_only,
+    })
+}
+
+/// Each claim's pilot: its components from the first `--from` run holding its paired
+/// cells (refused when no run holds any).
+fn pilots_of(req: &Request) -> Result<Vec<Option<Pilot>>> {
     let mut runs = Vec::new();
     for dir in &req.from {
         runs.push((dir.clone(), read_run(dir, Setting::From)?));
@@ -302,96 +334,89 @@ pub fn run(req: &Request) -> Result<Answer> {
             )
         );
     }
-    let mut plans: BTreeMap<(usize, usize, usize, Curves), (Plan, Vec<f64>)> = BTreeMap::new();
+    Ok(pilots)
+}
+
+/// The candidates of one plan (tasks × seeds × episodes × curves of `shape0`), one per
+/// learner set that evaluates a learner: its cost and each claim's prediction.
+fn of_plan(
+    req: &Request,
+    plan: &Plan,
+    shape0: Shape,
+    pilots: &[Option<Pilot>],
+    deltas: &BTreeMap<String, f64>,
+) -> Vec<Candidate> {
+    let secs: Vec<f64> = plan
+        .jobs
+        .iter()
+        .map(|j| req.calibration.job_s(plan, j))
+        .collect();
+    let epochs = plan.config.eval_epochs();
+    let evaluated: Vec<String> = plan
+        .jobs
+        .iter()
+        .filter_map(|j| job_algo(&j.id).filter(|_| j.id.starts_with("eval/")))
+        .map(str::to_string)
+        .collect();
     let mut candidates = Vec::new();
-    for &tasks in &req.tasks {
-        for &seeds in &req.seeds {
-            for &episodes in &req.episodes {
-                for &curves in &req.curves {
-                    let key = (tasks, seeds, episodes, curves);
-                    let shape0 = Shape {
-                        tasks,
-                        seeds,
-                        episodes,
-                        learners: Learners::All,
-                        curves,
-                    };
-                    let c = configure(&req.base, &shape0, &req.plan)?;
-                    let plan = Plan::build(&c, &Layout::single(Path::new("")), &[])?;
-                    let secs: Vec<f64> = plan
-                        .jobs
-                        .iter()
-                        .map(|j| req.calibration.job_s(&plan, j))
-                        .collect();
-                    plans.insert(key, (plan, secs));
-                    let (plan, secs) = &plans[&key];
-                    let epochs = plan.config.eval_epochs();
-                    let evaluated: Vec<String> = plan
-                        .jobs
-                        .iter()
-                        .filter_map(|j| job_algo(&j.id).filter(|_| j.id.starts_with("eval/")))
-                        .map(str::to_string)
-                        .collect();
-                    for &learners in &req.learners {
-                        let keep: Vec<bool> = plan
-                            .jobs
-                            .iter()
-                            .map(|j| job_algo(&j.id).is_none_or(|a| learners.keeps(a)))
-                            .collect();
-                        if !plan
-                            .jobs
-                            .iter()
-                            .zip(&keep)
-                            .any(|(j, k)| *k && j.id.starts_with("eval/"))
-                        {
-                            continue;
-                        }
-                        let cpu_s: f64 = secs
-                            .iter()
-                            .zip(&keep)
-                            .filter(|(_, k)| **k)
-                            .map(|(s, _)| s)
-                            .sum();
-                        let wall_s = estimate::wall_s(plan, &keep, secs, req.cores);
-                        let shape = Shape { learners, ..shape0 };
-                        let claims =
-                            req.claims
-                                .iter()
-                                .zip(&pilots)
-                                .map(|(spec, pilot)| {
-                                    let pilot = pilot.as_ref()?;
-                                    let has = spec.slugs().iter().all(|s| {
-                                        learners.keeps(s) && evaluated.iter().any(|e| e == s)
-                                    });
-                                    let epochs_ok = spec
-                                        .read
-                                        .epochs(&req.plan)
-                                        .iter()
-                                        .all(|e| epochs.contains(e));
-                                    if !(has && epochs_ok) {
-                                        return None;
-                                    }
-                                    let delta = *deltas.get(spec.delta_key)?;
-                                    predict(pilot, spec, tasks, seeds, episodes, delta, rule)
-                                })
-                                .collect();
-                        candidates.push(Candidate {
-                            shape,
-                            epochs: epochs.clone(),
-                            cpu_s,
-                            wall_s,
-                            claims,
-                        });
-                    }
-                }
-            }
+    for &learners in &req.learners {
+        let keep: Vec<bool> = plan
+            .jobs
+            .iter()
+            .map(|j| job_algo(&j.id).is_none_or(|a| learners.keeps(a)))
+            .collect();
+        if !plan
+            .jobs
+            .iter()
+            .zip(&keep)
+            .any(|(j, k)| *k && j.id.starts_with("eval/"))
+        {
+            continue;
         }
+        let cpu_s: f64 = secs
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(s, _)| s)
+            .sum();
+        let wall_s = estimate::wall_s(plan, &keep, &secs, req.cores);
+        let claims = req
+            .claims
+            .iter()
+            .zip(pilots)
+            .map(|(spec, pilot)| {
+                let pilot = pilot.as_ref()?;
+                let has = spec
+                    .slugs()
+                    .iter()
+                    .all(|s| learners.keeps(s) && evaluated.iter().any(|e| e == s));
+                let epochs_ok = spec
+                    .read
+                    .epochs(&req.plan)
+                    .iter()
+                    .all(|e| epochs.contains(e));
+                if !(has && epochs_ok) {
+                    return None;
+                }
+                let delta = *deltas.get(spec.delta_key)?;
+                predict(
+                    pilot,
+                    spec,
+                    shape0.tasks,
+                    shape0.seeds,
+                    shape0.episodes,
+                    delta,
+                    req.plan.rule,
+                )
+            })
+            .collect();
+        candidates.push(Candidate {
+            shape: Shape { learners, ..shape0 },
+            epochs: epochs.clone(),
+            cpu_s,
+            wall_s,
+            claims,
+        });
     }
-    candidates.sort_by(|a, b| a.cpu_s.total_cmp(&b.cpu_s).then(a.shape.cmp(&b.shape)));
-    Ok(Answer {
-        rule,
-        pilots,
-        candidates,
-        delta_only: req.delta_only,
-    })
+    candidates
 }
