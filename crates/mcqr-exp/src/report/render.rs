@@ -220,6 +220,48 @@ fn render_inner(out: &Path, res: &Results, judging: &analysis::Judging) -> Resul
         r,
         "Produced by the jobs of [`plan.json`](plan.json) (`mcqr-cli reproduce`, `mcqr-cli job` or the Ray executor: every executor gives the same bytes). Settings: [`config.toml`](config.toml) (rerun with `mcqr-cli reproduce --config config.toml`).\n"
     )?;
+    settings_section(&mut r, p)?;
+    let gaps = scale_gaps(p);
+    if !gaps.is_empty() {
+        writeln!(
+            r,
+            "Reduced scale: this is not the paper's (design §5: 100 test tasks × 100 episodes, 3,000 + 3,000 transitions, curves to 60 epochs, the Fig. 2 sweeps): {}.\n",
+            gaps.join("; ")
+        )?;
+    }
+    writeln!(
+        r,
+        "## Table I\n\nSee [table1.md](table1.md) ([csv](table1.csv)).\n"
+    )?;
+    r.push_str(&table::body(res));
+    writeln!(
+        r,
+        "\n### Zero-shot: the initialisation before any fine-tune (epoch 0)\n"
+    )?;
+    r.push_str(&table::zero_shot(res));
+    writeln!(r, "\n### Power, read three ways\n")?;
+    r.push_str(&table::power_readings(res));
+    if !fig1.is_empty() || sweep.is_some() {
+        r.push_str("\n## Figures\n\n");
+        r.push_str(&figures::captions(&fig1, sweep.is_some()));
+    }
+    match &sweep {
+        Some(sweep) => r.push_str(&figures::sweep_section(res, sweep)),
+        // The captions end with a blank line; the next section brings its own.
+        None if !fig1.is_empty() => {
+            r.pop();
+        }
+        None => {}
+    }
+    r.push_str("\n## The paper's claims against this run\n\n");
+    r.push_str(&claims::markdown(&claims, plan));
+    files_section(&mut r, sweep.is_some())?;
+    write_atomic(&out.join("report.md"), r.as_bytes())?;
+    Ok(())
+}
+
+/// The report's settings: data, learner, meta-training, meta-test and statistics.
+fn settings_section(r: &mut String, p: &ExperimentConfig) -> std::fmt::Result {
     writeln!(r, "## Settings\n")?;
     writeln!(
         r,
@@ -273,42 +315,13 @@ fn render_inner(out: &Path, res: &Results, judging: &analysis::Judging) -> Resul
         crate::stats::current_rule().words(),
         crate::stats::current_rule().name()
     )?;
-    let gaps = scale_gaps(p);
-    if !gaps.is_empty() {
-        writeln!(
-            r,
-            "Reduced scale: this is not the paper's (design §5: 100 test tasks × 100 episodes, 3,000 + 3,000 transitions, curves to 60 epochs, the Fig. 2 sweeps): {}.\n",
-            gaps.join("; ")
-        )?;
-    }
-    writeln!(
-        r,
-        "## Table I\n\nSee [table1.md](table1.md) ([csv](table1.csv)).\n"
-    )?;
-    r.push_str(&table::body(res));
-    writeln!(
-        r,
-        "\n### Zero-shot: the initialisation before any fine-tune (epoch 0)\n"
-    )?;
-    r.push_str(&table::zero_shot(res));
-    writeln!(r, "\n### Power, read three ways\n")?;
-    r.push_str(&table::power_readings(res));
-    if !fig1.is_empty() || sweep.is_some() {
-        r.push_str("\n## Figures\n\n");
-        r.push_str(&figures::captions(&fig1, sweep.is_some()));
-    }
-    match &sweep {
-        Some(sweep) => r.push_str(&figures::sweep_section(res, sweep)),
-        // The captions end with a blank line; the next section brings its own.
-        None if !fig1.is_empty() => {
-            r.pop();
-        }
-        None => {}
-    }
-    r.push_str("\n## The paper's claims against this run\n\n");
-    r.push_str(&claims::markdown(&claims, plan));
+    Ok(())
+}
+
+/// The report's list of files (the λ sweep's only where the Fig. 2 sweeps ran).
+fn files_section(r: &mut String, sweep: bool) -> std::fmt::Result {
     // The λ sweep's table and data exist only where the Fig. 2 sweeps ran.
-    let sweep_files = if sweep.is_some() {
+    let sweep_files = if sweep {
         (
             ", [fig2c_lambda.csv](fig2c_lambda.csv)",
             "; `data-lambda/lambda-L/`: the λ sweep's",
@@ -321,6 +334,5 @@ fn render_inner(out: &Path, res: &Results, judging: &analysis::Judging) -> Resul
         "\n## Files\n\n- [rows.csv](rows.csv), [evals.json](evals.json): every (evaluation, algorithm, acting rule, task, seed, epoch) metric and each evaluation's settings, from which `mcqr-cli report DIR` rebuilds everything else\n- [table1.md](table1.md), [table1.csv](table1.csv), [claims.json](claims.json){}\n- `figures/`: PNG and SVG of every figure\n- `eval/<variant>/<algo>/metrics.csv|json`: every task × seed × epoch evaluation\n- `runs/`: meta-training runs (checkpoints, `metrics.jsonl`)\n- `data/`: the MCAP datasets and `tasks.json`{}",
         sweep_files.0, sweep_files.1
     )?;
-    write_atomic(&out.join("report.md"), r.as_bytes())?;
     Ok(())
 }

@@ -2,7 +2,9 @@
 
 use std::fmt::Write as _;
 
-use super::types::{Claim, ClaimEquivalence, ClaimSize, Comparison, MIN_SEEDS, SizeAnswer};
+use super::types::{
+    Claim, ClaimEquivalence, ClaimSize, Comparison, LateShare, MIN_SEEDS, SizeAnswer,
+};
 use crate::report::analysis::AnalysisPlan;
 use crate::report::curves::{LATE_EPOCHS, LATE_MEASURABLE};
 use crate::stats::{Claimed, Factor, Summary, Verdict};
@@ -139,114 +141,10 @@ pub fn markdown(claims: &[Claim], plan: &AnalysisPlan) -> String {
             }
         }
         for p in &c.parts {
-            let d = &p.diff;
-            let mean = if d.mean.is_finite() {
-                format!("{:.3}", d.mean)
-            } else {
-                "n/a".into()
-            };
-            let paper = p.paper.as_ref().map(|ps| {
-                format!(
-                    "paper {}{:.2} ({})",
-                    if ps.at_most { "≤ " } else { "" },
-                    ps.value,
-                    ps.source
-                )
-            });
-            if p.needs_seeds {
-                writeln!(
-                    r,
-                    "   - {}: μ̂ = {mean}; {} tasks × {} seeds: **needs ≥ {MIN_SEEDS} seeds** (the treatment is made once per seed), no interval → {}{}",
-                    comparison_label(p),
-                    d.tasks,
-                    d.seeds,
-                    p.verdict,
-                    paper.map_or(String::new(), |x| format!("; {x}"))
-                )
-                .unwrap();
-                continue;
-            }
-            write!(
-                r,
-                "   - {}: μ̂ = {mean}, 95% {}, 90% {}, p {}, Holm {}; {}; claimed {} 0 → {}",
-                comparison_label(p),
-                interval(d, d.ci95),
-                interval(d, p.ci90),
-                p_text(p.p_value),
-                p_text(p.holm_p),
-                d.basis(),
-                match p.claimed {
-                    Claimed::Greater => ">",
-                    Claimed::Less => "<",
-                },
-                p.verdict
-            )
-            .unwrap();
-            match p.seeds_needed {
-                Some(s) => {
-                    write!(r, "; seeds limit it: the observed μ̂ would need ≈ {s} seeds").unwrap()
-                }
-                None if p.verdict == Verdict::Inconclusive
-                    && p.dominant == Some(Factor::Seeds)
-                    && toward(p) =>
-                {
-                    r.push_str("; seeds dominate, but more seeds alone would not clear 0 at this μ̂")
-                }
-                None => {}
-            }
-            if let (Some(x), Some(a)) = (&paper, p.size) {
-                write!(
-                    r,
-                    "; {x}: {}",
-                    match a {
-                        SizeAnswer::Excluded => "excluded",
-                        SizeAnswer::Consistent => "consistent",
-                    }
-                )
-                .unwrap();
-            }
-            if let Some(e) = p.equivalent {
-                write!(
-                    r,
-                    "; ±δ = ±{}: {}",
-                    p.delta,
-                    if e { "inside" } else { "not inside" }
-                )
-                .unwrap();
-            }
-            for x in &p.sensitivity {
-                let d = Summary { mean: x.mean, ..*d };
-                write!(r, "; {} {}", x.rule.name(), interval(&d, x.ci95)).unwrap();
-            }
-            r.push('\n');
+            part_line(&mut r, p);
         }
         for l in &c.late_shares {
-            let d = &l.share;
-            write!(
-                r,
-                "   - {}: {} of {} cells need more than {LATE_EPOCHS} epochs to their own threshold, share {:.3}, 95% {}",
-                l.learner,
-                l.late,
-                l.cells,
-                d.mean,
-                interval(d, d.ci95),
-            )
-            .unwrap();
-            if l.size.is_some() && d.ci95 == 0.0 {
-                r.push_str(" (every cell alike, so the crossed interval has no width)");
-            }
-            if let Some(a) = l.size {
-                write!(
-                    r,
-                    "; the paper's \"> {LATE_EPOCHS} epochs without meta-learning\" read as most cells: {}",
-                    match a {
-                        SizeAnswer::Excluded => "excluded",
-                        SizeAnswer::Consistent => "consistent",
-                    }
-                )
-                .unwrap();
-            }
-            r.push('\n');
+            late_share_line(&mut r, l);
         }
         if let Some(x) = &c.readout {
             writeln!(
@@ -268,4 +166,117 @@ pub fn markdown(claims: &[Claim], plan: &AnalysisPlan) -> String {
         r.push('\n');
     }
     r
+}
+
+/// One comparison's line: estimate, intervals, p-values, basis and verdict, then what
+/// limits it, the paper's size, equivalence and the other rules' intervals.
+fn part_line(r: &mut String, p: &Comparison) {
+    let d = &p.diff;
+    let mean = if d.mean.is_finite() {
+        format!("{:.3}", d.mean)
+    } else {
+        "n/a".into()
+    };
+    let paper = p.paper.as_ref().map(|ps| {
+        format!(
+            "paper {}{:.2} ({})",
+            if ps.at_most { "≤ " } else { "" },
+            ps.value,
+            ps.source
+        )
+    });
+    if p.needs_seeds {
+        writeln!(
+            r,
+            "   - {}: μ̂ = {mean}; {} tasks × {} seeds: **needs ≥ {MIN_SEEDS} seeds** (the treatment is made once per seed), no interval → {}{}",
+            comparison_label(p),
+            d.tasks,
+            d.seeds,
+            p.verdict,
+            paper.map_or(String::new(), |x| format!("; {x}"))
+        )
+        .unwrap();
+        return;
+    }
+    write!(
+        r,
+        "   - {}: μ̂ = {mean}, 95% {}, 90% {}, p {}, Holm {}; {}; claimed {} 0 → {}",
+        comparison_label(p),
+        interval(d, d.ci95),
+        interval(d, p.ci90),
+        p_text(p.p_value),
+        p_text(p.holm_p),
+        d.basis(),
+        match p.claimed {
+            Claimed::Greater => ">",
+            Claimed::Less => "<",
+        },
+        p.verdict
+    )
+    .unwrap();
+    match p.seeds_needed {
+        Some(s) => write!(r, "; seeds limit it: the observed μ̂ would need ≈ {s} seeds").unwrap(),
+        None if p.verdict == Verdict::Inconclusive
+            && p.dominant == Some(Factor::Seeds)
+            && toward(p) =>
+        {
+            r.push_str("; seeds dominate, but more seeds alone would not clear 0 at this μ̂")
+        }
+        None => {}
+    }
+    if let (Some(x), Some(a)) = (&paper, p.size) {
+        write!(
+            r,
+            "; {x}: {}",
+            match a {
+                SizeAnswer::Excluded => "excluded",
+                SizeAnswer::Consistent => "consistent",
+            }
+        )
+        .unwrap();
+    }
+    if let Some(e) = p.equivalent {
+        write!(
+            r,
+            "; ±δ = ±{}: {}",
+            p.delta,
+            if e { "inside" } else { "not inside" }
+        )
+        .unwrap();
+    }
+    for x in &p.sensitivity {
+        let d = Summary { mean: x.mean, ..*d };
+        write!(r, "; {} {}", x.rule.name(), interval(&d, x.ci95)).unwrap();
+    }
+    r.push('\n');
+}
+
+/// One learner's share of cells later than the paper's epochs to threshold.
+fn late_share_line(r: &mut String, l: &LateShare) {
+    let d = &l.share;
+    write!(
+        r,
+        "   - {}: {} of {} cells need more than {LATE_EPOCHS} epochs to their own threshold, share {:.3}, 95% {}",
+        l.learner,
+        l.late,
+        l.cells,
+        d.mean,
+        interval(d, d.ci95),
+    )
+    .unwrap();
+    if l.size.is_some() && d.ci95 == 0.0 {
+        r.push_str(" (every cell alike, so the crossed interval has no width)");
+    }
+    if let Some(a) = l.size {
+        write!(
+            r,
+            "; the paper's \"> {LATE_EPOCHS} epochs without meta-learning\" read as most cells: {}",
+            match a {
+                SizeAnswer::Excluded => "excluded",
+                SizeAnswer::Consistent => "consistent",
+            }
+        )
+        .unwrap();
+    }
+    r.push('\n');
 }
