@@ -462,6 +462,35 @@ impl ExperimentConfig {
                 "a non-empty name of letters, digits, '-', '_' or '.'",
             ));
         }
+        self.validate_data()?;
+        let l = &self.learner;
+        if l.hidden.is_empty() || l.hidden.len() > 16 {
+            return Err(range_err(
+                "learner.hidden",
+                format!("{:?}", l.hidden),
+                "1 to 16 widths",
+            ));
+        }
+        for &w in &l.hidden {
+            check_count("learner.hidden", w, 1, MAX_WIDTH)?;
+        }
+        if !(l.cql_weight.is_finite() && l.cql_weight >= 0.0) {
+            return Err(range_err(
+                "learner.alpha",
+                l.cql_weight,
+                "a finite number ≥ 0",
+            ));
+        }
+        let m = &self.meta;
+        check_count("meta.epochs", m.epochs, 1, MAX_EPOCHS)?;
+        check_count("meta.tasks_per_epoch", m.tasks_per_epoch, 1, d.train_tasks)?;
+        self.validate_meta_test()?;
+        self.validate_figures()
+    }
+
+    /// Checks `data.*`.
+    fn validate_data(&self) -> Result<()> {
+        let d = &self.data;
         check_count("data.train_tasks", d.train_tasks, 1, MAX_TASKS)?;
         check_count("data.test_tasks", d.test_tasks, 1, MAX_TASKS)?;
         check_count("data.support", d.support, 1, MAX_ROWS)?;
@@ -495,27 +524,11 @@ impl ExperimentConfig {
                 )
             })?;
         }
-        let l = &self.learner;
-        if l.hidden.is_empty() || l.hidden.len() > 16 {
-            return Err(range_err(
-                "learner.hidden",
-                format!("{:?}", l.hidden),
-                "1 to 16 widths",
-            ));
-        }
-        for &w in &l.hidden {
-            check_count("learner.hidden", w, 1, MAX_WIDTH)?;
-        }
-        if !(l.cql_weight.is_finite() && l.cql_weight >= 0.0) {
-            return Err(range_err(
-                "learner.alpha",
-                l.cql_weight,
-                "a finite number ≥ 0",
-            ));
-        }
-        let m = &self.meta;
-        check_count("meta.epochs", m.epochs, 1, MAX_EPOCHS)?;
-        check_count("meta.tasks_per_epoch", m.tasks_per_epoch, 1, d.train_tasks)?;
+        Ok(())
+    }
+
+    /// Checks `meta_test.*`.
+    fn validate_meta_test(&self) -> Result<()> {
         let t = &self.meta_test;
         check_count("meta_test.curve_epochs", t.curve_epochs, 1, MAX_EPOCHS)?;
         check_count("meta_test.table_epoch", t.table_epoch, 0, t.curve_epochs)?;
@@ -571,6 +584,12 @@ impl ExperimentConfig {
                 &format!("epochs in 0..={} (meta_test.curve_epochs)", t.curve_epochs),
             ));
         }
+        Ok(())
+    }
+
+    /// Checks `figures.*` (only where the Fig. 2 sweeps run).
+    fn validate_figures(&self) -> Result<()> {
+        let (d, t) = (&self.data, &self.meta_test);
         let f = &self.figures;
         if f.enabled {
             check_count("figures.fig2_epochs", f.fig2_epochs, 1, t.curve_epochs)?;

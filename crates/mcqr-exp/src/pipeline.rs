@@ -323,31 +323,7 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
     let data = layout.data.clone();
     let seeds = c.meta_test.seeds;
     let mut runs = Vec::new();
-    // The directory of algorithm `a`'s runs on the first `n` train tasks (its seed-K/
-    // below it).
-    let run_root = |a: Algorithm, n: usize| -> PathBuf {
-        let name = if n == c.data.train_tasks {
-            a.name().to_string()
-        } else {
-            format!("tasks-{n}/{}", a.name())
-        };
-        if layout.keyed_runs {
-            let l = loss_settings(c, a);
-            let key = short_key(&(
-                &c.data,
-                c.seed,
-                &c.learner.hidden,
-                (l.convention, l.cql_weight, l.td_loss),
-                &c.meta,
-                n,
-            ));
-            layout
-                .runs
-                .join(format!("{}-{key}", name.replace('/', "-")))
-        } else {
-            layout.runs.join(name)
-        }
-    };
+    let run_root = |a: Algorithm, n: usize| run_root(c, layout, a, n);
     for &a in Algorithm::ALL
         .iter()
         .filter(|a| a.is_meta() && c.evaluates(a.name()))
@@ -392,27 +368,7 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
             Init::Random
         }
     };
-    let cvar: Vec<Risk> = c
-        .meta_test
-        .cvar_rows_beta
-        .map(|beta| Risk::Cvar { beta })
-        .into_iter()
-        .collect();
-    let mut main = Vec::new();
-    for algo in main_algos().into_iter().filter(|a| c.evaluates(&a.slug())) {
-        let init = match algo {
-            EvalAlgo::Learned(a) => init_of(a),
-            _ => Init::Random,
-        };
-        let mut cfg = eval_cfg(c, &data, algo, init, (c.meta_test.curve_epochs, None), jobs)?;
-        if let EvalAlgo::Learned(a) = algo
-            && cvar_algos().contains(&a)
-        {
-            cfg.extra_risks = cvar.clone();
-            cfg.extra_risks_epoch = c.meta_test.table_epoch;
-        }
-        main.push(layout.eval_job(format!("eval {}", algo.label()), "main", &algo.slug(), cfg));
-    }
+    let main = main_evals(c, layout, &data, &init_of, jobs)?;
     // An evaluation of Fig. 2: `a` from `init` on `data` (its first `rows` rows of each
     // task when set), evaluated after `fig2_epochs` only.
     let fig2 = |data: &Path,
@@ -460,6 +416,65 @@ pub(crate) fn stages(c: &ExperimentConfig, layout: &Layout) -> Result<Stages> {
         counts,
         lambdas,
     })
+}
+
+/// The directory of algorithm `a`'s runs on the first `n` train tasks of `c` (its seed-K/
+/// below it): keyed by the settings that make them under a keyed layout.
+fn run_root(c: &ExperimentConfig, layout: &Layout, a: Algorithm, n: usize) -> PathBuf {
+    let name = if n == c.data.train_tasks {
+        a.name().to_string()
+    } else {
+        format!("tasks-{n}/{}", a.name())
+    };
+    if layout.keyed_runs {
+        let l = loss_settings(c, a);
+        let key = short_key(&(
+            &c.data,
+            c.seed,
+            &c.learner.hidden,
+            (l.convention, l.cql_weight, l.td_loss),
+            &c.meta,
+            n,
+        ));
+        layout
+            .runs
+            .join(format!("{}-{key}", name.replace('/', "-")))
+    } else {
+        layout.runs.join(name)
+    }
+}
+
+/// The main evaluations of `c`: every evaluated algorithm of Table I from its init (a meta
+/// run's θ or a random one), the CQR learners with their CVaR rows where the config asks.
+fn main_evals(
+    c: &ExperimentConfig,
+    layout: &Layout,
+    data: &Path,
+    init_of: &dyn Fn(Algorithm) -> Init,
+    jobs: usize,
+) -> Result<Vec<EvalJob>> {
+    let cvar: Vec<Risk> = c
+        .meta_test
+        .cvar_rows_beta
+        .map(|beta| Risk::Cvar { beta })
+        .into_iter()
+        .collect();
+    let mut main = Vec::new();
+    for algo in main_algos().into_iter().filter(|a| c.evaluates(&a.slug())) {
+        let init = match algo {
+            EvalAlgo::Learned(a) => init_of(a),
+            _ => Init::Random,
+        };
+        let mut cfg = eval_cfg(c, data, algo, init, (c.meta_test.curve_epochs, None), jobs)?;
+        if let EvalAlgo::Learned(a) = algo
+            && cvar_algos().contains(&a)
+        {
+            cfg.extra_risks = cvar.clone();
+            cfg.extra_risks_epoch = c.meta_test.table_epoch;
+        }
+        main.push(layout.eval_job(format!("eval {}", algo.label()), "main", &algo.slug(), cfg));
+    }
+    Ok(main)
 }
 
 /// Every stage of a reproduction of `c` laid out by `layout`: (what, directory), in run
@@ -598,35 +613,7 @@ pub fn job_specs(
     let colls = collections(c, layout)?;
     let st = stages(c, layout)?;
     let env = colls[0].plan.config.clone();
-    let mut jobs = Vec::new();
-    for (ci, coll) in colls.iter().enumerate() {
-        let mut ids = Vec::new();
-        for (ei, e) in coll.plan.entries().enumerate() {
-            let id = format!("{}/{}", coll.prefix, e.name);
-            jobs.push(JobDraft {
-                id: id.clone(),
-                label: format!("{} {}", coll.label, e.name),
-                inputs: Vec::new(),
-                deps: Vec::new(),
-                spec: JobSpec::CollectTask {
-                    collection: ci,
-                    entry: ei,
-                },
-            });
-            ids.push(id);
-        }
-        jobs.push(JobDraft {
-            id: format!("{}/manifest", coll.prefix),
-            label: coll.label.clone(),
-            inputs: coll
-                .plan
-                .entries()
-                .map(|e| coll.dir.join(&e.file))
-                .collect(),
-            deps: ids,
-            spec: JobSpec::CollectManifest { collection: ci },
-        });
-    }
+    let mut jobs = collection_jobs(&colls);
     let manifest_of = |dir: &Path| -> Result<String> {
         colls
             .iter()
@@ -708,4 +695,39 @@ pub fn job_specs(
         spec: JobSpec::Report(Box::new(report)),
     });
     Ok((colls, jobs))
+}
+
+/// The jobs of the collections: one per task, then each collection's manifest after its
+/// tasks.
+fn collection_jobs(colls: &[Collection]) -> Vec<JobDraft> {
+    let mut jobs = Vec::new();
+    for (ci, coll) in colls.iter().enumerate() {
+        let mut ids = Vec::new();
+        for (ei, e) in coll.plan.entries().enumerate() {
+            let id = format!("{}/{}", coll.prefix, e.name);
+            jobs.push(JobDraft {
+                id: id.clone(),
+                label: format!("{} {}", coll.label, e.name),
+                inputs: Vec::new(),
+                deps: Vec::new(),
+                spec: JobSpec::CollectTask {
+                    collection: ci,
+                    entry: ei,
+                },
+            });
+            ids.push(id);
+        }
+        jobs.push(JobDraft {
+            id: format!("{}/manifest", coll.prefix),
+            label: coll.label.clone(),
+            inputs: coll
+                .plan
+                .entries()
+                .map(|e| coll.dir.join(&e.file))
+                .collect(),
+            deps: ids,
+            spec: JobSpec::CollectManifest { collection: ci },
+        });
+    }
+    jobs
 }

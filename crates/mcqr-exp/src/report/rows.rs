@@ -329,85 +329,8 @@ fn read_rows(rows_path: &Path, f: &EvalsFile, evals_path: &Path) -> Result<Vec<V
     let mut rows: Vec<Vec<ScoreRow>> = vec![Vec::new(); f.evaluations.len()];
     let mut seen = std::collections::HashSet::new();
     for (line, rec) in &recs[1..] {
-        let at = |col: &str| format!("{} line {line}, column `{col}`", rows_path.display());
-        if rec.len() != COLUMNS.len() {
-            bail!(
-                "{} line {line}: {} fields; expected {} ({})",
-                rows_path.display(),
-                rec.len(),
-                COLUMNS.len(),
-                COLUMNS.join(",")
-            );
-        }
-        let get =
-            |col: &str| rec[COLUMNS.iter().position(|c| *c == col).expect("a column")].as_str();
-        let int = |col: &str| -> Result<usize> {
-            get(col).parse::<usize>().map_err(|_| {
-                anyhow::anyhow!("{}: {:?} is not a non-negative integer", at(col), get(col))
-            })
-        };
-        // Every metric a row holds is finite (a policy that never transmitted has an empty
-        // power, not a NaN): a NaN or an infinity in rows.csv is damage, not a result.
-        let num = |col: &str| -> Result<f64> {
-            let x = get(col)
-                .parse::<f64>()
-                .map_err(|_| anyhow::anyhow!("{}: {:?} is not a number", at(col), get(col)))?;
-            if !x.is_finite() {
-                bail!(
-                    "{}: {:?} is not a finite number (a damaged rows file)",
-                    at(col),
-                    get(col)
-                );
-            }
-            Ok(x)
-        };
-        let maybe = |col: &str| -> Result<Option<f64>> {
-            if get(col).is_empty() {
-                Ok(None)
-            } else {
-                num(col).map(Some)
-            }
-        };
-        let (id, label) = (get("eval"), get("algo"));
-        let Some(k) = f
-            .evaluations
-            .iter()
-            .position(|e| e.id == id && e.label == label)
-        else {
-            bail!(
-                "{}: evaluation {id:?} with label {label:?} is not in {}",
-                at("eval"),
-                evals_path.display()
-            );
-        };
-        if get("acting") != f.evaluations[k].acting {
-            bail!(
-                "{}: {:?}, but {} says {:?} for {id} / {label}",
-                at("acting"),
-                get("acting"),
-                evals_path.display(),
-                f.evaluations[k].acting
-            );
-        }
-        let r = ScoreRow {
-            algo: label.to_string(),
-            task: get("task").to_string(),
-            task_index: int("task_index")?,
-            lambda: num("lambda")?,
-            seed: int("seed")?,
-            epoch: int("epoch")?,
-            loss: maybe("loss")?,
-            mean_return: num("mean_return")?,
-            normalized_return: num("normalized_return")?,
-            cvar: num("cvar")?,
-            normalized_cvar: num("normalized_cvar")?,
-            aoi: num("aoi")?,
-            power_dbm: maybe("power_dbm")?,
-            violation_pct: num("violation_pct")?,
-            power_dbm_mean_of_tx: maybe("power_dbm_mean_of_tx")?,
-            power_dbm_all_steps: maybe("power_dbm_all_steps")?,
-            tx_per_step: num("tx_per_step")?,
-        };
+        let (k, r) = parse_row(rows_path, *line, rec, f, evals_path)?;
+        let (id, label) = (&f.evaluations[k].id, &f.evaluations[k].label);
         r.check_values().map_err(|e| {
             anyhow::anyhow!(
                 "{} line {line}: {e}; an edited or damaged rows file is not judged",
@@ -426,6 +349,96 @@ fn read_rows(rows_path: &Path, f: &EvalsFile, evals_path: &Path) -> Result<Vec<V
         rows[k].push(r);
     }
     Ok(rows)
+}
+
+/// Row `line` of `rows.csv` (its fields `rec`): the index of its evaluation in `f` and the
+/// row, every number parsed and finite, its evaluation and acting rule those of `f`.
+fn parse_row(
+    rows_path: &Path,
+    line: usize,
+    rec: &[String],
+    f: &EvalsFile,
+    evals_path: &Path,
+) -> Result<(usize, ScoreRow)> {
+    let at = |col: &str| format!("{} line {line}, column `{col}`", rows_path.display());
+    if rec.len() != COLUMNS.len() {
+        bail!(
+            "{} line {line}: {} fields; expected {} ({})",
+            rows_path.display(),
+            rec.len(),
+            COLUMNS.len(),
+            COLUMNS.join(",")
+        );
+    }
+    let get = |col: &str| rec[COLUMNS.iter().position(|c| *c == col).expect("a column")].as_str();
+    let int = |col: &str| -> Result<usize> {
+        get(col).parse::<usize>().map_err(|_| {
+            anyhow::anyhow!("{}: {:?} is not a non-negative integer", at(col), get(col))
+        })
+    };
+    // Every metric a row holds is finite (a policy that never transmitted has an empty
+    // power, not a NaN): a NaN or an infinity in rows.csv is damage, not a result.
+    let num = |col: &str| -> Result<f64> {
+        let x = get(col)
+            .parse::<f64>()
+            .map_err(|_| anyhow::anyhow!("{}: {:?} is not a number", at(col), get(col)))?;
+        if !x.is_finite() {
+            bail!(
+                "{}: {:?} is not a finite number (a damaged rows file)",
+                at(col),
+                get(col)
+            );
+        }
+        Ok(x)
+    };
+    let maybe = |col: &str| -> Result<Option<f64>> {
+        if get(col).is_empty() {
+            Ok(None)
+        } else {
+            num(col).map(Some)
+        }
+    };
+    let (id, label) = (get("eval"), get("algo"));
+    let Some(k) = f
+        .evaluations
+        .iter()
+        .position(|e| e.id == id && e.label == label)
+    else {
+        bail!(
+            "{}: evaluation {id:?} with label {label:?} is not in {}",
+            at("eval"),
+            evals_path.display()
+        );
+    };
+    if get("acting") != f.evaluations[k].acting {
+        bail!(
+            "{}: {:?}, but {} says {:?} for {id} / {label}",
+            at("acting"),
+            get("acting"),
+            evals_path.display(),
+            f.evaluations[k].acting
+        );
+    }
+    let r = ScoreRow {
+        algo: label.to_string(),
+        task: get("task").to_string(),
+        task_index: int("task_index")?,
+        lambda: num("lambda")?,
+        seed: int("seed")?,
+        epoch: int("epoch")?,
+        loss: maybe("loss")?,
+        mean_return: num("mean_return")?,
+        normalized_return: num("normalized_return")?,
+        cvar: num("cvar")?,
+        normalized_cvar: num("normalized_cvar")?,
+        aoi: num("aoi")?,
+        power_dbm: maybe("power_dbm")?,
+        violation_pct: num("violation_pct")?,
+        power_dbm_mean_of_tx: maybe("power_dbm_mean_of_tx")?,
+        power_dbm_all_steps: maybe("power_dbm_all_steps")?,
+        tx_per_step: num("tx_per_step")?,
+    };
+    Ok((k, r))
 }
 
 /// Checks the rows of every evaluation against its settings and the run's config before

@@ -102,7 +102,7 @@ fn readout_sensitivity(res: &Results, plan: &AnalysisPlan, claims: &mut [Claim])
 /// Judges every claim of the paper on `res` under `plan` with this thread's rule alone.
 fn judge_once(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
     use Claimed::{Greater, Less};
-    use Metric::{Aoi, NormalizedReturn, PowerDbm, ViolationPct};
+    use Metric::{NormalizedReturn, ViolationPct};
     let te = plan.readout_epoch;
     // The claim `id` that `a` beats `b` on `m` at epoch `e` (`c`: which side is better),
     // for each pair.
@@ -113,12 +113,6 @@ fn judge_once(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
             .collect();
         claim(id, text, parts, Vec::new(), plan)
     };
-    let cqr_vs_cql = [
-        ("I-CQR", "I-CQL"),
-        ("CTDE-CQR", "CTDE-CQL"),
-        ("M-I-CQR", "M-I-CQL"),
-        ("M-CTDE-CQR", "M-CTDE-CQL"),
-    ];
     let mut out = vec![
         // 1. Meta-learning adapts faster (Fig. 1), judged on the curves.
         adapts_faster(res, plan),
@@ -146,11 +140,7 @@ fn judge_once(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
         pairwise(
             "ctde-beats-independent",
             "CTDE beats independent learning (return)",
-            &[
-                ("M-CTDE-CQR", "M-I-CQR"),
-                ("CTDE-CQR", "I-CQR"),
-                ("CTDE-CQL", "I-CQL"),
-            ],
+            &CTDE_VS_INDEPENDENT,
             NormalizedReturn,
             te,
             Greater,
@@ -159,7 +149,7 @@ fn judge_once(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
         pairwise(
             "cqr-fewer-violations",
             "The distributional CQR learners enter the risk region less than the CQL ones (violation %; paper 3.79% for M-CTDE-CQR vs 12.20% for CTDE-CQR)",
-            &cqr_vs_cql,
+            &CQR_VS_CQL,
             ViolationPct,
             te,
             Less,
@@ -174,33 +164,12 @@ fn judge_once(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
             Less,
         ),
         // 3c. Meta-CQR lowers AoI and power against plain CQR (Table I).
-        {
-            let parts = [Aoi, PowerDbm]
-                .into_iter()
-                .flat_map(|m| {
-                    META_PAIRS
-                        .iter()
-                        .filter_map(move |(a, b)| part_at(res, a, b, m, te, Less))
-                })
-                .collect();
-            claim(
-                "meta-lowers-aoi-power",
-                "The meta-learned initialisation lowers AoI and transmit power against a random one (Table I: AoI 10.87 vs 18.845, 8.32 vs 16.26; power 3.79 vs 5.94, 2.87 vs 4.89 dBm)",
-                parts,
-                Vec::new(),
-                plan,
-            )
-        },
+        meta_lowers_aoi_power(res, te, plan),
         // 4. DQN fails offline.
         pairwise(
             "dqn-fails-offline",
             "Offline DQN fails (distributional shift): the conservative learners beat it (return)",
-            &[
-                ("I-CQR", "I-DQN"),
-                ("CTDE-CQR", "CTDE-DQN"),
-                ("I-CQL", "I-DQN"),
-                ("CTDE-CQL", "CTDE-DQN"),
-            ],
+            &CONSERVATIVE_VS_DQN,
             NormalizedReturn,
             te,
             Greater,
@@ -209,7 +178,7 @@ fn judge_once(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
         pairwise(
             "cqr-beats-cql",
             "The CQR learners beat the CQL ones (return; the paper's Fig. 1)",
-            &cqr_vs_cql,
+            &CQR_VS_CQL,
             NormalizedReturn,
             te,
             Greater,
@@ -224,6 +193,50 @@ fn judge_once(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
     decide(&mut out);
     out
 }
+
+/// Meta-CQR lowers AoI and transmit power against plain CQR at epoch `te` (Table I).
+fn meta_lowers_aoi_power(res: &Results, te: usize, plan: &AnalysisPlan) -> Claim {
+    use Claimed::Less;
+    use Metric::{Aoi, PowerDbm};
+    let parts = [Aoi, PowerDbm]
+        .into_iter()
+        .flat_map(|m| {
+            META_PAIRS
+                .iter()
+                .filter_map(move |(a, b)| part_at(res, a, b, m, te, Less))
+        })
+        .collect();
+    claim(
+        "meta-lowers-aoi-power",
+        "The meta-learned initialisation lowers AoI and transmit power against a random one (Table I: AoI 10.87 vs 18.845, 8.32 vs 16.26; power 3.79 vs 5.94, 2.87 vs 4.89 dBm)",
+        parts,
+        Vec::new(),
+        plan,
+    )
+}
+
+/// The CQR learners against the CQL ones, pair by pair.
+const CQR_VS_CQL: [(&str, &str); 4] = [
+    ("I-CQR", "I-CQL"),
+    ("CTDE-CQR", "CTDE-CQL"),
+    ("M-I-CQR", "M-I-CQL"),
+    ("M-CTDE-CQR", "M-CTDE-CQL"),
+];
+
+/// CTDE learners against their independent counterparts.
+const CTDE_VS_INDEPENDENT: [(&str, &str); 3] = [
+    ("M-CTDE-CQR", "M-I-CQR"),
+    ("CTDE-CQR", "I-CQR"),
+    ("CTDE-CQL", "I-CQL"),
+];
+
+/// The conservative learners against offline DQN.
+const CONSERVATIVE_VS_DQN: [(&str, &str); 4] = [
+    ("I-CQR", "I-DQN"),
+    ("CTDE-CQR", "CTDE-DQN"),
+    ("I-CQL", "I-DQN"),
+    ("CTDE-CQL", "CTDE-DQN"),
+];
 
 /// One Fig. 1 area of a meta pair: the paired mean return over the evaluated epochs of
 /// `[first, last]`, or a note saying why there is none.
