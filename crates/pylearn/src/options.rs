@@ -183,3 +183,9 @@ pub(crate) fn callback(py: Python<'_>, cb: Option<Py<PyAny>>) -> PyResult<Option
         c => Ok(c),
     }
 }
+
+/// An optional integer argument in `0..=2³²−1`, `default` when not given.
+pub(crate) fn count_or(x: Option<&Bound<'_, PyAny>>, field: &str, default: u64) -> PyResult<usize> {
+    x.map_or(Ok(default), |x| int_in(x, field, 0, u32::MAX as u64))
+        .map(|v| v as usize)
+}

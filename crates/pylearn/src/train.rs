@@ -274,14 +274,8 @@ pub(crate) fn meta_fit(
     let a = Args::read(py, ("meta_lr", meta_lr), batch_size, seed, hidden, alpha)?;
     let loss = loss_settings(convention, &a.alpha, td_loss)?;
     let cql_weight = conservative(algo).then_some(loss.cql_weight);
-    let usize_arg = |x: Option<&Bound<'_, PyAny>>, field: &str, default: u64| {
-        x.map_or(Ok::<u64, PyErr>(default), |x| {
-            int_in(x, field, 0, u32::MAX as u64)
-        })
-        .map(|v| v as usize)
-    };
-    let tasks_per_epoch = usize_arg(tasks_per_epoch, "tasks_per_epoch", 5)?;
-    let inner_steps = usize_arg(inner_steps, "inner_steps", 1)?;
+    let tasks_per_epoch = options::count_or(tasks_per_epoch, "tasks_per_epoch", 5)?;
+    let inner_steps = options::count_or(inner_steps, "inner_steps", 1)?;
     let inner_lr = inner_lr.map_or(Ok(1e-3), |x| number(x, "inner_lr"))?;
     let fd_eps = fd_eps.map_or(Ok(1e-3), |x| number(x, "fd_eps"))?;
     let num_actions = options::num_actions(num_actions)?;
@@ -313,15 +307,13 @@ pub(crate) fn meta_fit(
     )?;
     let dir = RunDir::new(out)?;
     let opts = run_options(&dir.path, resume, &data);
-    let meta_lr_value = a.lr;
     let lr_of = move |found: &str| {
         if found == DIVERGED_ADAPTED || found == DIVERGED_META_GRADIENT {
             ("inner_lr", inner_lr)
         } else {
-            ("meta_lr", meta_lr_value)
+            ("meta_lr", a.lr)
         }
     };
-    let tasks: Vec<TaskData> = data.tasks;
     finish_run(
         py,
         dir,
@@ -332,6 +324,6 @@ pub(crate) fn meta_fit(
             cql_weight,
             renames: &META_RENAMES,
         },
-        |p| meta_train(&cfg, &tasks, &opts, p),
+        |p| meta_train(&cfg, &data.tasks, &opts, p),
     )
 }
