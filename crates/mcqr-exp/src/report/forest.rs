@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use super::claims::{Claim, MIN_SEEDS, comparison_label};
@@ -79,18 +80,7 @@ where
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
     root.fill(&WHITE).map_err(e)?;
     let n = rows.len().max(1);
-    let vals = rows
-        .iter()
-        .flat_map(|r| [r.lo, r.hi].into_iter().chain(r.paper.map(|p| p.0)))
-        .chain([-1.5, 1.5])
-        .filter(|x| x.is_finite());
-    let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in vals {
-        x0 = x0.min(v);
-        x1 = x1.max(v);
-    }
-    let pad = 0.04 * (x1 - x0);
-    let (x0, x1) = (x0 - pad, x1 + pad);
+    let (x0, x1) = x_range(rows);
     let (y0, y1) = (-0.5, n as f64 - 0.5);
     let mut b = ChartBuilder::on(&root);
     b.margin(12);
@@ -143,46 +133,77 @@ where
         )))
         .map_err(e)?;
     for (i, r) in rows.iter().enumerate() {
-        let y = y_of(i);
-        let c = colour(r.verdict);
-        if r.interval {
-            chart
-                .draw_series(std::iter::once(PathElement::new(
-                    [(r.lo, y), (r.hi, y)],
-                    c.stroke_width(3),
-                )))
-                .map_err(e)?;
-            chart
-                .draw_series(std::iter::once(Circle::new((r.mean, y), 4, c.filled())))
-                .map_err(e)?;
-        } else {
-            // No interval (fewer than 3 seeds): the estimate alone, hollow.
-            chart
-                .draw_series(std::iter::once(Circle::new(
-                    (r.mean, y),
-                    4,
-                    c.stroke_width(2),
-                )))
-                .map_err(e)?;
-        }
-        if let Some((v, at_most)) = r.paper {
-            let red = RGBColor(220, 0, 0);
-            chart
-                .draw_series(std::iter::once(Cross::new((v, y), 6, red.stroke_width(2))))
-                .map_err(e)?;
-            if at_most {
-                // A bound (a − b ≤ v): an arrow to the left.
-                let w = 0.03 * (x1 - x0);
-                chart
-                    .draw_series(std::iter::once(PathElement::new(
-                        [(v, y), (v - w, y)],
-                        red.stroke_width(2),
-                    )))
-                    .map_err(e)?;
-            }
-        }
+        draw_row(&mut chart, r, y_of(i), 0.03 * (x1 - x0))?;
     }
     root.present().map_err(e)?;
+    Ok(())
+}
+
+/// The x range of the plot: every interval and paper's value, and ±1.5 δ, padded by 4%.
+fn x_range(rows: &[Row]) -> (f64, f64) {
+    let vals = rows
+        .iter()
+        .flat_map(|r| [r.lo, r.hi].into_iter().chain(r.paper.map(|p| p.0)))
+        .chain([-1.5, 1.5])
+        .filter(|x| x.is_finite());
+    let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in vals {
+        x0 = x0.min(v);
+        x1 = x1.max(v);
+    }
+    let pad = 0.04 * (x1 - x0);
+    let (x0, x1) = (x0 - pad, x1 + pad);
+    (x0, x1)
+}
+
+/// One comparison at height `y`: its interval and estimate (hollow without an interval),
+/// and the paper's value as a red cross (with an arrow of length `arrow` for a bound).
+fn draw_row<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    r: &Row,
+    y: f64,
+    arrow: f64,
+) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    let c = colour(r.verdict);
+    if r.interval {
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                [(r.lo, y), (r.hi, y)],
+                c.stroke_width(3),
+            )))
+            .map_err(e)?;
+        chart
+            .draw_series(std::iter::once(Circle::new((r.mean, y), 4, c.filled())))
+            .map_err(e)?;
+    } else {
+        // No interval (fewer than 3 seeds): the estimate alone, hollow.
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                (r.mean, y),
+                4,
+                c.stroke_width(2),
+            )))
+            .map_err(e)?;
+    }
+    if let Some((v, at_most)) = r.paper {
+        let red = RGBColor(220, 0, 0);
+        chart
+            .draw_series(std::iter::once(Cross::new((v, y), 6, red.stroke_width(2))))
+            .map_err(e)?;
+        if at_most {
+            // A bound (a − b ≤ v): an arrow to the left.
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    [(v, y), (v - arrow, y)],
+                    red.stroke_width(2),
+                )))
+                .map_err(e)?;
+        }
+    }
     Ok(())
 }
 
