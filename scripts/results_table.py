@@ -23,6 +23,7 @@ from pathlib import Path
 
 RUNS = [
     ("quick", "docs/results/quick-ctde"),
+    ("meta-question", "docs/results/meta-question"),
     ("paper-table1", "docs/results/paper-table1"),
     ("medium", "docs/results/medium"),
     ("medium (authors)", "docs/results/medium-authors"),
