@@ -32,6 +32,7 @@
 //! change a stored one.
 
 use std::cell::{Cell, RefCell};
+use std::sync::OnceLock;
 
 /// A read-only matrix view: `rows × cols`, element (i, j) at `i·row_stride + j·col_stride`.
 #[derive(Clone, Copy)]
@@ -135,17 +136,27 @@ impl Kernel {
             .collect()
     }
 
-    /// The kernel products use unless [`with_kernel`] says otherwise: the one
-    /// [`KERNEL_VAR`] names, else the fastest this CPU can run. (A value the CPU cannot run
-    /// is ignored here; the command line refuses it up front, see [`kernel_from_env`].)
-    pub fn detected() -> Kernel {
-        thread_local! {
-            static DETECTED: Kernel = kernel_from_env()
-                .ok()
-                .flatten()
-                .unwrap_or_else(|| Kernel::available()[0]);
+    /// The process's kernel, resolved once: the one [`KERNEL_VAR`] names, else the fastest
+    /// this CPU can run. The first call reads the variable; every later call, on any
+    /// thread, returns what the first resolved, and the variable is never read again. An
+    /// unknown name, or one this CPU cannot run, is an error naming the variable and the
+    /// values allowed here (nothing is resolved then, so the error repeats). The command
+    /// line and the Python learners call this before any product; [`Kernel::detected`] is
+    /// what the products read.
+    pub fn resolve() -> Result<Kernel, String> {
+        if let Some(k) = PROCESS_KERNEL.get() {
+            return Ok(*k);
         }
-        DETECTED.with(|k| *k)
+        let chosen = kernel_from_env()?.unwrap_or_else(|| Kernel::available()[0]);
+        Ok(*PROCESS_KERNEL.get_or_init(|| chosen))
+    }
+
+    /// The kernel products use unless [`with_kernel`] says otherwise: the one
+    /// [`Kernel::resolve`] resolved. A process that computes without resolving first (a
+    /// library caller) resolves here, taking the fastest kernel where the variable names
+    /// none this CPU runs; the front ends resolve first, so they refuse such a value.
+    pub fn detected() -> Kernel {
+        Kernel::resolve().unwrap_or_else(|_| *PROCESS_KERNEL.get_or_init(|| Kernel::available()[0]))
     }
 
     /// The widest element-wise SIMD the host loops may use beside this kernel: AVX-512F
@@ -212,6 +223,9 @@ impl std::fmt::Display for Kernel {
         f.write_str(self.name())
     }
 }
+
+/// The process's kernel once [`Kernel::resolve`] has resolved it.
+static PROCESS_KERNEL: OnceLock<Kernel> = OnceLock::new();
 
 thread_local! {
     static FORCED: Cell<Option<Kernel>> = const { Cell::new(None) };

@@ -267,25 +267,14 @@ enum Until {
     WindowsRecorded,
 }
 
-fn run_behaviour(
-    env_cfg: &EnvConfig,
-    task: &Task,
+/// One independent DQN learner per UAV over the global state (`sd` wide, `na` actions).
+fn behaviour_learners(
     cfg: &OnlineDqnConfig,
-    until: Until,
-    mut progress: impl FnMut(&EpisodeReport),
-) -> Result<BehaviourRun> {
-    let episode_len = env_cfg.episode_len as usize;
-    cfg.validate(episode_len)?;
-    let mut env = Env::new(env_cfg.clone(), task.clone())?;
-    let agents = env.num_agents();
-    let (sd, od, na) = (
-        env_cfg.state_dim(),
-        env_cfg.obs_dim(),
-        env_cfg.num_actions(),
-    );
-
-    // One independent DQN learner per UAV over the global state.
-    let mut learners = (0..agents)
+    agents: usize,
+    sd: usize,
+    na: usize,
+) -> Result<Vec<Learner>> {
+    (0..agents)
         .map(|i| {
             let mut lc = LearnerConfig::paper(Algorithm::IDqn, 1, sd, na);
             lc.net = QNetConfig {
@@ -304,7 +293,96 @@ fn run_behaviour(
             lc.seed = splitmix64(cfg.seed ^ (i as u64 + 1));
             Learner::new(lc)
         })
-        .collect::<Result<Vec<_>>>()?;
+        .collect()
+}
+
+/// The behaviour run's episode seeds: each reset draws the next of a splitmix64 chain.
+struct Resets {
+    seed: u64,
+}
+
+impl Resets {
+    fn reset(&mut self, env: &mut Env) {
+        self.seed = splitmix64(self.seed);
+        env.reset(self.seed);
+    }
+}
+
+/// Fills the replay with `steps` uniformly random joint actions from a fresh episode (the
+/// authors' `collect_random(num_samples=500)`), resetting where an episode ends.
+fn prefill(
+    env: &mut Env,
+    resets: &mut Resets,
+    replay: &mut Replay,
+    rng: &mut Pcg64,
+    steps: usize,
+) -> Result<()> {
+    let na = env.config().num_actions() as u32;
+    let mut state = vec![0f32; replay.state_dim];
+    let mut next_state = vec![0f32; replay.state_dim];
+    let mut actions = vec![0u32; replay.agents];
+    resets.reset(env);
+    for _ in 0..steps {
+        env.state_into(&mut state);
+        actions
+            .iter_mut()
+            .for_each(|a| *a = rng.random_range(0..na));
+        let step = env.step(&actions)?;
+        env.state_into(&mut next_state);
+        replay.push(&state, &actions, step.reward as f32, &next_state, step.done);
+        if step.done {
+            resets.reset(env);
+        }
+    }
+    Ok(())
+}
+
+/// Each UAV's action: greedy on the global state with probability 1 − ε, else uniform
+/// (one uniform draw per UAV decides, then one more where it explores).
+fn epsilon_greedy(
+    learners: &mut [Learner],
+    state: &[f32],
+    (eps, na): (f64, u32),
+    rng: &mut Pcg64,
+    actions: &mut [u32],
+) -> Result<()> {
+    for (i, l) in learners.iter_mut().enumerate() {
+        actions[i] = if rng.random::<f64>() > eps {
+            greedy(l, state)?
+        } else {
+            rng.random_range(0..na)
+        };
+    }
+    Ok(())
+}
+
+/// One gradient step of each UAV's learner on its own batch from the replay.
+fn train_each(learners: &mut [Learner], replay: &Replay, batch_size: usize, rng: &mut Pcg64) {
+    for (i, l) in learners.iter_mut().enumerate() {
+        let t = replay.sample(i, batch_size, rng);
+        let batch = Batch::all(&t, l.device());
+        l.train_step(&batch);
+    }
+}
+
+fn run_behaviour(
+    env_cfg: &EnvConfig,
+    task: &Task,
+    cfg: &OnlineDqnConfig,
+    until: Until,
+    mut progress: impl FnMut(&EpisodeReport),
+) -> Result<BehaviourRun> {
+    let episode_len = env_cfg.episode_len as usize;
+    cfg.validate(episode_len)?;
+    let mut env = Env::new(env_cfg.clone(), task.clone())?;
+    let agents = env.num_agents();
+    let (sd, od, na) = (
+        env_cfg.state_dim(),
+        env_cfg.obs_dim(),
+        env_cfg.num_actions(),
+    );
+
+    let mut learners = behaviour_learners(cfg, agents, sd, na)?;
     let mut rng = Pcg64::seed_from_u64(splitmix64(cfg.seed));
     let mut replay = Replay::new(cfg.replay_capacity, sd, agents);
     let keep_end = cfg.support.end.max(cfg.query.end);
@@ -315,43 +393,27 @@ fn run_behaviour(
     let mut obs = vec![0f32; agents * od];
     let mut next_obs = vec![0f32; agents * od];
     let mut actions = vec![0u32; agents];
-    let mut episode_seed = splitmix64(cfg.seed ^ 0xe915_0de5);
-    let mut reset = |env: &mut Env| {
-        episode_seed = splitmix64(episode_seed);
-        env.reset(episode_seed);
+    let mut resets = Resets {
+        seed: splitmix64(cfg.seed ^ 0xe915_0de5),
     };
-
-    // Prefill with random steps (the authors' `collect_random(num_samples=500)`).
-    reset(&mut env);
-    for _ in 0..cfg.prefill_random {
-        env.state_into(&mut state);
-        actions
-            .iter_mut()
-            .for_each(|a| *a = rng.random_range(0..na as u32));
-        let step = env.step(&actions)?;
-        env.state_into(&mut next_state);
-        replay.push(&state, &actions, step.reward as f32, &next_state, step.done);
-        if step.done {
-            reset(&mut env);
-        }
-    }
+    prefill(
+        &mut env,
+        &mut resets,
+        &mut replay,
+        &mut rng,
+        cfg.prefill_random,
+    )?;
 
     let mut steps: u64 = 0;
     let mut returns = Vec::with_capacity(cfg.episodes);
     'episodes: for episode in 0..cfg.episodes {
-        reset(&mut env);
+        resets.reset(&mut env);
         let mut ret = 0.0;
         loop {
             env.state_into(&mut state);
             env.observe_all(&mut obs);
-            let eps = cfg.epsilon(steps);
-            for (i, l) in learners.iter_mut().enumerate() {
-                actions[i] = if rng.random::<f64>() > eps {
-                    greedy(l, &state)?
-                } else {
-                    rng.random_range(0..na as u32)
-                };
-            }
+            let explore = (cfg.epsilon(steps), na as u32);
+            epsilon_greedy(&mut learners, &state, explore, &mut rng, &mut actions)?;
             let step = env.step(&actions)?;
             steps += 1;
             ret += step.reward;
@@ -374,11 +436,7 @@ fn run_behaviour(
             }
             // One gradient step per UAV per environment step.
             if replay.len >= cfg.batch_size {
-                for (i, l) in learners.iter_mut().enumerate() {
-                    let t = replay.sample(i, cfg.batch_size, &mut rng);
-                    let batch = Batch::all(&t, l.device());
-                    l.train_step(&batch);
-                }
+                train_each(&mut learners, &replay, cfg.batch_size, &mut rng);
             }
             if step.done {
                 break;

@@ -150,9 +150,9 @@ fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(e) => e.exit(),
     };
-    // The kernel the environment asks for must be one this CPU runs (the library would
-    // quietly take the fastest instead).
-    if let Err(message) = cqr_learn::matmul::kernel_from_env() {
+    // The matrix kernel is resolved once, before any product: the one the environment
+    // names must be one this CPU runs.
+    if let Err(message) = cqr_learn::matmul::Kernel::resolve() {
         out::errln!("error: {message}");
         return ExitCode::from(2);
     }

@@ -109,6 +109,15 @@ pub(crate) fn new_err<E: PyTypeInfo>(
     })
 }
 
+/// The process's matrix kernel resolved (`cqr_learn::matmul::Kernel::resolve`) before any
+/// product, so that an `MCQR_KERNEL` this CPU cannot run is a `ConfigError` naming the
+/// variable and the values allowed here, as on the command line.
+pub(crate) fn kernel() -> PyResult<()> {
+    cqr_learn::matmul::Kernel::resolve()
+        .map(drop)
+        .map_err(|message| config_err(cqr_learn::matmul::KERNEL_VAR, message))
+}
+
 /// A `ConfigError` about argument `field`.
 pub(crate) fn config_err(field: &str, message: impl Into<String>) -> PyErr {
     new_err::<ConfigError>(message, Some(field), None)

@@ -38,6 +38,7 @@ pub(crate) fn finetune(
     progress: bool,
     callback: Option<Py<PyAny>>,
 ) -> PyResult<PyModel> {
+    crate::errors::kernel()?;
     let callback = crate::options::callback(py, callback)?;
     let epochs = epochs.map_or(Ok(20), |e| int_in(e, "epochs", 0, MAX_EPOCHS))? as usize;
     let seed = seed.map_or(Ok(0u64), crate::options::seed)?;

@@ -70,6 +70,7 @@ impl PyModel {
 
     /// The online networks, on the plain (no autodiff) device.
     fn nets(&self) -> PyResult<AgentNets> {
+        crate::errors::kernel()?;
         self.checkpoint
             .online_nets(&Device::flex())
             .map_err(|e| learn_err(e, &[]))

@@ -143,6 +143,7 @@ pub(crate) fn fit(
     progress: bool,
     callback: Option<Py<PyAny>>,
 ) -> PyResult<PyModel> {
+    crate::errors::kernel()?;
     let algo = algorithm(algo, false)?;
     let callback = callback_of(py, callback)?;
     no_effect(
@@ -253,6 +254,7 @@ pub(crate) fn meta_fit(
     progress: bool,
     callback: Option<Py<PyAny>>,
 ) -> PyResult<PyModel> {
+    crate::errors::kernel()?;
     let algo = algorithm(algo, true)?;
     let callback = callback_of(py, callback)?;
     let epochs = epochs.map_or(Ok(100), |e| int_in(e, "epochs", 1, MAX_EPOCHS))? as usize;

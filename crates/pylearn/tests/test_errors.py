@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import platform
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any, Callable, Dict, List
 
@@ -206,3 +210,40 @@ def test_divergence_names_the_learning_rate(tasks: List[Dict[str, Any]]) -> None
     with pytest.raises(mcqr_learn.DivergedError, match="lr") as e:
         mcqr_learn.fit(huge, "i-dqn", 3, lr=1e3, **{**SMALL, "batch_size": 16})
     assert e.value.field == "lr"
+
+
+#: A child process's code: each computing call under the kernel `MCQR_KERNEL` names.
+KERNEL_CHILD = """
+import sys
+import mcqr_learn
+from conftest import task
+calls = {
+    "fit": lambda: mcqr_learn.fit([task(0)], "i-cqr", 1, hidden=[8], batch_size=16),
+    "meta_fit": lambda: mcqr_learn.meta_fit([task(0), task(1)], "m-i-cqr", 1, hidden=[8],
+                                            batch_size=16, inner_steps=1),
+}
+for name, call in calls.items():
+    try:
+        call()
+    except mcqr_learn.ConfigError as e:
+        print(name, e.field, str(e))
+    else:
+        print(name, "accepted")
+"""
+
+
+@pytest.mark.parametrize("value,text", [("fastest", "no such kernel"),
+                                        ("neon", "cannot run")])
+def test_an_unknown_or_unavailable_kernel_is_refused_naming_the_variable(value: str,
+                                                                          text: str) -> None:
+    # The kernel is resolved once per process, so each value gets a fresh interpreter.
+    if value == "neon" and platform.machine() not in ("x86_64", "AMD64"):
+        pytest.skip("neon runs on this CPU")
+    env = {**os.environ, "MCQR_KERNEL": value}
+    run = subprocess.run([sys.executable, "-c", KERNEL_CHILD], env=env, text=True,
+                         capture_output=True, cwd=Path(__file__).parent, timeout=120)
+    assert run.returncode == 0, run.stderr
+    lines = run.stdout.splitlines()
+    assert [line.split()[:2] for line in lines] == [["fit", "MCQR_KERNEL"],
+                                                    ["meta_fit", "MCQR_KERNEL"]], run.stdout
+    assert all(text in line and "allowed here: auto, " in line for line in lines), run.stdout

@@ -69,6 +69,28 @@ struct RowSink<'a> {
     aoi_mean: &'a mut f64,
 }
 
+/// After one environment's step: where its episode `ended`, its final observation into
+/// `final_obs` and a fresh episode; then its observation into `obs`.
+fn observe_after_step(
+    dynamics: &Dynamics,
+    risk: &[i32; 4],
+    ended: bool,
+    st: StateMut<'_>,
+    (obs, final_obs): (&mut [f32], &mut [f32]),
+) {
+    if ended {
+        write_obs(st.cells, st.aoi, final_obs);
+        let next = StateMut {
+            t: st.t,
+            cells: &mut *st.cells,
+            aoi: &mut *st.aoi,
+            rng: st.rng,
+        };
+        dynamics.reset(risk, next);
+    }
+    write_obs(st.cells, st.aoi, obs);
+}
+
 impl InfoSink for RowSink<'_> {
     #[inline]
     fn record(&mut self, uav: usize, r: UavRecord) {
@@ -252,21 +274,8 @@ impl BatchEnv {
     /// Steps every environment with `actions` (n × I, env-major). All actions are checked
     /// before any environment moves, so a bad action leaves the batch untouched.
     pub fn step(&mut self, actions: &[u32]) -> Result<()> {
-        let (n, a, d) = (self.n, self.agents, self.n_dev);
-        if actions.len() != n * a {
-            return Err(Error::Action(format!(
-                "{} actions given, expected n × uavs = {n} × {a} = {}",
-                actions.len(),
-                n * a
-            )));
-        }
-        let limit = self.dynamics.num_actions;
-        if actions.iter().any(|&x| x >= limit) {
-            for (k, acts) in actions.chunks_exact(a).enumerate() {
-                check_actions(acts, a, limit)
-                    .map_err(|e| Error::Action(format!("env {k}: {e}")))?;
-            }
-        }
+        self.check_step_actions(actions)?;
+        let (a, d) = (self.agents, self.n_dev);
         let per_env = a * self.obs_dim;
         let dynamics = &self.dynamics;
         let weights = self.weights.as_deref();
@@ -353,19 +362,29 @@ impl BatchEnv {
             );
             *reward = step.reward;
             *done = step.done as u8;
-            if step.done {
-                write_obs(cells, aoi, final_obs);
-                dynamics.reset(
-                    risk,
-                    StateMut {
-                        t,
-                        cells: &mut *cells,
-                        aoi: &mut *aoi,
-                        rng,
-                    },
-                );
+            let st = StateMut { t, cells, aoi, rng };
+            observe_after_step(dynamics, risk, step.done, st, (obs, final_obs));
+        }
+        Ok(())
+    }
+
+    /// Refuses a step's actions unless there are n × I of them, each below the action count,
+    /// naming the first bad environment.
+    fn check_step_actions(&self, actions: &[u32]) -> Result<()> {
+        let (n, a) = (self.n, self.agents);
+        if actions.len() != n * a {
+            return Err(Error::Action(format!(
+                "{} actions given, expected n × uavs = {n} × {a} = {}",
+                actions.len(),
+                n * a
+            )));
+        }
+        let limit = self.dynamics.num_actions;
+        if actions.iter().any(|&x| x >= limit) {
+            for (k, acts) in actions.chunks_exact(a).enumerate() {
+                check_actions(acts, a, limit)
+                    .map_err(|e| Error::Action(format!("env {k}: {e}")))?;
             }
-            write_obs(cells, aoi, obs);
         }
         Ok(())
     }

@@ -74,7 +74,6 @@ impl OfflineLoss {
         let agents = input.z.len();
         let obj = self.objective.as_dyn();
         let cql_weight = obj.cql_weight();
-        let td_weight = obj.td_weight() as f32;
         let len = rows * n * na;
 
         // ---- per agent: the conservative term and its gradient, ẑ at the data action,
@@ -90,61 +89,47 @@ impl OfflineLoss {
             assert!(z.len() >= len && z_next.len() >= len && actions.len() >= rows);
             d.clear();
             d.resize(len, 0.0);
-            let pred = &mut scratch.pred[i];
-            pred.clear();
-            let mut c = 0f64;
-            for (b, &a) in actions[..rows].iter().enumerate() {
-                let a = a as usize;
-                assert!(a < na, "action {a} of row {b} out of range");
-                for j in 0..n {
-                    let at = (b * n + j) * na;
-                    let line = &z[at..at + na];
-                    pred.push(line[a]);
-                    if cql_weight > 0.0 {
-                        let lse = lse_line(line, &mut scratch.softmax);
-                        c += f64::from(lse - line[a]);
-                        let g = &mut d[at..at + na];
-                        for (g, &p) in g.iter_mut().zip(&scratch.softmax) {
-                            *g = coef_c * p;
-                        }
-                        g[a] -= coef_c;
-                    }
-                }
-            }
+            let at_data = AtDataAction {
+                z,
+                actions: &actions[..rows],
+                n,
+                na,
+            };
+            let c = at_data.gather(
+                &mut scratch.pred[i],
+                (cql_weight > 0.0).then_some(coef_c),
+                &mut scratch.softmax,
+                d,
+            );
             if cql_weight > 0.0 {
                 conservative += c / (rows * n) as f64 * obj.conservative_scale();
             }
-            let next = &mut scratch.next[i];
-            next.clear();
-            for b in 0..rows {
-                let block = &z_next[b * n * na..(b + 1) * n * na];
-                if n == 1 {
-                    next.push(block.iter().copied().fold(f32::NEG_INFINITY, f32::max));
-                    continue;
-                }
-                // a* = argmax_a mean_j Ẑ(o′)[j, a], the first of equal maxima
-                let mean = &mut scratch.mean_next;
-                mean.copy_from_slice(&block[..na]);
-                for line in block.chunks_exact(na).skip(1) {
-                    for (m, &v) in mean.iter_mut().zip(line) {
-                        *m += v;
-                    }
-                }
-                mean.iter_mut().for_each(|m| *m /= n as f32);
-                let mut best = 0;
-                for k in 1..na {
-                    if mean[k] > mean[best] {
-                        best = k;
-                    }
-                }
-                next.extend(block.chunks_exact(na).map(|line| line[best]));
-            }
+            greedy_bootstrap(
+                &z_next[..len],
+                (n, na),
+                &mut scratch.mean_next,
+                &mut scratch.next[i],
+            );
         }
 
-        // ---- the TD part on each (prediction, bootstrap) pair of the mixer ----
+        let td = self.mixed_td(input, scratch);
+        td_onto_data_actions(input, obj.td_weight() as f32, &scratch.grad_pred, dz);
+        let total = td * obj.td_weight() + cql_weight * conservative;
+        LossValues {
+            total: total as f32,
+            td: td as f32,
+            conservative: conservative as f32,
+        }
+    }
+
+    /// The TD part on each (prediction, bootstrap) pair of the mixer (each agent's under
+    /// independent learners, the agents' sums under VDN): its value, and ∂td/∂ẑ per pair in
+    /// `scratch.grad_pred`.
+    fn mixed_td(&self, input: &HostLossInput, scratch: &mut HostLossScratch) -> f64 {
+        let (rows, n) = (input.rows, input.quantiles);
         let gamma = self.config.gamma as f32;
         let pairs = match self.config.mixer {
-            Mixer::Independent => agents,
+            Mixer::Independent => input.z.len(),
             Mixer::Vdn => 1,
         };
         scratch.grad_pred.resize_with(pairs, Vec::new);
@@ -191,23 +176,104 @@ impl OfflineLoss {
                 }
             };
         }
+        td
+    }
+}
 
-        // ---- the TD gradient onto each agent's data-action value ----
-        for (i, d) in dz.iter_mut().enumerate().take(agents) {
-            let grad = &scratch.grad_pred[if pairs == 1 { 0 } else { i }];
-            let actions = input.actions[i];
-            for b in 0..rows {
-                let a = actions[b] as usize;
-                for j in 0..n {
-                    d[(b * n + j) * na + a] += td_weight * grad[b * n + j];
+/// One agent's Z(o), `rows × n × na`, and its data actions.
+struct AtDataAction<'a> {
+    z: &'a [f32],
+    actions: &'a [i64],
+    n: usize,
+    na: usize,
+}
+
+impl AtDataAction<'_> {
+    /// Pushes Z(o)[b, j, a_b] onto `pred` row by row. With `coef_c` (the conservative
+    /// term's weight over `B·N`), also writes the conservative gradient
+    /// `coef_c · (softmax(Z[b,j,·]) − 1{a = a_b})` into `d` and returns
+    /// `Σ_{b,j} lse_a Z[b,j,·] − Z[b,j,a_b]`; without it, returns 0.
+    fn gather(
+        &self,
+        pred: &mut Vec<f32>,
+        coef_c: Option<f32>,
+        softmax: &mut [f32],
+        d: &mut [f32],
+    ) -> f64 {
+        let (n, na) = (self.n, self.na);
+        pred.clear();
+        let mut c = 0f64;
+        for (b, &a) in self.actions.iter().enumerate() {
+            let a = a as usize;
+            assert!(a < na, "action {a} of row {b} out of range");
+            for j in 0..n {
+                let at = (b * n + j) * na;
+                let line = &self.z[at..at + na];
+                pred.push(line[a]);
+                if let Some(coef_c) = coef_c {
+                    let lse = lse_line(line, softmax);
+                    c += f64::from(lse - line[a]);
+                    let g = &mut d[at..at + na];
+                    for (g, &p) in g.iter_mut().zip(softmax.iter()) {
+                        *g = coef_c * p;
+                    }
+                    g[a] -= coef_c;
                 }
             }
         }
-        let total = td * obj.td_weight() + cql_weight * conservative;
-        LossValues {
-            total: total as f32,
-            td: td as f32,
-            conservative: conservative as f32,
+        c
+    }
+}
+
+/// The greedy bootstrap of each row of Ẑ(o′) (`rows × n × na`), pushed onto `next`: with one
+/// quantile the row's maximum; with several, Ẑ(o′)[j, a*] for every j, where
+/// a* = argmax_a mean_j Ẑ(o′)[j, a] (the first of equal maxima).
+fn greedy_bootstrap(
+    z_next: &[f32],
+    (n, na): (usize, usize),
+    mean: &mut [f32],
+    next: &mut Vec<f32>,
+) {
+    next.clear();
+    for block in z_next.chunks_exact(n * na) {
+        if n == 1 {
+            next.push(block.iter().copied().fold(f32::NEG_INFINITY, f32::max));
+            continue;
+        }
+        mean.copy_from_slice(&block[..na]);
+        for line in block.chunks_exact(na).skip(1) {
+            for (m, &v) in mean.iter_mut().zip(line) {
+                *m += v;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= n as f32);
+        let mut best = 0;
+        for k in 1..na {
+            if mean[k] > mean[best] {
+                best = k;
+            }
+        }
+        next.extend(block.chunks_exact(na).map(|line| line[best]));
+    }
+}
+
+/// Adds `td_weight · ∂td/∂ẑ` onto each agent's data-action values in `dz`; under VDN (one
+/// pair) every agent gets the same gradient.
+fn td_onto_data_actions(
+    input: &HostLossInput,
+    td_weight: f32,
+    grad_pred: &[Vec<f32>],
+    dz: &mut [Vec<f32>],
+) {
+    let (rows, n, na) = (input.rows, input.quantiles, input.num_actions);
+    for (i, d) in dz.iter_mut().enumerate().take(input.z.len()) {
+        let grad = &grad_pred[if grad_pred.len() == 1 { 0 } else { i }];
+        let actions = input.actions[i];
+        for b in 0..rows {
+            let a = actions[b] as usize;
+            for j in 0..n {
+                d[(b * n + j) * na + a] += td_weight * grad[b * n + j];
+            }
         }
     }
 }

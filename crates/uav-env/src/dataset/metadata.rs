@@ -470,95 +470,99 @@ pub(crate) fn format_version(records: &BTreeMap<String, BTreeMap<String, String>
         .map(String::as_str)
 }
 
+/// The metadata records of the dataset at `path`, read key by key; every error names the
+/// record and the key.
+struct Records<'a> {
+    path: &'a str,
+    records: &'a BTreeMap<String, BTreeMap<String, String>>,
+}
+
+impl<'a> Records<'a> {
+    fn opt(&self, rec: &str, key: &str) -> Option<&'a str> {
+        self.records
+            .get(rec)
+            .and_then(|r| r.get(key))
+            .map(String::as_str)
+    }
+
+    fn get(&self, rec: &str, key: &str) -> DatasetResult<&'a str> {
+        self.opt(rec, key).ok_or_else(|| {
+            DatasetError::invalid(
+                self.path,
+                format!("metadata record `{rec}` lacks key `{key}`"),
+            )
+        })
+    }
+
+    fn num(&self, rec: &str, key: &str) -> DatasetResult<u64> {
+        let v = self.get(rec, key)?;
+        v.parse().map_err(|_| {
+            DatasetError::invalid(
+                self.path,
+                format!("metadata `{rec}` key `{key}` = {v:?} is not a non-negative integer"),
+            )
+        })
+    }
+
+    /// The record's `json` key, parsed.
+    fn json<T: for<'de> Deserialize<'de>>(&self, rec: &str) -> DatasetResult<T> {
+        serde_json::from_str(self.get(rec, "json")?).map_err(|e| {
+            DatasetError::invalid(
+                self.path,
+                format!("metadata record `{rec}` key `json`: {e}"),
+            )
+        })
+    }
+
+    /// A UAV dataset's origin (no `origin` key).
+    fn uav_origin(&self) -> DatasetResult<Origin> {
+        let collection_penalty = match self.opt(META_DATASET, "collection_penalty") {
+            None => None,
+            Some(v) => Some(v.parse::<f64>().map_err(|_| {
+                DatasetError::invalid(
+                    self.path,
+                    format!(
+                        "metadata `{META_DATASET}` key `collection_penalty` = {v:?} is not a number"
+                    ),
+                )
+            })?),
+        };
+        Ok(Origin::Uav(UavOrigin {
+            config: self.json(META_CONFIG)?,
+            task: self.json(META_TASK)?,
+            behaviour: self.json(META_BEHAVIOUR)?,
+            collection_penalty,
+        }))
+    }
+
+    /// A generic environment's dataset origin.
+    fn generic_origin(&self) -> DatasetResult<Origin> {
+        let episode_len = match self.opt(META_ENV, "episode_len") {
+            None => None,
+            Some(_) => Some(self.num(META_ENV, "episode_len")?),
+        };
+        Ok(Origin::Generic(GenericOrigin {
+            env: self.get(META_ENV, "name")?.to_string(),
+            env_version: self.get(META_ENV, "version")?.to_string(),
+            task: self.json(META_TASK)?,
+            behaviour: self.json(META_BEHAVIOUR)?,
+            num_actions: self.num(META_ENV, "num_actions")? as usize,
+            episode_len,
+        }))
+    }
+}
+
 /// Parses the metadata records back (the version has been checked already).
 pub(crate) fn from_records(
     path: &str,
     records: &BTreeMap<String, BTreeMap<String, String>>,
 ) -> DatasetResult<(DatasetMeta, Counts)> {
-    let get = |rec: &str, key: &str| -> DatasetResult<&str> {
-        records
-            .get(rec)
-            .and_then(|r| r.get(key))
-            .map(String::as_str)
-            .ok_or_else(|| {
-                DatasetError::invalid(path, format!("metadata record `{rec}` lacks key `{key}`"))
-            })
-    };
-    fn parse_json<T: for<'de> Deserialize<'de>>(
-        path: &str,
-        rec: &str,
-        text: &str,
-    ) -> DatasetResult<T> {
-        serde_json::from_str(text).map_err(|e| {
-            DatasetError::invalid(path, format!("metadata record `{rec}` key `json`: {e}"))
-        })
-    }
-    let num = |key: &str| -> DatasetResult<u64> {
-        let v = get(META_DATASET, key)?;
-        v.parse().map_err(|_| {
-            DatasetError::invalid(
-                path,
-                format!(
-                    "metadata `{META_DATASET}` key `{key}` = {v:?} is not a non-negative integer"
-                ),
-            )
-        })
-    };
+    let r = Records { path, records };
+    let num = |key: &str| r.num(META_DATASET, key);
     let format_version = num("format_version")? as u32;
-    let origin_key = records
-        .get(META_DATASET)
-        .and_then(|r| r.get("origin"))
-        .map(String::as_str);
-    let (origin, state_dim) = match origin_key {
-        None => {
-            let collection_penalty = match records
-                .get(META_DATASET)
-                .and_then(|r| r.get("collection_penalty"))
-            {
-                None => None,
-                Some(v) => Some(v.parse::<f64>().map_err(|_| {
-                    DatasetError::invalid(
-                        path,
-                        format!(
-                            "metadata `{META_DATASET}` key `collection_penalty` = {v:?} is not a number"
-                        ),
-                    )
-                })?),
-            };
-            let origin = Origin::Uav(UavOrigin {
-                config: parse_json(path, META_CONFIG, get(META_CONFIG, "json")?)?,
-                task: parse_json(path, META_TASK, get(META_TASK, "json")?)?,
-                behaviour: parse_json(path, META_BEHAVIOUR, get(META_BEHAVIOUR, "json")?)?,
-                collection_penalty,
-            });
-            (origin, 0)
-        }
-        Some(ORIGIN_GENERIC) => {
-            let env_num = |key: &str| -> DatasetResult<u64> {
-                let v = get(META_ENV, key)?;
-                v.parse().map_err(|_| {
-                    DatasetError::invalid(
-                        path,
-                        format!(
-                            "metadata `{META_ENV}` key `{key}` = {v:?} is not a non-negative integer"
-                        ),
-                    )
-                })
-            };
-            let episode_len = match records.get(META_ENV).and_then(|r| r.get("episode_len")) {
-                None => None,
-                Some(_) => Some(env_num("episode_len")?),
-            };
-            let origin = Origin::Generic(GenericOrigin {
-                env: get(META_ENV, "name")?.to_string(),
-                env_version: get(META_ENV, "version")?.to_string(),
-                task: parse_json(path, META_TASK, get(META_TASK, "json")?)?,
-                behaviour: parse_json(path, META_BEHAVIOUR, get(META_BEHAVIOUR, "json")?)?,
-                num_actions: env_num("num_actions")? as usize,
-                episode_len,
-            });
-            (origin, num("state_dim")? as usize)
-        }
+    let (origin, state_dim) = match r.opt(META_DATASET, "origin") {
+        None => (r.uav_origin()?, 0),
+        Some(ORIGIN_GENERIC) => (r.generic_origin()?, num("state_dim")? as usize),
         Some(other) => {
             return Err(DatasetError::invalid(
                 path,
@@ -569,13 +573,13 @@ pub(crate) fn from_records(
         }
     };
     let meta = DatasetMeta {
-        name: get(META_DATASET, "name")?.to_string(),
+        name: r.get(META_DATASET, "name")?.to_string(),
         origin,
         seed: num("seed")?,
         support_start: num("support_start")?,
         query_start: num("query_start")?,
         format_version,
-        crate_version: get(META_DATASET, "crate_version")?.to_string(),
+        crate_version: r.get(META_DATASET, "crate_version")?.to_string(),
     };
     let counts = Counts {
         support: num("support_size")? as usize,
