@@ -1,12 +1,39 @@
-//! How the CLI says the library's errors: each setting a `SettingError` names as its flag.
+//! How the CLI says the library's errors: each setting a `SettingError` names as its flag,
+//! each piece of advice as the command line that does it.
 
-use mcqr_exp::setting::Setting;
+use mcqr_exp::setting::{Advice, Setting, Voice};
+
+/// The CLI's voice.
+struct Cli;
+
+impl Voice for Cli {
+    fn setting(&self, s: Setting) -> String {
+        flag(s)
+    }
+
+    fn advice(&self, a: &Advice) -> String {
+        match a {
+            Advice::Rejudge => {
+                "re-judge a finished run with `mcqr-cli report DIR --analysis FILE`".into()
+            }
+            Advice::RebuildPlan { dir } => {
+                format!(
+                    "rebuild it with this binary: `mcqr-cli plan --config {dir}/config.toml --out {dir} --force`"
+                )
+            }
+            Advice::ListJobs => "list them with `mcqr-cli job --plan PLAN --list`".into(),
+            Advice::RunFirst { id } => format!(
+                "run `mcqr-cli job --id {id}` first (or the jobs of the earlier waves, `mcqr-cli plan --print-waves`)"
+            ),
+        }
+    }
+}
 
 /// The whole context chain, "collecting train-003: writing …: …", with a cause left out
 /// where the message before it already ends with it (an error that prints its source). The
 /// library's errors about settings name each setting as its flag.
 pub(crate) fn chain_text(e: &anyhow::Error) -> String {
-    mcqr_exp::setting::chain_text(e, flag)
+    mcqr_exp::setting::chain_text(e, &Cli)
 }
 
 /// The flag of a setting the library names: `--` and its key's words, but `--alpha` for
@@ -41,6 +68,29 @@ mod tests {
         );
         assert_eq!(flag(Setting::CvarLevel), "--alpha");
         assert_eq!(flag(Setting::RowsTo), "--rows-to");
+    }
+
+    #[test]
+    fn the_librarys_advice_is_said_as_the_command_line_that_does_it() {
+        use mcqr_exp::setting::Advice;
+        let e: anyhow::Error = mcqr_exp::refusal!(
+            Setting::Id,
+            " x: no such job; ",
+            Advice::ListJobs,
+            "; ",
+            Advice::RunFirst { id: "a/b".into() },
+            "; ",
+            Advice::RebuildPlan { dir: "d".into() },
+            "; ",
+            Advice::Rejudge
+        )
+        .into();
+        let library = e.to_string();
+        assert!(!library.contains("--"), "{library}");
+        assert_eq!(
+            chain_text(&e),
+            "--id x: no such job; list them with `mcqr-cli job --plan PLAN --list`; run `mcqr-cli job --id a/b` first (or the jobs of the earlier waves, `mcqr-cli plan --print-waves`); rebuild it with this binary: `mcqr-cli plan --config d/config.toml --out d --force`; re-judge a finished run with `mcqr-cli report DIR --analysis FILE`"
+        );
     }
 
     #[test]

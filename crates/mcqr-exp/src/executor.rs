@@ -15,7 +15,7 @@ use crate::io::write_atomic;
 use crate::job::{self, JobCtx, MARKER, StageJob};
 use crate::pipeline::{Layout, Results};
 use crate::plan::{Job, Plan};
-use crate::setting::Setting;
+use crate::setting::{Advice, Setting};
 use crate::spec::JobSpec;
 use crate::{refusal, refuse};
 
@@ -173,8 +173,9 @@ impl<'a> Executor<'a> {
         let i = self.index(id)?;
         for d in &self.plan.jobs[i].deps {
             if !self.stage(self.index(d)?)?.is_done(&self.cx)? {
-                bail!(
-                    "job {id} needs job {d}, which is not finished: run `mcqr-cli job --id {d}` first (or the jobs of the earlier waves, `mcqr-cli plan --print-waves`)"
+                refuse!(
+                    format!("job {id} needs job {d}, which is not finished: "),
+                    Advice::RunFirst { id: d.clone() }
                 );
             }
         }

@@ -2,10 +2,9 @@
 //! keys and argument names: `plan`, `train_tasks`). Each front end says a setting its own
 //! way — the CLI as its flag (`--train-tasks`), Python as its argument — so no front end's
 //! spelling is written in the library: an error about settings is a [`SettingError`], whose
-//! text is a sequence of words and [`Setting`]s that the front end renders.
-//!
-//! Whole commands given as advice (`` `mcqr-cli job --plan PLAN --list` ``) are text: they
-//! name a program, not a setting of the call that failed.
+//! text is a sequence of words, [`Setting`]s and [`Advice`] that the front end renders (its
+//! [`Voice`]). What to do next is advice too: the CLI says it as a command line
+//! (`` `mcqr-cli job --plan PLAN --list` ``), the library in words.
 
 use std::fmt;
 
@@ -99,6 +98,56 @@ settings! {
     TrainTasks => "train_tasks",
 }
 
+/// What an error advises doing next, said by the front end (the CLI: a command line).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Advice {
+    /// Re-judge a finished run under another analysis plan.
+    Rejudge,
+    /// Rebuild the plan of the run in `dir` with this binary, from its `config.toml`,
+    /// replacing the old plan (finished jobs are reused where they match).
+    RebuildPlan { dir: String },
+    /// List a plan's jobs.
+    ListJobs,
+    /// Run job `id` first, or the earlier waves of the plan.
+    RunFirst { id: String },
+}
+
+/// The library's own words for an [`Advice`].
+impl fmt::Display for Advice {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Advice::Rejudge => {
+                f.write_str("re-judge the finished run with the other analysis plan")
+            }
+            Advice::RebuildPlan { dir } => write!(
+                f,
+                "rebuild it with this binary from {dir}/config.toml, replacing the old plan"
+            ),
+            Advice::ListJobs => f.write_str("list the plan's jobs"),
+            Advice::RunFirst { id } => {
+                write!(f, "run job {id} first (or the plan's earlier waves)")
+            }
+        }
+    }
+}
+
+/// How a front end says what the library's errors name.
+pub trait Voice {
+    /// A setting (the CLI: as its flag).
+    fn setting(&self, s: Setting) -> String;
+    /// Advice (the CLI: as a command line); the library's words by default.
+    fn advice(&self, a: &Advice) -> String {
+        a.to_string()
+    }
+}
+
+/// A function of settings is a voice that gives advice in the library's words.
+impl<F: Fn(Setting) -> String> Voice for F {
+    fn setting(&self, s: Setting) -> String {
+        self(s)
+    }
+}
+
 /// One piece of a [`SettingError`]'s text.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Part {
@@ -106,6 +155,14 @@ pub enum Part {
     Text(String),
     /// A setting, said by the front end.
     Setting(Setting),
+    /// Advice, said by the front end.
+    Advice(Advice),
+}
+
+impl From<Advice> for Part {
+    fn from(a: Advice) -> Part {
+        Part::Advice(a)
+    }
 }
 
 impl From<Setting> for Part {
@@ -148,13 +205,15 @@ impl SettingError {
         self
     }
 
-    /// Its text with each setting said by `say` (the CLI: as its flag).
-    pub fn render(&self, say: impl Fn(Setting) -> String) -> String {
+    /// Its text with each setting and advice said by `say` (the CLI: as its flag and as a
+    /// command line).
+    pub fn render(&self, say: &dyn Voice) -> String {
         self.parts
             .iter()
             .map(|p| match p {
                 Part::Text(t) => t.clone(),
-                Part::Setting(s) => say(*s),
+                Part::Setting(s) => say.setting(*s),
+                Part::Advice(a) => say.advice(a),
             })
             .collect()
     }
@@ -163,7 +222,7 @@ impl SettingError {
 /// Said by the library itself: each setting as its key in backticks.
 impl fmt::Display for SettingError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.render(|s| format!("`{}`", s.key())))
+        f.write_str(&self.render(&|s: Setting| format!("`{}`", s.key())))
     }
 }
 
@@ -176,11 +235,11 @@ impl std::error::Error for SettingError {
 /// The whole chain of `e` as text, "running the job: `plan` /x: cannot read: …", each
 /// [`SettingError`] in it with its settings said by `say`, and a cause left out where the
 /// text before it already ends with it (an error that prints its source).
-pub fn chain_text(e: &anyhow::Error, say: impl Fn(Setting) -> String) -> String {
+pub fn chain_text(e: &anyhow::Error, say: &dyn Voice) -> String {
     let mut text = String::new();
     for cause in e.chain() {
         let c = match cause.downcast_ref::<SettingError>() {
-            Some(s) => s.render(&say),
+            Some(s) => s.render(say),
             None => cause.to_string(),
         };
         if text.is_empty() {
@@ -223,7 +282,7 @@ mod tests {
         );
         assert_eq!(e.to_string(), "`train_tasks` 3 + `test_tasks` 2 = 5");
         let flag = |s: Setting| format!("--{}", s.key().replace('_', "-"));
-        assert_eq!(e.render(flag), "--train-tasks 3 + --test-tasks 2 = 5");
+        assert_eq!(e.render(&flag), "--train-tasks 3 + --test-tasks 2 = 5");
     }
 
     #[test]

@@ -1,7 +1,9 @@
 //! The library speaks of its settings by name ([`mcqr_exp::setting::Setting`]), never as a
-//! command line's flags: each front end says them its own way. A source scan: no `--flag` in
-//! the code of `src/` (comments and test modules aside), except inside a backticked whole
-//! command given as advice (`` `mcqr-cli job --plan PLAN --list` ``).
+//! command line's flags: each front end says them its own way, and says advice
+//! ([`mcqr_exp::setting::Advice`]) as its own command line. A source scan: no `--flag` in the
+//! code of `src/` (comments and test modules aside). The one exception is the text of a
+//! written report (`src/report/`), a document for its reader, which says in a backticked
+//! whole command how the run is rerun (`` `mcqr-cli reproduce --config config.toml` ``).
 
 use std::path::{Path, PathBuf};
 
@@ -16,8 +18,9 @@ fn sources(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-/// The flags on `line` outside a backticked `mcqr-cli …` command.
-fn flags_in(line: &str) -> Vec<String> {
+/// The flags on `line`, but for those inside a backticked `mcqr-cli …` command where
+/// `commands_allowed`.
+fn flags_in(line: &str, commands_allowed: bool) -> Vec<String> {
     let mut found = Vec::new();
     let bytes = line.as_bytes();
     let mut i = 0;
@@ -34,7 +37,8 @@ fn flags_in(line: &str) -> Vec<String> {
             continue;
         }
         let before = &line[..at];
-        let inside = before.matches('`').count() % 2 == 1
+        let inside = commands_allowed
+            && before.matches('`').count() % 2 == 1
             && before[before.rfind('`').unwrap() + 1..].starts_with("mcqr-cli ");
         if !inside {
             found.push(format!("--{word}"));
@@ -56,6 +60,7 @@ fn no_flag_is_written_in_the_library() {
             continue;
         }
         let text = std::fs::read_to_string(f).unwrap();
+        let report_text = f.strip_prefix(&root).unwrap().starts_with("report");
         for (n, line) in text.lines().enumerate() {
             if line.trim_start().starts_with("#[cfg(test)]") {
                 break;
@@ -63,7 +68,7 @@ fn no_flag_is_written_in_the_library() {
             if line.trim_start().starts_with("//") {
                 continue;
             }
-            for flag in flags_in(line) {
+            for flag in flags_in(line, report_text) {
                 bad.push(format!(
                     "{}:{}: {flag}",
                     f.strip_prefix(&root).unwrap().display(),
@@ -80,13 +85,15 @@ fn no_flag_is_written_in_the_library() {
 }
 
 #[test]
-fn the_scan_sees_a_flag_and_lets_a_whole_command_be() {
-    assert_eq!(flags_in(r#"bail!("--plan {}: bad", p)"#), ["--plan"]);
+fn the_scan_sees_a_flag_and_lets_a_whole_command_be_only_in_report_text() {
+    assert_eq!(flags_in(r#"bail!("--plan {}: bad", p)"#, true), ["--plan"]);
+    let advice = r#""list them with `mcqr-cli job --plan PLAN --list`""#;
+    assert_eq!(flags_in(advice, true), Vec::<String>::new());
+    assert_eq!(flags_in(advice, false), ["--plan", "--list"]);
     assert_eq!(
-        flags_in(r#""list them with `mcqr-cli job --plan PLAN --list`""#),
-        Vec::<String>::new()
+        flags_in(r#""`mcqr-cli job` then --force""#, true),
+        ["--force"]
     );
-    assert_eq!(flags_in(r#""`mcqr-cli job` then --force""#), ["--force"]);
-    assert_eq!(flags_in("|---|---|"), Vec::<String>::new());
-    assert_eq!(flags_in("x -= 1; --"), Vec::<String>::new());
+    assert_eq!(flags_in("|---|---|", false), Vec::<String>::new());
+    assert_eq!(flags_in("x -= 1; --", false), Vec::<String>::new());
 }

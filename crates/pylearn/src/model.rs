@@ -159,7 +159,7 @@ impl PyModel {
         let file = if path.is_dir() {
             mcqr_exp::meta_test::resolve_checkpoint(&path, 0, false).map_err(|e| {
                 // The run directory is this call's `path`.
-                let said = mcqr_exp::setting::chain_text(&e, |s| match s {
+                let said = mcqr_exp::setting::chain_text(&e, &|s| match s {
                     mcqr_exp::setting::Setting::Init => "path".to_string(),
                     s => s.key().to_string(),
                 });

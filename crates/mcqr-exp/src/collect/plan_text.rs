@@ -55,7 +55,7 @@ pub fn plan_text(
         }
     );
     if let Err(e) = check_memory(plan, jobs) {
-        println!("  refused: {}", chain_text(&e, say));
+        println!("  refused: {}", chain_text(&e, &say));
     }
     println!("  then tasks.json");
     t

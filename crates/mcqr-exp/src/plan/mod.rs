@@ -47,7 +47,7 @@ use crate::collect::Collection;
 use crate::config::ExperimentConfig;
 use crate::io::write_atomic;
 use crate::pipeline::{Layout, job_specs};
-use crate::setting::Setting;
+use crate::setting::{Advice, Setting};
 use crate::{refusal, refuse};
 
 pub use crate::job::PLAN_FILE;
@@ -71,11 +71,13 @@ pub fn register_analysis(dir: &Path, plan: &Plan) -> Result<()> {
         }
         refuse!(
             format!(
-                "{}: registers another analysis plan (SHA-256 {}) than this run's (SHA-256 {}): a run's plan is fixed before its results; re-judge a finished run with `mcqr-cli report DIR --analysis FILE`, or choose another ",
+                "{}: registers another analysis plan (SHA-256 {}) than this run's (SHA-256 {}): a run's plan is fixed before its results; ",
                 path.display(),
                 crate::report::analysis::sha256_hex(&old),
                 plan.analysis_sha256
             ),
+            Advice::Rejudge,
+            ", or choose another ",
             Setting::Out
         );
     }
@@ -190,11 +192,13 @@ impl Plan {
             refuse!(
                 Setting::Plan,
                 format!(
-                    " {}: written by mcqr-cli {} (plan version {}), but this is mcqr-cli {here} (plan version {PLAN_VERSION}); rebuild it with this binary: `mcqr-cli plan --config {dir_text}/config.toml --out {dir_text} --force` (finished jobs are still reused where they match)",
+                    " {}: written by mcqr-cli {} (plan version {}), but this is mcqr-cli {here} (plan version {PLAN_VERSION}); ",
                     path.display(),
                     field("crate_version"),
                     field("version"),
-                )
+                ),
+                Advice::RebuildPlan { dir: dir_text },
+                " (finished jobs are still reused where they match)"
             );
         }
         let plan: Plan = serde_json::from_value(v).map_err(|e| {
@@ -309,14 +313,15 @@ impl Plan {
             refusal!(
                 Setting::Id,
                 format!(
-                    " {id}: no such job in this plan ({} jobs{}); list them with `mcqr-cli job --plan PLAN --list`",
+                    " {id}: no such job in this plan ({} jobs{}); ",
                     self.jobs.len(),
                     if near.is_empty() {
                         String::new()
                     } else {
                         format!(", e.g. {}", near.join(", "))
                     }
-                )
+                ),
+                Advice::ListJobs
             )
             .into()
         })
@@ -563,7 +568,8 @@ mod tests {
     fn unknown_id_says_how_to_list() {
         let e = tiny().job("eval/main/nope/seed-0").unwrap_err().to_string();
         assert!(e.contains("`id` eval/main/nope/seed-0: no such job"), "{e}");
-        assert!(e.contains("mcqr-cli job --plan PLAN --list"), "{e}");
+        // the library's own words; the CLI says it as the command line (its `said` tests)
+        assert!(e.contains("; list the plan's jobs"), "{e}");
         assert!(e.contains("e.g. eval/"), "{e}");
     }
 
