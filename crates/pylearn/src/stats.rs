@@ -6,7 +6,7 @@
 //! largest complete rectangle of tasks × seeds are left out and counted (`Summary.dropped`),
 //! as in a report.
 
-use mcqr_exp::stats::{Rule, Summary, Unit, paired, with_rule};
+use mcqr_exp::stats::{Rule, Summary, Unit, paired};
 use pyo3::prelude::*;
 
 use crate::errors::config_err;
@@ -138,7 +138,7 @@ pub(crate) fn summarize(cells: Vec<(usize, usize, f64)>, interval: &str) -> PyRe
     let rule = rule_of(interval)?;
     let cells = units(cells);
     Ok(PySummary {
-        inner: with_rule(rule, || Summary::of_units(&cells)),
+        inner: Summary::of_units(&cells, rule),
     })
 }
 
@@ -154,17 +154,31 @@ pub(crate) fn paired_difference(
     let rule = rule_of(interval)?;
     let (a, b) = (units(a), units(b));
     Ok(PySummary {
-        inner: with_rule(rule, || paired(&a, &b)),
+        inner: paired(&a, &b, rule),
     })
 }
 
-/// CVaR_β of episode returns: the mean of the worst ⌈β·n⌉ of the n returns (design §2;
-/// `uav_env::metrics::cvar`).
+/// CVaR_α of episode returns: the mean of the worst ⌈α·n⌉ of the n returns, α =
+/// `cvar_level` (design §2; `uav_env::metrics::cvar`); `beta` is its old name.
 #[pyfunction]
-#[pyo3(signature = (returns, beta = None))]
-pub(crate) fn cvar(returns: Vec<f64>, beta: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
-    // β = 0.15 by default (the paper's level).
-    let beta = beta.map_or(Ok(0.15), |b| number(b, "beta"))?;
+#[pyo3(signature = (returns, cvar_level = None, *, beta = None))]
+pub(crate) fn cvar(
+    returns: Vec<f64>,
+    cvar_level: Option<&Bound<'_, PyAny>>,
+    beta: Option<&Bound<'_, PyAny>>,
+) -> PyResult<f64> {
+    let (level, name) = match (cvar_level, beta) {
+        (Some(_), Some(_)) => {
+            return Err(config_err(
+                "beta",
+                "beta is the old name of cvar_level: give cvar_level alone",
+            ));
+        }
+        (None, Some(b)) => (Some(b), "beta"),
+        (l, None) => (l, "cvar_level"),
+    };
+    // α = 0.15 by default (the paper's level).
+    let beta = level.map_or(Ok(0.15), |b| number(b, name))?;
     if returns.iter().any(|r| !r.is_finite()) {
         return Err(config_err(
             "returns",
@@ -176,6 +190,6 @@ pub(crate) fn cvar(returns: Vec<f64>, beta: Option<&Bound<'_, PyAny>>) -> PyResu
             "returns",
             "returns is empty: allowed at least 1 episode return",
         ),
-        _ => config_err("beta", format!("beta = {beta}: allowed a level in (0, 1]")),
+        _ => config_err(name, format!("{name} = {beta}: allowed a level in (0, 1]")),
     })
 }

@@ -11,7 +11,7 @@ use super::claims::ClaimSpec;
 use crate::report::analysis::AnalysisPlan;
 use crate::report::{Results, find, rows_at, units_of};
 use crate::setting::Setting;
-use crate::stats::{Summary, Unit, paired_differences, with_rule};
+use crate::stats::{Summary, Unit, paired_differences};
 use crate::{refusal, refuse};
 
 /// One claim's variance components, from one run's cells.
@@ -87,7 +87,7 @@ impl Pilot {
     /// one of its learners or epochs, or has fewer than 2 tasks or seeds.
     pub fn of(dir: &Path, res: &Results, spec: &ClaimSpec, plan: &AnalysisPlan) -> Option<Pilot> {
         let d = cells(res, spec, plan)?;
-        let s = with_rule(plan.rule, || Summary::of_units(&d));
+        let s = Summary::of_units(&d, plan.rule);
         if s.design != crate::stats::Design::TwoWay {
             return None;
         }

@@ -106,12 +106,12 @@ fn predicted_half_widths_hold_on_simulated_crossed_data() {
                 let pred = predict(&p, spec, t, s, 100, delta, rule).unwrap();
                 let (mut sum_h, mut hits, mut equiv) = (0.0, 0usize, 0usize);
                 for _ in 0..reps {
-                    let d = Summary::of_units(&crossed(&mut rng, t, s, delta, v));
+                    let d = Summary::of_units(&crossed(&mut rng, t, s, delta, v), rule);
                     sum_h += d.ci95;
                     if d.lo() > 0.0 {
                         hits += 1;
                     }
-                    let z = Summary::of_units(&crossed(&mut rng, t, s, 0.0, v));
+                    let z = Summary::of_units(&crossed(&mut rng, t, s, 0.0, v), rule);
                     let h90 = z.half_width(0.90);
                     if z.mean.abs() + h90 < delta {
                         equiv += 1;

@@ -9,7 +9,7 @@ use uav_env::ScoreRow;
 use super::config::EvalConfig;
 use crate::cost::{Cost, write_profile};
 use crate::io::write_atomic;
-use crate::stats::Summary;
+use crate::stats::{Rule, Summary};
 
 /// The design §2 table of one evaluation at one epoch: spread over tasks × seeds.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -34,7 +34,8 @@ pub struct TableRow {
     pub violation_pct: Summary,
 }
 
-/// Summary of the rows at `epoch`.
+/// Summary of the rows at `epoch`: an evaluation's own, under the default rule (a report
+/// recomputes every interval it shows under its analysis plan's rule).
 pub fn table_row(algo: &str, rows: &[ScoreRow], epoch: usize) -> TableRow {
     let at: Vec<&ScoreRow> = rows.iter().filter(|r| r.epoch == epoch).collect();
     let col = |f: &dyn Fn(&ScoreRow) -> f64| {
@@ -42,6 +43,7 @@ pub fn table_row(algo: &str, rows: &[ScoreRow], epoch: usize) -> TableRow {
             &at.iter()
                 .map(|r| ((r.task_index, r.seed), f(r)))
                 .collect::<Vec<_>>(),
+            Rule::default(),
         )
     };
     TableRow {

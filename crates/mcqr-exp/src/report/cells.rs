@@ -4,7 +4,7 @@
 use uav_env::Metric;
 
 use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};
-use crate::stats::{Summary, Unit};
+use crate::stats::{Rule, Summary, Unit};
 
 /// The value of `m` in a row (NaN where it is undefined, e.g. the power of a policy that
 /// never transmitted).
@@ -23,10 +23,10 @@ pub fn rows_at(o: &EvalOutput, epoch: usize) -> Vec<&ScoreRow> {
     o.rows.iter().filter(|r| r.epoch == e).collect()
 }
 
-/// Mean and 95% interval of `m` over the (task, seed) cells of `rows`, by the crossed rule
-/// of [`crate::stats`].
-pub fn agg(rows: &[&ScoreRow], m: Metric) -> Summary {
-    Summary::of_units(&units_of(rows, m))
+/// Mean and 95% interval of `m` over the (task, seed) cells of `rows`, by the crossed
+/// design of [`crate::stats`] under `rule`.
+pub fn agg(rows: &[&ScoreRow], m: Metric, rule: Rule) -> Summary {
+    Summary::of_units(&units_of(rows, m), rule)
 }
 
 /// The (unit, value) pairs of `m` in `rows`, for paired comparisons.

@@ -20,7 +20,7 @@ use serde::Serialize;
 use super::analysis::AnalysisPlan;
 use super::curves::curve_mean_over;
 use super::{Results, find, read_run, rows_at, units_of};
-use crate::stats::{Summary, Unit, paired_differences, with_rule};
+use crate::stats::{Summary, Unit, paired_differences};
 use uav_env::Metric;
 
 /// The (meta, plain) pairs compared.
@@ -124,7 +124,7 @@ pub fn compare(base: &Path, others: &[&Path], plan: &AnalysisPlan) -> Result<Did
         (format!("mean return over epochs {w0}–{w1}"), Some((w0, w1))),
     ];
     let mut rows = Vec::new();
-    with_rule(plan.rule, || -> Result<()> {
+    {
         for other in others {
             let o = read_run(other).with_context(|| format!("{}", other.display()))?;
             for (mname, measure) in &measures {
@@ -136,7 +136,7 @@ pub fn compare(base: &Path, others: &[&Path], plan: &AnalysisPlan) -> Result<Did
                         continue;
                     };
                     let diff = paired_differences(&go, &gb);
-                    let did = Summary::of_units(&diff);
+                    let did = Summary::of_units(&diff, plan.rule);
                     let mean_of = |c: &[(Unit, f64)]| {
                         let shared: Vec<f64> = c
                             .iter()
@@ -160,8 +160,7 @@ pub fn compare(base: &Path, others: &[&Path], plan: &AnalysisPlan) -> Result<Did
                 }
             }
         }
-        Ok(())
-    })?;
+    }
     if rows.is_empty() {
         bail!(
             "no comparison: the runs share no (task, seed) cell of {} and {}",

@@ -12,16 +12,19 @@ use super::{agg, find, rows_at};
 use crate::io::write_atomic;
 use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};
 use crate::report::Results;
-use crate::stats::Summary;
+use crate::stats::{Rule, Summary};
 
 /// Normalized-return curve of one evaluation over its evaluated fine-tune epochs.
-pub fn curve(o: &EvalOutput) -> Series {
+pub fn curve(o: &EvalOutput, rule: Rule) -> Series {
     let mut ser = Series::new(&o.table.algo);
     let mut epochs: Vec<usize> = o.rows.iter().map(|r| r.epoch).collect();
     epochs.sort_unstable();
     epochs.dedup();
     for e in epochs {
-        ser.push(e as f64, agg(&rows_at(o, e), Metric::NormalizedReturn));
+        ser.push(
+            e as f64,
+            agg(&rows_at(o, e), Metric::NormalizedReturn, rule),
+        );
     }
     ser.dashed = matches!(o.config.algo, EvalAlgo::Baseline(_));
     ser
@@ -75,7 +78,7 @@ pub fn captions(fig1: &[&str], sweeps: bool) -> String {
 }
 
 /// The report's section on the λ sweep.
-pub fn sweep_section(res: &Results, sweep: &[SweepPoint]) -> String {
+pub fn sweep_section(res: &Results, sweep: &[SweepPoint], rule: Rule) -> String {
     let p = &res.config;
     let f = &p.figures;
     let mut r = format!(
@@ -90,14 +93,14 @@ pub fn sweep_section(res: &Results, sweep: &[SweepPoint]) -> String {
         p.meta_test.seeds,
     );
     r.push_str(&sweep_md(sweep));
-    let _ = writeln!(r, "\n{}\n", sweep_trend(sweep));
+    let _ = writeln!(r, "\n{}\n", sweep_trend(sweep, rule));
     r
 }
 
 /// Writes Fig. 1 (the fine-tune curves) under `figures/`: a panel for each family of
 /// learners the run evaluates (independent, CTDE), none for a family it leaves out. Returns
 /// the stems of the panels written.
-pub fn write_curves(out: &Path, res: &Results) -> Result<Vec<&'static str>> {
+pub fn write_curves(out: &Path, res: &Results, rule: Rule) -> Result<Vec<&'static str>> {
     let figs = out.join("figures");
     std::fs::create_dir_all(&figs)?;
 
@@ -117,7 +120,7 @@ pub fn write_curves(out: &Path, res: &Results) -> Result<Vec<&'static str>> {
         let learners = outs
             .iter()
             .any(|o| matches!(o.config.algo, EvalAlgo::Learned(_)));
-        (outs.into_iter().map(curve).collect(), learners)
+        (outs.into_iter().map(|o| curve(o, rule)).collect(), learners)
     };
     let band = "mean, 95% band: crossed tasks × seeds";
     let mut written = Vec::new();
@@ -141,9 +144,13 @@ pub fn write_curves(out: &Path, res: &Results) -> Result<Vec<&'static str>> {
 
 /// Writes the figures (PNG and SVG under `figures/`) and `fig2c_lambda.csv`; returns the
 /// Fig. 1 panels written and the sweep's points for the report.
-pub fn write_figures(out: &Path, res: &Results) -> Result<(Vec<&'static str>, Vec<SweepPoint>)> {
+pub fn write_figures(
+    out: &Path,
+    res: &Results,
+    rule: Rule,
+) -> Result<(Vec<&'static str>, Vec<SweepPoint>)> {
     let p = &res.config;
-    let fig1 = write_curves(out, res)?;
+    let fig1 = write_curves(out, res, rule)?;
     let figs = out.join("figures");
     // ---- Fig. 2a: dataset size ----
     let e2 = p.figures.fig2_epochs;
@@ -152,13 +159,16 @@ pub fn write_figures(out: &Path, res: &Results) -> Result<(Vec<&'static str>, Ve
         let mut ser = Series::new(label);
         for (r, outs) in &res.sizes {
             if let Some(o) = outs.iter().find(|o| o.config.algo.label() == label) {
-                ser.push(*r as f64, agg(&rows_at(o, e2), Metric::NormalizedReturn));
+                ser.push(
+                    *r as f64,
+                    agg(&rows_at(o, e2), Metric::NormalizedReturn, rule),
+                );
             }
         }
         if let Some(o) = find(&res.main, label) {
             ser.push(
                 p.full_rows() as f64,
-                agg(&rows_at(o, e2), Metric::NormalizedReturn),
+                agg(&rows_at(o, e2), Metric::NormalizedReturn, rule),
             );
         }
         fig2a.push(ser);
@@ -177,17 +187,17 @@ pub fn write_figures(out: &Path, res: &Results) -> Result<(Vec<&'static str>, Ve
     if p.figures.task_counts.contains(&0)
         && let Some(o) = find(&res.main, "CTDE-CQR")
     {
-        pts.push((0, agg(&rows_at(o, e2), Metric::NormalizedReturn)));
+        pts.push((0, agg(&rows_at(o, e2), Metric::NormalizedReturn, rule)));
     }
     for (n, o) in &res.task_counts {
-        pts.push((*n, agg(&rows_at(o, e2), Metric::NormalizedReturn)));
+        pts.push((*n, agg(&rows_at(o, e2), Metric::NormalizedReturn, rule)));
     }
     if p.figures.task_counts.contains(&p.data.train_tasks)
         && let Some(o) = find(&res.main, "M-CTDE-CQR")
     {
         pts.push((
             p.data.train_tasks,
-            agg(&rows_at(o, e2), Metric::NormalizedReturn),
+            agg(&rows_at(o, e2), Metric::NormalizedReturn, rule),
         ));
     }
     pts.sort_by_key(|(n, _)| *n);
@@ -205,7 +215,7 @@ pub fn write_figures(out: &Path, res: &Results) -> Result<(Vec<&'static str>, Ve
     )?;
 
     // ---- Fig. 2c: AoI vs power as λ changes (the λ sweep) ----
-    let sweep = sweep_points(res);
+    let sweep = sweep_points(res, rule);
     write_atomic(&out.join("fig2c_lambda.csv"), sweep_csv(&sweep).as_bytes())?;
     let mut fig2c = Vec::new();
     for label in ["M-CTDE-CQR", "CTDE-CQR"] {
@@ -271,7 +281,7 @@ pub struct Eval {
 
 /// The sweep's points, by method (M-CTDE-CQR first) then increasing λ. Intervals: the
 /// crossed rule over the layout × seed evaluations at the last fine-tune epoch.
-pub fn sweep_points(res: &Results) -> Vec<SweepPoint> {
+pub fn sweep_points(res: &Results, rule: Rule) -> Vec<SweepPoint> {
     let mut pts = Vec::new();
     for label in ["M-CTDE-CQR", "CTDE-CQR"] {
         let mut by_lambda: Vec<SweepPoint> = res
@@ -281,7 +291,7 @@ pub fn sweep_points(res: &Results) -> Vec<SweepPoint> {
                 let o = outs.iter().find(|o| o.config.algo.label() == label)?;
                 let epoch = o.config.finetune_epochs;
                 let rows: Vec<&ScoreRow> = o.rows.iter().filter(|r| r.epoch == epoch).collect();
-                let pooled = |m: Metric| agg(&rows, m);
+                let pooled = |m: Metric| agg(&rows, m, rule);
                 let distinct = |f: &dyn Fn(&ScoreRow) -> usize| {
                     let mut v: Vec<usize> = rows.iter().map(|r| f(r)).collect();
                     v.sort_unstable();
@@ -393,11 +403,11 @@ fn monotone(means: &[f64]) -> bool {
 /// Paired change from `a` to `b` of one metric: the difference at each (layout, seed)
 /// evaluated at both, summarised. The layouts and seeds are the same at every λ, so this
 /// removes the spread between layouts that dominates the CIs of the points themselves.
-fn paired_change(a: &SweepPoint, b: &SweepPoint, f: fn(&Eval) -> f64) -> Summary {
+fn paired_change(a: &SweepPoint, b: &SweepPoint, f: fn(&Eval) -> f64, rule: Rule) -> Summary {
     let cells = |p: &SweepPoint| -> Vec<((usize, usize), f64)> {
         p.evals.iter().map(|e| ((e.task, e.seed), f(e))).collect()
     };
-    crate::stats::paired(&cells(b), &cells(a))
+    crate::stats::paired(&cells(b), &cells(a), rule)
 }
 
 /// `+0.72 ± 0.30 (95% CI excludes 0)`.
@@ -421,7 +431,7 @@ fn change_text(c: &Summary, unit: &str) -> String {
 /// the smallest and largest λ, monotonicity over all, and the paired change between the
 /// two ends) and on MAML vs no MAML, from the measured numbers. `pts` as
 /// [`sweep_points`] orders them.
-fn sweep_trend(pts: &[SweepPoint]) -> String {
+fn sweep_trend(pts: &[SweepPoint], rule: Rule) -> String {
     let mut out = Vec::new();
     for label in ["M-CTDE-CQR", "CTDE-CQR"] {
         let m: Vec<&SweepPoint> = pts.iter().filter(|q| q.algo == label).collect();
@@ -456,8 +466,8 @@ fn sweep_trend(pts: &[SweepPoint]) -> String {
                 direction(f(a).mean, f(b).mean)
             )
         };
-        let dp = paired_change(a, b, |e| e.power_dbm);
-        let da = paired_change(a, b, |e| e.aoi);
+        let dp = paired_change(a, b, |e| e.power_dbm, rule);
+        let da = paired_change(a, b, |e| e.aoi, rule);
         let excl = |c: &Summary| c.ci95.is_finite() && (c.lo() > 0.0 || c.hi() < 0.0);
         // Each direction: agrees with the expectation in the point estimate, and whether
         // its paired 95% CI excludes 0 (decisive either way).
@@ -535,6 +545,7 @@ mod tests {
                     .iter()
                     .map(|e| ((e.task, e.seed), f(e)))
                     .collect::<Vec<_>>(),
+                Rule::default(),
             )
         };
         SweepPoint {
@@ -588,7 +599,7 @@ mod tests {
                 &[(3.0, 7.0), (5.0, 7.0), (4.0, 7.1), (6.0, 7.1)],
             ),
         ];
-        let t = sweep_trend(&pts);
+        let t = sweep_trend(&pts, Rule::default());
         let (maml, rest) = t.split_once("\n\n").unwrap();
         assert!(
             maml.starts_with("M-CTDE-CQR (with MAML), λ 100 → 1000"),
@@ -635,7 +646,7 @@ mod tests {
             point("M-CTDE-CQR", 100.0, &[(3.0, 9.0), (5.0, 5.0)]),
             point("CTDE-CQR", 100.0, &[(3.0, 9.0), (5.0, 5.0)]),
         ];
-        let t = sweep_trend(&pts);
+        let t = sweep_trend(&pts, Rule::default());
         assert!(
             t.contains("M-CTDE-CQR (with MAML): 1 λ value(s), so no trend."),
             "{t}"

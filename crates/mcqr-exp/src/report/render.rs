@@ -12,6 +12,7 @@ use crate::config::ExperimentConfig;
 use crate::io::write_atomic;
 use crate::refusal;
 use crate::setting::Setting;
+use crate::stats::Rule;
 
 /// Writes the rows of `res` (`rows.csv`, `evals.json`) into `out`, reads them back, and
 /// renders table1.md/csv, claims.json, the figures and report.md from what it read.
@@ -177,19 +178,19 @@ pub fn render(out: &Path, res: &Results) -> Result<()> {
 /// [`render`] under the plan of `judging`: its rule for every interval, its δ, read-out,
 /// windows and families for the claims.
 pub fn render_with(out: &Path, res: &Results, judging: &analysis::Judging) -> Result<()> {
-    crate::stats::with_rule(judging.used.plan.rule, || render_inner(out, res, judging))
-}
-
-fn render_inner(out: &Path, res: &Results, judging: &analysis::Judging) -> Result<()> {
     let plan = &judging.used.plan;
+    let rule = plan.rule;
     let p = &res.config;
-    write_atomic(&out.join("table1.csv"), table::csv(res).as_bytes())?;
-    write_atomic(&out.join("table1.md"), table::markdown(res).as_bytes())?;
+    write_atomic(&out.join("table1.csv"), table::csv(res, rule).as_bytes())?;
+    write_atomic(
+        &out.join("table1.md"),
+        table::markdown(res, rule).as_bytes(),
+    )?;
     let (fig1, sweep) = if p.figures.enabled {
-        let (fig1, sweep) = figures::write_figures(out, res)?;
+        let (fig1, sweep) = figures::write_figures(out, res, rule)?;
         (fig1, Some(sweep))
     } else {
-        (figures::write_curves(out, res)?, None)
+        (figures::write_curves(out, res, rule)?, None)
     };
     let claims = claims::judge_with(res, plan);
     write_atomic(
@@ -220,7 +221,7 @@ fn render_inner(out: &Path, res: &Results, judging: &analysis::Judging) -> Resul
         r,
         "Produced by the jobs of [`plan.json`](plan.json) (`mcqr-cli reproduce`, `mcqr-cli job` or the Ray executor: every executor gives the same bytes). Settings: [`config.toml`](config.toml) (rerun with `mcqr-cli reproduce --config config.toml`).\n"
     )?;
-    settings_section(&mut r, p)?;
+    settings_section(&mut r, p, rule)?;
     let gaps = scale_gaps(p);
     if !gaps.is_empty() {
         writeln!(
@@ -233,20 +234,20 @@ fn render_inner(out: &Path, res: &Results, judging: &analysis::Judging) -> Resul
         r,
         "## Table I\n\nSee [table1.md](table1.md) ([csv](table1.csv)).\n"
     )?;
-    r.push_str(&table::body(res));
+    r.push_str(&table::body(res, rule));
     writeln!(
         r,
         "\n### Zero-shot: the initialisation before any fine-tune (epoch 0)\n"
     )?;
-    r.push_str(&table::zero_shot(res));
+    r.push_str(&table::zero_shot(res, rule));
     writeln!(r, "\n### Power, read three ways\n")?;
-    r.push_str(&table::power_readings(res));
+    r.push_str(&table::power_readings(res, rule));
     if !fig1.is_empty() || sweep.is_some() {
         r.push_str("\n## Figures\n\n");
         r.push_str(&figures::captions(&fig1, sweep.is_some()));
     }
     match &sweep {
-        Some(sweep) => r.push_str(&figures::sweep_section(res, sweep)),
+        Some(sweep) => r.push_str(&figures::sweep_section(res, sweep, rule)),
         // The captions end with a blank line; the next section brings its own.
         None if !fig1.is_empty() => {
             r.pop();
@@ -261,7 +262,7 @@ fn render_inner(out: &Path, res: &Results, judging: &analysis::Judging) -> Resul
 }
 
 /// The report's settings: data, learner, meta-training, meta-test and statistics.
-fn settings_section(r: &mut String, p: &ExperimentConfig) -> std::fmt::Result {
+fn settings_section(r: &mut String, p: &ExperimentConfig, rule: Rule) -> std::fmt::Result {
     writeln!(r, "## Settings\n")?;
     writeln!(
         r,
@@ -312,8 +313,8 @@ fn settings_section(r: &mut String, p: &ExperimentConfig) -> std::fmt::Result {
     writeln!(
         r,
         "- Statistics: a cell is one (test task, seed) evaluation, and the cells are crossed (every seed fine-tunes on the same test tasks, every task of a seed starts from the same θ), so every mean ± 95% interval — Table I, the curve bands, the claims, the ablation — is the {} over tasks × seeds (rule `{}`; with one seed the one-way interval over tasks, which leaves the seed effect out). Claims compare algorithms on their **paired** differences over the shared cells (rule and formulas with the claims below). Every number here is recomputed from [`rows.csv`](rows.csv) and [`evals.json`](evals.json) by `mcqr-cli report DIR`.\n",
-        crate::stats::current_rule().words(),
-        crate::stats::current_rule().name()
+        rule.words(),
+        rule.name()
     )?;
     Ok(())
 }

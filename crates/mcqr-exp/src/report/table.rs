@@ -6,7 +6,7 @@ use uav_env::Metric;
 
 use super::{agg, find, rows_at};
 use crate::report::Results;
-use crate::stats::Summary;
+use crate::stats::{Rule, Summary};
 
 /// The paper's Table I (Eldeeb & Alves, Table I): normalized average return, normalized
 /// CVaR 15%, AoI, power dBm, violation %, for the four algorithms it lists.
@@ -37,7 +37,7 @@ fn num(v: f64) -> String {
 }
 
 /// `table1.csv`: one line per row of Table I.
-pub fn csv(res: &Results) -> String {
+pub fn csv(res: &Results, rule: Rule) -> String {
     let e = res.config.meta_test.table_epoch;
     let mut s = String::from("algorithm,epoch,n,tasks,seeds,interval");
     for (_, _, _, m) in COLUMNS {
@@ -50,7 +50,10 @@ pub fn csv(res: &Results) -> String {
     for o in &res.main {
         let rows = rows_at(o, e);
         let label = &o.table.algo;
-        let sums: Vec<Summary> = COLUMNS.iter().map(|(m, _, _, _)| agg(&rows, *m)).collect();
+        let sums: Vec<Summary> = COLUMNS
+            .iter()
+            .map(|(m, _, _, _)| agg(&rows, *m, rule))
+            .collect();
         write!(
             s,
             "{label},{},{},{},{},{}",
@@ -80,7 +83,7 @@ pub fn csv(res: &Results) -> String {
 }
 
 /// The markdown table of Table I (without a heading).
-pub fn body(res: &Results) -> String {
+pub fn body(res: &Results, rule: Rule) -> String {
     let p = &res.config;
     let mut s = String::from("| Alg. |");
     for (_, h, _, _) in COLUMNS {
@@ -98,7 +101,7 @@ pub fn body(res: &Results) -> String {
         write!(s, "| {label} |").unwrap();
         for (k, (m, _, d, _)) in COLUMNS.iter().enumerate() {
             let pv = paper.map_or(String::new(), |(_, v)| format!("{}", v[k]));
-            write!(s, " {} | {pv} |", agg(&rows, *m).fmt(*d)).unwrap();
+            write!(s, " {} | {pv} |", agg(&rows, *m, rule).fmt(*d)).unwrap();
         }
         s.push('\n');
     }
@@ -106,7 +109,7 @@ pub fn body(res: &Results) -> String {
 }
 
 /// `table1.md`.
-pub fn markdown(res: &Results) -> String {
+pub fn markdown(res: &Results, rule: Rule) -> String {
     let p = &res.config;
     format!(
         "# Table I (`{}`)\n\n{} unseen test tasks × {} episodes, after {} fine-tune epochs; mean ± 95% interval over the test task × seed evaluations ({} seed(s)) by the crossed two-way random-effects rule `{}` (with one seed, the one-way interval over tasks); returns ÷ 1000 as in the paper; CVaR at α = 15%. *Paper* columns: the published Table I (only four algorithms listed there).\n\n{}",
@@ -115,14 +118,14 @@ pub fn markdown(res: &Results) -> String {
         p.meta_test.episodes,
         p.meta_test.table_epoch,
         p.meta_test.seeds,
-        crate::stats::current_rule().name(),
-        body(res)
+        rule.name(),
+        body(res, rule)
     )
 }
 
 /// The zero-shot table: every learner's return at fine-tune epoch 0 (the meta-learned θ
 /// or a random init) beside its return at the table epoch.
-pub fn zero_shot(res: &Results) -> String {
+pub fn zero_shot(res: &Results, rule: Rule) -> String {
     let e = res.config.meta_test.table_epoch;
     let mut s = format!(
         "| Alg. | init | return at epoch 0 (÷1000) | return at epoch {e} |\n|---|---|---:|---:|\n"
@@ -140,8 +143,8 @@ pub fn zero_shot(res: &Results) -> String {
             s,
             "| {} | {init} | {} | {} |",
             o.table.algo,
-            agg(&zero, Metric::NormalizedReturn).fmt(2),
-            agg(&rows_at(o, e), Metric::NormalizedReturn).fmt(2)
+            agg(&zero, Metric::NormalizedReturn, rule).fmt(2),
+            agg(&rows_at(o, e), Metric::NormalizedReturn, rule).fmt(2)
         )
         .unwrap();
     }
@@ -149,7 +152,7 @@ pub fn zero_shot(res: &Results) -> String {
 }
 
 /// Power under its three plausible readings, and transmissions per UAV-step.
-pub fn power_readings(res: &Results) -> String {
+pub fn power_readings(res: &Results, rule: Rule) -> String {
     let e = res.config.meta_test.table_epoch;
     let mut s = String::from(
         "design §2 takes the dBm of the mean watts per transmission (Table I's column). The other readings: the mean of each transmission's dBm, and the dBm of the mean power over all UAV-steps with the silent steps as 0 W.\n\n| Alg. | dBm of mean W per tx (design) | mean of per-tx dBm | dBm of mean W over all steps | tx per UAV-step | paper |\n|---|---:|---:|---:|---:|---:|\n",
@@ -160,9 +163,9 @@ pub fn power_readings(res: &Results) -> String {
         let rows = rows_at(o, e);
         let label = &o.table.algo;
         let vals = [
-            agg(&rows, Metric::PowerDbm),
-            agg(&rows, Metric::PowerDbmMeanOfTx),
-            agg(&rows, Metric::PowerDbmAllSteps),
+            agg(&rows, Metric::PowerDbm, rule),
+            agg(&rows, Metric::PowerDbmMeanOfTx, rule),
+            agg(&rows, Metric::PowerDbmAllSteps, rule),
         ];
         let paper = PAPER_TABLE1
             .iter()
@@ -180,7 +183,7 @@ pub fn power_readings(res: &Results) -> String {
             vals[0].fmt(2),
             vals[1].fmt(2),
             vals[2].fmt(2),
-            agg(&rows, Metric::TxPerStep).fmt(3),
+            agg(&rows, Metric::TxPerStep, rule).fmt(3),
             paper.map_or(String::new(), |v| format!("{v}"))
         )
         .unwrap();

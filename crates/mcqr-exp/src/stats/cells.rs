@@ -2,6 +2,7 @@
 
 use std::collections::BTreeMap;
 
+use super::rule::Rule;
 use super::summary::{Summary, rectangle_of};
 use super::units::Unit;
 
@@ -30,7 +31,7 @@ pub fn paired_differences(a: &[(Unit, f64)], b: &[(Unit, f64)]) -> Vec<(Unit, f6
         .collect()
 }
 
-/// The crossed interval of the paired differences `a − b`.
-pub fn paired(a: &[(Unit, f64)], b: &[(Unit, f64)]) -> Summary {
-    Summary::of_units(&paired_differences(a, b))
+/// The crossed interval of the paired differences `a − b`, under `rule`.
+pub fn paired(a: &[(Unit, f64)], b: &[(Unit, f64)], rule: Rule) -> Summary {
+    Summary::of_units(&paired_differences(a, b), rule)
 }

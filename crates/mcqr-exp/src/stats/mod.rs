@@ -72,7 +72,7 @@ mod units;
 mod verdict;
 
 pub use cells::{complete_rectangle, paired, paired_differences};
-pub use rule::{Design, Factor, Rule, current_rule, with_rule};
+pub use rule::{Design, Factor, Rule};
 pub use summary::{Components, Summary};
 pub use units::{LEVEL, Unit, t_quantile};
 pub use verdict::{Claimed, Verdict, bonferroni_level, holm};

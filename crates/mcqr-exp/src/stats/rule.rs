@@ -119,27 +119,6 @@ impl Rule {
     }
 }
 
-thread_local! {
-    static RULE: std::cell::Cell<Rule> = const { std::cell::Cell::new(Rule::Banerjee) };
-}
-
-/// The rule [`Summary::of_units`] applies on this thread.
-pub fn current_rule() -> Rule {
-    RULE.with(|r| r.get())
-}
-
-/// Runs `f` with this thread's intervals computed under `rule`.
-pub fn with_rule<R>(rule: Rule, f: impl FnOnce() -> R) -> R {
-    struct Restore(Rule);
-    impl Drop for Restore {
-        fn drop(&mut self) {
-            RULE.with(|r| r.set(self.0));
-        }
-    }
-    let _restore = Restore(RULE.with(|r| r.replace(rule)));
-    f()
-}
-
 /// The ν with t_{ν, 0.975}·√`var` = `half` (so a report can state one ν for an interval
 /// whose parts have their own quantiles), at least `floor`; bisection on log ν. A point
 /// interval (V = 0: every cell equal, e.g. a difference of two identical learners) holds

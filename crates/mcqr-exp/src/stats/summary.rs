@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use super::rule::{Design, Factor, Rule, current_rule, effective_df};
+use super::rule::{Design, Factor, Rule, effective_df};
 use super::units::{LEVEL, Unit, t_quantile};
 
 /// The variance components of the two-way model (moment estimates, truncated at 0), and
@@ -74,7 +74,7 @@ fn nan_pair() -> (f64, f64) {
 }
 
 impl Summary {
-    /// The summary of no cell.
+    /// The summary of no cell (under the default rule).
     pub fn empty() -> Summary {
         Summary {
             n: 0,
@@ -88,13 +88,14 @@ impl Summary {
             design: Design::Empty,
             components: Components::none(),
             parts: nan_pair(),
-            rule: current_rule(),
+            rule: Rule::default(),
         }
     }
 
     /// The crossed interval of the cells `(unit, value)`: non-finite and repeated cells are
-    /// left out, then the cells outside the complete rectangle ([`complete_rectangle`]).
-    pub fn of_units(cells: &[(Unit, f64)]) -> Summary {
+    /// left out, then the cells outside the complete rectangle ([`complete_rectangle`]); the
+    /// interval is `rule`'s.
+    pub fn of_units(cells: &[(Unit, f64)], rule: Rule) -> Summary {
         // The first finite value of each cell.
         let mut kept: BTreeMap<Unit, f64> = BTreeMap::new();
         for &(u, x) in cells {
@@ -119,6 +120,7 @@ impl Summary {
             tasks: t,
             seeds: s,
             dropped: cells.len() - n,
+            rule,
             ..Summary::empty()
         };
         if n == 0 {

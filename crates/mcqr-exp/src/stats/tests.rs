@@ -27,7 +27,7 @@ fn t_quantiles_are_computed() {
 fn two_way_hand_case_banerjee() {
     // 3 tasks × 2 seeds. Row means 2, 4, 9; column means 4, 6; grand mean 5.
     let x = [[1.0, 3.0], [3.0, 5.0], [8.0, 10.0]];
-    let s = Summary::of_units(&grid(3, 2, |i, j| x[i][j]));
+    let s = Summary::of_units(&grid(3, 2, |i, j| x[i][j]), Rule::default());
     assert_eq!(s.rule, Rule::Banerjee);
     // MS_T = 26, MS_S = 6, MS_E = 0: A = 26/6 (tasks), B = 6/6 (seeds, with the
     // residual); half-width √(t²_2·26/6 + t²_1·6/6).
@@ -51,7 +51,7 @@ fn two_way_hand_case_banerjee() {
     );
     assert!((s.half_width(l) - (q2 * q2 * 26.0 / 6.0 + q1 * q1).sqrt()).abs() < 1e-9);
     // More seeds than tasks: the mirror, the tasks carry the residual.
-    let m = Summary::of_units(&grid(2, 3, |i, j| x[j][i]));
+    let m = Summary::of_units(&grid(2, 3, |i, j| x[j][i]), Rule::default());
     let (a, b) = m.terms();
     assert!((a - 6.0 / 6.0).abs() < 1e-12 && (b - 26.0 / 6.0).abs() < 1e-12);
 }
@@ -63,7 +63,7 @@ fn a_seed_mean_square_below_the_residual_is_not_floored() {
     // part is truncated. The legacy `quadrature` floors it at MS_E/(T·S).
     let e = [[0.5, -0.5], [-0.3, 0.3], [0.2, -0.2], [0.1, -0.1]];
     let cells = grid(4, 2, |i, j| 10.0 * i as f64 + e[i][j]);
-    let s = Summary::of_units(&cells);
+    let s = Summary::of_units(&cells, Rule::default());
     let c = s.components;
     assert!(c.ms_seed < c.ms_residual);
     let (a, b) = s.terms();
@@ -71,7 +71,7 @@ fn a_seed_mean_square_below_the_residual_is_not_floored() {
     assert!((b - c.ms_seed / 8.0).abs() < 1e-12);
     let (q3, q1) = (t_quantile(0.975, 3.0), t_quantile(0.975, 1.0));
     assert!((s.ci95 - (q3 * q3 * a + q1 * q1 * b).sqrt()).abs() < 1e-12);
-    let q = with_rule(Rule::Quadrature, || Summary::of_units(&cells));
+    let q = Summary::of_units(&cells, Rule::Quadrature);
     assert!((q.terms().1 - c.ms_residual / 8.0).abs() < 1e-12);
     assert!(q.ci95 > s.ci95);
     // Both components estimated at 0 or not, the dominant factor is read off them.
@@ -94,13 +94,13 @@ fn seeds_whose_means_coincide() {
         [0.0, 0.0],
     ];
     let cells = grid(6, 2, |i, j| x[i][j]);
-    let s = Summary::of_units(&cells);
+    let s = Summary::of_units(&cells, Rule::default());
     let c = s.components;
     assert_eq!(c.ms_seed, 0.0);
     assert!(c.ms_task < c.ms_residual && c.ms_residual > 0.0);
     assert_eq!((s.var, s.ci95), (0.0, 0.0), "{s:?}");
     assert_eq!(s.dominant(), Some(Factor::Residual));
-    let q = with_rule(Rule::Quadrature, || Summary::of_units(&cells));
+    let q = Summary::of_units(&cells, Rule::Quadrature);
     assert!(q.var > 0.0 && q.df.is_finite(), "{q:?}");
     assert!(q.mean - q.ci95 < 0.0 && q.mean + q.ci95 > 0.0, "{q:?}");
 }
@@ -108,15 +108,8 @@ fn seeds_whose_means_coincide() {
 #[test]
 fn two_way_hand_case_satterthwaite() {
     let x = [[1.0, 3.0], [3.0, 5.0], [8.0, 10.0]];
-    let s = with_rule(Rule::Satterthwaite, || {
-        Summary::of_units(&grid(3, 2, |i, j| x[i][j]))
-    });
+    let s = Summary::of_units(&grid(3, 2, |i, j| x[i][j]), Rule::Satterthwaite);
     assert_eq!(s.rule, Rule::Satterthwaite);
-    assert_eq!(
-        current_rule(),
-        Rule::Banerjee,
-        "with_rule restores the rule"
-    );
     assert_eq!((s.n, s.tasks, s.seeds, s.design), (6, 3, 2, Design::TwoWay));
     assert!((s.mean - 5.0).abs() < 1e-12);
     // Additive: MS_E = 0; MS_T = 2·(9 + 1 + 16)/2 = 26; MS_S = 3·(1 + 1)/1 = 6.
@@ -133,22 +126,22 @@ fn two_way_hand_case_satterthwaite() {
 
 #[test]
 fn a_truncated_component_cancels_against_the_residual_under_satterthwaite() {
-    with_rule(Rule::Satterthwaite, satterthwaite_truncation);
+    satterthwaite_truncation(Rule::Satterthwaite);
 }
 
-fn satterthwaite_truncation() {
+fn satterthwaite_truncation(rule: Rule) {
     // No seed effect at all (columns identical in mean), tasks and noise: MS_S < MS_E
     // → V = MS_T/(T·S), ν = T − 1.
     let e = [[0.5, -0.5], [-0.3, 0.3], [0.2, -0.2], [0.1, -0.1]];
     let cells = grid(4, 2, |i, j| 10.0 * i as f64 + e[i][j]);
-    let s = Summary::of_units(&cells);
+    let s = Summary::of_units(&cells, rule);
     assert!(s.components.ms_seed < s.components.ms_residual);
     assert_eq!(s.df, 3.0);
     assert!((s.var - s.components.ms_task / 8.0).abs() < 1e-12);
     assert_eq!(s.components.seed, 0.0);
     // Nothing but noise: V = MS_E/(T·S), ν = (T − 1)(S − 1).
     let noise = [[0.5, -0.5, 0.1], [-0.5, 0.5, -0.1], [0.2, 0.1, -0.3]];
-    let s = Summary::of_units(&grid(3, 3, |i, j| noise[i][j]));
+    let s = Summary::of_units(&grid(3, 3, |i, j| noise[i][j]), rule);
     if s.components.ms_task <= s.components.ms_residual
         && s.components.ms_seed <= s.components.ms_residual
     {
@@ -162,7 +155,7 @@ fn satterthwaite_truncation() {
 
 #[test]
 fn one_seed_or_one_task_is_one_way_and_says_so() {
-    let s = Summary::of_units(&grid(4, 1, |i, _| [1.0, 2.0, 3.0, 4.0][i]));
+    let s = Summary::of_units(&grid(4, 1, |i, _| [1.0, 2.0, 3.0, 4.0][i]), Rule::default());
     assert_eq!(s.design, Design::OverTasks);
     assert_eq!(s.df, 3.0);
     // s² = 5/3: half-width t_{3}·√(5/3)/2.
@@ -172,14 +165,14 @@ fn one_seed_or_one_task_is_one_way_and_says_so() {
         "{}",
         s.basis()
     );
-    let s = Summary::of_units(&grid(1, 3, |_, j| j as f64));
+    let s = Summary::of_units(&grid(1, 3, |_, j| j as f64), Rule::default());
     assert_eq!((s.design, s.df), (Design::OverSeeds, 2.0));
     assert_eq!(s.dominant(), Some(Factor::Seeds));
-    let one = Summary::of_units(&grid(1, 1, |_, _| 7.0));
+    let one = Summary::of_units(&grid(1, 1, |_, _| 7.0), Rule::default());
     assert_eq!(one.design, Design::Single);
     assert!(one.ci95.is_nan());
     assert_eq!(one.fmt(1), "7.0");
-    assert_eq!(Summary::of_units(&[]).fmt(1), "n/a");
+    assert_eq!(Summary::of_units(&[], Rule::default()).fmt(1), "n/a");
     assert_eq!(
         Verdict::of_part(&one, Claimed::Greater, one.p_value()),
         Verdict::Inconclusive
@@ -206,14 +199,14 @@ fn missing_and_non_finite_cells_leave_a_complete_rectangle() {
     // Seed 2 misses half its tasks: it goes; then task 2 (one missing of two seeds).
     assert_eq!(seeds, vec![0, 1]);
     assert_eq!(tasks, vec![0, 1, 3]);
-    let s = Summary::of_units(&cells);
+    let s = Summary::of_units(&cells, Rule::default());
     assert_eq!((s.n, s.tasks, s.seeds), (6, 3, 2));
     assert_eq!(s.dropped, cells.len() - 6);
     assert!(s.basis().contains("left out"), "{}", s.basis());
     // A repeated cell counts as left out, not twice.
     let mut rep = grid(2, 2, |i, j| (i + j) as f64);
     rep.push(((0, 0), 100.0));
-    let s = Summary::of_units(&rep);
+    let s = Summary::of_units(&rep, Rule::default());
     assert_eq!((s.n, s.dropped), (4, 1));
     assert!((s.mean - 1.0).abs() < 1e-12);
 }
@@ -230,9 +223,12 @@ fn a_built_in_difference_is_found_when_paired() {
         .zip(noise)
         .map(|((u, x), e)| (*u, x + 0.5 + e))
         .collect();
-    let (sa, sb) = (Summary::of_units(&a), Summary::of_units(&b));
+    let (sa, sb) = (
+        Summary::of_units(&a, Rule::default()),
+        Summary::of_units(&b, Rule::default()),
+    );
     assert!(sa.lo() < sb.hi(), "the unpaired intervals overlap");
-    let d = paired(&a, &b);
+    let d = paired(&a, &b, Rule::default());
     assert_eq!(d.n, 12);
     assert!((d.mean - 0.5 - noise.iter().sum::<f64>() / 12.0).abs() < 1e-12);
     assert_eq!(
@@ -244,7 +240,7 @@ fn a_built_in_difference_is_found_when_paired() {
         Verdict::Contradicted
     );
     assert_eq!(
-        Verdict::of_part(&paired(&b, &a), Claimed::Less, 1.0),
+        Verdict::of_part(&paired(&b, &a, Rule::default()), Claimed::Less, 1.0),
         Verdict::Supported
     );
     // Pairing uses common finite cells only.
@@ -266,9 +262,10 @@ fn contradiction_needs_the_holm_adjusted_p_value() {
     // A difference against the claim whose 95% interval excludes 0 but whose p-value,
     // Holm-adjusted in a family of 20 tests of which it is the smallest, does not clear
     // 0.05: contradicted alone, inconclusive in the family.
-    let d = Summary::of_units(&grid(6, 1, |i, _| {
-        -1.0 + [0.4, -0.4, 0.3, -0.3, 0.8, -0.8][i]
-    }));
+    let d = Summary::of_units(
+        &grid(6, 1, |i, _| -1.0 + [0.4, -0.4, 0.3, -0.3, 0.8, -0.8][i]),
+        Rule::default(),
+    );
     assert!(d.hi() < 0.0);
     let p = d.p_value();
     assert!(p < 0.05 && 20.0 * p > 0.05, "{p}");
@@ -303,7 +300,7 @@ fn seeds_needed_is_the_first_seed_count_that_clears_zero() {
     let cells = grid(4, 3, |i, j| {
         0.6 + seed[j] + task[i] + 0.001 * ((i * j) % 3) as f64
     });
-    let s = Summary::of_units(&cells);
+    let s = Summary::of_units(&cells, Rule::default());
     assert_eq!(s.dominant(), Some(Factor::Seeds));
     assert!(s.ci95 > s.mean.abs(), "inconclusive with 3 seeds: {s:?}");
     let need = s.seeds_needed().expect("seeds can do it");
@@ -321,10 +318,13 @@ fn seeds_needed_is_the_first_seed_count_that_clears_zero() {
         "{need} is the first"
     );
     // An interval that already excludes 0 needs nothing.
-    let clear = Summary::of_units(&grid(4, 3, |i, j| 5.0 + 0.1 * (i + j) as f64));
+    let clear = Summary::of_units(
+        &grid(4, 3, |i, j| 5.0 + 0.1 * (i + j) as f64),
+        Rule::default(),
+    );
     assert_eq!(clear.seeds_needed(), None);
     // Under Satterthwaite's rule, the same question with its own ν.
-    let sat = with_rule(Rule::Satterthwaite, || Summary::of_units(&cells));
+    let sat = Summary::of_units(&cells, Rule::Satterthwaite);
     if let Some(n) = sat.seeds_needed() {
         let (a, b) = sat.terms();
         let t = t_quantile(0.975, sat.df);
@@ -390,9 +390,9 @@ fn the_crossed_interval_covers_and_the_naive_one_does_not() {
                 let (mut ours, mut sat, mut naive) = (0usize, 0usize, 0usize);
                 for _ in 0..REPS {
                     let cells = replicate(&mut rng, t, s, eff, mu);
-                    let q = Summary::of_units(&cells);
+                    let q = Summary::of_units(&cells, Rule::default());
                     ours += usize::from((q.mean - mu).abs() <= q.ci95);
-                    let w = with_rule(Rule::Satterthwaite, || Summary::of_units(&cells));
+                    let w = Summary::of_units(&cells, Rule::Satterthwaite);
                     sat += usize::from((w.mean - mu).abs() <= w.ci95);
                     naive += usize::from(naive_covers(&cells, mu));
                 }
@@ -446,14 +446,14 @@ fn the_crossed_interval_covers_and_the_naive_one_does_not() {
 fn equal_cells_give_a_point_interval_with_a_stated_nu() {
     // The difference of two learners that score alike on every (task, seed) cell.
     let cells = grid(4, 3, |_, _| 0.0);
-    let q = with_rule(Rule::Quadrature, || Summary::of_units(&cells));
+    let q = Summary::of_units(&cells, Rule::Quadrature);
     assert_eq!(
         (q.design, q.mean, q.var, q.ci95),
         (Design::TwoWay, 0.0, 0.0, 0.0)
     );
     // every ν gives the point; the smaller factor's (S − 1 = 2) is the one stated
     assert_eq!(q.df, 2.0);
-    let s = with_rule(Rule::Satterthwaite, || Summary::of_units(&cells));
+    let s = Summary::of_units(&cells, Rule::Satterthwaite);
     assert_eq!((s.ci95, s.df), (0.0, 6.0));
     for x in [&q, &s] {
         assert_eq!(
@@ -462,9 +462,7 @@ fn equal_cells_give_a_point_interval_with_a_stated_nu() {
         );
     }
     // a constant, non-zero difference is a point too, and clears zero
-    let c = with_rule(Rule::Quadrature, || {
-        Summary::of_units(&grid(4, 3, |_, _| 1.5))
-    });
+    let c = Summary::of_units(&grid(4, 3, |_, _| 1.5), Rule::Quadrature);
     assert_eq!((c.ci95, c.df), (0.0, 2.0));
     assert_eq!(
         Verdict::of_part(&c, Claimed::Greater, c.p_value()),
@@ -548,7 +546,7 @@ fn the_rules_by_coverage_and_width() {
                         let q = Summary::two_way_core(g, t, s, ms, rule, false);
                         if rep == 0 {
                             // The fast path is the report's path.
-                            let full = with_rule(rule, || Summary::of_units(&cells));
+                            let full = Summary::of_units(&cells, rule);
                             assert!((full.ci95 - q.ci95).abs() <= 1e-9 * (1.0 + q.ci95));
                             assert!((full.mean - q.mean).abs() <= 1e-12 * (1.0 + q.mean.abs()));
                         }
@@ -655,7 +653,7 @@ fn p_values_agree_with_the_interval_under_every_rule() {
     for rule in Rule::ALL {
         for _ in 0..20 {
             let cells = replicate(&mut rng, 10, 3, (0.5, 0.3, 1.0), 0.4);
-            let q = with_rule(rule, || Summary::of_units(&cells));
+            let q = Summary::of_units(&cells, rule);
             let p = q.p_value();
             assert!((0.0..=1.0).contains(&p), "{rule:?} {p}");
             let excludes = q.lo() > 0.0 || q.hi() < 0.0;

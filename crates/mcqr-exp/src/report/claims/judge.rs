@@ -10,27 +10,22 @@ use crate::report::Results;
 use crate::report::analysis::AnalysisPlan;
 use crate::report::curves::{LATE_EPOCHS, LATE_MEASURABLE, curve_mean_over, own_threshold_times};
 use crate::report::find;
-use crate::stats::{Claimed, Rule, Unit, current_rule, paired, with_rule};
+use crate::stats::{Claimed, Rule, Unit, paired};
 
 /// The pairs of Fig. 1 and of Table I's meta claims: (meta, plain).
 const META_PAIRS: [(&str, &str); 2] = [("M-I-CQR", "I-CQR"), ("M-CTDE-CQR", "CTDE-CQR")];
 
-/// Judges every claim of the paper on `res` under the default analysis plan with this
-/// thread's rule ([`crate::stats::current_rule`]).
+/// Judges every claim of the paper on `res` under the default analysis plan.
 pub fn judge(res: &Results) -> Vec<Claim> {
-    let plan = AnalysisPlan {
-        rule: current_rule(),
-        ..AnalysisPlan::default()
-    };
-    judge_with(res, &plan)
+    judge_with(res, &AnalysisPlan::default())
 }
 
 /// Judges every claim of the paper on `res` under `plan`, and gives each claim and
 /// comparison its direction and interval under every other rule.
 pub fn judge_with(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
-    let mut claims = with_rule(plan.rule, || judge_once(res, plan));
+    let mut claims = judge_once(res, plan, plan.rule);
     for other in Rule::ALL.into_iter().filter(|r| *r != plan.rule) {
-        let alt = with_rule(other, || judge_once(res, plan));
+        let alt = judge_once(res, plan, other);
         for (c, a) in claims.iter_mut().zip(&alt) {
             debug_assert_eq!(c.id, a.id);
             c.sensitivity.push(RuleVerdict {
@@ -76,7 +71,7 @@ fn readout_sensitivity(res: &Results, plan: &AnalysisPlan, claims: &mut [Claim])
         readout_epoch: last,
         ..plan.clone()
     };
-    let alt = with_rule(plan.rule, || judge_once(res, &at_last));
+    let alt = judge_once(res, &at_last, plan.rule);
     let read_at = |c: &Claim, e: usize| {
         !c.parts.is_empty()
             && c.parts
@@ -99,8 +94,8 @@ fn readout_sensitivity(res: &Results, plan: &AnalysisPlan, claims: &mut [Claim])
     }
 }
 
-/// Judges every claim of the paper on `res` under `plan` with this thread's rule alone.
-fn judge_once(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
+/// Judges every claim of the paper on `res` under `plan`, every interval by `rule` alone.
+fn judge_once(res: &Results, plan: &AnalysisPlan, rule: Rule) -> Vec<Claim> {
     use Claimed::{Greater, Less};
     use Metric::{NormalizedReturn, ViolationPct};
     let te = plan.readout_epoch;
@@ -109,13 +104,13 @@ fn judge_once(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
     let pairwise = |id: &str, text: &str, pairs: &[(&str, &str)], m, e, c| {
         let parts = pairs
             .iter()
-            .filter_map(|(a, b)| part_at(res, a, b, m, e, c))
+            .filter_map(|(a, b)| part_at(res, a, b, m, e, c, rule))
             .collect();
         claim(id, text, parts, Vec::new(), plan)
     };
     let mut out = vec![
         // 1. Meta-learning adapts faster (Fig. 1), judged on the curves.
-        adapts_faster(res, plan),
+        adapts_faster(res, plan, rule),
         // 1a. Table I's ordering at the read-out epoch.
         pairwise(
             "meta-beats-plain",
@@ -164,7 +159,7 @@ fn judge_once(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
             Less,
         ),
         // 3c. Meta-CQR lowers AoI and power against plain CQR (Table I).
-        meta_lowers_aoi_power(res, te, plan),
+        meta_lowers_aoi_power(res, te, plan, rule),
         // 4. DQN fails offline.
         pairwise(
             "dqn-fails-offline",
@@ -184,18 +179,18 @@ fn judge_once(res: &Results, plan: &AnalysisPlan) -> Vec<Claim> {
             Greater,
         ),
         // 5. M-CTDE-CQR best of Table I.
-        m_ctde_cqr_best(res, te, plan),
+        m_ctde_cqr_best(res, te, plan, rule),
     ];
     // 6. Acting on CVaR (motivated by the paper, never evaluated there).
     if let Some(beta) = res.config.meta_test.cvar_rows_beta {
-        out.push(cvar_acting_safer(res, te, beta, plan));
+        out.push(cvar_acting_safer(res, te, beta, plan, rule));
     }
     decide(&mut out);
     out
 }
 
 /// Meta-CQR lowers AoI and transmit power against plain CQR at epoch `te` (Table I).
-fn meta_lowers_aoi_power(res: &Results, te: usize, plan: &AnalysisPlan) -> Claim {
+fn meta_lowers_aoi_power(res: &Results, te: usize, plan: &AnalysisPlan, rule: Rule) -> Claim {
     use Claimed::Less;
     use Metric::{Aoi, PowerDbm};
     let parts = [Aoi, PowerDbm]
@@ -203,7 +198,7 @@ fn meta_lowers_aoi_power(res: &Results, te: usize, plan: &AnalysisPlan) -> Claim
         .flat_map(|m| {
             META_PAIRS
                 .iter()
-                .filter_map(move |(a, b)| part_at(res, a, b, m, te, Less))
+                .filter_map(move |(a, b)| part_at(res, a, b, m, te, Less, rule))
         })
         .collect();
     claim(
@@ -246,6 +241,7 @@ fn area_part(
     [first, last]: [usize; 2],
     what: &str,
     notes: &mut Vec<String>,
+    rule: Rule,
 ) -> Option<Part> {
     let ((xm, used), (xb, _)) = (
         curve_mean_over(mo, first, last),
@@ -270,13 +266,13 @@ fn area_part(
         ));
     }
     let measure = Measure::CurveMean { epochs: used };
-    Some(part_of(m, b, measure, Claimed::Greater, &xm, &xb))
+    Some(part_of(m, b, measure, Claimed::Greater, (&xm, &xb), rule))
 }
 
 /// Fig. 1's claim on the curves: for each meta pair, the paired mean return over the
 /// plan's early window (epochs 1–5) and over its area (1–20), and the epochs to each
 /// cell's own threshold, and the share of the plain learner's late cells.
-fn adapts_faster(res: &Results, plan: &AnalysisPlan) -> Claim {
+fn adapts_faster(res: &Results, plan: &AnalysisPlan, rule: Rule) -> Claim {
     let mut parts = Vec::new();
     let mut notes = Vec::new();
     let mut late = Vec::new();
@@ -290,6 +286,7 @@ fn adapts_faster(res: &Results, plan: &AnalysisPlan) -> Claim {
             plan.early_window,
             "early window",
             &mut notes,
+            rule,
         ));
         parts.extend(area_part(
             (m, mo),
@@ -297,6 +294,7 @@ fn adapts_faster(res: &Results, plan: &AnalysisPlan) -> Claim {
             plan.area_window,
             "area",
             &mut notes,
+            rule,
         ));
         let (tm, tb) = match (own_threshold_times(mo), own_threshold_times(bo)) {
             (Ok(tm), Ok(tb)) => (tm, tb),
@@ -318,13 +316,20 @@ fn adapts_faster(res: &Results, plan: &AnalysisPlan) -> Claim {
             }
         ));
         if tb.last_epoch >= LATE_MEASURABLE {
-            late.push(late_share(b, &tb));
+            late.push(late_share(b, &tb, rule));
         }
         let measure = Measure::EpochsToOwnThreshold {
             plateau_epochs: tb.plateau_epochs.clone(),
             last_epoch: tb.last_epoch,
         };
-        parts.push(part_of(m, b, measure, Claimed::Less, &tm.times, &tb.times));
+        parts.push(part_of(
+            m,
+            b,
+            measure,
+            Claimed::Less,
+            (&tm.times, &tb.times),
+            rule,
+        ));
     }
     let [e0, e1] = plan.early_window;
     let [a0, a1] = plan.area_window;
@@ -352,14 +357,14 @@ fn adapts_faster(res: &Results, plan: &AnalysisPlan) -> Claim {
 
 /// The share of `plain`'s cells whose time to their own threshold is more than
 /// [`LATE_EPOCHS`], with its interval, against the paper's "> 50 epochs without".
-fn late_share(plain: &str, t: &crate::report::curves::CellTimes) -> LateShare {
+fn late_share(plain: &str, t: &crate::report::curves::CellTimes, rule: Rule) -> LateShare {
     let lateness: Vec<(Unit, f64)> = t
         .times
         .iter()
         .map(|(u, x)| (*u, f64::from(u8::from(*x > LATE_EPOCHS as f64))))
         .collect();
     let zeros: Vec<(Unit, f64)> = t.times.iter().map(|(u, _)| (*u, 0.0)).collect();
-    let share = paired(&lateness, &zeros);
+    let share = paired(&lateness, &zeros, rule);
     let size = (share.ci95.is_finite() && share.mean.is_finite()).then(|| {
         if share.hi() < 0.5 {
             SizeAnswer::Excluded
@@ -377,7 +382,7 @@ fn late_share(plain: &str, t: &crate::report::curves::CellTimes) -> LateShare {
 }
 
 /// M-CTDE-CQR against each other algorithm of Table I on return, CVaR, AoI and power.
-fn m_ctde_cqr_best(res: &Results, te: usize, plan: &AnalysisPlan) -> Claim {
+fn m_ctde_cqr_best(res: &Results, te: usize, plan: &AnalysisPlan, rule: Rule) -> Claim {
     use Claimed::{Greater, Less};
     use Metric::{Aoi, NormalizedCvar, NormalizedReturn, PowerDbm};
     let mut parts = Vec::new();
@@ -388,7 +393,7 @@ fn m_ctde_cqr_best(res: &Results, te: usize, plan: &AnalysisPlan) -> Claim {
             (Aoi, Less),
             (PowerDbm, Less),
         ] {
-            parts.extend(part_at(res, "M-CTDE-CQR", other, m, te, c));
+            parts.extend(part_at(res, "M-CTDE-CQR", other, m, te, c, rule));
         }
     }
     claim(
@@ -402,7 +407,13 @@ fn m_ctde_cqr_best(res: &Results, te: usize, plan: &AnalysisPlan) -> Claim {
 
 /// Acting on CVaR_β against acting on the mean, for each CQR learner: CVaR of the return
 /// and violations.
-fn cvar_acting_safer(res: &Results, te: usize, beta: f64, plan: &AnalysisPlan) -> Claim {
+fn cvar_acting_safer(
+    res: &Results,
+    te: usize,
+    beta: f64,
+    plan: &AnalysisPlan,
+    rule: Rule,
+) -> Claim {
     let labels = ["I-CQR", "CTDE-CQR", "M-I-CQR", "M-CTDE-CQR"];
     let label = |a: &str| crate::meta_test::risk_label(a, cqr_learn::Risk::Cvar { beta });
     let mut parts: Vec<Part> = labels
@@ -415,14 +426,21 @@ fn cvar_acting_safer(res: &Results, te: usize, beta: f64, plan: &AnalysisPlan) -
                 Metric::NormalizedCvar,
                 te,
                 Claimed::Greater,
+                rule,
             )
         })
         .collect();
-    parts.extend(
-        labels
-            .iter()
-            .filter_map(|a| part_at(res, &label(a), a, Metric::ViolationPct, te, Claimed::Less)),
-    );
+    parts.extend(labels.iter().filter_map(|a| {
+        part_at(
+            res,
+            &label(a),
+            a,
+            Metric::ViolationPct,
+            te,
+            Claimed::Less,
+            rule,
+        )
+    }));
     claim(
         "cvar-acting-safer",
         &format!(

@@ -11,7 +11,7 @@ use crate::report::analysis::AnalysisPlan;
 use crate::report::curves::LATE_MEASURABLE;
 use crate::report::table::{COLUMNS, PAPER_TABLE1};
 use crate::report::{find, rows_at, units_of};
-use crate::stats::{Claimed, Factor, Summary, Unit, Verdict, holm, paired};
+use crate::stats::{Claimed, Factor, Rule, Summary, Unit, Verdict, holm, paired};
 
 /// A comparison before the claim's k is known.
 pub(super) struct Part {
@@ -30,11 +30,13 @@ pub(super) fn part_at(
     metric: Metric,
     epoch: usize,
     claimed: Claimed,
+    rule: Rule,
 ) -> Option<Part> {
     let (oa, ob) = (find(&res.main, a)?, find(&res.main, b)?);
     let diff = paired(
         &units_of(&rows_at(oa, epoch), metric),
         &units_of(&rows_at(ob, epoch), metric),
+        rule,
     );
     Some(Part {
         a: a.into(),
@@ -51,8 +53,8 @@ pub(super) fn part_of(
     b: &str,
     measure: Measure,
     claimed: Claimed,
-    xa: &[(Unit, f64)],
-    xb: &[(Unit, f64)],
+    (xa, xb): (&[(Unit, f64)], &[(Unit, f64)]),
+    rule: Rule,
 ) -> Part {
     Part {
         a: a.into(),
@@ -60,7 +62,7 @@ pub(super) fn part_of(
         metric: Metric::NormalizedReturn,
         measure,
         claimed,
-        diff: paired(xa, xb),
+        diff: paired(xa, xb, rule),
     }
 }
 
