@@ -83,7 +83,7 @@ def train_cql(data: Dict[str, Any], args: argparse.Namespace, seed: int) -> Call
                 y = reward[idx] + gamma * (1 - done[idx]) * qt(next_obs[idx, i]).max(1).values
             td = 0.5 * ((y - q_a) ** 2).mean()
             conservative = (torch.logsumexp(qs, dim=1) - q_a).mean()
-            loss = loss + td + args.alpha * conservative
+            loss = loss + td + args.cql_weight * conservative
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 1.0)  # global norm, as the paper
@@ -121,7 +121,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=2, help="seeds per test task")
     ap.add_argument("--max-tasks", type=int, default=3, help="score the first N test tasks")
     ap.add_argument("--seed", type=int, default=0, help="base seed of the protocol")
-    ap.add_argument("--alpha", type=float, default=1.0, help="CQL weight")
+    ap.add_argument("--cql-weight", type=float, default=1.0, help="weight of the CQL term")
     args = ap.parse_args()
     torch.set_num_threads(1)
 

@@ -54,9 +54,9 @@ pub struct EvalArgs {
     /// Use only the first N transitions of each task's fine-tune data (support + query).
     #[arg(long, value_name = "N")]
     max_rows: Option<usize>,
-    /// CVaR level α of the returns (design §2: 0.15).
-    #[arg(long, value_name = "α", default_value_t = 0.15)]
-    alpha: f64,
+    /// CVaR level α of the returns (design §2: 0.15); `--alpha` is an old name of it.
+    #[arg(long, value_name = "α", default_value_t = 0.15, alias = "alpha")]
+    cvar_level: f64,
     /// Hidden layer widths of randomly initialised networks, comma-separated (paper:
     /// 256,256). Networks from a run directory keep their own shape.
     #[arg(
@@ -69,9 +69,10 @@ pub struct EvalArgs {
     /// Quantile-loss convention of the fine-tune: paper (default), dabney or authors.
     #[arg(long, value_name = "NAME", default_value = "paper")]
     convention: LossConvention,
-    /// Conservative weight α of the fine-tune loss (paper 1).
-    #[arg(long, value_name = "α", default_value_t = 1.0)]
-    cql_alpha: f64,
+    /// Conservative weight α of the fine-tune loss (paper 1); `--cql-alpha` is an old name
+    /// of it.
+    #[arg(long, value_name = "α", default_value_t = 1.0, alias = "cql-alpha")]
+    cql_weight: f64,
     /// TD loss of DQN / CQL fine-tunes: squared (paper) or huber.
     #[arg(long, value_name = "NAME", default_value = "squared")]
     td_loss: TdLoss,
@@ -191,10 +192,10 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
         bail!("--record-episodes 0: must be ≥ 1");
     }
     crate::meta_train::check_hidden(&args.hidden)?;
-    if !(args.cql_alpha.is_finite() && args.cql_alpha >= 0.0) {
+    if !(args.cql_weight.is_finite() && args.cql_weight >= 0.0) {
         bail!(
-            "--cql-alpha {}: must be a finite number ≥ 0 (paper 1)",
-            args.cql_alpha
+            "--cql-weight {}: must be a finite number ≥ 0 (paper 1)",
+            args.cql_weight
         );
     }
     if args.jobs == Some(0) {
@@ -215,10 +216,10 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
         seed: args.seed,
         max_tasks: args.max_tasks,
         max_rows: args.max_rows,
-        cvar_level: args.alpha,
+        cvar_level: args.cvar_level,
         hidden: args.hidden,
         convention: args.convention,
-        cql_weight: args.cql_alpha,
+        cql_weight: args.cql_weight,
         td_loss: args.td_loss,
         finetune_optimiser: args.finetune_optimiser,
         finetune_target: args.finetune_target,
@@ -278,7 +279,7 @@ fn check_memory(cfg: &EvalConfig, env: &uav_env::EnvConfig) -> Result<()> {
 fn diverged_error(e: anyhow::Error) -> anyhow::Error {
     match e.downcast_ref::<cqr_learn::Error>() {
         Some(cqr_learn::Error::Diverged { epoch, what }) => anyhow::anyhow!(
-            "fine-tuning diverged in epoch {epoch}: {what} is not finite (the fine-tune uses the paper's Adam, learning rate 1e-4); check the --init checkpoint, --cql-alpha and --convention, or the collection's rewards"
+            "fine-tuning diverged in epoch {epoch}: {what} is not finite (the fine-tune uses the paper's Adam, learning rate 1e-4); check the --init checkpoint, --cql-weight and --convention, or the collection's rewards"
         ),
         _ => e,
     }

@@ -91,9 +91,9 @@ pub struct LossArgs {
     /// Quantile-loss convention: paper (the paper's equations), dabney or authors.
     #[arg(long, value_name = "NAME", default_value = "paper")]
     pub convention: LossConvention,
-    /// Conservative weight α (paper 1).
-    #[arg(long, value_name = "α", default_value_t = 1.0)]
-    pub alpha: f64,
+    /// Conservative weight α of the CQL term (paper 1); `--alpha` is an old name of it.
+    #[arg(long, value_name = "α", default_value_t = 1.0, alias = "alpha")]
+    pub cql_weight: f64,
     /// TD loss of DQN / CQL: squared (paper, authors) or huber (κ = 1).
     #[arg(long, value_name = "NAME", default_value = "squared")]
     pub td_loss: TdLoss,
@@ -103,7 +103,7 @@ impl LossArgs {
     /// Sets the loss fields of `cfg`.
     pub fn apply(&self, cfg: &mut cqr_learn::LossConfig) {
         cfg.convention = self.convention;
-        cfg.cql_weight = self.alpha;
+        cfg.cql_weight = self.cql_weight;
         cfg.td_loss = self.td_loss;
     }
 }
@@ -211,7 +211,7 @@ const META_FLAGS: [(&str, &str); 10] = [
     ("fd_eps", "--fd-eps"),
     ("batch_size", "--batch-size"),
     ("query_batch_size", "--batch-size"),
-    ("alpha", "--alpha"),
+    ("alpha", "--cql-weight"),
     ("hidden", "--hidden"),
     ("algorithm", "--algo"),
 ];

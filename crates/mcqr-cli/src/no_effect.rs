@@ -110,7 +110,7 @@ const RULES: &[Rule] = &[
     },
     Rule {
         cmd: "eval",
-        flag: "cql_alpha",
+        flag: "cql_weight",
         needs: "a conservative --algo (CQL or CQR)",
         applies: |m| !is_baseline(m) && !raw(m, "algo").ends_with("dqn"),
     },
@@ -150,7 +150,7 @@ const RULES: &[Rule] = &[
     },
     Rule {
         cmd: "train",
-        flag: "alpha",
+        flag: "cql_weight",
         needs: "a conservative --algo (CQL or CQR)",
         applies: |m| !raw(m, "algo").ends_with("dqn"),
     },
@@ -164,11 +164,37 @@ pub fn check(m: &ArgMatches) -> Result<(), String> {
     for r in RULES.iter().filter(|r| r.cmd == cmd) {
         if given(sub, r.flag) && !(r.applies)(sub) {
             return Err(format!(
-                "--{}: has no effect here; it applies with {} only (leave it out)",
-                r.flag.replace('_', "-"),
+                "{}: has no effect here; it applies with {} only (leave it out)",
+                typed(r.flag),
                 r.needs
             ));
         }
     }
     Ok(())
+}
+
+/// The old names a flag is still read by (clap's aliases).
+const OLD_NAMES: [(&str, &[&str]); 1] = [("cql_weight", &["alpha", "cql-alpha"])];
+
+/// The flag of argument `id` as the command line spelled it: `--cql-weight`, or
+/// `--alpha (--cql-weight)` where an old name of it was typed.
+fn typed(id: &str) -> String {
+    let flag = format!("--{}", id.replace('_', "-"));
+    let old = OLD_NAMES
+        .iter()
+        .find(|(i, _)| *i == id)
+        .map_or(&[][..], |(_, o)| *o);
+    let args: Vec<String> = std::env::args_os()
+        .map(|a| a.to_string_lossy().into_owned())
+        .collect();
+    old.iter()
+        .map(|o| format!("--{o}"))
+        .find(|o| {
+            args.iter().any(|a| {
+                a == o
+                    || a.strip_prefix(o.as_str())
+                        .is_some_and(|r| r.starts_with('='))
+            })
+        })
+        .map_or(flag.clone(), |o| format!("{o} ({flag})"))
 }

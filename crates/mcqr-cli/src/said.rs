@@ -36,13 +36,9 @@ pub(crate) fn chain_text(e: &anyhow::Error) -> String {
     mcqr_exp::setting::chain_text(e, &Cli)
 }
 
-/// The flag of a setting the library names: `--` and its key's words, but `--alpha` for
-/// `eval`'s CVaR level.
+/// The flag of a setting the library names: `--` and its key's words.
 pub(crate) fn flag(s: Setting) -> String {
-    match s {
-        Setting::CvarLevel => "--alpha".to_string(),
-        s => format!("--{}", s.key().replace('_', "-")),
-    }
+    format!("--{}", s.key().replace('_', "-"))
 }
 
 #[cfg(test)]
@@ -66,7 +62,7 @@ mod tests {
             t.starts_with("collecting: --train-tasks 3 + --test-tasks 4: too many: "),
             "{t}"
         );
-        assert_eq!(flag(Setting::CvarLevel), "--alpha");
+        assert_eq!(flag(Setting::CvarLevel), "--cvar-level");
         assert_eq!(flag(Setting::RowsTo), "--rows-to");
     }
 

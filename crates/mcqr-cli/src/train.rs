@@ -18,7 +18,7 @@ use crate::meta_train::{
 const TRAIN_FLAGS: [(&str, &str); 5] = [
     ("lr", "--lr"),
     ("batch_size", "--batch-size"),
-    ("alpha", "--alpha"),
+    ("alpha", "--cql-weight"),
     ("hidden", "--hidden"),
     ("algorithm", "--algo"),
 ];

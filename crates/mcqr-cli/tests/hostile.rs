@@ -87,7 +87,7 @@ const REGISTRY: &[(&str, &[(&str, Kind)])] = &[
             ("--batch-size", Number),
             ("--seed", Number),
             ("--convention", Choice),
-            ("--alpha", Number),
+            ("--cql-weight", Number),
             ("--td-loss", Choice),
             ("--hidden", Number),
             ("--tasks", Number),
@@ -105,7 +105,7 @@ const REGISTRY: &[(&str, &[(&str, Kind)])] = &[
             ("--budget", Choice),
             ("--outer-loss", Choice),
             ("--convention", Choice),
-            ("--alpha", Number),
+            ("--cql-weight", Number),
             ("--td-loss", Choice),
             ("--epochs", Number),
             ("--tasks-per-epoch", Number),
@@ -135,10 +135,10 @@ const REGISTRY: &[(&str, &[(&str, Kind)])] = &[
             ("--seed", Number),
             ("--max-tasks", Number),
             ("--max-rows", Number),
-            ("--alpha", Number),
+            ("--cvar-level", Number),
             ("--hidden", Number),
             ("--convention", Choice),
-            ("--cql-alpha", Number),
+            ("--cql-weight", Number),
             ("--td-loss", Choice),
             ("--finetune-optimiser", Choice),
             ("--finetune-target", Choice),
@@ -1517,7 +1517,7 @@ fn flags_without_effect(w: &World, c: &mut Cases) {
             "--finetune-epochs",
             "3",
         ],
-        vec!["eval", "--data", data, "--algo", "det", "--cql-alpha", "2"],
+        vec!["eval", "--data", data, "--algo", "det", "--cql-weight", "2"],
         vec![
             "eval", "--data", data, "--algo", "det", "--policy", "cvar:0.1",
         ],
@@ -1548,7 +1548,7 @@ fn flags_without_effect(w: &World, c: &mut Cases) {
             data,
             "--algo",
             "i-dqn",
-            "--cql-alpha",
+            "--cql-weight",
             "2",
         ],
         vec![
@@ -1585,8 +1585,21 @@ fn flags_without_effect(w: &World, c: &mut Cases) {
             occupied,
         ],
         vec![
+            "train",
+            "--data",
+            data,
+            "--algo",
+            "i-dqn",
+            "--cql-weight",
+            "2",
+            "--out",
+            occupied,
+        ],
+        // an old name of a flag is named as typed
+        vec![
             "train", "--data", data, "--algo", "i-dqn", "--alpha", "2", "--out", occupied,
         ],
+        vec!["eval", "--data", data, "--algo", "det", "--cql-alpha", "2"],
     ] {
         let flag = args
             .iter()

@@ -105,11 +105,17 @@ pub enum Advice {
     Rejudge,
     /// Rebuild the plan of the run in `dir` with this binary, from its `config.toml`,
     /// replacing the old plan (finished jobs are reused where they match).
-    RebuildPlan { dir: String },
+    RebuildPlan {
+        /// The run's directory.
+        dir: String,
+    },
     /// List a plan's jobs.
     ListJobs,
     /// Run job `id` first, or the earlier waves of the plan.
-    RunFirst { id: String },
+    RunFirst {
+        /// The job's id.
+        id: String,
+    },
 }
 
 /// The library's own words for an [`Advice`].

@@ -142,9 +142,36 @@ arg_type!(
     Count(usize), |v| count("n", v, 10_000_000)
 );
 arg_type!(
-    /// `alpha`: a number (the CVaR level; range checked by the metric).
+    /// `cvar_level`: a number (the CVaR level α of the returns).
+    CvarLevel(f64), |v| real("cvar_level", v)
+);
+arg_type!(
+    /// `alpha`: the old name of `cvar_level`.
     Alpha(f64), |v| real("alpha", v)
 );
+
+/// The CVaR level α of the returns as given: `cvar_level`, or `alpha`, its old name (not
+/// both; 0.15 when neither), in (0, 1]; an error names the argument given.
+pub(crate) fn resolve_cvar_level(level: Option<CvarLevel>, alpha: Option<Alpha>) -> PyResult<f64> {
+    let (value, name) = match (level, alpha) {
+        (Some(_), Some(_)) => {
+            return Err(config_err(
+                "alpha",
+                "alpha is the old name of cvar_level: give cvar_level alone",
+            ));
+        }
+        (None, Some(Alpha(a))) => (a, "alpha"),
+        (Some(CvarLevel(l)), None) => (l, "cvar_level"),
+        (None, None) => (0.15, "cvar_level"),
+    };
+    if !(value > 0.0 && value <= 1.0) {
+        return Err(config_err(
+            name,
+            format!("{name} = {value}: the CVaR level must be in (0, 1]"),
+        ));
+    }
+    Ok(value)
+}
 arg_type!(
     /// `seeds`: a count ≥ 1.
     Seeds(usize), |v| count("seeds", v, 1_000_000)

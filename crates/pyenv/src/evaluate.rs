@@ -6,7 +6,7 @@ use pyo3::types::{PyDict, PyString};
 use uav_env::{Baseline, EnvConfig, Policy};
 
 use crate::actions;
-use crate::args::{Alpha, Episodes, Seed};
+use crate::args::{Alpha, CvarLevel, Episodes, Seed};
 use crate::config::PyEnvConfig;
 use crate::convert;
 use crate::errors::{IntoPyResult, config_err};
@@ -66,17 +66,19 @@ impl Policy for CallablePolicy<'_> {
 /// scheduler), or a callable mapping observations `(episodes, uavs, obs_dim)` float32 to
 /// integer actions `(episodes, uavs)`.
 #[pyfunction]
-#[pyo3(signature = (policy, task, episodes=Episodes(100), seed=Seed(0), alpha=Alpha(0.15), config=None))]
+#[pyo3(signature = (policy, task, episodes=Episodes(100), seed=Seed(0), cvar_level=None, config=None, *, alpha=None))]
 pub(crate) fn evaluate<'py>(
     py: Python<'py>,
     policy: &Bound<'py, PyAny>,
     task: PyTask,
     episodes: Episodes,
     seed: Seed,
-    alpha: Alpha,
+    cvar_level: Option<CvarLevel>,
     config: Option<PyEnvConfig>,
+    alpha: Option<Alpha>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let (Episodes(episodes), Seed(seed), Alpha(alpha)) = (episodes, seed, alpha);
+    let (Episodes(episodes), Seed(seed)) = (episodes, seed);
+    let alpha = crate::args::resolve_cvar_level(cvar_level, alpha)?;
     let cfg: EnvConfig = PyEnvConfig::or_paper(config);
     let task = task.inner;
     task.validate(&cfg).py()?;

@@ -10,7 +10,9 @@ use pyo3::types::PyList;
 use uav_env::protocol::{self, RowsFile, ScoreRow};
 use uav_env::{Baseline, EnvConfig, LEARNERS, Manifest, Policy, Task};
 
-use crate::args::{Alpha, Episodes, Seed, Seeds, opt_count, path_of};
+use crate::args::{
+    Alpha, CvarLevel, Episodes, Seed, Seeds, opt_count, path_of, resolve_cvar_level,
+};
 use crate::convert;
 use crate::errors::{FileError, IntoPyResult, config_err, new_err};
 use crate::evaluate::CallablePolicy;
@@ -160,7 +162,7 @@ fn job_policy<'py>(
 /// fields of `mcqr-cli eval`'s rows; with `out`, also writes them as a rows file
 /// (`mcqr-score-rows`, refused over an existing file unless `force`).
 #[pyfunction]
-#[pyo3(signature = (policy, data_dir, *, algo, episodes=Episodes(100), seeds=Seeds(3), seed=Seed(0), alpha=Alpha(0.15), out=None, max_tasks=None, force=false, per_job=false))]
+#[pyo3(signature = (policy, data_dir, *, algo, episodes=Episodes(100), seeds=Seeds(3), seed=Seed(0), cvar_level=None, out=None, max_tasks=None, force=false, per_job=false, alpha=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn score_policy<'py>(
     py: Python<'py>,
@@ -170,11 +172,12 @@ pub(crate) fn score_policy<'py>(
     episodes: Episodes,
     seeds: Seeds,
     seed: Seed,
-    alpha: Alpha,
+    cvar_level: Option<CvarLevel>,
     out: Option<&Bound<'py, PyAny>>,
     max_tasks: Option<&Bound<'py, PyAny>>,
     force: bool,
     per_job: bool,
+    alpha: Option<Alpha>,
 ) -> PyResult<Bound<'py, PyList>> {
     if !policy.is_callable() {
         return Err(config_err(
@@ -183,6 +186,7 @@ pub(crate) fn score_policy<'py>(
         ));
     }
     check_external_algo(&algo)?;
+    let level = resolve_cvar_level(cvar_level, alpha)?;
     let dir = path_of("data_dir", data_dir)?;
     let max_tasks = opt_count("max_tasks", max_tasks, u32::MAX as u64)?;
     let out = out_path(out, force)?;
@@ -217,7 +221,7 @@ pub(crate) fn score_policy<'py>(
         episodes.0,
         seeds.0,
         seed.0,
-        alpha.0,
+        level,
     );
     if let Some(e) = slot.into_inner() {
         return Err(e);
@@ -229,7 +233,7 @@ pub(crate) fn score_policy<'py>(
 /// scores a Python policy, in Rust (the GIL released): the same rows `mcqr-cli eval
 /// --algo det` gives. `algo` defaults to the CLI's label (`det`, `RW`).
 #[pyfunction]
-#[pyo3(signature = (baseline, data_dir, *, episodes=Episodes(100), seeds=Seeds(3), seed=Seed(0), alpha=Alpha(0.15), out=None, max_tasks=None, force=false, algo=None))]
+#[pyo3(signature = (baseline, data_dir, *, episodes=Episodes(100), seeds=Seeds(3), seed=Seed(0), cvar_level=None, out=None, max_tasks=None, force=false, algo=None, alpha=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn score_baseline<'py>(
     py: Python<'py>,
@@ -238,11 +242,12 @@ pub(crate) fn score_baseline<'py>(
     episodes: Episodes,
     seeds: Seeds,
     seed: Seed,
-    alpha: Alpha,
+    cvar_level: Option<CvarLevel>,
     out: Option<&Bound<'py, PyAny>>,
     max_tasks: Option<&Bound<'py, PyAny>>,
     force: bool,
     algo: Option<String>,
+    alpha: Option<Alpha>,
 ) -> PyResult<Bound<'py, PyList>> {
     let b: Baseline = baseline.parse().map_err(|_| {
         config_err(
@@ -255,6 +260,7 @@ pub(crate) fn score_baseline<'py>(
         Baseline::Random => "RW".into(),
     });
     check_algo(&algo)?;
+    let level = resolve_cvar_level(cvar_level, alpha)?;
     let dir = path_of("data_dir", data_dir)?;
     let max_tasks = opt_count("max_tasks", max_tasks, u32::MAX as u64)?;
     let out = out_path(out, force)?;
@@ -269,7 +275,7 @@ pub(crate) fn score_baseline<'py>(
                 episodes.0,
                 seeds.0,
                 seed.0,
-                alpha.0,
+                level,
             )
         })
         .py()?;

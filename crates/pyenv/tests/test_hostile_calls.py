@@ -480,10 +480,11 @@ REGISTRY: List[Entry] = [
         Arg("path", "write_path"), Arg("tasks", "sequence", ok={"empty_seq"}),
     ]),
     Entry("evaluate", lambda case: (mcqr_env.evaluate, {"policy": "det", "task": case.ctx.task, "episodes": 2, "seed": 0,
-                                                         "alpha": 0.5, "config": CFG}), [
+                                                         "cvar_level": 0.5, "config": CFG}), [
         Arg("policy", "choice", extra={k: v for k, v in CALLABLE.items() if k != "not_callable"}, raises=Boom,
             aliases={"actions"}),  # an ActionError names the actions the policy returned
-        task_arg(), count("episodes"), seed(), Arg("alpha", "real", ok=set()), config_arg(),
+        task_arg(), count("episodes"), seed(), Arg("cvar_level", "real", ok=set()), config_arg(),
+        Arg("alpha", "real", ok=set()),  # the old name of cvar_level: beside it, refused naming `alpha`
     ]),
     Entry("load_dataset", lambda case: (mcqr_env.load_dataset, {"path": case.ctx.dataset}), [Arg("path", "read_path")]),
     Entry("collect_dataset", lambda case: (mcqr_env.collect_dataset, {
@@ -501,18 +502,18 @@ REGISTRY: List[Entry] = [
     ]),
     Entry("score_policy", lambda case: (mcqr_env.score_policy, {
         "policy": zeros_policy, "data_dir": case.ctx.collection, "algo": "zeros", "episodes": 1, "seeds": 1, "seed": 0,
-        "alpha": 0.5, "out": case.path("rows.json"), "max_tasks": 1, "force": False, "per_job": False}), [
+        "cvar_level": 0.5, "out": case.path("rows.json"), "max_tasks": 1, "force": False, "per_job": False}), [
         Arg("policy", "callable", raises=Boom, aliases={"actions"}), Arg("data_dir", "read_dir"),
         Arg("algo", "choice", ok={"nope", "str_10k"}), count("episodes"), count("seeds"), seed(),
-        Arg("alpha", "real"), Arg("out", "write_path"), count("max_tasks"),
-        bool_arg("force"), bool_arg("per_job"),
+        Arg("cvar_level", "real"), Arg("out", "write_path"), count("max_tasks"),
+        bool_arg("force"), bool_arg("per_job"), Arg("alpha", "real"),
     ]),
     Entry("score_baseline", lambda case: (mcqr_env.score_baseline, {
-        "baseline": "det", "data_dir": case.ctx.collection, "episodes": 1, "seeds": 1, "seed": 0, "alpha": 0.5,
+        "baseline": "det", "data_dir": case.ctx.collection, "episodes": 1, "seeds": 1, "seed": 0, "cvar_level": 0.5,
         "out": case.path("rows.json"), "max_tasks": 1, "force": False, "algo": "det"}), [
         Arg("baseline", "choice"), Arg("data_dir", "read_dir"), count("episodes"), count("seeds"),
-        seed(), Arg("alpha", "real"), Arg("out", "write_path"), count("max_tasks"), bool_arg("force"),
-        Arg("algo", "choice", ok={"nope", "str_10k"}),
+        seed(), Arg("cvar_level", "real"), Arg("out", "write_path"), count("max_tasks"), bool_arg("force"),
+        Arg("algo", "choice", ok={"nope", "str_10k"}), Arg("alpha", "real"),
     ]),
     Entry("read_rows", lambda case: (mcqr_env.read_rows, {"path": case.ctx.rows_json}), [Arg("path", "read_path")]),
     Entry("write_dataset", lambda case: (mcqr_env.write_dataset, {

@@ -71,21 +71,22 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 
 /// An exception of type `E` with `field` and `path` attributes set.
 /// A run that diverged: names the step size `lr` (the argument that most often fixes it)
-/// and, where a CQL term weighs the loss, its weight `alpha` (a huge weight diverges at once).
+/// and, where a CQL term weighs the loss, its weight (`cql_weight`, or the name it was given
+/// by; a huge weight diverges at once).
 pub(crate) fn diverged(
     run: &str,
     epoch: usize,
     what: &str,
     lr: (&str, f64),
-    cql_weight: Option<f64>,
+    cql_weight: Option<(&str, f64)>,
 ) -> PyErr {
     let (arg, value) = lr;
-    let alpha = cql_weight.map_or(String::new(), |w| {
-        format!(", or alpha (the CQL weight, now {w})")
+    let weight = cql_weight.map_or(String::new(), |(name, w)| {
+        format!(", or {name} (the CQL weight, now {w})")
     });
     new_err::<DivergedError>(
         format!(
-            "{run} diverged in epoch {epoch}: {what} is not finite; lower {arg} (now {value}){alpha}"
+            "{run} diverged in epoch {epoch}: {what} is not finite; lower {arg} (now {value}){weight}"
         ),
         Some(arg),
         None,

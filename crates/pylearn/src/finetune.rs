@@ -18,7 +18,7 @@ use crate::progress::{EpochRecord, Progress};
 /// given; its rows are the task's support then query rows (`rows="support-query"`) or
 /// its support rows only (`rows="support"`).
 #[pyfunction]
-#[pyo3(signature = (model, data, epochs=None, *, seed=None, lr=None, batch_size=None, convention="paper", alpha=None, td_loss=None, optimiser="one", target="copy", rows="support-query", num_actions=None, progress=true, callback=None))]
+#[pyo3(signature = (model, data, epochs=None, *, seed=None, lr=None, batch_size=None, convention="paper", cql_weight=None, td_loss=None, optimiser="one", target="copy", rows="support-query", num_actions=None, progress=true, callback=None, alpha=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn finetune(
     py: Python<'_>,
@@ -29,7 +29,7 @@ pub(crate) fn finetune(
     lr: Option<&Bound<'_, PyAny>>,
     batch_size: Option<&Bound<'_, PyAny>>,
     convention: &str,
-    alpha: Option<&Bound<'_, PyAny>>,
+    cql_weight: Option<&Bound<'_, PyAny>>,
     td_loss: Option<&str>,
     optimiser: &str,
     target: &str,
@@ -37,6 +37,7 @@ pub(crate) fn finetune(
     num_actions: Option<&Bound<'_, PyAny>>,
     progress: bool,
     callback: Option<Py<PyAny>>,
+    alpha: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyModel> {
     crate::errors::kernel()?;
     let callback = crate::options::callback(py, callback)?;
@@ -45,8 +46,10 @@ pub(crate) fn finetune(
     let lr = lr.map_or(Ok(1e-4), |x| number(x, "lr"))?;
     let batch_size =
         batch_size.map_or(Ok(64u64), |b| int_in(b, "batch_size", 1, u32::MAX as u64))?;
+    let (weight, weight_name) = crate::options::cql_weight_arg(cql_weight, alpha)?;
+    let renames = crate::options::with_weight_name(&[], weight_name);
     let one = 1.0f64.into_pyobject(py)?.into_any();
-    let loss = loss_settings(convention, alpha.unwrap_or(&one), td_loss)?;
+    let loss = loss_settings(convention, (weight.unwrap_or(&one), weight_name), td_loss)?;
     let optimiser: FinetuneOptimiser = name(optimiser, "optimiser")?;
     let target: FinetuneTarget = name(target, "target")?;
     let rows: FinetuneRows = name(rows, "rows")?;
@@ -62,8 +65,7 @@ pub(crate) fn finetune(
     lcfg.optim.lr = lr;
     lcfg.batch_size = batch_size as usize;
     lcfg.net = ck.header.net.clone();
-    lcfg.validate()
-        .map_err(|e| learn_err(e, &[("cql_weight", "alpha")]))?;
+    lcfg.validate().map_err(|e| learn_err(e, &renames))?;
     let mut p = Progress::new(progress, "finetune", callback);
     let result = py.detach(|| -> cqr_learn::Result<(Learner, Progress)> {
         let nets = ck.online_nets(&cqr_learn::train_device())?;
@@ -94,9 +96,9 @@ pub(crate) fn finetune(
             epoch,
             &what,
             ("lr", lr),
-            crate::options::conservative(algo).then_some(cql_weight),
+            crate::options::conservative(algo).then_some((weight_name, cql_weight)),
         ),
-        e => learn_err(e, &[("cql_weight", "alpha")]),
+        e => learn_err(e, &renames),
     })?;
     if let Some(e) = p.error {
         return Err(e);

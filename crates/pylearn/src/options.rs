@@ -76,17 +76,45 @@ pub(crate) fn algorithm(s: &str, meta: bool) -> PyResult<Algorithm> {
     Ok(a)
 }
 
+/// The CQL term's weight as given: the keyword `cql_weight`, or `alpha`, its old name (not
+/// both), with the name it was given by, which its errors name.
+pub(crate) fn cql_weight_arg<'a, 'py>(
+    cql_weight: Option<&'a Bound<'py, PyAny>>,
+    alpha: Option<&'a Bound<'py, PyAny>>,
+) -> PyResult<(Option<&'a Bound<'py, PyAny>>, &'static str)> {
+    match (cql_weight, alpha) {
+        (Some(_), Some(_)) => Err(config_err(
+            "alpha",
+            "alpha is the old name of cql_weight: give cql_weight alone",
+        )),
+        (None, Some(a)) => Ok((Some(a), "alpha")),
+        (w, None) => Ok((w, "cql_weight")),
+    }
+}
+
+/// `renames` (library field → argument) with the CQL weight's field named as it was given
+/// (`weight_name`, from [`cql_weight_arg`]).
+pub(crate) fn with_weight_name(
+    renames: &[(&'static str, &'static str)],
+    weight_name: &'static str,
+) -> Vec<(&'static str, &'static str)> {
+    let mut r = renames.to_vec();
+    // the loss config names the weight by its file key
+    r.push(("alpha", weight_name));
+    r
+}
+
 /// The loss settings of the keyword arguments `convention` (`paper`, `dabney` or
-/// `authors`), `alpha` (the CQL weight) and `td_loss` (`squared` or `huber`; None:
-/// squared), design §4.
+/// `authors`), the CQL weight (`weight`, given as the argument `weight_name`) and `td_loss`
+/// (`squared` or `huber`; None: squared), design §4.
 pub(crate) fn loss_settings(
     convention: &str,
-    alpha: &Bound<'_, PyAny>,
+    (weight, weight_name): (&Bound<'_, PyAny>, &str),
     td_loss: Option<&str>,
 ) -> PyResult<LossSettings> {
     Ok(LossSettings {
         convention: name::<LossConvention>(convention, "convention")?,
-        cql_weight: number(alpha, "alpha")?,
+        cql_weight: number(weight, weight_name)?,
         td_loss: name::<TdLoss>(td_loss.unwrap_or("squared"), "td_loss")?,
     })
 }
@@ -161,7 +189,7 @@ pub(crate) fn has_td_loss(algo: Algorithm) -> bool {
     !algo.base().loss_kind().is_distributional()
 }
 
-/// Whether `algo`'s loss has a CQL term (weighted by `alpha`): CQL and CQR, not DQN.
+/// Whether `algo`'s loss has a CQL term (weighted by `cql_weight`): CQL and CQR, not DQN.
 pub(crate) fn conservative(algo: Algorithm) -> bool {
     algo.base().loss_kind() != cqr_learn::LossKind::Dqn
 }

@@ -21,13 +21,12 @@ use crate::options::{
 use crate::progress::Progress;
 
 /// Library config fields whose keyword argument has another name in `fit`.
-const FIT_RENAMES: [(&str, &str); 2] = [("cql_weight", "alpha"), ("algorithm", "algo")];
+const FIT_RENAMES: [(&str, &str); 1] = [("algorithm", "algo")];
 /// … and in `meta_fit` (whose data argument is `tasks`).
-const META_RENAMES: [(&str, &str); 5] = [
+const META_RENAMES: [(&str, &str); 4] = [
     ("data", "tasks"),
     ("lr", "meta_lr"),
     ("query_batch_size", "batch_size"),
-    ("cql_weight", "alpha"),
     ("algorithm", "algo"),
 ];
 
@@ -73,7 +72,7 @@ impl RunDir {
 struct Said<'a> {
     run: &'static str,
     lr_of: &'a dyn Fn(&str) -> (&'static str, f64),
-    cql_weight: Option<f64>,
+    cql_weight: Option<(&'static str, f64)>,
     renames: &'a [(&'a str, &'a str)],
 }
 
@@ -123,7 +122,7 @@ fn run_options(dir: &Path, resume: bool, data: &Data) -> RunOptions {
 /// Trains one of the six plain algorithms on the pooled support splits of `data` (the
 /// query splits held out to pick `best.ckpt`), as `mcqr-cli train` does.
 #[pyfunction]
-#[pyo3(signature = (data, algo="ctde-cqr", epochs=None, *, lr=None, batch_size=None, seed=None, hidden=None, convention="paper", alpha=None, td_loss=None, num_actions=None, out=None, resume=false, progress=true, callback=None))]
+#[pyo3(signature = (data, algo="ctde-cqr", epochs=None, *, lr=None, batch_size=None, seed=None, hidden=None, convention="paper", cql_weight=None, td_loss=None, num_actions=None, out=None, resume=false, progress=true, callback=None, alpha=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn fit(
     py: Python<'_>,
@@ -135,21 +134,23 @@ pub(crate) fn fit(
     seed: Option<&Bound<'_, PyAny>>,
     hidden: Option<&Bound<'_, PyAny>>,
     convention: &str,
-    alpha: Option<&Bound<'_, PyAny>>,
+    cql_weight: Option<&Bound<'_, PyAny>>,
     td_loss: Option<&str>,
     num_actions: Option<&Bound<'_, PyAny>>,
     out: Option<PathBuf>,
     resume: bool,
     progress: bool,
     callback: Option<Py<PyAny>>,
+    alpha: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyModel> {
     crate::errors::kernel()?;
+    let (cql_weight, weight_name) = options::cql_weight_arg(cql_weight, alpha)?;
     let algo = algorithm(algo, false)?;
     let callback = callback_of(py, callback)?;
     no_effect(
-        alpha.is_some(),
+        cql_weight.is_some(),
         conservative(algo),
-        "alpha",
+        weight_name,
         "a conservative algo (CQL or CQR)",
     )?;
     no_effect(
@@ -159,9 +160,10 @@ pub(crate) fn fit(
         "a DQN or CQL algo (CQR's TD loss is the quantile loss)",
     )?;
     let epochs = epochs.map_or(Ok(100), |e| int_in(e, "epochs", 1, MAX_EPOCHS))? as usize;
-    let a = Args::read(py, ("lr", lr), batch_size, seed, hidden, alpha)?;
-    let loss = loss_settings(convention, &a.alpha, td_loss)?;
-    let cql_weight = conservative(algo).then_some(loss.cql_weight);
+    let a = Args::read(py, ("lr", lr), batch_size, seed, hidden, cql_weight)?;
+    let loss = loss_settings(convention, (&a.cql_weight, weight_name), td_loss)?;
+    let cql_weight = conservative(algo).then_some((weight_name, loss.cql_weight));
+    let renames = options::with_weight_name(&FIT_RENAMES, weight_name);
     let num_actions = options::num_actions(num_actions)?;
     let data = resolve(py, data, "data", num_actions)?;
     check_batch(a.batch_size, &data.tasks)?;
@@ -172,7 +174,7 @@ pub(crate) fn fit(
     cfg.learner.net.hidden = a.hidden;
     cfg.learner.seed = a.seed;
     cfg.learner.loss.set_settings(loss);
-    cfg.validate().map_err(|e| learn_err(e, &FIT_RENAMES))?;
+    cfg.validate().map_err(|e| learn_err(e, &renames))?;
     check_memory("fit", "hidden/batch_size", &cfg.learner, 0)?;
     let dir = RunDir::new(out)?;
     let opts = run_options(&dir.path, resume, &data);
@@ -187,7 +189,7 @@ pub(crate) fn fit(
             run: "training",
             lr_of: &lr_of,
             cql_weight,
-            renames: &FIT_RENAMES,
+            renames: &renames,
         },
         |p| train(&cfg, &tasks, &opts, p),
     )
@@ -199,7 +201,7 @@ struct Args<'py> {
     batch_size: u64,
     seed: u64,
     hidden: Vec<usize>,
-    alpha: Bound<'py, PyAny>,
+    cql_weight: Bound<'py, PyAny>,
 }
 
 impl<'py> Args<'py> {
@@ -209,7 +211,7 @@ impl<'py> Args<'py> {
         batch_size: Option<&Bound<'py, PyAny>>,
         seed_arg: Option<&Bound<'py, PyAny>>,
         hidden_arg: Option<&Bound<'py, PyAny>>,
-        alpha: Option<&Bound<'py, PyAny>>,
+        cql_weight: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Self> {
         Ok(Self {
             lr: lr.1.map_or(Ok(1e-4), |x| number(x, lr.0))?,
@@ -217,7 +219,7 @@ impl<'py> Args<'py> {
                 .map_or(Ok(64u64), |b| int_in(b, "batch_size", 1, u32::MAX as u64))?,
             seed: seed_arg.map_or(Ok(0u64), seed)?,
             hidden: hidden_arg.map_or(Ok(vec![256, 256]), hidden)?,
-            alpha: alpha
+            cql_weight: cql_weight
                 .cloned()
                 .unwrap_or_else(|| 1.0f64.into_pyobject(py).expect("a float").into_any()),
         })
@@ -227,7 +229,7 @@ impl<'py> Args<'py> {
 /// Meta-trains θ with MAML (Algorithm 1, design §4.1) on the train tasks `tasks`, as
 /// `mcqr-cli meta-train` does, with every option of its flags.
 #[pyfunction]
-#[pyo3(signature = (tasks, algo="m-ctde-cqr", epochs=None, *, mode="fd-hvp", budget="whole-set", outer_loss="adapted", tasks_per_epoch=None, inner_steps=None, inner_lr=None, meta_lr=None, batch_size=None, fd_eps=None, seed=None, hidden=None, convention="paper", alpha=None, td_loss=None, num_actions=None, out=None, resume=false, progress=true, callback=None))]
+#[pyo3(signature = (tasks, algo="m-ctde-cqr", epochs=None, *, mode="fd-hvp", budget="whole-set", outer_loss="adapted", tasks_per_epoch=None, inner_steps=None, inner_lr=None, meta_lr=None, batch_size=None, fd_eps=None, seed=None, hidden=None, convention="paper", cql_weight=None, td_loss=None, num_actions=None, out=None, resume=false, progress=true, callback=None, alpha=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn meta_fit(
     py: Python<'_>,
@@ -246,15 +248,17 @@ pub(crate) fn meta_fit(
     seed: Option<&Bound<'_, PyAny>>,
     hidden: Option<&Bound<'_, PyAny>>,
     convention: &str,
-    alpha: Option<&Bound<'_, PyAny>>,
+    cql_weight: Option<&Bound<'_, PyAny>>,
     td_loss: Option<&str>,
     num_actions: Option<&Bound<'_, PyAny>>,
     out: Option<PathBuf>,
     resume: bool,
     progress: bool,
     callback: Option<Py<PyAny>>,
+    alpha: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyModel> {
     crate::errors::kernel()?;
+    let (cql_weight, weight_name) = options::cql_weight_arg(cql_weight, alpha)?;
     let algo = algorithm(algo, true)?;
     let callback = callback_of(py, callback)?;
     let epochs = epochs.map_or(Ok(100), |e| int_in(e, "epochs", 1, MAX_EPOCHS))? as usize;
@@ -273,9 +277,17 @@ pub(crate) fn meta_fit(
         "td_loss",
         "a CQL algo (CQR's TD loss is the quantile loss)",
     )?;
-    let a = Args::read(py, ("meta_lr", meta_lr), batch_size, seed, hidden, alpha)?;
-    let loss = loss_settings(convention, &a.alpha, td_loss)?;
-    let cql_weight = conservative(algo).then_some(loss.cql_weight);
+    let a = Args::read(
+        py,
+        ("meta_lr", meta_lr),
+        batch_size,
+        seed,
+        hidden,
+        cql_weight,
+    )?;
+    let loss = loss_settings(convention, (&a.cql_weight, weight_name), td_loss)?;
+    let cql_weight = conservative(algo).then_some((weight_name, loss.cql_weight));
+    let renames = options::with_weight_name(&META_RENAMES, weight_name);
     let tasks_per_epoch = options::count_or(tasks_per_epoch, "tasks_per_epoch", 5)?;
     let inner_steps = options::count_or(inner_steps, "inner_steps", 1)?;
     let inner_lr = inner_lr.map_or(Ok(1e-3), |x| number(x, "inner_lr"))?;
@@ -298,7 +310,7 @@ pub(crate) fn meta_fit(
     cfg.fd_eps = fd_eps;
     cfg.learner.net.hidden = a.hidden;
     cfg.learner.seed = a.seed;
-    cfg.validate().map_err(|e| learn_err(e, &META_RENAMES))?;
+    cfg.validate().map_err(|e| learn_err(e, &renames))?;
     check_batch(a.batch_size, &data.tasks)?;
     // θ′ after each inner step, and the finite-difference probes.
     check_memory(
@@ -324,7 +336,7 @@ pub(crate) fn meta_fit(
             run: "meta-training",
             lr_of: &lr_of,
             cql_weight,
-            renames: &META_RENAMES,
+            renames: &renames,
         },
         |p| meta_train(&cfg, &data.tasks, &opts, p),
     )

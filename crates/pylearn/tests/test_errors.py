@@ -42,8 +42,12 @@ FIT_CONFIG = [
     (dict(hidden=[8, -2]), "hidden", "1..=65536"),
     (dict(convention="mine"), "convention", "paper, dabney, authors"),
     (dict(algo="i-cql", td_loss="l1"), "td_loss", "squared, huber"),
+    (dict(cql_weight=-1.0), "cql_weight", "cql_weight"),
+    (dict(algo="i-dqn", cql_weight=0.5), "cql_weight", "no effect"),
+    # `alpha`, its old name, is named as given
     (dict(alpha=-1.0), "alpha", "alpha"),
     (dict(algo="i-dqn", alpha=0.5), "alpha", "no effect"),
+    (dict(alpha=0.5, cql_weight=0.5), "alpha", "old name of cql_weight"),
     (dict(algo="ctde-cqr", td_loss="huber"), "td_loss", "no effect"),
 ]
 

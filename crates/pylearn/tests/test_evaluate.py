@@ -98,12 +98,27 @@ def test_cvar_is_the_mean_of_the_worst_share(returns: List[float], beta: float) 
     assert mcqr_learn.cvar([float(r) for r in returns], beta) == pytest.approx(spec_cvar(returns, beta), abs=0)
 
 
-@pytest.mark.parametrize("returns, beta, field", [([], 0.15, "returns"), ([1.0], 0.0, "beta"), ([1.0], 1.5, "beta"),
-                                                  ([1.0, math.nan], 0.15, "returns")])
-def test_cvar_refuses_bad_input(returns: List[float], beta: float, field: str) -> None:
+@pytest.mark.parametrize("returns, level, field", [([], 0.15, "returns"), ([1.0], 0.0, "cvar_level"),
+                                                   ([1.0], 1.5, "cvar_level"), ([1.0, math.nan], 0.15, "returns")])
+def test_cvar_refuses_bad_input(returns: List[float], level: float, field: str) -> None:
     with pytest.raises(mcqr_learn.ConfigError) as e:
-        mcqr_learn.cvar(returns, beta)
+        mcqr_learn.cvar(returns, level)
     assert e.value.field == field
+
+
+def test_old_names_of_the_cvar_level_are_read_and_named() -> None:
+    returns = [float(r) for r in range(20)]
+    assert mcqr_learn.cvar(returns, beta=0.3) == mcqr_learn.cvar(returns, cvar_level=0.3)
+    for kwargs, field in [(dict(beta=0.0), "beta"), (dict(beta=0.3, cvar_level=0.3), "beta")]:
+        with pytest.raises(mcqr_learn.ConfigError) as e:
+            mcqr_learn.cvar(returns, **kwargs)
+        assert e.value.field == field
+    old = mcqr_learn.evaluate(constant(1), env_fn, TASKS[:1], episodes=2, cvar_beta=0.5)
+    new = mcqr_learn.evaluate(constant(1), env_fn, TASKS[:1], episodes=2, cvar_level=0.5)
+    assert old[0]["cvar"] == new[0]["cvar"] and old[0]["cvar_level"] == 0.5
+    with pytest.raises(mcqr_learn.ConfigError) as e:
+        mcqr_learn.evaluate(constant(1), env_fn, TASKS[:1], episodes=2, cvar_beta=0.5, cvar_level=0.15)
+    assert e.value.field == "cvar_beta"
 
 
 # --- evaluate -------------------------------------------------------------------------------
@@ -122,7 +137,7 @@ def test_a_callable_scores_the_summed_mean_reward() -> None:
         assert s["returns"].tolist() == pytest.approx(want)
         assert s["mean_return"] == pytest.approx(np.mean(want))
         assert s["cvar"] == pytest.approx(spec_cvar(want, 0.15))
-        assert s["task"] is t and s["episodes"] == 6 and s["cvar_beta"] == 0.15
+        assert s["task"] is t and s["episodes"] == 6 and s["cvar_level"] == 0.15
     summed = mcqr_learn.evaluate(constant(2), env_fn, TASKS[:1], episodes=6, seed=1, reward="sum")
     assert summed[0]["mean_return"] == pytest.approx(2 * scores[0]["mean_return"])
 
@@ -158,6 +173,7 @@ def test_one_policy_per_task(model: mcqr_learn.Model) -> None:
     [
         (dict(episodes=0), "episodes"),
         (dict(episodes=2, seed=-1), "seed"),
+        (dict(episodes=2, cvar_level=0.0), "cvar_level"),
         (dict(episodes=2, cvar_beta=0.0), "cvar_beta"),
         (dict(episodes=2, reward="max"), "reward"),
         (dict(episodes=2, policy=[constant(0)]), "policy"),

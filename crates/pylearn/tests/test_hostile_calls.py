@@ -336,7 +336,9 @@ def fit_args(data: str) -> List[Arg]:
         Arg(data, "data"), Arg("algo", "choice"), count("epochs"), Arg("lr", "real"), count("batch_size"),
         # Huge but finite learning rates and CQL weights are valid settings: they diverge
         # (DivergedError naming the rate) or train.
-        seed(), HIDDEN, Arg("convention", "choice"), Arg("alpha", "real", ok={"zero", "pow2_64"}), Arg("td_loss", "choice"),
+        seed(), HIDDEN, Arg("convention", "choice"), Arg("cql_weight", "real", ok={"zero", "pow2_64"}), Arg("td_loss", "choice"),
+        # `alpha`, the old name of `cql_weight`: beside the baseline's `cql_weight`, refused naming `alpha`
+        Arg("alpha", "real"),
         count("num_actions"),
     ]
 
@@ -348,7 +350,7 @@ def model_call(case: Case, name: str) -> Callable[..., Any]:
 REGISTRY: List[Entry] = [
     Entry("fit", lambda case: (mcqr_learn.fit, {
         "data": data1(), "algo": "i-cql", "epochs": 1, "lr": 1e-3, "batch_size": 8, "seed": 0, "hidden": [8],
-        "convention": "paper", "alpha": 0.5, "td_loss": "huber", "num_actions": NUM_ACTIONS, "out": case.path("run"),
+        "convention": "paper", "cql_weight": 0.5, "td_loss": "huber", "num_actions": NUM_ACTIONS, "out": case.path("run"),
         "resume": False, "progress": False, "callback": noop}), [
         *fit_args("data"), run_out(), bool_arg("resume"), bool_arg("progress"),
         Arg("callback", "callable", raises=Boom, ok={"bad_return"}),
@@ -356,7 +358,7 @@ REGISTRY: List[Entry] = [
     Entry("meta_fit", lambda case: (mcqr_learn.meta_fit, {
         "tasks": data3(), "algo": "m-i-cql", "epochs": 1, "mode": "fd-hvp", "budget": "whole-set",
         "outer_loss": "adapted", "tasks_per_epoch": 2, "inner_steps": 1, "inner_lr": 1e-3, "meta_lr": 1e-3,
-        "batch_size": 8, "fd_eps": 1e-3, "seed": 0, "hidden": [8], "convention": "paper", "alpha": 0.5,
+        "batch_size": 8, "fd_eps": 1e-3, "seed": 0, "hidden": [8], "convention": "paper", "cql_weight": 0.5,
         "td_loss": "huber", "num_actions": NUM_ACTIONS, "out": case.path("run"), "resume": False, "progress": False,
         "callback": noop}), [
         *[a for a in fit_args("tasks") if a.name != "lr"], Arg("mode", "choice"), Arg("budget", "choice"),
@@ -367,11 +369,13 @@ REGISTRY: List[Entry] = [
     ]),
     Entry("finetune", lambda case: (mcqr_learn.finetune, {
         "model": case.ctx.cql, "data": data1()[0], "epochs": 1, "seed": 0, "lr": 1e-3, "batch_size": 8,
-        "convention": "paper", "alpha": 0.5, "td_loss": "huber", "optimiser": "one", "target": "copy",
+        "convention": "paper", "cql_weight": 0.5, "td_loss": "huber", "optimiser": "one", "target": "copy",
         "rows": "support-query", "num_actions": NUM_ACTIONS, "progress": False, "callback": noop}), [
         Arg("model", "object", values={"wrong_object": lambda case, base: case.ctx.summary}),
         Arg("data", "data"), Arg("epochs", "nonneg"), seed(), Arg("lr", "real"), count("batch_size"),
-        Arg("convention", "choice"), Arg("alpha", "real", ok={"zero", "pow2_64"}), Arg("td_loss", "choice"),
+        Arg("convention", "choice"), Arg("cql_weight", "real", ok={"zero", "pow2_64"}), Arg("td_loss", "choice"),
+        # `alpha`, the old name of `cql_weight`: beside the baseline's `cql_weight`, refused naming `alpha`
+        Arg("alpha", "real"),
         Arg("optimiser", "choice"), Arg("target", "choice"), Arg("rows", "choice"), count("num_actions"),
         bool_arg("progress"), Arg("callback", "callable", raises=Boom, ok={"bad_return"}),
     ]),
@@ -391,11 +395,11 @@ REGISTRY: List[Entry] = [
     Entry("Summary.format", lambda case: (case.ctx.summary.format, {"digits": 3}), [
         Arg("digits", "nonneg", extra={"digits_65536": const(65536), "usize_max": const(2**64 - 1)}),
     ]),
-    Entry("cvar", lambda case: (mcqr_learn.cvar, {"returns": [1.0, -2.0, 3.0], "beta": 0.5}), [
+    Entry("cvar", lambda case: (mcqr_learn.cvar, {"returns": [1.0, -2.0, 3.0], "cvar_level": 0.5}), [
         Arg("returns", "array", values=dict(wrong_shape=const([[1.0, 2.0]]), wrong_dtype=const(["a", "b"]),
                                             nan_entries=const([NAN, 1.0]), empty=const([])),
             extra={"inf_entries": const([INF, 1.0])}),
-        Arg("beta", "real"),
+        Arg("cvar_level", "real"), Arg("beta", "real"),  # beta: the old name, refused beside cvar_level
     ]),
     Entry("summarize", lambda case: (mcqr_learn.summarize, {
         "rows": case.ctx.rows, "algo": "a", "metric": "mean_return", "epoch": 0, "acting": "mean",
@@ -411,23 +415,23 @@ REGISTRY: List[Entry] = [
     ]),
     Entry("evaluate", lambda case: (mcqr_learn.evaluate, {
         "policy": case.ctx.cqr, "env_fn": env_fn, "tasks": TASKS[:1], "episodes": 2, "seed": 0, "rule": "mean",
-        "cvar_beta": 0.5, "reward": "mean", "max_steps": 10, "batch": 2}), [
+        "cvar_level": 0.5, "reward": "mean", "max_steps": 10, "batch": 2}), [
         Arg("policy", "callable", raises=Boom), Arg("env_fn", "callable", raises=Boom),
         Arg("tasks", "sequence", skip={"bad_item": "tasks are opaque values handed to env_fn"}),
         count("episodes"),
         # The seeds go to the user's env (seed + k): any integer ≥ 0 is one.
         seed(ok={"seed_2_64", "seed_huge"}), Arg("rule", "choice", extra=RULE_EXTRA),
-        Arg("cvar_beta", "real"), Arg("reward", "choice"), count("max_steps", ok={"pow2_64"}),
+        Arg("cvar_level", "real"), Arg("cvar_beta", "real"), Arg("reward", "choice"), count("max_steps", ok={"pow2_64"}),
         count("batch", ok={"pow2_64"}),
     ]),
     Entry("grid", lambda case: (mcqr_learn.grid, {
         "algorithms": {"a": lambda ti, task, s: case.ctx.cqr}, "env_fn": env_fn, "tasks": TASKS[:1], "seeds": [0],
-        "episodes": 1, "rule": "mean", "cvar_beta": 0.5, "epoch": 0, "eval_seed": lambda s: s, "reward": "mean",
+        "episodes": 1, "rule": "mean", "cvar_level": 0.5, "epoch": 0, "eval_seed": lambda s: s, "reward": "mean",
         "max_steps": 10, "out": case.path("rows.csv"), "progress": noop}), [
         Arg("algorithms", "mapping"), Arg("env_fn", "callable", raises=Boom),
         Arg("tasks", "sequence", skip={"bad_item": "tasks are opaque values handed to env_fn"}),
         Arg("seeds", "sequence", ok={"bad_item"}, extra={"neg_seed": const([-1]), "nan_seed": const([NAN])}),
-        count("episodes"), Arg("rule", "choice", extra=RULE_EXTRA), Arg("cvar_beta", "real"),
+        count("episodes"), Arg("rule", "choice", extra=RULE_EXTRA), Arg("cvar_level", "real"), Arg("cvar_beta", "real"),
         Arg("epoch", "nonneg"), Arg("eval_seed", "callable", raises=Boom, aliases={"seed"}), Arg("reward", "choice"),
         count("max_steps", ok={"pow2_64"}), Arg("out", "write_path"),
         Arg("progress", "callable", raises=Boom, ok={"bad_return"}),

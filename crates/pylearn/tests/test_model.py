@@ -120,3 +120,15 @@ def test_resume_continues_a_run(tasks: List[Dict[str, Any]], tmp_path: Path) -> 
         tmp_path / "whole" / "last.ckpt"
     ).read_bytes()
     assert whole.run_dir == tmp_path / "whole"
+
+
+def test_alpha_is_the_old_name_of_cql_weight(tasks: List[Dict[str, Any]]) -> None:
+    obs = arrays(4, 99)["obs"]
+    new = mcqr_learn.fit(tasks, "ctde-cql", 1, cql_weight=0.5, **SMALL)
+    old = mcqr_learn.fit(tasks, "ctde-cql", 1, alpha=0.5, **SMALL)
+    other = mcqr_learn.fit(tasks, "ctde-cql", 1, cql_weight=2.0, **SMALL)
+    assert np.array_equal(new.q_values(obs), old.q_values(obs))
+    assert not np.array_equal(new.q_values(obs), other.q_values(obs))
+    tuned = [mcqr_learn.finetune(new, tasks[0], 1, batch_size=32, progress=False, **kw).q_values(obs)
+             for kw in (dict(cql_weight=0.5), dict(alpha=0.5))]
+    assert np.array_equal(tuned[0], tuned[1])

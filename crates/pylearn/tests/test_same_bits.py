@@ -43,13 +43,13 @@ def run_cli(cli: str, args: List[str]) -> None:
 @pytest.mark.parametrize("algo", ["ctde-cqr", "i-cql", "i-dqn"])
 def test_fit_is_mcqr_cli_train(cli: str, collection: Path, tmp_path: Path, algo: str) -> None:
     # α only where there is a conservative term (the CLI refuses a flag with no effect).
-    alpha = ["--alpha", "0.5"] if "dqn" not in algo else []
+    alpha = ["--cql-weight", "0.5"] if "dqn" not in algo else []
     settings = ["--algo", algo, "--epochs", "2", "--lr", "3e-4", "--batch-size", "32",
                 "--seed", "11", "--hidden", "16,16", *alpha]
     run_cli(cli, ["train", "--data", str(collection), *settings, "--out", str(tmp_path / "cli")])
     model = mcqr_learn.fit(
         collection, algo, 2, lr=3e-4, batch_size=32, seed=11, hidden=[16, 16],
-        out=tmp_path / "py", progress=False, **({"alpha": 0.5} if alpha else {}),
+        out=tmp_path / "py", progress=False, **({"cql_weight": 0.5} if alpha else {}),
     )
     assert_same_run(tmp_path / "cli", tmp_path / "py")
     assert model.run_dir == tmp_path / "py"

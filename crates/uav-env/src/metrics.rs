@@ -32,7 +32,7 @@ pub const RETURN_SCALE: f64 = 1000.0;
 pub fn cvar(returns: &[f64], alpha: f64) -> Result<f64> {
     if !(alpha > 0.0 && alpha <= 1.0) {
         return Err(Error::config(
-            "alpha",
+            "cvar_level",
             alpha,
             "CVaR level must be in (0, 1]",
         ));

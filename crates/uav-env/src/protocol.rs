@@ -623,7 +623,7 @@ mod tests {
         for (bad, field) in [
             ((0, 3, 0.15), "seeds"),
             ((1, 0, 0.15), "episodes"),
-            ((1, 3, 0.0), "alpha"),
+            ((1, 3, 0.0), "cvar_level"),
         ] {
             let e = score_policy(
                 &cfg,

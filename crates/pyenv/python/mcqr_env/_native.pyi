@@ -368,8 +368,10 @@ def evaluate(
     task: Task,
     episodes: int = ...,
     seed: int = ...,
-    alpha: float = ...,
+    cvar_level: Optional[float] = None,
     config: Optional[EnvConfig] = None,
+    *,
+    alpha: Optional[float] = None,
 ) -> _Metrics: ...
 def load_dataset(path: _Path) -> _Dataset: ...
 def _write_generic(
@@ -417,11 +419,12 @@ def score_policy(
     episodes: int = ...,
     seeds: int = ...,
     seed: int = ...,
-    alpha: float = ...,
+    cvar_level: Optional[float] = None,
     out: Optional[_Path] = None,
     max_tasks: Optional[int] = None,
     force: bool = False,
     per_job: bool = False,
+    alpha: Optional[float] = None,
 ) -> List[_ScoreRow]: ...
 def score_baseline(
     baseline: str,
@@ -430,10 +433,11 @@ def score_baseline(
     episodes: int = ...,
     seeds: int = ...,
     seed: int = ...,
-    alpha: float = ...,
+    cvar_level: Optional[float] = None,
     out: Optional[_Path] = None,
     max_tasks: Optional[int] = None,
     force: bool = False,
     algo: Optional[str] = None,
+    alpha: Optional[float] = None,
 ) -> List[_ScoreRow]: ...
 def read_rows(path: _Path) -> _RowsFile: ...

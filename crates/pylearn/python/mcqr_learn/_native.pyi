@@ -111,7 +111,7 @@ Cell = Tuple[int, int, float]
 
 def summarize(cells: Sequence[Cell], *, interval: str = "banerjee") -> Summary: ...
 def paired_difference(a: Sequence[Cell], b: Sequence[Cell], *, interval: str = "banerjee") -> Summary: ...
-def cvar(returns: Sequence[float], beta: float = 0.15) -> float: ...
+def cvar(returns: Sequence[float], cvar_level: float = 0.15, *, beta: Optional[float] = None) -> float: ...
 def fit(
     data: DataLike,
     algo: str = "ctde-cqr",
@@ -122,13 +122,14 @@ def fit(
     seed: Optional[int] = None,
     hidden: Optional[Sequence[int]] = None,
     convention: str = "paper",
-    alpha: Optional[float] = None,
+    cql_weight: Optional[float] = None,
     td_loss: Optional[str] = None,
     num_actions: Optional[int] = None,
     out: Optional[PathLike] = None,
     resume: bool = False,
     progress: bool = True,
     callback: Optional[Callback] = None,
+    alpha: Optional[float] = None,
 ) -> Model: ...
 def meta_fit(
     tasks: DataLike,
@@ -147,13 +148,14 @@ def meta_fit(
     seed: Optional[int] = None,
     hidden: Optional[Sequence[int]] = None,
     convention: str = "paper",
-    alpha: Optional[float] = None,
+    cql_weight: Optional[float] = None,
     td_loss: Optional[str] = None,
     num_actions: Optional[int] = None,
     out: Optional[PathLike] = None,
     resume: bool = False,
     progress: bool = True,
     callback: Optional[Callback] = None,
+    alpha: Optional[float] = None,
 ) -> Model: ...
 def finetune(
     model: Model,
@@ -164,7 +166,7 @@ def finetune(
     lr: Optional[float] = None,
     batch_size: Optional[int] = None,
     convention: str = "paper",
-    alpha: Optional[float] = None,
+    cql_weight: Optional[float] = None,
     td_loss: Optional[str] = None,
     optimiser: str = "one",
     target: str = "copy",
@@ -172,4 +174,5 @@ def finetune(
     num_actions: Optional[int] = None,
     progress: bool = True,
     callback: Optional[Callback] = None,
+    alpha: Optional[float] = None,
 ) -> Model: ...

@@ -52,7 +52,7 @@ ROW_COLUMNS = (
     "episodes",
     "mean_return",
     "cvar",
-    "cvar_beta",
+    "cvar_level",
 )
 #: The metrics only the UAV network's evaluation records (``mcqr-cli report``'s rows).
 UAV_ONLY_METRICS = (
@@ -68,6 +68,27 @@ _INT_COLUMNS = ("task_index", "seed", "epoch", "episodes")
 
 Policy = Union[Model, Callable[[Dict[Any, np.ndarray]], Mapping[Any, Any]]]
 Row = Dict[str, Any]
+
+
+#: Columns read by their new name: the CVaR level was ``cvar_beta``.
+_OLD_COLUMNS = {"cvar_beta": "cvar_level"}
+
+#: The default CVaR level (the paper's), as the one object the signatures default to: a
+#: ``cvar_level`` that *is* it was not given (so beside ``cvar_beta`` it is no conflict).
+CVAR_LEVEL = float("0.15")
+
+
+def _cvar_level(cvar_level: Any, cvar_beta: Any) -> float:
+    """The CVaR level α of the returns as given: ``cvar_level``, or ``cvar_beta``, its old
+    name (a level given by both is refused), in (0, 1]; errors name the argument given."""
+    name, value = "cvar_level", cvar_level
+    if cvar_beta is not None:
+        if cvar_level is not CVAR_LEVEL:
+            raise _err(ConfigError, "`cvar_beta` is the old name of `cvar_level`: give cvar_level alone", "cvar_beta")
+        name, value = "cvar_beta", cvar_beta
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and 0.0 < value <= 1.0):
+        raise _err(ConfigError, f"`{name}` = {value!r}; allowed: a level in (0, 1]", name)
+    return float(value)
 
 
 def _err(cls: type, message: str, field: str) -> Exception:
@@ -190,10 +211,11 @@ def evaluate(
     episodes: int,
     seed: int = 0,
     rule: str = "mean",
-    cvar_beta: float = 0.15,
+    cvar_level: float = CVAR_LEVEL,
     reward: str = "mean",
     max_steps: int = 100_000,
     batch: int = 32,
+    cvar_beta: Optional[float] = None,
 ) -> List[Dict[str, Any]]:
     """Scores ``policy`` on each task: ``episodes`` episodes of ``env_fn(task)``.
 
@@ -205,18 +227,18 @@ def evaluate(
     ``mcqr_env.record`` stores it) or ``"sum"`` of the agents' rewards. A ``Model`` runs
     ``batch`` episodes side by side (one ``act`` call per step for all of them).
 
-    Returns one dict per task: ``task``, ``task_index``, ``mean_return``, ``cvar`` (CVaR_β:
-    the mean of the worst ⌈β·n⌉ of the n returns), ``cvar_beta``, ``episodes`` and
-    ``returns`` (float64 array, episode order).
+    Returns one dict per task: ``task``, ``task_index``, ``mean_return``, ``cvar`` (CVaR_α:
+    the mean of the worst ⌈α·n⌉ of the n returns, α = ``cvar_level``), ``cvar_level``,
+    ``episodes`` and ``returns`` (float64 array, episode order). ``cvar_beta`` is the old
+    name of ``cvar_level``.
     """
+    cvar_level = _cvar_level(cvar_level, cvar_beta)
     episodes = _check_int("episodes", episodes, 1, MAX_EPISODES)
     seed = _check_int("seed", seed, 0)
     max_steps = _check_int("max_steps", max_steps, 1)
     batch = _check_int("batch", batch, 1)
     if reward not in ("mean", "sum"):
         raise _err(ConfigError, f"`reward` = {reward!r}; allowed: 'mean', 'sum'", "reward")
-    if isinstance(cvar_beta, bool) or not (isinstance(cvar_beta, (int, float)) and 0.0 < cvar_beta <= 1.0):
-        raise _err(ConfigError, f"`cvar_beta` = {cvar_beta!r}; allowed: a level in (0, 1]", "cvar_beta")
     _check_callable("env_fn", env_fn, "task → ParallelEnv")
     tasks = _check_list("tasks", tasks)
     if not tasks:
@@ -265,8 +287,8 @@ def evaluate(
                 "task": task,
                 "task_index": ti,
                 "mean_return": float(np.mean(returns)),
-                "cvar": cvar(returns, float(cvar_beta)),
-                "cvar_beta": float(cvar_beta),
+                "cvar": cvar(returns, float(cvar_level)),
+                "cvar_level": float(cvar_level),
                 "episodes": episodes,
                 "returns": np.asarray(returns, dtype=np.float64),
             }
@@ -282,13 +304,14 @@ def grid(
     *,
     episodes: int,
     rule: str = "mean",
-    cvar_beta: float = 0.15,
+    cvar_level: float = CVAR_LEVEL,
     epoch: int = 0,
     eval_seed: Callable[[int], int] = lambda s: 1_000_000 + 10_000 * s,
     reward: str = "mean",
     max_steps: int = 100_000,
     out: Optional[Union[str, "os.PathLike[str]"]] = None,
     progress: Optional[Callable[[str], None]] = None,
+    cvar_beta: Optional[float] = None,
 ) -> List[Row]:
     """Evaluates every algorithm on every task × seed cell and returns the rows.
 
@@ -299,7 +322,9 @@ def grid(
     ``epoch``: the fine-tune epochs the policies had, written to each row; ``acting`` is
     ``rule`` for a ``Model`` and ``"callable"`` for a callable. ``out``: also
     writes the rows there as CSV (``write_rows``). ``progress(label)`` is called per cell.
+    ``cvar_beta`` is the old name of ``cvar_level``.
     """
+    cvar_level = _cvar_level(cvar_level, cvar_beta)
     tasks = _check_list("tasks", tasks)
     if not tasks:
         raise _err(ConfigError, "`tasks` is empty; allowed: at least 1 task", "tasks")
@@ -329,7 +354,7 @@ def grid(
                 pol = make(ti, task, s)
                 (score,) = evaluate(
                     pol, env_fn, [task], episodes=episodes, seed=eval_seed(s), rule=rule,
-                    cvar_beta=cvar_beta, reward=reward, max_steps=max_steps,
+                    cvar_level=cvar_level, reward=reward, max_steps=max_steps,
                 )
                 rows.append(
                     {
@@ -342,7 +367,7 @@ def grid(
                         "episodes": score["episodes"],
                         "mean_return": score["mean_return"],
                         "cvar": score["cvar"],
-                        "cvar_beta": score["cvar_beta"],
+                        "cvar_level": score["cvar_level"],
                     }
                 )
     if out is not None:
@@ -432,6 +457,7 @@ def read_rows(path: Union[str, "os.PathLike[str]"]) -> List[Row]:
             raise _err(DataError, f"`path` = {target!r}: line {reader.line_num} has {'more' if None in r else 'fewer'} cells than the header (a damaged rows CSV)", "path")
         row: Row = {}
         for k, v in r.items():
+            k = _OLD_COLUMNS.get(k, k)
             if k in _INT_COLUMNS and v not in ("", None):
                 try:
                     row[k] = int(v)
