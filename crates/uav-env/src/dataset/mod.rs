@@ -55,6 +55,7 @@
 
 mod collect;
 mod data;
+pub mod describe;
 mod error;
 mod format;
 mod metadata;
