@@ -4,16 +4,11 @@
 //! wall time; with `--budget`, the design that decides the most claims within it.
 
 use crate::out::outln;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::Result;
 use clap::Args;
-use mcqr_exp::config::ExperimentConfig;
-use mcqr_exp::design::{self, Curves, Learners, Request};
-use mcqr_exp::pipeline::Layout;
-use mcqr_exp::plan::Plan;
-use mcqr_exp::plan::estimate::Calibration;
-use mcqr_exp::report::analysis::{CitedPlan, Judging};
+use mcqr_exp::design::{self, Question};
 
 /// Flags of `mcqr-cli design`.
 #[derive(Debug, Args)]
@@ -85,184 +80,31 @@ pub struct DesignArgs {
     at_delta_only: bool,
 }
 
-/// The run whose profiles calibrate the cost model.
-fn profiled_run(args: &DesignArgs) -> Result<PathBuf> {
-    if let Some(run) = &args.profiles_from {
-        if !run.join("profiles").is_dir() || !run.join("config.toml").is_file() {
-            bail!(
-                "--profiles-from {}: needs a finished run's config.toml and its profiles/ directory (e.g. docs/results/paper-table1)",
-                run.display()
-            );
-        }
-        return Ok(run.clone());
-    }
-    args.from
-        .iter()
-        .find(|d| d.join("profiles").is_dir() && d.join("config.toml").is_file())
-        .cloned()
-        .with_context(|| {
-            format!(
-                "--from {}: no run has job profiles (profiles/) to calibrate the cost model; pass --profiles-from RUN (e.g. docs/results/paper-table1)",
-                args.from.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
-            )
-        })
-}
-
-fn list<T>(flag: &str, v: &[T], ok: impl Fn(&T) -> bool, allowed: &str) -> Result<()>
-where
-    T: std::fmt::Debug,
-{
-    if v.is_empty() {
-        bail!("{flag}: give at least one value ({allowed})");
-    }
-    if let Some(bad) = v.iter().find(|x| !ok(x)) {
-        bail!("{flag} {bad:?}: allowed {allowed}");
-    }
-    Ok(())
-}
-
 /// Runs `mcqr-cli design`.
 pub fn run(args: DesignArgs) -> Result<()> {
-    if let Some(b) = args.budget
-        && !(b.is_finite() && b > 0.0)
-    {
-        bail!("--budget {b}: CPU-hours must be a finite number > 0");
-    }
-    if args.cores == 0 {
-        bail!("--cores 0: allowed 1 or more");
-    }
-    list(
-        "--tasks",
-        &args.tasks,
-        |&t| (2..=10_000).contains(&t),
-        "2..=10000 tasks",
-    )?;
-    list(
-        "--seeds",
-        &args.seeds,
-        |&s| (2..=1000).contains(&s),
-        "2..=1000 seeds",
-    )?;
-    list(
-        "--episodes",
-        &args.episodes,
-        |&e| (1..=100_000).contains(&e),
-        "1..=100000 episodes",
-    )?;
-    let learners = args
-        .learners
-        .iter()
-        .map(|l| Learners::parse(l, "--learners"))
-        .collect::<Result<Vec<_>>>()?;
-    let curves = args
-        .curves
-        .iter()
-        .map(|c| Curves::parse(c, "--curves"))
-        .collect::<Result<Vec<_>>>()?;
-    let claims = if args.claims.is_empty() {
-        design::DEFAULT_CLAIMS
-            .iter()
-            .map(|c| design::claim(c, "--claims"))
-            .collect::<Result<Vec<_>>>()?
-    } else {
-        args.claims
-            .iter()
-            .map(|c| design::claim(c.trim(), "--claims"))
-            .collect::<Result<Vec<_>>>()?
-    };
-    for dir in &args.from {
-        design::check_run_dir(dir, mcqr_exp::setting::Setting::From)?;
-    }
-    let cited = match &args.analysis {
-        Some(f) => CitedPlan::read(f).with_context(|| format!("--analysis {}", f.display()))?,
-        None => {
-            Judging::of_run(&args.from[0])
-                .with_context(|| format!("--from {}", args.from[0].display()))?
-                .used
-        }
-    };
-    let mut plan = cited.plan.clone();
-    let mut cite = cited.cite();
-    apply_deltas(&mut plan.delta, &args.delta)?;
-    if !args.delta.is_empty() {
-        cite.push_str(&format!(" with --delta {}", args.delta.join(",")));
-    }
-    let (base, base_source) = base_config(&args)?;
-    let run = profiled_run(&args)?;
-    let profiled = ExperimentConfig::from_file(&run.join("config.toml"))
-        .with_context(|| format!("--profiles-from {}", run.display()))?;
-    let profiled_plan = Plan::build(&profiled, &Layout::single(Path::new("")), &[])?;
-    let calibration = Calibration::fit(&profiled_plan, &run.join("profiles"))
-        .with_context(|| format!("calibrating the cost model on {}", run.display()))?;
-    let req = Request {
-        from: args.from.clone(),
-        base,
-        base_source,
-        claims,
-        plan,
-        plan_cite: cite,
-        tasks: args.tasks.clone(),
-        seeds: args.seeds.clone(),
-        episodes: args.episodes.clone(),
-        learners,
-        curves,
+    let q = Question {
+        from: args.from,
+        claims: args.claims,
+        delta: args.delta,
+        analysis: args.analysis,
+        preset: args.preset,
+        config: args.config,
+        profiles_from: args.profiles_from,
+        tasks: args.tasks,
+        seeds: args.seeds,
+        episodes: args.episodes,
+        learners: args.learners,
+        curves: args.curves,
         cores: args.cores,
-        calibration,
-        delta_only: args.at_delta_only,
+        budget: args.budget,
+        at_delta_only: args.at_delta_only,
     };
-    let answer = design::run(&req)?;
-    outln!("{}", answer.text(&req, args.budget, args.all));
-    Ok(())
-}
-
-/// `--delta METRIC=VALUE,…` over the analysis plan's δ.
-fn apply_deltas(t: &mut mcqr_exp::report::analysis::Deltas, deltas: &[String]) -> Result<()> {
-    for d in deltas {
-        let (k, v) = d
-            .split_once('=')
-            .with_context(|| format!("--delta {d:?}: write METRIC=VALUE, e.g. return=0.05"))?;
-        let v: f64 = v
-            .trim()
-            .parse()
-            .ok()
-            .filter(|v: &f64| v.is_finite() && *v > 0.0)
-            .with_context(|| format!("--delta {d:?}: δ must be a finite number > 0"))?;
-        let slot = match k.trim() {
-            "return" => &mut t.ret,
-            "cvar" => &mut t.cvar,
-            "violations" => &mut t.violations,
-            "aoi" => &mut t.aoi,
-            "power" => &mut t.power,
-            "epochs" => &mut t.epochs,
-            "area" => &mut t.area,
-            other => bail!(
-                "--delta {d:?}: unknown metric {other:?}; allowed return, cvar, violations, aoi, power, epochs, area"
-            ),
-        };
-        *slot = v;
+    let mut req = q.request()?;
+    if !q.delta.is_empty() {
+        req.plan_cite
+            .push_str(&format!(" with --delta {}", q.delta.join(",")));
     }
+    let answer = design::run(&req)?;
+    outln!("{}", answer.text(&req, q.budget, args.all));
     Ok(())
-}
-
-/// The configuration the candidates vary: `--preset`, `--config`, or the first `--from`
-/// run's, and where it came from.
-fn base_config(args: &DesignArgs) -> Result<(ExperimentConfig, String)> {
-    Ok(match (&args.preset, &args.config) {
-        (Some(p), _) => (
-            ExperimentConfig::preset(p).context("--preset")?,
-            format!("preset `{p}`"),
-        ),
-        (None, Some(f)) => (
-            ExperimentConfig::from_file(f).with_context(|| format!("--config {}", f.display()))?,
-            f.display().to_string(),
-        ),
-        (None, None) => {
-            let f = args.from[0].join("config.toml");
-            (
-                ExperimentConfig::from_file(&f)
-                    .with_context(|| format!("--from {}", args.from[0].display()))?,
-                f.display().to_string(),
-            )
-        }
-    })
 }

@@ -40,20 +40,30 @@ settings! {
     Analysis => "analysis",
     /// The behaviour policy of a collection.
     Behaviour => "behaviour",
+    /// The CPU-hours a design may cost.
+    Budget => "budget",
     /// The claims `design` sizes.
     Claims => "claims",
     /// The env penalty the collection's rewards use.
     CollectionPenalty => "collection_penalty",
     /// A configuration file.
     Config => "config",
+    /// Cores of a wall time.
+    Cores => "cores",
+    /// Curve schedules of `design`'s candidates.
+    Curves => "curves",
     /// The CVaR level α of the risk-averse read-out.
     CvarLevel => "cvar_level",
     /// A collection directory read.
     Data => "data",
+    /// δ of metrics over the analysis plan's.
+    Delta => "delta",
     /// The first online episode kept of the DQN behaviour's experience.
     DqnKeepFrom => "dqn_keep_from",
     /// Online episodes of the DQN behaviour.
     DqnEpisodes => "dqn_episodes",
+    /// Episodes per evaluation.
+    Episodes => "episodes",
     /// Rows scored outside the run (outside policies).
     ExtraRows => "extra_rows",
     /// Overwrite outputs that exist.
@@ -70,12 +80,16 @@ settings! {
     InnerSteps => "inner_steps",
     /// Worker threads.
     Jobs => "jobs",
+    /// Learner sets of `design`'s candidates.
+    Learners => "learners",
     /// The output directory.
     Out => "out",
     /// A plan file.
     Plan => "plan",
     /// A named configuration.
     Preset => "preset",
+    /// The run whose job profiles calibrate the cost model.
+    ProfilesFrom => "profiles_from",
     /// Query rows per task.
     Query => "query",
     /// Complete a collection or run that stopped.

@@ -50,9 +50,11 @@ impl Learners {
         }
     }
 
-    /// The set named `name`, or an error naming `flag` and the allowed names.
-    pub fn parse(name: &str, flag: &str) -> Result<Learners> {
-        name.parse().map_err(|e| anyhow::anyhow!("{flag}: {e}"))
+    /// The set named `name`, or an error naming the setting `learners` and the allowed
+    /// names.
+    pub fn parse(name: &str) -> Result<Learners> {
+        name.parse()
+            .map_err(|e| crate::refusal!(Setting::Learners, format!(": {e}")).into())
     }
 
     pub(super) fn keeps(self, slug: &str) -> bool {
@@ -95,9 +97,11 @@ impl Curves {
         }
     }
 
-    /// The schedule named `name`, or an error naming `flag` and the allowed names.
-    pub fn parse(name: &str, flag: &str) -> Result<Curves> {
-        name.parse().map_err(|e| anyhow::anyhow!("{flag}: {e}"))
+    /// The schedule named `name`, or an error naming the setting `curves` and the allowed
+    /// names.
+    pub fn parse(name: &str) -> Result<Curves> {
+        name.parse()
+            .map_err(|e| crate::refusal!(Setting::Curves, format!(": {e}")).into())
     }
 }
 

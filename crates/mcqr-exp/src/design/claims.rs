@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
 use crate::report::analysis::AnalysisPlan;
 
@@ -181,13 +181,17 @@ pub const DEFAULT_CLAIMS: [&str; 8] = [
     "cql-dqn-i",
 ];
 
-/// The claim named `id`, or an error naming `flag` and the allowed names.
-pub fn claim(id: &str, flag: &str) -> Result<&'static ClaimSpec> {
-    CLAIMS.iter().find(|c| c.id == id).with_context(|| {
-        format!(
-            "{flag} {id:?}: not a claim design sizes; allowed: {}",
-            CLAIMS.iter().map(|c| c.id).collect::<Vec<_>>().join(", ")
+/// The claim named `id`, or an error naming the setting `claims` and the allowed names.
+pub fn claim(id: &str) -> Result<&'static ClaimSpec> {
+    CLAIMS.iter().find(|c| c.id == id).ok_or_else(|| {
+        crate::refusal!(
+            crate::setting::Setting::Claims,
+            format!(
+                " {id:?}: not a claim design sizes; allowed: {}",
+                CLAIMS.iter().map(|c| c.id).collect::<Vec<_>>().join(", ")
+            )
         )
+        .into()
     })
 }
 

@@ -42,6 +42,7 @@ mod candidates;
 mod claims;
 mod pilot;
 mod predict;
+mod question;
 
 pub use answer::{epochs_text, same_kind};
 pub use candidates::{Answer, Candidate, Curves, Learners, Request, Shape, run};
@@ -50,6 +51,7 @@ pub use claims::{
 };
 pub use pilot::{Pilot, check_run_dir, read_run};
 pub use predict::{Prediction, predict};
+pub use question::Question;
 
 #[cfg(test)]
 mod tests;

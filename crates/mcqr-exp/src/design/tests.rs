@@ -82,7 +82,7 @@ fn the_simulated_half_width_is_the_rules() {
 /// the simulated power and probability of equivalence against the rates on the same data.
 #[test]
 fn predicted_half_widths_hold_on_simulated_crossed_data() {
-    let spec = claim("meta-return-ctde", "--claims").unwrap();
+    let spec = claim("meta-return-ctde").unwrap();
     let rule = AnalysisPlan::default().rule;
     let delta = 0.05;
     let mut rng = Rng(0xC0FFEE);
@@ -157,7 +157,7 @@ fn predicted_half_widths_hold_on_simulated_crossed_data() {
 fn the_seed_component_is_taken_at_its_upper_bound() {
     let dir = repo().join("docs/results/paper-table1");
     let res = read_run(&dir, Setting::From).unwrap();
-    let spec = claim("meta-return-ctde", "--claims").unwrap();
+    let spec = claim("meta-return-ctde").unwrap();
     let p = Pilot::of(&dir, &res, spec, &AnalysisPlan::default()).unwrap();
     assert_eq!((p.tasks, p.seeds, p.episodes), (100, 3, 100));
     let (_, ms_s, ms_e) = p.ms;
@@ -174,7 +174,7 @@ fn the_seed_component_is_taken_at_its_upper_bound() {
         Pilot::of(
             &dir,
             &res,
-            claim("meta-early-ctde", "--claims").unwrap(),
+            claim("meta-early-ctde").unwrap(),
             &AnalysisPlan::default()
         )
         .is_none()
@@ -186,9 +186,9 @@ fn the_seed_component_is_taken_at_its_upper_bound() {
 
 #[test]
 fn unknown_claims_and_runs_without_rows_are_refused() {
-    let e = claim("meta-wins", "--claims").unwrap_err().to_string();
+    let e = claim("meta-wins").unwrap_err().to_string();
     assert!(
-        e.contains("--claims") && e.contains("meta-return-ctde"),
+        e.contains("`claims`") && e.contains("meta-return-ctde"),
         "{e}"
     );
     let dir = tempfile::tempdir().unwrap();
@@ -200,13 +200,13 @@ fn unknown_claims_and_runs_without_rows_are_refused() {
     );
     assert!(e.contains("no such directory"), "{e}");
     assert!(
-        Learners::parse("most", "--learners")
+        Learners::parse("most")
             .unwrap_err()
             .to_string()
             .contains("ctde-pair")
     );
     assert!(
-        Curves::parse("late", "--curves")
+        Curves::parse("late")
             .unwrap_err()
             .to_string()
             .contains("readout")
@@ -225,7 +225,7 @@ fn candidates_cost_more_with_more_tasks_and_seeds_and_judge_what_they_evaluate()
         base_source: "test".into(),
         claims: ["meta-return-ctde", "meta-early-ctde", "cqr-cql-ctde"]
             .iter()
-            .map(|c| claim(c, "--claims").unwrap())
+            .map(|c| claim(c).unwrap())
             .collect(),
         plan: AnalysisPlan::default(),
         plan_cite: "the built-in default".into(),
