@@ -10,8 +10,8 @@ use cqr_learn::loss::{LossConvention, TdLoss};
 use mcqr_exp::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use mcqr_exp::hooks::Progress;
 use mcqr_exp::meta_test::{
-    EvalAlgo, EvalConfig, Init, default_jobs, evaluate_tasks, format_table, open_eval_tasks,
-    unfinished_inits, units, write_output,
+    EvalAlgo, EvalConfig, Init, check_outputs, default_jobs, evaluate_tasks, format_table,
+    open_eval_tasks, unfinished_inits, units, write_output,
 };
 
 use crate::progress::Bars;
@@ -114,62 +114,6 @@ pub struct EvalArgs {
 
 fn parse_risk(s: &str) -> Result<Risk, String> {
     s.parse::<Risk>().map_err(|e| e.to_string())
-}
-
-/// Files that mark a directory as a collection (`tasks.json`, its lock), a train or
-/// meta-train run (`config.json`, its checkpoints, status, metrics and state) or a plan.
-const FOREIGN_MARKERS: [&str; 10] = [
-    "tasks.json",
-    ".collect.lock",
-    "config.json",
-    "status.json",
-    "last.ckpt",
-    "best.ckpt",
-    "metrics.jsonl",
-    "state",
-    "plan.json",
-    "config.toml",
-];
-
-/// No silent overwrite: an existing evaluation in --out, or any existing --record path,
-/// needs --force; --record never writes over something that is not a regular file.
-fn check_outputs(args: &EvalArgs) -> Result<()> {
-    if let Some(out) = &args.out
-        && let Some(marker) = FOREIGN_MARKERS.iter().find(|f| out.join(f).exists())
-    {
-        bail!(
-            "--out {}: holds {marker}, the mark of a collection, a training run or a plan; an evaluation never writes into one (not even with --force): give a directory of its own",
-            out.display()
-        );
-    }
-    if let Some(out) = &args.out
-        && !args.force
-        && ["metrics.json", "metrics.csv", "summary.json"]
-            .iter()
-            .any(|f| out.join(f).exists())
-    {
-        bail!(
-            "--out {}: holds an earlier evaluation (metrics.json); pass --force to overwrite it",
-            out.display()
-        );
-    }
-    if let Some(r) = &args.record
-        && let Ok(m) = std::fs::symlink_metadata(r)
-    {
-        if !m.file_type().is_file() {
-            bail!(
-                "--record {}: exists and is not a regular file; give a new .mcap path",
-                r.display()
-            );
-        }
-        if !args.force {
-            bail!(
-                "--record {}: the file exists; pass --force to overwrite it",
-                r.display()
-            );
-        }
-    }
-    Ok(())
 }
 
 fn config_of(args: EvalArgs) -> Result<EvalConfig> {
@@ -303,7 +247,7 @@ fn collection_flag_error(e: anyhow::Error) -> anyhow::Error {
 pub fn run(args: EvalArgs) -> Result<()> {
     let out = args.out.clone();
     // Every setting first, then the outputs: a bad flag is named as such.
-    let outputs = check_outputs(&args);
+    let outputs = check_outputs(args.out.as_deref(), args.record.as_deref(), args.force);
     let cfg = config_of(args)?;
     mcqr_exp::meta_test::check_eval(&cfg)?;
     if cfg.allow_unfinished {

@@ -92,6 +92,8 @@ settings! {
     ProfilesFrom => "profiles_from",
     /// Query rows per task.
     Query => "query",
+    /// A recording of rollouts an evaluation writes.
+    Record => "record",
     /// Complete a collection or run that stopped.
     Resume => "resume",
     /// Where evaluation-seed records are written.

@@ -9,6 +9,8 @@ use uav_env::ScoreRow;
 use super::config::EvalConfig;
 use crate::cost::{Cost, write_profile};
 use crate::io::write_atomic;
+use crate::refuse;
+use crate::setting::Setting;
 use crate::stats::{Rule, Summary};
 
 /// The design §2 table of one evaluation at one epoch: spread over tasks × seeds.
@@ -202,4 +204,76 @@ pub fn format_table(rows: &[TableRow]) -> String {
         ));
     }
     s
+}
+
+/// Files that mark a directory as a collection (`tasks.json`, its lock), a train or
+/// meta-train run (`config.json`, its checkpoints, status, metrics and state) or a plan.
+const FOREIGN_MARKERS: [&str; 10] = [
+    "tasks.json",
+    ".collect.lock",
+    "config.json",
+    "status.json",
+    "last.ckpt",
+    "best.ckpt",
+    "metrics.jsonl",
+    "state",
+    "plan.json",
+    "config.toml",
+];
+
+/// No silent overwrite by an evaluation: it never writes into a collection, a training run
+/// or a plan (`out`); an earlier evaluation in `out`, or any existing `record` path, needs
+/// `force`; and `record` is never written over something that is not a regular file.
+pub fn check_outputs(out: Option<&Path>, record: Option<&Path>, force: bool) -> Result<()> {
+    if let Some(out) = out
+        && let Some(marker) = FOREIGN_MARKERS.iter().find(|f| out.join(f).exists())
+    {
+        refuse!(
+            Setting::Out,
+            format!(
+                " {}: holds {marker}, the mark of a collection, a training run or a plan; an evaluation never writes into one (not even with ",
+                out.display()
+            ),
+            Setting::Force,
+            "): give a directory of its own"
+        );
+    }
+    if let Some(out) = out
+        && !force
+        && ["metrics.json", "metrics.csv", "summary.json"]
+            .iter()
+            .any(|f| out.join(f).exists())
+    {
+        refuse!(
+            Setting::Out,
+            format!(
+                " {}: holds an earlier evaluation (metrics.json); pass ",
+                out.display()
+            ),
+            Setting::Force,
+            " to overwrite it"
+        );
+    }
+    if let Some(r) = record
+        && let Ok(m) = std::fs::symlink_metadata(r)
+    {
+        if !m.file_type().is_file() {
+            refuse!(
+                Setting::Record,
+                format!(
+                    " {}: exists and is not a regular file; give a new .mcap path",
+                    r.display()
+                )
+            );
+        }
+        if !force {
+            refuse!(
+                Setting::Record,
+                format!(" {}: the file exists; pass ", r.display()),
+                Setting::Force,
+                " to overwrite it"
+            );
+        }
+    }
+    Ok(())
 }
