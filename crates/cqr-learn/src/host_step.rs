@@ -1,8 +1,9 @@
 //! The offline training step with the networks' forward and backward passes written out on
 //! the host.
 //!
-//! [`Learner::train_step`](crate::Learner::train_step) is [`gradients_at`](crate::gradients_at)
-//! followed by the optimiser step, but computed in a different order for speed:
+//! [`Learner::train_step`](crate::Learner::train_step) is the loss's gradient followed by the
+//! optimiser step — [`reference::autodiff_step`](crate::reference::autodiff_step) through burn's
+//! autodiff — computed on the host, in a different order for speed:
 //!
 //! 1. every parameter is taken out of its module (zero-copy: the module held the only
 //!    reference to the buffer), so the step reads and writes the weights in place;
@@ -13,7 +14,8 @@
 //! 3. the loss and its gradient `∂L/∂Z` are computed on the host too
 //!    ([`OfflineLoss::host_forward_backward`], `loss/host.rs`): any [`OfflineLoss`] (DQN,
 //!    CQL, QR-DQN, CQR; independent or VDN; every convention), term by term the arithmetic of
-//!    [`loss_at`](crate::loss_at), whose burn autodiff it is tested against;
+//!    [`reference::loss_at`](crate::reference::loss_at), whose burn autodiff it is tested
+//!    against;
 //! 4. the backward pass runs by hand: `∂W = Xᵀ·∂Y`, `∂b = Σ_rows ∂Y`, `∂X = ∂Y·Wᵀ` masked by
 //!    the ReLU (an output > 0), with transposes expressed as strides, not copies;
 //! 5. clipping, Adam and the Polyak update run on the same host slices
@@ -311,8 +313,8 @@ pub(crate) fn step(
     (online, target): (AgentNets, AgentNets),
     batch: &Batch,
     tau: f64,
-) -> std::result::Result<HostStep, (AgentNets, AgentNets)> {
-    let (mut online, mut target) = take_all(online, target)?;
+) -> HostStep {
+    let (mut online, mut target) = take_all(online, target);
     let loss = gradients(loss, &online, &target, scratch, batch);
     let sq: Vec<f64> = scratch.agents[..online.len()]
         .iter()
@@ -360,7 +362,7 @@ pub(crate) fn step(
     // The fresh trainable leaves are recorded by burn's autodiff, last step's are dead and
     // only a backward would sweep them: sweep here (this step runs none).
     crate::device::release_autodiff_records();
-    Ok(step)
+    step
 }
 
 /// The loss of `batch` at `online` bootstrapping from `target`, with each agent's
@@ -383,17 +385,10 @@ pub(crate) fn loss_values(
     params: &AgentNets,
     target: &AgentNets,
     batch: &Batch,
-) -> Option<LossValues> {
-    let (online, target) = take_all(params.clone(), target.clone()).ok()?;
+) -> LossValues {
+    let (online, target) = take_all(params.clone(), target.clone());
     let mut scratch = Scratch::default();
-    Some(forward_loss(
-        loss,
-        &online,
-        &target,
-        &mut scratch,
-        batch,
-        false,
-    ))
+    forward_loss(loss, &online, &target, &mut scratch, batch, false)
 }
 
 /// The forward passes and the loss of [`gradients`]; the backward through the MLPs only
@@ -478,9 +473,9 @@ pub(crate) fn mean_gradient(
     target: &AgentNets,
     batches: &[Batch],
     scratch: &mut Scratch,
-) -> Option<(Vec<Vec<f32>>, LossValues)> {
+) -> (Vec<Vec<f32>>, LossValues) {
     // Clones share the buffers, so taking them copies the values once (not per batch).
-    let (online, target) = take_all(params.clone(), target.clone()).ok()?;
+    let (online, target) = take_all(params.clone(), target.clone());
     let mut sum: Vec<Vec<f32>> = Vec::new();
     let mut values = LossValues::default();
     for batch in batches {
@@ -510,26 +505,26 @@ pub(crate) fn mean_gradient(
     values.total /= k;
     values.td /= k;
     values.conservative /= k;
-    Some((sum, values))
+    (sum, values)
 }
 
-/// Both sets of networks on the host, or both back untouched.
-#[allow(clippy::type_complexity)]
-fn take_all(
-    online: AgentNets,
-    target: AgentNets,
-) -> std::result::Result<(Vec<HostNet>, Vec<HostNet>), (AgentNets, AgentNets)> {
-    let plain = |n: &AgentNets| {
-        n.nets
-            .iter()
-            .all(|q| q.layers.iter().all(|l| l.bias.is_some()))
-    };
-    let same = online.config() == target.config() && online.agents() == target.agents();
-    if !(plain(&online) && plain(&target) && same) {
-        return Err((online, target));
-    }
+/// Both sets of networks on the host.
+///
+/// # Panics
+/// If a layer has no bias, or the two sets differ in shape: never so for the networks this
+/// crate builds ([`AgentNets::init`], a checkpoint's, a [`Learner`](crate::Learner)'s, which
+/// refuses others).
+fn take_all(online: AgentNets, target: AgentNets) -> (Vec<HostNet>, Vec<HostNet>) {
+    assert!(
+        online.every_layer_has_a_bias() && target.every_layer_has_a_bias(),
+        "the host step needs a bias in every layer"
+    );
+    assert!(
+        online.config() == target.config() && online.agents() == target.agents(),
+        "online and target networks share one shape"
+    );
     let take = |n: AgentNets| -> Vec<HostNet> { n.nets.into_iter().map(HostNet::take).collect() };
-    Ok((take(online), take(target)))
+    (take(online), take(target))
 }
 
 #[cfg(test)]
@@ -543,7 +538,8 @@ mod tests {
     use crate::loss::{LossConfig, LossConvention, LossKind, Mixer, TdLoss};
     use crate::optim::detached;
     use crate::qnet::QNetConfig;
-    use crate::trainer::{gradients_at, train_device};
+    use crate::reference::gradients_at;
+    use crate::trainer::train_device;
 
     /// Random transitions with observations of both signs (so ReLUs switch both ways),
     /// some episodes ending (done = 1) and few actions (so argmax ties and repeats occur).
@@ -696,8 +692,7 @@ mod tests {
                 let mut expected = expected.unwrap();
                 expected.scale(1.0 / 3.0);
                 let (host, values) =
-                    mean_gradient(&loss, &theta, &target, &batches, &mut Scratch::default())
-                        .unwrap();
+                    mean_gradient(&loss, &theta, &target, &batches, &mut Scratch::default());
                 let host = ParamVec::from_host(&theta, host).to_host();
                 let expected = expected.to_host();
                 let scale = expected.iter().map(|x| x * x).sum::<f32>().sqrt();

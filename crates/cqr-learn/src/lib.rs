@@ -55,6 +55,7 @@ pub mod policy;
 #[cfg(test)]
 mod primitive_bits;
 pub mod qnet;
+pub mod reference;
 mod simd;
 pub mod trainer;
 
@@ -77,6 +78,6 @@ pub use params::axpy;
 pub use policy::{Policy, Risk};
 pub use qnet::{AgentNets, QNet, QNetConfig};
 pub use trainer::{
-    AdamScope, EpochStats, Learner, LearnerConfig, StepStats, gradients_at, loss_at,
-    release_autodiff_records, train_device,
+    AdamScope, EpochStats, Learner, LearnerConfig, StepStats, release_autodiff_records,
+    train_device,
 };

@@ -9,7 +9,7 @@ use crate::qnet::AgentNets;
 
 /// `θ + alpha · v` as fresh, trainable leaf parameters that keep θ's [`ParamId`](burn::module::ParamId)s,
 /// so that the gradients of a loss evaluated at the result (via
-/// [`gradients_at`](crate::gradients_at)) are keyed like θ's and can be combined with them or
+/// [`reference::gradients_at`](crate::reference::gradients_at)) are keyed like θ's and can be combined with them or
 /// passed to [`Learner::apply_gradients`](crate::Learner::apply_gradients).
 ///
 /// `v` is keyed by parameter id (a gradient, or any direction built like one); parameters

@@ -304,6 +304,14 @@ pub struct AgentNets {
 }
 
 impl AgentNets {
+    /// Whether every layer of every network has a bias: the networks the host step computes
+    /// with (every network this crate builds has).
+    pub fn every_layer_has_a_bias(&self) -> bool {
+        self.nets
+            .iter()
+            .all(|q| q.layers.iter().all(|l| l.bias.is_some()))
+    }
+
     /// `agents` networks of shape `cfg`, initialised from `seed` (agent 0 first, from one
     /// PCG-64 stream, so the same seed always gives the same weights).
     pub fn init(cfg: &QNetConfig, agents: usize, seed: u64, device: &Device) -> Result<Self> {

@@ -1,9 +1,9 @@
-//! Offline training: the loss at given parameters, one optimiser step, epochs over a dataset.
+//! Offline training: one optimiser step, epochs over a dataset, the loss at given parameters.
 //!
-//! The two functions MAML (and anything else) builds on are [`loss_at`] — the loss of a batch
-//! at *any* parameters θ (θ, θ′ = θ − η∇L, θ ± εv, …) with any bootstrap networks — and
-//! [`Learner::apply_gradients`], the single optimiser step (global clip + Adam + Polyak).
-//! [`Learner::train_step`] is just the two in a row.
+//! Every step, loss value and gradient is computed on the host ([`crate::host_step`]): the
+//! learner has one path. burn holds the parameters (storage, initialisation, shapes); its
+//! autodiff forward and backward are the reference the host path is tested against
+//! ([`crate::reference`]).
 
 use burn::optim::GradientsParams;
 use burn::prelude::*;
@@ -16,7 +16,7 @@ use crate::algorithm::Algorithm;
 use crate::batch::{Batch, check_dataset, shuffled_batches};
 use crate::error::{Error, Result};
 use crate::host_step;
-use crate::loss::{AgentQuantiles, LossConfig, LossParts, LossValues, OfflineLoss};
+use crate::loss::{LossConfig, LossValues, OfflineLoss};
 use crate::optim::{OptimConfig, Optimiser, detached};
 use crate::qnet::{AgentNets, QNetConfig};
 
@@ -146,59 +146,10 @@ pub(crate) fn loss_values_at(
     target: &AgentNets,
     batch: &Batch,
 ) -> LossValues {
-    // The host forward (the same kernels as training, the same bits on every machine);
-    // burn's autodiff only for networks it does not cover.
-    if let Some(values) = crate::host_step::loss_values(loss, params, target, batch) {
-        release_autodiff_records();
-        return values;
-    }
-    let values = loss_at(loss, &params.clone().no_grad(), target, batch).values();
+    // The host forward (the same kernels as training, the same bits on every machine).
+    let values = crate::host_step::loss_values(loss, params, target, batch);
     release_autodiff_records();
     values
-}
-
-/// The loss of `batch` at parameters `params`, bootstrapping from `target`.
-///
-/// `params` are the networks being differentiated (on an autodiff device); `target` gives
-/// Ẑ(o′, ·) and is treated as a constant — pass the Polyak target networks for ordinary
-/// training, or `detached(&params)` for MAML's "targets from stop-gradient θ". Both must
-/// have the agent count and shape of `batch` and `loss`.
-pub fn loss_at(
-    loss: &OfflineLoss,
-    params: &AgentNets,
-    target: &AgentNets,
-    batch: &Batch,
-) -> LossParts {
-    let agents = params
-        .nets
-        .iter()
-        .zip(&target.nets)
-        .enumerate()
-        .map(|(i, (net, tgt))| {
-            let z = net.forward(batch.obs[i].clone());
-            // The bootstrap runs without autodiff: no graph is recorded for it.
-            let z_next = tgt.forward(batch.next_obs[i].clone().inner());
-            AgentQuantiles {
-                z,
-                z_next: z_next.autodiff(),
-                actions: batch.actions[i].clone(),
-            }
-        })
-        .collect();
-    loss.forward(agents, batch.reward.clone(), batch.done.clone())
-}
-
-/// Gradients of [`loss_at`] with respect to `params`, and the loss values.
-pub fn gradients_at(
-    loss: &OfflineLoss,
-    params: &AgentNets,
-    target: &AgentNets,
-    batch: &Batch,
-) -> (GradientsParams, LossValues) {
-    let parts = loss_at(loss, params, target, batch);
-    let values = parts.values();
-    let grads = GradientsParams::from_grads(parts.total.backward(), params);
-    (grads, values)
 }
 
 /// A step's loss and gradient norms are finite, or training diverged in `epoch`.
@@ -280,6 +231,13 @@ impl Learner {
                 "network config",
                 format!("{:?}", online.config()),
                 format!("{:?}", config.net),
+            ));
+        }
+        if !online.every_layer_has_a_bias() {
+            return Err(Error::shape(
+                "networks",
+                "a layer without bias",
+                "a bias in every layer (the host step's networks)",
             ));
         }
         let device = train_device();
@@ -387,57 +345,36 @@ impl Learner {
         norms
     }
 
-    /// One gradient step on `batch`: [`gradients_at`] at θ with θ̂, then
-    /// [`apply_gradients`](Self::apply_gradients) — computed with the networks' forward and
-    /// backward passes written out on the host (see `host_step.rs`): the same step up to
-    /// float rounding, without burn's autodiff graph of the networks (the `train_step` bench
-    /// times it).
+    /// One gradient step on `batch`: the loss's gradient at θ with θ̂, clipping, Adam and the
+    /// Polyak update, with the networks' forward and backward passes written out on the host
+    /// (see `host_step.rs`; [`crate::reference::autodiff_step`] is the same step through
+    /// burn's autodiff, up to float rounding; the `train_step` bench times it).
     pub fn train_step(&mut self, batch: &Batch) -> StepStats {
         self.begin_step();
         let online = std::mem::replace(&mut self.online, AgentNets { nets: Vec::new() });
         let target = std::mem::replace(&mut self.target, AgentNets { nets: Vec::new() });
         let nets = (online, target);
         let tau = self.config.target_tau;
-        match host_step::step(
+        let s = host_step::step(
             &self.loss,
             &mut self.optim,
             &mut self.scratch,
             nets,
             batch,
             tau,
-        ) {
-            Ok(s) => {
-                self.online = s.online;
-                self.target = s.target;
-                self.steps += 1;
-                StepStats {
-                    loss: s.loss,
-                    grad_norm: s.grad_norm,
-                }
-            }
-            // Networks the host step does not cover (a layer without bias) take the
-            // autodiff path.
-            Err((online, target)) => {
-                self.online = online;
-                self.target = target;
-                self.autodiff_step(batch)
-            }
+        );
+        self.online = s.online;
+        self.target = s.target;
+        self.steps += 1;
+        StepStats {
+            loss: s.loss,
+            grad_norm: s.grad_norm,
         }
     }
 
-    /// [`train_step`](Self::train_step) through burn's autodiff end to end: [`gradients_at`]
-    /// then [`apply_gradients`](Self::apply_gradients). The reference the host step is tested
-    /// against.
-    pub fn autodiff_step(&mut self, batch: &Batch) -> StepStats {
-        self.begin_step();
-        let (grads, loss) = gradients_at(&self.loss, &self.online, &self.target, batch);
-        let grad_norm = self.apply_gradients(grads);
-        StepStats { loss, grad_norm }
-    }
-
     /// Before a minibatch's step: with [`AdamScope::Minibatch`], a fresh Adam (no moments,
-    /// step count 0). Idempotent, so the host step's autodiff fallback may call it again.
-    fn begin_step(&mut self) {
+    /// step count 0).
+    pub(crate) fn begin_step(&mut self) {
         if self.config.adam_scope == AdamScope::Minibatch {
             self.optim.reset();
         }

@@ -10,9 +10,8 @@ use cqr_learn::maml::{
     set_grad_vec, shifted, task_meta_gradient, task_meta_gradient_on_sets, train,
 };
 use cqr_learn::matmul::{Kernel, with_kernel};
-use cqr_learn::{
-    AgentNets, Algorithm, Batch, Checkpoint, Error, detached, gradients_at, train_device,
-};
+use cqr_learn::reference::gradients_at;
+use cqr_learn::{AgentNets, Algorithm, Batch, Checkpoint, Error, detached, train_device};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 use uav_env::Transitions;

@@ -3,10 +3,11 @@
 use burn::optim::GradientsParams;
 use burn::prelude::*;
 use cqr_learn::maml::ParamVec;
+use cqr_learn::reference::{autodiff_step, gradients_at};
 use cqr_learn::{
     AdamScope, AgentNets, Algorithm, Batch, Checkpoint, Error, Learner, LearnerConfig,
-    LossConvention, Policy, QNetConfig, Risk, TdLoss, axpy, clip_global_norm, gradients_at,
-    load_nets, polyak_update, save_nets, train_device,
+    LossConvention, Policy, QNetConfig, Risk, TdLoss, axpy, clip_global_norm, load_nets,
+    polyak_update, save_nets, train_device,
 };
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
@@ -628,7 +629,7 @@ fn gradients_at_other_parameters_line_up_with_theta() {
     }
     // a central difference along g agrees with the directional derivative ‖g‖²
     let eps = 1e-3;
-    let lp = cqr_learn::loss_at(
+    let lp = cqr_learn::reference::loss_at(
         learner.loss(),
         &axpy(&theta, eps, &g),
         learner.target(),
@@ -636,7 +637,7 @@ fn gradients_at_other_parameters_line_up_with_theta() {
     )
     .values()
     .total as f64;
-    let lm = cqr_learn::loss_at(
+    let lm = cqr_learn::reference::loss_at(
         learner.loss(),
         &axpy(&theta, -eps, &g),
         learner.target(),
@@ -742,7 +743,7 @@ fn adam_is_torch_adam_and_its_state_round_trips() {
 }
 
 /// `train_step` (the MLPs' forward and backward written out on the host) takes the same
-/// steps as `autodiff_step` (burn autodiff end to end), for all ten algorithms: same losses
+/// steps as `reference::autodiff_step` (burn autodiff end to end), for all ten algorithms: same losses
 /// and gradient norms up to float rounding, and weights that stay together over the steps.
 #[test]
 fn host_train_step_matches_the_autodiff_step() {
@@ -775,7 +776,10 @@ fn host_train_step_matches_the_autodiff_step() {
         let batch = Batch::all(&data, host.device());
         let steps = 6;
         for step in 0..steps {
-            let (h, r) = (host.train_step(&batch), reference.autodiff_step(&batch));
+            let (h, r) = (
+                host.train_step(&batch),
+                autodiff_step(&mut reference, &batch),
+            );
             let close = |a: f32, b: f32| (a - b).abs() <= 1e-4 * (1.0 + b.abs());
             assert!(
                 close(h.loss.total, r.loss.total),

@@ -44,7 +44,6 @@ use crate::host_step;
 use crate::loss::{LossValues, Mixer, OfflineLoss};
 use crate::maml::param_vec::{ParamVec, shifted};
 use crate::qnet::AgentNets;
-use crate::trainer::gradients_at;
 
 use super::options::{MetaGradMode, OuterLoss};
 
@@ -73,34 +72,24 @@ pub struct TaskGradient {
     pub query: LossValues,
 }
 
-/// ∇L(params; batch, target) as a vector, and the loss values.
+/// ∇L(params; batch, target) as a vector, and the loss values ([`set_grad_vec`] of one
+/// minibatch).
 pub fn grad_vec(
     loss: &OfflineLoss,
     params: &AgentNets,
     target: &AgentNets,
     batch: &Batch,
 ) -> (ParamVec, LossValues) {
-    // The host forward and backward (the training step's kernels); burn's autodiff only
-    // for networks the host path does not cover.
-    let mut scratch = host_step::Scratch::default();
-    if let Some((g, values)) = host_step::mean_gradient(
-        loss,
-        params,
-        target,
-        std::slice::from_ref(batch),
-        &mut scratch,
-    ) {
-        crate::trainer::release_autodiff_records();
-        return (ParamVec::from_host(params, g), values);
-    }
-    let (g, values) = gradients_at(loss, params, target, batch);
-    (ParamVec::from_grads(params, &g), values)
+    set_grad_vec(loss, params, target, std::slice::from_ref(batch))
 }
 
 /// ∇L_B(params) of a set of minibatches B, L_B the mean of their losses, as a vector, and the
-/// mean loss values. Forward and backward run on the host (the fast path of
-/// [`Learner::train_step`](crate::Learner::train_step)); networks it does not cover take
-/// burn's autodiff, batch by batch.
+/// mean loss values. Forward and backward run on the host, as in
+/// [`Learner::train_step`](crate::Learner::train_step).
+///
+/// # Panics
+/// If `batches` is empty, or a layer has no bias (never so for the networks this crate
+/// builds).
 pub fn set_grad_vec(
     loss: &OfflineLoss,
     params: &AgentNets,
@@ -108,27 +97,13 @@ pub fn set_grad_vec(
     batches: &[Batch],
 ) -> (ParamVec, LossValues) {
     assert!(!batches.is_empty(), "a set of at least one minibatch");
+    // The host forward and backward (the training step's kernels).
     let mut scratch = host_step::Scratch::default();
-    if let Some((g, values)) = host_step::mean_gradient(loss, params, target, batches, &mut scratch)
-    {
-        // no backward ran: sweep the records of the dead trainable leaves of earlier θ_t
-        // (see `release_autodiff_records`)
-        crate::trainer::release_autodiff_records();
-        return (ParamVec::from_host(params, g), values);
-    }
-    let mut sum: Option<ParamVec> = None;
-    let mut values = Vec::with_capacity(batches.len());
-    for b in batches {
-        let (g, v) = grad_vec(loss, params, target, b);
-        values.push(v);
-        match sum.as_mut() {
-            Some(s) => s.add_scaled(1.0, &g),
-            None => sum = Some(g),
-        }
-    }
-    let mut g = sum.expect("at least one minibatch");
-    g.scale(1.0 / batches.len() as f64);
-    (g, mean_values(&values))
+    let (g, values) = host_step::mean_gradient(loss, params, target, batches, &mut scratch);
+    // no backward ran: sweep the records of the dead trainable leaves of earlier θ_t
+    // (see `release_autodiff_records`)
+    crate::trainer::release_autodiff_records();
+    (ParamVec::from_host(params, g), values)
 }
 
 /// The inner loop: θ_0 = θ, θ_{t+1} = θ_t − η₁∇L_s(θ_t; b_t). Returns θ_0 … θ_k (the fast
