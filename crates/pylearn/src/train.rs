@@ -8,7 +8,7 @@ use cqr_learn::maml::{
     DIVERGED_ADAPTED, DIVERGED_META_GRADIENT, MetaBudget, MetaConfig, MetaGradMode, OuterLoss,
     RunOptions, RunSummary, TaskData, TrainConfig,
 };
-use cqr_learn::{Checkpoint, meta_train, train};
+use cqr_learn::{Algorithm, Checkpoint, meta_train, train};
 use pyo3::prelude::*;
 
 use crate::data::{Data, resolve};
@@ -195,6 +195,31 @@ pub(crate) fn fit(
     )
 }
 
+/// `meta_fit`'s `mode`, `budget` and `outer_loss` by name, and the settings that would have
+/// no effect given them and `algo` refused (`given`: whether `fd_eps` and `td_loss` were).
+fn meta_modes(
+    (mode, budget, outer_loss): (&str, &str, &str),
+    algo: Algorithm,
+    (fd_eps, td_loss): (bool, bool),
+) -> PyResult<(MetaGradMode, MetaBudget, OuterLoss)> {
+    let mode: MetaGradMode = name(mode, "mode")?;
+    let budget: MetaBudget = name(budget, "budget")?;
+    let outer_loss: OuterLoss = name(outer_loss, "outer_loss")?;
+    no_effect(
+        fd_eps,
+        mode == MetaGradMode::FdHvp,
+        "fd_eps",
+        "mode=\"fd-hvp\"",
+    )?;
+    no_effect(
+        td_loss,
+        has_td_loss(algo),
+        "td_loss",
+        "a CQL algo (CQR's TD loss is the quantile loss)",
+    )?;
+    Ok((mode, budget, outer_loss))
+}
+
 /// The numeric keyword arguments `fit` and `meta_fit` share, with the paper's defaults.
 struct Args<'py> {
     lr: f64,
@@ -262,21 +287,8 @@ pub(crate) fn meta_fit(
     let algo = algorithm(algo, true)?;
     let callback = callback_of(py, callback)?;
     let epochs = epochs.map_or(Ok(100), |e| int_in(e, "epochs", 1, MAX_EPOCHS))? as usize;
-    let mode: MetaGradMode = name(mode, "mode")?;
-    let budget: MetaBudget = name(budget, "budget")?;
-    let outer_loss: OuterLoss = name(outer_loss, "outer_loss")?;
-    no_effect(
-        fd_eps.is_some(),
-        mode == MetaGradMode::FdHvp,
-        "fd_eps",
-        "mode=\"fd-hvp\"",
-    )?;
-    no_effect(
-        td_loss.is_some(),
-        has_td_loss(algo),
-        "td_loss",
-        "a CQL algo (CQR's TD loss is the quantile loss)",
-    )?;
+    let given = (fd_eps.is_some(), td_loss.is_some());
+    let (mode, budget, outer_loss) = meta_modes((mode, budget, outer_loss), algo, given)?;
     let a = Args::read(
         py,
         ("meta_lr", meta_lr),
