@@ -140,8 +140,9 @@ impl Kernel {
     /// this CPU can run. The first call reads the variable; every later call, on any
     /// thread, returns what the first resolved, and the variable is never read again. An
     /// unknown name, or one this CPU cannot run, is an error naming the variable and the
-    /// values allowed here (nothing is resolved then, so the error repeats). The command
-    /// line and the Python learners call this before any product; [`Kernel::detected`] is
+    /// values allowed here; nothing is resolved then, so the error repeats — unless a
+    /// product ran in between ([`Kernel::detected`] then settles on the fastest kernel). The
+    /// command line and the Python learners call this before any product; `detected` is
     /// what the products read.
     pub fn resolve() -> Result<Kernel, String> {
         if let Some(k) = PROCESS_KERNEL.get() {

@@ -73,19 +73,18 @@ Row = Dict[str, Any]
 #: Columns read by their new name: the CVaR level was ``cvar_beta``.
 _OLD_COLUMNS = {"cvar_beta": "cvar_level"}
 
-#: The default CVaR level (the paper's), as the one object the signatures default to: a
-#: ``cvar_level`` that *is* it was not given (so beside ``cvar_beta`` it is no conflict).
-CVAR_LEVEL = float("0.15")
+#: The default CVaR level α of the returns (the paper's).
+CVAR_LEVEL = 0.15
 
 
-def _cvar_level(cvar_level: Any, cvar_beta: Any) -> float:
+def _cvar_level(cvar_level: Optional[float], cvar_beta: Optional[float]) -> float:
     """The CVaR level α of the returns as given: ``cvar_level``, or ``cvar_beta``, its old
-    name (a level given by both is refused), in (0, 1]; errors name the argument given."""
-    name, value = "cvar_level", cvar_level
-    if cvar_beta is not None:
-        if cvar_level is not CVAR_LEVEL:
-            raise _err(ConfigError, "`cvar_beta` is the old name of `cvar_level`: give cvar_level alone", "cvar_beta")
-        name, value = "cvar_beta", cvar_beta
+    name (not both; ``CVAR_LEVEL`` when neither), in (0, 1]; errors name the argument given."""
+    if cvar_level is not None and cvar_beta is not None:
+        raise _err(ConfigError, "`cvar_beta` is the old name of `cvar_level`: give cvar_level alone", "cvar_beta")
+    name, value = ("cvar_beta", cvar_beta) if cvar_beta is not None else ("cvar_level", cvar_level)
+    if value is None:
+        return CVAR_LEVEL
     if isinstance(value, bool) or not (isinstance(value, (int, float)) and 0.0 < value <= 1.0):
         raise _err(ConfigError, f"`{name}` = {value!r}; allowed: a level in (0, 1]", name)
     return float(value)
@@ -211,7 +210,7 @@ def evaluate(
     episodes: int,
     seed: int = 0,
     rule: str = "mean",
-    cvar_level: float = CVAR_LEVEL,
+    cvar_level: Optional[float] = None,
     reward: str = "mean",
     max_steps: int = 100_000,
     batch: int = 32,
@@ -304,7 +303,7 @@ def grid(
     *,
     episodes: int,
     rule: str = "mean",
-    cvar_level: float = CVAR_LEVEL,
+    cvar_level: Optional[float] = None,
     epoch: int = 0,
     eval_seed: Callable[[int], int] = lambda s: 1_000_000 + 10_000 * s,
     reward: str = "mean",
