@@ -3,16 +3,13 @@
 use crate::out::{errln, out, outln};
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::Result;
 use clap::Args;
 use cqr_learn::Risk;
 use cqr_learn::loss::{LossConvention, TdLoss};
 use mcqr_exp::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use mcqr_exp::hooks::Progress;
-use mcqr_exp::meta_test::{
-    EvalAlgo, EvalConfig, Init, check_outputs, default_jobs, evaluate_tasks, format_table,
-    open_eval_tasks, unfinished_inits, units, write_output,
-};
+use mcqr_exp::meta_test::{EvalAlgo, EvalConfig, Init, Ready, default_jobs, format_table};
 
 use crate::progress::Bars;
 
@@ -123,28 +120,6 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
     } else {
         Init::Run(PathBuf::from(&args.init))
     };
-    if matches!(algo, EvalAlgo::Baseline(_)) && init != Init::Random {
-        bail!(
-            "--init {}: the baselines (random, det) have no networks; leave --init out",
-            args.init
-        );
-    }
-    if args.allow_unfinished && init == Init::Random {
-        bail!("--allow-unfinished: applies to an --init run directory; --init is `random`");
-    }
-    if args.record_episodes == 0 {
-        bail!("--record-episodes 0: must be ≥ 1");
-    }
-    crate::meta_train::check_hidden(&args.hidden)?;
-    if !(args.cql_weight.is_finite() && args.cql_weight >= 0.0) {
-        bail!(
-            "--cql-weight {}: must be a finite number ≥ 0 (paper 1)",
-            args.cql_weight
-        );
-    }
-    if args.jobs == Some(0) {
-        bail!("--jobs 0: must be ≥ 1");
-    }
     Ok(EvalConfig {
         data: args.data,
         init,
@@ -178,127 +153,18 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
     })
 }
 
-/// Refuses an evaluation whose fine-tune learners (one per worker thread) would not fit in
-/// memory, naming the flags that size them.
-fn check_memory(cfg: &EvalConfig, env: &uav_env::EnvConfig) -> Result<()> {
-    let mcqr_exp::meta_test::EvalAlgo::Learned(algo) = cfg.algo else {
-        // Baselines have no network.
-        return Ok(());
-    };
-    let mut learner =
-        cqr_learn::LearnerConfig::paper(algo, env.uavs as usize, env.obs_dim(), env.num_actions());
-    learner.net.hidden = cfg.hidden.clone();
-    let (net, agents, shared_copies, flags) = match &cfg.init {
-        Init::Random => (learner.net.clone(), learner.agents, 0, "--hidden/--jobs"),
-        Init::Run(run) => {
-            // The networks are the checkpoint's, sized from its header alone; a checkpoint
-            // that cannot be found or read is reported by the evaluation itself.
-            let header = mcqr_exp::meta_test::resolve_checkpoint(run, 0, true)
-                .ok()
-                .and_then(|p| cqr_learn::Checkpoint::read_header(p).ok());
-            let Some(h) = header else {
-                return Ok(());
-            };
-            // Every seed's checkpoint is held (online and target) beside the learners.
-            let held = 2 * cfg.seeds;
-            (h.net, h.agents, held, "--init/--jobs")
-        }
-    };
-    mcqr_exp::memory::check_learner_memory(
-        "eval",
-        flags,
-        &mcqr_exp::memory::LearnerSize {
-            net: &net,
-            agents,
-            batch: learner.batch_size,
-            extra_copies: 0,
-            learners: cfg.threads,
-            shared_copies,
-        },
-    )
-}
-
-/// A fine-tune divergence in words that name what eval lets one change (its fine-tune
-/// learning rate is the paper's, not a flag).
-fn diverged_error(e: anyhow::Error) -> anyhow::Error {
-    match e.downcast_ref::<cqr_learn::Error>() {
-        Some(cqr_learn::Error::Diverged { epoch, what }) => anyhow::anyhow!(
-            "fine-tuning diverged in epoch {epoch}: {what} is not finite (the fine-tune uses the paper's Adam, learning rate 1e-4); check the --init checkpoint, --cql-weight and --convention, or the collection's rewards"
-        ),
-        _ => e,
-    }
-}
-
-/// A collection's refusal of `max_tasks` / `max_rows` in the words of their flags.
-fn collection_flag_error(e: anyhow::Error) -> anyhow::Error {
-    // The library's message carries the field's name (the error reaches here as text).
-    let text = format!("{e:#}");
-    let flag = if text.contains("`max_tasks`") {
-        "--max-tasks"
-    } else if text.contains("`max_rows`") {
-        "--max-rows"
-    } else {
-        return e;
-    };
-    e.context(format!("{flag}: out of range for this collection"))
-}
-
 /// Runs `mcqr-cli eval`.
 pub fn run(args: EvalArgs) -> Result<()> {
-    let out = args.out.clone();
-    // Every setting first, then the outputs: a bad flag is named as such.
-    let outputs = check_outputs(args.out.as_deref(), args.record.as_deref(), args.force);
+    let (out, force) = (args.out.clone(), args.force);
     let cfg = config_of(args)?;
-    mcqr_exp::meta_test::check_eval(&cfg)?;
-    if cfg.allow_unfinished {
-        for found in unfinished_inits(&cfg)? {
-            errln!("warning: --init {found}; used anyway (--allow-unfinished)");
-        }
-    }
-    let (env, tasks) = open_eval_tasks(&cfg).map_err(collection_flag_error)?;
-    check_memory(&cfg, &env)?;
-    outputs?;
-    // The recording goes to a temporary file, renamed over --record only once the whole
-    // evaluation (and its --out) succeeded: a failed evaluation leaves no recording.
-    let record = cfg.record.clone();
-    let mut cfg = cfg;
-    cfg.record = record.as_deref().map(uav_env::temp_path);
-    // Where the recording cannot be written, say so of --record before the evaluation runs
-    // (not of its temporary file, after it).
-    if let (Some(tmp), Some(r)) = (&cfg.record, &record) {
-        if let Err(e) = std::fs::File::create(tmp) {
-            bail!(
-                "--record {}: cannot be written there ({e}); give a .mcap path in a writable directory",
-                r.display()
-            );
-        }
-        let _ = std::fs::remove_file(tmp);
-    }
-    let result = (|| -> Result<_> {
-        let bars = Bars::new(&format!("eval {}", cfg.algo.label()));
-        let bar = bars.bar(
-            units(&cfg, tasks.len()),
-            &format!("eval {}", cfg.algo.label()),
-        );
-        let o = evaluate_tasks(&cfg, &env, &tasks, bar.as_ref()).map_err(diverged_error)?;
-        bar.finish();
-        bars.finish();
-        if let Some(out) = &out {
-            write_output(out, &o)?;
-        }
-        if let (Some(tmp), Some(r)) = (&cfg.record, &record) {
-            std::fs::rename(tmp, r)
-                .with_context(|| format!("--record {}: renaming {}", r.display(), tmp.display()))?;
-        }
-        Ok(o)
-    })();
-    if let Some(tmp) = &cfg.record
-        && result.is_err()
-    {
-        let _ = std::fs::remove_file(tmp);
-    }
-    let o = result?;
-    cfg.record = record;
+    let warn = &mut |w: String| errln!("warning: {w}");
+    let ready = Ready::prepare(cfg, out.as_deref(), force, &crate::said::Cli, warn)?;
+    let (cfg, tasks) = (&ready.cfg, &ready.tasks);
+    let bars = Bars::new(&format!("eval {}", cfg.algo.label()));
+    let bar = bars.bar(ready.units(), &format!("eval {}", cfg.algo.label()));
+    let o = ready.run(bar.as_ref())?;
+    bar.finish();
+    bars.finish();
     outln!(
         "{} on {} test task(s) × {} seed(s), {} episodes each, after {} fine-tune epoch(s) (mean ± 95% CI over tasks × seeds):",
         cfg.algo.label(),

@@ -4,7 +4,7 @@
 use mcqr_exp::setting::{Advice, Setting, Voice};
 
 /// The CLI's voice.
-struct Cli;
+pub(crate) struct Cli;
 
 impl Voice for Cli {
     fn setting(&self, s: Setting) -> String {

@@ -42,6 +42,7 @@ pub mod learner_checks;
 pub mod memory;
 pub mod meta_test;
 pub mod meta_train;
+pub mod no_effect;
 pub mod parallel;
 pub mod pipeline;
 pub mod plan;

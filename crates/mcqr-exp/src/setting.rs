@@ -48,8 +48,12 @@ settings! {
     CollectionPenalty => "collection_penalty",
     /// A configuration file.
     Config => "config",
+    /// The quantile-loss convention.
+    Convention => "convention",
     /// Cores of a wall time.
     Cores => "cores",
+    /// The conservative weight α of the CQL term.
+    CqlWeight => "cql_weight",
     /// Curve schedules of `design`'s candidates.
     Curves => "curves",
     /// The CVaR level α of the risk-averse read-out.
@@ -58,14 +62,26 @@ settings! {
     Data => "data",
     /// δ of metrics over the analysis plan's.
     Delta => "delta",
-    /// The first online episode kept of the DQN behaviour's experience.
-    DqnKeepFrom => "dqn_keep_from",
     /// Online episodes of the DQN behaviour.
     DqnEpisodes => "dqn_episodes",
+    /// The first online episode kept of the DQN behaviour's experience.
+    DqnKeepFrom => "dqn_keep_from",
+    /// The rows kept of the DQN behaviour's experience.
+    DqnWindow => "dqn_window",
     /// Episodes per evaluation.
     Episodes => "episodes",
     /// Rows scored outside the run (outside policies).
     ExtraRows => "extra_rows",
+    /// ε₀ of the finite-difference Hessian-vector product.
+    FdEps => "fd_eps",
+    /// Fine-tune epochs on each test task.
+    FinetuneEpochs => "finetune_epochs",
+    /// The fine-tune's Adam.
+    FinetuneOptimiser => "finetune_optimiser",
+    /// The rows a fine-tune trains on.
+    FinetuneRows => "finetune_rows",
+    /// The fine-tune's target network at step 0.
+    FinetuneTarget => "finetune_target",
     /// Overwrite outputs that exist.
     Force => "force",
     /// The runs `design` reads its components from.
@@ -82,10 +98,18 @@ settings! {
     Jobs => "jobs",
     /// Learner sets of `design`'s candidates.
     Learners => "learners",
+    /// Transitions of each task's fine-tune data used.
+    MaxRows => "max_rows",
+    /// Test tasks an evaluation uses.
+    MaxTasks => "max_tasks",
+    /// The meta-gradient.
+    Mode => "mode",
     /// The output directory.
     Out => "out",
     /// A plan file.
     Plan => "plan",
+    /// The acting rule.
+    Policy => "policy",
     /// A named configuration.
     Preset => "preset",
     /// The run whose job profiles calibrate the cost model.
@@ -94,6 +118,8 @@ settings! {
     Query => "query",
     /// A recording of rollouts an evaluation writes.
     Record => "record",
+    /// Episodes a recording holds.
+    RecordEpisodes => "record_episodes",
     /// Complete a collection or run that stopped.
     Resume => "resume",
     /// Where evaluation-seed records are written.
@@ -108,6 +134,8 @@ settings! {
     Tasks => "tasks",
     /// A tasks file a collection reads.
     TasksFile => "tasks_file",
+    /// The TD loss of DQN / CQL.
+    TdLoss => "td_loss",
     /// Unseen test tasks.
     TestTasks => "test_tasks",
     /// Train tasks.

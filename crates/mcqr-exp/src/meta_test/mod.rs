@@ -15,6 +15,7 @@ mod config;
 mod init;
 mod output;
 mod record;
+mod request;
 mod runner;
 mod seed_job;
 
@@ -26,6 +27,7 @@ pub use output::{
     EvalCost, EvalOutput, TableRow, check_outputs, format_table, rows_csv, table_row, write_output,
 };
 pub use record::record_rollouts;
+pub use request::Ready;
 pub use runner::{
     NetPolicy, TaskSet, evaluate_seed, evaluate_tasks, merge_seeds, open_eval_tasks,
     open_test_tasks, with_finetune_target,
