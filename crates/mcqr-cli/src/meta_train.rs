@@ -6,14 +6,13 @@ use crate::out::outln;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Args;
+use cqr_learn::Algorithm;
 use cqr_learn::loss::{LossConvention, TdLoss};
-use cqr_learn::maml::{
-    EpochMetrics, MetaBudget, MetaConfig, MetaGradMode, OuterLoss, RunHooks, RunOptions, TaskData,
-};
-use cqr_learn::{Algorithm, meta_train};
+use cqr_learn::maml::{EpochMetrics, MetaBudget, MetaConfig, MetaGradMode, OuterLoss, RunHooks};
 use indicatif::{ProgressBar, ProgressStyle};
+use mcqr_exp::training::{RunPlace, run_meta};
 use uav_env::DatasetShape;
 
 /// Flags of `mcqr-cli meta-train`.
@@ -70,21 +69,6 @@ pub struct MetaTrainArgs {
     pub run: RunArgs,
 }
 
-/// A learner setting refused by the library's shared checks, said with its flag.
-fn refused(e: mcqr_exp::learner_checks::Refused) -> anyhow::Error {
-    anyhow::anyhow!("--{} {}", e.field.replace('_', "-"), e.reason)
-}
-
-/// Checks `--hidden`: 1 to 16 widths, each in 1..=65536.
-pub fn check_hidden(hidden: &[usize]) -> Result<()> {
-    mcqr_exp::learner_checks::check_hidden(hidden).map_err(refused)
-}
-
-/// Checks `--batch-size` against the rows of the smallest split it draws from.
-pub fn check_batch(batch: usize, tasks: &[TaskData]) -> Result<()> {
-    mcqr_exp::learner_checks::check_batch(batch, tasks).map_err(refused)
-}
-
 /// The loss settings `train` and `meta-train` share (design §4).
 #[derive(Debug, Args)]
 pub struct LossArgs {
@@ -134,6 +118,18 @@ pub struct RunArgs {
     pub quiet: bool,
 }
 
+impl RunArgs {
+    /// Where the run reads (`data`) and writes.
+    pub fn place<'a>(&'a self, data: &'a Path) -> RunPlace<'a> {
+        RunPlace {
+            data,
+            tasks: self.tasks,
+            out: &self.out,
+            resume: self.resume,
+        }
+    }
+}
+
 pub(crate) fn parse_algorithm(s: &str) -> Result<Algorithm, String> {
     s.parse::<Algorithm>().map_err(|e| e.to_string())
 }
@@ -141,80 +137,6 @@ pub(crate) fn parse_algorithm(s: &str) -> Result<Algorithm, String> {
 fn parse_mode(s: &str) -> Result<MetaGradMode, String> {
     s.parse::<MetaGradMode>().map_err(|e| e.to_string())
 }
-
-/// The train tasks of a collection (the first `limit`), through its verified manifest
-/// (every file's size, SHA-256 and metadata checked), and their environment config.
-pub fn load_train_tasks(dir: &Path, limit: Option<usize>) -> Result<(Vec<TaskData>, DatasetShape)> {
-    mcqr_exp::meta_train::load_train(dir, limit)
-}
-
-/// The run options of `--out`/`--resume`, recording the collection the run trains on (the
-/// SHA-256 of its `tasks.json`) so that a resume on re-collected data is refused.
-pub fn run_options(run: &RunArgs, data: &Path) -> Result<RunOptions> {
-    let (_, sha) = uav_env::Collection::read_with_sha256(data)
-        .map_err(|e| anyhow::anyhow!("--data {}: {e}", data.display()))?;
-    Ok(RunOptions::new(&run.out)
-        .resuming(run.resume)
-        .with_data(format!("tasks.json sha256 {sha}")))
-}
-
-/// A library error with the config field it names replaced by the flag that set it
-/// (`lr` is `--meta-lr` in meta-train, `--lr` in train): `flags` maps field → flag.
-pub fn flag_error(e: cqr_learn::Error, flags: &[(&str, &str)]) -> anyhow::Error {
-    if let cqr_learn::Error::Config {
-        field,
-        value,
-        allowed,
-    } = &e
-        && let Some((_, flag)) = flags.iter().find(|(f, _)| f == field)
-    {
-        return anyhow::anyhow!("{flag} {value}: allowed {allowed}");
-    }
-    anyhow::Error::new(e)
-}
-
-/// The flags of the run options, by the field names of their errors.
-pub const RUN_FLAGS: [(&str, &str); 4] = [
-    ("out", "--out"),
-    ("resume", "--resume"),
-    ("epochs", "--epochs"),
-    ("tasks", "--tasks"),
-];
-
-/// The CLI's message for a failed run: a divergence names the flag to lower and its value
-/// (`lr_of` picks it from what diverged); other errors name their flags (`flags`).
-pub fn run_error(
-    e: cqr_learn::Error,
-    what: &str,
-    out: &Path,
-    lr_of: &dyn Fn(&str) -> (&'static str, f64),
-    flags: &[(&str, &str)],
-) -> anyhow::Error {
-    match e {
-        cqr_learn::Error::Diverged { epoch, what: found } => {
-            let (flag, value) = lr_of(&found);
-            anyhow::anyhow!(
-                "{what} into {}: diverged in epoch {epoch} ({found} is not finite; status.json says `diverged`); lower {flag} (now {value})",
-                out.display(),
-            )
-        }
-        e => flag_error(e, flags).context(format!("{what} into {}", out.display())),
-    }
-}
-
-/// The flags of meta-train's settings, by the field names of their errors.
-const META_FLAGS: [(&str, &str); 10] = [
-    ("lr", "--meta-lr"),
-    ("inner_lr", "--inner-lr"),
-    ("inner_steps", "--inner-steps"),
-    ("tasks_per_epoch", "--tasks-per-epoch"),
-    ("fd_eps", "--fd-eps"),
-    ("batch_size", "--batch-size"),
-    ("query_batch_size", "--batch-size"),
-    ("alpha", "--cql-weight"),
-    ("hidden", "--hidden"),
-    ("algorithm", "--algo"),
-];
 
 /// A progress bar over epochs, showing the latest query loss.
 pub struct ProgressHooks {
@@ -267,14 +189,8 @@ impl Drop for ProgressHooks {
     }
 }
 
-/// The library config the flags describe.
-fn config(args: &MetaTrainArgs, shape: &DatasetShape) -> Result<MetaConfig> {
-    if !args.algo.is_meta() {
-        bail!(
-            "--algo {}: not a meta algorithm; allowed m-i-cql, m-ctde-cql, m-i-cqr, m-ctde-cqr (use `mcqr-cli train` for the others)",
-            args.algo
-        );
-    }
+/// The library config the flags describe, for data of `shape`.
+fn config(args: &MetaTrainArgs, shape: &DatasetShape) -> MetaConfig {
     let mut cfg = MetaConfig::paper(args.algo, shape.agents, shape.obs_dim, shape.num_actions);
     cfg.mode = args.mode;
     cfg.budget = args.budget;
@@ -290,42 +206,27 @@ fn config(args: &MetaTrainArgs, shape: &DatasetShape) -> Result<MetaConfig> {
     cfg.fd_eps = args.fd_eps;
     cfg.learner.net.hidden = args.run.hidden.clone();
     cfg.learner.seed = args.seed;
-    cfg.validate()
-        .map_err(|e| flag_error(e, &META_FLAGS))
-        .context("invalid meta-train settings")?;
-    Ok(cfg)
+    cfg
 }
 
 /// Runs `mcqr-cli meta-train`.
 pub fn run(args: MetaTrainArgs) -> Result<()> {
-    check_hidden(&args.run.hidden)?;
-    let (tasks, shape) = load_train_tasks(&args.data, args.run.tasks)?;
-    let cfg = config(&args, &shape)?;
-    check_batch(args.batch_size, &tasks)?;
-    // θ′ after each inner step, and the finite-difference probes.
-    mcqr_exp::memory::check_one_learner(
-        "meta-train",
-        "--hidden/--batch-size/--inner-steps",
-        &cfg.learner,
-        cfg.inner_steps.saturating_add(4),
-    )?;
-    let opts = run_options(&args.run, &args.data)?;
+    if !args.algo.is_meta() {
+        bail!(
+            "--algo {}: not a meta algorithm; allowed m-i-cql, m-ctde-cql, m-i-cqr, m-ctde-cqr (use `mcqr-cli train` for the others)",
+            args.algo
+        );
+    }
     let mut hooks = ProgressHooks::new(args.run.quiet, "meta-train");
-    let lr_of = |found: &str| {
-        if found == cqr_learn::maml::DIVERGED_ADAPTED
-            || found == cqr_learn::maml::DIVERGED_META_GRADIENT
-        {
-            ("the inner learning rate --inner-lr", args.inner_lr)
-        } else {
-            ("the outer learning rate --meta-lr", args.meta_lr)
-        }
-    };
-    let flags: Vec<(&str, &str)> = META_FLAGS.iter().chain(&RUN_FLAGS).copied().collect();
-    let s = meta_train(&cfg, &tasks, &opts, &mut hooks)
-        .map_err(|e| run_error(e, "meta-training", &args.run.out, &lr_of, &flags))?;
+    let s = run_meta(
+        &args.run.place(&args.data),
+        &args.run.hidden,
+        &|shape| config(&args, shape),
+        &mut hooks,
+        &crate::said::Cli,
+    )?;
     drop(hooks);
-    print_summary(&s)?;
-    Ok(())
+    print_summary(&s)
 }
 
 /// The last line of `train` and `meta-train`.

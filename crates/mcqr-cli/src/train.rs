@@ -4,24 +4,14 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Args;
+use cqr_learn::Algorithm;
 use cqr_learn::maml::TrainConfig;
-use cqr_learn::{Algorithm, train};
+use mcqr_exp::training::run_plain;
+use uav_env::DatasetShape;
 
-use crate::meta_train::{
-    LossArgs, ProgressHooks, RUN_FLAGS, RunArgs, check_batch, check_hidden, flag_error,
-    load_train_tasks, parse_algorithm, print_summary, run_error, run_options,
-};
-
-/// The flags of train's settings, by the field names of their errors.
-const TRAIN_FLAGS: [(&str, &str); 5] = [
-    ("lr", "--lr"),
-    ("batch_size", "--batch-size"),
-    ("alpha", "--cql-weight"),
-    ("hidden", "--hidden"),
-    ("algorithm", "--algo"),
-];
+use crate::meta_train::{LossArgs, ProgressHooks, RunArgs, parse_algorithm, print_summary};
 
 /// Flags of `mcqr-cli train`.
 #[derive(Debug, Args)]
@@ -60,32 +50,26 @@ pub fn run(args: TrainArgs) -> Result<()> {
             args.algo
         );
     }
-    check_hidden(&args.run.hidden)?;
-    let (tasks, shape) = load_train_tasks(&args.data, args.run.tasks)?;
-    check_batch(args.batch_size, &tasks)?;
-    let mut cfg = TrainConfig::paper(
-        args.algo,
-        shape.agents,
-        shape.obs_dim,
-        shape.num_actions,
-        args.epochs as usize,
-    );
-    cfg.learner.optim.lr = args.lr;
-    cfg.learner.batch_size = args.batch_size;
-    cfg.learner.net.hidden = args.run.hidden.clone();
-    cfg.learner.seed = args.seed;
-    args.loss.apply(&mut cfg.learner.loss);
-    cfg.validate()
-        .map_err(|e| flag_error(e, &TRAIN_FLAGS))
-        .context("invalid train settings")?;
-    mcqr_exp::memory::check_one_learner("train", "--hidden/--batch-size", &cfg.learner, 0)?;
-    let opts = run_options(&args.run, &args.data)?;
+    let config = |shape: &DatasetShape| {
+        let epochs = args.epochs as usize;
+        let (agents, obs, actions) = (shape.agents, shape.obs_dim, shape.num_actions);
+        let mut cfg = TrainConfig::paper(args.algo, agents, obs, actions, epochs);
+        cfg.learner.optim.lr = args.lr;
+        cfg.learner.batch_size = args.batch_size;
+        cfg.learner.net.hidden = args.run.hidden.clone();
+        cfg.learner.seed = args.seed;
+        args.loss.apply(&mut cfg.learner.loss);
+        cfg
+    };
     let mut hooks = ProgressHooks::new(args.run.quiet, "train");
-    let lr_of = |_: &str| ("the learning rate --lr", args.lr);
-    let flags: Vec<(&str, &str)> = TRAIN_FLAGS.iter().chain(&RUN_FLAGS).copied().collect();
-    let s = train(&cfg, &tasks, &opts, &mut hooks)
-        .map_err(|e| run_error(e, "training", &args.run.out, &lr_of, &flags))?;
+    let place = args.run.place(&args.data);
+    let s = run_plain(
+        &place,
+        &args.run.hidden,
+        &config,
+        &mut hooks,
+        &crate::said::Cli,
+    )?;
     drop(hooks);
-    print_summary(&s)?;
-    Ok(())
+    print_summary(&s)
 }

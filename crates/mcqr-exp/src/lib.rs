@@ -5,6 +5,8 @@
 //! | settings of a run (TOML; the presets) | [`config`] |
 //! | collect the offline datasets | [`collect`] |
 //! | meta-train (MAML over the offline loss) | [`meta_train`] (on [`cqr_learn::meta_train`]) |
+//! | one training run as a front end asks for it | [`training`] |
+//! | settings that would have no effect given the others | [`no_effect`] |
 //! | meta-test: fine-tune on unseen tasks, greedy episodes | [`meta_test`], [`finetune`] |
 //! | the paper as written or the authors' code as run | [`profile`] |
 //! | statistics and verdicts (design §5.1) | [`stats`] |
@@ -51,3 +53,4 @@ pub mod report;
 pub mod setting;
 pub mod spec;
 pub mod stats;
+pub mod training;

@@ -38,6 +38,8 @@ settings! {
     AllowUnfinished => "allow_unfinished",
     /// The analysis plan file.
     Analysis => "analysis",
+    /// Minibatch rows.
+    BatchSize => "batch_size",
     /// The behaviour policy of a collection.
     Behaviour => "behaviour",
     /// The CPU-hours a design may cost.
@@ -70,6 +72,8 @@ settings! {
     DqnWindow => "dqn_window",
     /// Episodes per evaluation.
     Episodes => "episodes",
+    /// Epochs of a training run.
+    Epochs => "epochs",
     /// Rows scored outside the run (outside policies).
     ExtraRows => "extra_rows",
     /// ε₀ of the finite-difference Hessian-vector product.
@@ -92,16 +96,22 @@ settings! {
     Id => "id",
     /// The initialisation of an evaluation.
     Init => "init",
+    /// The inner learning rate of MAML.
+    InnerLr => "inner_lr",
     /// MAML inner steps.
     InnerSteps => "inner_steps",
     /// Worker threads.
     Jobs => "jobs",
     /// Learner sets of `design`'s candidates.
     Learners => "learners",
+    /// The (Adam) learning rate of a plain training.
+    Lr => "lr",
     /// Transitions of each task's fine-tune data used.
     MaxRows => "max_rows",
     /// Test tasks an evaluation uses.
     MaxTasks => "max_tasks",
+    /// The outer (Adam) learning rate of a meta-training.
+    MetaLr => "meta_lr",
     /// The meta-gradient.
     Mode => "mode",
     /// The output directory.
@@ -134,6 +144,8 @@ settings! {
     Tasks => "tasks",
     /// A tasks file a collection reads.
     TasksFile => "tasks_file",
+    /// Tasks sampled per meta-epoch.
+    TasksPerEpoch => "tasks_per_epoch",
     /// The TD loss of DQN / CQL.
     TdLoss => "td_loss",
     /// Unseen test tasks.
