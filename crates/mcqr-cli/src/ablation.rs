@@ -10,7 +10,7 @@ use mcqr_exp::ablation::{base_of, layout_of, run_ablation, variants, without};
 use mcqr_exp::pipeline::stage_dirs;
 
 use crate::progress::Bars;
-use crate::reproduce::{ConfigArgs, jobs_of};
+use crate::reproduce::ConfigArgs;
 
 /// Flags of `mcqr-cli ablation`.
 #[derive(Debug, Args)]
@@ -52,7 +52,7 @@ pub fn run(args: AblationArgs) -> Result<()> {
         }
         return Ok(());
     }
-    let jobs = jobs_of(args.jobs)?;
+    let jobs = mcqr_exp::parallel::threads(args.jobs)?;
     let bars = Bars::new("ablation");
     let cells = run_ablation(&base, &vars, &args.out, jobs, &bars)?;
     bars.finish();

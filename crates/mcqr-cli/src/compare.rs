@@ -53,28 +53,14 @@ pub fn run(args: CompareArgs) -> Result<()> {
         did.markdown()
     );
     if let Some(out) = &args.out {
-        let json = serde_json::to_string_pretty(&did).context("serializing the comparison")? + "\n";
+        let json_text =
+            serde_json::to_string_pretty(&did).context("serializing the comparison")? + "\n";
+        let json = out.with_extension("json");
         let files = [
-            (out.clone(), text.as_bytes()),
-            (out.with_extension("json"), json.as_bytes()),
+            (out.as_path(), text.as_bytes()),
+            (json.as_path(), json_text.as_bytes()),
         ];
-        // Nothing is written over silently: an existing file must hold these bytes already,
-        // or --force say so.
-        for (f, bytes) in &files {
-            if f.exists() && !args.force {
-                let same = mcqr_exp::io::read_bytes(f, "--out file", mcqr_exp::io::MAX_TEXT_BYTES)
-                    .is_ok_and(|b| b == *bytes);
-                if !same {
-                    bail!(
-                        "--out {}: the file exists and holds something else; pass --force to replace it",
-                        f.display()
-                    );
-                }
-            }
-        }
-        for (f, bytes) in &files {
-            mcqr_exp::io::write_atomic(f, bytes)?;
-        }
+        mcqr_exp::io::write_atomic_replacing(&files, args.force)?;
     }
     outln!("{text}");
     Ok(())

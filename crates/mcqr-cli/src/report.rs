@@ -35,7 +35,7 @@ pub struct ReportArgs {
     analysis: Option<PathBuf>,
 }
 
-/// Runs `mcqr-cli report`.
+/// Runs `mcqr-cli report DIR`.
 pub fn run(args: ReportArgs) -> Result<()> {
     use mcqr_exp::report::analysis::{CitedPlan, Judging};
     if !args.dir.is_dir() {
@@ -47,32 +47,13 @@ pub fn run(args: ReportArgs) -> Result<()> {
         judging.used = CitedPlan::read(file).map_err(|e| anyhow::anyhow!("--analysis: {e:#}"))?;
     }
     if let Some(name) = &args.interval {
-        let rule = mcqr_exp::stats::Rule::from_name(name).ok_or_else(|| {
-            anyhow::anyhow!(
-                "--interval: `{name}` is not a rule (banerjee, satterthwaite, quadrature)"
-            )
-        })?;
-        if rule != judging.used.plan.rule {
-            let used = &mut judging.used;
-            used.plan.rule = rule;
-            used.plan.name = format!("{} with rule {name}", used.plan.name);
-            used.sha256 = used.plan.sha256();
-            used.source = format!("{} and `--interval {name}`", used.source);
-        }
+        judging = judging.with_rule_named(name, &crate::said::Cli)?;
     }
     let res = mcqr_exp::report::rebuild_with(&args.dir, &out, &judging)?;
-    let rows: usize = res.main.iter().map(|o| o.rows.len()).sum::<usize>()
-        + res
-            .sizes
-            .iter()
-            .flat_map(|(_, v)| v)
-            .chain(res.task_counts.iter().map(|(_, o)| o))
-            .chain(res.lambdas.iter().flat_map(|(_, v)| v))
-            .map(|o| o.rows.len())
-            .sum::<usize>();
     outln!(
-        "report `{}`: {rows} rows of {}; see {}/report.md",
+        "report `{}`: {} rows of {}; see {}/report.md",
         res.config.name,
+        res.row_count(),
         args.dir.display(),
         out.display()
     );

@@ -4,11 +4,11 @@
 use crate::out::{out, outln};
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::Result;
 use clap::Args;
 use mcqr_exp::config::ExperimentConfig;
 use mcqr_exp::executor::{Carry, run_locally_carrying};
-use mcqr_exp::meta_test::default_jobs;
+use mcqr_exp::parallel::threads;
 use mcqr_exp::pipeline::Layout;
 use mcqr_exp::plan::Plan;
 use mcqr_exp::profile::Profile;
@@ -45,19 +45,8 @@ pub struct ConfigArgs {
 impl ConfigArgs {
     /// The config the flags select.
     pub fn resolve(&self) -> Result<ExperimentConfig> {
-        let mut c = match &self.config {
-            Some(p) => ExperimentConfig::from_file(p)?,
-            None => ExperimentConfig::preset(self.preset.as_deref().unwrap_or("quick"))?,
-        };
-        if let Some(p) = self.profile {
-            c.apply_profile(p);
-            c.validate().context("--profile")?;
-        }
-        if let Some(s) = self.seeds {
-            c.meta_test.seeds = s;
-            c.validate().context("--seeds")?;
-        }
-        Ok(c)
+        let (preset, file) = (self.preset.as_deref(), self.config.as_deref());
+        ExperimentConfig::select(preset, file, self.profile, self.seeds)
     }
 }
 
@@ -76,18 +65,7 @@ pub struct AnalysisArg {
 impl AnalysisArg {
     /// `plan` registering the chosen analysis plan.
     pub fn apply(&self, plan: Plan) -> Result<Plan> {
-        let Some(path) = &self.analysis else {
-            return Ok(plan);
-        };
-        let text = uav_env::textfile::read_bounded(
-            path,
-            "analysis plan",
-            uav_env::textfile::MAX_TEXT_BYTES,
-        )
-        .with_context(|| format!("--analysis {}", path.display()))?;
-        let a = mcqr_exp::report::analysis::AnalysisPlan::from_toml(&text)
-            .with_context(|| format!("--analysis {}", path.display()))?;
-        Ok(plan.with_analysis(&a))
+        plan.with_analysis_file(self.analysis.as_deref())
     }
 }
 
@@ -136,31 +114,7 @@ pub struct CarryArgs {
 impl CarryArgs {
     /// The carry the flags ask for; `--rows-from` must be a directory.
     pub fn resolve(&self) -> Result<Carry> {
-        if let Some(d) = &self.rows_from
-            && !d.is_dir()
-        {
-            bail!("--rows-from {}: not a directory", d.display());
-        }
-        if let Some(d) = &self.rows_to
-            && d.exists()
-            && !d.is_dir()
-        {
-            bail!("--rows-to {}: exists and is not a directory", d.display());
-        }
-        Ok(Carry {
-            from: self.rows_from.clone(),
-            to: self.rows_to.clone(),
-        })
-    }
-}
-
-/// The worker count of `--jobs`.
-pub fn jobs_of(jobs: Option<usize>) -> Result<usize> {
-    match jobs {
-        Some(0) => bail!("--jobs 0: must be in 1..=1024"),
-        Some(j) if j > 1024 => bail!("--jobs {j}: must be in 1..=1024"),
-        Some(j) => Ok(j),
-        None => Ok(default_jobs()),
+        Carry::checked(self.rows_from.clone(), self.rows_to.clone())
     }
 }
 
@@ -169,7 +123,7 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
     let c = args.experiment.resolve()?;
     // Every flag is checked before anything happens, `--print-config` included: a bad
     // value is an error whichever flags come with it.
-    let jobs = jobs_of(args.jobs)?;
+    let jobs = threads(args.jobs)?;
     mcqr_exp::pipeline::check_extra_rows(&args.extra_rows)?;
     let carry = args.carry.resolve()?;
     if args.print_config {

@@ -399,6 +399,32 @@ impl ExperimentConfig {
         FACTORS.iter().map(|(k, _)| *k).collect()
     }
 
+    /// The config a front end selects: the file `file`, else the preset `preset` (`quick`
+    /// when neither), with `profile` applied over it and `seeds` over its
+    /// `meta_test.seeds`, each checked.
+    pub fn select(
+        preset: Option<&str>,
+        file: Option<&std::path::Path>,
+        profile: Option<Profile>,
+        seeds: Option<usize>,
+    ) -> Result<Self> {
+        let mut c = match file {
+            Some(p) => Self::from_file(p)?,
+            None => Self::preset(preset.unwrap_or("quick"))?,
+        };
+        if let Some(p) = profile {
+            c.apply_profile(p);
+            c.validate()
+                .map_err(|e| refusal!(Setting::Profile, "").caused_by(e))?;
+        }
+        if let Some(s) = seeds {
+            c.meta_test.seeds = s;
+            c.validate()
+                .map_err(|e| refusal!(Setting::Seeds, "").caused_by(e))?;
+        }
+        Ok(c)
+    }
+
     /// Reads and validates a TOML config file.
     pub fn from_file(path: &std::path::Path) -> Result<Self> {
         let text =

@@ -32,6 +32,19 @@ pub enum Outcome {
 }
 
 impl Outcome {
+    /// The line a front end prints for job `id` (the setting records were adopted from said
+    /// by `say`).
+    pub fn line(&self, id: &str, say: &dyn crate::setting::Voice) -> String {
+        match self {
+            Outcome::Ran(s) => format!("job {id}: ran {s:.3} s"),
+            Outcome::Reused => format!("job {id}: reused (outputs finished and verified)"),
+            Outcome::Adopted => format!(
+                "job {id}: adopted from {} (its recorded inputs hash the same as this run's)",
+                say.setting(Setting::RowsFrom)
+            ),
+        }
+    }
+
     /// The line executors read: `{"id": …, "outcome": "ran" | "reused", "seconds": …}`.
     pub fn json(&self, id: &str) -> serde_json::Value {
         match self {
@@ -443,6 +456,31 @@ pub struct Carry {
     pub from: Option<PathBuf>,
     /// Where each finished seed's record is copied.
     pub to: Option<PathBuf>,
+}
+
+impl Carry {
+    /// The carry of records from `from` (which must be a directory) to `to` (a directory, or
+    /// nothing yet).
+    pub fn checked(from: Option<PathBuf>, to: Option<PathBuf>) -> Result<Carry> {
+        if let Some(d) = &from
+            && !d.is_dir()
+        {
+            refuse!(
+                Setting::RowsFrom,
+                format!(" {}: not a directory", d.display())
+            );
+        }
+        if let Some(d) = &to
+            && d.exists()
+            && !d.is_dir()
+        {
+            refuse!(
+                Setting::RowsTo,
+                format!(" {}: exists and is not a directory", d.display())
+            );
+        }
+        Ok(Carry { from, to })
+    }
 }
 
 /// [`run_locally`] with evaluation records carried in and out as `carry` says.

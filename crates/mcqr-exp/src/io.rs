@@ -40,6 +40,34 @@ pub fn read_bytes(path: &Path, what: &str, limit: u64) -> anyhow::Result<Vec<u8>
     Ok(uav_env::textfile::read_bytes_bounded(path, what, limit)?)
 }
 
+/// Writes each of `files` atomically where it is new or already holds its bytes; a file
+/// holding something else is replaced only with `force`, and is named otherwise (as the
+/// setting `out`), before anything is written.
+pub fn write_atomic_replacing(files: &[(&Path, &[u8])], force: bool) -> anyhow::Result<()> {
+    // Nothing is written over silently: an existing file must hold these bytes already, or
+    // `force` say so; and nothing is written until every file is checked.
+    for (f, bytes) in files {
+        if f.exists() && !force {
+            let same = read_bytes(f, "output file", MAX_TEXT_BYTES).is_ok_and(|b| b == *bytes);
+            if !same {
+                crate::refuse!(
+                    crate::setting::Setting::Out,
+                    format!(
+                        " {}: the file exists and holds something else; pass ",
+                        f.display()
+                    ),
+                    crate::setting::Setting::Force,
+                    " to replace it"
+                );
+            }
+        }
+    }
+    for (f, bytes) in files {
+        write_atomic(f, bytes)?;
+    }
+    Ok(())
+}
+
 /// [`uav_env::write_atomic`] into `path`, creating its directory first, with an
 /// `anyhow` error (the experiment's error type).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {

@@ -17,6 +17,19 @@ pub fn default_jobs() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
+/// The worker threads a front end asks for: `jobs` in 1..=1024, or [`default_jobs`].
+pub fn threads(jobs: Option<usize>) -> anyhow::Result<usize> {
+    match jobs {
+        Some(j) if j == 0 || j > 1024 => Err(crate::refusal!(
+            crate::setting::Setting::Jobs,
+            format!(" {j}: must be in 1..=1024")
+        )
+        .into()),
+        Some(j) => Ok(j),
+        None => Ok(default_jobs()),
+    }
+}
+
 /// `work` on `workers` scoped threads (on this thread for one), until each returns.
 fn run_workers(workers: usize, work: impl Fn() + Sync) {
     if workers <= 1 {

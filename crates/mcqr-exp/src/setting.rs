@@ -100,6 +100,8 @@ settings! {
     InnerLr => "inner_lr",
     /// MAML inner steps.
     InnerSteps => "inner_steps",
+    /// The interval rule a report is judged under.
+    Interval => "interval",
     /// Worker threads.
     Jobs => "jobs",
     /// Learner sets of `design`'s candidates.
@@ -122,6 +124,8 @@ settings! {
     Policy => "policy",
     /// A named configuration.
     Preset => "preset",
+    /// The profile: the paper as written, or the authors' code as run.
+    Profile => "profile",
     /// The run whose job profiles calibrate the cost model.
     ProfilesFrom => "profiles_from",
     /// Query rows per task.
@@ -132,6 +136,8 @@ settings! {
     RecordEpisodes => "record_episodes",
     /// Complete a collection or run that stopped.
     Resume => "resume",
+    /// Where evaluation-seed records are reused from.
+    RowsFrom => "rows_from",
     /// Where evaluation-seed records are written.
     RowsTo => "rows_to",
     /// Evaluation seeds.

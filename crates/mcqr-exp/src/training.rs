@@ -168,7 +168,11 @@ pub fn run_meta(
         if found == DIVERGED_ADAPTED || found == DIVERGED_META_GRADIENT {
             ("the inner learning rate", Setting::InnerLr, cfg.inner_lr)
         } else {
-            ("the outer learning rate", Setting::MetaLr, cfg.learner.optim.lr)
+            (
+                "the outer learning rate",
+                Setting::MetaLr,
+                cfg.learner.optim.lr,
+            )
         }
     };
     meta_train(&cfg, &tasks, &opts, hooks)

@@ -151,6 +151,127 @@ impl Plan {
         self
     }
 
+    /// The same plan registering the analysis plan of the file `path` (when given) instead
+    /// of the default.
+    pub fn with_analysis_file(self, path: Option<&Path>) -> Result<Plan> {
+        let Some(path) = path else {
+            return Ok(self);
+        };
+        let named = |e: anyhow::Error| {
+            refusal!(Setting::Analysis, format!(" {}", path.display())).caused_by(e)
+        };
+        let text = uav_env::textfile::read_bounded(
+            path,
+            "analysis plan",
+            uav_env::textfile::MAX_TEXT_BYTES,
+        )
+        .map_err(|e| named(e.into()))?;
+        let a = crate::report::analysis::AnalysisPlan::from_toml(&text).map_err(named)?;
+        Ok(self.with_analysis(&a))
+    }
+
+    /// Writes the plan into `dir` as its run: `config.toml` of `config`, the registered
+    /// `analysis.toml` and `plan.json`. A `plan.json` there of another config, or one this
+    /// binary does not accept, is replaced only with `force`.
+    pub fn install(&self, dir: &Path, config: &ExperimentConfig, force: bool) -> Result<()> {
+        let path = dir.join(PLAN_FILE);
+        if !force && path.exists() {
+            match Plan::load(&path) {
+                Ok(old) if old == *self => {}
+                Ok(old) => refuse!(
+                    Setting::Out,
+                    format!(
+                        " {}: holds the plan of another config (config SHA-256 {}, `{}`; this one {}, `{}`); choose another ",
+                        dir.display(),
+                        old.config_sha256,
+                        old.config.name,
+                        self.config_sha256,
+                        self.config.name
+                    ),
+                    Setting::Out,
+                    ", or pass ",
+                    Setting::Force,
+                    " to replace it"
+                ),
+                Err(e) => {
+                    return Err(refusal!(
+                        Setting::Out,
+                        format!(
+                            " {}: holds a plan this binary does not accept; pass ",
+                            dir.display()
+                        ),
+                        Setting::Force,
+                        " to replace it"
+                    )
+                    .caused_by(e)
+                    .into());
+                }
+            }
+        }
+        write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
+        register_analysis(dir, self)?;
+        self.write(dir)
+    }
+
+    /// What the plan holds, in a line: its jobs of each kind, waves, estimated work and
+    /// critical path (`path`: where it is written).
+    pub fn summary(&self, path: &Path) -> String {
+        let count = |k: JobKind| self.jobs.iter().filter(|j| j.kind() == k).count();
+        let work: f64 = self.jobs.iter().map(|j| j.cost_s).sum();
+        format!(
+            "{}: {} jobs ({} collect tasks, {} manifests, {} meta-training seeds, {} evaluation seeds, 1 report) in {} waves; estimated {:.0} s of work on one core, critical path {:.0} s",
+            path.display(),
+            self.jobs.len(),
+            count(JobKind::CollectTask),
+            count(JobKind::CollectManifest),
+            count(JobKind::MetaTrain),
+            count(JobKind::Eval),
+            self.waves().len(),
+            work,
+            self.critical_path_s()
+        )
+    }
+
+    /// One line per job: id, kind, cost, priority, CPUs and dependencies, as text or as
+    /// JSON objects (`json`).
+    pub fn listing(&self, json: bool) -> String {
+        let mut t = String::new();
+        for j in &self.jobs {
+            let line = if json {
+                serde_json::json!({"id": j.id, "kind": j.kind().name(), "cost_s": j.cost_s,
+                    "priority_s": j.priority_s, "num_cpus": j.num_cpus, "deps": j.deps})
+                .to_string()
+            } else {
+                format!(
+                    "{:<40} {:<16} {:>9.1} s  priority {:>9.1} s  {} cpu  <- {}",
+                    j.id,
+                    j.kind().name(),
+                    j.cost_s,
+                    j.priority_s,
+                    j.num_cpus,
+                    j.deps.join(" ")
+                )
+            };
+            t.push_str(&line);
+            t.push('\n');
+        }
+        t
+    }
+
+    /// Removes the temporary files that killed writers of job `id` left in its outputs
+    /// under `root` (those of live writers stay).
+    pub fn remove_stale_temps(&self, id: &str, root: &Path) -> Result<()> {
+        for o in &self.job(id)?.outputs {
+            let p = root.join(o);
+            for dir in [Some(p.as_path()), p.parent()].into_iter().flatten() {
+                if dir.is_dir() {
+                    crate::io::remove_stale_temps(dir)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Writes `DIR/plan.json` atomically.
     pub fn write(&self, dir: &Path) -> Result<()> {
         let text = serde_json::to_string_pretty(self).context("serializing the plan")?;

@@ -11,6 +11,8 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use crate::refusal;
+use crate::setting::{Setting, Voice};
 use crate::stats::Rule;
 
 /// The file name of a run's analysis plan.
@@ -242,6 +244,29 @@ pub struct Judging {
 }
 
 impl Judging {
+    /// The same judging under the interval rule `name` instead of its plan's, cited as the
+    /// plan "with rule NAME" (its source names the setting that chose it, said by `say`).
+    pub fn with_rule_named(mut self, name: &str, say: &dyn Voice) -> Result<Judging> {
+        let rule = crate::stats::Rule::from_name(name).ok_or_else(|| {
+            refusal!(
+                Setting::Interval,
+                format!(": `{name}` is not a rule (banerjee, satterthwaite, quadrature)")
+            )
+        })?;
+        if rule != self.used.plan.rule {
+            let used = &mut self.used;
+            used.plan.rule = rule;
+            used.plan.name = format!("{} with rule {name}", used.plan.name);
+            used.sha256 = used.plan.sha256();
+            used.source = format!(
+                "{} and `{} {name}`",
+                used.source,
+                say.setting(Setting::Interval)
+            );
+        }
+        Ok(self)
+    }
+
     /// The run in `dir` judged under its registered plan, or, where it has none, under the
     /// built-in default.
     pub fn of_run(dir: &Path) -> Result<Judging> {

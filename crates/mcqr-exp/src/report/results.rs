@@ -30,6 +30,19 @@ pub struct Results {
     pub wall_s: f64,
 }
 
+impl Results {
+    /// Rows of every evaluation it holds: Table I's and the figures'.
+    pub fn row_count(&self) -> usize {
+        self.main
+            .iter()
+            .chain(self.sizes.iter().flat_map(|(_, v)| v))
+            .chain(self.task_counts.iter().map(|(_, o)| o))
+            .chain(self.lambdas.iter().flat_map(|(_, v)| v))
+            .map(|o| o.rows.len())
+            .sum()
+    }
+}
+
 /// One evaluation the report reads: its seeds' rows are in `dir/seed-K/rows.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvalRef {
