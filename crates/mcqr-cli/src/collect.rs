@@ -11,8 +11,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use mcqr_exp::collect::{
-    CollectSettings, DataWindow, Existing, TaskSource, collect, existing_collection, plan,
-    plan_text,
+    CollectSettings, DataWindow, Existing, TaskSource, collect, plan, plan_text,
 };
 use uav_env::{Behaviour, EnvConfig, SplitSizes};
 
@@ -136,41 +135,18 @@ pub fn run(args: CollectArgs) -> Result<()> {
     let plan = plan(&settings)?;
     // A bad MCQR_MEMORY_LIMIT is an error, in a dry run too.
     mcqr_exp::collect::memory_limit()?;
-    let out = &args.out;
+    let (out, threads) = (&args.out, settings.threads);
     if args.dry_run {
-        let mut text = plan_text(&plan, out, settings.threads, crate::said::flag);
-        let existing = existing_collection(out);
-        if !existing.is_empty() && !args.force {
-            text.push_str(&format!(
-                "note: {} already holds {} collection file(s); a real run needs --force\n",
-                out.display(),
-                existing.len()
-            ));
-        }
+        let text = plan_text(&plan, out, threads, args.force, crate::said::flag);
         // A closed pipe (`| head`) ends the listing quietly.
         let _ = std::io::stdout().lock().write_all(text.as_bytes());
         // A plan a real run would refuse is a failed dry run.
-        return mcqr_exp::collect::check_memory(&plan, settings.threads);
+        return mcqr_exp::collect::check_memory(&plan, threads);
     }
     let bars = Bars::new("collect");
-    let existing = if args.resume {
-        Existing::Resume
-    } else if args.force {
-        Existing::Replace
-    } else {
-        Existing::Refuse
-    };
-    let summary = collect(&plan, out, settings.threads, existing, &bars)?;
+    let existing = Existing::of(args.resume, args.force);
+    let summary = collect(&plan, out, threads, existing, &bars)?;
     bars.finish();
-    outln!(
-        "collected {} train + {} test datasets ({} of them now, {} transitions, behaviour {}) into {} in {:.1} s",
-        plan.train.len(),
-        plan.test.len(),
-        summary.collected,
-        summary.rows,
-        plan.behaviour,
-        out.display(),
-        summary.seconds
-    );
+    outln!("{}", summary.line(out));
     Ok(())
 }

@@ -1,6 +1,6 @@
 //! `mcqr-cli eval`: meta-test evaluation (design §5, [`mcqr_exp::meta_test`]).
 
-use crate::out::{errln, out, outln};
+use crate::out::{errln, out};
 use std::path::PathBuf;
 
 use anyhow::Result;
@@ -9,7 +9,7 @@ use cqr_learn::Risk;
 use cqr_learn::loss::{LossConvention, TdLoss};
 use mcqr_exp::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use mcqr_exp::hooks::Progress;
-use mcqr_exp::meta_test::{EvalAlgo, EvalConfig, Init, Ready, default_jobs, format_table};
+use mcqr_exp::meta_test::{EvalAlgo, EvalConfig, Init, Ready, default_jobs};
 
 use crate::progress::Bars;
 
@@ -159,34 +159,12 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let cfg = config_of(args)?;
     let warn = &mut |w: String| errln!("warning: {w}");
     let ready = Ready::prepare(cfg, out.as_deref(), force, &crate::said::Cli, warn)?;
-    let (cfg, tasks) = (&ready.cfg, &ready.tasks);
+    let cfg = &ready.cfg;
     let bars = Bars::new(&format!("eval {}", cfg.algo.label()));
     let bar = bars.bar(ready.units(), &format!("eval {}", cfg.algo.label()));
     let o = ready.run(bar.as_ref())?;
     bar.finish();
     bars.finish();
-    outln!(
-        "{} on {} test task(s) × {} seed(s), {} episodes each, after {} fine-tune epoch(s) (mean ± 95% CI over tasks × seeds):",
-        cfg.algo.label(),
-        tasks.len(),
-        cfg.seeds,
-        cfg.episodes,
-        o.table.epoch
-    );
-    out!("{}", format_table(std::slice::from_ref(&o.table)));
-    if let Some(out) = &out {
-        outln!(
-            "wrote {}/metrics.csv, metrics.json, summary.json",
-            out.display()
-        );
-    }
-    if let Some(r) = &cfg.record {
-        outln!(
-            "recorded {} episode(s) of {} into {}",
-            cfg.record_episodes,
-            tasks.name(0),
-            r.display()
-        );
-    }
+    out!("{}", ready.summary(&o));
     Ok(())
 }

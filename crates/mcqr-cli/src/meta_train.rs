@@ -3,15 +3,14 @@
 //! `best.ckpt`, `metrics.jsonl`, resumable state; see `cqr_learn::maml::run`).
 
 use crate::out::outln;
-use std::ops::ControlFlow;
+use crate::progress::ProgressHooks;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
 use clap::Args;
 use cqr_learn::Algorithm;
 use cqr_learn::loss::{LossConvention, TdLoss};
-use cqr_learn::maml::{EpochMetrics, MetaBudget, MetaConfig, MetaGradMode, OuterLoss, RunHooks};
-use indicatif::{ProgressBar, ProgressStyle};
+use cqr_learn::maml::{MetaBudget, MetaConfig, MetaGradMode, OuterLoss};
 use mcqr_exp::training::{RunPlace, run_meta};
 use uav_env::DatasetShape;
 
@@ -136,57 +135,6 @@ pub(crate) fn parse_algorithm(s: &str) -> Result<Algorithm, String> {
 
 fn parse_mode(s: &str) -> Result<MetaGradMode, String> {
     s.parse::<MetaGradMode>().map_err(|e| e.to_string())
-}
-
-/// A progress bar over epochs, showing the latest query loss.
-pub struct ProgressHooks {
-    bar: Option<ProgressBar>,
-    label: &'static str,
-}
-
-impl ProgressHooks {
-    /// A bar (hidden when `quiet`).
-    pub fn new(quiet: bool, label: &'static str) -> Self {
-        Self {
-            bar: (!quiet).then(ProgressBar::hidden),
-            label,
-        }
-    }
-}
-
-impl RunHooks for ProgressHooks {
-    fn on_start(&mut self, done: usize, total: usize) {
-        if let Some(bar) = &mut self.bar {
-            *bar = ProgressBar::new(total as u64);
-            bar.set_style(
-                ProgressStyle::with_template(
-                    "{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} epochs  eta {eta}  {msg}",
-                )
-                .expect("a valid template"),
-            );
-            bar.set_prefix(self.label);
-            bar.set_position(done as u64);
-        }
-    }
-
-    fn on_epoch(&mut self, m: &EpochMetrics) -> ControlFlow<()> {
-        if let Some(bar) = &self.bar {
-            bar.set_position(m.epoch as u64);
-            bar.set_message(format!(
-                "support {:.4}  query {:.4}",
-                m.support.total, m.query.total
-            ));
-        }
-        ControlFlow::Continue(())
-    }
-}
-
-impl Drop for ProgressHooks {
-    fn drop(&mut self) {
-        if let Some(bar) = &self.bar {
-            bar.finish();
-        }
-    }
 }
 
 /// The library config the flags describe, for data of `shape`.

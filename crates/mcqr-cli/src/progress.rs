@@ -1,6 +1,9 @@
 //! The CLI's [`Progress`]: indicatif bars, stage lines printed above them.
 
+use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicUsize, Ordering};
+
+use cqr_learn::maml::{EpochMetrics, RunHooks};
 
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use mcqr_exp::hooks::{Bar, Progress};
@@ -93,6 +96,46 @@ impl Progress for Bars {
     fn stages(&self, total: usize) {
         self.overall
             .set_length(self.overall.length().unwrap_or(0) + total as u64);
+    }
+}
+
+/// A bar over a training run's epochs, showing the latest support and query losses.
+pub struct ProgressHooks {
+    bar: Option<ProgressBar>,
+    label: &'static str,
+}
+
+impl ProgressHooks {
+    /// A bar labelled `label` (none when `quiet`).
+    pub fn new(quiet: bool, label: &'static str) -> Self {
+        let bar = (!quiet).then(ProgressBar::hidden);
+        Self { bar, label }
+    }
+}
+
+impl RunHooks for ProgressHooks {
+    fn on_start(&mut self, done: usize, total: usize) {
+        if let Some(bar) = &mut self.bar {
+            *bar = progress_bar(total as u64, self.label);
+            bar.set_position(done as u64);
+        }
+    }
+
+    fn on_epoch(&mut self, m: &EpochMetrics) -> ControlFlow<()> {
+        if let Some(bar) = &self.bar {
+            bar.set_position(m.epoch as u64);
+            let (support, query) = (m.support.total, m.query.total);
+            bar.set_message(format!("support {support:.4}  query {query:.4}"));
+        }
+        ControlFlow::Continue(())
+    }
+}
+
+impl Drop for ProgressHooks {
+    fn drop(&mut self) {
+        if let Some(bar) = &self.bar {
+            bar.finish();
+        }
     }
 }
 

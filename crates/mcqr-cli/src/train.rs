@@ -11,7 +11,8 @@ use cqr_learn::maml::TrainConfig;
 use mcqr_exp::training::run_plain;
 use uav_env::DatasetShape;
 
-use crate::meta_train::{LossArgs, ProgressHooks, RunArgs, parse_algorithm, print_summary};
+use crate::meta_train::{LossArgs, RunArgs, parse_algorithm, print_summary};
+use crate::progress::ProgressHooks;
 
 /// Flags of `mcqr-cli train`.
 #[derive(Debug, Args)]

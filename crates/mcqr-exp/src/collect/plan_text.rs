@@ -5,15 +5,17 @@ use std::path::Path;
 use uav_env::Behaviour;
 
 use super::memory::{check_memory, memory_estimate};
-use super::settings::CollectPlan;
+use super::settings::{CollectPlan, existing_collection};
 use crate::setting::{Setting, chain_text};
 
-/// What a collection will do, as lines of text (`collect --dry-run`); a refusal names each
+/// What a collection will do, as lines of text (`collect --dry-run`), with a note where
+/// `out` already holds collection files and `force` is not given; a refusal names each
 /// setting as `say` says it (the CLI: its flag).
 pub fn plan_text(
     plan: &CollectPlan,
     out: &Path,
     jobs: usize,
+    force: bool,
     say: impl Fn(Setting) -> String,
 ) -> String {
     let mut t = String::new();
@@ -58,5 +60,14 @@ pub fn plan_text(
         println!("  refused: {}", chain_text(&e, &say));
     }
     println!("  then tasks.json");
+    let existing = existing_collection(out);
+    if !existing.is_empty() && !force {
+        println!(
+            "note: {} already holds {} collection file(s); a real run needs {}",
+            out.display(),
+            existing.len(),
+            say(Setting::Force)
+        );
+    }
     t
 }

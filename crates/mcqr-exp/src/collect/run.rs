@@ -139,6 +139,22 @@ pub struct CollectSummary {
     pub seconds: f64,
 }
 
+impl CollectSummary {
+    /// The line a front end prints when a collection into `out` finished.
+    pub fn line(&self, out: &Path) -> String {
+        format!(
+            "collected {} train + {} test datasets ({} of them now, {} transitions, behaviour {}) into {} in {:.1} s",
+            self.plan.train.len(),
+            self.plan.test.len(),
+            self.collected,
+            self.rows,
+            self.plan.behaviour,
+            out.display(),
+            self.seconds
+        )
+    }
+}
+
 /// What [`collect`] does with a collection already in its output directory.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Existing {
@@ -150,6 +166,17 @@ pub enum Existing {
     /// (`--resume`): the result is byte-identical to an uninterrupted run, since each
     /// task's data depend on its own seed only.
     Resume,
+}
+
+impl Existing {
+    /// What the front end's `resume` and `force` ask for (at most one of them is given).
+    pub fn of(resume: bool, force: bool) -> Existing {
+        match (resume, force) {
+            (true, _) => Existing::Resume,
+            (false, true) => Existing::Replace,
+            (false, false) => Existing::Refuse,
+        }
+    }
 }
 
 /// Whether the dataset file of `e` is finished and belongs to this plan: it reads back,

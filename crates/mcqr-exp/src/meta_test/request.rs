@@ -9,7 +9,7 @@ use uav_env::EnvConfig;
 
 use super::config::{EvalAlgo, EvalConfig, Init, check_eval, units};
 use super::init::{resolve_checkpoint, unfinished_inits};
-use super::output::{EvalOutput, check_outputs, write_output};
+use super::output::{EvalOutput, check_outputs, format_table, write_output};
 use super::runner::{evaluate_tasks, open_eval_tasks};
 use crate::hooks::Bar;
 use crate::learner_checks::check_hidden;
@@ -189,6 +189,36 @@ impl Ready {
             tasks,
             out: out.map(Path::to_path_buf),
         })
+    }
+
+    /// What a front end prints once `o`, its output, is written: what was evaluated, the
+    /// table, and where the metrics and the recording went.
+    pub fn summary(&self, o: &EvalOutput) -> String {
+        let cfg = &self.cfg;
+        let mut t = format!(
+            "{} on {} test task(s) × {} seed(s), {} episodes each, after {} fine-tune epoch(s) (mean ± 95% CI over tasks × seeds):\n",
+            cfg.algo.label(),
+            self.tasks.len(),
+            cfg.seeds,
+            cfg.episodes,
+            o.table.epoch
+        );
+        t.push_str(&format_table(std::slice::from_ref(&o.table)));
+        if let Some(out) = &self.out {
+            t.push_str(&format!(
+                "wrote {}/metrics.csv, metrics.json, summary.json\n",
+                out.display()
+            ));
+        }
+        if let Some(r) = &cfg.record {
+            t.push_str(&format!(
+                "recorded {} episode(s) of {} into {}\n",
+                cfg.record_episodes,
+                self.tasks.name(0),
+                r.display()
+            ));
+        }
+        t
     }
 
     /// Progress units of the evaluation (one per task, seed and evaluated epoch).
