@@ -56,6 +56,23 @@ impl Algorithm {
         uav_env::LEARNERS[self as usize]
     }
 
+    /// Its label in tables, rows and reports, as the paper writes it: `I-DQN`, …,
+    /// `M-CTDE-CQR` (its [`Algorithm::name`] upper case).
+    pub const fn label(self) -> &'static str {
+        match self {
+            Algorithm::IDqn => "I-DQN",
+            Algorithm::CtdeDqn => "CTDE-DQN",
+            Algorithm::ICql => "I-CQL",
+            Algorithm::CtdeCql => "CTDE-CQL",
+            Algorithm::ICqr => "I-CQR",
+            Algorithm::CtdeCqr => "CTDE-CQR",
+            Algorithm::MICql => "M-I-CQL",
+            Algorithm::MCtdeCql => "M-CTDE-CQL",
+            Algorithm::MICqr => "M-I-CQR",
+            Algorithm::MCtdeCqr => "M-CTDE-CQR",
+        }
+    }
+
     /// The offline loss it minimises (the meta versions minimise the same loss through MAML).
     pub fn loss_kind(self) -> LossKind {
         match self {
@@ -177,6 +194,9 @@ mod tests {
             ]
         );
         assert_eq!(uav_env::LEARNERS.len(), Algorithm::ALL.len());
+        for a in Algorithm::ALL {
+            assert_eq!(a.label(), a.name().to_ascii_uppercase());
+        }
     }
 
     #[test]

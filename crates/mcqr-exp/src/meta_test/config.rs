@@ -56,7 +56,7 @@ impl EvalAlgo {
     /// Display name as in the paper: `M-CTDE-CQR`, `RW`, `det`.
     pub fn label(self) -> String {
         match self {
-            EvalAlgo::Learned(a) => a.name().to_ascii_uppercase(),
+            EvalAlgo::Learned(a) => a.label().into(),
             EvalAlgo::Baseline(BaselineName::Rw) => "RW".into(),
             EvalAlgo::Baseline(BaselineName::Det) => "det".into(),
             EvalAlgo::External => "external".into(),

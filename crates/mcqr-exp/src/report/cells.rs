@@ -1,6 +1,7 @@
 //! The ground of the report: a row's value of a metric, the rows of an epoch, their
 //! aggregate and units, and an evaluation by its label.
 
+use cqr_learn::Algorithm::{CtdeCqr, ICqr, MCtdeCqr, MICqr};
 use uav_env::Metric;
 
 use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};
@@ -35,6 +36,15 @@ pub fn units_of(rows: &[&ScoreRow], m: Metric) -> Vec<(Unit, f64)> {
         .map(|r| ((r.task_index, r.seed), value(r, m)))
         .collect()
 }
+
+/// The evaluations of Fig. 1, of Table I's meta claims and of `compare`: (meta, plain).
+pub const META_PAIRS: [(&str, &str); 2] = [
+    (MICqr.label(), ICqr.label()),
+    (MCtdeCqr.label(), CtdeCqr.label()),
+];
+
+/// The evaluations of Fig. 2's sweeps: M-CTDE-CQR (with MAML), then CTDE-CQR (without).
+pub const SWEEP_PAIR: [&str; 2] = [MCtdeCqr.label(), CtdeCqr.label()];
 
 /// The evaluation whose rows carry `label`.
 pub fn find<'a>(main: &'a [EvalOutput], label: &str) -> Option<&'a EvalOutput> {

@@ -19,12 +19,9 @@ use serde::Serialize;
 
 use super::analysis::AnalysisPlan;
 use super::curves::curve_mean_over;
-use super::{Results, find, read_run, rows_at, units_of};
+use super::{META_PAIRS, Results, find, read_run, rows_at, units_of};
 use crate::stats::{Summary, Unit, paired_differences};
 use uav_env::Metric;
-
-/// The (meta, plain) pairs compared.
-pub const PAIRS: [(&str, &str); 2] = [("M-I-CQR", "I-CQR"), ("M-CTDE-CQR", "CTDE-CQR")];
 
 /// Fewest seeds for an interval of a per-seed treatment (as the claims).
 const MIN_SEEDS: usize = 3;
@@ -128,7 +125,7 @@ pub fn compare(base: &Path, others: &[&Path], plan: &AnalysisPlan) -> Result<Did
         for other in others {
             let o = read_run(other).with_context(|| format!("{}", other.display()))?;
             for (mname, measure) in &measures {
-                for pair in PAIRS {
+                for pair in META_PAIRS {
                     let (Ok(gb), Ok(go)) = (
                         gap_cells(&b, pair, *measure, plan.readout_epoch),
                         gap_cells(&o, pair, *measure, plan.readout_epoch),
@@ -164,8 +161,8 @@ pub fn compare(base: &Path, others: &[&Path], plan: &AnalysisPlan) -> Result<Did
     if rows.is_empty() {
         bail!(
             "no comparison: the runs share no (task, seed) cell of {} and {}",
-            PAIRS[0].0,
-            PAIRS[1].0
+            META_PAIRS[0].0,
+            META_PAIRS[1].0
         );
     }
     let ps: Vec<f64> = rows.iter().map(|r| r.p).collect();

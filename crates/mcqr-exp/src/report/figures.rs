@@ -8,7 +8,7 @@ use anyhow::Result;
 use uav_env::Metric;
 
 use super::plot::{Series, XySeries, line_chart, xy_chart};
-use super::{agg, find, rows_at};
+use super::{SWEEP_PAIR, agg, find, rows_at};
 use crate::io::write_atomic;
 use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};
 use crate::report::Results;
@@ -155,7 +155,7 @@ pub fn write_figures(
     // ---- Fig. 2a: dataset size ----
     let e2 = p.figures.fig2_epochs;
     let mut fig2a = Vec::new();
-    for label in ["M-CTDE-CQR", "CTDE-CQR"] {
+    for label in SWEEP_PAIR {
         let mut ser = Series::new(label);
         for (r, outs) in &res.sizes {
             if let Some(o) = outs.iter().find(|o| o.config.algo.label() == label) {
@@ -185,7 +185,7 @@ pub fn write_figures(
     // ---- Fig. 2b: number of train tasks ----
     let mut pts: Vec<(usize, Summary)> = Vec::new();
     if p.figures.task_counts.contains(&0)
-        && let Some(o) = find(&res.main, "CTDE-CQR")
+        && let Some(o) = find(&res.main, SWEEP_PAIR[1])
     {
         pts.push((0, agg(&rows_at(o, e2), Metric::NormalizedReturn, rule)));
     }
@@ -193,7 +193,7 @@ pub fn write_figures(
         pts.push((*n, agg(&rows_at(o, e2), Metric::NormalizedReturn, rule)));
     }
     if p.figures.task_counts.contains(&p.data.train_tasks)
-        && let Some(o) = find(&res.main, "M-CTDE-CQR")
+        && let Some(o) = find(&res.main, SWEEP_PAIR[0])
     {
         pts.push((
             p.data.train_tasks,
@@ -201,7 +201,7 @@ pub fn write_figures(
         ));
     }
     pts.sort_by_key(|(n, _)| *n);
-    let mut fig2b = Series::new("M-CTDE-CQR (0 = random init)");
+    let mut fig2b = Series::new(&format!("{} (0 = random init)", SWEEP_PAIR[0]));
     for (n, s) in &pts {
         fig2b.push(*n as f64, *s);
     }
@@ -218,7 +218,7 @@ pub fn write_figures(
     let sweep = sweep_points(res, rule);
     write_atomic(&out.join("fig2c_lambda.csv"), sweep_csv(&sweep).as_bytes())?;
     let mut fig2c = Vec::new();
-    for label in ["M-CTDE-CQR", "CTDE-CQR"] {
+    for label in SWEEP_PAIR {
         let maml = label.starts_with("M-");
         let mut ser = XySeries::new(&format!(
             "{label} ({})",
@@ -283,7 +283,7 @@ pub struct Eval {
 /// crossed rule over the layout × seed evaluations at the last fine-tune epoch.
 pub fn sweep_points(res: &Results, rule: Rule) -> Vec<SweepPoint> {
     let mut pts = Vec::new();
-    for label in ["M-CTDE-CQR", "CTDE-CQR"] {
+    for label in SWEEP_PAIR {
         let mut by_lambda: Vec<SweepPoint> = res
             .lambdas
             .iter()
@@ -433,7 +433,7 @@ fn change_text(c: &Summary, unit: &str) -> String {
 /// [`sweep_points`] orders them.
 fn sweep_trend(pts: &[SweepPoint], rule: Rule) -> String {
     let mut out = Vec::new();
-    for label in ["M-CTDE-CQR", "CTDE-CQR"] {
+    for label in SWEEP_PAIR {
         let m: Vec<&SweepPoint> = pts.iter().filter(|q| q.algo == label).collect();
         let with = if label.starts_with("M-") {
             "with MAML"

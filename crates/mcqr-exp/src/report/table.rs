@@ -2,6 +2,7 @@
 
 use std::fmt::Write as _;
 
+use cqr_learn::Algorithm;
 use uav_env::Metric;
 
 use super::{agg, find, rows_at};
@@ -11,10 +12,10 @@ use crate::stats::{Rule, Summary};
 /// The paper's Table I (Eldeeb & Alves, Table I): normalized average return, normalized
 /// CVaR 15%, AoI, power dBm, violation %, for the four algorithms it lists.
 pub const PAPER_TABLE1: [(&str, [f64; 5]); 4] = [
-    ("I-CQR", [-2.4, -2.9, 18.845, 5.94, 13.34]),
-    ("M-I-CQR", [-1.8, -2.1, 10.87, 3.79, 4.24]),
-    ("CTDE-CQR", [-2.3, -2.6, 16.26, 4.89, 12.20]),
-    ("M-CTDE-CQR", [-1.7, -2.1, 8.32, 2.87, 3.79]),
+    (Algorithm::ICqr.label(), [-2.4, -2.9, 18.845, 5.94, 13.34]),
+    (Algorithm::MICqr.label(), [-1.8, -2.1, 10.87, 3.79, 4.24]),
+    (Algorithm::CtdeCqr.label(), [-2.3, -2.6, 16.26, 4.89, 12.20]),
+    (Algorithm::MCtdeCqr.label(), [-1.7, -2.1, 8.32, 2.87, 3.79]),
 ];
 
 /// The five Table I columns: metric, heading, decimals, `table1.csv` name.

@@ -1,5 +1,8 @@
 //! The paper's claims judged on a run's rows.
 
+use cqr_learn::Algorithm::{
+    CtdeCql, CtdeCqr, CtdeDqn, ICql, ICqr, IDqn, MCtdeCql, MCtdeCqr, MICql, MICqr,
+};
 use uav_env::Metric;
 
 use super::parts::{Part, claim, claim_size, decide, part_at, part_of};
@@ -9,11 +12,8 @@ use super::types::{
 use crate::report::Results;
 use crate::report::analysis::AnalysisPlan;
 use crate::report::curves::{LATE_EPOCHS, LATE_MEASURABLE, curve_mean_over, own_threshold_times};
-use crate::report::find;
+use crate::report::{META_PAIRS, find};
 use crate::stats::{Claimed, Rule, Unit, paired};
-
-/// The pairs of Fig. 1 and of Table I's meta claims: (meta, plain).
-const META_PAIRS: [(&str, &str); 2] = [("M-I-CQR", "I-CQR"), ("M-CTDE-CQR", "CTDE-CQR")];
 
 /// Judges every claim of the paper on `res` under the default analysis plan.
 pub fn judge(res: &Results) -> Vec<Claim> {
@@ -212,25 +212,25 @@ fn meta_lowers_aoi_power(res: &Results, te: usize, plan: &AnalysisPlan, rule: Ru
 
 /// The CQR learners against the CQL ones, pair by pair.
 const CQR_VS_CQL: [(&str, &str); 4] = [
-    ("I-CQR", "I-CQL"),
-    ("CTDE-CQR", "CTDE-CQL"),
-    ("M-I-CQR", "M-I-CQL"),
-    ("M-CTDE-CQR", "M-CTDE-CQL"),
+    (ICqr.label(), ICql.label()),
+    (CtdeCqr.label(), CtdeCql.label()),
+    (MICqr.label(), MICql.label()),
+    (MCtdeCqr.label(), MCtdeCql.label()),
 ];
 
 /// CTDE learners against their independent counterparts.
 const CTDE_VS_INDEPENDENT: [(&str, &str); 3] = [
-    ("M-CTDE-CQR", "M-I-CQR"),
-    ("CTDE-CQR", "I-CQR"),
-    ("CTDE-CQL", "I-CQL"),
+    (MCtdeCqr.label(), MICqr.label()),
+    (CtdeCqr.label(), ICqr.label()),
+    (CtdeCql.label(), ICql.label()),
 ];
 
 /// The conservative learners against offline DQN.
 const CONSERVATIVE_VS_DQN: [(&str, &str); 4] = [
-    ("I-CQR", "I-DQN"),
-    ("CTDE-CQR", "CTDE-DQN"),
-    ("I-CQL", "I-DQN"),
-    ("CTDE-CQL", "CTDE-DQN"),
+    (ICqr.label(), IDqn.label()),
+    (CtdeCqr.label(), CtdeDqn.label()),
+    (ICql.label(), IDqn.label()),
+    (CtdeCql.label(), CtdeDqn.label()),
 ];
 
 /// One Fig. 1 area of a meta pair: the paired mean return over the evaluated epochs of
@@ -386,14 +386,14 @@ fn m_ctde_cqr_best(res: &Results, te: usize, plan: &AnalysisPlan, rule: Rule) ->
     use Claimed::{Greater, Less};
     use Metric::{Aoi, NormalizedCvar, NormalizedReturn, PowerDbm};
     let mut parts = Vec::new();
-    for other in ["I-CQR", "M-I-CQR", "CTDE-CQR"] {
+    for other in [ICqr.label(), MICqr.label(), CtdeCqr.label()] {
         for (m, c) in [
             (NormalizedReturn, Greater),
             (NormalizedCvar, Greater),
             (Aoi, Less),
             (PowerDbm, Less),
         ] {
-            parts.extend(part_at(res, "M-CTDE-CQR", other, m, te, c, rule));
+            parts.extend(part_at(res, MCtdeCqr.label(), other, m, te, c, rule));
         }
     }
     claim(
@@ -414,7 +414,12 @@ fn cvar_acting_safer(
     plan: &AnalysisPlan,
     rule: Rule,
 ) -> Claim {
-    let labels = ["I-CQR", "CTDE-CQR", "M-I-CQR", "M-CTDE-CQR"];
+    let labels = [
+        ICqr.label(),
+        CtdeCqr.label(),
+        MICqr.label(),
+        MCtdeCqr.label(),
+    ];
     let label = |a: &str| crate::meta_test::risk_label(a, cqr_learn::Risk::Cvar { beta });
     let mut parts: Vec<Part> = labels
         .iter()
