@@ -67,11 +67,12 @@ fn train_step<M: Measurement>(c: &mut Criterion<M>) {
     g.finish();
 }
 
-/// The loss alone as the host step runs it: forward on leaf tensors of the networks'
+/// The loss alone through burn's autodiff (the reference the host step is tested against):
+/// forward on leaf tensors of the networks'
 /// outputs Z(o), Ẑ(o′) (2 agents × 64 × 8 × 55), backward to ∂L/∂Z, values read back.
 fn loss_only<M: Measurement>(c: &mut Criterion<M>) {
     use burn::prelude::*;
-    use cqr_learn::AgentQuantiles;
+    use cqr_learn::reference::{AgentQuantiles, forward};
     let d = data(64, 1);
     let mut g = c.benchmark_group("loss");
     g.throughput(Throughput::Elements(64));
@@ -111,10 +112,12 @@ fn loss_only<M: Measurement>(c: &mut Criterion<M>) {
                         }
                     })
                     .collect();
-                let parts =
-                    learner
-                        .loss()
-                        .forward(agents, batch.reward.clone(), batch.done.clone());
+                let parts = forward(
+                    learner.loss(),
+                    agents,
+                    batch.reward.clone(),
+                    batch.done.clone(),
+                );
                 let v = parts.values();
                 let grads = parts.total.backward();
                 let dz: Vec<_> = leaves

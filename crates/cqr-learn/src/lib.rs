@@ -24,13 +24,13 @@
 //!
 //! | label | what | implemented by |
 //! |---|---|---|
-//! | `bellman_error` | DQN TD loss | [`loss::DqnLoss`], [`loss::dqn::bellman_target`], [`loss::dqn::greedy_next`] |
-//! | `Ind_CQL_MARL` | independent CQL | [`loss::CqlLoss`] + [`loss::conservative_term`] under [`Mixer::Independent`] |
-//! | `value_dec_eq` | VDN value decomposition | [`Mixer::Vdn`] ([`Mixer::mix`]) |
+//! | `bellman_error` | DQN TD loss | [`loss::DqnLoss`] ([`reference::bellman_target`], [`reference::greedy_next`]) |
+//! | `Ind_CQL_MARL` | independent CQL | [`loss::CqlLoss`] + the conservative term ([`reference::conservative_term`]) under [`Mixer::Independent`] |
+//! | `value_dec_eq` | VDN value decomposition | [`Mixer::Vdn`] ([`reference::mix`]) |
 //! | `Ind_DQN_CTDE` | CTDE DQN | [`loss::DqnLoss`] under [`Mixer::Vdn`] |
 //! | `Ind_CQL_CTDE` | CTDE CQL | [`loss::CqlLoss`] under [`Mixer::Vdn`] |
 //! | `QRDQN_eq` | QR-DQN loss | [`loss::QuantileHuberLoss`] ([`loss::QuantileReduction`], [`LossConvention`]) |
-//! | `quantile_loss` | quantile Huber ζ_τ | [`loss::QuantileHuberLoss::forward`] (sign typo fixed) |
+//! | `quantile_loss` | quantile Huber ζ_τ | [`loss::QuantileHuberLoss`] ([`reference::quantile_huber`]; sign typo fixed) |
 //! | `maml_1` | MAML inner update | [`maml::adapt`], [`maml::task_meta_gradient`] |
 //! | `maml_2` | MAML outer update | [`MetaLearner::meta_epoch`] |
 //! | `Ind_CQR_revised` | independent CQR | [`loss::CqrLoss`] under [`Mixer::Independent`] |
@@ -64,8 +64,8 @@ pub use batch::{Batch, check_dataset, shuffled_batches};
 pub use checkpoint::{Checkpoint, CheckpointHeader, load_nets, save_nets};
 pub use error::{Error, Result};
 pub use loss::{
-    AgentQuantiles, LossConfig, LossConvention, LossKind, LossParts, LossSettings, LossValues,
-    Mixer, OfflineLoss, TauWeighting, TdLoss,
+    LossConfig, LossConvention, LossKind, LossSettings, LossValues, Mixer, OfflineLoss,
+    TauWeighting, TdLoss,
 };
 pub use maml::{
     MetaBudget, MetaConfig, MetaGradMode, MetaLearner, MultiTaskLearner, OuterLoss, RunOptions,

@@ -3,10 +3,11 @@
 //! and ties in the greedy argmax.
 
 use burn::prelude::*;
-use cqr_learn::loss::{DqnLoss, QuantileHuberLoss, QuantileReduction, conservative_term, dqn};
-use cqr_learn::{
-    AgentQuantiles, LossConfig, LossConvention, LossKind, Mixer, TauWeighting, TdLoss, train_device,
+use cqr_learn::loss::{QuantileHuberLoss, QuantileReduction};
+use cqr_learn::reference::{
+    self as dqn, AgentQuantiles, conservative_term, dqn_td, forward, quantile_huber,
 };
+use cqr_learn::{LossConfig, LossConvention, LossKind, Mixer, TauWeighting, TdLoss, train_device};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 
@@ -225,7 +226,7 @@ fn burn_loss(c: &Case, cfg: &LossConfig) -> ((f32, f32, f32), Vec<Vec<f32>>) {
             &device,
         )
     };
-    let parts = loss.forward(agents, f(&c.reward), f(&c.done));
+    let parts = forward(&loss, agents, f(&c.reward), f(&c.done));
     let v = parts.values();
     let grads = parts.total.backward();
     let g = zs
@@ -334,9 +335,8 @@ fn qr_on(pred: &[f32], target: &[f32], n: usize, w: TauWeighting) -> (f32, Vec<f
     let b = pred.len() / n;
     let p = Tensor::<2>::from_data(TensorData::new(pred.to_vec(), [b, n]), &device).require_grad();
     let t = Tensor::<2>::from_data(TensorData::new(target.to_vec(), [b, n]), &device);
-    let l = QuantileHuberLoss::new(n, 1.0, w, QuantileReduction::SumMean)
-        .unwrap()
-        .forward(p.clone(), t);
+    let q = QuantileHuberLoss::new(n, 1.0, w, QuantileReduction::SumMean).unwrap();
+    let l = quantile_huber(&q, p.clone(), t);
     let v = l.clone().into_scalar::<f32>();
     let g = p
         .grad(&l.backward())
@@ -386,9 +386,7 @@ fn quantile_loss_is_zero_when_prediction_equals_target() {
     let device = Device::flex();
     let t = Tensor::<2>::from_data(TensorData::new(vec![0.3f32, -1.0], [2, 1]), &device);
     assert_eq!(
-        DqnLoss::default()
-            .forward(t.clone(), t)
-            .into_scalar::<f32>(),
+        dqn_td(TdLoss::Squared, t.clone(), t).into_scalar::<f32>(),
         0.0
     );
 }
@@ -416,9 +414,7 @@ fn vdn_equals_the_explicit_sum() {
             &device,
         )
     };
-    let parts = loss
-        .forward(agents.clone(), f(&c.reward), f(&c.done))
-        .values();
+    let parts = forward(&loss, agents.clone(), f(&c.reward), f(&c.done)).values();
     // explicit: Σ_i Z^i(o, a^i) against r + γ(1−d) Σ_i Ẑ^i(o′, a*^i)
     let mut pred = dqn::chosen(agents[0].z.clone(), agents[0].actions.clone());
     let mut next = dqn::greedy_next(agents[0].z_next.clone());
@@ -429,15 +425,14 @@ fn vdn_equals_the_explicit_sum() {
         cons = cons.add(conservative_term(a.z.clone(), a.actions.clone()));
     }
     let y = dqn::bellman_target(f(&c.reward), f(&c.done), next, cfg.gamma);
-    let td = QuantileHuberLoss::new(
+    let q = QuantileHuberLoss::new(
         c.n,
         1.0,
         TauWeighting::Predicted,
         QuantileReduction::SumMean,
     )
-    .unwrap()
-    .forward(pred, y)
-    .into_scalar::<f32>();
+    .unwrap();
+    let td = quantile_huber(&q, pred, y).into_scalar::<f32>();
     let cons = cons.into_scalar::<f32>();
     assert!(
         (parts.td - td).abs() < 1e-5 * (1.0 + td.abs()),
@@ -450,7 +445,7 @@ fn vdn_equals_the_explicit_sum() {
     let mut ind = LossConfig::new(LossKind::Cqr, Mixer::Independent);
     ind.convention = LossConvention::Dabney;
     let ind = ind.init(c.n).unwrap();
-    let ind = ind.forward(agents, f(&c.reward), f(&c.done)).values();
+    let ind = forward(&ind, agents, f(&c.reward), f(&c.done)).values();
     assert!((ind.td - parts.td).abs() > 1e-3);
 }
 
@@ -471,7 +466,7 @@ fn config_rejects_bad_values_naming_the_field() {
 
 #[test]
 fn log_sum_exp_is_exact_for_moderate_spreads_and_finite_for_huge_ones() {
-    use cqr_learn::loss::conservative::log_sum_exp;
+    use cqr_learn::reference::log_sum_exp;
     let device = train_device();
     let x = Tensor::<2>::from_data(
         TensorData::new(vec![0.0f32, -5.0, -30.0, 900.0, -100.0, 890.0], [2, 3]),
@@ -508,7 +503,7 @@ fn log_sum_exp_is_exact_for_moderate_spreads_and_finite_for_huge_ones() {
 /// line's value NaN (a diverged loss stays visible) without touching the other lines.
 #[test]
 fn log_sum_exp_on_every_axis_and_nan_lines() {
-    use cqr_learn::loss::conservative::log_sum_exp;
+    use cqr_learn::reference::log_sum_exp;
     let device = train_device();
     let (a, b, c) = (3usize, 11usize, 2usize);
     let vals: Vec<f32> = (0..a * b * c)
@@ -573,7 +568,8 @@ fn hand_case(kind: LossKind, convention: LossConvention, td_loss: TdLoss, alpha:
         vec![0.0, l3]
     };
     let z = Tensor::<3>::from_data(TensorData::new(z, [1, n, 2]), &device);
-    let parts = loss.forward(
+    let parts = forward(
+        &loss,
         vec![AgentQuantiles {
             z,
             z_next: Tensor::zeros([1, n, 2], &device),
@@ -675,7 +671,7 @@ fn huber_td_loss_hand_computed() {
         let pred =
             Tensor::<2>::from_data(TensorData::new(vec![-1.0f32], [1, 1]), &device).require_grad();
         let y = Tensor::<2>::from_data(TensorData::new(vec![3.0f32], [1, 1]), &device);
-        let l = DqnLoss::new(td_loss).forward(pred.clone(), y);
+        let l = dqn_td(td_loss, pred.clone(), y);
         assert_eq!(l.clone().into_scalar::<f32>(), value, "{td_loss}");
         let g = pred.grad(&l.backward()).unwrap().into_scalar::<f32>();
         assert_eq!(g, grad, "{td_loss}");

@@ -1,7 +1,5 @@
 //! The CQL loss: DQN plus the conservative term.
 
-use burn::prelude::*;
-
 use super::TdObjective;
 use super::dqn::DqnLoss;
 
@@ -32,9 +30,6 @@ pub struct CqlLoss {
 }
 
 impl TdObjective for CqlLoss {
-    fn td(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
-        self.dqn.forward(pred, target)
-    }
     fn cql_weight(&self) -> f64 {
         self.cql_weight
     }

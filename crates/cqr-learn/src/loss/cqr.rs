@@ -1,7 +1,5 @@
 //! The CQR loss: the QR-DQN loss plus the quantile-wise conservative term.
 
-use burn::prelude::*;
-
 use super::TdObjective;
 use super::convention::LossConvention;
 use super::qr::QuantileHuberLoss;
@@ -36,9 +34,6 @@ pub struct CqrLoss {
 }
 
 impl TdObjective for CqrLoss {
-    fn td(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
-        self.qr.forward(pred, target)
-    }
     fn td_weight(&self) -> f64 {
         self.convention.cqr_td_weight()
     }

@@ -363,7 +363,8 @@ mod tests {
     use rand_pcg::Pcg64;
 
     use super::*;
-    use crate::loss::{AgentQuantiles, LossConfig, LossConvention, LossKind};
+    use crate::loss::{LossConfig, LossConvention, LossKind};
+    use crate::reference::{AgentQuantiles, forward};
     use crate::trainer::train_device;
 
     /// ∂L/∂Z and the loss values equal burn's autodiff of [`OfflineLoss::forward`] to float
@@ -430,7 +431,8 @@ mod tests {
                             ),
                         })
                         .collect();
-                    let parts = loss.forward(
+                    let parts = forward(
+                        &loss,
                         quantiles,
                         Tensor::from_data(TensorData::new(reward.clone(), [rows]), &device),
                         Tensor::from_data(TensorData::new(done.clone(), [rows]), &device),

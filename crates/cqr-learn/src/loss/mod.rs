@@ -3,11 +3,12 @@
 //! The pieces compose (as d3rlpy builds CQL as DQN plus one term):
 //! - a TD part on the value of the data action and its Bellman target —
 //!   [`DqnLoss`] (squared error, N = 1) or [`QuantileHuberLoss`] (N quantiles);
-//! - the [conservative term](conservative::conservative_term), weighted by α;
+//! - the conservative term ([`conservative`]), weighted by α;
 //! - a [`Mixer`] deciding whether the TD part runs per agent or on VDN sums.
 //!
-//! [`OfflineLoss::forward`] is the single entry point: given every agent's network outputs on
-//! one batch it returns the [`LossParts`] (total, TD part, conservative part).
+//! These types hold each loss's settings and state its formula; the learner computes every
+//! loss and its gradient on the host (`host.rs`), and [`crate::reference`] writes the same
+//! formulas as burn expressions, the second derivation the host is tested against.
 
 pub mod conservative;
 pub mod convention;
@@ -20,15 +21,12 @@ mod offline;
 pub mod qr;
 pub mod vdn;
 
-pub use conservative::conservative_term;
 pub use convention::LossConvention;
 pub use cql::CqlLoss;
 pub use cqr::CqrLoss;
 pub use dqn::{DqnLoss, TdLoss};
 pub use objective::TdObjective;
 pub(crate) use offline::Objective;
-pub use offline::{
-    AgentQuantiles, LossConfig, LossKind, LossParts, LossSettings, LossValues, OfflineLoss,
-};
+pub use offline::{LossConfig, LossKind, LossSettings, LossValues, OfflineLoss};
 pub use qr::{QuantileHuberLoss, QuantileReduction, TauWeighting};
 pub use vdn::Mixer;

@@ -1,15 +1,10 @@
-//! The TD part every offline loss has, and its weights.
+//! How every offline loss weights its TD part against its conservative term.
 
-use burn::prelude::*;
-
-/// The TD part of a loss and how it is weighted against the conservative term:
-/// `L = td_weight · Σ_groups td(pred, y) + cql_weight · Σ_i conservative_scale · C^i`.
+/// The weights of a loss's parts:
+/// `L = td_weight · Σ_groups td(pred, y) + cql_weight · Σ_i conservative_scale · C^i`, with
+/// td the type's TD loss (its formula in its documentation; computed in `loss/host.rs`, and
+/// as a burn expression in [`crate::reference`]).
 pub trait TdObjective {
-    /// TD loss of one group.
-    ///
-    /// # Shapes
-    /// - `pred`: `(B, N)`; `target`: `(B, N)` (detached); output `(1)`
-    fn td(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1>;
     /// Weight of the TD part (CQR: ½ or 1 by [`LossConvention`](super::LossConvention); 1 otherwise).
     fn td_weight(&self) -> f64 {
         1.0

@@ -1,7 +1,7 @@
-//! The offline loss of a learner: its kind and settings, and the composed loss over every
-//! agent's network outputs on one batch.
+//! The offline loss of a learner: its kind and settings, composed of a TD part and the
+//! conservative term (computed on the host, `loss/host.rs`; as burn expressions in
+//! [`crate::reference`]).
 
-use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::convention::LossConvention;
@@ -11,7 +11,6 @@ use super::dqn::{DqnLoss, TdLoss};
 use super::objective::TdObjective;
 use super::qr::{QuantileHuberLoss, TauWeighting};
 use super::vdn::Mixer;
-use super::{conservative, dqn};
 use crate::error::{Error, Result};
 
 /// Which offline loss.
@@ -208,7 +207,7 @@ pub(crate) enum Objective {
 }
 
 impl Objective {
-    pub(super) fn as_dyn(&self) -> &dyn TdObjective {
+    pub(crate) fn as_dyn(&self) -> &dyn TdObjective {
         match self {
             Objective::Dqn(l) => l,
             Objective::Cql(l) => l,
@@ -218,42 +217,8 @@ impl Objective {
     }
 }
 
-/// One agent's share of a batch, as every loss consumes it.
-#[derive(Debug, Clone)]
-pub struct AgentQuantiles {
-    /// Online network at o, tracked for gradients. `(B, N, A)`.
-    pub z: Tensor<3>,
-    /// Target network at o′ (no gradient needed; it is detached). `(B, N, A)`.
-    pub z_next: Tensor<3>,
-    /// Data actions. `(B, 1)`.
-    pub actions: Tensor<2, Int>,
-}
-
-/// The parts of a loss, as tensors (the total is what gets differentiated).
-#[derive(Debug, Clone)]
-pub struct LossParts {
-    /// `td_weight · td + α · conservative`. `(1)`.
-    pub total: Tensor<1>,
-    /// TD part, unweighted, summed over groups (one per agent when independent). `(1)`.
-    pub td: Tensor<1>,
-    /// Conservative term, unweighted, summed over agents (0 for DQN and QR-DQN); for the
-    /// `authors` convention summed over quantiles too. `(1)`.
-    pub conservative: Tensor<1>,
-}
-
-impl LossParts {
-    /// Reads the parts back as numbers (what training logs).
-    pub fn values(&self) -> LossValues {
-        let read = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
-        LossValues {
-            total: read(&self.total),
-            td: read(&self.td),
-            conservative: read(&self.conservative),
-        }
-    }
-}
-
-/// The parts of a loss as numbers; see [`LossParts`].
+/// The parts of a loss as numbers: its total, and its TD and conservative parts unweighted
+/// (summed over groups and agents, as [`crate::reference::LossParts`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct LossValues {
     /// Total loss.
@@ -268,83 +233,12 @@ pub struct LossValues {
 #[derive(Debug, Clone)]
 pub struct OfflineLoss {
     pub(super) config: LossConfig,
-    pub(super) objective: Objective,
+    pub(crate) objective: Objective,
 }
 
 impl OfflineLoss {
     /// Its config.
     pub fn config(&self) -> &LossConfig {
         &self.config
-    }
-
-    /// The loss on one batch:
-    ///
-    /// ```text
-    /// pred^i = Z^i(o^i, a^i),  next^i = Ẑ^i(o′^i, a*^i)         per agent, (B, N)
-    /// groups = mixer(pred, next)                                 I groups, or 1 VDN sum
-    /// y_g    = r + γ (1 − d) next_g                              detached
-    /// L      = td_weight · Σ_g td(pred_g, y_g) + α · s · Σ_i C^i
-    /// ```
-    ///
-    /// with td, td_weight and s (1, or N for `authors`) from the loss kind and its
-    /// [`LossConvention`], see [`CqrLoss`].
-    ///
-    /// # Shapes
-    /// - `agents[i]`: see [`AgentQuantiles`]; all with the same B and N
-    /// - `reward`, `done`: `(B)`, done as 0./1.
-    pub fn forward(
-        &self,
-        agents: Vec<AgentQuantiles>,
-        reward: Tensor<1>,
-        done: Tensor<1>,
-    ) -> LossParts {
-        let obj = self.objective.as_dyn();
-        let device = reward.device();
-        let mut preds = Vec::with_capacity(agents.len());
-        let mut nexts = Vec::with_capacity(agents.len());
-        let mut conservative: Option<Tensor<1>> = None;
-        for a in agents {
-            // One gather of the data action's quantiles, shared by both terms.
-            let [b, n, _] = a.z.dims();
-            let z_a =
-                a.z.clone()
-                    .gather(2, conservative::action_index(a.actions, b, n)); // (B, N, 1)
-            if obj.cql_weight() > 0.0 {
-                let mut c = conservative::conservative_from(a.z, z_a.clone());
-                let scale = obj.conservative_scale();
-                if scale != 1.0 {
-                    c = c.mul_scalar(scale);
-                }
-                conservative = Some(match conservative {
-                    Some(acc) => acc.add(c),
-                    None => c,
-                });
-            }
-            preds.push(z_a.reshape([b, n]));
-            nexts.push(dqn::greedy_next(a.z_next));
-        }
-        let mut td: Option<Tensor<1>> = None;
-        for (pred, next) in self.config.mixer.mix(preds, nexts) {
-            let y = dqn::bellman_target(reward.clone(), done.clone(), next, self.config.gamma);
-            let l = obj.td(pred, y);
-            td = Some(match td {
-                Some(acc) => acc.add(l),
-                None => l,
-            });
-        }
-        let td = td.expect("at least one agent");
-        let mut total = td.clone().mul_scalar(obj.td_weight());
-        let conservative = match conservative {
-            Some(c) => {
-                total = total.add(c.clone().mul_scalar(obj.cql_weight()));
-                c
-            }
-            None => Tensor::zeros([1], &device),
-        };
-        LossParts {
-            total,
-            td,
-            conservative,
-        }
     }
 }

@@ -1,6 +1,5 @@
 //! The QR-DQN quantile Huber loss.
 
-use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::TdObjective;
@@ -113,48 +112,9 @@ impl QuantileHuberLoss {
     pub fn reduction(&self) -> QuantileReduction {
         self.reduction
     }
-
-    /// The loss; see the type's documentation.
-    pub fn forward(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
-        let [b, n] = pred.dims();
-        let [_, n_t] = target.dims();
-        let device = pred.device();
-        // u[b, j, j′] = y[b, j′] − Z[b, j]
-        let u = target.unsqueeze_dim::<3>(1).sub(pred.unsqueeze_dim::<3>(2)); // (B, N, N′)
-        let abs = u.clone().abs();
-        // Huber as ½c² + κ(|u| − c) with c = min(|u|, κ): equal to the two-branch form and
-        // its gradient (u inside, ±κ outside) with three element-wise kernels and no select.
-        let c = abs.clone().clamp_max(self.kappa);
-        let huber = c
-            .clone()
-            .square()
-            .mul_scalar(0.5)
-            .add(abs.sub(c).mul_scalar(self.kappa));
-        let tau_shape = match self.weighting {
-            TauWeighting::Predicted => [1, n, 1],
-            TauWeighting::Target => [1, 1, n_t],
-        };
-        let tau_len = tau_shape[1] * tau_shape[2];
-        let taus = self.taus_for(tau_len).into_owned();
-        let tau = Tensor::<3>::from_data(TensorData::new(taus, tau_shape), &device);
-        // The indicator is a constant (comparison results carry no gradient).
-        let below = u.lower_elem(0.0).float();
-        let weight = tau.sub(below).abs();
-        let divisor = match self.reduction {
-            // mean_b Σ_j mean_j′ = Σ over everything / (B · N′)
-            QuantileReduction::SumMean => b * n_t,
-            // mean_b (1/N²) Σ_j Σ_j′ = Σ over everything / (B · N · N′)
-            QuantileReduction::MeanBoth => b * n * n_t,
-        };
-        weight.mul(huber).sum().div_scalar(divisor as f64)
-    }
 }
 
-impl TdObjective for QuantileHuberLoss {
-    fn td(&self, pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
-        self.forward(pred, target)
-    }
-}
+impl TdObjective for QuantileHuberLoss {}
 
 /// τ_j = (2j + 1)/(2N), j = 0..N.
 pub fn quantile_midpoints(n: usize) -> Vec<f32> {

@@ -1,6 +1,5 @@
 //! Value decomposition (VDN): how per-agent values enter the TD loss.
 
-use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// How the per-agent values of the data actions and the per-agent bootstrap values are
@@ -25,19 +24,6 @@ pub enum Mixer {
 }
 
 impl Mixer {
-    /// Groups of `(pred, next)` the TD loss runs on: one per agent (independent) or a single
-    /// summed one (VDN).
-    ///
-    /// # Shapes
-    /// - `pred[i]`, `next[i]`: `(B, N)` for agent i
-    /// - output: `Vec` of `(B, N)` pairs, length I (independent) or 1 (VDN)
-    pub fn mix(self, pred: Vec<Tensor<2>>, next: Vec<Tensor<2>>) -> Vec<(Tensor<2>, Tensor<2>)> {
-        match self {
-            Mixer::Independent => pred.into_iter().zip(next).collect(),
-            Mixer::Vdn => vec![(sum(pred), sum(next))],
-        }
-    }
-
     /// The paper's name prefix: `i` or `ctde`.
     pub fn name(self) -> &'static str {
         match self {
@@ -45,10 +31,4 @@ impl Mixer {
             Mixer::Vdn => "ctde",
         }
     }
-}
-
-fn sum(xs: Vec<Tensor<2>>) -> Tensor<2> {
-    xs.into_iter()
-        .reduce(|a, b| a.add(b))
-        .expect("at least one agent")
 }

@@ -1,14 +1,11 @@
-//! burn's autodiff forward and backward of the offline loss: the reference the host path
-//! ([`crate::host_step`], `loss/host.rs`) is tested against. The learner never computes
-//! with it — every training step, loss value and meta-gradient runs on the host — so each
-//! loss's formula is read, for the learner, in `loss/host.rs`, and here (through the burn
-//! losses of [`crate::loss`]) as the independent second derivation the tests compare it
-//! with.
+//! burn's autodiff forward and backward of the offline loss ([`super::forward`]) at a
+//! learner's networks, and a training step through it.
 
 use burn::optim::GradientsParams;
 
+use super::losses::{AgentQuantiles, LossParts, forward};
 use crate::batch::Batch;
-use crate::loss::{AgentQuantiles, LossParts, LossValues, OfflineLoss};
+use crate::loss::{LossValues, OfflineLoss};
 use crate::qnet::AgentNets;
 use crate::trainer::{Learner, StepStats};
 
@@ -40,7 +37,7 @@ pub fn loss_at(
             }
         })
         .collect();
-    loss.forward(agents, batch.reward.clone(), batch.done.clone())
+    forward(loss, agents, batch.reward.clone(), batch.done.clone())
 }
 
 /// Gradients of [`loss_at`] with respect to `params` (burn's autodiff), and the loss values.
