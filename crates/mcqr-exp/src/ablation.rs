@@ -20,15 +20,12 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use cqr_learn::loss::{LossConvention, TdLoss};
-use cqr_learn::maml::{MetaBudget, OuterLoss};
 use serde::{Deserialize, Serialize};
 use uav_env::Fading;
 
 use crate::collect::DataWindow;
-use crate::config::ExperimentConfig;
+use crate::config::{ExperimentConfig, FACTORS};
 use crate::executor::reproduce_in;
-use crate::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use crate::hooks::Progress;
 use crate::io::write_atomic;
 use crate::pipeline::{Layout, short_key};
@@ -81,11 +78,13 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
             });
         }
     };
-    // Cheapest first (by what they share with the base), so that an interrupted
-    // ablation has the most configurations.
-    meta_test_factors(base, &mut push);
-    meta_and_loss_factors(&mut push);
-    data_factors(base, &mut push);
+    // Cheapest first (the table's order), so that an interrupted ablation has the most
+    // configurations.
+    for f in &FACTORS {
+        for (value, edit) in (f.changes)(base) {
+            push(f.name, &value, &*edit);
+        }
+    }
     // Every factor as the other profile has it (from the paper's: the authors' code).
     let other = match base.profile {
         Profile::Paper => Profile::Authors,
@@ -93,95 +92,6 @@ pub fn variants(base: &ExperimentConfig) -> Vec<Variant> {
     };
     push("profile", other.name(), &|c| c.apply_profile(other));
     v
-}
-
-/// One single-factor change: the factor, its value, and the edit of the base config.
-type Push<'a> = &'a mut dyn FnMut(&str, &str, &dyn Fn(&mut ExperimentConfig));
-
-/// The meta-test's factors: acting and the fine-tune (they share the data and the meta-trainings).
-fn meta_test_factors(base: &ExperimentConfig, push: Push<'_>) {
-    let acting = if base.meta_test.acting == "mean" {
-        "cvar:0.15"
-    } else {
-        "mean"
-    };
-    push("acting", acting, &|c| c.meta_test.acting = acting.into());
-    // The fine-tune factors share the data and the meta-trainings.
-    for o in [FinetuneOptimiser::One, FinetuneOptimiser::PerMinibatch] {
-        push("finetune-optimiser", o.name(), &|c| {
-            c.meta_test.finetune_optimiser = o
-        });
-    }
-    for t in FinetuneTarget::ALL {
-        push("finetune-target", t.name(), &|c| {
-            c.meta_test.finetune_target = t
-        });
-    }
-    for r in FinetuneRows::ALL {
-        push("finetune-rows", r.name(), &|c| {
-            c.meta_test.finetune_rows = r
-        });
-    }
-}
-
-/// The meta-training's and the loss's factors.
-fn meta_and_loss_factors(push: Push<'_>) {
-    for b in [
-        MetaBudget::WholeSet,
-        MetaBudget::Minibatch,
-        MetaBudget::PerQueryMinibatch,
-    ] {
-        push("meta-budget", &b.to_string(), &|c| c.meta.budget = b);
-    }
-    for o in [OuterLoss::Adapted, OuterLoss::Initial] {
-        push("outer-loss", o.name(), &|c| c.meta.outer_loss = o);
-    }
-    for td in [TdLoss::Squared, TdLoss::Huber] {
-        push("td-loss", &td.to_string(), &|c| c.learner.td_loss = td);
-    }
-    for conv in [
-        LossConvention::Paper,
-        LossConvention::Dabney,
-        LossConvention::Authors,
-    ] {
-        push("convention", &conv.to_string(), &|c| {
-            c.learner.convention = conv
-        });
-    }
-}
-
-/// The data's factors: behaviour, the CQL weight, the collection penalty, the DQN window, fading.
-fn data_factors(base: &ExperimentConfig, push: Push<'_>) {
-    let other_behaviour = if base.data.behaviour == "dqn" {
-        "eps-det:0.3"
-    } else {
-        "dqn"
-    };
-    push("behaviour", other_behaviour, &|c| {
-        c.data.behaviour = other_behaviour.into()
-    });
-    for a in [0.25, 4.0] {
-        push("alpha", &format!("{a}"), &|c| c.learner.cql_weight = a);
-    }
-    let pen = if base.data.collection_penalty == Some(1100.0) {
-        None
-    } else {
-        Some(1100.0)
-    };
-    push(
-        "collection-penalty",
-        &pen.map_or("300".to_string(), |p| format!("{p}")),
-        &|c| c.data.collection_penalty = pen,
-    );
-    // The window picks rows of the online DQN's experience: a factor only of `dqn` data.
-    if base.data.behaviour == "dqn" {
-        for w in DataWindow::ALL {
-            push("data-window", w.name(), &|c| c.data.window = w);
-        }
-    }
-    for f in [Fading::None, Fading::Rayleigh] {
-        push("fading", &f.to_string(), &|c| c.data.fading = f);
-    }
 }
 
 /// The layout of one variant under `out`: its own `eval/` and report, the shared data and
@@ -472,6 +382,9 @@ pub fn markdown(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
+    use cqr_learn::loss::LossConvention;
+    use cqr_learn::maml::OuterLoss;
 
     #[test]
     fn variants_change_one_factor_each() {

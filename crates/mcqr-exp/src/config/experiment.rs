@@ -1,23 +1,15 @@
-//! The settings of a reproduction, as a TOML file ([`ExperimentConfig`]).
-//!
-//! The named presets are such files, embedded in the binary (`presets/*.toml`): `tiny` (CI
-//! smoke test, seconds; cheap `eps-det` data), `quick` (the default: the paper's experiment
-//! at reduced scale), `medium` (the paper's data sizes, episodes and seeds on 10 test tasks)
-//! and `paper` (design §5). `reproduce --config FILE.toml` reads any of their fields; a key
-//! that does not exist, a value of the wrong type or out of range is an error naming the key
-//! and what is allowed. Every deviation from the paper is one of these named settings, and
-//! the run directory keeps the resolved file (`config.toml`). The settings in which the
-//! authors' code differs from the paper (the *factors*) also come as a whole: `profile =
-//! "authors"` gives each factor key the file does not set the authors' value
-//! ([`crate::profile`]).
+//! [`ExperimentConfig`]: the presets, reading and checking a config, the factors.
 
 use anyhow::{Context, Result, bail};
 use cqr_learn::Risk;
-use cqr_learn::loss::{LossConvention, LossSettings, TdLoss};
-use cqr_learn::maml::{MetaBudget, MetaGradMode, OuterLoss};
+use cqr_learn::loss::{LossConvention, TdLoss};
+use cqr_learn::maml::{MetaBudget, OuterLoss};
 use serde::{Deserialize, Serialize};
 use uav_env::{Behaviour, Fading};
 
+use super::sections::{
+    DataConfig, FigureSettings, LearnerSettings, MetaSettings, MetaTestSettings,
+};
 use crate::collect::DataWindow;
 use crate::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use crate::profile::{Factors, Profile};
@@ -30,14 +22,17 @@ pub use uav_env::EVALUATED;
 
 /// The embedded presets: (name, TOML text).
 pub const PRESETS: [(&str, &str); 6] = [
-    ("tiny", include_str!("../presets/tiny.toml")),
-    ("quick", include_str!("../presets/quick.toml")),
-    ("medium", include_str!("../presets/medium.toml")),
-    ("paper", include_str!("../presets/paper.toml")),
-    ("paper-table1", include_str!("../presets/paper-table1.toml")),
+    ("tiny", include_str!("../../presets/tiny.toml")),
+    ("quick", include_str!("../../presets/quick.toml")),
+    ("medium", include_str!("../../presets/medium.toml")),
+    ("paper", include_str!("../../presets/paper.toml")),
+    (
+        "paper-table1",
+        include_str!("../../presets/paper-table1.toml"),
+    ),
     (
         "meta-question",
-        include_str!("../presets/meta-question.toml"),
+        include_str!("../../presets/meta-question.toml"),
     ),
 ];
 
@@ -83,233 +78,207 @@ pub struct ExperimentConfig {
     pub figures: FigureSettings,
 }
 
-/// The datasets (design §3).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DataConfig {
-    /// Train tasks (paper 10).
-    pub train_tasks: usize,
-    /// Unseen test tasks (paper 100).
-    pub test_tasks: usize,
-    /// Support transitions per task (paper 3,000).
-    pub support: usize,
-    /// Query transitions per task (paper 3,000).
-    pub query: usize,
-    /// Behaviour policy: `dqn` (the paper's online DQN experience), `random`, `det` or
-    /// `eps-det:ε`.
-    pub behaviour: String,
-    /// With `dqn`: online episodes per task (paper 300).
-    #[serde(default = "default_dqn_episodes")]
-    pub dqn_episodes: usize,
-    /// Risk penalty under which the datasets' rewards are computed, if not the env's 300
-    /// (the authors collected at 1100 and evaluate at 300). Recorded in every dataset.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub collection_penalty: Option<f64>,
-    /// With `dqn`: the rows of the experience kept, `authors` (their 22,000–28,000 of
-    /// 30,000; default) or `final` (the last support + query rows). No effect on the other
-    /// behaviours.
-    #[serde(default)]
-    pub window: DataWindow,
-    /// Fading of the env the datasets are collected in and the policies evaluated in (the
-    /// evaluation runs the datasets' env): `none` (the authors' env; default) or `rayleigh`.
-    #[serde(default)]
-    pub fading: Fading,
-}
-
-fn default_dqn_episodes() -> usize {
-    300
-}
-
-/// The learner: networks and loss (design §4).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LearnerSettings {
-    /// Hidden widths of the Q-networks (paper 256, 256).
-    pub hidden: Vec<usize>,
-    /// Quantile-loss convention: `paper` (the paper's equations), `dabney` or `authors`.
-    #[serde(default)]
-    pub convention: LossConvention,
-    /// Conservative weight α (paper 1); `alpha` in the file.
-    #[serde(default = "one", rename = "alpha")]
-    pub cql_weight: f64,
-    /// TD loss of DQN and CQL: `squared` (paper, authors) or `huber` (d3rlpy, usual DQN).
-    #[serde(default)]
-    pub td_loss: TdLoss,
-}
-
-fn one() -> f64 {
-    1.0
-}
-
-impl LearnerSettings {
-    /// Its loss settings.
-    pub fn loss(&self) -> LossSettings {
-        LossSettings {
-            convention: self.convention,
-            cql_weight: self.cql_weight,
-            td_loss: self.td_loss,
-        }
-    }
-}
-
-/// Meta-training (design §4.1).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct MetaSettings {
-    /// Meta-epochs (paper 100).
-    pub epochs: usize,
-    /// Tasks sampled per meta-epoch (paper 5).
-    pub tasks_per_epoch: usize,
-    /// Meta-gradient: `fd-hvp` (second order) or `first-order`.
-    #[serde(default)]
-    pub mode: MetaGradMode,
-    /// Data of one meta-epoch: `whole-set` (Algorithm 1: inner step and meta-gradient over
-    /// the whole support and query sets, one outer step), `minibatch` (one 64-row minibatch
-    /// per task) or `per-query-minibatch` (one outer step per query minibatch).
-    #[serde(default)]
-    pub budget: MetaBudget,
-    /// Where the query loss is taken: `adapted` (at θ′, MAML; default) or `initial` (at θ,
-    /// the authors' code: a multi-task initialisation).
-    #[serde(default)]
-    pub outer_loss: OuterLoss,
-    /// Which train tasks a seed meta-trains on: `shared` (every seed on the same
-    /// `data.train_tasks` tasks, drawn from the base seed; default, the paper's protocol) or
-    /// `per-seed` (seed s on its own `data.train_tasks` tasks, drawn with the
-    /// [`uav_env::protocol::salt::SEED_TRAIN_TASKS`] salt, so an interval over seeds also
-    /// covers the draw of the train tasks).
-    #[serde(default, skip_serializing_if = "TrainTaskDraw::is_shared")]
-    pub train_tasks: TrainTaskDraw,
-}
-
-/// Which train tasks each seed meta-trains on (`meta.train_tasks`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum TrainTaskDraw {
-    /// Every seed on the same train tasks, drawn from the base seed (one collection).
-    #[default]
-    Shared,
-    /// Seed s on its own train tasks, drawn from `splitmix64(base ^ SEED_TRAIN_TASKS ^ (s
-    /// << 16))`, collected once (`data-seed-K/`) and shared by that seed's learners.
-    PerSeed,
-}
-
-impl TrainTaskDraw {
-    /// `shared` or `per-seed`.
-    pub fn name(self) -> &'static str {
-        match self {
-            TrainTaskDraw::Shared => "shared",
-            TrainTaskDraw::PerSeed => "per-seed",
-        }
-    }
-
-    /// Whether it is the default, `shared`.
-    pub fn is_shared(&self) -> bool {
-        *self == TrainTaskDraw::Shared
-    }
-}
-
-/// The meta-test protocol (design §5).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct MetaTestSettings {
-    /// Fine-tune epochs of the curves (Fig. 1; paper 50).
-    pub curve_epochs: usize,
-    /// The epoch Table I reports (paper 20).
-    pub table_epoch: usize,
-    /// Greedy episodes per evaluation (paper 100).
-    pub episodes: usize,
-    /// Seeds (independent meta-trainings, inits, fine-tunes and episode draws).
-    pub seeds: usize,
-    /// Acting rule of the main rows: `mean` (the paper's) or `cvar:β`.
-    #[serde(default = "default_acting")]
-    pub acting: String,
-    /// The algorithms evaluated, by file-system name (`rw`, `det`, `i-dqn`, …,
-    /// `m-ctde-cqr`; [`EVALUATED`]); absent: all of Table I. A meta algorithm is
-    /// meta-trained only when it is listed.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub algorithms: Option<Vec<String>>,
-    /// β of the extra risk-averse rows of the CQR learners (design §5.1); absent: none.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub cvar_rows_beta: Option<f64>,
-    /// Evaluate the curves only at these fine-tune epochs (besides 0 and the table epoch);
-    /// absent: every epoch.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub curve_points: Option<Vec<usize>>,
-    /// The fine-tune's Adam: `one` for the fine-tune (default), `per-minibatch` (a new Adam
-    /// every minibatch, every learner) or `per-minibatch-ctde` (the authors' files: a new
-    /// Adam every minibatch for the CTDE learners, one for the independent ones).
-    #[serde(default)]
-    pub finetune_optimiser: FinetuneOptimiser,
-    /// The fine-tune's target network at step 0: `copy` of the online network (default) or
-    /// `independent` (the authors': a random init of its own for plain learners; the
-    /// meta-training's own target, θ, for meta learners).
-    #[serde(default)]
-    pub finetune_target: FinetuneTarget,
-    /// Rows of each test task the fine-tune trains on: `support-query` (default) or
-    /// `support` (the authors').
-    #[serde(default)]
-    pub finetune_rows: FinetuneRows,
-}
-
-fn default_acting() -> String {
-    "mean".into()
-}
-
-/// The Fig. 2 sweeps.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FigureSettings {
-    /// Run the Fig. 2 sweeps at all.
-    #[serde(default = "yes")]
-    pub enabled: bool,
-    /// Fig. 2a: fine-tune dataset sizes (support + query rows of each test task).
-    pub sizes: Vec<usize>,
-    /// Fig. 2b: numbers of train tasks for meta-training (0 = random init).
-    pub task_counts: Vec<usize>,
-    /// Fine-tune epochs of the Fig. 2 points (paper 50).
-    pub fig2_epochs: usize,
-    /// Fig. 2c: the λ values of the sweep, applied to the same test layouts.
-    pub lambdas: Vec<f64>,
-    /// Fig. 2c: test layouts per λ (the first `lambda_tasks` test tasks).
-    pub lambda_tasks: usize,
-}
-
-fn yes() -> bool {
-    true
-}
-
 /// Sets one factor of a config to a profile's value.
 type SetFactor = fn(&mut ExperimentConfig, &Factors);
 
-/// Every factor a profile sets: its config key (`section.key`) and its setter.
-const FACTORS: [(&str, SetFactor); 12] = [
-    ("data.collection_penalty", |c, f| {
-        c.data.collection_penalty = f.collection_penalty
-    }),
-    ("data.window", |c, f| c.data.window = f.window),
-    ("data.fading", |c, f| c.data.fading = f.fading),
-    ("learner.convention", |c, f| {
-        c.learner.convention = f.loss.convention
-    }),
-    ("learner.alpha", |c, f| {
-        c.learner.cql_weight = f.loss.cql_weight
-    }),
-    ("learner.td_loss", |c, f| c.learner.td_loss = f.loss.td_loss),
-    ("meta.budget", |c, f| c.meta.budget = f.budget),
-    ("meta.outer_loss", |c, f| c.meta.outer_loss = f.outer_loss),
-    ("meta_test.acting", |c, f| {
-        c.meta_test.acting = f.acting.into()
-    }),
-    ("meta_test.finetune_optimiser", |c, f| {
-        c.meta_test.finetune_optimiser = f.finetune_optimiser
-    }),
-    ("meta_test.finetune_target", |c, f| {
-        c.meta_test.finetune_target = f.finetune_target
-    }),
-    ("meta_test.finetune_rows", |c, f| {
-        c.meta_test.finetune_rows = f.finetune_rows
-    }),
+/// One single-factor change of a config: its value's name and the edit that makes it.
+pub type Change = (String, Box<dyn Fn(&mut ExperimentConfig)>);
+
+/// A factor: a setting the ablation changes alone, and which the profiles give a value
+/// (all but the data behaviour). Profiles, config files and the ablation all iterate
+/// [`FACTORS`].
+pub struct Factor {
+    /// Its name in the ablation (`finetune-target`): the prefix of its variants' ids.
+    pub name: &'static str,
+    /// Its config key (`section.key`).
+    pub key: &'static str,
+    /// Sets it to a profile's value ([`Profile::factors`]); `None` where no profile does.
+    pub profile: Option<SetFactor>,
+    /// The changes the ablation makes of it in a base config (a change equal to the base
+    /// is left out by the ablation).
+    pub changes: fn(&ExperimentConfig) -> Vec<Change>,
+}
+
+/// One change per value of `values`, named by `name`, made by `set`.
+fn changes_of<T: Copy + 'static>(
+    values: impl IntoIterator<Item = T>,
+    name: impl Fn(T) -> String,
+    set: fn(&mut ExperimentConfig, T),
+) -> Vec<Change> {
+    values
+        .into_iter()
+        .map(|v| {
+            (
+                name(v),
+                Box::new(move |c: &mut ExperimentConfig| set(c, v)) as _,
+            )
+        })
+        .collect()
+}
+
+/// Every factor, in the ablation's order: cheapest first (by what its configurations share
+/// with the base), so that an interrupted ablation has the most configurations.
+pub const FACTORS: [Factor; 13] = [
+    Factor {
+        name: "acting",
+        key: "meta_test.acting",
+        profile: Some(|c, f| c.meta_test.acting = f.acting.into()),
+        changes: |base| {
+            let other = if base.meta_test.acting == "mean" {
+                "cvar:0.15"
+            } else {
+                "mean"
+            };
+            changes_of([other], str::to_string, |c, a| {
+                c.meta_test.acting = a.into()
+            })
+        },
+    },
+    Factor {
+        name: "finetune-optimiser",
+        key: "meta_test.finetune_optimiser",
+        profile: Some(|c, f| c.meta_test.finetune_optimiser = f.finetune_optimiser),
+        changes: |_| {
+            let values = [FinetuneOptimiser::One, FinetuneOptimiser::PerMinibatch];
+            changes_of(
+                values,
+                |o| o.name().into(),
+                |c, o| c.meta_test.finetune_optimiser = o,
+            )
+        },
+    },
+    Factor {
+        name: "finetune-target",
+        key: "meta_test.finetune_target",
+        profile: Some(|c, f| c.meta_test.finetune_target = f.finetune_target),
+        changes: |_| {
+            changes_of(
+                FinetuneTarget::ALL,
+                |t| t.name().into(),
+                |c, t| c.meta_test.finetune_target = t,
+            )
+        },
+    },
+    Factor {
+        name: "finetune-rows",
+        key: "meta_test.finetune_rows",
+        profile: Some(|c, f| c.meta_test.finetune_rows = f.finetune_rows),
+        changes: |_| {
+            changes_of(
+                FinetuneRows::ALL,
+                |r| r.name().into(),
+                |c, r| c.meta_test.finetune_rows = r,
+            )
+        },
+    },
+    Factor {
+        name: "meta-budget",
+        key: "meta.budget",
+        profile: Some(|c, f| c.meta.budget = f.budget),
+        changes: |_| {
+            let values = [
+                MetaBudget::WholeSet,
+                MetaBudget::Minibatch,
+                MetaBudget::PerQueryMinibatch,
+            ];
+            changes_of(values, |b| b.to_string(), |c, b| c.meta.budget = b)
+        },
+    },
+    Factor {
+        name: "outer-loss",
+        key: "meta.outer_loss",
+        profile: Some(|c, f| c.meta.outer_loss = f.outer_loss),
+        changes: |_| {
+            let values = [OuterLoss::Adapted, OuterLoss::Initial];
+            changes_of(values, |o| o.name().into(), |c, o| c.meta.outer_loss = o)
+        },
+    },
+    Factor {
+        name: "td-loss",
+        key: "learner.td_loss",
+        profile: Some(|c, f| c.learner.td_loss = f.loss.td_loss),
+        changes: |_| {
+            let values = [TdLoss::Squared, TdLoss::Huber];
+            changes_of(values, |t| t.to_string(), |c, t| c.learner.td_loss = t)
+        },
+    },
+    Factor {
+        name: "convention",
+        key: "learner.convention",
+        profile: Some(|c, f| c.learner.convention = f.loss.convention),
+        changes: |_| {
+            let values = [
+                LossConvention::Paper,
+                LossConvention::Dabney,
+                LossConvention::Authors,
+            ];
+            changes_of(values, |v| v.to_string(), |c, v| c.learner.convention = v)
+        },
+    },
+    Factor {
+        name: "behaviour",
+        key: "data.behaviour",
+        profile: None,
+        changes: |base| {
+            let other = if base.data.behaviour == "dqn" {
+                "eps-det:0.3"
+            } else {
+                "dqn"
+            };
+            changes_of([other], str::to_string, |c, b| c.data.behaviour = b.into())
+        },
+    },
+    Factor {
+        name: "alpha",
+        key: "learner.alpha",
+        profile: Some(|c, f| c.learner.cql_weight = f.loss.cql_weight),
+        changes: |_| {
+            changes_of(
+                [0.25, 4.0],
+                |a| format!("{a}"),
+                |c, a| c.learner.cql_weight = a,
+            )
+        },
+    },
+    Factor {
+        name: "collection-penalty",
+        key: "data.collection_penalty",
+        profile: Some(|c, f| c.data.collection_penalty = f.collection_penalty),
+        changes: |base| {
+            let other = match base.data.collection_penalty {
+                Some(p) if p == 1100.0 => None,
+                _ => Some(1100.0),
+            };
+            let name = |p: Option<f64>| p.map_or("300".to_string(), |p| format!("{p}"));
+            changes_of([other], name, |c, p| c.data.collection_penalty = p)
+        },
+    },
+    Factor {
+        name: "data-window",
+        key: "data.window",
+        profile: Some(|c, f| c.data.window = f.window),
+        // The window picks rows of the online DQN's experience: a factor only of `dqn` data.
+        changes: |base| {
+            let dqn = base.data.behaviour == "dqn";
+            let values = DataWindow::ALL.into_iter().filter(move |_| dqn);
+            changes_of(values, |w| w.name().into(), |c, w| c.data.window = w)
+        },
+    },
+    Factor {
+        name: "fading",
+        key: "data.fading",
+        profile: Some(|c, f| c.data.fading = f.fading),
+        changes: |_| {
+            let values = [Fading::None, Fading::Rayleigh];
+            changes_of(values, |v| v.to_string(), |c, v| c.data.fading = v)
+        },
+    },
 ];
+
+/// The factors a profile sets: each one's config key and setter.
+fn profile_factors() -> impl Iterator<Item = (&'static str, SetFactor)> {
+    FACTORS.iter().filter_map(|f| Some((f.key, f.profile?)))
+}
 
 /// Whether the TOML table sets `section.key`.
 fn has_key(t: &toml::Table, dotted: &str) -> bool {
@@ -375,7 +344,7 @@ impl ExperimentConfig {
         })?;
         let table: toml::Table = toml::from_str(text).context("the config as a TOML table")?;
         let f = c.profile.factors();
-        for (key, set) in FACTORS {
+        for (key, set) in profile_factors() {
             if !has_key(&table, key) {
                 set(&mut c, &f);
             }
@@ -389,14 +358,14 @@ impl ExperimentConfig {
     pub fn apply_profile(&mut self, p: Profile) {
         self.profile = p;
         let f = p.factors();
-        for (_, set) in FACTORS {
+        for (_, set) in profile_factors() {
             set(self, &f);
         }
     }
 
     /// The config keys of the factors a profile sets.
     pub fn factor_keys() -> Vec<&'static str> {
-        FACTORS.iter().map(|(k, _)| *k).collect()
+        profile_factors().map(|(k, _)| k).collect()
     }
 
     /// The config a front end selects: the file `file`, else the preset `preset` (`quick`
@@ -709,6 +678,37 @@ impl ExperimentConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_factor_has_a_name_and_a_config_key_of_its_own() {
+        let mut c = ExperimentConfig::preset("quick").unwrap();
+        c.apply_profile(Profile::Authors);
+        let t: toml::Table = toml::from_str(&c.to_toml()).unwrap();
+        let mut seen = std::collections::HashSet::new();
+        for f in &FACTORS {
+            assert!(has_key(&t, f.key), "{}: no such config key", f.key);
+            assert!(
+                seen.insert(f.name) && seen.insert(f.key),
+                "{} twice",
+                f.name
+            );
+            // Each change of the base changes the key it names, and only that key.
+            let base: toml::Table = toml::from_str(&c.to_toml()).unwrap();
+            for (value, edit) in (f.changes)(&c) {
+                let mut changed = c.clone();
+                edit(&mut changed);
+                let after: toml::Table = toml::from_str(&changed.to_toml()).unwrap();
+                for (section, keys) in &base {
+                    for (k, v) in keys.as_table().into_iter().flatten() {
+                        let now = after.get(section).and_then(|s| s.get(k));
+                        if format!("{section}.{k}") != f.key {
+                            assert_eq!(now, Some(v), "{} = {value} changed {section}.{k}", f.name);
+                        }
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn presets_validate_and_round_trip() {
