@@ -1,8 +1,10 @@
 //! Keyword arguments shared by `fit`, `meta_fit` and `finetune`, checked as `mcqr-cli`
 //! checks its flags, each error naming the argument and the allowed values.
 
-use cqr_learn::maml::TaskData;
+use cqr_learn::maml::{MetaGradMode, TaskData};
 use cqr_learn::{Algorithm, LearnerConfig, LossConvention, LossSettings, TdLoss};
+use mcqr_exp::no_effect::{Command, Given};
+use mcqr_exp::setting::Setting;
 use pyo3::prelude::*;
 
 use crate::errors::config_err;
@@ -172,21 +174,41 @@ pub(crate) fn check_memory(
         .map_err(|e| config_err("hidden", format!("{e:#}")))
 }
 
-/// Refuses an argument that was given but has no effect with the others (as `mcqr-cli`
-/// refuses such a flag): `needs` says when it applies.
-pub(crate) fn no_effect(given: bool, applies: bool, field: &str, needs: &str) -> PyResult<()> {
-    if given && !applies {
-        return Err(config_err(
-            field,
-            format!("{field}: has no effect here; it applies with {needs} only (leave it out)"),
-        ));
-    }
-    Ok(())
+/// What a call was given, as the library's table of settings without effect reads it.
+pub(crate) struct Call {
+    /// The settings given (not left at their defaults).
+    pub given: Vec<Setting>,
+    /// The algorithm.
+    pub algo: Algorithm,
+    /// The meta-gradient mode (`meta_fit`).
+    pub mode: Option<MetaGradMode>,
 }
 
-/// Whether `algo` has a TD loss of its own (DQN, CQL; CQR's is the quantile loss).
-pub(crate) fn has_td_loss(algo: Algorithm) -> bool {
-    !algo.base().loss_kind().is_distributional()
+impl Given for Call {
+    fn given(&self, s: Setting) -> bool {
+        self.given.contains(&s)
+    }
+
+    fn raw(&self, s: Setting) -> Option<String> {
+        match s {
+            Setting::Algo => Some(self.algo.name().into()),
+            Setting::Mode => self.mode.map(|m| m.name().into()),
+            _ => None,
+        }
+    }
+}
+
+/// Refuses an argument that was given but has no effect with the others, by the table
+/// `mcqr-cli` refuses such a flag by (`mcqr_exp::no_effect`); `weight_name` is the name the
+/// call gave the CQL weight (`cql_weight`, or its old name `alpha`).
+pub(crate) fn no_effect(command: Command, call: &Call, weight_name: &str) -> PyResult<()> {
+    mcqr_exp::no_effect::check(command, call).map_err(|e| {
+        let name = match e.setting {
+            Setting::CqlWeight => weight_name,
+            s => s.key(),
+        };
+        config_err(name, e.render(name, &|s: Setting| s.key().to_string()))
+    })
 }
 
 /// Whether `algo`'s loss has a CQL term (weighted by `cql_weight`): CQL and CQR, not DQN.

@@ -9,14 +9,16 @@ use cqr_learn::maml::{
     RunOptions, RunSummary, TaskData, TrainConfig,
 };
 use cqr_learn::{Algorithm, Checkpoint, meta_train, train};
+use mcqr_exp::no_effect::Command;
+use mcqr_exp::setting::Setting;
 use pyo3::prelude::*;
 
 use crate::data::{Data, resolve};
 use crate::errors::{RunError, diverged, learn_err, new_err};
 use crate::model::{PyModel, from_checkpoint};
 use crate::options::{
-    self, MAX_EPOCHS, algorithm, callback as callback_of, check_batch, check_memory, conservative,
-    has_td_loss, hidden, int_in, loss_settings, name, no_effect, number, seed,
+    self, Call, MAX_EPOCHS, algorithm, callback as callback_of, check_batch, check_memory,
+    conservative, hidden, int_in, loss_settings, name, no_effect, number, seed,
 };
 use crate::progress::Progress;
 
@@ -147,17 +149,22 @@ pub(crate) fn fit(
     let (cql_weight, weight_name) = options::cql_weight_arg(cql_weight, alpha)?;
     let algo = algorithm(algo, false)?;
     let callback = callback_of(py, callback)?;
+    let given = [
+        (cql_weight.is_some(), Setting::CqlWeight),
+        (td_loss.is_some(), Setting::TdLoss),
+    ];
+    let given = given
+        .into_iter()
+        .filter_map(|(g, s)| g.then_some(s))
+        .collect();
     no_effect(
-        cql_weight.is_some(),
-        conservative(algo),
+        Command::Train,
+        &Call {
+            given,
+            algo,
+            mode: None,
+        },
         weight_name,
-        "a conservative algo (CQL or CQR)",
-    )?;
-    no_effect(
-        td_loss.is_some(),
-        has_td_loss(algo),
-        "td_loss",
-        "a DQN or CQL algo (CQR's TD loss is the quantile loss)",
     )?;
     let epochs = epochs.map_or(Ok(100), |e| int_in(e, "epochs", 1, MAX_EPOCHS))? as usize;
     let a = Args::read(py, ("lr", lr), batch_size, seed, hidden, cql_weight)?;
@@ -205,18 +212,17 @@ fn meta_modes(
     let mode: MetaGradMode = name(mode, "mode")?;
     let budget: MetaBudget = name(budget, "budget")?;
     let outer_loss: OuterLoss = name(outer_loss, "outer_loss")?;
-    no_effect(
-        fd_eps,
-        mode == MetaGradMode::FdHvp,
-        "fd_eps",
-        "mode=\"fd-hvp\"",
-    )?;
-    no_effect(
-        td_loss,
-        has_td_loss(algo),
-        "td_loss",
-        "a CQL algo (CQR's TD loss is the quantile loss)",
-    )?;
+    let given = [(fd_eps, Setting::FdEps), (td_loss, Setting::TdLoss)];
+    let given = given
+        .into_iter()
+        .filter_map(|(g, s)| g.then_some(s))
+        .collect();
+    let call = Call {
+        given,
+        algo,
+        mode: Some(mode),
+    };
+    no_effect(Command::MetaTrain, &call, "cql_weight")?;
     Ok((mode, budget, outer_loss))
 }
 

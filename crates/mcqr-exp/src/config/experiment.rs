@@ -245,10 +245,8 @@ pub const FACTORS: [Factor; 13] = [
         key: "data.collection_penalty",
         profile: Some(|c, f| c.data.collection_penalty = f.collection_penalty),
         changes: |base| {
-            let other = match base.data.collection_penalty {
-                Some(p) if p == 1100.0 => None,
-                _ => Some(1100.0),
-            };
+            let authors = base.data.collection_penalty == Some(1100.0);
+            let other = if authors { None } else { Some(1100.0) };
             let name = |p: Option<f64>| p.map_or("300".to_string(), |p| format!("{p}"));
             changes_of([other], name, |c, p| c.data.collection_penalty = p)
         },
