@@ -41,28 +41,31 @@ const RUN_SETTINGS: [(&str, Setting); 4] = [
     ("tasks", Setting::Tasks),
 ];
 
-/// The settings of a meta-training's errors (`lr` is the outer learning rate).
-const META_SETTINGS: [(&str, Setting); 10] = [
-    ("lr", Setting::MetaLr),
-    ("inner_lr", Setting::InnerLr),
-    ("inner_steps", Setting::InnerSteps),
-    ("tasks_per_epoch", Setting::TasksPerEpoch),
-    ("fd_eps", Setting::FdEps),
+/// The settings of every training run's learner errors.
+const LEARNER_SETTINGS: [(&str, Setting); 4] = [
     ("batch_size", Setting::BatchSize),
-    ("query_batch_size", Setting::BatchSize),
     ("alpha", Setting::CqlWeight),
     ("hidden", Setting::Hidden),
     ("algorithm", Setting::Algo),
 ];
 
-/// The settings of a plain training's errors.
-const TRAIN_SETTINGS: [(&str, Setting); 5] = [
-    ("lr", Setting::Lr),
-    ("batch_size", Setting::BatchSize),
-    ("alpha", Setting::CqlWeight),
-    ("hidden", Setting::Hidden),
-    ("algorithm", Setting::Algo),
+/// The further settings of a meta-training's errors (`lr` is the outer learning rate).
+const META_SETTINGS: [(&str, Setting); 6] = [
+    ("lr", Setting::MetaLr),
+    ("inner_lr", Setting::InnerLr),
+    ("inner_steps", Setting::InnerSteps),
+    ("tasks_per_epoch", Setting::TasksPerEpoch),
+    ("fd_eps", Setting::FdEps),
+    ("query_batch_size", Setting::BatchSize),
 ];
+
+/// The further setting of a plain training's errors.
+const TRAIN_SETTINGS: [(&str, Setting); 1] = [("lr", Setting::Lr)];
+
+/// `own` settings with those every training run has.
+fn with_learner(own: &[(&'static str, Setting)]) -> Vec<(&'static str, Setting)> {
+    own.iter().chain(&LEARNER_SETTINGS).copied().collect()
+}
 
 /// A learner setting refused by the shared checks, naming its setting.
 fn refused(e: Refused) -> anyhow::Error {
@@ -151,7 +154,7 @@ pub fn run_meta(
     let (tasks, shape) = load_train(place.data, place.tasks)?;
     let cfg = config(&shape);
     cfg.validate()
-        .map_err(|e| named(e, &META_SETTINGS))
+        .map_err(|e| named(e, &with_learner(&META_SETTINGS)))
         .context("invalid meta-train settings")?;
     check_batch(cfg.learner.batch_size, &tasks).map_err(refused)?;
     // θ′ after each inner step, and the finite-difference probes.
@@ -175,8 +178,15 @@ pub fn run_meta(
             )
         }
     };
-    meta_train(&cfg, &tasks, &opts, hooks)
-        .map_err(|e| run_error(e, "meta-training", place.out, &lr_of, &META_SETTINGS))
+    meta_train(&cfg, &tasks, &opts, hooks).map_err(|e| {
+        run_error(
+            e,
+            "meta-training",
+            place.out,
+            &lr_of,
+            &with_learner(&META_SETTINGS),
+        )
+    })
 }
 
 /// Trains a plain algorithm on the pooled train tasks of `place.data` with the config
@@ -193,12 +203,19 @@ pub fn run_plain(
     let cfg = config(&shape);
     check_batch(cfg.learner.batch_size, &tasks).map_err(refused)?;
     cfg.validate()
-        .map_err(|e| named(e, &TRAIN_SETTINGS))
+        .map_err(|e| named(e, &with_learner(&TRAIN_SETTINGS)))
         .context("invalid train settings")?;
     let sizers = [Setting::Hidden, Setting::BatchSize];
     check_memory("train", &sizers, &cfg.learner, 0, say)?;
     let opts = run_options(place)?;
     let lr_of = |_: &str| ("the learning rate", Setting::Lr, cfg.learner.optim.lr);
-    train(&cfg, &tasks, &opts, hooks)
-        .map_err(|e| run_error(e, "training", place.out, &lr_of, &TRAIN_SETTINGS))
+    train(&cfg, &tasks, &opts, hooks).map_err(|e| {
+        run_error(
+            e,
+            "training",
+            place.out,
+            &lr_of,
+            &with_learner(&TRAIN_SETTINGS),
+        )
+    })
 }
