@@ -15,7 +15,7 @@ use super::dqn::DqnLoss;
 /// [`LossConvention`](super::LossConvention) does not apply (N = 1).
 ///
 /// The first term is [`DqnLoss`] (which already carries the ½), the second the
-/// [conservative term](super::conservative::conservative_term) with N = 1. The composition
+/// [conservative term](super::conservative) with N = 1. The composition
 /// itself happens in [`OfflineLoss`](super::OfflineLoss): this type only says "TD part of DQN
 /// at weight 1, conservative term at weight α".
 ///

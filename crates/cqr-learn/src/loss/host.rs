@@ -1,7 +1,7 @@
-//! [`OfflineLoss::forward`] and its gradient ∂L/∂Z written out on the host, for the host
-//! training step ([`crate::host_step`]).
+//! The offline loss ([`OfflineLoss`]) and its gradient ∂L/∂Z written out on the host, for
+//! the host training step ([`crate::host_step`]): the learner's one computation of it.
 //!
-//! The burn version builds ≈ 60 small tensors per step and differentiates them through the
+//! The burn version ([`crate::reference::forward`], the tests' reference) builds ≈ 60 small tensors per step and differentiates them through the
 //! autodiff graph; on the paper's shapes (2 agents × 64 rows × 8 quantiles × 55 actions) that
 //! was a fifth of a CQR step. Here one pass over each agent's Z(o) gives the conservative
 //! term and its softmax gradient, one over Ẑ(o′) the greedy bootstrap, and one over the
@@ -367,7 +367,7 @@ mod tests {
     use crate::reference::{AgentQuantiles, forward};
     use crate::trainer::train_device;
 
-    /// ∂L/∂Z and the loss values equal burn's autodiff of [`OfflineLoss::forward`] to float
+    /// ∂L/∂Z and the loss values equal burn's autodiff of [`crate::reference::forward`] to float
     /// rounding, for every loss, both mixers, every convention and TD kernel, with ties in
     /// the bootstrap's argmax, ended episodes and softmax entries below the floor.
     #[test]
