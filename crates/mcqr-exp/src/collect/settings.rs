@@ -123,7 +123,7 @@ impl CollectSettings {
 }
 
 /// The plan of a collection is its manifest before any file is written ([`Manifest::plan`]:
-/// names, files and per-task seeds); [`collect`] records each file's SHA-256 and size in
+/// names, files and per-task seeds); [`collect`](super::collect) records each file's SHA-256 and size in
 /// it and writes it last.
 pub type CollectPlan = Manifest;
 

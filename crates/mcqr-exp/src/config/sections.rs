@@ -150,7 +150,7 @@ pub struct MetaTestSettings {
     #[serde(default = "default_acting")]
     pub acting: String,
     /// The algorithms evaluated, by file-system name (`rw`, `det`, `i-dqn`, …,
-    /// `m-ctde-cqr`; [`EVALUATED`]); absent: all of Table I. A meta algorithm is
+    /// `m-ctde-cqr`; [`EVALUATED`](uav_env::EVALUATED)); absent: all of Table I. A meta algorithm is
     /// meta-trained only when it is listed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub algorithms: Option<Vec<String>>,

@@ -14,12 +14,12 @@
 //! ```
 //!
 //! **Prediction** for T′ tasks × S′ seeds × e′ episodes: the expected mean squares
-//! E[MS_T] = σ²_res + S′σ²_task, E[MS_S] = σ²_res + T′σ²_seed, E[MS_E] = σ²_res, put into the
+//! E\[MS_T\] = σ²_res + S′σ²_task, E\[MS_S\] = σ²_res + T′σ²_seed, E\[MS_E\] = σ²_res, put into the
 //! analysis plan's interval rule (its `rule`, by default Banerjee's; with the t quantiles of T′ − 1 and S′ − 1
 //! degrees of freedom), give the expected 95% half-width. Power and equivalence come from
 //! the sampling distribution of the rule's interval under the normal model, by simulation
 //! (the grand mean and the three mean squares are independent: x̄ ~ N(μ, σ²_task/T′ +
-//! σ²_seed/S′ + σ²_res/(T′S′)), MS ~ E[MS]·χ²_ν/ν): **power** is the chance the 95%
+//! σ²_seed/S′ + σ²_res/(T′S′)), MS ~ E\[MS\]·χ²_ν/ν): **power** is the chance the 95%
 //! interval excludes 0 the claimed way when the true effect is δ (or the paper's size),
 //! **equivalence** the chance the 90% interval lies inside ±δ (TOST at 5%) when it is 0.
 //! A claim is *decided* by a design when its power at δ or its probability of equivalence

@@ -26,7 +26,7 @@ pub enum EvalAlgo {
     External,
 }
 
-/// The baselines by name (serializable mirror of [`Baseline`]).
+/// The baselines by name (serializable mirror of [`Baseline`](uav_env::Baseline)).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum BaselineName {
@@ -248,7 +248,7 @@ pub fn units(cfg: &EvalConfig, tasks: usize) -> u64 {
     (tasks * cfg.seeds * per) as u64
 }
 
-/// Checks the settings [`evaluate_tasks`] checks, so a front can check them first.
+/// Checks the settings [`evaluate_tasks`](super::evaluate_tasks) checks, so a front can check them first.
 pub fn check_eval(cfg: &EvalConfig) -> Result<()> {
     if cfg.seeds == 0 {
         refuse!(Setting::Seeds, " 0: must be ≥ 1");

@@ -28,7 +28,7 @@ pub struct Job {
     pub outputs: Vec<PathBuf>,
     /// Ids of the jobs that must finish first.
     pub deps: Vec<String>,
-    /// Estimated seconds on one core of the reference machine ([`estimate`]).
+    /// Estimated seconds on one core of the reference machine ([`estimate`](super::estimate)).
     pub cost_s: f64,
     /// Its cost plus the longest chain of its dependents' costs: among ready jobs, the
     /// highest runs first.
@@ -70,7 +70,7 @@ pub struct Plan {
     /// SHA-256 of the JSON of `collections` and `jobs` (an edited job is refused).
     pub jobs_sha256: String,
     /// The analysis plan registered for the run: the text of its `analysis.toml`, written
-    /// before any stage runs ([`register_analysis`]); the report judges under it.
+    /// before any stage runs ([`register_analysis`](super::register_analysis)); the report judges under it.
     pub analysis: String,
     /// SHA-256 of `analysis` (an edited plan is refused).
     pub analysis_sha256: String,

@@ -93,7 +93,7 @@ impl Summary {
     }
 
     /// The crossed interval of the cells `(unit, value)`: non-finite and repeated cells are
-    /// left out, then the cells outside the complete rectangle ([`complete_rectangle`]); the
+    /// left out, then the cells outside the complete rectangle ([`complete_rectangle`](crate::stats::cells::complete_rectangle)); the
     /// interval is `rule`'s.
     pub fn of_units(cells: &[(Unit, f64)], rule: Rule) -> Summary {
         // The first finite value of each cell.

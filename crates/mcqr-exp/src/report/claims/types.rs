@@ -170,14 +170,14 @@ pub struct RuleVerdict {
 }
 
 /// Fig. 1's "> 50 epochs without meta-learning", tested on a plain learner's cells: the
-/// share whose time to their own threshold is more than [`LATE_EPOCHS`].
+/// share whose time to their own threshold is more than [`LATE_EPOCHS`](crate::report::curves::LATE_EPOCHS).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct LateShare {
     /// The plain learner.
     pub learner: String,
     /// Its cells.
     pub cells: usize,
-    /// Those whose time is more than [`LATE_EPOCHS`] epochs.
+    /// Those whose time is more than [`LATE_EPOCHS`](crate::report::curves::LATE_EPOCHS) epochs.
     pub late: usize,
     /// The cells' mean 0/1 lateness (the share) with its 95% interval under the plan's
     /// rule, the crossed one of every comparison.
@@ -241,7 +241,7 @@ pub struct Claim {
     #[serde(default)]
     pub sensitivity: Vec<RuleVerdict>,
     /// Fig. 1's claim: the plain learners' share of late cells, where the curves are long
-    /// enough ([`LATE_MEASURABLE`] epochs).
+    /// enough ([`LATE_MEASURABLE`](crate::report::curves::LATE_MEASURABLE) epochs).
     #[serde(default)]
     pub late_shares: Vec<LateShare>,
     /// A claim read at the plan's read-out epoch, read again at the curves' last epoch
