@@ -53,6 +53,19 @@ components of more than one module; every elementary cycle of a component is pri
 place that creates it and how many more there are. The summary's N counts elementary cycles (a group of
 modules that import each other round can hold several), M the crates that have one.
 
+Layers. A crate may declare its layers, bottom first, in `layers.toml` beside its `Cargo.toml`:
+
+    [[layer]]
+    name = "ground"
+    modules = ["io", "setting"]
+
+Each top-level module of the library (a child of the crate root; its submodules go with it) must be in
+exactly one layer, and a module may depend only on modules of its own layer or of a layer below it. An
+edge from a layer to one above it is printed as `crate: layer: a (stages) -> b (orchestration): file:line:
+...`, as is a top-level module that no layer names, a name a layer gives that is no top-level module,
+and a module named twice. The edges are the ones above, so a re-export in a lower module of an upper one's
+item is itself the upward edge. A binary crate (`main.rs` beside a `lib.rs`) is not checked against them.
+
 Unlike the check this replaces (which only saw pairs, read `crate::`/`super::` text with comments and
 strings in it, and dropped every edge from a module to one above it), a child naming its parent's items
 counts: `use super::X` in `p::c` and `pub use c::Y` in `p` are a cycle.
@@ -410,6 +423,8 @@ class Crate:
     files: list[Path] = field(default_factory=list)
     test_files: set[Path] = field(default_factory=set)
     warnings: list[str] = field(default_factory=list)
+    layers: list[tuple[str, list[str]]] | None = None  # (name, top-level modules), bottom first
+    layers_file: Path | None = None
 
 
 def parse_use_tree(toks: list[Tok], i: int, end: int, prefix: list[str], out: list) -> int:
@@ -600,8 +615,34 @@ def load_crates(crate_dir: Path) -> list[Crate]:
         toks = load_file(r, crate)
         if toks is not None:
             parse_body(root, toks, 0, len(toks), crate)
+        if r.name == "lib.rs" and (crate_dir / "layers.toml").is_file():
+            crate.layers_file = crate_dir / "layers.toml"
+            crate.layers = read_layers(crate.layers_file)
         crates.append(crate)
     return crates
+
+
+def read_layers(path: Path) -> list[tuple[str, list[str]]]:
+    """The `[[layer]]` tables of a layers file, bottom first; a malformed file is an error naming it."""
+    import tomllib
+
+    try:
+        doc = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+        raise SystemExit(f"error: {path}: {e}")
+    layers = doc.get("layer")
+    unknown = sorted(set(doc) - {"layer"})
+    if unknown or not isinstance(layers, list) or not layers:
+        raise SystemExit(f"error: {path}: expected one or more [[layer]] tables and nothing else")
+    out = []
+    for k, t in enumerate(layers):
+        name, mods = t.get("name"), t.get("modules")
+        if (not isinstance(name, str) or not isinstance(mods, list) or set(t) - {"name", "modules"}
+                or not all(isinstance(m, str) for m in mods)):
+            raise SystemExit(f"error: {path}: layer {k + 1}: expected `name` (a string) and `modules` "
+                             "(a list of module names), nothing else")
+        out.append((name, list(mods)))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -921,6 +962,45 @@ def report(crates: list[Crate], max_cycles: int, out=None) -> tuple[int, int]:
     return cycles, with_cycles
 
 
+def layer_violations(crate: Crate) -> list[str]:
+    """What breaks the crate's declared layers: upward edges, modules in no layer or in two, names of
+    no module. Empty when the crate declares none."""
+    if crate.layers is None:
+        return []
+    where = show(crate.layers_file)
+    found, rank, layer_of = [], {}, {}
+    for k, (name, mods) in enumerate(crate.layers):
+        for m in mods:
+            if m in layer_of:
+                found.append(f"{where}: `{m}` is in layer {layer_of[m]} and in layer {name}")
+            rank[m], layer_of[m] = k, name
+    tops = {p[0] for p in crate.modules if p}
+    for m in sorted(tops - set(layer_of)):
+        found.append(f"{where}: module `{m}` is in no layer; add it to the layer it belongs to")
+    for m in sorted(set(layer_of) - tops):
+        found.append(f"{where}: `{m}` is no top-level module of {crate.label}")
+    graph = crate_graph(crate)
+    for a in sorted(graph):
+        for b in sorted(graph[a]):
+            if a and b and a[0] in rank and b[0] in rank and rank[b[0]] > rank[a[0]]:
+                e = min(graph[a][b], key=lambda e: e.line)
+                found.append(f"{name_of(a)} ({layer_of[a[0]]}) -> {name_of(b)} ({layer_of[b[0]]}): "
+                             f"{show(e.file)}:{e.line}: {e.what}")
+    return found
+
+
+def report_layers(crates: list[Crate], out=None) -> int:
+    out = sys.stdout if out is None else out
+    n = 0
+    for crate in crates:
+        for v in layer_violations(crate):
+            n += 1
+            print(f"{crate.label}: layer: {v}", file=out)
+    checked = sum(c.layers is not None for c in crates)
+    print(f"{n} layer violation(s) in {checked} crate(s) that declare layers", file=out)
+    return n
+
+
 def internal_globs(crate: Crate) -> list[Use]:
     """The production glob imports of a crate's own modules (`use super::*`, `pub use child::*`,
     `use crate::x::*`): each hides which names a module takes from which. A glob over another
@@ -949,7 +1029,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("crates", nargs="*", type=Path, help="crate directories (default: every crate under crates/)")
     ap.add_argument("--max-cycles", type=int, default=50, help="cycles printed per strongly connected group")
-    ap.add_argument("--cycles-only", action="store_true", help="check cycles only, not glob imports")
+    ap.add_argument("--cycles-only", action="store_true", help="check cycles only, not glob imports or layers")
     args = ap.parse_args(argv)
     dirs = args.crates
     if not dirs:
@@ -960,7 +1040,8 @@ def main(argv: list[str] | None = None) -> int:
     crates = [c for d in dirs for c in load_crates(d)]
     cycles, _ = report(crates, args.max_cycles)
     globs = 0 if args.cycles_only else report_globs(crates)
-    return 1 if cycles or globs else 0
+    layers = 0 if args.cycles_only else report_layers(crates)
+    return 1 if cycles or globs or layers else 0
 
 
 if __name__ == "__main__":

@@ -271,7 +271,7 @@ class Globs(unittest.TestCase):
         self.assertEqual(rc, 1, out)
         self.assertRegex(out, r"toy: glob import \S*p/mod\.rs:2: use one::\*")
         self.assertRegex(out, r"toy: glob import \S*p/one\.rs:1: use super::super::q::\*")
-        self.assertTrue(out.endswith("2 glob import(s) of a crate's own modules in production code\n"), out)
+        self.assertIn("\n2 glob import(s) of a crate's own modules in production code\n", out)
 
     def test_an_external_prelude_and_a_test_modules_glob_are_not(self):
         rc, out = run_on({
@@ -279,6 +279,84 @@ class Globs(unittest.TestCase):
         }, flags=())
         self.assertEqual(rc, 0, out)
         self.assertIn("0 glob import(s)", out)
+
+
+LAYERS = """\
+[[layer]]
+name = "ground"
+modules = ["io"]
+
+[[layer]]
+name = "stages"
+modules = ["stage"]
+
+[[layer]]
+name = "top"
+modules = ["plan"]
+"""
+
+
+class Layers(unittest.TestCase):
+    def test_downward_edges_pass(self):
+        rc, out = run_on({
+            "../layers.toml": LAYERS,
+            "lib.rs": "pub mod io;\npub mod stage;\npub mod plan;\n",
+            "io.rs": "pub fn w() {}\n",
+            "stage/mod.rs": "mod run;\npub use run::go;\n",
+            "stage/run.rs": "pub fn go() { crate::io::w() }\n",
+            "plan.rs": "use crate::stage::go;\npub fn p() { go(); crate::io::w() }\n",
+        }, flags=())
+        self.assertEqual(rc, 0, out)
+        self.assertIn("0 layer violation(s) in 1 crate(s) that declare layers", out)
+
+    def test_a_stage_reaching_up_into_the_plan_is_caught_even_in_a_submodule_or_a_glob(self):
+        rc, out = run_on({
+            "../layers.toml": LAYERS,
+            "lib.rs": "pub mod io;\npub mod stage;\npub mod plan;\n",
+            "io.rs": "pub fn w() { crate::plan::p() }\n",
+            "stage/mod.rs": "mod run;\npub fn s() {}\n",
+            "stage/run.rs": "use crate::plan::*;\npub fn go() { p() }\n",
+            "plan.rs": "pub fn p() { crate::stage::s() }\n",
+        }, flags=("--max-cycles", "5"))
+        self.assertEqual(rc, 1, out)
+        self.assertRegex(out, r"toy: layer: io \(ground\) -> plan \(top\): \S*io\.rs:1: ")
+        self.assertRegex(out, r"toy: layer: stage::run \(stages\) -> plan \(top\): \S*stage/run\.rs:2: ")
+        self.assertIn("2 layer violation(s) in 1 crate(s) that declare layers", out)
+
+    def test_a_re_export_cannot_hide_an_upward_edge(self):
+        rc, out = run_on({
+            "../layers.toml": LAYERS,
+            "lib.rs": "pub mod io;\npub mod stage;\npub mod plan;\n",
+            "io.rs": "pub fn w() {}\n",
+            "stage.rs": "pub use crate::plan::P;\n",
+            "plan.rs": "pub struct P;\n",
+        }, flags=())
+        self.assertEqual(rc, 1, out)
+        self.assertRegex(out, r"toy: layer: stage \(stages\) -> plan \(top\): \S*stage\.rs:1: pub use crate::plan::P")
+
+    def test_every_module_is_in_exactly_one_layer_and_every_name_is_a_module(self):
+        rc, out = run_on({
+            "../layers.toml": LAYERS.replace('["plan"]', '["plan", "io", "gone"]'),
+            "lib.rs": "pub mod io;\npub mod stage;\npub mod plan;\npub mod extra;\n",
+            "io.rs": "", "stage.rs": "", "plan.rs": "", "extra.rs": "",
+        }, flags=())
+        self.assertEqual(rc, 1, out)
+        self.assertIn("`io` is in layer ground and in layer top", out)
+        self.assertIn("module `extra` is in no layer", out)
+        self.assertIn("`gone` is no top-level module of toy", out)
+
+    def test_a_malformed_layers_file_is_an_error_naming_it(self):
+        for text in ("[[layer]]\nname = 1\nmodules = []\n", "layer = 3\n", "[[layer\n", "other = 1\n"):
+            with self.subTest(text=text), self.assertRaises(SystemExit) as e:
+                run_on({"../layers.toml": text, "lib.rs": ""}, flags=())
+            self.assertIn("layers.toml", str(e.exception.code))
+
+    def test_the_repositorys_own_layers_hold(self):
+        crate = Path(__file__).resolve().parent.parent / "crates" / "mcqr-exp"
+        (c,) = [c for c in mi.load_crates(crate) if c.layers is not None]
+        self.assertEqual(mi.layer_violations(c), [])
+        names = [n for n, _ in c.layers]
+        self.assertLess(names.index("stages"), names.index("orchestration"))
 
 
 if __name__ == "__main__":
