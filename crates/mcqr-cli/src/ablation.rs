@@ -9,6 +9,7 @@ use clap::Args;
 use mcqr_exp::ablation::{base_of, layout_of, run_ablation, variants, without};
 use mcqr_exp::pipeline::stage_dirs;
 
+use crate::args::JobsArg;
 use crate::progress::Bars;
 use crate::reproduce::ConfigArgs;
 
@@ -30,11 +31,10 @@ pub struct AblationArgs {
     stages: bool,
     /// Output directory (finished stages in it are reused; data and meta-trainings are
     /// shared between configurations that differ only later).
-    #[arg(long, value_name = "DIR", default_value = "ablation-out", value_parser = crate::progress::parse_out_dir)]
+    #[arg(long, value_name = "DIR", default_value = "ablation-out", value_parser = crate::args::parse_out_dir)]
     out: PathBuf,
-    /// Worker threads (results do not depend on it). Default: the number of cores.
-    #[arg(long, value_name = "N")]
-    jobs: Option<usize>,
+    #[command(flatten)]
+    jobs: JobsArg,
 }
 
 /// Runs `mcqr-cli ablation`.
@@ -52,7 +52,7 @@ pub fn run(args: AblationArgs) -> Result<()> {
         }
         return Ok(());
     }
-    let jobs = mcqr_exp::parallel::threads(args.jobs)?;
+    let jobs = args.jobs.threads();
     let bars = Bars::new("ablation");
     let cells = run_ablation(&base, &vars, &args.out, jobs, &bars)?;
     bars.finish();

@@ -15,6 +15,7 @@ use mcqr_exp::collect::{
 };
 use uav_env::{Behaviour, EnvConfig, SplitSizes};
 
+use crate::args::JobsArg;
 use crate::progress::Bars;
 
 /// Flags of `mcqr-cli collect`.
@@ -29,14 +30,14 @@ pub struct CollectArgs {
     #[arg(long, value_name = "M", allow_negative_numbers = true)]
     test_tasks: Option<usize>,
     /// Seed of everything random: task sampling, env resets, risk draws, behaviour actions.
-    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::progress::parse_seed)]
+    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::args::parse_seed)]
     seed: u64,
     /// Output directory; gets train/*.mcap, test/*.mcap and tasks.json.
-    #[arg(long, value_name = "DIR", value_parser = crate::progress::parse_out_dir)]
+    #[arg(long, value_name = "DIR", value_parser = crate::args::parse_out_dir)]
     out: PathBuf,
     /// Behaviour policy: random, det, eps-det:ε (ε-mixture of det and random, ε in [0, 1]),
     /// or dqn (the paper's online DQN, keeping its late experience).
-    #[arg(long, value_name = "POLICY", default_value = "eps-det:0.3", value_parser = parse_behaviour)]
+    #[arg(long, value_name = "POLICY", default_value = "eps-det:0.3")]
     behaviour: Behaviour,
     /// Transitions in each task's support split.
     #[arg(long, value_name = "N", default_value_t = 3000, allow_negative_numbers = true,
@@ -72,11 +73,8 @@ pub struct CollectArgs {
     /// Environment config file (.json or .toml; fields not given keep the paper's values).
     #[arg(long, value_name = "F")]
     config: Option<PathBuf>,
-    /// Worker threads (tasks run in parallel; the data do not depend on this). Default:
-    /// the number of cores.
-    #[arg(long, value_name = "N", allow_negative_numbers = true,
-          value_parser = clap::value_parser!(i64).range(1..=1024))]
-    jobs: Option<i64>,
+    #[command(flatten)]
+    jobs: JobsArg,
     /// Risk penalty under which the rewards are collected, when not the env's (the
     /// authors collected at 1100 and evaluate at 300); recorded in every dataset.
     #[arg(long, value_name = "P")]
@@ -92,10 +90,6 @@ pub struct CollectArgs {
     /// uninterrupted run).
     #[arg(long)]
     resume: bool,
-}
-
-fn parse_behaviour(s: &str) -> Result<Behaviour, String> {
-    s.parse::<Behaviour>().map_err(|e| e.to_string())
 }
 
 /// The flags as the library's settings.
@@ -123,9 +117,7 @@ fn settings_of(args: &CollectArgs) -> Result<CollectSettings> {
         None => None,
     };
     s.collection_penalty = args.collection_penalty;
-    if let Some(j) = args.jobs {
-        s.threads = j as usize;
-    }
+    s.threads = args.jobs.threads();
     Ok(s)
 }
 

@@ -9,8 +9,9 @@ use cqr_learn::Risk;
 use cqr_learn::loss::{LossConvention, TdLoss};
 use mcqr_exp::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use mcqr_exp::hooks::Progress;
-use mcqr_exp::meta_test::{EvalAlgo, EvalConfig, Init, Ready, default_jobs};
+use mcqr_exp::meta_test::{EvalAlgo, EvalConfig, Init, Ready};
 
+use crate::args::JobsArg;
 use crate::progress::Bars;
 
 /// Flags of `mcqr-cli eval`.
@@ -36,14 +37,14 @@ pub struct EvalArgs {
           value_parser = clap::value_parser!(u64).range(1..=100_000))]
     episodes: u64,
     /// Acting rule: `mean` (greedy on the mean of the quantiles) or `cvar:β`.
-    #[arg(long, value_name = "mean|cvar:β", default_value = "mean", value_parser = parse_risk)]
+    #[arg(long, value_name = "mean|cvar:β", default_value = "mean")]
     policy: Risk,
     /// Number of seeds (fine-tune shuffles, random inits and episode draws differ per seed).
     #[arg(long, value_name = "N", default_value_t = 1,
           value_parser = clap::value_parser!(u64).range(1..=1000))]
     seeds: u64,
     /// Base seed.
-    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::progress::parse_seed)]
+    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::args::parse_seed)]
     seed: u64,
     /// Evaluate only the first N test tasks.
     #[arg(long, value_name = "N")]
@@ -86,12 +87,10 @@ pub struct EvalArgs {
     /// `support` (the authors' code).
     #[arg(long, value_name = "NAME", default_value = "support-query")]
     finetune_rows: FinetuneRows,
-    /// Worker threads across (task, seed) jobs; results do not depend on it. Default:
-    /// the number of cores.
-    #[arg(long, value_name = "N")]
-    jobs: Option<usize>,
+    #[command(flatten)]
+    jobs: JobsArg,
     /// Output directory for metrics.csv, metrics.json, summary.json.
-    #[arg(long, value_name = "DIR", value_parser = crate::progress::parse_out_dir)]
+    #[arg(long, value_name = "DIR", value_parser = crate::args::parse_out_dir)]
     out: Option<PathBuf>,
     /// Also record per-step rollouts of the first test task (seed 0, final policy) as an
     /// MCAP file Foxglove plays back (topics /uav/rollout and /uav/task, JSON).
@@ -107,10 +106,6 @@ pub struct EvalArgs {
     /// Episodes to record with --record.
     #[arg(long, value_name = "N", default_value_t = 3)]
     record_episodes: usize,
-}
-
-fn parse_risk(s: &str) -> Result<Risk, String> {
-    s.parse::<Risk>().map_err(|e| e.to_string())
 }
 
 fn config_of(args: EvalArgs) -> Result<EvalConfig> {
@@ -147,7 +142,7 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
         allow_unfinished: args.allow_unfinished,
         extra_risks: Vec::new(),
         extra_risks_epoch: 0,
-        threads: args.jobs.unwrap_or_else(default_jobs),
+        threads: args.jobs.threads(),
         record: args.record,
         record_episodes: args.record_episodes,
     })

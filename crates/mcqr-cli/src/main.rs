@@ -5,6 +5,7 @@
 //! library), calling the library and printing. The experiment itself lives in `mcqr-exp`.
 
 mod ablation;
+mod args;
 mod collect;
 mod compare;
 mod dataset;

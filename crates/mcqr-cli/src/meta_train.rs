@@ -22,11 +22,11 @@ pub struct MetaTrainArgs {
     #[arg(long, value_name = "DIR")]
     pub data: PathBuf,
     /// Meta algorithm: m-i-cql, m-ctde-cql, m-i-cqr or m-ctde-cqr.
-    #[arg(long, value_name = "ALGO", default_value = "m-ctde-cqr", value_parser = parse_algorithm)]
+    #[arg(long, value_name = "ALGO", default_value = "m-ctde-cqr")]
     pub algo: Algorithm,
     /// Meta-gradient: first-order (FOMAML) or fd-hvp (second order, finite-difference
     /// Hessian-vector products).
-    #[arg(long, value_name = "MODE", default_value = "fd-hvp", value_parser = parse_mode)]
+    #[arg(long, value_name = "MODE", default_value = "fd-hvp")]
     pub mode: MetaGradMode,
     /// Data of a meta-epoch: whole-set (Algorithm 1: inner step and meta-gradient over the
     /// whole support and query sets, one outer step), minibatch (one 64-row minibatch per
@@ -62,7 +62,7 @@ pub struct MetaTrainArgs {
     #[arg(long, value_name = "EPS", default_value_t = 1e-3)]
     pub fd_eps: f64,
     /// Seed of the initial θ and of task and minibatch sampling.
-    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::progress::parse_seed)]
+    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::args::parse_seed)]
     pub seed: u64,
     #[command(flatten)]
     pub run: RunArgs,
@@ -107,7 +107,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "N")]
     pub tasks: Option<usize>,
     /// Run directory: config.json, last.ckpt, best.ckpt, metrics.jsonl, state/.
-    #[arg(long, value_name = "RUN_DIR", value_parser = crate::progress::parse_out_dir)]
+    #[arg(long, value_name = "RUN_DIR", value_parser = crate::args::parse_out_dir)]
     pub out: PathBuf,
     /// Continue the interrupted run in --out (same flags; --epochs may grow).
     #[arg(long)]
@@ -127,14 +127,6 @@ impl RunArgs {
             resume: self.resume,
         }
     }
-}
-
-pub(crate) fn parse_algorithm(s: &str) -> Result<Algorithm, String> {
-    s.parse::<Algorithm>().map_err(|e| e.to_string())
-}
-
-fn parse_mode(s: &str) -> Result<MetaGradMode, String> {
-    s.parse::<MetaGradMode>().map_err(|e| e.to_string())
 }
 
 /// The library config the flags describe, for data of `shape`.

@@ -23,7 +23,7 @@ pub struct PlanArgs {
     extra_rows: Vec<PathBuf>,
     /// Output directory of the reproduction: `plan.json` and `config.toml` are written
     /// into it, and every path of the plan is relative to it.
-    #[arg(long, value_name = "DIR", default_value = "reproduce-out", value_parser = crate::progress::parse_out_dir)]
+    #[arg(long, value_name = "DIR", default_value = "reproduce-out", value_parser = crate::args::parse_out_dir)]
     out: PathBuf,
     /// Also print the dependency waves on stdout, one line per wave holding its job ids
     /// separated by spaces: every job of a line can run once the lines above are done

@@ -138,27 +138,3 @@ impl Drop for ProgressHooks {
         }
     }
 }
-
-/// Parses a directory a command writes into (`--out`, `--rows-to`): refused at once when
-/// something that is not a directory is there, so the message names the flag rather than
-/// the system call that would fail later.
-pub fn parse_out_dir(s: &str) -> Result<std::path::PathBuf, String> {
-    let p = std::path::PathBuf::from(s);
-    match std::fs::metadata(&p) {
-        Ok(m) if !m.is_dir() => Err(format!(
-            "{s}: exists and is not a directory; give a new directory, or one of this command's own"
-        )),
-        _ => Ok(p),
-    }
-}
-
-/// Parses a `--seed`: an integer in 0..=2⁶⁴−1, with a message that says so (clap's own
-/// says "invalid digit found in string" for `-1`).
-pub fn parse_seed(s: &str) -> Result<u64, String> {
-    s.trim().parse::<u64>().map_err(|_| {
-        format!(
-            "{s:?} is not a seed: give an integer in 0..={} (seeds are unsigned 64-bit)",
-            u64::MAX
-        )
-    })
-}

@@ -17,7 +17,7 @@ pub struct ReportArgs {
     dir: PathBuf,
     /// Where to write the rebuilt report (default: DIR itself). A directory other than DIR
     /// also gets a copy of the rows and `config.toml`, so it can be rebuilt in turn.
-    #[arg(long, value_name = "OUT", value_parser = crate::progress::parse_out_dir)]
+    #[arg(long, value_name = "OUT", value_parser = crate::args::parse_out_dir)]
     out: Option<PathBuf>,
     /// The interval rule of every mean and comparison, instead of the analysis plan's:
     /// `banerjee` (the default plan's: Banerjee's conservative t²-weighted sum of the task

@@ -8,11 +8,11 @@ use anyhow::Result;
 use clap::Args;
 use mcqr_exp::config::ExperimentConfig;
 use mcqr_exp::executor::{Carry, run_locally_carrying};
-use mcqr_exp::parallel::threads;
 use mcqr_exp::pipeline::Layout;
 use mcqr_exp::plan::Plan;
 use mcqr_exp::profile::Profile;
 
+use crate::args::JobsArg;
 use crate::progress::Bars;
 
 /// Which experiment: a preset or a TOML config, and the seed count (shared by
@@ -85,11 +85,10 @@ pub struct ReproduceArgs {
     #[arg(long, value_name = "FILE")]
     extra_rows: Vec<PathBuf>,
     /// Output directory (finished stages in it are reused).
-    #[arg(long, value_name = "DIR", default_value = "reproduce-out", value_parser = crate::progress::parse_out_dir)]
+    #[arg(long, value_name = "DIR", default_value = "reproduce-out", value_parser = crate::args::parse_out_dir)]
     out: PathBuf,
-    /// Worker threads (results do not depend on it). Default: the number of cores.
-    #[arg(long, value_name = "N")]
-    jobs: Option<usize>,
+    #[command(flatten)]
+    jobs: JobsArg,
     #[command(flatten)]
     carry: CarryArgs,
 }
@@ -107,7 +106,7 @@ pub struct CarryArgs {
     rows_from: Option<PathBuf>,
     /// Copy each evaluation seed's rows and marker (its settings and the SHA-256 of its
     /// inputs) under DIR as it finishes, laid out as the run directory, to commit them.
-    #[arg(long, value_name = "DIR", value_parser = crate::progress::parse_out_dir)]
+    #[arg(long, value_name = "DIR", value_parser = crate::args::parse_out_dir)]
     rows_to: Option<PathBuf>,
 }
 
@@ -123,7 +122,7 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
     let c = args.experiment.resolve()?;
     // Every flag is checked before anything happens, `--print-config` included: a bad
     // value is an error whichever flags come with it.
-    let jobs = threads(args.jobs)?;
+    let jobs = args.jobs.threads();
     mcqr_exp::pipeline::check_extra_rows(&args.extra_rows)?;
     let carry = args.carry.resolve()?;
     if args.print_config {

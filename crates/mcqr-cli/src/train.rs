@@ -11,7 +11,7 @@ use cqr_learn::maml::TrainConfig;
 use mcqr_exp::training::run_plain;
 use uav_env::DatasetShape;
 
-use crate::meta_train::{LossArgs, RunArgs, parse_algorithm, print_summary};
+use crate::meta_train::{LossArgs, RunArgs, print_summary};
 use crate::progress::ProgressHooks;
 
 /// Flags of `mcqr-cli train`.
@@ -22,7 +22,7 @@ pub struct TrainArgs {
     #[arg(long, value_name = "DIR")]
     pub data: PathBuf,
     /// Algorithm: i-dqn, ctde-dqn, i-cql, ctde-cql, i-cqr or ctde-cqr.
-    #[arg(long, value_name = "ALGO", default_value = "ctde-cqr", value_parser = parse_algorithm)]
+    #[arg(long, value_name = "ALGO", default_value = "ctde-cqr")]
     pub algo: Algorithm,
     /// Epochs over the pooled support splits.
     #[arg(long, value_name = "N", default_value_t = 100, allow_negative_numbers = true,
@@ -35,7 +35,7 @@ pub struct TrainArgs {
     #[arg(long, value_name = "B", default_value_t = 64)]
     pub batch_size: usize,
     /// Seed of the initial weights and the minibatch shuffles.
-    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::progress::parse_seed)]
+    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::args::parse_seed)]
     pub seed: u64,
     #[command(flatten)]
     pub loss: LossArgs,

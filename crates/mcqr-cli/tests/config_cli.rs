@@ -34,7 +34,25 @@ fn print_config_checks_the_other_flags_first() {
         "0",
         "--print-config",
     ]);
-    assert!(e.contains("--jobs 0"), "{e}");
+    assert!(e.contains("'--jobs <N>': 0 is not in 1..=1024"), "{e}");
+    // `--jobs` is one flag with one check in every command that takes it.
+    for command in [
+        &["collect", "--out", "x"][..],
+        &["eval", "--algo", "det", "--data", "x"],
+        &["reproduce"],
+        &["ablation"],
+    ] {
+        for (v, says) in [
+            ("0", "0 is not in 1..=1024"),
+            ("1025", "1025 is not in 1..=1024"),
+        ] {
+            let e = err(&[command, &["--jobs", v]].concat());
+            assert!(
+                e.contains(&format!("'--jobs <N>': {says}")),
+                "{command:?}: {e}"
+            );
+        }
+    }
     let e = err(&[
         "reproduce",
         "--preset",

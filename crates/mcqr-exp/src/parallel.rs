@@ -17,16 +17,20 @@ pub fn default_jobs() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-/// The worker threads a front end asks for: `jobs` in 1..=1024, or [`default_jobs`].
-pub fn threads(jobs: Option<usize>) -> anyhow::Result<usize> {
-    match jobs {
-        Some(j) if j == 0 || j > 1024 => Err(crate::refusal!(
+/// The most worker threads the `jobs` setting takes.
+pub const MAX_THREADS: usize = 1024;
+
+/// `jobs` worker threads: the one meaning of the `jobs` setting, in every command. Refused,
+/// naming the setting, outside 1..=[`MAX_THREADS`].
+pub fn checked_threads(jobs: usize) -> anyhow::Result<usize> {
+    if (1..=MAX_THREADS).contains(&jobs) {
+        Ok(jobs)
+    } else {
+        Err(crate::refusal!(
             crate::setting::Setting::Jobs,
-            format!(" {j}: must be in 1..=1024")
+            format!(" {jobs}: must be in 1..={MAX_THREADS}")
         )
-        .into()),
-        Some(j) => Ok(j),
-        None => Ok(default_jobs()),
+        .into())
     }
 }
 
@@ -181,6 +185,18 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn jobs_are_threads_in_one_to_max_and_refused_naming_the_setting_outside() {
+        for ok in [1, 2, MAX_THREADS] {
+            assert_eq!(checked_threads(ok).unwrap(), ok);
+        }
+        for bad in [0, MAX_THREADS + 1, usize::MAX] {
+            let e = checked_threads(bad).unwrap_err();
+            assert!(e.downcast_ref::<crate::setting::SettingError>().is_some());
+            assert_eq!(e.to_string(), format!("`jobs` {bad}: must be in 1..=1024"));
+        }
+    }
 
     #[test]
     fn order_and_results_do_not_depend_on_jobs() {

@@ -154,7 +154,7 @@ fn job_policy<'py>(
 /// every scored task's file are verified first.
 ///
 /// `policy` is called once per env step with the observations of all episodes of one
-/// (task, seed) job, `(episodes, uavs, obs_dim)` float32, and returns integer actions
+/// (task, seed) unit, `(episodes, uavs, obs_dim)` float32, and returns integer actions
 /// `(episodes, uavs)`. With `per_job=True`, `policy(task_index, seed, train_seed)` is
 /// called instead at the start of every job (task-major, then seed) and returns that
 /// job's acting callable — for policies trained per test task; `train_seed` is the seed

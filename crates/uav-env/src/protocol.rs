@@ -300,10 +300,10 @@ impl ScoreRow {
     }
 }
 
-/// Scores a policy that needs no fine-tuning on every (task, seed) job: for task k and
+/// Scores a policy that needs no fine-tuning on every (task, seed) unit: for task k and
 /// seed s, `policy_for(k, s, job_seeds(base_seed, k, s).train)` builds the policy, which
 /// then runs `episodes` greedy episodes seeded `job_seeds(..).episodes` ([`evaluate`]).
-/// Returns one epoch-0 row per job, ordered by task, then seed.
+/// Returns one epoch-0 row per unit, ordered by task, then seed.
 ///
 /// `tasks` are (name, task) pairs in the collection's test order (index = `task_index`).
 #[allow(clippy::too_many_arguments)]

@@ -147,6 +147,7 @@ struct TaskOnly {
 /// Turns the flags into a plan: config, tasks, seeds, file names.
 pub fn plan(args: &CollectSettings) -> Result<CollectPlan> {
     let mut config = args.config.clone().unwrap_or_else(EnvConfig::paper);
+    crate::parallel::checked_threads(args.threads)?;
     args.behaviour
         .validate()
         .map_err(|e| refusal!(Setting::Behaviour).caused_by(e))?;

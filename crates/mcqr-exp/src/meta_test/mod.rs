@@ -8,7 +8,7 @@
 //! baselines go through the same path without fine-tuning. Writes per-task, per-epoch
 //! metrics (`metrics.csv`, `metrics.json`) and the design §2 table (`summary.json`, printed).
 //!
-//! (task, seed) jobs run on a pool of worker threads; every job's seeds derive from its
+//! (task, seed) units run on a pool of worker threads; every unit's seeds derive from its
 //! indices only, so the numbers do not depend on the thread count.
 
 mod config;

@@ -78,13 +78,14 @@ pub struct EvalOutput {
 /// What an evaluation cost: its fine-tune epochs and its episodes (acting and env steps).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct EvalCost {
-    /// (task, seed) jobs run.
-    pub jobs: usize,
-    /// Fine-tune epochs run, over all jobs.
+    /// (task, seed) units run (`jobs` in files of earlier versions).
+    #[serde(alias = "jobs")]
+    pub units: usize,
+    /// Fine-tune epochs run, over all units.
     pub epochs: usize,
     /// The fine-tune epochs.
     pub finetune: Cost,
-    /// Evaluation episodes run, over all jobs and evaluated epochs.
+    /// Evaluation episodes run, over all units and evaluated epochs.
     pub episodes: usize,
     /// The episodes.
     pub act: Cost,
@@ -92,7 +93,7 @@ pub struct EvalCost {
 
 impl std::ops::AddAssign for EvalCost {
     fn add_assign(&mut self, o: EvalCost) {
-        self.jobs += o.jobs;
+        self.units += o.units;
         self.epochs += o.epochs;
         self.finetune += o.finetune;
         self.episodes += o.episodes;
@@ -162,7 +163,7 @@ pub fn write_output(out: &Path, o: &EvalOutput) -> Result<()> {
         &out.join("summary.json"),
         serde_json::to_string_pretty(&o.table)?.as_bytes(),
     )?;
-    if o.cost.jobs > 0 {
+    if o.cost.units > 0 {
         write_profile(
             out,
             "profile",

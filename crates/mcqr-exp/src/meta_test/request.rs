@@ -62,9 +62,7 @@ fn check_request(cfg: &EvalConfig) -> Result<()> {
             format!(" {}: must be a finite number ≥ 0 (paper 1)", cfg.cql_weight)
         );
     }
-    if cfg.threads == 0 {
-        refuse!(Setting::Jobs, " 0: must be ≥ 1");
-    }
+    crate::parallel::checked_threads(cfg.threads)?;
     check_eval(cfg)
 }
 

@@ -57,7 +57,7 @@ pub(crate) fn row_of(
     )
 }
 
-/// One (task, seed) job: fine-tune and evaluate after every epoch.
+/// One (task, seed) unit: fine-tune and evaluate after every epoch.
 pub(crate) fn run_job(
     cfg: &EvalConfig,
     env: &EnvConfig,
@@ -68,7 +68,7 @@ pub(crate) fn run_job(
     bar: &dyn Bar,
 ) -> Result<(Vec<ScoreRow>, EvalCost)> {
     let mut cost = EvalCost {
-        jobs: 1,
+        units: 1,
         ..EvalCost::default()
     };
     let seeds = uav_env::job_seeds(cfg.seed, k, s);
@@ -262,7 +262,7 @@ pub fn with_finetune_target(
     Ok(learner)
 }
 
-/// The rows of the (task, seed) jobs of `seeds` on every task, on `cfg.threads` threads,
+/// The rows of the (task, seed) units of `seeds` on every task, on `cfg.threads` threads,
 /// ordered by task, then seed (in `seeds` order), then epoch. Every job's numbers depend
 /// on its task, its seed and the seed's init only.
 /// The test tasks of an evaluation: loaded already (`[TestTask]`), or a verified collection
