@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use cqr_learn::Risk;
-use cqr_learn::loss::{LossConvention, TdLoss};
+use cqr_learn::loss::{LossConvention, LossSettings, TdLoss};
 use mcqr_exp::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use mcqr_exp::hooks::Progress;
 use mcqr_exp::meta_test::{EvalAlgo, EvalConfig, Init, Ready};
@@ -132,9 +132,11 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
         max_rows: args.max_rows,
         cvar_level: args.cvar_level,
         hidden: args.hidden,
-        convention: args.convention,
-        cql_weight: args.cql_weight,
-        td_loss: args.td_loss,
+        loss: LossSettings {
+            convention: args.convention,
+            cql_weight: args.cql_weight,
+            td_loss: args.td_loss,
+        },
         finetune_optimiser: args.finetune_optimiser,
         finetune_target: args.finetune_target,
         finetune_rows: args.finetune_rows,

@@ -451,7 +451,7 @@ mod tests {
         let authors = of("profile-authors");
         assert_eq!(authors.profile, Profile::Authors);
         assert_eq!(authors.data.collection_penalty, Some(1100.0));
-        assert_eq!(authors.learner.convention, LossConvention::Authors);
+        assert_eq!(authors.learner.loss.convention, LossConvention::Authors);
         assert_eq!(authors.meta.outer_loss, OuterLoss::Initial);
         assert_eq!(
             authors.meta_test.finetune_optimiser,

@@ -510,7 +510,7 @@ pub fn run_locally_carrying(
     progress.line(&format!(
         "reproduce `{}` ({} train / {} test tasks, {}+{} transitions of `{}`, {} meta-epochs ({}, {}), loss convention {}, α {}, {} fine-tune epochs, {} episodes, {} seed(s)) into {}: {} jobs",
         c.name, c.data.train_tasks, c.data.test_tasks, c.data.support, c.data.query, c.data.behaviour,
-        c.meta.epochs, c.meta.mode, c.meta.budget, c.learner.convention, c.learner.cql_weight,
+        c.meta.epochs, c.meta.mode, c.meta.budget, c.learner.loss.convention, c.learner.loss.cql_weight,
         c.meta_test.curve_epochs, c.meta_test.episodes, c.meta_test.seeds, out.display(), plan.jobs.len()
     ));
     exec.run_all(threads, progress)?;

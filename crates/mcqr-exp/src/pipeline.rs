@@ -134,7 +134,7 @@ fn train_data_dir(c: &ExperimentConfig, layout: &Layout, seed: usize) -> PathBuf
 /// defaults ([`LossSettings::for_kind`]), so that configurations differing only in a setting
 /// an algorithm ignores share its stages, and a run's recorded config says what it used.
 pub fn loss_settings(c: &ExperimentConfig, algo: Algorithm) -> LossSettings {
-    c.learner.loss().for_kind(algo.loss_kind())
+    c.learner.loss.for_kind(algo.loss_kind())
 }
 
 /// The meta-training settings of a run under a config.
@@ -199,7 +199,7 @@ fn eval_cfg(
     match algo {
         EvalAlgo::Learned(a) => {
             e.risk = c.acting()?;
-            e.set_loss(loss_settings(c, a));
+            e.loss = loss_settings(c, a);
             let t = &c.meta_test;
             // Each setting as it applies to `a`, so that an evaluation it does not change
             // keeps the default's settings (and its stage): `per-minibatch-ctde` is one

@@ -9,7 +9,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use cqr_learn::maml::{
     DIVERGED_ADAPTED, DIVERGED_META_GRADIENT, MetaConfig, RunHooks, RunOptions, RunSummary,
-    TrainConfig,
+    TaskData, TrainConfig,
 };
 use cqr_learn::{LearnerConfig, meta_train, train};
 use uav_env::DatasetShape;
@@ -141,6 +141,19 @@ fn check_memory(
     check_one_learner(what, &names.join("/"), learner, extra_copies)
 }
 
+/// What both runs start from: `hidden` checked, the train tasks of `place.data`, and the
+/// config `config` builds for their shape.
+fn prepared<C>(
+    place: &RunPlace<'_>,
+    hidden: &[usize],
+    config: &dyn Fn(&DatasetShape) -> C,
+) -> Result<(Vec<TaskData>, C)> {
+    check_hidden(hidden).map_err(refused)?;
+    let (tasks, shape) = load_train(place.data, place.tasks)?;
+    let cfg = config(&shape);
+    Ok((tasks, cfg))
+}
+
 /// Meta-trains on the train tasks of `place.data` with the config `config` builds for their
 /// shape (networks of `hidden` widths), into `place.out`.
 pub fn run_meta(
@@ -150,9 +163,7 @@ pub fn run_meta(
     hooks: &mut dyn RunHooks,
     say: &dyn Voice,
 ) -> Result<RunSummary> {
-    check_hidden(hidden).map_err(refused)?;
-    let (tasks, shape) = load_train(place.data, place.tasks)?;
-    let cfg = config(&shape);
+    let (tasks, cfg) = prepared(place, hidden, config)?;
     cfg.validate()
         .map_err(|e| named(e, &with_learner(&META_SETTINGS)))
         .context("invalid meta-train settings")?;
@@ -198,9 +209,7 @@ pub fn run_plain(
     hooks: &mut dyn RunHooks,
     say: &dyn Voice,
 ) -> Result<RunSummary> {
-    check_hidden(hidden).map_err(refused)?;
-    let (tasks, shape) = load_train(place.data, place.tasks)?;
-    let cfg = config(&shape);
+    let (tasks, cfg) = prepared(place, hidden, config)?;
     check_batch(cfg.learner.batch_size, &tasks).map_err(refused)?;
     cfg.validate()
         .map_err(|e| named(e, &with_learner(&TRAIN_SETTINGS)))

@@ -196,23 +196,27 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "td-loss",
         key: "learner.td_loss",
-        profile: Some(|c, f| c.learner.td_loss = f.loss.td_loss),
+        profile: Some(|c, f| c.learner.loss.td_loss = f.loss.td_loss),
         changes: |_| {
             let values = [TdLoss::Squared, TdLoss::Huber];
-            changes_of(values, |t| t.to_string(), |c, t| c.learner.td_loss = t)
+            changes_of(values, |t| t.to_string(), |c, t| c.learner.loss.td_loss = t)
         },
     },
     Factor {
         name: "convention",
         key: "learner.convention",
-        profile: Some(|c, f| c.learner.convention = f.loss.convention),
+        profile: Some(|c, f| c.learner.loss.convention = f.loss.convention),
         changes: |_| {
             let values = [
                 LossConvention::Paper,
                 LossConvention::Dabney,
                 LossConvention::Authors,
             ];
-            changes_of(values, |v| v.to_string(), |c, v| c.learner.convention = v)
+            changes_of(
+                values,
+                |v| v.to_string(),
+                |c, v| c.learner.loss.convention = v,
+            )
         },
     },
     Factor {
@@ -231,12 +235,12 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "alpha",
         key: "learner.alpha",
-        profile: Some(|c, f| c.learner.cql_weight = f.loss.cql_weight),
+        profile: Some(|c, f| c.learner.loss.cql_weight = f.loss.cql_weight),
         changes: |_| {
             changes_of(
                 [0.25, 4.0],
                 |a| format!("{a}"),
-                |c, a| c.learner.cql_weight = a,
+                |c, a| c.learner.loss.cql_weight = a,
             )
         },
     },
@@ -467,10 +471,10 @@ impl ExperimentConfig {
         for &w in &l.hidden {
             check_count("learner.hidden", w, 1, MAX_WIDTH)?;
         }
-        if !(l.cql_weight.is_finite() && l.cql_weight >= 0.0) {
+        if !(l.loss.cql_weight.is_finite() && l.loss.cql_weight >= 0.0) {
             return Err(range_err(
                 "learner.alpha",
-                l.cql_weight,
+                l.loss.cql_weight,
                 "a finite number ≥ 0",
             ));
         }
@@ -682,14 +686,14 @@ mod tests {
         let mut c = ExperimentConfig::preset("quick").unwrap();
         c.apply_profile(Profile::Authors);
         let t: toml::Table = toml::from_str(&c.to_toml()).unwrap();
-        let mut seen = std::collections::HashSet::new();
+        let (mut names, mut keys) = (
+            std::collections::HashSet::new(),
+            std::collections::HashSet::new(),
+        );
         for f in &FACTORS {
             assert!(has_key(&t, f.key), "{}: no such config key", f.key);
-            assert!(
-                seen.insert(f.name) && seen.insert(f.key),
-                "{} twice",
-                f.name
-            );
+            assert!(names.insert(f.name), "factor name {} twice", f.name);
+            assert!(keys.insert(f.key), "config key {} of two factors", f.key);
             // Each change of the base changes the key it names, and only that key.
             let base: toml::Table = toml::from_str(&c.to_toml()).unwrap();
             for (value, edit) in (f.changes)(&c) {
@@ -724,9 +728,9 @@ mod tests {
     fn quick_is_the_papers_experiment() {
         let c = ExperimentConfig::preset("quick").unwrap();
         assert_eq!(c.data.behaviour, "dqn");
-        assert_eq!(c.learner.convention, LossConvention::Paper);
-        assert_eq!(c.learner.cql_weight, 1.0);
-        assert_eq!(c.learner.td_loss, TdLoss::Squared);
+        assert_eq!(c.learner.loss.convention, LossConvention::Paper);
+        assert_eq!(c.learner.loss.cql_weight, 1.0);
+        assert_eq!(c.learner.loss.td_loss, TdLoss::Squared);
         assert_eq!(c.meta.budget, MetaBudget::WholeSet);
         assert_eq!(c.meta_test.acting, "mean");
         assert_eq!(c.meta_test.cvar_rows_beta, Some(0.15));
@@ -848,7 +852,7 @@ mod tests {
         let check = |c: &ExperimentConfig| {
             assert_eq!(c.profile, Profile::Authors);
             assert_eq!(c.data.collection_penalty, Some(1100.0));
-            assert_eq!(c.learner.convention, LossConvention::Authors);
+            assert_eq!(c.learner.loss.convention, LossConvention::Authors);
             assert_eq!(c.meta.outer_loss, OuterLoss::Initial);
             assert_eq!(
                 c.meta_test.finetune_optimiser,
@@ -888,10 +892,10 @@ mod tests {
         let c = ExperimentConfig::from_toml(&toml::to_string(&t).unwrap()).unwrap();
         assert_eq!(c.meta_test.finetune_rows, FinetuneRows::SupportQuery);
         assert_eq!(c.meta.outer_loss, OuterLoss::Adapted);
-        assert_eq!(c.learner.convention, LossConvention::Authors);
+        assert_eq!(c.learner.loss.convention, LossConvention::Authors);
         // `--profile` is stronger than the keys of the preset or file.
         let mut c = tiny.clone();
-        c.learner.convention = LossConvention::Dabney;
+        c.learner.loss.convention = LossConvention::Dabney;
         c.apply_profile(Profile::Authors);
         check(&c);
         assert_eq!(c.meta.epochs, tiny.meta.epochs);

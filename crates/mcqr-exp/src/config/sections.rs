@@ -48,32 +48,56 @@ fn default_dqn_episodes() -> usize {
 
 /// The learner: networks and loss (design §4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(from = "LearnerFile", into = "LearnerFile")]
 pub struct LearnerSettings {
     /// Hidden widths of the Q-networks (paper 256, 256).
     pub hidden: Vec<usize>,
-    /// Quantile-loss convention: `paper` (the paper's equations), `dabney` or `authors`.
+    /// The loss settings: the quantile-loss convention (`paper`, the paper's equations;
+    /// `dabney` or `authors`), the conservative weight α (paper 1; `alpha` in the file) and
+    /// the TD loss of DQN and CQL (`squared`, paper and authors; or `huber`, d3rlpy and the
+    /// usual DQN).
+    pub loss: LossSettings,
+}
+
+/// The `[learner]` table as the file holds it (an older file may lack the loss keys: the
+/// paper's values then).
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LearnerFile {
+    hidden: Vec<usize>,
     #[serde(default)]
-    pub convention: LossConvention,
-    /// Conservative weight α (paper 1); `alpha` in the file.
-    #[serde(default = "one", rename = "alpha")]
-    pub cql_weight: f64,
-    /// TD loss of DQN and CQL: `squared` (paper, authors) or `huber` (d3rlpy, usual DQN).
+    convention: LossConvention,
+    #[serde(default = "one")]
+    alpha: f64,
     #[serde(default)]
-    pub td_loss: TdLoss,
+    td_loss: TdLoss,
 }
 
 fn one() -> f64 {
     1.0
 }
 
-impl LearnerSettings {
-    /// Its loss settings.
-    pub fn loss(&self) -> LossSettings {
-        LossSettings {
-            convention: self.convention,
-            cql_weight: self.cql_weight,
-            td_loss: self.td_loss,
+impl From<LearnerFile> for LearnerSettings {
+    fn from(f: LearnerFile) -> Self {
+        let (convention, cql_weight, td_loss) = (f.convention, f.alpha, f.td_loss);
+        LearnerSettings {
+            hidden: f.hidden,
+            loss: LossSettings {
+                convention,
+                cql_weight,
+                td_loss,
+            },
+        }
+    }
+}
+
+impl From<LearnerSettings> for LearnerFile {
+    fn from(l: LearnerSettings) -> Self {
+        LearnerFile {
+            hidden: l.hidden,
+            convention: l.loss.convention,
+            alpha: l.loss.cql_weight,
+            td_loss: l.loss.td_loss,
         }
     }
 }

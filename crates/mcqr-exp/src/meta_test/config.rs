@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
-use cqr_learn::loss::{LossConvention, LossSettings, TdLoss};
+use cqr_learn::loss::LossSettings;
 use cqr_learn::{Algorithm, Risk};
 use serde::{Deserialize, Serialize};
 
@@ -112,15 +112,10 @@ pub struct EvalConfig {
     pub cvar_level: f64,
     /// Hidden widths for random init.
     pub hidden: Vec<usize>,
-    /// Quantile-loss convention of the fine-tune (design §4).
-    #[serde(default)]
-    pub convention: LossConvention,
-    /// Conservative weight α of the fine-tune loss; `cql_alpha` in files.
-    #[serde(default = "one", rename = "cql_alpha")]
-    pub cql_weight: f64,
-    /// TD loss of DQN / CQL fine-tunes.
-    #[serde(default)]
-    pub td_loss: TdLoss,
+    /// The fine-tune's loss settings (design §4); in files `convention`, `cql_alpha` (the
+    /// conservative weight) and `td_loss`, at this place.
+    #[serde(flatten, with = "file_keys")]
+    pub loss: LossSettings,
     /// The fine-tune's Adam: one for the fine-tune, or a new one every minibatch.
     #[serde(default, skip_serializing_if = "FinetuneOptimiser::is_default")]
     pub finetune_optimiser: FinetuneOptimiser,
@@ -177,9 +172,7 @@ impl EvalConfig {
             max_rows: None,
             cvar_level: 0.15,
             hidden: vec![256, 256],
-            convention: LossConvention::default(),
-            cql_weight: 1.0,
-            td_loss: TdLoss::default(),
+            loss: LossSettings::default(),
             finetune_optimiser: FinetuneOptimiser::default(),
             finetune_target: FinetuneTarget::default(),
             finetune_rows: FinetuneRows::default(),
@@ -194,8 +187,44 @@ impl EvalConfig {
     }
 }
 
-fn one() -> f64 {
-    1.0
+/// The keys of an evaluation's loss settings in its files, where an older file may lack
+/// any of them (the paper's value then).
+mod file_keys {
+    use cqr_learn::loss::{LossConvention, LossSettings, TdLoss};
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Serialize, Deserialize)]
+    struct Keys {
+        #[serde(default)]
+        convention: LossConvention,
+        #[serde(default = "one")]
+        cql_alpha: f64,
+        #[serde(default)]
+        td_loss: TdLoss,
+    }
+
+    fn one() -> f64 {
+        1.0
+    }
+
+    pub(super) fn serialize<S: Serializer>(l: &LossSettings, s: S) -> Result<S::Ok, S::Error> {
+        let (convention, cql_alpha, td_loss) = (l.convention, l.cql_weight, l.td_loss);
+        Keys {
+            convention,
+            cql_alpha,
+            td_loss,
+        }
+        .serialize(s)
+    }
+
+    pub(super) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<LossSettings, D::Error> {
+        let k = Keys::deserialize(d)?;
+        Ok(LossSettings {
+            convention: k.convention,
+            cql_weight: k.cql_alpha,
+            td_loss: k.td_loss,
+        })
+    }
 }
 
 /// The row label of `algo` acting by `risk`: `M-CTDE-CQR` for the mean, `M-CTDE-CQR
@@ -220,22 +249,6 @@ impl EvalConfig {
         (0..=self.finetune_epochs)
             .filter(|&e| self.evaluates_at(e))
             .collect()
-    }
-
-    /// The fine-tune's loss settings.
-    pub fn loss(&self) -> LossSettings {
-        LossSettings {
-            convention: self.convention,
-            cql_weight: self.cql_weight,
-            td_loss: self.td_loss,
-        }
-    }
-
-    /// Sets the fine-tune's loss settings.
-    pub fn set_loss(&mut self, s: LossSettings) {
-        self.convention = s.convention;
-        self.cql_weight = s.cql_weight;
-        self.td_loss = s.td_loss;
     }
 }
 

@@ -225,7 +225,7 @@ const FOREIGN_MARKERS: [&str; 10] = [
 /// No silent overwrite by an evaluation: it never writes into a collection, a training run
 /// or a plan (`out`); an earlier evaluation in `out`, or any existing `record` path, needs
 /// `force`; and `record` is never written over something that is not a regular file.
-pub fn check_outputs(out: Option<&Path>, record: Option<&Path>, force: bool) -> Result<()> {
+pub(super) fn check_outputs(out: Option<&Path>, record: Option<&Path>, force: bool) -> Result<()> {
     if let Some(out) = out
         && let Some(marker) = FOREIGN_MARKERS.iter().find(|f| out.join(f).exists())
     {

@@ -56,10 +56,13 @@ fn check_request(cfg: &EvalConfig) -> Result<()> {
         refuse!(Setting::RecordEpisodes, " 0: must be ≥ 1");
     }
     check_hidden(&cfg.hidden).map_err(|e| refusal!(Setting::Hidden, format!(" {}", e.reason)))?;
-    if !(cfg.cql_weight.is_finite() && cfg.cql_weight >= 0.0) {
+    if !(cfg.loss.cql_weight.is_finite() && cfg.loss.cql_weight >= 0.0) {
         refuse!(
             Setting::CqlWeight,
-            format!(" {}: must be a finite number ≥ 0 (paper 1)", cfg.cql_weight)
+            format!(
+                " {}: must be a finite number ≥ 0 (paper 1)",
+                cfg.loss.cql_weight
+            )
         );
     }
     crate::parallel::checked_threads(cfg.threads)?;

@@ -211,7 +211,7 @@ fn finetune_learner(
     let agents = env.uavs as usize;
     let mut lcfg = LearnerConfig::paper(algo, agents, env.obs_dim(), env.num_actions());
     lcfg.seed = train_seed;
-    lcfg.loss.set_settings(cfg.loss());
+    lcfg.loss.set_settings(cfg.loss);
     lcfg.adam_scope = cfg.finetune_optimiser.scope(algo);
     let learner = match init {
         None => {

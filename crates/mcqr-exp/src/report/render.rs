@@ -288,7 +288,10 @@ fn settings_section(r: &mut String, p: &ExperimentConfig, rule: Rule) -> std::fm
     writeln!(
         r,
         "- Learner: Q-networks {:?}; loss convention `{}` (design §4), α = {}, TD loss of DQN/CQL `{}`.",
-        p.learner.hidden, p.learner.convention, p.learner.cql_weight, p.learner.td_loss
+        p.learner.hidden,
+        p.learner.loss.convention,
+        p.learner.loss.cql_weight,
+        p.learner.loss.td_loss
     )?;
     writeln!(
         r,
