@@ -90,8 +90,10 @@ pub type Change = (String, Box<dyn Fn(&mut ExperimentConfig)>);
 pub struct Factor {
     /// Its name in the ablation (`finetune-target`): the prefix of its variants' ids.
     pub name: &'static str,
-    /// Its config key (`section.key`).
+    /// Its config key (`section.key`), as files are written.
     pub key: &'static str,
+    /// Other names of the key that a file may give instead (`learner.cql_weight`).
+    pub also: &'static [&'static str],
     /// Sets it to a profile's value ([`Profile::factors`]); `None` where no profile does.
     pub profile: Option<SetFactor>,
     /// The changes the ablation makes of it in a base config (a change equal to the base
@@ -122,6 +124,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "acting",
         key: "meta_test.acting",
+        also: &[],
         profile: Some(|c, f| c.meta_test.acting = f.acting.into()),
         changes: |base| {
             let other = if base.meta_test.acting == "mean" {
@@ -137,6 +140,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "finetune-optimiser",
         key: "meta_test.finetune_optimiser",
+        also: &[],
         profile: Some(|c, f| c.meta_test.finetune_optimiser = f.finetune_optimiser),
         changes: |_| {
             let values = [FinetuneOptimiser::One, FinetuneOptimiser::PerMinibatch];
@@ -150,6 +154,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "finetune-target",
         key: "meta_test.finetune_target",
+        also: &[],
         profile: Some(|c, f| c.meta_test.finetune_target = f.finetune_target),
         changes: |_| {
             changes_of(
@@ -162,6 +167,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "finetune-rows",
         key: "meta_test.finetune_rows",
+        also: &[],
         profile: Some(|c, f| c.meta_test.finetune_rows = f.finetune_rows),
         changes: |_| {
             changes_of(
@@ -174,6 +180,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "meta-budget",
         key: "meta.budget",
+        also: &[],
         profile: Some(|c, f| c.meta.budget = f.budget),
         changes: |_| {
             let values = [
@@ -187,6 +194,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "outer-loss",
         key: "meta.outer_loss",
+        also: &[],
         profile: Some(|c, f| c.meta.outer_loss = f.outer_loss),
         changes: |_| {
             let values = [OuterLoss::Adapted, OuterLoss::Initial];
@@ -196,6 +204,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "td-loss",
         key: "learner.td_loss",
+        also: &[],
         profile: Some(|c, f| c.learner.loss.td_loss = f.loss.td_loss),
         changes: |_| {
             let values = [TdLoss::Squared, TdLoss::Huber];
@@ -205,6 +214,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "convention",
         key: "learner.convention",
+        also: &[],
         profile: Some(|c, f| c.learner.loss.convention = f.loss.convention),
         changes: |_| {
             let values = [
@@ -222,6 +232,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "behaviour",
         key: "data.behaviour",
+        also: &[],
         profile: None,
         changes: |base| {
             let other = if base.data.behaviour == "dqn" {
@@ -235,6 +246,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "alpha",
         key: "learner.alpha",
+        also: &["learner.cql_weight"],
         profile: Some(|c, f| c.learner.loss.cql_weight = f.loss.cql_weight),
         changes: |_| {
             changes_of(
@@ -247,6 +259,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "collection-penalty",
         key: "data.collection_penalty",
+        also: &[],
         profile: Some(|c, f| c.data.collection_penalty = f.collection_penalty),
         changes: |base| {
             let authors = base.data.collection_penalty == Some(1100.0);
@@ -258,6 +271,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "data-window",
         key: "data.window",
+        also: &[],
         profile: Some(|c, f| c.data.window = f.window),
         // The window picks rows of the online DQN's experience: a factor only of `dqn` data.
         changes: |base| {
@@ -269,6 +283,7 @@ pub const FACTORS: [Factor; 13] = [
     Factor {
         name: "fading",
         key: "data.fading",
+        also: &[],
         profile: Some(|c, f| c.data.fading = f.fading),
         changes: |_| {
             let values = [Fading::None, Fading::Rayleigh];
@@ -280,6 +295,11 @@ pub const FACTORS: [Factor; 13] = [
 /// The factors a profile sets: each one's config key and setter.
 fn profile_factors() -> impl Iterator<Item = (&'static str, SetFactor)> {
     FACTORS.iter().filter_map(|f| Some((f.key, f.profile?)))
+}
+
+/// Whether the TOML table sets the factor `f`, under its key or another name of it.
+fn sets_factor(t: &toml::Table, f: &Factor) -> bool {
+    std::iter::once(&f.key).chain(f.also).any(|k| has_key(t, k))
 }
 
 /// Whether the TOML table sets `section.key`.
@@ -346,8 +366,10 @@ impl ExperimentConfig {
         })?;
         let table: toml::Table = toml::from_str(text).context("the config as a TOML table")?;
         let f = c.profile.factors();
-        for (key, set) in profile_factors() {
-            if !has_key(&table, key) {
+        for factor in &FACTORS {
+            if let Some(set) = factor.profile
+                && !sets_factor(&table, factor)
+            {
                 set(&mut c, &f);
             }
         }
@@ -722,6 +744,19 @@ mod tests {
         }
         let e = ExperimentConfig::preset("huge").unwrap_err().to_string();
         assert!(e.contains("tiny, quick, medium, paper"), "{e}");
+    }
+
+    #[test]
+    fn the_conservative_weight_is_read_by_either_name_and_written_as_before() {
+        let base = ExperimentConfig::preset("tiny").unwrap().to_toml();
+        assert!(base.contains("\nalpha = 1.0\n"), "{base}");
+        let renamed = base.replace("\nalpha = 1.0\n", "\ncql_weight = 2.5\n");
+        let c = ExperimentConfig::from_toml(&renamed).unwrap();
+        assert_eq!(c.learner.loss.cql_weight, 2.5);
+        assert!(c.to_toml().contains("\nalpha = 2.5\n"));
+        let both = base.replace("\nalpha = 1.0\n", "\nalpha = 1.0\ncql_weight = 2.5\n");
+        let e = ExperimentConfig::from_toml(&both).unwrap_err().to_string();
+        assert!(e.contains("duplicate") && e.contains("alpha"), "{e}");
     }
 
     #[test]

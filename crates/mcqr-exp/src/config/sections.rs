@@ -60,14 +60,15 @@ pub struct LearnerSettings {
 }
 
 /// The `[learner]` table as the file holds it (an older file may lack the loss keys: the
-/// paper's values then).
+/// paper's values then). The conservative weight is written `alpha`, and read as `alpha` or
+/// as `cql_weight`, its name in flags and in Python.
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct LearnerFile {
     hidden: Vec<usize>,
     #[serde(default)]
     convention: LossConvention,
-    #[serde(default = "one")]
+    #[serde(default = "one", alias = "cql_weight")]
     alpha: f64,
     #[serde(default)]
     td_loss: TdLoss,

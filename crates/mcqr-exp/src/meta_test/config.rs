@@ -107,8 +107,8 @@ pub struct EvalConfig {
     pub max_tasks: Option<usize>,
     /// First N rows of each fine-tune dataset only.
     pub max_rows: Option<usize>,
-    /// CVaR level of returns; `alpha` in files.
-    #[serde(rename = "alpha")]
+    /// CVaR level of returns; `alpha` in files (read as `cvar_level` too).
+    #[serde(rename = "alpha", alias = "cvar_level")]
     pub cvar_level: f64,
     /// Hidden widths for random init.
     pub hidden: Vec<usize>,
@@ -188,7 +188,8 @@ impl EvalConfig {
 }
 
 /// The keys of an evaluation's loss settings in its files, where an older file may lack
-/// any of them (the paper's value then).
+/// any of them (the paper's value then); the conservative weight is read as `cql_alpha` or
+/// `cql_weight`.
 mod file_keys {
     use cqr_learn::loss::{LossConvention, LossSettings, TdLoss};
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -197,7 +198,7 @@ mod file_keys {
     struct Keys {
         #[serde(default)]
         convention: LossConvention,
-        #[serde(default = "one")]
+        #[serde(default = "one", alias = "cql_weight")]
         cql_alpha: f64,
         #[serde(default)]
         td_loss: TdLoss,
@@ -273,4 +274,40 @@ pub fn check_eval(cfg: &EvalConfig) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{EvalAlgo, EvalConfig};
+    use cqr_learn::Algorithm;
+    use cqr_learn::loss::{LossConvention, TdLoss};
+
+    #[test]
+    fn the_loss_settings_keep_their_file_keys_and_place() {
+        let mut c = EvalConfig::new("d".into(), EvalAlgo::Learned(Algorithm::CtdeCqr));
+        c.loss.cql_weight = 2.5;
+        c.loss.convention = LossConvention::Dabney;
+        let j = serde_json::to_string(&c).unwrap();
+        assert!(
+            j.contains(
+                r#""hidden":[256,256],"convention":"dabney","cql_alpha":2.5,"td_loss":"squared","#
+            ),
+            "{j}"
+        );
+        let back: EvalConfig = serde_json::from_str(&j).unwrap();
+        assert_eq!(serde_json::to_string(&back).unwrap(), j);
+        // Their names in flags and Python read too; a file without them has the paper's.
+        let renamed = j
+            .replace(r#""cql_alpha":2.5"#, r#""cql_weight":0.5"#)
+            .replace(r#""alpha":0.15"#, r#""cvar_level":0.25"#);
+        let r: EvalConfig = serde_json::from_str(&renamed).unwrap();
+        assert_eq!((r.loss.cql_weight, r.cvar_level), (0.5, 0.25));
+        let old = j.replace(
+            r#""convention":"dabney","cql_alpha":2.5,"td_loss":"squared","#,
+            "",
+        );
+        let o: EvalConfig = serde_json::from_str(&old).unwrap();
+        assert_eq!(o.loss, cqr_learn::loss::LossSettings::default());
+        assert_eq!(o.loss.td_loss, TdLoss::Squared);
+    }
 }
