@@ -989,16 +989,22 @@ def layer_violations(crate: Crate) -> list[str]:
     return found
 
 
-def report_layers(crates: list[Crate], out=None) -> int:
+def report_each(crates: list[Crate], found_of, summary: str, out=None) -> int:
+    """Prints `crate: line` for each line `found_of(crate)` gives, then `summary` with the count; returns it."""
     out = sys.stdout if out is None else out
     n = 0
     for crate in crates:
-        for v in layer_violations(crate):
+        for line in found_of(crate):
             n += 1
-            print(f"{crate.label}: layer: {v}", file=out)
-    checked = sum(c.layers is not None for c in crates)
-    print(f"{n} layer violation(s) in {checked} crate(s) that declare layers", file=out)
+            print(f"{crate.label}: {line}", file=out)
+    print(summary.format(n=n), file=out)
     return n
+
+
+def report_layers(crates: list[Crate], out=None) -> int:
+    checked = sum(c.layers is not None for c in crates)
+    return report_each(crates, lambda c: (f"layer: {v}" for v in layer_violations(c)),
+                       f"{{n}} layer violation(s) in {checked} crate(s) that declare layers", out)
 
 
 def internal_globs(crate: Crate) -> list[Use]:
@@ -1015,14 +1021,10 @@ def internal_globs(crate: Crate) -> list[Use]:
 
 
 def report_globs(crates: list[Crate], out=None) -> int:
-    out = sys.stdout if out is None else out
-    n = 0
-    for crate in crates:
-        for g in internal_globs(crate):
-            n += 1
-            print(f"{crate.label}: glob import {show(g.module.file)}:{g.line}: use {'::'.join(g.segs)}::*", file=out)
-    print(f"{n} glob import(s) of a crate's own modules in production code", file=out)
-    return n
+    return report_each(
+        crates,
+        lambda c: (f"glob import {show(g.module.file)}:{g.line}: use {'::'.join(g.segs)}::*" for g in internal_globs(c)),
+        "{n} glob import(s) of a crate's own modules in production code", out)
 
 
 def main(argv: list[str] | None = None) -> int:
