@@ -39,9 +39,9 @@ use crate::collect::{CollectSettings, Collection, TaskSource, plan as collect_pl
 use crate::config::{ExperimentConfig, TrainTaskDraw};
 use crate::finetune::FinetuneTarget;
 use crate::job::seed_dir;
-use crate::meta_test::{BaselineName, EvalAlgo, EvalConfig, EvalSeedJob, Init};
+use crate::meta_test::{BaselineName, EvalAlgo, EvalConfig, EvalSpec, Init};
 use crate::meta_train::MetaTrainJob;
-use crate::report::{EvalRef, ReportJob};
+use crate::report::ReportJob;
 use crate::spec::JobSpec;
 
 pub use crate::report::{Results, check_extra_rows, extra_rows, is_builtin_row, read_extra_rows};
@@ -152,26 +152,15 @@ pub fn meta_config(c: &ExperimentConfig, env: &EnvConfig, r: &MetaRun) -> MetaCo
     cfg
 }
 
-/// One evaluation to do.
+/// One evaluation to do: its name in the log and its spec.
 #[derive(Debug, Clone)]
 pub struct EvalJob {
     /// Its name in the log.
     pub name: String,
-    /// Which evaluation of the protocol: `main`, `size-R`, `tasks-N` or `lambda-L`.
-    pub variant: String,
-    /// File-system name of the algorithm (`m-ctde-cqr`, `rw`).
-    pub slug: String,
-    /// Its output directory.
-    pub dir: PathBuf,
-    /// Its settings.
-    pub cfg: EvalConfig,
-}
-
-impl EvalJob {
-    /// Id prefix of its jobs: `eval/<variant>/<algo>` (one job per seed below it).
-    pub fn id(&self) -> String {
-        format!("eval/{}/{}", self.variant, self.slug)
-    }
+    /// What it is: id `eval/<variant>/<algo>` (variant `main`, `size-R`, `tasks-N` or
+    /// `lambda-L`; the algorithm's file-system name, `m-ctde-cqr`, `rw`), directory and
+    /// settings.
+    pub spec: EvalSpec,
 }
 
 /// An evaluation's settings under a config: `algo` from `init` on `data` (on each task's
@@ -274,13 +263,12 @@ impl Layout {
     /// The evaluation `name` (in the log) of `slug` in `variant` under `cfg`, in its
     /// directory.
     fn eval_job(&self, name: String, variant: &str, slug: &str, cfg: EvalConfig) -> EvalJob {
-        EvalJob {
-            name,
-            variant: variant.into(),
-            slug: slug.into(),
+        let spec = EvalSpec {
+            id: format!("eval/{variant}/{slug}"),
             dir: self.eval_dir(variant, slug, &cfg),
-            cfg,
-        }
+            eval: cfg,
+        };
+        EvalJob { name, spec }
     }
 }
 
@@ -506,7 +494,7 @@ pub fn stage_dirs(c: &ExperimentConfig, layout: &Layout) -> Result<Vec<(String, 
         ));
     }
     for j in plan.evals() {
-        v.push((j.name.clone(), j.dir.clone()));
+        v.push((j.name.clone(), j.spec.dir.clone()));
     }
     Ok(v)
 }
@@ -640,11 +628,12 @@ pub fn job_specs(
     let mut report_deps = Vec::new();
     let mut report_inputs = Vec::new();
     for e in st.evals() {
-        for s in 0..e.cfg.seeds {
-            let id = format!("{}/seed-{s}", e.id());
-            let mut deps = vec![manifest_of(&e.cfg.data)?];
-            let mut inputs = vec![e.cfg.data.join("tasks.json")];
-            if let (Init::Run(root), EvalAlgo::Learned(_)) = (&e.cfg.init, e.cfg.algo) {
+        let (spec, cfg) = (&e.spec, &e.spec.eval);
+        for s in 0..cfg.seeds {
+            let id = spec.seed_job_id(s);
+            let mut deps = vec![manifest_of(&cfg.data)?];
+            let mut inputs = vec![cfg.data.join("tasks.json")];
+            if let (Init::Run(root), EvalAlgo::Learned(_)) = (&cfg.init, cfg.algo) {
                 let dir = seed_dir(root, s);
                 let r = st.runs.iter().find(|r| r.dir == dir).with_context(|| {
                     format!("{id}: no meta-training run writes {}", dir.display())
@@ -652,12 +641,7 @@ pub fn job_specs(
                 deps.push(meta_id(c, r));
                 inputs.push(dir);
             }
-            let job = EvalSeedJob {
-                eval: e.cfg.clone(),
-                dir: e.dir.clone(),
-                seed: s,
-                threads: 1,
-            };
+            let job = spec.seed_job(s);
             report_inputs.push(job.seed_dir().join(crate::meta_test::ROWS_JSON));
             jobs.push(JobDraft {
                 id: id.clone(),
@@ -669,11 +653,7 @@ pub fn job_specs(
             report_deps.push(id);
         }
     }
-    let eval_ref = |e: &EvalJob| EvalRef {
-        id: e.id(),
-        dir: e.dir.clone(),
-        eval: e.cfg.clone(),
-    };
+    let eval_ref = |e: &EvalJob| e.spec.clone();
     report_inputs.extend(extra.iter().cloned());
     let report = ReportJob {
         config: c.clone(),

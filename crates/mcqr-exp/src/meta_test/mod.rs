@@ -30,7 +30,7 @@ pub use runner::{
     NetPolicy, TaskSet, evaluate_seed, evaluate_tasks, merge_seeds, open_eval_tasks,
     open_test_tasks, with_finetune_target,
 };
-pub use seed_job::{EvalSeedJob, ROWS_JSON, read_seed_rows};
+pub use seed_job::{EvalSeedJob, EvalSpec, ROWS_JSON, read_seed_rows};
 pub use uav_env::ScoreRow;
 pub use uav_env::manifest::TestTask;
 

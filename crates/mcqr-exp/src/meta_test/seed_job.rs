@@ -19,8 +19,38 @@ use crate::job::{
     seed_dir, sha256_of, write_marker,
 };
 
-/// One seed of an evaluation as a job of a plan: every test task fine-tuned and evaluated
-/// with that seed, its rows written to `DIR/seed-K/rows.json`.
+/// One evaluation of a plan: the id prefix of its jobs (`eval/main/i-cqr`), its directory
+/// and its settings. It is the one shape of an evaluation in a plan: its seed jobs
+/// ([`EvalSpec::seed_job`]) are made from it, and the report reads it as it is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalSpec {
+    /// Id prefix of its jobs (`eval/main/i-cqr`); seed K's job is `ID/seed-K`.
+    pub id: String,
+    /// Its directory (its seeds' directories are below it).
+    pub dir: PathBuf,
+    /// Its settings (its paths relative to the plan's directory).
+    pub eval: EvalConfig,
+}
+
+impl EvalSpec {
+    /// The job of its seed `seed`, on one thread (the plan runs jobs side by side).
+    pub fn seed_job(&self, seed: usize) -> EvalSeedJob {
+        EvalSeedJob {
+            eval: self.eval.clone(),
+            dir: self.dir.clone(),
+            seed,
+            threads: 1,
+        }
+    }
+
+    /// The id of the job of its seed `seed`.
+    pub fn seed_job_id(&self, seed: usize) -> String {
+        format!("{}/seed-{seed}", self.id)
+    }
+}
+
+/// One seed of an evaluation as a job of a plan ([`EvalSpec::seed_job`]): every test task
+/// fine-tuned and evaluated with that seed, its rows written to `DIR/seed-K/rows.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvalSeedJob {
     /// The evaluation's settings (its paths relative to the plan's directory).

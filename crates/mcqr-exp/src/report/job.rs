@@ -9,12 +9,12 @@ use std::time::Instant;
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
 
-use super::results::{EvalRef, Results, extra_rows, split_by_label};
+use super::results::{Results, extra_rows, split_by_label};
 use crate::config::ExperimentConfig;
 use crate::hooks::Progress;
 use crate::io::write_atomic;
 use crate::job::{JobCtx, MARKER, StageJob, files_in, finished, sha256_of, write_marker};
-use crate::meta_test::{EvalOutput, read_seed_rows, write_output};
+use crate::meta_test::{EvalOutput, EvalSpec, read_seed_rows, write_output};
 
 /// The report job: everything it reads, resolved.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -28,13 +28,13 @@ pub struct ReportJob {
     /// The main collection (extra rows must have been scored on it).
     pub data: PathBuf,
     /// The main evaluations, Table I order.
-    pub main: Vec<EvalRef>,
+    pub main: Vec<EvalSpec>,
     /// Fig. 2a: (rows, evaluation).
-    pub sizes: Vec<(usize, EvalRef)>,
+    pub sizes: Vec<(usize, EvalSpec)>,
     /// Fig. 2b: (train tasks, evaluation).
-    pub counts: Vec<(usize, EvalRef)>,
+    pub counts: Vec<(usize, EvalSpec)>,
     /// Fig. 2c: (λ, evaluation).
-    pub lambdas: Vec<(f64, EvalRef)>,
+    pub lambdas: Vec<(f64, EvalSpec)>,
     /// Extra Table I rows files (absolute), shown after ours.
     pub extra_rows: Vec<PathBuf>,
     /// Every file it reads (the evaluations' rows files, the extra rows): its key holds
@@ -44,7 +44,7 @@ pub struct ReportJob {
 
 impl ReportJob {
     /// Every evaluation it reads, in report order.
-    pub fn evals(&self) -> impl Iterator<Item = &EvalRef> {
+    pub fn evals(&self) -> impl Iterator<Item = &EvalSpec> {
         self.main
             .iter()
             .chain(self.sizes.iter().map(|(_, e)| e))
@@ -56,7 +56,7 @@ impl ReportJob {
     /// each evaluation's merged `metrics.json`, `metrics.csv` and `summary.json` are
     /// written into its directory.
     pub fn results(&self, cx: &JobCtx, write: bool) -> Result<Results> {
-        let merged = |e: &EvalRef| -> Result<EvalOutput> {
+        let merged = |e: &EvalSpec| -> Result<EvalOutput> {
             let o = read_seed_rows(&e.eval, &cx.at(&e.dir), &e.id)?;
             if write {
                 write_output(&cx.at(&e.dir), &o)?;

@@ -26,6 +26,4 @@ pub mod table;
 pub use cells::{META_PAIRS, SWEEP_PAIR, agg, find, rows_at, units_of, value};
 pub use job::ReportJob;
 pub use render::{read_run, rebuild, rebuild_with, render, render_with, write_all};
-pub use results::{
-    EvalRef, Results, check_extra_rows, extra_rows, is_builtin_row, read_extra_rows,
-};
+pub use results::{Results, check_extra_rows, extra_rows, is_builtin_row, read_extra_rows};

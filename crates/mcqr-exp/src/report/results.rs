@@ -4,7 +4,6 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
-use serde::{Deserialize, Serialize};
 
 use crate::config::ExperimentConfig;
 use crate::meta_test::{EvalAlgo, EvalConfig, EvalOutput, table_row};
@@ -41,17 +40,6 @@ impl Results {
             .map(|o| o.rows.len())
             .sum()
     }
-}
-
-/// One evaluation the report reads: its seeds' rows are in `dir/seed-K/rows.json`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EvalRef {
-    /// Id prefix of its jobs (`eval/main/i-cqr`).
-    pub id: String,
-    /// Its directory.
-    pub dir: PathBuf,
-    /// Its settings.
-    pub eval: EvalConfig,
 }
 
 /// Splits an evaluation with extra acting rules into one output per label (the main one
