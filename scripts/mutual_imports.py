@@ -66,6 +66,10 @@ edge from a layer to one above it is printed as `crate: layer: a (stages) -> b (
 and a module named twice. The edges are the ones above, so a re-export in a lower module of an upper one's
 item is itself the upward edge. A binary crate (`main.rs` beside a `lib.rs`) is not checked against them.
 
+A `mod.rs` holds only `mod` and `use` lines (and its tests): every other production item in one (a `fn`,
+a type, an `impl`, a `const`, a macro, also inside an inline `mod x { ... }`) is printed as `crate: code in
+mod.rs file:line: fn name`.
+
 Unlike the check this replaces (which only saw pairs, read `crate::`/`super::` text with comments and
 strings in it, and dropped every edge from a module to one above it), a child naming its parent's items
 counts: `use super::X` in `p::c` and `pub use c::Y` in `p` are a cycle.
@@ -409,6 +413,7 @@ class Module:
     uses: list[Use] = field(default_factory=list)  # every use leaf, in order
     code: list[Tok] = field(default_factory=list)  # tokens outside `use` and `mod x;`
     macros: dict[str, tuple[str, ...]] = field(default_factory=dict)  # macro_rules! in textual scope here
+    code_items: list[tuple[int, str]] = field(default_factory=list)  # production items but `mod`, `use`: (line, what)
 
     @property
     def name(self) -> str:
@@ -592,6 +597,8 @@ def parse_body(mod: Module, toks: list[Tok], i: int, end: int, crate: Crate) -> 
             mod.macros.setdefault(name, mod.path)
             if any(toks[a].text == "macro_export" for a, b in attrs):
                 crate.root.items.setdefault(name, (mod.path, "pub"))
+        what = f"{kw} {nxt.text}" if kw in DEF_KW | {"union"} and nxt is not None else kw
+        mod.code_items.append((toks[j].line, what))
         body = strip_tests(toks[i : e + 1])
         mod.code.extend(take_local_uses(mod, body))
         i = e + 1
@@ -1007,6 +1014,20 @@ def report_layers(crates: list[Crate], out=None) -> int:
                        f"{{n}} layer violation(s) in {checked} crate(s) that declare layers", out)
 
 
+def code_in_mod_rs(crate: Crate) -> list[str]:
+    """The production items of each `mod.rs` that are not `mod` or `use` lines: such a file names its
+    children and re-exports what they define, and the code lives in them."""
+    found = []
+    for m in sorted(crate.modules.values(), key=lambda m: str(m.file)):
+        if m.file.name == "mod.rs":  # an inline `mod x { ... }` in it too
+            found += [f"code in mod.rs {show(m.file)}:{line}: {what}" for line, what in m.code_items]
+    return found
+
+
+def report_mod_rs(crates: list[Crate], out=None) -> int:
+    return report_each(crates, code_in_mod_rs, "{n} item(s) of code in a mod.rs (it holds only `mod` and `use` lines)", out)
+
+
 def internal_globs(crate: Crate) -> list[Use]:
     """The production glob imports of a crate's own modules (`use super::*`, `pub use child::*`,
     `use crate::x::*`): each hides which names a module takes from which. A glob over another
@@ -1031,7 +1052,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("crates", nargs="*", type=Path, help="crate directories (default: every crate under crates/)")
     ap.add_argument("--max-cycles", type=int, default=50, help="cycles printed per strongly connected group")
-    ap.add_argument("--cycles-only", action="store_true", help="check cycles only, not glob imports or layers")
+    ap.add_argument("--cycles-only", action="store_true", help="check cycles only, not glob imports, layers or mod.rs files")
     args = ap.parse_args(argv)
     dirs = args.crates
     if not dirs:
@@ -1043,7 +1064,8 @@ def main(argv: list[str] | None = None) -> int:
     cycles, _ = report(crates, args.max_cycles)
     globs = 0 if args.cycles_only else report_globs(crates)
     layers = 0 if args.cycles_only else report_layers(crates)
-    return 1 if cycles or globs or layers else 0
+    mod_rs = 0 if args.cycles_only else report_mod_rs(crates)
+    return 1 if cycles or globs or layers or mod_rs else 0
 
 
 if __name__ == "__main__":

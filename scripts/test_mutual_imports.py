@@ -359,5 +359,28 @@ class Layers(unittest.TestCase):
         self.assertLess(names.index("stages"), names.index("orchestration"))
 
 
+class ModRs(unittest.TestCase):
+    def test_a_mod_rs_with_only_mod_and_use_lines_and_tests_passes(self):
+        rc, out = run_on({
+            "lib.rs": "pub mod p;\nfn root_code() {}\n",
+            "p/mod.rs": "//! Docs.\nmod a;\npub use a::f;\n#[cfg(test)]\nmod tests {\n    fn t() {}\n}\n",
+            "p/a.rs": "pub fn f() {}\n",
+        }, flags=())
+        self.assertEqual(rc, 0, out)
+        self.assertIn("0 item(s) of code in a mod.rs", out)
+
+    def test_code_in_a_mod_rs_is_reported_with_its_line(self):
+        rc, out = run_on({
+            "lib.rs": "pub mod p;\n",
+            "p/mod.rs": "mod a;\npub use a::f;\n\npub struct S;\nimpl S {\n    pub fn g() {}\n}\nmod inner {\n    pub fn h() {}\n}\n",
+            "p/a.rs": "pub fn f() {}\n",
+        }, flags=())
+        self.assertEqual(rc, 1, out)
+        self.assertRegex(out, r"toy: code in mod\.rs \S*p/mod\.rs:4: struct S\n")
+        self.assertRegex(out, r"toy: code in mod\.rs \S*p/mod\.rs:5: impl\n")
+        self.assertRegex(out, r"toy: code in mod\.rs \S*p/mod\.rs:9: fn h\n")
+        self.assertIn("3 item(s) of code in a mod.rs", out)
+
+
 if __name__ == "__main__":
     unittest.main()
