@@ -145,7 +145,7 @@ def main() -> None:
 
         common = dict(episodes=args.episodes, seeds=args.seeds, seed=args.seed, max_tasks=args.max_tasks)
         rows = mcqr_env.score_policy(
-            make_policy, data_dir, algo="I-CQL (torch)", per_job=True, out=args.out,
+            make_policy, data_dir, algo="I-CQL (torch)", per_unit=True, out=args.out,
             force=args.force, **common,
         )
         det = mcqr_env.score_baseline("det", data_dir, **common)

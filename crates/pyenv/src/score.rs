@@ -137,7 +137,7 @@ fn job_policy<'py>(
         return Err(config_err(
             "policy",
             format!(
-                "with per_job=True, policy(task_index, seed, train_seed) must return a callable (obs -> actions); it returned {} for task {k}, seed {s}",
+                "with per_unit=True, policy(task_index, seed, train_seed) must return a callable (obs -> actions); it returned {} for task {k}, seed {s}",
                 f.get_type()
                     .name()
                     .map(|n| n.to_string())
@@ -150,19 +150,20 @@ fn job_policy<'py>(
 
 /// Scores `policy` on the test tasks of the collection in `data_dir` as Table I does:
 /// for each test task k and seed s < `seeds`, `episodes` greedy episodes side by side,
-/// seeded as `mcqr-cli eval` seeds job (k, s) from base seed `seed`. The manifest and
+/// seeded as `mcqr-cli eval` seeds unit (k, s) from base seed `seed`. The manifest and
 /// every scored task's file are verified first.
 ///
 /// `policy` is called once per env step with the observations of all episodes of one
 /// (task, seed) unit, `(episodes, uavs, obs_dim)` float32, and returns integer actions
-/// `(episodes, uavs)`. With `per_job=True`, `policy(task_index, seed, train_seed)` is
-/// called instead at the start of every job (task-major, then seed) and returns that
-/// job's acting callable — for policies trained per test task; `train_seed` is the seed
-/// `mcqr-cli eval` gives the job's fine-tuning. Returns one row (dict) per job, ordered by task then seed, with the
+/// `(episodes, uavs)`. With `per_unit=True` (`per_job`, its old name, still works),
+/// `policy(task_index, seed, train_seed)` is called instead at the start of every unit
+/// (task-major, then seed) and returns that unit's acting callable — for policies trained
+/// per test task; `train_seed` is the seed `mcqr-cli eval` gives the unit's fine-tuning.
+/// Returns one row (dict) per unit, ordered by task then seed, with the
 /// fields of `mcqr-cli eval`'s rows; with `out`, also writes them as a rows file
 /// (`mcqr-score-rows`, refused over an existing file unless `force`).
 #[pyfunction]
-#[pyo3(signature = (policy, data_dir, *, algo, episodes=Episodes(100), seeds=Seeds(3), seed=Seed(0), cvar_level=None, out=None, max_tasks=None, force=false, per_job=false, alpha=None))]
+#[pyo3(signature = (policy, data_dir, *, algo, episodes=Episodes(100), seeds=Seeds(3), seed=Seed(0), cvar_level=None, out=None, max_tasks=None, force=false, per_unit=false, alpha=None, per_job=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn score_policy<'py>(
     py: Python<'py>,
@@ -176,8 +177,9 @@ pub(crate) fn score_policy<'py>(
     out: Option<&Bound<'py, PyAny>>,
     max_tasks: Option<&Bound<'py, PyAny>>,
     force: bool,
-    per_job: bool,
+    per_unit: bool,
     alpha: Option<Alpha>,
+    per_job: Option<bool>,
 ) -> PyResult<Bound<'py, PyList>> {
     if !policy.is_callable() {
         return Err(config_err(
@@ -186,6 +188,16 @@ pub(crate) fn score_policy<'py>(
         ));
     }
     check_external_algo(&algo)?;
+    let per_unit = match per_job {
+        Some(_) if per_unit => {
+            return Err(config_err(
+                "per_job",
+                "per_job is the old name of per_unit: give per_unit alone",
+            ));
+        }
+        Some(old) => old,
+        None => per_unit,
+    };
     let level = resolve_cvar_level(cvar_level, alpha)?;
     let dir = path_of("data_dir", data_dir)?;
     let max_tasks = opt_count("max_tasks", max_tasks, u32::MAX as u64)?;
@@ -201,7 +213,7 @@ pub(crate) fn score_policy<'py>(
             if slot.borrow().is_some() {
                 return Err(failed());
             }
-            let act = if per_job {
+            let act = if per_unit {
                 match job_policy(policy, k, s, train_seed) {
                     Ok(f) => f,
                     Err(e) => {

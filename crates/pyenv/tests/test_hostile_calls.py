@@ -502,11 +502,11 @@ REGISTRY: List[Entry] = [
     ]),
     Entry("score_policy", lambda case: (mcqr_env.score_policy, {
         "policy": zeros_policy, "data_dir": case.ctx.collection, "algo": "zeros", "episodes": 1, "seeds": 1, "seed": 0,
-        "cvar_level": 0.5, "out": case.path("rows.json"), "max_tasks": 1, "force": False, "per_job": False}), [
+        "cvar_level": 0.5, "out": case.path("rows.json"), "max_tasks": 1, "force": False, "per_unit": False}), [
         Arg("policy", "callable", raises=Boom, aliases={"actions"}), Arg("data_dir", "read_dir"),
         Arg("algo", "choice", ok={"nope", "str_10k"}), count("episodes"), count("seeds"), seed(),
         Arg("cvar_level", "real"), Arg("out", "write_path"), count("max_tasks"),
-        bool_arg("force"), bool_arg("per_job"), Arg("alpha", "real"),
+        bool_arg("force"), bool_arg("per_unit"), Arg("alpha", "real"), bool_arg("per_job"),
     ]),
     Entry("score_baseline", lambda case: (mcqr_env.score_baseline, {
         "baseline": "det", "data_dir": case.ctx.collection, "episodes": 1, "seeds": 1, "seed": 0, "cvar_level": 0.5,

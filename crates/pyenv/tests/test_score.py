@@ -124,24 +124,31 @@ def det_numpy(task: Dict[str, Any], obs: np.ndarray) -> np.ndarray:
     return out
 
 
-def test_per_job_factories_get_the_job_and_its_train_seed(collection: Path) -> None:
+def test_per_unit_factories_get_the_unit_and_its_train_seed(collection: Path) -> None:
     manifest = json.loads((collection / "tasks.json").read_text())
     tasks = [e["task"] for e in manifest["test"]]
-    jobs: List[Any] = []
+    units: List[Any] = []
 
     def factory(k: int, s: int, train_seed: int) -> Any:
-        jobs.append((k, s, train_seed))
+        units.append((k, s, train_seed))
         return lambda obs: det_numpy(tasks[k], obs)
 
     rows = mcqr_env.score_policy(factory, collection, algo="det (numpy)", episodes=4, seeds=2,
-                                 seed=3, per_job=True)
+                                 seed=3, per_unit=True)
     same_rows(relabelled(rows, "det"),
               mcqr_env.score_baseline("det", collection, episodes=4, seeds=2, seed=3))
-    assert [(k, s) for k, s, _ in jobs] == [(k, s) for k in range(3) for s in range(2)]
-    assert len({t for _, _, t in jobs}) == 6
+    assert [(k, s) for k, s, _ in units] == [(k, s) for k in range(3) for s in range(2)]
+    assert len({t for _, _, t in units}) == 6
     with pytest.raises(mcqr_env.ConfigError) as e:
-        mcqr_env.score_policy(lambda k, s, t: 3, collection, algo="x", per_job=True)
+        mcqr_env.score_policy(lambda k, s, t: 3, collection, algo="x", per_unit=True)
     assert "must return a callable" in str(e.value)
+    # The old name still works, alone.
+    again = mcqr_env.score_policy(factory, collection, algo="det (numpy)", episodes=4, seeds=2,
+                                  seed=3, per_job=True)
+    same_rows(again, rows)
+    with pytest.raises(mcqr_env.ConfigError) as e:
+        mcqr_env.score_policy(factory, collection, algo="x", per_unit=True, per_job=True)
+    assert e.value.field == "per_job" and "give per_unit alone" in str(e.value)
 
 
 def policy_again(tasks: List[Dict[str, Any]]) -> Any:

@@ -423,8 +423,9 @@ def score_policy(
     out: Optional[_Path] = None,
     max_tasks: Optional[int] = None,
     force: bool = False,
-    per_job: bool = False,
+    per_unit: bool = False,
     alpha: Optional[float] = None,
+    per_job: Optional[bool] = None,
 ) -> List[_ScoreRow]: ...
 def score_baseline(
     baseline: str,
