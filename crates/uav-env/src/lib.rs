@@ -64,7 +64,9 @@ pub use dataset::{
 pub use env::{DIRECTIONS, Env, EnvState, Step, StepInfo, decode_action, encode_action};
 pub use error::{Error, Result};
 pub use manifest::{Manifest, ManifestEntry, TestTasks};
-pub use metrics::{EvalMetrics, Metric, RETURN_SCALE, UavMetrics, cvar, dbm, evaluate, mean};
+pub use metrics::{
+    EvalMetrics, Metric, RETURN_SCALE, Scores, UavMetrics, cvar, dbm, evaluate, mean,
+};
 pub use policy::{Baseline, DetPolicy, Policy, RandomPolicy};
 pub use protocol::{
     BASELINES, EVALUATED, JobSeeds, LEARNERS, RowsFile, ScoreRow, job_seeds, score_policy,

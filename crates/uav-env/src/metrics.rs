@@ -85,20 +85,16 @@ pub struct UavMetrics {
     pub penalties: u64,
 }
 
-/// Metrics of one policy on one task over n episodes (design §2).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EvalMetrics {
-    /// Episodes run.
-    pub episodes: usize,
-    /// Σ_t r_t of every episode.
-    pub returns: Vec<f64>,
+/// The scores of one policy on one task over n episodes (design §2): what an evaluation's
+/// [`EvalMetrics`] and every row of a table ([`ScoreRow`](crate::protocol::ScoreRow)) hold,
+/// under these names in every file, in this order.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Scores {
     /// Mean return.
     pub mean_return: f64,
     /// Mean return / 1000.
     pub normalized_return: f64,
-    /// The CVaR level α.
-    pub cvar_alpha: f64,
-    /// CVaR_α of the returns.
+    /// CVaR_α of the episode returns.
     pub cvar: f64,
     /// CVaR_α of the returns / 1000.
     pub normalized_cvar: f64,
@@ -107,18 +103,34 @@ pub struct EvalMetrics {
     /// design §2 power: dBm of the mean transmit power per transmission over all UAVs, in
     /// W without λ (`None` if nothing was transmitted).
     pub power_dbm: Option<f64>,
-    /// Mean over all transmissions of each transmission's dBm (`None` if none).
+    /// Share of UAV-steps inside the risk region, %.
+    pub violation_pct: f64,
+    /// Mean over all transmissions of each transmission's dBm (`None` if none; absent in
+    /// files written before it existed).
     #[serde(default)]
     pub power_dbm_mean_of_tx: Option<f64>,
     /// dBm of the mean power over all UAV-steps, 0 W for steps without a transmission
-    /// (`None` if that mean is 0 W).
+    /// (`None` if that mean is 0 W, or absent).
     #[serde(default)]
     pub power_dbm_all_steps: Option<f64>,
-    /// Transmissions per UAV-step, in [0, 1].
+    /// Transmissions per UAV-step, in [0, 1] (0 when absent in an old file).
     #[serde(default)]
     pub tx_per_step: f64,
-    /// Share of UAV-steps inside the risk region, %.
-    pub violation_pct: f64,
+}
+
+/// Metrics of one policy on one task over n episodes (design §2): its [`Scores`], and what
+/// they are computed from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalMetrics {
+    /// Episodes run.
+    pub episodes: usize,
+    /// Σ_t r_t of every episode.
+    pub returns: Vec<f64>,
+    /// The CVaR level α.
+    pub cvar_alpha: f64,
+    /// The scores (in files, their fields at this place).
+    #[serde(flatten)]
+    pub scores: Scores,
     /// Per-UAV breakdown.
     pub per_uav: Vec<UavMetrics>,
 }
@@ -189,17 +201,19 @@ pub fn evaluate(
     );
     Ok(EvalMetrics {
         episodes,
-        mean_return,
-        normalized_return: mean_return / RETURN_SCALE,
         cvar_alpha: alpha,
-        cvar: c,
-        normalized_cvar: c / RETURN_SCALE,
-        aoi: aoi_sum / steps as f64,
-        power_dbm: all.power_dbm,
-        power_dbm_mean_of_tx: all.power_dbm_mean_of_tx,
-        power_dbm_all_steps: all.power_dbm_all_steps,
-        tx_per_step: all.tx_per_step,
-        violation_pct: 100.0 * viol.iter().sum::<u64>() as f64 / (steps * agents as u64) as f64,
+        scores: Scores {
+            mean_return,
+            normalized_return: mean_return / RETURN_SCALE,
+            cvar: c,
+            normalized_cvar: c / RETURN_SCALE,
+            aoi: aoi_sum / steps as f64,
+            power_dbm: all.power_dbm,
+            violation_pct: 100.0 * viol.iter().sum::<u64>() as f64 / (steps * agents as u64) as f64,
+            power_dbm_mean_of_tx: all.power_dbm_mean_of_tx,
+            power_dbm_all_steps: all.power_dbm_all_steps,
+            tx_per_step: all.tx_per_step,
+        },
         per_uav,
         returns,
     })
@@ -309,16 +323,16 @@ impl Metric {
     /// This metric of an evaluation (`None` for a power reading without transmissions).
     pub fn of(&self, m: &EvalMetrics) -> Option<f64> {
         match self {
-            Metric::Return => Some(m.mean_return),
-            Metric::NormalizedReturn => Some(m.normalized_return),
-            Metric::Cvar => Some(m.cvar),
-            Metric::NormalizedCvar => Some(m.normalized_cvar),
-            Metric::Aoi => Some(m.aoi),
-            Metric::PowerDbm => m.power_dbm,
-            Metric::PowerDbmMeanOfTx => m.power_dbm_mean_of_tx,
-            Metric::PowerDbmAllSteps => m.power_dbm_all_steps,
-            Metric::TxPerStep => Some(m.tx_per_step),
-            Metric::ViolationPct => Some(m.violation_pct),
+            Metric::Return => Some(m.scores.mean_return),
+            Metric::NormalizedReturn => Some(m.scores.normalized_return),
+            Metric::Cvar => Some(m.scores.cvar),
+            Metric::NormalizedCvar => Some(m.scores.normalized_cvar),
+            Metric::Aoi => Some(m.scores.aoi),
+            Metric::PowerDbm => m.scores.power_dbm,
+            Metric::PowerDbmMeanOfTx => m.scores.power_dbm_mean_of_tx,
+            Metric::PowerDbmAllSteps => m.scores.power_dbm_all_steps,
+            Metric::TxPerStep => Some(m.scores.tx_per_step),
+            Metric::ViolationPct => Some(m.scores.violation_pct),
         }
     }
 }
@@ -383,17 +397,19 @@ mod tests {
         EvalMetrics {
             episodes: 2,
             returns: vec![-1000.0, -3000.0],
-            mean_return: -2000.0,
-            normalized_return: -2.0,
             cvar_alpha: 0.5,
-            cvar: -3000.0,
-            normalized_cvar: -3.0,
-            aoi: 4.5,
-            power_dbm: p.power_dbm,
-            power_dbm_mean_of_tx: p.power_dbm_mean_of_tx,
-            power_dbm_all_steps: p.power_dbm_all_steps,
-            tx_per_step: p.tx_per_step,
-            violation_pct: 25.0,
+            scores: Scores {
+                mean_return: -2000.0,
+                normalized_return: -2.0,
+                cvar: -3000.0,
+                normalized_cvar: -3.0,
+                aoi: 4.5,
+                power_dbm: p.power_dbm,
+                violation_pct: 25.0,
+                power_dbm_mean_of_tx: p.power_dbm_mean_of_tx,
+                power_dbm_all_steps: p.power_dbm_all_steps,
+                tx_per_step: p.tx_per_step,
+            },
             per_uav: vec![],
         }
     }
@@ -402,12 +418,12 @@ mod tests {
     fn power_three_ways_hand_case() {
         let m = hand_metrics();
         // Mean watts per transmission 50.5 mW → 17.03 dBm.
-        assert!((m.power_dbm.unwrap() - 10.0 * 50.5f64.log10()).abs() < 1e-12);
+        assert!((m.scores.power_dbm.unwrap() - 10.0 * 50.5f64.log10()).abs() < 1e-12);
         // Mean of 0 dBm and 20 dBm.
-        assert!((m.power_dbm_mean_of_tx.unwrap() - 10.0).abs() < 1e-12);
+        assert!((m.scores.power_dbm_mean_of_tx.unwrap() - 10.0).abs() < 1e-12);
         // 101 mW over 4 steps = 25.25 mW.
-        assert!((m.power_dbm_all_steps.unwrap() - 10.0 * 25.25f64.log10()).abs() < 1e-12);
-        assert_eq!(m.tx_per_step, 0.5);
+        assert!((m.scores.power_dbm_all_steps.unwrap() - 10.0 * 25.25f64.log10()).abs() < 1e-12);
+        assert_eq!(m.scores.tx_per_step, 0.5);
         // No transmission: no power reading, rate 0.
         let none = PowerStats::of(0.0, 0.0, 0, 4);
         assert_eq!(
@@ -430,9 +446,9 @@ mod tests {
             (Metric::Cvar, Some(-3000.0)),
             (Metric::NormalizedCvar, Some(-3.0)),
             (Metric::Aoi, Some(4.5)),
-            (Metric::PowerDbm, m.power_dbm),
+            (Metric::PowerDbm, m.scores.power_dbm),
             (Metric::PowerDbmMeanOfTx, Some(10.0)),
-            (Metric::PowerDbmAllSteps, m.power_dbm_all_steps),
+            (Metric::PowerDbmAllSteps, m.scores.power_dbm_all_steps),
             (Metric::TxPerStep, Some(0.5)),
             (Metric::ViolationPct, Some(25.0)),
         ];
@@ -467,14 +483,14 @@ mod tests {
         let mut p = DetPolicy::new(&cfg, &task).unwrap();
         let m = evaluate(&cfg, &task, &mut p, 4, 1, 0.15).unwrap();
         let (p, g, all) = (
-            m.power_dbm.unwrap(),
-            m.power_dbm_mean_of_tx.unwrap(),
-            m.power_dbm_all_steps.unwrap(),
+            m.scores.power_dbm.unwrap(),
+            m.scores.power_dbm_mean_of_tx.unwrap(),
+            m.scores.power_dbm_all_steps.unwrap(),
         );
         // det schedules every step: one transmission per UAV-step.
-        assert_eq!(m.tx_per_step, 1.0);
+        assert_eq!(m.scores.tx_per_step, 1.0);
         assert!(g <= p + 1e-9, "mean of dBm {g} ≤ dBm of mean {p}");
-        assert!((all - (p + 10.0 * m.tx_per_step.log10())).abs() < 1e-9);
+        assert!((all - (p + 10.0 * m.scores.tx_per_step.log10())).abs() < 1e-9);
         for u in &m.per_uav {
             assert_eq!(u.tx_per_step, 1.0);
             assert!(u.power_dbm_mean_of_tx.unwrap() <= u.power_dbm.unwrap() + 1e-9);

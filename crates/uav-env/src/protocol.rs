@@ -40,7 +40,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::EnvConfig;
 use crate::error::{Error, Result};
-use crate::metrics::{EvalMetrics, Metric, RETURN_SCALE, cvar, evaluate};
+use crate::metrics::{EvalMetrics, Metric, RETURN_SCALE, Scores, cvar, evaluate};
 use crate::policy::Policy;
 use crate::rng::{EnvRng, splitmix64};
 use crate::task::Task;
@@ -143,30 +143,9 @@ pub struct ScoreRow {
     pub epoch: usize,
     /// Mean total loss of that epoch (none for epoch 0 and baselines).
     pub loss: Option<f64>,
-    /// Mean return.
-    pub mean_return: f64,
-    /// Mean return / 1000.
-    pub normalized_return: f64,
-    /// CVaR_α of the episode returns.
-    pub cvar: f64,
-    /// CVaR / 1000.
-    pub normalized_cvar: f64,
-    /// Mean AoI.
-    pub aoi: f64,
-    /// design §2 power: dBm of the mean watts per transmission (none if it never transmitted).
-    pub power_dbm: Option<f64>,
-    /// Share of UAV-steps in the risk region, %.
-    pub violation_pct: f64,
-    /// Mean over transmissions of each one's dBm (none without transmissions; absent in
-    /// files written before it existed).
-    #[serde(default)]
-    pub power_dbm_mean_of_tx: Option<f64>,
-    /// dBm of the mean power over all UAV-steps (none if 0 W or absent).
-    #[serde(default)]
-    pub power_dbm_all_steps: Option<f64>,
-    /// Transmissions per UAV-step (0 when absent in an old file).
-    #[serde(default)]
-    pub tx_per_step: f64,
+    /// Its scores (in files, their fields at this place).
+    #[serde(flatten)]
+    pub scores: Scores,
 }
 
 impl ScoreRow {
@@ -191,16 +170,7 @@ impl ScoreRow {
             seed,
             epoch,
             loss,
-            mean_return: m.mean_return,
-            normalized_return: m.normalized_return,
-            cvar: m.cvar,
-            normalized_cvar: m.normalized_cvar,
-            aoi: m.aoi,
-            power_dbm: m.power_dbm,
-            violation_pct: m.violation_pct,
-            power_dbm_mean_of_tx: m.power_dbm_mean_of_tx,
-            power_dbm_all_steps: m.power_dbm_all_steps,
-            tx_per_step: m.tx_per_step,
+            scores: m.scores,
         }
     }
 
@@ -214,19 +184,19 @@ impl ScoreRow {
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
         let mut finite = vec![
             ("lambda", self.lambda),
-            ("mean_return", self.mean_return),
-            ("normalized_return", self.normalized_return),
-            ("cvar", self.cvar),
-            ("normalized_cvar", self.normalized_cvar),
-            ("aoi", self.aoi),
-            ("violation_pct", self.violation_pct),
-            ("tx_per_step", self.tx_per_step),
+            ("mean_return", self.scores.mean_return),
+            ("normalized_return", self.scores.normalized_return),
+            ("cvar", self.scores.cvar),
+            ("normalized_cvar", self.scores.normalized_cvar),
+            ("aoi", self.scores.aoi),
+            ("violation_pct", self.scores.violation_pct),
+            ("tx_per_step", self.scores.tx_per_step),
         ];
         for (k, v) in [
             ("loss", self.loss),
-            ("power_dbm", self.power_dbm),
-            ("power_dbm_mean_of_tx", self.power_dbm_mean_of_tx),
-            ("power_dbm_all_steps", self.power_dbm_all_steps),
+            ("power_dbm", self.scores.power_dbm),
+            ("power_dbm_mean_of_tx", self.scores.power_dbm_mean_of_tx),
+            ("power_dbm_all_steps", self.scores.power_dbm_all_steps),
         ] {
             if let Some(v) = v {
                 finite.push((k, v));
@@ -235,7 +205,7 @@ impl ScoreRow {
         if let Some((k, v)) = finite.iter().find(|(_, v)| !v.is_finite()) {
             return Err(format!("`{k}` = {v}: not a finite number"));
         }
-        let r = self.mean_return;
+        let r = self.scores.mean_return;
         let checks = [
             (
                 "mean_return",
@@ -245,35 +215,40 @@ impl ScoreRow {
             ),
             (
                 "cvar",
-                self.cvar,
-                self.cvar <= r + 1e-9 * r.abs().max(1.0),
+                self.scores.cvar,
+                self.scores.cvar <= r + 1e-9 * r.abs().max(1.0),
                 "the CVaR, a mean of the worst episodes, is ≤ the mean return",
             ),
             (
                 "normalized_return",
-                self.normalized_return,
-                close(self.normalized_return, r / RETURN_SCALE),
+                self.scores.normalized_return,
+                close(self.scores.normalized_return, r / RETURN_SCALE),
                 "normalized_return is mean_return / 1000",
             ),
             (
                 "normalized_cvar",
-                self.normalized_cvar,
-                close(self.normalized_cvar, self.cvar / RETURN_SCALE),
+                self.scores.normalized_cvar,
+                close(self.scores.normalized_cvar, self.scores.cvar / RETURN_SCALE),
                 "normalized_cvar is cvar / 1000",
             ),
             (
                 "violation_pct",
-                self.violation_pct,
-                (0.0..=100.0).contains(&self.violation_pct),
+                self.scores.violation_pct,
+                (0.0..=100.0).contains(&self.scores.violation_pct),
                 "a share in 0..=100 %",
             ),
             (
                 "tx_per_step",
-                self.tx_per_step,
-                (0.0..=1.0).contains(&self.tx_per_step),
+                self.scores.tx_per_step,
+                (0.0..=1.0).contains(&self.scores.tx_per_step),
                 "a share in 0..=1",
             ),
-            ("aoi", self.aoi, self.aoi >= 1.0, "a mean age is ≥ 1"),
+            (
+                "aoi",
+                self.scores.aoi,
+                self.scores.aoi >= 1.0,
+                "a mean age is ≥ 1",
+            ),
         ];
         match checks.iter().find(|c| !c.2) {
             Some((k, v, _, why)) => Err(format!(
@@ -286,16 +261,16 @@ impl ScoreRow {
     /// `metric` of this row (`None` for a power reading without transmissions).
     pub fn metric(&self, metric: Metric) -> Option<f64> {
         match metric {
-            Metric::Return => Some(self.mean_return),
-            Metric::NormalizedReturn => Some(self.normalized_return),
-            Metric::Cvar => Some(self.cvar),
-            Metric::NormalizedCvar => Some(self.normalized_cvar),
-            Metric::Aoi => Some(self.aoi),
-            Metric::PowerDbm => self.power_dbm,
-            Metric::PowerDbmMeanOfTx => self.power_dbm_mean_of_tx,
-            Metric::PowerDbmAllSteps => self.power_dbm_all_steps,
-            Metric::TxPerStep => Some(self.tx_per_step),
-            Metric::ViolationPct => Some(self.violation_pct),
+            Metric::Return => Some(self.scores.mean_return),
+            Metric::NormalizedReturn => Some(self.scores.normalized_return),
+            Metric::Cvar => Some(self.scores.cvar),
+            Metric::NormalizedCvar => Some(self.scores.normalized_cvar),
+            Metric::Aoi => Some(self.scores.aoi),
+            Metric::PowerDbm => self.scores.power_dbm,
+            Metric::PowerDbmMeanOfTx => self.scores.power_dbm_mean_of_tx,
+            Metric::PowerDbmAllSteps => self.scores.power_dbm_all_steps,
+            Metric::TxPerStep => Some(self.scores.tx_per_step),
+            Metric::ViolationPct => Some(self.scores.violation_pct),
         }
     }
 }
@@ -745,7 +720,7 @@ mod tests {
         }
         std::fs::write(&path, v.to_string()).unwrap();
         let old = RowsFile::read(&path).unwrap();
-        assert_eq!(old.rows[0].tx_per_step, 0.0);
-        assert_eq!(old.rows[0].power_dbm_all_steps, None);
+        assert_eq!(old.rows[0].scores.tx_per_step, 0.0);
+        assert_eq!(old.rows[0].scores.power_dbm_all_steps, None);
     }
 }

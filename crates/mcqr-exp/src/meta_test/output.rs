@@ -51,13 +51,13 @@ pub fn table_row(algo: &str, rows: &[ScoreRow], epoch: usize) -> TableRow {
     TableRow {
         algo: algo.into(),
         epoch,
-        mean_return: col(&|r| r.mean_return),
-        normalized_return: col(&|r| r.normalized_return),
-        cvar: col(&|r| r.cvar),
-        normalized_cvar: col(&|r| r.normalized_cvar),
-        aoi: col(&|r| r.aoi),
-        power_dbm: col(&|r| r.power_dbm.unwrap_or(f64::NAN)),
-        violation_pct: col(&|r| r.violation_pct),
+        mean_return: col(&|r| r.scores.mean_return),
+        normalized_return: col(&|r| r.scores.normalized_return),
+        cvar: col(&|r| r.scores.cvar),
+        normalized_cvar: col(&|r| r.scores.normalized_cvar),
+        aoi: col(&|r| r.scores.aoi),
+        power_dbm: col(&|r| r.scores.power_dbm.unwrap_or(f64::NAN)),
+        violation_pct: col(&|r| r.scores.violation_pct),
     }
 }
 
@@ -132,16 +132,16 @@ pub(crate) fn metric_fields(r: &ScoreRow) -> String {
         r.seed,
         r.epoch,
         opt(r.loss),
-        r.mean_return,
-        r.normalized_return,
-        r.cvar,
-        r.normalized_cvar,
-        r.aoi,
-        opt(r.power_dbm),
-        r.violation_pct,
-        opt(r.power_dbm_mean_of_tx),
-        opt(r.power_dbm_all_steps),
-        r.tx_per_step
+        r.scores.mean_return,
+        r.scores.normalized_return,
+        r.scores.cvar,
+        r.scores.normalized_cvar,
+        r.scores.aoi,
+        opt(r.scores.power_dbm),
+        r.scores.violation_pct,
+        opt(r.scores.power_dbm_mean_of_tx),
+        opt(r.scores.power_dbm_all_steps),
+        r.scores.tx_per_step
     )
 }
 

@@ -274,16 +274,18 @@ mod tests {
                 seed: s,
                 epoch: e,
                 loss: (e > 0).then_some(1.0),
-                mean_return: x * 1000.0,
-                normalized_return: x,
-                cvar: x * 1000.0,
-                normalized_cvar: x,
-                aoi: 5.0,
-                power_dbm: None,
-                violation_pct: 0.0,
-                power_dbm_mean_of_tx: None,
-                power_dbm_all_steps: None,
-                tx_per_step: 0.0,
+                scores: uav_env::Scores {
+                    mean_return: x * 1000.0,
+                    normalized_return: x,
+                    cvar: x * 1000.0,
+                    normalized_cvar: x,
+                    aoi: 5.0,
+                    power_dbm: None,
+                    violation_pct: 0.0,
+                    power_dbm_mean_of_tx: None,
+                    power_dbm_all_steps: None,
+                    tx_per_step: 0.0,
+                },
             }
         }
     }

@@ -313,8 +313,8 @@ pub fn sweep_points(res: &Results, rule: Rule) -> Vec<SweepPoint> {
                         .map(|r| Eval {
                             task: r.task_index,
                             seed: r.seed,
-                            aoi: r.aoi,
-                            power_dbm: r.power_dbm.unwrap_or(f64::NAN),
+                            aoi: r.scores.aoi,
+                            power_dbm: r.scores.power_dbm.unwrap_or(f64::NAN),
                         })
                         .collect(),
                 })

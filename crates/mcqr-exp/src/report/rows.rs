@@ -23,6 +23,7 @@ use crate::config::ExperimentConfig;
 use crate::io::write_atomic;
 use crate::meta_test::{EvalAlgo, EvalConfig, EvalOutput, ScoreRow, risk_label, table_row};
 use crate::report::Results;
+use uav_env::Scores;
 
 /// The rows file.
 pub const ROWS_FILE: &str = "rows.csv";
@@ -427,16 +428,18 @@ fn parse_row(
         seed: int("seed")?,
         epoch: int("epoch")?,
         loss: maybe("loss")?,
-        mean_return: num("mean_return")?,
-        normalized_return: num("normalized_return")?,
-        cvar: num("cvar")?,
-        normalized_cvar: num("normalized_cvar")?,
-        aoi: num("aoi")?,
-        power_dbm: maybe("power_dbm")?,
-        violation_pct: num("violation_pct")?,
-        power_dbm_mean_of_tx: maybe("power_dbm_mean_of_tx")?,
-        power_dbm_all_steps: maybe("power_dbm_all_steps")?,
-        tx_per_step: num("tx_per_step")?,
+        scores: Scores {
+            mean_return: num("mean_return")?,
+            normalized_return: num("normalized_return")?,
+            cvar: num("cvar")?,
+            normalized_cvar: num("normalized_cvar")?,
+            aoi: num("aoi")?,
+            power_dbm: maybe("power_dbm")?,
+            violation_pct: num("violation_pct")?,
+            power_dbm_mean_of_tx: maybe("power_dbm_mean_of_tx")?,
+            power_dbm_all_steps: maybe("power_dbm_all_steps")?,
+            tx_per_step: num("tx_per_step")?,
+        },
     };
     Ok((k, r))
 }
