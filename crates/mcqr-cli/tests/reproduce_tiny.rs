@@ -688,6 +688,25 @@ fn rebuild_from_rows(out: &Path, rebuilt: &Path) {
         e.contains("rows.csv: header") && e.contains("expected eval,algo"),
         "{e}"
     );
+    // A run written before the last three scores existed reads, with their defaults; one
+    // without a score that has no default is refused at its header.
+    let drop_last = |t: &str, n: usize| -> String {
+        t.lines()
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                f[..f.len() - n].join(",") + "\n"
+            })
+            .collect()
+    };
+    reset();
+    let text = std::fs::read_to_string(bad.join("rows.csv")).unwrap();
+    std::fs::write(bad.join("rows.csv"), drop_last(&text, 3)).unwrap();
+    common::ok(&["report", b]);
+    let e = edit_rows(&|t| drop_last(t, 4));
+    assert!(
+        e.contains("rows.csv: header") && e.contains("expected eval,algo"),
+        "{e}"
+    );
     let e = edit_rows(&|t| {
         let second = t.lines().nth(1).unwrap();
         format!("{t}{second}\n")

@@ -7,19 +7,16 @@ import pytest
 
 import mcqr_env
 from mcqr_env import BatchEnv, EnvConfig, Task
+from typed_keys import typed_dict_keys
 
-KEYS = {
-    "episodes", "returns", "mean_return", "normalized_return", "cvar_alpha", "cvar",
-    "normalized_cvar", "aoi", "power_dbm", "power_dbm_mean_of_tx", "power_dbm_all_steps",
-    "tx_per_step", "violation_pct", "per_uav",
-}
+KEYS = typed_dict_keys("_Metrics")
 
 
 def test_baselines(task: Task) -> None:
     rw = mcqr_env.evaluate("random", task, episodes=20, seed=1)
     det = mcqr_env.evaluate("det", task, episodes=20, seed=1)
     for m in (rw, det):
-        assert set(m) == KEYS
+        assert set(m) == KEYS and all(set(u) == typed_dict_keys("_UavMetrics") for u in m["per_uav"])
         assert m["returns"].shape == (20,)
         assert m["mean_return"] == pytest.approx(m["returns"].mean())
         assert m["normalized_return"] == pytest.approx(m["mean_return"] / 1000)

@@ -12,6 +12,7 @@ import pytest
 
 import mcqr_env
 from mcqr_env import BatchEnv, EnvConfig
+from typed_keys import typed_dict_keys
 
 CFG = EnvConfig(episode_len=20)
 
@@ -168,11 +169,7 @@ def policy_again(tasks: List[Dict[str, Any]]) -> Any:
 def test_rows_have_the_cli_fields(collection: Path) -> None:
     rows = mcqr_env.score_baseline("random", collection, episodes=3, seeds=1, max_tasks=2)
     assert len(rows) == 2 and rows[0]["algo"] == "RW" and rows[0]["epoch"] == 0
-    assert set(rows[0]) == {
-        "algo", "task", "task_index", "lambda", "seed", "epoch", "loss", "mean_return",
-        "normalized_return", "cvar", "normalized_cvar", "aoi", "power_dbm", "violation_pct",
-        "power_dbm_mean_of_tx", "power_dbm_all_steps", "tx_per_step",
-    }
+    assert set(rows[0]) == typed_dict_keys("_ScoreRow")
     assert rows[0]["loss"] is None and rows[1]["task"] == "test-001"
 
 

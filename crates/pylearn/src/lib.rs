@@ -36,6 +36,9 @@ fn native_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(stats::summarize, m)?)?;
     m.add_function(wrap_pyfunction!(stats::paired_difference, m)?)?;
     m.add_function(wrap_pyfunction!(stats::cvar, m)?)?;
+    // The scores of the UAV network's rows, in their order (`uav_env::Scores`).
+    let keys: Vec<&str> = uav_env::Scores::KEYS.iter().map(|k| k.key).collect();
+    m.add("SCORE_KEYS", keys)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

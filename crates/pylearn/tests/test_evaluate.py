@@ -259,7 +259,7 @@ def test_grid_writes_rows_that_compare_reads(tmp_path: Path, model: mcqr_learn.M
 def test_compare_refuses_what_it_cannot_compare(tmp_path: Path) -> None:
     rows = mcqr_learn.grid({"x": lambda ti, t, s: constant(1), "y": lambda ti, t, s: constant(2)}, env_fn, TASKS, [0, 1],
                            episodes=2)
-    for metric in ("aoi", "power_dbm", "violation_pct"):
+    for metric in ("aoi", "power_dbm", "violation_pct", "normalized_return"):
         with pytest.raises(mcqr_learn.ConfigError, match="UAV-only") as e:
             mcqr_learn.compare(rows, "x", "y", metric)
         assert e.value.field == "metric"

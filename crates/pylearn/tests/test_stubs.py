@@ -14,6 +14,7 @@ STUB = Path(mcqr_learn.__file__).with_name("_native.pyi")
 def test_stub_names_match_the_module() -> None:
     tree = ast.parse(STUB.read_text())
     names = {n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+    names |= {n.target.id for n in tree.body if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name) and not n.target.id.startswith("_")}
     public = {n for n in dir(native) if not n.startswith("_")}
     assert public - names == set(), "in the module, not in the stubs"
     assert names - public == set(), "in the stubs, not in the module"

@@ -65,7 +65,7 @@ pub use env::{DIRECTIONS, Env, EnvState, Step, StepInfo, decode_action, encode_a
 pub use error::{Error, Result};
 pub use manifest::{Manifest, ManifestEntry, TestTasks};
 pub use metrics::{
-    EvalMetrics, Metric, RETURN_SCALE, Scores, UavMetrics, cvar, dbm, evaluate, mean,
+    EvalMetrics, Metric, RETURN_SCALE, ScoreKey, Scores, UavMetrics, cvar, dbm, evaluate, mean,
 };
 pub use policy::{Baseline, DetPolicy, Policy, RandomPolicy};
 pub use protocol::{

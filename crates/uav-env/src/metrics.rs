@@ -118,6 +118,89 @@ pub struct Scores {
     pub tx_per_step: f64,
 }
 
+/// A score's file key, and whether it may be undefined (`None`, an empty CSV field).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ScoreKey {
+    /// The key in every file (`mean_return`): the field's name.
+    pub key: &'static str,
+    /// Whether the score may be undefined (an `Option` field).
+    pub optional: bool,
+}
+
+impl Scores {
+    /// Every score's key, in the order of the fields: the order of the scores in every file,
+    /// JSON and CSV (`metrics.csv` and a report's `rows.csv` end with these columns). A new
+    /// score is a field, its entry here and in [`Scores::values`], at the end: files written
+    /// before it lack its column, and read with the field's serde default.
+    pub const KEYS: [ScoreKey; 10] = [
+        ScoreKey::always("mean_return"),
+        ScoreKey::always("normalized_return"),
+        ScoreKey::always("cvar"),
+        ScoreKey::always("normalized_cvar"),
+        ScoreKey::always("aoi"),
+        ScoreKey::maybe("power_dbm"),
+        ScoreKey::always("violation_pct"),
+        ScoreKey::maybe("power_dbm_mean_of_tx"),
+        ScoreKey::maybe("power_dbm_all_steps"),
+        ScoreKey::always("tx_per_step"),
+    ];
+
+    /// The scores in the order of [`Scores::KEYS`] (`None`: undefined).
+    pub fn values(&self) -> [Option<f64>; 10] {
+        [
+            Some(self.mean_return),
+            Some(self.normalized_return),
+            Some(self.cvar),
+            Some(self.normalized_cvar),
+            Some(self.aoi),
+            self.power_dbm,
+            Some(self.violation_pct),
+            self.power_dbm_mean_of_tx,
+            self.power_dbm_all_steps,
+            Some(self.tx_per_step),
+        ]
+    }
+
+    /// The scores from `(key, value)` pairs of [`Scores::KEYS`], as a file holds them: a
+    /// score absent from `pairs` takes its serde default (a file written before it
+    /// existed); an undefined value of a score that is always defined, or a missing one
+    /// without a default, is an error naming it.
+    pub fn from_pairs<'a>(
+        pairs: impl IntoIterator<Item = (&'a str, Option<f64>)>,
+    ) -> std::result::Result<Self, String> {
+        let mut map = serde_json::Map::new();
+        for (key, value) in pairs {
+            let Some(k) = Self::KEYS.iter().find(|k| k.key == key) else {
+                return Err(format!("`{key}` is no score"));
+            };
+            if value.is_none() && !k.optional {
+                return Err(format!("`{key}` is empty: it is always defined"));
+            }
+            map.insert(
+                key.to_string(),
+                serde_json::to_value(value).expect("a number"),
+            );
+        }
+        serde_json::from_value(serde_json::Value::Object(map)).map_err(|e| e.to_string())
+    }
+}
+
+impl ScoreKey {
+    const fn always(key: &'static str) -> Self {
+        Self {
+            key,
+            optional: false,
+        }
+    }
+
+    const fn maybe(key: &'static str) -> Self {
+        Self {
+            key,
+            optional: true,
+        }
+    }
+}
+
 /// Metrics of one policy on one task over n episodes (design §2): its [`Scores`], and what
 /// they are computed from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -322,17 +405,22 @@ impl Metric {
 
     /// This metric of an evaluation (`None` for a power reading without transmissions).
     pub fn of(&self, m: &EvalMetrics) -> Option<f64> {
+        self.in_scores(&m.scores)
+    }
+
+    /// This metric of a set of scores (an evaluation's, or a row's).
+    pub fn in_scores(&self, s: &Scores) -> Option<f64> {
         match self {
-            Metric::Return => Some(m.scores.mean_return),
-            Metric::NormalizedReturn => Some(m.scores.normalized_return),
-            Metric::Cvar => Some(m.scores.cvar),
-            Metric::NormalizedCvar => Some(m.scores.normalized_cvar),
-            Metric::Aoi => Some(m.scores.aoi),
-            Metric::PowerDbm => m.scores.power_dbm,
-            Metric::PowerDbmMeanOfTx => m.scores.power_dbm_mean_of_tx,
-            Metric::PowerDbmAllSteps => m.scores.power_dbm_all_steps,
-            Metric::TxPerStep => Some(m.scores.tx_per_step),
-            Metric::ViolationPct => Some(m.scores.violation_pct),
+            Metric::Return => Some(s.mean_return),
+            Metric::NormalizedReturn => Some(s.normalized_return),
+            Metric::Cvar => Some(s.cvar),
+            Metric::NormalizedCvar => Some(s.normalized_cvar),
+            Metric::Aoi => Some(s.aoi),
+            Metric::PowerDbm => s.power_dbm,
+            Metric::PowerDbmMeanOfTx => s.power_dbm_mean_of_tx,
+            Metric::PowerDbmAllSteps => s.power_dbm_all_steps,
+            Metric::TxPerStep => Some(s.tx_per_step),
+            Metric::ViolationPct => Some(s.violation_pct),
         }
     }
 }
@@ -435,6 +523,44 @@ mod tests {
             (None, None, None)
         );
         assert_eq!(none.tx_per_step, 0.0);
+    }
+
+    #[test]
+    fn the_score_keys_are_the_fields_in_order_and_read_back() {
+        let mut s = hand_metrics().scores;
+        let text = serde_json::to_string(&s).unwrap();
+        let keys: Vec<&str> = Scores::KEYS.iter().map(|k| k.key).collect();
+        let at: Vec<usize> = keys
+            .iter()
+            .map(|k| text.find(&format!("\"{k}\":")).unwrap_or(usize::MAX))
+            .collect();
+        assert!(at.windows(2).all(|w| w[0] < w[1]), "{keys:?} vs {text}");
+        let map: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&text).unwrap();
+        assert_eq!(map.len(), Scores::KEYS.len(), "every field has a key");
+        for (k, v) in Scores::KEYS.iter().zip(s.values()) {
+            assert_eq!(map[k.key].as_f64(), v, "{}", k.key);
+        }
+        // An optional score is exactly an Option field: undefined, it is null.
+        (s.power_dbm, s.power_dbm_mean_of_tx, s.power_dbm_all_steps) = (None, None, None);
+        let map: serde_json::Map<String, serde_json::Value> = serde_json::to_value(s)
+            .unwrap()
+            .as_object()
+            .unwrap()
+            .clone();
+        for k in Scores::KEYS {
+            assert_eq!(map[k.key].is_null(), k.optional, "{}", k.key);
+        }
+        // Read back from its pairs, and from a file written before the last three existed.
+        let pairs = || keys.iter().copied().zip(s.values());
+        assert_eq!(Scores::from_pairs(pairs()).unwrap(), s);
+        let old = Scores::from_pairs(pairs().take(7)).unwrap();
+        assert_eq!((old.power_dbm_all_steps, old.tx_per_step), (None, 0.0));
+        let err = Scores::from_pairs(pairs().skip(1)).unwrap_err();
+        assert!(err.contains("mean_return"), "{err}");
+        let err = Scores::from_pairs([("aoi", None)]).unwrap_err();
+        assert!(err.contains("`aoi` is empty"), "{err}");
+        let err = Scores::from_pairs([("return", Some(1.0))]).unwrap_err();
+        assert!(err.contains("`return` is no score"), "{err}");
     }
 
     #[test]

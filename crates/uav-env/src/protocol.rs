@@ -182,27 +182,11 @@ impl ScoreRow {
     /// not written by an evaluation: it is edited or damaged.
     pub fn check_values(&self) -> std::result::Result<(), String> {
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
-        let mut finite = vec![
-            ("lambda", self.lambda),
-            ("mean_return", self.scores.mean_return),
-            ("normalized_return", self.scores.normalized_return),
-            ("cvar", self.scores.cvar),
-            ("normalized_cvar", self.scores.normalized_cvar),
-            ("aoi", self.scores.aoi),
-            ("violation_pct", self.scores.violation_pct),
-            ("tx_per_step", self.scores.tx_per_step),
-        ];
-        for (k, v) in [
-            ("loss", self.loss),
-            ("power_dbm", self.scores.power_dbm),
-            ("power_dbm_mean_of_tx", self.scores.power_dbm_mean_of_tx),
-            ("power_dbm_all_steps", self.scores.power_dbm_all_steps),
-        ] {
-            if let Some(v) = v {
-                finite.push((k, v));
-            }
-        }
-        if let Some((k, v)) = finite.iter().find(|(_, v)| !v.is_finite()) {
+        let scores = Scores::KEYS.iter().map(|k| k.key).zip(self.scores.values());
+        let mut finite = [("lambda", Some(self.lambda)), ("loss", self.loss)]
+            .into_iter()
+            .chain(scores);
+        if let Some((k, Some(v))) = finite.find(|(_, v)| v.is_some_and(|v| !v.is_finite())) {
             return Err(format!("`{k}` = {v}: not a finite number"));
         }
         let r = self.scores.mean_return;
@@ -260,18 +244,7 @@ impl ScoreRow {
 
     /// `metric` of this row (`None` for a power reading without transmissions).
     pub fn metric(&self, metric: Metric) -> Option<f64> {
-        match metric {
-            Metric::Return => Some(self.scores.mean_return),
-            Metric::NormalizedReturn => Some(self.scores.normalized_return),
-            Metric::Cvar => Some(self.scores.cvar),
-            Metric::NormalizedCvar => Some(self.scores.normalized_cvar),
-            Metric::Aoi => Some(self.scores.aoi),
-            Metric::PowerDbm => self.scores.power_dbm,
-            Metric::PowerDbmMeanOfTx => self.scores.power_dbm_mean_of_tx,
-            Metric::PowerDbmAllSteps => self.scores.power_dbm_all_steps,
-            Metric::TxPerStep => Some(self.scores.tx_per_step),
-            Metric::ViolationPct => Some(self.scores.violation_pct),
-        }
+        metric.in_scores(&self.scores)
     }
 }
 

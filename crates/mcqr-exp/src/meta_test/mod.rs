@@ -22,8 +22,8 @@ mod seed_job;
 pub use crate::parallel::default_jobs;
 pub use config::{BaselineName, EvalAlgo, EvalConfig, Init, check_eval, risk_label, units};
 pub use init::{check_run_health, resolve_checkpoint, run_health, unfinished_inits};
-pub(crate) use output::metric_fields;
 pub use output::{EvalCost, EvalOutput, TableRow, format_table, rows_csv, table_row, write_output};
+pub(crate) use output::{metric_columns, metric_fields};
 pub use record::record_rollouts;
 pub use request::Ready;
 pub use runner::{

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
-use uav_env::ScoreRow;
+use uav_env::{ScoreRow, Scores};
 
 use super::config::EvalConfig;
 use crate::cost::{Cost, write_profile};
@@ -122,34 +122,40 @@ fn opt(x: Option<f64>) -> String {
     x.map_or(String::new(), |v| format!("{v}"))
 }
 
-/// The columns of a row after its labels, from `task_index` to `tx_per_step`, comma
-/// separated (`metrics.csv` and a report's `rows.csv` both end with them).
+/// The columns of a row after its labels, from `task_index` to the last score, comma
+/// separated (`metrics.csv` and a report's `rows.csv` both end with them; the scores'
+/// columns are [`Scores::KEYS`]).
 pub(crate) fn metric_fields(r: &ScoreRow) -> String {
-    format!(
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+    let mut s = format!(
+        "{},{},{},{},{}",
         r.task_index,
         r.lambda,
         r.seed,
         r.epoch,
-        opt(r.loss),
-        r.scores.mean_return,
-        r.scores.normalized_return,
-        r.scores.cvar,
-        r.scores.normalized_cvar,
-        r.scores.aoi,
-        opt(r.scores.power_dbm),
-        r.scores.violation_pct,
-        opt(r.scores.power_dbm_mean_of_tx),
-        opt(r.scores.power_dbm_all_steps),
-        r.scores.tx_per_step
-    )
+        opt(r.loss)
+    );
+    for v in r.scores.values() {
+        s.push(',');
+        s.push_str(&opt(v));
+    }
+    s
+}
+
+/// The names of [`metric_fields`]' columns.
+pub(crate) fn metric_columns() -> impl Iterator<Item = &'static str> {
+    let keys = Scores::KEYS.iter().map(|k| k.key);
+    ["task_index", "lambda", "seed", "epoch", "loss"]
+        .into_iter()
+        .chain(keys)
 }
 
 /// `metrics.csv`: one line per task × seed × epoch.
 pub fn rows_csv(rows: &[ScoreRow]) -> String {
-    let mut s = String::from(
-        "algo,task,task_index,lambda,seed,epoch,loss,mean_return,normalized_return,cvar,normalized_cvar,aoi,power_dbm,violation_pct,power_dbm_mean_of_tx,power_dbm_all_steps,tx_per_step\n",
-    );
+    let columns: Vec<&str> = ["algo", "task"]
+        .into_iter()
+        .chain(metric_columns())
+        .collect();
+    let mut s = format!("{}\n", columns.join(","));
     for r in rows {
         s.push_str(&format!("{},{},{}\n", r.algo, r.task, metric_fields(r)));
     }

@@ -274,18 +274,17 @@ mod tests {
                 seed: s,
                 epoch: e,
                 loss: (e > 0).then_some(1.0),
-                scores: uav_env::Scores {
-                    mean_return: x * 1000.0,
-                    normalized_return: x,
-                    cvar: x * 1000.0,
-                    normalized_cvar: x,
-                    aoi: 5.0,
-                    power_dbm: None,
-                    violation_pct: 0.0,
-                    power_dbm_mean_of_tx: None,
-                    power_dbm_all_steps: None,
-                    tx_per_step: 0.0,
-                },
+                // The scores a curve reads; the others take their defaults.
+                scores: uav_env::Scores::from_pairs([
+                    ("mean_return", Some(x * 1000.0)),
+                    ("normalized_return", Some(x)),
+                    ("cvar", Some(x * 1000.0)),
+                    ("normalized_cvar", Some(x)),
+                    ("aoi", Some(5.0)),
+                    ("power_dbm", None),
+                    ("violation_pct", Some(0.0)),
+                ])
+                .expect("the scores without a default"),
             }
         }
     }

@@ -34,28 +34,15 @@ pub const FORMAT: &str = "mcqr-report-rows";
 /// Its version.
 pub const VERSION: u32 = 1;
 
-/// The columns of `rows.csv`, in order.
-pub const COLUMNS: [&str; 19] = [
-    "eval",
-    "algo",
-    "acting",
-    "task",
-    "task_index",
-    "lambda",
-    "seed",
-    "epoch",
-    "loss",
-    "mean_return",
-    "normalized_return",
-    "cvar",
-    "normalized_cvar",
-    "aoi",
-    "power_dbm",
-    "violation_pct",
-    "power_dbm_mean_of_tx",
-    "power_dbm_all_steps",
-    "tx_per_step",
-];
+/// The columns of `rows.csv`, in order: the evaluation's id and the row's labels, then
+/// the scores ([`Scores::KEYS`]). A run written before the last scores existed has a prefix
+/// of these, and reads with those scores' defaults.
+pub fn columns() -> Vec<&'static str> {
+    ["eval", "algo", "acting", "task"]
+        .into_iter()
+        .chain(crate::meta_test::metric_columns())
+        .collect()
+}
 
 /// Where an evaluation goes in the report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -178,7 +165,7 @@ fn text(s: &str) -> String {
 
 /// `rows.csv` of `res`.
 pub fn rows_csv(res: &Results) -> String {
-    let mut s = COLUMNS.join(",");
+    let mut s = columns().join(",");
     s.push('\n');
     for (e, o) in entries(res) {
         for r in &o.rows {
@@ -312,25 +299,37 @@ fn read_rows(rows_path: &Path, f: &EvalsFile, evals_path: &Path) -> Result<Vec<V
     let text = crate::io::read_text(rows_path, "rows.csv of the run", crate::io::MAX_ROWS_BYTES)
         .with_context(|| format!("reading {}", rows_path.display()))?;
     let recs = records(&text).map_err(|e| anyhow::anyhow!("{}: {e}", rows_path.display()))?;
+    let columns = columns();
     let Some((_, header)) = recs.first() else {
         bail!(
             "{}: empty; expected the header {}",
             rows_path.display(),
-            COLUMNS.join(",")
+            columns.join(",")
         );
     };
-    if header.iter().map(String::as_str).ne(COLUMNS) {
+    // The columns, or a prefix of them holding every score without a default.
+    let labels = columns.len() - Scores::KEYS.len();
+    let prefix = header.len() > labels
+        && header.len() <= columns.len()
+        && header.iter().zip(&columns).all(|(h, c)| h == c)
+        && Scores::from_pairs(
+            columns[labels..header.len()]
+                .iter()
+                .map(|k| (*k, Some(0.0))),
+        )
+        .is_ok();
+    if !prefix {
         bail!(
             "{}: header {:?}; expected {}",
             rows_path.display(),
             header.join(","),
-            COLUMNS.join(",")
+            columns.join(",")
         );
     }
     let mut rows: Vec<Vec<ScoreRow>> = vec![Vec::new(); f.evaluations.len()];
     let mut seen = std::collections::HashSet::new();
     for (line, rec) in &recs[1..] {
-        let (k, r) = parse_row(rows_path, *line, rec, f, evals_path)?;
+        let (k, r) = parse_row(rows_path, *line, rec, header, f, evals_path)?;
         let (id, label) = (&f.evaluations[k].id, &f.evaluations[k].label);
         r.check_values().map_err(|e| {
             anyhow::anyhow!(
@@ -358,20 +357,21 @@ fn parse_row(
     rows_path: &Path,
     line: usize,
     rec: &[String],
+    header: &[String],
     f: &EvalsFile,
     evals_path: &Path,
 ) -> Result<(usize, ScoreRow)> {
     let at = |col: &str| format!("{} line {line}, column `{col}`", rows_path.display());
-    if rec.len() != COLUMNS.len() {
+    if rec.len() != header.len() {
         bail!(
             "{} line {line}: {} fields; expected {} ({})",
             rows_path.display(),
             rec.len(),
-            COLUMNS.len(),
-            COLUMNS.join(",")
+            header.len(),
+            header.join(",")
         );
     }
-    let get = |col: &str| rec[COLUMNS.iter().position(|c| *c == col).expect("a column")].as_str();
+    let get = |col: &str| rec[header.iter().position(|c| c == col).expect("a column")].as_str();
     let int = |col: &str| -> Result<usize> {
         get(col).parse::<usize>().map_err(|_| {
             anyhow::anyhow!("{}: {:?} is not a non-negative integer", at(col), get(col))
@@ -420,6 +420,12 @@ fn parse_row(
             f.evaluations[k].acting
         );
     }
+    // The header checked, every column after the labels is a score's.
+    let labels = columns().len() - Scores::KEYS.len();
+    let mut pairs = Vec::new();
+    for col in &header[labels..] {
+        pairs.push((col.as_str(), maybe(col)?));
+    }
     let r = ScoreRow {
         algo: label.to_string(),
         task: get("task").to_string(),
@@ -428,18 +434,8 @@ fn parse_row(
         seed: int("seed")?,
         epoch: int("epoch")?,
         loss: maybe("loss")?,
-        scores: Scores {
-            mean_return: num("mean_return")?,
-            normalized_return: num("normalized_return")?,
-            cvar: num("cvar")?,
-            normalized_cvar: num("normalized_cvar")?,
-            aoi: num("aoi")?,
-            power_dbm: maybe("power_dbm")?,
-            violation_pct: num("violation_pct")?,
-            power_dbm_mean_of_tx: maybe("power_dbm_mean_of_tx")?,
-            power_dbm_all_steps: maybe("power_dbm_all_steps")?,
-            tx_per_step: num("tx_per_step")?,
-        },
+        scores: Scores::from_pairs(pairs)
+            .map_err(|e| anyhow::anyhow!("{} line {line}: {e}", rows_path.display()))?,
     };
     Ok((k, r))
 }

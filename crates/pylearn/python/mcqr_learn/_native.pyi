@@ -8,6 +8,8 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+#: The scores of the UAV network's rows, in their order.
+SCORE_KEYS: List[str]
 
 PathLike = Union[str, "os.PathLike[str]"]
 #: A task's data: a dataset file, a dict from ``mcqr_env.load_dataset`` (``support``,

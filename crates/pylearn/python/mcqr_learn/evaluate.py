@@ -27,7 +27,7 @@ from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Seque
 
 import numpy as np
 
-from mcqr_learn._native import ConfigError, DataError, Model, Summary, cvar, paired_difference, summarize as _summarize
+from mcqr_learn._native import SCORE_KEYS, ConfigError, DataError, Model, Summary, cvar, paired_difference, summarize as _summarize
 
 __all__ = [
     "ROW_COLUMNS",
@@ -54,15 +54,9 @@ ROW_COLUMNS = (
     "cvar",
     "cvar_level",
 )
-#: The metrics only the UAV network's evaluation records (``mcqr-cli report``'s rows).
-UAV_ONLY_METRICS = (
-    "aoi",
-    "power_dbm",
-    "violation_pct",
-    "power_dbm_mean_of_tx",
-    "power_dbm_all_steps",
-    "tx_per_step",
-)
+#: The metrics only the UAV network's evaluation records (``mcqr-cli report``'s rows): its
+#: scores (``SCORE_KEYS``, as the Rust library declares them) that generic rows lack.
+UAV_ONLY_METRICS = tuple(k for k in SCORE_KEYS if k not in ROW_COLUMNS)
 #: The columns ``summarize`` and ``compare`` read as numbers besides the metrics.
 _INT_COLUMNS = ("task_index", "seed", "epoch", "episodes")
 
