@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
-"""Production code over size limits: `python3 scripts/sizes.py [--max-file 800] [--max-fn 100] [--max-cli 1500] [--check]`.
+"""Production code over size limits: `python3 scripts/sizes.py [--max-file 800] [--max-fn 100] [--max-cli 1500] [--check | --check-files]`.
 
 Prints (1) every production Rust file under `crates/*/src` with more than `--max-file` production
 lines, (2) every production function longer than `--max-fn` lines (file:line, name, length), and
 (3) the production lines of `crates/mcqr-cli/src` against `--max-cli`. By default it only prints and
-exits 0; with `--check` it exits 1 when (1) or (2) is non-empty or (3) is over its limit.
+exits 0; with `--check` it exits 1 when (1) or (2) is non-empty or (3) is over its limit, with
+`--check-files` when (1) or (2) is non-empty (the CLI's count is then only printed).
 
 Production code: files under `crates/*/src` (not `tests/`, `benches/`, `examples/`, also not such a
 directory inside src), less test code. Test code is every item under `#[cfg(test)]` (or a `cfg` that
@@ -159,7 +160,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-file", type=int, default=800, help="production lines per file")
     ap.add_argument("--max-fn", type=int, default=100, help="lines per function")
     ap.add_argument("--max-cli", type=int, default=1500, help="production lines of crates/mcqr-cli/src")
-    ap.add_argument("--check", action="store_true", help="exit 1 if anything is over its limit")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--check", action="store_true", help="exit 1 if anything is over its limit")
+    mode.add_argument("--check-files", action="store_true", help="exit 1 if a file or a function is over its limit")
     ap.add_argument("--root", type=Path, default=None, help="the workspace (default: the one this script is in)")
     args = ap.parse_args(argv)
     root = args.root or Path(__file__).resolve().parent.parent
@@ -193,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(f"{show(cli)}: not found (no limit checked)")
 
+    if args.check_files:
+        return 1 if big_files or long_fns else 0
     failed = bool(big_files or long_fns or cli_over)
     return 1 if args.check and failed else 0
 

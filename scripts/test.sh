@@ -13,9 +13,9 @@ cd "$(dirname "$0")/.."
 echo "== module structure: no import cycle of any length, no glob over a crate's own modules"
 python3 scripts/test_mutual_imports.py
 python3 scripts/mutual_imports.py
-echo "== sizes: production files over 800 lines, functions over 100, the CLI against 1,500"
+echo "== sizes: production files over 800 lines and functions over 100 fail the run; the CLI is counted against 1,500"
 python3 scripts/test_sizes.py
-python3 scripts/sizes.py
+python3 scripts/sizes.py --check-files
 
 echo "== cargo test (release profile)"
 cargo test --release --workspace

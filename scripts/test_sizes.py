@@ -107,6 +107,12 @@ class Sizes(unittest.TestCase):
         self.assertIn("over the limit of 29", out)
         rc, out = run(self.root, "--max-fn", "200", "--max-cli", "29")
         self.assertEqual(rc, 0, out)  # without --check it only prints
+        # --check-files: the files and functions only; the CLI's count is printed.
+        rc, out = run(self.root, "--check-files", "--max-fn", "200", "--max-cli", "29")
+        self.assertEqual(rc, 0, out)
+        self.assertIn("over the limit of 29", out)
+        rc, out = run(self.root, "--check-files", "--max-cli", "29")
+        self.assertEqual(rc, 1, out)  # the long functions
 
 
 if __name__ == "__main__":

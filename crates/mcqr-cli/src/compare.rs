@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::Result;
 use clap::Args;
 use mcqr_exp::report::analysis::{CitedPlan, Judging};
 
@@ -33,34 +33,15 @@ pub struct CompareArgs {
 
 /// Runs `mcqr-cli compare`.
 pub fn run(args: CompareArgs) -> Result<()> {
-    for d in std::iter::once(&args.base).chain(&args.others) {
-        if !d.is_dir() {
-            bail!(
-                "compare {}: not a directory (a finished run with rows)",
-                d.display()
-            );
-        }
-    }
     let plan = match &args.analysis {
         Some(f) => CitedPlan::read(f).map_err(|e| anyhow::anyhow!("--analysis: {e:#}"))?,
         None => Judging::of_run(&args.base)?.used,
     };
     let others: Vec<&std::path::Path> = args.others.iter().map(PathBuf::as_path).collect();
     let did = mcqr_exp::report::did::compare(&args.base, &others, &plan.plan)?;
-    let text = format!(
-        "Under the analysis plan {}.\n\n{}",
-        plan.cite(),
-        did.markdown()
-    );
+    let text = did.text(&plan);
     if let Some(out) = &args.out {
-        let json_text =
-            serde_json::to_string_pretty(&did).context("serializing the comparison")? + "\n";
-        let json = out.with_extension("json");
-        let files = [
-            (out.as_path(), text.as_bytes()),
-            (json.as_path(), json_text.as_bytes()),
-        ];
-        mcqr_exp::io::write_atomic_replacing(&files, args.force)?;
+        did.write(&text, out, args.force)?;
     }
     outln!("{text}");
     Ok(())

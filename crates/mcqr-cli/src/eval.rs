@@ -6,12 +6,11 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use cqr_learn::Risk;
-use cqr_learn::loss::{LossConvention, LossSettings, TdLoss};
 use mcqr_exp::finetune::{FinetuneOptimiser, FinetuneRows, FinetuneTarget};
 use mcqr_exp::hooks::Progress;
 use mcqr_exp::meta_test::{EvalAlgo, EvalConfig, Init, Ready};
 
-use crate::args::JobsArg;
+use crate::args::{HiddenArg, JobsArg, LossArgs};
 use crate::progress::Bars;
 
 /// Flags of `mcqr-cli eval`.
@@ -23,7 +22,7 @@ pub struct EvalArgs {
     /// Initialisation: a meta-train run directory (or a checkpoint file), or `random`.
     /// A run directory with `seed-K/` subdirectories gives seed K its own networks.
     #[arg(long, value_name = "RUN_DIR|random", default_value = "random")]
-    init: String,
+    init: Init,
     /// Algorithm: one of the ten (i-dqn … m-ctde-cqr; meta ones fine-tune with their base
     /// loss), or a baseline `random` (RW) / `det` (no fine-tuning).
     #[arg(long, value_name = "ALGO")]
@@ -55,25 +54,10 @@ pub struct EvalArgs {
     /// CVaR level α of the returns (design §2: 0.15); `--alpha` is an old name of it.
     #[arg(long, value_name = "α", default_value_t = 0.15, alias = "alpha")]
     cvar_level: f64,
-    /// Hidden layer widths of randomly initialised networks, comma-separated (paper:
-    /// 256,256). Networks from a run directory keep their own shape.
-    #[arg(
-        long,
-        value_name = "W,W",
-        default_value = "256,256",
-        value_delimiter = ','
-    )]
-    hidden: Vec<usize>,
-    /// Quantile-loss convention of the fine-tune: paper (default), dabney or authors.
-    #[arg(long, value_name = "NAME", default_value = "paper")]
-    convention: LossConvention,
-    /// Conservative weight α of the fine-tune loss (paper 1); `--cql-alpha` is an old name
-    /// of it.
-    #[arg(long, value_name = "α", default_value_t = 1.0, alias = "cql-alpha")]
-    cql_weight: f64,
-    /// TD loss of DQN / CQL fine-tunes: squared (paper) or huber.
-    #[arg(long, value_name = "NAME", default_value = "squared")]
-    td_loss: TdLoss,
+    #[command(flatten)]
+    net: HiddenArg,
+    #[command(flatten)]
+    loss: LossArgs,
     /// The fine-tune's Adam: `one` (one Adam for the fine-tune; default), `per-minibatch`
     /// (a new Adam every minibatch: sign steps) or `per-minibatch-ctde` (as the authors'
     /// files: a new Adam every minibatch for the CTDE learners only).
@@ -110,14 +94,9 @@ pub struct EvalArgs {
 
 fn config_of(args: EvalArgs) -> Result<EvalConfig> {
     let algo = EvalAlgo::parse(&args.algo)?;
-    let init = if args.init.eq_ignore_ascii_case("random") {
-        Init::Random
-    } else {
-        Init::Run(PathBuf::from(&args.init))
-    };
     Ok(EvalConfig {
         data: args.data,
-        init,
+        init: args.init,
         algo,
         finetune_epochs: if matches!(algo, EvalAlgo::Baseline(_)) {
             0
@@ -131,12 +110,8 @@ fn config_of(args: EvalArgs) -> Result<EvalConfig> {
         max_tasks: args.max_tasks,
         max_rows: args.max_rows,
         cvar_level: args.cvar_level,
-        hidden: args.hidden,
-        loss: LossSettings {
-            convention: args.convention,
-            cql_weight: args.cql_weight,
-            td_loss: args.td_loss,
-        },
+        hidden: args.net.hidden,
+        loss: args.loss.settings(),
         finetune_optimiser: args.finetune_optimiser,
         finetune_target: args.finetune_target,
         finetune_rows: args.finetune_rows,

@@ -2,25 +2,22 @@
 //! train tasks of a collection, into a run directory (resolved config, `last.ckpt`,
 //! `best.ckpt`, `metrics.jsonl`, resumable state; see `cqr_learn::maml::run`).
 
+use crate::args::{HiddenArg, LossArgs};
 use crate::out::outln;
 use crate::progress::ProgressHooks;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use clap::Args;
 use cqr_learn::Algorithm;
-use cqr_learn::loss::{LossConvention, TdLoss};
 use cqr_learn::maml::{MetaBudget, MetaConfig, MetaGradMode, OuterLoss};
 use mcqr_exp::training::{RunPlace, run_meta};
 use uav_env::DatasetShape;
 
 /// Flags of `mcqr-cli meta-train`.
 #[derive(Debug, Args)]
+#[command(mut_arg("cql_weight", |a| a.alias("alpha")))]
 pub struct MetaTrainArgs {
-    /// Collection directory (as written by `mcqr-cli collect`, or a generic one written by
-    /// the Python writer or recorder): its train/*.mcap are the train tasks.
-    #[arg(long, value_name = "DIR")]
-    pub data: PathBuf,
     /// Meta algorithm: m-i-cql, m-ctde-cql, m-i-cqr or m-ctde-cqr.
     #[arg(long, value_name = "ALGO", default_value = "m-ctde-cqr")]
     pub algo: Algorithm,
@@ -55,54 +52,30 @@ pub struct MetaTrainArgs {
     /// Outer (Adam) learning rate η₂ (paper 1e-4).
     #[arg(long, value_name = "LR", default_value_t = 1e-4)]
     pub meta_lr: f64,
-    /// Support and query minibatch size (paper 64).
-    #[arg(long, value_name = "B", default_value_t = 64)]
-    pub batch_size: usize,
     /// ε₀ of the finite-difference HVP: the probe length, ε = ε₀/‖v‖.
     #[arg(long, value_name = "EPS", default_value_t = 1e-3)]
     pub fd_eps: f64,
-    /// Seed of the initial θ and of task and minibatch sampling.
-    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::args::parse_seed)]
-    pub seed: u64,
     #[command(flatten)]
     pub run: RunArgs,
 }
 
-/// The loss settings `train` and `meta-train` share (design §4).
-#[derive(Debug, Args)]
-pub struct LossArgs {
-    /// Quantile-loss convention: paper (the paper's equations), dabney or authors.
-    #[arg(long, value_name = "NAME", default_value = "paper")]
-    pub convention: LossConvention,
-    /// Conservative weight α of the CQL term (paper 1); `--alpha` is an old name of it.
-    #[arg(long, value_name = "α", default_value_t = 1.0, alias = "alpha")]
-    pub cql_weight: f64,
-    /// TD loss of DQN / CQL: squared (paper, authors) or huber (κ = 1).
-    #[arg(long, value_name = "NAME", default_value = "squared")]
-    pub td_loss: TdLoss,
-}
-
-impl LossArgs {
-    /// Sets the loss fields of `cfg`.
-    pub fn apply(&self, cfg: &mut cqr_learn::LossConfig) {
-        cfg.convention = self.convention;
-        cfg.cql_weight = self.cql_weight;
-        cfg.td_loss = self.td_loss;
-    }
-}
-
-/// The flags `train` and `meta-train` share: network shape, which train tasks, and the run
-/// directory.
+/// The flags `train` and `meta-train` share: the data and which of its train tasks, network
+/// shape, minibatch size, seed, and the run directory.
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// Hidden layer widths, comma separated (paper 256,256).
-    #[arg(
-        long,
-        value_name = "W,W",
-        default_value = "256,256",
-        value_delimiter = ','
-    )]
-    pub hidden: Vec<usize>,
+    /// Collection directory (as written by `mcqr-cli collect`, or a generic one written by
+    /// the Python writer or recorder): its train/*.mcap are the train tasks.
+    #[arg(long, value_name = "DIR")]
+    pub data: PathBuf,
+    /// Minibatch size (paper 64; meta-train: of the support and of the query sets).
+    #[arg(long, value_name = "B", default_value_t = 64)]
+    pub batch_size: usize,
+    /// Seed of the initial weights and of every draw of the run: minibatches (and
+    /// meta-train's tasks).
+    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::args::parse_seed)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub net: HiddenArg,
     /// Use only the first N train tasks (by file name); default all.
     #[arg(long, value_name = "N")]
     pub tasks: Option<usize>,
@@ -118,10 +91,10 @@ pub struct RunArgs {
 }
 
 impl RunArgs {
-    /// Where the run reads (`data`) and writes.
-    pub fn place<'a>(&'a self, data: &'a Path) -> RunPlace<'a> {
+    /// Where the run reads and writes.
+    pub fn place(&self) -> RunPlace<'_> {
         RunPlace {
-            data,
+            data: &self.data,
             tasks: self.tasks,
             out: &self.out,
             resume: self.resume,
@@ -135,32 +108,27 @@ fn config(args: &MetaTrainArgs, shape: &DatasetShape) -> MetaConfig {
     cfg.mode = args.mode;
     cfg.budget = args.budget;
     cfg.outer_loss = args.outer_loss;
-    args.loss.apply(&mut cfg.learner.loss);
+    cfg.learner.loss.set_settings(args.loss.settings());
     cfg.epochs = args.epochs as usize;
     cfg.tasks_per_epoch = args.tasks_per_epoch;
     cfg.inner_steps = args.inner_steps;
     cfg.inner_lr = args.inner_lr;
     cfg.learner.optim.lr = args.meta_lr;
-    cfg.learner.batch_size = args.batch_size;
-    cfg.query_batch_size = args.batch_size;
+    cfg.learner.batch_size = args.run.batch_size;
+    cfg.query_batch_size = args.run.batch_size;
     cfg.fd_eps = args.fd_eps;
-    cfg.learner.net.hidden = args.run.hidden.clone();
-    cfg.learner.seed = args.seed;
+    cfg.learner.net.hidden = args.run.net.hidden.clone();
+    cfg.learner.seed = args.run.seed;
     cfg
 }
 
 /// Runs `mcqr-cli meta-train`.
 pub fn run(args: MetaTrainArgs) -> Result<()> {
-    if !args.algo.is_meta() {
-        bail!(
-            "--algo {}: not a meta algorithm; allowed m-i-cql, m-ctde-cql, m-i-cqr, m-ctde-cqr (use `mcqr-cli train` for the others)",
-            args.algo
-        );
-    }
+    // A plain `--algo` is refused by the config's checks, naming it.
     let mut hooks = ProgressHooks::new(args.run.quiet, "meta-train");
     let s = run_meta(
-        &args.run.place(&args.data),
-        &args.run.hidden,
+        &args.run.place(),
+        &args.run.net.hidden,
         &|shape| config(&args, shape),
         &mut hooks,
         &crate::said::Cli,

@@ -5,7 +5,7 @@
 use crate::out::outln;
 use std::path::PathBuf;
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use clap::Args;
 
 /// Flags of `mcqr-cli report`.
@@ -38,9 +38,6 @@ pub struct ReportArgs {
 /// Runs `mcqr-cli report DIR`.
 pub fn run(args: ReportArgs) -> Result<()> {
     use mcqr_exp::report::analysis::{CitedPlan, Judging};
-    if !args.dir.is_dir() {
-        bail!("report {}: not a directory", args.dir.display());
-    }
     let out = args.out.unwrap_or_else(|| args.dir.clone());
     let mut judging = Judging::of_run(&args.dir)?;
     if let Some(file) = &args.analysis {

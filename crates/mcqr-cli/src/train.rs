@@ -2,25 +2,21 @@
 //! (multi-task offline training; `cqr_learn::MultiTaskLearner`), into a run directory laid
 //! out as `meta-train`'s.
 
-use std::path::PathBuf;
-
-use anyhow::{Result, bail};
+use anyhow::Result;
 use clap::Args;
 use cqr_learn::Algorithm;
 use cqr_learn::maml::TrainConfig;
 use mcqr_exp::training::run_plain;
 use uav_env::DatasetShape;
 
-use crate::meta_train::{LossArgs, RunArgs, print_summary};
+use crate::args::LossArgs;
+use crate::meta_train::{RunArgs, print_summary};
 use crate::progress::ProgressHooks;
 
 /// Flags of `mcqr-cli train`.
 #[derive(Debug, Args)]
+#[command(mut_arg("cql_weight", |a| a.alias("alpha")))]
 pub struct TrainArgs {
-    /// Collection directory (as written by `mcqr-cli collect`, or a generic one written by
-    /// the Python writer or recorder): its train/*.mcap are pooled.
-    #[arg(long, value_name = "DIR")]
-    pub data: PathBuf,
     /// Algorithm: i-dqn, ctde-dqn, i-cql, ctde-cql, i-cqr or ctde-cqr.
     #[arg(long, value_name = "ALGO", default_value = "ctde-cqr")]
     pub algo: Algorithm,
@@ -31,12 +27,6 @@ pub struct TrainArgs {
     /// Adam learning rate (paper 1e-4).
     #[arg(long, value_name = "LR", default_value_t = 1e-4)]
     pub lr: f64,
-    /// Minibatch size (paper 64).
-    #[arg(long, value_name = "B", default_value_t = 64)]
-    pub batch_size: usize,
-    /// Seed of the initial weights and the minibatch shuffles.
-    #[arg(long, value_name = "S", default_value_t = 0, allow_negative_numbers = true, value_parser = crate::args::parse_seed)]
-    pub seed: u64,
     #[command(flatten)]
     pub loss: LossArgs,
     #[command(flatten)]
@@ -45,28 +35,23 @@ pub struct TrainArgs {
 
 /// Runs `mcqr-cli train`.
 pub fn run(args: TrainArgs) -> Result<()> {
-    if args.algo.is_meta() {
-        bail!(
-            "--algo {}: a meta algorithm; allowed i-dqn, ctde-dqn, i-cql, ctde-cql, i-cqr, ctde-cqr (use `mcqr-cli meta-train` for the m-* ones)",
-            args.algo
-        );
-    }
+    // A meta `--algo` is refused by the config's checks, naming it.
     let config = |shape: &DatasetShape| {
         let epochs = args.epochs as usize;
         let (agents, obs, actions) = (shape.agents, shape.obs_dim, shape.num_actions);
         let mut cfg = TrainConfig::paper(args.algo, agents, obs, actions, epochs);
         cfg.learner.optim.lr = args.lr;
-        cfg.learner.batch_size = args.batch_size;
-        cfg.learner.net.hidden = args.run.hidden.clone();
-        cfg.learner.seed = args.seed;
-        args.loss.apply(&mut cfg.learner.loss);
+        cfg.learner.batch_size = args.run.batch_size;
+        cfg.learner.net.hidden = args.run.net.hidden.clone();
+        cfg.learner.seed = args.run.seed;
+        cfg.learner.loss.set_settings(args.loss.settings());
         cfg
     };
     let mut hooks = ProgressHooks::new(args.run.quiet, "train");
-    let place = args.run.place(&args.data);
+    let place = args.run.place();
     let s = run_plain(
         &place,
-        &args.run.hidden,
+        &args.run.net.hidden,
         &config,
         &mut hooks,
         &crate::said::Cli,

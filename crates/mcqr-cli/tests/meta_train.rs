@@ -152,7 +152,10 @@ fn train_and_bad_flags() {
         "--out",
         "x",
     ]);
-    assert!(e.contains("not a meta algorithm"), "{e}");
+    assert!(
+        e.contains("--algo") && e.contains("a meta algorithm: m-i-cql"),
+        "{e}"
+    );
     let e = err(&[
         "meta-train",
         "--data",

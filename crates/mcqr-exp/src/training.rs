@@ -210,10 +210,10 @@ pub fn run_plain(
     say: &dyn Voice,
 ) -> Result<RunSummary> {
     let (tasks, cfg) = prepared(place, hidden, config)?;
-    check_batch(cfg.learner.batch_size, &tasks).map_err(refused)?;
     cfg.validate()
         .map_err(|e| named(e, &with_learner(&TRAIN_SETTINGS)))
         .context("invalid train settings")?;
+    check_batch(cfg.learner.batch_size, &tasks).map_err(refused)?;
     let sizers = [Setting::Hidden, Setting::BatchSize];
     check_memory("train", &sizers, &cfg.learner, 0, say)?;
     let opts = run_options(place)?;

@@ -84,6 +84,19 @@ pub enum Init {
     Run(PathBuf),
 }
 
+impl std::str::FromStr for Init {
+    type Err = std::convert::Infallible;
+
+    /// `random` (in any case) is [`Init::Random`]; anything else is a run's path.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Ok(if s.eq_ignore_ascii_case("random") {
+            Init::Random
+        } else {
+            Init::Run(PathBuf::from(s))
+        })
+    }
+}
+
 /// The resolved settings of an evaluation (written to `metrics.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvalConfig {

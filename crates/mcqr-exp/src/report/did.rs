@@ -17,7 +17,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 
-use super::analysis::AnalysisPlan;
+use super::analysis::{AnalysisPlan, CitedPlan};
 use super::curves::curve_mean_over;
 use super::{META_PAIRS, Results, find, read_run, rows_at, units_of};
 use crate::stats::{Summary, Unit, paired_differences};
@@ -108,6 +108,14 @@ fn gap_cells(
 /// rows), for both pairs, at the plan's read-out epoch and over its early window, under the
 /// plan's rule.
 pub fn compare(base: &Path, others: &[&Path], plan: &AnalysisPlan) -> Result<Did> {
+    for d in std::iter::once(&base).chain(others) {
+        if !d.is_dir() {
+            bail!(
+                "compare {}: not a directory (a finished run with rows)",
+                d.display()
+            );
+        }
+    }
     let b = read_run(base).with_context(|| format!("{}", base.display()))?;
     let name = |p: &Path| {
         p.file_name().map_or_else(
@@ -184,6 +192,29 @@ pub fn compare(base: &Path, others: &[&Path], plan: &AnalysisPlan) -> Result<Did
 }
 
 impl Did {
+    /// The comparison as markdown, headed by the plan it is judged under.
+    pub fn text(&self, plan: &CitedPlan) -> String {
+        format!(
+            "Under the analysis plan {}.\n\n{}",
+            plan.cite(),
+            self.markdown()
+        )
+    }
+
+    /// Writes `text` (its [`Did::text`]) to `out` and the rows as JSON beside it (`out`
+    /// with the extension `.json`), both or neither; a file there that holds something else
+    /// is replaced only with `force`.
+    pub fn write(&self, text: &str, out: &Path, force: bool) -> Result<()> {
+        let json_text =
+            serde_json::to_string_pretty(self).context("serializing the comparison")? + "\n";
+        let json = out.with_extension("json");
+        let files = [
+            (out, text.as_bytes()),
+            (json.as_path(), json_text.as_bytes()),
+        ];
+        crate::io::write_atomic_replacing(&files, force)
+    }
+
     /// The comparison as a markdown table with its method and omnibus line.
     pub fn markdown(&self) -> String {
         let mut t = format!(

@@ -33,6 +33,9 @@ pub fn rebuild(dir: &Path, out: &Path) -> Result<Results> {
 
 /// [`rebuild`] under the plan of `judging`.
 pub fn rebuild_with(dir: &Path, out: &Path, judging: &analysis::Judging) -> Result<Results> {
+    if !dir.is_dir() {
+        bail!("report {}: not a directory", dir.display());
+    }
     let cfg_path = dir.join("config.toml");
     let cfg_text = crate::io::read_text(&cfg_path, "config.toml", crate::io::MAX_TEXT_BYTES)
         .with_context(|| format!("reading {}", cfg_path.display()))?;
