@@ -168,20 +168,58 @@ impl Scores {
     pub fn from_pairs<'a>(
         pairs: impl IntoIterator<Item = (&'a str, Option<f64>)>,
     ) -> std::result::Result<Self, String> {
-        let mut map = serde_json::Map::new();
+        use serde::de::value::{Error as DeError, MapDeserializer};
+        // The defined values, read by the fields' own serde rules: an undefined optional
+        // score is left out, as a missing one (`None`).
+        let mut defined: Vec<(&str, Defined)> = Vec::with_capacity(Self::KEYS.len());
         for (key, value) in pairs {
             let Some(k) = Self::KEYS.iter().find(|k| k.key == key) else {
                 return Err(format!("`{key}` is no score"));
             };
-            if value.is_none() && !k.optional {
-                return Err(format!("`{key}` is empty: it is always defined"));
+            match value {
+                Some(v) => defined.push((k.key, Defined(v))),
+                None if k.optional => {}
+                None => return Err(format!("`{key}` is empty: it is always defined")),
             }
-            map.insert(
-                key.to_string(),
-                serde_json::to_value(value).expect("a number"),
-            );
         }
-        serde_json::from_value(serde_json::Value::Object(map)).map_err(|e| e.to_string())
+        Scores::deserialize(MapDeserializer::<_, DeError>::new(defined.into_iter()))
+            .map_err(|e| e.to_string())
+    }
+}
+
+/// A defined score as serde reads it from [`Scores::from_pairs`]' pairs: a number, for a
+/// plain field and for an `Option` one alike.
+struct Defined(f64);
+
+impl<'de> serde::de::IntoDeserializer<'de, serde::de::value::Error> for Defined {
+    type Deserializer = Self;
+
+    fn into_deserializer(self) -> Self {
+        self
+    }
+}
+
+impl<'de> serde::Deserializer<'de> for Defined {
+    type Error = serde::de::value::Error;
+
+    fn deserialize_any<V: serde::de::Visitor<'de>>(
+        self,
+        v: V,
+    ) -> std::result::Result<V::Value, Self::Error> {
+        v.visit_f64(self.0)
+    }
+
+    fn deserialize_option<V: serde::de::Visitor<'de>>(
+        self,
+        v: V,
+    ) -> std::result::Result<V::Value, Self::Error> {
+        v.visit_some(self)
+    }
+
+    serde::forward_to_deserialize_any! {
+        bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string bytes byte_buf
+        unit unit_struct newtype_struct seq tuple tuple_struct map struct enum identifier
+        ignored_any
     }
 }
 
@@ -540,6 +578,9 @@ mod tests {
         for (k, v) in Scores::KEYS.iter().zip(s.values()) {
             assert_eq!(map[k.key].as_f64(), v, "{}", k.key);
         }
+        // Read back from its pairs with every optional score defined, then with none.
+        let defined = keys.iter().copied().zip(s.values());
+        assert_eq!(Scores::from_pairs(defined).unwrap(), s);
         // An optional score is exactly an Option field: undefined, it is null.
         (s.power_dbm, s.power_dbm_mean_of_tx, s.power_dbm_all_steps) = (None, None, None);
         let map: serde_json::Map<String, serde_json::Value> = serde_json::to_value(s)
@@ -557,6 +598,15 @@ mod tests {
         assert_eq!((old.power_dbm_all_steps, old.tx_per_step), (None, 0.0));
         let err = Scores::from_pairs(pairs().skip(1)).unwrap_err();
         assert!(err.contains("mean_return"), "{err}");
+        // A score left out reads as serde reads a file without its key.
+        let full = serde_json::to_value(s).unwrap();
+        for k in &keys {
+            let mut v = full.clone();
+            v.as_object_mut().unwrap().remove(*k);
+            let by_serde = serde_json::from_value::<Scores>(v).ok();
+            let by_pairs = Scores::from_pairs(pairs().filter(|(key, _)| key != k)).ok();
+            assert_eq!(by_pairs, by_serde, "{k} left out");
+        }
         let err = Scores::from_pairs([("aoi", None)]).unwrap_err();
         assert!(err.contains("`aoi` is empty"), "{err}");
         let err = Scores::from_pairs([("return", Some(1.0))]).unwrap_err();
