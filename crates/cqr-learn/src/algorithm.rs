@@ -73,6 +73,14 @@ impl Algorithm {
         }
     }
 
+    /// The algorithm whose [`Algorithm::label`] is `label`, or the one a row label of it
+    /// names with its acting rule after a space (`M-CTDE-CQR (CVaR 0.15)`); `None` for a
+    /// baseline (`RW`, `DET`) or an outside policy's label.
+    pub fn of_label(label: &str) -> Option<Algorithm> {
+        let base = label.split(" (").next().unwrap_or(label);
+        Algorithm::ALL.into_iter().find(|a| a.label() == base)
+    }
+
     /// The offline loss it minimises (the meta versions minimise the same loss through MAML).
     pub fn loss_kind(self) -> LossKind {
         match self {
@@ -228,6 +236,16 @@ mod tests {
     fn properties() {
         assert_eq!(Algorithm::MCtdeCqr.base(), Algorithm::CtdeCqr);
         assert!(Algorithm::MICql.is_meta() && !Algorithm::ICql.is_meta());
+        for a in Algorithm::ALL {
+            assert_eq!(Algorithm::of_label(a.label()), Some(a));
+            assert_eq!(
+                Algorithm::of_label(&format!("{} (CVaR 0.15)", a.label())),
+                Some(a)
+            );
+        }
+        for other in ["RW", "DET", "M-", "m-ctde-cqr", "M-CTDE-CQRX", ""] {
+            assert_eq!(Algorithm::of_label(other), None, "{other}");
+        }
         assert_eq!(Algorithm::CtdeDqn.mixer(), Mixer::Vdn);
         assert_eq!(Algorithm::MICqr.mixer(), Mixer::Independent);
         assert_eq!(Algorithm::ICqr.default_quantiles(), 8);

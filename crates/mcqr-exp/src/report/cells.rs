@@ -46,6 +46,12 @@ pub const META_PAIRS: [(&str, &str); 2] = [
 /// The evaluations of Fig. 2's sweeps: M-CTDE-CQR (with MAML), then CTDE-CQR (without).
 pub const SWEEP_PAIR: [&str; 2] = [MCtdeCqr.label(), CtdeCqr.label()];
 
+/// Whether the evaluation labelled `label` is a meta learner's (MAML); a baseline or an
+/// outside policy is not.
+pub fn is_meta_label(label: &str) -> bool {
+    cqr_learn::Algorithm::of_label(label).is_some_and(cqr_learn::Algorithm::is_meta)
+}
+
 /// The evaluation whose rows carry `label`.
 pub fn find<'a>(main: &'a [EvalOutput], label: &str) -> Option<&'a EvalOutput> {
     main.iter().find(|o| o.table.algo == label)

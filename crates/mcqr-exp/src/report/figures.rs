@@ -8,7 +8,7 @@ use anyhow::Result;
 use uav_env::Metric;
 
 use super::plot::{Series, XySeries, line_chart, xy_chart};
-use super::{SWEEP_PAIR, agg, find, rows_at};
+use super::{SWEEP_PAIR, agg, find, is_meta_label, rows_at};
 use crate::io::write_atomic;
 use crate::meta_test::{EvalAlgo, EvalOutput, ScoreRow};
 use crate::report::Results;
@@ -219,7 +219,7 @@ pub fn write_figures(
     write_atomic(&out.join("fig2c_lambda.csv"), sweep_csv(&sweep).as_bytes())?;
     let mut fig2c = Vec::new();
     for label in SWEEP_PAIR {
-        let maml = label.starts_with("M-");
+        let maml = is_meta_label(label);
         let mut ser = XySeries::new(&format!(
             "{label} ({})",
             if maml { "with MAML" } else { "without MAML" }
@@ -300,7 +300,7 @@ pub fn sweep_points(res: &Results, rule: Rule) -> Vec<SweepPoint> {
                 };
                 Some(SweepPoint {
                     algo: label.into(),
-                    maml: label.starts_with("M-"),
+                    maml: is_meta_label(label),
                     lambda: *l,
                     epoch,
                     tasks: distinct(&|r| r.task_index),
@@ -435,7 +435,7 @@ fn sweep_trend(pts: &[SweepPoint], rule: Rule) -> String {
     let mut out = Vec::new();
     for label in SWEEP_PAIR {
         let m: Vec<&SweepPoint> = pts.iter().filter(|q| q.algo == label).collect();
-        let with = if label.starts_with("M-") {
+        let with = if is_meta_label(label) {
             "with MAML"
         } else {
             "without MAML"
@@ -550,7 +550,7 @@ mod tests {
         };
         SweepPoint {
             algo: algo.into(),
-            maml: algo.starts_with("M-"),
+            maml: is_meta_label(algo),
             lambda,
             epoch: 20,
             tasks: evals.len().div_ceil(2),

@@ -23,7 +23,7 @@ mod results;
 pub mod rows;
 pub mod table;
 
-pub use cells::{META_PAIRS, SWEEP_PAIR, agg, find, rows_at, units_of, value};
+pub use cells::{META_PAIRS, SWEEP_PAIR, agg, find, is_meta_label, rows_at, units_of, value};
 pub use job::ReportJob;
 pub use render::{read_run, rebuild, rebuild_with, render, render_with, write_all};
 pub use results::{Results, check_extra_rows, extra_rows, is_builtin_row, read_extra_rows};

@@ -1,8 +1,10 @@
 //! What a claim's judgement holds: the comparisons, the paper's size, the three answers and the checks beside them.
 
+use cqr_learn::{Algorithm, Mixer};
 use serde::{Deserialize, Serialize};
 use uav_env::Metric;
 
+use crate::report::is_meta_label;
 use crate::stats::{Claimed, Factor, Rule, Summary, Verdict};
 
 /// What is compared per (task, seed) cell.
@@ -206,11 +208,8 @@ pub const MIN_SEEDS: usize = 3;
 /// Whether `a` and `b` differ in something made once per seed: the meta-learned θ (a
 /// meta learner against a plain one) or the training scheme (CTDE against independent).
 pub fn per_seed_treatment(a: &str, b: &str) -> bool {
-    let base = |x: &str| x.split(" (").next().unwrap_or(x).to_string();
-    let (a, b) = (base(a), base(b));
-    let meta = |x: &str| x.starts_with("M-");
-    let ctde = |x: &str| x.contains("CTDE");
-    meta(&a) != meta(&b) || ctde(&a) != ctde(&b)
+    let ctde = |x: &str| Algorithm::of_label(x).is_some_and(|a| a.mixer() == Mixer::Vdn);
+    is_meta_label(a) != is_meta_label(b) || ctde(a) != ctde(b)
 }
 
 /// One claim and its verdict.
