@@ -2,25 +2,19 @@
 //! for `mcqr-cli job`, the Ray executor (`python -m mcqr_env.ray`) or a Slurm job array.
 
 use crate::out::{errln, outln};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
-use mcqr_exp::pipeline::Layout;
-use mcqr_exp::plan::{PLAN_FILE, Plan};
+use mcqr_exp::plan::PLAN_FILE;
 
-use crate::reproduce::{AnalysisArg, ConfigArgs};
+use crate::reproduce::PlanSource;
 
 /// Flags of `mcqr-cli plan`.
 #[derive(Debug, Args)]
 pub struct PlanArgs {
     #[command(flatten)]
-    experiment: ConfigArgs,
-    #[command(flatten)]
-    analysis: AnalysisArg,
-    /// Further Table I rows files (as `reproduce --extra-rows`), read by the report job.
-    #[arg(long, value_name = "FILE")]
-    extra_rows: Vec<PathBuf>,
+    source: PlanSource,
     /// Output directory of the reproduction: `plan.json` and `config.toml` are written
     /// into it, and every path of the plan is relative to it.
     #[arg(long, value_name = "DIR", default_value = "reproduce-out", value_parser = crate::args::parse_out_dir)]
@@ -38,10 +32,8 @@ pub struct PlanArgs {
 
 /// Runs `mcqr-cli plan`.
 pub fn run(args: PlanArgs) -> Result<()> {
-    let c = args.experiment.resolve()?;
-    mcqr_exp::pipeline::check_extra_rows(&args.extra_rows)?;
-    let plan = Plan::build(&c, &Layout::single(Path::new("")), &args.extra_rows)?;
-    let plan = args.analysis.apply(plan)?;
+    let c = args.source.config()?;
+    let plan = args.source.plan(&c)?;
     plan.install(&args.out, &c, args.force)?;
     errln!("{}", plan.summary(&args.out.join(PLAN_FILE)));
     if args.print_waves {

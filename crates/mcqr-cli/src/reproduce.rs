@@ -50,22 +50,38 @@ impl ConfigArgs {
     }
 }
 
-/// The analysis plan a run registers before any stage runs (shared by `reproduce` and
-/// `plan`).
+/// What `reproduce` and `plan` build a plan from: the experiment, the analysis plan it
+/// registers, and further Table I rows.
 #[derive(Debug, Args)]
-pub struct AnalysisArg {
+pub struct PlanSource {
+    #[command(flatten)]
+    experiment: ConfigArgs,
     /// The analysis plan to register (`analysis.toml`: interval rule, δ per metric,
     /// read-out epoch, Fig. 1's windows, claim families); written into `--out` before any
     /// stage runs and judged under by the report. Default: the built-in plan
     /// (`mcqr-cli report DIR` on a run prints it in `DIR/analysis.toml`).
     #[arg(long, value_name = "FILE")]
     analysis: Option<PathBuf>,
+    /// Further Table I rows: a rows file (`mcqr-score-rows`) of a policy scored on this
+    /// run's data with `mcqr_env.score_policy` (a Python baseline, on exactly the episodes
+    /// of ours), read by the report job. May be repeated.
+    #[arg(long, value_name = "FILE")]
+    extra_rows: Vec<PathBuf>,
 }
 
-impl AnalysisArg {
-    /// `plan` registering the chosen analysis plan.
-    pub fn apply(&self, plan: Plan) -> Result<Plan> {
-        plan.with_analysis_file(self.analysis.as_deref())
+impl PlanSource {
+    /// The config the flags select, the further rows checked.
+    pub fn config(&self) -> Result<ExperimentConfig> {
+        let c = self.experiment.resolve()?;
+        mcqr_exp::pipeline::check_extra_rows(&self.extra_rows)?;
+        Ok(c)
+    }
+
+    /// The plan of `c` (paths relative to the run's directory), registering the analysis
+    /// plan.
+    pub fn plan(&self, c: &ExperimentConfig) -> Result<Plan> {
+        let layout = Layout::single(std::path::Path::new(""));
+        Plan::build(c, &layout, &self.extra_rows)?.with_analysis_file(self.analysis.as_deref())
     }
 }
 
@@ -73,17 +89,10 @@ impl AnalysisArg {
 #[derive(Debug, Args)]
 pub struct ReproduceArgs {
     #[command(flatten)]
-    experiment: ConfigArgs,
-    #[command(flatten)]
-    analysis: AnalysisArg,
+    source: PlanSource,
     /// Print the resolved config as TOML and exit.
     #[arg(long)]
     print_config: bool,
-    /// Further Table I rows: a rows file (`mcqr-score-rows`) of a policy scored on this
-    /// run's data with `mcqr_env.score_policy` (a Python baseline, on exactly the episodes
-    /// of ours). May be repeated.
-    #[arg(long, value_name = "FILE")]
-    extra_rows: Vec<PathBuf>,
     /// Output directory (finished stages in it are reused).
     #[arg(long, value_name = "DIR", default_value = "reproduce-out", value_parser = crate::args::parse_out_dir)]
     out: PathBuf,
@@ -119,22 +128,17 @@ impl CarryArgs {
 
 /// Runs `mcqr-cli reproduce`.
 pub fn run(args: ReproduceArgs) -> Result<()> {
-    let c = args.experiment.resolve()?;
     // Every flag is checked before anything happens, `--print-config` included: a bad
     // value is an error whichever flags come with it.
+    let c = args.source.config()?;
     let jobs = args.jobs.threads();
-    mcqr_exp::pipeline::check_extra_rows(&args.extra_rows)?;
     let carry = args.carry.resolve()?;
     if args.print_config {
         out!("{}", c.to_toml());
         return Ok(());
     }
     let bars = Bars::new(&format!("reproduce {}", c.name));
-    let plan = args.analysis.apply(Plan::build(
-        &c,
-        &Layout::single(std::path::Path::new("")),
-        &args.extra_rows,
-    )?)?;
+    let plan = args.source.plan(&c)?;
     let res = run_locally_carrying(&plan, &args.out, jobs, &carry, &bars)?;
     bars.finish();
     outln!(
