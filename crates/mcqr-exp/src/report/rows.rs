@@ -44,6 +44,10 @@ pub fn columns() -> Vec<&'static str> {
         .collect()
 }
 
+/// The columns of `rows.csv` before the scores: `eval`, `algo`, `acting`, `task`, then
+/// `task_index`, `lambda`, `seed`, `epoch`, `loss`.
+const LABEL_COLUMNS: usize = 9;
+
 /// Where an evaluation goes in the report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "part", rename_all = "kebab-case")]
@@ -308,12 +312,11 @@ fn read_rows(rows_path: &Path, f: &EvalsFile, evals_path: &Path) -> Result<Vec<V
         );
     };
     // The columns, or a prefix of them holding every score without a default.
-    let labels = columns.len() - Scores::KEYS.len();
-    let prefix = header.len() > labels
+    let prefix = header.len() > LABEL_COLUMNS
         && header.len() <= columns.len()
         && header.iter().zip(&columns).all(|(h, c)| h == c)
         && Scores::from_pairs(
-            columns[labels..header.len()]
+            columns[LABEL_COLUMNS..header.len()]
                 .iter()
                 .map(|k| (*k, Some(0.0))),
         )
@@ -421,9 +424,8 @@ fn parse_row(
         );
     }
     // The header checked, every column after the labels is a score's.
-    let labels = columns().len() - Scores::KEYS.len();
     let mut pairs = Vec::new();
-    for col in &header[labels..] {
+    for col in &header[LABEL_COLUMNS..] {
         pairs.push((col.as_str(), maybe(col)?));
     }
     let r = ScoreRow {
@@ -580,6 +582,13 @@ fn assemble(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_label_columns_are_those_before_the_scores() {
+        let c = columns();
+        assert_eq!(c.len() - Scores::KEYS.len(), LABEL_COLUMNS);
+        assert_eq!(c[LABEL_COLUMNS], Scores::KEYS[0].key);
+    }
 
     #[test]
     fn quoted_fields_and_line_numbers() {
